@@ -1,0 +1,40 @@
+"""omnictrl: modelling, trajectory optimisation and control of omnidirectional mobile robots.
+
+Quick start::
+
+    import omnictrl as oc
+    robot = oc.OmniRobot(oc.RobotParams())
+    case = oc.paper_case(1, robot)
+    traj = oc.simulate(robot, case.x0, case.tau, T=case.T, dt=1e-3)
+"""
+
+from __future__ import annotations
+
+from .cases import PaperCase, paper_case
+from .errors import ConfigError, OmniCtrlError, SolverFailed
+from .integrators import Method
+from .inverse import force_analysis
+from .model import OmniRobot
+from .params import Limits, RobotParams, Wheel, symmetric_layout
+from .simulate import simulate
+from .trajectory import Trajectory
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "__version__",
+    "ConfigError",
+    "Limits",
+    "Method",
+    "OmniCtrlError",
+    "OmniRobot",
+    "PaperCase",
+    "RobotParams",
+    "SolverFailed",
+    "Trajectory",
+    "Wheel",
+    "force_analysis",
+    "paper_case",
+    "simulate",
+    "symmetric_layout",
+]

@@ -1,0 +1,52 @@
+"""Wheel layout to the force/kinematics matrix ``A`` (MODEL.md, eq. 2 and 6).
+
+Column ``i`` of ``A`` is ``[cos a_i, sin a_i, L_i sin(a_i - b_i)]`` for a wheel at position
+angle ``b_i`` (rad), distance ``L_i`` (m) from the centre, rolling/driving along direction
+``a_i`` (rad), all in the body frame. Then body wrench ``F_m = A @ F`` for wheel traction
+forces ``F`` (N), and wheel rim speeds ``V = A.T @ nu`` for the body twist ``nu``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .params import Wheel
+
+__all__ = ["wheel_matrix", "wheel_column", "matrix_rank"]
+
+
+def wheel_column(position: float, distance: float, drive: float) -> np.ndarray:
+    """One column of ``A`` for a wheel (angles in rad, distance in m)."""
+    return np.array(
+        [math.cos(drive), math.sin(drive), distance * math.sin(drive - position)]
+    )
+
+
+def wheel_matrix(wheels: "Sequence[Wheel]") -> np.ndarray:
+    """The 3 x n matrix ``A`` of a layout: body wrench = ``A @`` wheel forces.
+
+    Parameters
+    ----------
+    wheels : sequence of Wheel
+        The wheels in the robot's wheel order.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3, n)
+        Rows: force along x_m (N), force along y_m (N), torque about z (N m) per newton of
+        traction at each wheel.
+    """
+    return np.column_stack([wheel_column(w.position, w.distance, w.drive) for w in wheels])
+
+
+def matrix_rank(A: np.ndarray) -> int:
+    """Numerical rank of ``A``, with a tolerance relative to its largest singular value.
+
+    A holonomic robot needs rank 3: every body twist and wrench is reachable.
+    """
+    s = np.linalg.svd(A, compute_uv=False)
+    return int(np.sum(s > 1e-9 * max(1.0, s[0])))

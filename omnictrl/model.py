@@ -1,0 +1,149 @@
+"""The robot's dynamics as CasADi Functions, built once (MODEL.md).
+
+State ``x = [X, Y, phi, Xdot, Ydot, phidot]`` in the world frame (m, rad, m/s, rad/s);
+input ``tau`` the wheel torques (N m) in the robot's wheel order.
+
+Body dynamics (MODEL.md eqs. 14-18), with viscous wheel friction ``b``::
+
+    Mbar nudot + H(omega) nu = B (tau - b thetadot),   thetadot = A^T nu / r
+    Mbar = diag(m, m, Iz) + (J / r^2) A A^T,           B = A / r
+
+and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``.
+"""
+
+from __future__ import annotations
+
+
+import casadi as ca
+import numpy as np
+
+from .errors import ConfigError
+from .integrators import Method, build_discrete
+from .params import RobotParams
+
+__all__ = ["OmniRobot"]
+
+
+def _rotation(phi: ca.SX) -> ca.SX:
+    c, s = ca.cos(phi), ca.sin(phi)
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+class OmniRobot:
+    """An omnidirectional robot as a set of CasADi Functions.
+
+    The Functions are built once in the constructor from ``params``, in SX (cheap to evaluate
+    and to differentiate), and never change: build another ``OmniRobot`` for other parameters.
+
+    Parameters
+    ----------
+    params : RobotParams, optional
+        Physical parameters; the documented defaults when omitted.
+
+    Attributes
+    ----------
+    nx : int
+        State size, 6.
+    nu : int
+        Number of wheels (inputs).
+    A : numpy.ndarray, shape (3, nu)
+        Body wrench ``[F_mx, F_my, tau_m] = A @ F`` for wheel traction forces ``F`` (N).
+    B : numpy.ndarray, shape (3, nu)
+        ``A / r``: body wrench per wheel torque.
+    Mbar : numpy.ndarray, shape (3, 3)
+        Body-frame mass matrix with the reflected wheel inertia (kg, kg m^2).
+    forward_dynamics : casadi.Function
+        ``(x[6], tau[nu]) -> (xdot[6])``.
+    inverse_dynamics : casadi.Function
+        ``(x[6], qdd[3]) -> (tau[nu])``: the torques that produce world acceleration ``qdd``
+        at state ``x``; least-norm torques when ``nu > 3``.
+    wheel_speeds : casadi.Function
+        ``(x[6]) -> (omega[nu])``, wheel angular speeds (rad/s).
+    body_twist : casadi.Function
+        ``(x[6]) -> (nu[3])``, ``[vx, vy, omega]`` in the body frame (m/s, rad/s).
+    kinetic_energy : casadi.Function
+        ``(x[6]) -> (E)``, body translation and rotation plus wheel spin (J).
+    """
+
+    nx: int = 6
+
+    def __init__(self, params: RobotParams | None = None) -> None:
+        if params is None:
+            params = RobotParams()
+        if not isinstance(params, RobotParams):
+            raise ConfigError.field("params", type(params).__name__, "a RobotParams")
+        self.params = params
+        p = params
+        A = p.A
+        n = A.shape[1]
+        self.nu = n
+        self.A = A
+        self.B = A / p.r
+        M = np.diag([p.m, p.m, p.Iz])
+        self.Mbar = M + (p.J / p.r**2) * (A @ A.T)
+        Minv = np.linalg.inv(self.Mbar)
+        # Least-norm right inverse of B: exact inverse for 3 wheels.
+        Bpinv = self.B.T @ np.linalg.inv(self.B @ self.B.T)
+
+        x = ca.SX.sym("x", 6)
+        tau = ca.SX.sym("tau", n)
+        qdd_in = ca.SX.sym("qdd", 3)
+        phi = x[2]
+        qdot = x[3:6]
+        R = _rotation(phi)
+        nu = R.T @ qdot
+        vx, vy, om = nu[0], nu[1], nu[2]
+        thetadot = (A.T @ nu) / p.r
+        # H(omega) nu, and the transport term of the rotating frame: qdd = R (nudot + S nu).
+        Hnu = ca.vertcat(-p.m * om * vy, p.m * om * vx, 0)
+        Snu = ca.vertcat(-om * vy, om * vx, 0)
+
+        tau_eff = tau - p.friction * thetadot
+        nudot = Minv @ (self.B @ tau_eff - Hnu)
+        qdd = R @ (nudot + Snu)
+        self.forward_dynamics = ca.Function(
+            "forward_dynamics", [x, tau], [ca.vertcat(qdot, qdd)], ["x", "tau"], ["xdot"]
+        )
+
+        nudot_des = R.T @ qdd_in - Snu
+        wrench = self.Mbar @ nudot_des + Hnu
+        tau_out = Bpinv @ wrench + p.friction * thetadot
+        self.inverse_dynamics = ca.Function(
+            "inverse_dynamics", [x, qdd_in], [tau_out], ["x", "qdd"], ["tau"]
+        )
+        self.wheel_speeds = ca.Function("wheel_speeds", [x], [thetadot], ["x"], ["omega"])
+        self.body_twist = ca.Function("body_twist", [x], [nu], ["x"], ["nu"])
+        # Written from its parts (body + wheel spin), not from Mbar: an independent path that
+        # the power-balance test checks against the dynamics.
+        energy = 0.5 * (p.m * (vx**2 + vy**2) + p.Iz * om**2) + 0.5 * p.J * ca.sumsqr(thetadot)
+        self.kinetic_energy = ca.Function("kinetic_energy", [x], [energy], ["x"], ["E"])
+        self._discrete: dict[tuple[float, Method, int], ca.Function] = {}
+
+    def discrete(self, dt: float, method: Method | str = "rk4", substeps: int = 1) -> ca.Function:
+        """The one-step map ``F(x, tau) -> x_next`` over ``dt`` seconds, torque held constant.
+
+        Parameters
+        ----------
+        dt : float
+            Step (s).
+        method : {"rk4", "cvodes", "collocation"}
+            See :class:`omnictrl.integrators.Method`.
+        substeps : int
+            Integration steps per ``dt`` (RK4, collocation).
+
+        Returns
+        -------
+        casadi.Function
+            ``(x[6], tau[nu]) -> (x_next[6])``; built once per ``(dt, method, substeps)`` and
+            cached on the robot.
+        """
+        m = Method.parse(method)
+        key = (float(dt), m, substeps)
+        F = self._discrete.get(key)
+        if F is None:
+            F = build_discrete(self.forward_dynamics, dt, m, substeps)
+            self._discrete[key] = F
+        return F
+
+    def __repr__(self) -> str:
+        return f"OmniRobot(nu={self.nu}, params={self.params.name!r})"

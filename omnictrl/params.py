@@ -1,0 +1,329 @@
+"""Robot parameters: frozen, validated dataclasses with a TOML round trip.
+
+Units are SI throughout: kg, m, s, rad, N, N m. Angles are in radians.
+
+The seed paper gives no legible numbers for m, Iz, L, r or J. The defaults below are our
+assumption for a robot of this class, a Festo Robotino-like three-wheel base, and say where
+each number comes from. Replace them with your robot's values (``RobotParams.from_toml``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import ConfigError
+from .geometry import matrix_rank, wheel_matrix
+
+__all__ = ["Wheel", "Limits", "RobotParams", "symmetric_layout", "PAPER_LAYOUT"]
+
+
+def _finite(name: str, value: Any) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError.field(name, value, "a real number") from None
+    if not math.isfinite(v):
+        raise ConfigError.field(name, value, "finite")
+    return v
+
+
+def _positive(name: str, value: Any, *, allow_inf: bool = False) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError.field(name, value, "a positive real number") from None
+    if math.isnan(v) or v <= 0.0 or (math.isinf(v) and not allow_inf):
+        allowed = "positive (> 0), inf for no limit" if allow_inf else "finite and positive (> 0)"
+        raise ConfigError.field(name, value, allowed)
+    return v
+
+
+@dataclass(frozen=True)
+class Wheel:
+    """One omni-wheel, in the body frame {m}.
+
+    Parameters
+    ----------
+    position : float
+        Angle of the wheel's contact point about the centre, from x_m (rad).
+    distance : float
+        Distance of the contact point from the centre of mass (m), > 0.
+    drive : float
+        Direction in which the wheel drives (its rolling direction), from x_m (rad).
+        A tangential wheel has ``drive = position + pi/2``.
+    """
+
+    position: float
+    distance: float
+    drive: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", _finite("Wheel.position", self.position))
+        object.__setattr__(self, "distance", _positive("Wheel.distance", self.distance))
+        object.__setattr__(self, "drive", _finite("Wheel.drive", self.drive))
+
+
+def symmetric_layout(n: int, distance: float, offset: float = 0.0) -> tuple[Wheel, ...]:
+    """``n`` tangential wheels evenly spaced on a circle.
+
+    Parameters
+    ----------
+    n : int
+        Number of wheels, >= 3.
+    distance : float
+        Radius of the wheel circle (m).
+    offset : float, optional
+        Position angle of the first wheel (rad).
+    """
+    if not isinstance(n, (int, np.integer)) or n < 3:
+        raise ConfigError.field("n", n, "an integer >= 3")
+    out = []
+    for k in range(int(n)):
+        b = offset + 2.0 * math.pi * k / n
+        out.append(Wheel(position=b, distance=distance, drive=b + math.pi / 2.0))
+    return tuple(out)
+
+
+#: Wheel distance of the defaults (m): Robotino-class base, L about 0.13 m (assumed).
+_DEFAULT_L = 0.13
+#: The paper's layout: wheel 2 on +x_m driving along +y_m, wheels 1 and 3 at -120 and +120 deg.
+PAPER_LAYOUT: tuple[Wheel, ...] = symmetric_layout(3, _DEFAULT_L, offset=-2.0 * math.pi / 3.0)
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Actuator limits, the same for every wheel.
+
+    Parameters
+    ----------
+    tau_max : float
+        Wheel torque bound, ``|tau_i| <= tau_max`` (N m). Default 0.6 N m: a 42 mm DC
+        gear-motor (about 3.8 N cm nominal) through a 16:1 gear.
+    omega_max : float
+        Wheel angular-speed bound, ``|thetadot_i| <= omega_max`` (rad/s). Default 25 rad/s:
+        about 3800 rpm at the motor through the 16:1 gear, 1 m/s at the rim for r = 0.04 m.
+        ``inf`` means no bound.
+    """
+
+    tau_max: float = 0.6
+    omega_max: float = 25.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tau_max", _positive("Limits.tau_max", self.tau_max, allow_inf=True))
+        object.__setattr__(
+            self, "omega_max", _positive("Limits.omega_max", self.omega_max, allow_inf=True)
+        )
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Physical parameters of an omnidirectional robot (MODEL.md).
+
+    The defaults are the paper's three-wheel layout with numbers we assumed for a Festo
+    Robotino-like base (the paper prints none legibly).
+
+    Parameters
+    ----------
+    m : float
+        Body mass, wheels included (kg). Default 11 kg (Robotino-class base).
+    Iz : float
+        Body yaw inertia about the centre of mass (kg m^2). Default 0.2 kg m^2: a uniform disc
+        of 11 kg and radius 0.19 m gives 0.2.
+    r : float
+        Wheel radius (m). Default 0.04 m (80 mm omni-wheels).
+    J : float
+        Inertia of one wheel and its drive train about the wheel axle, reflected to the wheel
+        (kg m^2). Default 3.2e-3 kg m^2: rotor inertia about 1.2e-5 kg m^2 times the 16^2 gear
+        ratio squared, plus about 1.6e-4 kg m^2 for the wheel itself.
+    wheels : tuple of Wheel
+        The layout, in the robot's wheel order. Default: the paper's (``PAPER_LAYOUT``).
+    limits : Limits
+        Torque and wheel-speed bounds.
+    friction : float
+        Viscous wheel friction ``b`` (N m s/rad): friction torque ``-b thetadot_i`` at each
+        wheel. Default 0, as in the paper.
+    name : str
+        A label for reports.
+    """
+
+    m: float = 11.0
+    Iz: float = 0.2
+    r: float = 0.04
+    J: float = 3.2e-3
+    wheels: tuple[Wheel, ...] = PAPER_LAYOUT
+    limits: Limits = field(default_factory=Limits)
+    friction: float = 0.0
+    name: str = "paper-3w (Robotino-like numbers, assumed)"
+
+    def __post_init__(self) -> None:
+        for f in ("m", "Iz", "r"):
+            object.__setattr__(self, f, _positive(f"RobotParams.{f}", getattr(self, f)))
+        J = _finite("RobotParams.J", self.J)
+        if J < 0.0:
+            raise ConfigError.field("RobotParams.J", self.J, ">= 0 (0 neglects wheel inertia)")
+        object.__setattr__(self, "J", J)
+        b = _finite("RobotParams.friction", self.friction)
+        if b < 0.0:
+            raise ConfigError.field("RobotParams.friction", self.friction, ">= 0 (N m s/rad)")
+        object.__setattr__(self, "friction", b)
+        try:
+            wheels = tuple(self.wheels)
+        except TypeError:
+            raise ConfigError.field("RobotParams.wheels", self.wheels, "a sequence of Wheel") from None
+        if len(wheels) < 3:
+            raise ConfigError.field(
+                "RobotParams.wheels", f"{len(wheels)} wheels", "at least 3 wheels (holonomic base)"
+            )
+        for i, w in enumerate(wheels):
+            if not isinstance(w, Wheel):
+                raise ConfigError.field(f"RobotParams.wheels[{i}]", w, "a Wheel")
+        object.__setattr__(self, "wheels", wheels)
+        rank = matrix_rank(wheel_matrix(wheels))
+        if rank < 3:
+            raise ConfigError.field(
+                "RobotParams.wheels",
+                f"a layout whose matrix A has rank {rank}",
+                "a layout with rank(A) = 3 (drive directions must span the plane and give torque)",
+            )
+        if not isinstance(self.limits, Limits):
+            raise ConfigError.field("RobotParams.limits", self.limits, "a Limits")
+        if not isinstance(self.name, str):
+            raise ConfigError.field("RobotParams.name", self.name, "a str")
+
+    # ------------------------------------------------------------------ presets
+    @classmethod
+    def four_wheel(cls, **changes: Any) -> "RobotParams":
+        """A four-wheel preset: tangential wheels at 45, 135, 225, 315 deg, L = 0.2 m.
+
+        Mass 14 kg and Iz 0.35 kg m^2 for the larger square base (assumed, like the defaults);
+        same wheels and drives as the default robot. Keyword arguments override fields.
+        """
+        base = dict(
+            m=14.0,
+            Iz=0.35,
+            wheels=symmetric_layout(4, 0.2, offset=math.pi / 4.0),
+            name="4w (assumed numbers)",
+        )
+        base.update(changes)
+        return cls(**base)
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def n_wheels(self) -> int:
+        """Number of wheels."""
+        return len(self.wheels)
+
+    @property
+    def A(self) -> np.ndarray:
+        """The 3 x n layout matrix (see :mod:`omnictrl.geometry`)."""
+        return wheel_matrix(self.wheels)
+
+    def replace(self, **changes: Any) -> "RobotParams":
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    # ------------------------------------------------------------------ TOML
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-data form (the TOML layout)."""
+        return {
+            "name": self.name,
+            "m": self.m,
+            "Iz": self.Iz,
+            "r": self.r,
+            "J": self.J,
+            "friction": self.friction,
+            "limits": {"tau_max": self.limits.tau_max, "omega_max": self.limits.omega_max},
+            "wheels": [
+                {"position": w.position, "distance": w.distance, "drive": w.drive}
+                for w in self.wheels
+            ],
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "RobotParams":
+        """Inverse of :meth:`to_dict`; unknown keys are a ConfigError."""
+        known = {"name", "m", "Iz", "r", "J", "friction", "limits", "wheels"}
+        extra = set(data) - known
+        if extra:
+            raise ConfigError.field("keys", sorted(extra), f"among {sorted(known)}")
+        kw: dict[str, Any] = {k: data[k] for k in known - {"limits", "wheels"} if k in data}
+        if "limits" in data:
+            lim = dict(data["limits"])
+            bad = set(lim) - {"tau_max", "omega_max"}
+            if bad:
+                raise ConfigError.field("limits keys", sorted(bad), "among ['omega_max', 'tau_max']")
+            kw["limits"] = Limits(**lim)
+        if "wheels" in data:
+            wheels = []
+            for i, w in enumerate(data["wheels"]):
+                if set(w) != {"position", "distance", "drive"}:
+                    raise ConfigError.field(
+                        f"wheels[{i}] keys", sorted(w), "exactly ['distance', 'drive', 'position']"
+                    )
+                wheels.append(Wheel(**w))
+            kw["wheels"] = tuple(wheels)
+        return cls(**kw)
+
+    def to_toml(self, path: str | Path | None = None) -> str:
+        """Write the parameters as TOML (exact float round trip) and return the text.
+
+        Parameters
+        ----------
+        path : str or Path, optional
+            Where to write; only returned when omitted.
+        """
+        d = self.to_dict()
+
+        def num(v: float) -> str:
+            if math.isinf(v):
+                return "inf"
+            return repr(float(v))
+
+        lines = [
+            "# omnictrl robot parameters (SI units, angles in rad)",
+            f"name = {_toml_str(d['name'])}",
+            f"m = {num(d['m'])}        # kg",
+            f"Iz = {num(d['Iz'])}       # kg m^2",
+            f"r = {num(d['r'])}        # m",
+            f"J = {num(d['J'])}       # kg m^2, per wheel, reflected to the wheel",
+            f"friction = {num(d['friction'])}  # N m s/rad, viscous, per wheel",
+            "",
+            "[limits]",
+            f"tau_max = {num(d['limits']['tau_max'])}    # N m",
+            f"omega_max = {num(d['limits']['omega_max'])}  # rad/s",
+        ]
+        for w in d["wheels"]:
+            lines += [
+                "",
+                "[[wheels]]",
+                f"position = {num(w['position'])}  # rad",
+                f"distance = {num(w['distance'])}  # m",
+                f"drive = {num(w['drive'])}  # rad",
+            ]
+        text = "\n".join(lines) + "\n"
+        if path is not None:
+            Path(path).write_text(text)
+        return text
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "RobotParams":
+        """Read parameters written by :meth:`to_toml` (or by hand in the same layout)."""
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError.field("path", str(p), "an existing TOML file") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+        return cls.from_dict(data)
+
+
+def _toml_str(s: str) -> str:
+    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'

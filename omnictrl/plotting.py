@@ -1,0 +1,135 @@
+"""Figures. Every function returns ``(fig, axes)`` and never calls ``plt.show()``.
+
+Figures are built with :class:`matplotlib.figure.Figure` directly, not through pyplot, so they
+work on headless machines and leave no global state behind; save them with ``fig.savefig``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle, Polygon
+
+from .params import Limits, RobotParams
+from .trajectory import Trajectory
+
+__all__ = ["footprint_radius", "draw_robot", "plot_path", "plot_states", "plot_case", "plot_wheels"]
+
+
+def footprint_radius(params: RobotParams) -> float:
+    """Radius (m) of the drawn body: the wheel circle plus a rim of 20 %."""
+    return 1.2 * max(w.distance for w in params.wheels)
+
+
+def draw_robot(ax: Axes, params: RobotParams, pose: Sequence[float], *, color: str = "C0", alpha: float = 0.8) -> None:
+    """Draw the robot's footprint, wheels and heading at ``pose = [X, Y, phi]``."""
+    X, Y, phi = float(pose[0]), float(pose[1]), float(pose[2])
+    rb = footprint_radius(params)
+    ax.add_patch(Circle((X, Y), rb, fill=False, ec=color, lw=1.2, alpha=alpha))
+    c, s = math.cos(phi), math.sin(phi)
+    for w in params.wheels:
+        px = X + w.distance * math.cos(phi + w.position)
+        py = Y + w.distance * math.sin(phi + w.position)
+        d = np.array([math.cos(phi + w.drive), math.sin(phi + w.drive)])
+        nrm = np.array([-d[1], d[0]])
+        hl, hw = params.r, 0.3 * params.r
+        corners = [
+            (px + hl * d[0] + hw * nrm[0], py + hl * d[1] + hw * nrm[1]),
+            (px - hl * d[0] + hw * nrm[0], py - hl * d[1] + hw * nrm[1]),
+            (px - hl * d[0] - hw * nrm[0], py - hl * d[1] - hw * nrm[1]),
+            (px + hl * d[0] - hw * nrm[0], py + hl * d[1] - hw * nrm[1]),
+        ]
+        ax.add_patch(Polygon(corners, closed=True, fc=color, ec="k", lw=0.5, alpha=alpha))
+    ax.annotate(
+        "",
+        xy=(X + rb * c, Y + rb * s),
+        xytext=(X, Y),
+        arrowprops=dict(arrowstyle="->", color=color, lw=1.5, alpha=alpha),
+    )
+
+
+def plot_path(
+    traj: Trajectory,
+    params: RobotParams,
+    *,
+    ax: Axes | None = None,
+    n_poses: int = 5,
+    label: str | None = None,
+    color: str = "C0",
+) -> tuple[Figure, Axes]:
+    """XY path with the robot's footprint and heading at ``n_poses`` evenly spaced instants."""
+    if ax is None:
+        fig = Figure(figsize=(6, 6))
+        ax = fig.add_subplot()
+    else:
+        fig = ax.figure
+    ax.plot(traj.x[:, 0], traj.x[:, 1], color=color, lw=1.5, label=label or traj.name or "path")
+    idx = np.unique(np.linspace(0, traj.K, max(n_poses, 1)).round().astype(int))
+    for j, i in enumerate(idx):
+        draw_robot(ax, params, traj.x[i, :3], color=color, alpha=0.35 + 0.6 * (j + 1) / len(idx))
+        ax.annotate(f"{traj.t[i]:.3g} s", traj.x[i, :2], textcoords="offset points", xytext=(6, -12), fontsize=7)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.grid(True, alpha=0.3)
+    return fig, ax
+
+
+def plot_states(traj: Trajectory, *, axes: Sequence[Axes] | None = None, label: str | None = None, **style) -> tuple[Figure, list[Axes]]:
+    """X, Y and phi against time, one panel each."""
+    if axes is None:
+        fig = Figure(figsize=(6, 6))
+        axes = list(fig.subplots(3, 1, sharex=True))
+    else:
+        axes = list(axes)
+        fig = axes[0].figure
+    for ax, i, lab in zip(axes, range(3), ("X [m]", "Y [m]", "phi [rad]")):
+        ax.plot(traj.t, traj.x[:, i], label=label, **style)
+        ax.set_ylabel(lab)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    return fig, axes
+
+
+def plot_case(traj: Trajectory, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """The paper's case figure: (A) XY path with footprints, (B) X, Y, phi against time."""
+    fig = Figure(figsize=(12, 5.5), layout="constrained")
+    gs = fig.add_gridspec(3, 2, width_ratios=[1.15, 1])
+    ax_path = fig.add_subplot(gs[:, 0])
+    ax_states = [fig.add_subplot(gs[i, 1]) for i in range(3)]
+    plot_path(traj, params, ax=ax_path)
+    ax_path.set_title("A) X-Y position")
+    plot_states(traj, axes=ax_states)
+    for ax in ax_states[:-1]:
+        ax.tick_params(labelbottom=False)
+    ax_states[0].set_title("B) X, Y and orientation phi")
+    if title:
+        fig.suptitle(title)
+    return fig, [ax_path, *ax_states]
+
+
+def plot_wheels(traj: Trajectory, limits: Limits | None = None, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """Wheel torques and wheel speeds against time, with the limits when given."""
+    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    ax_t, ax_w = fig.subplots(2, 1, sharex=True)
+    for i in range(traj.n_wheels):
+        ax_t.step(traj.t[:-1], traj.u[:, i], where="post", label=f"tau{i + 1}")
+        ax_w.plot(traj.t, traj.omega[:, i], label=f"omega{i + 1}")
+    if limits is not None:
+        for ax, lim in ((ax_t, limits.tau_max), (ax_w, limits.omega_max)):
+            if math.isfinite(lim):
+                for sgn in (1, -1):
+                    ax.axhline(sgn * lim, color="r", ls="--", lw=1)
+    ax_t.set_ylabel("torque [N m]")
+    ax_w.set_ylabel("wheel speed [rad/s]")
+    ax_w.set_xlabel("t [s]")
+    for ax in (ax_t, ax_w):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8, ncols=traj.n_wheels)
+    if title:
+        fig.suptitle(title)
+    return fig, [ax_t, ax_w]

@@ -1,0 +1,68 @@
+"""Shared fixtures and an independent reference model.
+
+``constrained_dynamics`` derives the accelerations from scratch with Lagrange-d'Alembert:
+generalised coordinates (X, Y, phi, theta_1..n), a constant mass matrix, and the rolling
+constraints ``r thetadot_i = (R(phi) a_i)^T qdot`` enforced by multipliers. It shares no
+code with omnictrl.model, so agreement checks the model's equations, not only their coding.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+
+
+def rot(phi: float) -> np.ndarray:
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def drot(phi: float) -> np.ndarray:
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 0.0]])
+
+
+def constrained_dynamics(params: oc.RobotParams, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """World-frame qddot from the multiplier (KKT) formulation, in numpy."""
+    n = params.n_wheels
+    A = np.array(
+        [[np.cos(w.drive), np.sin(w.drive), w.distance * np.sin(w.drive - w.position)] for w in params.wheels]
+    ).T
+    phi, qdot = x[2], x[3:]
+    thetadot = (rot(phi) @ A).T @ qdot / params.r
+    Mf = np.diag([params.m, params.m, params.Iz] + [params.J] * n)
+    Q = np.concatenate([np.zeros(3), tau - params.friction * thetadot])
+    # Constraint G(q) zdot = 0 with z = (q, theta): -(R A)^T qdot + r thetadot = 0.
+    G = np.hstack([-(rot(phi) @ A).T, params.r * np.eye(n)])
+    Gdot_zdot = -(drot(phi) @ A).T @ qdot * qdot[2]
+    K = np.block([[Mf, -G.T], [G, np.zeros((n, n))]])
+    rhs = np.concatenate([Q, -Gdot_zdot])
+    sol = np.linalg.solve(K, rhs)
+    return sol[:3]
+
+
+@pytest.fixture(scope="session")
+def robot3() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams())
+
+
+@pytest.fixture(scope="session")
+def robot4() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams.four_wheel())
+
+
+@pytest.fixture(scope="session")
+def robot3_friction() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams(friction=2e-3))
+
+
+def random_states(rng: np.random.Generator, k: int) -> np.ndarray:
+    """States with headings over the whole circle and speeds of a few m/s and rad/s."""
+    x = np.empty((k, 6))
+    x[:, :2] = rng.uniform(-5, 5, (k, 2))
+    x[:, 2] = rng.uniform(-np.pi, np.pi, k)
+    x[:, 3:5] = rng.uniform(-2, 2, (k, 2))
+    x[:, 5] = rng.uniform(-4, 4, k)
+    return x

@@ -1,0 +1,152 @@
+"""The dynamics Functions against independent computations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+
+from .conftest import constrained_dynamics, random_states
+
+
+@pytest.fixture(params=["robot3", "robot4", "robot3_friction"])
+def robot(request) -> oc.OmniRobot:
+    return request.getfixturevalue(request.param)
+
+
+def test_paper_layout_matrix(robot3):
+    L = robot3.params.wheels[0].distance
+    s3 = np.sqrt(3) / 2
+    expected = np.array([[s3, 0, -s3], [-0.5, 1, -0.5], [L, L, L]])
+    np.testing.assert_allclose(robot3.A, expected, atol=1e-15)
+    # MODEL.md: A A^T = diag(3/2, 3/2, 3 L^2), hence a diagonal Mbar.
+    np.testing.assert_allclose(robot3.A @ robot3.A.T, np.diag([1.5, 1.5, 3 * L**2]), atol=1e-15)
+
+
+def test_forward_matches_lagrange_dalembert(robot):
+    rng = np.random.default_rng(1)
+    for x in random_states(rng, 50):
+        tau = rng.uniform(-0.5, 0.5, robot.nu)
+        xdot = np.asarray(robot.forward_dynamics(x, tau)).ravel()
+        np.testing.assert_allclose(xdot[:3], x[3:], rtol=0, atol=0)
+        ref = constrained_dynamics(robot.params, x, tau)
+        np.testing.assert_allclose(xdot[3:], ref, rtol=1e-11, atol=1e-11)
+
+
+def test_inverse_after_forward_round_trip(robot):
+    rng = np.random.default_rng(2)
+    Bp = np.linalg.pinv(robot.B)
+    P = Bp @ robot.B  # projector onto the torques that reach the body (identity for 3 wheels)
+    for x in random_states(rng, 50):
+        tau = rng.uniform(-0.5, 0.5, robot.nu)
+        qdd = np.asarray(robot.forward_dynamics(x, tau)).ravel()[3:]
+        tau_back = np.asarray(robot.inverse_dynamics(x, qdd)).ravel()
+        thd = np.asarray(robot.wheel_speeds(x)).ravel()
+        b = robot.params.friction
+        expected = P @ (tau - b * thd) + b * thd
+        np.testing.assert_allclose(tau_back, expected, rtol=1e-11, atol=1e-12)
+        if robot.nu == 3:
+            np.testing.assert_allclose(tau_back, tau, rtol=1e-11, atol=1e-12)
+        # And the other way round: any acceleration is produced exactly.
+        qdd_any = rng.normal(size=3)
+        tau_any = robot.inverse_dynamics(x, qdd_any)
+        np.testing.assert_allclose(np.asarray(robot.forward_dynamics(x, tau_any)).ravel()[3:], qdd_any, rtol=1e-11, atol=1e-11)
+
+
+def test_inverse_is_least_norm_for_four_wheels(robot4):
+    rng = np.random.default_rng(3)
+    x = random_states(rng, 1)[0]
+    qdd = rng.normal(size=3)
+    tau = np.asarray(robot4.inverse_dynamics(x, qdd)).ravel()
+    null = np.linalg.svd(robot4.B)[2][3:]  # basis of the null space of B (1 x 4)
+    assert null.shape == (1, 4)
+    # Least norm: orthogonal to the null space, so adding any null direction makes it larger.
+    assert abs(null @ tau).max() < 1e-12
+    for a in (-0.1, 0.1):
+        t2 = tau + a * null[0]
+        np.testing.assert_allclose(np.asarray(robot4.forward_dynamics(x, t2)).ravel()[3:], qdd, atol=1e-11)
+        assert np.linalg.norm(t2) > np.linalg.norm(tau)
+
+
+def test_power_balance(robot):
+    """d/dt kinetic energy = tau . thetadot - b |thetadot|^2 on random states."""
+    import casadi as ca
+
+    xs = ca.SX.sym("x", 6)
+    us = ca.SX.sym("u", robot.nu)
+    dE = ca.jtimes(robot.kinetic_energy(xs), xs, robot.forward_dynamics(xs, us))
+    power = ca.Function("p", [xs, us], [dE])
+    rng = np.random.default_rng(4)
+    for x in random_states(rng, 50):
+        tau = rng.uniform(-0.5, 0.5, robot.nu)
+        thd = np.asarray(robot.wheel_speeds(x)).ravel()
+        expected = tau @ thd - robot.params.friction * thd @ thd
+        assert float(power(x, tau)) == pytest.approx(expected, rel=1e-11, abs=1e-11)
+
+
+def test_kinetic_energy_equals_mbar_quadratic_form(robot):
+    rng = np.random.default_rng(5)
+    for x in random_states(rng, 10):
+        nu = np.asarray(robot.body_twist(x)).ravel()
+        assert float(robot.kinetic_energy(x)) == pytest.approx(0.5 * nu @ robot.Mbar @ nu, rel=1e-13)
+
+
+def test_body_twist_and_wheel_speeds(robot3):
+    # Pure rotation: every tangential wheel turns at omega L / r.
+    x = np.array([1.0, 2.0, 0.3, 0.0, 0.0, 2.0])
+    L, r = robot3.params.wheels[0].distance, robot3.params.r
+    np.testing.assert_allclose(np.asarray(robot3.wheel_speeds(x)).ravel(), [2 * L / r] * 3, rtol=1e-14)
+    # World velocity along the heading is a body velocity along x_m.
+    x = np.array([0.0, 0.0, 0.7, np.cos(0.7), np.sin(0.7), 0.0])
+    np.testing.assert_allclose(np.asarray(robot3.body_twist(x)).ravel(), [1, 0, 0], atol=1e-15)
+
+
+def _fd_jacobian(f, x0, h=1e-6):
+    f0 = f(x0)
+    J = np.empty((f0.size, x0.size))
+    for i in range(x0.size):
+        e = np.zeros_like(x0)
+        e[i] = h
+        J[:, i] = (f(x0 + e) - f(x0 - e)) / (2 * h)
+    return J
+
+
+@pytest.mark.parametrize("which", ["forward", "inverse", "discrete"])
+def test_jacobians_against_finite_differences(robot, which):
+    import casadi as ca
+
+    rng = np.random.default_rng(6)
+    x = random_states(rng, 1)[0]
+    if which == "forward":
+        fn, u = robot.forward_dynamics, rng.uniform(-0.5, 0.5, robot.nu)
+    elif which == "inverse":
+        fn, u = robot.inverse_dynamics, rng.normal(size=3)
+    else:
+        fn, u = robot.discrete(0.05, "rk4", 2), rng.uniform(-0.5, 0.5, robot.nu)
+    xs = ca.SX.sym("x", 6)
+    us = ca.SX.sym("u", u.size)
+    out = fn(xs, us)
+    jac = ca.Function("j", [xs, us], [ca.jacobian(out, xs), ca.jacobian(out, us)])
+    Jx, Ju = (np.asarray(m) for m in jac(x, u))
+    Jx_fd = _fd_jacobian(lambda z: np.asarray(fn(z, u)).ravel(), x)
+    Ju_fd = _fd_jacobian(lambda z: np.asarray(fn(x, z)).ravel(), u)
+    np.testing.assert_allclose(Jx, Jx_fd, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(Ju, Ju_fd, rtol=1e-6, atol=1e-7)
+
+
+def test_function_names_and_shapes(robot4):
+    f = robot4.forward_dynamics
+    assert f.name_in() == ["x", "tau"] and f.name_out() == ["xdot"]
+    assert robot4.inverse_dynamics.name_in() == ["x", "qdd"]
+    assert robot4.inverse_dynamics.name_out() == ["tau"]
+    assert robot4.wheel_speeds.name_out() == ["omega"]
+    assert robot4.nx == 6 and robot4.nu == 4 and robot4.A.shape == (3, 4)
+    F = robot4.discrete(0.01)
+    assert F.name_in() == ["x", "tau"] and F.name_out() == ["x_next"]
+    assert robot4.discrete(0.01) is F  # built once
+
+
+def test_rejects_non_params():
+    with pytest.raises(oc.ConfigError, match="params"):
+        oc.OmniRobot({"m": 1.0})

@@ -1,0 +1,97 @@
+"""Parameter validation and the TOML round trip."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+
+
+@pytest.mark.parametrize("field", ["m", "Iz", "r"])
+@pytest.mark.parametrize("value", [0.0, -1.0, math.nan, math.inf, "heavy"])
+def test_non_positive_or_non_finite_rejected(field, value):
+    with pytest.raises(oc.ConfigError, match=rf"RobotParams\.{field} = .*must be"):
+        oc.RobotParams(**{field: value})
+
+
+def test_config_error_is_value_error():
+    with pytest.raises(ValueError):
+        oc.RobotParams(m=-1)
+
+
+@pytest.mark.parametrize("field", ["J", "friction"])
+def test_negative_inertia_and_friction_rejected(field):
+    with pytest.raises(oc.ConfigError, match=rf"RobotParams\.{field} = -1"):
+        oc.RobotParams(**{field: -1.0})
+
+
+def test_rank_deficient_layout_rejected():
+    # Three wheels all driving along x_m: no sideways force, rank 2.
+    wheels = [oc.Wheel(position=b, distance=0.1, drive=0.0) for b in (0.0, 2.0, 4.0)]
+    with pytest.raises(oc.ConfigError, match=r"RobotParams\.wheels.*rank 2.*rank\(A\) = 3"):
+        oc.RobotParams(wheels=wheels)
+
+
+def test_too_few_wheels_rejected():
+    with pytest.raises(oc.ConfigError, match=r"RobotParams\.wheels = '2 wheels'.*at least 3"):
+        oc.RobotParams(wheels=oc.symmetric_layout(3, 0.1)[:2])
+    with pytest.raises(oc.ConfigError, match=r"n = 2"):
+        oc.symmetric_layout(2, 0.1)
+
+
+def test_wheel_and_limits_validation():
+    with pytest.raises(oc.ConfigError, match=r"Wheel\.distance = 0"):
+        oc.Wheel(position=0.0, distance=0.0, drive=1.0)
+    with pytest.raises(oc.ConfigError, match=r"Limits\.tau_max = -1"):
+        oc.Limits(tau_max=-1.0)
+    assert oc.Limits(omega_max=math.inf).omega_max == math.inf
+    with pytest.raises(oc.ConfigError, match=r"RobotParams\.limits"):
+        oc.RobotParams(limits=(1, 2))
+    with pytest.raises(oc.ConfigError, match=r"RobotParams\.wheels\[1\]"):
+        oc.RobotParams(wheels=[oc.Wheel(0, 0.1, 1.57), "wheel", oc.Wheel(2, 0.1, 3.6)])
+
+
+def test_params_are_frozen():
+    p = oc.RobotParams()
+    with pytest.raises(AttributeError):
+        p.m = 3.0  # type: ignore[misc]
+    q = p.replace(m=20.0)
+    assert q.m == 20.0 and p.m == 11.0
+
+
+def test_paper_layout_is_default():
+    p = oc.RobotParams()
+    deg = [math.degrees(w.drive) for w in p.wheels]
+    np.testing.assert_allclose(deg, [-30.0, 90.0, 210.0], atol=1e-12)
+    np.testing.assert_allclose([math.degrees(w.position) for w in p.wheels], [-120.0, 0.0, 120.0], atol=1e-12)
+
+
+@pytest.mark.parametrize("preset", ["default", "four_wheel", "custom"])
+def test_toml_round_trip(tmp_path, preset):
+    if preset == "default":
+        p = oc.RobotParams()
+    elif preset == "four_wheel":
+        p = oc.RobotParams.four_wheel(friction=1e-3)
+    else:
+        p = oc.RobotParams(m=7.25, J=0.0, limits=oc.Limits(tau_max=1.5, omega_max=math.inf), name='odd "name"')
+    path = tmp_path / "p.toml"
+    p.to_toml(path)
+    assert oc.RobotParams.from_toml(path) == p
+
+
+def test_toml_errors_name_the_problem(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("m = 11.0\nmass = 3\n")
+    with pytest.raises(oc.ConfigError, match=r"keys = \['mass'\]"):
+        oc.RobotParams.from_toml(path)
+    path.write_text("m = -2.0\n")
+    with pytest.raises(oc.ConfigError, match=r"RobotParams\.m = -2\.0"):
+        oc.RobotParams.from_toml(path)
+    path.write_text("m = \n")
+    with pytest.raises(oc.ConfigError, match="not valid TOML"):
+        oc.RobotParams.from_toml(path)
+    with pytest.raises(oc.ConfigError, match="an existing TOML file"):
+        oc.RobotParams.from_toml(tmp_path / "missing.toml")
