@@ -117,7 +117,7 @@ class OmniRobot:
         # the power-balance test checks against the dynamics.
         energy = 0.5 * (p.m * (vx**2 + vy**2) + p.Iz * om**2) + 0.5 * p.J * ca.sumsqr(thetadot)
         self.kinetic_energy = ca.Function("kinetic_energy", [x], [energy], ["x"], ["E"])
-        self._discrete: dict[tuple[float, Method, int], ca.Function] = {}
+        self._cache: dict[tuple, ca.Function] = {}
 
     def discrete(self, dt: float, method: Method | str = "rk4", substeps: int = 1) -> ca.Function:
         """The one-step map ``F(x, tau) -> x_next`` over ``dt`` seconds, torque held constant.
@@ -138,12 +138,65 @@ class OmniRobot:
             cached on the robot.
         """
         m = Method.parse(method)
-        key = (float(dt), m, substeps)
-        F = self._discrete.get(key)
+        key = ("discrete", float(dt), m, substeps)
+        F = self._cache.get(key)
         if F is None:
             F = build_discrete(self.forward_dynamics, dt, m, substeps)
-            self._discrete[key] = F
+            self._cache[key] = F
         return F
+
+    def compiled_discrete(self, dt: float, substeps: int = 1) -> ca.Function:
+        """:meth:`discrete` with RK4, compiled to C (see :func:`omnictrl.codegen.compile_function`).
+
+        Same signature and values; several times faster per call. The shared library is cached
+        on disk, so only the first use on a machine pays the compile time (about 0.2 s).
+        """
+        from .codegen import compile_function
+
+        key = ("compiled", float(dt), substeps)
+        F = self._cache.get(key)
+        if F is None:
+            F = compile_function(self.discrete(dt, Method.RK4, substeps))
+            self._cache[key] = F
+        return F
+
+    def rollout(
+        self, dt: float, K: int, method: Method | str = "rk4", substeps: int = 1, *, compiled: bool = False
+    ) -> ca.Function:
+        """``K`` steps of :meth:`discrete` accumulated: ``(x0[6], U[nu x K]) -> X[6 x K]``.
+
+        ``X[:, k]`` is the state after step ``k``. Built with ``mapaccum`` (one call, no Python
+        loop) and cached per ``(dt, K, method, substeps, compiled)``; ``compiled=True`` uses
+        :meth:`compiled_discrete` and needs ``method="rk4"``.
+        """
+        m = Method.parse(method)
+        if not isinstance(K, int) or K < 1:
+            raise ConfigError.field("K", K, "an integer >= 1")
+        if compiled and m is not Method.RK4:
+            raise ConfigError.field("method", m.value, "'rk4' when compiled=True (integrator plugins do not generate C)")
+        key = ("rollout", float(dt), K, m, substeps, compiled)
+        Fa = self._cache.get(key)
+        if Fa is None:
+            F = self.compiled_discrete(dt, substeps) if compiled else self.discrete(dt, m, substeps)
+            Fa = F.mapaccum(K)
+            self._cache[key] = Fa
+        return Fa
+
+    def mapped(self, name: str, N: int) -> ca.Function:
+        """One of the robot's Functions evaluated over ``N`` columns at once (cached ``map``).
+
+        ``name`` is ``"forward_dynamics"``, ``"inverse_dynamics"``, ``"wheel_speeds"``,
+        ``"body_twist"`` or ``"kinetic_energy"``.
+        """
+        allowed = ("forward_dynamics", "inverse_dynamics", "wheel_speeds", "body_twist", "kinetic_energy")
+        if name not in allowed:
+            raise ConfigError.field("name", name, f"one of {list(allowed)}")
+        key = ("map", name, N)
+        fm = self._cache.get(key)
+        if fm is None:
+            fm = getattr(self, name).map(N)
+            self._cache[key] = fm
+        return fm
 
     def __repr__(self) -> str:
         return f"OmniRobot(nu={self.nu}, params={self.params.name!r})"

@@ -52,6 +52,7 @@ def simulate(
     *,
     method: Method | str = "rk4",
     substeps: int = 1,
+    compiled: bool = False,
     name: str = "",
 ) -> Trajectory:
     """Roll the robot out from ``x0`` under wheel torques ``u``.
@@ -71,6 +72,8 @@ def simulate(
         Sample period (s); torques are held constant over each sample.
     method, substeps
         Discretisation, see :meth:`OmniRobot.discrete`.
+    compiled : bool
+        Run the RK4 step as compiled C (:meth:`OmniRobot.compiled_discrete`).
     name : str
         Label of the result.
 
@@ -89,10 +92,12 @@ def simulate(
     x0 = check_state(x0)
     K = _steps(T, dt)
     n = robot.nu
-    F = robot.discrete(dt, method, substeps)
     t = np.arange(K + 1) * dt
 
     if callable(u):
+        if compiled and Method.parse(method) is not Method.RK4:
+            raise ConfigError.field("method", method, "'rk4' when compiled=True")
+        F = robot.compiled_discrete(dt, substeps) if compiled else robot.discrete(dt, method, substeps)
         X = np.empty((K + 1, 6))
         U = np.empty((K, n))
         X[0] = x0
@@ -117,13 +122,13 @@ def simulate(
             raise ConfigError.field("u", f"shape {U.shape}", f"shape ({n},) or ({K}, {n}), or a callable")
         if not np.all(np.isfinite(U)):
             raise ConfigError.field("u", "non-finite torques", "finite (no NaN or inf)")
-        Xn = np.asarray(F.mapaccum(K)(x0, U.T)).T
+        Xn = np.asarray(robot.rollout(dt, K, method, substeps, compiled=compiled)(x0, U.T)).T
         X = np.vstack([x0, Xn])
         bad = ~np.all(np.isfinite(X), axis=1)
         if bad.any():
             _blowup(t[int(np.argmax(bad))], dt)
 
-    omega = np.asarray(robot.wheel_speeds.map(K + 1)(X.T)).T
+    omega = np.asarray(robot.mapped("wheel_speeds", K + 1)(X.T)).T
     log.debug("simulated %d steps of %g s with %s", K, dt, method)
     return Trajectory(t=t, x=X, u=U, omega=omega, name=name)
 

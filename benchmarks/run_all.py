@@ -1,0 +1,17 @@
+"""Run every benchmark and print the tables (paste them into benchmarks/README.md)."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+
+SCRIPTS = ["bench_core"]
+
+if __name__ == "__main__":
+    only = sys.argv[1:] or SCRIPTS
+    for name in only:
+        print(importlib.import_module(name).main())
