@@ -69,9 +69,12 @@ def plot_path(
         fig = ax.figure
     ax.plot(traj.x[:, 0], traj.x[:, 1], color=color, lw=1.5, label=label or traj.name or "path")
     idx = np.unique(np.linspace(0, traj.K, max(n_poses, 1)).round().astype(int))
+    last = None
     for j, i in enumerate(idx):
         draw_robot(ax, params, traj.x[i, :3], color=color, alpha=0.35 + 0.6 * (j + 1) / len(idx))
-        ax.annotate(f"{traj.t[i]:.3g} s", traj.x[i, :2], textcoords="offset points", xytext=(6, -12), fontsize=7)
+        if last is None or np.hypot(*(traj.x[i, :2] - last)) > footprint_radius(params):
+            ax.annotate(f"{traj.t[i]:.3g} s", traj.x[i, :2], textcoords="offset points", xytext=(6, -12), fontsize=7)
+            last = traj.x[i, :2]
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
@@ -79,8 +82,28 @@ def plot_path(
     return fig, ax
 
 
-def plot_states(traj: Trajectory, *, axes: Sequence[Axes] | None = None, label: str | None = None, **style) -> tuple[Figure, list[Axes]]:
-    """X, Y and phi against time, one panel each."""
+def _min_span(ax: Axes, y: np.ndarray, span: float) -> None:
+    # A quantity that stays constant up to round-off (1e-17) must not autoscale into a wiggle.
+    lo, hi = float(np.min(y)), float(np.max(y))
+    if hi - lo < span:
+        mid = 0.5 * (lo + hi)
+        cur = ax.get_ylim()
+        ax.set_ylim(min(cur[0], mid - span / 2), max(cur[1], mid + span / 2))
+
+
+def plot_states(
+    traj: Trajectory,
+    *,
+    axes: Sequence[Axes] | None = None,
+    label: str | None = None,
+    min_span: float = 0.1,
+    **style,
+) -> tuple[Figure, list[Axes]]:
+    """X, Y and phi against time, one panel each.
+
+    ``min_span`` (m or rad) is the smallest vertical range of a panel, so that a coordinate
+    which stays constant is drawn flat rather than as magnified round-off.
+    """
     if axes is None:
         fig = Figure(figsize=(6, 6))
         axes = list(fig.subplots(3, 1, sharex=True))
@@ -91,6 +114,7 @@ def plot_states(traj: Trajectory, *, axes: Sequence[Axes] | None = None, label: 
         ax.plot(traj.t, traj.x[:, i], label=label, **style)
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
+        _min_span(ax, traj.x[:, i], min_span)
     axes[-1].set_xlabel("t [s]")
     return fig, axes
 
