@@ -13,9 +13,22 @@ from __future__ import annotations
 from .cases import PaperCase, paper_case
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .integrators import Method
-from .inverse import force_analysis
+from .inverse import FeasibilityReport, check_feasibility, feedforward_torques, force_analysis, inverse_torques
 from .model import OmniRobot
 from .params import Limits, RobotParams, Wheel, symmetric_layout
+from .references import (
+    Circle,
+    ConstantAcceleration,
+    Hold,
+    Lemniscate,
+    Line,
+    PointToPoint,
+    Reference,
+    RefSample,
+    Spline,
+    TimingLaw,
+    TrajectoryReference,
+)
 from .simulate import simulate
 from .trajectory import Trajectory
 
@@ -23,7 +36,22 @@ __version__ = "0.1.0"
 
 __all__ = [
     "__version__",
+    "Circle",
     "ConfigError",
+    "ConstantAcceleration",
+    "FeasibilityReport",
+    "Hold",
+    "Lemniscate",
+    "Line",
+    "PointToPoint",
+    "RefSample",
+    "Reference",
+    "Spline",
+    "TimingLaw",
+    "TrajectoryReference",
+    "check_feasibility",
+    "feedforward_torques",
+    "inverse_torques",
     "Limits",
     "Method",
     "OmniCtrlError",

@@ -10,6 +10,7 @@ import numpy as np
 from .errors import ConfigError
 from .inverse import force_analysis
 from .model import OmniRobot
+from .references import ConstantAcceleration
 from .simulate import simulate
 from .trajectory import Trajectory
 
@@ -66,38 +67,38 @@ class PaperCase:
         """Roll the case out on ``robot`` (see :func:`omnictrl.simulate`)."""
         return simulate(robot, self.x0, self.tau, self.T, dt, name=f"case{self.k}", **kw)
 
-    def closed_form(self, robot: OmniRobot, t: np.ndarray) -> np.ndarray:
-        """The exact solution ``x(t)``, shape (len(t), 6), for a friction-free robot.
+    def acceleration(self, robot: OmniRobot) -> np.ndarray:
+        """The case's constant world acceleration ``qdd`` (m/s^2, rad/s^2), friction-free.
 
         The body wrench ``w = B tau`` is constant. Either it has no torque component, and then
-        ``omega`` stays 0 and the body moves with constant acceleration ``Mbar^-1 w`` along a
-        fixed line; or it is a pure torque, and then the body spins up in place at
-        ``(Mbar^-1 w)_z``. Valid when ``Mbar`` decouples translation from rotation, as for the
-        paper's and every symmetric layout.
+        ``omega`` stays 0 and the body accelerates at ``Mbar^-1 w`` along a fixed line; or it is
+        a pure torque, and then the body spins up in place at ``(Mbar^-1 w)_z``. Valid when
+        ``Mbar`` decouples translation from rotation, as for the paper's and every symmetric
+        layout; a ConfigError otherwise.
         """
         if robot.params.friction != 0.0:
             raise ConfigError.field("robot.params.friction", robot.params.friction, "0 for the closed form")
-        t = np.asarray(t, dtype=float).reshape(-1)
         a = np.linalg.solve(robot.Mbar, robot.B @ self.tau)
         scale = max(1.0, float(np.abs(a).max()))
         rot = abs(a[2]) > 1e-12 * scale
         trans = np.hypot(a[0], a[1]) > 1e-12 * scale
         if rot and trans:
             raise ConfigError(
-                "closed_form: this robot's Mbar couples the case's translation and rotation; "
+                "closed form: this robot's Mbar couples the case's translation and rotation; "
                 "no closed form (simulate instead)"
             )
-        x = np.tile(self.x0, (t.size, 1))
         if rot:
-            x[:, 2] += 0.5 * a[2] * t**2
-            x[:, 5] = a[2] * t
-        else:
-            phi0 = self.x0[2]
-            c, s = math.cos(phi0), math.sin(phi0)
-            aw = np.array([c * a[0] - s * a[1], s * a[0] + c * a[1]])
-            x[:, 0:2] += 0.5 * np.outer(t**2, aw)
-            x[:, 3:5] = np.outer(t, aw)
-        return x
+            return np.array([0.0, 0.0, a[2]])
+        c, s = math.cos(self.x0[2]), math.sin(self.x0[2])
+        return np.array([c * a[0] - s * a[1], s * a[0] + c * a[1], 0.0])
+
+    def reference(self, robot: OmniRobot) -> ConstantAcceleration:
+        """The case's exact motion as a reference (see :meth:`acceleration`)."""
+        return ConstantAcceleration(self.x0[:3], self.x0[3:], self.acceleration(robot), duration=self.T, name=f"case{self.k}")
+
+    def closed_form(self, robot: OmniRobot, t: np.ndarray) -> np.ndarray:
+        """The exact solution ``x(t)``, shape (len(t), 6), for a friction-free robot."""
+        return self.reference(robot).state(np.asarray(t, dtype=float).reshape(-1))
 
 
 def paper_case(k: int, robot: OmniRobot | None = None, *, phi0: float = math.pi / 4, T: float = 10.0) -> PaperCase:

@@ -9,6 +9,8 @@ import sys
 from pathlib import Path
 from typing import Callable, Sequence
 
+import numpy as np
+
 from . import __version__
 from .errors import OmniCtrlError
 from .model import OmniRobot
@@ -29,6 +31,118 @@ def _add_robot_args(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--params", metavar="TOML", help="robot parameters (see `omnictrl params`)")
     g.add_argument("--four-wheel", action="store_true", help="use the four-wheel preset")
+
+
+REFERENCE_KINDS = ("lemniscate", "circle", "line", "point", "spline", "hold", "case1", "case2", "case3")
+
+
+def _floats(n: int | None):
+    def parse(text: str) -> list[float]:
+        try:
+            vals = [float(v) for v in text.split(",")]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers") from None
+        if n is not None and len(vals) != n:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected {n} comma-separated numbers")
+        return vals
+
+    return parse
+
+
+def _waypoints(text: str) -> list[list[float]]:
+    rows = [_floats(3)(row) for row in text.split(";") if row.strip()]
+    if len(rows) < 2:
+        raise argparse.ArgumentTypeError("expected at least two waypoints 'X,Y,phi;X,Y,phi;...'")
+    return rows
+
+
+def _add_reference_args(p: argparse.ArgumentParser, default: str = "lemniscate") -> None:
+    g = p.add_argument_group("reference")
+    g.add_argument("--reference", choices=REFERENCE_KINDS, default=default, help=f"desired motion (default {default})")
+    g.add_argument("--period", type=float, default=20.0, help="circle/lemniscate period (s)")
+    g.add_argument("--amplitude", type=float, default=1.0, help="lemniscate half-width (m)")
+    g.add_argument("--radius", type=float, default=1.0, help="circle radius (m)")
+    g.add_argument("--center", type=_floats(2), default=[0.0, 0.0], help="circle/lemniscate centre X,Y (m)")
+    g.add_argument("--phase", type=float, default=0.0, help="circle start angle (rad)")
+    g.add_argument("--clockwise", action="store_true", help="circle: travel clockwise")
+    g.add_argument("--phi0", type=float, default=None, help="heading at t = 0 (rad); case 3: initial heading (default pi/4)")
+    g.add_argument("--spin", type=float, default=0.0, help="circle/lemniscate heading rate (rad/s)")
+    g.add_argument("--start", type=_floats(3), default=[0.0, 0.0, 0.0], help="line/point start pose X,Y,phi")
+    g.add_argument("--goal", type=_floats(3), default=[2.0, 1.0, 1.57], help="line/point goal pose X,Y,phi")
+    g.add_argument("--duration", type=float, default=5.0, help="line/point duration (s)")
+    g.add_argument("--profile", choices=("quintic", "trapezoid"), default="quintic", help="line timing law")
+    g.add_argument("--accel-fraction", type=float, default=0.25, help="trapezoid: share of the time accelerating")
+    g.add_argument("--waypoints", type=_waypoints, default=None, help="spline: 'X,Y,phi;X,Y,phi;...'")
+    g.add_argument("--times", type=_floats(None), default=None, help="spline: waypoint times t0,t1,... (s)")
+
+
+def _reference(args: argparse.Namespace, robot: OmniRobot):
+    """The reference the command-line arguments describe."""
+    from . import references as R
+    from .cases import paper_case
+    from .errors import ConfigError
+
+    kind = args.reference
+    phi0 = 0.0 if args.phi0 is None else args.phi0
+    if kind == "lemniscate":
+        return R.Lemniscate(args.center, args.amplitude, args.period, phi0=phi0, spin=args.spin)
+    if kind == "circle":
+        return R.Circle(args.center, args.radius, args.period, clockwise=args.clockwise, phase=args.phase, phi0=phi0, spin=args.spin)
+    if kind == "line":
+        return R.Line(args.start, args.goal, args.duration, profile=args.profile, accel_fraction=args.accel_fraction)
+    if kind == "point":
+        return R.PointToPoint(args.start, args.goal, args.duration)
+    if kind == "hold":
+        return R.Hold(args.start, duration=args.duration)
+    if kind == "spline":
+        if args.waypoints is None:
+            raise ConfigError.field("--waypoints", None, "given for --reference spline ('X,Y,phi;X,Y,phi;...')")
+        times = args.times if args.times is not None else list(np.linspace(0.0, args.duration, len(args.waypoints)))
+        return R.Spline(args.waypoints, times)
+    k = int(kind[-1])
+    return paper_case(k, robot, phi0=math.pi / 4 if args.phi0 is None else args.phi0).reference(robot)
+
+
+def cmd_inverse(args: argparse.Namespace) -> int:
+    import json
+
+    from .inverse import check_feasibility, feedforward_torques
+    from .plotting import plot_feasibility, plot_states
+    from .simulate import simulate
+
+    robot = _robot(args)
+    ref = _reference(args, robot)
+    T = ref.duration if args.T is None else args.T
+    t = ref.grid(args.dt, T)
+    rep = check_feasibility(robot, ref, t)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rep.to_csv(out / "inverse.csv")
+    fig, _ = plot_feasibility(rep, robot.params)
+    fig.savefig(out / "inverse.png", dpi=110)
+    # Replay the torques open loop at 1 ms: how well feed-forward alone reproduces the motion.
+    dt_sim = 1e-3
+    T_sim = round(T / dt_sim) * dt_sim
+    U = feedforward_torques(robot, ref, T_sim, dt_sim)
+    replay = simulate(robot, ref.state(0.0), U, T=T_sim, dt=dt_sim, name="feed-forward replay")
+    dev = np.abs(replay.x[:, :3] - ref.evaluate(replay.t).q)
+    summary = rep.to_dict() | {
+        "samples": int(t.size),
+        "dt [s]": args.dt,
+        "replay (open loop, RK4, 1 ms, midpoint-held torques)": {
+            "max position deviation [m]": float(np.hypot(dev[:, 0], dev[:, 1]).max()),
+            "max heading deviation [rad]": float(dev[:, 2].max()),
+        },
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    fig, axes = plot_states(replay, label="feed-forward replay")
+    for ax, i in zip(axes, range(3)):
+        ax.plot(t, rep.x[:, i], "--", label="reference")
+    axes[0].legend(fontsize=8)
+    fig.savefig(out / "replay.png", dpi=110)
+    print(rep.verdict)
+    print(f"replay deviation {summary['replay (open loop, RK4, 1 ms, midpoint-held torques)']['max position deviation [m]']:.2e} m; wrote inverse.csv, inverse.png, replay.png, summary.json to {out}")
+    return 0
 
 
 def cmd_cases(args: argparse.Namespace) -> int:
@@ -55,7 +169,8 @@ def cmd_params(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     sections: list[tuple[str, Callable[[], int]]] = [
-        ("paper cases", lambda: cmd_cases(argparse.Namespace(out=out / "cases", phi0=math.pi / 4, dt=1e-3, params=None, four_wheel=False))),
+        ("paper cases", lambda: main(["cases", "--out", str(out / "cases")])),
+        ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
     ]
     for title, run in sections:
         print(f"== {title}")
@@ -79,6 +194,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=1e-3, help="sample period (s)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_cases)
+
+    p = sub.add_parser("inverse", help="wheel torques for a desired trajectory, against the limits")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--dt", type=float, default=0.01, help="sample period of the report (s)")
+    p.add_argument("--T", type=float, default=None, help="time span (s); default: the reference's duration or period")
+    _add_reference_args(p)
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_inverse)
 
     p = sub.add_parser("params", help="print or write robot parameters as TOML")
     p.add_argument("--out", default=None, help="write to this file instead of printing")

@@ -17,7 +17,17 @@ from matplotlib.patches import Circle, Polygon
 from .params import Limits, RobotParams
 from .trajectory import Trajectory
 
-__all__ = ["footprint_radius", "draw_robot", "plot_path", "plot_states", "plot_case", "plot_wheels"]
+__all__ = [
+    "footprint_radius",
+    "draw_robot",
+    "plot_path",
+    "plot_xy",
+    "plot_states",
+    "plot_case",
+    "plot_wheels",
+    "plot_wheel_signals",
+    "plot_feasibility",
+]
 
 
 def footprint_radius(params: RobotParams) -> float:
@@ -62,19 +72,39 @@ def plot_path(
     color: str = "C0",
 ) -> tuple[Figure, Axes]:
     """XY path with the robot's footprint and heading at ``n_poses`` evenly spaced instants."""
+    return plot_xy(traj.t, traj.x, params, ax=ax, n_poses=n_poses, label=label or traj.name or "path", color=color)
+
+
+def plot_xy(
+    t: np.ndarray,
+    x: np.ndarray,
+    params: RobotParams,
+    *,
+    ax: Axes | None = None,
+    n_poses: int = 5,
+    label: str = "path",
+    color: str = "C0",
+    style: str = "-",
+) -> tuple[Figure, Axes]:
+    """:func:`plot_path` for sampled times ``t`` (K,) and states or poses ``x`` (K, >= 3)."""
     if ax is None:
-        fig = Figure(figsize=(6, 6))
+        fig = Figure(figsize=(6, 6), layout="constrained")
         ax = fig.add_subplot()
     else:
         fig = ax.figure
-    ax.plot(traj.x[:, 0], traj.x[:, 1], color=color, lw=1.5, label=label or traj.name or "path")
-    idx = np.unique(np.linspace(0, traj.K, max(n_poses, 1)).round().astype(int))
-    last = None
+    ax.plot(x[:, 0], x[:, 1], style, color=color, lw=1.5, label=label)
+    idx = np.unique(np.linspace(0, len(t) - 1, max(n_poses, 1)).round().astype(int)) if n_poses > 0 else []
+    anchors: list[tuple[np.ndarray, list[str]]] = []  # poses that coincide share one label
     for j, i in enumerate(idx):
-        draw_robot(ax, params, traj.x[i, :3], color=color, alpha=0.35 + 0.6 * (j + 1) / len(idx))
-        if last is None or np.hypot(*(traj.x[i, :2] - last)) > footprint_radius(params):
-            ax.annotate(f"{traj.t[i]:.3g} s", traj.x[i, :2], textcoords="offset points", xytext=(6, -12), fontsize=7)
-            last = traj.x[i, :2]
+        draw_robot(ax, params, x[i, :3], color=color, alpha=0.35 + 0.6 * (j + 1) / len(idx))
+        for pos, labels in anchors:
+            if np.hypot(*(x[i, :2] - pos)) < footprint_radius(params):
+                labels.append(f"{t[i]:.3g}")
+                break
+        else:
+            anchors.append((x[i, :2], [f"{t[i]:.3g}"]))
+    for pos, labels in anchors:
+        ax.annotate(", ".join(labels) + " s", pos, textcoords="offset points", xytext=(6, -12), fontsize=7)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
@@ -137,23 +167,75 @@ def plot_case(traj: Trajectory, params: RobotParams, *, title: str = "") -> tupl
 
 
 def plot_wheels(traj: Trajectory, limits: Limits | None = None, *, title: str = "") -> tuple[Figure, list[Axes]]:
-    """Wheel torques and wheel speeds against time, with the limits when given."""
+    """Wheel torques (held over each sample) and wheel speeds against time, with the limits."""
+    return plot_wheel_signals(traj.t, traj.u, traj.omega, limits, title=title, hold=True)
+
+
+def plot_wheel_signals(
+    t: np.ndarray,
+    tau: np.ndarray,
+    omega: np.ndarray,
+    limits: Limits | None = None,
+    *,
+    title: str = "",
+    hold: bool = False,
+) -> tuple[Figure, list[Axes]]:
+    """Torques ``tau`` and wheel speeds ``omega`` against ``t``, limits as red dashes.
+
+    With ``hold=True`` ``tau`` has one sample fewer than ``t`` and is drawn as a staircase
+    (zero-order hold); otherwise both are sampled at ``t``.
+    """
     fig = Figure(figsize=(8, 5.5), layout="constrained")
     ax_t, ax_w = fig.subplots(2, 1, sharex=True)
-    for i in range(traj.n_wheels):
-        ax_t.step(traj.t[:-1], traj.u[:, i], where="post", label=f"tau{i + 1}")
-        ax_w.plot(traj.t, traj.omega[:, i], label=f"omega{i + 1}")
+    n = tau.shape[1]
+    for i in range(n):
+        if hold:
+            ax_t.step(t[:-1], tau[:, i], where="post", label=f"tau{i + 1}")
+        else:
+            ax_t.plot(t, tau[:, i], label=f"tau{i + 1}")
+        ax_w.plot(t, omega[:, i], label=f"omega{i + 1}")
     if limits is not None:
         for ax, lim in ((ax_t, limits.tau_max), (ax_w, limits.omega_max)):
             if math.isfinite(lim):
                 for sgn in (1, -1):
-                    ax.axhline(sgn * lim, color="r", ls="--", lw=1)
+                    ax.axhline(sgn * lim, color="r", ls="--", lw=1, label="limit" if sgn > 0 else None)
     ax_t.set_ylabel("torque [N m]")
     ax_w.set_ylabel("wheel speed [rad/s]")
     ax_w.set_xlabel("t [s]")
     for ax in (ax_t, ax_w):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8, ncols=traj.n_wheels)
+        ax.legend(loc="best", fontsize=8, ncols=n + 1)
     if title:
         fig.suptitle(title)
     return fig, [ax_t, ax_w]
+
+
+def plot_feasibility(report, params: RobotParams) -> tuple[Figure, list[Axes]]:
+    """A :class:`~omnictrl.inverse.FeasibilityReport`: path, torques and wheel speeds with limits."""
+    fig = Figure(figsize=(13, 5.5), layout="constrained")
+    gs = fig.add_gridspec(2, 2, width_ratios=[1, 1.3])
+    ax_p = fig.add_subplot(gs[:, 0])
+    ax_t = fig.add_subplot(gs[0, 1])
+    ax_w = fig.add_subplot(gs[1, 1], sharex=ax_t)
+    plot_xy(report.t, report.x, params, ax=ax_p, label=report.name)
+    ax_p.set_title(f"path: {report.name}")
+    lim = report.limits
+    for i in range(report.tau.shape[1]):
+        ax_t.plot(report.t, report.tau[:, i], label=f"tau{i + 1}")
+        ax_w.plot(report.t, report.omega[:, i], label=f"omega{i + 1}")
+    for ax, val in ((ax_t, lim.tau_max), (ax_w, lim.omega_max)):
+        if math.isfinite(val):
+            for sgn in (1, -1):
+                ax.axhline(sgn * val, color="r", ls="--", lw=1)
+    for (a, b) in report.torque_violations:
+        ax_t.axvspan(a, b, color="r", alpha=0.12)
+    for (a, b) in report.speed_violations:
+        ax_w.axvspan(a, b, color="r", alpha=0.12)
+    ax_t.set_ylabel("torque [N m]")
+    ax_w.set_ylabel("wheel speed [rad/s]")
+    ax_w.set_xlabel("t [s]")
+    for ax in (ax_t, ax_w):
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(report.verdict if len(report.verdict) < 140 else report.verdict[:137] + "...", fontsize=9)
+    return fig, [ax_p, ax_t, ax_w]

@@ -48,3 +48,33 @@ def test_errors_are_reported_not_raised(tmp_path, capsys):
 def test_python_dash_m_entry_point():
     out = subprocess.run([sys.executable, "-m", "omnictrl", "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.startswith("omnictrl ")
+
+
+def test_inverse_command(tmp_path, capsys):
+    out = tmp_path / "inv"
+    assert main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["feasible"] is True and summary["samples"] == 2001
+    assert summary["replay (open loop, RK4, 1 ms, midpoint-held torques)"]["max position deviation [m]"] < 2e-7
+    data = np.genfromtxt(out / "inverse.csv", delimiter=",", skip_header=1)
+    assert data.shape == (2001, 1 + 6 + 3 + 3 + 3)
+    for png in ("inverse.png", "replay.png"):
+        assert (out / png).stat().st_size > 10_000
+    assert "FEASIBLE" in capsys.readouterr().out
+
+
+def test_inverse_command_other_references(tmp_path, capsys):
+    args = [
+        ["--reference", "circle", "--radius", "0.5", "--period", "4", "--spin", "1.0"],
+        ["--reference", "spline", "--waypoints", "0,0,0;1,1,0.5;2,0,1", "--times", "0,3,6"],
+        ["--reference", "case2"],
+        ["--reference", "line", "--profile", "trapezoid", "--duration", "1.0", "--goal", "3,0,0"],
+    ]
+    for i, a in enumerate(args):
+        assert main(["inverse", *a, "--out", str(tmp_path / str(i))]) == 0
+    s = json.loads((tmp_path / "2" / "summary.json").read_text())
+    assert s["feasible"] is False and s["speed violations [s]"]  # the paper's case 2 spins up past 25 rad/s
+    s = json.loads((tmp_path / "3" / "summary.json").read_text())
+    assert s["feasible"] is False and s["torque violations [s]"]  # 3 m in 1 s is too fast
+    assert main(["inverse", "--reference", "spline", "--out", str(tmp_path / "x")]) == 2
+    assert "--waypoints" in capsys.readouterr().err
