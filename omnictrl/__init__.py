@@ -16,6 +16,7 @@ from .integrators import Method
 from .inverse import FeasibilityReport, check_feasibility, feedforward_torques, force_analysis, inverse_torques
 from .model import OmniRobot
 from .params import Limits, RobotParams, Wheel, symmetric_layout
+from .planning import Objective, Obstacle, Planner, PlanProblem, PlanResult, PlanStatus, SolverOptions, Waypoint, plan
 from .references import (
     Circle,
     ConstantAcceleration,
@@ -49,6 +50,15 @@ __all__ = [
     "Spline",
     "TimingLaw",
     "TrajectoryReference",
+    "Objective",
+    "Obstacle",
+    "PlanProblem",
+    "PlanResult",
+    "PlanStatus",
+    "Planner",
+    "SolverOptions",
+    "Waypoint",
+    "plan",
     "check_feasibility",
     "feedforward_torques",
     "inverse_torques",

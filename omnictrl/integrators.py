@@ -12,7 +12,7 @@ import casadi as ca
 
 from .errors import ConfigError
 
-__all__ = ["Method", "build_discrete"]
+__all__ = ["Method", "build_discrete", "rk4_states"]
 
 
 class Method(str, Enum):
@@ -32,6 +32,25 @@ class Method(str, Enum):
             return cls(value)
         except ValueError:
             raise ConfigError.field(field, value, f"one of {[m.value for m in cls]}") from None
+
+
+def rk4_states(ode: ca.Function, x, u, h, substeps: int = 1) -> list:
+    """The states after each of ``substeps`` RK4 steps of length ``h / substeps``.
+
+    ``x``, ``u`` and ``h`` may be symbolic (SX/MX) or numeric; the last entry is the state at
+    the end of the interval.
+    """
+    hs = h / substeps
+    out = []
+    xk = x
+    for _ in range(substeps):
+        k1 = ode(xk, u)
+        k2 = ode(xk + hs / 2 * k1, u)
+        k3 = ode(xk + hs / 2 * k2, u)
+        k4 = ode(xk + hs * k3, u)
+        xk = xk + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        out.append(xk)
+    return out
 
 
 def build_discrete(
@@ -71,14 +90,7 @@ def build_discrete(
     if method is Method.RK4:
         x = ca.SX.sym("x", nx)
         u = ca.SX.sym("tau", nu)
-        h = dt / substeps
-        xk = x
-        for _ in range(substeps):
-            k1 = ode(xk, u)
-            k2 = ode(xk + h / 2 * k1, u)
-            k3 = ode(xk + h / 2 * k2, u)
-            k4 = ode(xk + h * k3, u)
-            xk = xk + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xk = rk4_states(ode, x, u, dt, substeps)[-1]
         return ca.Function("F_rk4", [x, u], [xk], ["x", "tau"], ["x_next"])
 
     xs = ca.SX.sym("x", nx)

@@ -63,6 +63,14 @@ class OmniRobot:
         ``(x[6]) -> (nu[3])``, ``[vx, vy, omega]`` in the body frame (m/s, rad/s).
     kinetic_energy : casadi.Function
         ``(x[6]) -> (E)``, body translation and rotation plus wheel spin (J).
+    body_dynamics : casadi.Function
+        ``(z[6], tau[nu]) -> (zdot[6])`` in body coordinates ``z = [X, Y, phi, vx, vy, omega]``
+        (pose in the world, twist in the body frame): the same model after the change of
+        variables ``nu = R^T qdot``.
+    wheel_speeds_body : casadi.Function
+        ``(nu[3]) -> (omega[nu])``: wheel speeds from the body twist, ``A^T nu / r``.
+    to_body, to_world : casadi.Function
+        ``x <-> z`` conversions.
     """
 
     nx: int = 6
@@ -117,6 +125,22 @@ class OmniRobot:
         # the power-balance test checks against the dynamics.
         energy = 0.5 * (p.m * (vx**2 + vy**2) + p.Iz * om**2) + 0.5 * p.J * ca.sumsqr(thetadot)
         self.kinetic_energy = ca.Function("kinetic_energy", [x], [energy], ["x"], ["E"])
+
+        # The same dynamics in body coordinates z = [X, Y, phi, vx, vy, omega]: an exact change
+        # of variables (nu = R^T qdot) in which the velocity dynamics are bilinear and the wheel
+        # speeds linear; the planner works in them because their derivatives are far cheaper.
+        z = ca.SX.sym("z", 6)
+        nub = z[3:6]
+        Rz = _rotation(z[2])
+        thd_b = (A.T @ nub) / p.r
+        Hnu_b = ca.vertcat(-p.m * nub[2] * nub[1], p.m * nub[2] * nub[0], 0)
+        nudot_b = Minv @ (self.B @ (tau - p.friction * thd_b) - Hnu_b)
+        self.body_dynamics = ca.Function(
+            "body_dynamics", [z, tau], [ca.vertcat(Rz @ nub, nudot_b)], ["z", "tau"], ["zdot"]
+        )
+        self.wheel_speeds_body = ca.Function("wheel_speeds_body", [nub], [thd_b], ["nu"], ["omega"])
+        self.to_body = ca.Function("to_body", [x], [ca.vertcat(x[:3], nu)], ["x"], ["z"])
+        self.to_world = ca.Function("to_world", [z], [ca.vertcat(z[:3], Rz @ nub)], ["z"], ["x"])
         self._cache: dict[tuple, ca.Function] = {}
 
     def discrete(self, dt: float, method: Method | str = "rk4", substeps: int = 1) -> ca.Function:
@@ -188,7 +212,7 @@ class OmniRobot:
         ``name`` is ``"forward_dynamics"``, ``"inverse_dynamics"``, ``"wheel_speeds"``,
         ``"body_twist"`` or ``"kinetic_energy"``.
         """
-        allowed = ("forward_dynamics", "inverse_dynamics", "wheel_speeds", "body_twist", "kinetic_energy")
+        allowed = ("forward_dynamics", "inverse_dynamics", "wheel_speeds", "body_twist", "kinetic_energy", "to_body", "to_world")
         if name not in allowed:
             raise ConfigError.field("name", name, f"one of {list(allowed)}")
         key = ("map", name, N)

@@ -150,3 +150,21 @@ def test_function_names_and_shapes(robot4):
 def test_rejects_non_params():
     with pytest.raises(oc.ConfigError, match="params"):
         oc.OmniRobot({"m": 1.0})
+
+
+def test_body_coordinates_are_the_same_dynamics(robot):
+    """zdot from body_dynamics equals d/dt to_body(x) along forward_dynamics (chain rule)."""
+    import casadi as ca
+
+    xs = ca.SX.sym("x", 6)
+    us = ca.SX.sym("u", robot.nu)
+    zdot_chain = ca.Function("zc", [xs, us], [ca.jtimes(robot.to_body(xs), xs, robot.forward_dynamics(xs, us))])
+    rng = np.random.default_rng(7)
+    for x in random_states(rng, 30):
+        tau = rng.uniform(-0.5, 0.5, robot.nu)
+        z = np.asarray(robot.to_body(x)).ravel()
+        np.testing.assert_allclose(np.asarray(robot.to_world(z)).ravel(), x, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            np.asarray(robot.body_dynamics(z, tau)).ravel(), np.asarray(zdot_chain(x, tau)).ravel(), rtol=1e-12, atol=1e-12
+        )
+        np.testing.assert_allclose(np.asarray(robot.wheel_speeds_body(z[3:])).ravel(), np.asarray(robot.wheel_speeds(x)).ravel(), atol=1e-13)
