@@ -145,6 +145,76 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     return 0
 
 
+def _obstacle(text: str):
+    from .planning import Obstacle
+
+    x, y, rad = _floats(3)(text)
+    return Obstacle(x, y, rad)
+
+
+def _waypoint(text: str):
+    from .planning import Waypoint
+
+    at = 0.5
+    if "@" in text:
+        text, at_s = text.split("@", 1)
+        at = float(at_s)
+    vals = _floats(None)(text)
+    if len(vals) not in (2, 3):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y or X,Y,phi (optionally @fraction)")
+    return Waypoint(vals[0], vals[1], vals[2] if len(vals) == 3 else None, at=at)
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    from .planning import Planner, PlanProblem, SolverOptions
+    from .plotting import plot_plan
+
+    robot = _robot(args)
+    limits = robot.params.limits
+    if args.tau_max is not None or args.omega_max is not None:
+        from .params import Limits
+
+        limits = Limits(
+            tau_max=limits.tau_max if args.tau_max is None else args.tau_max,
+            omega_max=limits.omega_max if args.omega_max is None else args.omega_max,
+        )
+    weights = {}
+    for item in args.weight or []:
+        k, _, v = item.partition("=")
+        weights[k] = float(v)
+    problem = PlanProblem(
+        start=args.start,
+        goal=args.goal,
+        objective=args.objective,
+        T=args.T,
+        N=args.N,
+        limits=limits,
+        obstacles=tuple(args.obstacle or ()),
+        margin=args.margin,
+        robot_radius=args.robot_radius,
+        waypoints=tuple(args.waypoint or ()),
+        fixed_heading=args.fixed_heading,
+        weights=weights,
+    )
+    planner = Planner(robot, problem, method=args.method, solver=args.solver, options=SolverOptions(compiled=args.compiled))
+    res = planner.solve()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    res.trajectory.to_csv(out / "plan.csv")
+    res.trajectory.to_npz(out / "plan.npz")
+    summary = res.summary()
+    replay = None
+    if res.trajectory.K and np.all(np.isfinite(res.trajectory.u)) and res.status.value != "infeasible":
+        replay, dev = res.replay(robot, dt=1e-3)
+        summary["replay max deviation (RK4, <= 1 ms steps)"] = dev
+    (out / "summary.json").write_text(__import__("json").dumps(summary, indent=2))
+    fig, _ = plot_plan(res, robot.params, limits=limits, replay=replay)
+    fig.savefig(out / "plan.png", dpi=110)
+    print(f"{res.status.value}: {res.message}")
+    print(f"T = {res.T:.4f} s, cost {res.cost:.6g}; wrote plan.csv, plan.npz, plan.png, summary.json to {out}")
+    return 0 if res.success else 1
+
+
 def cmd_cases(args: argparse.Namespace) -> int:
     from .cases import write_case_report
 
@@ -171,6 +241,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     sections: list[tuple[str, Callable[[], int]]] = [
         ("paper cases", lambda: main(["cases", "--out", str(out / "cases")])),
         ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
+        ("planning: minimum time around an obstacle", lambda: main(["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--out", str(out / "plan")])),
     ]
     for title, run in sections:
         print(f"== {title}")
@@ -202,6 +273,27 @@ def build_parser() -> argparse.ArgumentParser:
     _add_reference_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_inverse)
+
+    p = sub.add_parser("plan", help="trajectory optimisation: fastest or cheapest motion between two poses")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--start", type=_floats(None), default=[0.0, 0.0, 0.0], help="start pose X,Y,phi (or a full state of 6)")
+    p.add_argument("--goal", type=_floats(None), required=True, help="goal pose X,Y,phi (or a full state of 6)")
+    p.add_argument("--objective", choices=("time", "energy", "effort", "mix"), default="time")
+    p.add_argument("--weight", action="append", metavar="NAME=W", help="mix objective weight, NAME in time, energy, effort (repeatable)")
+    p.add_argument("--T", type=float, default=None, help="fixed final time (s); free when omitted")
+    p.add_argument("--N", type=int, default=50, help="number of intervals")
+    p.add_argument("--obstacle", type=_obstacle, action="append", metavar="X,Y,R", help="circular obstacle (repeatable)")
+    p.add_argument("--margin", type=float, default=0.05, help="clearance kept from obstacles (m)")
+    p.add_argument("--robot-radius", type=float, default=None, help="footprint radius (m); default 1.2 x wheel distance")
+    p.add_argument("--waypoint", type=_waypoint, action="append", metavar="X,Y[,PHI][@AT]", help="waypoint at fraction AT of the horizon (repeatable)")
+    p.add_argument("--fixed-heading", type=float, default=None, help="keep this heading throughout (rad)")
+    p.add_argument("--tau-max", type=float, default=None, help="torque limit (N m), overrides the robot's")
+    p.add_argument("--omega-max", type=float, default=None, help="wheel-speed limit (rad/s), overrides the robot's; inf for none")
+    p.add_argument("--method", choices=("multiple-shooting", "collocation"), default="multiple-shooting")
+    p.add_argument("--solver", choices=("ipopt", "fatrop"), default="fatrop")
+    p.add_argument("--compiled", action="store_true", help="compile the NLP to C (first time slow, then cached)")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("params", help="print or write robot parameters as TOML")
     p.add_argument("--out", default=None, help="write to this file instead of printing")

@@ -27,6 +27,8 @@ __all__ = [
     "plot_wheels",
     "plot_wheel_signals",
     "plot_feasibility",
+    "plot_plan",
+    "draw_wheel_signals",
 ]
 
 
@@ -187,6 +189,25 @@ def plot_wheel_signals(
     """
     fig = Figure(figsize=(8, 5.5), layout="constrained")
     ax_t, ax_w = fig.subplots(2, 1, sharex=True)
+    draw_wheel_signals(ax_t, ax_w, t, tau, omega, limits, hold=hold)
+    if title:
+        fig.suptitle(title)
+    return fig, [ax_t, ax_w]
+
+
+def draw_wheel_signals(
+    ax_t: Axes,
+    ax_w: Axes,
+    t: np.ndarray,
+    tau: np.ndarray,
+    omega: np.ndarray,
+    limits: Limits | None,
+    *,
+    hold: bool = False,
+    torque_violations: Sequence[tuple[float, float]] = (),
+    speed_violations: Sequence[tuple[float, float]] = (),
+) -> None:
+    """Draw torques and wheel speeds into two given axes, with limits and shaded violations."""
     n = tau.shape[1]
     for i in range(n):
         if hold:
@@ -199,43 +220,68 @@ def plot_wheel_signals(
             if math.isfinite(lim):
                 for sgn in (1, -1):
                     ax.axhline(sgn * lim, color="r", ls="--", lw=1, label="limit" if sgn > 0 else None)
-    ax_t.set_ylabel("torque [N m]")
-    ax_w.set_ylabel("wheel speed [rad/s]")
-    ax_w.set_xlabel("t [s]")
-    for ax in (ax_t, ax_w):
-        ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8, ncols=n + 1)
-    if title:
-        fig.suptitle(title)
-    return fig, [ax_t, ax_w]
-
-
-def plot_feasibility(report, params: RobotParams) -> tuple[Figure, list[Axes]]:
-    """A :class:`~omnictrl.inverse.FeasibilityReport`: path, torques and wheel speeds with limits."""
-    fig = Figure(figsize=(13, 5.5), layout="constrained")
-    gs = fig.add_gridspec(2, 2, width_ratios=[1, 1.3])
-    ax_p = fig.add_subplot(gs[:, 0])
-    ax_t = fig.add_subplot(gs[0, 1])
-    ax_w = fig.add_subplot(gs[1, 1], sharex=ax_t)
-    plot_xy(report.t, report.x, params, ax=ax_p, label=report.name)
-    ax_p.set_title(f"path: {report.name}")
-    lim = report.limits
-    for i in range(report.tau.shape[1]):
-        ax_t.plot(report.t, report.tau[:, i], label=f"tau{i + 1}")
-        ax_w.plot(report.t, report.omega[:, i], label=f"omega{i + 1}")
-    for ax, val in ((ax_t, lim.tau_max), (ax_w, lim.omega_max)):
-        if math.isfinite(val):
-            for sgn in (1, -1):
-                ax.axhline(sgn * val, color="r", ls="--", lw=1)
-    for (a, b) in report.torque_violations:
+    for a, b in torque_violations:
         ax_t.axvspan(a, b, color="r", alpha=0.12)
-    for (a, b) in report.speed_violations:
+    for a, b in speed_violations:
         ax_w.axvspan(a, b, color="r", alpha=0.12)
     ax_t.set_ylabel("torque [N m]")
     ax_w.set_ylabel("wheel speed [rad/s]")
     ax_w.set_xlabel("t [s]")
     for ax in (ax_t, ax_w):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="upper right", fontsize=8, ncols=n + 1)
+
+
+def plot_feasibility(report, params: RobotParams) -> tuple[Figure, list[Axes]]:
+    """A :class:`~omnictrl.inverse.FeasibilityReport`: path, torques and wheel speeds with limits."""
+    fig, ax_p, ax_t, ax_w = _path_and_wheels_figure()
+    plot_xy(report.t, report.x, params, ax=ax_p, label=report.name)
+    ax_p.set_title(f"path: {report.name}")
+    draw_wheel_signals(
+        ax_t,
+        ax_w,
+        report.t,
+        report.tau,
+        report.omega,
+        report.limits,
+        torque_violations=report.torque_violations,
+        speed_violations=report.speed_violations,
+    )
     fig.suptitle(report.verdict if len(report.verdict) < 140 else report.verdict[:137] + "...", fontsize=9)
     return fig, [ax_p, ax_t, ax_w]
+
+
+def plot_plan(result, params: RobotParams, *, limits: Limits | None = None, replay: Trajectory | None = None) -> tuple[Figure, list[Axes]]:
+    """A :class:`~omnictrl.planning.PlanResult`: path among the obstacles with footprints,
+    torques against their limits, wheel speeds; optionally the fine replay on top."""
+    from matplotlib.patches import Circle as _Circle
+
+    fig, ax_p, ax_t, ax_w = _path_and_wheels_figure()
+    tr = result.trajectory
+    pr = result.problem
+    rr = footprint_radius(params) if pr.robot_radius is None else pr.robot_radius
+    for j, o in enumerate(pr.obstacles):
+        ax_p.add_patch(_Circle((o.x, o.y), o.radius, color="0.35", alpha=0.8))
+        ax_p.add_patch(_Circle((o.x, o.y), o.radius + rr + pr.margin, fill=False, ls=":", ec="0.35"))
+        ax_p.annotate(f"obstacle {j}", (o.x, o.y), ha="center", va="center", fontsize=7, color="w")
+    plot_xy(tr.t, tr.x, params, ax=ax_p, label="plan (nodes)", n_poses=6, style=".-")
+    if replay is not None:
+        ax_p.plot(replay.x[:, 0], replay.x[:, 1], "C1--", lw=1, label="replay (fine RK4)")
+    for wp in pr.waypoints:
+        ax_p.plot(wp.x, wp.y, "k*", ms=10)
+    ax_p.plot(*pr.start[:2], "go", label="start")
+    ax_p.plot(*pr.goal[:2], "rx", ms=9, label="goal")
+    ax_p.legend(fontsize=8, loc="best")
+    ax_p.set_title(f"{pr.objective.value} plan: T = {result.T:.3f} s ({result.status.value})")
+    draw_wheel_signals(ax_t, ax_w, tr.t, tr.u, tr.omega, limits, hold=True)
+    fig.suptitle(f"{result.solver} / {result.method}, N = {pr.N}: {result.message}"[:150], fontsize=9)
+    return fig, [ax_p, ax_t, ax_w]
+
+
+def _path_and_wheels_figure():
+    fig = Figure(figsize=(13, 5.5), layout="constrained")
+    gs = fig.add_gridspec(2, 2, width_ratios=[1, 1.3])
+    ax_p = fig.add_subplot(gs[:, 0])
+    ax_t = fig.add_subplot(gs[0, 1])
+    ax_w = fig.add_subplot(gs[1, 1], sharex=ax_t)
+    return fig, ax_p, ax_t, ax_w

@@ -78,3 +78,19 @@ def test_inverse_command_other_references(tmp_path, capsys):
     assert s["feasible"] is False and s["torque violations [s]"]  # 3 m in 1 s is too fast
     assert main(["inverse", "--reference", "spline", "--out", str(tmp_path / "x")]) == 2
     assert "--waypoints" in capsys.readouterr().err
+
+
+def test_plan_command(tmp_path, capsys):
+    out = tmp_path / "plan"
+    rc = main(["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--N", "30", "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "solved" and 2.0 < s["T [s]"] < 4.0
+    assert s["replay max deviation (RK4, <= 1 ms steps)"] < 1e-4
+    assert (out / "plan.png").stat().st_size > 10_000
+    data = np.genfromtxt(out / "plan.csv", delimiter=",", skip_header=1)
+    assert data.shape == (31, 13)
+    # Infeasible: exit status 1 and a readable reason.
+    rc = main(["plan", "--goal", "2,1,0", "--obstacle", "2,1,0.3", "--N", "10", "--out", str(tmp_path / "bad")])
+    assert rc == 1
+    assert "infeasible" in capsys.readouterr().out
