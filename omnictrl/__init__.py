@@ -11,6 +11,8 @@ Quick start::
 from __future__ import annotations
 
 from .cases import PaperCase, paper_case
+from .closedloop import ClosedLoopResult, Disturbances, closed_loop
+from .mpc import NMPC, ControlStep, MPCOptions, MPCWeights
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .integrators import Method
 from .inverse import FeasibilityReport, check_feasibility, feedforward_torques, force_analysis, inverse_torques
@@ -38,7 +40,14 @@ __version__ = "0.1.0"
 __all__ = [
     "__version__",
     "Circle",
+    "ClosedLoopResult",
     "ConfigError",
+    "ControlStep",
+    "Disturbances",
+    "MPCOptions",
+    "MPCWeights",
+    "NMPC",
+    "closed_loop",
     "ConstantAcceleration",
     "FeasibilityReport",
     "Hold",

@@ -20,7 +20,7 @@ from typing import Sequence
 
 import casadi as ca
 
-__all__ = ["compile_function", "default_cache_dir"]
+__all__ = ["compile_function", "default_cache_dir", "build_nlpsol", "JIT_OPTIONS"]
 
 log = logging.getLogger(__name__)
 
@@ -84,3 +84,46 @@ def compile_function(
             os.replace(out, lib)  # atomic: concurrent processes never see half a library
         log.info("compiled %s into %s", fn.name(), lib)
     return ca.external(fn.name(), str(lib))
+
+
+def JIT_OPTIONS(flags: Sequence[str] = ("-O2",)) -> dict:
+    """nlpsol options that JIT-compile the NLP's functions and embed the binary on save."""
+    return {"jit": True, "compiler": "shell", "jit_serialize": "embed", "jit_options": {"flags": list(flags), "verbose": False}}
+
+
+def build_nlpsol(name: str, solver: str, nlp: dict, opts: dict, *, compiled: bool, cache_dir: str | Path | None = None) -> ca.Function:
+    """``casadi.nlpsol``; with ``compiled=True`` cached on disk with its compiled binary.
+
+    The cache key hashes the NLP's expressions, the options, the solver and the CasADi
+    version, so a changed problem is never served a stale solver. A cached solver loads in
+    ~0.1 s; the first build of a structure compiles (tens of seconds for a planning NLP).
+
+    Parameters
+    ----------
+    nlp : dict
+        ``{"x", "p", "f", "g"}`` expressions.
+    opts : dict
+        nlpsol options; with ``compiled`` they must include the JIT options
+        (:func:`JIT_OPTIONS`).
+    """
+    if not compiled:
+        return ca.nlpsol(name, solver, nlp, opts)
+    key = hashlib.sha256()
+    key.update(ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]).serialize().encode())
+    key.update(repr(sorted((k, repr(v)) for k, v in opts.items())).encode())
+    key.update(solver.encode())
+    key.update(ca.__version__.encode())
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = cache / f"{name}_{solver}_{key.hexdigest()[:20]}.casadi"
+    if path.exists():
+        try:
+            return ca.Function.load(str(path))
+        except Exception as exc:  # noqa: BLE001 - a stale or truncated cache entry: rebuild it
+            log.warning("could not load cached solver %s (%s); rebuilding", path, exc)
+    log.info("compiling %s (first time for this structure; cached afterwards)", name)
+    fn = ca.nlpsol(name, solver, nlp, opts)
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    fn.save(str(tmp))
+    os.replace(tmp, path)
+    return fn

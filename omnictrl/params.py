@@ -229,6 +229,27 @@ class RobotParams:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
+    def scaled(self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None) -> "RobotParams":
+        """A mismatched copy for robustness studies: m, Iz and J scaled, friction replaced.
+
+        Parameters
+        ----------
+        mass, Iz, J : float
+            Factors (> 0) on the body mass, yaw inertia and wheel inertia.
+        friction : float, optional
+            Viscous wheel friction of the copy (N m s/rad); unchanged when omitted.
+        """
+        for nm, v in (("mass", mass), ("Iz", Iz), ("J", J)):
+            if not (math.isfinite(float(v)) and float(v) > 0):
+                raise ConfigError.field(nm, v, "a positive scale factor")
+        return self.replace(
+            m=self.m * mass,
+            Iz=self.Iz * Iz,
+            J=self.J * J,
+            friction=self.friction if friction is None else friction,
+            name=f"{self.name} (m x{mass:g}, Iz x{Iz:g}, J x{J:g}, b {self.friction if friction is None else friction:g})",
+        )
+
     # ------------------------------------------------------------------ TOML
     def to_dict(self) -> dict[str, Any]:
         """Plain-data form (the TOML layout)."""

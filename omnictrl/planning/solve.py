@@ -9,7 +9,6 @@ not care. A free final time is carried as a stage state (``T_{k+1} = T_k``, each
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 import math
@@ -22,7 +21,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..codegen import default_cache_dir
+from ..codegen import JIT_OPTIONS, build_nlpsol
 from ..errors import ConfigError, SolverFailed
 from ..model import OmniRobot
 from ..params import Limits
@@ -355,10 +354,7 @@ class Planner:
         nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
         self._g_fn = ca.Function("g", [w, p], [nlp["g"]])
         opts = self._solver_options(eqf)
-        if self.options.compiled:
-            self._solver = self._cached_solver(nlp, opts)
-        else:
-            self._solver = ca.nlpsol("plan", self.solver_kind.value, nlp, opts)
+        self._solver = build_nlpsol("plan", self.solver_kind.value, nlp, opts, compiled=self.options.compiled)
 
     def _weights(self) -> dict:
         o = self.problem.objective
@@ -374,7 +370,7 @@ class Planner:
         o = self.options
         common: dict = {"print_time": False, "expand": not o.compiled}
         if o.compiled:
-            common.update({"jit": True, "compiler": "shell", "jit_serialize": "embed", "jit_options": {"flags": list(o.jit_flags), "verbose": False}})
+            common.update(JIT_OPTIONS(o.jit_flags))
         if self.solver_kind is Solver.IPOPT:
             common.update(
                 {
@@ -398,27 +394,6 @@ class Planner:
             )
         common.update(o.extra)
         return common
-
-    def _cached_solver(self, nlp: dict, opts: dict) -> ca.Function:
-        key = hashlib.sha256()
-        key.update(ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]]).serialize().encode())
-        key.update(repr(sorted((k, repr(v)) for k, v in opts.items())).encode())
-        key.update(self.solver_kind.value.encode())
-        key.update(ca.__version__.encode())
-        cache = default_cache_dir()
-        path = cache / f"plan_{self.solver_kind.value}_{key.hexdigest()[:20]}.casadi"
-        if path.exists():
-            try:
-                return ca.Function.load(str(path))
-            except Exception as exc:  # noqa: BLE001 - a stale or truncated cache entry: rebuild it
-                log.warning("could not load cached planner %s (%s); rebuilding", path, exc)
-        log.info("compiling the planner NLP (first time for this structure; cached afterwards)")
-        solver = ca.nlpsol("plan", self.solver_kind.value, nlp, opts)
-        cache.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp")
-        solver.save(str(tmp))
-        tmp.replace(path)
-        return solver
 
     # ------------------------------------------------------------------ solve
     def _endpoints(self, start, goal) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,262 @@
+"""Closed-loop simulation: a sampled controller driving a (possibly different) plant."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .errors import ConfigError, SolverFailed
+from .model import OmniRobot
+from .mpc.base import Controller
+from .references import Reference, TrajectoryReference
+from .simulate import check_state
+from .trajectory import STATE_NAMES, STATE_UNITS, Trajectory
+
+__all__ = ["Disturbances", "ClosedLoopResult", "closed_loop"]
+
+
+@dataclass(frozen=True)
+class Disturbances:
+    """What the plant and the measurements do that the controller does not expect.
+
+    Parameter mismatch and wheel friction belong to the plant itself: pass a plant built from
+    ``params.scaled(mass=1.2, Iz=1.2, friction=...)``.
+
+    Parameters
+    ----------
+    noise_std : float or sequence of 6 float
+        Standard deviation of additive Gaussian measurement noise on each state
+        (m, m, rad, m/s, m/s, rad/s).
+    seed : int
+        Seed of the noise generator (runs are reproducible).
+    input_delay : bool
+        Apply each command one control sample late (the first sample applies zero torque).
+    saturate : bool
+        The plant clips torques to its own ``tau_max`` (a real drive does).
+    """
+
+    noise_std: float | tuple = 0.0
+    seed: int = 0
+    input_delay: bool = False
+    saturate: bool = True
+
+    def std(self) -> np.ndarray:
+        s = np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,)) if np.ndim(self.noise_std) == 0 else np.asarray(self.noise_std, float)
+        if s.shape != (6,) or np.any(~np.isfinite(s)) or np.any(s < 0):
+            raise ConfigError.field("Disturbances.noise_std", self.noise_std, "a non-negative std, or 6 of them")
+        return s
+
+
+@dataclass(frozen=True)
+class ClosedLoopResult:
+    """A closed-loop run.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        Plant states at the control samples, applied torques, wheel speeds.
+    reference : numpy.ndarray, shape (K+1, 6)
+        Reference states at the same times.
+    measured : numpy.ndarray, shape (K, 6)
+        What the controller saw.
+    commanded : numpy.ndarray, shape (K, n)
+        What the controller asked for (before delay and saturation).
+    status : list of str
+        Controller status per sample.
+    solve_times : numpy.ndarray, shape (K,)
+        Controller wall time per sample (s).
+    fine : Trajectory
+        The plant at its integration step.
+    limits_tau, limits_omega : float
+        The plant's limits (for the violation counts).
+    """
+
+    trajectory: Trajectory
+    reference: np.ndarray
+    measured: np.ndarray
+    commanded: np.ndarray
+    status: list
+    solve_times: np.ndarray
+    fine: Trajectory
+    limits_tau: float
+    limits_omega: float
+    name: str = ""
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def position_error(self) -> np.ndarray:
+        """Distance from the reference at each sample (m)."""
+        d = self.trajectory.x[:, :2] - self.reference[:, :2]
+        return np.hypot(d[:, 0], d[:, 1])
+
+    @property
+    def heading_error(self) -> np.ndarray:
+        """Heading minus reference heading, wrapped to (-pi, pi] (rad)."""
+        e = self.trajectory.x[:, 2] - self.reference[:, 2]
+        return (e + np.pi) % (2 * np.pi) - np.pi
+
+    def summary(self) -> dict:
+        """Tracking errors, limit violations, timing and failures (JSON-ready)."""
+        pe, he = self.position_error, self.heading_error
+        st = self.solve_times
+        n_fail = sum(s != "ok" for s in self.status)
+        return {
+            "name": self.name,
+            "samples": len(self.status),
+            "position RMSE [m]": float(np.sqrt(np.mean(pe**2))),
+            "position max error [m]": float(pe.max()),
+            "heading RMSE [rad]": float(np.sqrt(np.mean(he**2))),
+            "heading max error [rad]": float(np.abs(he).max()),
+            "torque limit violations [samples]": int(np.sum(np.abs(self.trajectory.u) > self.limits_tau * (1 + 1e-9))),
+            "wheel-speed limit violations [fine samples]": int(np.sum(np.any(np.abs(self.fine.omega) > self.limits_omega * (1 + 1e-9), axis=1))),
+            "peak torque [N m]": float(np.abs(self.trajectory.u).max()),
+            "peak wheel speed [rad/s]": float(np.abs(self.fine.omega).max()),
+            "solve time median [ms]": float(np.median(st) * 1e3),
+            "solve time p95 [ms]": float(np.percentile(st, 95) * 1e3),
+            "solve time max [ms]": float(st.max() * 1e3),
+            "fallbacks": int(sum(s == "fallback" for s in self.status)),
+            "safe-torque samples": int(sum(s == "safe" for s in self.status)),
+            "solver failures": int(n_fail),
+        } | self.meta
+
+    def to_json(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(json.dumps(self.summary(), indent=2))
+        return path
+
+    def to_csv(self, path: str | Path) -> Path:
+        """One row per control sample: time, state, reference, applied torque, status, time."""
+        path = Path(path)
+        tr = self.trajectory
+        n = tr.n_wheels
+        head = (
+            ["t[s]"]
+            + [f"{a}[{u}]" for a, u in zip(STATE_NAMES, STATE_UNITS)]
+            + [f"{a}_ref[{u}]" for a, u in zip(STATE_NAMES, STATE_UNITS)]
+            + [f"tau{i + 1}[N m]" for i in range(n)]
+            + ["status", "solve_time[s]"]
+        )
+        lines = [",".join(head)]
+        for k in range(tr.K):
+            row = [tr.t[k], *tr.x[k], *self.reference[k], *tr.u[k]]
+            lines.append(",".join(repr(float(v)) for v in row) + f",{self.status[k]},{self.solve_times[k]!r}")
+        path.write_text("\n".join(lines) + "\n")
+        return path
+
+
+def closed_loop(
+    plant: OmniRobot,
+    controller: Controller,
+    reference: Reference | Trajectory,
+    T: float,
+    *,
+    x0: object | None = None,
+    dt_plant: float | None = None,
+    disturbances: Disturbances | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    name: str = "",
+) -> ClosedLoopResult:
+    """Run ``controller`` against ``plant`` for ``T`` seconds.
+
+    Parameters
+    ----------
+    plant : OmniRobot
+        The simulated robot, possibly with other parameters than the controller's model.
+    controller : NMPC, VelocityLoop or any :class:`~omnictrl.mpc.Controller`
+        Sampled every ``controller.dt`` seconds; given ``reference`` and reset first.
+    reference : Reference or Trajectory
+    T : float
+        Duration (s), a whole number of control periods.
+    x0 : array_like, optional
+        Initial plant state; the reference's state at t = 0 by default.
+    dt_plant : float, optional
+        Plant integration step (RK4), a whole fraction of the control period; default a tenth.
+    disturbances : Disturbances, optional
+    progress : callable(k, K), optional
+        Called after each sample (for progress bars).
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    if not isinstance(plant, OmniRobot):
+        raise ConfigError.field("plant", type(plant).__name__, "an OmniRobot")
+    if not isinstance(controller, Controller):
+        raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
+    if controller.nu != plant.nu:
+        raise ConfigError.field("controller.nu", controller.nu, f"the plant's number of wheels, {plant.nu}")
+    if isinstance(reference, Trajectory):
+        reference = TrajectoryReference(reference)
+    dist = disturbances or Disturbances()
+    std = dist.std()
+    dtc = float(controller.dt)
+    K = int(round(T / dtc))
+    if K < 1 or abs(K * dtc - T) > 1e-9 * max(T, 1.0):
+        raise ConfigError.field("T", T, f"a positive whole multiple of the control period {dtc} s")
+    m = 10 if dt_plant is None else int(round(dtc / dt_plant))
+    if m < 1 or abs(m * (dtc / m) - dtc) > 1e-12 or (dt_plant is not None and abs(m * dt_plant - dtc) > 1e-9 * dtc):
+        raise ConfigError.field("dt_plant", dt_plant, f"a whole fraction of the control period {dtc} s")
+    h = dtc / m
+    Fm = plant.rollout(h, m)
+    controller.set_reference(reference, T)
+    controller.reset()
+    x = reference.state(0.0) if x0 is None else check_state(x0)
+    rng = np.random.default_rng(dist.seed)
+    n = plant.nu
+    tmax = plant.params.limits.tau_max
+    X = np.empty((K + 1, 6))
+    Xf = np.empty((K * m + 1, 6))
+    U = np.empty((K, n))
+    Ucmd = np.empty((K, n))
+    Y = np.empty((K, 6))
+    status: list[str] = []
+    times = np.empty(K)
+    X[0] = Xf[0] = x
+    pending = np.zeros(n)
+    for k in range(K):
+        t = k * dtc
+        y = x + rng.normal(0.0, 1.0, 6) * std if np.any(std) else x.copy()
+        Y[k] = y
+        c0 = time.perf_counter()
+        step = controller.step(y, t)
+        times[k] = step.solve_time if step.solve_time > 0 else time.perf_counter() - c0
+        cmd = np.asarray(step.u, dtype=float).reshape(-1)
+        Ucmd[k] = cmd
+        status.append(step.status)
+        u = pending if dist.input_delay else cmd
+        pending = cmd
+        if dist.saturate:
+            u = np.clip(u, -tmax, tmax)
+        U[k] = u
+        seg = np.asarray(Fm(x, np.tile(u, (m, 1)).T)).T
+        if not np.all(np.isfinite(seg)):
+            raise SolverFailed(f"the plant state became non-finite at t = {t:.4g} s; the torques were {u}")
+        Xf[k * m + 1 : (k + 1) * m + 1] = seg
+        x = seg[-1]
+        X[k + 1] = x
+        if progress is not None:
+            progress(k + 1, K)
+    t = np.arange(K + 1) * dtc
+    omega = np.asarray(plant.mapped("wheel_speeds", K + 1)(X.T)).T
+    traj = Trajectory(t=t, x=X, u=U, omega=omega, name=name or "closed loop")
+    tf = np.arange(K * m + 1) * h
+    omf = np.asarray(plant.mapped("wheel_speeds", K * m + 1)(Xf.T)).T
+    fine = Trajectory(t=tf, x=Xf, u=np.repeat(U, m, axis=0), omega=omf, name="plant")
+    return ClosedLoopResult(
+        trajectory=traj,
+        reference=reference.state(t),
+        measured=Y,
+        commanded=Ucmd,
+        status=status,
+        solve_times=times,
+        fine=fine,
+        limits_tau=tmax,
+        limits_omega=plant.params.limits.omega_max,
+        name=name,
+    )

@@ -1,0 +1,173 @@
+"""Types shared by the controllers: the controller protocol, one control step, MPC options."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..references import Reference
+
+__all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend"]
+
+
+@dataclass(frozen=True)
+class ControlStep:
+    """What a controller returns for one sample.
+
+    Attributes
+    ----------
+    u : numpy.ndarray, shape (n,)
+        Torques to apply (N m).
+    status : str
+        ``"ok"``; ``"fallback"`` (the solve failed or was late: the shifted previous plan is
+        used); ``"safe"`` (no plan left: the reference's feed-forward torque, clipped).
+    solve_time : float
+        Wall time of the step (s).
+    x_pred : numpy.ndarray or None, shape (N+1, 6)
+        Predicted states over the horizon (MPC only).
+    u_pred : numpy.ndarray or None, shape (N, n)
+        Predicted torques.
+    iterations : int
+        Solver iterations (QP iterations for RTI).
+    message : str
+        Why a fallback happened, if one did.
+    """
+
+    u: np.ndarray
+    status: str = "ok"
+    solve_time: float = 0.0
+    x_pred: np.ndarray | None = None
+    u_pred: np.ndarray | None = None
+    iterations: int = 0
+    message: str = ""
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """What :func:`omnictrl.closed_loop` drives: a sampled controller with a reference."""
+
+    dt: float
+    nu: int
+    reference: Reference | None
+
+    def set_reference(self, reference: Reference, T: float | None = None) -> None: ...
+
+    def reset(self) -> None: ...
+
+    def step(self, x: np.ndarray, t: float) -> ControlStep: ...
+
+
+class Backend(str, Enum):
+    """How the NMPC solves its problem each sample."""
+
+    #: Real-time iteration: one Gauss-Newton SQP step on the multiple-shooting QP, by OSQP.
+    RTI = "rti"
+    #: Fully converged NLP, IPOPT.
+    IPOPT = "ipopt"
+    #: Fully converged NLP, FATROP (structure-exploiting interior point).
+    FATROP = "fatrop"
+    #: Fully converged NLP, CasADi's SQP method with the qrqp QP solver.
+    SQP = "sqpmethod"
+
+
+def _diag(name: str, value, n: int) -> tuple[float, ...]:
+    a = np.broadcast_to(np.asarray(value, dtype=float), (n,)) if np.ndim(value) == 0 else np.asarray(value, dtype=float).reshape(-1)
+    if a.size != n or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise ConfigError.field(name, value, f"{n} non-negative finite weights (or one for all)")
+    return tuple(float(v) for v in a)
+
+
+@dataclass(frozen=True)
+class MPCWeights:
+    """Tracking weights of the NMPC cost.
+
+    Stage cost ``(x - x_ref)^T Q (x - x_ref) + (tau - tau_ref)^T R (tau - tau_ref)``, terminal
+    ``terminal * (x_N - x_ref,N)^T Q (x_N - x_ref,N)``; ``tau_ref`` is the reference's
+    inverse-dynamics torque, so R damps deviation from the feed-forward, not torque itself.
+
+    Parameters
+    ----------
+    Q : float or sequence of 6 float
+        State weights for ``[X, Y, phi, Xdot, Ydot, phidot]`` (1/m^2, 1/rad^2, s^2/m^2, ...).
+    R : float or sequence of n float
+        Torque weights (1/(N m)^2).
+    terminal : float
+        Terminal weight as a multiple of Q; 0 drops the terminal cost.
+    """
+
+    Q: tuple = (400.0, 400.0, 200.0, 4.0, 4.0, 2.0)
+    R: float | tuple = 20.0
+    terminal: float = 10.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "Q", _diag("MPCWeights.Q", self.Q, 6))
+        if not (math.isfinite(float(self.terminal)) and float(self.terminal) >= 0):
+            raise ConfigError.field("MPCWeights.terminal", self.terminal, "a non-negative multiple of Q")
+
+    def R_diag(self, n: int) -> np.ndarray:
+        return np.array(_diag("MPCWeights.R", self.R, n))
+
+
+@dataclass(frozen=True)
+class MPCOptions:
+    """Numerical options of the NMPC.
+
+    Parameters
+    ----------
+    substeps : int
+        RK4 steps per control period in the prediction model.
+    rti_iterations : int
+        SQP iterations per sample for the RTI backend (1 is real-time iteration proper; more
+        iterate towards the converged solution).
+    rti_tol : float
+        Stop RTI iterations early when the largest step is below this.
+    osqp_eps : float
+        OSQP absolute and relative tolerance (1e-3: the RTI step is itself inexact; on the
+        lemniscate the tracking error is the same as with 1e-5, at 0.6 of the time).
+    osqp_check_termination : int
+        Check OSQP's termination every this many iterations.
+    osqp_max_iter : int
+    nlp_tol : float
+        Tolerance of the converged backends.
+    nlp_max_iter : int
+    compiled : bool
+        Compile the RTI linearisation to C (once, cached on disk; ~1 s).
+    compiled_nlp : bool
+        Compile the converged backends' NLP to C (first build tens of seconds, then cached).
+    time_budget : float or None
+        Seconds a solve may take; a later solve is discarded and the fallback used, as a real
+        controller would have to (``None``: no budget).
+    extra : dict
+        Raw solver settings, given as they are: OSQP settings for RTI (they override the
+        defaults above), nlpsol options for the converged backends.
+    """
+
+    substeps: int = 1
+    rti_iterations: int = 1
+    rti_tol: float = 1e-8
+    osqp_eps: float = 1e-3
+    osqp_check_termination: int = 5
+    osqp_max_iter: int = 4000
+    nlp_tol: float = 1e-8
+    nlp_max_iter: int = 200
+    compiled: bool = True
+    compiled_nlp: bool = False
+    time_budget: float | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for f in ("substeps", "rti_iterations", "osqp_max_iter", "nlp_max_iter", "osqp_check_termination"):
+            v = getattr(self, f)
+            if not isinstance(v, int) or v < 1:
+                raise ConfigError.field(f"MPCOptions.{f}", v, "an integer >= 1")
+        for f in ("rti_tol", "osqp_eps", "nlp_tol"):
+            v = getattr(self, f)
+            if not (math.isfinite(v) and v > 0):
+                raise ConfigError.field(f"MPCOptions.{f}", v, "positive")
+        if self.time_budget is not None and not (self.time_budget >= 0):
+            raise ConfigError.field("MPCOptions.time_budget", self.time_budget, "None or a non-negative time (s)")

@@ -1,0 +1,122 @@
+"""The fully converged NMPC backend: the same multiple-shooting problem as RTI, as an NLP.
+
+Same step Function, cost and constraints as :mod:`omnictrl.mpc.rti`, laid out stage by stage
+(``x_0, u_0, x_1, ..., x_N``; per stage the gap-closing equality first) so that FATROP's
+structure detection applies; IPOPT and CasADi's sqpmethod take it as is.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from ..codegen import JIT_OPTIONS, build_nlpsol
+from ..model import OmniRobot
+from ..params import Limits
+from .base import Backend, MPCOptions, MPCWeights
+
+__all__ = ["NLPSolver"]
+
+
+class NLPSolver:
+    """A converged NMPC solve per sample (IPOPT, FATROP or sqpmethod)."""
+
+    def __init__(self, robot: OmniRobot, N: int, dt: float, weights: MPCWeights, limits: Limits, options: MPCOptions, backend: Backend) -> None:
+        self.N, self.n = N, robot.nu
+        n = self.n
+        F = robot.discrete(dt, "rk4", options.substeps)
+        Q = ca.DM(list(weights.Q))
+        R = ca.DM(list(weights.R_diag(n)))
+        Qf = weights.terminal * Q
+        X = [ca.SX.sym(f"x{k}", 6) for k in range(N + 1)]
+        U = [ca.SX.sym(f"u{k}", n) for k in range(N)]
+        x0 = ca.SX.sym("x0", 6)
+        Xr = ca.SX.sym("xref", 6, N + 1)
+        Ur = ca.SX.sym("uref", n, N)
+        w, g, lbg, ubg, eq, lbw, ubw = [], [], [], [], [], [], []
+        speed = math.isfinite(limits.omega_max)
+        cost = 0
+        for k in range(N + 1):
+            w.append(X[k])
+            lbw += [-ca.inf] * 6
+            ubw += [ca.inf] * 6
+            if k < N:
+                w.append(U[k])
+                lbw += [-limits.tau_max] * n
+                ubw += [limits.tau_max] * n
+        for k in range(N + 1):
+            if k < N:
+                g.append(X[k + 1] - F(X[k], U[k]))
+                lbg += [0.0] * 6
+                ubg += [0.0] * 6
+                eq += [True] * 6
+            if k == 0:
+                g.append(X[0] - x0)
+                lbg += [0.0] * 6
+                ubg += [0.0] * 6
+                eq += [True] * 6
+            elif speed:
+                g.append(robot.wheel_speeds(X[k]))
+                lbg += [-limits.omega_max] * n
+                ubg += [limits.omega_max] * n
+                eq += [False] * n
+            e = X[k] - Xr[:, k]
+            if k < N:
+                du = U[k] - Ur[:, k]
+                cost += ca.dot(e * Q, e) + ca.dot(du * R, du)
+            else:
+                cost += ca.dot(e * Qf, e)
+        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(Xr), ca.vec(Ur)), "f": cost, "g": ca.vertcat(*g)}
+        opts: dict = {"print_time": False}
+        if backend is Backend.IPOPT:
+            opts.update({"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": options.nlp_tol, "ipopt.max_iter": options.nlp_max_iter})
+        elif backend is Backend.FATROP:
+            opts.update(
+                {
+                    "structure_detection": "auto",
+                    "equality": eq,
+                    "fatrop.print_level": -1,
+                    "fatrop.tol": options.nlp_tol,
+                    "fatrop.max_iter": options.nlp_max_iter,
+                    "fatrop.mu_init": 1e-2,
+                }
+            )
+        else:
+            opts.update(
+                {
+                    "qpsol": "qrqp",
+                    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False},
+                    "print_iteration": False,
+                    "print_header": False,
+                    "print_status": False,
+                    "tol_du": options.nlp_tol,
+                    "tol_pr": options.nlp_tol,
+                    "max_iter": options.nlp_max_iter,
+                }
+            )
+        if options.compiled_nlp:
+            opts.update(JIT_OPTIONS())
+        opts.update(options.extra)
+        self.solver = build_nlpsol(f"nmpc_{N}", backend.value, nlp, opts, compiled=options.compiled_nlp)
+        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
+        self._lbg, self._ubg = np.array(lbg), np.array(ubg)
+        self._off = [k * (6 + n) for k in range(N + 1)]
+
+    def solve(self, x0, xbar, ubar, xref, uref, iterations=None):
+        N, n = self.N, self.n
+        w0 = np.empty(self._lbw.size)
+        for k in range(N + 1):
+            o = self._off[k]
+            w0[o : o + 6] = xbar[k]
+            if k < N:
+                w0[o + 6 : o + 6 + n] = ubar[k]
+        p = np.concatenate([x0, xref.ravel(), uref.ravel()])
+        sol = self.solver(x0=np.clip(w0, self._lbw, self._ubw), p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        st = self.solver.stats()
+        wopt = np.asarray(sol["x"]).ravel()
+        xs = np.array([wopt[o : o + 6] for o in self._off])
+        us = np.array([wopt[o + 6 : o + 6 + n] for o in self._off[:N]])
+        ok = bool(st.get("success", False))
+        return xs, us, ok, "" if ok else f"{st.get('return_status', 'failed')}", int(st.get("iter_count", 0))

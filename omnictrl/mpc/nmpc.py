@@ -1,0 +1,192 @@
+"""Nonlinear MPC on the wheel torques."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..model import OmniRobot
+from ..params import Limits
+from ..references import Reference, TrajectoryReference
+from ..trajectory import Trajectory
+from .base import Backend, ControlStep, MPCOptions, MPCWeights
+from .nlp import NLPSolver
+from .rti import RTISolver
+
+__all__ = ["NMPC", "ReferenceWindow", "check_measurement"]
+
+log = logging.getLogger(__name__)
+
+
+def check_measurement(x: object, nx: int = 6) -> np.ndarray:
+    """The measured state as a finite float vector, or a ConfigError saying what is wrong."""
+    try:
+        a = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError.field("x", x, f"a state of {nx} numbers") from None
+    if a.size != nx:
+        raise ConfigError.field("x", f"{a.size} values", f"{nx} values [X, Y, phi, Xdot, Ydot, phidot]")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError.field("x", a.tolist(), "finite: the measurement contains NaN or inf (sensor fault?)")
+    return a
+
+
+class ReferenceWindow:
+    """Reference states and feed-forward torques over a horizon, tabulated once on the
+    control grid so that each sample only slices arrays (off-grid times are evaluated)."""
+
+    def __init__(self, robot: OmniRobot, reference: Reference, dt: float, N: int, T: float | None = None) -> None:
+        from ..inverse import inverse_torques
+
+        self.robot, self.reference, self.dt, self.N = robot, reference, dt, N
+        K = int(math.ceil((T if T is not None else reference.duration) / dt)) + N + 1
+        t = np.arange(K + 1) * dt
+        self._X = reference.state(t)
+        self._U = inverse_torques(robot, reference, t[:-1] + 0.5 * dt)
+        self._K = K
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        from ..inverse import inverse_torques
+
+        k = t / self.dt
+        kr = int(round(k))
+        N = self.N
+        if abs(k - kr) < 1e-9 and 0 <= kr and kr + N < self._K:
+            return self._X[kr : kr + N + 1], self._U[kr : kr + N]
+        tt = t + np.arange(N + 1) * self.dt
+        return self.reference.state(tt), inverse_torques(self.robot, self.reference, tt[:-1] + 0.5 * self.dt)
+
+
+class NMPC:
+    """Nonlinear model-predictive tracking control on the wheel torques.
+
+    Each sample minimises, over the horizon of ``horizon`` steps of ``dt``,
+    ``sum_k |x_k - x_ref,k|^2_Q + |tau_k - tau_ref,k|^2_R + terminal |x_N - x_ref,N|^2_Q`` subject to
+    the RK4 prediction model (multiple shooting), ``|tau| <= tau_max`` and
+    ``|thetadot| <= omega_max``; ``tau_ref`` is the reference's inverse-dynamics torque.
+
+    Parameters
+    ----------
+    robot : OmniRobot
+        The prediction model.
+    horizon : int
+        N, steps in the horizon.
+    dt : float
+        Control period (s).
+    weights : MPCWeights
+    limits : Limits, optional
+        Defaults to the robot's.
+    backend : {"rti", "ipopt", "fatrop", "sqpmethod"}
+        ``"rti"``: one Gauss-Newton SQP step per sample by OSQP; the others converge the NLP.
+    reference : Reference or Trajectory, optional
+        What to track (settable later with :meth:`set_reference`).
+    options : MPCOptions
+
+    Notes
+    -----
+    The controller owns its warm start (the previous solution, shifted by one sample) and
+    :meth:`reset` forgets it. A failed or late solve never raises: the step falls back to the
+    shifted previous plan, then to the clipped feed-forward torque, and says so in
+    :attr:`ControlStep.status`.
+    """
+
+    def __init__(
+        self,
+        robot: OmniRobot,
+        *,
+        horizon: int = 20,
+        dt: float = 0.05,
+        weights: MPCWeights | None = None,
+        limits: Limits | None = None,
+        backend: Backend | str = Backend.RTI,
+        reference: Reference | Trajectory | None = None,
+        options: MPCOptions | None = None,
+    ) -> None:
+        if not isinstance(robot, OmniRobot):
+            raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
+        if not isinstance(horizon, int) or horizon < 2:
+            raise ConfigError.field("horizon", horizon, "an integer >= 2")
+        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+            raise ConfigError.field("dt", dt, "a positive control period (s)")
+        try:
+            self.backend = Backend(backend)
+        except ValueError:
+            raise ConfigError.field("backend", backend, f"one of {[b.value for b in Backend]}") from None
+        self.robot, self.N, self.dt = robot, horizon, float(dt)
+        self.nu = robot.nu
+        self.weights = weights or MPCWeights()
+        self.limits = limits or robot.params.limits
+        self.options = options or MPCOptions()
+        args = (robot, self.N, self.dt, self.weights, self.limits, self.options)
+        self._solver = RTISolver(*args) if self.backend is Backend.RTI else NLPSolver(*args, self.backend)
+        self.reference: Reference | None = None
+        self._window: ReferenceWindow | None = None
+        self.n_fallbacks = 0
+        self.reset()
+        if reference is not None:
+            self.set_reference(reference)
+
+    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
+        """Track ``reference`` (a Trajectory is interpolated); ``T`` sizes the lookup table."""
+        if isinstance(reference, Trajectory):
+            reference = TrajectoryReference(reference)
+        if not isinstance(reference, Reference):
+            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+        self.reference = reference
+        self._window = ReferenceWindow(self.robot, reference, self.dt, self.N, T)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the warm start (the previous plan and, for RTI, its duals)."""
+        self._xbar: np.ndarray | None = None
+        self._ubar: np.ndarray | None = None
+        if hasattr(self._solver, "reset"):
+            self._solver.reset()
+
+    def step(self, x: object, t: float) -> ControlStep:
+        """Torques for measured state ``x`` at time ``t`` (s).
+
+        Raises
+        ------
+        ConfigError
+            If ``x`` is not a finite state, or no reference was set.
+        """
+        x = check_measurement(x)
+        if self._window is None:
+            raise ConfigError.field("reference", None, "set (NMPC(reference=...) or set_reference) before step()")
+        t0 = time.perf_counter()
+        xref, uref = self._window.at(float(t))
+        N = self.N
+        tmax = self.limits.tau_max
+        if self._xbar is None:
+            xbar = xref.copy()
+            xbar[0] = x
+            ubar = np.clip(uref, -tmax, tmax)
+        else:
+            # Shift by one sample; the new last node repeats the old one (the solve closes that
+            # gap; propagating it through the model would cost a call for a mere guess).
+            xbar = np.vstack([self._xbar[1:], self._xbar[-1:]])
+            ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
+        try:
+            xs, us, ok, msg, iters = self._solver.solve(x, xbar, ubar, xref, uref)
+        except RuntimeError as exc:  # a solver that raises is a failed solve, not a crash
+            xs, us, ok, msg, iters = xbar, ubar, False, f"solver raised: {exc}", 0
+        elapsed = time.perf_counter() - t0
+        budget = self.options.time_budget
+        if ok and budget is not None and elapsed > budget:
+            ok, msg = False, f"late: {elapsed * 1e3:.3f} ms > budget {budget * 1e3:.3f} ms"
+        if ok and np.all(np.isfinite(us)):
+            self._xbar, self._ubar = xs, us
+            return ControlStep(np.clip(us[0], -tmax, tmax), "ok", elapsed, xs, us, iters)
+        self.n_fallbacks += 1
+        if self._xbar is not None:
+            # The previous plan, shifted: its torque for this sample.
+            self._xbar, self._ubar = xbar, ubar
+            log.info("NMPC fallback at t = %.3f s: %s", t, msg)
+            return ControlStep(np.clip(ubar[0], -tmax, tmax), "fallback", elapsed, xbar, ubar, iters, msg)
+        log.warning("NMPC has no plan at t = %.3f s (%s): feed-forward torque", t, msg)
+        return ControlStep(np.clip(uref[0], -tmax, tmax), "safe", elapsed, None, None, iters, msg)
