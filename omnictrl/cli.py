@@ -215,6 +215,79 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return 0 if res.success else 1
 
 
+class _Progress:
+    """A one-line progress bar on stderr, redrawn at most every 2 %."""
+
+    def __init__(self, label: str) -> None:
+        self.label, self.last = label, -1
+
+    def __call__(self, k: int, K: int) -> None:
+        pct = int(100 * k / K)
+        if pct // 2 != self.last // 2 or k == K:
+            self.last = pct
+            bar = "#" * (pct // 4) + "." * (25 - pct // 4)
+            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% ({k}/{K})")
+            if k == K:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _plant(args: argparse.Namespace, robot: OmniRobot) -> OmniRobot:
+    f = args.mismatch
+    return OmniRobot(robot.params.scaled(mass=1 + f, Iz=1 + f, J=1 + args.J_mismatch, friction=args.friction))
+
+
+def _disturbances(args: argparse.Namespace):
+    from .closedloop import Disturbances
+
+    sd = args.noise
+    return Disturbances(
+        noise_std=(sd, sd, 2 * sd, 5 * sd, 5 * sd, 10 * sd), seed=args.seed, input_delay=args.delay, saturate=not args.no_saturation
+    )
+
+
+def _add_closed_loop_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("closed loop")
+    g.add_argument("--T", type=float, default=None, help="duration (s); default the reference's duration or period")
+    g.add_argument("--mismatch", type=float, default=0.0, help="plant mass and Iz are (1 + this) times the model's")
+    g.add_argument("--J-mismatch", type=float, default=0.0, help="plant wheel inertia is (1 + this) times the model's")
+    g.add_argument("--friction", type=float, default=None, help="plant viscous wheel friction (N m s/rad)")
+    g.add_argument("--noise", type=float, default=0.0, help="position noise std (m); heading 2x (rad), speeds 5x and 10x")
+    g.add_argument("--delay", action="store_true", help="one-sample input delay")
+    g.add_argument("--no-saturation", action="store_true", help="the plant does not clip torques")
+    g.add_argument("--seed", type=int, default=0, help="noise seed")
+
+
+def _write_closed_loop(res, robot: OmniRobot, out: Path, title: str) -> dict:
+    from .plotting import plot_closed_loop
+
+    out.mkdir(parents=True, exist_ok=True)
+    res.to_csv(out / "closed_loop.csv")
+    res.to_json(out / "summary.json")
+    fig, _ = plot_closed_loop(res, robot.params, title=title)
+    fig.savefig(out / "closed_loop.png", dpi=100)
+    return res.summary()
+
+
+def cmd_mpc(args: argparse.Namespace) -> int:
+    from .closedloop import closed_loop
+    from .mpc import NMPC, MPCOptions
+
+    robot = _robot(args)
+    ref = _reference(args, robot)
+    T = args.T if args.T is not None else ref.duration
+    T = round(T / args.dt) * args.dt
+    ctrl = NMPC(robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp))
+    res = closed_loop(_plant(args, robot), ctrl, ref, T, disturbances=_disturbances(args), progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
+    s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}), mismatch {args.mismatch:+.0%}")
+    print(
+        f"position RMSE {s['position RMSE [m]'] * 1e3:.3f} mm (max {s['position max error [m]'] * 1e3:.3f} mm), "
+        f"heading RMSE {s['heading RMSE [rad]']:.2e} rad; step median {s['solve time median [ms]']:.3f} ms, "
+        f"p95 {s['solve time p95 [ms]']:.3f} ms; fallbacks {s['fallbacks']}; wrote closed_loop.csv/png, summary.json to {args.out}"
+    )
+    return 0
+
+
 def cmd_cases(args: argparse.Namespace) -> int:
     from .cases import write_case_report
 
@@ -242,6 +315,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("paper cases", lambda: main(["cases", "--out", str(out / "cases")])),
         ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
         ("planning: minimum time around an obstacle", lambda: main(["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--out", str(out / "plan")])),
+        ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(["mpc", "--reference", "lemniscate", "--backend", "rti", "--horizon", "20", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "mpc")])),
     ]
     for title, run in sections:
         print(f"== {title}")
@@ -294,6 +368,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--compiled", action="store_true", help="compile the NLP to C (first time slow, then cached)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_plan)
+
+    p = sub.add_parser("mpc", help="closed-loop simulation of the NMPC tracking a reference")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod"), default="rti")
+    p.add_argument("--horizon", type=int, default=20, help="prediction steps N")
+    p.add_argument("--dt", type=float, default=0.05, help="control period (s)")
+    p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")
+    _add_reference_args(p)
+    _add_closed_loop_args(p)
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_mpc)
 
     p = sub.add_parser("params", help="print or write robot parameters as TOML")
     p.add_argument("--out", default=None, help="write to this file instead of printing")

@@ -28,6 +28,7 @@ __all__ = [
     "plot_wheel_signals",
     "plot_feasibility",
     "plot_plan",
+    "plot_closed_loop",
     "draw_wheel_signals",
 ]
 
@@ -285,3 +286,55 @@ def _path_and_wheels_figure():
     ax_t = fig.add_subplot(gs[0, 1])
     ax_w = fig.add_subplot(gs[1, 1], sharex=ax_t)
     return fig, ax_p, ax_t, ax_w
+
+
+def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """A :class:`~omnictrl.closedloop.ClosedLoopResult`: path against the reference, tracking
+    errors over time, applied torques with their limit, and a histogram of solve times."""
+    fig = Figure(figsize=(13, 8), layout="constrained")
+    gs = fig.add_gridspec(3, 2, width_ratios=[1, 1.2])
+    ax_p = fig.add_subplot(gs[:2, 0])
+    ax_e = fig.add_subplot(gs[0, 1])
+    ax_t = fig.add_subplot(gs[1, 1], sharex=ax_e)
+    ax_h = fig.add_subplot(gs[2, 1])
+    ax_s = fig.add_subplot(gs[2, 0])
+    tr = result.trajectory
+    ax_p.plot(result.reference[:, 0], result.reference[:, 1], "k--", lw=1, label="reference")
+    plot_xy(tr.t, tr.x, params, ax=ax_p, label="robot", n_poses=5)
+    ax_p.legend(fontsize=8)
+    ax_p.set_title("path")
+    ax_e.plot(tr.t, result.position_error * 1e3, label="position error [mm]")
+    ax_e.plot(tr.t, np.degrees(result.heading_error), label="heading error [deg]")
+    ax_e.set_ylabel("error")
+    ax_e.grid(True, alpha=0.3)
+    ax_e.legend(fontsize=8)
+    for i in range(tr.n_wheels):
+        ax_t.step(tr.t[:-1], tr.u[:, i], where="post", label=f"tau{i + 1}")
+    if math.isfinite(result.limits_tau):
+        for sgn in (1, -1):
+            ax_t.axhline(sgn * result.limits_tau, color="r", ls="--", lw=1)
+    ax_t.set_ylabel("applied torque [N m]")
+    ax_t.set_xlabel("t [s]")
+    ax_t.grid(True, alpha=0.3)
+    ax_t.legend(fontsize=8, ncols=tr.n_wheels)
+    st = result.solve_times * 1e3
+    ax_h.hist(st, bins=40, color="C2")
+    for q, ls in ((50, "-"), (95, "--")):
+        ax_h.axvline(np.percentile(st, q), color="k", ls=ls, lw=1, label=f"p{q} {np.percentile(st, q):.3g} ms")
+    ax_h.set_xlabel("controller time per sample [ms]")
+    ax_h.set_ylabel("samples")
+    ax_h.legend(fontsize=8)
+    for i in range(3):
+        ax_s.plot(tr.t, tr.x[:, i] - result.reference[:, i], label=("X", "Y", "phi")[i] + " - ref")
+    ax_s.set_xlabel("t [s]")
+    ax_s.set_ylabel("deviation [m, rad]")
+    ax_s.grid(True, alpha=0.3)
+    ax_s.legend(fontsize=8)
+    s = result.summary()
+    fig.suptitle(
+        (title + ": " if title else "")
+        + f"RMSE {s['position RMSE [m]'] * 1e3:.2f} mm, max {s['position max error [m]'] * 1e3:.2f} mm; "
+        f"median step {s['solve time median [ms]']:.3g} ms; fallbacks {s['fallbacks']}",
+        fontsize=10,
+    )
+    return fig, [ax_p, ax_e, ax_t, ax_h, ax_s]

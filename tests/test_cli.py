@@ -94,3 +94,15 @@ def test_plan_command(tmp_path, capsys):
     rc = main(["plan", "--goal", "2,1,0", "--obstacle", "2,1,0.3", "--N", "10", "--out", str(tmp_path / "bad")])
     assert rc == 1
     assert "infeasible" in capsys.readouterr().out
+
+
+def test_mpc_command(tmp_path, capsys):
+    out = tmp_path / "mpc"
+    rc = main(["mpc", "--reference", "circle", "--radius", "0.5", "--period", "10", "--backend", "rti", "--horizon", "10", "--mismatch", "0.2", "--T", "2", "--noise", "0.0005", "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["samples"] == 40 and s["solver failures"] == 0 and s["position RMSE [m]"] < 0.01
+    assert (out / "closed_loop.png").stat().st_size > 10_000
+    assert len((out / "closed_loop.csv").read_text().splitlines()) == 41
+    captured = capsys.readouterr()
+    assert "position RMSE" in captured.out and "100%" in captured.err

@@ -1,0 +1,146 @@
+"""NMPC benchmark: the lemniscate (amplitude 1 m, period 20 s), perfect model, 20 s closed loop,
+horizon 20, dt = 50 ms, the same weights and limits, against do-mpc (the `bench` extra).
+
+do-mpc is set up the way its users would: orthogonal collocation (its default, Radau, degree
+2) and IPOPT, the tracking cost with the reference as a time-varying parameter, the same
+torque bounds and wheel-speed constraints. Every controller runs through oc.closed_loop on
+the same plant (RK4 at 5 ms), so step times and errors are measured identically.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import omnictrl as oc  # noqa: E402
+from common import machine, table  # noqa: E402
+from omnictrl.mpc import ControlStep, MPCOptions, MPCWeights  # noqa: E402
+
+N, DT, T = 20, 0.05, 20.0
+
+
+class DoMPCController:
+    """do-mpc's MPC behind omnictrl's controller protocol."""
+
+    def __init__(self, robot: oc.OmniRobot, weights: MPCWeights, reference: oc.Reference) -> None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import do_mpc
+        import casadi as ca
+
+        self.robot, self.dt, self.nu, self.reference = robot, DT, robot.nu, reference
+        model = do_mpc.model.Model("continuous")
+        x = model.set_variable("_x", "x", (6, 1))
+        u = model.set_variable("_u", "tau", (robot.nu, 1))
+        xr = model.set_variable("_tvp", "xref", (6, 1))
+        ur = model.set_variable("_tvp", "uref", (robot.nu, 1))
+        model.set_rhs("x", robot.forward_dynamics(x, u))
+        model.setup()
+        mpc = do_mpc.controller.MPC(model)
+        mpc.settings.n_horizon = N
+        mpc.settings.t_step = DT
+        mpc.settings.store_full_solution = False
+        mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0}
+        Q = ca.DM(list(weights.Q))
+        R = ca.DM(list(weights.R_diag(robot.nu)))
+        e = model.x["x"] - model.tvp["xref"]
+        du = model.u["tau"] - model.tvp["uref"]
+        mpc.set_objective(lterm=ca.dot(e * Q, e) + ca.dot(du * R, du), mterm=weights.terminal * ca.dot(e * Q, e))
+        mpc.set_rterm(tau=0.0)
+        lim = robot.params.limits
+        mpc.bounds["lower", "_u", "tau"] = -lim.tau_max
+        mpc.bounds["upper", "_u", "tau"] = lim.tau_max
+        om = robot.wheel_speeds(model.x["x"])
+        mpc.set_nl_cons("omega_hi", om, ub=lim.omega_max)
+        mpc.set_nl_cons("omega_lo", -om, ub=lim.omega_max)
+        self._tvp = mpc.get_tvp_template()
+        self._t = 0.0
+        mpc.set_tvp_fun(self._tvp_fun)
+        mpc.setup()
+        self.mpc = mpc
+        self._started = False
+
+    def _tvp_fun(self, t_now):
+        ts = t_now + np.arange(N + 1) * DT
+        X = self.reference.state(ts)
+        U = oc.inverse_torques(self.robot, self.reference, ts + 0.5 * DT)
+        for k in range(N + 1):
+            self._tvp["_tvp", k, "xref"] = X[k]
+            self._tvp["_tvp", k, "uref"] = U[k]
+        return self._tvp
+
+    def set_reference(self, reference, T=None):
+        self.reference = reference
+
+    def reset(self):
+        self._started = False
+
+    def step(self, x, t):
+        if not self._started:
+            self.mpc.t0 = t
+            self.mpc.x0 = x
+            self.mpc.set_initial_guess()
+            self._started = True
+        t0 = time.perf_counter()
+        u = np.asarray(self.mpc.make_step(np.asarray(x).reshape(-1, 1))).ravel()
+        return ControlStep(u, "ok", time.perf_counter() - t0)
+
+
+def main() -> str:
+    robot = oc.OmniRobot(oc.RobotParams())
+    ref = oc.Lemniscate(amplitude=1.0, period=20.0)
+    w = MPCWeights()
+    ctrls = [
+        ("do-mpc 5 (collocation, IPOPT)", lambda: DoMPCController(robot, w, ref)),
+        ("omnictrl RTI (OSQP)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti")),
+        ("omnictrl IPOPT (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="ipopt")),
+        ("omnictrl FATROP (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop")),
+        ("omnictrl sqpmethod (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod")),
+        ("omnictrl FATROP (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", options=MPCOptions(compiled_nlp=True))),
+        ("omnictrl sqpmethod (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod", options=MPCOptions(compiled_nlp=True))),
+    ]
+    tasks = [
+        ("A: start 5 cm, 5 cm and 0.1 rad off the reference", ref.state(0.0) + np.array([0.05, -0.05, 0.1, 0, 0, 0])),
+        ("B: start on the reference", None),
+    ]
+    parts = []
+    for title, x0 in tasks:
+        parts.append(f"Task {title}\n\n" + _run(robot, ref, ctrls, x0))
+    return (
+        f"NMPC on the lemniscate, perfect model, N = {N}, dt = {DT * 1e3:.0f} ms, {T:.0f} s ({machine()}); "
+        f"times per control step excluding the first, times are noisy.\n\n" + "\n\n".join(parts) + "\n"
+    )
+
+
+def _run(robot, ref, ctrls, x0) -> str:
+    rows, base = [], None
+    for name, make in ctrls:
+        ctrl = make()
+        res = oc.closed_loop(robot, ctrl, ref, T, x0=x0, dt_plant=DT / 10)
+        s = res.summary()
+        st = res.solve_times[1:]  # the first step of each includes one-off set-up work
+        med = float(np.median(st))
+        if base is None:
+            base = (med, s["position RMSE [m]"])
+        rows.append(
+            [
+                name,
+                f"{med * 1e3:.3f}",
+                f"{np.percentile(st, 95) * 1e3:.3f}",
+                f"{st.max() * 1e3:.3f}",
+                f"{s['position RMSE [m]'] * 1e3:.4f} ({s['position RMSE [m]'] / base[1]:.3f}x)",
+                f"{s['heading RMSE [rad]']:.2e}",
+                s["solver failures"],
+                f"{base[0] / med:.1f}x",
+            ]
+        )
+    return table(["controller", "median [ms]", "p95 [ms]", "max [ms]", "position RMSE [mm] (vs do-mpc)", "heading RMSE [rad]", "failures", "speed-up vs do-mpc"], rows)
+
+
+if __name__ == "__main__":
+    print(main())
