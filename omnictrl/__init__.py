@@ -34,6 +34,7 @@ from .references import (
 )
 from .simulate import simulate
 from .trajectory import Trajectory
+from .velocity_loop import FeedForward, PIGains, VelocityLoop
 
 __version__ = "0.1.0"
 
@@ -79,6 +80,9 @@ __all__ = [
     "RobotParams",
     "SolverFailed",
     "Trajectory",
+    "FeedForward",
+    "PIGains",
+    "VelocityLoop",
     "Wheel",
     "force_analysis",
     "paper_case",

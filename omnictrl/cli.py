@@ -288,6 +288,118 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     return 0
 
 
+def _floats_list(text: str) -> list[float]:
+    return _floats(None)(text)
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    import json
+
+    from .plotting import plot_loop_bode, plot_step_comparison
+    from .tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
+
+    robot = _robot(args)
+    gains = design_pi(robot, args.bandwidth, args.phase_margin)
+    rep = analyse_loop(robot, gains)
+    lin = body_step_response(robot, gains)
+    nl = nonlinear_step_response(robot, gains, v=args.step, dt=args.dt)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = {
+        "requested": {"bandwidth [rad/s]": args.bandwidth, "phase margin [deg]": args.phase_margin},
+        "design (coupled plant, per mode)": rep.summary(),
+        "nonlinear closed loop step (vx)": {k: float(v) for k, v in nl["info"].items()} | {"step [m/s]": args.step, "control period [s]": args.dt},
+    }
+    (out / "gains.json").write_text(json.dumps({"kp": gains.kp, "ki": gains.ki}, indent=2))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    fig, _ = plot_loop_bode(rep)
+    fig.savefig(out / "bode.png", dpi=100)
+    fig, _ = plot_step_comparison(lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"])
+    fig.savefig(out / "step.png", dpi=100)
+    pm = ", ".join(f"{p:.1f}" for p in rep.phase_margins)
+    wc = ", ".join(f"{w:.3g}" for w in rep.crossovers)
+    print(f"kp = {gains.kp:.5g} N m s/rad, ki = {gains.ki:.5g} N m/rad")
+    print(f"coupled loop: phase margins {pm} deg at {wc} rad/s (modes), gain margins {', '.join(f'{g:.3g}' for g in rep.gain_margins)}, Ms = {rep.Ms:.3f}")
+    print(
+        f"step: rise {lin['info']['RiseTime'] * 1e3:.1f} ms (nonlinear {nl['info']['RiseTime'] * 1e3:.1f}), overshoot "
+        f"{lin['info']['Overshoot']:.1f} % ({nl['info']['Overshoot']:.1f}), settling {lin['info']['SettlingTime'] * 1e3:.0f} ms "
+        f"({nl['info']['SettlingTime'] * 1e3:.0f}); wrote gains.json, summary.json, bode.png, step.png to {out}"
+    )
+    return 0
+
+
+def _sweep_executor(args: argparse.Namespace):
+    if not args.dask:
+        return None, None
+    from dask.distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=args.workers or 2, threads_per_worker=1, processes=True, dashboard_address=None)
+    client = Client(cluster)
+    return client.get_executor(), (client, cluster)
+
+
+def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
+    from .sweep import SweepTask, run_sweep
+
+    robot = _robot(args)
+    task = SweepTask(params=robot.params, T=args.T, dt=args.dt)
+    out = Path(args.out)
+    executor, owned = _sweep_executor(args)
+    bar = _Progress(args.command)
+    try:
+        rows = run_sweep(points, task, out / "sweep.csv", executor=executor, max_workers=args.workers, progress=lambda k, n, row: bar(k, n))
+    finally:
+        if owned:
+            owned[0].close()
+            owned[1].close()
+    if len(rows) == len(points):
+        fig, _ = plot(rows)
+        fig.savefig(out / "sweep.png", dpi=100)
+    bad = [r for r in rows if r["status"] != "ok"]
+    print(f"{len(rows)} of {len(points)} points in {out / 'sweep.csv'} ({len(bad)} failed); figure sweep.png")
+    return 0 if not bad else 1
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from .plotting import plot_sweep
+    from .sweep import grid_points
+
+    return _run_sweep_cli(args, grid_points(args.bandwidth, args.phase_margin), plot_sweep)
+
+
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    from .plotting import plot_monte_carlo
+    from .sweep import monte_carlo_points
+
+    pts = monte_carlo_points(
+        args.samples,
+        bandwidth=args.bandwidth,
+        phase_margin=args.phase_margin,
+        mass_std=args.mass_std,
+        Iz_std=args.Iz_std,
+        friction_max=args.friction_max,
+        seed=args.seed,
+    )
+    return _run_sweep_cli(args, pts, plot_monte_carlo)
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from .compare import compare_controllers, write_comparison
+    from .references import Lemniscate
+    from .tuning import design_pi
+
+    model = _robot(args)
+    plant = _plant(args, model)
+    ref = Lemniscate(args.center, args.amplitude, args.period)
+    gains = design_pi(model, args.bandwidth, args.phase_margin)
+    results = compare_controllers(model, plant, ref, args.T or ref.duration, gains=gains, disturbances=_disturbances(args))
+    rows = write_comparison(results, model.params, args.out, title=f"lemniscate, plant mass and Iz x{1 + args.mismatch:g}, friction {args.friction or 0:g}, noise {args.noise:g}")
+    for r in rows:
+        print(f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m")
+    print(f"wrote compare.csv, compare.md, compare.png to {args.out}")
+    return 0
+
+
 def cmd_cases(args: argparse.Namespace) -> int:
     from .cases import write_case_report
 
@@ -316,6 +428,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
         ("planning: minimum time around an obstacle", lambda: main(["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--out", str(out / "plan")])),
         ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(["mpc", "--reference", "lemniscate", "--backend", "rti", "--horizon", "20", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "mpc")])),
+        ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--out", str(out / "tune")])),
+        ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
+        ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
     ]
     for title, run in sections:
         print(f"== {title}")
@@ -379,6 +494,48 @@ def build_parser() -> argparse.ArgumentParser:
     _add_closed_loop_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_mpc)
+
+    p = sub.add_parser("tune", help="design the wheel-speed PI loop for a bandwidth and phase margin; margins, Bode, steps")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--bandwidth", type=float, default=20.0, help="crossover frequency (rad/s)")
+    p.add_argument("--phase-margin", type=float, default=60.0, help="phase margin (deg)")
+    p.add_argument("--step", type=float, default=0.05, help="body-velocity step for the nonlinear check (m/s)")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period of the loop (s)")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_tune)
+
+    for name, helptext in (("sweep", "grid over bandwidth and phase margin, each a closed-loop run"), ("montecarlo", "Monte Carlo over plant mass, Iz and friction")):
+        p = sub.add_parser(name, help=helptext)
+        p.add_argument("--out", required=True, help="output folder (sweep.csv is appended as points finish; rerun to resume)")
+        p.add_argument("--T", type=float, default=20.0, help="closed-loop duration per point (s)")
+        p.add_argument("--dt", type=float, default=0.005, help="control period (s)")
+        p.add_argument("--workers", type=int, default=None, help="parallel workers (default: CPU count)")
+        p.add_argument("--dask", action="store_true", help="run on a dask.distributed LocalCluster")
+        if name == "sweep":
+            p.add_argument("--bandwidth", type=_floats_list, default=[5.0, 10.0, 20.0, 40.0], help="comma-separated (rad/s)")
+            p.add_argument("--phase-margin", type=_floats_list, default=[45.0, 60.0, 75.0], help="comma-separated (deg)")
+            p.set_defaults(func=cmd_sweep)
+        else:
+            p.add_argument("--samples", type=int, default=40)
+            p.add_argument("--bandwidth", type=float, default=20.0)
+            p.add_argument("--phase-margin", type=float, default=60.0)
+            p.add_argument("--mass-std", type=float, default=0.1, help="relative spread of the plant mass (log-normal)")
+            p.add_argument("--Iz-std", type=float, default=0.1, help="relative spread of the plant Iz (log-normal)")
+            p.add_argument("--friction-max", type=float, default=5e-3, help="friction uniform in [0, this] (N m s/rad)")
+            p.add_argument("--seed", type=int, default=0)
+            p.set_defaults(func=cmd_montecarlo)
+        _add_robot_args(p)
+
+    p = sub.add_parser("compare", help="velocity loop vs NMPC vs feed-forward only on the lemniscate with mismatch")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--amplitude", type=float, default=1.0)
+    p.add_argument("--period", type=float, default=20.0)
+    p.add_argument("--center", type=_floats(2), default=[0.0, 0.0])
+    p.add_argument("--bandwidth", type=float, default=20.0, help="velocity-loop design bandwidth (rad/s)")
+    p.add_argument("--phase-margin", type=float, default=60.0)
+    _add_closed_loop_args(p)
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("params", help="print or write robot parameters as TOML")
     p.add_argument("--out", default=None, help="write to this file instead of printing")

@@ -29,6 +29,10 @@ __all__ = [
     "plot_feasibility",
     "plot_plan",
     "plot_closed_loop",
+    "plot_loop_bode",
+    "plot_step_comparison",
+    "plot_sweep",
+    "plot_monte_carlo",
     "draw_wheel_signals",
 ]
 
@@ -338,3 +342,89 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
         fontsize=10,
     )
     return fig, [ax_p, ax_e, ax_t, ax_h, ax_s]
+
+
+def plot_loop_bode(report, *, omega: np.ndarray | None = None) -> tuple[Figure, list[Axes]]:
+    """Bode plot of the coupled loop's modal loops, with crossovers and phase margins."""
+    w = np.logspace(-1, 3.5, 800) if omega is None else omega
+    fig = Figure(figsize=(8, 6), layout="constrained")
+    ax_m, ax_p = fig.subplots(2, 1, sharex=True)
+    L = report.loop
+    Lj = L(1j * w)
+    V = report.modes
+    names = ["translation", "translation", "rotation"] if V.shape[1] == 3 else [f"mode {i + 1}" for i in range(V.shape[1])]
+    for i in range(V.shape[1]):
+        li = np.einsum("i,ijk,j->k", V[:, i], Lj, V[:, i])
+        ax_m.loglog(w, np.abs(li), label=f"{names[i]} (gain {report.mode_gains[i]:.3g})")
+        ax_p.semilogx(w, np.degrees(np.unwrap(np.angle(li))), label=f"PM {report.phase_margins[i]:.1f} deg at {report.crossovers[i]:.3g} rad/s")
+        ax_m.axvline(report.crossovers[i], color=f"C{i}", ls=":", lw=1)
+    ax_m.axhline(1.0, color="k", lw=0.8)
+    ax_p.axhline(-180.0, color="k", lw=0.8)
+    ax_m.set_ylabel("|L|")
+    ax_p.set_ylabel("phase [deg]")
+    ax_p.set_xlabel("frequency [rad/s]")
+    for ax in (ax_m, ax_p):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(f"wheel-speed loop, kp = {report.gains.kp:.4g}, ki = {report.gains.ki:.4g}; Ms = {report.Ms:.3f}", fontsize=10)
+    return fig, [ax_m, ax_p]
+
+
+def plot_step_comparison(t_lin, y_lin, t_nl, y_nl, info_lin: dict, info_nl: dict, *, title: str = "") -> tuple[Figure, Axes]:
+    """Body-velocity step: the linear design against the nonlinear closed loop (normalised)."""
+    fig = Figure(figsize=(8, 4.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot(t_lin, y_lin, label=f"linear design: rise {info_lin['RiseTime'] * 1e3:.1f} ms, overshoot {info_lin['Overshoot']:.1f} %, settling {info_lin['SettlingTime'] * 1e3:.0f} ms")
+    ax.plot(t_nl, y_nl, "--", label=f"nonlinear loop: rise {info_nl['RiseTime'] * 1e3:.1f} ms, overshoot {info_nl['Overshoot']:.1f} %, settling {info_nl['SettlingTime'] * 1e3:.0f} ms")
+    ax.axhline(1.0, color="k", lw=0.8)
+    for lvl in (0.98, 1.02):
+        ax.axhline(lvl, color="0.6", lw=0.6, ls=":")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("vx / vx*")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title or "step in the desired body velocity")
+    return fig, ax
+
+
+def plot_sweep(rows: Sequence[dict]) -> tuple[Figure, list[Axes]]:
+    """Trade-offs of a bandwidth x phase-margin sweep: tracking error, peak torque and Ms
+    against the bandwidth, one line per designed phase margin."""
+    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    axes = list(fig.subplots(1, 3))
+    pms = sorted({float(r["phase_margin"]) for r in rows})
+    for pm in pms:
+        sel = sorted((r for r in rows if float(r["phase_margin"]) == pm and r["status"] == "ok"), key=lambda r: float(r["bandwidth"]))
+        bw = [float(r["bandwidth"]) for r in sel]
+        axes[0].semilogx(bw, [float(r["rmse_position_m"]) * 1e3 for r in sel], "o-", label=f"PM {pm:g} deg")
+        axes[1].semilogx(bw, [float(r["peak_torque_Nm"]) for r in sel], "o-", label=f"PM {pm:g} deg")
+        axes[2].semilogx(bw, [float(r["Ms"]) for r in sel], "o-", label=f"PM {pm:g} deg")
+    for ax, lab in zip(axes, ("position RMSE [mm]", "peak torque [N m]", "peak sensitivity Ms")):
+        ax.set_xlabel("designed bandwidth [rad/s]")
+        ax.set_ylabel(lab)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("velocity-loop tuning sweep (lemniscate, closed loop)")
+    return fig, axes
+
+
+def plot_monte_carlo(rows: Sequence[dict]) -> tuple[Figure, list[Axes]]:
+    """Monte Carlo over plant uncertainty: error against mass and friction, error histogram."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    e = np.array([float(r["rmse_position_m"]) for r in ok]) * 1e3
+    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    axes = list(fig.subplots(1, 3))
+    sc = axes[0].scatter([float(r["mass"]) for r in ok], e, c=[float(r["friction"]) for r in ok], cmap="viridis")
+    fig.colorbar(sc, ax=axes[0], label="friction [N m s/rad]")
+    axes[0].set_xlabel("plant mass / model mass")
+    axes[0].set_ylabel("position RMSE [mm]")
+    axes[1].scatter([float(r["Iz"]) for r in ok], [float(r["peak_torque_Nm"]) for r in ok])
+    axes[1].set_xlabel("plant Iz / model Iz")
+    axes[1].set_ylabel("peak torque [N m]")
+    axes[2].hist(e, bins=20)
+    axes[2].set_xlabel("position RMSE [mm]")
+    axes[2].set_ylabel("plants")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.suptitle(f"Monte Carlo over plant uncertainty: {len(ok)} plants, RMSE median {np.median(e):.3g} mm, max {e.max():.3g} mm")
+    return fig, axes

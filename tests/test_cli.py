@@ -106,3 +106,21 @@ def test_mpc_command(tmp_path, capsys):
     assert len((out / "closed_loop.csv").read_text().splitlines()) == 41
     captured = capsys.readouterr()
     assert "position RMSE" in captured.out and "100%" in captured.err
+
+
+def test_tune_sweep_and_compare_commands(tmp_path, capsys):
+    assert main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--out", str(tmp_path / "tune")]) == 0
+    s = json.loads((tmp_path / "tune" / "summary.json").read_text())
+    assert len(s["design (coupled plant, per mode)"]["phase margins [deg]"]) == 3
+    for png in ("bode.png", "step.png"):
+        assert (tmp_path / "tune" / png).stat().st_size > 10_000
+    assert main(["sweep", "--bandwidth", "10,20", "--phase-margin", "60", "--T", "1", "--workers", "2", "--out", str(tmp_path / "sweep")]) == 0
+    lines = (tmp_path / "sweep" / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 3 and lines[0].startswith("id,bandwidth")
+    assert (tmp_path / "sweep" / "sweep.png").exists()
+    assert main(["montecarlo", "--samples", "2", "--T", "1", "--workers", "2", "--out", str(tmp_path / "mc")]) == 0
+    assert main(["compare", "--mismatch", "0.2", "--T", "2", "--out", str(tmp_path / "cmp")]) == 0
+    table = (tmp_path / "cmp" / "compare.md").read_text()
+    assert "velocity loop" in table and "NMPC (RTI)" in table and "feed-forward only" in table
+    assert (tmp_path / "cmp" / "compare.png").stat().st_size > 10_000
+    assert "phase margins" in capsys.readouterr().out

@@ -1,0 +1,33 @@
+"""A bandwidth x phase-margin sweep and a Monte Carlo over plant uncertainty, in parallel.
+
+Run: .venv/bin/python examples/sweep_velocity_loop.py [OUT_DIR] [--dask]
+Interrupt it and run it again: finished points are kept and only the rest are computed.
+"""
+
+import sys
+from pathlib import Path
+
+import omnictrl as oc
+from omnictrl.plotting import plot_monte_carlo, plot_sweep
+from omnictrl.sweep import SweepTask, grid_points, monte_carlo_points, run_sweep
+
+args = [a for a in sys.argv[1:] if not a.startswith("--")]
+out = Path(args[0] if args else "out/examples/sweep")
+task = SweepTask(params=oc.RobotParams(), T=10.0)
+executor, client = None, None
+if "--dask" in sys.argv:
+    from dask.distributed import Client, LocalCluster
+
+    client = Client(LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None))
+    executor = client.get_executor()
+
+progress = lambda done, total, row: print(f"  {done}/{total}: id {row['id']} {row['status']}", flush=True)  # noqa: E731
+rows = run_sweep(grid_points([5, 10, 20, 40], [45, 60, 75]), task, out / "grid.csv", executor=executor, progress=progress)
+fig, _ = plot_sweep(rows)
+fig.savefig(out / "grid.png", dpi=100)
+rows = run_sweep(monte_carlo_points(24, bandwidth=20, phase_margin=60, seed=0), task, out / "montecarlo.csv", executor=executor, progress=progress)
+fig, _ = plot_monte_carlo(rows)
+fig.savefig(out / "montecarlo.png", dpi=100)
+if client is not None:
+    client.close()
+print(f"tables and figures in {out}")

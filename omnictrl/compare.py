@@ -1,0 +1,91 @@
+"""Velocity loop, NMPC and feed-forward only, side by side on the same task."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .closedloop import ClosedLoopResult, Disturbances, closed_loop
+from .model import OmniRobot
+from .mpc import NMPC
+from .references import Reference
+from .velocity_loop import FeedForward, PIGains, VelocityLoop
+
+__all__ = ["compare_controllers", "write_comparison"]
+
+
+def compare_controllers(
+    model: OmniRobot,
+    plant: OmniRobot,
+    reference: Reference,
+    T: float,
+    *,
+    gains: PIGains,
+    x0=None,
+    disturbances: Disturbances | None = None,
+    velocity_dt: float = 0.005,
+    mpc_dt: float = 0.05,
+    horizon: int = 20,
+) -> dict[str, ClosedLoopResult]:
+    """Run the three controllers on ``plant`` (designed on ``model``) with the same reference,
+    start and disturbances. Returns the closed-loop results by name."""
+    ctrls = {
+        "velocity loop (PI + pose feedback + feed-forward)": VelocityLoop(model, gains, dt=velocity_dt),
+        "NMPC (RTI)": NMPC(model, horizon=horizon, dt=mpc_dt, backend="rti"),
+        "feed-forward only": FeedForward(model, dt=velocity_dt),
+    }
+    return {name: closed_loop(plant, c, reference, T, x0=x0, disturbances=disturbances, name=name) for name, c in ctrls.items()}
+
+
+def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str | Path, *, title: str = "") -> list[dict]:
+    """``compare.csv``, ``compare.md`` (one table) and ``compare.png`` (one figure)."""
+    import csv
+
+    from matplotlib.figure import Figure
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for name, res in results.items():
+        s = res.summary()
+        rows.append(
+            {
+                "controller": name,
+                "control period [ms]": res.trajectory.t[1] * 1e3,
+                "position RMSE [mm]": s["position RMSE [m]"] * 1e3,
+                "position max [mm]": s["position max error [m]"] * 1e3,
+                "heading RMSE [mrad]": s["heading RMSE [rad]"] * 1e3,
+                "peak torque [N m]": s["peak torque [N m]"],
+                "step time median [ms]": s["solve time median [ms]"],
+                "fallbacks": s["fallbacks"],
+            }
+        )
+    with (out / "compare.csv").open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    head = list(rows[0])
+    md = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        md.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    (out / "compare.md").write_text((f"{title}\n\n" if title else "") + "\n".join(md) + "\n")
+
+    fig = Figure(figsize=(13, 5), layout="constrained")
+    ax_p, ax_e = fig.subplots(1, 2)
+    first = next(iter(results.values()))
+    ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=1, label="reference")
+    for i, (name, res) in enumerate(results.items()):
+        ax_p.plot(res.trajectory.x[:, 0], res.trajectory.x[:, 1], color=f"C{i}", label=name)
+        ax_e.semilogy(res.trajectory.t, np.maximum(res.position_error, 1e-7) * 1e3, color=f"C{i}", label=name)
+    ax_p.set_aspect("equal", adjustable="datalim")
+    ax_p.set_xlabel("X [m]")
+    ax_p.set_ylabel("Y [m]")
+    ax_e.set_xlabel("t [s]")
+    ax_e.set_ylabel("position error [mm]")
+    for ax in (ax_p, ax_e):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title or "controller comparison")
+    fig.savefig(out / "compare.png", dpi=100)
+    return rows

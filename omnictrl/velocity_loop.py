@@ -1,0 +1,193 @@
+"""The wheel-velocity regulation loop: the control law the seed paper names as future work.
+
+Inner loop: a discrete PI controller per wheel on the wheel angular velocity, producing
+torque, with torque saturation and anti-windup (conditional integration: the integrator holds
+while its wheel is saturated and the error would push it further). Outer loop (optional):
+pose tracking with kinematic feedback, ``v_cmd = qd_ref + K_pose (q_ref - q)`` in the world
+frame, mapped to wheel-speed set-points through the inverse kinematics (the model's
+``wheel_speeds`` at the measured pose). Optional feed-forward: the reference's
+inverse-dynamics torque.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ConfigError
+from .model import OmniRobot
+from .mpc.base import ControlStep
+from .mpc.nmpc import ReferenceWindow, check_measurement
+from .params import Limits
+from .references import Reference, TrajectoryReference
+from .trajectory import Trajectory
+
+__all__ = ["PIGains", "VelocityLoop", "FeedForward"]
+
+
+@dataclass(frozen=True)
+class PIGains:
+    """PI gains of the wheel-speed loop, the same for every wheel.
+
+    Parameters
+    ----------
+    kp : float
+        Proportional gain (N m per rad/s).
+    ki : float
+        Integral gain (N m per rad).
+    """
+
+    kp: float
+    ki: float
+
+    def __post_init__(self) -> None:
+        for f in ("kp", "ki"):
+            v = float(getattr(self, f))
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError.field(f"PIGains.{f}", v, "non-negative and finite")
+            object.__setattr__(self, f, v)
+
+    @property
+    def Ti(self) -> float:
+        """Integral time kp / ki (s)."""
+        return self.kp / self.ki if self.ki > 0 else math.inf
+
+
+class VelocityLoop:
+    """Wheel-speed PI loop with optional pose feedback and feed-forward.
+
+    Parameters
+    ----------
+    robot : OmniRobot
+        Model used for the inverse kinematics and the feed-forward.
+    gains : PIGains
+    dt : float
+        Control period (s).
+    pose_gain : float, sequence of 3 float or None
+        Outer-loop gains on the pose error ``[X, Y, phi]`` (1/s); ``None`` disables the outer
+        loop, and the set-points are the reference's own wheel-speed profile.
+    feedforward : bool
+        Add the reference's inverse-dynamics torque.
+    limits : Limits, optional
+        Torque saturation (defaults to the robot's).
+    reference : Reference or Trajectory, optional
+    antiwindup : bool
+        Conditional integration (default); ``False`` integrates regardless (for comparison).
+    """
+
+    def __init__(
+        self,
+        robot: OmniRobot,
+        gains: PIGains,
+        *,
+        dt: float = 0.005,
+        pose_gain: float | tuple | None = 2.0,
+        feedforward: bool = True,
+        limits: Limits | None = None,
+        reference: Reference | Trajectory | None = None,
+        antiwindup: bool = True,
+    ) -> None:
+        self.antiwindup = bool(antiwindup)
+        if not isinstance(robot, OmniRobot):
+            raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
+        if not isinstance(gains, PIGains):
+            raise ConfigError.field("gains", gains, "a PIGains")
+        if not (math.isfinite(dt) and dt > 0):
+            raise ConfigError.field("dt", dt, "a positive control period (s)")
+        self.robot, self.gains, self.dt, self.nu = robot, gains, float(dt), robot.nu
+        if pose_gain is None:
+            self.pose_gain = None
+        else:
+            k = np.broadcast_to(np.asarray(pose_gain, float), (3,)) if np.ndim(pose_gain) == 0 else np.asarray(pose_gain, float)
+            if k.shape != (3,) or np.any(~np.isfinite(k)) or np.any(k < 0):
+                raise ConfigError.field("pose_gain", pose_gain, "None, or 1 or 3 non-negative gains (1/s)")
+            self.pose_gain = k
+        self.feedforward = bool(feedforward)
+        self.limits = limits or robot.params.limits
+        self._speeds = robot.mapped("wheel_speeds", 2)
+        self.reference: Reference | None = None
+        self._window: ReferenceWindow | None = None
+        self.reset()
+        if reference is not None:
+            self.set_reference(reference)
+
+    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
+        """Track ``reference``; ``T`` sizes the lookup table of reference samples."""
+        if isinstance(reference, Trajectory):
+            reference = TrajectoryReference(reference)
+        if not isinstance(reference, Reference):
+            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+        self.reference = reference
+        self._window = ReferenceWindow(self.robot, reference, self.dt, 1, T)
+        self.reset()
+
+    def reset(self) -> None:
+        """Zero the integrators."""
+        self._integral = np.zeros(self.nu)
+
+    def _command_state(self, x: np.ndarray, xref: np.ndarray) -> np.ndarray:
+        """The state whose wheel speeds are the set-points: the reference itself without the
+        outer loop, else the measured pose with the commanded world velocity."""
+        if self.pose_gain is None:
+            return xref
+        e = xref[:3] - x[:3]
+        e[2] = (e[2] + np.pi) % (2 * np.pi) - np.pi
+        return np.concatenate([x[:3], xref[3:] + self.pose_gain * e])
+
+    def setpoints(self, x: np.ndarray, xref: np.ndarray) -> np.ndarray:
+        """Wheel-speed set-points (rad/s) for measured state ``x`` and reference state ``xref``."""
+        return np.asarray(self.robot.wheel_speeds(self._command_state(x, xref))).ravel()
+
+    def step(self, x: object, t: float) -> ControlStep:
+        """Torques for the measured state ``x`` at time ``t``."""
+        x = check_measurement(x)
+        if self._window is None:
+            raise ConfigError.field("reference", None, "set (VelocityLoop(reference=...) or set_reference) before step()")
+        t0 = time.perf_counter()
+        xr, ur = self._window.at(float(t))
+        both = np.asarray(self._speeds(np.column_stack([x, self._command_state(x, xr[0])]))).T
+        w_meas, w_set = both[0], both[1]
+        err = w_set - w_meas
+        g = self.gains
+        u_ff = ur[0] if self.feedforward else np.zeros(self.nu)
+        u = u_ff + g.kp * err + self._integral
+        tmax = self.limits.tau_max
+        sat_hi, sat_lo = u > tmax, u < -tmax
+        # Conditional integration: freeze a wheel's integrator while it is saturated and the
+        # error would drive it further into saturation.
+        hold = ((sat_hi & (err > 0)) | (sat_lo & (err < 0))) & self.antiwindup
+        self._integral = np.where(hold, self._integral, self._integral + g.ki * err * self.dt)
+        return ControlStep(np.clip(u, -tmax, tmax), "ok", time.perf_counter() - t0)
+
+
+class FeedForward:
+    """Open-loop feed-forward only: the reference's inverse-dynamics torque, clipped."""
+
+    def __init__(self, robot: OmniRobot, *, dt: float = 0.005, limits: Limits | None = None, reference: Reference | None = None) -> None:
+        self.robot, self.dt, self.nu = robot, float(dt), robot.nu
+        self.limits = limits or robot.params.limits
+        self.reference: Reference | None = None
+        self._window: ReferenceWindow | None = None
+        if reference is not None:
+            self.set_reference(reference)
+
+    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
+        if isinstance(reference, Trajectory):
+            reference = TrajectoryReference(reference)
+        self.reference = reference
+        self._window = ReferenceWindow(self.robot, reference, self.dt, 1, T)
+
+    def reset(self) -> None:
+        pass
+
+    def step(self, x: object, t: float) -> ControlStep:
+        check_measurement(x)
+        if self._window is None:
+            raise ConfigError.field("reference", None, "set before step()")
+        t0 = time.perf_counter()
+        _, ur = self._window.at(float(t))
+        tmax = self.limits.tau_max
+        return ControlStep(np.clip(ur[0], -tmax, tmax), "ok", time.perf_counter() - t0)
