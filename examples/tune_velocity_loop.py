@@ -19,7 +19,7 @@ out.mkdir(parents=True, exist_ok=True)
 robot = oc.OmniRobot(oc.RobotParams())
 
 P = linearize(robot)  # control.StateSpace, torques -> wheel speeds, 3 states
-print("plant at rest, DC-free (integrating) 3x3 coupled:", np.round(P.C @ P.B, 2).tolist())
+print("plant at rest: wheel accelerations per N m, C B (coupled 3x3):", np.round(P.C @ P.B, 2).tolist())
 for bw, pm in ((10, 60), (20, 60), (40, 45)):
     gains = design_pi(robot, bw, pm)
     rep = analyse_loop(robot, gains)
