@@ -39,7 +39,8 @@ def test_adaptive_and_implicit_agree_with_rk4(robot3, method):
 
 
 def test_rk4_agrees_with_scipy_dop853(robot3):
-    scipy_integrate = pytest.importorskip("scipy.integrate")
+    import scipy.integrate as scipy_integrate
+
     f = robot3.forward_dynamics
     sol = scipy_integrate.solve_ivp(
         lambda t, x: np.asarray(f(x, TAU)).ravel(), (0, 2.0), X0, method="DOP853", rtol=1e-13, atol=1e-13
