@@ -216,13 +216,20 @@ def cmd_plan(args: argparse.Namespace) -> int:
 
 
 class _Progress:
-    """A one-line progress bar on stderr, redrawn at most every 2 %."""
+    """A one-line progress bar on stderr, redrawn at most every 2 %; in a log (not a
+    terminal) a plain line every 25 %."""
 
     def __init__(self, label: str) -> None:
         self.label, self.last = label, -1
+        self.tty = sys.stderr.isatty()
 
     def __call__(self, k: int, K: int) -> None:
         pct = int(100 * k / K)
+        if not self.tty:
+            if pct // 25 != self.last // 25 or k == K:
+                self.last = pct
+                sys.stderr.write(f"{self.label}: {pct:3d}% ({k}/{K})\n")
+            return
         if pct // 2 != self.last // 2 or k == K:
             self.last = pct
             bar = "#" * (pct // 4) + "." * (25 - pct // 4)
