@@ -13,7 +13,7 @@ from omnictrl.sweep import SweepTask, grid_points, monte_carlo_points, run_sweep
 
 args = [a for a in sys.argv[1:] if not a.startswith("--")]
 out = Path(args[0] if args else "out/examples/sweep")
-task = SweepTask(params=oc.RobotParams(), T=10.0)
+task = SweepTask(params=oc.RobotParams(), T=10.0, noise=5e-4)
 executor, client = None, None
 if "--dask" in sys.argv:
     from dask.distributed import Client, LocalCluster
@@ -22,7 +22,8 @@ if "--dask" in sys.argv:
     executor = client.get_executor()
 
 progress = lambda done, total, row: print(f"  {done}/{total}: id {row['id']} {row['status']}", flush=True)  # noqa: E731
-rows = run_sweep(grid_points([5, 10, 20, 40], [45, 60, 75]), task, out / "grid.csv", executor=executor, progress=progress)
+grid = grid_points([5, 10, 20, 40, 80], [45, 60, 75], mass=1.2, Iz=1.2, friction=2e-3)
+rows = run_sweep(grid, task, out / "grid.csv", executor=executor, progress=progress)
 fig, _ = plot_sweep(rows)
 fig.savefig(out / "grid.png", dpi=100)
 rows = run_sweep(monte_carlo_points(24, bandwidth=20, phase_margin=60, seed=0), task, out / "montecarlo.csv", executor=executor, progress=progress)

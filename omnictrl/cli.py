@@ -349,7 +349,7 @@ def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
     from .sweep import SweepTask, run_sweep
 
     robot = _robot(args)
-    task = SweepTask(params=robot.params, T=args.T, dt=args.dt)
+    task = SweepTask(params=robot.params, T=args.T, dt=args.dt, noise=args.noise, feedforward=not args.no_feedforward)
     out = Path(args.out)
     executor, owned = _sweep_executor(args)
     bar = _Progress(args.command)
@@ -371,7 +371,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .plotting import plot_sweep
     from .sweep import grid_points
 
-    return _run_sweep_cli(args, grid_points(args.bandwidth, args.phase_margin), plot_sweep)
+    pts = grid_points(args.bandwidth, args.phase_margin, mass=1 + args.mismatch, Iz=1 + args.mismatch, friction=args.friction)
+    return _run_sweep_cli(args, pts, plot_sweep)
 
 
 def cmd_montecarlo(args: argparse.Namespace) -> int:
@@ -518,9 +519,13 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--dt", type=float, default=0.005, help="control period (s)")
         p.add_argument("--workers", type=int, default=None, help="parallel workers (default: CPU count)")
         p.add_argument("--dask", action="store_true", help="run on a dask.distributed LocalCluster")
+        p.add_argument("--noise", type=float, default=5e-4, help="position noise std (m); heading 2x, speeds 5x and 10x")
+        p.add_argument("--no-feedforward", action="store_true", help="PI and pose loop only")
         if name == "sweep":
             p.add_argument("--bandwidth", type=_floats_list, default=[5.0, 10.0, 20.0, 40.0], help="comma-separated (rad/s)")
             p.add_argument("--phase-margin", type=_floats_list, default=[45.0, 60.0, 75.0], help="comma-separated (deg)")
+            p.add_argument("--mismatch", type=float, default=0.2, help="plant mass and Iz are (1 + this) times the model's")
+            p.add_argument("--friction", type=float, default=2e-3, help="plant viscous wheel friction (N m s/rad)")
             p.set_defaults(func=cmd_sweep)
         else:
             p.add_argument("--samples", type=int, default=40)

@@ -57,6 +57,9 @@ class SweepTask:
     pose_gain : float
         Outer-loop gain (1/s).
     feedforward : bool
+    noise : float
+        Position measurement noise std (m); heading 2x (rad), velocities 5x (m/s), yaw rate
+        10x (rad/s). Seeded with the point id, so every run of a point is the same.
     """
 
     params: RobotParams = field(default_factory=RobotParams)
@@ -66,6 +69,7 @@ class SweepTask:
     period: float = 20.0
     pose_gain: float = 2.0
     feedforward: bool = True
+    noise: float = 0.0
 
 
 COLUMNS = [f.name for f in fields(SweepPoint)] + [
@@ -83,12 +87,18 @@ COLUMNS = [f.name for f in fields(SweepPoint)] + [
 ]
 
 
-def grid_points(bandwidths: Sequence[float], phase_margins: Sequence[float]) -> list[SweepPoint]:
-    """The full grid, nominal plant."""
+def grid_points(
+    bandwidths: Sequence[float], phase_margins: Sequence[float], *, mass: float = 1.0, Iz: float = 1.0, friction: float = 0.0
+) -> list[SweepPoint]:
+    """The full grid, every point on the same plant (scaled by ``mass``, ``Iz``, ``friction``).
+
+    Give the plant some model error: on a perfect plant the feed-forward alone tracks and
+    every design scores the same.
+    """
     pts = []
     for b in bandwidths:
         for p in phase_margins:
-            pts.append(SweepPoint(id=len(pts), bandwidth=float(b), phase_margin=float(p)))
+            pts.append(SweepPoint(id=len(pts), bandwidth=float(b), phase_margin=float(p), mass=mass, Iz=Iz, friction=friction))
     if not pts:
         raise ConfigError.field("bandwidths/phase_margins", "empty", "at least one value each")
     return pts
@@ -117,7 +127,7 @@ def monte_carlo_points(
 
 def evaluate_point(point: SweepPoint, task: SweepTask) -> dict:
     """Design, analyse and simulate one point; never raises (errors go in ``status``)."""
-    from .closedloop import closed_loop
+    from .closedloop import Disturbances, closed_loop
     from .model import OmniRobot
     from .references import Lemniscate
     from .tuning import analyse_loop, design_pi
@@ -131,7 +141,9 @@ def evaluate_point(point: SweepPoint, task: SweepTask) -> dict:
         plant = OmniRobot(task.params.scaled(mass=point.mass, Iz=point.Iz, friction=point.friction))
         loop = VelocityLoop(model, gains, dt=task.dt, pose_gain=task.pose_gain, feedforward=task.feedforward)
         ref = Lemniscate(amplitude=task.amplitude, period=task.period)
-        res = closed_loop(plant, loop, ref, task.T)
+        sd = task.noise
+        dist = Disturbances(noise_std=(sd, sd, 2 * sd, 5 * sd, 5 * sd, 10 * sd), seed=point.id)
+        res = closed_loop(plant, loop, ref, task.T, disturbances=dist)
         s = res.summary()
         tmax = plant.params.limits.tau_max
         row.update(
