@@ -115,7 +115,7 @@ def simulate(
         try:
             U = np.asarray(u, dtype=float)
         except (TypeError, ValueError):
-            raise ConfigError.field("u", u, f"an array (n,) or (K, n), or a callable u(t, x)") from None
+            raise ConfigError.field("u", u, "an array (n,) or (K, n), or a callable u(t, x)") from None
         if U.shape == (n,):
             U = np.tile(U, (K, 1))
         elif U.shape != (K, n):

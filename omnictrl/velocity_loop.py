@@ -19,10 +19,9 @@ import numpy as np
 
 from .errors import ConfigError
 from .model import OmniRobot
-from .mpc.base import ControlStep
-from .mpc.nmpc import ReferenceWindow, check_measurement
+from .mpc.base import ControlStep, TrackingController, check_measurement
 from .params import Limits
-from .references import Reference, TrajectoryReference
+from .references import Reference
 from .trajectory import Trajectory
 
 __all__ = ["PIGains", "VelocityLoop", "FeedForward"]
@@ -56,7 +55,7 @@ class PIGains:
         return self.kp / self.ki if self.ki > 0 else math.inf
 
 
-class VelocityLoop:
+class VelocityLoop(TrackingController):
     """Wheel-speed PI loop with optional pose feedback and feed-forward.
 
     Parameters
@@ -108,21 +107,8 @@ class VelocityLoop:
         self.feedforward = bool(feedforward)
         self.limits = limits or robot.params.limits
         self._speeds = robot.mapped("wheel_speeds", 2)
-        self.reference: Reference | None = None
-        self._window: ReferenceWindow | None = None
         self.reset()
-        if reference is not None:
-            self.set_reference(reference)
-
-    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
-        """Track ``reference``; ``T`` sizes the lookup table of reference samples."""
-        if isinstance(reference, Trajectory):
-            reference = TrajectoryReference(reference)
-        if not isinstance(reference, Reference):
-            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
-        self.reference = reference
-        self._window = ReferenceWindow(self.robot, reference, self.dt, 1, T)
-        self.reset()
+        self._init_reference(reference)
 
     def reset(self) -> None:
         """Zero the integrators."""
@@ -144,10 +130,8 @@ class VelocityLoop:
     def step(self, x: object, t: float) -> ControlStep:
         """Torques for the measured state ``x`` at time ``t``."""
         x = check_measurement(x)
-        if self._window is None:
-            raise ConfigError.field("reference", None, "set (VelocityLoop(reference=...) or set_reference) before step()")
         t0 = time.perf_counter()
-        xr, ur = self._window.at(float(t))
+        xr, ur = self._reference_at(t)
         both = np.asarray(self._speeds(np.column_stack([x, self._command_state(x, xr[0])]))).T
         w_meas, w_set = both[0], both[1]
         err = w_set - w_meas
@@ -163,31 +147,21 @@ class VelocityLoop:
         return ControlStep(np.clip(u, -tmax, tmax), "ok", time.perf_counter() - t0)
 
 
-class FeedForward:
+class FeedForward(TrackingController):
     """Open-loop feed-forward only: the reference's inverse-dynamics torque, clipped."""
 
     def __init__(self, robot: OmniRobot, *, dt: float = 0.005, limits: Limits | None = None, reference: Reference | None = None) -> None:
         self.robot, self.dt, self.nu = robot, float(dt), robot.nu
         self.limits = limits or robot.params.limits
-        self.reference: Reference | None = None
-        self._window: ReferenceWindow | None = None
-        if reference is not None:
-            self.set_reference(reference)
-
-    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
-        if isinstance(reference, Trajectory):
-            reference = TrajectoryReference(reference)
-        self.reference = reference
-        self._window = ReferenceWindow(self.robot, reference, self.dt, 1, T)
+        self._init_reference(reference)
 
     def reset(self) -> None:
-        pass
+        """Nothing to forget: feed-forward has no state."""
 
     def step(self, x: object, t: float) -> ControlStep:
+        """The clipped feed-forward torque at ``t`` (``x`` is only checked)."""
         check_measurement(x)
-        if self._window is None:
-            raise ConfigError.field("reference", None, "set before step()")
         t0 = time.perf_counter()
-        _, ur = self._window.at(float(t))
+        _, ur = self._reference_at(t)
         tmax = self.limits.tau_max
         return ControlStep(np.clip(ur[0], -tmax, tmax), "ok", time.perf_counter() - t0)

@@ -11,7 +11,6 @@ import omnictrl as oc
 from omnictrl.planning import (
     DirectCollocation,
     MultipleShooting,
-    Objective,
     Obstacle,
     Planner,
     PlanProblem,

@@ -10,9 +10,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import ConfigError
-from ..references import Reference
+from ..references import Reference, TrajectoryReference
+from ..trajectory import Trajectory
 
-__all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend"]
+__all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "TrackingController", "check_measurement"]
 
 
 @dataclass(frozen=True)
@@ -171,3 +172,74 @@ class MPCOptions:
                 raise ConfigError.field(f"MPCOptions.{f}", v, "positive")
         if self.time_budget is not None and not (self.time_budget >= 0):
             raise ConfigError.field("MPCOptions.time_budget", self.time_budget, "None or a non-negative time (s)")
+
+
+def check_measurement(x: object, nx: int = 6) -> np.ndarray:
+    """The measured state as a finite float vector, or a ConfigError saying what is wrong."""
+    try:
+        a = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError.field("x", x, f"a state of {nx} numbers") from None
+    if a.size != nx:
+        raise ConfigError.field("x", f"{a.size} values", f"{nx} values [X, Y, phi, Xdot, Ydot, phidot]")
+    if not np.all(np.isfinite(a)):
+        raise ConfigError.field("x", a.tolist(), "finite: the measurement contains NaN or inf (sensor fault?)")
+    return a
+
+
+class ReferenceWindow:
+    """Reference states and feed-forward torques over a horizon, tabulated once on the
+    control grid so that each sample only slices arrays (off-grid times are evaluated)."""
+
+    def __init__(self, robot, reference: Reference, dt: float, N: int, T: float | None = None) -> None:
+        from ..inverse import inverse_torques
+
+        self.robot, self.reference, self.dt, self.N = robot, reference, dt, N
+        K = int(math.ceil((T if T is not None else reference.duration) / dt)) + N + 1
+        t = np.arange(K + 1) * dt
+        self._X = reference.state(t)
+        self._U = inverse_torques(robot, reference, t[:-1] + 0.5 * dt)
+        self._K = K
+
+    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        from ..inverse import inverse_torques
+
+        k = t / self.dt
+        kr = int(round(k))
+        N = self.N
+        if abs(k - kr) < 1e-9 and 0 <= kr and kr + N < self._K:
+            return self._X[kr : kr + N + 1], self._U[kr : kr + N]
+        tt = t + np.arange(N + 1) * self.dt
+        return self.reference.state(tt), inverse_torques(self.robot, self.reference, tt[:-1] + 0.5 * self.dt)
+
+
+class TrackingController:
+    """Reference handling shared by the controllers (NMPC, VelocityLoop, FeedForward).
+
+    A subclass sets ``robot``, ``dt`` and ``_preview`` (samples of reference it looks ahead),
+    defines ``reset()``, calls ``_init_reference`` at the end of its constructor and reads the
+    reference with ``_reference_at(t)``.
+    """
+
+    _preview: int = 1
+
+    def _init_reference(self, reference) -> None:
+        self.reference: Reference | None = None
+        self._window: ReferenceWindow | None = None
+        if reference is not None:
+            self.set_reference(reference)
+
+    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
+        """Track ``reference`` (a Trajectory is interpolated); ``T`` sizes the lookup table."""
+        if isinstance(reference, Trajectory):
+            reference = TrajectoryReference(reference)
+        if not isinstance(reference, Reference):
+            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+        self.reference = reference
+        self._window = ReferenceWindow(self.robot, reference, self.dt, self._preview, T)
+        self.reset()
+
+    def _reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        if self._window is None:
+            raise ConfigError.field("reference", None, f"set ({type(self).__name__}(reference=...) or set_reference) before step()")
+        return self._window.at(float(t))

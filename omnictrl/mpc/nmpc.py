@@ -11,9 +11,9 @@ import numpy as np
 from ..errors import ConfigError
 from ..model import OmniRobot
 from ..params import Limits
-from ..references import Reference, TrajectoryReference
+from ..references import Reference
 from ..trajectory import Trajectory
-from .base import Backend, ControlStep, MPCOptions, MPCWeights
+from .base import Backend, ControlStep, MPCOptions, MPCWeights, ReferenceWindow, TrackingController, check_measurement
 from .nlp import NLPSolver
 from .rti import RTISolver
 
@@ -22,46 +22,7 @@ __all__ = ["NMPC", "ReferenceWindow", "check_measurement"]
 log = logging.getLogger(__name__)
 
 
-def check_measurement(x: object, nx: int = 6) -> np.ndarray:
-    """The measured state as a finite float vector, or a ConfigError saying what is wrong."""
-    try:
-        a = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigError.field("x", x, f"a state of {nx} numbers") from None
-    if a.size != nx:
-        raise ConfigError.field("x", f"{a.size} values", f"{nx} values [X, Y, phi, Xdot, Ydot, phidot]")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError.field("x", a.tolist(), "finite: the measurement contains NaN or inf (sensor fault?)")
-    return a
-
-
-class ReferenceWindow:
-    """Reference states and feed-forward torques over a horizon, tabulated once on the
-    control grid so that each sample only slices arrays (off-grid times are evaluated)."""
-
-    def __init__(self, robot: OmniRobot, reference: Reference, dt: float, N: int, T: float | None = None) -> None:
-        from ..inverse import inverse_torques
-
-        self.robot, self.reference, self.dt, self.N = robot, reference, dt, N
-        K = int(math.ceil((T if T is not None else reference.duration) / dt)) + N + 1
-        t = np.arange(K + 1) * dt
-        self._X = reference.state(t)
-        self._U = inverse_torques(robot, reference, t[:-1] + 0.5 * dt)
-        self._K = K
-
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        from ..inverse import inverse_torques
-
-        k = t / self.dt
-        kr = int(round(k))
-        N = self.N
-        if abs(k - kr) < 1e-9 and 0 <= kr and kr + N < self._K:
-            return self._X[kr : kr + N + 1], self._U[kr : kr + N]
-        tt = t + np.arange(N + 1) * self.dt
-        return self.reference.state(tt), inverse_torques(self.robot, self.reference, tt[:-1] + 0.5 * self.dt)
-
-
-class NMPC:
+class NMPC(TrackingController):
     """Nonlinear model-predictive tracking control on the wheel torques.
 
     Each sample minimises, over the horizon of ``horizon`` steps of ``dt``,
@@ -123,22 +84,10 @@ class NMPC:
         self.options = options or MPCOptions()
         args = (robot, self.N, self.dt, self.weights, self.limits, self.options)
         self._solver = RTISolver(*args) if self.backend is Backend.RTI else NLPSolver(*args, self.backend)
-        self.reference: Reference | None = None
-        self._window: ReferenceWindow | None = None
+        self._preview = self.N
         self.n_fallbacks = 0
         self.reset()
-        if reference is not None:
-            self.set_reference(reference)
-
-    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
-        """Track ``reference`` (a Trajectory is interpolated); ``T`` sizes the lookup table."""
-        if isinstance(reference, Trajectory):
-            reference = TrajectoryReference(reference)
-        if not isinstance(reference, Reference):
-            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
-        self.reference = reference
-        self._window = ReferenceWindow(self.robot, reference, self.dt, self.N, T)
-        self.reset()
+        self._init_reference(reference)
 
     def reset(self) -> None:
         """Forget the warm start (the previous plan and, for RTI, its duals)."""
@@ -156,11 +105,8 @@ class NMPC:
             If ``x`` is not a finite state, or no reference was set.
         """
         x = check_measurement(x)
-        if self._window is None:
-            raise ConfigError.field("reference", None, "set (NMPC(reference=...) or set_reference) before step()")
         t0 = time.perf_counter()
-        xref, uref = self._window.at(float(t))
-        N = self.N
+        xref, uref = self._reference_at(t)
         tmax = self.limits.tau_max
         if self._xbar is None:
             xbar = xref.copy()

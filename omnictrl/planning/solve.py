@@ -547,7 +547,7 @@ class Planner:
         )
 
     def _guess(self, st, gl, obs, guess) -> np.ndarray:
-        pr, N, n = self.problem, self.problem.N, self.robot.nu
+        pr, N = self.problem, self.problem.N
         if isinstance(guess, PlanResult):
             if guess.raw is not None and guess.raw.size == self._lbw.size and guess.method == self.method.name:
                 return guess.raw.copy()
