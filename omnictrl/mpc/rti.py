@@ -23,6 +23,9 @@ from .base import MPCOptions, MPCWeights
 
 __all__ = ["RTISolver"]
 
+# OSQP's status strings (stable across osqp 1.x; the SolverStatus enum arrived in 1.0.x later).
+_SOLVED = ("solved", "solved inaccurate")
+
 
 class RTISolver:
     """The QP workspace of the RTI backend (built once per NMPC)."""
@@ -201,7 +204,7 @@ class RTISolver:
             res = self.qp.solve(raise_error=False)
             self._y = res.y
             qp_iters += int(res.info.iter)
-            if res.info.status_val not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+            if res.info.status not in _SOLVED:
                 return xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters
             z = res.x
             dx = z[: 6 * (N + 1)].reshape(N + 1, 6)
