@@ -451,7 +451,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``omnictrl`` command."""
-    ap = argparse.ArgumentParser(prog="omnictrl", description=__doc__)
+    ap = argparse.ArgumentParser(
+        prog="omnictrl",
+        description="Modelling, trajectory optimisation and control of omnidirectional robots. "
+        "Start with `omnictrl demo`; every command writes CSV, JSON and figures into --out.",
+    )
     ap.add_argument("--version", action="version", version=f"omnictrl {__version__}")
     ap.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
     sub = ap.add_subparsers(dest="command", required=True)

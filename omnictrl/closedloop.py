@@ -199,7 +199,7 @@ def closed_loop(
     if K < 1 or abs(K * dtc - T) > 1e-9 * max(T, 1.0):
         raise ConfigError.field("T", T, f"a positive whole multiple of the control period {dtc} s")
     m = 10 if dt_plant is None else int(round(dtc / dt_plant))
-    if m < 1 or abs(m * (dtc / m) - dtc) > 1e-12 or (dt_plant is not None and abs(m * dt_plant - dtc) > 1e-9 * dtc):
+    if m < 1 or (dt_plant is not None and abs(m * dt_plant - dtc) > 1e-9 * dtc):
         raise ConfigError.field("dt_plant", dt_plant, f"a whole fraction of the control period {dtc} s")
     h = dtc / m
     Fm = plant.rollout(h, m)

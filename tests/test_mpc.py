@@ -156,3 +156,9 @@ def test_closed_loop_files(robot3, tmp_path):
     assert len(lines) == 21 and lines[1].endswith(",ok," + lines[1].split(",")[-1])
     s = res.to_json(tmp_path / "cl.json").read_text()
     assert "position RMSE [m]" in s
+
+
+def test_plant_step_must_divide_the_control_period(robot3):
+    ctrl = oc.NMPC(robot3, horizon=10, dt=0.05)
+    with pytest.raises(oc.ConfigError, match="dt_plant = 0.003"):
+        oc.closed_loop(robot3, ctrl, oc.Hold([0, 0, 0]), 1.0, dt_plant=0.003)

@@ -615,8 +615,7 @@ def _straight_line(robot: OmniRobot, pr: PlanProblem, st, gl, obs, limits: Limit
                     q[k, :2] = c + along * line + side * perp * math.sqrt(max(R**2 - along**2, 0.0))
     t = np.linspace(0, T, N + 1)
     qd = np.gradient(q, t, axis=0)
-    if pr.start is not None:
-        qd[0], qd[-1] = st[3:], gl[3:]
+    qd[0], qd[-1] = st[3:], gl[3:]  # the boundary velocities are given
     return T, np.hstack([q, qd])
 
 
