@@ -284,7 +284,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     ref = _reference(args, robot)
     T = args.T if args.T is not None else ref.duration
     T = round(T / args.dt) * args.dt
-    ctrl = NMPC(robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp))
+    ctrl = NMPC(
+        robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp, offset_free=args.offset_free)
+    )
     res = closed_loop(_plant(args, robot), ctrl, ref, T, disturbances=_disturbances(args), progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
     s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}), mismatch {args.mismatch:+.0%}")
     print(
@@ -502,6 +504,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--horizon", type=int, default=20, help="prediction steps N")
     p.add_argument("--dt", type=float, default=0.05, help="control period (s)")
     p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")
+    p.add_argument("--offset-free", type=float, default=0.0, metavar="GAIN", help="torque-offset estimator gain in [0, 1] (0: off; 0.2 is a good start)")
     _add_reference_args(p)
     _add_closed_loop_args(p)
     _add_robot_args(p)

@@ -8,7 +8,7 @@ import numpy as np
 
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .model import OmniRobot
-from .mpc import NMPC
+from .mpc import NMPC, MPCOptions
 from .references import Reference
 from .velocity_loop import FeedForward, PIGains, VelocityLoop
 
@@ -33,6 +33,7 @@ def compare_controllers(
     ctrls = {
         "velocity loop (PI + pose feedback + feed-forward)": VelocityLoop(model, gains, dt=velocity_dt),
         "NMPC (RTI)": NMPC(model, horizon=horizon, dt=mpc_dt, backend="rti"),
+        "NMPC (RTI, offset-free 0.2)": NMPC(model, horizon=horizon, dt=mpc_dt, backend="rti", options=MPCOptions(offset_free=0.2)),
         "feed-forward only": FeedForward(model, dt=velocity_dt),
     }
     return {name: closed_loop(plant, c, reference, T, x0=x0, disturbances=disturbances, name=name) for name, c in ctrls.items()}

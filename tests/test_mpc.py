@@ -162,3 +162,26 @@ def test_plant_step_must_divide_the_control_period(robot3):
     ctrl = oc.NMPC(robot3, horizon=10, dt=0.05)
     with pytest.raises(oc.ConfigError, match="dt_plant = 0.003"):
         oc.closed_loop(robot3, ctrl, oc.Hold([0, 0, 0]), 1.0, dt_plant=0.003)
+
+
+@pytest.mark.parametrize("backend", ["rti", "fatrop"])
+def test_offset_free_mode_removes_most_of_the_model_error_bias(robot3, backend):
+    plant = oc.OmniRobot(robot3.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
+    ref = oc.Lemniscate(amplitude=1.0, period=20.0)
+    noise = oc.Disturbances(noise_std=(1e-3, 1e-3, 2e-3, 5e-3, 5e-3, 1e-2), seed=1)
+    plain = oc.closed_loop(plant, oc.NMPC(robot3, horizon=20, dt=0.05, backend=backend), ref, 20.0, disturbances=noise)
+    ctrl = oc.NMPC(robot3, horizon=20, dt=0.05, backend=backend, options=MPCOptions(offset_free=0.2))
+    free = oc.closed_loop(plant, ctrl, ref, 20.0, disturbances=noise)
+    assert free.summary()["solver failures"] == 0
+    assert free.summary()["position RMSE [m]"] < plain.summary()["position RMSE [m]"] / 3
+    assert np.abs(ctrl.offset).max() > 1e-3  # it did estimate something
+
+
+def test_offset_estimate_stays_zero_on_a_perfect_model(robot3):
+    ref = oc.Lemniscate(amplitude=1.0, period=20.0)
+    ctrl = oc.NMPC(robot3, horizon=20, dt=0.05, options=MPCOptions(offset_free=0.5))
+    res = oc.closed_loop(robot3, ctrl, ref, 5.0, dt_plant=0.05)  # plant = the prediction model
+    assert np.abs(ctrl.offset).max() < 1e-9
+    assert res.position_error.max() < 1e-3
+    with pytest.raises(oc.ConfigError, match="offset_free"):
+        MPCOptions(offset_free=2.0)

@@ -143,6 +143,12 @@ class MPCOptions:
     time_budget : float or None
         Seconds a solve may take; a later solve is discarded and the fallback used, as a real
         controller would have to (``None``: no budget).
+    offset_free : float
+        Gain in [0, 1] of an offset estimator (0: off). Each sample the one-step prediction
+        error of the velocities is mapped back to a constant torque offset ``d`` that the
+        plant adds to every command (unmodelled friction, mass error), filtered with this gain;
+        the prediction then uses ``u + d`` and the cost penalises ``u + d - tau_ref``. This
+        gives the controller integral action against model error.
     extra : dict
         Raw solver settings, given as they are: OSQP settings for RTI (they override the
         defaults above), nlpsol options for the converged backends.
@@ -159,6 +165,7 @@ class MPCOptions:
     compiled: bool = True
     compiled_nlp: bool = False
     time_budget: float | None = None
+    offset_free: float = 0.0
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -170,6 +177,8 @@ class MPCOptions:
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ConfigError.field(f"MPCOptions.{f}", v, "positive")
+        if not (0.0 <= self.offset_free <= 1.0):
+            raise ConfigError.field("MPCOptions.offset_free", self.offset_free, "a gain in [0, 1] (0: off)")
         if self.time_budget is not None and not (self.time_budget >= 0):
             raise ConfigError.field("MPCOptions.time_budget", self.time_budget, "None or a non-negative time (s)")
 

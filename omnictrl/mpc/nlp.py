@@ -35,6 +35,7 @@ class NLPSolver:
         x0 = ca.SX.sym("x0", 6)
         Xr = ca.SX.sym("xref", 6, N + 1)
         Ur = ca.SX.sym("uref", n, N)
+        dist = ca.SX.sym("d", n)  # estimated torque offset of the plant (zero unless offset-free)
         w, g, lbg, ubg, eq, lbw, ubw = [], [], [], [], [], [], []
         speed = math.isfinite(limits.omega_max)
         cost = 0
@@ -48,7 +49,7 @@ class NLPSolver:
                 ubw += [limits.tau_max] * n
         for k in range(N + 1):
             if k < N:
-                g.append(X[k + 1] - F(X[k], U[k]))
+                g.append(X[k + 1] - F(X[k], U[k] + dist))
                 lbg += [0.0] * 6
                 ubg += [0.0] * 6
                 eq += [True] * 6
@@ -64,11 +65,11 @@ class NLPSolver:
                 eq += [False] * n
             e = X[k] - Xr[:, k]
             if k < N:
-                du = U[k] - Ur[:, k]
+                du = U[k] + dist - Ur[:, k]
                 cost += ca.dot(e * Q, e) + ca.dot(du * R, du)
             else:
                 cost += ca.dot(e * Qf, e)
-        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(Xr), ca.vec(Ur)), "f": cost, "g": ca.vertcat(*g)}
+        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(Xr), ca.vec(Ur), dist), "f": cost, "g": ca.vertcat(*g)}
         opts: dict = {"print_time": False}
         if backend is Backend.IPOPT:
             opts.update({"ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.tol": options.nlp_tol, "ipopt.max_iter": options.nlp_max_iter})
@@ -104,15 +105,16 @@ class NLPSolver:
         self._lbg, self._ubg = np.array(lbg), np.array(ubg)
         self._off = [k * (6 + n) for k in range(N + 1)]
 
-    def solve(self, x0, xbar, ubar, xref, uref, iterations=None):
+    def solve(self, x0, xbar, ubar, xref, uref, iterations=None, d=None):
         N, n = self.N, self.n
+        d = np.zeros(n) if d is None else d
         w0 = np.empty(self._lbw.size)
         for k in range(N + 1):
             o = self._off[k]
             w0[o : o + 6] = xbar[k]
             if k < N:
                 w0[o + 6 : o + 6 + n] = ubar[k]
-        p = np.concatenate([x0, xref.ravel(), uref.ravel()])
+        p = np.concatenate([x0, xref.ravel(), uref.ravel(), d])
         sol = self.solver(x0=np.clip(w0, self._lbw, self._ubw), p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
         st = self.solver.stats()
         wopt = np.asarray(sol["x"]).ravel()

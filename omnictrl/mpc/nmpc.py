@@ -86,13 +86,24 @@ class NMPC(TrackingController):
         self._solver = RTISolver(*args) if self.backend is Backend.RTI else NLPSolver(*args, self.backend)
         self._preview = self.N
         self.n_fallbacks = 0
+        if self.options.offset_free > 0:
+            import casadi as ca
+
+            F = robot.discrete(self.dt, "rk4", self.options.substeps)
+            xs, us = ca.SX.sym("x", 6), ca.SX.sym("u", self.nu)
+            xn = F(xs, us)
+            # One-step prediction and the sensitivity of the predicted velocities to a torque
+            # offset: what the offset estimator needs.
+            self._predict = ca.Function("predict", [xs, us], [xn, ca.jacobian(xn[3:], us)])
         self.reset()
         self._init_reference(reference)
 
     def reset(self) -> None:
-        """Forget the warm start (the previous plan and, for RTI, its duals)."""
+        """Forget the warm start (the previous plan and, for RTI, its duals) and the offset."""
         self._xbar: np.ndarray | None = None
         self._ubar: np.ndarray | None = None
+        self.offset = np.zeros(self.nu)
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
         if hasattr(self._solver, "reset"):
             self._solver.reset()
 
@@ -108,6 +119,12 @@ class NMPC(TrackingController):
         t0 = time.perf_counter()
         xref, uref = self._reference_at(t)
         tmax = self.limits.tau_max
+        if self.options.offset_free > 0 and self._last is not None:
+            xp, up = self._last
+            x_pred, Bv = self._predict(xp, up + self.offset)
+            err = x[3:] - np.asarray(x_pred).ravel()[3:]
+            step_d = np.linalg.lstsq(np.asarray(Bv), err, rcond=None)[0]
+            self.offset = np.clip(self.offset + self.options.offset_free * step_d, -tmax, tmax)
         if self._xbar is None:
             xbar = xref.copy()
             xbar[0] = x
@@ -118,7 +135,7 @@ class NMPC(TrackingController):
             xbar = np.vstack([self._xbar[1:], self._xbar[-1:]])
             ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
         try:
-            xs, us, ok, msg, iters = self._solver.solve(x, xbar, ubar, xref, uref)
+            xs, us, ok, msg, iters = self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset)
         except RuntimeError as exc:  # a solver that raises is a failed solve, not a crash
             xs, us, ok, msg, iters = xbar, ubar, False, f"solver raised: {exc}", 0
         elapsed = time.perf_counter() - t0
@@ -127,12 +144,18 @@ class NMPC(TrackingController):
             ok, msg = False, f"late: {elapsed * 1e3:.3f} ms > budget {budget * 1e3:.3f} ms"
         if ok and np.all(np.isfinite(us)):
             self._xbar, self._ubar = xs, us
-            return ControlStep(np.clip(us[0], -tmax, tmax), "ok", elapsed, xs, us, iters)
+            u0 = np.clip(us[0], -tmax, tmax)
+            self._last = (x, u0)
+            return ControlStep(u0, "ok", elapsed, xs, us, iters)
         self.n_fallbacks += 1
         if self._xbar is not None:
             # The previous plan, shifted: its torque for this sample.
             self._xbar, self._ubar = xbar, ubar
             log.info("NMPC fallback at t = %.3f s: %s", t, msg)
-            return ControlStep(np.clip(ubar[0], -tmax, tmax), "fallback", elapsed, xbar, ubar, iters, msg)
+            u0 = np.clip(ubar[0], -tmax, tmax)
+            self._last = (x, u0)
+            return ControlStep(u0, "fallback", elapsed, xbar, ubar, iters, msg)
         log.warning("NMPC has no plan at t = %.3f s (%s): feed-forward torque", t, msg)
-        return ControlStep(np.clip(uref[0], -tmax, tmax), "safe", elapsed, None, None, iters, msg)
+        u0 = np.clip(uref[0] - self.offset, -tmax, tmax)
+        self._last = (x, u0)
+        return ControlStep(u0, "safe", elapsed, None, None, iters, msg)

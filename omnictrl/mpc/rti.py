@@ -158,21 +158,23 @@ class RTISolver:
         """Forget the duals of the previous sample."""
         self._y = None
 
-    def solve(self, x0, xbar, ubar, xref, uref, iterations: int | None = None):
-        """SQP iterations from ``(xbar, ubar)``.
+    def solve(self, x0, xbar, ubar, xref, uref, iterations: int | None = None, d=None):
+        """SQP iterations from ``(xbar, ubar)``; ``d`` is an estimated torque offset that the
+        plant adds to every command (the prediction uses ``u + d``).
 
         Returns
         -------
         (xbar, ubar, ok, message, qp_iterations)
         """
         N, n = self.N, self.n
+        d = np.zeros(n) if d is None else d
         it_max = iterations or self.options.rti_iterations
         lim = self.limits
         qp_iters = 0
         for it in range(it_max):
             Z = self._Z
             Z[:6] = xbar[:N].T
-            Z[6 : 6 + n] = ubar.T
+            Z[6 : 6 + n] = (ubar + d).T
             Z[6 + n :] = xbar[1:].T
             self._eval()
             L = self._L.T  # (N, rows)
@@ -184,9 +186,9 @@ class RTISolver:
             l, u = self._l, self._u
             l[:6] = u[:6] = x0 - xbar[0]
             r = self._rows
-            d = (Fk - xbar[1:]).ravel()
-            l[r["dyn"] : r["inp"]] = d
-            u[r["dyn"] : r["inp"]] = d
+            gap = (Fk - xbar[1:]).ravel()
+            l[r["dyn"] : r["inp"]] = gap
+            u[r["dyn"] : r["inp"]] = gap
             l[r["inp"] : r["w"]] = (-lim.tau_max - ubar).ravel()
             u[r["inp"] : r["w"]] = (lim.tau_max - ubar).ravel()
             if self.speed_limited:
@@ -198,7 +200,7 @@ class RTISolver:
             nxN = 6 * N
             q[:nxN] = ((xbar[:N] - xref[:N]) * self._Q).ravel()
             q[nxN : nxN + 6] = (xbar[N] - xref[N]) * self._Qf
-            q[nxN + 6 :] = ((ubar - uref) * self._R).ravel()
+            q[nxN + 6 :] = ((ubar + d - uref) * self._R).ravel()
             self.qp.update(q=q, l=l, u=u, Ax=vals[self._perm])
             self.qp.warm_start(x=self._x0, y=self._y_guess(it))
             res = self.qp.solve(raise_error=False)
