@@ -43,7 +43,7 @@ def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str 
     """``compare.csv``, ``compare.md`` (one table) and ``compare.png`` (one figure)."""
     import csv
 
-    from matplotlib.figure import Figure
+    from .plotting import plot_comparison
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -72,21 +72,6 @@ def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str 
         md.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
     (out / "compare.md").write_text((f"{title}\n\n" if title else "") + "\n".join(md) + "\n")
 
-    fig = Figure(figsize=(13, 5), layout="constrained")
-    ax_p, ax_e = fig.subplots(1, 2)
-    first = next(iter(results.values()))
-    ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=1, label="reference")
-    for i, (name, res) in enumerate(results.items()):
-        ax_p.plot(res.trajectory.x[:, 0], res.trajectory.x[:, 1], color=f"C{i}", label=name)
-        ax_e.semilogy(res.trajectory.t, np.maximum(res.position_error, 1e-7) * 1e3, color=f"C{i}", label=name)
-    ax_p.set_aspect("equal", adjustable="datalim")
-    ax_p.set_xlabel("X [m]")
-    ax_p.set_ylabel("Y [m]")
-    ax_e.set_xlabel("t [s]")
-    ax_e.set_ylabel("position error [mm]")
-    for ax in (ax_p, ax_e):
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(title or "controller comparison")
+    fig, _ = plot_comparison(results, title=title)
     fig.savefig(out / "compare.png", dpi=100)
     return rows

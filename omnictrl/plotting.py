@@ -33,6 +33,7 @@ __all__ = [
     "plot_step_comparison",
     "plot_sweep",
     "plot_monte_carlo",
+    "plot_comparison",
     "draw_wheel_signals",
 ]
 
@@ -428,3 +429,24 @@ def plot_monte_carlo(rows: Sequence[dict]) -> tuple[Figure, list[Axes]]:
         ax.grid(True, alpha=0.3)
     fig.suptitle(f"Monte Carlo over plant uncertainty: {len(ok)} plants, RMSE median {np.median(e):.3g} mm, max {e.max():.3g} mm")
     return fig, axes
+
+
+def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """Closed-loop results by name: paths against the reference, position errors over time."""
+    fig = Figure(figsize=(13, 5), layout="constrained")
+    ax_p, ax_e = fig.subplots(1, 2)
+    first = next(iter(results.values()))
+    ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=1, label="reference")
+    for i, (name, res) in enumerate(results.items()):
+        ax_p.plot(res.trajectory.x[:, 0], res.trajectory.x[:, 1], color=f"C{i}", label=name)
+        ax_e.semilogy(res.trajectory.t, np.maximum(res.position_error, 1e-7) * 1e3, color=f"C{i}", label=name)
+    ax_p.set_aspect("equal", adjustable="datalim")
+    ax_p.set_xlabel("X [m]")
+    ax_p.set_ylabel("Y [m]")
+    ax_e.set_xlabel("t [s]")
+    ax_e.set_ylabel("position error [mm]")
+    for ax in (ax_p, ax_e):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title or "controller comparison")
+    return fig, [ax_p, ax_e]
