@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import math
 import sys
@@ -104,8 +105,6 @@ def _reference(args: argparse.Namespace, robot: OmniRobot):
 
 
 def cmd_inverse(args: argparse.Namespace) -> int:
-    import json
-
     from .inverse import check_feasibility, feedforward_torques
     from .plotting import plot_feasibility, plot_states
     from .simulate import simulate
@@ -207,7 +206,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     if res.trajectory.K and np.all(np.isfinite(res.trajectory.u)) and res.status.value != "infeasible":
         replay, dev = res.replay(robot, dt=1e-3)
         summary["replay max deviation (RK4, <= 1 ms steps)"] = dev
-    (out / "summary.json").write_text(__import__("json").dumps(summary, indent=2))
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
     fig, _ = plot_plan(res, robot.params, limits=limits, replay=replay)
     fig.savefig(out / "plan.png", dpi=110)
     print(f"{res.status.value}: {res.message}")
@@ -302,8 +301,6 @@ def _floats_list(text: str) -> list[float]:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
-    import json
-
     from .plotting import plot_loop_bode, plot_step_comparison
     from .tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
 

@@ -20,29 +20,10 @@ import numpy as np
 
 from .errors import ConfigError
 from .geometry import matrix_rank, wheel_matrix
+from .validation import finite as _finite
+from .validation import positive as _positive
 
 __all__ = ["Wheel", "Limits", "RobotParams", "symmetric_layout", "PAPER_LAYOUT"]
-
-
-def _finite(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError.field(name, value, "a real number") from None
-    if not math.isfinite(v):
-        raise ConfigError.field(name, value, "finite")
-    return v
-
-
-def _positive(name: str, value: Any, *, allow_inf: bool = False) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError.field(name, value, "a positive real number") from None
-    if math.isnan(v) or v <= 0.0 or (math.isinf(v) and not allow_inf):
-        allowed = "positive (> 0), inf for no limit" if allow_inf else "finite and positive (> 0)"
-        raise ConfigError.field(name, value, allowed)
-    return v
 
 
 @dataclass(frozen=True)

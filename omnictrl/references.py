@@ -22,6 +22,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .trajectory import Trajectory
+from .validation import finite, positive, vector
 
 __all__ = [
     "RefSample",
@@ -44,36 +45,6 @@ class RefSample(NamedTuple):
     q: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
-
-
-def _vec(name: str, value: object, n: int) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigError.field(name, value, f"{n} numbers") from None
-    if a.size != n or not np.all(np.isfinite(a)):
-        raise ConfigError.field(name, value, f"{n} finite numbers")
-    return a
-
-
-def _pos(name: str, value: object) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ConfigError.field(name, value, "a positive number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise ConfigError.field(name, value, "positive and finite")
-    return v
-
-
-def _fin(name: str, value: object) -> float:
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ConfigError.field(name, value, "a finite number") from None
-    if not math.isfinite(v):
-        raise ConfigError.field(name, value, "finite")
-    return v
 
 
 class Reference(ABC):
@@ -116,8 +87,8 @@ class Reference(ABC):
 
     def grid(self, dt: float, T: float | None = None) -> np.ndarray:
         """Sample times ``0, dt, ..., T`` (``T`` defaults to :attr:`duration`)."""
-        dt = _pos("dt", dt)
-        T = self.duration if T is None else _pos("T", T)
+        dt = positive("dt", dt)
+        T = self.duration if T is None else positive("T", T)
         K = int(round(T / dt))
         if K < 1:
             raise ConfigError.field("T", T, f"at least one step dt = {dt}")
@@ -177,8 +148,8 @@ class Hold(Reference):
     """Stay at ``pose = [X, Y, phi]``."""
 
     def __init__(self, pose: Sequence[float], *, duration: float = 1.0, name: str = "hold") -> None:
-        self.pose = _vec("pose", pose, 3)
-        self.duration = _pos("duration", duration)
+        self.pose = vector("pose", pose, 3)
+        self.duration = positive("duration", duration)
         self.name = name
 
     def _evaluate(self, t):
@@ -212,14 +183,14 @@ class Line(Reference):
         accel_fraction: float = 0.25,
         name: str = "line",
     ) -> None:
-        self.start = _vec("start", start, 3)
-        self.goal = _vec("goal", goal, 3)
-        self.duration = _pos("duration", duration)
+        self.start = vector("start", start, 3)
+        self.goal = vector("goal", goal, 3)
+        self.duration = positive("duration", duration)
         try:
             self.profile = TimingLaw(profile)
         except ValueError:
             raise ConfigError.field("profile", profile, f"one of {[p.value for p in TimingLaw]}") from None
-        f = _fin("accel_fraction", accel_fraction)
+        f = finite("accel_fraction", accel_fraction)
         if not 0.0 < f <= 0.5:
             raise ConfigError.field("accel_fraction", accel_fraction, "in (0, 0.5]")
         self.accel_fraction = f
@@ -275,12 +246,12 @@ class Circle(_Periodic):
         name: str = "circle",
     ) -> None:
         self.clockwise = bool(clockwise)
-        self.center = _vec("center", center, 2)
-        self.radius = _pos("radius", radius)
-        self.duration = self.period = _pos("period", period)
-        self.phase = _fin("phase", phase)
-        self.phi0 = _fin("phi0", phi0)
-        self.spin = _fin("spin", spin)
+        self.center = vector("center", center, 2)
+        self.radius = positive("radius", radius)
+        self.duration = self.period = positive("period", period)
+        self.phase = finite("phase", phase)
+        self.phi0 = finite("phi0", phi0)
+        self.spin = finite("spin", spin)
         self.name = name
 
     @property
@@ -327,11 +298,11 @@ class Lemniscate(_Periodic):
         spin: float = 0.0,
         name: str = "lemniscate",
     ) -> None:
-        self.center = _vec("center", center, 2)
-        self.amplitude = _pos("amplitude", amplitude)
-        self.duration = self.period = _pos("period", period)
-        self.phi0 = _fin("phi0", phi0)
-        self.spin = _fin("spin", spin)
+        self.center = vector("center", center, 2)
+        self.amplitude = positive("amplitude", amplitude)
+        self.duration = self.period = positive("period", period)
+        self.phi0 = finite("phi0", phi0)
+        self.spin = finite("spin", spin)
         self.name = name
 
     def _evaluate(self, t):
@@ -365,10 +336,10 @@ class PointToPoint(Reference):
         a1: Sequence[float] = (0, 0, 0),
         name: str = "point-to-point",
     ) -> None:
-        self.start = _vec("start", start, 3)
-        self.goal = _vec("goal", goal, 3)
-        self.duration = T = _pos("duration", duration)
-        b = np.vstack([self.start, _vec("v0", v0, 3), _vec("a0", a0, 3), self.goal, _vec("v1", v1, 3), _vec("a1", a1, 3)])
+        self.start = vector("start", start, 3)
+        self.goal = vector("goal", goal, 3)
+        self.duration = T = positive("duration", duration)
+        b = np.vstack([self.start, vector("v0", v0, 3), vector("a0", a0, 3), self.goal, vector("v1", v1, 3), vector("a1", a1, 3)])
         # Rows: q(0), q'(0), q''(0), q(T), q'(T), q''(T) of sum_j c_j t^j, j = 0..5.
         M = np.array(
             [
@@ -431,7 +402,7 @@ class Spline(Reference):
         self.waypoints, self.times = W, tk
         self.duration = float(tk[-1] - tk[0])
         self.name = name
-        v0a, v1a = _vec("v0", v0, 3), _vec("v1", v1, 3)
+        v0a, v1a = vector("v0", v0, 3), vector("v1", v1, 3)
         h = np.diff(tk)
         M = W.shape[0]
         # Second derivatives at the knots, clamped end conditions.
@@ -467,10 +438,10 @@ class ConstantAcceleration(Reference):
     """``q(t) = q0 + qd0 t + qdd t^2 / 2``: the motion of the paper's open-loop cases."""
 
     def __init__(self, q0: Sequence[float], qd0: Sequence[float], qdd: Sequence[float], *, duration: float = 10.0, name: str = "constant acceleration") -> None:
-        self.q0 = _vec("q0", q0, 3)
-        self.qd0 = _vec("qd0", qd0, 3)
-        self.qdd = _vec("qdd", qdd, 3)
-        self.duration = _pos("duration", duration)
+        self.q0 = vector("q0", q0, 3)
+        self.qd0 = vector("qd0", qd0, 3)
+        self.qdd = vector("qdd", qdd, 3)
+        self.duration = positive("duration", duration)
         self.name = name
 
     def _evaluate(self, t):
