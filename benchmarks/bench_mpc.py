@@ -98,30 +98,41 @@ def main() -> str:
     ctrls = [
         ("do-mpc 5 (collocation, IPOPT)", lambda: DoMPCController(robot, w, ref)),
         ("omnictrl RTI (OSQP)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti")),
+        ("omnictrl RTI, osqp_eps 1e-6", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", options=MPCOptions(osqp_eps=1e-6))),
+        ("omnictrl RTI, offset-free 0.2", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", options=MPCOptions(offset_free=0.2))),
         ("omnictrl IPOPT (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="ipopt")),
         ("omnictrl FATROP (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop")),
         ("omnictrl sqpmethod (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod")),
         ("omnictrl FATROP (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", options=MPCOptions(compiled_nlp=True))),
         ("omnictrl sqpmethod (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod", options=MPCOptions(compiled_nlp=True))),
     ]
+    plant = oc.OmniRobot(robot.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
+    noise = oc.Disturbances(noise_std=(1e-3, 1e-3, 2e-3, 5e-3, 5e-3, 1e-2), seed=1)
     tasks = [
-        ("A: start 5 cm, 5 cm and 0.1 rad off the reference", ref.state(0.0) + np.array([0.05, -0.05, 0.1, 0, 0, 0])),
-        ("B: start on the reference", None),
+        ("A: perfect model, start 5 cm, 5 cm and 0.1 rad off the reference", ref.state(0.0) + np.array([0.05, -0.05, 0.1, 0, 0, 0]), robot, None, ctrls),
+        ("B: perfect model, start on the reference", None, robot, None, ctrls),
+        (
+            "C: plant with +20 % mass and Iz, wheel friction 2e-3 N m s/rad, sensor noise, start on the reference",
+            None,
+            plant,
+            noise,
+            [c for c in ctrls if c[0].startswith(("do-mpc", "omnictrl RTI (OSQP)", "omnictrl RTI, offset", "omnictrl FATROP (compiled)"))],
+        ),
     ]
     parts = []
-    for title, x0 in tasks:
-        parts.append(f"Task {title}\n\n" + _run(robot, ref, ctrls, x0))
+    for title, x0, plant_k, dist, cs in tasks:
+        parts.append(f"Task {title}\n\n" + _run(robot, ref, cs, x0, plant_k, dist))
     return (
-        f"NMPC on the lemniscate, perfect model, N = {N}, dt = {DT * 1e3:.0f} ms, {T:.0f} s ({machine()}); "
+        f"NMPC on the lemniscate, N = {N}, dt = {DT * 1e3:.0f} ms, {T:.0f} s ({machine()}); "
         f"times per control step excluding the first, times are noisy.\n\n" + "\n\n".join(parts) + "\n"
     )
 
 
-def _run(robot, ref, ctrls, x0) -> str:
+def _run(robot, ref, ctrls, x0, plant, disturbances) -> str:
     rows, base = [], None
     for name, make in ctrls:
         ctrl = make()
-        res = oc.closed_loop(robot, ctrl, ref, T, x0=x0, dt_plant=DT / 10)
+        res = oc.closed_loop(plant, ctrl, ref, T, x0=x0, dt_plant=DT / 10, disturbances=disturbances)
         s = res.summary()
         st = res.solve_times[1:]  # the first step of each includes one-off set-up work
         med = float(np.median(st))
