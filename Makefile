@@ -32,4 +32,6 @@ bench: $(BENCH_STAMP)
 	$(PY) benchmarks/run_all.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) out .pytest_cache benchmarks/out build *.egg-info
+	rm -f jit_tmp* tmp_casadi_compiler_shell* *.so *.o
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

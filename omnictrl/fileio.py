@@ -1,0 +1,117 @@
+"""Atomic file output and strict JSON.
+
+Every file omnictrl writes goes through these helpers: the content is written to a temporary
+file in the target's own folder, flushed to disk, then renamed over the target, so a crash or a
+``kill -9`` leaves either the old file or the new one, never half of one. JSON is strict
+(RFC 8259): NaN and infinities become ``null``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Callable, Iterator
+
+import numpy as np
+
+__all__ = ["atomic_path", "write_text", "write_bytes", "write_json", "dumps", "savefig", "savez", "strict", "write_with"]
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; on normal exit rename it onto ``path``.
+
+    On an exception the temporary file is removed and ``path`` is left as it was.
+    ``suffix`` (default: the target's own suffix) lets writers that choose a format from the
+    file name (matplotlib, numpy) see the right one.
+    """
+    target = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix if suffix is None else suffix, dir=target.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        with open(tmp_path, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.chmod(tmp_path, 0o666 & ~_umask())
+        os.replace(tmp_path, target)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
+
+
+def _umask() -> int:
+    m = os.umask(0)
+    os.umask(m)
+    return m
+
+
+def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+def write_text(path: str | os.PathLike, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def strict(obj: Any) -> Any:
+    """A copy of ``obj`` that strict JSON accepts: non-finite floats become None, NumPy values
+    become Python values, tuples become lists, Paths become strings."""
+    if isinstance(obj, dict):
+        return {str(k): strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return strict(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    return obj
+
+
+def dumps(obj: Any, indent: int | None = 2) -> str:
+    """Strict JSON text of ``obj`` (see :func:`strict`); raises on anything else non-serialisable."""
+    return json.dumps(strict(obj), indent=indent, allow_nan=False)
+
+
+def write_json(path: str | os.PathLike, obj: Any) -> Path:
+    """Write ``obj`` as strict JSON to ``path`` atomically."""
+    return write_text(path, dumps(obj) + "\n")
+
+
+def savefig(fig: Any, path: str | os.PathLike, **kwargs: Any) -> Path:
+    """``fig.savefig`` to ``path`` atomically (the format follows the target's suffix)."""
+    target = Path(path)
+    fmt = kwargs.pop("format", None) or (target.suffix.lstrip(".") or "png")
+    with atomic_path(target) as tmp:
+        fig.savefig(tmp, format=fmt, **kwargs)
+    return target
+
+
+def savez(path: str | os.PathLike, **arrays: Any) -> Path:
+    """``numpy.savez`` to ``path`` atomically (``.npz`` is not appended to a given name)."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+    return Path(path)
+
+
+def write_with(path: str | os.PathLike, writer: Callable[[Path], Any]) -> Path:
+    """Call ``writer(tmp_path)`` then rename the result onto ``path`` atomically."""
+    with atomic_path(path) as tmp:
+        writer(tmp)
+    return Path(path)
