@@ -66,3 +66,17 @@ def random_states(rng: np.random.Generator, k: int) -> np.ndarray:
     x[:, 3:5] = rng.uniform(-2, 2, (k, 2))
     x[:, 5] = rng.uniform(-4, 4, k)
     return x
+
+
+@pytest.fixture(autouse=True, scope="session")
+def _private_cache(tmp_path_factory):
+    """Compiled code of the test run goes into a cache of its own, not the user's."""
+    import os
+
+    old = os.environ.get("OMNICTRL_CACHE")
+    os.environ["OMNICTRL_CACHE"] = str(tmp_path_factory.mktemp("omnictrl-cache"))
+    yield
+    if old is None:
+        os.environ.pop("OMNICTRL_CACHE", None)
+    else:
+        os.environ["OMNICTRL_CACHE"] = old
