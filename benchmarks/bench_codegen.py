@@ -5,7 +5,8 @@ Each path is built twice against an empty private cache: the first construction 
 median over repeated calls. The VM construction and call are measured in the same run.
 
 - plan: the minimum-time planner of bench_plan (a) (N = 50, one obstacle), FATROP and IPOPT,
-  one solve from the same cold start (the replay verification is not part of the solve time).
+  one solve from the same cold start; the time is the solver's (``PlanResult.solve_time``),
+  without the 1 ms replay check that follows it and costs the same either way.
 - NMPC converged: FATROP backend, horizon 20, one warm-started step on the lemniscate.
 - RTI stage: the mapped linearisation of the 20 stages (one call per RTI sample).
 
@@ -47,6 +48,12 @@ def _median_calls(fn, repeat):
     return statistics.median(ts)
 
 
+def _median_solver_time(planner, repeat):
+    """Median solver time of a plan (the replay check after it is the same in both)."""
+    planner.solve()
+    return statistics.median(planner.solve().solve_time for _ in range(repeat))
+
+
 def _row(name, vm_build, vm_call, c_build, c_load, c_call, flags):
     ratio = vm_call / c_call
     pays = "yes" if ratio >= 1.3 else "no"
@@ -58,11 +65,11 @@ def plan_rows(robot, flags, repeat=7):
     rows = []
     for solver in ("fatrop", "ipopt"):
         vm, vm_build = _timed(lambda: Planner(robot, pr, solver=solver, options=SolverOptions(compiled=False)))
-        vm_call = _median_calls(lambda: vm.solve(), repeat)
+        vm_call = _median_solver_time(vm, repeat)
         opts = SolverOptions(compiled=True, jit_flags=flags)
         _, c_build = _timed(lambda: Planner(robot, pr, solver=solver, options=opts))
         c, c_load = _timed(lambda: Planner(robot, pr, solver=solver, options=opts))
-        c_call = _median_calls(lambda: c.solve(), repeat)
+        c_call = _median_solver_time(c, repeat)
         rows.append(_row(f"plan N=50 ({solver})", vm_build, vm_call, c_build, c_load, c_call, flags))
     return rows
 

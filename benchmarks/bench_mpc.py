@@ -5,10 +5,17 @@ do-mpc is set up the way its users would: orthogonal collocation (its default, R
 2) and IPOPT, the tracking cost with the reference as a time-varying parameter, the same
 torque bounds and wheel-speed constraints. Every controller runs through oc.closed_loop on
 the same plant (RK4 at 5 ms), so step times and errors are measured identically.
+
+RTI runs with the limits on (the robot's: 0.6 N m, 25 rad/s; task D: 60 rad/s) and off (none),
+which must not matter where no limit is reached, and also with OSQP every sample, unpolished
+(MPCOptions(rti_riccati=False, osqp_polishing=False)): the algorithm of before issue 13 in the
+same run, except that its wheel-speed rows are now scaled to unit norm.
 """
 
 from __future__ import annotations
 
+import math
+import os
 import sys
 import time
 import warnings
@@ -22,6 +29,33 @@ from common import machine, table  # noqa: E402
 from omnictrl.mpc import ControlStep, MPCOptions, MPCWeights  # noqa: E402
 
 N, DT, T = 20, 0.05, 20.0
+NO_LIMITS = oc.Limits(tau_max=math.inf, omega_max=math.inf)
+SPEED_60 = oc.Limits(tau_max=0.6, omega_max=60.0)
+#: RTI as it was before issue 13: OSQP (eps 1e-3) every sample, unpolished.
+OSQP_ONLY = MPCOptions(rti_riccati=False, osqp_polishing=False)
+
+
+class _Iterations:
+    """A controller behind the same protocol that records each step's iteration count."""
+
+    def __init__(self, ctrl) -> None:
+        self.ctrl, self.dt, self.nu, self.iterations = ctrl, ctrl.dt, ctrl.nu, []
+
+    @property
+    def reference(self):
+        return self.ctrl.reference
+
+    def set_reference(self, reference, T=None):
+        self.ctrl.set_reference(reference, T)
+
+    def reset(self):
+        self.ctrl.reset()
+        self.iterations = []
+
+    def step(self, x, t):
+        s = self.ctrl.step(x, t)
+        self.iterations.append(s.iterations)
+        return s
 
 
 class DoMPCController:
@@ -95,10 +129,17 @@ def main() -> str:
     robot = oc.OmniRobot(oc.RobotParams())
     ref = oc.Lemniscate(amplitude=1.0, period=20.0)
     w = MPCWeights()
+
+    def rti(limits=None, options=None):
+        return lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", limits=limits, options=options)
+
     ctrls = [
         ("do-mpc 5 (collocation, IPOPT)", lambda: DoMPCController(robot, w, ref)),
-        ("omnictrl RTI (OSQP)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti")),
-        ("omnictrl RTI, osqp_eps 1e-6", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", options=MPCOptions(osqp_eps=1e-6))),
+        ("omnictrl RTI", rti()),
+        ("omnictrl RTI, limits off", rti(NO_LIMITS)),
+        ("omnictrl RTI, OSQP every sample (before)", rti(None, OSQP_ONLY)),
+        ("omnictrl RTI, OSQP every sample (before), limits off", rti(NO_LIMITS, OSQP_ONLY)),
+        ("omnictrl RTI, OSQP every sample, osqp_eps 1e-6", rti(None, MPCOptions(rti_riccati=False, osqp_polishing=False, osqp_eps=1e-6))),
         ("omnictrl RTI, offset-free 0.2", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", options=MPCOptions(offset_free=0.2))),
         ("omnictrl IPOPT (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="ipopt")),
         ("omnictrl FATROP (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop")),
@@ -116,28 +157,54 @@ def main() -> str:
             None,
             plant,
             noise,
-            [c for c in ctrls if c[0].startswith(("do-mpc", "omnictrl RTI (OSQP)", "omnictrl RTI, offset", "omnictrl FATROP (compiled)"))],
+            [c for c in ctrls if c[0].startswith(("do-mpc", "omnictrl RTI", "omnictrl FATROP (compiled)")) and "1e-6" not in c[0]],
+        ),
+        (
+            "D: plant with small unmodelled wheel losses (friction 6e-4 N m s/rad), start on the reference; "
+            "RTI with a wheel-speed limit of 60 rad/s (never reached) and without",
+            None,
+            oc.OmniRobot(robot.params.scaled(friction=6e-4)),
+            None,
+            [
+                ctrls[0],
+                ("omnictrl RTI, 60 rad/s", rti(SPEED_60)),
+                ("omnictrl RTI, 60 rad/s, limits off", rti(NO_LIMITS)),
+                ("omnictrl RTI, OSQP every sample (before), 60 rad/s", rti(SPEED_60, OSQP_ONLY)),
+                ("omnictrl RTI, OSQP every sample (before), 60 rad/s, limits off", rti(NO_LIMITS, OSQP_ONLY)),
+                ("omnictrl FATROP (compiled), 60 rad/s", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", limits=SPEED_60, options=MPCOptions(compiled_nlp=True))),
+            ],
         ),
     ]
+    load0 = os.getloadavg()
     parts = []
     for title, x0, plant_k, dist, cs in tasks:
         parts.append(f"Task {title}\n\n" + _run(robot, ref, cs, x0, plant_k, dist))
+    load1 = os.getloadavg()
+    parts.append(fallback_table())
     return (
-        f"NMPC on the lemniscate, N = {N}, dt = {DT * 1e3:.0f} ms, {T:.0f} s ({machine()}); "
-        f"times per control step excluding the first, times are noisy.\n\n" + "\n\n".join(parts) + "\n"
+        f"NMPC on the lemniscate, N = {N}, dt = {DT * 1e3:.0f} ms, {T:.0f} s ({machine()}; load average "
+        f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end); times per control step excluding the first, "
+        f"times are noisy. 'limits on vs off': the RMSE change from removing every limit (same controller, "
+        f"previous row). 'iterations': QP iterations of the first step / median of the others (a Riccati "
+        f"step counts 1).\n\n" + "\n\n".join(parts) + "\n"
     )
 
 
 def _run(robot, ref, ctrls, x0, plant, disturbances) -> str:
-    rows, base = [], None
+    rows, base, prev = [], None, None
     for name, make in ctrls:
-        ctrl = make()
+        ctrl = _Iterations(make())
         res = oc.closed_loop(plant, ctrl, ref, T, x0=x0, dt_plant=DT / 10, disturbances=disturbances)
         s = res.summary()
         st = res.solve_times[1:]  # the first step of each includes one-off set-up work
         med = float(np.median(st))
         if base is None:
             base = (med, s["position RMSE [m]"])
+        rmse = s["position RMSE [m]"]
+        on_off = f"{(prev / rmse - 1) * 100:+.2f} %" if name.endswith("limits off") and prev else ""
+        prev = rmse
+        its = ctrl.iterations
+        iters = f"{its[0]} / {np.median(its[1:]):.0f}" if name.startswith("omnictrl") else ""
         rows.append(
             [
                 name,
@@ -146,11 +213,53 @@ def _run(robot, ref, ctrls, x0, plant, disturbances) -> str:
                 f"{st.max() * 1e3:.3f}",
                 f"{s['position RMSE [m]'] * 1e3:.4f} ({s['position RMSE [m]'] / base[1]:.3f}x)",
                 f"{s['heading RMSE [rad]']:.2e}",
+                on_off,
+                iters,
                 s["solver failures"],
                 f"{base[0] / med:.1f}x",
             ]
         )
-    return table(["controller", "median [ms]", "p95 [ms]", "max [ms]", "position RMSE [mm] (vs do-mpc)", "heading RMSE [rad]", "failures", "speed-up vs do-mpc"], rows)
+    headers = ["controller", "median [ms]", "p95 [ms]", "max [ms]", "position RMSE [mm] (vs do-mpc)", "heading RMSE [rad]"]
+    return table([*headers, "limits on vs off", "iterations", "failures", "speed-up vs do-mpc"], rows)
+
+
+def fallback_table() -> str:
+    """Issue 13, finding 2: the closed loop under a QP that fails every sample against
+    feed-forward alone (plant +20 % mass and Iz, friction 2e-3 N m s/rad, 20 s lemniscate).
+
+    Before the fix the shifted plan was reused forever, repeating its last torque: 399
+    fallbacks, RMSE 3.33 m, max 7.55 m, against 0.437 m for feed-forward alone.
+    """
+    robot = oc.OmniRobot(oc.RobotParams())
+    plant = oc.OmniRobot(robot.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
+    ref = oc.Lemniscate(amplitude=1.0, period=20.0)
+    failing = dict(osqp_max_iter=1, rti_riccati=False)  # OSQP stops after one iteration, no shortcut
+    ctrls = [
+        ("feed-forward only (clipped)", lambda: oc.FeedForward(robot, dt=DT)),
+        ("RTI, healthy QP", lambda: oc.NMPC(robot, horizon=N, dt=DT)),
+        ("RTI, QP failing (default chain: plan for N - 1 samples, then feed-forward)", lambda: oc.NMPC(robot, horizon=N, dt=DT, options=MPCOptions(**failing))),
+        ("RTI, QP failing, fallback_samples = 5", lambda: oc.NMPC(robot, horizon=N, dt=DT, options=MPCOptions(fallback_samples=5, **failing))),
+        ("RTI, QP failing, safe_stop_after = 2 s", lambda: oc.NMPC(robot, horizon=N, dt=DT, options=MPCOptions(safe_stop_after=2.0, **failing))),
+    ]
+    rows, ff = [], None
+    for name, make in ctrls:
+        res = oc.closed_loop(plant, make(), ref, T)
+        s = res.summary()
+        rmse = s["position RMSE [m]"]
+        ff = rmse if ff is None else ff
+        xe = res.trajectory.x[-1]
+        rows.append(
+            [
+                name,
+                f"{s['fallbacks']} ({s['fallback: shifted plan [samples]']} / {s['safe-torque samples']} / {s['safe-stop samples']})",
+                f"{rmse:.4f}",
+                f"{s['position max error [m]']:.4f}",
+                f"{rmse / ff:.3f}x",
+                f"{math.hypot(xe[3], xe[4]):.2e}",
+            ]
+        )
+    head = "Fallback under a QP that fails every sample (issue 13, finding 2; plant +20 % m and Iz, friction 2e-3, 20 s)\n\n"
+    return head + table(["controller", "fallbacks (plan / feed-forward / stop)", "position RMSE [m]", "max error [m]", "RMSE vs feed-forward", "final speed [m/s]"], rows)
 
 
 if __name__ == "__main__":

@@ -15,10 +15,24 @@ from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .mpc import NMPC, ControlStep, MPCOptions, MPCWeights
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .integrators import Method
-from .inverse import FeasibilityReport, check_feasibility, feedforward_torques, force_analysis, inverse_torques
+from .inverse import FeasibilityReport, ReplayResult, check_feasibility, feedforward_torques, force_analysis, inverse_torques, replay_feedforward
+from .limits import LimitCheck, LimitReport, limit_report
 from .model import OmniRobot
 from .params import Limits, RobotParams, Wheel, symmetric_layout
-from .planning import Objective, Obstacle, Planner, PlanProblem, PlanResult, PlanStatus, SolverOptions, Waypoint, plan
+from .planning import (
+    Objective,
+    Obstacle,
+    Planner,
+    PlanProblem,
+    PlanResult,
+    PlanStatus,
+    SolverOptions,
+    Verification,
+    VerifyOptions,
+    Waypoint,
+    plan,
+    verify_plan,
+)
 from .references import (
     Circle,
     ConstantAcceleration,
@@ -69,6 +83,14 @@ __all__ = [
     "SolverOptions",
     "Waypoint",
     "plan",
+    "Verification",
+    "VerifyOptions",
+    "verify_plan",
+    "LimitCheck",
+    "LimitReport",
+    "limit_report",
+    "ReplayResult",
+    "replay_feedforward",
     "check_feasibility",
     "feedforward_torques",
     "inverse_torques",

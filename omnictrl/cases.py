@@ -159,17 +159,19 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
     """Simulate the three cases and write CSV, figures and a summary into ``out_dir``.
 
     Files: ``case{k}.csv``, ``case{k}.png`` (Figs. 7-9: path with footprints; X, Y, phi),
-    ``case{k}_wheels.png`` (torques and wheel speeds), ``case3_xy_time.png`` (Fig. 10),
-    ``summary.json`` and ``summary.md``.
+    ``case{k}_wheels.png`` (torques and wheel speeds with the limits and any violation),
+    ``case3_xy_time.png`` (Fig. 10), ``summary.json`` and ``summary.md``, all written
+    atomically. The paper's cases ignore the motors' limits; each case's summary says whether
+    and where the robot's limits are exceeded (``"limits"``, see :mod:`omnictrl.limits`).
 
     Returns
     -------
     dict
         The summary (also in ``summary.json``).
     """
-    import json
     from pathlib import Path
 
+    from .fileio import savefig, write_json, write_text
     from .plotting import plot_case, plot_wheels
 
     out = Path(out_dir)
@@ -180,10 +182,15 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
         case = paper_case(k, robot, phi0=phi0)
         traj = case.simulate(robot, dt=dt)
         traj.to_csv(out / f"case{k}.csv")
-        fig, _ = plot_case(traj, robot.params, title=f"{case.title}: {case.expected}")
-        fig.savefig(out / f"case{k}.png", dpi=110)
-        fig, _ = plot_wheels(traj, robot.params.limits, title=f"{case.title}: wheels")
-        fig.savefig(out / f"case{k}_wheels.png", dpi=110)
+        lim = traj.limit_report(robot.params.limits)
+        warn = "" if lim.ok else "\n" + "; ".join(
+            f"{c.quantity} limit {c.limit:g} {c.unit} exceeded from t = {c.t_first:.3g} s, worst {c.ratio_text} at t = {c.t_worst:.3g} s"
+            for c in lim.violations
+        )
+        fig, _ = plot_case(traj, robot.params, title=f"{case.title}: {case.expected}{warn}")
+        savefig(fig, out / f"case{k}.png", dpi=110)
+        fig, _ = plot_wheels(traj, robot.params.limits, title=f"{case.title}: wheels", report=lim)
+        savefig(fig, out / f"case{k}_wheels.png", dpi=110)
         inv = case_invariants(case, traj)
         entry = {
             "case": k,
@@ -194,6 +201,7 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
             "tau / r [N] (as the paper prints it)": (case.tau / robot.params.r).tolist(),
             "final state": traj.x[-1].tolist(),
             "invariants": inv,
+            "limits": lim.to_dict(),
         }
         if robot.params.friction == 0.0:
             try:
@@ -211,14 +219,15 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
             f"- after {case.T:g} s: X = {X:.6f} m, Y = {Y:.6f} m, phi = {phi:.6f} rad",
         ]
         lines += [f"- {key}: {val:.3e}" for key, val in inv.items()]
+        lines.append(f"- limits ({robot.params.limits.tau_max:g} N m, {robot.params.limits.omega_max:g} rad/s): {lim.summary_line()}")
         if "max |x - closed form|" in entry:
             lines.append(f"- largest deviation from the closed-form solution: {entry['max |x - closed form|']:.3e}")
         lines.append("")
         if k == 3:
             fig = _xy_time_figure(traj)
-            fig.savefig(out / "case3_xy_time.png", dpi=110)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    (out / "summary.md").write_text("\n".join(lines))
+            savefig(fig, out / "case3_xy_time.png", dpi=110)
+    write_json(out / "summary.json", summary)
+    write_text(out / "summary.md", "\n".join(lines))
     return summary
 
 

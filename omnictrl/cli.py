@@ -7,13 +7,15 @@ import json
 import logging
 import math
 import sys
+import time
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
 from . import __version__
-from .errors import OmniCtrlError
+from . import validation as V
+from .errors import ConfigError, OmniCtrlError
 from .model import OmniRobot
 from .params import RobotParams
 
@@ -39,15 +41,98 @@ REFERENCE_KINDS = ("lemniscate", "circle", "line", "point", "spline", "hold", "c
 
 def _floats(n: int | None):
     def parse(text: str) -> list[float]:
+        what = f"{n} comma-separated finite numbers" if n is not None else "comma-separated finite numbers"
         try:
             vals = [float(v) for v in text.split(",")]
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected comma-separated numbers") from None
-        if n is not None and len(vals) != n:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected {n} comma-separated numbers")
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {what}") from None
+        if (n is not None and len(vals) != n) or not all(math.isfinite(v) for v in vals):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {what}")
         return vals
 
     return parse
+
+
+class _UsageError(Exception):
+    """A command-line usage error; main() reports it as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block) and do not exit."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise _UsageError(f"{self.prog}: error: {' '.join(message.split())}")
+
+
+def _checked(check: Callable, convert: Callable = float, **kw):
+    """An argparse type: the text converted, then checked by a :mod:`omnictrl.validation`
+    function; a refusal names the value and what is allowed, argparse adds the option."""
+
+    def parse(text: str):
+        try:
+            value = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {'an integer' if convert is int else 'a number'}") from None
+        try:
+            return check("value", value, **kw)
+        except ConfigError as exc:
+            allowed = str(exc).partition(": must be ")[2] or str(exc)
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
+
+    parse.__name__ = getattr(check, "__name__", "value")
+    return parse
+
+
+def _above_minus_one(name: str, value: float) -> float:
+    v = V.finite(name, value)
+    if v <= -1.0:
+        raise ConfigError.field(name, value, "finite and > -1 (the plant's value is 1 + this times the model's)")
+    return v
+
+
+def _nonzero(name: str, value: float, unit: str = "") -> float:
+    v = V.finite(name, value)
+    if v == 0.0:
+        raise ConfigError.field(name, value, f"finite and non-zero{f' ({unit})' if unit else ''}")
+    return v
+
+
+_POS = _checked(V.positive)
+_POS_OR_INF = _checked(V.positive, allow_inf=True)
+_NONNEG = _checked(V.nonnegative)
+_FINITE = _checked(V.finite)
+_FACTOR = _checked(_above_minus_one)
+_SEED = _checked(V.seed, int)
+_PM = _checked(V.in_range, lo=0.0, hi=90.0, lo_open=True, hi_open=True, unit="deg")
+
+
+def _weight(text: str) -> str:
+    """``NAME=W`` of ``plan --weight``: checked, returned as given."""
+    name, eq, w = text.partition("=")
+    allowed = "NAME=W with NAME in time, energy, effort and W a finite number >= 0"
+    if not eq or name not in ("time", "energy", "effort"):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    try:
+        v = float(w)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    return text
+
+
+def _whole_periods(T: float, dt: float, *, name: str = "--T", dt_name: str = "--dt", fine: int = 10) -> float:
+    """A closed-loop duration: at least one control period, refused when the plant's samples
+    (``fine`` per period) would not fit in memory, rounded to whole periods (said on stderr)."""
+    T = V.positive(name, T, unit="s")
+    dt = V.positive(dt_name, dt, unit="s")
+    V.sample_count(f"{name}/{dt_name}", T, dt, limit=V.MAX_SAMPLES // fine)
+    if T < dt * (1 - 1e-9):
+        raise ConfigError.field(name, T, f"at least one control period ({dt_name} = {dt:g} s)")
+    K = round(T / dt)
+    if abs(K * dt - T) > 1e-9 * T:
+        print(f"omnictrl: note: {name} {T:g} s rounded to {K * dt:g} s, a whole number of control periods ({dt_name} {dt:g} s)", file=sys.stderr)
+    return K * dt
 
 
 def _waypoints(text: str) -> list[list[float]]:
@@ -60,19 +145,19 @@ def _waypoints(text: str) -> list[list[float]]:
 def _add_reference_args(p: argparse.ArgumentParser, default: str = "lemniscate") -> None:
     g = p.add_argument_group("reference")
     g.add_argument("--reference", choices=REFERENCE_KINDS, default=default, help=f"desired motion (default {default})")
-    g.add_argument("--period", type=float, default=20.0, help="circle/lemniscate period (s)")
-    g.add_argument("--amplitude", type=float, default=1.0, help="lemniscate half-width (m)")
-    g.add_argument("--radius", type=float, default=1.0, help="circle radius (m)")
+    g.add_argument("--period", type=_POS, default=20.0, help="circle/lemniscate period (s)")
+    g.add_argument("--amplitude", type=_POS, default=1.0, help="lemniscate half-width (m)")
+    g.add_argument("--radius", type=_POS, default=1.0, help="circle radius (m)")
     g.add_argument("--center", type=_floats(2), default=[0.0, 0.0], help="circle/lemniscate centre X,Y (m)")
-    g.add_argument("--phase", type=float, default=0.0, help="circle start angle (rad)")
+    g.add_argument("--phase", type=_FINITE, default=0.0, help="circle start angle (rad)")
     g.add_argument("--clockwise", action="store_true", help="circle: travel clockwise")
-    g.add_argument("--phi0", type=float, default=None, help="heading at t = 0 (rad); case 3: initial heading (default pi/4)")
-    g.add_argument("--spin", type=float, default=0.0, help="circle/lemniscate heading rate (rad/s)")
+    g.add_argument("--phi0", type=_FINITE, default=None, help="heading at t = 0 (rad); case 3: initial heading (default pi/4)")
+    g.add_argument("--spin", type=_FINITE, default=0.0, help="circle/lemniscate heading rate (rad/s)")
     g.add_argument("--start", type=_floats(3), default=[0.0, 0.0, 0.0], help="line/point start pose X,Y,phi")
     g.add_argument("--goal", type=_floats(3), default=[2.0, 1.0, 1.57], help="line/point goal pose X,Y,phi")
-    g.add_argument("--duration", type=float, default=5.0, help="line/point duration (s)")
+    g.add_argument("--duration", type=_POS, default=5.0, help="line/point duration (s)")
     g.add_argument("--profile", choices=("quintic", "trapezoid"), default="quintic", help="line timing law")
-    g.add_argument("--accel-fraction", type=float, default=0.25, help="trapezoid: share of the time accelerating")
+    g.add_argument("--accel-fraction", type=_checked(V.in_range, lo=0.0, hi=0.5, lo_open=True), default=0.25, help="trapezoid: share of the time accelerating")
     g.add_argument("--waypoints", type=_waypoints, default=None, help="spline: 'X,Y,phi;X,Y,phi;...'")
     g.add_argument("--times", type=_floats(None), default=None, help="spline: waypoint times t0,t1,... (s)")
 
@@ -104,13 +189,22 @@ def _reference(args: argparse.Namespace, robot: OmniRobot):
     return paper_case(k, robot, phi0=math.pi / 4 if args.phi0 is None else args.phi0).reference(robot)
 
 
-def cmd_inverse(args: argparse.Namespace) -> int:
-    from .inverse import check_feasibility, feedforward_torques
-    from .plotting import plot_feasibility, plot_states
-    from .simulate import simulate
+def _inverse_span(args: argparse.Namespace, ref) -> None:
+    """The report's samples and the 1 ms replay must fit in memory."""
+    T = V.positive("--T", ref.duration if args.T is None else args.T, unit="s")
+    V.sample_count("--T/--dt", T, V.positive("--dt", args.dt, unit="s"))
+    V.sample_count("--T (the 1 ms feed-forward replay)", T, 1e-3)
 
+
+def cmd_inverse(args: argparse.Namespace) -> int:
+    from .fileio import savefig, write_json
+    from .inverse import check_feasibility, replay_feedforward
+    from .plotting import plot_feasibility, plot_replay
+
+    V.output_dir("--out", args.out)
     robot = _robot(args)
     ref = _reference(args, robot)
+    _inverse_span(args, ref)
     T = ref.duration if args.T is None else args.T
     t = ref.grid(args.dt, T)
     rep = check_feasibility(robot, ref, t)
@@ -118,29 +212,22 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     rep.to_csv(out / "inverse.csv")
     fig, _ = plot_feasibility(rep, robot.params)
-    fig.savefig(out / "inverse.png", dpi=110)
+    savefig(fig, out / "inverse.png", dpi=110)
     # Replay the torques open loop at 1 ms: how well feed-forward alone reproduces the motion.
+    # Saturated by default, as a real drive is: an infeasible reference must not look tracked.
     dt_sim = 1e-3
     T_sim = round(T / dt_sim) * dt_sim
-    U = feedforward_torques(robot, ref, T_sim, dt_sim)
-    replay = simulate(robot, ref.state(0.0), U, T=T_sim, dt=dt_sim, name="feed-forward replay")
-    dev = np.abs(replay.x[:, :3] - ref.evaluate(replay.t).q)
+    replay = replay_feedforward(robot, ref, T_sim, dt_sim, saturate=not args.no_saturation)
     summary = rep.to_dict() | {
         "samples": int(t.size),
         "dt [s]": args.dt,
-        "replay (open loop, RK4, 1 ms, midpoint-held torques)": {
-            "max position deviation [m]": float(np.hypot(dev[:, 0], dev[:, 1]).max()),
-            "max heading deviation [rad]": float(dev[:, 2].max()),
-        },
+        "replay (open loop, RK4, 1 ms, midpoint-held torques)": replay.to_dict(),
     }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    fig, axes = plot_states(replay, label="feed-forward replay")
-    for ax, i in zip(axes, range(3)):
-        ax.plot(t, rep.x[:, i], "--", label="reference")
-    axes[0].legend(fontsize=8)
-    fig.savefig(out / "replay.png", dpi=110)
+    write_json(out / "summary.json", summary)
+    fig, _ = plot_replay(replay, title=ref.name or args.reference)
+    savefig(fig, out / "replay.png", dpi=110)
     print(rep.verdict)
-    print(f"replay deviation {summary['replay (open loop, RK4, 1 ms, midpoint-held torques)']['max position deviation [m]']:.2e} m; wrote inverse.csv, inverse.png, replay.png, summary.json to {out}")
+    print(f"{replay.summary_line()}; wrote inverse.csv, inverse.png, replay.png, summary.json to {out}")
     return 0
 
 
@@ -148,26 +235,38 @@ def _obstacle(text: str):
     from .planning import Obstacle
 
     x, y, rad = _floats(3)(text)
-    return Obstacle(x, y, rad)
+    try:
+        return Obstacle(x, y, rad)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
 def _waypoint(text: str):
     from .planning import Waypoint
 
     at = 0.5
+    given = text
     if "@" in text:
         text, at_s = text.split("@", 1)
-        at = float(at_s)
+        try:
+            at = float(at_s)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{at_s!r}: must be a fraction of the horizon in (0, 1) after @") from None
     vals = _floats(None)(text)
     if len(vals) not in (2, 3):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected X,Y or X,Y,phi (optionally @fraction)")
-    return Waypoint(vals[0], vals[1], vals[2] if len(vals) == 3 else None, at=at)
+        raise argparse.ArgumentTypeError(f"{text!r}: must be X,Y or X,Y,phi (optionally @fraction)")
+    try:
+        return Waypoint(vals[0], vals[1], vals[2] if len(vals) == 3 else None, at=at)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(f"{given!r}: {exc}") from None
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    from .planning import Planner, PlanProblem, SolverOptions
+    from .fileio import savefig, write_json
+    from .planning import Planner, PlanProblem, SolverOptions, VerifyOptions
     from .plotting import plot_plan
 
+    V.output_dir("--out", args.out)
     robot = _robot(args)
     limits = robot.params.limits
     if args.tau_max is not None or args.omega_max is not None:
@@ -195,22 +294,23 @@ def cmd_plan(args: argparse.Namespace) -> int:
         fixed_heading=args.fixed_heading,
         weights=weights,
     )
-    planner = Planner(robot, problem, method=args.method, solver=args.solver, options=SolverOptions(compiled=args.compiled))
+    out = V.output_dir("--out", args.out)
+    verify = VerifyOptions(max_refinements=V.integer("--max-refinements", args.max_refinements, minimum=0))
+    planner = Planner(robot, problem, method=args.method, solver=args.solver, options=SolverOptions(compiled=args.compiled), verify=verify)
     res = planner.solve()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     res.trajectory.to_csv(out / "plan.csv")
     res.trajectory.to_npz(out / "plan.npz")
     summary = res.summary()
-    replay = None
-    if res.trajectory.K and np.all(np.isfinite(res.trajectory.u)) and res.status.value != "infeasible":
-        replay, dev = res.replay(robot, dt=1e-3)
-        summary["replay max deviation (RK4, <= 1 ms steps)"] = dev
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if res.verification is not None:
+        # The key earlier versions wrote (full-state max-norm at the nodes), kept for readers of it.
+        summary["replay max deviation (RK4, <= 1 ms steps)"] = summary["verification"]["max replay state deviation (max-norm, mixed units)"]
+    write_json(out / "summary.json", summary)
+    replay = res.verification.replay if res.verification is not None else None
     fig, _ = plot_plan(res, robot.params, limits=limits, replay=replay)
-    fig.savefig(out / "plan.png", dpi=110)
+    savefig(fig, out / "plan.png", dpi=110)
     print(f"{res.status.value}: {res.message}")
-    print(f"T = {res.T:.4f} s, cost {res.cost:.6g}; wrote plan.csv, plan.npz, plan.png, summary.json to {out}")
+    cost = f"cost {res.cost:.6g}" if math.isfinite(res.cost) else "no cost (no plan)"
+    print(f"{res.line()}; {cost}; wrote plan.csv, plan.npz, plan.png, summary.json to {out}")
     return 0 if res.success else 1
 
 
@@ -254,24 +354,25 @@ def _disturbances(args: argparse.Namespace):
 
 def _add_closed_loop_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("closed loop")
-    g.add_argument("--T", type=float, default=None, help="duration (s); default the reference's duration or period")
-    g.add_argument("--mismatch", type=float, default=0.0, help="plant mass and Iz are (1 + this) times the model's")
-    g.add_argument("--J-mismatch", type=float, default=0.0, help="plant wheel inertia is (1 + this) times the model's")
-    g.add_argument("--friction", type=float, default=None, help="plant viscous wheel friction (N m s/rad)")
-    g.add_argument("--noise", type=float, default=0.0, help="position noise std (m); heading 2x (rad), speeds 5x and 10x")
+    g.add_argument("--T", type=_POS, default=None, help="duration (s); default the reference's duration or period")
+    g.add_argument("--mismatch", type=_FACTOR, default=0.0, help="plant mass and Iz are (1 + this) times the model's")
+    g.add_argument("--J-mismatch", type=_FACTOR, default=0.0, help="plant wheel inertia is (1 + this) times the model's")
+    g.add_argument("--friction", type=_NONNEG, default=None, help="plant viscous wheel friction (N m s/rad)")
+    g.add_argument("--noise", type=_NONNEG, default=0.0, help="position noise std (m); heading 2x (rad), speeds 5x and 10x")
     g.add_argument("--delay", action="store_true", help="one-sample input delay")
     g.add_argument("--no-saturation", action="store_true", help="the plant does not clip torques")
-    g.add_argument("--seed", type=int, default=0, help="noise seed")
+    g.add_argument("--seed", type=_SEED, default=0, help="noise seed, in [0, 2**32 - 1]")
 
 
 def _write_closed_loop(res, robot: OmniRobot, out: Path, title: str) -> dict:
+    from .fileio import savefig
     from .plotting import plot_closed_loop
 
     out.mkdir(parents=True, exist_ok=True)
     res.to_csv(out / "closed_loop.csv")
     res.to_json(out / "summary.json")
     fig, _ = plot_closed_loop(res, robot.params, title=title)
-    fig.savefig(out / "closed_loop.png", dpi=100)
+    savefig(fig, out / "closed_loop.png", dpi=100)
     return res.summary()
 
 
@@ -279,19 +380,26 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     from .closedloop import closed_loop
     from .mpc import NMPC, MPCOptions
 
+    V.output_dir("--out", args.out)
     robot = _robot(args)
     ref = _reference(args, robot)
-    T = args.T if args.T is not None else ref.duration
-    T = round(T / args.dt) * args.dt
+    T = _whole_periods(args.T if args.T is not None else ref.duration, args.dt)
     ctrl = NMPC(
         robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp, offset_free=args.offset_free)
     )
     res = closed_loop(_plant(args, robot), ctrl, ref, T, disturbances=_disturbances(args), progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
     s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}), mismatch {args.mismatch:+.0%}")
+    fallbacks = f"fallbacks {s['fallbacks']}"
+    if s["fallbacks"]:
+        # Which fallback carried the robot, and the most frequent reason.
+        fallbacks += (
+            f" (shifted plan {s['fallback: shifted plan [samples]']}, feed-forward {s['safe-torque samples']}, "
+            f"stop {s['safe-stop samples']}; most often: {next(iter(s['fallback reasons']))})"
+        )
     print(
         f"position RMSE {s['position RMSE [m]'] * 1e3:.3f} mm (max {s['position max error [m]'] * 1e3:.3f} mm), "
         f"heading RMSE {s['heading RMSE [rad]']:.2e} rad; step median {s['solve time median [ms]']:.3f} ms, "
-        f"p95 {s['solve time p95 [ms]']:.3f} ms; fallbacks {s['fallbacks']}; wrote closed_loop.csv/png, summary.json to {args.out}"
+        f"p95 {s['solve time p95 [ms]']:.3f} ms; {fallbacks}; {s['limits']['text']}; wrote closed_loop.csv/png, summary.json to {args.out}"
     )
     return 0
 
@@ -301,9 +409,14 @@ def _floats_list(text: str) -> list[float]:
 
 
 def cmd_tune(args: argparse.Namespace) -> int:
+    from .errors import ConfigError
+    from .fileio import savefig, write_json
     from .plotting import plot_loop_bode, plot_step_comparison
     from .tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
 
+    if not (math.isfinite(args.step) and args.step != 0.0):
+        raise ConfigError.field("--step", args.step, "a finite, non-zero body-velocity step (m/s): the response is normalised by it")
+    V.output_dir("--out", args.out)
     robot = _robot(args)
     gains = design_pi(robot, args.bandwidth, args.phase_margin)
     rep = analyse_loop(robot, gains)
@@ -314,14 +427,17 @@ def cmd_tune(args: argparse.Namespace) -> int:
     summary = {
         "requested": {"bandwidth [rad/s]": args.bandwidth, "phase margin [deg]": args.phase_margin},
         "design (coupled plant, per mode)": rep.summary(),
-        "nonlinear closed loop step (vx)": {k: float(v) for k, v in nl["info"].items()} | {"step [m/s]": args.step, "control period [s]": args.dt},
+        "nonlinear closed loop step (vx)": {k: float(v) for k, v in nl["info"].items()}
+        | {"step [m/s]": args.step, "control period [s]": args.dt}
+        | ({"notes (null values)": nl["notes"]} if nl.get("notes") else {})
+        | {"limits": nl["result"].limits_report.to_dict()},
     }
-    (out / "gains.json").write_text(json.dumps({"kp": gains.kp, "ki": gains.ki}, indent=2))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    write_json(out / "gains.json", {"kp": gains.kp, "ki": gains.ki})
+    write_json(out / "summary.json", summary)
     fig, _ = plot_loop_bode(rep)
-    fig.savefig(out / "bode.png", dpi=100)
-    fig, _ = plot_step_comparison(lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"])
-    fig.savefig(out / "step.png", dpi=100)
+    savefig(fig, out / "bode.png", dpi=100)
+    fig, _ = plot_step_comparison(lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"], limits_report=nl["result"].limits_report)
+    savefig(fig, out / "step.png", dpi=100)
     pm = ", ".join(f"{p:.1f}" for p in rep.phase_margins)
     wc = ", ".join(f"{w:.3g}" for w in rep.crossovers)
     print(f"kp = {gains.kp:.5g} N m s/rad, ki = {gains.ki:.5g} N m/rad")
@@ -329,7 +445,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
     print(
         f"step: rise {lin['info']['RiseTime'] * 1e3:.1f} ms (nonlinear {nl['info']['RiseTime'] * 1e3:.1f}), overshoot "
         f"{lin['info']['Overshoot']:.1f} % ({nl['info']['Overshoot']:.1f}), settling {lin['info']['SettlingTime'] * 1e3:.0f} ms "
-        f"({nl['info']['SettlingTime'] * 1e3:.0f}); wrote gains.json, summary.json, bode.png, step.png to {out}"
+        f"({nl['info']['SettlingTime'] * 1e3:.0f}); nonlinear step {nl['result'].limits_report.summary_line()}; wrote gains.json, summary.json, bode.png, step.png to {out}"
     )
     return 0
 
@@ -345,24 +461,55 @@ def _sweep_executor(args: argparse.Namespace):
 
 
 def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
-    from .sweep import SweepTask, run_sweep
+    from .errors import ConfigError
+    from .fileio import savefig
+    from .sweep import SweepInterrupted, SweepMismatch, SweepTask, count_saved, run_sweep
+    from .validation import integer, nonnegative, output_dir, positive, sample_count
 
+    T, dt = positive("--T", args.T, unit="s"), positive("--dt", args.dt, unit="s")
+    sample_count("--T/--dt", T, dt)
+    noise = nonnegative("--noise", args.noise, unit="m")
+    if args.workers is not None:
+        integer("--workers", args.workers, minimum=1)
+    out = output_dir("--out", args.out)
+    table = out / "sweep.csv"
     robot = _robot(args)
-    task = SweepTask(params=robot.params, T=args.T, dt=args.dt, noise=args.noise, feedforward=not args.no_feedforward)
-    out = Path(args.out)
-    executor, owned = _sweep_executor(args)
+    task = SweepTask(params=robot.params, T=T, dt=dt, noise=noise, feedforward=not args.no_feedforward)
     bar = _Progress(args.command)
+    computed = []
+
+    def progress(k: int, n: int, row: dict) -> None:
+        computed.append(row["id"])
+        bar(k, n)
+
+    def interrupted(saved: int) -> int:
+        if bar.tty:
+            sys.stderr.write("\n")
+        print(f"interrupted: {saved} of {len(points)} points saved; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+    executor, owned = None, None
     try:
-        rows = run_sweep(points, task, out / "sweep.csv", executor=executor, max_workers=args.workers, progress=lambda k, n, row: bar(k, n))
+        executor, owned = _sweep_executor(args)
+        rows = run_sweep(points, task, table, executor=executor, max_workers=args.workers, progress=progress, fresh=args.fresh)
+        if len(rows) == len(points):
+            fig, _ = plot(rows)
+            savefig(fig, out / "sweep.png", dpi=100)
+    except SweepMismatch as exc:
+        raise ConfigError(f"--out {out} holds another sweep ({exc.reason}): pass --fresh to replace it, or choose another --out") from None
+    except SweepInterrupted as exc:
+        return interrupted(exc.saved)
+    except KeyboardInterrupt:
+        return interrupted(count_saved(points, task, table))
     finally:
         if owned:
             owned[0].close()
             owned[1].close()
-    if len(rows) == len(points):
-        fig, _ = plot(rows)
-        fig.savefig(out / "sweep.png", dpi=100)
     bad = [r for r in rows if r["status"] != "ok"]
-    print(f"{len(rows)} of {len(points)} points in {out / 'sweep.csv'} ({len(bad)} failed); figure sweep.png")
+    print(
+        f"{len(rows)} of {len(points)} points in {table} ({len(computed)} computed, {len(rows) - len(computed)} reused, "
+        f"{len(bad)} failed); figure sweep.png"
+    )
     return 0 if not bad else 1
 
 
@@ -370,7 +517,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     from .plotting import plot_sweep
     from .sweep import grid_points
 
-    pts = grid_points(args.bandwidth, args.phase_margin, mass=1 + args.mismatch, Iz=1 + args.mismatch, friction=args.friction)
+    from .errors import ConfigError
+    from .validation import finite, in_range, nonnegative, positive
+
+    bws = [positive("--bandwidth", b, unit="rad/s") for b in args.bandwidth]
+    pms = [in_range("--phase-margin", p, 0.0, 90.0, lo_open=True, hi_open=True, unit="deg") for p in args.phase_margin]
+    f = finite("--mismatch", args.mismatch)
+    if f <= -1.0:
+        raise ConfigError.field("--mismatch", args.mismatch, "> -1 (the plant's mass and Iz are 1 + this times the model's)")
+    friction = nonnegative("--friction", args.friction, unit="N m s/rad")
+    pts = grid_points(bws, pms, mass=1 + f, Iz=1 + f, friction=friction)
     return _run_sweep_cli(args, pts, plot_sweep)
 
 
@@ -378,14 +534,16 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     from .plotting import plot_monte_carlo
     from .sweep import monte_carlo_points
 
+    from .validation import MAX_SAMPLES, in_range, integer, nonnegative, positive, seed
+
     pts = monte_carlo_points(
-        args.samples,
-        bandwidth=args.bandwidth,
-        phase_margin=args.phase_margin,
-        mass_std=args.mass_std,
-        Iz_std=args.Iz_std,
-        friction_max=args.friction_max,
-        seed=args.seed,
+        integer("--samples", args.samples, minimum=1, maximum=MAX_SAMPLES),
+        bandwidth=positive("--bandwidth", args.bandwidth, unit="rad/s"),
+        phase_margin=in_range("--phase-margin", args.phase_margin, 0.0, 90.0, lo_open=True, hi_open=True, unit="deg"),
+        mass_std=nonnegative("--mass-std", args.mass_std),
+        Iz_std=nonnegative("--Iz-std", args.Iz_std),
+        friction_max=nonnegative("--friction-max", args.friction_max, unit="N m s/rad"),
+        seed=seed("--seed", args.seed),
     )
     return _run_sweep_cli(args, pts, plot_monte_carlo)
 
@@ -395,31 +553,36 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .references import Lemniscate
     from .tuning import design_pi
 
+    V.output_dir("--out", args.out)
     model = _robot(args)
     plant = _plant(args, model)
     ref = Lemniscate(args.center, args.amplitude, args.period)
     gains = design_pi(model, args.bandwidth, args.phase_margin)
-    results = compare_controllers(model, plant, ref, args.T or ref.duration, gains=gains, disturbances=_disturbances(args))
+    results = compare_controllers(model, plant, ref, _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100), gains=gains, disturbances=_disturbances(args))
     rows = write_comparison(results, model.params, args.out, title=f"lemniscate, plant mass and Iz x{1 + args.mismatch:g}, friction {args.friction or 0:g}, noise {args.noise:g}")
     for r in rows:
-        print(f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m")
-    print(f"wrote compare.csv, compare.md, compare.png to {args.out}")
+        print(f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m; {r['limits']}")
+    print(f"wrote compare.csv, compare.md, compare.json, compare.png to {args.out}")
     return 0
 
 
 def cmd_cases(args: argparse.Namespace) -> int:
-    from .cases import write_case_report
+    from .cases import paper_case, write_case_report
 
+    V.output_dir("--out", args.out)
+    V.sample_count("--dt (the paper's cases)", max(paper_case(k).T for k in (1, 2, 3)), V.positive("--dt", args.dt))
     robot = _robot(args)
     summary = write_case_report(robot, args.out, phi0=args.phi0, dt=args.dt)
     for c in summary["cases"]:
         inv = ", ".join(f"{k} {v:.1e}" for k, v in c["invariants"].items())
-        print(f"case {c['case']}: {c['expected']}; {inv}")
+        print(f"case {c['case']}: {c['expected']}; {inv}; {c['limits']['text']}")
     print(f"wrote CSV, figures and summary.md to {args.out}")
     return 0
 
 
 def cmd_params(args: argparse.Namespace) -> int:
+    if args.out is not None:
+        V.output_file("--out", args.out)
     text = _robot(args).params.to_toml(args.out)
     if args.out is None:
         sys.stdout.write(text)
@@ -429,7 +592,7 @@ def cmd_params(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    out = Path(args.out)
+    out = V.output_dir("--out", args.out)
     sections: list[tuple[str, Callable[[], int]]] = [
         ("paper cases", lambda: main(["cases", "--out", str(out / "cases")])),
         ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
@@ -448,9 +611,56 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _size(text: str) -> int:
+    """'500M', '2G', '1048576' -> bytes."""
+    t = text.strip().upper().removesuffix("B")
+    mult = {"K": 1 << 10, "M": 1 << 20, "G": 1 << 30}.get(t[-1:], 1)
+    try:
+        v = float(t[:-1] if t[-1:] in "KMG" else t)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a size such as 500M, 2G or a number of bytes") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a non-negative size")
+    return int(v * mult)
+
+
+def cmd_cache(args: argparse.Namespace) -> int:
+    from . import codegen
+
+    root = codegen.cache_dir(create=False)
+    if args.action == "clear":
+        freed = codegen.clear_cache()
+        print(f"cleared {root}: {freed / 2**20:.1f} MiB freed")
+        return 0
+    if args.action == "prune":
+        gone = codegen.prune_cache(codegen.DEFAULT_MAX_BYTES if args.max_size is None else args.max_size)
+        left = sum(e.size for e in codegen.cache_entries())
+        print(f"pruned {len(gone)} entries ({sum(e.size for e in gone) / 2**20:.1f} MiB); {left / 2**20:.1f} MiB left in {root}")
+        return 0
+    entries = codegen.cache_entries()
+    if args.action == "info":
+        total = sum(e.size for e in entries)
+        print(f"cache folder   {root}{'' if root.exists() else ' (not created yet)'}")
+        print("               ($OMNICTRL_CACHE, else ~/.cache/omnictrl; mode 0700, verified before loading)")
+        print(f"entries        {len(entries)} ({sum(not e.valid for e in entries)} invalid, rebuilt on next use)")
+        print(f"size           {total / 2**20:.1f} MiB (pruned to {codegen.DEFAULT_MAX_BYTES / 2**30:.0f} GiB after each build)")
+        print(f"compiler       {codegen._compiler()[0] or codegen._compiler()[1]}")
+        return 0
+    if not entries:
+        print(f"no compiled entries in {root}")
+        return 0
+    now = time.time()
+    print(f"{'name':28s} {'kind':8s} {'size':>9s} {'built':>8s} {'used':>8s} {'build':>7s}  flags   status")
+    for e in sorted(entries, key=lambda e: -e.last_used):
+        age = lambda t: f"{(now - t) / 3600:.1f} h" if now - t < 172800 else f"{(now - t) / 86400:.0f} d"  # noqa: E731
+        status = "ok" if e.valid else f"invalid: {e.problem}"
+        print(f"{e.name[:28]:28s} {e.kind:8s} {e.size / 2**20:7.1f} M {age(e.built):>8s} {age(e.last_used):>8s} {e.build_seconds:6.1f}s  {' '.join(e.flags):7s} {status}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``omnictrl`` command."""
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="omnictrl",
         description="Modelling, trajectory optimisation and control of omnidirectional robots. "
         "Start with `omnictrl demo`; every command writes CSV, JSON and figures into --out.",
@@ -461,15 +671,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("cases", help="simulate the paper's three open-loop cases; CSV, figures, summary")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--phi0", type=float, default=math.pi / 4, help="case 3 initial heading (rad), default pi/4")
-    p.add_argument("--dt", type=float, default=1e-3, help="sample period (s)")
+    p.add_argument("--phi0", type=_FINITE, default=math.pi / 4, help="case 3 initial heading (rad), default pi/4")
+    p.add_argument("--dt", type=_POS, default=1e-3, help="sample period (s)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_cases)
 
     p = sub.add_parser("inverse", help="wheel torques for a desired trajectory, against the limits")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--dt", type=float, default=0.01, help="sample period of the report (s)")
-    p.add_argument("--T", type=float, default=None, help="time span (s); default: the reference's duration or period")
+    p.add_argument("--dt", type=_POS, default=0.01, help="sample period of the report (s)")
+    p.add_argument("--T", type=_POS, default=None, help="time span (s); default: the reference's duration or period")
+    p.add_argument("--no-saturation", action="store_true", help="replay the torques as requested, beyond the limit (default: clipped to tau_max)")
     _add_reference_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_inverse)
@@ -479,29 +690,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", type=_floats(None), default=[0.0, 0.0, 0.0], help="start pose X,Y,phi (or a full state of 6)")
     p.add_argument("--goal", type=_floats(None), required=True, help="goal pose X,Y,phi (or a full state of 6)")
     p.add_argument("--objective", choices=("time", "energy", "effort", "mix"), default="time")
-    p.add_argument("--weight", action="append", metavar="NAME=W", help="mix objective weight, NAME in time, energy, effort (repeatable)")
-    p.add_argument("--T", type=float, default=None, help="fixed final time (s); free when omitted")
-    p.add_argument("--N", type=int, default=50, help="number of intervals")
+    p.add_argument("--weight", type=_weight, action="append", metavar="NAME=W", help="mix objective weight, NAME in time, energy, effort (repeatable)")
+    p.add_argument("--T", type=_POS, default=None, help="fixed final time (s); free when omitted")
+    p.add_argument("--N", type=_checked(V.integer, int, minimum=2, maximum=100_000), default=50, help="number of intervals")
     p.add_argument("--obstacle", type=_obstacle, action="append", metavar="X,Y,R", help="circular obstacle (repeatable)")
-    p.add_argument("--margin", type=float, default=0.05, help="clearance kept from obstacles (m)")
-    p.add_argument("--robot-radius", type=float, default=None, help="footprint radius (m); default 1.2 x wheel distance")
+    p.add_argument("--margin", type=_NONNEG, default=0.05, help="clearance kept from obstacles (m)")
+    p.add_argument("--robot-radius", type=_NONNEG, default=None, help="footprint radius (m); default 1.2 x wheel distance")
     p.add_argument("--waypoint", type=_waypoint, action="append", metavar="X,Y[,PHI][@AT]", help="waypoint at fraction AT of the horizon (repeatable)")
-    p.add_argument("--fixed-heading", type=float, default=None, help="keep this heading throughout (rad)")
-    p.add_argument("--tau-max", type=float, default=None, help="torque limit (N m), overrides the robot's")
-    p.add_argument("--omega-max", type=float, default=None, help="wheel-speed limit (rad/s), overrides the robot's; inf for none")
+    p.add_argument("--fixed-heading", type=_FINITE, default=None, help="keep this heading throughout (rad)")
+    p.add_argument("--tau-max", type=_POS_OR_INF, default=None, help="torque limit (N m), overrides the robot's")
+    p.add_argument("--omega-max", type=_POS_OR_INF, default=None, help="wheel-speed limit (rad/s), overrides the robot's; inf for none")
     p.add_argument("--method", choices=("multiple-shooting", "collocation"), default="multiple-shooting")
     p.add_argument("--solver", choices=("ipopt", "fatrop"), default="fatrop")
     p.add_argument("--compiled", action="store_true", help="compile the NLP to C (first time slow, then cached)")
+    p.add_argument("--max-refinements", type=int, default=2, help="times a plan failing its 1 ms replay check is refined and solved again")
     _add_robot_args(p)
     p.set_defaults(func=cmd_plan)
 
     p = sub.add_parser("mpc", help="closed-loop simulation of the NMPC tracking a reference")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod"), default="rti")
-    p.add_argument("--horizon", type=int, default=20, help="prediction steps N")
-    p.add_argument("--dt", type=float, default=0.05, help="control period (s)")
+    p.add_argument("--horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="prediction steps N")
+    p.add_argument("--dt", type=_POS, default=0.05, help="control period (s)")
     p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")
-    p.add_argument("--offset-free", type=float, default=0.0, metavar="GAIN", help="torque-offset estimator gain in [0, 1] (0: off; 0.2 is a good start)")
+    p.add_argument("--offset-free", type=_checked(V.in_range, lo=0.0, hi=1.0), default=0.0, metavar="GAIN", help="torque-offset estimator gain in [0, 1] (0: off; 0.2 is a good start)")
     _add_reference_args(p)
     _add_closed_loop_args(p)
     _add_robot_args(p)
@@ -509,19 +721,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("tune", help="design the wheel-speed PI loop for a bandwidth and phase margin; margins, Bode, steps")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--bandwidth", type=float, default=20.0, help="crossover frequency (rad/s)")
-    p.add_argument("--phase-margin", type=float, default=60.0, help="phase margin (deg)")
-    p.add_argument("--step", type=float, default=0.05, help="body-velocity step for the nonlinear check (m/s)")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period of the loop (s)")
+    p.add_argument("--bandwidth", type=_POS, default=20.0, help="crossover frequency (rad/s)")
+    p.add_argument("--phase-margin", type=_PM, default=60.0, help="phase margin (deg)")
+    p.add_argument("--step", type=_checked(_nonzero, unit="m/s"), default=0.05, help="body-velocity step for the nonlinear check (m/s)")
+    p.add_argument("--dt", type=_POS, default=1e-3, help="control period of the loop (s)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_tune)
 
     for name, helptext in (("sweep", "grid over bandwidth and phase margin, each a closed-loop run"), ("montecarlo", "Monte Carlo over plant mass, Iz and friction")):
         p = sub.add_parser(name, help=helptext)
-        p.add_argument("--out", required=True, help="output folder (sweep.csv is appended as points finish; rerun to resume)")
+        p.add_argument("--out", required=True, help="output folder (sweep.csv is appended as points finish; rerun the same command to resume)")
+        p.add_argument("--fresh", action="store_true", help="replace the table of another sweep in --out (default: refuse it)")
         p.add_argument("--T", type=float, default=20.0, help="closed-loop duration per point (s)")
         p.add_argument("--dt", type=float, default=0.005, help="control period (s)")
-        p.add_argument("--workers", type=int, default=None, help="parallel workers (default: CPU count)")
+        p.add_argument("--workers", type=int, default=None, help="parallel workers, >= 1 (default: the CPU count, at most one per point)")
         p.add_argument("--dask", action="store_true", help="run on a dask.distributed LocalCluster")
         p.add_argument("--noise", type=float, default=5e-4, help="position noise std (m); heading 2x, speeds 5x and 10x")
         p.add_argument("--no-feedforward", action="store_true", help="PI and pose loop only")
@@ -534,21 +747,21 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             p.add_argument("--samples", type=int, default=40)
             p.add_argument("--bandwidth", type=float, default=20.0)
-            p.add_argument("--phase-margin", type=float, default=60.0)
+            p.add_argument("--phase-margin", type=_PM, default=60.0)
             p.add_argument("--mass-std", type=float, default=0.1, help="relative spread of the plant mass (log-normal)")
             p.add_argument("--Iz-std", type=float, default=0.1, help="relative spread of the plant Iz (log-normal)")
             p.add_argument("--friction-max", type=float, default=5e-3, help="friction uniform in [0, this] (N m s/rad)")
-            p.add_argument("--seed", type=int, default=0)
+            p.add_argument("--seed", type=int, default=0, help="seed of the drawn plants, in [0, 2**32 - 1]")
             p.set_defaults(func=cmd_montecarlo)
         _add_robot_args(p)
 
     p = sub.add_parser("compare", help="velocity loop vs NMPC vs feed-forward only on the lemniscate with mismatch")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--amplitude", type=float, default=1.0)
-    p.add_argument("--period", type=float, default=20.0)
+    p.add_argument("--amplitude", type=_POS, default=1.0)
+    p.add_argument("--period", type=_POS, default=20.0)
     p.add_argument("--center", type=_floats(2), default=[0.0, 0.0])
-    p.add_argument("--bandwidth", type=float, default=20.0, help="velocity-loop design bandwidth (rad/s)")
-    p.add_argument("--phase-margin", type=float, default=60.0)
+    p.add_argument("--bandwidth", type=_POS, default=20.0, help="velocity-loop design bandwidth (rad/s)")
+    p.add_argument("--phase-margin", type=_PM, default=60.0)
     _add_closed_loop_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_compare)
@@ -558,18 +771,76 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_params)
 
+    p = sub.add_parser("cache", help="the compiled-code cache: list, info, clear, prune --max-size")
+    p.add_argument("action", choices=("list", "info", "clear", "prune"), help="what to do (default list)", nargs="?", default="list")
+    p.add_argument("--max-size", type=_size, default=None, help="prune: keep at most this much (e.g. 500M, 2G; default 1G)")
+    p.set_defaults(func=cmd_cache)
+
     p = sub.add_parser("demo", help="run every section of the demo")
     p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
     p.set_defaults(func=cmd_demo)
     return ap
 
 
+def _show_progress() -> None:
+    """Builds and other long steps report on stderr without -v (logger omnictrl.progress)."""
+    lg = logging.getLogger("omnictrl.progress")
+    if not any(getattr(h, "_omnictrl", False) for h in lg.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("omnictrl: %(message)s"))
+        h._omnictrl = True  # type: ignore[attr-defined]
+        lg.addHandler(h)
+    lg.setLevel(logging.INFO)
+    lg.propagate = False
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _os_error(exc: OSError) -> str:
+    """A failed read or write (disk full, permission, ...) as field + value + what is needed."""
+    what = exc.strerror or type(exc).__name__
+    if exc.filename is not None:
+        return f"file {str(exc.filename)!r}: {what}: must be a readable input or a writable output with free space"
+    return f"{what}: {_one_line(exc)}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    """Run the command line; returns the exit status.
+
+    0 on success; 2 for a user error (bad option, bad input file, an output that cannot be
+    written), reported as one line on stderr; 1 for an unexpected failure, one line too, with
+    the traceback only under ``-v``.
+    """
+    try:
+        args = build_parser().parse_args(argv)
+    except _UsageError as exc:
+        print(_one_line(exc), file=sys.stderr)
+        return 2
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    _show_progress()
+    where = f"omnictrl {args.command}"
     try:
         return int(args.func(args))
     except OmniCtrlError as exc:
-        print(f"omnictrl {args.command}: error: {exc}", file=sys.stderr)
+        print(f"{where}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except _UsageError as exc:
+        print(_one_line(exc), file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"{where}: error: {_os_error(exc)}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{where}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the last line of defence of the command line
+        if args.verbose:
+            import traceback
+
+            traceback.print_exc()
+            print(f"{where}: internal error: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
+        else:
+            print(f"{where}: internal error: {type(exc).__name__}: {_one_line(exc)} (rerun with -v for the traceback)", file=sys.stderr)
+        return 1

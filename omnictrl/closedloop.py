@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -10,8 +9,12 @@ from typing import Callable
 
 import numpy as np
 
+from . import validation as V
 from .errors import ConfigError, SolverFailed
+from .fileio import write_json, write_text
+from .limits import LimitReport, limit_report
 from .model import OmniRobot
+from .params import Limits
 from .mpc.base import Controller
 from .references import Reference, TrajectoryReference
 from .simulate import check_state
@@ -45,11 +48,23 @@ class Disturbances:
     input_delay: bool = False
     saturate: bool = True
 
+    def __post_init__(self) -> None:
+        allowed = "a finite non-negative std, or 6 of them (m, m, rad, m/s, m/s, rad/s)"
+        if np.ndim(self.noise_std) == 0:
+            sd = V.nonnegative("Disturbances.noise_std", self.noise_std)
+            object.__setattr__(self, "noise_std", sd)
+        else:
+            a = V.vector("Disturbances.noise_std", self.noise_std, 6)
+            if np.any(a < 0):
+                raise ConfigError.field("Disturbances.noise_std", a.tolist(), allowed)
+            object.__setattr__(self, "noise_std", tuple(float(v) for v in a))
+        object.__setattr__(self, "seed", V.seed("Disturbances.seed", self.seed))
+        object.__setattr__(self, "input_delay", V.flag("Disturbances.input_delay", self.input_delay))
+        object.__setattr__(self, "saturate", V.flag("Disturbances.saturate", self.saturate))
+
     def std(self) -> np.ndarray:
-        s = np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,)) if np.ndim(self.noise_std) == 0 else np.asarray(self.noise_std, float)
-        if s.shape != (6,) or np.any(~np.isfinite(s)) or np.any(s < 0):
-            raise ConfigError.field("Disturbances.noise_std", self.noise_std, "a non-negative std, or 6 of them")
-        return s
+        """The noise standard deviation of each of the 6 states."""
+        return np.broadcast_to(np.asarray(self.noise_std, dtype=float), (6,)).copy()
 
 
 @dataclass(frozen=True)
@@ -67,13 +82,16 @@ class ClosedLoopResult:
     commanded : numpy.ndarray, shape (K, n)
         What the controller asked for (before delay and saturation).
     status : list of str
-        Controller status per sample.
+        Controller status per sample (NMPC: ``"ok"``, or the fallback used: ``"fallback"``,
+        ``"safe"``, ``"stop"``; see :class:`omnictrl.mpc.ControlStep`).
     solve_times : numpy.ndarray, shape (K,)
         Controller wall time per sample (s).
     fine : Trajectory
         The plant at its integration step.
     limits_tau, limits_omega : float
         The plant's limits (for the violation counts).
+    messages : list of str
+        The controller's message per sample: why it fell back ("" when it did not).
     """
 
     trajectory: Trajectory
@@ -87,6 +105,7 @@ class ClosedLoopResult:
     limits_omega: float
     name: str = ""
     meta: dict = field(default_factory=dict)
+    messages: list = field(default_factory=list)
 
     @property
     def position_error(self) -> np.ndarray:
@@ -100,8 +119,43 @@ class ClosedLoopResult:
         e = self.trajectory.x[:, 2] - self.reference[:, 2]
         return (e + np.pi) % (2 * np.pi) - np.pi
 
+    @property
+    def limits_report(self) -> LimitReport:
+        """Applied torques (at the control samples) and wheel speeds (at the plant's step)
+        against the plant's limits; torques the controller asked for beyond the limit are
+        reported as saturation (see :mod:`omnictrl.limits`)."""
+        lim = Limits(tau_max=self.limits_tau, omega_max=self.limits_omega)
+        return limit_report(self.trajectory, lim, fine=self.fine, requested=self.commanded)
+
+    def _fallback_summary(self) -> dict:
+        """Why and for how long the controller fell back: the five most frequent messages
+        with their counts, the first fallback, the longest run of samples without a good
+        solve (s)."""
+        bad = [k for k, s in enumerate(self.status) if s != "ok"]
+        if not bad:
+            return {"fallback reasons": {}, "first fallback": None, "longest time without a good solve [s]": 0.0}
+        msgs = [(self.messages[k] if k < len(self.messages) else "") or "(no message)" for k in bad]
+        counts: dict[str, int] = {}
+        for m in msgs:
+            counts[m] = counts.get(m, 0) + 1
+        top = sorted(counts.items(), key=lambda kv: -kv[1])
+        reasons = dict(top[:5])
+        if len(top) > 5:
+            reasons[f"({len(top) - 5} other messages)"] = sum(c for _, c in top[5:])
+        run = longest = 0
+        for s in self.status:
+            run = run + 1 if s != "ok" else 0
+            longest = max(longest, run)
+        t = self.trajectory.t
+        dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
+        k0 = bad[0]
+        first = {"t [s]": float(t[k0]), "status": self.status[k0], "message": msgs[0]}
+        return {"fallback reasons": reasons, "first fallback": first, "longest time without a good solve [s]": longest * dt}
+
     def summary(self) -> dict:
-        """Tracking errors, limit violations, timing and failures (JSON-ready)."""
+        """Tracking errors, limit violations, timing and failures (JSON-ready). ``fallbacks``
+        counts every sample without a good solve, whatever was applied instead (shifted plan,
+        feed-forward torque, safe stop; each also counted on its own), with the reasons."""
         pe, he = self.position_error, self.heading_error
         st = self.solve_times
         n_fail = sum(s != "ok" for s in self.status)
@@ -119,15 +173,18 @@ class ClosedLoopResult:
             "solve time median [ms]": float(np.median(st) * 1e3),
             "solve time p95 [ms]": float(np.percentile(st, 95) * 1e3),
             "solve time max [ms]": float(st.max() * 1e3),
-            "fallbacks": int(sum(s == "fallback" for s in self.status)),
+            "fallbacks": int(n_fail),
+            "fallback: shifted plan [samples]": int(sum(s == "fallback" for s in self.status)),
             "safe-torque samples": int(sum(s == "safe" for s in self.status)),
+            "safe-stop samples": int(sum(s == "stop" for s in self.status)),
             "solver failures": int(n_fail),
+            **self._fallback_summary(),
+            "limits": self.limits_report.to_dict(),
         } | self.meta
 
     def to_json(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.summary(), indent=2))
-        return path
+        """Write :meth:`summary` as strict JSON, atomically."""
+        return write_json(path, self.summary())
 
     def to_csv(self, path: str | Path) -> Path:
         """One row per control sample: time, state, reference, applied torque, status, time."""
@@ -144,9 +201,8 @@ class ClosedLoopResult:
         lines = [",".join(head)]
         for k in range(tr.K):
             row = [tr.t[k], *tr.x[k], *self.reference[k], *tr.u[k]]
-            lines.append(",".join(repr(float(v)) for v in row) + f",{self.status[k]},{self.solve_times[k]!r}")
-        path.write_text("\n".join(lines) + "\n")
-        return path
+            lines.append(",".join(repr(float(v)) for v in row) + f",{self.status[k]},{float(self.solve_times[k])!r}")
+        return write_text(path, "\n".join(lines) + "\n")
 
 
 def closed_loop(
@@ -192,16 +248,29 @@ def closed_loop(
         raise ConfigError.field("controller.nu", controller.nu, f"the plant's number of wheels, {plant.nu}")
     if isinstance(reference, Trajectory):
         reference = TrajectoryReference(reference)
+    if not isinstance(reference, Reference):
+        raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+    if disturbances is not None and not isinstance(disturbances, Disturbances):
+        raise ConfigError.field("disturbances", type(disturbances).__name__, "a Disturbances or None")
+    V.callable_or_none("progress", progress, "a callable progress(k, K) or None")
+    name = V.text("name", name)
     dist = disturbances or Disturbances()
     std = dist.std()
-    dtc = float(controller.dt)
+    dtc = V.positive("controller.dt", controller.dt, unit="s")
+    T = V.positive("T", T, unit="s")
+    V.sample_count("closed_loop(T, controller.dt)", T, dtc)
     K = int(round(T / dtc))
     if K < 1 or abs(K * dtc - T) > 1e-9 * max(T, 1.0):
         raise ConfigError.field("T", T, f"a positive whole multiple of the control period {dtc} s")
-    m = 10 if dt_plant is None else int(round(dtc / dt_plant))
-    if m < 1 or (dt_plant is not None and abs(m * dt_plant - dtc) > 1e-9 * dtc):
-        raise ConfigError.field("dt_plant", dt_plant, f"a whole fraction of the control period {dtc} s")
+    if dt_plant is None:
+        m = 10
+    else:
+        dt_plant = V.positive("dt_plant", dt_plant, unit="s")
+        m = int(round(dtc / dt_plant))
+        if m < 1 or abs(m * dt_plant - dtc) > 1e-9 * dtc:
+            raise ConfigError.field("dt_plant", dt_plant, f"a whole fraction of the control period {dtc} s")
     h = dtc / m
+    V.sample_count("closed_loop(T, dt_plant)", T, h)
     Fm = plant.rollout(h, m)
     controller.set_reference(reference, T)
     controller.reset()
@@ -215,6 +284,7 @@ def closed_loop(
     Ucmd = np.empty((K, n))
     Y = np.empty((K, 6))
     status: list[str] = []
+    messages: list[str] = []
     times = np.empty(K)
     X[0] = Xf[0] = x
     pending = np.zeros(n)
@@ -228,6 +298,7 @@ def closed_loop(
         cmd = np.asarray(step.u, dtype=float).reshape(-1)
         Ucmd[k] = cmd
         status.append(step.status)
+        messages.append(str(getattr(step, "message", "") or ""))
         u = pending if dist.input_delay else cmd
         pending = cmd
         if dist.saturate:
@@ -258,4 +329,5 @@ def closed_loop(
         limits_tau=tmax,
         limits_omega=plant.params.limits.omega_max,
         name=name,
+        messages=messages,
     )

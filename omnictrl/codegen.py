@@ -76,8 +76,8 @@ _MANIFEST = "manifest.json"
 _LIB = "lib.so"
 _JIT_KEYS = ("jit", "compiler", "jit_options", "jit_serialize", "jit_name", "jit_temp_suffix", "jit_cleanup")
 #: Compile rate assumed before this machine has built anything (s per MB of C source; measured
-#: ~13 s/MB at -O1 and ~3 s/MB at -O0 for the planning NLP on the 2-core VM).
-_DEFAULT_RATE = 13.0
+#: 7-13 s/MB at -O1 and ~3 s/MB at -O0 for the planning and NMPC NLPs on the 2-core VM).
+_DEFAULT_RATE = 10.0
 _warned: set[str] = set()
 
 

@@ -39,16 +39,23 @@ def compare_controllers(
 
 
 def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str | Path, *, title: str = "") -> list[dict]:
-    """``compare.csv``, ``compare.md`` (one table) and ``compare.png`` (one figure)."""
+    """``compare.csv``, ``compare.md`` (one table), ``compare.json`` (the table and each
+    controller's full summary, with its limit report) and ``compare.png`` (one figure), all
+    written atomically. Each row counts the limit violations (see :mod:`omnictrl.limits`)."""
     import csv
+    import io
 
+    from .fileio import savefig, write_json, write_text
     from .plotting import plot_comparison
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
+    summaries = {}
     for name, res in results.items():
         s = res.summary()
+        summaries[name] = s
+        lim = res.limits_report
         rows.append(
             {
                 "controller": name,
@@ -59,18 +66,25 @@ def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str 
                 "peak torque [N m]": s["peak torque [N m]"],
                 "step time median [ms]": s["solve time median [ms]"],
                 "fallbacks": s["fallbacks"],
+                "torque violations [samples]": lim.torque.violations,
+                "torque saturated [samples]": lim.checks["requested torque"].violations,
+                "wheel-speed violations [fine samples]": lim.speed.violations,
+                "worst wheel-speed ratio": lim.speed.worst_ratio,
+                "limits": lim.summary_line(),
             }
         )
-    with (out / "compare.csv").open("w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    buf = io.StringIO(newline="")
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    w.writeheader()
+    w.writerows(rows)
+    write_text(out / "compare.csv", buf.getvalue())
     head = list(rows[0])
     md = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
-        md.append("| " + " | ".join(f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
-    (out / "compare.md").write_text((f"{title}\n\n" if title else "") + "\n".join(md) + "\n")
+        md.append("| " + " | ".join("n/a" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    write_text(out / "compare.md", (f"{title}\n\n" if title else "") + "\n".join(md) + "\n")
+    write_json(out / "compare.json", {"title": title, "rows": rows, "summaries": summaries})
 
     fig, _ = plot_comparison(results, title=title)
-    fig.savefig(out / "compare.png", dpi=100)
+    savefig(fig, out / "compare.png", dpi=100)
     return rows

@@ -18,7 +18,19 @@ from typing import Any, Callable, Iterator
 
 import numpy as np
 
-__all__ = ["atomic_path", "write_text", "write_bytes", "write_json", "dumps", "savefig", "savez", "strict", "write_with"]
+__all__ = [
+    "atomic_path",
+    "write_text",
+    "write_bytes",
+    "write_json",
+    "dumps",
+    "savefig",
+    "savez",
+    "strict",
+    "write_with",
+    "nonfinite_paths",
+    "NONFINITE_KEY",
+]
 
 
 @contextlib.contextmanager
@@ -30,7 +42,8 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     file name (matplotlib, numpy) see the right one.
     """
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=target.suffix if suffix is None else suffix, dir=target.parent)
+    _remove_orphans(target)
+    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=target.suffix if suffix is None else suffix, dir=target.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -43,6 +56,30 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+def _remove_orphans(target: Path) -> None:
+    """Delete temporary files of ``target`` left by writers that were killed (``kill -9``
+    cannot be caught): those whose process id (in the name) no longer runs."""
+    prefix = f".{target.name}."
+    try:
+        candidates = [p for p in target.parent.iterdir() if p.name.startswith(prefix)]
+    except OSError:
+        return
+    for p in candidates:
+        pid_text = p.name[len(prefix) :].split(".", 1)[0]
+        if not pid_text.isdigit():
+            continue
+        pid = int(pid_text)
+        if pid == os.getpid():
+            continue
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            with contextlib.suppress(OSError):
+                p.unlink()
+        except (PermissionError, OSError):
+            pass  # alive (another user's) or unknown: leave it
 
 
 def _umask() -> int:
@@ -89,8 +126,36 @@ def dumps(obj: Any, indent: int | None = 2) -> str:
     return json.dumps(strict(obj), indent=indent, allow_nan=False)
 
 
+#: Key under which :func:`write_json` lists the values it wrote as null because they were not finite.
+NONFINITE_KEY = "non-finite values written as null"
+
+
+def nonfinite_paths(obj: Any, prefix: str = "") -> dict[str, str]:
+    """Where ``obj`` holds NaN or an infinity: ``{"/a/b/0": "NaN" | "Infinity" | "-Infinity"}``
+    (JSON-pointer-like paths, keys as written)."""
+    out: dict[str, str] = {}
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out |= nonfinite_paths(v, f"{prefix}/{k}")
+    elif isinstance(obj, (list, tuple, np.ndarray)):
+        for i, v in enumerate(obj.tolist() if isinstance(obj, np.ndarray) else obj):
+            out |= nonfinite_paths(v, f"{prefix}/{i}")
+    elif isinstance(obj, (float, np.floating)) and not isinstance(obj, bool) and not math.isfinite(float(obj)):
+        v = float(obj)
+        out[prefix or "/"] = "NaN" if math.isnan(v) else ("Infinity" if v > 0 else "-Infinity")
+    return out
+
+
 def write_json(path: str | os.PathLike, obj: Any) -> Path:
-    """Write ``obj`` as strict JSON to ``path`` atomically."""
+    """Write ``obj`` as strict JSON to ``path`` atomically.
+
+    Non-finite numbers become ``null``; when ``obj`` is a dict, the reason is kept: the key
+    :data:`NONFINITE_KEY` maps the path of each such value to what it was (``"NaN"``,
+    ``"Infinity"``, ``"-Infinity"``), so a reader can tell "not finite" from "absent"."""
+    if isinstance(obj, dict):
+        bad = nonfinite_paths(obj)
+        if bad:
+            obj = {**obj, NONFINITE_KEY: bad}
     return write_text(path, dumps(obj) + "\n")
 
 

@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING, Sequence
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .params import Wheel
+    from .params import RobotParams, Wheel
 
-__all__ = ["wheel_matrix", "wheel_column", "matrix_rank"]
+__all__ = ["wheel_matrix", "wheel_column", "matrix_rank", "footprint_radius"]
 
 
 def wheel_column(position: float, distance: float, drive: float) -> np.ndarray:
@@ -50,3 +50,9 @@ def matrix_rank(A: np.ndarray) -> int:
     """
     s = np.linalg.svd(A, compute_uv=False)
     return int(np.sum(s > 1e-9 * max(1.0, s[0])))
+
+
+def footprint_radius(params: "RobotParams") -> float:
+    """Radius (m) of the robot's body as planned around and drawn: the wheel circle plus a
+    rim of 20 %."""
+    return 1.2 * max(w.distance for w in params.wheels)

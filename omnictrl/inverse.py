@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,12 +9,22 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
+from .fileio import write_json, write_with
+from .limits import LimitReport, check_limit, limit_report
 from .model import OmniRobot
 from .params import Limits
 from .references import Reference
-from .trajectory import STATE_NAMES, STATE_UNITS
+from .trajectory import STATE_NAMES, STATE_UNITS, Trajectory
 
-__all__ = ["force_analysis", "inverse_torques", "feedforward_torques", "FeasibilityReport", "check_feasibility"]
+__all__ = [
+    "force_analysis",
+    "inverse_torques",
+    "feedforward_torques",
+    "FeasibilityReport",
+    "check_feasibility",
+    "ReplayResult",
+    "replay_feedforward",
+]
 
 
 def _times(t: object) -> np.ndarray:
@@ -165,6 +174,16 @@ class FeasibilityReport:
         return not self.torque_violations and not self.speed_violations
 
     @property
+    def limit_report(self) -> LimitReport:
+        """Violation counts, worst ratios and times (see :mod:`omnictrl.limits`)."""
+        return LimitReport(
+            {
+                "torque": check_limit("torque", "N m", self.t, self.tau, self.limits.tau_max),
+                "wheel speed": check_limit("wheel speed", "rad/s", self.t, self.omega, self.limits.omega_max),
+            }
+        )
+
+    @property
     def torque_usage(self) -> float:
         """Peak torque over the limit (1 = at the limit)."""
         return float(self.peak_torque.max() / self.limits.tau_max)
@@ -201,12 +220,12 @@ class FeasibilityReport:
             "peak speed per wheel [rad/s]": self.peak_speed.tolist(),
             "torque violations [s]": self.torque_violations,
             "speed violations [s]": self.speed_violations,
+            "limits": self.limit_report.to_dict(),
         }
 
     def to_json(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=2))
-        return path
+        """Write :meth:`to_dict` as strict JSON, atomically."""
+        return write_json(path, self.to_dict())
 
     def to_csv(self, path: str | Path) -> Path:
         """One row per sample: t, state, acceleration, torques, wheel speeds."""
@@ -220,8 +239,7 @@ class FeasibilityReport:
             + [f"omega{i + 1}[rad/s]" for i in range(n)]
         )
         data = np.column_stack([self.t, self.x, self.qdd, self.tau, self.omega])
-        np.savetxt(path, data, delimiter=",", header=",".join(head), comments="", fmt="%.17g")
-        return path
+        return write_with(path, lambda tmp: np.savetxt(tmp, data, delimiter=",", header=",".join(head), comments="", fmt="%.17g"))
 
 
 def _fmt_intervals(iv: list[tuple[float, float]], most: int = 4) -> str:
@@ -262,4 +280,123 @@ def check_feasibility(robot: OmniRobot, reference: Reference, t: object, limits:
         torque_violations=_intervals(ta, (at > lim.tau_max).any(axis=1)),
         speed_violations=_intervals(ta, (aw > lim.omega_max).any(axis=1)),
         name=reference.name,
+    )
+
+
+@dataclass(frozen=True)
+class ReplayResult:
+    """An open-loop replay of a reference's feed-forward torques on the robot.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        The replayed motion with the torques actually applied (clipped to ``tau_max`` when
+        ``saturated``).
+    reference : numpy.ndarray, shape (K+1, 6)
+        The reference's states at the replay's times.
+    requested : numpy.ndarray, shape (K, n)
+        The inverse-dynamics torques asked for (N m), before any clipping.
+    saturated : bool
+        Whether the torques were clipped to the limit (the default: a real drive is).
+    limits : Limits
+    limits_report : LimitReport
+        Applied torques and replayed wheel speeds against the limits; with saturation also the
+        requested torques that were clipped ("requested torque", kind "saturation").
+    """
+
+    trajectory: Trajectory
+    reference: np.ndarray
+    requested: np.ndarray
+    saturated: bool
+    limits: Limits
+    limits_report: LimitReport
+
+    @property
+    def position_deviation(self) -> np.ndarray:
+        """Distance of the replay from the reference at each sample (m)."""
+        d = self.trajectory.x[:, :2] - self.reference[:, :2]
+        return np.hypot(d[:, 0], d[:, 1])
+
+    @property
+    def heading_deviation(self) -> np.ndarray:
+        """Heading minus reference heading, wrapped to (-pi, pi] (rad)."""
+        e = self.trajectory.x[:, 2] - self.reference[:, 2]
+        return (e + np.pi) % (2 * np.pi) - np.pi
+
+    @property
+    def label(self) -> str:
+        """How the torques were applied, for figures and files."""
+        return "saturated at tau_max" if self.saturated else "UNSATURATED (torques beyond the limit applied as requested)"
+
+    def summary_line(self) -> str:
+        """One line: the deviation and the limit report."""
+        return (
+            f"replay ({self.label}): max deviation {self.position_deviation.max():.3g} m, "
+            f"heading {np.abs(self.heading_deviation).max():.3g} rad; {self.limits_report.summary_line()}"
+        )
+
+    def to_dict(self) -> dict:
+        """The summary as plain data (JSON-ready)."""
+        return {
+            "saturation": self.label,
+            "saturated": self.saturated,
+            "dt [s]": float(self.trajectory.t[1] - self.trajectory.t[0]) if self.trajectory.K else None,
+            "max position deviation [m]": float(self.position_deviation.max()),
+            "max heading deviation [rad]": float(np.abs(self.heading_deviation).max()),
+            "final position deviation [m]": float(self.position_deviation[-1]),
+            "limits": self.limits_report.to_dict(),
+        }
+
+
+def replay_feedforward(
+    robot: OmniRobot,
+    reference: Reference,
+    T: float,
+    dt: float = 1e-3,
+    *,
+    saturate: bool = True,
+    limits: Limits | None = None,
+    name: str = "feed-forward replay",
+) -> ReplayResult:
+    """Replay ``reference``'s feed-forward torques open loop and compare with the reference.
+
+    The torques are :func:`feedforward_torques` (midpoint samples, held over each ``dt``). With
+    ``saturate`` (the default) they are clipped to ``limits.tau_max`` first, as a real drive
+    clips them, so an infeasible reference shows up as a deviation rather than as a perfectly
+    tracked motion that needs impossible torques; ``saturate=False`` applies them as requested
+    (and the torque check then reports the violations).
+
+    Parameters
+    ----------
+    robot : OmniRobot
+    reference : Reference
+    T, dt : float
+        Duration and step of the replay (s); ``T`` a whole multiple of ``dt``.
+    saturate : bool
+        Clip the torques to the limit.
+    limits : Limits, optional
+        Defaults to ``robot.params.limits``.
+
+    Returns
+    -------
+    ReplayResult
+    """
+    from .simulate import simulate
+
+    lim = robot.params.limits if limits is None else limits
+    if not isinstance(lim, Limits):
+        raise ConfigError.field("limits", lim, "a Limits")
+    if not isinstance(saturate, (bool, np.bool_)):
+        raise ConfigError.field("saturate", saturate, "True or False")
+    U = feedforward_torques(robot, reference, T, dt)
+    applied = np.clip(U, -lim.tau_max, lim.tau_max) if saturate else U
+    tr = simulate(robot, reference.state(0.0), applied, T=T, dt=dt, name=name)
+    rep = limit_report(tr, lim, requested=U if saturate else None)
+    return ReplayResult(
+        trajectory=tr,
+        reference=reference.state(tr.t),
+        requested=U,
+        saturated=bool(saturate),
+        limits=lim,
+        limits_report=rep,
     )

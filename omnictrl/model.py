@@ -17,6 +17,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from . import validation as V
 from .errors import ConfigError
 from .integrators import Method, build_discrete
 from .params import RobotParams
@@ -161,8 +162,10 @@ class OmniRobot:
             ``(x[6], tau[nu]) -> (x_next[6])``; built once per ``(dt, method, substeps)`` and
             cached on the robot.
         """
-        m = Method.parse(method)
-        key = ("discrete", float(dt), m, substeps)
+        dt = V.positive("dt", dt, unit="s")
+        m = V.choice("method", method, Method)
+        substeps = V.integer("substeps", substeps, minimum=1)
+        key = ("discrete", dt, m, substeps)
         F = self._cache.get(key)
         if F is None:
             F = build_discrete(self.forward_dynamics, dt, m, substeps)
@@ -177,7 +180,9 @@ class OmniRobot:
         """
         from .codegen import compile_function
 
-        key = ("compiled", float(dt), substeps)
+        dt = V.positive("dt", dt, unit="s")
+        substeps = V.integer("substeps", substeps, minimum=1)
+        key = ("compiled", dt, substeps)
         F = self._cache.get(key)
         if F is None:
             F = compile_function(self.discrete(dt, Method.RK4, substeps))
@@ -193,12 +198,14 @@ class OmniRobot:
         loop) and cached per ``(dt, K, method, substeps, compiled)``; ``compiled=True`` uses
         :meth:`compiled_discrete` and needs ``method="rk4"``.
         """
-        m = Method.parse(method)
-        if not isinstance(K, int) or K < 1:
-            raise ConfigError.field("K", K, "an integer >= 1")
+        dt = V.positive("dt", dt, unit="s")
+        m = V.choice("method", method, Method)
+        K = V.integer("K", K, minimum=1, maximum=V.MAX_SAMPLES)
+        substeps = V.integer("substeps", substeps, minimum=1)
+        compiled = V.flag("compiled", compiled)
         if compiled and m is not Method.RK4:
             raise ConfigError.field("method", m.value, "'rk4' when compiled=True (integrator plugins do not generate C)")
-        key = ("rollout", float(dt), K, m, substeps, compiled)
+        key = ("rollout", dt, K, m, substeps, compiled)
         Fa = self._cache.get(key)
         if Fa is None:
             F = self.compiled_discrete(dt, substeps) if compiled else self.discrete(dt, m, substeps)
@@ -213,8 +220,8 @@ class OmniRobot:
         ``"body_twist"`` or ``"kinetic_energy"``.
         """
         allowed = ("forward_dynamics", "inverse_dynamics", "wheel_speeds", "body_twist", "kinetic_energy", "to_body", "to_world")
-        if name not in allowed:
-            raise ConfigError.field("name", name, f"one of {list(allowed)}")
+        name = V.choice("name", name, allowed)
+        N = V.integer("N", N, minimum=1, maximum=V.MAX_SAMPLES)
         key = ("map", name, N)
         fm = self._cache.get(key)
         if fm is None:

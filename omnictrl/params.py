@@ -20,6 +20,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .geometry import matrix_rank, wheel_matrix
+from . import validation as V
 from .validation import finite as _finite
 from .validation import positive as _positive
 
@@ -63,8 +64,9 @@ def symmetric_layout(n: int, distance: float, offset: float = 0.0) -> tuple[Whee
     offset : float, optional
         Position angle of the first wheel (rad).
     """
-    if not isinstance(n, (int, np.integer)) or n < 3:
-        raise ConfigError.field("n", n, "an integer >= 3")
+    n = V.integer("n", n, minimum=3, maximum=1000)
+    distance = _positive("distance", distance, unit="m")
+    offset = _finite("offset", offset)
     out = []
     for k in range(int(n)):
         b = offset + 2.0 * math.pi * k / n
@@ -146,15 +148,11 @@ class RobotParams:
     def __post_init__(self) -> None:
         for f in ("m", "Iz", "r"):
             object.__setattr__(self, f, _positive(f"RobotParams.{f}", getattr(self, f)))
-        J = _finite("RobotParams.J", self.J)
-        if J < 0.0:
-            raise ConfigError.field("RobotParams.J", self.J, ">= 0 (0 neglects wheel inertia)")
-        object.__setattr__(self, "J", J)
-        b = _finite("RobotParams.friction", self.friction)
-        if b < 0.0:
-            raise ConfigError.field("RobotParams.friction", self.friction, ">= 0 (N m s/rad)")
-        object.__setattr__(self, "friction", b)
+        object.__setattr__(self, "J", V.nonnegative("RobotParams.J", self.J, unit="kg m^2; 0 neglects wheel inertia"))
+        object.__setattr__(self, "friction", V.nonnegative("RobotParams.friction", self.friction, unit="N m s/rad"))
         try:
+            if isinstance(self.wheels, (str, bytes, Mapping)):
+                raise TypeError
             wheels = tuple(self.wheels)
         except TypeError:
             raise ConfigError.field("RobotParams.wheels", self.wheels, "a sequence of Wheel") from None
@@ -174,9 +172,8 @@ class RobotParams:
                 "a layout with rank(A) = 3 (drive directions must span the plane and give torque)",
             )
         if not isinstance(self.limits, Limits):
-            raise ConfigError.field("RobotParams.limits", self.limits, "a Limits")
-        if not isinstance(self.name, str):
-            raise ConfigError.field("RobotParams.name", self.name, "a str")
+            raise ConfigError.field("RobotParams.limits", V.shown(self.limits), "a Limits")
+        V.text("RobotParams.name", self.name)
 
     # ------------------------------------------------------------------ presets
     @classmethod
@@ -193,6 +190,7 @@ class RobotParams:
             name="4w (assumed numbers)",
         )
         base.update(changes)
+        _known_fields(cls, base, "RobotParams.four_wheel")
         return cls(**base)
 
     # ------------------------------------------------------------------ helpers
@@ -208,6 +206,7 @@ class RobotParams:
 
     def replace(self, **changes: Any) -> "RobotParams":
         """A copy with some fields changed (validated again)."""
+        _known_fields(type(self), changes, "RobotParams.replace")
         return dataclasses.replace(self, **changes)
 
     def scaled(self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None) -> "RobotParams":
@@ -220,9 +219,9 @@ class RobotParams:
         friction : float, optional
             Viscous wheel friction of the copy (N m s/rad); unchanged when omitted.
         """
-        for nm, v in (("mass", mass), ("Iz", Iz), ("J", J)):
-            if not (math.isfinite(float(v)) and float(v) > 0):
-                raise ConfigError.field(nm, v, "a positive scale factor")
+        mass, Iz, J = (_positive(nm, v, unit="a scale factor") for nm, v in (("mass", mass), ("Iz", Iz), ("J", J)))
+        if friction is not None:
+            friction = V.nonnegative("friction", friction, unit="N m s/rad")
         return self.replace(
             m=self.m * mass,
             Iz=self.Iz * Iz,
@@ -249,29 +248,47 @@ class RobotParams:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "RobotParams":
-        """Inverse of :meth:`to_dict`; unknown keys are a ConfigError."""
-        known = {"name", "m", "Iz", "r", "J", "friction", "limits", "wheels"}
-        extra = set(data) - known
-        if extra:
-            raise ConfigError.field("keys", sorted(extra), f"among {sorted(known)}")
-        kw: dict[str, Any] = {k: data[k] for k in known - {"limits", "wheels"} if k in data}
+    def from_dict(cls, data: Mapping[str, Any], *, complete: bool = False, source: str = "") -> "RobotParams":
+        """Inverse of :meth:`to_dict`; unknown keys are a ConfigError.
+
+        Parameters
+        ----------
+        data : mapping
+            The :meth:`to_dict` layout; keys left out take the defaults unless ``complete``.
+        complete : bool
+            Require every key (as :meth:`from_toml` does: a file says everything).
+        source : str
+            Prefix of the field names in messages (e.g. the file name).
+        """
+        pre = f"{source}: " if source else ""
+        _table(f"{pre}robot parameters", data)
+        known = ("name", "m", "Iz", "r", "J", "friction", "limits", "wheels")
+        missing = _keys(f"{pre}robot parameters", data, known)
+        kw: dict[str, Any] = {k: data[k] for k in known if k in data and k not in ("limits", "wheels")}
         if "limits" in data:
-            lim = dict(data["limits"])
-            bad = set(lim) - {"tau_max", "omega_max"}
-            if bad:
-                raise ConfigError.field("limits keys", sorted(bad), "among ['omega_max', 'tau_max']")
+            lim = data["limits"]
+            _table(f"{pre}limits", lim)
+            missing += [f"limits.{k}" for k in _keys(f"{pre}limits", lim, ("tau_max", "omega_max"))]
             kw["limits"] = Limits(**lim)
         if "wheels" in data:
+            ws = data["wheels"]
+            if isinstance(ws, (str, bytes, Mapping)) or not isinstance(ws, (list, tuple)):
+                raise ConfigError.field(f"{pre}wheels", V.shown(ws), "an array of tables [[wheels]] with position, distance, drive")
             wheels = []
-            for i, w in enumerate(data["wheels"]):
-                if set(w) != {"position", "distance", "drive"}:
-                    raise ConfigError.field(
-                        f"wheels[{i}] keys", sorted(w), "exactly ['distance', 'drive', 'position']"
-                    )
+            for i, w in enumerate(ws):
+                _table(f"{pre}wheels[{i}]", w)
+                absent = _keys(f"{pre}wheels[{i}]", w, ("position", "distance", "drive"))
+                if absent:
+                    raise ConfigError(f"{pre}wheels[{i}]: missing key(s) {absent}: must give position, distance and drive")
                 wheels.append(Wheel(**w))
             kw["wheels"] = tuple(wheels)
-        return cls(**kw)
+        out = cls(**kw)
+        if complete and missing:
+            raise ConfigError(
+                f"{pre}robot parameters: missing key(s) {missing}: must give all of {list(known)} "
+                "with [limits] tau_max, omega_max (see `omnictrl params`)"
+            )
+        return out
 
     def to_toml(self, path: str | Path | None = None) -> str:
         """Write the parameters as TOML (exact float round trip) and return the text.
@@ -311,21 +328,57 @@ class RobotParams:
             ]
         text = "\n".join(lines) + "\n"
         if path is not None:
-            Path(path).write_text(text)
+            from .fileio import write_text
+
+            write_text(path, text)
         return text
 
     @classmethod
     def from_toml(cls, path: str | Path) -> "RobotParams":
         """Read parameters written by :meth:`to_toml` (or by hand in the same layout)."""
+        text = V.input_file("params file", path, what="TOML file")
         p = Path(path)
         try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError.field("path", str(p), "an existing TOML file") from None
+            data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise ConfigError(f"{p}: not valid TOML ({exc})") from None
-        return cls.from_dict(data)
+            raise ConfigError(f"params file = {str(p)!r}: not valid TOML ({' '.join(str(exc).split())})") from None
+        if not data:
+            raise ConfigError.field(
+                "params file", str(p), "a TOML file with the robot's parameters (it is empty or only comments; see `omnictrl params`)"
+            )
+        return cls.from_dict(data, complete=True, source=p.name)
+
+
+def _table(name: str, value: Any) -> None:
+    if not isinstance(value, Mapping):
+        raise ConfigError.field(name, V.shown(value), "a table (mapping of keys to values)")
+
+
+def _keys(name: str, data: Mapping[str, Any], known: tuple[str, ...]) -> list[str]:
+    """Unknown keys are an error; returns the missing ones."""
+    extra = sorted(map(str, set(data) - set(known)))
+    if extra:
+        raise ConfigError.field(f"{name}: unknown keys", extra, f"among {sorted(known)}")
+    return [k for k in known if k not in data]
+
+
+def _known_fields(cls: type, changes: Mapping[str, Any], where: str) -> None:
+    names = [f.name for f in dataclasses.fields(cls)]
+    extra = sorted(set(changes) - set(names))
+    if extra:
+        raise ConfigError(f"{where}: unknown field(s) {extra}: must be among {names}")
 
 
 def _toml_str(s: str) -> str:
-    return '"' + s.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML basic string: backslash, quote and every control character escaped."""
+    out = []
+    for ch in s:
+        if ch == "\\":
+            out.append("\\\\")
+        elif ch == '"':
+            out.append('\\"')
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append({"\b": "\\b", "\t": "\\t", "\n": "\\n", "\f": "\\f", "\r": "\\r"}.get(ch, f"\\u{ord(ch):04X}"))
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'

@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .trajectory import Trajectory
-from .validation import finite, positive, vector
+from .validation import finite, flag, positive, sample_count, shown, vector
 
 __all__ = [
     "RefSample",
@@ -70,7 +70,10 @@ class Reference(ABC):
 
         Returns shape (3,) arrays for a scalar ``t``, (K, 3) arrays for an array of K times.
         """
-        ta = np.asarray(t, dtype=float)
+        ta = np.asarray(t)
+        if ta.dtype.kind not in "iuf":
+            raise ConfigError.field("t", shown(t), "a time or a 1-D array of times (s)")
+        ta = ta.astype(float)
         if ta.ndim > 1:
             raise ConfigError.field("t", f"shape {ta.shape}", "a scalar or a 1-D array of times")
         if not np.all(np.isfinite(ta)):
@@ -89,6 +92,7 @@ class Reference(ABC):
         """Sample times ``0, dt, ..., T`` (``T`` defaults to :attr:`duration`)."""
         dt = positive("dt", dt)
         T = self.duration if T is None else positive("T", T)
+        sample_count(f"{type(self).__name__}.grid(dt, T)", T, dt)
         K = int(round(T / dt))
         if K < 1:
             raise ConfigError.field("T", T, f"at least one step dt = {dt}")
@@ -96,6 +100,17 @@ class Reference(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, duration={self.duration:g})"
+
+
+def _numbers(name: str, value: object, allowed: str) -> np.ndarray:
+    """A float array of any shape from numbers only (strings and booleans refused)."""
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError):
+        raise ConfigError.field(name, shown(value), allowed) from None
+    if a.dtype.kind not in "iuf":
+        raise ConfigError.field(name, shown(value), allowed)
+    return a.astype(float)
 
 
 def _extrapolated(t: np.ndarray, t0: float, t1: float, inside) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -245,7 +260,7 @@ class Circle(_Periodic):
         spin: float = 0.0,
         name: str = "circle",
     ) -> None:
-        self.clockwise = bool(clockwise)
+        self.clockwise = flag("clockwise", clockwise)
         self.center = vector("center", center, 2)
         self.radius = positive("radius", radius)
         self.duration = self.period = positive("period", period)
@@ -389,8 +404,8 @@ class Spline(Reference):
         v1: Sequence[float] = (0, 0, 0),
         name: str = "spline",
     ) -> None:
-        W = np.asarray(waypoints, dtype=float)
-        tk = np.asarray(times, dtype=float).reshape(-1)
+        W = _numbers("waypoints", waypoints, "an array of poses, shape (M, 3)")
+        tk = _numbers("times", times, "an array of times (s)").reshape(-1)
         if W.ndim != 2 or W.shape[1] != 3 or W.shape[0] < 2:
             raise ConfigError.field("waypoints", f"shape {W.shape}", "shape (M, 3) with M >= 2")
         if tk.shape != (W.shape[0],):

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import logging
-import math
 from typing import Callable, Union
 
 import numpy as np
 
+from . import validation as V
 from .errors import ConfigError, SolverFailed
 from .integrators import Method
 from .model import OmniRobot
@@ -23,9 +23,12 @@ TorqueInput = Union[np.ndarray, Callable[[float, np.ndarray], np.ndarray]]
 def check_state(x: object, name: str = "x0", nx: int = 6) -> np.ndarray:
     """A finite state vector of length ``nx``, or a ConfigError naming ``name``."""
     try:
-        arr = np.asarray(x, dtype=float).reshape(-1)
+        arr = np.asarray(x)
     except (TypeError, ValueError):
-        raise ConfigError.field(name, x, f"a sequence of {nx} numbers") from None
+        arr = np.asarray(None)
+    if arr.dtype.kind not in "iuf":
+        raise ConfigError.field(name, V.shown(x), f"a sequence of {nx} numbers")
+    arr = arr.astype(float).reshape(-1)
     if arr.size != nx:
         raise ConfigError.field(name, f"{arr.size} values", f"{nx} values [X, Y, phi, Xdot, Ydot, phidot]")
     if not np.all(np.isfinite(arr)):
@@ -33,14 +36,16 @@ def check_state(x: object, name: str = "x0", nx: int = 6) -> np.ndarray:
     return arr
 
 
-def _steps(T: float, dt: float) -> int:
-    for nm, v in (("T", T), ("dt", dt)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ConfigError.field(nm, v, "a positive, finite number of seconds")
+def _steps(T: float, dt: float, where: str = "simulate") -> tuple[int, float, float]:
+    """``(K, T, dt)`` for a duration that is a whole number ``K`` of steps, refused before
+    allocating when ``K`` is more than :data:`~omnictrl.validation.MAX_SAMPLES`."""
+    T = V.positive("T", T, unit="s")
+    dt = V.positive("dt", dt, unit="s")
+    V.sample_count(f"{where}(T, dt)", T, dt)
     K = int(round(T / dt))
     if K < 1 or abs(K * dt - T) > 1e-9 * max(T, 1.0):
         raise ConfigError.field("T", T, f"a whole multiple of dt = {dt} s")
-    return K
+    return K, T, dt
 
 
 def simulate(
@@ -90,7 +95,11 @@ def simulate(
     if not isinstance(robot, OmniRobot):
         raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
     x0 = check_state(x0)
-    K = _steps(T, dt)
+    K, T, dt = _steps(T, dt)
+    method = V.choice("method", method, Method)
+    substeps = V.integer("substeps", substeps, minimum=1)
+    compiled = V.flag("compiled", compiled)
+    name = V.text("name", name)
     n = robot.nu
     t = np.arange(K + 1) * dt
 
@@ -102,7 +111,10 @@ def simulate(
         U = np.empty((K, n))
         X[0] = x0
         for k in range(K):
-            tau = np.asarray(u(float(t[k]), X[k].copy()), dtype=float).reshape(-1)
+            tau = np.asarray(u(float(t[k]), X[k].copy()))
+            if tau.dtype.kind not in "iuf":
+                raise ConfigError.field("u(t, x)", V.shown(tau), f"{n} finite torques (at t = {t[k]:.6g} s)")
+            tau = tau.astype(float).reshape(-1)
             if tau.size != n or not np.all(np.isfinite(tau)):
                 raise ConfigError.field(
                     "u(t, x)", tau.tolist(), f"{n} finite torques (at t = {t[k]:.6g} s)"
@@ -113,9 +125,12 @@ def simulate(
                 _blowup(t[k + 1], dt)
     else:
         try:
-            U = np.asarray(u, dtype=float)
+            U = np.asarray(u)
         except (TypeError, ValueError):
-            raise ConfigError.field("u", u, "an array (n,) or (K, n), or a callable u(t, x)") from None
+            U = np.asarray(None)
+        if U.dtype.kind not in "iuf":
+            raise ConfigError.field("u", V.shown(u), "numbers: an array (n,) or (K, n), or a callable u(t, x)")
+        U = U.astype(float)
         if U.shape == (n,):
             U = np.tile(U, (K, 1))
         elif U.shape != (K, n):

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ConfigError
+from .fileio import savez, write_text
 
 __all__ = ["Trajectory", "STATE_NAMES", "STATE_UNITS"]
 
@@ -102,23 +103,30 @@ class Trajectory:
             + [f"omega{i + 1}[rad/s]" for i in range(n)]
         )
 
+    def limit_report(self, limits, *, fine: "Trajectory | None" = None, requested: object | None = None):
+        """Torque and wheel-speed violations against ``limits`` (see :func:`omnictrl.limits.limit_report`)."""
+        from .limits import limit_report
+
+        return limit_report(self, limits, fine=fine, requested=requested)
+
     # ------------------------------------------------------------------ files
     def to_csv(self, path: str | Path) -> Path:
-        """Write one row per sample; the torque of the last row is empty (zero-order hold)."""
+        """Write one row per sample; the torque of the last row is empty (zero-order hold).
+
+        Written atomically (a temporary file beside ``path``, renamed into place)."""
         path = Path(path)
         u = np.vstack([self.u, np.full((1, self.n_wheels), np.nan)])
         data = np.column_stack([self.t, self.x, u, self.omega])
         rows = [",".join(self.column_names())]
         for row in data:
             rows.append(",".join("" if np.isnan(v) else repr(float(v)) for v in row))
-        path.write_text("\n".join(rows) + "\n")
-        return path
+        return write_text(path, "\n".join(rows) + "\n")
 
     def to_npz(self, path: str | Path) -> Path:
         """Write the arrays (and the name) to a NumPy ``.npz`` file; no pickled objects."""
         path = Path(path)
-        np.savez(path, t=self.t, x=self.x, u=self.u, omega=self.omega, name=np.array(self.name))
-        return path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+        path = path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+        return savez(path, t=self.t, x=self.x, u=self.u, omega=self.omega, name=np.array(self.name))
 
     @classmethod
     def from_npz(cls, path: str | Path) -> "Trajectory":

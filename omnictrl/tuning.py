@@ -21,6 +21,7 @@ import casadi as ca
 import control as ct
 import numpy as np
 
+from . import validation as V
 from .errors import ConfigError
 from .model import OmniRobot
 from .velocity_loop import PIGains
@@ -47,8 +48,9 @@ def linearize(robot: OmniRobot, nu_op: object | None = None, u_op: object | None
     control.StateSpace
         States ``vx, vy, omega``, inputs ``tau1..n`` (N m), outputs ``omega1..n`` (rad/s).
     """
-    nu0 = np.zeros(3) if nu_op is None else np.asarray(nu_op, float).reshape(3)
-    u0 = np.zeros(robot.nu) if u_op is None else np.asarray(u_op, float).reshape(robot.nu)
+    _check_robot(robot)
+    nu0 = np.zeros(3) if nu_op is None else V.vector("nu_op", nu_op, 3, unit="m/s, m/s, rad/s")
+    u0 = np.zeros(robot.nu) if u_op is None else V.vector("u_op", u_op, robot.nu, unit="N m")
     zs, us = ca.SX.sym("z", 6), ca.SX.sym("u", robot.nu)
     zd = robot.body_dynamics(zs, us)[3:]
     w = robot.wheel_speeds_body(zs[3:])
@@ -65,6 +67,16 @@ def linearize(robot: OmniRobot, nu_op: object | None = None, u_op: object | None
         states=["vx", "vy", "omega"],
         name="omni_lin",
     )
+
+
+def _check_robot(robot: object) -> None:
+    if not isinstance(robot, OmniRobot):
+        raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
+
+
+def _check_gains(gains: object) -> None:
+    if not isinstance(gains, PIGains):
+        raise ConfigError.field("gains", V.shown(gains), "a PIGains")
 
 
 def pi_tf(gains: PIGains) -> ct.TransferFunction:
@@ -86,10 +98,8 @@ def design_pi(robot: OmniRobot, bandwidth: float, phase_margin: float, *, nu_op:
     phase_margin : float
         Phase margin (deg).
     """
-    if not (math.isfinite(bandwidth) and bandwidth > 0):
-        raise ConfigError.field("bandwidth", bandwidth, "a positive crossover frequency (rad/s)")
-    if not (0 < phase_margin < 90):
-        raise ConfigError.field("phase_margin", phase_margin, "in (0, 90) deg for a PI on this plant")
+    bandwidth = V.positive("bandwidth", bandwidth, unit="crossover frequency, rad/s")
+    phase_margin = V.in_range("phase_margin", phase_margin, 0.0, 90.0, lo_open=True, hi_open=True, unit="deg, for a PI on this plant")
     P = linearize(robot, nu_op)
     wc = float(bandwidth)
     resp = P(1j * wc)  # (n, n) complex
@@ -144,11 +154,17 @@ class LoopReport:
     loop: ct.StateSpace = field(repr=False)
 
     def summary(self) -> dict:
+        """The margins and step figures as plain data (strict-JSON-ready: an infinite gain
+        margin is null, and ``"gain margins note"`` says why)."""
+        notes = {}
+        if not np.all(np.isfinite(self.gain_margins)):
+            notes["gain margins note"] = "null = infinite: the loop's phase never crosses -180 deg at a positive frequency"
         return {
             "kp [N m s/rad]": self.gains.kp,
             "ki [N m/rad]": self.gains.ki,
             "mode gains": self.mode_gains.tolist(),
             "gain margins": [None if not np.isfinite(g) else float(g) for g in self.gain_margins],
+            **notes,
             "phase margins [deg]": self.phase_margins.tolist(),
             "crossovers [rad/s]": self.crossovers.tolist(),
             "Ms": self.Ms,
@@ -175,6 +191,12 @@ def _pi_ss(gains: PIGains) -> ct.StateSpace:
 
 def analyse_loop(robot: OmniRobot, gains: PIGains, *, nu_op: object | None = None, omega_grid: np.ndarray | None = None) -> LoopReport:
     """Margins per mode, Ms of the MIMO loop and the linear body-velocity step response."""
+    _check_robot(robot)
+    _check_gains(gains)
+    if omega_grid is not None:
+        omega_grid = V.vector("omega_grid", omega_grid, unit="rad/s")
+        if np.any(omega_grid <= 0):
+            raise ConfigError.field("omega_grid", V.shown(omega_grid), "positive frequencies (rad/s)")
     Pm = linearize(robot, nu_op)
     n = robot.nu
     G = Pm.C @ Pm.B  # high-frequency gain of P (D = 0): the torque-to-wheel-acceleration map
@@ -230,6 +252,13 @@ def body_step_response(robot: OmniRobot, gains: PIGains, *, direction: int = 0, 
     back to the body twist by the least-squares inverse. Returns ``{"t", "y", "info"}`` with
     ``info`` from ``control.step_info`` (rise time, overshoot in %, settling time, ...).
     """
+    _check_robot(robot)
+    _check_gains(gains)
+    direction = V.integer("direction", direction, minimum=0, maximum=2)
+    if T is not None:
+        T = V.vector("T", T, unit="increasing times, s")
+        if T.size < 2 or np.any(np.diff(T) <= 0):
+            raise ConfigError.field("T", V.shown(T), "at least 2 increasing times (s), or None")
     P = linearize(robot, nu_op)
     n = robot.nu
     K = ct.append(*([_pi_ss(gains)] * n))
@@ -280,18 +309,46 @@ def nonlinear_step_response(robot: OmniRobot, gains: PIGains, *, v: float = 0.05
     Returns
     -------
     dict
-        ``t``, ``y`` (vx / v at the plant's step) and ``info`` (``control.step_info``).
+        ``t``, ``y`` (vx / v at the plant's step), ``info`` (``control.step_info``), ``result``
+        (the :class:`~omnictrl.closedloop.ClosedLoopResult`, whose ``limits_report`` says
+        whether the torque saturated or a wheel exceeded its speed limit) and ``notes`` (why
+        an ``info`` entry is not finite, if one is not).
     """
     from .closedloop import closed_loop
     from .references import ConstantAcceleration
     from .velocity_loop import VelocityLoop
 
+    _check_robot(robot)
+    _check_gains(gains)
+    v = V.finite("v", v)
+    if v == 0.0:
+        raise ConfigError.field("v", v, "a non-zero body-velocity step (m/s)")
+    dt = V.positive("dt", dt, unit="control period, s")
+    if T is not None:
+        T = V.positive("T", T, unit="s")
+        V.sample_count("nonlinear_step_response(T, dt)", T, dt / 5)
+    if plant is not None and not isinstance(plant, OmniRobot):
+        raise ConfigError.field("plant", type(plant).__name__, "an OmniRobot or None (the model)")
     if T is None:
-        T = 3.0 * body_step_response(robot, gains)["info"]["SettlingTime"]
+        ts = body_step_response(robot, gains)["info"]["SettlingTime"]
+        T = 3.0 * ts
+        if not (math.isfinite(T) and T > 0):
+            raise ConfigError.field("gains", gains, "gains whose linear loop settles (its settling time is not finite)")
+        V.sample_count("nonlinear_step_response (three settling times of the linear loop, at dt / 5)", T, dt / 5)
+        if T < dt:
+            raise ConfigError.field(
+                "dt", dt, f"shorter than three settling times of the loop ({T:.3g} s): lower the bandwidth or the control period"
+            )
     T = round(T / dt) * dt
+    if T <= 0.0:
+        raise ConfigError.field("T", T, f"at least one control period dt = {dt:g} s")
     ref = ConstantAcceleration([0, 0, 0], [v, 0, 0], [0, 0, 0], duration=T)
     loop = VelocityLoop(robot, gains, dt=dt, pose_gain=None, feedforward=False)
     res = closed_loop(plant or robot, loop, ref, T, x0=np.zeros(6), dt_plant=dt / 5)
     nu = np.asarray(robot.mapped("body_twist", res.fine.K + 1)(res.fine.x.T)).T
     y = nu[:, 0] / v
-    return {"t": res.fine.t, "y": y, "info": ct.step_info(y, T=res.fine.t, SettlingTimeThreshold=0.02), "result": res}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        info = ct.step_info(y, T=res.fine.t, SettlingTimeThreshold=0.02)
+    notes = {k: f"{val} (not finite: the response does not settle to a non-zero final value within {T:g} s)" for k, val in info.items() if not np.isfinite(val)}
+    return {"t": res.fine.t, "y": y, "info": info, "result": res, "notes": notes}

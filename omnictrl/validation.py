@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import tempfile
 from enum import Enum
 from pathlib import Path
 from typing import Any, Iterable, TypeVar
@@ -36,6 +37,12 @@ __all__ = [
     "vector",
     "sample_count",
     "output_dir",
+    "output_file",
+    "input_file",
+    "flag",
+    "text",
+    "callable_or_none",
+    "shown",
     "MAX_SAMPLES",
 ]
 
@@ -55,18 +62,29 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, numbers.Real)
 
 
+def _as_float(value: Any) -> float:
+    # A float32 (or float16) is read as the shortest decimal that identifies it, so that
+    # ``np.float32(0.01)`` means 0.01 and not 0.009999999776..., which would not be a whole
+    # fraction of anything.
+    if isinstance(value, np.ndarray):
+        value = value[()]
+    if isinstance(value, np.floating) and value.dtype.itemsize < 8:
+        return float(str(value))
+    return float(value)
+
+
 def real(name: str, value: Any, allowed: str = "a real number") -> float:
     """A real number (int, float or NumPy scalar; not bool, not str), possibly inf or nan."""
     if not _is_number(value):
-        raise ConfigError.field(name, value, allowed)
-    return float(value)
+        raise _field(name, value, allowed)
+    return _as_float(value)
 
 
 def finite(name: str, value: Any) -> float:
     """A finite real number."""
     v = real(name, value, "a finite real number")
     if not math.isfinite(v):
-        raise ConfigError.field(name, value, "finite")
+        raise _field(name, value, "finite")
     return v
 
 
@@ -76,7 +94,7 @@ def positive(name: str, value: Any, *, allow_inf: bool = False, unit: str = "") 
     allowed = f"positive (> 0){u}, inf for no limit" if allow_inf else f"finite and positive (> 0){u}"
     v = real(name, value, allowed)
     if math.isnan(v) or v <= 0.0 or (math.isinf(v) and not allow_inf):
-        raise ConfigError.field(name, value, allowed)
+        raise _field(name, value, allowed)
     return v
 
 
@@ -86,7 +104,7 @@ def nonnegative(name: str, value: Any, *, allow_inf: bool = False, unit: str = "
     allowed = f"non-negative (>= 0){u}, inf for no limit" if allow_inf else f"finite and non-negative (>= 0){u}"
     v = real(name, value, allowed)
     if math.isnan(v) or v < 0.0 or (math.isinf(v) and not allow_inf):
-        raise ConfigError.field(name, value, allowed)
+        raise _field(name, value, allowed)
     return v
 
 
@@ -98,7 +116,7 @@ def in_range(
     allowed = f"in {lb}{lo:g}, {hi:g}{rb}" + (f" ({unit})" if unit else "")
     v = real(name, value, allowed)
     if not math.isfinite(v) or (v <= lo if lo_open else v < lo) or (v >= hi if hi_open else v > hi):
-        raise ConfigError.field(name, value, allowed)
+        raise _field(name, value, allowed)
     return v
 
 
@@ -111,14 +129,14 @@ def integer(name: str, value: Any, *, minimum: int | None = None, maximum: int |
         parts.append(f"<= {maximum}")
     allowed = "an integer" + (" " + " and ".join(parts) if parts else "")
     if isinstance(value, (bool, np.bool_)):
-        raise ConfigError.field(name, value, allowed)
+        raise _field(name, value, allowed)
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iu":
         value = value.item()
     if not isinstance(value, (numbers.Integral, np.integer)):
-        raise ConfigError.field(name, value, allowed)
+        raise _field(name, value, allowed)
     v = int(value)
     if (minimum is not None and v < minimum) or (maximum is not None and v > maximum):
-        raise ConfigError.field(name, value, allowed)
+        raise _field(name, value, allowed)
     return v
 
 
@@ -137,10 +155,10 @@ def choice(name: str, value: Any, options: type[E] | Iterable[str]) -> Any:
         try:
             return options(value)
         except (ValueError, TypeError):
-            raise ConfigError.field(name, value, f"one of {[o.value for o in options]}") from None
+            raise _field(name, value, f"one of {[o.value for o in options]}") from None
     opts = list(options)
     if value not in opts:
-        raise ConfigError.field(name, value, f"one of {opts}")
+        raise _field(name, value, f"one of {opts}")
     return value
 
 
@@ -148,25 +166,57 @@ def vector(name: str, value: Any, n: int | None = None, *, unit: str = "") -> np
     """``n`` finite numbers as a 1-D float array (any length >= 1 when ``n`` is None)."""
     what = (f"{n} finite numbers" if n is not None else "finite numbers") + (f" ({unit})" if unit else "")
     if isinstance(value, (str, bytes, bool, np.bool_)):
-        raise ConfigError.field(name, value, what)
+        raise _field(name, value, what)
     try:
         a = np.asarray(value)
     except (TypeError, ValueError):
-        raise ConfigError.field(name, value, what) from None
+        raise _field(name, value, what) from None
     if a.dtype.kind not in "iuf" or a.dtype == np.bool_:
-        raise ConfigError.field(name, value, what)
+        raise _field(name, value, what)
     a = a.astype(float).reshape(-1)
     if (n is not None and a.size != n) or a.size == 0 or not np.all(np.isfinite(a)):
-        raise ConfigError.field(name, _short(value), what)
+        raise _field(name, value, what)
     return a
 
 
+class _Said:
+    """A value's stand-in in a message: its repr is the given text (no quotes)."""
+
+    def __init__(self, said: str) -> None:
+        self.said = said
+
+    def __repr__(self) -> str:
+        return self.said
+
+
 def _short(value: Any) -> Any:
+    """The value as a one-line message shows it: big arrays by their shape, long reprs cut."""
+    if isinstance(value, (list, tuple, np.ndarray)):
+        try:
+            a = np.asarray(value)
+            if a.size > 12:
+                return _Said(f"<array of shape {a.shape}>")
+        except Exception:  # noqa: BLE001 - only for the message
+            pass
     try:
-        a = np.asarray(value)
-    except Exception:  # noqa: BLE001 - only for the message
-        return value
-    return value if a.size <= 12 else f"array of shape {a.shape}"
+        r = repr(value)
+    except Exception:  # noqa: BLE001
+        return _Said(f"<{type(value).__name__}>")
+    if isinstance(value, np.ndarray):
+        r = repr(value.tolist())
+    r = " ".join(r.split())
+    if len(r) > 120:
+        r = r[:100] + " ..." + r[-10:]
+    return _Said(r)
+
+
+def shown(value: Any) -> Any:
+    """How a value appears in a one-line message (for errors built outside this module)."""
+    return _short(value)
+
+
+def _field(name: str, value: Any, allowed: str) -> ConfigError:
+    return ConfigError.field(name, _short(value), allowed)
 
 
 def sample_count(name: str, T: float, dt: float, *, width: int = 6, limit: int = MAX_SAMPLES) -> int:
@@ -197,17 +247,79 @@ def output_dir(name: str, path: Any) -> Path:
     """A folder to write results into: created if missing; refused if it is a file, lies under a
     file, or cannot be written."""
     if not isinstance(path, (str, os.PathLike)) or str(path) == "":
-        raise ConfigError.field(name, path, "a folder path")
+        raise _field(name, path, "a folder path")
     p = Path(path)
     if p.exists() and not p.is_dir():
-        raise ConfigError.field(name, str(p), "a folder (it is a file)")
+        raise _field(name, str(p), "a folder (it is a file)")
     for parent in p.parents:
         if parent.exists() and not parent.is_dir():
-            raise ConfigError.field(name, str(p), f"a folder path ({parent} is a file)")
+            raise _field(name, str(p), f"a folder path ({parent} is a file)")
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ConfigError.field(name, str(p), f"a folder that can be created ({exc.strerror})") from None
+        raise _field(name, str(p), f"a folder that can be created ({exc.strerror})") from None
     if not os.access(p, os.W_OK | os.X_OK):
-        raise ConfigError.field(name, str(p), "a writable folder (permission denied)")
+        raise _field(name, str(p), "a writable folder (permission denied)")
+    # access() does not see read-only mounts or what root may not do: try it.
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".omnictrl-probe.", dir=p)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise _field(name, str(p), f"a writable folder ({exc.strerror})") from None
     return p
+
+
+def output_file(name: str, path: Any) -> Path:
+    """A file to write: its folder is created if missing (:func:`output_dir`); refused if the
+    path is a folder."""
+    if not isinstance(path, (str, os.PathLike)) or str(path) == "":
+        raise _field(name, path, "a file path")
+    p = Path(path)
+    if p.is_dir():
+        raise _field(name, str(p), "a file path (it is a folder)")
+    output_dir(name, p.parent if str(p.parent) else ".")
+    return p
+
+
+def input_file(name: str, path: Any, *, what: str = "file") -> str:
+    """The text of an existing, readable UTF-8 ``what`` file (not a folder, not binary)."""
+    if not isinstance(path, (str, os.PathLike)) or str(path) == "":
+        raise _field(name, path, f"the path of a {what}")
+    p = Path(path)
+    if p.is_dir():
+        raise _field(name, str(p), f"a {what} (it is a folder)")
+    if not p.exists():
+        raise _field(name, str(p), f"an existing {what}")
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise _field(name, str(p), f"a readable {what} ({exc.strerror})") from None
+    try:
+        txt = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _field(name, str(p), f"a {what} in UTF-8 text (byte {exc.start} is not: a binary file?)") from None
+    if "\x00" in txt:
+        raise _field(name, str(p), f"a {what} in text (it holds NUL bytes: a binary file?)")
+    return txt
+
+
+def flag(name: str, value: Any) -> bool:
+    """A boolean (``True``/``False`` or a NumPy bool; not 0/1, not a string)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise _field(name, value, "True or False")
+    return bool(value)
+
+
+def text(name: str, value: Any, allowed: str = "a str") -> str:
+    """A string."""
+    if not isinstance(value, str):
+        raise _field(name, value, allowed)
+    return value
+
+
+def callable_or_none(name: str, value: Any, allowed: str = "a callable or None") -> Any:
+    """None or something callable."""
+    if value is not None and not callable(value):
+        raise _field(name, value, allowed)
+    return value

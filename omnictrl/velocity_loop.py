@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import validation as V
 from .errors import ConfigError
 from .model import OmniRobot
 from .mpc.base import ControlStep, TrackingController, check_measurement
@@ -43,16 +44,21 @@ class PIGains:
     ki: float
 
     def __post_init__(self) -> None:
-        for f in ("kp", "ki"):
-            v = float(getattr(self, f))
-            if not (math.isfinite(v) and v >= 0):
-                raise ConfigError.field(f"PIGains.{f}", v, "non-negative and finite")
-            object.__setattr__(self, f, v)
+        object.__setattr__(self, "kp", V.nonnegative("PIGains.kp", self.kp, unit="N m s/rad"))
+        object.__setattr__(self, "ki", V.nonnegative("PIGains.ki", self.ki, unit="N m/rad"))
 
     @property
     def Ti(self) -> float:
         """Integral time kp / ki (s)."""
         return self.kp / self.ki if self.ki > 0 else math.inf
+
+
+def _limits(limits: object, robot: OmniRobot) -> Limits:
+    if limits is None:
+        return robot.params.limits
+    if not isinstance(limits, Limits):
+        raise ConfigError.field("limits", type(limits).__name__, "a Limits or None (the robot's)")
+    return limits
 
 
 class VelocityLoop(TrackingController):
@@ -89,23 +95,26 @@ class VelocityLoop(TrackingController):
         reference: Reference | Trajectory | None = None,
         antiwindup: bool = True,
     ) -> None:
-        self.antiwindup = bool(antiwindup)
+        self.antiwindup = V.flag("antiwindup", antiwindup)
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
         if not isinstance(gains, PIGains):
             raise ConfigError.field("gains", gains, "a PIGains")
-        if not (math.isfinite(dt) and dt > 0):
-            raise ConfigError.field("dt", dt, "a positive control period (s)")
-        self.robot, self.gains, self.dt, self.nu = robot, gains, float(dt), robot.nu
+        dt = V.positive("dt", dt, unit="control period, s")
+        self.robot, self.gains, self.dt, self.nu = robot, gains, dt, robot.nu
         if pose_gain is None:
             self.pose_gain = None
         else:
-            k = np.broadcast_to(np.asarray(pose_gain, float), (3,)) if np.ndim(pose_gain) == 0 else np.asarray(pose_gain, float)
-            if k.shape != (3,) or np.any(~np.isfinite(k)) or np.any(k < 0):
-                raise ConfigError.field("pose_gain", pose_gain, "None, or 1 or 3 non-negative gains (1/s)")
+            allowed = "None, or 1 or 3 finite non-negative gains (1/s)"
+            if np.ndim(pose_gain) == 0:
+                k = np.full(3, V.nonnegative("pose_gain", pose_gain, unit="1/s"))
+            else:
+                k = V.vector("pose_gain", pose_gain, 3, unit="1/s")
+            if np.any(k < 0):
+                raise ConfigError.field("pose_gain", V.shown(pose_gain), allowed)
             self.pose_gain = k
-        self.feedforward = bool(feedforward)
-        self.limits = limits or robot.params.limits
+        self.feedforward = V.flag("feedforward", feedforward)
+        self.limits = _limits(limits, robot)
         self._speeds = robot.mapped("wheel_speeds", 2)
         self.reset()
         self._init_reference(reference)
@@ -151,8 +160,10 @@ class FeedForward(TrackingController):
     """Open-loop feed-forward only: the reference's inverse-dynamics torque, clipped."""
 
     def __init__(self, robot: OmniRobot, *, dt: float = 0.005, limits: Limits | None = None, reference: Reference | None = None) -> None:
-        self.robot, self.dt, self.nu = robot, float(dt), robot.nu
-        self.limits = limits or robot.params.limits
+        if not isinstance(robot, OmniRobot):
+            raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
+        self.robot, self.dt, self.nu = robot, V.positive("dt", dt, unit="control period, s"), robot.nu
+        self.limits = _limits(limits, robot)
         self._init_reference(reference)
 
     def reset(self) -> None:

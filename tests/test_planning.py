@@ -144,8 +144,10 @@ def test_waypoints_fixed_heading_and_warm_start(robot3):
     assert cold.success
     np.testing.assert_allclose(cold.trajectory.x[15, :2], [1.0, 1.0], atol=1e-7)
     assert np.abs(cold.trajectory.x[:, 2]).max() < 1e-7
+    # From its own optimum the solve is no longer than cold (interior-point solvers gain little
+    # there: the many active path rows, on the nodes and between them, must be re-approached).
     warm = planner.solve(guess=cold)
-    assert warm.success and warm.iterations < cold.iterations
+    assert warm.success and warm.iterations <= cold.iterations
     assert warm.T == pytest.approx(cold.T, rel=1e-6)
     # Replanning to a new goal with the same built solver.
     moved = planner.solve(goal=[2.5, 0.5, 0.0])

@@ -9,11 +9,12 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .. import validation as _V
 from ..errors import ConfigError
 from ..references import Reference, TrajectoryReference
 from ..trajectory import Trajectory
 
-__all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "TrackingController", "check_measurement"]
+__all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "StateValidity", "TrackingController", "check_measurement"]
 
 
 @dataclass(frozen=True)
@@ -25,18 +26,22 @@ class ControlStep:
     u : numpy.ndarray, shape (n,)
         Torques to apply (N m).
     status : str
-        ``"ok"``; ``"fallback"`` (the solve failed or was late: the shifted previous plan is
-        used); ``"safe"`` (no plan left: the reference's feed-forward torque, clipped).
+        ``"ok"``; otherwise the solve failed, raised or was late and a fallback was used:
+        ``"fallback"`` (the previous good plan, for at most its remaining horizon or
+        ``MPCOptions.fallback_samples``); ``"safe"`` (no plan left: the reference's
+        feed-forward torque, clipped); ``"stop"`` (``MPCOptions.safe_stop_after`` seconds
+        without a good solve: braking to rest within the torque limit).
     solve_time : float
         Wall time of the step (s).
     x_pred : numpy.ndarray or None, shape (N+1, 6)
-        Predicted states over the horizon (MPC only).
+        Predicted states over the horizon (MPC only; on ``"fallback"`` the rest of the previous
+        plan, shifted and padded with its last node).
     u_pred : numpy.ndarray or None, shape (N, n)
         Predicted torques.
     iterations : int
         Solver iterations (QP iterations for RTI).
     message : str
-        Why a fallback happened, if one did.
+        Why a fallback happened, if one did (the solver's status or the exception raised).
     """
 
     u: np.ndarray
@@ -128,11 +133,22 @@ class MPCOptions:
     rti_tol : float
         Stop RTI iterations early when the largest step is below this.
     osqp_eps : float
-        OSQP absolute and relative tolerance (1e-3: the RTI step is itself inexact; on the
-        lemniscate the tracking error is the same as with 1e-5, at 0.6 of the time).
+        OSQP absolute and relative tolerance. OSQP runs only in samples where a torque or
+        wheel-speed bound is active (see ``rti_riccati``); with ``osqp_polishing`` its result is
+        then exact once the active bounds are identified, so 1e-3 suffices.
     osqp_check_termination : int
         Check OSQP's termination every this many iterations.
     osqp_max_iter : int
+    osqp_polishing : bool
+        Polish OSQP's solution (one reduced KKT solve with the active bounds as equalities):
+        exact where ADMM alone stops at ``osqp_eps``. OSQP runs only in samples where the
+        Riccati step is not feasible (``rti_riccati``), so this costs little.
+    rti_riccati : bool
+        RTI: solve the QP without its bounds by a compiled Riccati recursion first (20-50 us);
+        if that step keeps every torque and wheel-speed bound it is the QP's exact solution and
+        OSQP is skipped (the step then counts as one QP iteration). Exact steps are what let
+        RTI track to micrometres on a good model and make results independent of bounds that
+        are never reached. ``False``: OSQP every sample, as before.
     nlp_tol : float
         Tolerance of the converged backends.
     nlp_max_iter : int
@@ -149,6 +165,36 @@ class MPCOptions:
         plant adds to every command (unmodelled friction, mass error), filtered with this gain;
         the prediction then uses ``u + d`` and the cost penalises ``u + d - tau_ref``. This
         gives the controller integral action against model error.
+    fallback_samples : int or None
+        After a failed solve, the previous good plan is followed for at most this many samples
+        (``None``: its remaining horizon, ``horizon - 1``; larger values are cut to that, since
+        beyond its horizon a plan only repeats its last torque; 0: never). After it, the
+        reference's feed-forward torque, clipped to the limit.
+    safe_stop_after : float or None
+        Seconds without a good solve after which the controller brakes to rest (within the
+        torque limit, decelerating without reversing, so the wheel speeds fall towards zero)
+        instead of using feed-forward; ``None``: never stop. The first good solve resumes
+        tracking.
+    max_solve_time : float
+        Wall-time limit of one solver call (s): IPOPT ``max_wall_time`` and ``max_cpu_time``,
+        OSQP ``time_limit``; sqpmethod, which has no time option, through an iteration callback
+        (checked between iterations, so it can end one iteration late; its QPs are capped at
+        200 qrqp iterations). FATROP has no time option and does not call the callback: it is
+        bounded by ``nlp_max_iter`` and by the measurement checks below, which keep out the
+        states on which it was seen not to return. A late solve is a fallback like any other
+        failure; ``time_budget`` is the (softer) real-time deadline.
+    valid_position : float
+        Largest ``|X|``, ``|Y|`` accepted in a measurement (m); beyond it ``step`` raises a
+        ConfigError before solving (a sensor or units fault, not a state to control).
+    valid_heading : float
+        Largest ``|phi|`` accepted (rad); 1e6 rad is ~160 000 turns, and beyond ~1e15 the
+        heading has no digits left below one turn.
+    valid_speed_factor : float
+        Largest measured wheel speed accepted, as a multiple of ``Limits.omega_max`` (10:
+        10 m/s at the rim for the default 25 rad/s and r = 0.04 m, far beyond what the drives
+        can do). Wheel speeds bound the body twist (``A`` has full row rank).
+    valid_wheel_speed : float
+        The same bound in rad/s when ``omega_max`` is infinite (no wheel-speed limit).
     extra : dict
         Raw solver settings, given as they are: OSQP settings for RTI (they override the
         defaults above), nlpsol options for the converged backends.
@@ -160,27 +206,42 @@ class MPCOptions:
     osqp_eps: float = 1e-3
     osqp_check_termination: int = 5
     osqp_max_iter: int = 4000
+    osqp_polishing: bool = True
+    rti_riccati: bool = True
     nlp_tol: float = 1e-8
     nlp_max_iter: int = 200
     compiled: bool = True
     compiled_nlp: bool = False
     time_budget: float | None = None
     offset_free: float = 0.0
+    fallback_samples: int | None = None
+    safe_stop_after: float | None = None
+    max_solve_time: float = 1.0
+    valid_position: float = 1e6
+    valid_heading: float = 1e6
+    valid_speed_factor: float = 10.0
+    valid_wheel_speed: float = 1000.0
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         for f in ("substeps", "rti_iterations", "osqp_max_iter", "nlp_max_iter", "osqp_check_termination"):
-            v = getattr(self, f)
-            if not isinstance(v, int) or v < 1:
-                raise ConfigError.field(f"MPCOptions.{f}", v, "an integer >= 1")
+            object.__setattr__(self, f, _V.integer(f"MPCOptions.{f}", getattr(self, f), minimum=1))
         for f in ("rti_tol", "osqp_eps", "nlp_tol"):
-            v = getattr(self, f)
-            if not (math.isfinite(v) and v > 0):
-                raise ConfigError.field(f"MPCOptions.{f}", v, "positive")
-        if not (0.0 <= self.offset_free <= 1.0):
-            raise ConfigError.field("MPCOptions.offset_free", self.offset_free, "a gain in [0, 1] (0: off)")
-        if self.time_budget is not None and not (self.time_budget >= 0):
-            raise ConfigError.field("MPCOptions.time_budget", self.time_budget, "None or a non-negative time (s)")
+            object.__setattr__(self, f, _V.positive(f"MPCOptions.{f}", getattr(self, f)))
+        from ..validation import flag
+
+        for f in ("osqp_polishing", "rti_riccati"):
+            object.__setattr__(self, f, flag(f"MPCOptions.{f}", getattr(self, f)))
+        object.__setattr__(self, "offset_free", _V.in_range("MPCOptions.offset_free", self.offset_free, 0.0, 1.0, unit="gain, 0: off"))
+        if self.time_budget is not None:
+            object.__setattr__(self, "time_budget", _V.nonnegative("MPCOptions.time_budget", self.time_budget, unit="s, or None"))
+        if self.fallback_samples is not None:
+            object.__setattr__(self, "fallback_samples", _V.integer("MPCOptions.fallback_samples", self.fallback_samples, minimum=0))
+        if self.safe_stop_after is not None:
+            object.__setattr__(self, "safe_stop_after", _V.nonnegative("MPCOptions.safe_stop_after", self.safe_stop_after, unit="s, or None"))
+        for f, unit in (("max_solve_time", "s"), ("valid_position", "m"), ("valid_heading", "rad"), ("valid_wheel_speed", "rad/s")):
+            object.__setattr__(self, f, _V.positive(f"MPCOptions.{f}", getattr(self, f), unit=unit))
+        object.__setattr__(self, "valid_speed_factor", _V.in_range("MPCOptions.valid_speed_factor", self.valid_speed_factor, 1.0, 1e6, unit="multiple of omega_max"))
 
 
 def check_measurement(x: object, nx: int = 6) -> np.ndarray:
@@ -194,6 +255,55 @@ def check_measurement(x: object, nx: int = 6) -> np.ndarray:
     if not np.all(np.isfinite(a)):
         raise ConfigError.field("x", a.tolist(), "finite: the measurement contains NaN or inf (sensor fault?)")
     return a
+
+
+class StateValidity:
+    """The range of measured states the prediction model is fit for: far outside it a state is
+    a sensor or units fault, and solvers can fail to return on it (FATROP did not return at
+    speeds of 1e5 m/s and beyond, at |X| = 1e9 m or at phi = 1e300 rad), so it is refused
+    before any solve.
+
+    Parameters
+    ----------
+    robot : OmniRobot
+        Gives the wheel layout ``A`` and the wheel radius ``r`` (wheel speeds
+        ``omega = (R(phi) A)^T qdot / r``, rad/s).
+    limits : Limits
+        ``omega_max`` scales the speed bound.
+    options : MPCOptions
+        ``valid_position`` (m), ``valid_heading`` (rad), ``valid_speed_factor``,
+        ``valid_wheel_speed`` (rad/s, used when ``omega_max`` is infinite).
+    """
+
+    def __init__(self, robot, limits, options: MPCOptions) -> None:
+        # Rows of A^T / r as Python floats: for 3-4 wheels plain arithmetic is several times
+        # faster than a NumPy product, and this runs every sample.
+        self._rows = [tuple(float(v) for v in row) for row in np.asarray(robot.A, dtype=float).T / float(robot.params.r)]
+        self.position, self.heading = options.valid_position, options.valid_heading
+        om = float(limits.omega_max)
+        if math.isfinite(om):
+            self.wheel_speed = options.valid_speed_factor * om
+            self._why = f"{options.valid_speed_factor:g} x the wheel-speed limit {om:g} rad/s"
+        else:
+            self.wheel_speed = options.valid_wheel_speed
+            self._why = "MPCOptions.valid_wheel_speed (no wheel-speed limit set)"
+
+    def check(self, x: np.ndarray) -> None:
+        """Raise a ConfigError naming the bound that the finite state ``x`` breaks."""
+        if abs(float(x[0])) > self.position or abs(float(x[1])) > self.position:
+            raise ConfigError.field("x[X, Y]", [float(x[0]), float(x[1])], f"within +-{self.position:g} m (MPCOptions.valid_position)")
+        if abs(x[2]) > self.heading:
+            raise ConfigError.field("x[phi]", float(x[2]), f"within +-{self.heading:g} rad (MPCOptions.valid_heading)")
+        phi, xd, yd, wz = float(x[2]), float(x[3]), float(x[4]), float(x[5])
+        c, s = math.cos(phi), math.sin(phi)
+        vx, vy = c * xd + s * yd, -s * xd + c * yd  # R(phi)^T qdot
+        w = max(abs(a * vx + b * vy + d * wz) for a, b, d in self._rows)
+        if not w <= self.wheel_speed:
+            raise ConfigError.field(
+                "x[Xdot, Ydot, phidot]",
+                [float(v) for v in x[3:]],
+                f"wheel speeds within {self.wheel_speed:g} rad/s ({self._why}); these give {w:.3g} rad/s",
+            )
 
 
 class ReferenceWindow:

@@ -2,18 +2,19 @@
 
 from __future__ import annotations
 
+import dataclasses
 import logging
-import math
 import time
 
 import numpy as np
 
+from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot
 from ..params import Limits
 from ..references import Reference
 from ..trajectory import Trajectory
-from .base import Backend, ControlStep, MPCOptions, MPCWeights, ReferenceWindow, TrackingController, check_measurement
+from .base import Backend, ControlStep, MPCOptions, MPCWeights, ReferenceWindow, StateValidity, TrackingController, check_measurement
 from .nlp import NLPSolver
 from .rti import RTISolver
 
@@ -50,9 +51,22 @@ class NMPC(TrackingController):
     Notes
     -----
     The controller owns its warm start (the previous solution, shifted by one sample) and
-    :meth:`reset` forgets it. A failed or late solve never raises: the step falls back to the
-    shifted previous plan, then to the clipped feed-forward torque, and says so in
-    :attr:`ControlStep.status`.
+    :meth:`reset` forgets it.
+
+    A failed, late or raising solve (any exception from the backend) never raises from
+    :meth:`step`; it is counted in :attr:`n_fallbacks` and the step falls back, saying which
+    way in :attr:`ControlStep.status` and why in :attr:`ControlStep.message`:
+
+    1. ``"fallback"``: the last good plan, shifted, for at most its remaining horizon
+       (``N - 1`` samples) or ``MPCOptions.fallback_samples``, whichever is smaller;
+    2. ``"safe"``: then the reference's inverse-dynamics feed-forward torque, clipped to the
+       limit (the warm start is dropped: the next solve starts from the reference);
+    3. ``"stop"``: once ``MPCOptions.safe_stop_after`` seconds have passed without a good
+       solve, brake to rest within the torque limit.
+
+    Every solver call is bounded by ``MPCOptions`` (iterations, and ``max_solve_time`` where
+    the solver has a time limit), and measurements far outside the model's validity
+    (``MPCOptions.valid_*``) are refused with a ConfigError before solving.
     """
 
     def __init__(
@@ -69,21 +83,24 @@ class NMPC(TrackingController):
     ) -> None:
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
-        if not isinstance(horizon, int) or horizon < 2:
-            raise ConfigError.field("horizon", horizon, "an integer >= 2")
-        if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-            raise ConfigError.field("dt", dt, "a positive control period (s)")
-        try:
-            self.backend = Backend(backend)
-        except ValueError:
-            raise ConfigError.field("backend", backend, f"one of {[b.value for b in Backend]}") from None
-        self.robot, self.N, self.dt = robot, horizon, float(dt)
+        horizon = V.integer("horizon", horizon, minimum=2)
+        dt = V.positive("dt", dt, unit="control period, s")
+        self.backend = V.choice("backend", backend, Backend)
+        for name, value, kind in (("weights", weights, MPCWeights), ("limits", limits, Limits), ("options", options, MPCOptions)):
+            if value is not None and not isinstance(value, kind):
+                raise ConfigError.field(name, V.shown(value), f"a {kind.__name__} or None (the default)")
+        self.robot, self.N, self.dt = robot, horizon, dt
         self.nu = robot.nu
         self.weights = weights or MPCWeights()
         self.limits = limits or robot.params.limits
         self.options = options or MPCOptions()
-        args = (robot, self.N, self.dt, self.weights, self.limits, self.options)
-        self._solver = RTISolver(*args) if self.backend is Backend.RTI else NLPSolver(*args, self.backend)
+        self._validity = StateValidity(robot, self.limits, self.options)
+        if self.backend is Backend.RTI:
+            # OSQP's own wall-time limit; raw settings in ``extra`` still take precedence.
+            opts = dataclasses.replace(self.options, extra={"time_limit": self.options.max_solve_time, **self.options.extra})
+            self._solver = RTISolver(robot, self.N, self.dt, self.weights, self.limits, opts)
+        else:
+            self._solver = NLPSolver(robot, self.N, self.dt, self.weights, self.limits, self.options, self.backend)
         self._preview = self.N
         self.n_fallbacks = 0
         if self.options.offset_free > 0:
@@ -104,6 +121,9 @@ class NMPC(TrackingController):
         self._ubar: np.ndarray | None = None
         self.offset = np.zeros(self.nu)
         self._last: tuple[np.ndarray, np.ndarray] | None = None
+        self._age = 0  # samples since the plan in _xbar/_ubar was solved
+        self._t_good: float | None = None  # time of the last good solve (or of the first step)
+        self._status = "ok"  # of the previous step (warnings are logged on a change only)
         if hasattr(self._solver, "reset"):
             self._solver.reset()
 
@@ -113,12 +133,18 @@ class NMPC(TrackingController):
         Raises
         ------
         ConfigError
-            If ``x`` is not a finite state, or no reference was set.
+            If ``x`` is not a finite state of 6 numbers or lies far outside the model's
+            validity (``MPCOptions.valid_*``), ``t`` is not finite, or no reference was set.
+            A failing solver never raises: see the fallback chain in the class notes.
         """
         x = check_measurement(x)
+        t = V.finite("t", t)
+        self._validity.check(x)
         t0 = time.perf_counter()
         xref, uref = self._reference_at(t)
         tmax = self.limits.tau_max
+        if self._t_good is None:
+            self._t_good = t  # the time without a good solve counts from the first step
         if self.options.offset_free > 0 and self._last is not None:
             xp, up = self._last
             x_pred, Bv = self._predict(xp, up + self.offset)
@@ -136,26 +162,78 @@ class NMPC(TrackingController):
             ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
         try:
             xs, us, ok, msg, iters = self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset)
-        except RuntimeError as exc:  # a solver that raises is a failed solve, not a crash
-            xs, us, ok, msg, iters = xbar, ubar, False, f"solver raised: {exc}", 0
+            xs, us, ok, msg, iters = np.asarray(xs, dtype=float), np.asarray(us, dtype=float), bool(ok), str(msg), int(iters)
+        except Exception as exc:  # noqa: BLE001 - whatever a backend raises is a failed solve, never a crash
+            log.debug("NMPC backend raised at t = %.3f s", t, exc_info=True)
+            xs, us, ok, msg, iters = xbar, ubar, False, _exception_message(exc), 0
         elapsed = time.perf_counter() - t0
         budget = self.options.time_budget
         if ok and budget is not None and elapsed > budget:
             ok, msg = False, f"late: {elapsed * 1e3:.3f} ms > budget {budget * 1e3:.3f} ms"
-        if ok and np.all(np.isfinite(us)):
-            self._xbar, self._ubar = xs, us
+        if ok and not (xs.shape == xbar.shape and us.shape == ubar.shape and np.all(np.isfinite(xs)) and np.all(np.isfinite(us))):
+            ok, msg = False, f"the solver returned a non-finite or misshapen plan (x {xs.shape}, u {us.shape})"
+        if ok:
+            self._xbar, self._ubar, self._age, self._t_good = xs, us, 0, t
             u0 = np.clip(us[0], -tmax, tmax)
             self._last = (x, u0)
+            self._status = "ok"
             return ControlStep(u0, "ok", elapsed, xs, us, iters)
+        return self._fallback(x, t, xbar, ubar, uref, msg or "the solver reported failure", iters, t0)
+
+    def _fallback(self, x: np.ndarray, t: float, xbar: np.ndarray, ubar: np.ndarray, uref: np.ndarray, msg: str, iters: int, t0: float) -> ControlStep:
+        """The bounded fallback chain: shifted plan, then clipped feed-forward, or the safe stop."""
         self.n_fallbacks += 1
-        if self._xbar is not None:
-            # The previous plan, shifted: its torque for this sample.
+        tmax = self.limits.tau_max
+        opt = self.options
+        limit = self.N - 1 if opt.fallback_samples is None else min(opt.fallback_samples, self.N - 1)
+        since = t - self._t_good
+        if opt.safe_stop_after is not None and since >= opt.safe_stop_after - 1e-9 * self.dt:
+            status, u0, xp, up = "stop", self._brake(x), None, None
+        elif self._xbar is not None and self._age + 1 <= limit:
+            # The previous good plan, shifted: its torque for this sample.
+            self._age += 1
             self._xbar, self._ubar = xbar, ubar
-            log.info("NMPC fallback at t = %.3f s: %s", t, msg)
-            u0 = np.clip(ubar[0], -tmax, tmax)
-            self._last = (x, u0)
-            return ControlStep(u0, "fallback", elapsed, xbar, ubar, iters, msg)
-        log.warning("NMPC has no plan at t = %.3f s (%s): feed-forward torque", t, msg)
-        u0 = np.clip(uref[0] - self.offset, -tmax, tmax)
+            status, u0, xp, up = "fallback", np.clip(ubar[0], -tmax, tmax), xbar, ubar
+        else:
+            status, u0, xp, up = "safe", np.clip(uref[0] - self.offset, -tmax, tmax), None, None
+        if status != "fallback" and self._xbar is not None:
+            # The plan is spent (or superseded by the stop): the next solve starts afresh from
+            # the reference rather than from a plan that only repeats its last node.
+            self._xbar = self._ubar = None
+            if hasattr(self._solver, "reset"):
+                self._solver.reset()
+        if status != self._status:
+            what = {"fallback": "shifted previous plan", "safe": "clipped feed-forward torque", "stop": "braking to rest"}[status]
+            log.warning("NMPC at t = %.3f s, %.3f s since the last good solve (%s): %s", t, since, msg, what)
+        else:
+            log.info("NMPC %s at t = %.3f s: %s", status, t, msg)
+        self._status = status
         self._last = (x, u0)
-        return ControlStep(u0, "safe", elapsed, None, None, iters, msg)
+        return ControlStep(u0, status, time.perf_counter() - t0, xp, up, iters, msg)
+
+    def _brake(self, x: np.ndarray) -> np.ndarray:
+        """Torques that decelerate the body towards rest without reversing it, within the limit.
+
+        Inverse dynamics is affine in the acceleration: ``tau(qdd) = tau_0 + B qdd``. The step
+        asks for ``qdd = -s qdot / (2 dt)`` (at ``s = 1`` the velocity would halve in a sample,
+        which leaves margin for a heavier plant than the model) with the largest ``s`` in
+        [0, 1] that keeps every torque within ``tau_max``. Every velocity component then
+        shrinks, and with it every wheel speed's bound ``(|v| |a_i| + d_i |phidot|) / r``.
+        """
+        tmax = self.limits.tau_max
+        qd = x[3:]
+        tau0 = np.asarray(self.robot.inverse_dynamics(x, np.zeros(3))).ravel() - self.offset
+        tau1 = np.asarray(self.robot.inverse_dynamics(x, -qd / (2.0 * self.dt))).ravel() - self.offset
+        b = tau1 - tau0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(b > 0, (tmax - tau0) / b, np.where(b < 0, (-tmax - tau0) / b, np.inf))
+        s = float(np.clip(np.min(room), 0.0, 1.0))
+        return np.clip(tau0 + s * b, -tmax, tmax)
+
+
+def _exception_message(exc: BaseException) -> str:
+    """One line naming an exception and what it said (CasADi's messages span lines)."""
+    text = " ".join(str(exc).split())
+    if len(text) > 300:
+        text = text[:240] + " ... " + text[-55:]
+    return f"backend raised {type(exc).__name__}: {text}" if text else f"backend raised {type(exc).__name__}"

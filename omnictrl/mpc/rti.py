@@ -1,10 +1,17 @@
-"""Real-time iteration: Gauss-Newton SQP steps on the multiple-shooting QP, solved by OSQP.
+"""Real-time iteration: Gauss-Newton SQP steps on the multiple-shooting QP.
 
 The QP is in deviations ``(dx_0..dx_N, du_0..du_{N-1})`` from a linearisation trajectory
-``(xbar, ubar)``. Its sparsity is fixed once; each sample updates the numeric values in place
-(``OSQP.update(q=, l=, u=, Ax=)``) and warm-starts. All linearisations of the horizon
-(``F(xbar_k, ubar_k)``, its Jacobians, the wheel speeds and their Jacobian) come from one
-call of a mapped, compiled Function.
+``(xbar, ubar)``. All linearisations of the horizon (``F(xbar_k, ubar_k)``, its Jacobians, the
+wheel speeds and their Jacobian) come from one call of a mapped, compiled Function.
+
+Each sample first solves the QP without its bounds exactly, by a compiled Riccati recursion
+(20-50 us). If that step keeps every torque and linearised wheel-speed bound, it *is* the QP's
+solution, to machine precision, whatever bounds exist; otherwise OSQP solves the full QP
+(sparsity fixed once, values updated in place with ``OSQP.update(q=, l=, u=, Ax=)``),
+warm-started from the Riccati step and its costates, with the wheel-speed rows scaled to unit
+norm and the result polished. Before, OSQP ran every sample and its tolerance (1e-3) was the
+accuracy floor: 0.32 mm RMSE on a perfect model where the converged NLP gives 0.7 um, and
+results that moved by 15-20 % when a never-reached speed limit was added.
 """
 
 from __future__ import annotations
@@ -28,7 +35,10 @@ _SOLVED = ("solved", "solved inaccurate")
 
 
 class RTISolver:
-    """The QP workspace of the RTI backend (built once per NMPC)."""
+    """The QP workspace of the RTI backend (built once per NMPC).
+
+    ``solve`` reports one iteration per Riccati step and OSQP's iteration count otherwise.
+    """
 
     def __init__(self, robot: OmniRobot, N: int, dt: float, weights: MPCWeights, limits: Limits, options: MPCOptions) -> None:
         self.N, self.n = N, robot.nu
@@ -45,6 +55,7 @@ class RTISolver:
         # Only structural nonzeros enter the QP (the model does not depend on X and Y, so most
         # of their columns are exactly zero): a sparser KKT matrix for OSQP.
         pat = [np.array(J.sparsity().get_triplet()).T for J in (JA, JB, JW)]  # (nnz, 2) row, col
+        self._sparsity = tuple(J.sparsity() for J in (JA, JB, JW))
         out = ca.vertcat(Fx, JA.nz[:], JB.nz[:], om, JW.nz[:])
         stage = ca.Function("rti_stage", [zc], [out], ["z"], ["lin"])
         lin = stage.map(N)
@@ -52,6 +63,14 @@ class RTISolver:
         self.lin = compile_function(lin) if options.compiled else lin
         self.F = F
         self.speed_limited = math.isfinite(limits.omega_max)
+        # Wheel-speed rows divided by their norm (~1/r, 25 here): unscaled, OSQP's one rho for
+        # every bound row made the ADMM take 4-12x the iterations whenever a torque bound was
+        # active (the first step from task A's start: 770, now 60), and its absolute tolerance
+        # meant 25x more in these rows than in the others.
+        w0 = np.asarray(ca.Function("jw", [xn], [JW])(np.zeros(6)))
+        self._w_scale = 1.0 / np.maximum(np.linalg.norm(w0, axis=1), 1e-12)  # per wheel (s/rad)
+        self._w_scale_nz = np.tile(self._w_scale[pat[2][:, 0]], N)
+        self._w_scale_rows = np.tile(self._w_scale, N)
 
         nxv = 6 * (N + 1)
         self.nz = nxv + n * N
@@ -108,7 +127,7 @@ class RTISolver:
         settings = dict(
             verbose=False,
             warm_starting=True,
-            polishing=False,
+            polishing=options.osqp_polishing,
             # No Ruiz scaling: OSQP would redo it on every matrix update, and this QP (states of
             # order one, weights chosen per unit) converges in fewer iterations without it.
             scaling=0,
@@ -136,6 +155,129 @@ class RTISolver:
         self._buf.set_res(0, memoryview(self._rflat))
         self._q = np.empty(self.nz)
         self._x0 = np.zeros(self.nz)
+        self._e0 = np.zeros(6)
+        self.riccati = options.rti_riccati
+        if self.riccati:
+            self._build_riccati(N, n, self._cut)
+
+    def _build_riccati(self, N: int, n: int, cut: np.ndarray) -> None:
+        """The QP without its inequality rows, solved exactly by a Riccati recursion.
+
+        When its solution keeps every torque and (linearised) wheel-speed bound, it is the
+        solution of the full QP too (a convex QP whose unconstrained minimiser is feasible), to
+        machine precision and independent of which bounds exist. One compiled call: a backward
+        ``mapaccum`` over the stages (cost-to-go ``P_k, p_k`` and the feedback ``K_k, k_k``) and a
+        forward one (the steps, the costates that warm-start OSQP's duals, the linearised wheel
+        speeds that the bounds are checked on).
+        """
+        spA, spB, spW = self._sparsity
+        nrow = int(cut[-1])
+        Q, R, Qf = (np.asarray(v, dtype=float) for v in (self._Q, self._R, self._Qf))
+        col = ca.SX.sym("col", nrow + 12 + n)
+        Lk, xn, qx, qu = col[:nrow], col[nrow : nrow + 6], col[nrow + 6 : nrow + 12], col[nrow + 12 :]
+        A = ca.SX(spA, Lk[int(cut[1]) : int(cut[2])])
+        B = ca.SX(spB, Lk[int(cut[2]) : int(cut[3])])
+        gap = Lk[:6] - xn
+        acc = ca.SX.sym("acc", 42)
+        P, p = ca.reshape(acc[:36], 6, 6), acc[36:]
+        Pg = P @ gap + p
+        PB = P @ B
+        H = ca.diag(ca.DM(R)) + B.T @ PB
+        G = PB.T @ A
+        h = qu + B.T @ Pg
+        C = ca.chol(H)  # upper triangular, H = C^T C; NaN when H is not positive definite
+        KK = -ca.solve(C, ca.solve(C.T, ca.horzcat(G, h)))
+        K, kff = KK[:, :6], KK[:, 6]
+        Pk = ca.diag(ca.DM(Q)) + A.T @ P @ A + G.T @ K
+        Pk = 0.5 * (Pk + Pk.T)
+        pk = qx + A.T @ Pg + G.T @ kff
+        bw = ca.Function("rti_bw", [acc, col], [ca.vertcat(ca.vec(Pk), pk), ca.vertcat(ca.vec(K), kff)])
+        # forward: dx_k -> dx_{k+1}, with du_k, the costate P_k dx_k + p_k and omega_k + W dx_{k+1}
+        dx = ca.SX.sym("dx", 6)
+        fcol = ca.SX.sym("fcol", 7 * n + nrow + 6 + 42)
+        K = ca.reshape(fcol[: 6 * n], n, 6)
+        kff = fcol[6 * n : 7 * n]
+        Lk = fcol[7 * n : 7 * n + nrow]
+        xn = fcol[7 * n + nrow : 7 * n + nrow + 6]
+        P, p = ca.reshape(fcol[7 * n + nrow + 6 : -6], 6, 6), fcol[-6:]
+        A = ca.SX(spA, Lk[int(cut[1]) : int(cut[2])])
+        B = ca.SX(spB, Lk[int(cut[2]) : int(cut[3])])
+        W = ca.SX(spW, Lk[int(cut[4]) : int(cut[5])])
+        du = K @ dx + kff
+        dxn = A @ dx + B @ du + Lk[:6] - xn
+        om = Lk[int(cut[3]) : int(cut[4])] + W @ dxn
+        fw = ca.Function("rti_fw", [dx, fcol], [dxn, ca.vertcat(du, P @ dx + p, om)])
+
+        Zm = ca.MX.sym("zbar", 12 + n, N)
+        Lm = ca.MX.sym("lin", nrow, N)
+        qm = ca.MX.sym("q", self.nz)
+        e0 = ca.MX.sym("e0", 6)
+        qxN = qm[6 * N : 6 * N + 6]
+        cols = ca.vertcat(Lm, Zm[6 + n :, :], ca.reshape(qm[: 6 * N], 6, N), ca.reshape(qm[6 * N + 6 :], n, N))
+        rev = list(range(N - 1, -1, -1))
+        Pp, KK = bw.mapaccum("rti_bw_acc", N)(ca.vertcat(ca.vec(ca.DM(np.diag(Qf))), qxN), cols[:, rev])
+        # after backward step j come P_{N-1-j}, p_{N-1-j}: put them in stage order
+        fcols = ca.vertcat(KK[:, rev], Lm, Zm[6 + n :, :], Pp[:, rev])
+        dxs, outs = fw.mapaccum("rti_fw_acc", N)(e0, fcols)
+        lamN = ca.DM(Qf) * dxs[:, N - 1] + qxN
+        z = ca.vertcat(e0, ca.vec(dxs), ca.vec(outs[:n, :]))
+        lam = ca.vertcat(ca.vec(outs[n : n + 6, :]), lamN)
+        f = ca.Function("rti_riccati", [Zm, Lm, qm, e0], [z, lam, ca.vec(outs[n + 6 :, :])], ["zbar", "lin", "q", "e0"], ["z", "lam", "omega"])
+        self.lq = compile_function(f) if self.options.compiled else f
+        self._lq_z = np.zeros(self.nz)
+        self._lq_lam = np.zeros(6 * (N + 1))
+        self._lq_om = np.zeros(n * N)
+        self._lq_buf, self._lq_eval = self.lq.buffer()
+        for i, a in enumerate((self._zflat, self._rflat, self._q, self._e0)):
+            self._lq_buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self._lq_z, self._lq_lam, self._lq_om)):
+            self._lq_buf.set_res(i, memoryview(a))
+
+    def _osqp_update(self, x0, xbar, ubar) -> None:
+        """Load the QP of the current linearisation into OSQP (values in place)."""
+        N, lim, r = self.N, self.limits, self._rows
+        L = self._L.T  # (N, rows)
+        c = self._cut
+        vals = self._vals
+        vals[self._sA] = -L[:, c[1] : c[2]].ravel()
+        vals[self._sB] = -L[:, c[2] : c[3]].ravel()
+        l, u = self._l, self._u
+        l[:6] = u[:6] = x0 - xbar[0]
+        gap = (L[:, c[0] : c[1]] - xbar[1:]).ravel()
+        l[r["dyn"] : r["inp"]] = gap
+        u[r["dyn"] : r["inp"]] = gap
+        l[r["inp"] : r["w"]] = (-lim.tau_max - ubar).ravel()
+        u[r["inp"] : r["w"]] = (lim.tau_max - ubar).ravel()
+        if self.speed_limited:
+            vals[self._sW] = L[:, c[4] : c[5]].ravel() * self._w_scale_nz
+            omk = L[:, c[3] : c[4]].ravel()
+            l[r["w"] :] = (-lim.omega_max - omk) * self._w_scale_rows
+            u[r["w"] :] = (lim.omega_max - omk) * self._w_scale_rows
+        self.qp.update(q=self._q, l=l, u=u, Ax=vals[self._perm])
+
+    def _solve_lq(self, x0, xbar, ubar) -> np.ndarray | None:
+        """The Riccati step if it keeps every bound (then it is the QP's exact solution, and
+        its costates are the duals OSQP warm-starts from next time), else None."""
+        self._e0[:] = x0 - xbar[0]
+        self._lq_eval()
+        z = self._lq_z
+        if not np.all(np.isfinite(z)):
+            return None
+        lim = self.limits
+        nxv = 6 * (self.N + 1)
+        if np.abs(ubar.ravel() + z[nxv:]).max() > lim.tau_max:
+            return None
+        if self.speed_limited and np.abs(self._lq_om).max() > lim.omega_max:
+            return None
+        self._y = self._lam_duals()
+        return z.copy()
+
+    def _lam_duals(self) -> np.ndarray:
+        """OSQP's duals of the Riccati step: minus the costates on the initial-state and
+        dynamics rows, zero on the bounds (none is active)."""
+        y = np.zeros(self.m)
+        y[: self._rows["inp"]] = -self._lq_lam
+        return y
 
     def _y_guess(self, it: int) -> np.ndarray:
         """Duals for the warm start: the previous sample's, shifted one stage like the plan
@@ -169,7 +311,6 @@ class RTISolver:
         N, n = self.N, self.n
         d = np.zeros(n) if d is None else d
         it_max = iterations or self.options.rti_iterations
-        lim = self.limits
         qp_iters = 0
         for it in range(it_max):
             Z = self._Z
@@ -177,38 +318,30 @@ class RTISolver:
             Z[6 : 6 + n] = (ubar + d).T
             Z[6 + n :] = xbar[1:].T
             self._eval()
-            L = self._L.T  # (N, rows)
-            c = self._cut
-            Fk = L[:, c[0] : c[1]]
-            vals = self._vals
-            vals[self._sA] = -L[:, c[1] : c[2]].ravel()
-            vals[self._sB] = -L[:, c[2] : c[3]].ravel()
-            l, u = self._l, self._u
-            l[:6] = u[:6] = x0 - xbar[0]
-            r = self._rows
-            gap = (Fk - xbar[1:]).ravel()
-            l[r["dyn"] : r["inp"]] = gap
-            u[r["dyn"] : r["inp"]] = gap
-            l[r["inp"] : r["w"]] = (-lim.tau_max - ubar).ravel()
-            u[r["inp"] : r["w"]] = (lim.tau_max - ubar).ravel()
-            if self.speed_limited:
-                vals[self._sW] = L[:, c[4] : c[5]].ravel()
-                omk = L[:, c[3] : c[4]].ravel()
-                l[r["w"] :] = -lim.omega_max - omk
-                u[r["w"] :] = lim.omega_max - omk
             q = self._q
             nxN = 6 * N
             q[:nxN] = ((xbar[:N] - xref[:N]) * self._Q).ravel()
             q[nxN : nxN + 6] = (xbar[N] - xref[N]) * self._Qf
             q[nxN + 6 :] = ((ubar + d - uref) * self._R).ravel()
-            self.qp.update(q=q, l=l, u=u, Ax=vals[self._perm])
-            self.qp.warm_start(x=self._x0, y=self._y_guess(it))
-            res = self.qp.solve(raise_error=False)
-            self._y = res.y
-            qp_iters += int(res.info.iter)
-            if res.info.status not in _SOLVED:
-                return xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters
-            z = res.x
+            z = self._solve_lq(x0, xbar, ubar) if self.riccati else None
+            if z is not None:
+                qp_iters += 1
+            else:
+                self._osqp_update(x0, xbar, ubar)
+                if self.riccati:
+                    # The bound-free step: the QP's solution but for the bounds it breaks; its
+                    # costates are the duals on the first sample (none to shift yet). 15-20
+                    # OSQP iterations where starting from zero took 20-25.
+                    y = self._lam_duals() if self._y is None else self._y_guess(it)
+                    self.qp.warm_start(x=self._lq_z, y=y)
+                else:
+                    self.qp.warm_start(x=self._x0, y=self._y_guess(it))
+                res = self.qp.solve(raise_error=False)
+                self._y = res.y
+                qp_iters += int(res.info.iter)
+                if res.info.status not in _SOLVED:
+                    return xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters
+                z = res.x
             dx = z[: 6 * (N + 1)].reshape(N + 1, 6)
             du = z[6 * (N + 1) :].reshape(N, n)
             xbar = xbar + dx

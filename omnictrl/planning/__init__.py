@@ -3,6 +3,7 @@
 from .problem import DEFAULT_COPPER_LOSS, Objective, Obstacle, PlanProblem, Waypoint
 from .solve import Planner, PlanResult, PlanStatus, Solver, SolverOptions, plan
 from .transcription import DirectCollocation, MultipleShooting, Transcription
+from .verify import Verification, VerifyOptions, verify_plan
 
 __all__ = [
     "DEFAULT_COPPER_LOSS",
@@ -17,6 +18,9 @@ __all__ = [
     "Solver",
     "SolverOptions",
     "Transcription",
+    "Verification",
+    "VerifyOptions",
     "Waypoint",
     "plan",
+    "verify_plan",
 ]

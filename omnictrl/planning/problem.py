@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Sequence
+from typing import Mapping, Sequence
 
 import numpy as np
 
+from .. import validation as V
 from ..errors import ConfigError
 from ..params import Limits
 
@@ -35,13 +35,24 @@ class Objective(str, Enum):
     MIX = "mix"
 
 
-def _pose_or_state(name: str, value: object) -> tuple[float, ...]:
+#: Step of the fine replay that verifies a plan (s): bounds the longest plan that fits in memory.
+_REPLAY_DT = 1e-3
+
+
+def _tuple(name: str, value: object) -> tuple:
+    if isinstance(value, (str, bytes)):
+        raise ConfigError.field(name, value, "a sequence")
     try:
-        a = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigError.field(name, value, "3 numbers [X, Y, phi] or 6 [X, Y, phi, Xdot, Ydot, phidot]") from None
-    if a.size not in (3, 6) or not np.all(np.isfinite(a)):
-        raise ConfigError.field(name, value, "3 finite numbers [X, Y, phi] (at rest) or 6 (a full state)")
+        return tuple(value)  # type: ignore[arg-type]
+    except TypeError:
+        raise ConfigError.field(name, V.shown(value), "a sequence") from None
+
+
+def _pose_or_state(name: str, value: object) -> tuple[float, ...]:
+    allowed = "3 finite numbers [X, Y, phi] (at rest) or 6 (a full state)"
+    a = V.vector(name, value, unit="[X, Y, phi] or [X, Y, phi, Xdot, Ydot, phidot]")
+    if a.size not in (3, 6):
+        raise ConfigError.field(name, a.tolist(), allowed)
     if a.size == 3:
         a = np.concatenate([a, np.zeros(3)])
     return tuple(float(v) for v in a)
@@ -57,14 +68,8 @@ class Obstacle:
 
     def __post_init__(self) -> None:
         for f in ("x", "y"):
-            v = float(getattr(self, f))
-            if not math.isfinite(v):
-                raise ConfigError.field(f"Obstacle.{f}", v, "finite (m)")
-            object.__setattr__(self, f, v)
-        r = float(self.radius)
-        if not (math.isfinite(r) and r > 0):
-            raise ConfigError.field("Obstacle.radius", self.radius, "positive and finite (m)")
-        object.__setattr__(self, "radius", r)
+            object.__setattr__(self, f, V.finite(f"Obstacle.{f}", getattr(self, f)))
+        object.__setattr__(self, "radius", V.positive("Obstacle.radius", self.radius, unit="m"))
 
 
 @dataclass(frozen=True)
@@ -81,15 +86,11 @@ class Waypoint:
     at: float = 0.5
 
     def __post_init__(self) -> None:
-        if not 0.0 < float(self.at) < 1.0:
-            raise ConfigError.field("Waypoint.at", self.at, "in (0, 1), a fraction of the horizon")
-        for f in ("x", "y", "at"):
-            v = float(getattr(self, f))
-            if not math.isfinite(v):
-                raise ConfigError.field(f"Waypoint.{f}", v, "finite")
-            object.__setattr__(self, f, v)
-        if self.phi is not None and not math.isfinite(float(self.phi)):
-            raise ConfigError.field("Waypoint.phi", self.phi, "finite or None")
+        for f in ("x", "y"):
+            object.__setattr__(self, f, V.finite(f"Waypoint.{f}", getattr(self, f)))
+        object.__setattr__(self, "at", V.in_range("Waypoint.at", self.at, 0.0, 1.0, lo_open=True, hi_open=True, unit="a fraction of the horizon"))
+        if self.phi is not None:
+            object.__setattr__(self, "phi", V.finite("Waypoint.phi", self.phi))
 
 
 @dataclass(frozen=True)
@@ -144,54 +145,54 @@ class PlanProblem:
     def __post_init__(self) -> None:
         object.__setattr__(self, "start", _pose_or_state("PlanProblem.start", self.start))
         object.__setattr__(self, "goal", _pose_or_state("PlanProblem.goal", self.goal))
-        try:
-            obj = Objective(self.objective)
-        except ValueError:
-            raise ConfigError.field("PlanProblem.objective", self.objective, f"one of {[o.value for o in Objective]}") from None
+        obj = V.choice("PlanProblem.objective", self.objective, Objective)
         object.__setattr__(self, "objective", obj)
-        if not isinstance(self.N, (int, np.integer)) or isinstance(self.N, bool) or self.N < 2:
-            raise ConfigError.field("PlanProblem.N", self.N, "an integer >= 2")
-        object.__setattr__(self, "N", int(self.N))
+        object.__setattr__(self, "N", V.integer("PlanProblem.N", self.N, minimum=2, maximum=100_000))
         if self.T is not None:
-            T = float(self.T)
-            if not (math.isfinite(T) and T > 0):
-                raise ConfigError.field("PlanProblem.T", self.T, "positive and finite (s), or None for a free final time")
+            T = V.positive("PlanProblem.T", self.T, unit="s, or None for a free final time")
+            V.sample_count("PlanProblem.T (verified by a 1 ms replay)", T, _REPLAY_DT)
             object.__setattr__(self, "T", T)
-        lo, hi = (float(v) for v in self.T_bounds)
-        if not (0 < lo < hi and math.isfinite(hi)):
-            raise ConfigError.field("PlanProblem.T_bounds", self.T_bounds, "(T_min, T_max) with 0 < T_min < T_max < inf")
+        tb_allowed = "(T_min, T_max) with 0 < T_min < T_max < inf (s)"
+        try:
+            lo, hi = self.T_bounds
+        except (TypeError, ValueError):
+            raise ConfigError.field("PlanProblem.T_bounds", V.shown(self.T_bounds), tb_allowed) from None
+        lo, hi = V.positive("PlanProblem.T_bounds[0]", lo, unit="s"), V.positive("PlanProblem.T_bounds[1]", hi, unit="s")
+        if not lo < hi:
+            raise ConfigError.field("PlanProblem.T_bounds", (lo, hi), tb_allowed)
+        V.sample_count("PlanProblem.T_bounds[1] (verified by a 1 ms replay)", hi, _REPLAY_DT)
         object.__setattr__(self, "T_bounds", (lo, hi))
+        if not isinstance(self.weights, Mapping):
+            raise ConfigError.field("PlanProblem.weights", V.shown(self.weights), "a dict {name: weight}")
         w = dict(self.weights)
         bad = set(w) - {"time", "energy", "effort"}
         if bad:
-            raise ConfigError.field("PlanProblem.weights", sorted(bad), "keys among ['effort', 'energy', 'time']")
-        if any(not (math.isfinite(float(v)) and float(v) >= 0) for v in w.values()):
-            raise ConfigError.field("PlanProblem.weights", w, "non-negative finite weights")
-        if obj is Objective.MIX and not any(float(v) > 0 for v in w.values()):
+            raise ConfigError.field("PlanProblem.weights", sorted(map(str, bad)), "keys among ['effort', 'energy', 'time']")
+        w = {k: V.nonnegative(f"PlanProblem.weights[{k!r}]", v) for k, v in w.items()}
+        if obj is Objective.MIX and not any(v > 0 for v in w.values()):
             raise ConfigError.field("PlanProblem.weights", w, "at least one positive weight for objective 'mix'")
-        object.__setattr__(self, "weights", {k: float(v) for k, v in w.items()})
+        object.__setattr__(self, "weights", w)
         if self.uses_time and self.T is not None:
             raise ConfigError.field("PlanProblem.T", self.T, "None (free final time) when the objective weighs time")
         if self.limits is not None and not isinstance(self.limits, Limits):
             raise ConfigError.field("PlanProblem.limits", self.limits, "a Limits or None")
-        obs = tuple(self.obstacles)
+        obs = _tuple("PlanProblem.obstacles", self.obstacles)
         for i, o in enumerate(obs):
             if not isinstance(o, Obstacle):
                 raise ConfigError.field(f"PlanProblem.obstacles[{i}]", o, "an Obstacle")
         object.__setattr__(self, "obstacles", obs)
-        wps = tuple(self.waypoints)
+        wps = _tuple("PlanProblem.waypoints", self.waypoints)
         for i, wp in enumerate(wps):
             if not isinstance(wp, Waypoint):
                 raise ConfigError.field(f"PlanProblem.waypoints[{i}]", wp, "a Waypoint")
         object.__setattr__(self, "waypoints", wps)
-        if self.robot_radius is not None and not (float(self.robot_radius) >= 0 and math.isfinite(float(self.robot_radius))):
-            raise ConfigError.field("PlanProblem.robot_radius", self.robot_radius, "a non-negative length (m) or None")
-        if not (math.isfinite(float(self.margin)) and float(self.margin) >= 0):
-            raise ConfigError.field("PlanProblem.margin", self.margin, "a non-negative length (m)")
-        if not (math.isfinite(float(self.copper_loss)) and float(self.copper_loss) >= 0):
-            raise ConfigError.field("PlanProblem.copper_loss", self.copper_loss, "non-negative (W/(N m)^2)")
+        if self.robot_radius is not None:
+            object.__setattr__(self, "robot_radius", V.nonnegative("PlanProblem.robot_radius", self.robot_radius, unit="m, or None"))
+        object.__setattr__(self, "margin", V.nonnegative("PlanProblem.margin", self.margin, unit="m"))
+        object.__setattr__(self, "copper_loss", V.nonnegative("PlanProblem.copper_loss", self.copper_loss, unit="W/(N m)^2"))
         if self.fixed_heading is not None:
-            fh = float(self.fixed_heading)
+            fh = V.finite("PlanProblem.fixed_heading", self.fixed_heading)
+            object.__setattr__(self, "fixed_heading", fh)
             for nm, st in (("start", self.start), ("goal", self.goal)):
                 if abs(st[2] - fh) > 1e-12 or abs(st[5]) > 0:
                     raise ConfigError.field(

@@ -5,15 +5,21 @@ likewise: for each stage first the gap-closing equality ``s_{k+1} - gap(s_k, v_k
 stage's own constraints. FATROP's structure detection needs exactly that order; IPOPT does
 not care. A free final time is carried as a stage state (``T_{k+1} = T_k``, each interval
 ``T / N`` long), so the cost and all constraints stay stage-wise.
+
+A converged NLP is not yet a plan: :meth:`Planner.solve` returns ``solved`` only after the
+plan passes its own check (:mod:`omnictrl.planning.verify`: a fine replay of the torques as
+held, within tolerance of the nodes, clear of every obstacle by the margin, within every
+limit), refining and re-solving when it fails; infeasibility that can be proven before
+solving (no gap between obstacles, too short a duration) is reported without a solve
+(:mod:`omnictrl.planning.freespace`).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from pathlib import Path
 from typing import Sequence
@@ -21,18 +27,21 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ..codegen import JIT_OPTIONS, build_nlpsol
+from ..codegen import DEFAULT_FLAGS, JIT_OPTIONS, build_nlpsol
 from ..errors import ConfigError, SolverFailed
+from ..fileio import strict as _strict_json, write_json
 from ..model import OmniRobot
 from ..params import Limits
-from ..plotting import footprint_radius
+from ..geometry import footprint_radius
 from ..references import TrajectoryReference
 from ..simulate import simulate
 from ..trajectory import Trajectory
+from .freespace import FreeSpacePath, MotionBounds, free_space_path
 from .problem import Objective, Obstacle, PlanProblem
 from .transcription import DirectCollocation, MultipleShooting, Stage, Transcription
+from .verify import Verification, VerifyOptions, verify_plan
 
-__all__ = ["Solver", "SolverOptions", "PlanStatus", "PlanResult", "Planner", "plan"]
+__all__ = ["Solver", "SolverOptions", "PlanStatus", "PlanResult", "Planner", "plan", "VerifyOptions", "Verification"]
 
 log = logging.getLogger(__name__)
 
@@ -46,12 +55,19 @@ class Solver(str, Enum):
 
 
 class PlanStatus(str, Enum):
-    """Outcome of a plan."""
+    """Outcome of a plan.
+
+    ``SOLVED`` means the solver converged *and* the plan passed its own check
+    (:func:`~omnictrl.planning.verify.verify_plan`: fine replay within tolerance, every
+    clearance and limit kept); ``VERIFICATION_FAILED`` means the solver converged but the plan
+    failed that check even after refinement: the message says what failed, when and where.
+    """
 
     SOLVED = "solved"
     INFEASIBLE = "infeasible"
     MAX_ITER = "max_iter"
     FAILED = "failed"
+    VERIFICATION_FAILED = "verification_failed"
 
 
 @dataclass(frozen=True)
@@ -86,7 +102,7 @@ class SolverOptions:
     compiled: bool = False
     verbose: bool = False
     mu_init: float = 1e-2
-    jit_flags: tuple[str, ...] = ("-O2",)
+    jit_flags: tuple[str, ...] = DEFAULT_FLAGS
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -120,6 +136,14 @@ class PlanResult:
         The worst constraint violations at the returned point (``name``, ``amount``).
     solver, method : str
     problem : PlanProblem
+        The problem actually solved (after refinement its ``N`` may exceed the one asked for).
+    verification : Verification or None
+        The figures of the plan's self-check on a fine replay (None when no plan was
+        computed, e.g. an infeasibility proven before solving).
+    refinements : int
+        How many times the plan was refined and solved again after failing its check.
+    substeps : int or None
+        RK4 substeps per interval of the returned plan (multiple shooting).
     """
 
     trajectory: Trajectory
@@ -135,22 +159,50 @@ class PlanResult:
     method: str
     problem: PlanProblem
     raw: np.ndarray = field(repr=False, default=None)  # the NLP's primal solution (warm start)
+    verification: Verification | None = None
+    refinements: int = 0
+    substeps: int | None = None
 
     @property
     def success(self) -> bool:
         return self.status is PlanStatus.SOLVED
 
+    @property
+    def max_replay_deviation(self) -> float | None:
+        """Largest node-to-replay distance (m) of the self-check, None without one."""
+        return None if self.verification is None else self.verification.max_deviation
+
+    @property
+    def min_clearance(self) -> float | None:
+        """Smallest footprint-to-obstacle gap (m) on the fine replay, None without a check."""
+        return None if self.verification is None else self.verification.min_clearance
+
+    @property
+    def worst_limit_ratio(self) -> float | None:
+        """Largest torque or wheel-speed ratio to its limit on the replay, None without a check."""
+        return None if self.verification is None else self.verification.worst_limit_ratio
+
+    def line(self) -> str:
+        """Status, T and the verification figures in one line."""
+        if self.raw is None:
+            return f"{self.status.value}: no plan computed"
+        v = "not verified" if self.verification is None else self.verification.line()
+        return f"{self.status.value}: T = {self.T:.4f} s, N = {self.problem.N}, {v}"
+
     def summary(self) -> dict:
-        """Plain-data summary (JSON-ready)."""
+        """Plain-data summary (strict-JSON-ready: a cost that does not exist is None, with the reason)."""
         tr = self.trajectory
-        return {
+        ver = self.verification.summary() if self.verification is not None else None
+        out = {
             "status": self.status.value,
             "success": self.success,
             "message": self.message,
             "objective": self.problem.objective.value,
-            "cost": self.cost,
+            "cost": self.cost if math.isfinite(self.cost) else None,
             "T [s]": self.T,
             "N": self.problem.N,
+            "substeps": self.substeps,
+            "refinements": self.refinements,
             "solver": self.solver,
             "method": self.method,
             "iterations": self.iterations,
@@ -159,12 +211,18 @@ class PlanResult:
             "peak torque [N m]": float(np.abs(tr.u).max()) if tr.K else 0.0,
             "peak wheel speed [rad/s]": float(np.abs(tr.omega).max()),
             "violations": self.violations,
+            "max replay deviation [m]": None if ver is None else ver["max replay deviation [m]"],
+            "min clearance on replay [m]": None if ver is None else ver["min clearance on replay [m]"],
+            "worst limit ratio": None if ver is None else ver["worst limit ratio"],
+            "verification": ver if ver is not None else {"passed": False, "reason": "no plan was computed"},
         }
+        if not math.isfinite(self.cost):
+            out["cost reason"] = "no plan was computed" if self.raw is None else "the objective is not finite at the returned point"
+        return _strict_json(out)
 
     def to_json(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.write_text(json.dumps(self.summary(), indent=2))
-        return path
+        """Write :meth:`summary` to ``path`` (strict JSON, atomically)."""
+        return write_json(path, self.summary())
 
     def replay(self, robot: OmniRobot, dt: float = 1e-3) -> tuple[Trajectory, float]:
         """Simulate the plan's torques at a finer step and compare with the planned nodes.
@@ -186,9 +244,10 @@ class PlanResult:
         return fine, dev
 
 
-#: Extra clearance (m) planned beyond ``PlanProblem.margin``: path constraints are enforced
-#: at nodes and check points only, and between them the path may cut a circle by the sagitta
-#: of a short arc (measured: ~5e-5 m at N = 50); 2 mm keeps the stated margin everywhere.
+#: Extra clearance (m) planned beyond ``PlanProblem.margin``: the polyline through the check
+#: points is kept clear, and the true path departs from it by the sagitta of a short arc
+#: (~5e-5 m at N = 50); 2 mm keeps the stated margin everywhere, and the plan's fine replay
+#: checks that it does.
 CLEARANCE_BUFFER = 0.002
 
 
@@ -207,10 +266,21 @@ class Planner:
         Its structure (N, objective, number of obstacles and waypoints, limits) is fixed at
         build time; start, goal, obstacle positions and waypoint values can change per solve.
     method : MultipleShooting, DirectCollocation, Transcription or str
-        How to transcribe (default multiple shooting with 2 RK4 substeps).
+        How to transcribe (default multiple shooting, its RK4 substeps chosen from the
+        expected interval length ``T / N``, see :class:`MultipleShooting`).
     solver : Solver or str
         ``"ipopt"`` or ``"fatrop"``.
     options : SolverOptions
+    verify : VerifyOptions
+        What a plan must pass to be returned as solved (fine replay tolerance, clearances,
+        limits) and how often a failing plan is refined and solved again.
+
+    Notes
+    -----
+    Obstacles are kept clear along the whole polyline through the nodes and the interior
+    check points of each interval, not only at the points: for a segment from ``a`` to ``b``
+    of length ``L``, ``|p - c|^2 >= R^2 + L^2 / 4`` at both ends keeps every point of the
+    segment outside the circle of radius ``R`` about ``c`` (a smooth, conservative condition).
     """
 
     def __init__(
@@ -221,6 +291,7 @@ class Planner:
         method: MultipleShooting | DirectCollocation | Transcription | str = "multiple-shooting",
         solver: Solver | str = Solver.IPOPT,
         options: SolverOptions | None = None,
+        verify: VerifyOptions | None = None,
     ) -> None:
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
@@ -237,10 +308,29 @@ class Planner:
             self.solver_kind = Solver(solver)
         except ValueError:
             raise ConfigError.field("solver", solver, f"one of {[s.value for s in Solver]}") from None
-        self.robot, self.problem, self.method = robot, problem, method
+        if verify is not None and not isinstance(verify, VerifyOptions):
+            raise ConfigError.field("verify", verify, "a VerifyOptions or None")
+        self.robot, self.problem = robot, problem
         self.options = options or SolverOptions()
+        self.verify_options = verify or VerifyOptions()
         self.limits: Limits = problem.limits or robot.params.limits
+        self.bounds = MotionBounds.of(robot, self.limits)
         t0 = time.perf_counter()
+        if isinstance(method, MultipleShooting) and method.substeps is None:
+            # Sized on the interval this problem is expected to have (the guess's duration).
+            # With a free time: a little above the least time the limits allow along the way
+            # around the obstacles (the guess's own duration is deliberately slow).
+            st, gl = np.asarray(problem.start), np.asarray(problem.goal)
+            if problem.T is not None:
+                T_est = problem.T
+            else:
+                L = self._way_length(st, gl, list(problem.obstacles))
+                T_need = self._needed_time(st, gl, L) if math.isfinite(L) else 0.0
+                T_est = 1.25 * T_need if T_need > 0 else self._initial_path(st, gl, list(problem.obstacles))[0]
+                T_est = min(max(T_est, problem.T_bounds[0]), problem.T_bounds[1])
+            method = replace(method, substeps=method.substeps_for(T_est / problem.N, self.bounds.w_max))
+        self.method = method
+        self._children: dict = {}
         self._build()
         self.build_time = time.perf_counter() - t0
 
@@ -263,31 +353,74 @@ class Planner:
         S = ca.horzcat(*[w[o : o + ns] for o in self._off])
         V = ca.horzcat(*[w[o + ns : o + ns + nv] for o in self._off[:N]])
 
-        # Path constraints at a robot state: obstacle clearances (squared distance minus
-        # squared clearance radius, >= 0) at nodes and interior check points; wheel speeds at
-        # the nodes (they vary smoothly in between, and checking them at the midpoints too
-        # costs a fifth more iterations for violations of order h^2).
+        # Path constraints. Wheel speeds at the nodes and at every interior check point.
+        # Obstacles along the polyline node - check points - next node of each interval: for
+        # each point p and obstacle (c, R), |p - c|^2 - R^2 - (L_before^2 + L_after^2) / 4 >= 0
+        # with L the lengths of the adjacent segments, which keeps each whole segment outside
+        # the circle (on a segment |p(s) - c|^2 >= min(ends) - L^2 / 4): no tunnelling between
+        # check points, however long the interval.
         xs = ca.SX.sym("x", 6)
         osym = ca.SX.sym("o", 3, M) if M else None
         rc = _clearance_radius(robot, pr)
-        clear = [(xs[0] - osym[0, j]) ** 2 + (xs[1] - osym[1, j]) ** 2 - (osym[2, j] + rc) ** 2 for j in range(M)]
         speed_limited = math.isfinite(self.limits.omega_max)
-        node_rows = clear + ([robot.wheel_speeds_body(xs[3:])] if speed_limited else [])
+        wmax = self.limits.omega_max
         oargs = [osym] if M else []
-        node_fn = ca.Function("path_node", [xs] + oargs, [ca.vertcat(*node_rows) if node_rows else ca.SX(0, 1)])
-        point_fn = ca.Function("path_point", [xs] + oargs, [ca.vertcat(*clear) if clear else ca.SX(0, 1)])
-        node_lb = [0.0] * M + ([-self.limits.omega_max] * n if speed_limited else [])
-        node_ub = [ca.inf] * M + ([self.limits.omega_max] * n if speed_limited else [])
+        node_rows = [robot.wheel_speeds_body(xs[3:])] if speed_limited else []
+        node_fn = ca.Function("path_node", [xs], [ca.vertcat(*node_rows) if node_rows else ca.SX(0, 1)])
+        node_lb = [-wmax] * n if speed_limited else []
+        node_ub = [wmax] * n if speed_limited else []
+        s_sym, v_sym = ca.SX.sym("s", ns), ca.SX.sym("v", nv)
+        Pk = stage.points(s_sym, v_sym)
+        mpts = Pk.size2()
+        chain = [s_sym[:2]] + [Pk[:2, j] for j in range(mpts)] + [stage.gap(s_sym, v_sym)[:2]]
+        L2 = [ca.sumsqr(chain[j + 1] - chain[j]) for j in range(len(chain) - 1)]
+        # Rows for the node and the interior points of the interval; the next node is the next
+        # interval's first point (constraining it here too would repeat a row, and repeated
+        # active rows cost the interior-point solvers dearly), so a node's row pads for its
+        # segment before with the one after, of nearly the same length (the motion is smooth
+        # across nodes; the 2 mm buffer and the fine replay cover the difference). The goal
+        # node gets its own rows, kept for the last interval only.
+        iv_rows, iv_lb, iv_ub = [], [], []
+        for jo in range(M):
+            R2 = (osym[2, jo] + rc) ** 2
+            for j, q in enumerate(chain[:-1]):
+                pad = (L2[j - 1] if j > 0 else L2[0]) + L2[j]
+                iv_rows.append(ca.sumsqr(q - osym[:2, jo]) - R2 - pad / 4)
+        n_main = len(iv_rows)
+        for jo in range(M):
+            iv_rows.append(ca.sumsqr(chain[-1] - osym[:2, jo]) - (osym[2, jo] + rc) ** 2 - L2[-1] / 4)
+        iv_lb += [0.0] * len(iv_rows)
+        iv_ub += [ca.inf] * len(iv_rows)
+        n_clear = len(iv_rows)
+        if speed_limited:
+            # Half the check's tolerance above the limit: where the speed cruises at the limit
+            # the interior points equal the nodes, and the same row twice (degenerate active
+            # constraints) costs the interior-point solvers their warm start (FATROP: 52
+            # iterations from the optimum instead of 16); where it bulges between nodes the
+            # row caps the bulge.
+            wi = wmax * (1 + 0.5 * self.verify_options.limit_tol)
+            for j in range(mpts):
+                iv_rows.append(robot.wheel_speeds_body(Pk[3:, j]))
+            iv_lb += [-wi] * (n * mpts)
+            iv_ub += [wi] * (n * mpts)
+        # One Function per interval for the gap, the collocation equations, the path rows and
+        # the integrals, with common subexpressions merged: the RK4 (or collocation) states
+        # are computed once, not once per output (the NLP's derivatives, built after
+        # expansion, grow with the expression).
+        stage_outs = [
+            stage.gap(s_sym, v_sym),
+            stage.eq(s_sym, v_sym),
+            ca.vertcat(*iv_rows) if iv_rows else ca.SX(0, 1),
+            stage.integrals(s_sym, v_sym),
+        ]
+        stage_fn = ca.Function("interval", [s_sym, v_sym] + oargs, ca.cse(stage_outs))
 
-        G = stage.gap.map(N)(S[:, :N], V)
-        E = stage.eq.map(N)(S[:, :N], V)
-        ne = stage.eq.size1_out(0)
-        P = stage.points.map(N)(S[:, :N], V)
-        mpts = stage.points.size2_out(0)
         ob = [obs] if M else []
-        path_nodes = node_fn.map(N + 1)(S[:6, :], *ob) if node_rows else None
-        path_pts = point_fn.map(N * mpts)(P, *ob) if (M and mpts) else None
-        I = stage.integrals.map(N)(S[:, :N], V)
+        G, E, path_iv, I = stage_fn.map(N)(S[:, :N], V, *ob)
+        ne = stage.eq.size1_out(0)
+        path_nodes = node_fn.map(N + 1)(S[:6, :]) if node_rows else None
+        if not iv_rows:
+            path_iv = None
 
         g, lbg, ubg, eqf, names = [], [], [], [], []
 
@@ -310,7 +443,7 @@ class Planner:
             if k == 0:
                 add(S[:6, 0] - start, 0.0, 0.0, "start")
             if path_nodes is not None:
-                add(path_nodes[:, k], node_lb, node_ub, f"path (node {k})")
+                add(path_nodes[:, k], node_lb, node_ub, f"wheel speed (node {k})")
             if pr.fixed_heading is not None and 0 < k < N:
                 add(S[2, k] - pr.fixed_heading, 0.0, 0.0, f"fixed heading (node {k})")
             for j, kw in enumerate(wp_nodes):
@@ -319,9 +452,11 @@ class Planner:
                     add(S[0:2, k] - wps[0:2, j], 0.0, 0.0, f"waypoint {j} (node {k})")
                     if wp.phi is not None:
                         add(S[2, k] - wps[2, j], 0.0, 0.0, f"waypoint {j} heading (node {k})")
-            if path_pts is not None and k < N:
-                for j in range(mpts):
-                    add(path_pts[:, k * mpts + j], 0.0, ca.inf, f"obstacle clearance (interval {k}, point {j + 1})")
+            if path_iv is not None and k < N:
+                if n_clear:
+                    add(path_iv[: n_clear if k == N - 1 else n_main, k], 0.0, ca.inf, f"obstacle clearance (interval {k})")
+                if iv_rows and len(iv_lb) > n_clear:
+                    add(path_iv[n_clear:, k], iv_lb[n_clear:], iv_ub[n_clear:], f"wheel speed (interval {k})")
             if k == N:
                 add(S[:6, N] - goal, 0.0, 0.0, "goal")
         self._names = names
@@ -426,19 +561,67 @@ class Planner:
         obstacles: Sequence[Obstacle] | None = None,
         guess: "PlanResult | Trajectory | None" = None,
     ) -> PlanResult:
-        """Solve for the given (or the problem's) start, goal and obstacles.
+        """Solve for the given (or the problem's) start, goal and obstacles, and check the plan.
+
+        The plan is returned as ``solved`` only if it passes :func:`verify_plan` (see
+        :class:`VerifyOptions`). A converged plan that fails is refined, more RK4 substeps
+        when the replay departs from it, more intervals when a clearance or a limit fails
+        between check points, and solved again warm-started from the previous plan
+        interpolated onto the new grid, at most ``VerifyOptions.max_refinements`` times; if it
+        still fails the status is ``verification_failed`` and the message says what failed,
+        when and where. Before solving, a proven infeasibility is reported at once: start,
+        goal or a waypoint inside an obstacle, obstacles that close every way through (no
+        gap), or a duration shorter than the limits allow.
 
         Parameters
         ----------
         guess : PlanResult or Trajectory, optional
-            Warm start; by default a straight line deflected around the obstacles.
+            Warm start; by default a shortest way around the obstacles (on a grid), timed
+            from the torque and speed limits.
         """
         p = self.parameters(start, goal, obstacles)
         st, gl = self._endpoints(start, goal)
         obs = [Obstacle(*p[12 + 3 * j : 15 + 3 * j]) for j in range(len(self.problem.obstacles))]
         pre = self._precheck(st, gl, obs)
         if pre is not None:
-            return self._result(None, PlanStatus.INFEASIBLE, pre, 0, 0.0, p, [], start=st)
+            msg, viol = pre
+            return self._result(None, PlanStatus.INFEASIBLE, msg, 0, 0.0, p, viol, start=st)
+        res = self._solve_once(p, st, gl, obs, guess)
+        if res.status is not PlanStatus.SOLVED:
+            return res
+        vo = self.verify_options
+        planner, total_time, total_iters, history = self, res.solve_time, res.iterations, []
+        for r in range(vo.max_refinements + 1):
+            ver = verify_plan(self.robot, res.trajectory, res.problem, self.limits, self._robot_radius(), vo)
+            if ver.passed:
+                note = f" after {r} refinement{'s' * (r != 1)} ({'; '.join(history)})" if r else ""
+                msg = f"{res.message}{note}; verified on a {ver.dt * 1e3:.3g} ms replay: {ver.line()[len('replay: '):]}"
+                return replace(res, message=msg, verification=ver, refinements=r, solve_time=total_time, iterations=total_iters, build_time=self._total_build_time())
+            nxt = planner._refined(ver, res) if r < vo.max_refinements else None
+            if nxt is None:
+                break
+            step = f"N {planner.problem.N} -> {nxt.problem.N}"
+            if _substeps(planner.method) is not None:
+                step += f", substeps {_substeps(planner.method)} -> {_substeps(nxt.method)}"
+            history.append(step)
+            log.info("plan failed its check (%s); refining: %s", "; ".join(ver.failures), history[-1])
+            planner = nxt
+            res = planner._solve_once(p, st, gl, obs, res.trajectory)
+            total_time += res.solve_time
+            total_iters += res.iterations
+            if res.status is not PlanStatus.SOLVED:
+                return replace(res, message=f"{res.message} (after refinement: {'; '.join(history)})", refinements=r + 1, solve_time=total_time, iterations=total_iters, build_time=self._total_build_time())
+        refined = f" after {len(history)} refinement{'s' * (len(history) != 1)} ({'; '.join(history)})" if history else ""
+        msg = (
+            f"the plan ({self.solver_kind.value} converged) failed its own check{refined}: "
+            + "; ".join(ver.failures)
+            + ". Hint: allow more intervals (N) or RK4 substeps (MultipleShooting(substeps=...)), a larger "
+            "VerifyOptions.max_refinements, or more margin."
+        )
+        return replace(res, status=PlanStatus.VERIFICATION_FAILED, message=msg, verification=ver, refinements=len(history), solve_time=total_time, iterations=total_iters, build_time=self._total_build_time())
+
+    def _solve_once(self, p, st, gl, obs, guess) -> PlanResult:
+        """One NLP solve, diagnosed, not yet verified."""
         w0 = self._guess(st, gl, obs, guess)
         t0 = time.perf_counter()
         sol = self._solver(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
@@ -453,13 +636,86 @@ class Planner:
         if ok and worst < 1e-5:
             status, msg = PlanStatus.SOLVED, f"solved by {self.solver_kind.value} in {iters} iterations ({dt * 1e3:.1f} ms)"
         else:
-            status, msg = self._diagnose(raw, iters, viol)
+            status, msg = self._diagnose(raw, iters, viol, wopt, st, gl, obs)
         return self._result(wopt, status, msg, iters, dt, p, viol)
 
+    def _robot_radius(self) -> float:
+        pr = self.problem
+        return footprint_radius(self.robot.params) if pr.robot_radius is None else float(pr.robot_radius)
+
+    def _total_build_time(self) -> float:
+        return self.build_time + sum(c._total_build_time() for c in self._children.values())
+
+    def _refined(self, ver: Verification, res: PlanResult) -> "Planner | None":
+        """The planner one refinement finer, for what ``ver`` found; None when at the bounds.
+
+        A replay that departs from the plan means the integration is too coarse: more RK4
+        substeps, sized on the solved interval length (collocation: more intervals). A
+        clearance or a limit that fails between check points: twice the intervals.
+        """
+        vo, pr, method = self.verify_options, self.problem, self.method
+        h = res.T / pr.N
+        N, sub = pr.N, _substeps(method)
+        coarse = ver.max_deviation > vo.position_tol or ver.max_heading_deviation > vo.heading_tol
+        between = ver.min_clearance < pr.margin - vo.clearance_tol or ver.worst_limit_ratio > 1 + vo.limit_tol
+        if coarse and isinstance(method, MultipleShooting):
+            want = max(2 * sub, replace(method, substeps=None).substeps_for(h, self.bounds.w_max))
+            sub = min(want, vo.max_substeps)
+            if sub == _substeps(method):
+                N = min(2 * N, vo.max_N)
+        elif coarse:
+            N = min(2 * N, vo.max_N)
+        if between:
+            N = min(2 * N, vo.max_N)
+        if N == pr.N and sub == _substeps(method):
+            return None
+        key = (N, sub)
+        if key not in self._children:
+            m2 = replace(method, substeps=sub) if isinstance(method, MultipleShooting) else method
+            child = Planner(self.robot, replace(pr, N=N), method=m2, solver=self.solver_kind, options=self.options, verify=vo)
+            child._path_cache = self.__dict__.setdefault("_path_cache", {})
+            self._children[key] = child
+        return self._children[key]
+
     # ------------------------------------------------------------------ pieces
-    def _precheck(self, st, gl, obs) -> str | None:
-        rc = _clearance_radius(self.robot, self.problem)
-        named = [("start", st[:2]), ("goal", gl[:2])] + [(f"waypoint {j}", np.array([w.x, w.y])) for j, w in enumerate(self.problem.waypoints)]
+    def _free_path(self, st, gl, obs) -> FreeSpacePath:
+        """Shortest way around the obstacles, inflated by the footprint radius and the margin
+        (the clearance the plan must keep; the planner's small extra buffer is left out, so
+        that ``blocked`` is a statement about the problem as posed)."""
+        pr = self.problem
+        key = (tuple(np.round(st[:2], 12)), tuple(np.round(gl[:2], 12)), tuple((o.x, o.y, o.radius) for o in obs))
+        cache = self.__dict__.setdefault("_path_cache", {})
+        if key not in cache:
+            rr = self._robot_radius() + float(pr.margin)
+            C = np.array([[o.x, o.y] for o in obs]).reshape(-1, 2)
+            R = np.array([o.radius + rr for o in obs])
+            if len(cache) > 32:
+                cache.clear()
+            cache[key] = free_space_path(st[:2], gl[:2], C, R)
+        return cache[key]
+
+    def _way_length(self, st, gl, obs) -> float:
+        """Length (m) of the way from start through the waypoints to the goal: straight legs
+        without obstacles (a lower bound), the grid's shortest way round them with (inf when
+        blocked)."""
+        legs = [np.asarray(st, float)[:2]] + [np.array([w.x, w.y]) for w in self.problem.waypoints] + [np.asarray(gl, float)[:2]]
+        if not obs:
+            return float(sum(np.hypot(*(b - a)) for a, b in zip(legs[:-1], legs[1:])))
+        return float(sum(self._free_path(a, b, obs).length for a, b in zip(legs[:-1], legs[1:])))
+
+    def _time_available(self) -> tuple[float, str]:
+        pr = self.problem
+        return (pr.T, f"the fixed T = {pr.T:.4g} s") if pr.T is not None else (pr.T_bounds[1], f"the upper bound T_bounds[1] = {pr.T_bounds[1]:.4g} s")
+
+    def _needed_time(self, st, gl, distance: float) -> float:
+        rest = not np.any(np.asarray(st[3:])) and not np.any(np.asarray(gl[3:]))
+        return self.bounds.min_duration(distance, float(gl[2] - st[2]), rest_to_rest=rest)
+
+    def _precheck(self, st, gl, obs) -> tuple[str, list] | None:
+        """A proven infeasibility, in words, with a ``violations`` entry; None if none is found."""
+        pr = self.problem
+        rc = _clearance_radius(self.robot, pr)
+        named = [("start", st[:2]), ("goal", gl[:2])] + [(f"waypoint {j}", np.array([w.x, w.y])) for j, w in enumerate(pr.waypoints)]
         for j, o in enumerate(obs):
             for what, pt in named:
                 d = math.hypot(pt[0] - o.x, pt[1] - o.y)
@@ -468,8 +724,36 @@ class Planner:
                         f"infeasible: the {what} ({pt[0]:.3g}, {pt[1]:.3g}) lies within {o.radius + rc:.3g} m of "
                         f"obstacle {j} at ({o.x:.3g}, {o.y:.3g}) (obstacle radius {o.radius:.3g} m + robot radius and "
                         f"margin {rc:.3g} m), {d:.3g} m from its centre: no plan can {'end' if what == 'goal' else 'be'} there. "
-                        f"Hint: move the {what} or the obstacle, or reduce the margin."
+                        f"Hint: move the {what} or the obstacle, or reduce the margin.",
+                        [{"name": f"{what} inside obstacle {j}", "amount": o.radius + rc - d}],
                     )
+        if obs:
+            legs = [st[:2]] + [np.array([w.x, w.y]) for w in pr.waypoints] + [gl[:2]]
+            for i in range(len(legs) - 1):
+                fp = self._free_path(legs[i], legs[i + 1], obs)
+                if fp.blocked:
+                    names = ", ".join(str(j) for j in fp.barrier) or "all"
+                    what = "start and goal" if len(legs) == 2 else f"leg {i} ({'start' if i == 0 else f'waypoint {i - 1}'} to {'goal' if i == len(legs) - 2 else f'waypoint {i}'})"
+                    clr = self._robot_radius() + float(pr.margin)
+                    return (
+                        f"no gap: obstacles {names}, each grown by the robot radius and margin "
+                        f"({clr:.3g} m), overlap into a closed wall between {what}; no way through is at least "
+                        f"{2 * clr:.3g} m wide (a gap must exceed twice the robot radius plus margin). "
+                        f"Hint: remove or move an obstacle, or reduce the margin or the robot radius.",
+                        [{"name": "no gap between obstacles " + names, "amount": 1.0}],
+                    )
+        T_av, which = self._time_available()
+        D = self._way_length(st, gl, [])  # straight legs through the waypoints: a lower bound
+        T_lb = self._needed_time(st, gl, D)
+        if T_lb > T_av * (1 + 1e-9):
+            b = self.bounds
+            return (
+                f"the duration is too short: {D:.3g} m{' (through the waypoints)' if pr.waypoints else ''} and a turn of {abs(gl[2] - st[2]):.3g} rad take at least "
+                f"{T_lb:.4g} s at the limits (top speed {b.v_max:.3g} m/s, acceleration {b.a_max:.3g} m/s^2, yaw rate "
+                f"{b.w_max:.3g} rad/s), more than {which}. Hint: allow more time (T or T_bounds), or raise the torque or "
+                f"wheel-speed limit.",
+                [{"name": "duration", "amount": T_lb - T_av}],
+            )
         return None
 
     def _violations(self, wopt: np.ndarray, p: np.ndarray, top: int = 5) -> list[dict]:
@@ -484,7 +768,7 @@ class Planner:
         out.sort(key=lambda d: -d["amount"])
         return out[:top]
 
-    def _diagnose(self, raw: str, iters: int, viol: list[dict]) -> tuple[PlanStatus, str]:
+    def _diagnose(self, raw: str, iters: int, viol: list[dict], wopt=None, st=None, gl=None, obs=()) -> tuple[PlanStatus, str]:
         if iters >= self.options.max_iter or "Maximum_Iterations" in raw:
             return PlanStatus.MAX_ITER, (
                 f"{self.solver_kind.value} stopped at the iteration limit ({self.options.max_iter}) "
@@ -499,11 +783,27 @@ class Planner:
             )
         worst = ", ".join(f"{v['name']} by {v['amount']:.3g}" for v in viol[:3])
         kinds = " ".join(v["name"] for v in viol)
-        if "path" in kinds and self.problem.obstacles:
+        pr = self.problem
+        # Is the duration the cause? The time is fixed, or free and pressed against its upper
+        # bound, and not much more than the least the limits allow along the way around the
+        # obstacles (a lower bound; real plans need more, with turns and curves).
+        T_av, which = self._time_available()
+        T_sol = T_av if pr.T is not None or wopt is None else float(self._unpack(wopt)[3]) * pr.N
+        tight = pr.T is not None or T_sol >= 0.99 * T_av
+        L = self._way_length(st, gl, obs) if st is not None else math.nan
+        T_need = self._needed_time(st, gl, L) if st is not None and math.isfinite(L) else math.nan
+        duration = tight and math.isfinite(T_need) and T_av < 2.0 * T_need
+        if duration:
+            hint = (
+                f"the duration is the likely cause: {which} is close to the {T_need:.3g} s that the limits need at least "
+                f"for the {L:.3g} m way {'around the obstacles' if obs else 'there'} (more with turns and curves): allow "
+                f"more time (T or T_bounds) or raise the torque or wheel-speed limit"
+            )
+        elif "obstacle" in kinds:
             hint = "an obstacle or the wheel-speed limit blocks the motion: allow more time, move the obstacle, or lower the margin"
-        elif "goal" in kinds or "waypoint" in kinds:
+        elif "goal" in kinds or "waypoint" in kinds or "start" in kinds:
             hint = "the goal is out of reach within the limits: allow more time (T or T_bounds) or raise the torque limit"
-        elif "path" in kinds:
+        elif "wheel speed" in kinds:
             hint = "the wheel-speed limit cannot be met: allow more time"
         else:
             hint = "the dynamics could not be closed: increase N or give a better initial guess"
@@ -544,6 +844,7 @@ class Planner:
             method=self.method.name,
             problem=self.problem,
             raw=wopt,
+            substeps=_substeps(self.method),
         )
 
     def _guess(self, st, gl, obs, guess) -> np.ndarray:
@@ -561,7 +862,7 @@ class Planner:
             idx = np.clip(np.searchsorted(guess.t, t[:-1] * guess.T / T, side="right") - 1, 0, guess.K - 1)
             U = guess.u[idx]
         else:
-            T, X = _straight_line(self.robot, pr, st, gl, obs, self.limits)
+            T, X = self._initial_path(st, gl, obs)
             qdd = np.gradient(X[:, 3:], T / N, axis=0)
             U = np.asarray(self.robot.mapped("inverse_dynamics", N + 1)(X.T, qdd.T)).T[:N]
         U = np.clip(U, -self.limits.tau_max, self.limits.tau_max)
@@ -575,48 +876,53 @@ class Planner:
                 w.extend(self.stage.v_guess(X[k], X[k + 1], U[k]))
         return np.clip(np.array(w, float), self._lbw, self._ubw)
 
+    def _initial_path(self, st, gl, obs) -> tuple[float, np.ndarray]:
+        """The default initial guess: a shortest way around the obstacles (through the
+        waypoints), traversed with a quintic time scaling, and a duration from a bang-bang
+        estimate with a third of the weakest direction's force."""
+        robot, pr, limits, N = self.robot, self.problem, self.limits, self.problem.N
+        st, gl = np.asarray(st, float), np.asarray(gl, float)
+        legs = [st[:2]] + [np.array([w.x, w.y]) for w in pr.waypoints] + [gl[:2]]
+        poly = [legs[0]]
+        for i in range(len(legs) - 1):
+            fp = self._free_path(legs[i], legs[i + 1], obs) if obs else None
+            pts = fp.points if fp is not None and fp.points is not None else np.array([legs[i], legs[i + 1]])
+            poly.extend(pts[1:])
+        poly = np.array(poly)
+        seg = np.hypot(*np.diff(poly, axis=0).T)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        D = float(cum[-1])
+        dphi = abs(gl[2] - st[2])
+        if pr.free_time:
+            Bp = np.linalg.pinv(robot.B)
+            dirs = np.linspace(0, np.pi, 37)
+            fmin = min(limits.tau_max / np.abs(Bp @ np.array([math.cos(a), math.sin(a), 0.0])).max() for a in dirs)
+            a_lin = fmin / robot.Mbar[0, 0] / 3.0
+            a_rot = limits.tau_max / np.abs(Bp @ np.array([0, 0, 1.0])).max() / robot.Mbar[2, 2] / 3.0
+            T = max(2 * math.sqrt(max(D, 1e-3) / a_lin), 2 * math.sqrt(dphi / a_rot), pr.T_bounds[0])
+            if math.isfinite(limits.omega_max):
+                vmax = limits.omega_max * robot.params.r / np.abs(robot.A).max()
+                T = max(T, 1.9 * D / vmax)
+            T = min(T, pr.T_bounds[1])
+        else:
+            T = pr.T
+        s = np.linspace(0, 1, N + 1)
+        ss = s**3 * (10 - 15 * s + 6 * s**2)
+        q = np.empty((N + 1, 3))
+        if D > 1e-12:
+            q[:, 0] = np.interp(ss * D, cum, poly[:, 0])
+            q[:, 1] = np.interp(ss * D, cum, poly[:, 1])
+        else:
+            q[:, :2] = st[:2]
+        q[:, 2] = st[2] + ss * (gl[2] - st[2])
+        t = np.linspace(0, T, N + 1)
+        qd = np.gradient(q, t, axis=0)
+        qd[0], qd[-1] = st[3:], gl[3:]  # the boundary velocities are given
+        return T, np.hstack([q, qd])
 
-def _straight_line(robot: OmniRobot, pr: PlanProblem, st, gl, obs, limits: Limits) -> tuple[float, np.ndarray]:
-    """A quintic straight line from start to goal pose, pushed out of the inflated obstacles,
-    and a duration from a bang-bang estimate with a third of the weakest direction's force."""
-    N = pr.N
-    q0, q1 = np.asarray(st[:3]), np.asarray(gl[:3])
-    D = float(np.hypot(*(q1 - q0)[:2]))
-    dphi = abs(q1[2] - q0[2])
-    if pr.free_time:
-        Bp = np.linalg.pinv(robot.B)
-        dirs = np.linspace(0, np.pi, 37)
-        fmin = min(limits.tau_max / np.abs(Bp @ np.array([math.cos(a), math.sin(a), 0.0])).max() for a in dirs)
-        a_lin = fmin / robot.Mbar[0, 0] / 3.0
-        a_rot = limits.tau_max / np.abs(Bp @ np.array([0, 0, 1.0])).max() / robot.Mbar[2, 2] / 3.0
-        T = max(2 * math.sqrt(max(D, 1e-3) / a_lin), 2 * math.sqrt(dphi / a_rot), pr.T_bounds[0])
-        if math.isfinite(limits.omega_max):
-            vmax = limits.omega_max * robot.params.r / np.abs(robot.A).max()
-            T = max(T, 1.9 * D / vmax)
-        T = min(T, pr.T_bounds[1])
-    else:
-        T = pr.T
-    s = np.linspace(0, 1, N + 1)
-    ss = s**3 * (10 - 15 * s + 6 * s**2)
-    q = q0 + np.outer(ss, q1 - q0)
-    # Push nodes out of inflated obstacles, sideways to the line, on the side away from the centre.
-    rc = _clearance_radius(robot, pr) * 1.1
-    if D > 1e-9:
-        line = (q1 - q0)[:2] / D
-        perp = np.array([-line[1], line[0]])
-        for o in obs:
-            c = np.array([o.x, o.y])
-            R = o.radius + rc
-            side = -np.sign((c - q0[:2]) @ perp) or 1.0
-            for k in range(N + 1):
-                d = q[k, :2] - c
-                if np.hypot(*d) < R:
-                    along = d @ line
-                    q[k, :2] = c + along * line + side * perp * math.sqrt(max(R**2 - along**2, 0.0))
-    t = np.linspace(0, T, N + 1)
-    qd = np.gradient(q, t, axis=0)
-    qd[0], qd[-1] = st[3:], gl[3:]  # the boundary velocities are given
-    return T, np.hstack([q, qd])
+
+def _substeps(method) -> int | None:
+    return int(method.substeps) if isinstance(method, MultipleShooting) and method.substeps is not None else None
 
 
 def plan(
@@ -628,8 +934,10 @@ def plan(
     options: SolverOptions | None = None,
     guess: "PlanResult | Trajectory | None" = None,
     strict: bool = False,
+    verify: VerifyOptions | None = None,
 ) -> PlanResult:
-    """Plan a motion: build the NLP of ``problem`` and solve it once.
+    """Plan a motion: build the NLP of ``problem``, solve it and check the plan (refining
+    it if its check fails, see :meth:`Planner.solve`).
 
     Parameters
     ----------
@@ -642,12 +950,14 @@ def plan(
         Warm start.
     strict : bool
         Raise :class:`~omnictrl.errors.SolverFailed` instead of returning a failed result.
+    verify : VerifyOptions, optional
+        What the plan must pass to be ``solved``.
 
     Returns
     -------
     PlanResult
     """
-    res = Planner(robot, problem, method=method, solver=solver, options=options).solve(guess=guess)
+    res = Planner(robot, problem, method=method, solver=solver, options=options, verify=verify).solve(guess=guess)
     if strict and not res.success:
         raise SolverFailed(res.message)
     return res

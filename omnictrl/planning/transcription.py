@@ -11,6 +11,7 @@ states where path constraints are checked, and the interval's integrals. The NLP
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import Enum
 
@@ -38,7 +39,8 @@ class Stage:
         ``(s, v) -> e``, equalities ``e = 0`` on the interval (collocation equations).
     points : casadi.Function
         ``(s, v) -> P[6 x m]``, interior states (body coordinates) at which path constraints
-        are enforced.
+        are enforced, in time order (the planner joins them with the two nodes into a polyline
+        and keeps every segment of it clear of the obstacles).
     integrals : casadi.Function
         ``(s, v) -> [effort, mech]``: integral of ``sum tau^2`` (N^2 m^2 s) and of the
         mechanical power ``tau . thetadot`` (J) over the interval.
@@ -89,25 +91,54 @@ class MultipleShooting:
     Taylor midpoint of each RK4 step, ``x + (h/2) xdot + (h^2/8) xddot`` from the step's start
     (one extra dynamics evaluation, far cheaper in the Hessian than a finer RK4 grid);
     ``check_midpoints=False`` drops the midpoints.
+
+    Parameters
+    ----------
+    substeps : int or None
+        RK4 steps per interval. ``None`` (default): the planner picks the number from the
+        expected interval length ``T / N`` so that no step is longer than ``step_max``: one
+        RK4 step over a long interval is not the dynamics (a plan 56 s long with 50 intervals
+        took steps of 1.1 s against a yaw time scale of 0.13 s, and its replay ended 1.1 m away).
+    check_midpoints : bool
+    step_max : float or None
+        Longest RK4 step (s) for ``substeps=None``; ``None``: the time the robot needs for
+        one radian at its top yaw rate (1 / w_max, 0.13 s for the default robot), and at most
+        0.15 s. Measured on the default robot: plans yawing at up to 3.4 rad/s replay within
+        3e-5 m with 70 ms steps, and RK4's error grows as the fourth power of the step; the
+        plan's check (a 1 ms replay) catches a step still too long, and refinement then adds
+        substeps.
     """
 
-    substeps: int = 1
+    substeps: int | None = None
     check_midpoints: bool = True
+    step_max: float | None = None
 
     def __post_init__(self) -> None:
-        if not isinstance(self.substeps, int) or self.substeps < 1:
-            raise ConfigError.field("MultipleShooting.substeps", self.substeps, "an integer >= 1")
+        if self.substeps is not None and (not isinstance(self.substeps, (int, np.integer)) or isinstance(self.substeps, bool) or self.substeps < 1):
+            raise ConfigError.field("MultipleShooting.substeps", self.substeps, "an integer >= 1, or None to choose it from T / N")
+        if self.step_max is not None and not (isinstance(self.step_max, (int, float, np.floating)) and math.isfinite(self.step_max) and self.step_max > 0):
+            raise ConfigError.field("MultipleShooting.step_max", self.step_max, "a positive step (s) or None")
+
+    def substeps_for(self, h: float, w_max: float) -> int:
+        """The number of RK4 steps for intervals of ``h`` seconds (``w_max``: top yaw rate, rad/s)."""
+        if self.substeps is not None:
+            return int(self.substeps)
+        step = self.step_max if self.step_max is not None else min(0.15, 1.0 / w_max if 0 < w_max < math.inf else 0.15)
+        return max(1, math.ceil(h / step - 1e-9))
 
     name = "multiple-shooting"
 
     def build_stage(self, robot: OmniRobot, *, free_time: bool, h_fixed: float | None, N: int) -> Stage:
         ns, s, v, x, h, tau = _symbols(robot, free_time, h_fixed, 0, N)
         f = robot.body_dynamics
-        xs = rk4_states(f, x, tau, h, self.substeps)
+        m = 1 if self.substeps is None else int(self.substeps)
+        xs = rk4_states(f, x, tau, h, m)
         gap = ca.Function("gap", [s, v], [_next_state(s, xs[-1], free_time)])
-        hs = h / self.substeps
+        hs = h / m
         pts = []
-        for z in [x, *xs[:-1]] if self.check_midpoints else []:
+        for i, z in enumerate([x, *xs[:-1]]):
+            if not self.check_midpoints:
+                break
             zd = f(z, tau)
             # In body coordinates: q' = R(phi) nu, q'' = R (nu' + S(omega) nu), S nu = [-w vy, w vx, 0].
             qd = zd[:3]
@@ -117,7 +148,10 @@ class MultipleShooting:
             qdd = ca.vertcat(c * a[0] - sn * a[1], sn * a[0] + c * a[1], a[2])
             mid_q = z[:3] + hs / 2 * qd + hs**2 / 8 * qdd
             pts.append(ca.vertcat(mid_q, z[3:] + hs / 2 * zd[3:]))
-        pts += xs[:-1]
+            if i < m - 1:
+                pts.append(xs[i])
+        if not self.check_midpoints:
+            pts = list(xs[:-1])
         points = ca.Function("points", [s, v], [ca.horzcat(*pts) if pts else ca.SX(6, 0)])
         # Mechanical work: Simpson on the substep grid (trapezoid when there is one step).
         pw = [ca.dot(tau, robot.wheel_speeds_body(z[3:])) for z in [x, *xs]]

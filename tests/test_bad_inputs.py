@@ -1,0 +1,569 @@
+"""Bad inputs, table-driven: every public entry point and every command-line verb refuses them
+with one line that names the field (a ConfigError, which is a ValueError), the command line
+with exit status 2 and no traceback; sizes that cannot fit in memory are refused before
+allocating; NumPy scalars are numbers, booleans and strings are not; the TOML round trip."""
+
+from __future__ import annotations
+
+import errno
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+from omnictrl import tuning, validation
+from omnictrl.cli import main
+from omnictrl.errors import ConfigError
+
+NAN, INF = math.nan, math.inf
+X0 = np.zeros(6)
+ROBOT = oc.OmniRobot()
+GAINS = oc.PIGains(0.1, 1.0)
+REF = oc.Lemniscate()
+
+
+def refused(call, field: str) -> str:
+    """``call()`` raises a one-line ConfigError (a ValueError) whose message names ``field``."""
+    with pytest.raises(ConfigError) as info:
+        call()
+    msg = str(info.value)
+    assert isinstance(info.value, ValueError)
+    assert field in msg, msg
+    assert "\n" not in msg and len(msg) < 400, msg
+    return msg
+
+
+def ids(rows):
+    return [r[0] for r in rows]
+
+
+# ---------------------------------------------------------------------------------- Python API
+def _loop(**kw):
+    return oc.VelocityLoop(ROBOT, GAINS, **kw)
+
+
+CLOSED_LOOP = [
+    ("T nan", dict(T=NAN), "T = nan"),
+    ("T inf", dict(T=INF), "T = inf"),
+    ("T str", dict(T="1"), "T = '1'"),
+    ("T bool", dict(T=True), "T = True"),
+    ("T too long", dict(T=1e9), "steps"),
+    ("dt_plant 0", dict(dt_plant=0), "dt_plant = 0"),
+    ("dt_plant nan", dict(dt_plant=NAN), "dt_plant = nan"),
+    ("dt_plant tiny", dict(dt_plant=1e-12), "dt_plant"),
+    ("disturbances dict", dict(disturbances={}), "disturbances"),
+    ("progress not callable", dict(progress=3), "progress = 3"),
+    ("x0 strings", dict(x0=["0"] * 6), "x0"),
+]
+
+
+@pytest.mark.parametrize("label, kw, field", CLOSED_LOOP, ids=ids(CLOSED_LOOP))
+def test_closed_loop(label, kw, field):
+    args = dict(T=0.05) | kw
+    T = args.pop("T")
+    refused(lambda: oc.closed_loop(ROBOT, _loop(), REF, T, **args), field)
+
+
+DISTURBANCES = [
+    ("seed -1", dict(seed=-1), "Disturbances.seed = -1"),
+    ("seed float", dict(seed=1.5), "Disturbances.seed"),
+    ("seed str", dict(seed="1"), "Disturbances.seed"),
+    ("seed too big", dict(seed=2**40), "Disturbances.seed"),
+    ("noise negative", dict(noise_std=-1.0), "Disturbances.noise_std"),
+    ("noise 2 values", dict(noise_std=(1.0, 2.0)), "Disturbances.noise_std"),
+    ("noise str", dict(noise_std="a"), "Disturbances.noise_std"),
+    ("delay str", dict(input_delay="yes"), "Disturbances.input_delay"),
+]
+
+
+@pytest.mark.parametrize("label, kw, field", DISTURBANCES, ids=ids(DISTURBANCES))
+def test_disturbances(label, kw, field):
+    refused(lambda: oc.Disturbances(**kw), field)
+
+
+OBSTACLE = [
+    ("x str", ("a", 0, 1), "Obstacle.x = 'a'"),
+    ("y None", (0, None, 1), "Obstacle.y = None"),
+    ("radius bool", (0, 0, True), "Obstacle.radius = True"),
+]
+
+
+@pytest.mark.parametrize("label, args, field", OBSTACLE, ids=ids(OBSTACLE))
+def test_obstacle(label, args, field):
+    refused(lambda: oc.Obstacle(*args), field)
+
+
+WAYPOINT = [
+    ("x str", dict(x="a", y=0), "Waypoint.x = 'a'"),
+    ("at str", dict(x=0, y=0, at="x"), "Waypoint.at = 'x'"),
+    ("phi str", dict(x=0, y=0, phi="x"), "Waypoint.phi = 'x'"),
+]
+
+
+@pytest.mark.parametrize("label, kw, field", WAYPOINT, ids=ids(WAYPOINT))
+def test_waypoint(label, kw, field):
+    refused(lambda: oc.Waypoint(**kw), field)
+
+
+PLAN_PROBLEM = [
+    ("N huge", dict(N=10**9), "PlanProblem.N"),
+    ("T str", dict(T="1"), "PlanProblem.T = '1'"),
+    ("T too long for the replay", dict(T=1e9), "steps"),
+    ("goal strings", dict(goal=["1", "0", "0"]), "PlanProblem.goal"),
+    ("weight str", dict(objective="mix", weights={"time": "x"}), "PlanProblem.weights['time'] = 'x'"),
+    ("weights list", dict(objective="mix", weights=[1]), "PlanProblem.weights"),
+    ("T_bounds scalar", dict(T_bounds=3), "PlanProblem.T_bounds"),
+    ("T_bounds str", dict(T_bounds=("a", "b")), "PlanProblem.T_bounds[0] = 'a'"),
+    ("margin str", dict(margin="a"), "PlanProblem.margin = 'a'"),
+    ("robot_radius str", dict(robot_radius="a"), "PlanProblem.robot_radius = 'a'"),
+    ("copper_loss None", dict(copper_loss=None), "PlanProblem.copper_loss = None"),
+    ("fixed_heading str", dict(fixed_heading="a"), "PlanProblem.fixed_heading = 'a'"),
+    ("obstacles int", dict(obstacles=3), "PlanProblem.obstacles = 3"),
+    ("waypoints int", dict(waypoints=3), "PlanProblem.waypoints = 3"),
+]
+
+
+@pytest.mark.parametrize("label, kw, field", PLAN_PROBLEM, ids=ids(PLAN_PROBLEM))
+def test_plan_problem(label, kw, field):
+    args = dict(start=[0, 0, 0], goal=[1, 0, 0]) | kw
+    refused(lambda: oc.PlanProblem(**args), field)
+
+
+VELOCITY_LOOP = [
+    ("PIGains kp str", lambda: oc.PIGains("a", 1), "PIGains.kp = 'a'"),
+    ("PIGains kp bool", lambda: oc.PIGains(True, 1), "PIGains.kp = True"),
+    ("PIGains ki None", lambda: oc.PIGains(1, None), "PIGains.ki = None"),
+    ("VelocityLoop dt str", lambda: _loop(dt="a"), "dt = 'a'"),
+    ("VelocityLoop dt None", lambda: _loop(dt=None), "dt = None"),
+    ("VelocityLoop pose_gain str", lambda: _loop(pose_gain="a"), "pose_gain"),
+    ("VelocityLoop limits dict", lambda: _loop(limits={"tau_max": 1}), "limits"),
+    ("FeedForward dt 0", lambda: oc.FeedForward(ROBOT, dt=0), "dt = 0"),
+    ("FeedForward dt str", lambda: oc.FeedForward(ROBOT, dt="a"), "dt = 'a'"),
+    ("FeedForward robot", lambda: oc.FeedForward(3), "robot"),
+    ("FeedForward limits dict", lambda: oc.FeedForward(ROBOT, limits={}), "limits"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", VELOCITY_LOOP, ids=ids(VELOCITY_LOOP))
+def test_velocity_loop(label, call, field):
+    refused(call, field)
+
+
+ROBOT_FUNCTIONS = [
+    ("mapped N 0", lambda: ROBOT.mapped("wheel_speeds", 0), "N = 0"),
+    ("mapped N float", lambda: ROBOT.mapped("wheel_speeds", 1.5), "N = 1.5"),
+    ("mapped N huge", lambda: ROBOT.mapped("wheel_speeds", 10**12), "N = "),
+    ("rollout K huge", lambda: ROBOT.rollout(0.01, 10**12), "K = "),
+    ("discrete dt str", lambda: ROBOT.discrete("a"), "dt = 'a'"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", ROBOT_FUNCTIONS, ids=ids(ROBOT_FUNCTIONS))
+def test_robot_functions(label, call, field):
+    refused(call, field)
+
+
+SIMULATE = [
+    ("T too long", dict(T=1e9), "steps"),
+    ("dt tiny", dict(dt=1e-12), "GiB"),
+    ("T bool", dict(T=True, dt=1.0), "T = True"),
+    ("x0 strings", dict(x0=["0"] * 6), "x0"),
+    ("u strings", dict(u=["1", "1", "1"]), "u = "),
+    ("compiled str", dict(compiled="yes"), "compiled = 'yes'"),
+    ("substeps float", dict(substeps=1.0), "substeps = 1.0"),
+]
+
+
+@pytest.mark.parametrize("label, kw, field", SIMULATE, ids=ids(SIMULATE))
+def test_simulate(label, kw, field):
+    args = dict(x0=X0, u=np.zeros(3), T=1.0, dt=0.01) | kw
+    x0, u = args.pop("x0"), args.pop("u")
+    refused(lambda: oc.simulate(ROBOT, x0, u, **args), field)
+
+
+ROBOT_PARAMS = [
+    ("replace unknown field", lambda: oc.RobotParams().replace(mass=3), "mass"),
+    ("four_wheel unknown field", lambda: oc.RobotParams.four_wheel(bogus=1), "bogus"),
+    ("scaled str", lambda: oc.RobotParams().scaled(mass="a"), "mass = 'a'"),
+    ("scaled friction bool", lambda: oc.RobotParams().scaled(friction=True), "friction = True"),
+    ("friction bool", lambda: oc.RobotParams(friction=True), "RobotParams.friction = True"),
+    ("wheels str", lambda: oc.RobotParams(wheels="abc"), "RobotParams.wheels = 'abc'"),
+    ("symmetric_layout huge", lambda: oc.symmetric_layout(10**9, 0.1), "n = 1000000000"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", ROBOT_PARAMS, ids=ids(ROBOT_PARAMS))
+def test_robot_params(label, call, field):
+    refused(call, field)
+
+
+REFERENCES = [
+    ("Circle clockwise str", lambda: oc.Circle(clockwise="no"), "clockwise = 'no'"),
+    ("Spline waypoints str", lambda: oc.Spline([["0", "0", "0"], ["1", "0", "0"]], [0, 1]), "waypoints"),
+    ("Spline times str", lambda: oc.Spline([[0, 0, 0], [1, 0, 0]], "ab"), "times = 'ab'"),
+    ("evaluate str", lambda: REF.evaluate("a"), "t = 'a'"),
+    ("grid too fine", lambda: REF.grid(1e-12), "steps"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", REFERENCES, ids=ids(REFERENCES))
+def test_references(label, call, field):
+    refused(call, field)
+
+
+TUNING = [
+    ("design_pi bandwidth str", lambda: tuning.design_pi(ROBOT, "a", 60), "bandwidth = 'a'"),
+    ("design_pi phase_margin str", lambda: tuning.design_pi(ROBOT, 20, "a"), "phase_margin = 'a'"),
+    ("design_pi robot", lambda: tuning.design_pi(3, 20, 60), "robot"),
+    ("linearize nu_op str", lambda: tuning.linearize(ROBOT, "abc"), "nu_op = 'abc'"),
+    ("linearize nu_op short", lambda: tuning.linearize(ROBOT, (1, 2)), "nu_op"),
+    ("analyse_loop gains", lambda: tuning.analyse_loop(ROBOT, 3), "gains = 3"),
+    ("body_step_response direction", lambda: tuning.body_step_response(ROBOT, GAINS, direction=5), "direction = 5"),
+    ("nonlinear step 0", lambda: tuning.nonlinear_step_response(ROBOT, GAINS, v=0), "v = 0"),
+    ("nonlinear dt 0", lambda: tuning.nonlinear_step_response(ROBOT, GAINS, dt=0), "dt = 0"),
+    ("nonlinear T too long", lambda: tuning.nonlinear_step_response(ROBOT, GAINS, T=1e9), "steps"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", TUNING, ids=ids(TUNING))
+def test_tuning(label, call, field):
+    refused(call, field)
+
+
+# ------------------------------------------------------------------------------- TOML files
+TOML = [
+    ("empty", "", "params file"),
+    ("comments only", "# nothing here\n\n", "params file"),
+    ("missing keys", "m = 11.0\n", "missing key"),
+    ("missing limits key", oc.RobotParams().to_toml().replace("omega_max = 25.0", ""), "limits.omega_max"),
+    ("missing wheel key", oc.RobotParams().to_toml().replace("drive =", "# drive =", 1), "wheels[0]"),
+    ("unknown top key", oc.RobotParams().to_toml() + "mass = 3\n", "mass"),
+    ("unknown limits key", oc.RobotParams().to_toml().replace("[limits]", "[limits]\nfoo = 1"), "foo"),
+    ("m a string", oc.RobotParams().to_toml().replace("m = 11.0", 'm = "11"'), "RobotParams.m = '11'"),
+    ("m a boolean", oc.RobotParams().to_toml().replace("m = 11.0", "m = true"), "RobotParams.m = True"),
+    ("limits not a table", 'name = "x"\nlimits = 3\n', "limits"),
+    ("wheels a string", 'name = "x"\nwheels = "abc"\n', "wheels"),
+    ("wheel not a table", 'name = "x"\nwheels = [1, 2, 3]\n', "wheels[0]"),
+    ("invalid TOML", "m = \n", "not valid TOML"),
+]
+
+
+@pytest.mark.parametrize("label, text, field", TOML, ids=ids(TOML))
+def test_from_toml(label, text, field, tmp_path):
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    refused(lambda: oc.RobotParams.from_toml(path), field)
+
+
+def test_from_toml_refuses_binary_files_folders_and_missing_files(tmp_path):
+    binary = tmp_path / "robot.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    assert "binary" in refused(lambda: oc.RobotParams.from_toml(binary), "params file")
+    assert "folder" in refused(lambda: oc.RobotParams.from_toml(tmp_path), "params file")
+    refused(lambda: oc.RobotParams.from_toml(tmp_path / "missing.toml"), "params file")
+    refused(lambda: oc.RobotParams.from_toml(None), "params file")
+
+
+@pytest.mark.parametrize(
+    "params",
+    [
+        oc.RobotParams(),
+        oc.RobotParams.four_wheel(),
+        oc.RobotParams.four_wheel(
+            name='my "robot" \\ C:\\path\ttab\nnewline \x01 ünïcødé',
+            friction=2.5e-3,
+            J=0.0,
+            limits=oc.Limits(tau_max=1.25, omega_max=math.inf),
+        ),
+        oc.RobotParams(wheels=oc.symmetric_layout(5, 0.17, offset=0.1), m=1e-3, Iz=1e5, name=""),
+    ],
+    ids=["default", "four-wheel", "custom name and limits", "five wheels, extreme numbers"],
+)
+def test_toml_round_trip(params, tmp_path):
+    path = tmp_path / "sub" / "robot.toml"
+    path.parent.mkdir()
+    text = params.to_toml(path)
+    back = oc.RobotParams.from_toml(path)
+    assert back == params
+    assert back.name == params.name and back.to_toml() == text
+
+
+# ------------------------------------------------------------------------------ NumPy scalars
+def test_numpy_scalars_are_numbers():
+    traj = oc.simulate(ROBOT, X0, np.zeros(3), T=np.float64(0.1), dt=np.float32(0.01))
+    assert traj.K == 10 and traj.t[-1] == pytest.approx(0.1)
+    assert ROBOT.rollout(np.float32(0.01), np.int64(5)).n_out() == 1
+    assert ROBOT.mapped("wheel_speeds", np.int64(4)).size_out(0) == (3, 4)
+    assert ROBOT.discrete(np.float32(0.01), substeps=np.int32(2)) is ROBOT.discrete(0.01, substeps=2)
+    loop = oc.VelocityLoop(ROBOT, oc.PIGains(np.float32(0.1), np.int32(1)), dt=np.float32(0.005), pose_gain=np.float64(2))
+    assert loop.dt == 0.005
+    dist = oc.Disturbances(noise_std=np.float32(1e-3), seed=np.int64(3))
+    res = oc.closed_loop(ROBOT, loop, REF, np.float32(0.05), dt_plant=np.float32(0.001), disturbances=dist)
+    assert len(res.status) == 10
+    prob = oc.PlanProblem(start=np.zeros(3, np.float32), goal=[np.int64(1), 0, 0], N=np.int64(10), T=np.float32(2.0), margin=np.float32(0.1))
+    assert prob.N == 10 and type(prob.N) is int and prob.T == 2.0
+    assert oc.Obstacle(np.float32(1), np.int64(0), np.float64(0.2)).x == 1.0
+    assert oc.RobotParams(m=np.float32(11), Iz=np.array(0.2)).m == 11.0
+    assert oc.Lemniscate(period=np.int64(20)).period == 20.0
+    assert tuning.design_pi(ROBOT, np.float32(20), np.int64(60)).kp > 0
+    assert oc.FeedForward(ROBOT, dt=np.float32(0.01)).dt == 0.01
+    assert validation.seed("seed", np.uint32(7)) == 7
+
+
+# ----------------------------------------------------------------------------- command line
+@pytest.fixture(scope="module")
+def paths(tmp_path_factory):
+    """A file, a path under it, an existing unwritable folder and one that cannot be made."""
+    root = tmp_path_factory.mktemp("bad")
+    afile = root / "afile"
+    afile.write_text("x")
+    binary = root / "robot.toml"
+    binary.write_bytes(bytes(range(256)) * 4)
+    locked = root / "locked"
+    locked.mkdir()
+    os.chmod(locked, 0o500)
+    unwritable = next((p for p in (locked, Path("/sys/kernel"), Path("/proc/1")) if p.is_dir() and not _writable(p)), None)
+    uncreatable = next((p for p in (locked / "sub", Path("/sys/omnictrl-test"), Path("/proc/omnictrl-test")) if not _creatable(p)), None)
+    yield dict(root=root, file=afile, under=afile / "sub", unwritable=unwritable, uncreatable=uncreatable, binary=binary)
+    os.chmod(locked, 0o700)
+
+
+def _writable(p: Path) -> bool:
+    try:
+        fd, name = tempfile.mkstemp(dir=p)
+    except OSError:
+        return False
+    os.close(fd)
+    os.unlink(name)
+    return True
+
+
+def _creatable(p: Path) -> bool:
+    try:
+        p.mkdir(parents=True)
+    except OSError:
+        return False
+    p.rmdir()
+    return True
+
+
+def cli_refuses(capsys, argv, field: str) -> str:
+    """``omnictrl argv`` exits 2 with one line on stderr that names ``field``, no traceback."""
+    rc = main([str(a) for a in argv])
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert rc == 2, err
+    assert "Traceback" not in err
+    assert len(lines) == 1, err
+    assert field in lines[0], lines[0]
+    return lines[0]
+
+
+OUT_ROWS = [("--out is a file", "file"), ("--out under a file", "under"), ("--out unwritable", "unwritable"), ("--out cannot be created", "uncreatable")]
+VERBS = {
+    "cases": ["cases"],
+    "inverse": ["inverse"],
+    "plan": ["plan", "--goal", "1,0,0"],
+    "mpc": ["mpc"],
+    "tune": ["tune"],
+    "sweep": ["sweep"],
+    "montecarlo": ["montecarlo"],
+    "compare": ["compare"],
+    "demo": ["demo"],
+}
+
+
+def _out(paths, kind):
+    p = paths[kind]
+    if p is None:
+        pytest.skip(f"no {kind} folder on this machine")
+    return p
+
+
+@pytest.mark.parametrize("label, kind", OUT_ROWS, ids=[r[0] for r in OUT_ROWS])
+@pytest.mark.parametrize("verb", list(VERBS))
+def test_cli_out_folder(verb, label, kind, paths, capsys):
+    cli_refuses(capsys, VERBS[verb] + ["--out", _out(paths, kind)], "--out")
+
+
+CLI_CASES = [
+    ("dt 0", ["--dt", "0"], "--dt"),
+    ("dt nan", ["--dt", "nan"], "--dt"),
+    ("dt too fine", ["--dt", "1e-12"], "--dt"),
+    ("phi0 inf", ["--phi0", "inf"], "--phi0"),
+    ("params binary", ["--params", "{binary}"], "params file"),
+    ("params folder", ["--params", "{root}"], "params file"),
+]
+CLI_INVERSE = [
+    ("T too long", ["--T", "1e9"], "--T"),
+    ("dt too fine", ["--dt", "1e-12"], "--dt"),
+    ("T nan", ["--T", "nan"], "--T"),
+    ("period huge", ["--period", "1e12"], "--T"),
+    ("center nan", ["--center", "nan,0"], "--center"),
+    ("spline times", ["--reference", "spline", "--waypoints", "0,0,0;1,0,0", "--times", "0,1,2"], "times"),
+]
+CLI_PLAN = [
+    ("weight no value", ["--objective", "mix", "--weight", "bogus"], "--weight"),
+    ("weight not a number", ["--objective", "mix", "--weight", "time=x"], "--weight"),
+    ("weight unknown", ["--objective", "mix", "--weight", "speed=1"], "--weight"),
+    ("obstacle radius", ["--obstacle", "1,0,-1"], "--obstacle"),
+    ("waypoint at", ["--waypoint", "1,0@2"], "--waypoint"),
+    ("waypoint at text", ["--waypoint", "1,0@x"], "--waypoint"),
+    ("T too long", ["--objective", "effort", "--T", "1e9"], "PlanProblem.T"),
+    ("N float", ["--N", "2.5"], "--N"),
+]
+CLI_MPC = [
+    ("dt 0", ["--dt", "0"], "--dt"),
+    ("dt nan", ["--dt", "nan"], "--dt"),
+    ("T nan", ["--T", "nan"], "--T"),
+    ("T inf", ["--T", "inf"], "--T"),
+    ("T below one period", ["--T", "0.01"], "--T"),
+    ("T too long", ["--T", "1e9"], "--T"),
+    ("dt too fine", ["--dt", "1e-12"], "--dt"),
+    ("seed -1", ["--seed", "-1"], "--seed"),
+    ("horizon x", ["--horizon", "x"], "--horizon"),
+    ("mismatch -1", ["--mismatch", "-1"], "--mismatch"),
+]
+CLI_TUNE = [
+    ("dt 0", ["--dt", "0"], "--dt"),
+    ("dt nan", ["--dt", "nan"], "--dt"),
+    ("step 0", ["--step", "0"], "--step"),
+    ("phase margin 90", ["--phase-margin", "90"], "--phase-margin"),
+    ("loop settles within one period", ["--bandwidth", "1e9"], "dt = 0.001"),
+    ("loop too slow to simulate", ["--bandwidth", "1e-9"], "steps"),
+]
+CLI_COMPARE = [
+    ("T 0", ["--T", "0"], "--T"),
+    ("T nan", ["--T", "nan"], "--T"),
+    ("T below one period", ["--T", "0.01"], "--T"),
+    ("seed -1", ["--seed", "-1"], "--seed"),
+    ("bandwidth 0", ["--bandwidth", "0"], "--bandwidth"),
+]
+CLI_PARAMS = [
+    ("out a folder", ["--out", "{root}"], "--out"),
+    ("out under a file", ["--out", "{under}/p.toml"], "--out"),
+    ("params binary", ["--params", "{binary}"], "params file"),
+]
+CLI_PARSER = [
+    ("unknown option", ["mpc", "--bogus", "--out", "{root}/x"], "--bogus"),
+    ("unknown verb", ["nosuchverb"], "nosuchverb"),
+    ("no verb", [], "command"),
+    ("missing --out", ["cases"], "--out"),
+    ("bad choice", ["mpc", "--backend", "x", "--out", "{root}/x"], "--backend"),
+]
+
+
+def _argv(paths, verb, args):
+    return ([verb] if verb else []) + [a.format(**{k: str(v) for k, v in paths.items()}) for a in args] + (
+        ["--out", str(paths["root"] / "out" / verb)] if verb and verb != "params" else []
+    )
+
+
+@pytest.mark.parametrize("label, args, field", CLI_CASES, ids=ids(CLI_CASES))
+def test_cli_cases(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "cases", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_INVERSE, ids=ids(CLI_INVERSE))
+def test_cli_inverse(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "inverse", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_PLAN, ids=ids(CLI_PLAN))
+def test_cli_plan(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "plan", ["--goal", "1,0,0", *args]), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_MPC, ids=ids(CLI_MPC))
+def test_cli_mpc(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "mpc", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_TUNE, ids=ids(CLI_TUNE))
+def test_cli_tune(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "tune", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_COMPARE, ids=ids(CLI_COMPARE))
+def test_cli_compare(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "compare", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_PARAMS, ids=ids(CLI_PARAMS))
+def test_cli_params(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "params", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_PARSER, ids=ids(CLI_PARSER))
+def test_cli_parser(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "", args), field)
+
+
+def test_cli_params_writes_into_a_missing_folder(tmp_path, capsys):
+    path = tmp_path / "new" / "deeper" / "robot.toml"
+    assert main(["params", "--four-wheel", "--out", str(path)]) == 0
+    assert oc.RobotParams.from_toml(path) == oc.RobotParams.four_wheel()
+
+
+def test_cli_output_error_is_one_line(tmp_path, capsys, monkeypatch):
+    def disk_full(self, path=None):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+
+    monkeypatch.setattr(oc.RobotParams, "to_toml", disk_full)
+    line = cli_refuses(capsys, ["params", "--out", tmp_path / "p.toml"], "p.toml")
+    assert "No space left on device" in line
+
+
+def test_cli_internal_error_traceback_only_with_verbose(tmp_path, capsys, monkeypatch):
+    def broken(self, path=None):
+        raise RuntimeError("something unexpected")
+
+    monkeypatch.setattr(oc.RobotParams, "to_toml", broken)
+    assert main(["params"]) == 1
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [
+        "omnictrl params: internal error: RuntimeError: something unexpected (rerun with -v for the traceback)"
+    ]
+    assert main(["-v", "params"]) == 1
+    err = capsys.readouterr().err
+    assert "Traceback" in err and "something unexpected" in err.splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    "args, field",
+    [(["mpc", "--dt", "0"], "--dt"), (["cases", "--params", "{binary}"], "params file"), (["compare", "--T", "0"], "--T")],
+    ids=["mpc dt 0", "cases binary params", "compare T 0"],
+)
+def test_cli_subprocess(args, field, paths):
+    argv = [sys.executable, "-m", "omnictrl", *_argv(paths, "", args), "--out", str(paths["root"] / "sub")]
+    out = subprocess.run(argv, capture_output=True, text=True, timeout=120, env=os.environ | {"MPLBACKEND": "Agg"})
+    assert out.returncode == 2, out.stderr
+    assert "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0], out.stderr
+
+
+# --------------------------------------------------------------------------- the shared checks
+VALIDATION = [
+    ("vector long message", lambda: validation.vector("v", np.full(1000, np.nan)), "v = <array of shape (1000,)>"),
+    ("flag int", lambda: validation.flag("f", 1), "f = 1"),
+    ("input_file folder", lambda: validation.input_file("file", tempfile.gettempdir()), "file"),
+    ("output_file folder", lambda: validation.output_file("--out", tempfile.gettempdir()), "--out"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", VALIDATION, ids=ids(VALIDATION))
+def test_validation(label, call, field):
+    refused(call, field)
+
+
+def test_float32_reads_as_its_decimal():
+    assert validation.positive("dt", np.float32(0.01)) == 0.01
+    assert validation.real("x", np.array(np.float16(0.1))) == 0.1
+    assert validation.real("x", np.float64(0.1)) == 0.1
