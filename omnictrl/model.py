@@ -13,6 +13,8 @@ and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 
 import casadi as ca
 import numpy as np
@@ -28,6 +30,34 @@ __all__ = ["OmniRobot"]
 def _rotation(phi: ca.SX) -> ca.SX:
     c, s = ca.cos(phi), ca.sin(phi)
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+#: Most derived Functions (discretisations, rollouts, maps) an OmniRobot keeps; the least
+#: recently used is dropped beyond it, so sweeping over many horizons or durations cannot grow
+#: memory without bound.
+CACHE_SIZE = 64
+
+
+class _FunctionCache:
+    """A small least-recently-used cache of derived Functions, keyed by their parameters."""
+
+    def __init__(self, maxsize: int) -> None:
+        self.maxsize = maxsize
+        self._d: OrderedDict[tuple, ca.Function] = OrderedDict()
+
+    def get_or_build(self, key: tuple, build) -> ca.Function:
+        f = self._d.get(key)
+        if f is None:
+            f = build()
+            self._d[key] = f
+            while len(self._d) > self.maxsize:
+                self._d.popitem(last=False)
+        else:
+            self._d.move_to_end(key)
+        return f
+
+    def __len__(self) -> int:
+        return len(self._d)
 
 
 class OmniRobot:
@@ -142,7 +172,7 @@ class OmniRobot:
         self.wheel_speeds_body = ca.Function("wheel_speeds_body", [nub], [thd_b], ["nu"], ["omega"])
         self.to_body = ca.Function("to_body", [x], [ca.vertcat(x[:3], nu)], ["x"], ["z"])
         self.to_world = ca.Function("to_world", [z], [ca.vertcat(z[:3], Rz @ nub)], ["z"], ["x"])
-        self._cache: dict[tuple, ca.Function] = {}
+        self._cache = _FunctionCache(CACHE_SIZE)
 
     def discrete(self, dt: float, method: Method | str = "rk4", substeps: int = 1) -> ca.Function:
         """The one-step map ``F(x, tau) -> x_next`` over ``dt`` seconds, torque held constant.
@@ -166,11 +196,7 @@ class OmniRobot:
         m = V.choice("method", method, Method)
         substeps = V.integer("substeps", substeps, minimum=1)
         key = ("discrete", dt, m, substeps)
-        F = self._cache.get(key)
-        if F is None:
-            F = build_discrete(self.forward_dynamics, dt, m, substeps)
-            self._cache[key] = F
-        return F
+        return self._cache.get_or_build(key, lambda: build_discrete(self.forward_dynamics, dt, m, substeps))
 
     def compiled_discrete(self, dt: float, substeps: int = 1) -> ca.Function:
         """:meth:`discrete` with RK4, compiled to C (see :func:`omnictrl.codegen.compile_function`).
@@ -183,11 +209,7 @@ class OmniRobot:
         dt = V.positive("dt", dt, unit="s")
         substeps = V.integer("substeps", substeps, minimum=1)
         key = ("compiled", dt, substeps)
-        F = self._cache.get(key)
-        if F is None:
-            F = compile_function(self.discrete(dt, Method.RK4, substeps))
-            self._cache[key] = F
-        return F
+        return self._cache.get_or_build(key, lambda: compile_function(self.discrete(dt, Method.RK4, substeps)))
 
     def rollout(
         self, dt: float, K: int, method: Method | str = "rk4", substeps: int = 1, *, compiled: bool = False
@@ -206,12 +228,8 @@ class OmniRobot:
         if compiled and m is not Method.RK4:
             raise ConfigError.field("method", m.value, "'rk4' when compiled=True (integrator plugins do not generate C)")
         key = ("rollout", dt, K, m, substeps, compiled)
-        Fa = self._cache.get(key)
-        if Fa is None:
-            F = self.compiled_discrete(dt, substeps) if compiled else self.discrete(dt, m, substeps)
-            Fa = F.mapaccum(K)
-            self._cache[key] = Fa
-        return Fa
+        step = (lambda: self.compiled_discrete(dt, substeps)) if compiled else (lambda: self.discrete(dt, m, substeps))
+        return self._cache.get_or_build(key, lambda: step().mapaccum(K))
 
     def mapped(self, name: str, N: int) -> ca.Function:
         """One of the robot's Functions evaluated over ``N`` columns at once (cached ``map``).
@@ -223,11 +241,7 @@ class OmniRobot:
         name = V.choice("name", name, allowed)
         N = V.integer("N", N, minimum=1, maximum=V.MAX_SAMPLES)
         key = ("map", name, N)
-        fm = self._cache.get(key)
-        if fm is None:
-            fm = getattr(self, name).map(N)
-            self._cache[key] = fm
-        return fm
+        return self._cache.get_or_build(key, lambda: getattr(self, name).map(N))
 
     def __repr__(self) -> str:
         return f"OmniRobot(nu={self.nu}, params={self.params.name!r})"

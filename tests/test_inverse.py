@@ -53,8 +53,11 @@ def test_constant_speed_circle_needs_the_centripetal_force(robot3):
     F3 = -Fmx / math.sqrt(3) - Fmy / 3
     expected = p.r * np.column_stack([F1, F2, F3])
     np.testing.assert_allclose(oc.inverse_torques(robot3, ref, t), expected, rtol=1e-12, atol=1e-14)
-    # The wheel-inertia term is not small: without it the torques would be 21 % lower.
-    assert 1.5 * p.J / p.r**2 / p.m > 0.2
+    # The wheel-inertia term is not small: the same motion of a robot without wheel inertia
+    # needs m / (m + 3J/2r^2) of these torques (21 % less for the defaults).
+    no_J = oc.inverse_torques(oc.OmniRobot(p.replace(J=0.0)), ref, t)
+    np.testing.assert_allclose(no_J, expected * p.m / mass, rtol=1e-12, atol=1e-14)
+    assert np.abs(no_J).max() < 0.8 * np.abs(expected).max()
 
 
 @pytest.mark.parametrize("robot_name", ["robot3", "robot4"])

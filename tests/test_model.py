@@ -168,3 +168,17 @@ def test_body_coordinates_are_the_same_dynamics(robot):
             np.asarray(robot.body_dynamics(z, tau)).ravel(), np.asarray(zdot_chain(x, tau)).ravel(), rtol=1e-12, atol=1e-12
         )
         np.testing.assert_allclose(np.asarray(robot.wheel_speeds_body(z[3:])).ravel(), np.asarray(robot.wheel_speeds(x)).ravel(), atol=1e-13)
+
+
+def test_derived_functions_are_cached_but_bounded():
+    from omnictrl.model import CACHE_SIZE
+
+    robot = oc.OmniRobot(oc.RobotParams())
+    F = robot.discrete(0.01)
+    assert robot.discrete(0.01) is F  # built once
+    for k in range(2 * CACHE_SIZE):
+        robot.discrete(0.001 * (k + 1), substeps=2)
+    assert len(robot._cache) == CACHE_SIZE
+    assert robot.discrete(0.01) is not F  # the least recently used went first
+    x, u = np.full(6, 0.1), np.full(3, 0.05)
+    np.testing.assert_array_equal(np.asarray(robot.discrete(0.01)(x, u)), np.asarray(F(x, u)))

@@ -153,7 +153,12 @@ def test_closed_loop_files(robot3, tmp_path):
     res = oc.closed_loop(robot3, oc.NMPC(robot3, horizon=10, dt=0.05), ref, 1.0)
     path = res.to_csv(tmp_path / "cl.csv")
     lines = path.read_text().splitlines()
-    assert len(lines) == 21 and lines[1].endswith(",ok," + lines[1].split(",")[-1])
+    head, rows = lines[0].split(","), [r.split(",") for r in lines[1:]]
+    assert len(rows) == 20 and head[-2:] == ["status", "solve_time[s]"]
+    assert [r[-2] for r in rows] == list(res.status) and set(res.status) == {"ok"}
+    taus = np.array([[float(v) for v in r[head.index("tau1[N m]") : head.index("tau3[N m]") + 1]] for r in rows])
+    np.testing.assert_allclose(taus, res.trajectory.u, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose([float(r[0]) for r in rows], np.arange(20) * 0.05, atol=1e-12)
     s = res.to_json(tmp_path / "cl.json").read_text()
     assert "position RMSE [m]" in s
 

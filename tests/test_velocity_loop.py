@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import omnictrl as oc
-from omnictrl.sweep import SweepTask, grid_points, monte_carlo_points, run_sweep
+from omnictrl.sweep import SweepTask, grid_points, monte_carlo_points, read_table, run_sweep
 from omnictrl.tuning import analyse_loop, body_step_response, design_pi, linearize, nonlinear_step_response, robot_nlsys
 from omnictrl.velocity_loop import FeedForward, PIGains, VelocityLoop
 
@@ -127,10 +127,6 @@ def test_pose_loop_and_feedforward_under_mismatch(robot3, gains):
     assert np.abs(loop.trajectory.u).max() <= robot3.params.limits.tau_max
 
 
-def _table(path):
-    return path.read_text()
-
-
 @pytest.mark.slow
 def test_interrupted_sweep_resumes_to_the_same_table(tmp_path):
     pts = grid_points([10.0, 20.0], [45.0, 60.0]) + [p for p in monte_carlo_points(2, bandwidth=20.0, phase_margin=60.0, seed=1)]
@@ -155,9 +151,9 @@ def test_interrupted_sweep_resumes_to_the_same_table(tmp_path):
     seen = []
     run_sweep(pts, task, part, max_workers=2, progress=lambda d, t, r: seen.append(r["id"]))
     assert len(seen) == len(pts) - (len(partial_rows) - 1)  # only the missing points ran
-    assert _table(part) == _table(full)
-    rows = [r.split(",") for r in _table(full).splitlines()[1:]]
-    assert all(r[-1] == "ok" for r in rows)
+    assert part.read_text() == full.read_text()  # byte for byte, in the same order
+    rows = read_table(full)
+    assert [r["id"] for r in rows] == [p.id for p in pts] and all(r["status"] == "ok" for r in rows)
 
 
 @pytest.mark.slow

@@ -160,7 +160,7 @@ class NLPSolver:
         self._lbg, self._ubg = np.array(lbg), np.array(ubg)
         self._off = [k * (6 + n) for k in range(N + 1)]
 
-    def solve(self, x0, xbar, ubar, xref, uref, iterations=None, d=None):
+    def solve(self, x0, xbar, ubar, xref, uref, d=None):
         N, n = self.N, self.n
         d = np.zeros(n) if d is None else d
         w0 = np.empty(self._lbw.size)

@@ -61,7 +61,6 @@ class RTISolver:
         lin = stage.map(N)
         self._cut = np.cumsum([0, 6, len(pat[0]), len(pat[1]), n, len(pat[2])])
         self.lin = compile_function(lin) if options.compiled else lin
-        self.F = F
         self.speed_limited = math.isfinite(limits.omega_max)
         # Wheel-speed rows divided by their norm (~1/r, 25 here): unscaled, OSQP's one rho for
         # every bound row made the ADMM take 4-12x the iterations whenever a torque bound was
