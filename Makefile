@@ -8,7 +8,7 @@ STAMP := $(VENV)/.omnictrl-installed
 BENCH_STAMP := $(VENV)/.omnictrl-bench-installed
 OUT ?= out/demo
 
-.PHONY: demo test bench clean
+.PHONY: demo test bench docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -26,12 +26,18 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m omnictrl demo --out $(OUT)
 
 test: $(STAMP)
+	$(PY) -m ruff check omnictrl tests benchmarks examples docs
 	MPLBACKEND=Agg $(PY) -m pytest
 
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/run_all.py
 
+# API reference and user guide: out/docs/html/index.html. Warnings are errors; -E rereads
+# every page, because autodoc does not notice edited docstrings.
+docs: $(STAMP)
+	MPLBACKEND=Agg $(PY) -m sphinx -b html -E -W --keep-going -q -d out/docs/doctrees docs out/docs/html
+
 clean:
-	rm -rf $(VENV) out .pytest_cache benchmarks/out build *.egg-info
+	rm -rf $(VENV) out .pytest_cache .ruff_cache benchmarks/out build *.egg-info
 	rm -f jit_tmp* tmp_casadi_compiler_shell* *.so *.o
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -15,9 +15,10 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import omnictrl as oc  # noqa: E402
-from omnictrl.codegen import compile_function  # noqa: E402
-from common import fmt_time, machine, table, timeit  # noqa: E402
+from common import fmt_time, machine, table, timeit
+
+import omnictrl as oc
+from omnictrl.codegen import compile_function
 
 robot = oc.OmniRobot(oc.RobotParams())
 Minv = np.linalg.inv(robot.Mbar)

@@ -8,8 +8,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import omnictrl as oc  # noqa: E402
-from common import fmt_time, machine, table, timeit  # noqa: E402
+from common import fmt_time, machine, table, timeit
+
+import omnictrl as oc
 
 
 def main() -> str:

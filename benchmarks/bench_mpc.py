@@ -24,9 +24,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import omnictrl as oc  # noqa: E402
-from common import machine, table  # noqa: E402
-from omnictrl.mpc import ControlStep, MPCOptions, MPCWeights  # noqa: E402
+from common import machine, table
+
+import omnictrl as oc
+from omnictrl.mpc import ControlStep, MPCOptions, MPCWeights
 
 N, DT, T = 20, 0.05, 20.0
 NO_LIMITS = oc.Limits(tau_max=math.inf, omega_max=math.inf)

@@ -24,9 +24,10 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-import omnictrl as oc  # noqa: E402
-from common import fmt_time, machine, table  # noqa: E402
-from omnictrl.planning import Obstacle, Planner, PlanProblem, SolverOptions  # noqa: E402
+from common import fmt_time, machine, table
+
+import omnictrl as oc
+from omnictrl.planning import Obstacle, Planner, PlanProblem, SolverOptions
 
 
 def _solves(planner, repeat=9):

@@ -6,7 +6,7 @@ import os
 import platform
 import statistics
 import time
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 
 def timeit(fn: Callable[[], object], *, repeat: int = 7, number: int = 1, warmup: int = 1) -> float:

@@ -12,12 +12,20 @@ from __future__ import annotations
 
 from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
-from .mpc import NMPC, ControlStep, MPCOptions, MPCWeights
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .integrators import Method
-from .inverse import FeasibilityReport, ReplayResult, check_feasibility, feedforward_torques, force_analysis, inverse_torques, replay_feedforward
+from .inverse import (
+    FeasibilityReport,
+    ReplayResult,
+    check_feasibility,
+    feedforward_torques,
+    force_analysis,
+    inverse_torques,
+    replay_feedforward,
+)
 from .limits import LimitCheck, LimitReport, limit_report
 from .model import OmniRobot
+from .mpc import NMPC, ControlStep, MPCOptions, MPCWeights
 from .params import Limits, RobotParams, Wheel, symmetric_layout
 from .planning import (
     Objective,

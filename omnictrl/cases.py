@@ -1,4 +1,4 @@
-"""The seed paper's three open-loop cases (section 5, MODEL.md)."""
+"""The paper's three open-loop cases (its section 5; closed forms in docs/model.rst)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _display as _d
+from . import validation as V
 from .errors import ConfigError
 from .inverse import force_analysis
 from .model import OmniRobot
@@ -50,8 +52,6 @@ class PaperCase:
         Duration (s).
     F_w : numpy.ndarray, shape (3,)
         The world force/torque ``[F_wx, F_wy, tau_m]`` the torques were computed for.
-    phi_force : float
-        Heading (rad) at which the force analysis was done (0: case 3 reuses case 1's torques).
     """
 
     k: int
@@ -61,7 +61,12 @@ class PaperCase:
     tau: np.ndarray
     T: float
     F_w: np.ndarray
-    phi_force: float
+
+    def __repr__(self) -> str:
+        """The case's title, torques, duration, start and what the paper reports."""
+        head = f"PaperCase {self.k}: {self.title}"
+        applied = f"tau = {_d.nums(self.tau, 'N m')} for {_d.num(self.T, 's')} from x0 = {_d.nums(self.x0)}"
+        return _d.block(head, [applied, f"F_w = {_d.nums(self.F_w)} (N, N, N m)", f"expected: {self.expected}"])
 
     def simulate(self, robot: OmniRobot, dt: float = 1e-3, **kw) -> Trajectory:
         """Roll the case out on ``robot`` (see :func:`omnictrl.simulate`)."""
@@ -123,8 +128,10 @@ def paper_case(k: int, robot: OmniRobot | None = None, *, phi0: float = math.pi 
     """
     if k not in (1, 2, 3) or isinstance(k, bool):
         raise ConfigError.field("k", k, "1, 2 or 3")
-    if not math.isfinite(phi0):
-        raise ConfigError.field("phi0", phi0, "finite (rad)")
+    # Beyond 1e6 rad a float64 heading keeps less than 1e-10 rad of resolution, and cos/sin of
+    # it is meaningless for a model whose accuracy is checked to 1e-11 (the NMPC refuses it too).
+    phi0 = V.in_range("phi0", phi0, -1e6, 1e6, unit="rad")
+    T = V.positive("T", T, unit="s")
     if robot is None:
         robot = OmniRobot()
     F_w = np.array([0.0, 0.0, 1.0]) if k == 2 else np.array([1.0, 0.0, 0.0])
@@ -133,7 +140,7 @@ def paper_case(k: int, robot: OmniRobot | None = None, *, phi0: float = math.pi 
     if k == 3:
         x0[:3] = [1.0, 1.0, phi0]
     title, expected = _TEXT[k]
-    return PaperCase(k=k, title=title, expected=expected, x0=x0, tau=tau, T=float(T), F_w=F_w, phi_force=0.0)
+    return PaperCase(k=k, title=title, expected=expected, x0=x0, tau=tau, T=float(T), F_w=F_w)
 
 
 def case_invariants(case: PaperCase, traj: Trajectory) -> dict[str, float]:
@@ -172,7 +179,7 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
     from pathlib import Path
 
     from .fileio import savefig, write_json, write_text
-    from .plotting import plot_case, plot_wheels
+    from .plotting import plot_case, plot_wheels, plot_xy_time
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -224,24 +231,8 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
             lines.append(f"- largest deviation from the closed-form solution: {entry['max |x - closed form|']:.3e}")
         lines.append("")
         if k == 3:
-            fig = _xy_time_figure(traj)
+            fig, _ = plot_xy_time(traj, title="Case 3 (Fig. 10): X and Y grow together, phi stays phi0")
             savefig(fig, out / "case3_xy_time.png", dpi=110)
     write_json(out / "summary.json", summary)
     write_text(out / "summary.md", "\n".join(lines))
     return summary
-
-
-def _xy_time_figure(traj: Trajectory):
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=(7, 4), layout="constrained")
-    ax = fig.add_subplot()
-    ax.plot(traj.t, traj.x[:, 0], label="X")
-    ax.plot(traj.t, traj.x[:, 1], "--", label="Y")
-    ax.plot(traj.t, traj.x[:, 2], ":", label="phi [rad]")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("X, Y [m]; phi [rad]")
-    ax.set_title("Case 3 (Fig. 10): X and Y grow together, phi stays phi0")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    return fig

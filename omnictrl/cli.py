@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import argparse
-import json
+import contextlib
 import logging
 import math
+import os
+import re
+import signal
 import sys
+import threading
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Callable, Sequence
 
 import numpy as np
 
@@ -57,8 +61,36 @@ class _UsageError(Exception):
     """A command-line usage error; main() reports it as one line, exit status 2."""
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows each option's default as typed on the command line ("5,10,20"), except
+    for flags and options without one (their help says what happens instead)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if "%(default)" in text or default is None or default is False or default is argparse.SUPPRESS or not (action.option_strings or action.nargs in ("?", "*")):
+            return text
+        if isinstance(default, (list, tuple)):
+            default = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in default)
+        elif isinstance(default, float):
+            default = f"{default:g}"
+        return f"{text} (default: {str(default).replace('%', '%%')})"
+
+
+_NEGATIVE_VALUE = re.compile(r"^-\.?\d[\d.,;:@eE+\-]*[MGKmgk]?$")
+
+
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line (no usage block) and do not exit."""
+    """An ArgumentParser whose errors are one line (no usage block) and do not exit, and whose
+    help shows the defaults (subcommands inherit both)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs.setdefault("formatter_class", _HelpFormatter)
+        super().__init__(*args, **kwargs)
+        # A value such as "-0.5,0,0" (a pose, an obstacle, a waypoint list) is a value, not an
+        # option: argparse's own test only knows plain negative numbers. No option of ours
+        # starts with a digit, so nothing is lost.
+        self._negative_number_matcher = _NEGATIVE_VALUE
 
     def error(self, message: str):  # type: ignore[override]
         raise _UsageError(f"{self.prog}: error: {' '.join(message.split())}")
@@ -144,14 +176,14 @@ def _waypoints(text: str) -> list[list[float]]:
 
 def _add_reference_args(p: argparse.ArgumentParser, default: str = "lemniscate") -> None:
     g = p.add_argument_group("reference")
-    g.add_argument("--reference", choices=REFERENCE_KINDS, default=default, help=f"desired motion (default {default})")
+    g.add_argument("--reference", choices=REFERENCE_KINDS, default=default, help="desired motion")
     g.add_argument("--period", type=_POS, default=20.0, help="circle/lemniscate period (s)")
     g.add_argument("--amplitude", type=_POS, default=1.0, help="lemniscate half-width (m)")
     g.add_argument("--radius", type=_POS, default=1.0, help="circle radius (m)")
     g.add_argument("--center", type=_floats(2), default=[0.0, 0.0], help="circle/lemniscate centre X,Y (m)")
     g.add_argument("--phase", type=_FINITE, default=0.0, help="circle start angle (rad)")
     g.add_argument("--clockwise", action="store_true", help="circle: travel clockwise")
-    g.add_argument("--phi0", type=_FINITE, default=None, help="heading at t = 0 (rad); case 3: initial heading (default pi/4)")
+    g.add_argument("--phi0", type=_FINITE, default=None, help="heading at t = 0 (rad); default: 0, for case 3 (its initial heading) pi/4")
     g.add_argument("--spin", type=_FINITE, default=0.0, help="circle/lemniscate heading rate (rad/s)")
     g.add_argument("--start", type=_floats(3), default=[0.0, 0.0, 0.0], help="line/point start pose X,Y,phi")
     g.add_argument("--goal", type=_floats(3), default=[2.0, 1.0, 1.57], help="line/point goal pose X,Y,phi")
@@ -171,9 +203,9 @@ def _reference(args: argparse.Namespace, robot: OmniRobot):
     kind = args.reference
     phi0 = 0.0 if args.phi0 is None else args.phi0
     if kind == "lemniscate":
-        return R.Lemniscate(args.center, args.amplitude, args.period, phi0=phi0, spin=args.spin)
+        return R.Lemniscate(center=args.center, amplitude=args.amplitude, period=args.period, phi0=phi0, spin=args.spin)
     if kind == "circle":
-        return R.Circle(args.center, args.radius, args.period, clockwise=args.clockwise, phase=args.phase, phi0=phi0, spin=args.spin)
+        return R.Circle(center=args.center, radius=args.radius, period=args.period, clockwise=args.clockwise, phase=args.phase, phi0=phi0, spin=args.spin)
     if kind == "line":
         return R.Line(args.start, args.goal, args.duration, profile=args.profile, accel_fraction=args.accel_fraction)
     if kind == "point":
@@ -276,6 +308,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
             tau_max=limits.tau_max if args.tau_max is None else args.tau_max,
             omega_max=limits.omega_max if args.omega_max is None else args.omega_max,
         )
+    if args.weight and args.objective != "mix":
+        raise ConfigError.field("--weight", args.weight, "given only with --objective mix (the other objectives have no weights)")
     weights = {}
     for item in args.weight or []:
         k, _, v = item.partition("=")
@@ -298,9 +332,14 @@ def cmd_plan(args: argparse.Namespace) -> int:
     verify = VerifyOptions(max_refinements=V.integer("--max-refinements", args.max_refinements, minimum=0))
     planner = Planner(robot, problem, method=args.method, solver=args.solver, options=SolverOptions(compiled=args.compiled), verify=verify)
     res = planner.solve()
+    summary = res.summary()
+    if res.raw is None:  # refused before solving (no gap, too short): there is no plan to write
+        write_json(out / "summary.json", summary)
+        print(f"omnictrl plan: {res.status.value}: {res.message}", file=sys.stderr)
+        print(f"no plan computed; wrote summary.json to {out}")
+        return 3
     res.trajectory.to_csv(out / "plan.csv")
     res.trajectory.to_npz(out / "plan.npz")
-    summary = res.summary()
     if res.verification is not None:
         # The key earlier versions wrote (full-state max-norm at the nodes), kept for readers of it.
         summary["replay max deviation (RK4, <= 1 ms steps)"] = summary["verification"]["max replay state deviation (max-norm, mixed units)"]
@@ -311,7 +350,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     print(f"{res.status.value}: {res.message}")
     cost = f"cost {res.cost:.6g}" if math.isfinite(res.cost) else "no cost (no plan)"
     print(f"{res.line()}; {cost}; wrote plan.csv, plan.npz, plan.png, summary.json to {out}")
-    return 0 if res.success else 1
+    if not res.success:
+        print(f"omnictrl plan: {res.status.value}: the plan is not usable (see summary.json and plan.png)", file=sys.stderr)
+        return 3
+    return 0
 
 
 class _Progress:
@@ -357,7 +399,7 @@ def _add_closed_loop_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--T", type=_POS, default=None, help="duration (s); default the reference's duration or period")
     g.add_argument("--mismatch", type=_FACTOR, default=0.0, help="plant mass and Iz are (1 + this) times the model's")
     g.add_argument("--J-mismatch", type=_FACTOR, default=0.0, help="plant wheel inertia is (1 + this) times the model's")
-    g.add_argument("--friction", type=_NONNEG, default=None, help="plant viscous wheel friction (N m s/rad)")
+    g.add_argument("--friction", type=_NONNEG, default=None, help="plant viscous wheel friction (N m s/rad); default: the model's")
     g.add_argument("--noise", type=_NONNEG, default=0.0, help="position noise std (m); heading 2x (rad), speeds 5x and 10x")
     g.add_argument("--delay", action="store_true", help="one-sample input delay")
     g.add_argument("--no-saturation", action="store_true", help="the plant does not clip torques")
@@ -379,6 +421,7 @@ def _write_closed_loop(res, robot: OmniRobot, out: Path, title: str) -> dict:
 def cmd_mpc(args: argparse.Namespace) -> int:
     from .closedloop import closed_loop
     from .mpc import NMPC, MPCOptions
+    from .plotting import run_conditions
 
     V.output_dir("--out", args.out)
     robot = _robot(args)
@@ -387,8 +430,9 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     ctrl = NMPC(
         robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp, offset_free=args.offset_free)
     )
-    res = closed_loop(_plant(args, robot), ctrl, ref, T, disturbances=_disturbances(args), progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
-    s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}), mismatch {args.mismatch:+.0%}")
+    plant, dist = _plant(args, robot), _disturbances(args)
+    res = closed_loop(plant, ctrl, ref, T, disturbances=dist, progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
+    s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}; {run_conditions(robot.params, plant.params, dist)}")
     fallbacks = f"fallbacks {s['fallbacks']}"
     if s["fallbacks"]:
         # Which fallback carried the robot, and the most frequent reason.
@@ -418,14 +462,20 @@ def cmd_tune(args: argparse.Namespace) -> int:
         raise ConfigError.field("--step", args.step, "a finite, non-zero body-velocity step (m/s): the response is normalised by it")
     V.output_dir("--out", args.out)
     robot = _robot(args)
-    gains = design_pi(robot, args.bandwidth, args.phase_margin)
-    rep = analyse_loop(robot, gains)
+    gains = design_pi(robot, args.bandwidth, args.phase_margin, discrete=args.discrete, dt=args.dt, delay=args.delay if args.discrete else 0)
+    rep = analyse_loop(robot, gains, dt=args.dt, delay=args.delay)
     lin = body_step_response(robot, gains)
     nl = nonlinear_step_response(robot, gains, v=args.step, dt=args.dt)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     summary = {
-        "requested": {"bandwidth [rad/s]": args.bandwidth, "phase margin [deg]": args.phase_margin},
+        "requested": {
+            "bandwidth [rad/s]": args.bandwidth,
+            "phase margin [deg]": args.phase_margin,
+            "designed for": f"the sampled loop (dt = {args.dt:g} s, zero-order hold, delay {args.delay} samples)" if args.discrete else "the continuous loop",
+            "control period [s]": args.dt,
+            "delay [samples]": args.delay,
+        },
         "design (coupled plant, per mode)": rep.summary(),
         "nonlinear closed loop step (vx)": {k: float(v) for k, v in nl["info"].items()}
         | {"step [m/s]": args.step, "control period [s]": args.dt}
@@ -434,14 +484,34 @@ def cmd_tune(args: argparse.Namespace) -> int:
     }
     write_json(out / "gains.json", {"kp": gains.kp, "ki": gains.ki})
     write_json(out / "summary.json", summary)
-    fig, _ = plot_loop_bode(rep)
+    fig, _ = plot_loop_bode(rep, dt=args.dt, bandwidth=args.bandwidth, phase_margin=args.phase_margin)
     savefig(fig, out / "bode.png", dpi=100)
-    fig, _ = plot_step_comparison(lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"], limits_report=nl["result"].limits_report)
+    arm = float(np.sqrt(np.mean(robot.A[2] ** 2)))  # m: a yaw-rate step with the wheel speeds of the vx step
+    rot = (body_step_response(robot, gains, direction=2), nonlinear_step_response(robot, gains, v=args.step / arm, dt=args.dt, direction=2))
+    title = f"steps of the PI loop (kp = {gains.kp:.4g} N m s/rad, ki = {gains.ki:.4g} N m/rad): linear design against the nonlinear loop at dt = {args.dt * 1e3:g} ms; steps {args.step:g} m/s and {args.step / arm:.3g} rad/s"
+    fig, _ = plot_step_comparison(lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"], limits_report=nl["result"].limits_report, rotation=rot, title=title)
     savefig(fig, out / "step.png", dpi=100)
     pm = ", ".join(f"{p:.1f}" for p in rep.phase_margins)
     wc = ", ".join(f"{w:.3g}" for w in rep.crossovers)
     print(f"kp = {gains.kp:.5g} N m s/rad, ki = {gains.ki:.5g} N m/rad")
     print(f"coupled loop: phase margins {pm} deg at {wc} rad/s (modes), gain margins {', '.join(f'{g:.3g}' for g in rep.gain_margins)}, Ms = {rep.Ms:.3f}")
+    d = rep.discrete
+    if not d.stable:
+        print(
+            f"sampled at {d.dt * 1e3:g} ms (zero-order hold, delay {d.delay}): UNSTABLE (closed-loop poles outside the unit "
+            f"circle): margins and Ms do not apply; wrote gains.json, summary.json, bode.png, step.png to {out}"
+        )
+        print(
+            f"omnictrl tune: the sampled loop at dt = {d.dt:g} s is unstable for these gains: use a shorter --dt, a lower "
+            "--bandwidth, or --discrete to design for the sampled loop",
+            file=sys.stderr,
+        )
+        return 3
+    print(
+        f"sampled at {d.dt * 1e3:g} ms (zero-order hold, delay {d.delay}): phase margins {', '.join(f'{p:.1f}' for p in d.phase_margins)} deg at "
+        f"{', '.join(f'{w:.3g}' for w in d.crossovers)} rad/s, gain margins {', '.join(f'{20 * math.log10(g):.1f}' if math.isfinite(g) else 'inf' for g in d.gain_margins)} dB, "
+        f"Ms = {d.Ms:.3f}" + ("" if d.stable else ", UNSTABLE")
+    )
     print(
         f"step: rise {lin['info']['RiseTime'] * 1e3:.1f} ms (nonlinear {nl['info']['RiseTime'] * 1e3:.1f}), overshoot "
         f"{lin['info']['Overshoot']:.1f} % ({nl['info']['Overshoot']:.1f}), settling {lin['info']['SettlingTime'] * 1e3:.0f} ms "
@@ -455,6 +525,9 @@ def _sweep_executor(args: argparse.Namespace):
         return None, None
     from dask.distributed import Client, LocalCluster
 
+    # distributed logs ~30 INFO lines per cluster (start, connections, shutdown) that would
+    # swamp the progress bar: shown with -v only.
+    logging.getLogger("distributed").setLevel(logging.INFO if args.verbose else logging.WARNING)
     cluster = LocalCluster(n_workers=args.workers or 2, threads_per_worker=1, processes=True, dashboard_address=None)
     client = Client(cluster)
     return client.get_executor(), (client, cluster)
@@ -493,7 +566,7 @@ def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
         executor, owned = _sweep_executor(args)
         rows = run_sweep(points, task, table, executor=executor, max_workers=args.workers, progress=progress, fresh=args.fresh)
         if len(rows) == len(points):
-            fig, _ = plot(rows)
+            fig, _ = plot(rows, task=task)
             savefig(fig, out / "sweep.png", dpi=100)
     except SweepMismatch as exc:
         raise ConfigError(f"--out {out} holds another sweep ({exc.reason}): pass --fresh to replace it, or choose another --out") from None
@@ -514,10 +587,9 @@ def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from .errors import ConfigError
     from .plotting import plot_sweep
     from .sweep import grid_points
-
-    from .errors import ConfigError
     from .validation import finite, in_range, nonnegative, positive
 
     bws = [positive("--bandwidth", b, unit="rad/s") for b in args.bandwidth]
@@ -533,7 +605,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_montecarlo(args: argparse.Namespace) -> int:
     from .plotting import plot_monte_carlo
     from .sweep import monte_carlo_points
-
     from .validation import MAX_SAMPLES, in_range, integer, nonnegative, positive, seed
 
     pts = monte_carlo_points(
@@ -550,16 +621,17 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
 def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_controllers, write_comparison
+    from .plotting import run_conditions
     from .references import Lemniscate
     from .tuning import design_pi
 
     V.output_dir("--out", args.out)
     model = _robot(args)
     plant = _plant(args, model)
-    ref = Lemniscate(args.center, args.amplitude, args.period)
+    ref = Lemniscate(center=args.center, amplitude=args.amplitude, period=args.period)
     gains = design_pi(model, args.bandwidth, args.phase_margin)
     results = compare_controllers(model, plant, ref, _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100), gains=gains, disturbances=_disturbances(args))
-    rows = write_comparison(results, model.params, args.out, title=f"lemniscate, plant mass and Iz x{1 + args.mismatch:g}, friction {args.friction or 0:g}, noise {args.noise:g}")
+    rows = write_comparison(results, model.params, args.out, title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args))}")
     for r in rows:
         print(f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m; {r['limits']}")
     print(f"wrote compare.csv, compare.md, compare.json, compare.png to {args.out}")
@@ -591,14 +663,58 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_animate(args: argparse.Namespace) -> int:
+    from .animation import animate, frame_count, load_result, output_format
+
+    output_format(args.out, name="--out")
+    res = load_result(args.result, name="RESULT")
+    params = _robot(args).params
+    c0 = time.perf_counter()
+    out = animate(res, args.out, params=params, fps=args.fps, speed=args.speed)
+    traj = getattr(res, "trajectory", res)
+    n = frame_count(traj.T, fps=args.fps, speed=args.speed)
+    print(f"wrote {out}: {n} frames at {args.fps:g} fps of a {traj.T:.4g} s {type(res).__name__} in {time.perf_counter() - c0:.1f} s")
+    return 0
+
+
+def _demo_result(argv: list[str], path: Path) -> int:
+    """Save the result of the plan or mpc command ``argv`` as a result .npz (the verbs write
+    CSV, JSON and figures; an animation needs the whole result), with exactly its settings."""
+    args = build_parser().parse_args(argv)
+    robot = _robot(args)
+    if args.command == "plan":
+        from .planning import Planner, PlanProblem
+
+        problem = PlanProblem(
+            start=args.start, goal=args.goal, objective=args.objective, T=args.T, N=args.N, obstacles=tuple(args.obstacle or ()),
+            margin=args.margin, robot_radius=args.robot_radius, waypoints=tuple(args.waypoint or ()), fixed_heading=args.fixed_heading,
+        )
+        Planner(robot, problem, method=args.method, solver=args.solver).solve().to_npz(path)
+    else:
+        from .closedloop import closed_loop
+        from .mpc import NMPC, MPCOptions
+
+        ref = _reference(args, robot)
+        ctrl = NMPC(robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(offset_free=args.offset_free))
+        T = _whole_periods(args.T if args.T is not None else ref.duration, args.dt)
+        closed_loop(_plant(args, robot), ctrl, ref, T, disturbances=_disturbances(args), name=f"NMPC {args.backend}, plant mass and Iz x{1 + args.mismatch:g}").to_npz(path)
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     out = V.output_dir("--out", args.out)
+    anim = out / "animations"
+    plan_argv = ["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--out", str(out / "plan")]
+    mpc_argv = ["mpc", "--reference", "lemniscate", "--backend", "rti", "--horizon", "20", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "mpc")]
     sections: list[tuple[str, Callable[[], int]]] = [
         ("paper cases", lambda: main(["cases", "--out", str(out / "cases")])),
+        ("animation: paper case 3, reloaded from its CSV", lambda: main(["animate", str(out / "cases" / "case3.csv"), "--out", str(anim / "case3.gif")])),
         ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
-        ("planning: minimum time around an obstacle", lambda: main(["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--out", str(out / "plan")])),
-        ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(["mpc", "--reference", "lemniscate", "--backend", "rti", "--horizon", "20", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "mpc")])),
-        ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--out", str(out / "tune")])),
+        ("planning: minimum time around an obstacle", lambda: main(plan_argv)),
+        ("animation: the plan", lambda: _demo_result(plan_argv, V.output_dir("--out", anim) / "plan.npz") or main(["animate", str(anim / "plan.npz"), "--out", str(anim / "plan.gif")])),
+        ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(mpc_argv)),
+        ("animation: the NMPC closed loop", lambda: _demo_result(mpc_argv, V.output_dir("--out", anim) / "mpc.npz") or main(["animate", str(anim / "mpc.npz"), "--out", str(anim / "mpc.gif")])),
+        ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--dt", "0.005", "--out", str(out / "tune")])),
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
     ]
@@ -628,6 +744,8 @@ def cmd_cache(args: argparse.Namespace) -> int:
     from . import codegen
 
     root = codegen.cache_dir(create=False)
+    if args.max_size is not None and args.action != "prune":
+        raise ConfigError.field("--max-size", args.max_size, "given only with `omnictrl cache prune`")
     if args.action == "clear":
         freed = codegen.clear_cache()
         print(f"cleared {root}: {freed / 2**20:.1f} MiB freed")
@@ -644,7 +762,11 @@ def cmd_cache(args: argparse.Namespace) -> int:
         print("               ($OMNICTRL_CACHE, else ~/.cache/omnictrl; mode 0700, verified before loading)")
         print(f"entries        {len(entries)} ({sum(not e.valid for e in entries)} invalid, rebuilt on next use)")
         print(f"size           {total / 2**20:.1f} MiB (pruned to {codegen.DEFAULT_MAX_BYTES / 2**30:.0f} GiB after each build)")
-        print(f"compiler       {codegen._compiler()[0] or codegen._compiler()[1]}")
+        cc, why = codegen._compiler()
+        stray = codegen.stray_items()
+        print(f"compiler       {' '.join(cc) if cc else why}")
+        if stray:
+            print(f"other items    {len(stray)} (older versions' files, links, killed builds; never loaded; `cache clear` removes them)")
         return 0
     if not entries:
         print(f"no compiled entries in {root}")
@@ -652,7 +774,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
     now = time.time()
     print(f"{'name':28s} {'kind':8s} {'size':>9s} {'built':>8s} {'used':>8s} {'build':>7s}  flags   status")
     for e in sorted(entries, key=lambda e: -e.last_used):
-        age = lambda t: f"{(now - t) / 3600:.1f} h" if now - t < 172800 else f"{(now - t) / 86400:.0f} d"  # noqa: E731
+        age = lambda t: "?" if t <= 0 else f"{(now - t) / 3600:.1f} h" if now - t < 172800 else f"{(now - t) / 86400:.0f} d"  # noqa: E731
         status = "ok" if e.valid else f"invalid: {e.problem}"
         print(f"{e.name[:28]:28s} {e.kind:8s} {e.size / 2**20:7.1f} M {age(e.built):>8s} {age(e.last_used):>8s} {e.build_seconds:6.1f}s  {' '.join(e.flags):7s} {status}")
     return 0
@@ -671,7 +793,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("cases", help="simulate the paper's three open-loop cases; CSV, figures, summary")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--phi0", type=_FINITE, default=math.pi / 4, help="case 3 initial heading (rad), default pi/4")
+    p.add_argument("--phi0", type=_FINITE, default=math.pi / 4, help="case 3 initial heading (rad) (default: pi/4 = %(default).4g)")
     p.add_argument("--dt", type=_POS, default=1e-3, help="sample period (s)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_cases)
@@ -689,10 +811,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--start", type=_floats(None), default=[0.0, 0.0, 0.0], help="start pose X,Y,phi (or a full state of 6)")
     p.add_argument("--goal", type=_floats(None), required=True, help="goal pose X,Y,phi (or a full state of 6)")
-    p.add_argument("--objective", choices=("time", "energy", "effort", "mix"), default="time")
+    p.add_argument("--objective", choices=("time", "energy", "effort", "mix"), default="time", help="what to minimise (mix: --weight)")
     p.add_argument("--weight", type=_weight, action="append", metavar="NAME=W", help="mix objective weight, NAME in time, energy, effort (repeatable)")
     p.add_argument("--T", type=_POS, default=None, help="fixed final time (s); free when omitted")
-    p.add_argument("--N", type=_checked(V.integer, int, minimum=2, maximum=100_000), default=50, help="number of intervals")
+    p.add_argument("--N", type=_checked(V.integer, int, minimum=2, maximum=2000), default=50, help="number of intervals (at most 2000: N = 500 solves in ~10 s)")
     p.add_argument("--obstacle", type=_obstacle, action="append", metavar="X,Y,R", help="circular obstacle (repeatable)")
     p.add_argument("--margin", type=_NONNEG, default=0.05, help="clearance kept from obstacles (m)")
     p.add_argument("--robot-radius", type=_NONNEG, default=None, help="footprint radius (m); default 1.2 x wheel distance")
@@ -700,8 +822,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fixed-heading", type=_FINITE, default=None, help="keep this heading throughout (rad)")
     p.add_argument("--tau-max", type=_POS_OR_INF, default=None, help="torque limit (N m), overrides the robot's")
     p.add_argument("--omega-max", type=_POS_OR_INF, default=None, help="wheel-speed limit (rad/s), overrides the robot's; inf for none")
-    p.add_argument("--method", choices=("multiple-shooting", "collocation"), default="multiple-shooting")
-    p.add_argument("--solver", choices=("ipopt", "fatrop"), default="fatrop")
+    p.add_argument("--method", choices=("multiple-shooting", "collocation"), default="multiple-shooting", help="transcription of the optimal-control problem")
+    p.add_argument("--solver", choices=("ipopt", "fatrop"), default="fatrop", help="NLP solver")
     p.add_argument("--compiled", action="store_true", help="compile the NLP to C (first time slow, then cached)")
     p.add_argument("--max-refinements", type=int, default=2, help="times a plan failing its 1 ms replay check is refined and solved again")
     _add_robot_args(p)
@@ -709,7 +831,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("mpc", help="closed-loop simulation of the NMPC tracking a reference")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod"), default="rti")
+    p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod"), default="rti", help="rti: one SQP step per sample; the others converge the NLP")
     p.add_argument("--horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="prediction steps N")
     p.add_argument("--dt", type=_POS, default=0.05, help="control period (s)")
     p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")
@@ -724,7 +846,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bandwidth", type=_POS, default=20.0, help="crossover frequency (rad/s)")
     p.add_argument("--phase-margin", type=_PM, default=60.0, help="phase margin (deg)")
     p.add_argument("--step", type=_checked(_nonzero, unit="m/s"), default=0.05, help="body-velocity step for the nonlinear check (m/s)")
-    p.add_argument("--dt", type=_POS, default=1e-3, help="control period of the loop (s)")
+    p.add_argument("--dt", type=_POS, default=1e-3, help="control period of the loop (s): the sampled-loop margins and the nonlinear check run at it")
+    p.add_argument("--delay", type=_checked(V.integer, int, minimum=0, maximum=100), default=0, help="samples of computation delay in the sampled loop")
+    p.add_argument("--discrete", action="store_true", help="design the gains for the sampled loop at --dt with --delay (default: the continuous design)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_tune)
 
@@ -745,9 +869,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--friction", type=float, default=2e-3, help="plant viscous wheel friction (N m s/rad)")
             p.set_defaults(func=cmd_sweep)
         else:
-            p.add_argument("--samples", type=int, default=40)
-            p.add_argument("--bandwidth", type=float, default=20.0)
-            p.add_argument("--phase-margin", type=_PM, default=60.0)
+            p.add_argument("--samples", type=int, default=40, help="number of drawn plants")
+            p.add_argument("--bandwidth", type=float, default=20.0, help="velocity-loop design bandwidth (rad/s)")
+            p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity-loop design phase margin (deg)")
             p.add_argument("--mass-std", type=float, default=0.1, help="relative spread of the plant mass (log-normal)")
             p.add_argument("--Iz-std", type=float, default=0.1, help="relative spread of the plant Iz (log-normal)")
             p.add_argument("--friction-max", type=float, default=5e-3, help="friction uniform in [0, this] (N m s/rad)")
@@ -757,11 +881,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("compare", help="velocity loop vs NMPC vs feed-forward only on the lemniscate with mismatch")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--amplitude", type=_POS, default=1.0)
-    p.add_argument("--period", type=_POS, default=20.0)
-    p.add_argument("--center", type=_floats(2), default=[0.0, 0.0])
+    p.add_argument("--amplitude", type=_POS, default=1.0, help="lemniscate half-width (m)")
+    p.add_argument("--period", type=_POS, default=20.0, help="lemniscate period (s)")
+    p.add_argument("--center", type=_floats(2), default=[0.0, 0.0], help="lemniscate centre X,Y (m)")
     p.add_argument("--bandwidth", type=_POS, default=20.0, help="velocity-loop design bandwidth (rad/s)")
-    p.add_argument("--phase-margin", type=_PM, default=60.0)
+    p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity-loop design phase margin (deg)")
     _add_closed_loop_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_compare)
@@ -772,12 +896,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_params)
 
     p = sub.add_parser("cache", help="the compiled-code cache: list, info, clear, prune --max-size")
-    p.add_argument("action", choices=("list", "info", "clear", "prune"), help="what to do (default list)", nargs="?", default="list")
+    p.add_argument("action", choices=("list", "info", "clear", "prune"), help="what to do", nargs="?", default="list")
     p.add_argument("--max-size", type=_size, default=None, help="prune: keep at most this much (e.g. 500M, 2G; default 1G)")
     p.set_defaults(func=cmd_cache)
 
+    p = sub.add_parser("animate", help="animate a saved result (plan, closed loop, trajectory) as a GIF or MP4")
+    p.add_argument("result", metavar="RESULT", help="a result .npz (to_npz of a PlanResult, ClosedLoopResult or Trajectory) or a trajectory .csv")
+    p.add_argument("--out", required=True, help="output file, .gif (Pillow) or .mp4 (needs ffmpeg on PATH)")
+    p.add_argument("--fps", type=_checked(V.in_range, lo=1.0, hi=60.0), default=12.5, help="frames per second")
+    p.add_argument("--speed", type=_POS, default=1.0, help="seconds of the result per second of animation (1: real time)")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_animate)
+
     p = sub.add_parser("demo", help="run every section of the demo")
-    p.add_argument("--out", default="out/demo", help="output folder (default out/demo)")
+    p.add_argument("--out", default="out/demo", help="output folder")
     p.set_defaults(func=cmd_demo)
     return ap
 
@@ -821,8 +953,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     _show_progress()
     where = f"omnictrl {args.command}"
+    old_term = _terminate_as_interrupt()
     try:
         return int(args.func(args))
+    except BrokenPipeError:
+        # The reader went away (``omnictrl cache list | head``): not an error of ours.
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OmniCtrlError as exc:
         print(f"{where}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
@@ -835,7 +973,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{where}: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # noqa: BLE001 - the last line of defence of the command line
+    except Exception as exc:
         if args.verbose:
             import traceback
 
@@ -844,3 +982,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             print(f"{where}: internal error: {type(exc).__name__}: {_one_line(exc)} (rerun with -v for the traceback)", file=sys.stderr)
         return 1
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
+
+
+def _terminate_as_interrupt():
+    """SIGTERM ends a run like Ctrl-C: child processes (a compiler, pool workers) are
+    stopped, temporary folders removed, exit 130. Returns the previous handler (None off the
+    main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    return signal.signal(signal.SIGTERM, handler)

@@ -3,22 +3,23 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
+from . import _display as _d
 from . import validation as V
+from .control import Controller
 from .errors import ConfigError, SolverFailed
-from .fileio import write_json, write_text
+from .fileio import dumps, savez, write_json, write_text
 from .limits import LimitReport, limit_report
 from .model import OmniRobot
 from .params import Limits
-from .mpc.base import Controller
 from .references import Reference, TrajectoryReference
 from .simulate import check_state
-from .trajectory import STATE_NAMES, STATE_UNITS, Trajectory
+from .trajectory import RESULT_KIND_KEY, STATE_NAMES, STATE_UNITS, Trajectory, read_npz
 
 __all__ = ["Disturbances", "ClosedLoopResult", "closed_loop"]
 
@@ -104,8 +105,26 @@ class ClosedLoopResult:
     limits_tau: float
     limits_omega: float
     name: str = ""
-    meta: dict = field(default_factory=dict)
     messages: list = field(default_factory=list)
+
+    def __repr__(self) -> str:
+        """Tracking errors, solve times, fallbacks and limits in a few lines."""
+        tr, K = self.trajectory, len(self.status)
+        dt = f" (dt {_d.num(tr.t[1] - tr.t[0], 's')})" if tr.K else ""
+        head = f"{_d.title('ClosedLoopResult', self.name)}: {K} samples over {_d.num(tr.t[-1] - tr.t[0], 's')}{dt}"
+        if not K:
+            return head
+        pe, he = self.position_error, np.abs(self.heading_error)
+        err = (
+            f"position RMSE {_d.num(np.sqrt(np.mean(pe**2)) * 1e3, 'mm')} (max {_d.num(pe.max() * 1e3, 'mm')}), "
+            f"heading RMSE {_d.num(np.sqrt(np.mean(he**2)), 'rad', 3)} (max {_d.num(he.max(), 'rad', 3)})"
+        )
+        st = np.asarray(self.solve_times, dtype=float) * 1e3
+        n = {s: sum(v == s for v in self.status) for s in ("fallback", "safe", "stop")}
+        bad = K - sum(v == "ok" for v in self.status)
+        fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']})" if bad else "")
+        timing = f"solve time median {_d.num(np.median(st), 'ms', 3)} (p95 {_d.num(np.percentile(st, 95), 'ms', 3)}, max {_d.num(st.max(), 'ms', 3)}); {fb}"
+        return _d.block(head, [err, timing, _d.limits_line(self.limits_report)])
 
     @property
     def position_error(self) -> np.ndarray:
@@ -180,11 +199,72 @@ class ClosedLoopResult:
             "solver failures": int(n_fail),
             **self._fallback_summary(),
             "limits": self.limits_report.to_dict(),
-        } | self.meta
+        }
 
     def to_json(self, path: str | Path) -> Path:
         """Write :meth:`summary` as strict JSON, atomically."""
         return write_json(path, self.summary())
+
+    def to_npz(self, path: str | Path) -> Path:
+        """Write the run to a NumPy ``.npz`` file (atomically, no pickled objects).
+
+        The file holds the trajectory at the control samples under the keys of
+        :meth:`Trajectory.to_npz` (so ``Trajectory.from_npz`` reads it too), the reference,
+        measured and commanded signals, the status, message and solve time of every sample,
+        the plant at its integration step (``fine.*``), the limits, and :meth:`summary` as
+        strict JSON text (``summary_json``). ``.npz`` is appended to a name without it.
+        :meth:`from_npz` reads it back. (The controller's predictions are not part of a
+        ``ClosedLoopResult``, so they are not saved.)
+        """
+        path = Path(path)
+        path = path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+        tr, fn = self.trajectory, self.fine
+        return savez(
+            path,
+            **{
+                RESULT_KIND_KEY: np.array("ClosedLoopResult"),
+                "format": np.array(1),
+                "t": tr.t, "x": tr.x, "u": tr.u, "omega": tr.omega, "name": np.array(tr.name),
+                "result_name": np.array(self.name),
+                "reference": np.asarray(self.reference, dtype=float),
+                "measured": np.asarray(self.measured, dtype=float),
+                "commanded": np.asarray(self.commanded, dtype=float),
+                "status": np.array(list(self.status), dtype=str).reshape(-1),
+                "messages": np.array(list(self.messages), dtype=str).reshape(-1),
+                "solve_times": np.asarray(self.solve_times, dtype=float),
+                "fine.t": fn.t, "fine.x": fn.x, "fine.u": fn.u, "fine.omega": fn.omega, "fine.name": np.array(fn.name),
+                "limits_tau": np.array(float(self.limits_tau)),
+                "limits_omega": np.array(float(self.limits_omega)),
+                "summary_json": np.array(dumps(self.summary())),
+            },
+        )
+
+    @classmethod
+    def from_npz(cls, path: str | Path) -> ClosedLoopResult:
+        """Read a file written by :meth:`to_npz`.
+
+        Raises
+        ------
+        ConfigError
+            The file is missing, unreadable, or not a closed-loop result written by :meth:`to_npz`.
+        """
+        d = read_npz(path, name="ClosedLoopResult.from_npz(path)")
+        kind = str(d[RESULT_KIND_KEY]) if RESULT_KIND_KEY in d else "no result type (not written by ClosedLoopResult.to_npz)"
+        if kind != "ClosedLoopResult":
+            raise ConfigError.field(f"{path}: {RESULT_KIND_KEY}", kind, "'ClosedLoopResult' (a file written by ClosedLoopResult.to_npz)")
+        return cls(
+            trajectory=Trajectory(t=d["t"], x=d["x"], u=d["u"], omega=d["omega"], name=str(d["name"])),
+            reference=d["reference"],
+            measured=d["measured"],
+            commanded=d["commanded"],
+            status=[str(s) for s in d["status"]],
+            solve_times=d["solve_times"],
+            fine=Trajectory(t=d["fine.t"], x=d["fine.x"], u=d["fine.u"], omega=d["fine.omega"], name=str(d["fine.name"])),
+            limits_tau=float(d["limits_tau"]),
+            limits_omega=float(d["limits_omega"]),
+            name=str(d["result_name"]),
+            messages=[str(m) for m in d["messages"]],
+        )
 
     def to_csv(self, path: str | Path) -> Path:
         """One row per control sample: time, state, reference, applied torque, status, time."""
@@ -203,6 +283,17 @@ class ClosedLoopResult:
             row = [tr.t[k], *tr.x[k], *self.reference[k], *tr.u[k]]
             lines.append(",".join(repr(float(v)) for v in row) + f",{self.status[k]},{float(self.solve_times[k])!r}")
         return write_text(path, "\n".join(lines) + "\n")
+
+
+def _default_run_name(controller: object, reference: Reference) -> str:
+    """The label of a closed-loop run without a name: the controller's kind (with the NMPC's
+    backend) and the reference's name, e.g. ``"NMPC (rti) on lemniscate"``,
+    ``"VelocityLoop on circle"``."""
+    kind = type(controller).__name__
+    backend = getattr(controller, "backend", None)
+    if backend is not None:
+        kind += f" ({getattr(backend, 'value', backend)})"
+    return f"{kind} on {reference.name}"
 
 
 def closed_loop(
@@ -235,6 +326,9 @@ def closed_loop(
     disturbances : Disturbances, optional
     progress : callable(k, K), optional
         Called after each sample (for progress bars).
+    name : str, optional
+        Label of the result; by default the controller and the reference, e.g.
+        ``"NMPC (rti) on lemniscate"``.
 
     Returns
     -------
@@ -253,7 +347,7 @@ def closed_loop(
     if disturbances is not None and not isinstance(disturbances, Disturbances):
         raise ConfigError.field("disturbances", type(disturbances).__name__, "a Disturbances or None")
     V.callable_or_none("progress", progress, "a callable progress(k, K) or None")
-    name = V.text("name", name)
+    name = V.text("name", name) or _default_run_name(controller, reference)
     dist = disturbances or Disturbances()
     std = dist.std()
     dtc = V.positive("controller.dt", controller.dt, unit="s")

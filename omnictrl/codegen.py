@@ -30,18 +30,20 @@ and no serialised ``.casadi`` file is involved, so no library path is ever recor
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import hashlib
 import json
 import logging
 import os
+import shlex
 import shutil
 import stat
 import subprocess
 import tempfile
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator, Sequence
 
 import casadi as ca
 
@@ -79,6 +81,7 @@ _JIT_KEYS = ("jit", "compiler", "jit_options", "jit_serialize", "jit_name", "jit
 #: 7-13 s/MB at -O1 and ~3 s/MB at -O0 for the planning and NMPC NLPs on the 2-core VM).
 _DEFAULT_RATE = 10.0
 _warned: set[str] = set()
+_failed: set[tuple] = set()  # (compiler command, flags) that failed in this process
 
 
 class CacheError(ConfigError):
@@ -125,6 +128,15 @@ def cache_dir(path: str | Path | None = None, *, create: bool = True) -> Path:
             f"cache folder {p}: mode {stat.S_IMODE(st.st_mode):04o} lets others write to it; compiled code is "
             f"loaded from it: run `chmod 700 {p}` (or set OMNICTRL_CACHE to a private folder)"
         )
+    for parent in p.parents:
+        # Whoever may rename a parent may swap the whole cache: only root, you, or a sticky
+        # world-writable folder such as /tmp (where nobody can rename what others own).
+        pst = parent.stat()
+        if pst.st_uid not in (0, os.getuid()) or (pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX):
+            raise CacheError(
+                f"cache folder {p}: its parent {parent} may be changed by others (owner uid {pst.st_uid}, mode "
+                f"{stat.S_IMODE(pst.st_mode):04o}); set OMNICTRL_CACHE to a folder under one only you can write to"
+            )
     return p
 
 
@@ -207,8 +219,8 @@ def _check_entry(entry: Path, key: str | None = None) -> tuple[str, dict]:
         return "manifest key does not match", {}
     if man.get("casadi") != ca.__version__:
         return f"built with casadi {man.get('casadi')}, this is {ca.__version__}", {}
-    if not files:
-        return "manifest lists no binary", {}
+    if set(files) != {_LIB}:
+        return f"manifest must list exactly {_LIB}, lists {sorted(files)}", {}
     for fname, digest in files.items():
         f = entry / fname
         if Path(fname).name != fname:
@@ -227,7 +239,7 @@ def cache_entries(path: str | Path | None = None) -> list[CacheEntry]:
     if not root.exists():
         return []
     out = []
-    for entry in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+    for entry in sorted(p for p in root.iterdir() if _is_real_dir(p) and not p.name.startswith(".")):
         why, man = _check_entry(entry)
         if not man:
             with contextlib.suppress(OSError, ValueError):
@@ -253,25 +265,65 @@ def cache_entries(path: str | Path | None = None) -> list[CacheEntry]:
     return out
 
 
+def _is_real_dir(p: Path) -> bool:
+    try:
+        return stat.S_ISDIR(p.lstat().st_mode)
+    except OSError:
+        return False
+
+
+def _tree_size(p: Path) -> int:
+    if not _is_real_dir(p):
+        return p.lstat().st_size
+    return sum(f.lstat().st_size for f in p.rglob("*") if not f.is_symlink() and f.is_file())
+
+
+def stray_items(path: str | Path | None = None) -> list[Path]:
+    """What the cache holds besides entries: files of older omnictrl versions, symbolic links,
+    build folders of processes that were killed. None is ever loaded; ``clear`` removes them."""
+    root = cache_dir(path, create=False)
+    if not root.exists():
+        return []
+    out = []
+    for p in root.iterdir():
+        if p.name.startswith(".build-"):
+            if not _build_owner_alive(p):
+                out.append(p)
+        elif p.name.startswith(".lock-"):
+            continue
+        elif not _is_real_dir(p):
+            out.append(p)
+    return sorted(out)
+
+
 def clear_cache(path: str | Path | None = None) -> int:
-    """Delete every entry and stale build folder; returns the number of bytes freed."""
+    """Delete every entry, stray file, link and stale build folder; returns the bytes freed."""
     root = cache_dir(path, create=False)
     if not root.exists():
         return 0
     freed = 0
     for p in root.iterdir():
-        if p.is_dir() and not p.is_symlink():
-            freed += sum(f.stat().st_size for f in p.rglob("*") if f.is_file())
-            shutil.rmtree(p, ignore_errors=True)
-        elif p.suffix in (".so", ".casadi") or p.name.endswith(".tmp"):  # files of older versions
-            freed += p.stat().st_size
-            p.unlink()
+        if p.name.startswith(".build-") and _build_owner_alive(p):
+            continue  # another process is building right now
+        freed += _tree_size(p)
+        _remove(p)
     return freed
+
+
+def _remove(p: Path) -> None:
+    """Delete a file, a link (never what it points to) or a folder."""
+    with contextlib.suppress(FileNotFoundError):
+        if _is_real_dir(p):
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink()
 
 
 def prune_cache(max_bytes: int = DEFAULT_MAX_BYTES, path: str | Path | None = None) -> list[CacheEntry]:
     """Delete least recently used entries (invalid ones first) until the cache holds at most
     ``max_bytes``; returns the entries deleted."""
+    for p in stray_items(path):
+        _remove(p)
     entries = cache_entries(path)
     total = sum(e.size for e in entries)
     gone = []
@@ -285,16 +337,21 @@ def prune_cache(max_bytes: int = DEFAULT_MAX_BYTES, path: str | Path | None = No
 
 
 # --------------------------------------------------------------------------- building
-def _compiler() -> tuple[str | None, str]:
-    """(absolute path of a working C compiler or None, why not)."""
+def _compiler() -> tuple[list[str] | None, str]:
+    """(the command of a working C compiler, e.g. ['/usr/bin/gcc'] or ['/usr/bin/ccache',
+    'gcc'], or None; why not)."""
     cc = os.environ.get("CC")
     if cc:
-        found = shutil.which(cc)
-        return (found, "") if found else (None, f"CC={cc!r} is not an executable")
+        try:
+            words = shlex.split(cc)
+        except ValueError:
+            words = []
+        found = shutil.which(words[0]) if words else None
+        return ([found, *words[1:]], "") if found else (None, f"CC={cc!r} is not an executable")
     for name in ("gcc", "cc", "clang"):
         found = shutil.which(name)
         if found:
-            return found, ""
+            return [found], ""
     return None, "no C compiler (gcc, cc, clang) on PATH"
 
 
@@ -330,20 +387,54 @@ def _touch(entry: Path) -> None:
         (entry / ".last_used").touch()
 
 
+def _build_owner_alive(p: Path) -> bool:
+    """Whether the process that made build folder ``p`` (``.build-<pid>-*``) still runs."""
+    try:
+        pid = int(p.name.split("-")[1])
+    except (IndexError, ValueError):
+        return False
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True
+    return True
+
+
 @contextlib.contextmanager
 def _build_dir(root: Path) -> Iterator[Path]:
-    tmp = Path(tempfile.mkdtemp(prefix=".build-", dir=root))  # mode 0700
+    for stale in root.glob(".build-*"):  # left by a process that was killed mid-build
+        if not _build_owner_alive(stale):
+            shutil.rmtree(stale, ignore_errors=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".build-{os.getpid()}-", dir=root))  # mode 0700
     try:
         yield tmp
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _build(
-    root: Path, entry: Path, key: str, name: str, kind: str, what: str, generate, cc: str, flags: Sequence[str]
-) -> bool:
-    """Generate C with ``generate(dir) -> source path``, compile it to ``entry/lib.so`` with a
-    manifest, atomically; False (after one warning) if the compiler fails."""
+@contextlib.contextmanager
+def _lock(root: Path, key: str) -> Iterator[None]:
+    """One builder per entry: a second process waits, then finds the entry built."""
+    fd = os.open(root / f".lock-{key}", os.O_RDWR | os.O_CREAT, 0o600)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
+def _build(root, entry, key, name, kind, what, generate, probe, cc, flags) -> bool:
+    """Generate C with ``generate(dir) -> source path``, compile it, check that ``probe(lib)``
+    loads it, and move it into ``entry`` with a manifest; False (after one warning) if the
+    compiler fails or its library does not load."""
+    failed = (tuple(cc), tuple(flags))
+    if failed in _failed:
+        return False  # this compiler already failed in this process: said once, not retried
     with _build_dir(root) as tmp:
         src = Path(generate(tmp))
         nbytes = src.stat().st_size
@@ -354,17 +445,27 @@ def _build(
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(
-                [cc, *flags, "-shared", "-fPIC", "-o", str(stage / _LIB), str(src), "-lm"],
+                [*cc, *flags, "-shared", "-fPIC", "-o", str(stage / _LIB), str(src), "-lm"],
                 capture_output=True,
                 text=True,
                 cwd=tmp,
             )
         except OSError as exc:
-            _warn_once(f"compiling {what} failed ({exc}); it runs in the CasADi VM")
+            _failed.add(failed)
+            _warn_once(f"compiling {what} failed ({exc}); compiled code runs in the CasADi VM instead")
             return False
         took = time.perf_counter() - t0
+        why = ""
         if proc.returncode != 0 or not (stage / _LIB).exists():
-            _warn_once(f"compiling {what} failed with {cc} (exit {proc.returncode}): {proc.stderr.strip()[-300:]}; it runs in the CasADi VM")
+            why = f"{' '.join(cc)} exited {proc.returncode}: {proc.stderr.strip()[-300:]}"
+        else:
+            try:
+                probe(stage / _LIB)
+            except Exception as exc:
+                why = f"its library does not load ({str(exc).strip().splitlines()[-1][:200]})"
+        if why:
+            _failed.add(failed)
+            _warn_once(f"compiling {what} failed ({why}); compiled code runs in the CasADi VM instead")
             return False
         os.chmod(stage / _LIB, 0o600)
         write_json(
@@ -375,7 +476,7 @@ def _build(
                 "kind": kind,
                 "sha256": {_LIB: _sha256(stage / _LIB)},
                 "casadi": ca.__version__,
-                "compiler": cc,
+                "compiler": " ".join(cc),
                 "flags": list(flags),
                 "built": time.time(),
                 "build_seconds": round(took, 3),
@@ -383,13 +484,7 @@ def _build(
             },
         )
         os.chmod(stage / _MANIFEST, 0o600)
-        if entry.exists():
-            shutil.rmtree(entry, ignore_errors=True)
-        try:
-            os.rename(stage, entry)  # atomic: another process sees no entry or a whole one
-        except OSError:
-            if not entry.exists():
-                raise
+        os.rename(stage, entry)  # under the lock, and the old entry is gone: atomic for readers
         progress.info("compiled %s in %.1f s", what, took)
     _touch(entry)
     with contextlib.suppress(OSError):
@@ -404,15 +499,34 @@ def _entry_for(root: Path, name: str, key: str) -> Path:
 
 def _usable(entry: Path, key: str, what: str) -> bool:
     """True when ``entry`` exists and verifies; an entry that fails is reported and deleted."""
-    if not entry.exists():
+    if not os.path.lexists(entry):
         return False
     why, _ = _check_entry(entry, key)
     if not why:
         _touch(entry)
         return True
     _warn_once(f"cached {what} at {entry} is not loaded: {why}; deleting it and rebuilding")
-    shutil.rmtree(entry, ignore_errors=True)
+    _remove(entry)
     return False
+
+
+def _cached(root: Path, name: str, key: str, what: str, kind: str, generate, load, cc, why_no_cc: str, flags):
+    """``load(lib)`` of the verified entry, building it first if needed; None means: use the
+    VM (no compiler, a failed build, or a library that does not load)."""
+    entry = _entry_for(root, name, key)
+    if not _usable(entry, key, what):
+        if cc is None:
+            _warn_once(f"{why_no_cc}: compiled code runs in the CasADi VM instead")
+            return None
+        with _lock(root, key):
+            if not _usable(entry, key, what) and not _build(root, entry, key, name, kind, what, generate, load, cc, flags):
+                return None
+    try:
+        return load(entry / _LIB)
+    except Exception as exc:
+        _warn_once(f"cached {what} at {entry} does not load ({str(exc).strip().splitlines()[-1][:200]}); deleting it, using the CasADi VM")
+        _remove(entry)
+        return None
 
 
 def compile_function(
@@ -437,23 +551,17 @@ def compile_function(
     """
     root = globals()["cache_dir"](cache_dir)
     cc, why = _compiler()
-    key = _key(fn.serialize(), ca.__version__, cc or "", " ".join(flags), "function")
-    entry = _entry_for(root, fn.name(), key)
-    what = f"{fn.name()}"
-    if not _usable(entry, key, what):
-        if cc is None:
-            _warn_once(f"{why}: compiled code runs in the CasADi VM instead")
-            return fn
+    flags = tuple(flags)
+    key = _key(fn.serialize(), ca.__version__, " ".join(cc or []), " ".join(flags), "function")
 
-        def generate(tmp: Path) -> Path:
-            cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
-            cg.add(fn)
-            cg.generate(str(tmp) + os.sep)
-            return tmp / f"{fn.name()}.c"
+    def generate(tmp: Path) -> Path:
+        cg = ca.CodeGenerator(f"{fn.name()}.c", {"with_header": False})
+        cg.add(fn)
+        cg.generate(str(tmp) + os.sep)
+        return tmp / f"{fn.name()}.c"
 
-        if not _build(root, entry, key, fn.name(), "function", what, generate, cc, flags):
-            return fn
-    return ca.external(fn.name(), str(entry / _LIB))
+    out = _cached(root, fn.name(), key, fn.name(), "function", generate, lambda lib: ca.external(fn.name(), str(lib)), cc, why, flags)
+    return fn if out is None else out
 
 
 def JIT_OPTIONS(flags: Sequence[str] = DEFAULT_FLAGS) -> dict:
@@ -507,27 +615,29 @@ def build_nlpsol(
     cc, why = _compiler()
     fn_nlp = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
     key = _key(
-        fn_nlp.serialize(), repr(sorted((k, repr(v)) for k, v in opts.items())), solver, ca.__version__, cc or "", " ".join(flags), "nlpsol"
+        fn_nlp.serialize(),
+        repr(sorted((k, repr(v)) for k, v in opts.items())),
+        solver,
+        ca.__version__,
+        " ".join(cc or []),
+        " ".join(flags),
+        "nlpsol",
     )
-    entry = _entry_for(root, f"{name}_{solver}", key)
-    if _usable(entry, key, what):
-        return ca.nlpsol(name, solver, str(entry / _LIB), opts)
-    vm = ca.nlpsol(name, solver, nlp, opts)
-    if cc is None:
-        _warn_once(f"{why}: compiled code runs in the CasADi VM instead")
-        return vm
+    vm: list[ca.Function] = []
 
     def generate(tmp: Path) -> Path:
+        vm.append(ca.nlpsol(name, solver, nlp, opts))
         # generate_dependencies takes a bare file name and writes it into the working
         # folder: run it with the private build folder as the working folder.
         here = os.getcwd()
         os.chdir(tmp)
         try:
-            vm.generate_dependencies(f"{name}_deps.c", {"with_header": False})
+            vm[0].generate_dependencies(f"{name}_deps.c", {"with_header": False})
         finally:
             os.chdir(here)
         return tmp / f"{name}_deps.c"
 
-    if not _build(root, entry, key, f"{name}_{solver}", "nlpsol", what, generate, cc, flags):
-        return vm
-    return ca.nlpsol(name, solver, str(entry / _LIB), opts)
+    out = _cached(root, f"{name}_{solver}", key, what, "nlpsol", generate, lambda lib: ca.nlpsol(name, solver, str(lib), opts), cc, why, flags)
+    if out is not None:
+        return out
+    return vm[0] if vm else ca.nlpsol(name, solver, nlp, opts)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .model import OmniRobot
 from .mpc import NMPC, MPCOptions

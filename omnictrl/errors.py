@@ -21,7 +21,7 @@ class ConfigError(OmniCtrlError, ValueError):
     """
 
     @classmethod
-    def field(cls, name: str, value: object, allowed: str) -> "ConfigError":
+    def field(cls, name: str, value: object, allowed: str) -> ConfigError:
         """Build the standard message ``"<name> = <value!r>: must be <allowed>"``."""
         return cls(f"{name} = {value!r}: must be {allowed}")
 

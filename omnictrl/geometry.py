@@ -1,4 +1,4 @@
-"""Wheel layout to the force/kinematics matrix ``A`` (MODEL.md, eq. 2 and 6).
+"""Wheel layout to the force/kinematics matrix ``A`` (the paper's eqs. 2 and 6; docs/model.rst).
 
 Column ``i`` of ``A`` is ``[cos a_i, sin a_i, L_i sin(a_i - b_i)]`` for a wheel at position
 angle ``b_i`` (rad), distance ``L_i`` (m) from the centre, rolling/driving along direction
@@ -9,7 +9,8 @@ forces ``F`` (N), and wheel rim speeds ``V = A.T @ nu`` for the body twist ``nu`
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -26,7 +27,7 @@ def wheel_column(position: float, distance: float, drive: float) -> np.ndarray:
     )
 
 
-def wheel_matrix(wheels: "Sequence[Wheel]") -> np.ndarray:
+def wheel_matrix(wheels: Sequence[Wheel]) -> np.ndarray:
     """The 3 x n matrix ``A`` of a layout: body wrench = ``A @`` wheel forces.
 
     Parameters
@@ -52,7 +53,7 @@ def matrix_rank(A: np.ndarray) -> int:
     return int(np.sum(s > 1e-9 * max(1.0, s[0])))
 
 
-def footprint_radius(params: "RobotParams") -> float:
+def footprint_radius(params: RobotParams) -> float:
     """Radius (m) of the robot's body as planned around and drawn: the wheel circle plus a
     rim of 20 %."""
     return 1.2 * max(w.distance for w in params.wheels)

@@ -26,7 +26,7 @@ class Method(str, Enum):
     COLLOCATION = "collocation"
 
     @classmethod
-    def parse(cls, value: "Method | str", field: str = "method") -> "Method":
+    def parse(cls, value: Method | str, field: str = "method") -> Method:
         """Convert a string at the API edge, with a clear error naming the allowed values."""
         try:
             return cls(value)

@@ -1,4 +1,4 @@
-"""Wheel torques from desired motions and forces (MODEL.md eqs. 23-27)."""
+"""Wheel torques from desired motions and forces (the paper's eqs. 23-27; docs/model.rst)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _display as _d
 from .errors import ConfigError
 from .fileio import write_json, write_with
 from .limits import LimitReport, check_limit, limit_report
@@ -168,6 +169,22 @@ class FeasibilityReport:
     speed_violations: list
     name: str = ""
 
+    def __repr__(self) -> str:
+        """Verdict, peaks against the limits and when they are exceeded, in a few lines."""
+        lt, lw = self.limits.tau_max, self.limits.omega_max
+        span = f"{self.t.size} samples, t = {_d.num(self.t[0])} .. {_d.num(self.t[-1], 's')}" if self.t.size else "no samples"
+        head = f"{_d.title('FeasibilityReport', self.name)}: {'FEASIBLE' if self.feasible else 'INFEASIBLE'} ({span})"
+        peaks = (
+            f"peak torque {_d.num(self.peak_torque.max())} of {lt:g} N m ({100 * self.torque_usage:.0f} %), "
+            f"peak wheel speed {_d.num(self.peak_speed.max())} of {lw:g} rad/s ({100 * self.speed_usage:.0f} %)"
+        )
+        lines = [peaks]
+        if self.torque_violations:
+            lines.append("torque limit exceeded during " + _fmt_intervals(self.torque_violations, most=3))
+        if self.speed_violations:
+            lines.append("wheel-speed limit exceeded during " + _fmt_intervals(self.speed_violations, most=3))
+        return _d.block(head, lines)
+
     @property
     def feasible(self) -> bool:
         """No sample exceeds either limit."""
@@ -310,6 +327,15 @@ class ReplayResult:
     saturated: bool
     limits: Limits
     limits_report: LimitReport
+
+    def __repr__(self) -> str:
+        """How the torques were applied, the deviation from the reference and the limits."""
+        tr = self.trajectory
+        head = f"ReplayResult ({self.label}): {tr.K} steps over {_d.num(tr.t[-1] - tr.t[0], 's')}"
+        dev = (
+            f"max deviation {_d.num(self.position_deviation.max(), 'm', 3)}, heading {_d.num(np.abs(self.heading_deviation).max(), 'rad', 3)}"
+        )
+        return _d.block(head, [dev, _d.limits_line(self.limits_report)])
 
     @property
     def position_deviation(self) -> np.ndarray:

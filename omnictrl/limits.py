@@ -87,6 +87,9 @@ class LimitCheck:
     worst_value: float | None = None
     at_limit: int = 0
 
+    def __repr__(self) -> str:
+        return f"LimitCheck({self.kind}: {self.describe()})"
+
     @property
     def violated(self) -> bool:
         """Some sample exceeds the bound."""
@@ -204,6 +207,11 @@ class LimitReport:
     """
 
     checks: dict
+
+    def __repr__(self) -> str:
+        """ok or VIOLATED, then one line per check (count, worst ratio, when)."""
+        head = "LimitReport: " + ("ok" if self.ok else "LIMITS VIOLATED")
+        return "\n".join([head] + [f"  {c.describe()}" for c in self.checks.values()])
 
     @property
     def torque(self) -> LimitCheck:

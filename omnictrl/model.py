@@ -1,9 +1,9 @@
-"""The robot's dynamics as CasADi Functions, built once (MODEL.md).
+"""The robot's dynamics as CasADi Functions, built once (derived in docs/model.rst).
 
 State ``x = [X, Y, phi, Xdot, Ydot, phidot]`` in the world frame (m, rad, m/s, rad/s);
 input ``tau`` the wheel torques (N m) in the robot's wheel order.
 
-Body dynamics (MODEL.md eqs. 14-18), with viscous wheel friction ``b``::
+Body dynamics (the paper's eqs. 14-18), with viscous wheel friction ``b``::
 
     Mbar nudot + H(omega) nu = B (tau - b thetadot),   thetadot = A^T nu / r
     Mbar = diag(m, m, Iz) + (J / r^2) A A^T,           B = A / r
@@ -14,7 +14,6 @@ and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``.
 from __future__ import annotations
 
 from collections import OrderedDict
-
 
 import casadi as ca
 import numpy as np

@@ -12,15 +12,16 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
+from . import validation as V
 from .errors import ConfigError
 from .geometry import matrix_rank, wheel_matrix
-from . import validation as V
 from .validation import finite as _finite
 from .validation import positive as _positive
 
@@ -107,7 +108,7 @@ class Limits:
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Physical parameters of an omnidirectional robot (MODEL.md).
+    """Physical parameters of an omnidirectional robot (see docs/model.rst).
 
     The defaults are the paper's three-wheel layout with numbers we assumed for a Festo
     Robotino-like base (the paper prints none legibly).
@@ -177,7 +178,7 @@ class RobotParams:
 
     # ------------------------------------------------------------------ presets
     @classmethod
-    def four_wheel(cls, **changes: Any) -> "RobotParams":
+    def four_wheel(cls, **changes: Any) -> RobotParams:
         """A four-wheel preset: tangential wheels at 45, 135, 225, 315 deg, L = 0.2 m.
 
         Mass 14 kg and Iz 0.35 kg m^2 for the larger square base (assumed, like the defaults);
@@ -204,12 +205,12 @@ class RobotParams:
         """The 3 x n layout matrix (see :mod:`omnictrl.geometry`)."""
         return wheel_matrix(self.wheels)
 
-    def replace(self, **changes: Any) -> "RobotParams":
+    def replace(self, **changes: Any) -> RobotParams:
         """A copy with some fields changed (validated again)."""
         _known_fields(type(self), changes, "RobotParams.replace")
         return dataclasses.replace(self, **changes)
 
-    def scaled(self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None) -> "RobotParams":
+    def scaled(self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None) -> RobotParams:
         """A mismatched copy for robustness studies: m, Iz and J scaled, friction replaced.
 
         Parameters
@@ -248,7 +249,7 @@ class RobotParams:
         }
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], *, complete: bool = False, source: str = "") -> "RobotParams":
+    def from_dict(cls, data: Mapping[str, Any], *, complete: bool = False, source: str = "") -> RobotParams:
         """Inverse of :meth:`to_dict`; unknown keys are a ConfigError.
 
         Parameters
@@ -334,7 +335,7 @@ class RobotParams:
         return text
 
     @classmethod
-    def from_toml(cls, path: str | Path) -> "RobotParams":
+    def from_toml(cls, path: str | Path) -> RobotParams:
         """Read parameters written by :meth:`to_toml` (or by hand in the same layout)."""
         text = V.input_file("params file", path, what="TOML file")
         p = Path(path)

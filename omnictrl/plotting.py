@@ -2,18 +2,29 @@
 
 Figures are built with :class:`matplotlib.figure.Figure` directly, not through pyplot, so they
 work on headless machines and leave no global state behind; save them with ``fig.savefig``.
+
+Every figure keeps the same rules (``tests/test_figures.py`` checks them on matplotlib's own
+layout): each axis is labelled with its quantity and one unit in brackets (``[-]`` for a
+ratio), limits are drawn and labelled with their value, legends sit outside the data, no text
+overlaps another or leaves the figure at the default size, and the title or its second line
+says under which conditions the run was made. Signals that coincide on every wheel are drawn
+once ("all 3 wheels"), and torques held over a sample are drawn as stairs up to the end.
 """
 
 from __future__ import annotations
 
 import math
 import textwrap
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
+from matplotlib import transforms as mtransforms
 from matplotlib.axes import Axes
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
+from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, MaxNLocator, NullFormatter, NullLocator
 
 from .geometry import footprint_radius
 from .params import Limits, RobotParams
@@ -22,9 +33,12 @@ from .trajectory import Trajectory
 __all__ = [
     "footprint_radius",
     "draw_robot",
+    "draw_limit",
+    "annotate_limit_check",
     "plot_path",
     "plot_xy",
     "plot_states",
+    "plot_xy_time",
     "plot_case",
     "plot_wheels",
     "plot_wheel_signals",
@@ -38,7 +52,190 @@ __all__ = [
     "plot_monte_carlo",
     "plot_comparison",
     "draw_wheel_signals",
+    "run_conditions",
 ]
+
+#: Font size (pt) of legends, annotations and second title lines.
+SMALL = 8
+#: Font size (pt) of the time stamps next to the drawn footprints.
+POSE_FONT = 7
+#: Average character width in em of the default font, to wrap titles to the space they have.
+_EM = 0.6
+#: Columns of a wheel's signal that agree to this fraction of the largest value are one curve.
+_SAME = 1e-9
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def _wrap(text: str, width_in: float, fontsize: float) -> str:
+    """``text`` wrapped to ``width_in`` inches at ``fontsize`` (each given line on its own)."""
+    chars = max(24, int(width_in * 72.0 / (_EM * fontsize)))
+    return "\n".join(_balanced(line, chars) for line in text.split("\n"))
+
+
+def _balanced(line: str, chars: int) -> str:
+    """``line`` in as few lines of at most ``chars`` as wrapping allows, of similar lengths
+    (no short last line)."""
+    if len(line) <= chars:
+        return line
+    n = len(textwrap.wrap(line, chars))
+    for width in range(max(24, -(-len(line) // n)), chars + 1):
+        parts = textwrap.wrap(line, width)
+        if len(parts) <= n:
+            return "\n".join(parts)
+    return textwrap.fill(line, chars)
+
+
+#: Longest line of a figure title (characters): longer ones are wrapped, to stay readable.
+TITLE_CHARS = 110
+
+
+def _suptitle(fig: Figure, text: str, *, fontsize: float = 10, color: str = "k") -> None:
+    """The figure title, wrapped to the figure's width and at most ``TITLE_CHARS`` a line
+    (constrained layout makes room for every line)."""
+    if text:
+        width = min(0.95 * fig.get_figwidth(), TITLE_CHARS * _EM * fontsize / 72.0)
+        fig.suptitle(_wrap(text, width, fontsize), fontsize=fontsize, color=color)
+
+
+def _width_in(ax: Axes, share: float = 0.7) -> float:
+    """A conservative width (in) of ``ax`` before the layout: ``share`` of its grid cell."""
+    spec = ax.get_subplotspec()
+    pos = spec.get_position(ax.figure) if spec is not None else ax.get_position()
+    return share * pos.width * ax.figure.get_figwidth()
+
+
+def _set_title(ax: Axes, text: str, *, fontsize: float = 9, **kw) -> None:
+    ax.set_title(_wrap(text, _width_in(ax), fontsize), fontsize=fontsize, **kw)
+
+
+def _legend_right(ax: Axes, handles=None, labels=None, **kw):
+    """A legend beside ``ax``, outside its data (the layout makes room for it)."""
+    opts = dict(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=SMALL)
+    opts.update(kw)
+    if handles is None:
+        return ax.legend(**opts)
+    return ax.legend(handles, labels, **opts)
+
+
+def _legend_below(ax: Axes, handles=None, labels=None, *, gap: float = 40.0, ncols: int = 2, **kw):
+    """A legend under ``ax``, ``gap`` points below its bottom edge (clear of its tick labels
+    and x label), outside its data."""
+    trans = mtransforms.offset_copy(ax.transAxes, fig=ax.figure, y=-gap, units="points")
+    opts = dict(loc="upper center", bbox_to_anchor=(0.5, 0.0), bbox_transform=trans, borderaxespad=0.0, fontsize=SMALL, ncols=ncols)
+    opts.update(kw)
+    if handles is None:
+        return ax.legend(**opts)
+    return ax.legend(handles, labels, **opts)
+
+
+def _identical_groups(Y: np.ndarray) -> list[list[int]]:
+    """Columns of ``Y`` (samples x wheels) that coincide, as lists of column indices."""
+    Y = np.asarray(Y, dtype=float)
+    if Y.ndim == 1:
+        Y = Y[:, None]
+    finite = Y[np.isfinite(Y)]
+    atol = _SAME * max(float(np.abs(finite).max()) if finite.size else 0.0, 1e-300)
+    groups: list[list[int]] = []
+    for i in range(Y.shape[1]):
+        for g in groups:
+            if np.allclose(Y[:, i], Y[:, g[0]], rtol=0.0, atol=atol, equal_nan=True):
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    return groups
+
+
+def _wheels_label(group: Sequence[int], n: int) -> str:
+    if len(group) == 1:
+        return f"wheel {group[0] + 1}"
+    if len(group) == n:
+        return f"all {n} wheels (identical)"
+    return "wheels " + ", ".join(str(i + 1) for i in group) + " (identical)"
+
+
+def _held(ax: Axes, t: np.ndarray, u: np.ndarray, **kw):
+    """``u[k]`` held over ``[t[k], t[k+1])``: a staircase up to the last time ``t[len(u)]``."""
+    u = np.asarray(u, dtype=float)
+    if u.size == 0:
+        return ax.plot([], [], **kw)
+    return ax.step(np.asarray(t)[: u.size + 1], np.append(u, u[-1]), where="post", **kw)
+
+
+def _pad(t: np.ndarray) -> float:
+    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+
+
+def _dt_text(t: np.ndarray) -> str:
+    dt = _pad(np.asarray(t))
+    return f"{dt * 1e3:.3g} ms" if dt < 1.0 else f"{dt:.3g} s"
+
+
+def _robot_text(params: RobotParams) -> str:
+    """The robot's parameters in one phrase."""
+    text = (
+        f"{params.n_wheels} wheels, m = {params.m:g} kg, Iz = {params.Iz:g} kg m², r = {params.r:g} m, "
+        f"J = {params.J:g} kg m², limits {params.limits.tau_max:g} N m and {params.limits.omega_max:g} rad/s"
+    )
+    return text + (f", wheel friction {params.friction:g} N m s/rad" if params.friction else "")
+
+
+def run_conditions(model: RobotParams, plant: RobotParams, disturbances=None) -> str:
+    """The conditions of a closed-loop run in one phrase, for a figure's title: the plant's
+    mismatch against the controller's ``model``, its wheel friction and, with
+    ``disturbances`` (a :class:`~omnictrl.closedloop.Disturbances`), the measurement noise,
+    the input delay and whether the plant clips the torques."""
+    rm, ri, rj = plant.m / model.m, plant.Iz / model.Iz, plant.J / model.J
+    parts = [f"plant mass and Iz x{rm:.3g}" if abs(rm - ri) <= 1e-12 * rm else f"plant mass x{rm:.3g}, Iz x{ri:.3g}"]
+    if abs(rj - 1.0) > 1e-12:
+        parts.append(f"J x{rj:.3g}")
+    parts.append(f"wheel friction {plant.friction:g} N m s/rad")
+    if disturbances is not None:
+        sd = disturbances.std()
+        parts.append(f"noise std {sd[0] * 1e3:g} mm, {sd[2] * 1e3:g} mrad (seed {disturbances.seed})" if sd.any() else "no noise")
+        parts.append("one-sample input delay" if disturbances.input_delay else "no input delay")
+        parts.append(f"torques clipped at {plant.limits.tau_max:g} N m" if disturbances.saturate else "torques NOT clipped")
+    return ", ".join(parts)
+
+
+def _fmt(v: float, scale: float = 1.0, digits: str = ".3g") -> str:
+    return "n/a" if v is None or not np.isfinite(v) else format(v * scale, digits)
+
+
+def _floor_log(y: np.ndarray) -> np.ndarray:
+    """``|y|`` for a log axis (:func:`_log_y` leaves zeros out), with round-off below 1e-12
+    of the peak set to zero."""
+    y = np.abs(np.asarray(y, dtype=float))
+    peak = float(np.nanmax(y)) if y.size else 0.0
+    return np.where(y > 1e-12 * peak, y, 0.0)
+
+
+def _log_y(ax: Axes) -> None:
+    """A log y axis labelled at the decades only (minor labels collide on a short range)."""
+    ax.set_yscale("log", nonpositive="mask")
+    ax.yaxis.set_major_locator(LogLocator(numticks=6))
+    ax.yaxis.set_minor_formatter(NullFormatter())
+
+
+def _log_view(ax: Axes, decades: float = 6.0) -> None:
+    """Keep ``decades`` decades below the largest value drawn on a log y axis (round-off far
+    below it is left out of view rather than stretching the axis)."""
+    tops = [np.nanmax(ln.get_ydata()) for ln in ax.get_lines() if len(ln.get_ydata())]
+    top = max((float(v) for v in tops if np.isfinite(v) and v > 0), default=0.0)
+    if top > 0:
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(max(lo, top * 10.0 ** -decades), hi)
+
+
+def _hide_xticklabels(*axes: Axes) -> None:
+    for ax in axes:
+        ax.tick_params(labelbottom=False)
+        ax.set_xlabel("")
+
+
+# --------------------------------------------------------------------------- the robot
 
 
 def draw_robot(ax: Axes, params: RobotParams, pose: Sequence[float], *, color: str = "C0", alpha: float = 0.8) -> None:
@@ -68,6 +265,78 @@ def draw_robot(ax: Axes, params: RobotParams, pose: Sequence[float], *, color: s
     )
 
 
+#: Directions (deg) tried for a footprint's time stamp, in order of preference.
+_LABEL_ANGLES = (-45, 0, -90, 45, 90, 180, -135, 135)
+
+
+def _view_estimate(ax: Axes) -> tuple[float, float, float, float, float]:
+    """The equal-aspect view the layout will give ``ax`` (x0, x1, y0, y1) and its scale in
+    points per data unit, estimated before the layout (conservatively: texts come out no
+    larger than estimated)."""
+    spec = ax.get_subplotspec()
+    pos = spec.get_position(ax.figure) if spec is not None else ax.get_position()
+    w_in = 0.7 * pos.width * ax.figure.get_figwidth()
+    h_in = 0.7 * pos.height * ax.figure.get_figheight()
+    lim = ax.dataLim
+    xs, ys = max(lim.width, 1e-9) * 1.1, max(lim.height, 1e-9) * 1.1
+    scale = 72.0 * min(w_in / xs, h_in / ys)
+    cx, cy = 0.5 * (lim.x0 + lim.x1), 0.5 * (lim.y0 + lim.y1)
+    hw, hh = 0.5 * 72.0 * w_in / scale, 0.5 * 72.0 * h_in / scale
+    return cx - hw, cx + hw, cy - hh, cy + hh, scale
+
+
+def _rect_circle_gap(box, cx: float, cy: float) -> float:
+    x0, x1, y0, y1 = box
+    dx = max(x0 - cx, 0.0, cx - x1)
+    dy = max(y0 - cy, 0.0, cy - y1)
+    return math.hypot(dx, dy)
+
+
+def _label_poses(ax: Axes, anchors: list[tuple[np.ndarray, str, float]], feet: list[np.ndarray], rb: float) -> None:
+    """Time stamps beside footprints of radius ``rb``: one per anchor ``(position, text,
+    spread)`` (``spread``: how far the poses it stands for lie from ``position``), each placed
+    outside every footprint (``feet``: all drawn positions) and filled obstacle, off the drawn
+    paths where it can, and clear of the others."""
+    if not anchors:
+        return
+    vx0, vx1, vy0, vy1, scale = _view_estimate(ax)
+    pts = [np.column_stack([ln.get_xdata(), ln.get_ydata()]).astype(float) for ln in ax.get_lines() if len(ln.get_xdata()) > 1]
+    path = np.concatenate(pts) if pts else np.zeros((0, 2))
+    if len(path) > 4000:
+        path = path[:: len(path) // 4000 + 1]
+    solid = [(c.center[0], c.center[1], c.radius) for c in ax.patches if isinstance(c, Circle) and c.get_fill()]
+    circles = [(float(p[0]), float(p[1]), rb) for p in feet]
+    gap = 2.0 / scale
+    placed: list[tuple[float, float, float, float]] = []
+    for pos, text, spread in anchors:
+        w = _EM * POSE_FONT * len(text) / scale * 1.1
+        h = 1.35 * POSE_FONT / scale
+        best = None
+        for k, deg in enumerate(_LABEL_ANGLES):
+            d = (math.cos(math.radians(deg)), math.sin(math.radians(deg)))
+            ax_, ay_ = pos[0] + (rb + spread + gap) * d[0], pos[1] + (rb + spread + gap) * d[1]
+            ha = "left" if d[0] > 0.38 else "right" if d[0] < -0.38 else "center"
+            va = "bottom" if d[1] > 0.38 else "top" if d[1] < -0.38 else "center"
+            x0 = ax_ if ha == "left" else ax_ - w if ha == "right" else ax_ - w / 2
+            y0 = ay_ if va == "bottom" else ay_ - h if va == "top" else ay_ - h / 2
+            box = (x0, x0 + w, y0, y0 + h)
+            score = 0.05 * k
+            if any(not (box[1] < p[0] or p[1] < box[0] or box[3] < p[2] or p[3] < box[2]) for p in placed):
+                score += 1000.0
+            score += 100.0 * sum(_rect_circle_gap(box, cx, cy) < r for cx, cy, r in circles)
+            score += 60.0 * sum(_rect_circle_gap(box, cx, cy) < r for cx, cy, r in solid)
+            if box[0] < vx0 or box[1] > vx1 or box[2] < vy0 or box[3] > vy1:
+                score += 200.0
+            if len(path):
+                inside = int(np.count_nonzero((path[:, 0] > box[0]) & (path[:, 0] < box[1]) & (path[:, 1] > box[2]) & (path[:, 1] < box[3])))
+                score += (20.0 + min(inside, 50) * 0.1) if inside else 0.0
+            if best is None or score < best[0]:
+                best = (score, ax_, ay_, ha, va, box)
+        _, ax_, ay_, ha, va, box = best
+        placed.append(box)
+        ax.text(ax_, ay_, text, ha=ha, va=va, fontsize=POSE_FONT, color="0.15")
+
+
 def plot_path(
     traj: Trajectory,
     params: RobotParams,
@@ -90,31 +359,37 @@ def plot_xy(
     n_poses: int = 5,
     label: str = "path",
     color: str = "C0",
-    style: str = "-",
+    style: str | None = "-",
 ) -> tuple[Figure, Axes]:
-    """:func:`plot_path` for sampled times ``t`` (K,) and states or poses ``x`` (K, >= 3)."""
+    """:func:`plot_path` for sampled times ``t`` (K,) and states or poses ``x`` (K, >= 3).
+
+    The footprints carry their time stamps outside the footprint, clear of each other (poses
+    that coincide share one stamp). ``style=None`` draws the footprints without the line."""
     if ax is None:
         fig = Figure(figsize=(6, 6), layout="constrained")
         ax = fig.add_subplot()
+        _suptitle(fig, f"{label}: X-Y path, footprints with their time; {len(t)} samples over {t[-1] - t[0]:.4g} s", fontsize=10)
     else:
         fig = ax.figure
-    ax.plot(x[:, 0], x[:, 1], style, color=color, lw=1.5, label=label)
+    if style is not None:
+        ax.plot(x[:, 0], x[:, 1], style, color=color, lw=1.5, label=label)
     idx = np.unique(np.linspace(0, len(t) - 1, max(n_poses, 1)).round().astype(int)) if n_poses > 0 else []
-    anchors: list[tuple[np.ndarray, list[str]]] = []  # poses that coincide share one label
+    rb = footprint_radius(params)
+    anchors: list[tuple[np.ndarray, list[str], list[float]]] = []  # poses that coincide share one label
     for j, i in enumerate(idx):
         draw_robot(ax, params, x[i, :3], color=color, alpha=0.35 + 0.6 * (j + 1) / len(idx))
-        for pos, labels in anchors:
-            if np.hypot(*(x[i, :2] - pos)) < footprint_radius(params):
+        for pos, labels, dist in anchors:
+            if np.hypot(*(x[i, :2] - pos)) < rb:
                 labels.append(f"{t[i]:.3g}")
+                dist.append(float(np.hypot(*(x[i, :2] - pos))))
                 break
         else:
-            anchors.append((x[i, :2], [f"{t[i]:.3g}"]))
-    for pos, labels in anchors:
-        ax.annotate(", ".join(labels) + " s", pos, textcoords="offset points", xytext=(6, -12), fontsize=7)
+            anchors.append((x[i, :2], [f"{t[i]:.3g}"], [0.0]))
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.grid(True, alpha=0.3)
+    _label_poses(ax, [(pos, ", ".join(labels) + " s", max(dist)) for pos, labels, dist in anchors], [x[i, :2] for i in idx], rb)
     return fig, ax
 
 
@@ -141,8 +416,9 @@ def plot_states(
     which stays constant is drawn flat rather than as magnified round-off.
     """
     if axes is None:
-        fig = Figure(figsize=(6, 6))
+        fig = Figure(figsize=(6, 6), layout="constrained")
         axes = list(fig.subplots(3, 1, sharex=True))
+        _suptitle(fig, f"{label or traj.name or 'trajectory'}: pose against time, sampled every {_dt_text(traj.t)}", fontsize=10)
     else:
         axes = list(axes)
         fig = axes[0].figure
@@ -151,25 +427,97 @@ def plot_states(
         ax.set_ylabel(lab)
         ax.grid(True, alpha=0.3)
         _min_span(ax, traj.x[:, i], min_span)
+    _hide_xticklabels(*axes[:-1])
     axes[-1].set_xlabel("t [s]")
     return fig, axes
 
 
+def plot_xy_time(traj: Trajectory, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """X and Y (one panel, metres) and phi (its own panel, radians) against time."""
+    fig = Figure(figsize=(7, 5), layout="constrained")
+    ax_xy, ax_phi = fig.subplots(2, 1, sharex=True, height_ratios=[2, 1])
+    ax_xy.plot(traj.t, traj.x[:, 0], lw=2.5, label="X")
+    ax_xy.plot(traj.t, traj.x[:, 1], "--", label="Y")
+    ax_phi.plot(traj.t, traj.x[:, 2], color="C2", label="phi")
+    _min_span(ax_phi, traj.x[:, 2], 0.1)
+    ax_xy.set_ylabel("position [m]")
+    ax_phi.set_ylabel("phi [rad]")
+    ax_phi.set_xlabel("t [s]")
+    _hide_xticklabels(ax_xy)
+    for ax in (ax_xy, ax_phi):
+        ax.grid(True, alpha=0.3)
+        _legend_right(ax)
+    _suptitle(fig, (title + "\n" if title else "") + f"sampled every {_dt_text(traj.t)}", fontsize=10)
+    return fig, [ax_xy, ax_phi]
+
+
 def plot_case(traj: Trajectory, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """The paper's case figure: (A) XY path with footprints, (B) X, Y, phi against time."""
-    fig = Figure(figsize=(12, 5.5), layout="constrained")
+    fig = Figure(figsize=(12, 6), layout="constrained")
     gs = fig.add_gridspec(3, 2, width_ratios=[1.15, 1])
     ax_path = fig.add_subplot(gs[:, 0])
     ax_states = [fig.add_subplot(gs[i, 1]) for i in range(3)]
+    for ax in ax_states[1:]:
+        ax.sharex(ax_states[0])
     plot_path(traj, params, ax=ax_path)
-    ax_path.set_title("A) X-Y position")
+    ax_path.set_title("A) X-Y position (footprints with their time)", fontsize=10)
     plot_states(traj, axes=ax_states)
-    for ax in ax_states[:-1]:
-        ax.tick_params(labelbottom=False)
-    ax_states[0].set_title("B) X, Y and orientation phi")
-    if title:
-        fig.suptitle(title)
+    ax_states[0].set_title("B) X, Y and orientation phi", fontsize=10)
+    caption = f"sampled every {_dt_text(traj.t)}; robot: {_robot_text(params)}"
+    _suptitle(fig, (title + "\n" if title else "") + caption, fontsize=10)
     return fig, [ax_path, *ax_states]
+
+
+# ------------------------------------------------------------------- limits and wheels
+
+
+def draw_limit(ax: Axes, limit: float, *, label: str | None = None, unit: str = "", color: str = "r") -> None:
+    """The symmetric limit ``+-limit`` as red dashes (nothing for an infinite limit), labelled
+    ``label`` or, by default, ``"limit +-<value> <unit>"`` in the legend."""
+    if math.isfinite(limit):
+        text = label if label is not None else f"limit ±{limit:g} {unit}".rstrip()
+        for sgn in (1, -1):
+            ax.axhline(sgn * limit, color=color, ls="--", lw=1, label=text if sgn > 0 else None)
+
+
+def annotate_limit_check(ax: Axes, check, *, scale: float = 1.0, pad: float = 0.0) -> None:
+    """Shade the violation intervals of ``check`` (a :class:`~omnictrl.limits.LimitCheck`), mark
+    its worst sample with its value and ratio, and state the count, worst and first time in
+    the title.
+
+    ``scale`` multiplies the values as drawn (e.g. 1 for N m); ``pad`` (s) widens each shaded
+    interval to the right (a held sample covers ``[t_k, t_k + dt)``). The text is appended to
+    the axes' title, so several checks can share one axes.
+    """
+    if check is None or not check.violated:
+        return
+    colour = "orange" if check.kind == "saturation" else "r"
+    for a, b in check.intervals:
+        ax.axvspan(a, b + pad, color=colour, alpha=0.15, lw=0)
+    y = (check.worst_value if check.worst_value is not None and math.isfinite(check.worst_value) else check.limit) * scale
+    ax.plot([check.t_worst], [y], marker="v" if y > 0 else "^", color="darkred", ms=7, zorder=5)
+    lo, hi = ax.get_xlim()
+    right = check.t_worst > 0.5 * (lo + hi)
+    what = "requested" if check.kind == "saturation" else "worst"
+    ax.annotate(
+        f"{what} {abs(y):.4g} {check.unit} = {check.ratio_text} the limit\n(wheel {check.wheel_worst}, t = {check.t_worst:.4g} s)",
+        (check.t_worst, y),
+        textcoords="offset points",
+        xytext=(-12 if right else 12, -10 if y > 0 else 10),
+        ha="right" if right else "left",
+        va="top" if y > 0 else "bottom",
+        fontsize=SMALL,
+        color="darkred",
+        bbox=dict(boxstyle="round,pad=0.25", fc="w", ec="darkred", lw=0.6, alpha=0.9),
+        zorder=6,
+    )
+    verb = "SATURATED" if check.kind == "saturation" else "OVER THE LIMIT"
+    text = (
+        f"{check.quantity} {verb}: {check.violations} of {check.samples} samples, worst {check.ratio_text} "
+        f"(wheel {check.wheel_worst}) at t = {check.t_worst:.4g} s, first at {check.t_first:.4g} s"
+    )
+    old = ax.get_title()
+    _set_title(ax, (old + "\n" if old else "") + text, fontsize=SMALL, color="darkred" if check.kind == "limit" else "darkorange")
 
 
 def plot_wheels(traj: Trajectory, limits: Limits | None = None, *, title: str = "", report=None) -> tuple[Figure, list[Axes]]:
@@ -195,62 +543,14 @@ def plot_wheel_signals(
     """Torques ``tau`` and wheel speeds ``omega`` against ``t``, limits as red dashes.
 
     With ``hold=True`` ``tau`` has one sample fewer than ``t`` and is drawn as a staircase
-    (zero-order hold); otherwise both are sampled at ``t``. ``report`` (a
+    (zero-order hold) up to ``t[-1]``; otherwise both are sampled at ``t``. ``report`` (a
     :class:`~omnictrl.limits.LimitReport`) shades and annotates the violations.
     """
-    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    fig = Figure(figsize=(9, 5.5), layout="constrained")
     ax_t, ax_w = fig.subplots(2, 1, sharex=True)
     draw_wheel_signals(ax_t, ax_w, t, tau, omega, limits, hold=hold, report=report)
-    if title:
-        fig.suptitle(title)
+    _suptitle(fig, (title + "\n" if title else "") + f"sampled every {_dt_text(t)}", fontsize=10)
     return fig, [ax_t, ax_w]
-
-
-def draw_limit(ax: Axes, limit: float, *, label: str | None = "limit") -> None:
-    """The symmetric limit ``+-limit`` as red dashes (nothing for an infinite limit)."""
-    if math.isfinite(limit):
-        for sgn in (1, -1):
-            ax.axhline(sgn * limit, color="r", ls="--", lw=1, label=label if sgn > 0 else None)
-
-
-def annotate_limit_check(ax: Axes, check, *, scale: float = 1.0, pad: float = 0.0) -> None:
-    """Shade the violation intervals of ``check`` (a :class:`~omnictrl.limits.LimitCheck`), mark
-    its worst sample with the ratio, and state the count, worst and first time in the title.
-
-    ``scale`` multiplies the values as drawn (e.g. 1 for N m); ``pad`` (s) widens each shaded
-    interval to the right (a held sample covers ``[t_k, t_k + dt)``). The text is appended to
-    the axes' title, so several checks can share one axes.
-    """
-    if check is None or not check.violated:
-        return
-    colour = "orange" if check.kind == "saturation" else "r"
-    for a, b in check.intervals:
-        ax.axvspan(a, b + pad, color=colour, alpha=0.15, lw=0)
-    y = (check.worst_value if check.worst_value is not None and math.isfinite(check.worst_value) else check.limit) * scale
-    ax.plot([check.t_worst], [y], marker="v" if y > 0 else "^", color="darkred", ms=7, zorder=5)
-    lo, hi = ax.get_xlim()
-    right = check.t_worst > 0.5 * (lo + hi)
-    ax.annotate(
-        f"worst {check.ratio_text}",
-        (check.t_worst, y),
-        textcoords="offset points",
-        xytext=(-6 if right else 6, -12 if y > 0 else 4),
-        ha="right" if right else "left",
-        fontsize=8,
-        color="darkred",
-        annotation_clip=False,
-    )
-    verb = "SATURATED" if check.kind == "saturation" else "OVER THE LIMIT"
-    text = (
-        f"{check.quantity} {verb}: {check.violations} of {check.samples} samples, worst {check.ratio_text} "
-        f"(wheel {check.wheel_worst}) at t = {check.t_worst:.4g} s, first at {check.t_first:.4g} s"
-    )
-    old = ax.get_title()
-    ax.set_title((old + "\n" if old else "") + text, fontsize=8, color="darkred" if check.kind == "limit" else "darkorange")
-
-
-def _pad(t: np.ndarray) -> float:
-    return float(np.median(np.diff(t))) if len(t) > 1 else 0.0
 
 
 def draw_wheel_signals(
@@ -265,22 +565,26 @@ def draw_wheel_signals(
     torque_violations: Sequence[tuple[float, float]] = (),
     speed_violations: Sequence[tuple[float, float]] = (),
     report=None,
+    legend: bool = True,
 ) -> None:
     """Draw torques and wheel speeds into two given axes, with limits and shaded violations.
 
-    With ``report`` (a :class:`~omnictrl.limits.LimitReport`) the violations are shaded and the
-    worst sample annotated with its ratio, count and first time; ``torque_violations`` and
-    ``speed_violations`` are then ignored."""
+    Wheels whose signal is the same are drawn once. With ``report`` (a
+    :class:`~omnictrl.limits.LimitReport`) the violations are shaded and the worst sample
+    annotated with its value and ratio, count and first time; ``torque_violations`` and
+    ``speed_violations`` are then ignored. The legends go beside the axes."""
     n = tau.shape[1]
-    for i in range(n):
+    for g in _identical_groups(tau):
+        kw = dict(color=f"C{g[0]}", label=_wheels_label(g, n), lw=1.5)
         if hold:
-            ax_t.step(t[:-1], tau[:, i], where="post", label=f"tau{i + 1}")
+            _held(ax_t, t, tau[:, g[0]], **kw)
         else:
-            ax_t.plot(t, tau[:, i], label=f"tau{i + 1}")
-        ax_w.plot(t, omega[:, i], label=f"omega{i + 1}")
+            ax_t.plot(t, tau[:, g[0]], **kw)
+    for g in _identical_groups(omega):
+        ax_w.plot(t, omega[:, g[0]], color=f"C{g[0]}", label=_wheels_label(g, n), lw=1.5)
     if limits is not None:
-        draw_limit(ax_t, limits.tau_max)
-        draw_limit(ax_w, limits.omega_max)
+        draw_limit(ax_t, limits.tau_max, unit="N m")
+        draw_limit(ax_w, limits.omega_max, unit="rad/s")
     if report is not None:
         pad = _pad(t) if hold else 0.0
         annotate_limit_check(ax_t, report.checks.get("torque"), pad=pad)
@@ -294,72 +598,92 @@ def draw_wheel_signals(
     ax_t.set_ylabel("torque [N m]")
     ax_w.set_ylabel("wheel speed [rad/s]")
     ax_w.set_xlabel("t [s]")
+    if ax_t.get_shared_x_axes().joined(ax_t, ax_w):
+        _hide_xticklabels(ax_t)
     for ax in (ax_t, ax_w):
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8, ncols=n + 1)
+        if legend:
+            _legend_right(ax)
+
+
+def _path_and_wheels_figure(rows: int = 2, figsize=(14, 6)):
+    fig = Figure(figsize=figsize, layout="constrained")
+    gs = fig.add_gridspec(rows, 2, width_ratios=[1, 1.3])
+    ax_p = fig.add_subplot(gs[:, 0])
+    ax_t = fig.add_subplot(gs[0, 1])
+    rest = [fig.add_subplot(gs[i, 1], sharex=ax_t) for i in range(1, rows)]
+    return fig, ax_p, ax_t, *rest
 
 
 def plot_feasibility(report, params: RobotParams) -> tuple[Figure, list[Axes]]:
     """A :class:`~omnictrl.inverse.FeasibilityReport`: path, torques and wheel speeds with limits."""
     fig, ax_p, ax_t, ax_w = _path_and_wheels_figure()
     plot_xy(report.t, report.x, params, ax=ax_p, label=report.name)
-    ax_p.set_title(f"path: {report.name}")
-    draw_wheel_signals(
-        ax_t,
-        ax_w,
-        report.t,
-        report.tau,
-        report.omega,
-        report.limits,
-        report=report.limit_report,
-    )
-    fig.suptitle(report.verdict if len(report.verdict) < 140 else report.verdict[:137] + "...", fontsize=9)
+    ax_p.set_title(f"reference path: {report.name} (footprints with their time)", fontsize=10)
+    draw_wheel_signals(ax_t, ax_w, report.t, report.tau, report.omega, report.limits, report=report.limit_report)
+    if not ax_t.get_title():
+        ax_t.set_title("inverse-dynamics torques", fontsize=10)
+    caption = f"inverse dynamics of the reference, sampled every {_dt_text(report.t)} over {report.t[-1] - report.t[0]:.4g} s; robot: {_robot_text(params)}"
+    _suptitle(fig, report.verdict + "\n" + caption, fontsize=10, color="k" if report.feasible else "darkred")
     return fig, [ax_p, ax_t, ax_w]
 
 
 def plot_replay(replay, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """A :class:`~omnictrl.inverse.ReplayResult`: X, Y, phi of the replay against the
-    reference, the deviation from it, the applied (and requested) torques and the wheel speeds
-    with their limits and violations; the title says whether the torques were saturated."""
+    reference, its position and heading deviation from it (log scale), the applied (and
+    requested) torques and the wheel speeds with their limits and violations; the title says
+    whether the torques were saturated.
+
+    Returns the axes X, Y, phi, position deviation, torque, wheel speed, heading deviation."""
     tr = replay.trajectory
-    fig = Figure(figsize=(13, 7.5), layout="constrained")
-    gs = fig.add_gridspec(3, 2)
-    ax_s = [fig.add_subplot(gs[i, 0]) for i in range(3)]
-    ax_d = fig.add_subplot(gs[0, 1], sharex=ax_s[0])
-    ax_t = fig.add_subplot(gs[1, 1], sharex=ax_s[0])
-    ax_w = fig.add_subplot(gs[2, 1], sharex=ax_s[0])
-    plot_states(tr, axes=ax_s, label=f"replay ({'saturated' if replay.saturated else 'unsaturated'})")
+    fig = Figure(figsize=(14, 9), layout="constrained")
+    gs = fig.add_gridspec(1, 2)
+    left, right = gs[0].subgridspec(3, 1), gs[1].subgridspec(4, 1)  # three panels beside four
+    ax_s = [fig.add_subplot(left[i]) for i in range(3)]
+    ax_d, ax_hd, ax_t, ax_w = (fig.add_subplot(right[i], sharex=ax_s[0]) for i in range(4))
+    for ax in ax_s[1:]:
+        ax.sharex(ax_s[0])
+    plot_states(tr, axes=ax_s, label=f"replay ({'saturated' if replay.saturated else 'unsaturated'})", lw=2.5, alpha=0.6)
     for ax, i in zip(ax_s, range(3)):
         ax.plot(tr.t, replay.reference[:, i], "k--", lw=1, label="reference")
-    ax_s[0].legend(fontsize=8)
-    for ax in ax_s[:-1]:
-        ax.tick_params(labelbottom=False)
+    _legend_below(ax_s[2], *ax_s[0].get_legend_handles_labels())
+    ax_s[0].set_title("replayed motion and the reference", fontsize=10)
     pe, he = replay.position_deviation, replay.heading_deviation
-    ax_d.plot(tr.t, pe, label=f"position [m], max {pe.max():.3g}")
-    ax_d.plot(tr.t, np.abs(he), label=f"|heading| [rad], max {np.abs(he).max():.3g}")
-    ax_d.set_ylabel("deviation from reference")
-    ax_d.set_title("deviation of the replay from the reference")
-    ax_d.grid(True, alpha=0.3)
-    ax_d.legend(fontsize=8)
-    if replay.saturated:
-        for i in range(tr.n_wheels):
-            ax_t.step(tr.t[:-1], replay.requested[:, i], where="post", color=f"C{i}", lw=0.8, ls=":", label=f"requested {i + 1}" if i == 0 else None)
+    ax_d.plot(tr.t, _floor_log(pe), color="C0", label=f"max {pe.max():.3g} m")
+    ax_d.set_ylabel("position deviation [m]")
+    ax_d.set_title("deviation of the replay from the reference", fontsize=10)
+    ax_hd.plot(tr.t, _floor_log(he), color="C1", label=f"max {np.abs(he).max():.3g} rad")
+    ax_hd.set_ylabel("|heading deviation| [rad]")
+    for ax in (ax_d, ax_hd):
+        _log_y(ax)
+        ax.grid(True, alpha=0.3)
+        _legend_right(ax)
+    clipped = replay.limits_report.checks.get("requested torque")
+    if replay.saturated and clipped is not None and clipped.violated:
+        n = tr.n_wheels
+        for g in _identical_groups(replay.requested):
+            _held(ax_t, tr.t, replay.requested[:, g[0]], color=f"C{g[0]}", lw=0.9, ls=":", label=f"requested, {_wheels_label(g, n)}")
     draw_wheel_signals(ax_t, ax_w, tr.t, tr.u, tr.omega, replay.limits, hold=True, report=replay.limits_report)
     ax_t.set_ylabel("applied torque [N m]")
-    ax_t.tick_params(labelbottom=False)
+    _hide_xticklabels(ax_d, ax_hd, ax_t)
     mode = "torques SATURATED at the limit" if replay.saturated else "torques UNSATURATED (applied beyond the limit as requested)"
-    fig.suptitle((title + ": " if title else "") + f"open-loop replay, {mode}; max deviation from the reference {pe.max():.3g} m", fontsize=10)
-    return fig, [*ax_s, ax_d, ax_t, ax_w]
+    head = (title + ": " if title else "") + f"open-loop replay of the feed-forward torques, {mode}; max deviation from the reference {pe.max():.3g} m"
+    _suptitle(fig, head + f"\nRK4 at {_dt_text(tr.t)}, midpoint-held torques, over {tr.t[-1]:.4g} s", fontsize=10)
+    return fig, [*ax_s, ax_d, ax_t, ax_w, ax_hd]
+
+
+# ---------------------------------------------------------------------------- planning
 
 
 def plot_plan(result, params: RobotParams, *, limits: Limits | None = None, replay: Trajectory | None = None) -> tuple[Figure, list[Axes]]:
-    """A :class:`~omnictrl.planning.PlanResult`: path among the obstacles with footprints,
-    torques against their limits, wheel speeds; the fine replay on top (``replay``, or the
-    one of the plan's own check), with the point of least clearance marked (red when it is
-    short of the margin) and the check's failures, if any, written on the figure."""
-    from matplotlib.patches import Circle as _Circle
+    """A :class:`~omnictrl.planning.PlanResult`: path among the obstacles (with their keep-out
+    circles) and footprints, torques against their limits, wheel speeds and the heading phi(t);
+    the fine replay on top (``replay``, or the one of the plan's own check), with the point of
+    least clearance marked (red when it is short of the margin) and the check's figures and
+    failures, if any, written in the title.
 
-    fig, ax_p, ax_t, ax_w = _path_and_wheels_figure()
+    Returns the axes path, torque, wheel speed, heading."""
+    fig, ax_p, ax_t, ax_w, ax_phi = _path_and_wheels_figure(rows=3, figsize=(14, 8))
     tr = result.trajectory
     pr = result.problem
     ver = getattr(result, "verification", None)
@@ -367,251 +691,551 @@ def plot_plan(result, params: RobotParams, *, limits: Limits | None = None, repl
         replay = ver.replay
     rr = footprint_radius(params) if pr.robot_radius is None else pr.robot_radius
     for j, o in enumerate(pr.obstacles):
-        ax_p.add_patch(_Circle((o.x, o.y), o.radius, color="0.35", alpha=0.8))
-        ax_p.add_patch(_Circle((o.x, o.y), o.radius + rr + pr.margin, fill=False, ls=":", ec="0.35"))
-        ax_p.annotate(f"obstacle {j}", (o.x, o.y), ha="center", va="center", fontsize=7, color="w")
+        ax_p.add_patch(Circle((o.x, o.y), o.radius, color="0.35", alpha=0.8, label="obstacle" if j == 0 else None))
+        ax_p.add_patch(
+            Circle((o.x, o.y), o.radius + rr + pr.margin, fill=False, ls=":", ec="0.35",
+                   label=f"keep-out (+ robot {rr:.3g} m + margin {pr.margin:g} m)" if j == 0 else None)
+        )
+        if len(pr.obstacles) > 1:
+            ax_p.annotate(f"{j}", (o.x, o.y), ha="center", va="center", fontsize=SMALL, color="w")
     plot_xy(tr.t, tr.x, params, ax=ax_p, label="plan (nodes)", n_poses=6, style=".-")
     if replay is not None:
         ax_p.plot(replay.x[:, 0], replay.x[:, 1], "C1--", lw=1, label="replay (fine RK4)")
     if ver is not None and ver.clearance_point is not None:
         short = ver.min_clearance < pr.margin
         ax_p.plot(*ver.clearance_point, "o", ms=8, mfc="none", mec="r" if short else "k", mew=1.5,
-                  label=f"least clearance {ver.min_clearance:.3g} m (obstacle {ver.clearance_obstacle}, t = {ver.clearance_time:.3g} s)" + (" < margin" if short else ""))
-    for wp in pr.waypoints:
-        ax_p.plot(wp.x, wp.y, "k*", ms=10)
+                  label=f"least clearance {ver.min_clearance:.3g} m at {ver.clearance_time:.3g} s" + (" < margin" if short else ""))
+    for k, wp in enumerate(pr.waypoints):
+        ax_p.plot(wp.x, wp.y, "k*", ms=10, label="waypoint" if k == 0 else None)
     ax_p.plot(*pr.start[:2], "go", label="start")
     ax_p.plot(*pr.goal[:2], "rx", ms=9, label="goal")
-    ax_p.legend(fontsize=8, loc="best")
-    ax_p.set_title(f"{pr.objective.value} plan: T = {result.T:.3f} s ({result.status.value})")
-    draw_wheel_signals(ax_t, ax_w, tr.t, tr.u, tr.omega, limits, hold=True)
+    _legend_below(ax_p, ncols=2)
+    ax_p.set_title(f"{pr.objective.value} plan: T = {result.T:.4g} s ({result.status.value})", fontsize=10)
+    draw_wheel_signals(ax_t, ax_w, tr.t, tr.u, tr.omega, limits, hold=True, legend=False)
     if replay is not None and limits is not None and math.isfinite(limits.omega_max):
         over = np.abs(replay.omega) > limits.omega_max * (1 + (ver.limit_tol if ver is not None else 0.0))
         if over.any():
             k, i = np.nonzero(over)
             ax_w.plot(replay.t[k], replay.omega[k, i], "r.", ms=2, label="replay over the limit")
-            ax_w.legend(fontsize=8)
+    ax_phi.plot(tr.t, tr.x[:, 2], ".-", color="C0", label="plan (nodes)")
+    if replay is not None:
+        ax_phi.plot(replay.t, replay.x[:, 2], "C1--", lw=1, label="replay (fine RK4)")
+    if len(pr.goal) >= 3:
+        ax_phi.axhline(pr.goal[2], color="r", ls=":", lw=1, label=f"goal heading {pr.goal[2]:.4g} rad")
+    if pr.fixed_heading is not None:
+        ax_phi.axhline(pr.fixed_heading, color="k", ls="-.", lw=1, label=f"fixed heading {pr.fixed_heading:.4g} rad")
+    _min_span(ax_phi, tr.x[:, 2], 0.1)
+    ax_phi.set_ylabel("phi [rad]")
+    ax_phi.set_xlabel("t [s]")
+    ax_phi.grid(True, alpha=0.3)
+    _hide_xticklabels(ax_t, ax_w)
+    for ax in (ax_t, ax_w, ax_phi):
+        _legend_right(ax)
+    ax_t.set_title(f"torques held over each of the N = {pr.N} intervals", fontsize=10)
+    head = f"{result.solver} / {result.method}, N = {pr.N}: {result.message}"
+    colour = "k"
     if ver is not None:
-        head = ("check passed: " if ver.passed else "CHECK FAILED: ") + ver.line()[len("replay: "):]
-        ax_w.set_title(textwrap.fill(head, 110), fontsize=7, color="k" if ver.passed else "r")
-    fig.suptitle(f"{result.solver} / {result.method}, N = {pr.N}: {result.message}"[:150], fontsize=9)
-    return fig, [ax_p, ax_t, ax_w]
+        figures = ver.line()[len("replay: "):]
+        check = "check passed" if ver.passed else "CHECK FAILED: " + "; ".join(ver.failures)
+        head += "\n" + check + ("" if figures in result.message else f" ({figures})")
+        colour = "k" if ver.passed else "r"
+    _suptitle(fig, head, fontsize=9, color=colour)
+    return fig, [ax_p, ax_t, ax_w, ax_phi]
 
 
-def _path_and_wheels_figure():
-    fig = Figure(figsize=(13, 5.5), layout="constrained")
-    gs = fig.add_gridspec(2, 2, width_ratios=[1, 1.3])
-    ax_p = fig.add_subplot(gs[:, 0])
-    ax_t = fig.add_subplot(gs[0, 1])
-    ax_w = fig.add_subplot(gs[1, 1], sharex=ax_t)
-    return fig, ax_p, ax_t, ax_w
+# ------------------------------------------------------------------------- closed loop
+
+
+def _error_path(ax: Axes, xy: np.ndarray, err_mm: np.ndarray, *, cmap: str = "viridis") -> LineCollection:
+    seg = np.stack([xy[:-1], xy[1:]], axis=1)
+    lc = LineCollection(seg, cmap=cmap, lw=2.5)
+    lc.set_array(0.5 * (err_mm[:-1] + err_mm[1:]))
+    ax.add_collection(lc)
+    ax.update_datalim(xy)
+    ax.autoscale_view()
+    return lc
 
 
 def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
-    """A :class:`~omnictrl.closedloop.ClosedLoopResult`: path against the reference, tracking
-    errors over time, applied torques and wheel speeds (at the plant's step) with their limits
-    and violations shaded and annotated, and a histogram of solve times."""
-    fig = Figure(figsize=(13, 10.5), layout="constrained")
-    gs = fig.add_gridspec(4, 2, width_ratios=[1, 1.2])
-    ax_p = fig.add_subplot(gs[:2, 0])
+    """A :class:`~omnictrl.closedloop.ClosedLoopResult`: the path coloured by the position
+    error against the reference, a zoom on the largest error, position error (and its X, Y
+    components, mm) and heading error (deg) over time, applied torques and wheel speeds (at
+    the plant's step) with their limits and violations shaded and annotated, and a histogram
+    of the controller's time per sample.
+
+    Returns the axes path, position error, torque, time histogram, zoom, wheel speed, heading
+    error."""
+    fig = Figure(figsize=(14, 11), layout="constrained")
+    gs = fig.add_gridspec(4, 2, width_ratios=[1, 1.25])
+    # The path, the zoom and the histogram in grids of their own: their legends and the
+    # colour bar then need no common margins.
+    ax_p = fig.add_subplot(gs[:2, 0].subgridspec(1, 1)[0])
+    gl = gs[2:, 0].subgridspec(2, 1)
+    ax_z = fig.add_subplot(gl[0])
+    ax_h = fig.add_subplot(gl[1])
     ax_e = fig.add_subplot(gs[0, 1])
-    ax_t = fig.add_subplot(gs[1, 1], sharex=ax_e)
-    ax_w = fig.add_subplot(gs[2, 1], sharex=ax_e)
-    ax_h = fig.add_subplot(gs[3, 1])
-    ax_s = fig.add_subplot(gs[2, 0], sharex=ax_e)
-    ax_h2 = fig.add_subplot(gs[3, 0])
-    ax_h2.set_axis_off()
+    ax_he = fig.add_subplot(gs[1, 1], sharex=ax_e)
+    ax_t = fig.add_subplot(gs[2, 1], sharex=ax_e)
+    ax_w = fig.add_subplot(gs[3, 1], sharex=ax_e)
     tr = result.trajectory
     rep = result.limits_report
-    ax_p.plot(result.reference[:, 0], result.reference[:, 1], "k--", lw=1, label="reference")
-    plot_xy(tr.t, tr.x, params, ax=ax_p, label="robot", n_poses=5)
-    ax_p.legend(fontsize=8)
-    ax_p.set_title("path")
-    ax_e.plot(tr.t, result.position_error * 1e3, label="position error [mm]")
-    ax_e.plot(tr.t, np.degrees(result.heading_error), label="heading error [deg]")
-    ax_e.set_ylabel("error")
-    ax_e.grid(True, alpha=0.3)
-    ax_e.legend(fontsize=8)
-    for i in range(tr.n_wheels):
-        ax_t.step(tr.t[:-1], tr.u[:, i], where="post", label=f"tau{i + 1}")
-    draw_limit(ax_t, result.limits_tau)
+    ref = result.reference
+    pe_mm = result.position_error * 1e3
+    # Path: the robot coloured by its error, the reference thin on top, footprints.
+    lc = _error_path(ax_p, tr.x[:, :2], pe_mm)
+    ax_p.plot(ref[:, 0], ref[:, 1], "k--", lw=0.8, label="reference")
+    plot_xy(tr.t, tr.x, params, ax=ax_p, n_poses=5, style=None)
+    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8)
+    ax_p.add_line(Line2D([], [], color=lc.cmap(0.6), lw=2.5, label="robot (colour: position error)"))
+    _legend_below(ax_p, ncols=2)
+    ax_p.set_title("path (footprints with their time)", fontsize=10)
+    # Zoom on the largest error: reference and robot in mm about the reference point there.
+    k = int(np.argmax(pe_mm))
+    span = max(3.0 * float(pe_mm[k]), 1e-3) * 1e-3  # m
+    zs, zu = (1e3, "mm") if span < 0.5 else (1.0, "m")
+    c = ref[k, :2]
+    near = np.flatnonzero(np.hypot(*(tr.x[:, :2] - c).T) < 2 * span)
+    near = near if near.size > 1 else np.arange(max(k - 1, 0), min(k + 2, tr.t.size))
+    lo, hi = max(int(near.min()) - 1, 0), min(int(near.max()) + 2, tr.t.size)
+    ax_z.plot((ref[lo:hi, 0] - c[0]) * zs, (ref[lo:hi, 1] - c[1]) * zs, "k--", lw=1, label="reference")
+    ax_z.plot((tr.x[lo:hi, 0] - c[0]) * zs, (tr.x[lo:hi, 1] - c[1]) * zs, "-", color="C0", lw=1.5, label="robot")
+    ax_z.plot([0, (tr.x[k, 0] - c[0]) * zs], [0, (tr.x[k, 1] - c[1]) * zs], "r-", marker="o", ms=3, lw=1.2, label=f"largest error {pe_mm[k]:.3g} mm")
+    ax_z.set_xlim(-span * zs, span * zs)
+    ax_z.set_ylim(-span * zs, span * zs)
+    ax_z.set_aspect("equal", adjustable="box")
+    ax_z.set_xlabel(f"X {'-' if c[0] >= 0 else '+'} {abs(c[0]):.4g} m [{zu}]")
+    ax_z.set_ylabel(f"Y {'-' if c[1] >= 0 else '+'} {abs(c[1]):.4g} m [{zu}]")
+    ax_z.xaxis.set_major_locator(MaxNLocator(4))
+    ax_z.yaxis.set_major_locator(MaxNLocator(4))
+    ax_z.grid(True, alpha=0.3)
+    ax_z.set_title(f"zoom at the largest error, t = {tr.t[k]:.4g} s", fontsize=10)
+    _legend_right(ax_z)
+    # Errors over time: one unit per axis.
+    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error|")
+    ax_e.plot(tr.t, (tr.x[:, 0] - ref[:, 0]) * 1e3, color="C0", lw=1, label="X - X_ref")
+    ax_e.plot(tr.t, (tr.x[:, 1] - ref[:, 1]) * 1e3, color="C1", lw=1, label="Y - Y_ref")
+    ax_e.set_ylabel("position error [mm]")
+    ax_e.set_title("tracking errors", fontsize=10)
+    ax_he.plot(tr.t, np.degrees(result.heading_error), color="C2", lw=1, label="phi - phi_ref")
+    ax_he.set_ylabel("heading error [deg]")
+    for ax in (ax_e, ax_he):
+        ax.axhline(0.0, color="0.5", lw=0.6)
+    # Torques and wheel speeds with the limits.
+    n = tr.n_wheels
+    for g in _identical_groups(tr.u):
+        _held(ax_t, tr.t, tr.u[:, g[0]], color=f"C{g[0]}", lw=1, label=_wheels_label(g, n))
+    draw_limit(ax_t, result.limits_tau, unit="N m")
     pad = _pad(tr.t)
     annotate_limit_check(ax_t, rep.checks.get("torque"), pad=pad)
     annotate_limit_check(ax_t, rep.checks.get("requested torque"), pad=pad)
     ax_t.set_ylabel("applied torque [N m]")
-    ax_t.grid(True, alpha=0.3)
-    ax_t.legend(fontsize=8, ncols=tr.n_wheels + 1, loc="best")
     fine = result.fine
-    for i in range(fine.n_wheels):
-        ax_w.plot(fine.t, fine.omega[:, i], lw=1, label=f"omega{i + 1}")
-    draw_limit(ax_w, result.limits_omega)
+    for g in _identical_groups(fine.omega):
+        ax_w.plot(fine.t, fine.omega[:, g[0]], color=f"C{g[0]}", lw=1, label=_wheels_label(g, n))
+    draw_limit(ax_w, result.limits_omega, unit="rad/s")
     annotate_limit_check(ax_w, rep.checks.get("wheel speed"), pad=_pad(fine.t))
     ax_w.set_ylabel("wheel speed [rad/s]")
     ax_w.set_xlabel("t [s]")
-    ax_w.grid(True, alpha=0.3)
-    ax_w.legend(fontsize=8, ncols=fine.n_wheels + 1, loc="best")
-    ax_h2.text(0.0, 1.0, textwrap.fill(rep.summary_line(), 90), va="top", fontsize=8, color="k" if rep.ok else "darkred", transform=ax_h2.transAxes)
+    _hide_xticklabels(ax_e, ax_he, ax_t)
+    for ax in (ax_e, ax_he, ax_t, ax_w):
+        ax.grid(True, alpha=0.3)
+        _legend_right(ax)
+    # Controller time per sample.
     st = result.solve_times * 1e3
-    ax_h.hist(st, bins=40, color="C2")
+    pos = st[st > 0]
+    if pos.size and pos.max() > 20 * pos.min():
+        bins = np.geomspace(pos.min(), pos.max(), 40)
+        ax_h.set_xscale("log")
+    else:
+        bins = 40
+    ax_h.hist(pos if pos.size else st, bins=bins, color="C2")
     for q, ls in ((50, "-"), (95, "--")):
         ax_h.axvline(np.percentile(st, q), color="k", ls=ls, lw=1, label=f"p{q} {np.percentile(st, q):.3g} ms")
+    ax_h.axvline(st.max(), color="r", ls=":", lw=1, label=f"max {st.max():.3g} ms")
     ax_h.set_xlabel("controller time per sample [ms]")
-    ax_h.set_ylabel("samples")
-    ax_h.legend(fontsize=8)
-    for i in range(3):
-        ax_s.plot(tr.t, tr.x[:, i] - result.reference[:, i], label=("X", "Y", "phi")[i] + " - ref")
-    ax_s.set_xlabel("t [s]")
-    ax_s.set_ylabel("deviation [m, rad]")
-    ax_s.grid(True, alpha=0.3)
-    ax_s.legend(fontsize=8)
+    ax_h.set_ylabel("number of samples [-]")
+    ax_h.grid(True, alpha=0.3)
+    _legend_right(ax_h)
     s = result.summary()
-    fig.suptitle(
-        (title + ": " if title else "")
-        + f"RMSE {s['position RMSE [m]'] * 1e3:.2f} mm, max {s['position max error [m]'] * 1e3:.2f} mm; "
-        f"median step {s['solve time median [ms]']:.3g} ms; fallbacks {s['fallbacks']}; "
-        + ("limits ok" if rep.ok else f"LIMITS VIOLATED ({', '.join(f'{c.quantity} {c.violations} samples, worst {c.ratio_text}' for c in rep.violations if c.kind == 'limit')})"),
-        fontsize=10,
-        color="k" if rep.ok else "darkred",
+    figures = (
+        f"position RMSE {s['position RMSE [m]'] * 1e3:.3g} mm, max {s['position max error [m]'] * 1e3:.3g} mm; "
+        f"median controller time {s['solve time median [ms]']:.3g} ms; fallbacks {s['fallbacks']}; "
+        f"control period {_dt_text(tr.t)}, plant step {_dt_text(fine.t)}"
     )
-    return fig, [ax_p, ax_e, ax_t, ax_h, ax_s, ax_w]
+    _suptitle(fig, (title + "\n" if title else "") + figures + "\n" + rep.summary_line(), fontsize=10, color="k" if rep.ok else "darkred")
+    return fig, [ax_p, ax_e, ax_t, ax_h, ax_z, ax_w, ax_he]
 
 
-def plot_loop_bode(report, *, omega: np.ndarray | None = None) -> tuple[Figure, list[Axes]]:
-    """Bode plot of the coupled loop's modal loops, with crossovers and phase margins."""
-    w = np.logspace(-1, 3.5, 800) if omega is None else omega
-    fig = Figure(figsize=(8, 6), layout="constrained")
+# ----------------------------------------------------------------------------- tuning
+
+
+def _mode_groups(report) -> list[tuple[list[int], str]]:
+    """Modes with the same gain have the same loop: one group each, with a name."""
+    lam = np.asarray(report.mode_gains, dtype=float)
+    V = np.asarray(report.modes, dtype=float)
+    names = tuple(getattr(report, "mode_names", ()) or ())
+    groups: list[list[int]] = []
+    for i in range(lam.size):
+        for g in groups:
+            if abs(lam[i] - lam[g[0]]) <= 1e-9 * max(abs(lam[g[0]]), 1e-300):
+                g.append(i)
+                break
+        else:
+            groups.append([i])
+    out = []
+    for g in groups:
+        if len(names) == lam.size:
+            name = names[g[0]]
+        else:  # a rotation moves every wheel alike
+            v = V[:, g[0]]
+            name = "rotation" if np.allclose(v, v[0], rtol=1e-6) else f"mode {g[0] + 1}"
+        out.append((g, name + (f" ({len(g)} identical modes)" if len(g) > 1 else "")))
+    return out
+
+
+def _modal(Lj: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return np.einsum("i,ijk,j->k", v, Lj, v)
+
+
+def _smax(Lj: np.ndarray) -> np.ndarray:
+    """Largest singular value of (I + L)^-1 at each frequency; ``Lj`` is (n, n, K)."""
+    n = Lj.shape[0]
+    return np.linalg.svd(np.linalg.inv(np.eye(n)[None] + np.moveaxis(Lj, -1, 0)), compute_uv=False)[:, 0]
+
+
+def _db(x: np.ndarray) -> np.ndarray:
+    return 20.0 * np.log10(np.abs(x))
+
+
+def plot_loop_bode(
+    report,
+    *,
+    omega: np.ndarray | None = None,
+    dt: float | None = None,
+    bandwidth: float | None = None,
+    phase_margin: float | None = None,
+) -> tuple[Figure, list[Axes]]:
+    """Bode plot of the coupled loop's modal loops: ``|L|`` in dB with the largest singular
+    value of the sensitivity ``S = (I + L)^-1`` (its peak is Ms), the phase, the achieved
+    crossovers and phase margins (bars from -180 deg), and the design targets (``bandwidth``
+    in rad/s, ``phase_margin`` in deg) when given. Modes with the same loop are drawn once.
+
+    The loop runs sampled: with its period ``dt`` (s; by default that of the report's sampled
+    loop, ``report.discrete``, if it has one) the frequency axis stops at the Nyquist frequency
+    ``pi / dt``, and the sampled loop (zero-order hold, the PI as it runs) is drawn dashed next
+    to the continuous design."""
+    disc = getattr(report, "discrete", None)
+    if dt is None and disc is not None:
+        dt = disc.dt
+    w_nyq = math.pi / dt if dt else None
+    if omega is not None:
+        w = np.asarray(omega, dtype=float)
+    else:
+        w = np.logspace(-1, math.log10(w_nyq) if w_nyq else 3.5, 800)
+    fig = Figure(figsize=(11, 8.5), layout="constrained")
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
-    L = report.loop
-    Lj = L(1j * w)
+    Lj = report.loop(1j * w)  # (n, n, len(w))
+    Ld = None
+    if disc is not None and w_nyq is not None and abs(disc.dt - dt) <= 1e-12 * dt:
+        wd = w[w <= w_nyq * (1 + 1e-12)]
+        Ld = disc.loop(np.exp(1j * wd * dt))
     V = report.modes
-    names = ["translation", "translation", "rotation"] if V.shape[1] == 3 else [f"mode {i + 1}" for i in range(V.shape[1])]
-    for i in range(V.shape[1]):
-        li = np.einsum("i,ijk,j->k", V[:, i], Lj, V[:, i])
-        ax_m.loglog(w, np.abs(li), label=f"{names[i]} (gain {report.mode_gains[i]:.3g})")
-        ax_p.semilogx(w, np.degrees(np.unwrap(np.angle(li))), label=f"PM {report.phase_margins[i]:.1f} deg at {report.crossovers[i]:.3g} rad/s")
-        ax_m.axvline(report.crossovers[i], color=f"C{i}", ls=":", lw=1)
-    ax_m.axhline(1.0, color="k", lw=0.8)
-    ax_p.axhline(-180.0, color="k", lw=0.8)
-    ax_m.set_ylabel("|L|")
+    handles = []
+    phases = []
+    for j, (g, name) in enumerate(_mode_groups(report)):
+        i = g[0]
+        colour, lw = f"C{j}", (2.2 if len(g) > 1 else 1.5)
+        li = _modal(Lj, V[:, i])
+        (h,) = ax_m.semilogx(w, _db(li), color=colour, lw=lw,
+                             label=f"{name}, continuous design: crossover {report.crossovers[i]:.3g} rad/s, PM {report.phase_margins[i]:.1f} deg")
+        handles.append(h)
+        phases.append(np.degrees(np.unwrap(np.angle(li))))
+        ax_p.semilogx(w, phases[-1], color=colour, lw=lw)
+        wc, pm = report.crossovers[i], report.phase_margins[i]
+        if np.isfinite(wc) and np.isfinite(pm):
+            ax_m.plot([wc], [0.0], "o", color=colour, ms=5)
+            ax_p.plot([wc, wc], [-180.0, -180.0 + pm], color=colour, lw=4, alpha=0.5, solid_capstyle="butt")
+        if Ld is not None:
+            ld = _modal(Ld, V[:, i])
+            (h,) = ax_m.semilogx(wd, _db(ld), color=colour, lw=1.2, ls="--",
+                                 label=f"{name}, sampled (ZOH, delay {disc.delay}): crossover {disc.crossovers[i]:.3g} rad/s, PM {disc.phase_margins[i]:.1f} deg"
+                                 + (f", GM {_db(disc.gain_margins[i]):.1f} dB" if np.isfinite(disc.gain_margins[i]) else ""))
+            handles.append(h)
+            ax_p.semilogx(wd, np.degrees(np.unwrap(np.angle(ld))), color=colour, lw=1.2, ls="--")
+    sm = _smax(Lj)
+    (h,) = ax_m.semilogx(w, _db(sm), color="k", lw=1.2, label=f"sensitivity |S| (largest singular value), continuous: Ms = {report.Ms:.3f} ({_db(report.Ms):.2f} dB)")
+    handles.append(h)
+    ax_m.plot([w[int(np.argmax(sm))]], [_db(sm.max())], "kv", ms=6)
+    if Ld is not None:
+        (h,) = ax_m.semilogx(wd, _db(_smax(Ld)), color="0.45", lw=1.2, ls="--", label=f"sensitivity |S|, sampled: Ms = {disc.Ms:.3f} ({_db(disc.Ms):.2f} dB)")
+        handles.append(h)
+    ax_m.axhline(0.0, color="0.3", lw=0.8)
+    handles.append(ax_p.axhline(-180.0, color="0.3", lw=0.8, label="-180 deg (bars: the continuous design's phase margins)"))
+    if bandwidth is not None:
+        for ax in (ax_m, ax_p):
+            ln = ax.axvline(bandwidth, color="m", ls="-.", lw=1, label=f"design target: crossover {bandwidth:g} rad/s")
+        handles.append(ln)
+    if phase_margin is not None:
+        handles.append(ax_p.axhline(-180.0 + phase_margin, color="m", ls=":", lw=1.2, label=f"design target: phase margin {phase_margin:g} deg (phase {phase_margin - 180:g} deg)"))
+    if w_nyq is not None:
+        for ax in (ax_m, ax_p):
+            ln = ax.axvline(w_nyq, color="r", ls="--", lw=2, zorder=3, clip_on=False, label=f"Nyquist frequency pi / dt = {w_nyq:.4g} rad/s (right edge)")
+        handles.append(ln)
+    ax_m.set_xlim(w[0], w[-1])
+    ax_m.set_ylabel("magnitude [dB]")
     ax_p.set_ylabel("phase [deg]")
     ax_p.set_xlabel("frequency [rad/s]")
+    _hide_xticklabels(ax_m)
+    ax_m.set_title("loop gain |L| per mode (dots: crossovers) and sensitivity |S|", fontsize=10)
+    same = all(np.allclose(ph, phases[0], atol=1e-6) for ph in phases)
+    ax_p.set_title("phase of L (the same for every mode: the modes differ in gain only)" if same and len(phases) > 1 else "phase of L per mode", fontsize=10)
     for ax in (ax_m, ax_p):
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(f"wheel-speed loop, kp = {report.gains.kp:.4g}, ki = {report.gains.ki:.4g}; Ms = {report.Ms:.3f}", fontsize=10)
+    fig.legend(handles=handles, labels=[h.get_label() for h in handles], loc="outside lower center", ncols=2, fontsize=SMALL)
+    where = f", loop sampled every {dt * 1e3:g} ms" if dt else ""
+    _suptitle(fig, f"wheel-speed PI loop{where}: kp = {report.gains.kp:.4g} N m s/rad, ki = {report.gains.ki:.4g} N m/rad", fontsize=10)
     return fig, [ax_m, ax_p]
 
 
-def plot_step_comparison(t_lin, y_lin, t_nl, y_nl, info_lin: dict, info_nl: dict, *, title: str = "", limits_report=None) -> tuple[Figure, Axes]:
-    """Body-velocity step: the linear design against the nonlinear closed loop (normalised).
+def _step_text(info: dict) -> str:
+    return (
+        f"rise {_fmt(info.get('RiseTime'), 1e3, '.1f')} ms, overshoot {_fmt(info.get('Overshoot'), 1, '.1f')} %, "
+        f"settling {_fmt(info.get('SettlingTime'), 1e3, '.0f')} ms"
+    )
 
-    ``limits_report`` (the nonlinear loop's :class:`~omnictrl.limits.LimitReport`) shades the
-    times where its torque saturated or a limit was exceeded and states them: there the
-    nonlinear loop is no longer the linear design."""
-    fig = Figure(figsize=(8, 4.5), layout="constrained")
-    ax = fig.add_subplot()
-    ax.plot(t_lin, y_lin, label=f"linear design: rise {info_lin['RiseTime'] * 1e3:.1f} ms, overshoot {info_lin['Overshoot']:.1f} %, settling {info_lin['SettlingTime'] * 1e3:.0f} ms")
-    ax.plot(t_nl, y_nl, "--", label=f"nonlinear loop: rise {info_nl['RiseTime'] * 1e3:.1f} ms, overshoot {info_nl['Overshoot']:.1f} %, settling {info_nl['SettlingTime'] * 1e3:.0f} ms")
-    ax.axhline(1.0, color="k", lw=0.8)
-    for lvl in (0.98, 1.02):
-        ax.axhline(lvl, color="0.6", lw=0.6, ls=":")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("vx / vx*")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title or "step in the desired body velocity")
+
+def _draw_step(ax: Axes, t_lin, y_lin, t_nl, y_nl, info_lin: dict, info_nl: dict, limits_report, ylabel: str) -> None:
+    ax.plot(t_lin, y_lin, lw=2.5, alpha=0.7, label=f"linear design: {_step_text(info_lin)}")
+    ax.plot(t_nl, y_nl, "--", color="C1", label=f"nonlinear loop: {_step_text(info_nl)}")
+    ax.axhline(1.0, color="k", lw=0.8, label="set-point")
+    for j, lvl in enumerate((0.98, 1.02)):
+        ax.axhline(lvl, color="0.5", lw=0.7, ls=":", label="±2 % settling band" if j == 0 else None)
     if limits_report is not None:
         for c in limits_report.violations:
             colour = "orange" if c.kind == "saturation" else "r"
             for a, b in c.intervals:
-                ax.axvspan(a, b + (_pad(np.asarray(t_nl)) if len(t_nl) > 1 else 0.0), color=colour, alpha=0.15, lw=0)
-        ax.text(
-            0.98, 0.05, textwrap.fill(("nonlinear loop: " + limits_report.summary_line()), 80), transform=ax.transAxes, ha="right", va="bottom", fontsize=7,
-            color="k" if not limits_report.violations else "darkred", bbox=dict(boxstyle="round", fc="w", ec="0.7", alpha=0.85),
-        )
-    return fig, ax
+                ax.axvspan(a, b + _pad(np.asarray(t_nl)), color=colour, alpha=0.15, lw=0, label=None)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    _legend_below(ax, ncols=1)
 
 
-def plot_sweep(rows: Sequence[dict]) -> tuple[Figure, list[Axes]]:
-    """Trade-offs of a bandwidth x phase-margin sweep: tracking error, peak torque and Ms
-    against the bandwidth, one line per designed phase margin."""
-    fig = Figure(figsize=(13, 4.2), layout="constrained")
+def plot_step_comparison(
+    t_lin,
+    y_lin,
+    t_nl,
+    y_nl,
+    info_lin: dict,
+    info_nl: dict,
+    *,
+    title: str = "",
+    limits_report=None,
+    rotation: tuple[dict, dict] | None = None,
+) -> tuple[Figure, Axes | list[Axes]]:
+    """Body-velocity step: the linear design against the nonlinear closed loop (normalised).
+
+    ``limits_report`` (the nonlinear loop's :class:`~omnictrl.limits.LimitReport`) shades the
+    times where its torque saturated or a limit was exceeded and states them: there the
+    nonlinear loop is no longer the linear design. ``rotation`` adds the rotation mode as a
+    second panel: ``(linear, nonlinear)``, the dicts of
+    :func:`~omnictrl.tuning.body_step_response` (``direction=2``) and
+    :func:`~omnictrl.tuning.nonlinear_step_response` (``direction=2``). Returns one axes, or
+    two with ``rotation``."""
+    fig = Figure(figsize=(13 if rotation is not None else 8, 5.5), layout="constrained")
+    axes = list(np.atleast_1d(fig.subplots(1, 2 if rotation is not None else 1)))
+    _draw_step(axes[0], t_lin, y_lin, t_nl, y_nl, info_lin, info_nl, limits_report, "vx / vx* [-]")
+    axes[0].set_title("translation: step in the desired body vx", fontsize=10)
+    lines = []
+    if limits_report is not None:
+        lines.append("nonlinear vx step: " + limits_report.summary_line())
+    if rotation is not None:
+        lin, nl = rotation
+        rep_r = nl["result"].limits_report if "result" in nl else None
+        _draw_step(axes[1], lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"], rep_r, "omega / omega* [-]")
+        axes[1].set_title("rotation: step in the desired body yaw rate omega", fontsize=10)
+        if rep_r is not None:
+            lines.append("nonlinear rotation step: " + rep_r.summary_line())
+    bad = limits_report is not None and limits_report.violations
+    _suptitle(fig, "\n".join([title or "step in the desired body velocity, linear design against the nonlinear loop", *lines]), fontsize=10, color="darkred" if bad else "k")
+    return fig, (axes if rotation is not None else axes[0])
+
+
+# ------------------------------------------------------------------------------ sweeps
+
+
+def _task_text(task) -> str:
+    if task is None:
+        return ""
+    noise = f"position noise {task.noise * 1e3:g} mm" if task.noise else "no noise"
+    return (
+        f"lemniscate {task.amplitude:g} m / {task.period:g} s, T = {task.T:g} s, control period {task.dt * 1e3:g} ms, "
+        f"pose gain {task.pose_gain:g} 1/s, feed-forward {'on' if task.feedforward else 'off'}, {noise}"
+    )
+
+
+def _values_axis(ax: Axes, values: Sequence[float]) -> None:
+    """A log x axis ticked at exactly ``values``, labelled as plain numbers."""
+    ax.set_xscale("log")
+    ax.xaxis.set_major_locator(FixedLocator(sorted(values)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_locator(NullLocator())
+
+
+def plot_sweep(rows: Sequence[dict], *, task=None) -> tuple[Figure, list[Axes]]:
+    """Trade-offs of a bandwidth x phase-margin sweep: tracking error, peak torque (against the
+    limit, with ``task``) and Ms against the bandwidth, one line per designed phase margin;
+    the x axis is ticked at the swept bandwidths. ``task`` (the
+    :class:`~omnictrl.sweep.SweepTask`) puts the run's conditions in the title."""
+    fig = Figure(figsize=(14, 4.8), layout="constrained")
     axes = list(fig.subplots(1, 3))
     pms = sorted({float(r["phase_margin"]) for r in rows})
-    for pm in pms:
+    bws = sorted({float(r["bandwidth"]) for r in rows})
+    for j, pm in enumerate(pms):
         sel = sorted((r for r in rows if float(r["phase_margin"]) == pm and r["status"] == "ok"), key=lambda r: float(r["bandwidth"]))
         bw = [float(r["bandwidth"]) for r in sel]
-        axes[0].semilogx(bw, [float(r["rmse_position_m"]) * 1e3 for r in sel], "o-", label=f"PM {pm:g} deg")
-        axes[1].semilogx(bw, [float(r["peak_torque_Nm"]) for r in sel], "o-", label=f"PM {pm:g} deg")
-        axes[2].semilogx(bw, [float(r["Ms"]) for r in sel], "o-", label=f"PM {pm:g} deg")
-    for ax, lab in zip(axes, ("position RMSE [mm]", "peak torque [N m]", "peak sensitivity Ms")):
+        kw = dict(marker="os^dv<>"[j % 7], color=f"C{j}", label=f"PM {pm:g} deg")
+        axes[0].plot(bw, [float(r["rmse_position_m"]) * 1e3 for r in sel], "-", **kw)
+        axes[1].plot(bw, [float(r["peak_torque_Nm"]) for r in sel], "-", **kw)
+        axes[2].plot(bw, [float(r["Ms"]) for r in sel], "-", **kw)
+    if task is not None:
+        draw_limit(axes[1], task.params.limits.tau_max, unit="N m")
+        axes[1].set_ylim(bottom=0.0)
+    for ax, lab in zip(axes, ("position RMSE [mm]", "peak torque [N m]", "peak sensitivity Ms [-]")):
+        _values_axis(ax, bws)
         ax.set_xlabel("designed bandwidth [rad/s]")
         ax.set_ylabel(lab)
         ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle("velocity-loop tuning sweep (lemniscate, closed loop)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    for ln in axes[1].get_lines():
+        if ln.get_label().startswith("limit"):
+            handles.append(ln)
+            labels.append(f"torque {ln.get_label()}")
+            break
+    fig.legend(handles, labels, loc="outside right upper", fontsize=SMALL)
+    plant = sorted({(float(r["mass"]), float(r["Iz"]), float(r["friction"])) for r in rows if "mass" in r})
+    ptxt = f"; plant mass x{plant[0][0]:g}, Iz x{plant[0][1]:g}, friction {plant[0][2]:g} N m s/rad" if len(plant) == 1 else ""
+    head = "velocity-loop tuning sweep: closed loop on the lemniscate" + ptxt
+    _suptitle(fig, head + ("\n" + _task_text(task) if task is not None else ""), fontsize=10)
     return fig, axes
 
 
-def plot_monte_carlo(rows: Sequence[dict]) -> tuple[Figure, list[Axes]]:
-    """Monte Carlo over plant uncertainty: error against mass and friction, error histogram."""
+def plot_monte_carlo(rows: Sequence[dict], *, task=None) -> tuple[Figure, list[Axes]]:
+    """Monte Carlo over plant uncertainty: error against mass (coloured by friction), peak
+    torque against Iz (against the limit, with ``task``), and the error histogram. ``task``
+    (the :class:`~omnictrl.sweep.SweepTask`) puts the run's conditions in the title."""
     ok = [r for r in rows if r["status"] == "ok"]
     e = np.array([float(r["rmse_position_m"]) for r in ok]) * 1e3
-    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    fig = Figure(figsize=(14, 4.8), layout="constrained")
+    fig.get_layout_engine().set(wspace=0.06)
     axes = list(fig.subplots(1, 3))
-    sc = axes[0].scatter([float(r["mass"]) for r in ok], e, c=[float(r["friction"]) for r in ok], cmap="viridis")
-    fig.colorbar(sc, ax=axes[0], label="friction [N m s/rad]")
-    axes[0].set_xlabel("plant mass / model mass")
+    sc = axes[0].scatter([float(r["mass"]) for r in ok], e, c=[float(r["friction"]) * 1e3 for r in ok], cmap="viridis")
+    fig.colorbar(sc, ax=axes[0], label="wheel friction [mN m s/rad]", pad=0.03)
+    axes[0].set_xlabel("plant mass / model mass [-]")
     axes[0].set_ylabel("position RMSE [mm]")
-    axes[1].scatter([float(r["Iz"]) for r in ok], [float(r["peak_torque_Nm"]) for r in ok])
-    axes[1].set_xlabel("plant Iz / model Iz")
+    axes[1].scatter([float(r["Iz"]) for r in ok], [float(r["peak_torque_Nm"]) for r in ok], color="C0", label="plants")
+    if task is not None:
+        draw_limit(axes[1], task.params.limits.tau_max, unit="N m")
+        axes[1].set_ylim(bottom=0.0)
+        _legend_right(axes[1])
+    axes[1].set_xlabel("plant Iz / model Iz [-]")
     axes[1].set_ylabel("peak torque [N m]")
     axes[2].hist(e, bins=20)
+    axes[2].axvline(np.median(e) if e.size else 0.0, color="k", lw=1, label=f"median {np.median(e) if e.size else math.nan:.3g} mm")
+    axes[2].yaxis.set_major_locator(MaxNLocator(integer=True))
     axes[2].set_xlabel("position RMSE [mm]")
-    axes[2].set_ylabel("plants")
+    axes[2].set_ylabel("number of plants [-]")
+    _legend_right(axes[2])
     for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.suptitle(f"Monte Carlo over plant uncertainty: {len(ok)} plants, RMSE median {np.median(e):.3g} mm, max {e.max():.3g} mm")
+    design = sorted({(float(r["bandwidth"]), float(r["phase_margin"])) for r in ok})
+    dtxt = f" (PI designed for {design[0][0]:g} rad/s, PM {design[0][1]:g} deg)" if len(design) == 1 else ""
+    head = (
+        f"Monte Carlo over plant uncertainty{dtxt}: {len(ok)} plants, RMSE median {np.median(e) if e.size else math.nan:.3g} mm, "
+        f"max {e.max() if e.size else math.nan:.3g} mm"
+    )
+    _suptitle(fig, head + ("\n" + _task_text(task) if task is not None else ""), fontsize=10)
     return fig, axes
+
+
+# -------------------------------------------------------------------------- comparison
+
+#: Line styles of the compared controllers: wide and pale first, so that curves which
+#: coincide stay visible under one another.
+_STYLES = (dict(ls="-", lw=3.2, alpha=0.55), dict(ls="--", lw=2.0), dict(ls="-.", lw=1.6), dict(ls=":", lw=2.0), dict(ls="-", lw=0.9))
+
+
+def _limits_short(rep) -> str:
+    if rep.ok and not rep.violations:
+        return "limits ok"
+    parts = [f"{c.quantity} {'saturated' if c.kind == 'saturation' else 'over'} in {c.violations} samples (worst {c.ratio_text})" for c in rep.violations]
+    return "; ".join(parts)
 
 
 def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axes]]:
-    """Closed-loop results by name: paths against the reference, position errors over time, and
-    each controller's use of the limits (peak ``|tau| / tau_max`` and ``|omega| / omega_max``
-    over the wheels, 1 = at the limit), with violations shaded and counted in the legend."""
-    fig = Figure(figsize=(13, 8), layout="constrained")
-    gs = fig.add_gridspec(2, 2)
+    """Closed-loop results by name: paths against the reference, position and heading errors
+    over time (log scale), and each controller's peak torque and wheel speed over the wheels
+    against the limits, with violations shaded; each controller keeps one colour and line
+    style throughout, wide and pale ones first so that coinciding curves stay visible.
+
+    Returns the axes path, position error, peak torque, heading error, peak wheel speed."""
+    fig = Figure(figsize=(14, 11), layout="constrained")
+    gs = fig.add_gridspec(3, 2)
     ax_p = fig.add_subplot(gs[0, 0])
     ax_e = fig.add_subplot(gs[0, 1])
-    ax_l = fig.add_subplot(gs[1, :], sharex=ax_e)
+    ax_h = fig.add_subplot(gs[1, 0], sharex=ax_e)
+    ax_t = fig.add_subplot(gs[1, 1], sharex=ax_e)
+    ax_w = fig.add_subplot(gs[2, :], sharex=ax_e)
     first = next(iter(results.values()))
-    ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=1, label="reference")
+    handles, labels = [], []
+    (href,) = ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=0.9, zorder=5)
+    handles.append(href)
+    labels.append("reference")
     for i, (name, res) in enumerate(results.items()):
-        ax_p.plot(res.trajectory.x[:, 0], res.trajectory.x[:, 1], color=f"C{i}", label=name)
-        ax_e.semilogy(res.trajectory.t, np.maximum(res.position_error, 1e-7) * 1e3, color=f"C{i}", label=name)
-        rep = res.limits_report
-        tr, fine = res.trajectory, res.fine
-        if math.isfinite(res.limits_tau):
-            ax_l.step(tr.t[:-1], np.abs(tr.u).max(axis=1) / res.limits_tau, where="post", color=f"C{i}", lw=1, ls="--",
-                      label=f"{name}: torque, {rep.torque.violations} over, {rep.checks['requested torque'].violations} saturated")
-        if math.isfinite(res.limits_omega):
-            ax_l.plot(fine.t, np.abs(fine.omega).max(axis=1) / res.limits_omega, color=f"C{i}", lw=1,
-                      label=f"{name}: wheel speed, {rep.speed.violations} over" + (f" (worst {rep.speed.ratio_text})" if rep.speed.violated else ""))
-        for c in (rep.torque, rep.speed):
+        st = dict(color=f"C{i}", **_STYLES[i % len(_STYLES)])
+        tr, fine, rep = res.trajectory, res.fine, res.limits_report
+        (h,) = ax_p.plot(tr.x[:, 0], tr.x[:, 1], **st)
+        ax_e.plot(tr.t, _floor_log(res.position_error * 1e3), **st)
+        ax_h.plot(tr.t, _floor_log(np.degrees(res.heading_error)), **st)
+        _held(ax_t, tr.t, np.abs(tr.u).max(axis=1), **st)
+        ax_w.plot(fine.t, np.abs(fine.omega).max(axis=1), **st)
+        for c, ax, tt in ((rep.torque, ax_t, tr.t), (rep.speed, ax_w, fine.t)):
             for a, b in c.intervals:
-                ax_l.axvspan(a, b + _pad(tr.t if c is rep.torque else fine.t), color=f"C{i}", alpha=0.15, lw=0)
-    ax_l.axhline(1.0, color="r", ls="--", lw=1, label="limit")
-    ax_l.set_xlabel("t [s]")
-    ax_l.set_ylabel("peak |value| / limit over the wheels")
-    ax_l.set_title("use of the limits (dashed: torque, solid: wheel speed; shaded: over the limit)", fontsize=9)
-    ax_l.grid(True, alpha=0.3)
-    ax_l.legend(fontsize=7, ncols=2, loc="best")
+                ax.axvspan(a, b + _pad(tt), color=f"C{i}", alpha=0.15, lw=0)
+        s = res.summary()
+        handles.append(h)
+        labels.append(
+            f"{name}, every {_dt_text(tr.t)}: RMSE {s['position RMSE [m]'] * 1e3:.3g} mm, heading RMSE {np.degrees(s['heading RMSE [rad]']):.2g} deg; {_limits_short(rep)}"
+        )
+    draw_limit(ax_t, first.limits_tau, unit="N m")
+    draw_limit(ax_w, first.limits_omega, unit="rad/s")
+    for ax in (ax_t, ax_w):
+        ax.set_ylim(bottom=0.0)
+        lim = [ln for ln in ax.get_lines() if ln.get_label().startswith("limit")]
+        if lim:
+            handles.append(lim[0])
+            labels.append(f"{lim[0].get_label()} ({'torque' if ax is ax_t else 'wheel speed'})")
     ax_p.set_aspect("equal", adjustable="datalim")
     ax_p.set_xlabel("X [m]")
     ax_p.set_ylabel("Y [m]")
-    ax_e.set_xlabel("t [s]")
+    ax_p.set_title("paths", fontsize=10)
+    for ax in (ax_e, ax_h):
+        _log_y(ax)
+        _log_view(ax)
     ax_e.set_ylabel("position error [mm]")
-    for ax in (ax_p, ax_e):
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.suptitle(title or "controller comparison")
-    return fig, [ax_p, ax_e, ax_l]
+    ax_e.set_title("position error (log scale)", fontsize=10)
+    ax_h.set_ylabel("|heading error| [deg]")
+    ax_h.set_title("heading error (log scale)", fontsize=10)
+    ax_t.set_ylabel("peak |torque| over the wheels [N m]")
+    ax_t.set_title("torque (shaded: over the limit)", fontsize=10)
+    ax_w.set_ylabel("peak |wheel speed| [rad/s]")
+    ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
+    ax_w.set_xlabel("t [s]")
+    ax_e.set_xlabel("t [s]")
+    ax_h.set_xlabel("t [s]")
+    ax_t.set_xlabel("t [s]")
+    for ax in (ax_p, ax_e, ax_h, ax_t, ax_w):
+        ax.grid(True, alpha=0.3)
+    fig.legend(handles, labels, loc="outside lower center", ncols=1, fontsize=SMALL)
+    _suptitle(fig, "controller comparison" + (": " + title if title else ""), fontsize=11)
+    return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]

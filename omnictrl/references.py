@@ -9,14 +9,20 @@ objects; a simulated or planned :class:`~omnictrl.trajectory.Trajectory` becomes
 Outside its time span a finite reference is extrapolated at constant velocity from its end
 (zero acceleration); a reference that ends at rest therefore holds its end pose.
 Periodic ones (circle, lemniscate) simply continue.
+
+Options are keyword-only (``Lemniscate(amplitude=1.0, period=20.0)``); only a reference's
+defining data (poses, waypoints and times, a line's duration) may be given by position.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from enum import Enum
-from typing import NamedTuple, Sequence
+from typing import NamedTuple
 
 import numpy as np
 
@@ -61,6 +67,11 @@ class Reference(ABC):
     name: str = "reference"
     duration: float = 0.0
 
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if "__init__" in cls.__dict__:
+            cls.__init__ = _keyword_only_options(cls.__init__, cls.__name__)
+
     @abstractmethod
     def _evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(q, qd, qdd)``, each (K, 3), for a 1-D float array ``t``."""
@@ -100,6 +111,30 @@ class Reference(ABC):
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, duration={self.duration:g})"
+
+
+def _keyword_only_options(init, cls_name: str):
+    """``init`` refusing extra positional arguments with a message that names the keyword-only
+    options (Python's own "takes 1 positional argument but 3 were given" does not)."""
+    params = list(inspect.signature(init).parameters.values())[1:]
+    if any(p.kind is p.VAR_POSITIONAL for p in params):
+        return init
+    positional = [p.name for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    options = [p.name for p in params if p.kind is p.KEYWORD_ONLY]
+
+    @functools.wraps(init)
+    def checked(self, *args, **kwargs):
+        if len(args) > len(positional):
+            takes = f"takes {len(positional)} positional argument{'s' if len(positional) != 1 else ''}"
+            takes += f" ({', '.join(positional)})" if positional else ""
+            example = ", ".join(f"{o}=..." for o in options[:2])
+            raise TypeError(
+                f"{cls_name}() {takes} but {len(args)} were given: its options "
+                f"{', '.join(options)} are keyword-only, e.g. {cls_name}({'..., ' if positional else ''}{example})"
+            )
+        init(self, *args, **kwargs)
+
+    return checked
 
 
 def _numbers(name: str, value: object, allowed: str) -> np.ndarray:
@@ -250,10 +285,10 @@ class Circle(_Periodic):
 
     def __init__(
         self,
+        *,
         center: Sequence[float] = (0.0, 0.0),
         radius: float = 1.0,
         period: float = 20.0,
-        *,
         clockwise: bool = False,
         phase: float = 0.0,
         phi0: float = 0.0,
@@ -305,10 +340,10 @@ class Lemniscate(_Periodic):
 
     def __init__(
         self,
+        *,
         center: Sequence[float] = (0.0, 0.0),
         amplitude: float = 1.0,
         period: float = 20.0,
-        *,
         phi0: float = 0.0,
         spin: float = 0.0,
         name: str = "lemniscate",

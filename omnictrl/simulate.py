@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from typing import Callable, Union
+from collections.abc import Callable
 
 import numpy as np
 
@@ -17,7 +17,7 @@ __all__ = ["simulate", "check_state"]
 
 log = logging.getLogger(__name__)
 
-TorqueInput = Union[np.ndarray, Callable[[float, np.ndarray], np.ndarray]]
+TorqueInput = np.ndarray | Callable[[float, np.ndarray], np.ndarray]
 
 
 def check_state(x: object, name: str = "x0", nx: int = 6) -> np.ndarray:

@@ -45,9 +45,10 @@ import re
 import signal
 import sys
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -258,7 +259,7 @@ def evaluate_point(point: SweepPoint, task: SweepTask) -> dict:
             saturated_fraction=float(np.mean(np.any(np.abs(res.commanded) >= tmax * (1 - 1e-9), axis=1))),
             status="ok",
         )
-    except Exception as exc:  # noqa: BLE001 - one bad point must not end the sweep; it is reported
+    except Exception as exc:
         row.update({c: math.nan for c in _RESULT_FIELDS})
         # One physical line per row: a torn line is then always the last one, and detectable.
         row["status"] = re.sub(r"\s+", " ", f"error: {type(exc).__name__}: {exc}")[:300]

@@ -17,9 +17,10 @@ import math
 import numbers
 import os
 import tempfile
+from collections.abc import Iterable
 from enum import Enum
 from pathlib import Path
-from typing import Any, Iterable, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -196,11 +197,11 @@ def _short(value: Any) -> Any:
             a = np.asarray(value)
             if a.size > 12:
                 return _Said(f"<array of shape {a.shape}>")
-        except Exception:  # noqa: BLE001 - only for the message
+        except Exception:
             pass
     try:
         r = repr(value)
-    except Exception:  # noqa: BLE001
+    except Exception:
         return _Said(f"<{type(value).__name__}>")
     if isinstance(value, np.ndarray):
         r = repr(value.tolist())
@@ -278,7 +279,11 @@ def output_file(name: str, path: Any) -> Path:
     p = Path(path)
     if p.is_dir():
         raise _field(name, str(p), "a file path (it is a folder)")
-    output_dir(name, p.parent if str(p.parent) else ".")
+    try:
+        output_dir(name, p.parent if str(p.parent) else ".")
+    except ConfigError as exc:  # name the path the user gave, and why its folder will not do
+        why = str(exc).partition(": must be ")[2] or str(exc)
+        raise _field(name, str(p), f"a file in a usable folder: its folder {str(p.parent)!r} must be {why}") from None
     return p
 
 

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import validation as V
+from .control import ControlStep, TrackingController, check_measurement
 from .errors import ConfigError
 from .model import OmniRobot
-from .mpc.base import ControlStep, TrackingController, check_measurement
 from .params import Limits
 from .references import Reference
 from .trajectory import Trajectory

@@ -90,10 +90,19 @@ def test_plan_command(tmp_path, capsys):
     assert (out / "plan.png").stat().st_size > 10_000
     data = np.genfromtxt(out / "plan.csv", delimiter=",", skip_header=1)
     assert data.shape == (31, 13)
-    # Infeasible: exit status 1 and a readable reason.
-    rc = main(["plan", "--goal", "2,1,0", "--obstacle", "2,1,0.3", "--N", "10", "--out", str(tmp_path / "bad")])
-    assert rc == 1
-    assert "infeasible" in capsys.readouterr().out
+    # Infeasible (the goal lies in an obstacle): exit status 3, the reason on stderr, no plan
+    # files (a standing-still placeholder would look like a plan), T null in the summary.
+    capsys.readouterr()
+    bad = tmp_path / "bad"
+    rc = main(["plan", "--goal", "2,1,0", "--obstacle", "2,1,0.3", "--N", "10", "--out", str(bad)])
+    assert rc == 3
+    assert "infeasible" in capsys.readouterr().err
+    assert sorted(p.name for p in bad.iterdir()) == ["summary.json"]
+    s = json.loads((bad / "summary.json").read_text())
+    assert s["status"] == "infeasible" and s["T [s]"] is None
+    # Negative coordinates need no '=' and a weight outside 'mix' is an error, not ignored.
+    assert main(["plan", "--start", "-0.5,0,0", "--goal", "0.2,-0.1,0", "--objective", "effort", "--T", "3", "--N", "10", "--out", str(tmp_path / "neg")]) == 0
+    assert main(["plan", "--objective", "time", "--weight", "time=1", "--out", str(tmp_path / "w")]) == 2
 
 
 def test_mpc_command(tmp_path, capsys):

@@ -7,6 +7,7 @@ binary) and check that the marker never appears and the run still succeeds by re
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
@@ -30,8 +31,10 @@ needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc")
 @pytest.fixture(autouse=True)
 def _fresh_warnings():
     codegen._warned.clear()
+    codegen._failed.clear()
     yield
     codegen._warned.clear()
+    codegen._failed.clear()
 
 
 def _entries(root: Path) -> list[Path]:
@@ -249,3 +252,110 @@ def test_list_prune_and_clear(robot3, tmp_path):
     gone = prune_cache(keep, tmp_path)
     assert [g.path for g in gone] == [oldest.path] and len(cache_entries(tmp_path)) == 2
     assert clear_cache(tmp_path) > 0 and cache_entries(tmp_path) == []
+
+
+@needs_cc
+def test_manifest_must_list_exactly_the_library(robot3, tmp_path):
+    """A manifest naming some other file must not vouch for an unlisted (planted) lib.so."""
+    marker = tmp_path / "MARKER"
+    evil = _plant_library(tmp_path, marker)
+    cache = tmp_path / "cache"
+    F = robot3.discrete(0.01)
+    compile_function(F, cache_dir=cache)
+    (entry,) = _entries(cache)
+    (entry / "lib.so").unlink()
+    shutil.copy(evil, entry / "lib.so")
+    os.chmod(entry / "lib.so", 0o600)
+    man = json.loads((entry / "manifest.json").read_text())
+    (entry / "extra.bin").write_bytes(b"")
+    os.chmod(entry / "extra.bin", 0o600)
+    man["sha256"] = {"extra.bin": hashlib.sha256(b"").hexdigest()}
+    (entry / "manifest.json").write_text(json.dumps(man))
+    Fc = compile_function(F, cache_dir=cache)
+    assert not marker.exists()
+    x, u = np.full(6, 0.1), np.full(3, 0.01)
+    np.testing.assert_allclose(np.asarray(Fc(x, u)), np.asarray(F(x, u)), rtol=1e-14)
+
+
+@needs_cc
+def test_a_library_that_does_not_load_is_a_failed_build(robot3, tmp_path, monkeypatch, caplog):
+    """A 'compiler' that exits 0 but writes garbage: one warning, the VM, no bad entry kept."""
+    fake = tmp_path / "fakecc.sh"
+    fake.write_text('#!/bin/sh\nwhile [ "$1" != "-o" ]; do shift; done\necho garbage > "$2"\nexit 0\n')
+    fake.chmod(0o755)
+    monkeypatch.setenv("CC", str(fake))
+    cache = tmp_path / "cache"
+    F, G = robot3.discrete(0.01), robot3.discrete(0.02)
+    with caplog.at_level(logging.WARNING, logger="omnictrl.codegen"):
+        assert compile_function(F, cache_dir=cache) is F
+        assert compile_function(G, cache_dir=cache) is G  # not retried, not warned again
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 1
+    assert "does not load" in caplog.text and _entries(cache) == []
+
+
+@needs_cc
+def test_compiler_command_with_arguments(robot3, tmp_path, monkeypatch):
+    monkeypatch.setenv("CC", "gcc -O0")
+    cache = tmp_path / "cache"
+    Fc = compile_function(robot3.discrete(0.01), cache_dir=cache)
+    (entry,) = _entries(cache)
+    assert json.loads((entry / "manifest.json").read_text())["compiler"].endswith("gcc -O0")
+    assert Fc.name() == "F_rk4"
+
+
+def test_unsafe_parent_folder_refused(tmp_path):
+    pub = tmp_path / "pub"
+    pub.mkdir()
+    os.chmod(pub, 0o777)  # world-writable without the sticky bit: anyone may swap the cache
+    with pytest.raises(CacheError, match="parent"):
+        codegen.cache_dir(pub / "cache")
+    os.chmod(pub, 0o1777)  # like /tmp: allowed
+    codegen.cache_dir(pub / "cache")
+
+
+@needs_cc
+def test_concurrent_builds_build_once(tmp_path):
+    cache = tmp_path / "cache"
+    script = textwrap.dedent(
+        f"""
+        import logging, sys, omnictrl as oc
+        logging.basicConfig(level=logging.INFO, stream=sys.stderr)
+        from omnictrl.codegen import compile_function
+        F = oc.OmniRobot(oc.RobotParams()).discrete(0.01, substeps=7)
+        compile_function(F, cache_dir={str(cache)!r})
+        """
+    )
+    procs = [subprocess.Popen([sys.executable, "-c", script], stderr=subprocess.PIPE, text=True, cwd=tmp_path) for _ in range(2)]
+    errs = [p.communicate(timeout=300)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs
+    assert sum(e.count("compiled F_rk4") for e in errs) == 1  # the second waited and loaded it
+    (entry,) = _entries(cache)
+    assert codegen._check_entry(entry)[0] == ""
+
+
+@needs_cc
+def test_killed_build_leaves_nothing_the_next_build_keeps(robot3, tmp_path):
+    cache = codegen.cache_dir(tmp_path / "cache")
+    stale = cache / ".build-999999999-abcdef"  # a pid that cannot exist
+    stale.mkdir()
+    (stale / "x.c").write_text("int x;")
+    assert stale in codegen.stray_items(cache)
+    compile_function(robot3.discrete(0.01), cache_dir=cache)
+    assert not stale.exists()
+
+
+def test_cache_cli(tmp_path, monkeypatch, capsys):
+    from omnictrl.cli import main
+
+    monkeypatch.setenv("OMNICTRL_CACHE", str(tmp_path / "cache"))
+    assert main(["cache", "info"]) == 0 and "not created yet" in capsys.readouterr().out
+    assert main(["cache", "list", "--max-size", "5M"]) == 2
+    assert "--max-size" in capsys.readouterr().err
+    if shutil.which("gcc"):
+        compile_function(oc.OmniRobot(oc.RobotParams()).discrete(0.01))
+        (tmp_path / "cache" / "link").symlink_to(tmp_path)  # a stray link: removed, never followed
+        assert main(["cache", "list"]) == 0 and "F_rk4" in capsys.readouterr().out
+        assert main(["cache", "prune", "--max-size", "0"]) == 0
+        assert "pruned 1 entries" in capsys.readouterr().out
+        assert not os.path.lexists(tmp_path / "cache" / "link") and tmp_path.exists()
+    assert main(["cache", "clear"]) == 0 and "cleared" in capsys.readouterr().out

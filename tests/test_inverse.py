@@ -41,7 +41,7 @@ def test_constant_speed_circle_needs_the_centripetal_force(robot3):
     p = robot3.params
     rho, period, phi0 = 0.8, 6.0, 0.7
     w = 2 * math.pi / period
-    ref = oc.Circle((0.3, -0.2), rho, period, phase=0.1, phi0=phi0)
+    ref = oc.Circle(center=(0.3, -0.2), radius=rho, period=period, phase=0.1, phi0=phi0)
     t = np.linspace(0, period, 301)
     th = 0.1 + w * t
     mass = p.m + 1.5 * p.J / p.r**2

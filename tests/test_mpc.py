@@ -104,7 +104,7 @@ def test_forced_solver_failures_fall_back_and_the_loop_finishes(robot3, monkeypa
 
 
 def test_late_solves_without_a_plan_use_the_safe_torque(robot3):
-    ref = oc.Circle((0, 0), 0.5, 10.0)
+    ref = oc.Circle(center=(0, 0), radius=0.5, period=10.0)
     ctrl = oc.NMPC(robot3, horizon=10, dt=0.05, options=MPCOptions(time_budget=0.0))
     res = oc.closed_loop(robot3, ctrl, ref, 1.0)
     assert set(res.status) == {"safe"}
@@ -129,7 +129,7 @@ def test_bad_measurements_and_arguments(robot3):
 
 
 def test_delay_noise_and_reproducibility(robot3):
-    ref = oc.Circle((0, 0), 0.5, 10.0)
+    ref = oc.Circle(center=(0, 0), radius=0.5, period=10.0)
     dist = oc.Disturbances(noise_std=1e-3, seed=7, input_delay=True)
     a = oc.closed_loop(robot3, oc.NMPC(robot3, horizon=10, dt=0.05), ref, 2.0, disturbances=dist)
     b = oc.closed_loop(robot3, oc.NMPC(robot3, horizon=10, dt=0.05), ref, 2.0, disturbances=dist)
@@ -149,7 +149,7 @@ def test_weights_validation():
 
 
 def test_closed_loop_files(robot3, tmp_path):
-    ref = oc.Circle((0, 0), 0.5, 10.0)
+    ref = oc.Circle(center=(0, 0), radius=0.5, period=10.0)
     res = oc.closed_loop(robot3, oc.NMPC(robot3, horizon=10, dt=0.05), ref, 1.0)
     path = res.to_csv(tmp_path / "cl.csv")
     lines = path.read_text().splitlines()

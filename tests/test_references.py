@@ -13,9 +13,9 @@ REFS = {
     "hold": lambda: oc.Hold([1, 2, 0.3]),
     "line-quintic": lambda: oc.Line([0, 0, 0], [2, 1, 1.5], 4.0),
     "line-trapezoid": lambda: oc.Line([0, 0, 0], [2, 1, 1.5], 4.0, profile="trapezoid", accel_fraction=0.3),
-    "circle": lambda: oc.Circle((1, -1), 0.8, 12.0, phase=0.4),
-    "circle-rotating": lambda: oc.Circle((0, 0), 1.0, 10.0, phi0=math.pi / 2, spin=2 * math.pi / 10),
-    "circle-cw": lambda: oc.Circle((0, 0), 1.0, 10.0, clockwise=True),
+    "circle": lambda: oc.Circle(center=(1, -1), radius=0.8, period=12.0, phase=0.4),
+    "circle-rotating": lambda: oc.Circle(center=(0, 0), radius=1.0, period=10.0, phi0=math.pi / 2, spin=2 * math.pi / 10),
+    "circle-cw": lambda: oc.Circle(center=(0, 0), radius=1.0, period=10.0, clockwise=True),
     "lemniscate": lambda: oc.Lemniscate(amplitude=1.2, period=15.0, spin=0.1),
     "point-to-point": lambda: oc.PointToPoint([0, 0, 0], [1, -2, 3], 5.0, v1=[0.2, 0, 0], a0=[0, 0.1, 0]),
     "spline": lambda: oc.Spline([[0, 0, 0], [1, 0.5, 0.2], [2, 0, 1.0], [3, 1, 0.5]], [0, 2, 3.5, 6]),
@@ -67,12 +67,12 @@ def test_line_boundaries_and_profiles():
 
 
 def test_circle_and_lemniscate_geometry():
-    c = oc.Circle((1, -1), 0.8, 12.0, phase=0.4)
+    c = oc.Circle(center=(1, -1), radius=0.8, period=12.0, phase=0.4)
     s = c.evaluate(np.linspace(0, 12, 50))
     np.testing.assert_allclose(np.hypot(s.q[:, 0] - 1, s.q[:, 1] + 1), 0.8, rtol=1e-14)
     np.testing.assert_allclose(np.hypot(s.qd[:, 0], s.qd[:, 1]), 0.8 * 2 * math.pi / 12, rtol=1e-14)
     assert np.all(s.q[:, 2] == 0)
-    cw = oc.Circle((0, 0), 1.0, 10.0, clockwise=True).evaluate(0.0)
+    cw = oc.Circle(center=(0, 0), radius=1.0, period=10.0, clockwise=True).evaluate(0.0)
     assert cw.qd[1] < 0
     lem = oc.Lemniscate(amplitude=1.0, period=20.0)
     a, b = lem.evaluate(0.0), lem.evaluate(20.0)
@@ -138,3 +138,27 @@ def test_trajectory_reference_is_fourth_order(robot3):
 def test_bad_reference_arguments(make, match):
     with pytest.raises(oc.ConfigError, match=match):
         make()
+
+
+def test_reference_options_are_keyword_only():
+    """``Lemniscate(1.0, 20.0)`` once read 1.0 as the centre; now every option is keyword-only
+    and a positional call says so, naming the options."""
+    with pytest.raises(TypeError, match=r"Lemniscate\(\) takes 0 positional arguments but 2 were given.*amplitude, period.*keyword-only"):
+        oc.Lemniscate(1.0, 20.0)
+    with pytest.raises(TypeError, match=r"Circle\(\).*center, radius, period.*keyword-only"):
+        oc.Circle((0, 0), 1.0, 10.0)
+    # The defining data stay positional; one more argument is refused the same way.
+    data = {
+        oc.Hold: ([0, 0, 0],),
+        oc.Line: ([0, 0, 0], [1, 1, 1], 2.0),
+        oc.PointToPoint: ([0, 0, 0], [1, 1, 1], 2.0),
+        oc.Spline: ([[0, 0, 0], [1, 1, 1]], [0, 1]),
+        oc.ConstantAcceleration: ([0, 0, 0], [0, 0, 0], [0, 0, 0]),
+        oc.TrajectoryReference: (oc.simulate(oc.OmniRobot(), np.zeros(6), np.zeros(3), T=0.1, dt=0.05),),
+        oc.Circle: (),
+        oc.Lemniscate: (),
+    }
+    for cls, args in data.items():
+        assert isinstance(cls(*args), oc.Reference)
+        with pytest.raises(TypeError, match=rf"{cls.__name__}\(\) takes {len(args)} positional.*keyword-only"):
+            cls(*args, 1.0)

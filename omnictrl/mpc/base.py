@@ -5,67 +5,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from .. import validation as _V
+from ..control import Controller, ControlStep, ReferenceWindow, TrackingController, check_measurement
 from ..errors import ConfigError
-from ..references import Reference, TrajectoryReference
-from ..trajectory import Trajectory
 
 __all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "StateValidity", "TrackingController", "check_measurement"]
-
-
-@dataclass(frozen=True)
-class ControlStep:
-    """What a controller returns for one sample.
-
-    Attributes
-    ----------
-    u : numpy.ndarray, shape (n,)
-        Torques to apply (N m).
-    status : str
-        ``"ok"``; otherwise the solve failed, raised or was late and a fallback was used:
-        ``"fallback"`` (the previous good plan, for at most its remaining horizon or
-        ``MPCOptions.fallback_samples``); ``"safe"`` (no plan left: the reference's
-        feed-forward torque, clipped); ``"stop"`` (``MPCOptions.safe_stop_after`` seconds
-        without a good solve: braking to rest within the torque limit).
-    solve_time : float
-        Wall time of the step (s).
-    x_pred : numpy.ndarray or None, shape (N+1, 6)
-        Predicted states over the horizon (MPC only; on ``"fallback"`` the rest of the previous
-        plan, shifted and padded with its last node).
-    u_pred : numpy.ndarray or None, shape (N, n)
-        Predicted torques.
-    iterations : int
-        Solver iterations (QP iterations for RTI).
-    message : str
-        Why a fallback happened, if one did (the solver's status or the exception raised).
-    """
-
-    u: np.ndarray
-    status: str = "ok"
-    solve_time: float = 0.0
-    x_pred: np.ndarray | None = None
-    u_pred: np.ndarray | None = None
-    iterations: int = 0
-    message: str = ""
-
-
-@runtime_checkable
-class Controller(Protocol):
-    """What :func:`omnictrl.closed_loop` drives: a sampled controller with a reference."""
-
-    dt: float
-    nu: int
-    reference: Reference | None
-
-    def set_reference(self, reference: Reference, T: float | None = None) -> None: ...
-
-    def reset(self) -> None: ...
-
-    def step(self, x: np.ndarray, t: float) -> ControlStep: ...
 
 
 class Backend(str, Enum):
@@ -244,19 +191,6 @@ class MPCOptions:
         object.__setattr__(self, "valid_speed_factor", _V.in_range("MPCOptions.valid_speed_factor", self.valid_speed_factor, 1.0, 1e6, unit="multiple of omega_max"))
 
 
-def check_measurement(x: object, nx: int = 6) -> np.ndarray:
-    """The measured state as a finite float vector, or a ConfigError saying what is wrong."""
-    try:
-        a = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ConfigError.field("x", x, f"a state of {nx} numbers") from None
-    if a.size != nx:
-        raise ConfigError.field("x", f"{a.size} values", f"{nx} values [X, Y, phi, Xdot, Ydot, phidot]")
-    if not np.all(np.isfinite(a)):
-        raise ConfigError.field("x", a.tolist(), "finite: the measurement contains NaN or inf (sensor fault?)")
-    return a
-
-
 class StateValidity:
     """The range of measured states the prediction model is fit for: far outside it a state is
     a sensor or units fault, and solvers can fail to return on it (FATROP did not return at
@@ -304,61 +238,3 @@ class StateValidity:
                 [float(v) for v in x[3:]],
                 f"wheel speeds within {self.wheel_speed:g} rad/s ({self._why}); these give {w:.3g} rad/s",
             )
-
-
-class ReferenceWindow:
-    """Reference states and feed-forward torques over a horizon, tabulated once on the
-    control grid so that each sample only slices arrays (off-grid times are evaluated)."""
-
-    def __init__(self, robot, reference: Reference, dt: float, N: int, T: float | None = None) -> None:
-        from ..inverse import inverse_torques
-
-        self.robot, self.reference, self.dt, self.N = robot, reference, dt, N
-        K = int(math.ceil((T if T is not None else reference.duration) / dt)) + N + 1
-        t = np.arange(K + 1) * dt
-        self._X = reference.state(t)
-        self._U = inverse_torques(robot, reference, t[:-1] + 0.5 * dt)
-        self._K = K
-
-    def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        from ..inverse import inverse_torques
-
-        k = t / self.dt
-        kr = int(round(k))
-        N = self.N
-        if abs(k - kr) < 1e-9 and 0 <= kr and kr + N < self._K:
-            return self._X[kr : kr + N + 1], self._U[kr : kr + N]
-        tt = t + np.arange(N + 1) * self.dt
-        return self.reference.state(tt), inverse_torques(self.robot, self.reference, tt[:-1] + 0.5 * self.dt)
-
-
-class TrackingController:
-    """Reference handling shared by the controllers (NMPC, VelocityLoop, FeedForward).
-
-    A subclass sets ``robot``, ``dt`` and ``_preview`` (samples of reference it looks ahead),
-    defines ``reset()``, calls ``_init_reference`` at the end of its constructor and reads the
-    reference with ``_reference_at(t)``.
-    """
-
-    _preview: int = 1
-
-    def _init_reference(self, reference) -> None:
-        self.reference: Reference | None = None
-        self._window: ReferenceWindow | None = None
-        if reference is not None:
-            self.set_reference(reference)
-
-    def set_reference(self, reference: Reference | Trajectory, T: float | None = None) -> None:
-        """Track ``reference`` (a Trajectory is interpolated); ``T`` sizes the lookup table."""
-        if isinstance(reference, Trajectory):
-            reference = TrajectoryReference(reference)
-        if not isinstance(reference, Reference):
-            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
-        self.reference = reference
-        self._window = ReferenceWindow(self.robot, reference, self.dt, self._preview, T)
-        self.reset()
-
-    def _reference_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        if self._window is None:
-            raise ConfigError.field("reference", None, f"set ({type(self).__name__}(reference=...) or set_reference) before step()")
-        return self._window.at(float(t))

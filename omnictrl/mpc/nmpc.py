@@ -163,7 +163,7 @@ class NMPC(TrackingController):
         try:
             xs, us, ok, msg, iters = self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset)
             xs, us, ok, msg, iters = np.asarray(xs, dtype=float), np.asarray(us, dtype=float), bool(ok), str(msg), int(iters)
-        except Exception as exc:  # noqa: BLE001 - whatever a backend raises is a failed solve, never a crash
+        except Exception as exc:
             log.debug("NMPC backend raised at t = %.3f s", t, exc_info=True)
             xs, us, ok, msg, iters = xbar, ubar, False, _exception_message(exc), 0
         elapsed = time.perf_counter() - t0

@@ -234,25 +234,25 @@ class RTISolver:
 
     def _osqp_update(self, x0, xbar, ubar) -> None:
         """Load the QP of the current linearisation into OSQP (values in place)."""
-        N, lim, r = self.N, self.limits, self._rows
+        lim, r = self.limits, self._rows
         L = self._L.T  # (N, rows)
         c = self._cut
         vals = self._vals
         vals[self._sA] = -L[:, c[1] : c[2]].ravel()
         vals[self._sB] = -L[:, c[2] : c[3]].ravel()
-        l, u = self._l, self._u
-        l[:6] = u[:6] = x0 - xbar[0]
+        lo, u = self._l, self._u
+        lo[:6] = u[:6] = x0 - xbar[0]
         gap = (L[:, c[0] : c[1]] - xbar[1:]).ravel()
-        l[r["dyn"] : r["inp"]] = gap
+        lo[r["dyn"] : r["inp"]] = gap
         u[r["dyn"] : r["inp"]] = gap
-        l[r["inp"] : r["w"]] = (-lim.tau_max - ubar).ravel()
+        lo[r["inp"] : r["w"]] = (-lim.tau_max - ubar).ravel()
         u[r["inp"] : r["w"]] = (lim.tau_max - ubar).ravel()
         if self.speed_limited:
             vals[self._sW] = L[:, c[4] : c[5]].ravel() * self._w_scale_nz
             omk = L[:, c[3] : c[4]].ravel()
-            l[r["w"] :] = (-lim.omega_max - omk) * self._w_scale_rows
+            lo[r["w"] :] = (-lim.omega_max - omk) * self._w_scale_rows
             u[r["w"] :] = (lim.omega_max - omk) * self._w_scale_rows
-        self.qp.update(q=self._q, l=l, u=u, Ax=vals[self._perm])
+        self.qp.update(q=self._q, l=lo, u=u, Ax=vals[self._perm])
 
     def _solve_lq(self, x0, xbar, ubar) -> np.ndarray | None:
         """The Riccati step if it keeps every bound (then it is the QP's exact solution, and

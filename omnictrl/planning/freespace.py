@@ -14,8 +14,8 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -49,7 +49,7 @@ class MotionBounds:
     alpha_max: float
 
     @classmethod
-    def of(cls, robot: OmniRobot, limits: Limits) -> "MotionBounds":
+    def of(cls, robot: OmniRobot, limits: Limits) -> MotionBounds:
         """The bounds of ``robot`` under ``limits``."""
         A, p = np.asarray(robot.A, float), robot.params
         n = A.shape[1]

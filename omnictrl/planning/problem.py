@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -12,11 +12,14 @@ from .. import validation as V
 from ..errors import ConfigError
 from ..params import Limits
 
-__all__ = ["Objective", "Obstacle", "Waypoint", "PlanProblem", "DEFAULT_COPPER_LOSS"]
+__all__ = ["Objective", "Obstacle", "Waypoint", "PlanProblem", "DEFAULT_COPPER_LOSS", "MAX_INTERVALS"]
 
 #: Copper-loss coefficient (W per (N m)^2 at the wheel) of the default drive, for the electrical
 #: energy objective: R / (k_t G)^2 with armature resistance R = 1.6 ohm, torque constant
 #: k_t = 0.028 N m/A and gear ratio G = 16 (a 42 mm DC gear-motor; assumed like the defaults).
+#: Most intervals a plan may have: the NLP grows linearly with N and N = 500 already takes ~10 s
+#: to solve on a 2-core machine; finer plans come from the verification's refinement.
+MAX_INTERVALS = 2000
 DEFAULT_COPPER_LOSS = 1.6 / (0.028 * 16) ** 2
 
 
@@ -147,7 +150,7 @@ class PlanProblem:
         object.__setattr__(self, "goal", _pose_or_state("PlanProblem.goal", self.goal))
         obj = V.choice("PlanProblem.objective", self.objective, Objective)
         object.__setattr__(self, "objective", obj)
-        object.__setattr__(self, "N", V.integer("PlanProblem.N", self.N, minimum=2, maximum=100_000))
+        object.__setattr__(self, "N", V.integer("PlanProblem.N", self.N, minimum=2, maximum=MAX_INTERVALS))
         if self.T is not None:
             T = V.positive("PlanProblem.T", self.T, unit="s, or None for a free final time")
             V.sample_count("PlanProblem.T (verified by a 1 ms replay)", T, _REPLAY_DT)

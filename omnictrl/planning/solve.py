@@ -19,25 +19,27 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass, field, replace
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields, replace
 from enum import Enum
 from pathlib import Path
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
 
+from .. import _display as _d
 from ..codegen import DEFAULT_FLAGS, JIT_OPTIONS, build_nlpsol
 from ..errors import ConfigError, SolverFailed
-from ..fileio import strict as _strict_json, write_json
+from ..fileio import dumps, savez, write_json
+from ..fileio import strict as _strict_json
+from ..geometry import footprint_radius
 from ..model import OmniRobot
 from ..params import Limits
-from ..geometry import footprint_radius
 from ..references import TrajectoryReference
 from ..simulate import simulate
-from ..trajectory import Trajectory
+from ..trajectory import RESULT_KIND_KEY, Trajectory, read_npz
 from .freespace import FreeSpacePath, MotionBounds, free_space_path
-from .problem import Objective, Obstacle, PlanProblem
+from .problem import Objective, Obstacle, PlanProblem, Waypoint
 from .transcription import DirectCollocation, MultipleShooting, Stage, Transcription
 from .verify import Verification, VerifyOptions, verify_plan
 
@@ -163,6 +165,26 @@ class PlanResult:
     refinements: int = 0
     substeps: int | None = None
 
+    def __repr__(self) -> str:
+        """Status, T, cost, the solver's effort and the self-check's figures in a few lines."""
+        head = f"PlanResult: {self.status.value}"
+        if self.raw is None:
+            return _d.block(head + ", no plan computed", [f"message: {_d.clip(self.message)}"])
+        pr = self.problem
+        head += f", T = {_d.num(self.T, 's')}, N = {pr.N}, objective {pr.objective.value}, cost {_d.num(self.cost)}"
+        effort = (
+            f"{self.solver}, {self.method}: {self.iterations} iterations, solve {_d.num(self.solve_time, 's', 3)}, "
+            f"build {_d.num(self.build_time, 's', 3)}, refinements {self.refinements}"
+        )
+        v = self.verification
+        check = "not verified" if v is None else (
+            f"replay check {'passed' if v.passed else 'FAILED'}: deviation {_d.num(v.max_deviation, 'm', 3)}, "
+            + ("no obstacles" if v.clearance_obstacle is None else f"min clearance {_d.num(v.min_clearance, 'm')}")
+            + f", worst limit ratio {v.worst_limit_ratio:.4f} ({v.worst_limit})"
+        )
+        # A solved plan's message says what the lines above say; a failure's is the diagnosis.
+        return _d.block(head, [effort, check, "" if self.success else f"message: {_d.clip(self.message)}"])
+
     @property
     def success(self) -> bool:
         return self.status is PlanStatus.SOLVED
@@ -223,6 +245,123 @@ class PlanResult:
     def to_json(self, path: str | Path) -> Path:
         """Write :meth:`summary` to ``path`` (strict JSON, atomically)."""
         return write_json(path, self.summary())
+
+    def to_npz(self, path: str | Path) -> Path:
+        """Write the whole result to a NumPy ``.npz`` file (atomically, no pickled objects).
+
+        The file holds the trajectory under the keys of :meth:`Trajectory.to_npz` (so
+        ``Trajectory.from_npz`` reads it too), the solve's figures, the problem (start, goal,
+        obstacles, margin, limits, ...), the verification with its fine replay, the NLP's
+        primal solution and :meth:`summary` as strict JSON text (``summary_json``). ``.npz``
+        is appended to a name without it. :meth:`from_npz` reads it back.
+        """
+        path = Path(path)
+        path = path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
+        tr, pb = self.trajectory, self.problem
+        a: dict[str, np.ndarray] = {
+            RESULT_KIND_KEY: np.array("PlanResult"),
+            "format": np.array(1),
+            "t": tr.t, "x": tr.x, "u": tr.u, "omega": tr.omega, "name": np.array(tr.name),
+            "status": np.array(self.status.value),
+            "message": np.array(self.message),
+            "iterations": np.array(int(self.iterations)),
+            "solve_time": np.array(float(self.solve_time)),
+            "build_time": np.array(float(self.build_time)),
+            "cost": np.array(float(self.cost)),
+            "T": np.array(float(self.T)),
+            "violation_names": np.array([str(v["name"]) for v in self.violations], dtype=str).reshape(-1),
+            "violation_amounts": np.array([float(v["amount"]) for v in self.violations], dtype=float),
+            "solver": np.array(self.solver),
+            "method": np.array(self.method),
+            "refinements": np.array(int(self.refinements)),
+            "problem.start": np.array(pb.start), "problem.goal": np.array(pb.goal),
+            "problem.objective": np.array(pb.objective.value),
+            "problem.N": np.array(pb.N),
+            "problem.T_bounds": np.array(pb.T_bounds),
+            "problem.obstacles": np.array([[o.x, o.y, o.radius] for o in pb.obstacles], dtype=float).reshape(-1, 3),
+            "problem.margin": np.array(pb.margin),
+            # A waypoint without a heading has phi NaN.
+            "problem.waypoints": np.array([[w.x, w.y, math.nan if w.phi is None else w.phi, w.at] for w in pb.waypoints], dtype=float).reshape(-1, 4),
+            "problem.weight_names": np.array(list(pb.weights), dtype=str).reshape(-1),
+            "problem.weight_values": np.array(list(pb.weights.values()), dtype=float),
+            "problem.copper_loss": np.array(pb.copper_loss),
+            "summary_json": np.array(dumps(self.summary())),
+        }
+        # Optional values are absent keys (None).
+        for key, v in (("substeps", self.substeps), ("raw", self.raw), ("problem.T", pb.T), ("problem.robot_radius", pb.robot_radius), ("problem.fixed_heading", pb.fixed_heading)):
+            if v is not None:
+                a[key] = np.asarray(v)
+        if pb.limits is not None:
+            a["problem.tau_max"], a["problem.omega_max"] = np.array(pb.limits.tau_max), np.array(pb.limits.omega_max)
+        ver = self.verification
+        if ver is not None:
+            for f in fields(ver):
+                v = getattr(ver, f.name)
+                if f.name == "replay" or v is None:
+                    continue
+                a[f"verification.{f.name}"] = np.array(v, dtype=str).reshape(-1) if isinstance(v, list) else np.asarray(v)
+            if ver.replay is not None:
+                rp = ver.replay
+                a |= {"replay.t": rp.t, "replay.x": rp.x, "replay.u": rp.u, "replay.omega": rp.omega, "replay.name": np.array(rp.name)}
+        return savez(path, **a)
+
+    @classmethod
+    def from_npz(cls, path: str | Path) -> PlanResult:
+        """Read a file written by :meth:`to_npz`.
+
+        Raises
+        ------
+        ConfigError
+            The file is missing, unreadable, or not a plan result written by :meth:`to_npz`.
+        """
+        d = read_npz(path, name="PlanResult.from_npz(path)")
+        kind = str(d[RESULT_KIND_KEY]) if RESULT_KIND_KEY in d else "no result type (not written by PlanResult.to_npz)"
+        if kind != "PlanResult":
+            raise ConfigError.field(f"{path}: {RESULT_KIND_KEY}", kind, "'PlanResult' (a file written by PlanResult.to_npz)")
+
+        def opt(key):
+            return d[key].item() if key in d else None
+
+        limits = Limits(tau_max=float(d["problem.tau_max"]), omega_max=float(d["problem.omega_max"])) if "problem.tau_max" in d else None
+        problem = PlanProblem(
+            start=d["problem.start"], goal=d["problem.goal"], objective=str(d["problem.objective"]), T=opt("problem.T"),
+            N=int(d["problem.N"]), T_bounds=tuple(float(v) for v in d["problem.T_bounds"]), limits=limits,
+            obstacles=tuple(Obstacle(*map(float, o)) for o in d["problem.obstacles"]), robot_radius=opt("problem.robot_radius"),
+            margin=float(d["problem.margin"]),
+            waypoints=tuple(Waypoint(float(x), float(y), None if math.isnan(p) else float(p), float(at)) for x, y, p, at in d["problem.waypoints"]),
+            fixed_heading=opt("problem.fixed_heading"),
+            weights={str(k): float(v) for k, v in zip(d["problem.weight_names"], d["problem.weight_values"])},
+            copper_loss=float(d["problem.copper_loss"]),
+        )
+        verification = None
+        if "verification.passed" in d:
+            kw = {}
+            for f in fields(Verification):
+                key = f"verification.{f.name}"
+                if key in d:
+                    v = d[key]
+                    kw[f.name] = v.item() if v.ndim == 0 else (v.tolist() if v.dtype.kind == "U" else tuple(v.tolist()))
+            if "replay.t" in d:
+                kw["replay"] = Trajectory(t=d["replay.t"], x=d["replay.x"], u=d["replay.u"], omega=d["replay.omega"], name=str(d["replay.name"]))
+            verification = Verification(**kw)
+        return cls(
+            trajectory=Trajectory(t=d["t"], x=d["x"], u=d["u"], omega=d["omega"], name=str(d["name"])),
+            status=PlanStatus(str(d["status"])),
+            message=str(d["message"]),
+            iterations=int(d["iterations"]),
+            solve_time=float(d["solve_time"]),
+            build_time=float(d["build_time"]),
+            cost=float(d["cost"]),
+            T=float(d["T"]),
+            violations=[{"name": str(n), "amount": float(v)} for n, v in zip(d["violation_names"], d["violation_amounts"])],
+            solver=str(d["solver"]),
+            method=str(d["method"]),
+            problem=problem,
+            raw=d.get("raw"),
+            verification=verification,
+            refinements=int(d["refinements"]),
+            substeps=opt("substeps"),
+        )
 
     def replay(self, robot: OmniRobot, dt: float = 1e-3) -> tuple[Trajectory, float]:
         """Simulate the plan's torques at a finer step and compare with the planned nodes.
@@ -416,7 +555,7 @@ class Planner:
         stage_fn = ca.Function("interval", [s_sym, v_sym] + oargs, ca.cse(stage_outs))
 
         ob = [obs] if M else []
-        G, E, path_iv, I = stage_fn.map(N)(S[:, :N], V, *ob)
+        G, E, path_iv, I_iv = stage_fn.map(N)(S[:, :N], V, *ob)
         ne = stage.eq.size1_out(0)
         path_nodes = node_fn.map(N + 1)(S[:6, :]) if node_rows else None
         if not iv_rows:
@@ -468,9 +607,9 @@ class Planner:
         if wts["time"]:
             cost += wts["time"] * (ca.sum2(S[6, :N]) / N if free else pr.T)
         if wts["effort"]:
-            cost += wts["effort"] * ca.sum2(I[0, :])
+            cost += wts["effort"] * ca.sum2(I_iv[0, :])
         if wts["energy"]:
-            cost += wts["energy"] * (ca.sum2(I[1, :]) + c * ca.sum2(I[0, :]))
+            cost += wts["energy"] * (ca.sum2(I_iv[1, :]) + c * ca.sum2(I_iv[0, :]))
         self._cost_fn = ca.Function("cost", [w, p], [cost])
 
         lbw, ubw = [], []
@@ -559,7 +698,7 @@ class Planner:
         start=None,
         goal=None,
         obstacles: Sequence[Obstacle] | None = None,
-        guess: "PlanResult | Trajectory | None" = None,
+        guess: PlanResult | Trajectory | None = None,
     ) -> PlanResult:
         """Solve for the given (or the problem's) start, goal and obstacles, and check the plan.
 
@@ -646,7 +785,7 @@ class Planner:
     def _total_build_time(self) -> float:
         return self.build_time + sum(c._total_build_time() for c in self._children.values())
 
-    def _refined(self, ver: Verification, res: PlanResult) -> "Planner | None":
+    def _refined(self, ver: Verification, res: PlanResult) -> Planner | None:
         """The planner one refinement finer, for what ``ver`` found; None when at the bounds.
 
         A replay that departs from the plan means the integration is too coarse: more RK4
@@ -722,8 +861,8 @@ class Planner:
                 if d < o.radius + rc:
                     return (
                         f"infeasible: the {what} ({pt[0]:.3g}, {pt[1]:.3g}) lies within {o.radius + rc:.3g} m of "
-                        f"obstacle {j} at ({o.x:.3g}, {o.y:.3g}) (obstacle radius {o.radius:.3g} m + robot radius and "
-                        f"margin {rc:.3g} m), {d:.3g} m from its centre: no plan can {'end' if what == 'goal' else 'be'} there. "
+                        f"obstacle {j} at ({o.x:.3g}, {o.y:.3g}) (obstacle radius {o.radius:.3g} m + robot radius, margin and "
+                        f"a {CLEARANCE_BUFFER * 1e3:.3g} mm planning buffer {rc:.3g} m), {d:.3g} m from its centre: no plan can {'end' if what == 'goal' else 'be'} there. "
                         f"Hint: move the {what} or the obstacle, or reduce the margin.",
                         [{"name": f"{what} inside obstacle {j}", "amount": o.radius + rc - d}],
                     )
@@ -738,7 +877,7 @@ class Planner:
                     return (
                         f"no gap: obstacles {names}, each grown by the robot radius and margin "
                         f"({clr:.3g} m), overlap into a closed wall between {what}; no way through is at least "
-                        f"{2 * clr:.3g} m wide (a gap must exceed twice the robot radius plus margin). "
+                        f"{2 * clr:.3g} m wide (a gap must exceed 2 x (robot radius + margin)). "
                         f"Hint: remove or move an obstacle, or reduce the margin or the robot radius.",
                         [{"name": "no gap between obstacles " + names, "amount": 1.0}],
                     )
@@ -822,12 +961,13 @@ class Planner:
         if wopt is None:
             X = np.tile(start, (N + 1, 1))
             U = np.zeros((N, self.robot.nu))
-            h = (self.problem.T or 1.0) / N
+            h = math.nan  # no plan was computed: T and the times are NaN (null in JSON)
             cost = math.nan
         else:
             X, U, _, h = self._unpack(wopt)
             cost = float(self._cost_fn(wopt, p))
-        t = np.arange(N + 1) * h
+        # Without a plan the trajectory only holds the start pose, on a unit time axis (T is NaN).
+        t = np.arange(N + 1) * (1.0 / N if math.isnan(h) else h)
         omega = np.asarray(self.robot.mapped("wheel_speeds", N + 1)(X.T)).T
         traj = Trajectory(t=t, x=X, u=U, omega=omega, name="plan")
         return PlanResult(
@@ -932,7 +1072,7 @@ def plan(
     method: MultipleShooting | DirectCollocation | Transcription | str = "multiple-shooting",
     solver: Solver | str = Solver.IPOPT,
     options: SolverOptions | None = None,
-    guess: "PlanResult | Trajectory | None" = None,
+    guess: PlanResult | Trajectory | None = None,
     strict: bool = False,
     verify: VerifyOptions | None = None,
 ) -> PlanResult:

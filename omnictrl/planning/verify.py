@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import _display as _d
 from ..model import OmniRobot
 from ..params import Limits
 from ..simulate import simulate
@@ -125,6 +126,21 @@ class Verification:
     max_state_deviation: float = math.nan
     replay: Trajectory | None = field(default=None, repr=False)
 
+    def __repr__(self) -> str:
+        """Passed or failed, and the deviation, clearance and limit figures with when."""
+        head = f"Verification: {'passed' if self.passed else 'FAILED'} on a {_d.num(self.dt * 1e3, 'ms', 3)} replay"
+        dev = f"max deviation {_d.num(self.max_deviation, 'm', 3)} at t = {_d.num(self.deviation_time, 's')}, heading {_d.num(self.max_heading_deviation, 'rad', 3)}"
+        if self.clearance_obstacle is None:
+            clr = "no obstacles"
+        else:
+            clr = f"min clearance {_d.num(self.min_clearance, 'm')} (obstacle {self.clearance_obstacle}, t = {_d.num(self.clearance_time, 's')})"
+        lim = f"worst limit ratio {self.worst_limit_ratio:.4f} ({self.worst_limit}, t = {_d.num(self.worst_limit_time, 's')})"
+        lines = [dev, clr, lim]
+        if self.failures:
+            more = f" (and {len(self.failures) - 1} more)" if len(self.failures) > 1 else ""
+            lines.append(f"failed: {_d.clip(self.failures[0])}{more}")
+        return _d.block(head, lines)
+
     def summary(self) -> dict:
         """Plain-data figures (JSON-ready: no NaN or infinity; a missing value is None)."""
 
@@ -185,7 +201,7 @@ def verify_plan(
     failures: list[str] = []
     try:
         fine = simulate(robot, tr.x[0], U, T=h * tr.K, dt=h / m, name="replay")
-    except Exception as exc:  # noqa: BLE001 - a replay that cannot run is a failed check, not a crash
+    except Exception as exc:
         return Verification(False, math.inf, math.inf, 0.0, -math.inf, None, 0.0, None, math.inf, "replay", 0.0, [f"the replay could not be run: {exc}"], h / m, options.limit_tol)
     Xn = fine.x[::m]
     dpos = np.hypot(*(Xn[:, :2] - tr.x[:, :2]).T)

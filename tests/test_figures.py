@@ -1,0 +1,420 @@
+"""Every figure function, rendered on small runs and checked on matplotlib's own layout.
+
+The checks draw each figure (``fig.canvas.draw()`` on an Agg canvas, at the figure's own size)
+and read back what matplotlib placed, with ``get_window_extent(renderer)``:
+
+- no text drawn (tick labels, axis labels, titles, legend texts, annotations, colour-bar
+  labels, offsets) overlaps another, and none leaves the figure;
+- every legend lies outside the data area of every axes;
+- every axis that shows tick labels is labelled "quantity [unit]": one unit, in brackets;
+- the time stamps of the drawn footprints lie outside every footprint;
+- the figure has a title (which carries the run's conditions).
+
+"Drawn" is exact: ``Text.draw`` is wrapped while the canvas draws, so a text counts when
+matplotlib drew it (a tick outside the view, an axes switched off, an empty label do not).
+``test_the_checks_catch_the_old_figures`` rebuilds defects of the earlier figures and
+asserts that the checks report them.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import warnings
+from unittest import mock
+
+import numpy as np
+import pytest
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Circle
+from matplotlib.text import Text
+
+import omnictrl as oc
+from omnictrl import plotting as P
+from omnictrl.geometry import footprint_radius
+
+#: Pixels two boxes may share before they count as overlapping (anti-aliasing, rounding).
+TOL = 0.5
+#: "quantity [unit]": exactly one bracketed unit, at the end.
+UNIT = re.compile(r"^[^\[\]]+ \[[^\[\],;]+\]$")
+
+_DRAW = Text.draw
+
+
+# ------------------------------------------------------------------------------ checks
+
+
+_RENDERED: dict[int, tuple] = {}
+
+
+def _render(fig: Figure):
+    """Draw ``fig`` and return the texts matplotlib drew, with their boxes, and the renderer
+    (drawn once per figure: the checks do not change it)."""
+    key = id(fig)
+    if key not in _RENDERED or _RENDERED[key][0] is not fig:
+        _RENDERED[key] = (fig, *_draw(fig))
+    return _RENDERED[key][1:]
+
+
+def _draw(fig: Figure):
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    drawn: list[Text] = []
+
+    def hook(self, renderer):
+        _DRAW(self, renderer)
+        if self.get_visible() and self.get_text().strip():
+            drawn.append(self)
+
+    with mock.patch.object(Text, "draw", hook), warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)  # "constrained_layout not applied ...": a collapsed layout
+        fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    seen: set[int] = set()
+    out = []
+    for t in drawn:
+        if id(t) not in seen:
+            seen.add(id(t))
+            out.append((t, t.get_window_extent(renderer)))
+    return out, renderer
+
+
+def _name(t: Text) -> str:
+    return f"{type(t).__name__} {t.get_text()!r}"
+
+
+def _overlap(a, b) -> bool:
+    return min(a.x1, b.x1) - max(a.x0, b.x0) > TOL and min(a.y1, b.y1) - max(a.y0, b.y0) > TOL
+
+
+def text_problems(fig: Figure) -> list[str]:
+    """Drawn texts that overlap one another or leave the figure."""
+    texts, _ = _render(fig)
+    fb = fig.bbox
+    bad = []
+    for t, b in texts:
+        if b.x0 < fb.x0 - TOL or b.y0 < fb.y0 - TOL or b.x1 > fb.x1 + TOL or b.y1 > fb.y1 + TOL:
+            bad.append(f"leaves the figure: {_name(t)} at {tuple(round(v) for v in b.extents)} of {tuple(round(v) for v in fb.extents)}")
+    for i in range(len(texts)):
+        for j in range(i + 1, len(texts)):
+            if _overlap(texts[i][1], texts[j][1]):
+                bad.append(f"overlap: {_name(texts[i][0])} and {_name(texts[j][0])}")
+    return bad
+
+
+def _data_axes(fig: Figure):
+    return [ax for ax in fig.axes if ax.get_visible() and ax.axison and not hasattr(ax, "_colorbar")]
+
+
+def legend_problems(fig: Figure) -> list[str]:
+    """Legends that cover the data area of an axes."""
+    _, r = _render(fig)
+    legends = [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None] + list(fig.legends)
+    bad = []
+    for lg in legends:
+        lb = lg.get_window_extent(r)
+        for ax in _data_axes(fig):
+            if _overlap(lb, ax.get_window_extent(r)):
+                bad.append(f"legend {[t.get_text() for t in lg.get_texts()][:2]} covers the axes {ax.get_ylabel()!r}")
+    return bad
+
+
+def label_problems(fig: Figure) -> list[str]:
+    """Axes whose tick labels show but whose label is not 'quantity [one unit]'."""
+    texts, _ = _render(fig)
+    drawn = {id(t) for t, _ in texts}
+    bad = []
+    for ax in fig.axes:
+        if not (ax.get_visible() and ax.axison):
+            continue
+        for axis, label in ((ax.xaxis, ax.get_xlabel()), (ax.yaxis, ax.get_ylabel())):
+            ticks = axis.get_major_ticks() + axis.get_minor_ticks()
+            if any(id(tk.label1) in drawn or id(tk.label2) in drawn for tk in ticks) and not UNIT.match(label):
+                bad.append(f"axis label {label!r} (of {ax.get_title()[:40]!r}) is not 'quantity [unit]'")
+    return bad
+
+
+def footprint_problems(fig: Figure, params: oc.RobotParams) -> list[str]:
+    """Footprint time stamps ("2.5 s") that touch a footprint, in pixels."""
+    _, r = _render(fig)
+    rb = footprint_radius(params)
+    bad = []
+    for ax in fig.axes:
+        feet = [c for c in ax.patches if isinstance(c, Circle) and not c.get_fill() and math.isclose(c.radius, rb, rel_tol=1e-9)]
+        for t in ax.texts:
+            if not re.fullmatch(r"[\d.e+\-, ]+ s", t.get_text()):
+                continue
+            b = t.get_window_extent(r)
+            for c in feet:
+                cx, cy = ax.transData.transform(c.center)
+                rad = abs(ax.transData.transform((c.center[0] + rb, c.center[1]))[0] - cx)
+                gap = math.hypot(max(b.x0 - cx, 0.0, cx - b.x1), max(b.y0 - cy, 0.0, cy - b.y1))
+                if gap < rad - TOL:
+                    bad.append(f"time stamp {t.get_text()!r} lies on the footprint at {c.center}")
+    return bad
+
+
+# -------------------------------------------------------------------------- small runs
+
+
+@pytest.fixture(scope="module")
+def data(robot3):
+    """Results of small runs, built once for all figures (about 10 s)."""
+    return build_data(robot3)
+
+
+def build_data(robot3: oc.OmniRobot) -> dict:
+    """The small runs behind the figures (also for rendering them by hand)."""
+    from omnictrl.inverse import replay_feedforward
+    from omnictrl.sweep import SweepTask
+    from omnictrl.tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
+
+    d: dict = {"robot": robot3}
+    for k in (1, 2, 3):
+        case = oc.paper_case(k, robot3)
+        d[f"case{k}"] = (case, case.simulate(robot3, dt=0.01))
+    lem = oc.Lemniscate(amplitude=1.0, period=20.0)
+    d["feasible"] = oc.check_feasibility(robot3, lem, lem.grid(0.05, 20.0))
+    fast = oc.Lemniscate(amplitude=1.0, period=4.0)
+    d["infeasible"] = oc.check_feasibility(robot3, fast, fast.grid(0.02, 4.0))
+    d["replay_sat"] = replay_feedforward(robot3, fast, 4.0, 1e-3)
+    d["replay_ok"] = replay_feedforward(robot3, oc.Lemniscate(amplitude=1.0, period=8.0), 8.0, 1e-3)
+    problem = oc.PlanProblem(start=[0, 0, 0], goal=[2, 1, 1.57], objective="time", N=24, obstacles=(oc.Obstacle(1.0, 0.5, 0.2),), margin=0.05)
+    d["plan"] = oc.plan(robot3, problem, method="multiple-shooting", solver="ipopt")
+    gains = design_pi(robot3, 20.0, 60.0)
+    d["gains"] = gains
+    plant = oc.OmniRobot(robot3.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
+    dist = oc.Disturbances(noise_std=(5e-4, 5e-4, 1e-3, 2.5e-3, 2.5e-3, 5e-3), seed=0)
+    ref8 = oc.Lemniscate(amplitude=1.0, period=8.0)
+    d["dist"], d["plant"] = dist, plant
+    d["loops"] = {
+        "velocity loop": oc.closed_loop(plant, oc.VelocityLoop(robot3, gains, dt=0.005), ref8, 8.0, disturbances=dist, name="velocity loop"),
+        "NMPC (RTI)": oc.closed_loop(plant, oc.NMPC(robot3, horizon=10, dt=0.05, backend="rti"), ref8, 8.0, disturbances=dist, name="NMPC (RTI)"),
+        "feed-forward only": oc.closed_loop(plant, oc.FeedForward(robot3, dt=0.005), ref8, 8.0, disturbances=dist, name="feed-forward only"),
+    }
+    r4 = oc.OmniRobot(oc.RobotParams.four_wheel())
+    d["robot4"] = r4
+    d["violating"] = oc.closed_loop(r4, oc.FeedForward(r4, dt=0.05), oc.Line([0, 0, 0], [2, 1, 1.57], 2.0), 2.0)
+    d["loop_report"] = analyse_loop(robot3, gains)
+    d["loop_report4"] = analyse_loop(r4, design_pi(r4, 20.0, 60.0))
+    d["step"] = (body_step_response(robot3, gains), nonlinear_step_response(robot3, gains, v=0.05, dt=0.005))
+    d["step_rot"] = (body_step_response(robot3, gains, direction=2), nonlinear_step_response(robot3, gains, v=0.05 / 0.13, dt=0.005, direction=2))
+    d["task"] = SweepTask(params=robot3.params, T=10.0, dt=0.005, noise=5e-4)
+    # Sweep and Monte Carlo rows are made up with the columns of a sweep table: the figures are
+    # under test here (a real sweep of 12 closed loops takes a minute; tests/test_sweep.py runs them).
+    rows, i = [], 0
+    for bw in (5.0, 10.0, 20.0, 40.0):
+        for pm in (45.0, 60.0, 75.0):
+            rows.append(dict(id=i, bandwidth=bw, phase_margin=pm, mass=1.2, Iz=1.2, friction=2e-3, status="ok",
+                             rmse_position_m=1e-3 * (1 + (75 - pm) / 60) * 5 / bw, peak_torque_Nm=0.1 + bw / 400, Ms=1.0 + 0.4 * (75 - pm) / 30))
+            i += 1
+    d["sweep_rows"] = rows
+    rng = np.random.default_rng(0)
+    d["mc_rows"] = [
+        dict(id=k, bandwidth=20.0, phase_margin=60.0, mass=float(np.exp(rng.normal(0, 0.1))), Iz=float(np.exp(rng.normal(0, 0.1))),
+             friction=float(rng.uniform(0, 5e-3)), status="ok", rmse_position_m=float(rng.uniform(1.2e-4, 2.5e-4)), peak_torque_Nm=float(rng.uniform(0.1, 0.15)))
+        for k in range(30)
+    ]
+    return d
+
+
+def _case_title(case, suffix=""):
+    return f"{case.title}: {case.expected}{suffix}"
+
+
+FIGURES = {
+    "case1": lambda d: P.plot_case(d["case1"][1], d["robot"].params, title=_case_title(d["case1"][0])),
+    "case3": lambda d: P.plot_case(d["case3"][1], d["robot"].params, title=_case_title(d["case3"][0])),
+    "case2_wheels": lambda d: P.plot_wheels(d["case2"][1], d["robot"].params.limits, title=f"{d['case2'][0].title}: wheels"),
+    "case3_xy_time": lambda d: P.plot_xy_time(d["case3"][1], title="Case 3 (Fig. 10): X and Y grow together, phi stays phi0"),
+    "path": lambda d: P.plot_path(d["case3"][1], d["robot"].params),
+    "states": lambda d: P.plot_states(d["case2"][1]),
+    "wheel_signals": lambda d: P.plot_wheel_signals(d["feasible"].t, d["feasible"].tau, d["feasible"].omega, d["feasible"].limits, title="lemniscate"),
+    "inverse": lambda d: P.plot_feasibility(d["feasible"], d["robot"].params),
+    "inverse_infeasible": lambda d: P.plot_feasibility(d["infeasible"], d["robot"].params),
+    "replay": lambda d: P.plot_replay(d["replay_ok"], title="lemniscate"),
+    "replay_saturated": lambda d: P.plot_replay(d["replay_sat"], title="lemniscate"),
+    "plan": lambda d: P.plot_plan(d["plan"], d["robot"].params, limits=d["robot"].params.limits),
+    "closed_loop": lambda d: P.plot_closed_loop(d["loops"]["NMPC (RTI)"], d["robot"].params,
+                                                title="NMPC (rti) on the lemniscate; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
+    "closed_loop_violating": lambda d: P.plot_closed_loop(d["violating"], d["robot4"].params, title="feed-forward, four wheels"),
+    "bode": lambda d: P.plot_loop_bode(d["loop_report"], dt=0.005, bandwidth=20.0, phase_margin=60.0),
+    "bode_default": lambda d: P.plot_loop_bode(d["loop_report"]),
+    "bode_four_wheel": lambda d: P.plot_loop_bode(d["loop_report4"], bandwidth=20.0, phase_margin=60.0),
+    "step": lambda d: P.plot_step_comparison(
+        d["step"][0]["t"], d["step"][0]["y"], d["step"][1]["t"], d["step"][1]["y"], d["step"][0]["info"], d["step"][1]["info"],
+        limits_report=d["step"][1]["result"].limits_report, rotation=d["step_rot"], title="steps of the PI loop at dt = 5 ms"),
+    "step_vx_only": lambda d: P.plot_step_comparison(
+        d["step"][0]["t"], d["step"][0]["y"], d["step"][1]["t"], d["step"][1]["y"], d["step"][0]["info"], d["step"][1]["info"]),
+    "sweep": lambda d: P.plot_sweep(d["sweep_rows"], task=d["task"]),
+    "sweep_no_task": lambda d: P.plot_sweep(d["sweep_rows"]),
+    "montecarlo": lambda d: P.plot_monte_carlo(d["mc_rows"], task=d["task"]),
+    "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
+}
+PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
+
+
+@pytest.fixture(scope="module")
+def figs(data):
+    cache: dict = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = FIGURES[name](data)
+        return cache[name]
+
+    return get
+
+
+def test_every_figure_function_is_covered():
+    """A new figure function in plotting.py needs its entry in FIGURES."""
+    drawn = {"plot_case", "plot_wheels", "plot_xy_time", "plot_path", "plot_states", "plot_wheel_signals", "plot_feasibility", "plot_replay",
+             "plot_plan", "plot_closed_loop", "plot_loop_bode", "plot_step_comparison", "plot_sweep", "plot_monte_carlo", "plot_comparison"}
+    assert {n for n in P.__all__ if n.startswith("plot_")} <= drawn | {"plot_xy"}  # plot_xy draws every path
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_no_text_overlaps_another_or_leaves_the_figure(figs, name):
+    fig, _ = figs(name)
+    assert text_problems(fig) == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_legends_lie_outside_the_data(figs, name):
+    fig, _ = figs(name)
+    assert legend_problems(fig) == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_axes_are_labelled_with_one_unit(figs, name):
+    fig, _ = figs(name)
+    assert label_problems(fig) == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_figures_have_a_title(figs, name):
+    fig, _ = figs(name)
+    assert fig.get_suptitle().strip()
+
+
+@pytest.mark.parametrize("name", PATHS)
+def test_footprint_time_stamps_lie_outside_the_footprints(figs, data, name):
+    fig, _ = figs(name)
+    params = data["robot4"].params if name == "closed_loop_violating" else data["robot"].params
+    stamps = [t for ax in fig.axes for t in ax.texts if t.get_text().endswith(" s")]
+    assert stamps
+    assert footprint_problems(fig, params) == []
+
+
+# ------------------------------------------------------------- the listed defects, fixed
+
+
+def _legend_texts(ax):
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_case2_wheels_one_curve_for_identical_wheels_and_the_excess_annotated(figs):
+    fig, (ax_t, ax_w) = figs("case2_wheels")
+    assert [t for t in _legend_texts(ax_w) if "wheel" in t] == ["all 3 wheels (identical)"]
+    assert [t for t in _legend_texts(ax_t) if "wheel" in t] == ["all 3 wheels (identical)"]
+    assert any("limit ±25 rad/s" == t for t in _legend_texts(ax_w))
+    notes = [t.get_text() for t in ax_w.texts]
+    assert any("107.8 rad/s" in s and "4.31x" in s for s in notes)
+    assert "OVER THE LIMIT" in ax_w.get_title()
+    # The torque is held up to the last sample: the stairs reach T.
+    assert max(np.max(ln.get_xdata()) for ln in ax_t.get_lines() if len(ln.get_xdata()) > 2) == pytest.approx(10.0)
+
+
+def test_plan_figure_heading_panel_keep_out_label_and_stairs_to_T(figs, data):
+    fig, axes = figs("plan")
+    ax_p, ax_t, ax_w, ax_phi = axes
+    T = data["plan"].T
+    assert ax_phi.get_ylabel() == "phi [rad]"
+    assert any("keep-out" in t for t in _legend_texts(ax_p))
+    assert max(np.max(ln.get_xdata()) for ln in ax_t.get_lines() if len(ln.get_xdata()) > 2) == pytest.approx(T)
+    assert any(t.startswith("limit ±0.6 N m") for t in _legend_texts(ax_t))
+
+
+def test_closed_loop_figure_one_unit_per_error_axis_and_conditions(figs):
+    fig, axes = figs("closed_loop")
+    labels = {ax.get_ylabel() for ax in axes}
+    assert {"position error [mm]", "heading error [deg]", "wheel speed [rad/s]", "applied torque [N m]"} <= labels
+    title = fig.get_suptitle()
+    for word in ("friction", "noise", "delay", "clipped"):
+        assert word in title
+    assert any(hasattr(ax, "_colorbar") and "position error [mm]" in ax.get_ylabel() for ax in fig.axes)  # error-coloured path
+    assert any(ax.get_title().startswith("zoom") for ax in axes)
+
+
+def test_bode_in_dB_to_the_nyquist_frequency_with_targets_and_sensitivity(figs):
+    fig, (ax_m, ax_p) = figs("bode")
+    assert ax_m.get_ylabel() == "magnitude [dB]"
+    assert ax_m.get_xlim()[1] == pytest.approx(math.pi / 0.005)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert sum("translation" in s and "continuous" in s for s in labels) == 1  # the two identical modes: one entry
+    assert sum("rotation" in s and "continuous" in s for s in labels) == 1
+    assert any("|S|" in s for s in labels)
+    assert any("design target: crossover 20 rad/s" in s for s in labels)
+    assert any("design target: phase margin 60 deg" in s for s in labels)
+    assert any("Nyquist" in s for s in labels)
+
+
+def test_step_figure_has_the_rotation_mode(figs):
+    fig, axes = figs("step")
+    assert [ax.get_ylabel() for ax in axes] == ["vx / vx* [-]", "omega / omega* [-]"]
+    assert all(len(ax.get_lines()) >= 2 for ax in axes)
+
+
+def test_sweep_ticks_at_the_swept_values(figs, data):
+    fig, axes = figs("sweep")
+    fig.canvas.draw()
+    for ax in axes:
+        assert [t.get_text() for t in ax.get_xticklabels()] == ["5", "10", "20", "40"]
+
+
+def test_comparison_has_torque_and_heading_panels_and_one_outside_legend(figs):
+    fig, axes = figs("compare")
+    labels = [ax.get_ylabel() for ax in axes]
+    assert "|heading error| [deg]" in labels and "peak |torque| over the wheels [N m]" in labels
+    assert all(ax.get_legend() is None for ax in axes) and len(fig.legends) == 1
+
+
+# ------------------------------------------------------------------ the checks have teeth
+
+
+def test_the_checks_catch_the_old_figures(data):
+    """Defects of the earlier figures, rebuilt as they were drawn, are reported."""
+    # sweep.png: default log ticks over 5..40 rad/s print "3x10^1" into "4x10^1".
+    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    for ax in fig.subplots(1, 3):
+        ax.semilogx([5, 10, 20, 40], [1, 2, 3, 4], "o-")
+        ax.set_xlabel("designed bandwidth [rad/s]")
+    assert any(p.startswith("overlap") and "10^{1}" in p for p in text_problems(fig))
+    # case2_wheels.png: the legend inside the axes, over the curve and the worst-sample note.
+    tr = data["case2"][1]
+    fig = Figure(figsize=(8, 5.5), layout="constrained")
+    ax_t, ax_w = fig.subplots(2, 1, sharex=True)
+    for i in range(3):
+        ax_t.step(tr.t[:-1], tr.u[:, i], where="post", label=f"tau{i + 1}")
+        ax_w.plot(tr.t, tr.omega[:, i], label=f"omega{i + 1}")
+    for ax, lim in ((ax_t, 0.6), (ax_w, 25.0)):
+        ax.axhline(lim, color="r", ls="--", label="limit")
+        ax.axhline(-lim, color="r", ls="--")
+    ax_w.annotate("worst 4.31x", (10.0, tr.omega[-1, 0]), textcoords="offset points", xytext=(-6, -12), ha="right", fontsize=8)
+    ax_w.set_title("wheel speed OVER THE LIMIT: 769 of 1001 samples, worst 4.31x (wheel 1) at t = 10 s, first at 2.32 s", fontsize=8)
+    for ax in (ax_t, ax_w):
+        ax.legend(loc="upper right", fontsize=8, ncols=4)
+    ax_t.set_ylabel("torque [N m]")
+    ax_w.set_ylabel("wheel speed [rad/s]")
+    ax_w.set_xlabel("t [s]")
+    fig.suptitle("Case 2: 1 N m about Z: wheels")
+    assert len(legend_problems(fig)) == 2 and any("worst 4.31x" in p for p in text_problems(fig))
+    # mpc/closed_loop.png: one axis for two units, and no time label under its ticks.
+    fig = Figure(figsize=(6, 3), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot([0, 1], [0, 1])
+    ax.set_ylabel("deviation [m, rad]")
+    assert len(label_problems(fig)) == 2
+    fig.axes[0].set_ylabel("error")
+    assert len(label_problems(fig)) == 2
