@@ -190,3 +190,17 @@ def test_offset_estimate_stays_zero_on_a_perfect_model(robot3):
     assert res.position_error.max() < 1e-3
     with pytest.raises(oc.ConfigError, match="offset_free"):
         MPCOptions(offset_free=2.0)
+
+
+@pytest.mark.parametrize("backend", ["rti", "ipopt", "fatrop", "sqpmethod"])
+def test_every_backend_follows_the_backend_protocol(robot3, backend):
+    from omnictrl.mpc.base import BackendSolution, MPCBackend
+
+    ctrl = oc.NMPC(robot3, horizon=5, dt=0.05, backend=backend, reference=oc.Hold([0.1, 0, 0]))
+    assert isinstance(ctrl._solver, MPCBackend)
+    xref = np.tile([0.1, 0, 0, 0, 0, 0], (6, 1))
+    uref = np.zeros((5, 3))
+    sol = ctrl._solver.solve(np.zeros(6), xref.copy(), uref.copy(), xref, uref)
+    assert isinstance(sol, BackendSolution) and sol.ok and sol.x.shape == (6, 6) and sol.u.shape == (5, 3)
+    assert sol.iterations >= 1 and np.abs(sol.x[0]).max() < 1e-8  # the plan starts at the measurement
+    ctrl._solver.reset()

@@ -1,10 +1,12 @@
-"""Types shared by the controllers: the controller protocol, one control step, MPC options."""
+"""The NMPC's options, weights and backends (the controller protocol itself is in
+:mod:`omnictrl.control`, re-exported here)."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -12,7 +14,33 @@ from .. import validation as _V
 from ..control import Controller, ControlStep, ReferenceWindow, TrackingController, check_measurement
 from ..errors import ConfigError
 
-__all__ = ["ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "StateValidity", "TrackingController", "check_measurement"]
+__all__ = ["BackendSolution", "MPCBackend", "ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "StateValidity", "TrackingController", "check_measurement"]
+
+
+class BackendSolution(NamedTuple):
+    """What one solve of an NMPC backend returns."""
+
+    x: np.ndarray  #: predicted states, shape (N+1, 6)
+    u: np.ndarray  #: predicted torques (N m), shape (N, n)
+    ok: bool  #: converged (RTI: the QP was solved) and usable
+    message: str  #: why not, when not ok
+    iterations: int  #: solver iterations (QP iterations for RTI)
+
+
+@runtime_checkable
+class MPCBackend(Protocol):
+    """An NMPC backend: solves the tracking problem from a guess, keeps its own warm start."""
+
+    def solve(
+        self, x0: np.ndarray, xbar: np.ndarray, ubar: np.ndarray, xref: np.ndarray, uref: np.ndarray, d: np.ndarray | None = None
+    ) -> BackendSolution:
+        """The plan from measured state ``x0``, guess ``(xbar, ubar)``, reference ``(xref, uref)``
+        and estimated torque offset ``d`` (N m)."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the warm start (duals, previous solution)."""
+        ...
 
 
 class Backend(str, Enum):

@@ -16,7 +16,7 @@ import numpy as np
 from ..codegen import JIT_OPTIONS, build_nlpsol
 from ..model import OmniRobot
 from ..params import Limits
-from .base import Backend, MPCOptions, MPCWeights
+from .base import Backend, BackendSolution, MPCOptions, MPCWeights
 
 __all__ = ["NLPSolver"]
 
@@ -160,7 +160,10 @@ class NLPSolver:
         self._lbg, self._ubg = np.array(lbg), np.array(ubg)
         self._off = [k * (6 + n) for k in range(N + 1)]
 
-    def solve(self, x0, xbar, ubar, xref, uref, d=None):
+    def reset(self) -> None:
+        """Nothing to forget: every solve starts from the guess it is given."""
+
+    def solve(self, x0, xbar, ubar, xref, uref, d=None) -> BackendSolution:
         N, n = self.N, self.n
         d = np.zeros(n) if d is None else d
         w0 = np.empty(self._lbw.size)
@@ -184,4 +187,4 @@ class NLPSolver:
             if rs == "User_Requested_Stop" and self._deadline is not None:
                 rs = f"stopped at the wall-time limit of {self.max_solve_time:g} s (MPCOptions.max_solve_time)"
             msg = f"{self.backend.value}: {rs}" + (f" ({urs})" if urs and urs != "SOLVER_RET_UNKNOWN" else "")
-        return xs, us, ok, msg, int(st.get("iter_count", 0))
+        return BackendSolution(xs, us, ok, msg, int(st.get("iter_count", 0)))

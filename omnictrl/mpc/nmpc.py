@@ -14,7 +14,18 @@ from ..model import OmniRobot
 from ..params import Limits
 from ..references import Reference
 from ..trajectory import Trajectory
-from .base import Backend, ControlStep, MPCOptions, MPCWeights, ReferenceWindow, StateValidity, TrackingController, check_measurement
+from .base import (
+    Backend,
+    BackendSolution,
+    ControlStep,
+    MPCBackend,
+    MPCOptions,
+    MPCWeights,
+    ReferenceWindow,
+    StateValidity,
+    TrackingController,
+    check_measurement,
+)
 from .nlp import NLPSolver
 from .rti import RTISolver
 
@@ -98,7 +109,7 @@ class NMPC(TrackingController):
         if self.backend is Backend.RTI:
             # OSQP's own wall-time limit; raw settings in ``extra`` still take precedence.
             opts = dataclasses.replace(self.options, extra={"time_limit": self.options.max_solve_time, **self.options.extra})
-            self._solver = RTISolver(robot, self.N, self.dt, self.weights, self.limits, opts)
+            self._solver: MPCBackend = RTISolver(robot, self.N, self.dt, self.weights, self.limits, opts)
         else:
             self._solver = NLPSolver(robot, self.N, self.dt, self.weights, self.limits, self.options, self.backend)
         self._preview = self.N
@@ -124,8 +135,7 @@ class NMPC(TrackingController):
         self._age = 0  # samples since the plan in _xbar/_ubar was solved
         self._t_good: float | None = None  # time of the last good solve (or of the first step)
         self._status = "ok"  # of the previous step (warnings are logged on a change only)
-        if hasattr(self._solver, "reset"):
-            self._solver.reset()
+        self._solver.reset()
 
     def step(self, x: object, t: float) -> ControlStep:
         """Torques for measured state ``x`` at time ``t`` (s).
@@ -161,8 +171,8 @@ class NMPC(TrackingController):
             xbar = np.vstack([self._xbar[1:], self._xbar[-1:]])
             ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
         try:
-            xs, us, ok, msg, iters = self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset)
-            xs, us, ok, msg, iters = np.asarray(xs, dtype=float), np.asarray(us, dtype=float), bool(ok), str(msg), int(iters)
+            sol = BackendSolution(*self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset))
+            xs, us, ok, msg, iters = np.asarray(sol.x, dtype=float), np.asarray(sol.u, dtype=float), bool(sol.ok), str(sol.message), int(sol.iterations)
         except Exception as exc:
             log.debug("NMPC backend raised at t = %.3f s", t, exc_info=True)
             xs, us, ok, msg, iters = xbar, ubar, False, _exception_message(exc), 0
@@ -200,8 +210,7 @@ class NMPC(TrackingController):
             # The plan is spent (or superseded by the stop): the next solve starts afresh from
             # the reference rather than from a plan that only repeats its last node.
             self._xbar = self._ubar = None
-            if hasattr(self._solver, "reset"):
-                self._solver.reset()
+            self._solver.reset()
         if status != self._status:
             what = {"fallback": "shifted previous plan", "safe": "clipped feed-forward torque", "stop": "braking to rest"}[status]
             log.warning("NMPC at t = %.3f s, %.3f s since the last good solve (%s): %s", t, since, msg, what)

@@ -26,7 +26,7 @@ import scipy.sparse as sp
 from ..codegen import compile_function
 from ..model import OmniRobot
 from ..params import Limits
-from .base import MPCOptions, MPCWeights
+from .base import BackendSolution, MPCOptions, MPCWeights
 
 __all__ = ["RTISolver"]
 
@@ -299,17 +299,18 @@ class RTISolver:
         """Forget the duals of the previous sample."""
         self._y = None
 
-    def solve(self, x0, xbar, ubar, xref, uref, iterations: int | None = None, d=None):
+    def solve(self, x0, xbar, ubar, xref, uref, d=None) -> BackendSolution:
         """SQP iterations from ``(xbar, ubar)``; ``d`` is an estimated torque offset that the
         plant adds to every command (the prediction uses ``u + d``).
 
         Returns
         -------
-        (xbar, ubar, ok, message, qp_iterations)
+        BackendSolution
+            The plan, whether the QP was solved, why not, and the QP iterations.
         """
         N, n = self.N, self.n
         d = np.zeros(n) if d is None else d
-        it_max = iterations or self.options.rti_iterations
+        it_max = self.options.rti_iterations
         qp_iters = 0
         for it in range(it_max):
             Z = self._Z
@@ -339,7 +340,7 @@ class RTISolver:
                 self._y = res.y
                 qp_iters += int(res.info.iter)
                 if res.info.status not in _SOLVED:
-                    return xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters
+                    return BackendSolution(xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters)
                 z = res.x
             dx = z[: 6 * (N + 1)].reshape(N + 1, 6)
             du = z[6 * (N + 1) :].reshape(N, n)
@@ -347,4 +348,4 @@ class RTISolver:
             ubar = ubar + du
             if it_max > 1 and max(np.abs(dx).max(), np.abs(du).max()) < self.options.rti_tol:
                 break
-        return xbar, ubar, True, "", qp_iters
+        return BackendSolution(xbar, ubar, True, "", qp_iters)
