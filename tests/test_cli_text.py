@@ -88,7 +88,7 @@ class _FakeClient:
 
 @pytest.mark.parametrize("verbose", [False, True])
 def test_dask_sweep_is_quiet_unless_verbose(verbose, tmp_path, monkeypatch, caplog):
-    distributed = pytest.importorskip("dask.distributed")
+    import dask.distributed as distributed  # a test dependency: installed by the test extra
     monkeypatch.setattr(distributed, "LocalCluster", _FakeCluster)
     monkeypatch.setattr(distributed, "Client", _FakeClient)
     lg = logging.getLogger("distributed")
