@@ -11,7 +11,7 @@ import numpy as np
 from . import _display as _d
 from .errors import ConfigError
 from .fileio import write_json, write_with
-from .limits import LimitReport, check_limit, limit_report
+from .limits import LimitReport, check_limit, limit_report, violation_intervals
 from .model import OmniRobot
 from .params import Limits
 from .references import Reference
@@ -119,16 +119,6 @@ def force_analysis(robot: OmniRobot, phi: float | np.ndarray, F_w: object) -> np
         return np.linalg.solve(robot.B, wrench.T).T
     B = robot.B
     return wrench @ np.linalg.solve(B @ B.T, B)
-
-
-def _intervals(t: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
-    """Maximal runs of ``mask`` as ``(first time, last time)`` pairs."""
-    if not mask.any():
-        return []
-    m = np.concatenate([[False], mask, [False]]).astype(int)
-    d = np.diff(m)
-    starts, ends = np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1
-    return [(float(t[a]), float(t[b])) for a, b in zip(starts, ends)]
 
 
 @dataclass(frozen=True)
@@ -294,8 +284,8 @@ def check_feasibility(robot: OmniRobot, reference: Reference, t: object, limits:
         limits=lim,
         peak_torque=at.max(axis=0),
         peak_speed=aw.max(axis=0),
-        torque_violations=_intervals(ta, (at > lim.tau_max).any(axis=1)),
-        speed_violations=_intervals(ta, (aw > lim.omega_max).any(axis=1)),
+        torque_violations=violation_intervals(ta, (at > lim.tau_max).any(axis=1)),
+        speed_violations=violation_intervals(ta, (aw > lim.omega_max).any(axis=1)),
         name=reference.name,
     )
 
