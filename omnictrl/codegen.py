@@ -47,6 +47,7 @@ from pathlib import Path
 
 import casadi as ca
 
+from . import validation as V
 from .errors import ConfigError
 from .fileio import write_json
 
@@ -322,6 +323,7 @@ def _remove(p: Path) -> None:
 def prune_cache(max_bytes: int = DEFAULT_MAX_BYTES, path: str | Path | None = None) -> list[CacheEntry]:
     """Delete least recently used entries (invalid ones first) until the cache holds at most
     ``max_bytes``; returns the entries deleted."""
+    max_bytes = V.integer("max_bytes", max_bytes, minimum=0)
     for p in stray_items(path):
         _remove(p)
     entries = cache_entries(path)
@@ -549,6 +551,8 @@ def compile_function(
     casadi.Function
         The compiled Function, or ``fn`` itself (after one warning) when no C compiler works.
     """
+    if not isinstance(fn, ca.Function):
+        raise ConfigError.field("fn", type(fn).__name__, "a casadi.Function")
     root = globals()["cache_dir"](cache_dir)
     cc, why = _compiler()
     flags = tuple(flags)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from . import _display as _d
+from . import validation as V
 from .errors import ConfigError
 from .fileio import write_json, write_with
 from .limits import LimitReport, check_limit, limit_report, violation_intervals
@@ -73,6 +74,9 @@ def feedforward_torques(robot: OmniRobot, reference: Reference, T: float, dt: fl
     numpy.ndarray, shape (K, n)
         ``K = T / dt`` torques (N m), ready for :func:`omnictrl.simulate`.
     """
+    T = V.positive("T", T, unit="s")
+    dt = V.positive("dt", dt, unit="s")
+    V.sample_count("feedforward_torques(T, dt)", T, dt, width=robot.nu)
     K = int(round(T / dt))
     if K < 1 or abs(K * dt - T) > 1e-9 * max(T, 1.0):
         raise ConfigError.field("T", T, f"a positive whole multiple of dt = {dt} s")

@@ -31,6 +31,7 @@ from .params import Limits, RobotParams
 from .trajectory import Trajectory
 
 __all__ = [
+    "animate",
     "footprint_radius",
     "draw_robot",
     "draw_limit",
@@ -1239,3 +1240,7 @@ def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axe
     fig.legend(handles, labels, loc="outside lower center", ncols=1, fontsize=SMALL)
     _suptitle(fig, "controller comparison" + (": " + title if title else ""), fontsize=11)
     return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]
+
+
+# Animations live in their own module; they are part of the plotting API.
+from .animation import animate  # noqa: E402

@@ -16,6 +16,7 @@ from omnictrl.cli import main
 from omnictrl.closedloop import ClosedLoopResult
 from omnictrl.errors import ConfigError
 from omnictrl.planning import PlanResult
+from omnictrl.plotting import animate as plotting_animate
 
 
 @pytest.fixture(scope="module")
@@ -233,3 +234,7 @@ def test_cli_animate_bad_inputs_are_one_line_exit_2(tmp_path, traj, capsys, case
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and says in err and "Traceback" not in err
     assert not (tmp_path / "a.gif").exists()
+
+
+def test_animate_is_part_of_the_plotting_api():
+    assert plotting_animate is animate

@@ -203,6 +203,20 @@ def test_robot_params(label, call, field):
     refused(call, field)
 
 
+FEEDFORWARD_AND_CACHE = [
+    ("replay_feedforward T nan", lambda: oc.replay_feedforward(ROBOT, REF, float("nan"), 1e-3), "T = nan"),
+    ("feedforward_torques dt 0", lambda: oc.feedforward_torques(ROBOT, REF, 1.0, 0.0), "dt = 0.0"),
+    ("feedforward_torques too many steps", lambda: oc.feedforward_torques(ROBOT, REF, 1e9, 1e-3), "steps"),
+    ("compile_function not a Function", lambda: __import__("omnictrl.codegen").codegen.compile_function("f"), "fn = 'str'"),
+    ("prune_cache negative", lambda: __import__("omnictrl.codegen").codegen.prune_cache(-1, "/nonexistent/omnictrl-cache"), "max_bytes = -1"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", FEEDFORWARD_AND_CACHE, ids=ids(FEEDFORWARD_AND_CACHE))
+def test_feedforward_and_cache(label, call, field):
+    refused(call, field)
+
+
 REFERENCES = [
     ("Circle clockwise str", lambda: oc.Circle(clockwise="no"), "clockwise = 'no'"),
     ("Spline waypoints str", lambda: oc.Spline([["0", "0", "0"], ["1", "0", "0"]], [0, 1]), "waypoints"),
