@@ -185,7 +185,9 @@ def test_pool_workers_exit_when_the_parent_is_killed(tmp_path):
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="POSIX process groups")
 def test_ctrl_c_saves_what_finished_exits_130_and_the_rerun_resumes(tmp_path):
     out = tmp_path / "sw"
-    cmd = [sys.executable, "-m", "omnictrl", "sweep", "--bandwidth", "10,20,40", "--phase-margin", "60", "--T", "2", "--workers", "1", "--out", str(out)]
+    # T = 20 s makes each point take ~1.5 s, so Ctrl-C sent after the first row reliably lands
+    # before the last one (with T = 2 s a loaded machine could finish all three first).
+    cmd = [sys.executable, "-m", "omnictrl", "sweep", "--bandwidth", "10,20,40", "--phase-margin", "60", "--T", "20", "--workers", "1", "--out", str(out)]
     # Ctrl-C in a terminal reaches the whole process group, the workers too
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
