@@ -189,7 +189,12 @@ def test_ctrl_c_saves_what_finished_exits_130_and_the_rerun_resumes(tmp_path):
     # before the last one (with T = 2 s a loaded machine could finish all three first).
     cmd = [sys.executable, "-m", "omnictrl", "sweep", "--bandwidth", "10,20,40", "--phase-margin", "60", "--T", "20", "--workers", "1", "--out", str(out)]
     # Ctrl-C in a terminal reaches the whole process group, the workers too
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    # As from a terminal: SIGINT at its default (a shell without job control starts background
+    # jobs, CI's included, with SIGINT ignored, and Python then rightly keeps ignoring it).
+    proc = subprocess.Popen(
+        cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         deadline = time.monotonic() + 120
         table = out / "sweep.csv"
