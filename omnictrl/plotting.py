@@ -849,6 +849,8 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
         ax_h.set_xscale("log")
     else:
         bins = 40
+        # Measured times vary from run to run; a few ticks keep their labels apart at any range.
+        ax_h.xaxis.set_major_locator(MaxNLocator(nbins=4))
     ax_h.hist(pos if pos.size else st, bins=bins, color="C2")
     for q, ls in ((50, "-"), (95, "--")):
         ax_h.axvline(np.percentile(st, q), color="k", ls=ls, lw=1, label=f"p{q} {np.percentile(st, q):.3g} ms")

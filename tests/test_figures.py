@@ -418,3 +418,15 @@ def test_the_checks_catch_the_old_figures(data):
     assert len(label_problems(fig)) == 2
     fig.axes[0].set_ylabel("error")
     assert len(label_problems(fig)) == 2
+
+
+@pytest.mark.parametrize("scale", [1e-2, 0.3, 1.0, 3.0, 100.0])
+def test_controller_time_ticks_stay_apart_whatever_the_measured_times(data, scale):
+    """Solve times are measured, so the histogram's range differs from run to run: its tick
+    labels must not collide at any range (they did for some, e.g. 0.0100 ... 0.0250 ms)."""
+    import dataclasses
+
+    res = data["violating"]
+    st = np.random.default_rng(0).uniform(0.01, 0.025, res.solve_times.size) * 1e-3 * scale
+    fig, _ = P.plot_closed_loop(dataclasses.replace(res, solve_times=st), data["robot4"].params, title="feed-forward, four wheels")
+    assert text_problems(fig) == []
