@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import omnictrl as oc
+from omnictrl.geometry import footprint_radius
 from omnictrl.planning import MultipleShooting, Obstacle, PlanProblem, PlanStatus, VerifyOptions, plan, verify_plan
 
 WALL = tuple(Obstacle(1.5, y, 0.3) for y in (-1.0, -0.5, 0.0, 0.5, 1.0))
@@ -41,7 +42,7 @@ def test_wall_without_a_gap_is_passed_around_and_the_plan_checks_itself(robot3):
     ver = res.verification
     assert ver is not None and ver.passed and not ver.failures
     fine, m = _replay(robot3, res)
-    rr = oc.plotting.footprint_radius(robot3.params)
+    rr = footprint_radius(robot3.params)
     # The replay follows the plan, keeps the margin from every obstacle and all limits.
     assert np.hypot(*(fine.x[::m, :2] - res.trajectory.x[:, :2]).T).max() < 1e-3
     assert _clearances(fine.x, WALL, rr).min() >= pr.margin - 1e-9
@@ -66,7 +67,7 @@ def test_wall_with_a_real_gap_is_passed_through_the_gap(robot3):
     res = plan(robot3, pr, solver="fatrop")
     assert res.success and res.verification.passed, res.message
     fine, _ = _replay(robot3, res)
-    rr = oc.plotting.footprint_radius(robot3.params)
+    rr = footprint_radius(robot3.params)
     assert _clearances(fine.x, obs, rr).min() >= pr.margin - 1e-9
     k = np.argmin(np.abs(fine.x[:, 0] - 1.5))
     assert -0.2 < fine.x[k, 1] < 0.3  # through the gap
@@ -125,7 +126,7 @@ def test_verify_plan_finds_a_cut_through_an_obstacle_between_nodes(robot3):
     """A plan whose nodes all clear an obstacle but whose motion cuts it: named, with when."""
     free = plan(robot3, PlanProblem(start=[0, 0, 0], goal=[2, 0, 0], objective="effort", T=3.0, N=4), strict=True)
     # Nodes at x = 0, 0.31, 1, 1.69, 2: an obstacle at x = 0.62 lies between two of them.
-    rr = oc.plotting.footprint_radius(robot3.params)
+    rr = footprint_radius(robot3.params)
     o = Obstacle(0.62, 0.0, 0.05)
     assert (_clearances(free.trajectory.x, (o,), rr) > 0.05).all()
     pr = PlanProblem(start=[0, 0, 0], goal=[2, 0, 0], objective="effort", T=3.0, N=4, obstacles=(o,))
@@ -142,7 +143,7 @@ def test_segments_between_check_points_stay_clear(robot3):
     res = plan(robot3, pr, solver="ipopt", method=MultipleShooting(substeps=1, check_midpoints=False), verify=VerifyOptions(max_refinements=0))
     assert res.raw is not None and not res.violations  # the NLP itself converged
     X, c = res.trajectory.x[:, :2], np.array([o.x, o.y])
-    rr = oc.plotting.footprint_radius(robot3.params)
+    rr = footprint_radius(robot3.params)
     for a, b in zip(X[:-1], X[1:]):
         s = np.clip((c - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
         assert np.hypot(*(a + s * (b - a) - c)) - o.radius - rr >= pr.margin

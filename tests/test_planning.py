@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import omnictrl as oc
+from omnictrl.geometry import footprint_radius
 from omnictrl.planning import (
     DirectCollocation,
     MultipleShooting,
@@ -67,7 +68,7 @@ def test_obstacles_are_cleared_by_the_margin_everywhere(robot3):
     res = plan(robot3, pr, solver="fatrop", strict=True)
     fine, dev = res.replay(robot3, dt=1e-3)
     assert dev < 1e-4
-    rr = oc.plotting.footprint_radius(robot3.params)
+    rr = footprint_radius(robot3.params)
     for o in obs:
         for x in (res.trajectory.x, fine.x):
             clearance = np.hypot(x[:, 0] - o.x, x[:, 1] - o.y) - o.radius - rr

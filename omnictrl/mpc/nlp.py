@@ -1,190 +1,154 @@
 """The fully converged NMPC backend: the same multiple-shooting problem as RTI, as an NLP.
 
 Same step Function, cost and constraints as :mod:`omnictrl.mpc.rti`, laid out stage by stage
-(``x_0, u_0, x_1, ..., x_N``; per stage the gap-closing equality first) so that FATROP's
-structure detection applies; IPOPT and CasADi's sqpmethod take it as is.
+(``x_0, u_0, x_1, ..., x_N``; per stage the gap-closing equality first) by
+:class:`omnictrl.ocp.StagewiseNLP`, so that FATROP's structure detection applies; IPOPT and
+CasADi's sqpmethod take it as is. A solve that fails names the constraints its last iterate
+violates most (``BackendSolution.message``).
 """
 
 from __future__ import annotations
 
 import math
-import time
 
 import casadi as ca
 import numpy as np
 
-from ..codegen import JIT_OPTIONS, build_nlpsol
 from ..model import OmniRobot
+from ..ocp import Deadline, StagewiseNLP, describe_violations
 from ..params import Limits
 from .base import Backend, BackendSolution, MPCOptions, MPCWeights
 
-__all__ = ["NLPSolver"]
+__all__ = ["NLPSolver", "FATROP_MU_INIT"]
 
+#: FATROP's initial barrier parameter: 1e-2 instead of FATROP's default 1e-1, as the planner's
+#: default (:class:`omnictrl.planning.SolverOptions`, where it saves about a third of the
+#: iterations); the NMPC solves start from a shifted, nearly optimal guess. IPOPT keeps its own
+#: default (0.1).
+FATROP_MU_INIT = 1e-2
 
-class _Deadline(ca.Callback):
-    """An nlpsol ``iteration_callback`` that asks the solver to stop once a wall-clock deadline
-    has passed: the time limit of solvers that have none of their own (sqpmethod). It is
-    checked between iterations, so a solve ends at most one iteration after the deadline.
-    Its repr names only its signature, so compiled solvers keep a stable cache key."""
-
-    def __init__(self, nx: int, ng: int, npar: int) -> None:
-        ca.Callback.__init__(self)
-        self._dims = {"x": nx, "lam_x": nx, "g": ng, "lam_g": ng, "lam_p": npar, "f": 1}
-        self.t_end = math.inf
-        self.construct("nmpc_deadline", {})
-
-    def get_n_in(self) -> int:
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self) -> int:
-        return 1
-
-    def get_name_in(self, i: int) -> str:
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i: int) -> str:
-        return "stop"
-
-    def get_sparsity_in(self, i: int) -> ca.Sparsity:
-        return ca.Sparsity.dense(self._dims[ca.nlpsol_out(i)], 1)
-
-    def eval(self, arg):
-        return [1 if time.perf_counter() > self.t_end else 0]
+#: How many of the worst violated constraints a failed solve's message names.
+VIOLATIONS_NAMED = 3
 
 
 class NLPSolver:
-    """A converged NMPC solve per sample (IPOPT, FATROP or sqpmethod)."""
+    """A converged NMPC solve per sample (IPOPT, FATROP or sqpmethod).
+
+    Parameters
+    ----------
+    robot : OmniRobot
+    N : int
+        Horizon (intervals).
+    dt : float
+        Interval length (s).
+    weights : MPCWeights
+    limits : Limits
+        Torque bounds on the inputs; wheel-speed bounds on the nodes after the first.
+    options : MPCOptions
+        ``nlp_tol``, ``nlp_max_iter``, ``max_solve_time``, ``compiled_nlp``, ``substeps``,
+        ``extra`` (raw nlpsol options, applied last).
+    backend : Backend
+        ``IPOPT``, ``FATROP`` or ``SQP``.
+    """
 
     def __init__(self, robot: OmniRobot, N: int, dt: float, weights: MPCWeights, limits: Limits, options: MPCOptions, backend: Backend) -> None:
         self.N, self.n = N, robot.nu
+        self.backend = backend
         self.max_solve_time = options.max_solve_time
-        self._deadline: _Deadline | None = None
-        n = self.n
-        F = robot.discrete(dt, "rk4", options.substeps)
+        nlp = StagewiseNLP("SX")
+        for k in range(N + 1):
+            nlp.add_variables(k, f"x{k}", 6, label=f"state (node {k})")
+            if k < N:
+                nlp.add_variables(k, f"u{k}", self.n, -limits.tau_max, limits.tau_max, label=f"torque (interval {k})")
+        X = [nlp[f"x{k}"] for k in range(N + 1)]
+        U = [nlp[f"u{k}"] for k in range(N)]
+        x0 = ca.SX.sym("x0", 6)
+        Xr = ca.SX.sym("xref", 6, N + 1)
+        Ur = ca.SX.sym("uref", self.n, N)
+        dist = ca.SX.sym("d", self.n)  # estimated torque offset of the plant (zero unless offset-free)
+        nlp.parameters(x0, ca.vec(Xr), ca.vec(Ur), dist)
+        self._add_constraints(nlp, robot, robot.discrete(dt, "rk4", options.substeps), X, U, x0, dist, limits)
+        cost = self._cost(weights, X, U, Xr, Ur, dist)
+        opts = nlp.options(
+            backend.value,
+            deadline_name="nmpc_deadline",
+            tol=options.nlp_tol,
+            max_iter=options.nlp_max_iter,
+            mu_init=FATROP_MU_INIT if backend is Backend.FATROP else None,
+            # IPOPT's own limit; sqpmethod's by a Deadline callback (60 s per solve were seen
+            # without it); FATROP has none: max_iter bounds it, and NMPC refuses the far-out
+            # states on which a first iteration was seen never to end.
+            time_limit=options.max_solve_time,
+            compiled=options.compiled_nlp,
+            extra=options.extra,
+        )
+        self._nlp = nlp
+        self.solver = nlp.build(f"nmpc_{N}", backend.value, cost, opts, compiled=options.compiled_nlp)
+        self._x = [nlp.block(f"x{k}") for k in range(N + 1)]
+        self._u = [nlp.block(f"u{k}") for k in range(N)]
+
+    @property
+    def _deadline(self) -> Deadline | None:
+        """sqpmethod's wall-time callback (None for the other solvers, or when replaced)."""
+        return self._nlp.deadline
+
+    @staticmethod
+    def _add_constraints(nlp: StagewiseNLP, robot: OmniRobot, F: ca.Function, X, U, x0, dist, limits: Limits) -> None:
+        """Per stage: the gap ``x_{k+1} = F(x_k, u_k + d)``, then the initial state (stage 0)
+        or the wheel-speed limits (the later nodes; the first is measured, not decided)."""
+        N, n = len(U), robot.nu
+        speed = math.isfinite(limits.omega_max)
+        for k in range(N + 1):
+            if k < N:
+                nlp.add_constraint(X[k + 1] - F(X[k], U[k] + dist), 0.0, 0.0, f"dynamics (interval {k})", stage=k)
+            if k == 0:
+                nlp.add_constraint(X[0] - x0, 0.0, 0.0, "initial state", stage=k)
+            elif speed:
+                nlp.add_constraint(robot.wheel_speeds(X[k]), [-limits.omega_max] * n, [limits.omega_max] * n, f"wheel speed (node {k})", stage=k)
+
+    @staticmethod
+    def _cost(weights: MPCWeights, X, U, Xr, Ur, dist):
+        """Tracking cost: ``sum |x_k - xref_k|_Q^2 + |u_k + d - uref_k|_R^2`` and the terminal term."""
+        N, n = len(U), int(dist.numel())
         Q = ca.DM(list(weights.Q))
         R = ca.DM(list(weights.R_diag(n)))
         Qf = weights.terminal * Q
-        X = [ca.SX.sym(f"x{k}", 6) for k in range(N + 1)]
-        U = [ca.SX.sym(f"u{k}", n) for k in range(N)]
-        x0 = ca.SX.sym("x0", 6)
-        Xr = ca.SX.sym("xref", 6, N + 1)
-        Ur = ca.SX.sym("uref", n, N)
-        dist = ca.SX.sym("d", n)  # estimated torque offset of the plant (zero unless offset-free)
-        w, g, lbg, ubg, eq, lbw, ubw = [], [], [], [], [], [], []
-        speed = math.isfinite(limits.omega_max)
         cost = 0
         for k in range(N + 1):
-            w.append(X[k])
-            lbw += [-ca.inf] * 6
-            ubw += [ca.inf] * 6
-            if k < N:
-                w.append(U[k])
-                lbw += [-limits.tau_max] * n
-                ubw += [limits.tau_max] * n
-        for k in range(N + 1):
-            if k < N:
-                g.append(X[k + 1] - F(X[k], U[k] + dist))
-                lbg += [0.0] * 6
-                ubg += [0.0] * 6
-                eq += [True] * 6
-            if k == 0:
-                g.append(X[0] - x0)
-                lbg += [0.0] * 6
-                ubg += [0.0] * 6
-                eq += [True] * 6
-            elif speed:
-                g.append(robot.wheel_speeds(X[k]))
-                lbg += [-limits.omega_max] * n
-                ubg += [limits.omega_max] * n
-                eq += [False] * n
             e = X[k] - Xr[:, k]
             if k < N:
                 du = U[k] + dist - Ur[:, k]
                 cost += ca.dot(e * Q, e) + ca.dot(du * R, du)
             else:
                 cost += ca.dot(e * Qf, e)
-        nlp = {"x": ca.vertcat(*w), "p": ca.vertcat(x0, ca.vec(Xr), ca.vec(Ur), dist), "f": cost, "g": ca.vertcat(*g)}
-        opts: dict = {"print_time": False}
-        if backend is Backend.IPOPT:
-            opts.update(
-                {
-                    "ipopt.print_level": 0,
-                    "ipopt.sb": "yes",
-                    "ipopt.tol": options.nlp_tol,
-                    "ipopt.max_iter": options.nlp_max_iter,
-                    "ipopt.max_wall_time": options.max_solve_time,
-                    "ipopt.max_cpu_time": options.max_solve_time,
-                }
-            )
-        elif backend is Backend.FATROP:
-            # FATROP has no time limit option ("Fatrop option not supported: max_wall_time"):
-            # max_iter bounds its iterations (main loop and line search), and NMPC refuses the
-            # far-out states on which a first iteration was seen never to end.
-            opts.update(
-                {
-                    "structure_detection": "auto",
-                    "equality": eq,
-                    "fatrop.print_level": -1,
-                    "fatrop.tol": options.nlp_tol,
-                    "fatrop.max_iter": options.nlp_max_iter,
-                    "fatrop.mu_init": 1e-2,
-                }
-            )
-        else:
-            # sqpmethod has no time option (casadi 3.7/3.8): max_iter bounds its iterations,
-            # 200 qrqp iterations each QP (qrqp's default 1000 let one SQP iteration take ~0.7 s
-            # far outside the wheel-speed limit; the tracking results are the same), and the
-            # deadline callback its time (60 s per solve were seen without it).
-            self._deadline = _Deadline(sum(int(v.numel()) for v in w), sum(int(v.numel()) for v in g), int(nlp["p"].numel()))
-            opts.update(
-                {
-                    "qpsol": "qrqp",
-                    "qpsol_options": {"print_iter": False, "print_header": False, "error_on_fail": False, "max_iter": 200},
-                    "print_iteration": False,
-                    "print_header": False,
-                    "print_status": False,
-                    "tol_du": options.nlp_tol,
-                    "tol_pr": options.nlp_tol,
-                    "max_iter": options.nlp_max_iter,
-                    "iteration_callback": self._deadline,
-                }
-            )
-        if options.compiled_nlp:
-            opts.update(JIT_OPTIONS())
-        opts.update(options.extra)
-        if opts.get("iteration_callback") is not self._deadline:
-            self._deadline = None  # the user's own callback replaced it
-        self.backend = backend
-        self.solver = build_nlpsol(f"nmpc_{N}", backend.value, nlp, opts, compiled=options.compiled_nlp)
-        self._lbw, self._ubw = np.array(lbw), np.array(ubw)
-        self._lbg, self._ubg = np.array(lbg), np.array(ubg)
-        self._off = [k * (6 + n) for k in range(N + 1)]
+        return cost
 
     def reset(self) -> None:
         """Nothing to forget: every solve starts from the guess it is given."""
 
     def solve(self, x0, xbar, ubar, xref, uref, d=None) -> BackendSolution:
-        N, n = self.N, self.n
+        """Solve from measured ``x0``, guess ``(xbar, ubar)``, reference ``(xref, uref)`` and
+        torque offset ``d`` (N m); see :class:`~omnictrl.mpc.base.MPCBackend`."""
+        N, n, nlp = self.N, self.n, self._nlp
         d = np.zeros(n) if d is None else d
-        w0 = np.empty(self._lbw.size)
+        w0 = np.empty(nlp.nw)
         for k in range(N + 1):
-            o = self._off[k]
-            w0[o : o + 6] = xbar[k]
+            w0[self._x[k]] = xbar[k]
             if k < N:
-                w0[o + 6 : o + 6 + n] = ubar[k]
+                w0[self._u[k]] = ubar[k]
         p = np.concatenate([x0, xref.ravel(), uref.ravel(), d])
-        if self._deadline is not None:
-            self._deadline.t_end = time.perf_counter() + self.max_solve_time
-        sol = self.solver(x0=np.clip(w0, self._lbw, self._ubw), p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
-        st = self.solver.stats()
-        wopt = np.asarray(sol["x"]).ravel()
-        xs = np.array([wopt[o : o + 6] for o in self._off])
-        us = np.array([wopt[o + 6 : o + 6 + n] for o in self._off[:N]])
+        wopt, st = nlp.solve(np.clip(w0, nlp.lbw, nlp.ubw), p)
+        xs = np.array([wopt[b] for b in self._x])
+        us = np.array([wopt[b] for b in self._u])
         ok = bool(st.get("success", False))
-        msg = ""
-        if not ok:
-            rs, urs = st.get("return_status", "failed"), st.get("unified_return_status", "")
-            if rs == "User_Requested_Stop" and self._deadline is not None:
-                rs = f"stopped at the wall-time limit of {self.max_solve_time:g} s (MPCOptions.max_solve_time)"
-            msg = f"{self.backend.value}: {rs}" + (f" ({urs})" if urs and urs != "SOLVER_RET_UNKNOWN" else "")
-        return BackendSolution(xs, us, ok, msg, int(st.get("iter_count", 0)))
+        return BackendSolution(xs, us, ok, "" if ok else self._failure(st, wopt, p), int(st.get("iter_count", 0)))
+
+    def _failure(self, st: dict, wopt: np.ndarray, p: np.ndarray) -> str:
+        """Why a solve failed: the solver's status and the worst violated constraints (and
+        torque bounds: a failed sqpmethod may return torques beyond them)."""
+        rs, urs = st.get("return_status", "failed"), st.get("unified_return_status", "")
+        if rs == "User_Requested_Stop" and self._deadline is not None:
+            rs = f"stopped at the wall-time limit of {self.max_solve_time:g} s (MPCOptions.max_solve_time)"
+        msg = f"{self.backend.value}: {rs}" + (f" ({urs})" if urs and urs != "SOLVER_RET_UNKNOWN" else "")
+        viol = self._nlp.violations(wopt, p, top=VIOLATIONS_NAMED)
+        return msg + (f"; violated: {describe_violations(viol, VIOLATIONS_NAMED)}" if viol else "; no constraint violated at the last iterate")

@@ -4,7 +4,8 @@ The NLP is laid out stage by stage, ``s_0, v_0, s_1, v_1, ..., s_N``, and its co
 likewise: for each stage first the gap-closing equality ``s_{k+1} - gap(s_k, v_k)``, then the
 stage's own constraints. FATROP's structure detection needs exactly that order; IPOPT does
 not care. A free final time is carried as a stage state (``T_{k+1} = T_k``, each interval
-``T / N`` long), so the cost and all constraints stay stage-wise.
+``T / N`` long), so the cost and all constraints stay stage-wise. The NLP is assembled by
+:class:`omnictrl.ocp.StagewiseNLP`, as the converged NMPC's is.
 
 A converged NLP is not yet a plan: :meth:`Planner.solve` returns ``solved`` only after the
 plan passes its own check (:mod:`omnictrl.planning.verify`: a fine replay of the torques as
@@ -23,17 +24,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, fields, replace
 from enum import Enum
 from pathlib import Path
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
 from .. import _display as _d
-from ..codegen import DEFAULT_FLAGS, JIT_OPTIONS, build_nlpsol
+from ..codegen import DEFAULT_FLAGS
 from ..errors import ConfigError, SolverFailed
 from ..fileio import dumps, savez, write_json
 from ..fileio import strict as _strict_json
 from ..geometry import footprint_radius
 from ..model import OmniRobot
+from ..ocp import StagewiseNLP, describe_violations
 from ..params import Limits
 from ..references import TrajectoryReference
 from ..simulate import simulate
@@ -390,6 +393,68 @@ class PlanResult:
 CLEARANCE_BUFFER = 0.002
 
 
+#: A converged solve is accepted (before its self-check) only when no constraint is violated by
+#: more than this (in the row's units: m, rad, rad/s ...), well above the solver's tolerance.
+SOLVED_VIOLATION_TOL = 1e-5
+
+#: Violations above this are listed in ``PlanResult.violations`` (smaller is round-off).
+VIOLATION_REPORT_TOL = 1e-6
+
+#: Relative slack of the duration precheck: a duration is "too short" only when the least
+#: time the limits allow exceeds it by more than round-off.
+PRECHECK_REL_TOL = 1e-9
+
+#: With a free time, the interval the RK4 substeps are sized on is this many times the least
+#: duration the limits allow along the way (a plan needs more for its turns and curves).
+T_ESTIMATE_FACTOR = 1.25
+
+#: A free final time at least this fraction of its upper bound counts as pressed against it
+#: when a failure is diagnosed.
+T_PRESSED_FRACTION = 0.99
+
+#: The duration is named as the likely cause of an infeasibility when the time available is
+#: less than this many times the least time the limits need (a lower bound).
+DURATION_CAUSE_FACTOR = 2.0
+
+#: Interval wheel-speed rows may exceed the limit by this fraction of the check's
+#: ``VerifyOptions.limit_tol`` (see :meth:`Planner._path_rows`).
+INTERVAL_SPEED_SLACK = 0.5
+
+#: The default guess's duration assumes accelerations from only a 1 / GUESS_FORCE_DIVISOR
+#: share of the weakest direction's force (and yaw torque): deliberately slow, so that the
+#: guess stays within the torque limits and the solver shortens it.
+GUESS_FORCE_DIVISOR = 3.0
+
+#: Directions (over half a turn) searched for the weakest direction's force in the guess.
+GUESS_DIRECTIONS = 37
+
+#: The default guess's duration is at least this many times the way (m) over the top speed
+#: the wheel-speed limit allows (m/s).
+GUESS_SPEED_FACTOR = 1.9
+
+#: The least way (m) the guess's bang-bang duration estimate assumes (avoids a zero duration).
+GUESS_MIN_DISTANCE = 1e-3
+
+#: Shortest ways around the obstacles kept per planner (cleared when exceeded).
+PATH_CACHE_SIZE = 32
+
+
+class _PathRows(NamedTuple):
+    """The symbolic path constraints of :meth:`Planner._path_rows`."""
+
+    node_fn: ca.Function | None  #: ``x[6] -> wheel speeds`` at a node, None without a speed limit
+    node_lb: list  #: its bounds (rad/s)
+    node_ub: list
+    s: ca.SX  #: the interval's stage state symbol
+    v: ca.SX  #: and its stage variables
+    osym: ca.SX | None  #: obstacles ``[x, y, radius]`` as columns, None without
+    iv: list  #: interval rows: n_main clearances, the goal's clearances, then wheel speeds
+    n_main: int  #: clearance rows of the node and interior points
+    n_clear: int  #: ... and with those of the next node (kept for the last interval only)
+    iv_lb: list  #: bounds of the interval's wheel-speed rows (rad/s)
+    iv_ub: list
+
+
 def _clearance_radius(robot: OmniRobot, problem: PlanProblem) -> float:
     rr = footprint_radius(robot.params) if problem.robot_radius is None else float(problem.robot_radius)
     return rr + float(problem.margin) + CLEARANCE_BUFFER
@@ -465,7 +530,7 @@ class Planner:
             else:
                 L = self._way_length(st, gl, list(problem.obstacles))
                 T_need = self._needed_time(st, gl, L) if math.isfinite(L) else 0.0
-                T_est = 1.25 * T_need if T_need > 0 else self._initial_path(st, gl, list(problem.obstacles))[0]
+                T_est = T_ESTIMATE_FACTOR * T_need if T_need > 0 else self._initial_path(st, gl, list(problem.obstacles))[0]
                 T_est = min(max(T_est, problem.T_bounds[0]), problem.T_bounds[1])
             method = replace(method, substeps=method.substeps_for(T_est / problem.N, self.bounds.w_max))
         self.method = method
@@ -475,40 +540,65 @@ class Planner:
 
     # ------------------------------------------------------------------ build
     def _build(self) -> None:
-        pr, robot = self.problem, self.robot
-        N, n = pr.N, robot.nu
+        """Assemble the NLP stage by stage (:class:`~omnictrl.ocp.StagewiseNLP`) and build its solver."""
+        pr, N = self.problem, self.problem.N
         free = pr.free_time
-        stage: Stage = self.method.build_stage(robot, free_time=free, h_fixed=None if free else pr.T / N, N=N)
-        self.stage = stage
-        ns, nv = stage.ns, stage.nv
+        self.stage: Stage = self.method.build_stage(self.robot, free_time=free, h_fixed=None if free else pr.T / N, N=N)
         M, W = len(pr.obstacles), len(pr.waypoints)
-        self._off = [k * (ns + nv) for k in range(N + 1)]
-        nw = N * (ns + nv) + ns
-        w = ca.MX.sym("w", nw)
-        p = ca.MX.sym("p", 12 + 3 * M + 3 * W)
-        start, goal = p[:6], p[6:12]
+        nlp = StagewiseNLP("MX", vector="w")
+        self._declare_variables(nlp)
+        p = nlp.parameters(ca.MX.sym("p", 12 + 3 * M + 3 * W))
         obs = ca.reshape(p[12 : 12 + 3 * M], 3, M) if M else None
-        wps = ca.reshape(p[12 + 3 * M :], 3, W) if W else None
-        S = ca.horzcat(*[w[o : o + ns] for o in self._off])
-        V = ca.horzcat(*[w[o + ns : o + ns + nv] for o in self._off[:N]])
+        S = ca.horzcat(*[nlp[f"s{k}"] for k in range(N + 1)])
+        V = ca.horzcat(*[nlp[f"v{k}"] for k in range(N)])
+        rows = self._path_rows()
+        G, E, path_iv, I_iv = self._stage_function(rows).map(N)(S[:, :N], V, *([obs] if M else []))
+        path_nodes = rows.node_fn.map(N + 1)(S[:6, :]) if rows.node_fn is not None else None
+        self._add_constraints(nlp, S, G, E, path_nodes, path_iv if rows.iv else None, rows)
+        cost = self._cost(S, I_iv)
+        self._nlp = nlp
+        self._off = [nlp.block(f"s{k}").start for k in range(N + 1)]
+        self._cost_fn = nlp.function("cost", cost)
+        o = self.options
+        opts = nlp.options(
+            self.solver_kind.value, tol=o.tol, max_iter=o.max_iter, mu_init=o.mu_init, verbose=o.verbose,
+            compiled=o.compiled, jit_flags=o.jit_flags, expand=not o.compiled, extra=o.extra,
+        )
+        self._solver = nlp.build("plan", self.solver_kind.value, cost, opts, compiled=o.compiled)
 
-        # Path constraints. Wheel speeds at the nodes and at every interior check point.
-        # Obstacles along the polyline node - check points - next node of each interval: for
-        # each point p and obstacle (c, R), |p - c|^2 - R^2 - (L_before^2 + L_after^2) / 4 >= 0
-        # with L the lengths of the adjacent segments, which keeps each whole segment outside
-        # the circle (on a segment |p(s) - c|^2 >= min(ends) - L^2 / 4): no tunnelling between
-        # check points, however long the interval.
+    def _declare_variables(self, nlp: StagewiseNLP) -> None:
+        """The stage states ``s_k`` (body-frame state, and T with a free time) and stage
+        variables ``v_k`` (torques first, then the transcription's own), with their bounds."""
+        pr, stage, n = self.problem, self.stage, self.robot.nu
+        tmax = self.limits.tau_max
+        s_lb = [-ca.inf] * 6 + ([pr.T_bounds[0]] if pr.free_time else [])
+        s_ub = [ca.inf] * 6 + ([pr.T_bounds[1]] if pr.free_time else [])
+        v_lb = [-tmax] * n + [-ca.inf] * (stage.nv - n)
+        v_ub = [tmax] * n + [ca.inf] * (stage.nv - n)
+        for k in range(pr.N + 1):
+            nlp.add_variables(k, f"s{k}", stage.ns, s_lb, s_ub, label=f"state and duration (node {k})")
+            if k < pr.N:
+                nlp.add_variables(k, f"v{k}", stage.nv, v_lb, v_ub, label=f"torque (interval {k})")
+
+    def _path_rows(self) -> _PathRows:
+        """The path constraints of a node and of an interval, symbolically.
+
+        Wheel speeds at the nodes and at every interior check point. Obstacles along the
+        polyline node - check points - next node of each interval: for each point p and
+        obstacle (c, R), ``|p - c|^2 - R^2 - (L_before^2 + L_after^2) / 4 >= 0`` with L the
+        lengths of the adjacent segments, which keeps each whole segment outside the circle
+        (on a segment ``|p(s) - c|^2 >= min(ends) - L^2 / 4``): no tunnelling between check
+        points, however long the interval.
+        """
+        robot, stage, n = self.robot, self.stage, self.robot.nu
+        M = len(self.problem.obstacles)
         xs = ca.SX.sym("x", 6)
         osym = ca.SX.sym("o", 3, M) if M else None
-        rc = _clearance_radius(robot, pr)
+        rc = _clearance_radius(robot, self.problem)
         speed_limited = math.isfinite(self.limits.omega_max)
         wmax = self.limits.omega_max
-        oargs = [osym] if M else []
-        node_rows = [robot.wheel_speeds_body(xs[3:])] if speed_limited else []
-        node_fn = ca.Function("path_node", [xs], [ca.vertcat(*node_rows) if node_rows else ca.SX(0, 1)])
-        node_lb = [-wmax] * n if speed_limited else []
-        node_ub = [wmax] * n if speed_limited else []
-        s_sym, v_sym = ca.SX.sym("s", ns), ca.SX.sym("v", nv)
+        node_fn = ca.Function("path_node", [xs], [robot.wheel_speeds_body(xs[3:])]) if speed_limited else None
+        s_sym, v_sym = ca.SX.sym("s", stage.ns), ca.SX.sym("v", stage.nv)
         Pk = stage.points(s_sym, v_sym)
         mpts = Pk.size2()
         chain = [s_sym[:2]] + [Pk[:2, j] for j in range(mpts)] + [stage.gap(s_sym, v_sym)[:2]]
@@ -519,62 +609,52 @@ class Planner:
         # segment before with the one after, of nearly the same length (the motion is smooth
         # across nodes; the 2 mm buffer and the fine replay cover the difference). The goal
         # node gets its own rows, kept for the last interval only.
-        iv_rows, iv_lb, iv_ub = [], [], []
+        iv = []
         for jo in range(M):
             R2 = (osym[2, jo] + rc) ** 2
             for j, q in enumerate(chain[:-1]):
                 pad = (L2[j - 1] if j > 0 else L2[0]) + L2[j]
-                iv_rows.append(ca.sumsqr(q - osym[:2, jo]) - R2 - pad / 4)
-        n_main = len(iv_rows)
+                iv.append(ca.sumsqr(q - osym[:2, jo]) - R2 - pad / 4)
+        n_main = len(iv)
         for jo in range(M):
-            iv_rows.append(ca.sumsqr(chain[-1] - osym[:2, jo]) - (osym[2, jo] + rc) ** 2 - L2[-1] / 4)
-        iv_lb += [0.0] * len(iv_rows)
-        iv_ub += [ca.inf] * len(iv_rows)
-        n_clear = len(iv_rows)
+            iv.append(ca.sumsqr(chain[-1] - osym[:2, jo]) - (osym[2, jo] + rc) ** 2 - L2[-1] / 4)
+        n_clear = len(iv)
+        wi = math.inf
         if speed_limited:
-            # Half the check's tolerance above the limit: where the speed cruises at the limit
-            # the interior points equal the nodes, and the same row twice (degenerate active
-            # constraints) costs the interior-point solvers their warm start (FATROP: 52
-            # iterations from the optimum instead of 16); where it bulges between nodes the
-            # row caps the bulge.
-            wi = wmax * (1 + 0.5 * self.verify_options.limit_tol)
-            for j in range(mpts):
-                iv_rows.append(robot.wheel_speeds_body(Pk[3:, j]))
-            iv_lb += [-wi] * (n * mpts)
-            iv_ub += [wi] * (n * mpts)
-        # One Function per interval for the gap, the collocation equations, the path rows and
-        # the integrals, with common subexpressions merged: the RK4 (or collocation) states
-        # are computed once, not once per output (the NLP's derivatives, built after
-        # expansion, grow with the expression).
-        stage_outs = [
-            stage.gap(s_sym, v_sym),
-            stage.eq(s_sym, v_sym),
-            ca.vertcat(*iv_rows) if iv_rows else ca.SX(0, 1),
-            stage.integrals(s_sym, v_sym),
-        ]
-        stage_fn = ca.Function("interval", [s_sym, v_sym] + oargs, ca.cse(stage_outs))
+            # A little above the limit (INTERVAL_SPEED_SLACK of the check's tolerance): where
+            # the speed cruises at the limit the interior points equal the nodes, and the same
+            # row twice (degenerate active constraints) costs the interior-point solvers their
+            # warm start (FATROP: 52 iterations from the optimum instead of 16); where it bulges
+            # between nodes the row caps the bulge.
+            wi = wmax * (1 + INTERVAL_SPEED_SLACK * self.verify_options.limit_tol)
+            iv += [robot.wheel_speeds_body(Pk[3:, j]) for j in range(mpts)]
+        return _PathRows(node_fn, [-wmax] * n, [wmax] * n, s_sym, v_sym, osym, iv, n_main, n_clear, [-wi] * (n * mpts), [wi] * (n * mpts))
 
-        ob = [obs] if M else []
-        G, E, path_iv, I_iv = stage_fn.map(N)(S[:, :N], V, *ob)
-        ne = stage.eq.size1_out(0)
-        path_nodes = node_fn.map(N + 1)(S[:6, :]) if node_rows else None
-        if not iv_rows:
-            path_iv = None
+    def _stage_function(self, rows: _PathRows) -> ca.Function:
+        """One Function per interval for the gap, the collocation equations, the path rows and
+        the integrals, with common subexpressions merged: the RK4 (or collocation) states are
+        computed once, not once per output (the NLP's derivatives, built after expansion, grow
+        with the expression)."""
+        stage, s, v = self.stage, rows.s, rows.v
+        outs = [stage.gap(s, v), stage.eq(s, v), ca.vertcat(*rows.iv) if rows.iv else ca.SX(0, 1), stage.integrals(s, v)]
+        return ca.Function("interval", [s, v] + ([rows.osym] if rows.osym is not None else []), ca.cse(outs))
 
-        g, lbg, ubg, eqf, names = [], [], [], [], []
-
-        def add(expr, lb, ub, name):
-            size = expr.size1()
-            if size == 0:
-                return
-            g.append(expr)
-            lbg.extend(lb if isinstance(lb, list) else [lb] * size)
-            ubg.extend(ub if isinstance(ub, list) else [ub] * size)
-            eqf.extend([a == b for a, b in zip(lbg[-size:], ubg[-size:])])
-            names.append((name, size))
-
+    def _add_constraints(self, nlp: StagewiseNLP, S, G, E, path_nodes, path_iv, rows: _PathRows) -> None:
+        """The constraints, stage by stage: the gap (and collocation equations) of interval k
+        first, then the start, node k's wheel speeds, heading and waypoints, interval k's
+        clearances and wheel speeds, and the goal at the last node."""
+        pr, N = self.problem, self.problem.N
+        M, W = len(pr.obstacles), len(pr.waypoints)
+        p = nlp.p
+        start, goal = p[:6], p[6:12]
+        wps = ca.reshape(p[12 + 3 * M :], 3, W) if W else None
+        ne = self.stage.eq.size1_out(0)
+        n_clear, n_main = rows.n_clear, rows.n_main
         wp_nodes = pr.waypoint_nodes()
         for k in range(N + 1):
+            def add(expr, lb, ub, name, k=k):
+                nlp.add_constraint(expr, lb, ub, name, stage=k)
+
             if k < N:
                 add(S[:, k + 1] - G[:, k], 0.0, 0.0, f"dynamics (interval {k})")
                 if ne:
@@ -582,53 +662,35 @@ class Planner:
             if k == 0:
                 add(S[:6, 0] - start, 0.0, 0.0, "start")
             if path_nodes is not None:
-                add(path_nodes[:, k], node_lb, node_ub, f"wheel speed (node {k})")
+                add(path_nodes[:, k], rows.node_lb, rows.node_ub, f"wheel speed (node {k})")
             if pr.fixed_heading is not None and 0 < k < N:
                 add(S[2, k] - pr.fixed_heading, 0.0, 0.0, f"fixed heading (node {k})")
             for j, kw in enumerate(wp_nodes):
                 if kw == k:
-                    wp = pr.waypoints[j]
                     add(S[0:2, k] - wps[0:2, j], 0.0, 0.0, f"waypoint {j} (node {k})")
-                    if wp.phi is not None:
+                    if pr.waypoints[j].phi is not None:
                         add(S[2, k] - wps[2, j], 0.0, 0.0, f"waypoint {j} heading (node {k})")
             if path_iv is not None and k < N:
                 if n_clear:
                     add(path_iv[: n_clear if k == N - 1 else n_main, k], 0.0, ca.inf, f"obstacle clearance (interval {k})")
-                if iv_rows and len(iv_lb) > n_clear:
-                    add(path_iv[n_clear:, k], iv_lb[n_clear:], iv_ub[n_clear:], f"wheel speed (interval {k})")
+                if len(rows.iv) > n_clear:
+                    add(path_iv[n_clear:, k], rows.iv_lb, rows.iv_ub, f"wheel speed (interval {k})")
             if k == N:
                 add(S[:6, N] - goal, 0.0, 0.0, "goal")
-        self._names = names
-        self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
 
+    def _cost(self, S, I_iv):
+        """The objective: weighted duration, effort (integral of sum tau^2) and energy."""
+        pr, N = self.problem, self.problem.N
         wts = self._weights()
         c = float(pr.copper_loss)
         cost = 0
         if wts["time"]:
-            cost += wts["time"] * (ca.sum2(S[6, :N]) / N if free else pr.T)
+            cost += wts["time"] * (ca.sum2(S[6, :N]) / N if pr.free_time else pr.T)
         if wts["effort"]:
             cost += wts["effort"] * ca.sum2(I_iv[0, :])
         if wts["energy"]:
             cost += wts["energy"] * (ca.sum2(I_iv[1, :]) + c * ca.sum2(I_iv[0, :]))
-        self._cost_fn = ca.Function("cost", [w, p], [cost])
-
-        lbw, ubw = [], []
-        tmax = self.limits.tau_max
-        for k in range(N + 1):
-            lbw += [-ca.inf] * 6
-            ubw += [ca.inf] * 6
-            if free:
-                lbw.append(pr.T_bounds[0])
-                ubw.append(pr.T_bounds[1])
-            if k < N:
-                lbw += [-tmax] * n + [-ca.inf] * (nv - n)
-                ubw += [tmax] * n + [ca.inf] * (nv - n)
-        self._lbw, self._ubw = np.array(lbw, float), np.array(ubw, float)
-
-        nlp = {"x": w, "p": p, "f": cost, "g": ca.vertcat(*g)}
-        self._g_fn = ca.Function("g", [w, p], [nlp["g"]])
-        opts = self._solver_options(eqf)
-        self._solver = build_nlpsol("plan", self.solver_kind.value, nlp, opts, compiled=self.options.compiled)
+        return cost
 
     def _weights(self) -> dict:
         o = self.problem.objective
@@ -639,35 +701,6 @@ class Planner:
         if o is Objective.ENERGY:
             return {"time": 0.0, "effort": 0.0, "energy": 1.0}
         return {k: self.problem.weights.get(k, 0.0) for k in ("time", "effort", "energy")}
-
-    def _solver_options(self, eqf: list[bool]) -> dict:
-        o = self.options
-        common: dict = {"print_time": False, "expand": not o.compiled}
-        if o.compiled:
-            common.update(JIT_OPTIONS(o.jit_flags))
-        if self.solver_kind is Solver.IPOPT:
-            common.update(
-                {
-                    "ipopt.print_level": 5 if o.verbose else 0,
-                    "ipopt.sb": "yes",
-                    "ipopt.tol": o.tol,
-                    "ipopt.max_iter": o.max_iter,
-                    "ipopt.mu_init": o.mu_init,
-                }
-            )
-        else:
-            common.update(
-                {
-                    "structure_detection": "auto",
-                    "equality": eqf,
-                    "fatrop.print_level": 10 if o.verbose else -1,
-                    "fatrop.tol": o.tol,
-                    "fatrop.max_iter": o.max_iter,
-                    "fatrop.mu_init": o.mu_init,
-                }
-            )
-        common.update(o.extra)
-        return common
 
     # ------------------------------------------------------------------ solve
     def _endpoints(self, start, goal) -> tuple[np.ndarray, np.ndarray]:
@@ -763,16 +796,16 @@ class Planner:
         """One NLP solve, diagnosed, not yet verified."""
         w0 = self._guess(st, gl, obs, guess)
         t0 = time.perf_counter()
-        sol = self._solver(x0=w0, p=p, lbx=self._lbw, ubx=self._ubw, lbg=self._lbg, ubg=self._ubg)
+        wopt, stats = self._nlp.solve(w0, p)
         dt = time.perf_counter() - t0
-        stats = self._solver.stats()
-        wopt = np.asarray(sol["x"]).ravel()
-        viol = self._violations(wopt, p)
+        # Constraint rows only: IPOPT and FATROP keep their iterates within the variable bounds
+        # (up to IPOPT's relative bound relaxation), and the self-check checks the torques.
+        viol = self._nlp.violations(wopt, p, tol=VIOLATION_REPORT_TOL, bounds=False)
         iters = int(stats.get("iter_count", -1))
         ok = bool(stats.get("success", False))
         raw = str(stats.get("return_status", ""))
         worst = viol[0]["amount"] if viol else 0.0
-        if ok and worst < 1e-5:
+        if ok and worst < SOLVED_VIOLATION_TOL:
             status, msg = PlanStatus.SOLVED, f"solved by {self.solver_kind.value} in {iters} iterations ({dt * 1e3:.1f} ms)"
         else:
             status, msg = self._diagnose(raw, iters, viol, wopt, st, gl, obs)
@@ -828,7 +861,7 @@ class Planner:
             rr = self._robot_radius() + float(pr.margin)
             C = np.array([[o.x, o.y] for o in obs]).reshape(-1, 2)
             R = np.array([o.radius + rr for o in obs])
-            if len(cache) > 32:
+            if len(cache) > PATH_CACHE_SIZE:
                 cache.clear()
             cache[key] = free_space_path(st[:2], gl[:2], C, R)
         return cache[key]
@@ -884,7 +917,7 @@ class Planner:
         T_av, which = self._time_available()
         D = self._way_length(st, gl, [])  # straight legs through the waypoints: a lower bound
         T_lb = self._needed_time(st, gl, D)
-        if T_lb > T_av * (1 + 1e-9):
+        if T_lb > T_av * (1 + PRECHECK_REL_TOL):
             b = self.bounds
             return (
                 f"the duration is too short: {D:.3g} m{' (through the waypoints)' if pr.waypoints else ''} and a turn of {abs(gl[2] - st[2]):.3g} rad take at least "
@@ -894,18 +927,6 @@ class Planner:
                 [{"name": "duration", "amount": T_lb - T_av}],
             )
         return None
-
-    def _violations(self, wopt: np.ndarray, p: np.ndarray, top: int = 5) -> list[dict]:
-        g = np.asarray(self._g_fn(wopt, p)).ravel()
-        v = np.maximum(np.maximum(self._lbg - g, g - self._ubg), 0.0)
-        out, i = [], 0
-        for name, size in self._names:
-            amt = float(v[i : i + size].max())
-            if amt > 1e-6:
-                out.append({"name": name, "amount": amt})
-            i += size
-        out.sort(key=lambda d: -d["amount"])
-        return out[:top]
 
     def _diagnose(self, raw: str, iters: int, viol: list[dict], wopt=None, st=None, gl=None, obs=()) -> tuple[PlanStatus, str]:
         if iters >= self.options.max_iter or "Maximum_Iterations" in raw:
@@ -920,7 +941,7 @@ class Planner:
                 f"again without a warm start (interior-point solvers restart poorly from another problem's "
                 f"solution), or with the other solver."
             )
-        worst = ", ".join(f"{v['name']} by {v['amount']:.3g}" for v in viol[:3])
+        worst = describe_violations(viol, 3)
         kinds = " ".join(v["name"] for v in viol)
         pr = self.problem
         # Is the duration the cause? The time is fixed, or free and pressed against its upper
@@ -928,10 +949,10 @@ class Planner:
         # obstacles (a lower bound; real plans need more, with turns and curves).
         T_av, which = self._time_available()
         T_sol = T_av if pr.T is not None or wopt is None else float(self._unpack(wopt)[3]) * pr.N
-        tight = pr.T is not None or T_sol >= 0.99 * T_av
+        tight = pr.T is not None or T_sol >= T_PRESSED_FRACTION * T_av
         L = self._way_length(st, gl, obs) if st is not None else math.nan
         T_need = self._needed_time(st, gl, L) if st is not None and math.isfinite(L) else math.nan
-        duration = tight and math.isfinite(T_need) and T_av < 2.0 * T_need
+        duration = tight and math.isfinite(T_need) and T_av < DURATION_CAUSE_FACTOR * T_need
         if duration:
             hint = (
                 f"the duration is the likely cause: {which} is close to the {T_need:.3g} s that the limits need at least "
@@ -990,7 +1011,7 @@ class Planner:
     def _guess(self, st, gl, obs, guess) -> np.ndarray:
         pr, N = self.problem, self.problem.N
         if isinstance(guess, PlanResult):
-            if guess.raw is not None and guess.raw.size == self._lbw.size and guess.method == self.method.name:
+            if guess.raw is not None and guess.raw.size == self._nlp.nw and guess.method == self.method.name:
                 return guess.raw.copy()
             guess = guess.trajectory
         if isinstance(guess, Trajectory):
@@ -1014,7 +1035,7 @@ class Planner:
                 w.append(T)
             if k < N:
                 w.extend(self.stage.v_guess(X[k], X[k + 1], U[k]))
-        return np.clip(np.array(w, float), self._lbw, self._ubw)
+        return np.clip(np.array(w, float), self._nlp.lbw, self._nlp.ubw)
 
     def _initial_path(self, st, gl, obs) -> tuple[float, np.ndarray]:
         """The default initial guess: a shortest way around the obstacles (through the
@@ -1035,14 +1056,14 @@ class Planner:
         dphi = abs(gl[2] - st[2])
         if pr.free_time:
             Bp = np.linalg.pinv(robot.B)
-            dirs = np.linspace(0, np.pi, 37)
+            dirs = np.linspace(0, np.pi, GUESS_DIRECTIONS)
             fmin = min(limits.tau_max / np.abs(Bp @ np.array([math.cos(a), math.sin(a), 0.0])).max() for a in dirs)
-            a_lin = fmin / robot.Mbar[0, 0] / 3.0
-            a_rot = limits.tau_max / np.abs(Bp @ np.array([0, 0, 1.0])).max() / robot.Mbar[2, 2] / 3.0
-            T = max(2 * math.sqrt(max(D, 1e-3) / a_lin), 2 * math.sqrt(dphi / a_rot), pr.T_bounds[0])
+            a_lin = fmin / robot.Mbar[0, 0] / GUESS_FORCE_DIVISOR
+            a_rot = limits.tau_max / np.abs(Bp @ np.array([0, 0, 1.0])).max() / robot.Mbar[2, 2] / GUESS_FORCE_DIVISOR
+            T = max(2 * math.sqrt(max(D, GUESS_MIN_DISTANCE) / a_lin), 2 * math.sqrt(dphi / a_rot), pr.T_bounds[0])
             if math.isfinite(limits.omega_max):
                 vmax = limits.omega_max * robot.params.r / np.abs(robot.A).max()
-                T = max(T, 1.9 * D / vmax)
+                T = max(T, GUESS_SPEED_FACTOR * D / vmax)
             T = min(T, pr.T_bounds[1])
         else:
             T = pr.T
