@@ -126,10 +126,8 @@ class DoMPCController:
         return ControlStep(u, "ok", time.perf_counter() - t0)
 
 
-def main() -> str:
-    robot = oc.OmniRobot(oc.RobotParams())
-    ref = oc.Lemniscate(amplitude=1.0, period=20.0)
-    w = MPCWeights()
+def _controllers(robot, ref, w):
+    """The controllers of tasks A-C by name (each a factory), and the factory of RTI variants."""
 
     def rti(limits=None, options=None):
         return lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", limits=limits, options=options)
@@ -148,6 +146,11 @@ def main() -> str:
         ("omnictrl FATROP (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", options=MPCOptions(compiled_nlp=True))),
         ("omnictrl sqpmethod (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod", options=MPCOptions(compiled_nlp=True))),
     ]
+    return ctrls, rti
+
+
+def _tasks(robot, ref, w, ctrls, rti) -> list:
+    """Tasks A-D: title, start state (None: on the reference), plant, disturbances, controllers."""
     plant = oc.OmniRobot(robot.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
     noise = oc.Disturbances(noise_std=(1e-3, 1e-3, 2e-3, 5e-3, 5e-3, 1e-2), seed=1)
     tasks = [
@@ -176,6 +179,15 @@ def main() -> str:
             ],
         ),
     ]
+    return tasks
+
+
+def main() -> str:
+    robot = oc.OmniRobot(oc.RobotParams())
+    ref = oc.Lemniscate(amplitude=1.0, period=20.0)
+    w = MPCWeights()
+    ctrls, rti = _controllers(robot, ref, w)
+    tasks = _tasks(robot, ref, w, ctrls, rti)
     load0 = os.getloadavg()
     parts = []
     for title, x0, plant_k, dist, cs in tasks:
@@ -196,12 +208,11 @@ def _run(robot, ref, ctrls, x0, plant, disturbances) -> str:
     for name, make in ctrls:
         ctrl = _Iterations(make())
         res = oc.closed_loop(plant, ctrl, ref, T, x0=x0, dt_plant=DT / 10, disturbances=disturbances)
-        s = res.summary()
         st = res.solve_times[1:]  # the first step of each includes one-off set-up work
         med = float(np.median(st))
         if base is None:
-            base = (med, s["position RMSE [m]"])
-        rmse = s["position RMSE [m]"]
+            base = (med, res.position_rmse)
+        rmse = res.position_rmse
         on_off = f"{(prev / rmse - 1) * 100:+.2f} %" if name.endswith("limits off") and prev else ""
         prev = rmse
         its = ctrl.iterations
@@ -212,11 +223,11 @@ def _run(robot, ref, ctrls, x0, plant, disturbances) -> str:
                 f"{med * 1e3:.3f}",
                 f"{np.percentile(st, 95) * 1e3:.3f}",
                 f"{st.max() * 1e3:.3f}",
-                f"{s['position RMSE [m]'] * 1e3:.4f} ({s['position RMSE [m]'] / base[1]:.3f}x)",
-                f"{s['heading RMSE [rad]']:.2e}",
+                f"{rmse * 1e3:.4f} ({rmse / base[1]:.3f}x)",
+                f"{res.heading_rmse:.2e}",
                 on_off,
                 iters,
-                s["solver failures"],
+                res.fallbacks,
                 f"{base[0] / med:.1f}x",
             ]
         )
@@ -246,15 +257,15 @@ def fallback_table() -> str:
     for name, make in ctrls:
         res = oc.closed_loop(plant, make(), ref, T)
         s = res.summary()
-        rmse = s["position RMSE [m]"]
+        rmse = res.position_rmse
         ff = rmse if ff is None else ff
         xe = res.trajectory.x[-1]
         rows.append(
             [
                 name,
-                f"{s['fallbacks']} ({s['fallback: shifted plan [samples]']} / {s['safe-torque samples']} / {s['safe-stop samples']})",
+                f"{res.fallbacks} ({s['fallback: shifted plan [samples]']} / {s['safe-torque samples']} / {s['safe-stop samples']})",
                 f"{rmse:.4f}",
-                f"{s['position max error [m]']:.4f}",
+                f"{res.position_max_error:.4f}",
                 f"{rmse / ff:.3f}x",
                 f"{math.hypot(xe[3], xe[4]):.2e}",
             ]

@@ -13,6 +13,7 @@ from __future__ import annotations
 from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .errors import ConfigError, OmniCtrlError, SolverFailed
+from .estimation import EKF, Odometry
 from .integrators import Method
 from .inverse import (
     FeasibilityReport,
@@ -54,6 +55,7 @@ from .references import (
     TimingLaw,
     TrajectoryReference,
 )
+from .sensors import Encoders, Gyro, Measurement, PoseFix, SensorSuite
 from .simulate import simulate
 from .trajectory import Trajectory
 from .velocity_loop import FeedForward, PIGains, VelocityLoop
@@ -117,5 +119,12 @@ __all__ = [
     "force_analysis",
     "paper_case",
     "simulate",
+    "EKF",
+    "Encoders",
+    "Odometry",
+    "Gyro",
+    "Measurement",
+    "PoseFix",
+    "SensorSuite",
     "symmetric_layout",
 ]

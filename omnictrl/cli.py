@@ -1,5 +1,9 @@
 """The ``omnictrl`` command line: a thin argparse layer over the public API."""
 
+# Imports inside the command functions are deliberate: matplotlib (plotting, animation),
+# python-control (tuning), the sweep machinery and dask load only for the verb that needs
+# them, so ``omnictrl --help``, ``params`` and ``cache`` start without them.
+
 from __future__ import annotations
 
 import argparse
@@ -19,9 +23,11 @@ import numpy as np
 
 from . import __version__
 from . import validation as V
+from .closedloop import DEFAULT_PLANT_SUBSTEPS
 from .errors import ConfigError, OmniCtrlError
+from .geometry import FOOTPRINT_FACTOR
 from .model import OmniRobot
-from .params import RobotParams
+from .params import Limits, RobotParams
 
 log = logging.getLogger("omnictrl.cli")
 
@@ -153,7 +159,7 @@ def _weight(text: str) -> str:
     return text
 
 
-def _whole_periods(T: float, dt: float, *, name: str = "--T", dt_name: str = "--dt", fine: int = 10) -> float:
+def _whole_periods(T: float, dt: float, *, name: str = "--T", dt_name: str = "--dt", fine: int = DEFAULT_PLANT_SUBSTEPS) -> float:
     """A closed-loop duration: at least one control period, refused when the plant's samples
     (``fine`` per period) would not fit in memory, rounded to whole periods (said on stderr)."""
     T = V.positive(name, T, unit="s")
@@ -198,7 +204,6 @@ def _reference(args: argparse.Namespace, robot: OmniRobot):
     """The reference the command-line arguments describe."""
     from . import references as R
     from .cases import paper_case
-    from .errors import ConfigError
 
     kind = args.reference
     phi0 = 0.0 if args.phi0 is None else args.phi0
@@ -302,8 +307,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     robot = _robot(args)
     limits = robot.params.limits
     if args.tau_max is not None or args.omega_max is not None:
-        from .params import Limits
-
         limits = Limits(
             tau_max=limits.tau_max if args.tau_max is None else args.tau_max,
             omega_max=limits.omega_max if args.omega_max is None else args.omega_max,
@@ -433,17 +436,17 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     plant, dist = _plant(args, robot), _disturbances(args)
     res = closed_loop(plant, ctrl, ref, T, disturbances=dist, progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
     s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}; {run_conditions(robot.params, plant.params, dist)}")
-    fallbacks = f"fallbacks {s['fallbacks']}"
-    if s["fallbacks"]:
+    fallbacks = f"fallbacks {res.fallbacks}"
+    if res.fallbacks:
         # Which fallback carried the robot, and the most frequent reason.
         fallbacks += (
             f" (shifted plan {s['fallback: shifted plan [samples]']}, feed-forward {s['safe-torque samples']}, "
             f"stop {s['safe-stop samples']}; most often: {next(iter(s['fallback reasons']))})"
         )
     print(
-        f"position RMSE {s['position RMSE [m]'] * 1e3:.3f} mm (max {s['position max error [m]'] * 1e3:.3f} mm), "
-        f"heading RMSE {s['heading RMSE [rad]']:.2e} rad; step median {s['solve time median [ms]']:.3f} ms, "
-        f"p95 {s['solve time p95 [ms]']:.3f} ms; {fallbacks}; {s['limits']['text']}; wrote closed_loop.csv/png, summary.json to {args.out}"
+        f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
+        f"heading RMSE {res.heading_rmse:.2e} rad; step median {res.solve_time_median * 1e3:.3f} ms, "
+        f"p95 {res.solve_time_p95 * 1e3:.3f} ms; {fallbacks}; {res.limits_report.summary_line()}; wrote closed_loop.csv/png, summary.json to {args.out}"
     )
     return 0
 
@@ -452,23 +455,9 @@ def _floats_list(text: str) -> list[float]:
     return _floats(None)(text)
 
 
-def cmd_tune(args: argparse.Namespace) -> int:
-    from .errors import ConfigError
-    from .fileio import savefig, write_json
-    from .plotting import plot_loop_bode, plot_step_comparison
-    from .tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
-
-    if not (math.isfinite(args.step) and args.step != 0.0):
-        raise ConfigError.field("--step", args.step, "a finite, non-zero body-velocity step (m/s): the response is normalised by it")
-    V.output_dir("--out", args.out)
-    robot = _robot(args)
-    gains = design_pi(robot, args.bandwidth, args.phase_margin, discrete=args.discrete, dt=args.dt, delay=args.delay if args.discrete else 0)
-    rep = analyse_loop(robot, gains, dt=args.dt, delay=args.delay)
-    lin = body_step_response(robot, gains)
-    nl = nonlinear_step_response(robot, gains, v=args.step, dt=args.dt)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = {
+def _tune_summary(args: argparse.Namespace, rep, nl: dict) -> dict:
+    """``tune``'s summary.json: what was asked, the loop report, the nonlinear vx step."""
+    return {
         "requested": {
             "bandwidth [rad/s]": args.bandwidth,
             "phase margin [deg]": args.phase_margin,
@@ -482,15 +471,41 @@ def cmd_tune(args: argparse.Namespace) -> int:
         | ({"notes (null values)": nl["notes"]} if nl.get("notes") else {})
         | {"limits": nl["result"].limits_report.to_dict()},
     }
-    write_json(out / "gains.json", {"kp": gains.kp, "ki": gains.ki})
-    write_json(out / "summary.json", summary)
-    fig, _ = plot_loop_bode(rep, dt=args.dt, bandwidth=args.bandwidth, phase_margin=args.phase_margin)
-    savefig(fig, out / "bode.png", dpi=100)
+
+
+def _tune_step_figure(args: argparse.Namespace, robot: OmniRobot, gains, lin: dict, nl: dict):
+    """``tune``'s step.png: the linear design's steps against the nonlinear loop's, vx and
+    the yaw rate (a step with the wheel speeds of the vx step)."""
+    from .plotting import plot_step_comparison
+    from .tuning import body_step_response, nonlinear_step_response
+
     arm = float(np.sqrt(np.mean(robot.A[2] ** 2)))  # m: a yaw-rate step with the wheel speeds of the vx step
     rot = (body_step_response(robot, gains, direction=2), nonlinear_step_response(robot, gains, v=args.step / arm, dt=args.dt, direction=2))
     title = f"steps of the PI loop (kp = {gains.kp:.4g} N m s/rad, ki = {gains.ki:.4g} N m/rad): linear design against the nonlinear loop at dt = {args.dt * 1e3:g} ms; steps {args.step:g} m/s and {args.step / arm:.3g} rad/s"
     fig, _ = plot_step_comparison(lin["t"], lin["y"], nl["t"], nl["y"], lin["info"], nl["info"], limits_report=nl["result"].limits_report, rotation=rot, title=title)
-    savefig(fig, out / "step.png", dpi=100)
+    return fig
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from .fileio import savefig, write_json
+    from .plotting import plot_loop_bode
+    from .tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
+
+    if not (math.isfinite(args.step) and args.step != 0.0):
+        raise ConfigError.field("--step", args.step, "a finite, non-zero body-velocity step (m/s): the response is normalised by it")
+    V.output_dir("--out", args.out)
+    robot = _robot(args)
+    gains = design_pi(robot, args.bandwidth, args.phase_margin, discrete=args.discrete, dt=args.dt, delay=args.delay if args.discrete else 0)
+    rep = analyse_loop(robot, gains, dt=args.dt, delay=args.delay)
+    lin = body_step_response(robot, gains)
+    nl = nonlinear_step_response(robot, gains, v=args.step, dt=args.dt)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "gains.json", {"kp": gains.kp, "ki": gains.ki})
+    write_json(out / "summary.json", _tune_summary(args, rep, nl))
+    fig, _ = plot_loop_bode(rep, dt=args.dt, bandwidth=args.bandwidth, phase_margin=args.phase_margin)
+    savefig(fig, out / "bode.png", dpi=100)
+    savefig(_tune_step_figure(args, robot, gains, lin, nl), out / "step.png", dpi=100)
     pm = ", ".join(f"{p:.1f}" for p in rep.phase_margins)
     wc = ", ".join(f"{w:.3g}" for w in rep.crossovers)
     print(f"kp = {gains.kp:.5g} N m s/rad, ki = {gains.ki:.5g} N m/rad")
@@ -534,7 +549,6 @@ def _sweep_executor(args: argparse.Namespace):
 
 
 def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
-    from .errors import ConfigError
     from .fileio import savefig
     from .sweep import SweepInterrupted, SweepMismatch, SweepTask, count_saved, run_sweep
     from .validation import integer, nonnegative, output_dir, positive, sample_count
@@ -587,7 +601,6 @@ def _run_sweep_cli(args: argparse.Namespace, points, plot) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from .errors import ConfigError
     from .plotting import plot_sweep
     from .sweep import grid_points
     from .validation import finite, in_range, nonnegative, positive
@@ -780,17 +793,8 @@ def cmd_cache(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of the ``omnictrl`` command."""
-    ap = _Parser(
-        prog="omnictrl",
-        description="Modelling, trajectory optimisation and control of omnidirectional robots. "
-        "Start with `omnictrl demo`; every command writes CSV, JSON and figures into --out.",
-    )
-    ap.add_argument("--version", action="version", version=f"omnictrl {__version__}")
-    ap.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
-    sub = ap.add_subparsers(dest="command", required=True)
-
+def _add_cases_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl cases``: the paper's three open-loop cases."""
     p = sub.add_parser("cases", help="simulate the paper's three open-loop cases; CSV, figures, summary")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--phi0", type=_FINITE, default=math.pi / 4, help="case 3 initial heading (rad) (default: pi/4 = %(default).4g)")
@@ -798,6 +802,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_cases)
 
+
+def _add_inverse_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl inverse``: wheel torques of a desired motion against the limits."""
     p = sub.add_parser("inverse", help="wheel torques for a desired trajectory, against the limits")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--dt", type=_POS, default=0.01, help="sample period of the report (s)")
@@ -807,6 +814,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_inverse)
 
+
+def _add_plan_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl plan``: trajectory optimisation between two poses."""
     p = sub.add_parser("plan", help="trajectory optimisation: fastest or cheapest motion between two poses")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--start", type=_floats(None), default=[0.0, 0.0, 0.0], help="start pose X,Y,phi (or a full state of 6)")
@@ -817,7 +827,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--N", type=_checked(V.integer, int, minimum=2, maximum=2000), default=50, help="number of intervals (at most 2000: N = 500 solves in ~10 s)")
     p.add_argument("--obstacle", type=_obstacle, action="append", metavar="X,Y,R", help="circular obstacle (repeatable)")
     p.add_argument("--margin", type=_NONNEG, default=0.05, help="clearance kept from obstacles (m)")
-    p.add_argument("--robot-radius", type=_NONNEG, default=None, help="footprint radius (m); default 1.2 x wheel distance")
+    p.add_argument("--robot-radius", type=_NONNEG, default=None, help=f"footprint radius (m); default {FOOTPRINT_FACTOR:g} x wheel distance")
     p.add_argument("--waypoint", type=_waypoint, action="append", metavar="X,Y[,PHI][@AT]", help="waypoint at fraction AT of the horizon (repeatable)")
     p.add_argument("--fixed-heading", type=_FINITE, default=None, help="keep this heading throughout (rad)")
     p.add_argument("--tau-max", type=_POS_OR_INF, default=None, help="torque limit (N m), overrides the robot's")
@@ -829,6 +839,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_plan)
 
+
+def _add_mpc_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl mpc``: the NMPC in closed loop on a reference."""
     p = sub.add_parser("mpc", help="closed-loop simulation of the NMPC tracking a reference")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod"), default="rti", help="rti: one SQP step per sample; the others converge the NLP")
@@ -841,6 +854,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_mpc)
 
+
+def _add_tune_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl tune``: the wheel-speed PI design."""
     p = sub.add_parser("tune", help="design the wheel-speed PI loop for a bandwidth and phase margin; margins, Bode, steps")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--bandwidth", type=_POS, default=20.0, help="crossover frequency (rad/s)")
@@ -852,33 +868,48 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_tune)
 
-    for name, helptext in (("sweep", "grid over bandwidth and phase margin, each a closed-loop run"), ("montecarlo", "Monte Carlo over plant mass, Iz and friction")):
-        p = sub.add_parser(name, help=helptext)
-        p.add_argument("--out", required=True, help="output folder (sweep.csv is appended as points finish; rerun the same command to resume)")
-        p.add_argument("--fresh", action="store_true", help="replace the table of another sweep in --out (default: refuse it)")
-        p.add_argument("--T", type=float, default=20.0, help="closed-loop duration per point (s)")
-        p.add_argument("--dt", type=float, default=0.005, help="control period (s)")
-        p.add_argument("--workers", type=int, default=None, help="parallel workers, >= 1 (default: the CPU count, at most one per point)")
-        p.add_argument("--dask", action="store_true", help="run on a dask.distributed LocalCluster")
-        p.add_argument("--noise", type=float, default=5e-4, help="position noise std (m); heading 2x, speeds 5x and 10x")
-        p.add_argument("--no-feedforward", action="store_true", help="PI and pose loop only")
-        if name == "sweep":
-            p.add_argument("--bandwidth", type=_floats_list, default=[5.0, 10.0, 20.0, 40.0], help="comma-separated (rad/s)")
-            p.add_argument("--phase-margin", type=_floats_list, default=[45.0, 60.0, 75.0], help="comma-separated (deg)")
-            p.add_argument("--mismatch", type=float, default=0.2, help="plant mass and Iz are (1 + this) times the model's")
-            p.add_argument("--friction", type=float, default=2e-3, help="plant viscous wheel friction (N m s/rad)")
-            p.set_defaults(func=cmd_sweep)
-        else:
-            p.add_argument("--samples", type=int, default=40, help="number of drawn plants")
-            p.add_argument("--bandwidth", type=float, default=20.0, help="velocity-loop design bandwidth (rad/s)")
-            p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity-loop design phase margin (deg)")
-            p.add_argument("--mass-std", type=float, default=0.1, help="relative spread of the plant mass (log-normal)")
-            p.add_argument("--Iz-std", type=float, default=0.1, help="relative spread of the plant Iz (log-normal)")
-            p.add_argument("--friction-max", type=float, default=5e-3, help="friction uniform in [0, this] (N m s/rad)")
-            p.add_argument("--seed", type=int, default=0, help="seed of the drawn plants, in [0, 2**32 - 1]")
-            p.set_defaults(func=cmd_montecarlo)
-        _add_robot_args(p)
 
+def _add_sweep_run_args(p: argparse.ArgumentParser) -> None:
+    """The options ``sweep`` and ``montecarlo`` share: where, how long, how parallel, noise."""
+    p.add_argument("--out", required=True, help="output folder (sweep.csv is appended as points finish; rerun the same command to resume)")
+    p.add_argument("--fresh", action="store_true", help="replace the table of another sweep in --out (default: refuse it)")
+    p.add_argument("--T", type=float, default=20.0, help="closed-loop duration per point (s)")
+    p.add_argument("--dt", type=float, default=0.005, help="control period (s)")
+    p.add_argument("--workers", type=int, default=None, help="parallel workers, >= 1 (default: the CPU count, at most one per point)")
+    p.add_argument("--dask", action="store_true", help="run on a dask.distributed LocalCluster")
+    p.add_argument("--noise", type=float, default=5e-4, help="position noise std (m); heading 2x, speeds 5x and 10x")
+    p.add_argument("--no-feedforward", action="store_true", help="PI and pose loop only")
+
+
+def _add_sweep_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl sweep``: a grid over the PI design targets."""
+    p = sub.add_parser("sweep", help="grid over bandwidth and phase margin, each a closed-loop run")
+    _add_sweep_run_args(p)
+    p.add_argument("--bandwidth", type=_floats_list, default=[5.0, 10.0, 20.0, 40.0], help="comma-separated (rad/s)")
+    p.add_argument("--phase-margin", type=_floats_list, default=[45.0, 60.0, 75.0], help="comma-separated (deg)")
+    p.add_argument("--mismatch", type=float, default=0.2, help="plant mass and Iz are (1 + this) times the model's")
+    p.add_argument("--friction", type=float, default=2e-3, help="plant viscous wheel friction (N m s/rad)")
+    p.set_defaults(func=cmd_sweep)
+    _add_robot_args(p)
+
+
+def _add_montecarlo_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl montecarlo``: one design against drawn plants."""
+    p = sub.add_parser("montecarlo", help="Monte Carlo over plant mass, Iz and friction")
+    _add_sweep_run_args(p)
+    p.add_argument("--samples", type=int, default=40, help="number of drawn plants")
+    p.add_argument("--bandwidth", type=float, default=20.0, help="velocity-loop design bandwidth (rad/s)")
+    p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity-loop design phase margin (deg)")
+    p.add_argument("--mass-std", type=float, default=0.1, help="relative spread of the plant mass (log-normal)")
+    p.add_argument("--Iz-std", type=float, default=0.1, help="relative spread of the plant Iz (log-normal)")
+    p.add_argument("--friction-max", type=float, default=5e-3, help="friction uniform in [0, this] (N m s/rad)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the drawn plants, in [0, 2**32 - 1]")
+    p.set_defaults(func=cmd_montecarlo)
+    _add_robot_args(p)
+
+
+def _add_compare_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl compare``: velocity loop vs NMPC vs feed-forward."""
     p = sub.add_parser("compare", help="velocity loop vs NMPC vs feed-forward only on the lemniscate with mismatch")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--amplitude", type=_POS, default=1.0, help="lemniscate half-width (m)")
@@ -890,16 +921,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_compare)
 
+
+def _add_params_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl params``: robot parameters as TOML."""
     p = sub.add_parser("params", help="print or write robot parameters as TOML")
     p.add_argument("--out", default=None, help="write to this file instead of printing")
     _add_robot_args(p)
     p.set_defaults(func=cmd_params)
 
+
+def _add_cache_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl cache``: the compiled-code cache."""
     p = sub.add_parser("cache", help="the compiled-code cache: list, info, clear, prune --max-size")
     p.add_argument("action", choices=("list", "info", "clear", "prune"), help="what to do", nargs="?", default="list")
     p.add_argument("--max-size", type=_size, default=None, help="prune: keep at most this much (e.g. 500M, 2G; default 1G)")
     p.set_defaults(func=cmd_cache)
 
+
+def _add_animate_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl animate``: a saved result as a GIF or MP4."""
     p = sub.add_parser("animate", help="animate a saved result (plan, closed loop, trajectory) as a GIF or MP4")
     p.add_argument("result", metavar="RESULT", help="a result .npz (to_npz of a PlanResult, ClosedLoopResult or Trajectory) or a trajectory .csv")
     p.add_argument("--out", required=True, help="output file, .gif (Pillow) or .mp4 (needs ffmpeg on PATH)")
@@ -908,9 +948,39 @@ def build_parser() -> argparse.ArgumentParser:
     _add_robot_args(p)
     p.set_defaults(func=cmd_animate)
 
+
+def _add_demo_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl demo``: every section of the demo."""
     p = sub.add_parser("demo", help="run every section of the demo")
     p.add_argument("--out", default="out/demo", help="output folder")
     p.set_defaults(func=cmd_demo)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``omnictrl`` command."""
+    ap = _Parser(
+        prog="omnictrl",
+        description="Modelling, trajectory optimisation and control of omnidirectional robots. "
+        "Start with `omnictrl demo`; every command writes CSV, JSON and figures into --out.",
+    )
+    ap.add_argument("--version", action="version", version=f"omnictrl {__version__}")
+    ap.add_argument("-v", "--verbose", action="store_true", help="log progress (INFO)")
+    sub = ap.add_subparsers(dest="command", required=True)
+    for add_command in (
+        _add_cases_command,
+        _add_inverse_command,
+        _add_plan_command,
+        _add_mpc_command,
+        _add_tune_command,
+        _add_sweep_command,
+        _add_montecarlo_command,
+        _add_compare_command,
+        _add_params_command,
+        _add_cache_command,
+        _add_animate_command,
+        _add_demo_command,
+    ):
+        add_command(sub)
     return ap
 
 

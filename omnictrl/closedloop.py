@@ -1,27 +1,35 @@
-"""Closed-loop simulation: a sampled controller driving a (possibly different) plant."""
+"""Closed-loop simulation: a sampled controller driving a plant, through sensors and an
+estimator when given (the controller then sees only the estimate)."""
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from . import _display as _d
+from . import sensors as _sensors
 from . import validation as V
-from .control import Controller
+from .control import Controller, DisturbanceAware, check_measurement
 from .errors import ConfigError, SolverFailed
+from .estimation.base import Estimate, EstimationRecord, Estimator
 from .fileio import dumps, savez, write_json, write_text
 from .limits import LimitReport, limit_report
 from .model import OmniRobot
 from .params import Limits
+from .plants import Plant, RigidPlant, SteppedPlant, as_plant
 from .references import Reference, TrajectoryReference
 from .simulate import check_state
 from .trajectory import RESULT_KIND_KEY, STATE_NAMES, STATE_UNITS, Trajectory, read_npz
 
 __all__ = ["Disturbances", "ClosedLoopResult", "closed_loop"]
+
+#: Plant steps per control period when ``dt_plant`` is not given (1 ms at the default 10 ms,
+#: 0.5 ms at 5 ms): RK4's error at that step is far below the effects a controller sees.
+DEFAULT_PLANT_SUBSTEPS = 10
 
 
 @dataclass(frozen=True)
@@ -93,6 +101,10 @@ class ClosedLoopResult:
         The plant's limits (for the violation counts).
     messages : list of str
         The controller's message per sample: why it fell back ("" when it did not).
+    estimation : EstimationRecord or None
+        With an estimator in the loop: its estimates and covariances against the true state,
+        NEES and NIS (see :class:`omnictrl.estimation.EstimationRecord`); ``measured`` then
+        holds the estimates the controller saw.
     """
 
     trajectory: Trajectory
@@ -106,6 +118,7 @@ class ClosedLoopResult:
     limits_omega: float
     name: str = ""
     messages: list = field(default_factory=list)
+    estimation: EstimationRecord | None = None
 
     def __repr__(self) -> str:
         """Tracking errors, solve times, fallbacks and limits in a few lines."""
@@ -124,7 +137,16 @@ class ClosedLoopResult:
         bad = K - sum(v == "ok" for v in self.status)
         fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']})" if bad else "")
         timing = f"solve time median {_d.num(np.median(st), 'ms', 3)} (p95 {_d.num(np.percentile(st, 95), 'ms', 3)}, max {_d.num(st.max(), 'ms', 3)}); {fb}"
-        return _d.block(head, [err, timing, _d.limits_line(self.limits_report)])
+        lines = [err, timing, _d.limits_line(self.limits_report)]
+        if self.estimation is not None:
+            es = self.estimation
+            nees = es.nees
+            ne = f", NEES mean {np.mean(nees):.3g} (6 if consistent)" if nees is not None else ", covariance unbounded (no NEES)"
+            lines.append(
+                f"estimation ({es.estimator}): position RMSE {_d.num(es.position_rmse * 1e3, 'mm')}, "
+                f"heading RMSE {_d.num(es.heading_rmse, 'rad', 3)}{ne}"
+            )
+        return _d.block(head, lines)
 
     @property
     def position_error(self) -> np.ndarray:
@@ -137,6 +159,56 @@ class ClosedLoopResult:
         """Heading minus reference heading, wrapped to (-pi, pi] (rad)."""
         e = self.trajectory.x[:, 2] - self.reference[:, 2]
         return (e + np.pi) % (2 * np.pi) - np.pi
+
+    @property
+    def position_rmse(self) -> float:
+        """Root-mean-square distance from the reference over the samples (m)."""
+        return float(np.sqrt(np.mean(self.position_error**2)))
+
+    @property
+    def position_max_error(self) -> float:
+        """Largest distance from the reference at a sample (m)."""
+        return float(self.position_error.max())
+
+    @property
+    def heading_rmse(self) -> float:
+        """Root-mean-square heading error (rad)."""
+        return float(np.sqrt(np.mean(self.heading_error**2)))
+
+    @property
+    def heading_max_error(self) -> float:
+        """Largest absolute heading error (rad)."""
+        return float(np.abs(self.heading_error).max())
+
+    @property
+    def peak_torque(self) -> float:
+        """Largest applied torque magnitude (N m)."""
+        return float(np.abs(self.trajectory.u).max())
+
+    @property
+    def peak_wheel_speed(self) -> float:
+        """Largest wheel speed magnitude at the plant's step (rad/s)."""
+        return float(np.abs(self.fine.omega).max())
+
+    @property
+    def solve_time_median(self) -> float:
+        """Median controller time per sample (s)."""
+        return float(np.median(self.solve_times))
+
+    @property
+    def solve_time_p95(self) -> float:
+        """95th percentile of the controller time per sample (s)."""
+        return float(np.percentile(self.solve_times, 95))
+
+    @property
+    def solve_time_max(self) -> float:
+        """Longest controller time of a sample (s)."""
+        return float(np.max(self.solve_times))
+
+    @property
+    def fallbacks(self) -> int:
+        """Samples without a good solve, whatever was applied instead."""
+        return int(sum(s != "ok" for s in self.status))
 
     @property
     def limits_report(self) -> LimitReport:
@@ -175,23 +247,21 @@ class ClosedLoopResult:
         """Tracking errors, limit violations, timing and failures (JSON-ready). ``fallbacks``
         counts every sample without a good solve, whatever was applied instead (shifted plan,
         feed-forward torque, safe stop; each also counted on its own), with the reasons."""
-        pe, he = self.position_error, self.heading_error
-        st = self.solve_times
-        n_fail = sum(s != "ok" for s in self.status)
+        n_fail = self.fallbacks
         return {
             "name": self.name,
             "samples": len(self.status),
-            "position RMSE [m]": float(np.sqrt(np.mean(pe**2))),
-            "position max error [m]": float(pe.max()),
-            "heading RMSE [rad]": float(np.sqrt(np.mean(he**2))),
-            "heading max error [rad]": float(np.abs(he).max()),
+            "position RMSE [m]": self.position_rmse,
+            "position max error [m]": self.position_max_error,
+            "heading RMSE [rad]": self.heading_rmse,
+            "heading max error [rad]": self.heading_max_error,
             "torque limit violations [samples]": int(np.sum(np.abs(self.trajectory.u) > self.limits_tau * (1 + 1e-9))),
             "wheel-speed limit violations [fine samples]": int(np.sum(np.any(np.abs(self.fine.omega) > self.limits_omega * (1 + 1e-9), axis=1))),
-            "peak torque [N m]": float(np.abs(self.trajectory.u).max()),
-            "peak wheel speed [rad/s]": float(np.abs(self.fine.omega).max()),
-            "solve time median [ms]": float(np.median(st) * 1e3),
-            "solve time p95 [ms]": float(np.percentile(st, 95) * 1e3),
-            "solve time max [ms]": float(st.max() * 1e3),
+            "peak torque [N m]": self.peak_torque,
+            "peak wheel speed [rad/s]": self.peak_wheel_speed,
+            "solve time median [ms]": self.solve_time_median * 1e3,
+            "solve time p95 [ms]": self.solve_time_p95 * 1e3,
+            "solve time max [ms]": self.solve_time_max * 1e3,
             "fallbacks": int(n_fail),
             "fallback: shifted plan [samples]": int(sum(s == "fallback" for s in self.status)),
             "safe-torque samples": int(sum(s == "safe" for s in self.status)),
@@ -199,6 +269,7 @@ class ClosedLoopResult:
             "solver failures": int(n_fail),
             **self._fallback_summary(),
             "limits": self.limits_report.to_dict(),
+            "estimation": None if self.estimation is None else self.estimation.summary(),
         }
 
     def to_json(self, path: str | Path) -> Path:
@@ -236,6 +307,7 @@ class ClosedLoopResult:
                 "limits_tau": np.array(float(self.limits_tau)),
                 "limits_omega": np.array(float(self.limits_omega)),
                 "summary_json": np.array(dumps(self.summary())),
+                **_estimation_arrays(self.estimation),
             },
         )
 
@@ -264,6 +336,7 @@ class ClosedLoopResult:
             limits_omega=float(d["limits_omega"]),
             name=str(d["result_name"]),
             messages=[str(m) for m in d["messages"]],
+            estimation=_estimation_from(d),
         )
 
     def to_csv(self, path: str | Path) -> Path:
@@ -285,6 +358,67 @@ class ClosedLoopResult:
         return write_text(path, "\n".join(lines) + "\n")
 
 
+def _estimation_arrays(es: EstimationRecord | None) -> dict:
+    """The ``est.*`` arrays of a closed-loop ``.npz`` (none without an estimator)."""
+    if es is None:
+        return {}
+    out = {
+        "est.estimator": np.array(es.estimator), "est.t": es.t, "est.x": es.x, "est.P": es.P, "est.truth": es.truth,
+        "est.nis_t": es.nis_t, "est.nis_value": es.nis_value, "est.nis_kind": np.asarray(es.nis_kind, dtype=str),
+        "est.nis_dof": es.nis_dof, "est.rejected_kinds": np.array(list(es.rejected), dtype=str),
+        "est.rejected_counts": np.array(list(es.rejected.values()), dtype=int),
+    }
+    if es.d is not None:
+        out["est.d"] = es.d
+    return out
+
+
+def _estimation_from(d: dict) -> EstimationRecord | None:
+    if "est.x" not in d:
+        return None
+    return EstimationRecord(
+        estimator=str(d["est.estimator"]), t=d["est.t"], x=d["est.x"], P=d["est.P"], truth=d["est.truth"],
+        d=d.get("est.d"), nis_t=d["est.nis_t"], nis_value=d["est.nis_value"], nis_kind=d["est.nis_kind"],
+        nis_dof=d["est.nis_dof"],
+        rejected={str(k): int(v) for k, v in zip(d["est.rejected_kinds"], d["est.rejected_counts"])},
+    )
+
+
+class _EstimateLog:
+    """The estimates of a run, recorded sample by sample."""
+
+    def __init__(self, K: int, n: int) -> None:
+        self.t = np.empty(K)
+        self.x, self.truth, self.P = np.empty((K, 6)), np.empty((K, 6)), np.empty((K, 6, 6))
+        self.d: np.ndarray | None = None
+        self.K, self.n = K, n
+        self.nis: list[tuple[float, str, float, int]] = []
+        self.rejected: dict[str, int] = {}
+
+    def record(self, k: int, e: Estimate, truth: np.ndarray) -> None:
+        if not isinstance(e, Estimate):
+            raise ConfigError.field("estimator.update(...)", type(e).__name__, "an Estimate")
+        self.t[k], self.x[k], self.truth[k] = float(e.t), e.x, truth
+        self.P[k] = np.asarray(e.P, dtype=float)[:6, :6]
+        if e.d is not None:
+            if self.d is None:
+                self.d = np.zeros((self.K, self.n))
+            self.d[k] = e.d
+        for kind, value, dof in e.nis:
+            self.nis.append((float(e.t), str(kind), float(value), int(dof)))
+        for kind in e.rejected:
+            self.rejected[str(kind)] = self.rejected.get(str(kind), 0) + 1
+
+    def finish(self, estimator: str) -> EstimationRecord:
+        nis = self.nis
+        return EstimationRecord(
+            estimator=estimator, t=self.t, x=self.x, P=self.P, truth=self.truth, d=self.d,
+            nis_t=np.array([r[0] for r in nis], dtype=float), nis_kind=np.array([r[1] for r in nis], dtype=str),
+            nis_value=np.array([r[2] for r in nis], dtype=float), nis_dof=np.array([r[3] for r in nis], dtype=int),
+            rejected=dict(self.rejected),
+        )
+
+
 def _default_run_name(controller: object, reference: Reference) -> str:
     """The label of a closed-loop run without a name: the controller's kind (with the NMPC's
     backend) and the reference's name, e.g. ``"NMPC (rti) on lemniscate"``,
@@ -297,7 +431,7 @@ def _default_run_name(controller: object, reference: Reference) -> str:
 
 
 def closed_loop(
-    plant: OmniRobot,
+    plant: Plant | OmniRobot,
     controller: Controller,
     reference: Reference | Trajectory,
     T: float,
@@ -305,6 +439,9 @@ def closed_loop(
     x0: object | None = None,
     dt_plant: float | None = None,
     disturbances: Disturbances | None = None,
+    sensors: _sensors.SensorSuite | Sequence | str | None = None,
+    estimator: Estimator | None = None,
+    x0_estimate: object | None = None,
     progress: Callable[[int, int], None] | None = None,
     name: str = "",
 ) -> ClosedLoopResult:
@@ -312,9 +449,12 @@ def closed_loop(
 
     Parameters
     ----------
-    plant : OmniRobot
-        The simulated robot, possibly with other parameters than the controller's model.
-    controller : NMPC, VelocityLoop or any :class:`~omnictrl.mpc.Controller`
+    plant : Plant or OmniRobot
+        What the torques act on: any :class:`~omnictrl.plants.Plant` (another simulator, a
+        bridge to hardware), or an ``OmniRobot``, simulated as a
+        :class:`~omnictrl.plants.RigidPlant` (possibly with other parameters than the
+        controller's model).
+    controller : NMPC, VelocityLoop or any :class:`~omnictrl.control.Controller`
         Sampled every ``controller.dt`` seconds; given ``reference`` and reset first.
     reference : Reference or Trajectory
     T : float
@@ -322,8 +462,22 @@ def closed_loop(
     x0 : array_like, optional
         Initial plant state; the reference's state at t = 0 by default.
     dt_plant : float, optional
-        Plant integration step (RK4), a whole fraction of the control period; default a tenth.
+        Plant step (s), a whole fraction of the control period; default a tenth. The plant is
+        stepped, and its state and wheel speeds recorded, at this step.
     disturbances : Disturbances, optional
+        Measurement noise on the true state (without an estimator), input delay, saturation.
+    sensors : SensorSuite, sequence of sensors, or str, optional
+        What the robot measures (see :mod:`omnictrl.sensors`; a sequence is polled every
+        control period, a string is parsed by :func:`omnictrl.sensors.parse_sensors`). Needs an
+        ``estimator``; defaults to the estimator's own suite.
+    estimator : Estimator, optional
+        Turns the measurements into the state the controller sees (:mod:`omnictrl.estimation`).
+        ``None``: the controller sees the true state (plus ``disturbances.noise_std``). Its
+        disturbance estimate, if it has one, goes to a controller that can use it
+        (:class:`~omnictrl.control.DisturbanceAware`, e.g. the NMPC).
+    x0_estimate : array_like, optional
+        The estimator's initial mean (default ``x0``: the start is known; its covariance is the
+        estimator's own ``P0``).
     progress : callable(k, K), optional
         Called after each sample (for progress bars).
     name : str, optional
@@ -333,95 +487,183 @@ def closed_loop(
     Returns
     -------
     ClosedLoopResult
+        Tracking errors are the true state against the reference; with an estimator, the
+        estimation errors (estimate against the true state), NEES and NIS are reported too.
     """
-    if not isinstance(plant, OmniRobot):
-        raise ConfigError.field("plant", type(plant).__name__, "an OmniRobot")
-    if not isinstance(controller, Controller):
-        raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
-    if controller.nu != plant.nu:
-        raise ConfigError.field("controller.nu", controller.nu, f"the plant's number of wheels, {plant.nu}")
-    if isinstance(reference, Trajectory):
-        reference = TrajectoryReference(reference)
-    if not isinstance(reference, Reference):
-        raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
-    if disturbances is not None and not isinstance(disturbances, Disturbances):
-        raise ConfigError.field("disturbances", type(disturbances).__name__, "a Disturbances or None")
-    V.callable_or_none("progress", progress, "a callable progress(k, K) or None")
-    name = V.text("name", name) or _default_run_name(controller, reference)
-    dist = disturbances or Disturbances()
-    std = dist.std()
-    dtc = V.positive("controller.dt", controller.dt, unit="s")
-    T = V.positive("T", T, unit="s")
-    V.sample_count("closed_loop(T, controller.dt)", T, dtc)
-    K = int(round(T / dtc))
-    if K < 1 or abs(K * dtc - T) > 1e-9 * max(T, 1.0):
-        raise ConfigError.field("T", T, f"a positive whole multiple of the control period {dtc} s")
-    if dt_plant is None:
-        m = 10
-    else:
-        dt_plant = V.positive("dt_plant", dt_plant, unit="s")
-        m = int(round(dtc / dt_plant))
-        if m < 1 or abs(m * dt_plant - dtc) > 1e-9 * dtc:
-            raise ConfigError.field("dt_plant", dt_plant, f"a whole fraction of the control period {dtc} s")
-    h = dtc / m
-    V.sample_count("closed_loop(T, dt_plant)", T, h)
-    Fm = plant.rollout(h, m)
-    controller.set_reference(reference, T)
-    controller.reset()
-    x = reference.state(0.0) if x0 is None else check_state(x0)
-    rng = np.random.default_rng(dist.seed)
-    n = plant.nu
-    tmax = plant.params.limits.tau_max
-    X = np.empty((K + 1, 6))
-    Xf = np.empty((K * m + 1, 6))
-    U = np.empty((K, n))
-    Ucmd = np.empty((K, n))
-    Y = np.empty((K, 6))
-    status: list[str] = []
-    messages: list[str] = []
-    times = np.empty(K)
-    X[0] = Xf[0] = x
-    pending = np.zeros(n)
-    for k in range(K):
-        t = k * dtc
-        y = x + rng.normal(0.0, 1.0, 6) * std if np.any(std) else x.copy()
-        Y[k] = y
-        c0 = time.perf_counter()
-        step = controller.step(y, t)
-        times[k] = step.solve_time if step.solve_time > 0 else time.perf_counter() - c0
-        cmd = np.asarray(step.u, dtype=float).reshape(-1)
-        Ucmd[k] = cmd
-        status.append(step.status)
-        messages.append(str(getattr(step, "message", "") or ""))
-        u = pending if dist.input_delay else cmd
-        pending = cmd
-        if dist.saturate:
-            u = np.clip(u, -tmax, tmax)
-        U[k] = u
-        seg = np.asarray(Fm(x, np.tile(u, (m, 1)).T)).T
-        if not np.all(np.isfinite(seg)):
-            raise SolverFailed(f"the plant state became non-finite at t = {t:.4g} s; the torques were {u}")
-        Xf[k * m + 1 : (k + 1) * m + 1] = seg
-        x = seg[-1]
-        X[k + 1] = x
+    setup = _Setup.check(plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, progress, name)
+    run = _Run(setup)
+    for k in range(setup.K):
+        run.sample(k)
         if progress is not None:
-            progress(k + 1, K)
-    t = np.arange(K + 1) * dtc
-    omega = np.asarray(plant.mapped("wheel_speeds", K + 1)(X.T)).T
-    traj = Trajectory(t=t, x=X, u=U, omega=omega, name=name or "closed loop")
-    tf = np.arange(K * m + 1) * h
-    omf = np.asarray(plant.mapped("wheel_speeds", K * m + 1)(Xf.T)).T
-    fine = Trajectory(t=tf, x=Xf, u=np.repeat(U, m, axis=0), omega=omf, name="plant")
-    return ClosedLoopResult(
-        trajectory=traj,
-        reference=reference.state(t),
-        measured=Y,
-        commanded=Ucmd,
-        status=status,
-        solve_times=times,
-        fine=fine,
-        limits_tau=tmax,
-        limits_omega=plant.params.limits.omega_max,
-        name=name,
-        messages=messages,
-    )
+            progress(k + 1, setup.K)
+    return run.result()
+
+
+@dataclass
+class _Setup:
+    """The checked inputs of a closed-loop run."""
+
+    plant: Plant
+    controller: Controller
+    reference: Reference
+    dist: Disturbances
+    suite: _sensors.SensorSuite | None
+    estimator: Estimator | None
+    x0: np.ndarray
+    x0_estimate: np.ndarray
+    K: int
+    m: int
+    dtc: float
+    name: str
+
+    @classmethod
+    def check(cls, plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, progress, name) -> _Setup:
+        if not isinstance(controller, Controller):
+            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
+        dtc = V.positive("controller.dt", controller.dt, unit="s")
+        T = V.positive("T", T, unit="s")
+        V.sample_count("closed_loop(T, controller.dt)", T, dtc)
+        K = int(round(T / dtc))
+        if K < 1 or abs(K * dtc - T) > 1e-9 * max(T, 1.0):
+            raise ConfigError.field("T", T, f"a positive whole multiple of the control period {dtc} s")
+        m = DEFAULT_PLANT_SUBSTEPS
+        if dt_plant is not None:
+            dt_plant = V.positive("dt_plant", dt_plant, unit="s")
+            m = int(round(dtc / dt_plant))
+            if m < 1 or abs(m * dt_plant - dtc) > 1e-9 * dtc:
+                raise ConfigError.field("dt_plant", dt_plant, f"a whole fraction of the control period {dtc} s")
+        V.sample_count("closed_loop(T, dt_plant)", T, dtc / m)
+        # A robot is simulated with one RK4 step per plant step, as before the plant interface.
+        plant = RigidPlant(plant, max_step=dtc / m) if isinstance(plant, OmniRobot) else as_plant(plant)
+        if controller.nu != plant.nu:
+            raise ConfigError.field("controller.nu", controller.nu, f"the plant's number of wheels, {plant.nu}")
+        if isinstance(reference, Trajectory):
+            reference = TrajectoryReference(reference)
+        if not isinstance(reference, Reference):
+            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+        if disturbances is not None and not isinstance(disturbances, Disturbances):
+            raise ConfigError.field("disturbances", type(disturbances).__name__, "a Disturbances or None")
+        dist = disturbances or Disturbances()
+        V.callable_or_none("progress", progress, "a callable progress(k, K) or None")
+        suite = _suite(sensors, estimator, dtc, dist.seed)
+        if estimator is not None and np.any(dist.std()):
+            raise ConfigError.field("disturbances.noise_std", dist.noise_std, "0 with an estimator (the sensors model the measurement noise)")
+        x0 = reference.state(0.0) if x0 is None else check_state(x0)
+        x0e = x0 if x0_estimate is None else check_state(x0_estimate, "x0_estimate")
+        name = V.text("name", name) or _default_run_name(controller, reference)
+        return cls(plant, controller, reference, dist, suite, estimator, x0, x0e, K, m, dtc, name)
+
+
+def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
+    """The sensor suite of a run (checked against the estimator), or None without one."""
+    if estimator is None:
+        if sensors is not None and sensors != "" and sensors != []:
+            raise ConfigError.field("sensors", V.shown(sensors), "None without an estimator (pass estimator=EKF(...), MHE(...) or Odometry(...))")
+        return None
+    if not isinstance(estimator, Estimator):
+        raise ConfigError.field("estimator", type(estimator).__name__, "an estimator with dt, reset and update (omnictrl.estimation), or None")
+    edt = V.positive("estimator.dt", estimator.dt, unit="s")
+    if abs(edt - dtc) > 1e-12 * dtc:
+        raise ConfigError.field("estimator.dt", edt, f"the control period {dtc} s")
+    if sensors is None:
+        sensors = getattr(estimator, "sensors", None)
+    if isinstance(sensors, str):
+        sensors = _sensors.parse_sensors(sensors)
+    if isinstance(sensors, (list, tuple)):
+        sensors = _sensors.SensorSuite(list(sensors), dtc, seed=seed)
+    if not isinstance(sensors, _sensors.SensorSuite):
+        raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite, a list of sensors or a spec such as 'encoders,gyro,pose@10Hz+50ms'")
+    if abs(sensors.dt - dtc) > 1e-12 * dtc:
+        raise ConfigError.field("sensors.dt", sensors.dt, f"the control period {dtc} s (the suite is polled once per sample)")
+    return sensors
+
+
+class _Run:
+    """The buffers of a closed-loop run, filled sample by sample."""
+
+    def __init__(self, s: _Setup) -> None:
+        self.s = s
+        K, m, n = s.K, s.m, s.plant.nu
+        self.h = s.dtc / m
+        s.controller.set_reference(s.reference, K * s.dtc)
+        s.controller.reset()
+        s.plant.reset(s.x0, 0.0)
+        self.rng = np.random.default_rng(s.dist.seed)
+        self.std = s.dist.std()
+        self.tmax = s.plant.limits.tau_max
+        self.X, self.Xf = np.empty((K + 1, 6)), np.empty((K * m + 1, 6))
+        self.Wf = np.empty((K * m + 1, n))
+        self.U, self.Ucmd, self.Y = np.empty((K, n)), np.empty((K, n)), np.empty((K, 6))
+        self.status: list[str] = []
+        self.messages: list[str] = []
+        self.times = np.empty(K)
+        self.X[0] = self.Xf[0] = s.plant.state
+        self.Wf[0] = s.plant.wheel_speeds
+        self.pending = np.zeros(n)
+        self.last_sent: np.ndarray | None = None
+        self.est = _EstimateLog(K, n) if s.estimator is not None else None
+        if s.estimator is not None:
+            s.suite.reset(s.plant)
+            s.estimator.reset(s.x0_estimate, None, 0.0)
+
+    def observe(self, k: int) -> np.ndarray:
+        """What the controller sees at sample ``k``: the estimate, or the (noisy) true state."""
+        s, x = self.s, self.X[k]
+        if s.estimator is None:
+            return x + self.rng.normal(0.0, 1.0, 6) * self.std if np.any(self.std) else x.copy()
+        e = s.estimator.update(s.suite.poll(s.plant), self.last_sent)
+        self.est.record(k, e, x)
+        if e.d is not None and isinstance(s.controller, DisturbanceAware):
+            s.controller.set_disturbance(e.d)
+        return check_measurement(e.x)
+
+    def sample(self, k: int) -> None:
+        s = self.s
+        t = k * s.dtc
+        y = self.observe(k)
+        self.Y[k] = y
+        c0 = time.perf_counter()
+        step = s.controller.step(y, t)
+        self.times[k] = step.solve_time if step.solve_time > 0 else time.perf_counter() - c0
+        cmd = np.asarray(step.u, dtype=float).reshape(-1)
+        self.Ucmd[k] = cmd
+        self.status.append(step.status)
+        self.messages.append(str(getattr(step, "message", "") or ""))
+        u = self.pending if s.dist.input_delay else cmd
+        self.pending = cmd
+        if s.dist.saturate:
+            u = np.clip(u, -self.tmax, self.tmax)
+            cmd = np.clip(cmd, -self.tmax, self.tmax)
+        # The estimator is told what was sent (clipped by the drive it knows), not the delay.
+        self.last_sent = cmd
+        self.U[k] = u
+        m, rows = s.m, slice(k * s.m + 1, (k + 1) * s.m + 1)
+        if isinstance(s.plant, SteppedPlant):
+            self.Xf[rows], self.Wf[rows] = s.plant.advance(u, self.h, m)
+        else:
+            for i in range(m):
+                s.plant.step(u, self.h)
+                self.Xf[k * m + 1 + i], self.Wf[k * m + 1 + i] = s.plant.state, s.plant.wheel_speeds
+        if not np.all(np.isfinite(self.Xf[rows])):
+            raise SolverFailed(f"the plant state became non-finite at t = {t:.4g} s; the torques were {u}")
+        self.X[k + 1] = self.Xf[(k + 1) * m]
+
+    def result(self) -> ClosedLoopResult:
+        s, K, m = self.s, self.s.K, self.s.m
+        t = np.arange(K + 1) * s.dtc
+        traj = Trajectory(t=t, x=self.X, u=self.U, omega=self.Wf[::m].copy(), name=s.name or "closed loop")
+        fine = Trajectory(t=np.arange(K * m + 1) * self.h, x=self.Xf, u=np.repeat(self.U, m, axis=0), omega=self.Wf, name="plant")
+        return ClosedLoopResult(
+            trajectory=traj,
+            reference=s.reference.state(t),
+            measured=self.Y,
+            commanded=self.Ucmd,
+            status=self.status,
+            solve_times=self.times,
+            fine=fine,
+            limits_tau=self.tmax,
+            limits_omega=s.plant.limits.omega_max,
+            name=s.name,
+            messages=self.messages,
+            estimation=None if self.est is None else self.est.finish(type(s.estimator).__name__),
+        )

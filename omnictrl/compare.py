@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
+from .fileio import savefig, write_csv, write_json, write_text
 from .model import OmniRobot
 from .mpc import NMPC, MPCOptions
 from .references import Reference
@@ -41,30 +42,25 @@ def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str 
     """``compare.csv``, ``compare.md`` (one table), ``compare.json`` (the table and each
     controller's full summary, with its limit report) and ``compare.png`` (one figure), all
     written atomically. Each row counts the limit violations (see :mod:`omnictrl.limits`)."""
-    import csv
-    import io
-
-    from .fileio import savefig, write_json, write_text
-    from .plotting import plot_comparison
+    from .plotting import plot_comparison  # here: importing omnictrl must not load matplotlib
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     summaries = {}
     for name, res in results.items():
-        s = res.summary()
-        summaries[name] = s
+        summaries[name] = res.summary()
         lim = res.limits_report
         rows.append(
             {
                 "controller": name,
                 "control period [ms]": res.trajectory.t[1] * 1e3,
-                "position RMSE [mm]": s["position RMSE [m]"] * 1e3,
-                "position max [mm]": s["position max error [m]"] * 1e3,
-                "heading RMSE [mrad]": s["heading RMSE [rad]"] * 1e3,
-                "peak torque [N m]": s["peak torque [N m]"],
-                "step time median [ms]": s["solve time median [ms]"],
-                "fallbacks": s["fallbacks"],
+                "position RMSE [mm]": res.position_rmse * 1e3,
+                "position max [mm]": res.position_max_error * 1e3,
+                "heading RMSE [mrad]": res.heading_rmse * 1e3,
+                "peak torque [N m]": res.peak_torque,
+                "step time median [ms]": res.solve_time_median * 1e3,
+                "fallbacks": res.fallbacks,
                 "torque violations [samples]": lim.torque.violations,
                 "torque saturated [samples]": lim.checks["requested torque"].violations,
                 "wheel-speed violations [fine samples]": lim.speed.violations,
@@ -72,12 +68,9 @@ def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str 
                 "limits": lim.summary_line(),
             }
         )
-    buf = io.StringIO(newline="")
-    w = csv.DictWriter(buf, fieldnames=list(rows[0]))
-    w.writeheader()
-    w.writerows(rows)
-    write_text(out / "compare.csv", buf.getvalue())
     head = list(rows[0])
+    # CRLF line ends: the bytes this table has always had (the csv module's default).
+    write_csv(out / "compare.csv", head, [list(r.values()) for r in rows], lineterminator="\r\n")
     md = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
     for r in rows:
         md.append("| " + " | ".join("n/a" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v) for v in r.values()) + " |")

@@ -20,7 +20,7 @@ from .inverse import inverse_torques
 from .references import Reference, TrajectoryReference
 from .trajectory import Trajectory
 
-__all__ = ["ControlStep", "Controller", "ReferenceWindow", "TrackingController", "check_measurement"]
+__all__ = ["ControlStep", "Controller", "DisturbanceAware", "ReferenceWindow", "TrackingController", "check_measurement"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +79,15 @@ class Controller(Protocol):
     def reset(self) -> None: ...
 
     def step(self, x: np.ndarray, t: float) -> ControlStep: ...
+
+
+@runtime_checkable
+class DisturbanceAware(Protocol):
+    """A controller that can use an estimator's wheel-torque disturbance estimate (N m; the
+    plant acts as if it received ``u + d``): :func:`omnictrl.closed_loop` passes the estimate
+    of an estimator that has one before every step."""
+
+    def set_disturbance(self, d: np.ndarray | None) -> None: ...
 
 
 def check_measurement(x: object, nx: int = 6) -> np.ndarray:

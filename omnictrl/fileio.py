@@ -9,11 +9,13 @@ file in the target's own folder, flushed to disk, then renamed over the target, 
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import json
 import math
 import os
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +26,8 @@ __all__ = [
     "write_text",
     "write_bytes",
     "write_json",
+    "write_csv",
+    "column",
     "dumps",
     "savefig",
     "savez",
@@ -99,6 +103,78 @@ def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     return write_bytes(path, text.encode("utf-8"))
+
+
+def column(name: str, unit: str | None = None) -> str:
+    """A CSV column name with its unit, as every omnictrl table writes it: ``"tau1[N m]"``.
+
+    Parameters
+    ----------
+    name : str
+        The quantity (``"t"``, ``"X"``, ``"tau1"`` ...).
+    unit : str, optional
+        Its unit (``"s"``, ``"m/s"``, ``"N m"`` ...); None for a unitless column (just ``name``).
+    """
+    return name if unit is None else f"{name}[{unit}]"
+
+
+def _cell(value: Any, float_format: str | None) -> str:
+    """One CSV cell: None is empty, a string is itself, a bool ``True``/``False``, an integer
+    its digits, any other real number ``repr(float(v))`` (the shortest text that reads back
+    as the same float) or ``float_format % v``."""
+    if value is None:
+        return ""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, (bool, np.bool_)):
+        return str(bool(value))
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if float_format is None:
+        return repr(float(value))
+    return float_format % float(value)
+
+
+def write_csv(
+    path: str | os.PathLike,
+    header: Sequence[str],
+    rows: Iterable[Sequence[Any]],
+    *,
+    float_format: str | None = None,
+    lineterminator: str = "\n",
+) -> Path:
+    """Write a table as CSV to ``path`` atomically (through :func:`write_text`).
+
+    Parameters
+    ----------
+    path : str or PathLike
+    header : sequence of str
+        The column names (see :func:`column`).
+    rows : iterable of sequences
+        One sequence of cells per row: None is written as an empty cell, strings as they
+        are, bools as ``True``/``False``, integers as digits, other numbers as
+        ``repr(float(v))`` (exact: it reads back as the same float; NaN ``nan``, infinities
+        ``inf``/``-inf``) or ``float_format % v`` when given (e.g. ``"%.17g"``).
+    float_format : str, optional
+        A printf-style format for the non-integer numbers.
+    lineterminator : str
+        Line end (``"\\n"``; ``"\\r\\n"`` is the csv module's default).
+
+    Returns
+    -------
+    Path
+        ``path``.
+
+    Notes
+    -----
+    Cells holding the delimiter, a quote or a line break are quoted as the :mod:`csv` module
+    does (``csv.QUOTE_MINIMAL``).
+    """
+    buf = io.StringIO(newline="")
+    w = csv.writer(buf, lineterminator=lineterminator)
+    w.writerow(list(header))
+    w.writerows([_cell(v, float_format) for v in row] for row in rows)
+    return write_text(path, buf.getvalue())
 
 
 def strict(obj: Any) -> Any:

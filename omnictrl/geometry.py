@@ -3,7 +3,8 @@
 Column ``i`` of ``A`` is ``[cos a_i, sin a_i, L_i sin(a_i - b_i)]`` for a wheel at position
 angle ``b_i`` (rad), distance ``L_i`` (m) from the centre, rolling/driving along direction
 ``a_i`` (rad), all in the body frame. Then body wrench ``F_m = A @ F`` for wheel traction
-forces ``F`` (N), and wheel rim speeds ``V = A.T @ nu`` for the body twist ``nu``.
+forces ``F`` (N), and wheel rim speeds ``V = A.T @ twist`` for the body twist
+``twist = [vx, vy, omega]`` (``nu`` in the formulas of docs/model.rst).
 """
 
 from __future__ import annotations
@@ -17,7 +18,17 @@ import numpy as np
 if TYPE_CHECKING:  # pragma: no cover
     from .params import RobotParams, Wheel
 
-__all__ = ["wheel_matrix", "wheel_column", "matrix_rank", "footprint_radius"]
+__all__ = ["wheel_matrix", "wheel_column", "matrix_rank", "footprint_radius", "FOOTPRINT_FACTOR", "RANK_RTOL"]
+
+#: Footprint radius per largest wheel distance: the body ends 20 % beyond the wheel circle, so
+#: the wheels sit inside its outline (our assumption for a Festo Robotino-like base, whose
+#: housing overhangs its wheels; the paper gives no body size).
+FOOTPRINT_FACTOR = 1.2
+
+#: Singular values of ``A`` below this fraction of the largest (and of 1) count as zero in
+#: :func:`matrix_rank`: a layout within ~1e-9 of degenerate is reported as degenerate, while
+#: rounding in the angles (~1e-16) never lowers the rank.
+RANK_RTOL = 1e-9
 
 
 def wheel_column(position: float, distance: float, drive: float) -> np.ndarray:
@@ -50,10 +61,10 @@ def matrix_rank(A: np.ndarray) -> int:
     A holonomic robot needs rank 3: every body twist and wrench is reachable.
     """
     s = np.linalg.svd(A, compute_uv=False)
-    return int(np.sum(s > 1e-9 * max(1.0, s[0])))
+    return int(np.sum(s > RANK_RTOL * max(1.0, s[0])))
 
 
 def footprint_radius(params: RobotParams) -> float:
     """Radius (m) of the robot's body as planned around and drawn: the wheel circle plus a
-    rim of 20 %."""
-    return 1.2 * max(w.distance for w in params.wheels)
+    rim of 20 % (:data:`FOOTPRINT_FACTOR`)."""
+    return FOOTPRINT_FACTOR * max(w.distance for w in params.wheels)

@@ -11,11 +11,12 @@ import numpy as np
 from . import _display as _d
 from . import validation as V
 from .errors import ConfigError
-from .fileio import write_json, write_with
+from .fileio import column, write_csv, write_json
 from .limits import LimitReport, check_limit, limit_report, violation_intervals
 from .model import OmniRobot
 from .params import Limits
 from .references import Reference
+from .simulate import simulate
 from .trajectory import STATE_NAMES, STATE_UNITS, Trajectory
 
 __all__ = [
@@ -243,14 +244,14 @@ class FeasibilityReport:
         path = Path(path)
         n = self.tau.shape[1]
         head = (
-            ["t[s]"]
-            + [f"{a}[{u}]" for a, u in zip(STATE_NAMES, STATE_UNITS)]
-            + ["Xdd[m/s^2]", "Ydd[m/s^2]", "phidd[rad/s^2]"]
-            + [f"tau{i + 1}[N m]" for i in range(n)]
-            + [f"omega{i + 1}[rad/s]" for i in range(n)]
+            [column("t", "s")]
+            + [column(a, u) for a, u in zip(STATE_NAMES, STATE_UNITS)]
+            + [column("Xdd", "m/s^2"), column("Ydd", "m/s^2"), column("phidd", "rad/s^2")]
+            + [column(f"tau{i + 1}", "N m") for i in range(n)]
+            + [column(f"omega{i + 1}", "rad/s") for i in range(n)]
         )
         data = np.column_stack([self.t, self.x, self.qdd, self.tau, self.omega])
-        return write_with(path, lambda tmp: np.savetxt(tmp, data, delimiter=",", header=",".join(head), comments="", fmt="%.17g"))
+        return write_csv(path, head, data.tolist(), float_format="%.17g")
 
 
 def _fmt_intervals(iv: list[tuple[float, float]], most: int = 4) -> str:
@@ -401,8 +402,6 @@ def replay_feedforward(
     -------
     ReplayResult
     """
-    from .simulate import simulate
-
     lim = robot.params.limits if limits is None else limits
     if not isinstance(lim, Limits):
         raise ConfigError.field("limits", lim, "a Limits")

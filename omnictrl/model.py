@@ -8,7 +8,9 @@ Body dynamics (the paper's eqs. 14-18), with viscous wheel friction ``b``::
     Mbar nudot + H(omega) nu = B (tau - b thetadot),   thetadot = A^T nu / r
     Mbar = diag(m, m, Iz) + (J / r^2) A A^T,           B = A / r
 
-and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``.
+and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``, where ``nu = R(phi)^T qdot =
+[vx, vy, omega]`` is the body twist (the formulas' name for it; in code it is ``twist``, and
+``nu`` is the number of wheels, the inputs, as in ``OmniRobot.nu``).
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import casadi as ca
 import numpy as np
 
 from . import validation as V
+from .codegen import compile_function
 from .errors import ConfigError
 from .integrators import Method, build_discrete
 from .params import RobotParams
@@ -90,15 +93,15 @@ class OmniRobot:
     wheel_speeds : casadi.Function
         ``(x[6]) -> (omega[nu])``, wheel angular speeds (rad/s).
     body_twist : casadi.Function
-        ``(x[6]) -> (nu[3])``, ``[vx, vy, omega]`` in the body frame (m/s, rad/s).
+        ``(x[6]) -> (twist[3])``, ``[vx, vy, omega]`` in the body frame (m/s, rad/s).
     kinetic_energy : casadi.Function
         ``(x[6]) -> (E)``, body translation and rotation plus wheel spin (J).
     body_dynamics : casadi.Function
         ``(z[6], tau[nu]) -> (zdot[6])`` in body coordinates ``z = [X, Y, phi, vx, vy, omega]``
         (pose in the world, twist in the body frame): the same model after the change of
-        variables ``nu = R^T qdot``.
+        variables ``twist = R^T qdot``.
     wheel_speeds_body : casadi.Function
-        ``(nu[3]) -> (omega[nu])``: wheel speeds from the body twist, ``A^T nu / r``.
+        ``(twist[3]) -> (omega[nu])``: wheel speeds from the body twist, ``A^T twist / r``.
     to_body, to_world : casadi.Function
         ``x <-> z`` conversions.
     """
@@ -123,55 +126,75 @@ class OmniRobot:
         # Least-norm right inverse of B: exact inverse for 3 wheels.
         Bpinv = self.B.T @ np.linalg.inv(self.B @ self.B.T)
 
+        self._build_world_functions(Minv, Bpinv)
+        self._build_body_functions(Minv)
+        self._cache = _FunctionCache(CACHE_SIZE)
+
+    def _build_world_functions(self, Minv: np.ndarray, Bpinv: np.ndarray) -> None:
+        """The Functions of the world-frame state ``x``: forward and inverse dynamics, wheel
+        speeds, body twist, kinetic energy and ``to_body``.
+
+        Parameters
+        ----------
+        Minv : numpy.ndarray, shape (3, 3)
+            ``Mbar^-1``.
+        Bpinv : numpy.ndarray, shape (n, 3)
+            The least-norm right inverse of ``B`` (its inverse for three wheels).
+        """
+        p, A, n = self.params, self.A, self.nu
         x = ca.SX.sym("x", 6)
         tau = ca.SX.sym("tau", n)
         qdd_in = ca.SX.sym("qdd", 3)
         phi = x[2]
         qdot = x[3:6]
         R = _rotation(phi)
-        nu = R.T @ qdot
-        vx, vy, om = nu[0], nu[1], nu[2]
-        thetadot = (A.T @ nu) / p.r
-        # H(omega) nu, and the transport term of the rotating frame: qdd = R (nudot + S nu).
-        Hnu = ca.vertcat(-p.m * om * vy, p.m * om * vx, 0)
-        Snu = ca.vertcat(-om * vy, om * vx, 0)
+        twist = R.T @ qdot
+        vx, vy, om = twist[0], twist[1], twist[2]
+        thetadot = (A.T @ twist) / p.r
+        # H(omega) twist, and the transport term of the rotating frame: qdd = R (twist_dot + S twist).
+        H_twist = ca.vertcat(-p.m * om * vy, p.m * om * vx, 0)
+        S_twist = ca.vertcat(-om * vy, om * vx, 0)
 
         tau_eff = tau - p.friction * thetadot
-        nudot = Minv @ (self.B @ tau_eff - Hnu)
-        qdd = R @ (nudot + Snu)
+        twist_dot = Minv @ (self.B @ tau_eff - H_twist)
+        qdd = R @ (twist_dot + S_twist)
         self.forward_dynamics = ca.Function(
             "forward_dynamics", [x, tau], [ca.vertcat(qdot, qdd)], ["x", "tau"], ["xdot"]
         )
 
-        nudot_des = R.T @ qdd_in - Snu
-        wrench = self.Mbar @ nudot_des + Hnu
+        twist_dot_des = R.T @ qdd_in - S_twist
+        wrench = self.Mbar @ twist_dot_des + H_twist
         tau_out = Bpinv @ wrench + p.friction * thetadot
         self.inverse_dynamics = ca.Function(
             "inverse_dynamics", [x, qdd_in], [tau_out], ["x", "qdd"], ["tau"]
         )
         self.wheel_speeds = ca.Function("wheel_speeds", [x], [thetadot], ["x"], ["omega"])
-        self.body_twist = ca.Function("body_twist", [x], [nu], ["x"], ["nu"])
+        self.body_twist = ca.Function("body_twist", [x], [twist], ["x"], ["twist"])
         # Written from its parts (body + wheel spin), not from Mbar: an independent path that
         # the power-balance test checks against the dynamics.
         energy = 0.5 * (p.m * (vx**2 + vy**2) + p.Iz * om**2) + 0.5 * p.J * ca.sumsqr(thetadot)
         self.kinetic_energy = ca.Function("kinetic_energy", [x], [energy], ["x"], ["E"])
+        self.to_body = ca.Function("to_body", [x], [ca.vertcat(x[:3], twist)], ["x"], ["z"])
 
+    def _build_body_functions(self, Minv: np.ndarray) -> None:
+        """The same dynamics in body coordinates ``z``: ``body_dynamics``,
+        ``wheel_speeds_body`` and ``to_world`` (``Minv`` is ``Mbar^-1``)."""
+        p, A, n = self.params, self.A, self.nu
+        tau = ca.SX.sym("tau", n)
         # The same dynamics in body coordinates z = [X, Y, phi, vx, vy, omega]: an exact change
-        # of variables (nu = R^T qdot) in which the velocity dynamics are bilinear and the wheel
+        # of variables (twist = R^T qdot) in which the velocity dynamics are bilinear and the wheel
         # speeds linear; the planner works in them because their derivatives are far cheaper.
         z = ca.SX.sym("z", 6)
-        nub = z[3:6]
+        twist_b = z[3:6]
         Rz = _rotation(z[2])
-        thd_b = (A.T @ nub) / p.r
-        Hnu_b = ca.vertcat(-p.m * nub[2] * nub[1], p.m * nub[2] * nub[0], 0)
-        nudot_b = Minv @ (self.B @ (tau - p.friction * thd_b) - Hnu_b)
+        thd_b = (A.T @ twist_b) / p.r
+        H_twist_b = ca.vertcat(-p.m * twist_b[2] * twist_b[1], p.m * twist_b[2] * twist_b[0], 0)
+        twist_dot_b = Minv @ (self.B @ (tau - p.friction * thd_b) - H_twist_b)
         self.body_dynamics = ca.Function(
-            "body_dynamics", [z, tau], [ca.vertcat(Rz @ nub, nudot_b)], ["z", "tau"], ["zdot"]
+            "body_dynamics", [z, tau], [ca.vertcat(Rz @ twist_b, twist_dot_b)], ["z", "tau"], ["zdot"]
         )
-        self.wheel_speeds_body = ca.Function("wheel_speeds_body", [nub], [thd_b], ["nu"], ["omega"])
-        self.to_body = ca.Function("to_body", [x], [ca.vertcat(x[:3], nu)], ["x"], ["z"])
-        self.to_world = ca.Function("to_world", [z], [ca.vertcat(z[:3], Rz @ nub)], ["z"], ["x"])
-        self._cache = _FunctionCache(CACHE_SIZE)
+        self.wheel_speeds_body = ca.Function("wheel_speeds_body", [twist_b], [thd_b], ["twist"], ["omega"])
+        self.to_world = ca.Function("to_world", [z], [ca.vertcat(z[:3], Rz @ twist_b)], ["z"], ["x"])
 
     def discrete(self, dt: float, method: Method | str = "rk4", substeps: int = 1) -> ca.Function:
         """The one-step map ``F(x, tau) -> x_next`` over ``dt`` seconds, torque held constant.
@@ -203,8 +226,6 @@ class OmniRobot:
         Same signature and values; several times faster per call. The shared library is cached
         on disk, so only the first use on a machine pays the compile time (about 0.2 s).
         """
-        from .codegen import compile_function
-
         dt = V.positive("dt", dt, unit="s")
         substeps = V.integer("substeps", substeps, minimum=1)
         key = ("compiled", dt, substeps)

@@ -21,6 +21,7 @@ import numpy as np
 
 from . import validation as V
 from .errors import ConfigError
+from .fileio import write_text
 from .geometry import matrix_rank, wheel_matrix
 from .validation import finite as _finite
 from .validation import positive as _positive
@@ -329,8 +330,6 @@ class RobotParams:
             ]
         text = "\n".join(lines) + "\n"
         if path is not None:
-            from .fileio import write_text
-
             write_text(path, text)
         return text
 

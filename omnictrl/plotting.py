@@ -35,6 +35,7 @@ __all__ = [
     "footprint_radius",
     "draw_robot",
     "draw_limit",
+    "plot_estimation",
     "annotate_limit_check",
     "plot_path",
     "plot_xy",
@@ -757,6 +758,99 @@ def _error_path(ax: Axes, xy: np.ndarray, err_mm: np.ndarray, *, cmap: str = "vi
     return lc
 
 
+def _closed_loop_path(fig: Figure, ax_p: Axes, result, params: RobotParams, pe_mm: np.ndarray) -> None:
+    """The robot's path coloured by its error (mm), the reference thin on top, footprints."""
+    tr, ref = result.trajectory, result.reference
+    lc = _error_path(ax_p, tr.x[:, :2], pe_mm)
+    ax_p.plot(ref[:, 0], ref[:, 1], "k--", lw=0.8, label="reference")
+    plot_xy(tr.t, tr.x, params, ax=ax_p, n_poses=5, style=None)
+    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8)
+    ax_p.add_line(Line2D([], [], color=lc.cmap(0.6), lw=2.5, label="robot (colour: position error)"))
+    _legend_below(ax_p, ncols=2)
+    ax_p.set_title("path (footprints with their time)", fontsize=10)
+
+
+def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray) -> None:
+    """Reference and robot about the reference point of the largest error (mm, or m when
+    the error is large)."""
+    tr, ref = result.trajectory, result.reference
+    k = int(np.argmax(pe_mm))
+    span = max(3.0 * float(pe_mm[k]), 1e-3) * 1e-3  # m
+    zs, zu = (1e3, "mm") if span < 0.5 else (1.0, "m")
+    c = ref[k, :2]
+    near = np.flatnonzero(np.hypot(*(tr.x[:, :2] - c).T) < 2 * span)
+    near = near if near.size > 1 else np.arange(max(k - 1, 0), min(k + 2, tr.t.size))
+    lo, hi = max(int(near.min()) - 1, 0), min(int(near.max()) + 2, tr.t.size)
+    ax_z.plot((ref[lo:hi, 0] - c[0]) * zs, (ref[lo:hi, 1] - c[1]) * zs, "k--", lw=1, label="reference")
+    ax_z.plot((tr.x[lo:hi, 0] - c[0]) * zs, (tr.x[lo:hi, 1] - c[1]) * zs, "-", color="C0", lw=1.5, label="robot")
+    ax_z.plot([0, (tr.x[k, 0] - c[0]) * zs], [0, (tr.x[k, 1] - c[1]) * zs], "r-", marker="o", ms=3, lw=1.2, label=f"largest error {pe_mm[k]:.3g} mm")
+    ax_z.set_xlim(-span * zs, span * zs)
+    ax_z.set_ylim(-span * zs, span * zs)
+    ax_z.set_aspect("equal", adjustable="box")
+    ax_z.set_xlabel(f"X {'-' if c[0] >= 0 else '+'} {abs(c[0]):.4g} m [{zu}]")
+    ax_z.set_ylabel(f"Y {'-' if c[1] >= 0 else '+'} {abs(c[1]):.4g} m [{zu}]")
+    ax_z.xaxis.set_major_locator(MaxNLocator(4))
+    ax_z.yaxis.set_major_locator(MaxNLocator(4))
+    ax_z.grid(True, alpha=0.3)
+    ax_z.set_title(f"zoom at the largest error, t = {tr.t[k]:.4g} s", fontsize=10)
+    _legend_right(ax_z)
+
+
+def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray) -> None:
+    """Position error and its X, Y components (mm); heading error (deg): one unit per axis."""
+    tr, ref = result.trajectory, result.reference
+    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error|")
+    ax_e.plot(tr.t, (tr.x[:, 0] - ref[:, 0]) * 1e3, color="C0", lw=1, label="X - X_ref")
+    ax_e.plot(tr.t, (tr.x[:, 1] - ref[:, 1]) * 1e3, color="C1", lw=1, label="Y - Y_ref")
+    ax_e.set_ylabel("position error [mm]")
+    ax_e.set_title("tracking errors", fontsize=10)
+    ax_he.plot(tr.t, np.degrees(result.heading_error), color="C2", lw=1, label="phi - phi_ref")
+    ax_he.set_ylabel("heading error [deg]")
+    for ax in (ax_e, ax_he):
+        ax.axhline(0.0, color="0.5", lw=0.6)
+
+
+def _closed_loop_limits(ax_t: Axes, ax_w: Axes, result, rep) -> None:
+    """Applied torques and wheel speeds (at the plant's step), limits drawn, violations shaded."""
+    tr = result.trajectory
+    n = tr.n_wheels
+    for g in _identical_groups(tr.u):
+        _held(ax_t, tr.t, tr.u[:, g[0]], color=f"C{g[0]}", lw=1, label=_wheels_label(g, n))
+    draw_limit(ax_t, result.limits_tau, unit="N m")
+    pad = _pad(tr.t)
+    annotate_limit_check(ax_t, rep.checks.get("torque"), pad=pad)
+    annotate_limit_check(ax_t, rep.checks.get("requested torque"), pad=pad)
+    ax_t.set_ylabel("applied torque [N m]")
+    fine = result.fine
+    for g in _identical_groups(fine.omega):
+        ax_w.plot(fine.t, fine.omega[:, g[0]], color=f"C{g[0]}", lw=1, label=_wheels_label(g, n))
+    draw_limit(ax_w, result.limits_omega, unit="rad/s")
+    annotate_limit_check(ax_w, rep.checks.get("wheel speed"), pad=_pad(fine.t))
+    ax_w.set_ylabel("wheel speed [rad/s]")
+    ax_w.set_xlabel("t [s]")
+
+
+def _closed_loop_time_histogram(ax_h: Axes, result) -> None:
+    """The controller's time per sample (ms), with its median, p95 and maximum."""
+    st = result.solve_times * 1e3
+    pos = st[st > 0]
+    if pos.size and pos.max() > 20 * pos.min():
+        bins = np.geomspace(pos.min(), pos.max(), 40)
+        ax_h.set_xscale("log")
+    else:
+        bins = 40
+        # Measured times vary from run to run; a few ticks keep their labels apart at any range.
+        ax_h.xaxis.set_major_locator(MaxNLocator(nbins=4))
+    ax_h.hist(pos if pos.size else st, bins=bins, color="C2")
+    for q, ls in ((50, "-"), (95, "--")):
+        ax_h.axvline(np.percentile(st, q), color="k", ls=ls, lw=1, label=f"p{q} {np.percentile(st, q):.3g} ms")
+    ax_h.axvline(st.max(), color="r", ls=":", lw=1, label=f"max {st.max():.3g} ms")
+    ax_h.set_xlabel("controller time per sample [ms]")
+    ax_h.set_ylabel("number of samples [-]")
+    ax_h.grid(True, alpha=0.3)
+    _legend_right(ax_h)
+
+
 def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """A :class:`~omnictrl.closedloop.ClosedLoopResult`: the path coloured by the position
     error against the reference, a zoom on the largest error, position error (and its X, Y
@@ -778,91 +872,21 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
     ax_he = fig.add_subplot(gs[1, 1], sharex=ax_e)
     ax_t = fig.add_subplot(gs[2, 1], sharex=ax_e)
     ax_w = fig.add_subplot(gs[3, 1], sharex=ax_e)
-    tr = result.trajectory
+    tr, fine = result.trajectory, result.fine
     rep = result.limits_report
-    ref = result.reference
     pe_mm = result.position_error * 1e3
-    # Path: the robot coloured by its error, the reference thin on top, footprints.
-    lc = _error_path(ax_p, tr.x[:, :2], pe_mm)
-    ax_p.plot(ref[:, 0], ref[:, 1], "k--", lw=0.8, label="reference")
-    plot_xy(tr.t, tr.x, params, ax=ax_p, n_poses=5, style=None)
-    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8)
-    ax_p.add_line(Line2D([], [], color=lc.cmap(0.6), lw=2.5, label="robot (colour: position error)"))
-    _legend_below(ax_p, ncols=2)
-    ax_p.set_title("path (footprints with their time)", fontsize=10)
-    # Zoom on the largest error: reference and robot in mm about the reference point there.
-    k = int(np.argmax(pe_mm))
-    span = max(3.0 * float(pe_mm[k]), 1e-3) * 1e-3  # m
-    zs, zu = (1e3, "mm") if span < 0.5 else (1.0, "m")
-    c = ref[k, :2]
-    near = np.flatnonzero(np.hypot(*(tr.x[:, :2] - c).T) < 2 * span)
-    near = near if near.size > 1 else np.arange(max(k - 1, 0), min(k + 2, tr.t.size))
-    lo, hi = max(int(near.min()) - 1, 0), min(int(near.max()) + 2, tr.t.size)
-    ax_z.plot((ref[lo:hi, 0] - c[0]) * zs, (ref[lo:hi, 1] - c[1]) * zs, "k--", lw=1, label="reference")
-    ax_z.plot((tr.x[lo:hi, 0] - c[0]) * zs, (tr.x[lo:hi, 1] - c[1]) * zs, "-", color="C0", lw=1.5, label="robot")
-    ax_z.plot([0, (tr.x[k, 0] - c[0]) * zs], [0, (tr.x[k, 1] - c[1]) * zs], "r-", marker="o", ms=3, lw=1.2, label=f"largest error {pe_mm[k]:.3g} mm")
-    ax_z.set_xlim(-span * zs, span * zs)
-    ax_z.set_ylim(-span * zs, span * zs)
-    ax_z.set_aspect("equal", adjustable="box")
-    ax_z.set_xlabel(f"X {'-' if c[0] >= 0 else '+'} {abs(c[0]):.4g} m [{zu}]")
-    ax_z.set_ylabel(f"Y {'-' if c[1] >= 0 else '+'} {abs(c[1]):.4g} m [{zu}]")
-    ax_z.xaxis.set_major_locator(MaxNLocator(4))
-    ax_z.yaxis.set_major_locator(MaxNLocator(4))
-    ax_z.grid(True, alpha=0.3)
-    ax_z.set_title(f"zoom at the largest error, t = {tr.t[k]:.4g} s", fontsize=10)
-    _legend_right(ax_z)
-    # Errors over time: one unit per axis.
-    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error|")
-    ax_e.plot(tr.t, (tr.x[:, 0] - ref[:, 0]) * 1e3, color="C0", lw=1, label="X - X_ref")
-    ax_e.plot(tr.t, (tr.x[:, 1] - ref[:, 1]) * 1e3, color="C1", lw=1, label="Y - Y_ref")
-    ax_e.set_ylabel("position error [mm]")
-    ax_e.set_title("tracking errors", fontsize=10)
-    ax_he.plot(tr.t, np.degrees(result.heading_error), color="C2", lw=1, label="phi - phi_ref")
-    ax_he.set_ylabel("heading error [deg]")
-    for ax in (ax_e, ax_he):
-        ax.axhline(0.0, color="0.5", lw=0.6)
-    # Torques and wheel speeds with the limits.
-    n = tr.n_wheels
-    for g in _identical_groups(tr.u):
-        _held(ax_t, tr.t, tr.u[:, g[0]], color=f"C{g[0]}", lw=1, label=_wheels_label(g, n))
-    draw_limit(ax_t, result.limits_tau, unit="N m")
-    pad = _pad(tr.t)
-    annotate_limit_check(ax_t, rep.checks.get("torque"), pad=pad)
-    annotate_limit_check(ax_t, rep.checks.get("requested torque"), pad=pad)
-    ax_t.set_ylabel("applied torque [N m]")
-    fine = result.fine
-    for g in _identical_groups(fine.omega):
-        ax_w.plot(fine.t, fine.omega[:, g[0]], color=f"C{g[0]}", lw=1, label=_wheels_label(g, n))
-    draw_limit(ax_w, result.limits_omega, unit="rad/s")
-    annotate_limit_check(ax_w, rep.checks.get("wheel speed"), pad=_pad(fine.t))
-    ax_w.set_ylabel("wheel speed [rad/s]")
-    ax_w.set_xlabel("t [s]")
+    _closed_loop_path(fig, ax_p, result, params, pe_mm)
+    _closed_loop_zoom(ax_z, result, pe_mm)
+    _closed_loop_errors(ax_e, ax_he, result, pe_mm)
+    _closed_loop_limits(ax_t, ax_w, result, rep)
     _hide_xticklabels(ax_e, ax_he, ax_t)
     for ax in (ax_e, ax_he, ax_t, ax_w):
         ax.grid(True, alpha=0.3)
         _legend_right(ax)
-    # Controller time per sample.
-    st = result.solve_times * 1e3
-    pos = st[st > 0]
-    if pos.size and pos.max() > 20 * pos.min():
-        bins = np.geomspace(pos.min(), pos.max(), 40)
-        ax_h.set_xscale("log")
-    else:
-        bins = 40
-        # Measured times vary from run to run; a few ticks keep their labels apart at any range.
-        ax_h.xaxis.set_major_locator(MaxNLocator(nbins=4))
-    ax_h.hist(pos if pos.size else st, bins=bins, color="C2")
-    for q, ls in ((50, "-"), (95, "--")):
-        ax_h.axvline(np.percentile(st, q), color="k", ls=ls, lw=1, label=f"p{q} {np.percentile(st, q):.3g} ms")
-    ax_h.axvline(st.max(), color="r", ls=":", lw=1, label=f"max {st.max():.3g} ms")
-    ax_h.set_xlabel("controller time per sample [ms]")
-    ax_h.set_ylabel("number of samples [-]")
-    ax_h.grid(True, alpha=0.3)
-    _legend_right(ax_h)
-    s = result.summary()
+    _closed_loop_time_histogram(ax_h, result)
     figures = (
-        f"position RMSE {s['position RMSE [m]'] * 1e3:.3g} mm, max {s['position max error [m]'] * 1e3:.3g} mm; "
-        f"median controller time {s['solve time median [ms]']:.3g} ms; fallbacks {s['fallbacks']}; "
+        f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm; "
+        f"median controller time {result.solve_time_median * 1e3:.3g} ms; fallbacks {result.fallbacks}; "
         f"control period {_dt_text(tr.t)}, plant step {_dt_text(fine.t)}"
     )
     _suptitle(fig, (title + "\n" if title else "") + figures + "\n" + rep.summary_line(), fontsize=10, color="k" if rep.ok else "darkred")
@@ -910,6 +934,70 @@ def _db(x: np.ndarray) -> np.ndarray:
     return 20.0 * np.log10(np.abs(x))
 
 
+def _bode_modes(ax_m: Axes, ax_p: Axes, report, w: np.ndarray, Lj: np.ndarray, Ld: np.ndarray | None, wd: np.ndarray | None) -> tuple[list, list[np.ndarray]]:
+    """Each group of identical modal loops once: ``|L|`` (dB) and phase (deg) of the
+    continuous design, its crossover and phase-margin bar, and the sampled loop ``Ld`` at
+    ``wd`` (rad/s) dashed. Returns the legend handles and each group's phase (deg)."""
+    disc = getattr(report, "discrete", None)
+    V = report.modes
+    handles, phases = [], []
+    for j, (g, name) in enumerate(_mode_groups(report)):
+        i = g[0]
+        colour, lw = f"C{j}", (2.2 if len(g) > 1 else 1.5)
+        li = _modal(Lj, V[:, i])
+        (h,) = ax_m.semilogx(w, _db(li), color=colour, lw=lw,
+                             label=f"{name}, continuous design: crossover {report.crossovers[i]:.3g} rad/s, PM {report.phase_margins[i]:.1f} deg")
+        handles.append(h)
+        phases.append(np.degrees(np.unwrap(np.angle(li))))
+        ax_p.semilogx(w, phases[-1], color=colour, lw=lw)
+        wc, pm = report.crossovers[i], report.phase_margins[i]
+        if np.isfinite(wc) and np.isfinite(pm):
+            ax_m.plot([wc], [0.0], "o", color=colour, ms=5)
+            ax_p.plot([wc, wc], [-180.0, -180.0 + pm], color=colour, lw=4, alpha=0.5, solid_capstyle="butt")
+        if Ld is not None:
+            ld = _modal(Ld, V[:, i])
+            (h,) = ax_m.semilogx(wd, _db(ld), color=colour, lw=1.2, ls="--",
+                                 label=f"{name}, sampled (ZOH, delay {disc.delay}): crossover {disc.crossovers[i]:.3g} rad/s, PM {disc.phase_margins[i]:.1f} deg"
+                                 + (f", GM {_db(disc.gain_margins[i]):.1f} dB" if np.isfinite(disc.gain_margins[i]) else ""))
+            handles.append(h)
+            ax_p.semilogx(wd, np.degrees(np.unwrap(np.angle(ld))), color=colour, lw=1.2, ls="--")
+    return handles, phases
+
+
+def _bode_sensitivity(ax_m: Axes, ax_p: Axes, report, w: np.ndarray, Lj: np.ndarray, Ld: np.ndarray | None, wd: np.ndarray | None) -> list:
+    """The largest singular value of ``S`` (dB, its peak marked), continuous and sampled,
+    and the 0 dB and -180 deg lines. Returns the legend handles."""
+    disc = getattr(report, "discrete", None)
+    handles = []
+    sm = _smax(Lj)
+    (h,) = ax_m.semilogx(w, _db(sm), color="k", lw=1.2, label=f"sensitivity |S| (largest singular value), continuous: Ms = {report.Ms:.3f} ({_db(report.Ms):.2f} dB)")
+    handles.append(h)
+    ax_m.plot([w[int(np.argmax(sm))]], [_db(sm.max())], "kv", ms=6)
+    if Ld is not None:
+        (h,) = ax_m.semilogx(wd, _db(_smax(Ld)), color="0.45", lw=1.2, ls="--", label=f"sensitivity |S|, sampled: Ms = {disc.Ms:.3f} ({_db(disc.Ms):.2f} dB)")
+        handles.append(h)
+    ax_m.axhline(0.0, color="0.3", lw=0.8)
+    handles.append(ax_p.axhline(-180.0, color="0.3", lw=0.8, label="-180 deg (bars: the continuous design's phase margins)"))
+    return handles
+
+
+def _bode_targets(ax_m: Axes, ax_p: Axes, bandwidth: float | None, phase_margin: float | None, w_nyq: float | None) -> list:
+    """The design targets (crossover in rad/s, phase margin in deg) and the Nyquist frequency
+    (rad/s), when given. Returns the legend handles."""
+    handles = []
+    if bandwidth is not None:
+        for ax in (ax_m, ax_p):
+            ln = ax.axvline(bandwidth, color="m", ls="-.", lw=1, label=f"design target: crossover {bandwidth:g} rad/s")
+        handles.append(ln)
+    if phase_margin is not None:
+        handles.append(ax_p.axhline(-180.0 + phase_margin, color="m", ls=":", lw=1.2, label=f"design target: phase margin {phase_margin:g} deg (phase {phase_margin - 180:g} deg)"))
+    if w_nyq is not None:
+        for ax in (ax_m, ax_p):
+            ln = ax.axvline(w_nyq, color="r", ls="--", lw=2, zorder=3, clip_on=False, label=f"Nyquist frequency pi / dt = {w_nyq:.4g} rad/s (right edge)")
+        handles.append(ln)
+    return handles
+
+
 def plot_loop_bode(
     report,
     *,
@@ -938,52 +1026,13 @@ def plot_loop_bode(
     fig = Figure(figsize=(11, 8.5), layout="constrained")
     ax_m, ax_p = fig.subplots(2, 1, sharex=True)
     Lj = report.loop(1j * w)  # (n, n, len(w))
-    Ld = None
+    Ld = wd = None
     if disc is not None and w_nyq is not None and abs(disc.dt - dt) <= 1e-12 * dt:
         wd = w[w <= w_nyq * (1 + 1e-12)]
         Ld = disc.loop(np.exp(1j * wd * dt))
-    V = report.modes
-    handles = []
-    phases = []
-    for j, (g, name) in enumerate(_mode_groups(report)):
-        i = g[0]
-        colour, lw = f"C{j}", (2.2 if len(g) > 1 else 1.5)
-        li = _modal(Lj, V[:, i])
-        (h,) = ax_m.semilogx(w, _db(li), color=colour, lw=lw,
-                             label=f"{name}, continuous design: crossover {report.crossovers[i]:.3g} rad/s, PM {report.phase_margins[i]:.1f} deg")
-        handles.append(h)
-        phases.append(np.degrees(np.unwrap(np.angle(li))))
-        ax_p.semilogx(w, phases[-1], color=colour, lw=lw)
-        wc, pm = report.crossovers[i], report.phase_margins[i]
-        if np.isfinite(wc) and np.isfinite(pm):
-            ax_m.plot([wc], [0.0], "o", color=colour, ms=5)
-            ax_p.plot([wc, wc], [-180.0, -180.0 + pm], color=colour, lw=4, alpha=0.5, solid_capstyle="butt")
-        if Ld is not None:
-            ld = _modal(Ld, V[:, i])
-            (h,) = ax_m.semilogx(wd, _db(ld), color=colour, lw=1.2, ls="--",
-                                 label=f"{name}, sampled (ZOH, delay {disc.delay}): crossover {disc.crossovers[i]:.3g} rad/s, PM {disc.phase_margins[i]:.1f} deg"
-                                 + (f", GM {_db(disc.gain_margins[i]):.1f} dB" if np.isfinite(disc.gain_margins[i]) else ""))
-            handles.append(h)
-            ax_p.semilogx(wd, np.degrees(np.unwrap(np.angle(ld))), color=colour, lw=1.2, ls="--")
-    sm = _smax(Lj)
-    (h,) = ax_m.semilogx(w, _db(sm), color="k", lw=1.2, label=f"sensitivity |S| (largest singular value), continuous: Ms = {report.Ms:.3f} ({_db(report.Ms):.2f} dB)")
-    handles.append(h)
-    ax_m.plot([w[int(np.argmax(sm))]], [_db(sm.max())], "kv", ms=6)
-    if Ld is not None:
-        (h,) = ax_m.semilogx(wd, _db(_smax(Ld)), color="0.45", lw=1.2, ls="--", label=f"sensitivity |S|, sampled: Ms = {disc.Ms:.3f} ({_db(disc.Ms):.2f} dB)")
-        handles.append(h)
-    ax_m.axhline(0.0, color="0.3", lw=0.8)
-    handles.append(ax_p.axhline(-180.0, color="0.3", lw=0.8, label="-180 deg (bars: the continuous design's phase margins)"))
-    if bandwidth is not None:
-        for ax in (ax_m, ax_p):
-            ln = ax.axvline(bandwidth, color="m", ls="-.", lw=1, label=f"design target: crossover {bandwidth:g} rad/s")
-        handles.append(ln)
-    if phase_margin is not None:
-        handles.append(ax_p.axhline(-180.0 + phase_margin, color="m", ls=":", lw=1.2, label=f"design target: phase margin {phase_margin:g} deg (phase {phase_margin - 180:g} deg)"))
-    if w_nyq is not None:
-        for ax in (ax_m, ax_p):
-            ln = ax.axvline(w_nyq, color="r", ls="--", lw=2, zorder=3, clip_on=False, label=f"Nyquist frequency pi / dt = {w_nyq:.4g} rad/s (right edge)")
-        handles.append(ln)
+    handles, phases = _bode_modes(ax_m, ax_p, report, w, Lj, Ld, wd)
+    handles += _bode_sensitivity(ax_m, ax_p, report, w, Lj, Ld, wd)
+    handles += _bode_targets(ax_m, ax_p, bandwidth, phase_margin, w_nyq)
     ax_m.set_xlim(w[0], w[-1])
     ax_m.set_ylabel("magnitude [dB]")
     ax_p.set_ylabel("phase [deg]")
@@ -1175,6 +1224,31 @@ def _limits_short(rep) -> str:
     return "; ".join(parts)
 
 
+def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w: Axes) -> None:
+    """Titles, labels with units, log scales and grids of :func:`plot_comparison`'s axes."""
+    ax_p.set_aspect("equal", adjustable="datalim")
+    ax_p.set_xlabel("X [m]")
+    ax_p.set_ylabel("Y [m]")
+    ax_p.set_title("paths", fontsize=10)
+    for ax in (ax_e, ax_h):
+        _log_y(ax)
+        _log_view(ax)
+    ax_e.set_ylabel("position error [mm]")
+    ax_e.set_title("position error (log scale)", fontsize=10)
+    ax_h.set_ylabel("|heading error| [deg]")
+    ax_h.set_title("heading error (log scale)", fontsize=10)
+    ax_t.set_ylabel("peak |torque| over the wheels [N m]")
+    ax_t.set_title("torque (shaded: over the limit)", fontsize=10)
+    ax_w.set_ylabel("peak |wheel speed| [rad/s]")
+    ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
+    ax_w.set_xlabel("t [s]")
+    ax_e.set_xlabel("t [s]")
+    ax_h.set_xlabel("t [s]")
+    ax_t.set_xlabel("t [s]")
+    for ax in (ax_p, ax_e, ax_h, ax_t, ax_w):
+        ax.grid(True, alpha=0.3)
+
+
 def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """Closed-loop results by name: paths against the reference, position and heading errors
     over time (log scale), and each controller's peak torque and wheel speed over the wheels
@@ -1205,10 +1279,9 @@ def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axe
         for c, ax, tt in ((rep.torque, ax_t, tr.t), (rep.speed, ax_w, fine.t)):
             for a, b in c.intervals:
                 ax.axvspan(a, b + _pad(tt), color=f"C{i}", alpha=0.15, lw=0)
-        s = res.summary()
         handles.append(h)
         labels.append(
-            f"{name}, every {_dt_text(tr.t)}: RMSE {s['position RMSE [m]'] * 1e3:.3g} mm, heading RMSE {np.degrees(s['heading RMSE [rad]']):.2g} deg; {_limits_short(rep)}"
+            f"{name}, every {_dt_text(tr.t)}: RMSE {res.position_rmse * 1e3:.3g} mm, heading RMSE {np.degrees(res.heading_rmse):.2g} deg; {_limits_short(rep)}"
         )
     draw_limit(ax_t, first.limits_tau, unit="N m")
     draw_limit(ax_w, first.limits_omega, unit="rad/s")
@@ -1218,30 +1291,97 @@ def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axe
         if lim:
             handles.append(lim[0])
             labels.append(f"{lim[0].get_label()} ({'torque' if ax is ax_t else 'wheel speed'})")
+    _label_comparison_axes(ax_p, ax_e, ax_h, ax_t, ax_w)
+    fig.legend(handles, labels, loc="outside lower center", ncols=1, fontsize=SMALL)
+    _suptitle(fig, "controller comparison" + (": " + title if title else ""), fontsize=11)
+    return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]
+
+
+def _sigma_band(ax: Axes, t: np.ndarray, err: np.ndarray, var: np.ndarray | None, scale: float, color: str, label: str) -> None:
+    """An error trace with its 3-sigma band (when the variance is finite)."""
+    ax.plot(t, err * scale, color=color, lw=1.0, label=label)
+    if var is not None and np.all(np.isfinite(var)):
+        s3 = 3.0 * np.sqrt(np.maximum(var, 0.0)) * scale
+        ax.fill_between(t, -s3, s3, color=color, alpha=0.18, lw=0, label=f"{label}: ±3σ")
+
+
+def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """Estimate against truth for a closed-loop run with an estimator
+    (:attr:`ClosedLoopResult.estimation`): the paths, the position, heading and velocity
+    estimation errors with the estimator's own 3-sigma bounds, the NEES against its
+    chi-square band, and the disturbance estimate when there is one.
+
+    Returns the axes path, X/Y error, heading error, velocity error, NEES (and disturbance)."""
+    from scipy.stats import chi2
+
+    es = result.estimation
+    if es is None:
+        raise ValueError("the result has no estimation record (run closed_loop with an estimator)")
+    has_d = es.d is not None
+    fig = Figure(figsize=(14, 11 if has_d else 8.5), layout="constrained")
+    gs = fig.add_gridspec(3 if has_d else 2, 3)
+    ax_p = fig.add_subplot(gs[0, 0])
+    ax_xy = fig.add_subplot(gs[0, 1])
+    ax_h = fig.add_subplot(gs[0, 2], sharex=ax_xy)
+    ax_v = fig.add_subplot(gs[1, 0], sharex=ax_xy)
+    ax_n = fig.add_subplot(gs[1, 1:], sharex=ax_xy)
+    t, e, P = es.t, es.error, es.P
+    var = np.diagonal(P, axis1=1, axis2=2)
+    bounded = es.bounded
+    ax_p.plot(es.truth[:, 0], es.truth[:, 1], "k-", lw=1.6, label="true path")
+    ax_p.plot(es.x[:, 0], es.x[:, 1], "C1--", lw=1.0, label=f"{es.estimator} estimate")
     ax_p.set_aspect("equal", adjustable="datalim")
     ax_p.set_xlabel("X [m]")
     ax_p.set_ylabel("Y [m]")
     ax_p.set_title("paths", fontsize=10)
-    for ax in (ax_e, ax_h):
-        _log_y(ax)
-        _log_view(ax)
-    ax_e.set_ylabel("position error [mm]")
-    ax_e.set_title("position error (log scale)", fontsize=10)
-    ax_h.set_ylabel("|heading error| [deg]")
-    ax_h.set_title("heading error (log scale)", fontsize=10)
-    ax_t.set_ylabel("peak |torque| over the wheels [N m]")
-    ax_t.set_title("torque (shaded: over the limit)", fontsize=10)
-    ax_w.set_ylabel("peak |wheel speed| [rad/s]")
-    ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
-    ax_w.set_xlabel("t [s]")
-    ax_e.set_xlabel("t [s]")
-    ax_h.set_xlabel("t [s]")
-    ax_t.set_xlabel("t [s]")
-    for ax in (ax_p, ax_e, ax_h, ax_t, ax_w):
+    _legend_below(ax_p, ncols=1)
+    _sigma_band(ax_xy, t, e[:, 0], var[:, 0] if bounded else None, 1e3, "C0", "X error")
+    _sigma_band(ax_xy, t, e[:, 1], var[:, 1] if bounded else None, 1e3, "C3", "Y error")
+    ax_xy.set_ylabel("position estimation error [mm]")
+    ax_xy.set_title("position error" + (" and 3σ bounds" if bounded else " (covariance unbounded)"), fontsize=10)
+    _sigma_band(ax_h, t, e[:, 2], var[:, 2] if bounded else None, 180.0 / np.pi, "C2", "heading error")
+    ax_h.set_ylabel("heading estimation error [deg]")
+    ax_h.set_title("heading error", fontsize=10)
+    _sigma_band(ax_v, t, e[:, 3], var[:, 3] if bounded else None, 1e3, "C0", "Xdot error")
+    _sigma_band(ax_v, t, e[:, 4], var[:, 4] if bounded else None, 1e3, "C3", "Ydot error")
+    ax_v.set_ylabel("velocity estimation error [mm/s]")
+    ax_v.set_title("velocity error", fontsize=10)
+    nees = es.nees
+    if nees is not None:
+        lo, hi = chi2.ppf(0.025, 6), chi2.ppf(0.975, 6)
+        ax_n.semilogy(t, np.maximum(nees, 1e-3), color="C4", lw=0.8, label="NEES per sample")
+        ax_n.axhspan(lo, hi, color="C2", alpha=0.15, lw=0, label=f"χ²(6) 95 % interval [{lo:.2f}, {hi:.1f}]")
+        ax_n.axhline(6.0, color="C2", lw=1.0, ls="--", label="expected value 6")
+        ax_n.axhline(float(np.mean(nees)), color="C4", lw=1.4, label=f"time average {np.mean(nees):.3g}")
+        ax_n.set_title(f"NEES: {100 * es.nees_inside():.0f} % of the samples inside the χ²(6) 95 % interval", fontsize=10)
+    else:
+        ax_n.text(0.5, 0.5, f"{es.estimator}: no finite covariance, NEES undefined", ha="center", va="center", transform=ax_n.transAxes)
+        ax_n.set_title("NEES", fontsize=10)
+    ax_n.set_ylabel("NEES [-]")
+    axes = [ax_p, ax_xy, ax_h, ax_v, ax_n]
+    for ax in (ax_xy, ax_h, ax_v, ax_n):
+        _legend_below(ax, ncols=2)
+        ax.set_xlabel("t [s]")
+    if has_d:
+        ax_d = fig.add_subplot(gs[2, :], sharex=ax_xy)
+        for i in range(es.d.shape[1]):
+            ax_d.plot(t, es.d[:, i], color=f"C{i}", lw=1.0, label=f"wheel {i + 1}")
+        ax_d.set_ylabel("estimated torque disturbance d [N m]")
+        ax_d.set_xlabel("t [s]")
+        ax_d.set_title("disturbance estimate (the plant acts as if it received u + d)", fontsize=10)
+        _legend_right(ax_d)
+        axes.append(ax_d)
+    for ax in axes:
         ax.grid(True, alpha=0.3)
-    fig.legend(handles, labels, loc="outside lower center", ncols=1, fontsize=SMALL)
-    _suptitle(fig, "controller comparison" + (": " + title if title else ""), fontsize=11)
-    return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]
+    rej = sum(es.rejected.values())
+    head = (
+        f"{es.estimator} on {result.name}: position RMSE {es.position_rmse * 1e3:.3g} mm, heading RMSE "
+        f"{np.degrees(es.heading_rmse):.3g} deg, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
+        + (f", NEES mean {np.mean(nees):.3g} (6 if consistent)" if nees is not None else "")
+        + f"; outliers rejected {rej}"
+    )
+    _suptitle(fig, head + (": " + title if title else ""), fontsize=10)
+    return fig, axes
 
 
 # Animations live in their own module; they are part of the plotting API.

@@ -50,13 +50,21 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+import casadi
+import control
 import numpy as np
+import scipy
 
-from . import fileio
+from . import __version__, fileio
+from .closedloop import Disturbances, closed_loop
 from .errors import ConfigError
+from .model import OmniRobot
 from .params import RobotParams
+from .references import Lemniscate
+from .tuning import analyse_loop, design_pi
 from .validation import MAX_SAMPLES, finite, in_range, integer, nonnegative, output_dir, positive, sample_count
 from .validation import seed as _seed
+from .velocity_loop import VelocityLoop
 
 __all__ = [
     "SweepPoint",
@@ -227,12 +235,6 @@ def monte_carlo_points(
 
 def evaluate_point(point: SweepPoint, task: SweepTask) -> dict:
     """Design, analyse and simulate one point; never raises (errors go in ``status``)."""
-    from .closedloop import Disturbances, closed_loop
-    from .model import OmniRobot
-    from .references import Lemniscate
-    from .tuning import analyse_loop, design_pi
-    from .velocity_loop import VelocityLoop
-
     row: dict = asdict(point)
     try:
         model = OmniRobot(task.params)
@@ -244,7 +246,6 @@ def evaluate_point(point: SweepPoint, task: SweepTask) -> dict:
         sd = task.noise
         dist = Disturbances(noise_std=(sd, sd, 2 * sd, 5 * sd, 5 * sd, 10 * sd), seed=point.id)
         res = closed_loop(plant, loop, ref, task.T, disturbances=dist)
-        s = res.summary()
         tmax = plant.params.limits.tau_max
         row.update(
             kp=gains.kp,
@@ -252,10 +253,10 @@ def evaluate_point(point: SweepPoint, task: SweepTask) -> dict:
             min_phase_margin_deg=float(rep.phase_margins.min()),
             min_gain_margin=float(rep.gain_margins.min()),
             Ms=rep.Ms,
-            rmse_position_m=s["position RMSE [m]"],
-            max_position_error_m=s["position max error [m]"],
-            rmse_heading_rad=s["heading RMSE [rad]"],
-            peak_torque_Nm=s["peak torque [N m]"],
+            rmse_position_m=res.position_rmse,
+            max_position_error_m=res.position_max_error,
+            rmse_heading_rad=res.heading_rmse,
+            peak_torque_Nm=res.peak_torque,
             saturated_fraction=float(np.mean(np.any(np.abs(res.commanded) >= tmax * (1 - 1e-9), axis=1))),
             status="ok",
         )
@@ -323,12 +324,6 @@ def _source_digest() -> str:
 
 
 def _code_version() -> dict:
-    import casadi
-    import control
-    import scipy
-
-    from . import __version__
-
     return {
         "format": FORMAT,
         "omnictrl": __version__,
@@ -640,6 +635,20 @@ def run_sweep(
         On Ctrl-C (a KeyboardInterrupt), after the workers are stopped; it tells how many
         points are saved.
     """
+    points, path, max_workers = _check_sweep_args(points, task, out_csv, max_workers, fresh)
+    tfp, fps, keep = _prepare_table(path, points, task, fresh)
+    todo = [p for p in points if p.id not in keep]
+    rows = dict(keep)
+    if todo:
+        _compute_points(todo, points, task, path, tfp, fps, rows, executor, max_workers, progress)
+    if all(p.id in rows for p in points):
+        _write_table(path, rows)
+    return [rows[i] for i in sorted(rows)]
+
+
+def _check_sweep_args(points: Any, task: Any, out_csv: Any, max_workers: Any, fresh: Any) -> tuple[list[SweepPoint], Path, int | None]:
+    """:func:`run_sweep`'s arguments checked: the points as a list, the table's path, the
+    worker count (None: the default)."""
     points = list(_sequence("points", points))
     for k, p in enumerate(points):
         if not isinstance(p, SweepPoint):
@@ -661,7 +670,21 @@ def run_sweep(
     output_dir("out_csv (its folder)", path.parent)
     if path.is_dir():
         raise ConfigError.field("out_csv", str(path), "a file path (it is a folder)")
+    return points, path, max_workers
 
+
+def _write_table(path: Path, rows: dict[int, dict]) -> None:
+    """The header and ``rows`` sorted by id, atomically (a crash leaves the old or the new)."""
+    fileio.write_bytes(path, (_HEADER + "\n").encode() + b"".join(_format_row(rows[i]) for i in sorted(rows)))
+
+
+def _prepare_table(path: Path, points: list[SweepPoint], task: SweepTask, fresh: bool) -> tuple[str, dict[int, str], dict[int, dict]]:
+    """Read what ``path`` holds, refuse another sweep's table, keep the reusable rows.
+
+    Rewrites the table when it must (fresh, a torn tail, failed rows, none yet) and the task
+    manifest beside it. Returns the task fingerprint, each point's fingerprint and the rows
+    kept (by id).
+    """
     desc = task_description(task)
     tfp = _digest(desc)
     by_id = {p.id: p for p in points}
@@ -672,36 +695,50 @@ def run_sweep(
     retried = len(sc.rows) - len(keep)
     if fresh or sc.dropped or retried or not sc.rows:
         # Start from a clean table: header and the reusable rows (a torn tail is cut off here,
-        # failed rows are computed again). Atomic, so a crash leaves the old or the new one.
-        fileio.write_bytes(path, (_HEADER + "\n").encode() + b"".join(_format_row(keep[i]) for i in sorted(keep)))
+        # failed rows are computed again).
+        _write_table(path, keep)
     if sc.dropped or retried:
         log.info("%s: dropped %d torn or malformed line(s), retrying %d failed point(s)", path, sc.dropped, retried)
     fileio.write_json(_manifest_path(path), {"format": FORMAT, "task_fingerprint": tfp, "task": desc})
+    return tfp, fps, keep
 
-    todo = [p for p in points if p.id not in keep]
-    rows = dict(keep)
-    own = executor is None and bool(todo)
+
+def _compute_points(
+    todo: list[SweepPoint],
+    points: list[SweepPoint],
+    task: SweepTask,
+    path: Path,
+    tfp: str,
+    fps: dict[int, str],
+    rows: dict[int, dict],
+    executor: cf.Executor | None,
+    max_workers: int | None,
+    progress: Callable[[int, int, dict], None] | None,
+) -> None:
+    """Evaluate ``todo`` (of the sweep's ``points``) on ``executor`` (default: a pool of our
+    own), appending each row to the table as it finishes and adding it to ``rows``; on Ctrl-C
+    stop the workers and raise :class:`SweepInterrupted`."""
+    own = executor is None
     futures: list[cf.Future] = []
     ok = False
     try:
         if own:
             n = min(max_workers or os.cpu_count() or 1, len(todo))
             executor = cf.ProcessPoolExecutor(max_workers=n, initializer=_worker_init, initargs=(os.getpid(),))
-        if todo:
-            fd = os.open(path, os.O_WRONLY | os.O_APPEND)
-            try:
-                futures = [executor.submit(evaluate_point, p, task) for p in todo]
-                for fut in cf.as_completed(futures):
-                    result = fut.result()
-                    result.update(task_fingerprint=tfp, point_fingerprint=fps[result["id"]])
-                    line = _format_row(result)
-                    _append(fd, line)
-                    row = _parse_row(next(csv.reader([line.decode().rstrip("\n")])))
-                    rows[row["id"]] = row
-                    if progress is not None:
-                        progress(len(rows), len(points), row)
-            finally:
-                os.close(fd)
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND)
+        try:
+            futures = [executor.submit(evaluate_point, p, task) for p in todo]
+            for fut in cf.as_completed(futures):
+                result = fut.result()
+                result.update(task_fingerprint=tfp, point_fingerprint=fps[result["id"]])
+                line = _format_row(result)
+                _append(fd, line)
+                row = _parse_row(next(csv.reader([line.decode().rstrip("\n")])))
+                rows[row["id"]] = row
+                if progress is not None:
+                    progress(len(rows), len(points), row)
+        finally:
+            os.close(fd)
         ok = True
     except KeyboardInterrupt:
         raise SweepInterrupted(count_saved(points, task, path), len(points), path) from None
@@ -712,6 +749,3 @@ def run_sweep(
             if not ok:
                 _kill_pool(executor)
             executor.shutdown(wait=True, cancel_futures=True)
-    if all(i in rows for i in ids):
-        fileio.write_bytes(path, (_HEADER + "\n").encode() + b"".join(_format_row(rows[i]) for i in sorted(rows)))
-    return [rows[i] for i in sorted(rows)]

@@ -12,7 +12,7 @@ import numpy as np
 from . import _display as _d
 from . import validation as V
 from .errors import ConfigError
-from .fileio import savez, write_text
+from .fileio import column, savez, write_csv
 
 __all__ = ["Trajectory", "STATE_NAMES", "STATE_UNITS", "RESULT_KIND_KEY", "read_npz"]
 
@@ -176,10 +176,9 @@ class Trajectory:
         path = Path(path)
         u = np.vstack([self.u, np.full((1, self.n_wheels), np.nan)])
         data = np.column_stack([self.t, self.x, u, self.omega])
-        rows = [",".join(self.column_names())]
-        for row in data:
-            rows.append(",".join("" if np.isnan(v) else repr(float(v)) for v in row))
-        return write_text(path, "\n".join(rows) + "\n")
+        # An empty cell for every NaN (the last row's torques; a diverged run's NaN states).
+        rows = ([None if v != v else v for v in row] for row in data.tolist())
+        return write_csv(path, self.column_names(), rows)
 
     def to_npz(self, path: str | Path) -> Path:
         """Write the arrays (and the name) to a NumPy ``.npz`` file; no pickled objects."""
@@ -243,10 +242,10 @@ class Trajectory:
     @staticmethod
     def _csv_names(n: int) -> list[str]:
         return (
-            ["t[s]"]
-            + [f"{s}[{u}]" for s, u in zip(STATE_NAMES, STATE_UNITS)]
-            + [f"tau{i + 1}[N m]" for i in range(n)]
-            + [f"omega{i + 1}[rad/s]" for i in range(n)]
+            [column("t", "s")]
+            + [column(s, u) for s, u in zip(STATE_NAMES, STATE_UNITS)]
+            + [column(f"tau{i + 1}", "N m") for i in range(n)]
+            + [column(f"omega{i + 1}", "rad/s") for i in range(n)]
         )
 
     @classmethod

@@ -23,16 +23,34 @@ import numpy as np
 
 from . import _display as _d
 from . import validation as V
+from .closedloop import closed_loop
 from .errors import ConfigError
 from .model import OmniRobot
-from .velocity_loop import PIGains
+from .references import ConstantAcceleration
+from .velocity_loop import DEFAULT_DT as _LOOP_DT
+from .velocity_loop import PIGains, VelocityLoop
 
 __all__ = ["linearize", "sampled_plant", "design_pi", "LoopReport", "SampledMargins", "analyse_loop", "robot_nlsys", "body_step_response"]
 
 #: Default control period of the loop (s), the :class:`~omnictrl.velocity_loop.VelocityLoop` default.
-DEFAULT_DT = 0.005
+DEFAULT_DT = _LOOP_DT
 #: Modes of ``G`` below this fraction of its largest eigenvalue carry no loop (internal modes).
 INTERNAL_MODE_TOL = 1e-9
+#: A mode is "translation" when its rotation part (in m/s, through the mean wheel arm) is below
+#: this fraction of its translation part, "rotation" the other way round, else "mixed": the
+#: symmetric layouts' modes are pure to rounding (~1e-16), a real mix is far above it.
+MODE_PURITY_TOL = 1e-6
+#: Phase crossovers below this fraction of the gain crossover are the PI's integrator reaching
+#: -180 deg as omega -> 0 (where the loop gain grows without bound), not a gain margin.
+LOW_PHASE_CROSSOVER = 1e-3
+#: The sampled loop's response at z = -1 is real; an imaginary part up to this fraction of its
+#: magnitude is rounding.
+NYQUIST_REAL_TOL = 1e-9
+#: Frequency grid of the continuous loop's Ms and coupling (rad/s, log-spaced): 1e-2 to 1e4
+#: rad/s, two decades and more either side of the 5-40 rad/s crossovers this loop is designed
+#: for, with 2000 points (about 330 a decade, fine enough for the sensitivity peak).
+OMEGA_GRID_DECADES = (-2.0, 4.0)
+OMEGA_GRID_POINTS = 2000
 
 
 def linearize(robot: OmniRobot, nu_op: object | None = None, u_op: object | None = None) -> ct.StateSpace:
@@ -465,7 +483,7 @@ def _mode_names(robot: OmniRobot, modes: np.ndarray) -> tuple[str, ...]:
     for i in range(modes.shape[1]):
         b = Mv @ modes[:, i]
         trans, rot = float(np.hypot(b[0], b[1])), abs(float(b[2])) * arm
-        names.append("rotation" if trans <= 1e-6 * rot else "translation" if rot <= 1e-6 * trans else "mixed")
+        names.append("rotation" if trans <= MODE_PURITY_TOL * rot else "translation" if rot <= MODE_PURITY_TOL * trans else "mixed")
     return tuple(names)
 
 
@@ -488,10 +506,10 @@ def _siso_margins(L: ct.StateSpace) -> tuple[float, float, float, float]:
         warnings.filterwarnings("ignore", message="Badly conditioned filter coefficients")
         _, p, _, _, w, _ = ct.stability_margins(L)  # what control.margin returns, without a second call
         gms, _, _, wpc, _, _ = ct.stability_margins(L, returnall=True)
-    real = [(float(gg), float(ww)) for gg, ww in zip(np.atleast_1d(gms), np.atleast_1d(wpc)) if ww > 1e-3 * max(w, 1e-12) and gg > 0]
+    real = [(float(gg), float(ww)) for gg, ww in zip(np.atleast_1d(gms), np.atleast_1d(wpc)) if ww > LOW_PHASE_CROSSOVER * max(w, 1e-12) and gg > 0]
     if L.isdtime(strict=True):
         Ln = complex(np.squeeze(L(-1.0)))
-        if Ln.real < 0 and abs(Ln.imag) <= 1e-9 * abs(Ln):
+        if Ln.real < 0 and abs(Ln.imag) <= NYQUIST_REAL_TOL * abs(Ln):
             real.append((1.0 / abs(Ln), math.pi / L.dt))
     gm, wg = min(real) if real else (math.inf, math.nan)
     return float(gm), float(p), float(w), float(wg)
@@ -557,7 +575,7 @@ def analyse_loop(
     lam, Vm, internal = _loop_modes(Pm)
     margins = [_siso_margins(L) for L in _modal_loops(Pm, gains, Vm)]
     L = ct.series(ct.append(*([_pi_ss(gains)] * n)), Pm)  # u -> K -> P: the loop broken at the plant output
-    w = np.logspace(-2, 4, 2000) if omega_grid is None else omega_grid
+    w = np.logspace(*OMEGA_GRID_DECADES, OMEGA_GRID_POINTS) if omega_grid is None else omega_grid
     Lj = L(1j * w)  # (n, n, len(w))
     Mk = np.einsum("ia,ijk,jb->kab", Vm, Lj, Vm)  # the loop in modal coordinates
     diag = np.abs(np.diagonal(Mk, axis1=1, axis2=2))
@@ -586,7 +604,7 @@ def _sampled_margins(robot: OmniRobot, gains: PIGains, modes: np.ndarray, dt: fl
     margins = [_siso_margins(L) for L in _modal_loops(linearize(robot, nu_op), gains, modes, dt, delay)]
     Ld = ct.series(ct.append(*([_pi_dss(gains, dt)] * robot.nu)), Pd)
     wn = math.pi / dt
-    w = np.logspace(-2, math.log10(wn), 2000) if omega_grid is None else omega_grid[omega_grid <= wn]
+    w = np.logspace(OMEGA_GRID_DECADES[0], math.log10(wn), OMEGA_GRID_POINTS) if omega_grid is None else omega_grid[omega_grid <= wn]
     closed = ct.feedback(ct.series(_pi_mimo(gains, modes, dt), Pd), np.eye(robot.nu))
     stable = _spectral_radius(closed) < 1.0
     if stable:
@@ -619,7 +637,7 @@ def body_step_response(
 ) -> dict:
     """Linear response of the body twist to a unit step in the desired body twist.
 
-    The set-point ``nu*`` maps to wheel speeds ``A^T nu* / r``; the measured wheel speeds map
+    The set-point ``twist*`` maps to wheel speeds ``A^T twist* / r``; the measured wheel speeds map
     back to the body twist by the least-squares inverse. Returns ``{"t", "y", "info"}`` with
     ``info`` from ``control.step_info`` (rise time, overshoot in %, settling time, ...).
 
@@ -652,10 +670,10 @@ def body_step_response(
     _, modes, _ = _loop_modes(linearize(robot, nu_op))
     K = _pi_mimo(gains, modes, dt)
     Tcl = ct.feedback(ct.series(K, P), np.eye(n))  # omega* -> omega
-    Mw = robot.A.T / robot.params.r  # nu* -> omega*
-    Mv = np.linalg.pinv(Mw)  # omega -> nu
-    sys_nu = ct.series(ct.ss([], [], [], Mw, P.dt), Tcl, ct.ss([], [], [], Mv, P.dt))
-    siso = sys_nu[direction, direction]
+    Mw = robot.A.T / robot.params.r  # twist* -> omega*
+    Mv = np.linalg.pinv(Mw)  # omega -> twist
+    sys_twist = ct.series(ct.ss([], [], [], Mw, P.dt), Tcl, ct.ss([], [], [], Mv, P.dt))
+    siso = sys_twist[direction, direction]
     if T is None and dt is not None:
         # Ten time constants of the slowest closed-loop pole, at the samples (python-control's
         # automatic discrete grid fails on slow loops).
@@ -725,10 +743,6 @@ def nonlinear_step_response(
         whether the torque saturated or a wheel exceeded its speed limit) and ``notes`` (why
         an ``info`` entry is not finite, if one is not).
     """
-    from .closedloop import closed_loop
-    from .references import ConstantAcceleration
-    from .velocity_loop import VelocityLoop
-
     _check_robot(robot)
     _check_gains(gains)
     direction = V.integer("direction", direction, minimum=0, maximum=2)
@@ -757,8 +771,8 @@ def nonlinear_step_response(
     ref = ConstantAcceleration([0, 0, 0], np.eye(3)[direction] * v, [0, 0, 0], duration=T)
     loop = VelocityLoop(robot, gains, dt=dt, pose_gain=None, feedforward=False)
     res = closed_loop(plant or robot, loop, ref, T, x0=np.zeros(6), dt_plant=dt / 5)
-    nu = np.asarray(robot.mapped("body_twist", res.fine.K + 1)(res.fine.x.T)).T
-    y = nu[:, direction] / v
+    twist = np.asarray(robot.mapped("body_twist", res.fine.K + 1)(res.fine.x.T)).T
+    y = twist[:, direction] / v
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
         info = ct.step_info(y, T=res.fine.t, SettlingTimeThreshold=0.02)

@@ -25,7 +25,15 @@ from .params import Limits
 from .references import Reference
 from .trajectory import Trajectory
 
-__all__ = ["PIGains", "VelocityLoop", "FeedForward"]
+__all__ = ["PIGains", "VelocityLoop", "FeedForward", "DEFAULT_DT", "DEFAULT_POSE_GAIN"]
+
+#: Default control period (s): 200 Hz, a typical rate of a wheel-speed loop on a motor
+#: controller, whose Nyquist frequency (628 rad/s) lies far above the 5-40 rad/s crossovers
+#: the PI is designed for (docs/velocity_loop.rst).
+DEFAULT_DT = 0.005
+#: Default gain of the outer pose loop (1/s): a time constant of 0.5 s, ten times slower than
+#: the inner loop at its 20 rad/s default bandwidth, so the two loops do not interact.
+DEFAULT_POSE_GAIN = 2.0
 
 
 @dataclass(frozen=True)
@@ -88,8 +96,8 @@ class VelocityLoop(TrackingController):
         robot: OmniRobot,
         gains: PIGains,
         *,
-        dt: float = 0.005,
-        pose_gain: float | tuple | None = 2.0,
+        dt: float = DEFAULT_DT,
+        pose_gain: float | tuple | None = DEFAULT_POSE_GAIN,
         feedforward: bool = True,
         limits: Limits | None = None,
         reference: Reference | Trajectory | None = None,
@@ -159,7 +167,7 @@ class VelocityLoop(TrackingController):
 class FeedForward(TrackingController):
     """Open-loop feed-forward only: the reference's inverse-dynamics torque, clipped."""
 
-    def __init__(self, robot: OmniRobot, *, dt: float = 0.005, limits: Limits | None = None, reference: Reference | None = None) -> None:
+    def __init__(self, robot: OmniRobot, *, dt: float = DEFAULT_DT, limits: Limits | None = None, reference: Reference | None = None) -> None:
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
         self.robot, self.dt, self.nu = robot, V.positive("dt", dt, unit="control period, s"), robot.nu

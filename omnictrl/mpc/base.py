@@ -203,10 +203,8 @@ class MPCOptions:
             object.__setattr__(self, f, _V.integer(f"MPCOptions.{f}", getattr(self, f), minimum=1))
         for f in ("rti_tol", "osqp_eps", "nlp_tol"):
             object.__setattr__(self, f, _V.positive(f"MPCOptions.{f}", getattr(self, f)))
-        from ..validation import flag
-
         for f in ("osqp_polishing", "rti_riccati"):
-            object.__setattr__(self, f, flag(f"MPCOptions.{f}", getattr(self, f)))
+            object.__setattr__(self, f, _V.flag(f"MPCOptions.{f}", getattr(self, f)))
         object.__setattr__(self, "offset_free", _V.in_range("MPCOptions.offset_free", self.offset_free, 0.0, 1.0, unit="gain, 0: off"))
         if self.time_budget is not None:
             object.__setattr__(self, "time_budget", _V.nonnegative("MPCOptions.time_budget", self.time_budget, unit="s, or None"))

@@ -6,6 +6,7 @@ import dataclasses
 import logging
 import time
 
+import casadi as ca
 import numpy as np
 
 from .. import validation as V
@@ -32,6 +33,16 @@ from .rti import RTISolver
 __all__ = ["NMPC", "ReferenceWindow", "check_measurement"]
 
 log = logging.getLogger(__name__)
+
+#: Relative tolerance (of the control period) of "``safe_stop_after`` seconds have passed":
+#: times are sums of periods, whose rounding (~1e-16 s a step) must not delay the stop a sample.
+_TIME_RTOL = 1e-9
+#: The braking step's deceleration, as periods to stop: asking for ``qdd = -qdot / (2 dt)``
+#: would halve the velocity in one sample, a margin for a plant heavier than the model.
+_BRAKE_PERIODS = 2.0
+#: An exception's message is cut to at most this many characters (head ... tail), so that a
+#: CasADi message spanning many lines stays one readable line of the log and of the result.
+_MESSAGE_MAX, _MESSAGE_HEAD, _MESSAGE_TAIL = 300, 240, 55
 
 
 class NMPC(TrackingController):
@@ -115,8 +126,6 @@ class NMPC(TrackingController):
         self._preview = self.N
         self.n_fallbacks = 0
         if self.options.offset_free > 0:
-            import casadi as ca
-
             F = robot.discrete(self.dt, "rk4", self.options.substeps)
             xs, us = ca.SX.sym("x", 6), ca.SX.sym("u", self.nu)
             xn = F(xs, us)
@@ -131,11 +140,19 @@ class NMPC(TrackingController):
         self._xbar: np.ndarray | None = None
         self._ubar: np.ndarray | None = None
         self.offset = np.zeros(self.nu)
+        self._external_d: np.ndarray | None = None
         self._last: tuple[np.ndarray, np.ndarray] | None = None
         self._age = 0  # samples since the plan in _xbar/_ubar was solved
         self._t_good: float | None = None  # time of the last good solve (or of the first step)
         self._status = "ok"  # of the previous step (warnings are logged on a change only)
         self._solver.reset()
+
+    def set_disturbance(self, d: object | None) -> None:
+        """Use an external estimate of the wheel-torque disturbance ``d`` (N m, ``nu`` values:
+        the plant acts as if it received ``u + d``), e.g. an EKF's, from the next step on, in
+        place of the internal offset estimator (``MPCOptions.offset_free``); ``None`` returns
+        to it. ``reset()`` forgets the estimate."""
+        self._external_d = None if d is None else V.vector("d", d, self.nu, unit="N m")
 
     def step(self, x: object, t: float) -> ControlStep:
         """Torques for measured state ``x`` at time ``t`` (s).
@@ -155,7 +172,9 @@ class NMPC(TrackingController):
         tmax = self.limits.tau_max
         if self._t_good is None:
             self._t_good = t  # the time without a good solve counts from the first step
-        if self.options.offset_free > 0 and self._last is not None:
+        if self._external_d is not None:
+            self.offset = np.clip(self._external_d, -tmax, tmax)
+        elif self.options.offset_free > 0 and self._last is not None:
             xp, up = self._last
             x_pred, Bv = self._predict(xp, up + self.offset)
             err = x[3:] - np.asarray(x_pred).ravel()[3:]
@@ -197,7 +216,7 @@ class NMPC(TrackingController):
         opt = self.options
         limit = self.N - 1 if opt.fallback_samples is None else min(opt.fallback_samples, self.N - 1)
         since = t - self._t_good
-        if opt.safe_stop_after is not None and since >= opt.safe_stop_after - 1e-9 * self.dt:
+        if opt.safe_stop_after is not None and since >= opt.safe_stop_after - _TIME_RTOL * self.dt:
             status, u0, xp, up = "stop", self._brake(x), None, None
         elif self._xbar is not None and self._age + 1 <= limit:
             # The previous good plan, shifted: its torque for this sample.
@@ -232,7 +251,7 @@ class NMPC(TrackingController):
         tmax = self.limits.tau_max
         qd = x[3:]
         tau0 = np.asarray(self.robot.inverse_dynamics(x, np.zeros(3))).ravel() - self.offset
-        tau1 = np.asarray(self.robot.inverse_dynamics(x, -qd / (2.0 * self.dt))).ravel() - self.offset
+        tau1 = np.asarray(self.robot.inverse_dynamics(x, -qd / (_BRAKE_PERIODS * self.dt))).ravel() - self.offset
         b = tau1 - tau0
         with np.errstate(divide="ignore", invalid="ignore"):
             room = np.where(b > 0, (tmax - tau0) / b, np.where(b < 0, (-tmax - tau0) / b, np.inf))
@@ -243,6 +262,6 @@ class NMPC(TrackingController):
 def _exception_message(exc: BaseException) -> str:
     """One line naming an exception and what it said (CasADi's messages span lines)."""
     text = " ".join(str(exc).split())
-    if len(text) > 300:
-        text = text[:240] + " ... " + text[-55:]
+    if len(text) > _MESSAGE_MAX:
+        text = text[:_MESSAGE_HEAD] + " ... " + text[-_MESSAGE_TAIL:]
     return f"backend raised {type(exc).__name__}: {text}" if text else f"backend raised {type(exc).__name__}"

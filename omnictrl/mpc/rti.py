@@ -33,6 +33,60 @@ __all__ = ["RTISolver"]
 # OSQP's status strings (stable across osqp 1.x; the SolverStatus enum arrived in 1.0.x later).
 _SOLVED = ("solved", "solved inaccurate")
 
+#: Floor of a wheel-speed row's norm before it is divided by it: a guard against a wheel whose
+#: speed does not depend on the state (never the case for a wheel of nonzero radius; the norm is
+#: ~1/r, about 25 s/rad here), far below any real norm so it never changes a real scale.
+_MIN_ROW_NORM = 1e-12
+
+
+def _riccati_backward_step(spA: ca.Sparsity, spB: ca.Sparsity, cut: np.ndarray, n: int, Q: np.ndarray, R: np.ndarray) -> ca.Function:
+    """One backward Riccati step ``(P_{k+1}, p_{k+1}), stage column -> (P_k, p_k), (K_k, k_k)``.
+
+    The stage column is ``[lin_k; x_{k+1}; qx_k; qu_k]`` (the linearisation, the next
+    linearisation state and the cost gradients); the accumulator ``[vec P; p]`` (42 values).
+    """
+    nrow = int(cut[-1])
+    col = ca.SX.sym("col", nrow + 12 + n)
+    Lk, xn, qx, qu = col[:nrow], col[nrow : nrow + 6], col[nrow + 6 : nrow + 12], col[nrow + 12 :]
+    A = ca.SX(spA, Lk[int(cut[1]) : int(cut[2])])
+    B = ca.SX(spB, Lk[int(cut[2]) : int(cut[3])])
+    gap = Lk[:6] - xn
+    acc = ca.SX.sym("acc", 42)
+    P, p = ca.reshape(acc[:36], 6, 6), acc[36:]
+    Pg = P @ gap + p
+    PB = P @ B
+    H = ca.diag(ca.DM(R)) + B.T @ PB
+    G = PB.T @ A
+    h = qu + B.T @ Pg
+    C = ca.chol(H)  # upper triangular, H = C^T C; NaN when H is not positive definite
+    KK = -ca.solve(C, ca.solve(C.T, ca.horzcat(G, h)))
+    K, kff = KK[:, :6], KK[:, 6]
+    Pk = ca.diag(ca.DM(Q)) + A.T @ P @ A + G.T @ K
+    Pk = 0.5 * (Pk + Pk.T)
+    pk = qx + A.T @ Pg + G.T @ kff
+    return ca.Function("rti_bw", [acc, col], [ca.vertcat(ca.vec(Pk), pk), ca.vertcat(ca.vec(K), kff)])
+
+
+def _riccati_forward_step(spA: ca.Sparsity, spB: ca.Sparsity, spW: ca.Sparsity, cut: np.ndarray, n: int) -> ca.Function:
+    """One forward step ``dx_k -> dx_{k+1}``, with ``du_k``, the costate ``P_k dx_k + p_k``
+    and the linearised wheel speeds ``omega_k + W dx_{k+1}``; the stage column is
+    ``[vec K_k; k_k; lin_k; x_{k+1}; vec P_k; p_k]``."""
+    nrow = int(cut[-1])
+    dx = ca.SX.sym("dx", 6)
+    fcol = ca.SX.sym("fcol", 7 * n + nrow + 6 + 42)
+    K = ca.reshape(fcol[: 6 * n], n, 6)
+    kff = fcol[6 * n : 7 * n]
+    Lk = fcol[7 * n : 7 * n + nrow]
+    xn = fcol[7 * n + nrow : 7 * n + nrow + 6]
+    P, p = ca.reshape(fcol[7 * n + nrow + 6 : -6], 6, 6), fcol[-6:]
+    A = ca.SX(spA, Lk[int(cut[1]) : int(cut[2])])
+    B = ca.SX(spB, Lk[int(cut[2]) : int(cut[3])])
+    W = ca.SX(spW, Lk[int(cut[4]) : int(cut[5])])
+    du = K @ dx + kff
+    dxn = A @ dx + B @ du + Lk[:6] - xn
+    om = Lk[int(cut[3]) : int(cut[4])] + W @ dxn
+    return ca.Function("rti_fw", [dx, fcol], [dxn, ca.vertcat(du, P @ dx + p, om)])
+
 
 class RTISolver:
     """The QP workspace of the RTI backend (built once per NMPC).
@@ -42,8 +96,27 @@ class RTISolver:
 
     def __init__(self, robot: OmniRobot, N: int, dt: float, weights: MPCWeights, limits: Limits, options: MPCOptions) -> None:
         self.N, self.n = N, robot.nu
-        n = self.n
         self.limits, self.options = limits, options
+        self.speed_limited = math.isfinite(limits.omega_max)
+        pattern = self._build_linearisation(robot, N, dt, options)
+        A0 = self._build_constraint_matrix(N, self.n, pattern)
+        self._setup_osqp(N, self.n, weights, A0, options)
+        self._bind_buffers(N, self.n)
+        self.riccati = options.rti_riccati
+        if self.riccati:
+            self._build_riccati(N, self.n, self._cut)
+
+    def _build_linearisation(self, robot: OmniRobot, N: int, dt: float, options: MPCOptions) -> list[np.ndarray]:
+        """The mapped Function ``self.lin`` giving every stage's linearisation in one call,
+        and the scaling of the wheel-speed rows.
+
+        Returns
+        -------
+        list of numpy.ndarray
+            The structural nonzeros ``(row, col)``, shape (nnz, 2), of the Jacobians
+            ``A = dF/dx``, ``B = dF/du`` and ``W = d omega / dx``.
+        """
+        n = self.n
         F = robot.discrete(dt, "rk4", options.substeps)
         # One input column [x_k; u_k; x_{k+1}] and one output column [F, vec A, vec B, omega,
         # vec W] per stage: a single NumPy<->DM conversion each way per sample.
@@ -61,16 +134,24 @@ class RTISolver:
         lin = stage.map(N)
         self._cut = np.cumsum([0, 6, len(pat[0]), len(pat[1]), n, len(pat[2])])
         self.lin = compile_function(lin) if options.compiled else lin
-        self.speed_limited = math.isfinite(limits.omega_max)
         # Wheel-speed rows divided by their norm (~1/r, 25 here): unscaled, OSQP's one rho for
         # every bound row made the ADMM take 4-12x the iterations whenever a torque bound was
         # active (the first step from task A's start: 770, now 60), and its absolute tolerance
         # meant 25x more in these rows than in the others.
         w0 = np.asarray(ca.Function("jw", [xn], [JW])(np.zeros(6)))
-        self._w_scale = 1.0 / np.maximum(np.linalg.norm(w0, axis=1), 1e-12)  # per wheel (s/rad)
+        self._w_scale = 1.0 / np.maximum(np.linalg.norm(w0, axis=1), _MIN_ROW_NORM)  # per wheel (s/rad)
         self._w_scale_nz = np.tile(self._w_scale[pat[2][:, 0]], N)
         self._w_scale_rows = np.tile(self._w_scale, N)
+        return pat
 
+    def _build_constraint_matrix(self, N: int, n: int, pat: list[np.ndarray]) -> sp.csc_matrix:
+        """The constraint matrix's sparsity, fixed once: rows of the initial state, the
+        dynamics, the torque bounds and (with a finite speed limit) the wheel-speed bounds.
+
+        Records where the values of ``A``, ``B`` and ``W`` go (``self._sA``, ``_sB``, ``_sW``
+        into ``self._vals``, permuted to CSC order by ``self._perm``) so that each sample
+        updates them in place. Returns the matrix with the Jacobian entries zero.
+        """
         nxv = 6 * (N + 1)
         self.nz = nxv + n * N
         self._ucol = lambda k: nxv + n * k
@@ -114,9 +195,11 @@ class RTISolver:
         ids = np.arange(1, len(vals) + 1, dtype=float)
         A_ids = sp.coo_matrix((ids, (rows, cols)), shape=(self.m, self.nz)).tocsc()
         self._perm = A_ids.data.astype(int) - 1
-        A0 = sp.csc_matrix((self._vals[self._perm], A_ids.indices, A_ids.indptr), shape=(self.m, self.nz))
         self._rows = dict(dyn=r_dyn, inp=r_in, w=r_w)
+        return sp.csc_matrix((self._vals[self._perm], A_ids.indices, A_ids.indptr), shape=(self.m, self.nz))
 
+    def _setup_osqp(self, N: int, n: int, weights: MPCWeights, A0: sp.csc_matrix, options: MPCOptions) -> None:
+        """The diagonal cost and the OSQP workspace ``self.qp`` (bounds set each sample)."""
         Q = np.asarray(weights.Q)
         R = weights.R_diag(n)
         Qf = weights.terminal * Q
@@ -141,9 +224,11 @@ class RTISolver:
         self._l = np.empty(self.m)
         self._u = np.empty(self.m)
         self._y: np.ndarray | None = None
-        # Zero-copy evaluation of the linearisation (Function.buffer): CasADi reads and writes
-        # these flat arrays in place (column-major views), which saves ~80 us per sample of
-        # NumPy<->DM conversion against ~6 us of evaluation.
+
+    def _bind_buffers(self, N: int, n: int) -> None:
+        """Zero-copy evaluation of the linearisation (Function.buffer): CasADi reads and writes
+        these flat arrays in place (column-major views), which saves ~80 us per sample of
+        NumPy<->DM conversion against ~6 us of evaluation."""
         nrow = int(self._cut[-1])
         self._zflat = np.zeros((12 + n) * N)
         self._rflat = np.zeros(nrow * N)
@@ -155,9 +240,6 @@ class RTISolver:
         self._q = np.empty(self.nz)
         self._x0 = np.zeros(self.nz)
         self._e0 = np.zeros(6)
-        self.riccati = options.rti_riccati
-        if self.riccati:
-            self._build_riccati(N, n, self._cut)
 
     def _build_riccati(self, N: int, n: int, cut: np.ndarray) -> None:
         """The QP without its inequality rows, solved exactly by a Riccati recursion.
@@ -172,40 +254,8 @@ class RTISolver:
         spA, spB, spW = self._sparsity
         nrow = int(cut[-1])
         Q, R, Qf = (np.asarray(v, dtype=float) for v in (self._Q, self._R, self._Qf))
-        col = ca.SX.sym("col", nrow + 12 + n)
-        Lk, xn, qx, qu = col[:nrow], col[nrow : nrow + 6], col[nrow + 6 : nrow + 12], col[nrow + 12 :]
-        A = ca.SX(spA, Lk[int(cut[1]) : int(cut[2])])
-        B = ca.SX(spB, Lk[int(cut[2]) : int(cut[3])])
-        gap = Lk[:6] - xn
-        acc = ca.SX.sym("acc", 42)
-        P, p = ca.reshape(acc[:36], 6, 6), acc[36:]
-        Pg = P @ gap + p
-        PB = P @ B
-        H = ca.diag(ca.DM(R)) + B.T @ PB
-        G = PB.T @ A
-        h = qu + B.T @ Pg
-        C = ca.chol(H)  # upper triangular, H = C^T C; NaN when H is not positive definite
-        KK = -ca.solve(C, ca.solve(C.T, ca.horzcat(G, h)))
-        K, kff = KK[:, :6], KK[:, 6]
-        Pk = ca.diag(ca.DM(Q)) + A.T @ P @ A + G.T @ K
-        Pk = 0.5 * (Pk + Pk.T)
-        pk = qx + A.T @ Pg + G.T @ kff
-        bw = ca.Function("rti_bw", [acc, col], [ca.vertcat(ca.vec(Pk), pk), ca.vertcat(ca.vec(K), kff)])
-        # forward: dx_k -> dx_{k+1}, with du_k, the costate P_k dx_k + p_k and omega_k + W dx_{k+1}
-        dx = ca.SX.sym("dx", 6)
-        fcol = ca.SX.sym("fcol", 7 * n + nrow + 6 + 42)
-        K = ca.reshape(fcol[: 6 * n], n, 6)
-        kff = fcol[6 * n : 7 * n]
-        Lk = fcol[7 * n : 7 * n + nrow]
-        xn = fcol[7 * n + nrow : 7 * n + nrow + 6]
-        P, p = ca.reshape(fcol[7 * n + nrow + 6 : -6], 6, 6), fcol[-6:]
-        A = ca.SX(spA, Lk[int(cut[1]) : int(cut[2])])
-        B = ca.SX(spB, Lk[int(cut[2]) : int(cut[3])])
-        W = ca.SX(spW, Lk[int(cut[4]) : int(cut[5])])
-        du = K @ dx + kff
-        dxn = A @ dx + B @ du + Lk[:6] - xn
-        om = Lk[int(cut[3]) : int(cut[4])] + W @ dxn
-        fw = ca.Function("rti_fw", [dx, fcol], [dxn, ca.vertcat(du, P @ dx + p, om)])
+        bw = _riccati_backward_step(spA, spB, cut, n, Q, R)
+        fw = _riccati_forward_step(spA, spB, spW, cut, n)
 
         Zm = ca.MX.sym("zbar", 12 + n, N)
         Lm = ca.MX.sym("lin", nrow, N)
@@ -223,6 +273,11 @@ class RTISolver:
         lam = ca.vertcat(ca.vec(outs[n : n + 6, :]), lamN)
         f = ca.Function("rti_riccati", [Zm, Lm, qm, e0], [z, lam, ca.vec(outs[n + 6 :, :])], ["zbar", "lin", "q", "e0"], ["z", "lam", "omega"])
         self.lq = compile_function(f) if self.options.compiled else f
+        self._bind_riccati_buffers(N, n)
+
+    def _bind_riccati_buffers(self, N: int, n: int) -> None:
+        """Zero-copy evaluation of the Riccati step: it reads the linearisation's buffers and
+        writes the step ``z``, the costates and the linearised wheel speeds in place."""
         self._lq_z = np.zeros(self.nz)
         self._lq_lam = np.zeros(6 * (N + 1))
         self._lq_om = np.zeros(n * N)

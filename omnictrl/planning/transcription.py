@@ -140,7 +140,8 @@ class MultipleShooting:
             if not self.check_midpoints:
                 break
             zd = f(z, tau)
-            # In body coordinates: q' = R(phi) nu, q'' = R (nu' + S(omega) nu), S nu = [-w vy, w vx, 0].
+            # In body coordinates (twist = [vx, vy, w] = z[3:]): q' = R(phi) twist,
+            # q'' = R (twist' + S(w) twist), S twist = [-w vy, w vx, 0] (Snu below).
             qd = zd[:3]
             Snu = ca.vertcat(-z[5] * z[4], z[5] * z[3], 0)
             c, sn = ca.cos(z[2]), ca.sin(z[2])

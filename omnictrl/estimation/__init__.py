@@ -1,0 +1,7 @@
+"""State estimation: from sensor readings to the state a controller acts on."""
+
+from .base import Estimate, EstimationRecord, Estimator
+from .ekf import EKF
+from .odometry import Odometry
+
+__all__ = ["EKF", "Estimate", "EstimationRecord", "Estimator", "Odometry"]
