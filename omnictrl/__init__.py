@@ -13,7 +13,7 @@ from __future__ import annotations
 from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .errors import ConfigError, OmniCtrlError, SolverFailed
-from .estimation import EKF, Odometry
+from .estimation import EKF, MHE, Odometry
 from .integrators import Method
 from .inverse import (
     FeasibilityReport,
@@ -120,6 +120,7 @@ __all__ = [
     "paper_case",
     "simulate",
     "EKF",
+    "MHE",
     "Encoders",
     "Odometry",
     "Gyro",

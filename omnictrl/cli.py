@@ -397,6 +397,54 @@ def _disturbances(args: argparse.Namespace):
     )
 
 
+#: The sensors of ``--estimator`` when ``--sensors`` is not given: what a typical indoor
+#: omnidirectional robot has (2048-count encoders, a MEMS gyro, a 10 Hz pose fix 50 ms late).
+DEFAULT_SENSORS = "encoders,gyro,pose@10Hz+50ms"
+ESTIMATORS = ("truth", "ekf", "mhe", "odometry")
+
+
+def _add_estimation_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("sensors and state estimation")
+    g.add_argument(
+        "--sensors",
+        default=None,
+        metavar="SPEC",
+        help=f"what the robot measures, e.g. '{DEFAULT_SENSORS}' (the default with --estimator), 'encoders:4096,gyro,pose@5Hz+100ms~0.02'",
+    )
+    g.add_argument("--estimator", choices=ESTIMATORS, default="truth", help="what the controller sees: the true state, or an estimate from the sensors")
+
+
+def _estimation(args: argparse.Namespace, robot: OmniRobot) -> Callable[[float], object] | None:
+    """A factory ``dt -> estimator`` for ``--estimator`` (None for ``truth``); bad
+    ``--sensors`` or a noise option with an estimator are one-line ConfigErrors."""
+    from .estimation import EKF, MHE, Odometry
+    from .sensors import SensorSuite, parse_sensors
+
+    kind = V.choice("--estimator", args.estimator, ESTIMATORS)
+    if kind == "truth":
+        if args.sensors:
+            raise ConfigError.field("--sensors", args.sensors, "given only with --estimator ekf, mhe or odometry")
+        return None
+    if args.noise:
+        raise ConfigError.field("--noise", args.noise, "0 with --estimator (the sensors model the measurement noise)")
+    try:
+        sensors = parse_sensors(DEFAULT_SENSORS if args.sensors is None else args.sensors)
+    except ConfigError as e:
+        raise ConfigError(f"--{e}" if str(e).startswith("sensors") else f"--sensors: {e}") from None
+    if not sensors:
+        raise ConfigError.field("--sensors", args.sensors, f"at least one sensor with --estimator {kind}, e.g. '{DEFAULT_SENSORS}'")
+    cls = {"ekf": EKF, "mhe": MHE, "odometry": Odometry}[kind]
+
+    def make(dt: float):
+        return cls(robot, SensorSuite(sensors, dt, seed=args.seed), dt)
+
+    try:
+        make(0.05)  # checks the sensors against the estimator now: one-line errors before any run
+    except ConfigError as e:
+        raise ConfigError(f"--sensors: {e}") from None
+    return make
+
+
 def _add_closed_loop_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("closed loop")
     g.add_argument("--T", type=_POS, default=None, help="duration (s); default the reference's duration or period")
@@ -411,14 +459,31 @@ def _add_closed_loop_args(p: argparse.ArgumentParser) -> None:
 
 def _write_closed_loop(res, robot: OmniRobot, out: Path, title: str) -> dict:
     from .fileio import savefig
-    from .plotting import plot_closed_loop
+    from .plotting import plot_closed_loop, plot_estimation
 
     out.mkdir(parents=True, exist_ok=True)
     res.to_csv(out / "closed_loop.csv")
     res.to_json(out / "summary.json")
     fig, _ = plot_closed_loop(res, robot.params, title=title)
     savefig(fig, out / "closed_loop.png", dpi=100)
+    if res.estimation is not None:
+        fig, _ = plot_estimation(res)
+        savefig(fig, out / "estimation.png", dpi=100)
     return res.summary()
+
+
+def _estimation_line(res) -> str:
+    """The estimation part of a closed-loop result line ("" without an estimator)."""
+    es = res.estimation
+    if es is None:
+        return ""
+    nees = es.nees
+    rej = sum(es.rejected.values())
+    return (
+        f"; {es.estimator}: estimation RMSE {es.position_rmse * 1e3:.3f} mm, {es.heading_rmse * 1e3:.3f} mrad"
+        + (f", NEES mean {float(np.mean(nees)):.2f} (6 if consistent)" if nees is not None else ", no finite covariance")
+        + (f", {rej} outliers rejected" if rej else "")
+    )
 
 
 def cmd_mpc(args: argparse.Namespace) -> int:
@@ -430,12 +495,17 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     robot = _robot(args)
     ref = _reference(args, robot)
     T = _whole_periods(args.T if args.T is not None else ref.duration, args.dt)
+    make = _estimation(args, robot)
     ctrl = NMPC(
         robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp, offset_free=args.offset_free)
     )
     plant, dist = _plant(args, robot), _disturbances(args)
-    res = closed_loop(plant, ctrl, ref, T, disturbances=dist, progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
-    s = _write_closed_loop(res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}; {run_conditions(robot.params, plant.params, dist)}")
+    est = None if make is None else make(args.dt)
+    seen = "true state" if est is None else f"{args.estimator.upper() if args.estimator != 'odometry' else 'odometry'} estimate from {args.sensors or DEFAULT_SENSORS}"
+    res = closed_loop(plant, ctrl, ref, T, disturbances=dist, estimator=est, progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
+    s = _write_closed_loop(
+        res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}, on the {seen}; {run_conditions(robot.params, plant.params, dist)}"
+    )
     fallbacks = f"fallbacks {res.fallbacks}"
     if res.fallbacks:
         # Which fallback carried the robot, and the most frequent reason.
@@ -446,7 +516,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     print(
         f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
         f"heading RMSE {res.heading_rmse:.2e} rad; step median {res.solve_time_median * 1e3:.3f} ms, "
-        f"p95 {res.solve_time_p95 * 1e3:.3f} ms; {fallbacks}; {res.limits_report.summary_line()}; wrote closed_loop.csv/png, summary.json to {args.out}"
+        f"p95 {res.solve_time_p95 * 1e3:.3f} ms; {fallbacks}; {res.limits_report.summary_line()}{_estimation_line(res)}; "
+        f"wrote closed_loop.csv/png{', estimation.png' if res.estimation is not None else ''}, summary.json to {args.out}"
     )
     return 0
 
@@ -643,10 +714,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     plant = _plant(args, model)
     ref = Lemniscate(center=args.center, amplitude=args.amplitude, period=args.period)
     gains = design_pi(model, args.bandwidth, args.phase_margin)
-    results = compare_controllers(model, plant, ref, _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100), gains=gains, disturbances=_disturbances(args))
-    rows = write_comparison(results, model.params, args.out, title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args))}")
-    for r in rows:
-        print(f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m; {r['limits']}")
+    make = _estimation(args, model)
+    T = _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100)
+    results = compare_controllers(model, plant, ref, T, gains=gains, disturbances=_disturbances(args), estimation=make)
+    seen = "" if make is None else f"; controllers see the {args.estimator} estimate from {args.sensors or DEFAULT_SENSORS}"
+    rows = write_comparison(results, model.params, args.out, title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args))}{seen}")
+    for r, res in zip(rows, results.values()):
+        print(
+            f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m; {r['limits']}"
+            + _estimation_line(res)
+        )
     print(f"wrote compare.csv, compare.md, compare.json, compare.png to {args.out}")
     return 0
 
@@ -851,6 +928,7 @@ def _add_mpc_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--offset-free", type=_checked(V.in_range, lo=0.0, hi=1.0), default=0.0, metavar="GAIN", help="torque-offset estimator gain in [0, 1] (0: off; 0.2 is a good start)")
     _add_reference_args(p)
     _add_closed_loop_args(p)
+    _add_estimation_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_mpc)
 
@@ -918,6 +996,7 @@ def _add_compare_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bandwidth", type=_POS, default=20.0, help="velocity-loop design bandwidth (rad/s)")
     p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity-loop design phase margin (deg)")
     _add_closed_loop_args(p)
+    _add_estimation_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_compare)
 

@@ -363,7 +363,7 @@ def _estimation_arrays(es: EstimationRecord | None) -> dict:
     if es is None:
         return {}
     out = {
-        "est.estimator": np.array(es.estimator), "est.t": es.t, "est.x": es.x, "est.P": es.P, "est.truth": es.truth,
+        "est.estimator": np.array(es.estimator), "est.sensors": np.array(es.sensors), "est.t": es.t, "est.x": es.x, "est.P": es.P, "est.truth": es.truth,
         "est.nis_t": es.nis_t, "est.nis_value": es.nis_value, "est.nis_kind": np.asarray(es.nis_kind, dtype=str),
         "est.nis_dof": es.nis_dof, "est.rejected_kinds": np.array(list(es.rejected), dtype=str),
         "est.rejected_counts": np.array(list(es.rejected.values()), dtype=int),
@@ -377,7 +377,7 @@ def _estimation_from(d: dict) -> EstimationRecord | None:
     if "est.x" not in d:
         return None
     return EstimationRecord(
-        estimator=str(d["est.estimator"]), t=d["est.t"], x=d["est.x"], P=d["est.P"], truth=d["est.truth"],
+        estimator=str(d["est.estimator"]), sensors=str(d["est.sensors"]) if "est.sensors" in d else "", t=d["est.t"], x=d["est.x"], P=d["est.P"], truth=d["est.truth"],
         d=d.get("est.d"), nis_t=d["est.nis_t"], nis_value=d["est.nis_value"], nis_kind=d["est.nis_kind"],
         nis_dof=d["est.nis_dof"],
         rejected={str(k): int(v) for k, v in zip(d["est.rejected_kinds"], d["est.rejected_counts"])},
@@ -409,10 +409,11 @@ class _EstimateLog:
         for kind in e.rejected:
             self.rejected[str(kind)] = self.rejected.get(str(kind), 0) + 1
 
-    def finish(self, estimator: str) -> EstimationRecord:
+    def finish(self, estimator: str, sensors: str) -> EstimationRecord:
         nis = self.nis
         return EstimationRecord(
-            estimator=estimator, t=self.t, x=self.x, P=self.P, truth=self.truth, d=self.d,
+            estimator=estimator,
+            sensors=sensors, t=self.t, x=self.x, P=self.P, truth=self.truth, d=self.d,
             nis_t=np.array([r[0] for r in nis], dtype=float), nis_kind=np.array([r[1] for r in nis], dtype=str),
             nis_value=np.array([r[2] for r in nis], dtype=float), nis_dof=np.array([r[3] for r in nis], dtype=int),
             rejected=dict(self.rejected),
@@ -442,6 +443,7 @@ def closed_loop(
     sensors: _sensors.SensorSuite | Sequence | str | None = None,
     estimator: Estimator | None = None,
     x0_estimate: object | None = None,
+    observe: str = "estimate",
     progress: Callable[[int, int], None] | None = None,
     name: str = "",
 ) -> ClosedLoopResult:
@@ -478,6 +480,10 @@ def closed_loop(
     x0_estimate : array_like, optional
         The estimator's initial mean (default ``x0``: the start is known; its covariance is the
         estimator's own ``P0``).
+    observe : {"estimate", "truth"}
+        With an estimator: the controller sees the estimate (default), or the true state while
+        the estimator still runs and its disturbance estimate still goes to the controller (a
+        diagnostic that separates the disturbance estimate's effect from the state estimate's).
     progress : callable(k, K), optional
         Called after each sample (for progress bars).
     name : str, optional
@@ -490,7 +496,7 @@ def closed_loop(
         Tracking errors are the true state against the reference; with an estimator, the
         estimation errors (estimate against the true state), NEES and NIS are reported too.
     """
-    setup = _Setup.check(plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, progress, name)
+    setup = _Setup.check(plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, observe, progress, name)
     run = _Run(setup)
     for k in range(setup.K):
         run.sample(k)
@@ -511,13 +517,14 @@ class _Setup:
     estimator: Estimator | None
     x0: np.ndarray
     x0_estimate: np.ndarray
+    observe: str
     K: int
     m: int
     dtc: float
     name: str
 
     @classmethod
-    def check(cls, plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, progress, name) -> _Setup:
+    def check(cls, plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, observe, progress, name) -> _Setup:
         if not isinstance(controller, Controller):
             raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
         dtc = V.positive("controller.dt", controller.dt, unit="s")
@@ -550,8 +557,9 @@ class _Setup:
             raise ConfigError.field("disturbances.noise_std", dist.noise_std, "0 with an estimator (the sensors model the measurement noise)")
         x0 = reference.state(0.0) if x0 is None else check_state(x0)
         x0e = x0 if x0_estimate is None else check_state(x0_estimate, "x0_estimate")
+        observe = V.choice("observe", observe, ("estimate", "truth"))
         name = V.text("name", name) or _default_run_name(controller, reference)
-        return cls(plant, controller, reference, dist, suite, estimator, x0, x0e, K, m, dtc, name)
+        return cls(plant, controller, reference, dist, suite, estimator, x0, x0e, observe, K, m, dtc, name)
 
 
 def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
@@ -615,7 +623,7 @@ class _Run:
         self.est.record(k, e, x)
         if e.d is not None and isinstance(s.controller, DisturbanceAware):
             s.controller.set_disturbance(e.d)
-        return check_measurement(e.x)
+        return check_measurement(e.x) if s.observe == "estimate" else x.copy()
 
     def sample(self, k: int) -> None:
         s = self.s
@@ -665,5 +673,5 @@ class _Run:
             limits_omega=s.plant.limits.omega_max,
             name=s.name,
             messages=self.messages,
-            estimation=None if self.est is None else self.est.finish(type(s.estimator).__name__),
+            estimation=None if self.est is None else self.est.finish(type(s.estimator).__name__, _sensors.describe(s.suite)),
         )

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 
+from . import validation as V
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
+from .estimation import Estimator
 from .fileio import savefig, write_csv, write_json, write_text
 from .model import OmniRobot
 from .mpc import NMPC, MPCOptions
@@ -26,16 +29,24 @@ def compare_controllers(
     velocity_dt: float = 0.005,
     mpc_dt: float = 0.05,
     horizon: int = 20,
+    estimation: Callable[[float], Estimator] | None = None,
 ) -> dict[str, ClosedLoopResult]:
     """Run the three controllers on ``plant`` (designed on ``model``) with the same reference,
-    start and disturbances. Returns the closed-loop results by name."""
+    start and disturbances. Returns the closed-loop results by name.
+
+    ``estimation``, if given, builds an estimator (with its sensor suite) for a control period
+    (s): each controller then sees only its own estimator's estimate."""
+    V.callable_or_none("estimation", estimation, "a callable dt -> estimator, or None")
     ctrls = {
         "velocity loop (PI + pose feedback + feed-forward)": VelocityLoop(model, gains, dt=velocity_dt),
         "NMPC (RTI)": NMPC(model, horizon=horizon, dt=mpc_dt, backend="rti"),
         "NMPC (RTI, offset-free 0.2)": NMPC(model, horizon=horizon, dt=mpc_dt, backend="rti", options=MPCOptions(offset_free=0.2)),
         "feed-forward only": FeedForward(model, dt=velocity_dt),
     }
-    return {name: closed_loop(plant, c, reference, T, x0=x0, disturbances=disturbances, name=name) for name, c in ctrls.items()}
+    return {
+        name: closed_loop(plant, c, reference, T, x0=x0, disturbances=disturbances, estimator=None if estimation is None else estimation(c.dt), name=name)
+        for name, c in ctrls.items()
+    }
 
 
 def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str | Path, *, title: str = "") -> list[dict]:

@@ -85,7 +85,7 @@ class Controller(Protocol):
 class DisturbanceAware(Protocol):
     """A controller that can use an estimator's wheel-torque disturbance estimate (N m; the
     plant acts as if it received ``u + d``): :func:`omnictrl.closed_loop` passes the estimate
-    of an estimator that has one before every step."""
+    of an estimator that has one before every step (the NMPC uses it when it is offset-free)."""
 
     def set_disturbance(self, d: np.ndarray | None) -> None: ...
 

@@ -26,6 +26,7 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Polygon
 from matplotlib.ticker import FixedLocator, FuncFormatter, LogLocator, MaxNLocator, NullFormatter, NullLocator
 
+from .errors import ConfigError
 from .geometry import footprint_radius
 from .params import Limits, RobotParams
 from .trajectory import Trajectory
@@ -1316,7 +1317,7 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
 
     es = result.estimation
     if es is None:
-        raise ValueError("the result has no estimation record (run closed_loop with an estimator)")
+        raise ConfigError.field("result.estimation", None, "an EstimationRecord: run closed_loop with an estimator")
     has_d = es.d is not None
     fig = Figure(figsize=(14, 11 if has_d else 8.5), layout="constrained")
     gs = fig.add_gridspec(3 if has_d else 2, 3)
@@ -1379,6 +1380,7 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
         f"{np.degrees(es.heading_rmse):.3g} deg, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
         + (f", NEES mean {np.mean(nees):.3g} (6 if consistent)" if nees is not None else "")
         + f"; outliers rejected {rej}"
+        + (f"; sensors: {es.sensors}" if es.sensors else "")
     )
     _suptitle(fig, head + (": " + title if title else ""), fontsize=10)
     return fig, axes

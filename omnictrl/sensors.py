@@ -34,7 +34,7 @@ import numpy as np
 from . import validation as V
 from .errors import ConfigError
 
-__all__ = ["Encoders", "Gyro", "Measurement", "PoseFix", "SensorSuite", "parse_sensors"]
+__all__ = ["Encoders", "Gyro", "Measurement", "PoseFix", "SensorSuite", "describe", "parse_sensors"]
 
 
 @dataclass(frozen=True)
@@ -483,6 +483,25 @@ _PATTERNS = {
     "gyro": re.compile(rf"gyro(?:@(?P<rate>{_NUM})hz)?"),
     "pose": re.compile(rf"pose(?:@(?P<rate>{_NUM})hz)?(?:\+(?P<lat>{_NUM})(?P<unit>ms|s))?(?:~(?P<std>{_NUM}))?"),
 }
+
+
+def describe(sensors: SensorSuite | Sequence[_Sensor]) -> str:
+    """A short description of sensors for titles and reports, e.g. ``"encoders 2048
+    counts/rev, gyro, pose fix 10 Hz 50 ms late (std 10 mm, 10 mrad)"``."""
+    items = sensors.sensors if isinstance(sensors, SensorSuite) else list(sensors)
+    out = []
+    for s in items:
+        rate = f" @ {s.rate:g} Hz" if getattr(s, "rate", None) is not None and not isinstance(s, PoseFix) else ""
+        if isinstance(s, Encoders):
+            out.append(f"encoders {s.counts_per_rev} counts/rev{rate}")
+        elif isinstance(s, Gyro):
+            out.append(f"gyro{rate}")
+        elif isinstance(s, PoseFix):
+            sd = np.broadcast_to(np.asarray(s.std, dtype=float), (3,))
+            out.append(f"pose fix {s.rate:g} Hz {s.latency * 1e3:g} ms late (std {sd[0] * 1e3:.3g} mm, {sd[2] * 1e3:.3g} mrad)")
+        else:
+            out.append(type(s).__name__)
+    return ", ".join(out)
 
 
 def parse_sensors(spec: str) -> list[_Sensor]:

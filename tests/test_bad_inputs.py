@@ -443,6 +443,14 @@ CLI_MPC = [
     ("seed -1", ["--seed", "-1"], "--seed"),
     ("horizon x", ["--horizon", "x"], "--horizon"),
     ("mismatch -1", ["--mismatch", "-1"], "--mismatch"),
+    ("estimator unknown", ["--estimator", "kalman"], "--estimator"),
+    ("sensors without estimator", ["--sensors", "gyro"], "--sensors"),
+    ("sensors unknown part", ["--estimator", "ekf", "--sensors", "lidar"], "--sensors"),
+    ("sensors pose rate 0", ["--estimator", "ekf", "--sensors", "pose@0Hz"], "--sensors"),
+    ("sensors latency off the grid", ["--estimator", "ekf", "--sensors", "encoders,pose@10Hz+33ms"], "--sensors"),
+    ("sensors empty", ["--estimator", "ekf", "--sensors", ""], "--sensors"),
+    ("odometry without encoders", ["--estimator", "odometry", "--sensors", "gyro"], "--sensors"),
+    ("noise with an estimator", ["--estimator", "ekf", "--noise", "0.001"], "--noise"),
 ]
 CLI_TUNE = [
     ("dt 0", ["--dt", "0"], "--dt"),
@@ -458,6 +466,8 @@ CLI_COMPARE = [
     ("T below one period", ["--T", "0.01"], "--T"),
     ("seed -1", ["--seed", "-1"], "--seed"),
     ("bandwidth 0", ["--bandwidth", "0"], "--bandwidth"),
+    ("estimator unknown", ["--estimator", "kalman"], "--estimator"),
+    ("sensors unknown part", ["--estimator", "mhe", "--sensors", "lidar"], "--sensors"),
 ]
 CLI_PARAMS = [
     ("out a folder", ["--out", "{root}"], "--out"),

@@ -193,6 +193,11 @@ def build_data(robot3: oc.OmniRobot) -> dict:
         "NMPC (RTI)": oc.closed_loop(plant, oc.NMPC(robot3, horizon=10, dt=0.05, backend="rti"), ref8, 8.0, disturbances=dist, name="NMPC (RTI)"),
         "feed-forward only": oc.closed_loop(plant, oc.FeedForward(robot3, dt=0.005), ref8, 8.0, disturbances=dist, name="feed-forward only"),
     }
+    suite = oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, latency=0.05)], dt=0.05, seed=0)
+    mpc_of = oc.NMPC(robot3, horizon=10, dt=0.05, backend="rti", options=oc.MPCOptions(offset_free=0.2))
+    d["ekf_loop"] = oc.closed_loop(plant, mpc_of, ref8, 8.0, estimator=oc.EKF(robot3, suite, 0.05), name="NMPC (RTI) on the EKF")
+    odo = oc.Odometry(robot3, oc.SensorSuite([oc.Encoders(2048), oc.Gyro()], dt=0.05, seed=0), 0.05)
+    d["odometry_loop"] = oc.closed_loop(plant, oc.NMPC(robot3, horizon=10, dt=0.05, backend="rti"), ref8, 8.0, estimator=odo, name="NMPC (RTI) on odometry")
     r4 = oc.OmniRobot(oc.RobotParams.four_wheel())
     d["robot4"] = r4
     d["violating"] = oc.closed_loop(r4, oc.FeedForward(r4, dt=0.05), oc.Line([0, 0, 0], [2, 1, 1.57], 2.0), 2.0)
@@ -250,6 +255,8 @@ FIGURES = {
     "sweep": lambda d: P.plot_sweep(d["sweep_rows"], task=d["task"]),
     "sweep_no_task": lambda d: P.plot_sweep(d["sweep_rows"]),
     "montecarlo": lambda d: P.plot_monte_carlo(d["mc_rows"], task=d["task"]),
+    "estimation": lambda d: P.plot_estimation(d["ekf_loop"]),
+    "estimation_odometry": lambda d: P.plot_estimation(d["odometry_loop"]),
     "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
 }
 PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
@@ -270,7 +277,8 @@ def figs(data):
 def test_every_figure_function_is_covered():
     """A new figure function in plotting.py needs its entry in FIGURES."""
     drawn = {"plot_case", "plot_wheels", "plot_xy_time", "plot_path", "plot_states", "plot_wheel_signals", "plot_feasibility", "plot_replay",
-             "plot_plan", "plot_closed_loop", "plot_loop_bode", "plot_step_comparison", "plot_sweep", "plot_monte_carlo", "plot_comparison"}
+             "plot_plan", "plot_closed_loop", "plot_loop_bode", "plot_step_comparison", "plot_sweep", "plot_monte_carlo", "plot_comparison",
+             "plot_estimation"}
     assert {n for n in P.__all__ if n.startswith("plot_")} <= drawn | {"plot_xy"}  # plot_xy draws every path
 
 

@@ -2,6 +2,7 @@
 
 from .base import Estimate, EstimationRecord, Estimator
 from .ekf import EKF
+from .mhe import MHE
 from .odometry import Odometry
 
-__all__ = ["EKF", "Estimate", "EstimationRecord", "Estimator", "Odometry"]
+__all__ = ["EKF", "Estimate", "EstimationRecord", "Estimator", "MHE", "Odometry"]

@@ -95,6 +95,8 @@ class EstimationRecord:
         Its degrees of freedom.
     rejected : dict
         Measurements gated out as outliers, counted by kind.
+    sensors : str
+        What was measured (:func:`omnictrl.sensors.describe`).
     """
 
     estimator: str
@@ -108,6 +110,7 @@ class EstimationRecord:
     nis_kind: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=str))
     nis_dof: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     rejected: dict = field(default_factory=dict)
+    sensors: str = ""
 
     @property
     def error(self) -> np.ndarray:
@@ -187,6 +190,7 @@ class EstimationRecord:
         nees = self.nees
         return {
             "estimator": self.estimator,
+            "sensors": self.sensors,
             "position RMSE [m]": self.position_rmse,
             "heading RMSE [rad]": self.heading_rmse,
             "velocity RMSE [m/s]": self.velocity_rmse,

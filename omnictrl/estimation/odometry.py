@@ -60,7 +60,7 @@ class Odometry:
             raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite (omnictrl.sensors)")
         self.encoders = sensors.get("encoders")
         if self.encoders is None:
-            raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite with Encoders (odometry integrates the wheel angles)")
+            raise ConfigError.field("sensors", S.describe(sensors) or "no sensors", "a SensorSuite with Encoders (odometry integrates the wheel angles)")
         self.robot, self.sensors = robot, sensors
         self.dt = V.positive("dt", dt, unit="s")
         self.gyro = sensors.get("gyro") if V.flag("use_gyro", use_gyro) else None

@@ -139,7 +139,9 @@ class MPCOptions:
         error of the velocities is mapped back to a constant torque offset ``d`` that the
         plant adds to every command (unmodelled friction, mass error), filtered with this gain;
         the prediction then uses ``u + d`` and the cost penalises ``u + d - tau_ref``. This
-        gives the controller integral action against model error.
+        gives the controller integral action against model error. With an estimator in the
+        loop that estimates ``d`` (``closed_loop(..., estimator=EKF(...))``), its estimate
+        replaces this one (see :meth:`NMPC.set_disturbance`); any gain > 0 turns that on.
     fallback_samples : int or None
         After a failed solve, the previous good plan is followed for at most this many samples
         (``None``: its remaining horizon, ``horizon - 1``; larger values are cut to that, since

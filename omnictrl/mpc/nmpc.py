@@ -149,9 +149,12 @@ class NMPC(TrackingController):
 
     def set_disturbance(self, d: object | None) -> None:
         """Use an external estimate of the wheel-torque disturbance ``d`` (N m, ``nu`` values:
-        the plant acts as if it received ``u + d``), e.g. an EKF's, from the next step on, in
-        place of the internal offset estimator (``MPCOptions.offset_free``); ``None`` returns
-        to it. ``reset()`` forgets the estimate."""
+        the plant acts as if it received ``u + d``), e.g. an EKF's, from the next step on.
+
+        It matters only for an offset-free NMPC (``MPCOptions.offset_free > 0``), where it
+        replaces the internal one-step offset estimator; without offset-free action the
+        prediction has no disturbance. ``None`` returns to the internal estimator;
+        ``reset()`` forgets the estimate."""
         self._external_d = None if d is None else V.vector("d", d, self.nu, unit="N m")
 
     def step(self, x: object, t: float) -> ControlStep:
@@ -172,7 +175,7 @@ class NMPC(TrackingController):
         tmax = self.limits.tau_max
         if self._t_good is None:
             self._t_good = t  # the time without a good solve counts from the first step
-        if self._external_d is not None:
+        if self.options.offset_free > 0 and self._external_d is not None:
             self.offset = np.clip(self._external_d, -tmax, tmax)
         elif self.options.offset_free > 0 and self._last is not None:
             xp, up = self._last

@@ -1,0 +1,679 @@
+"""Moving-horizon estimation on the CasADi model: a bounded, warm-started NLP per sample.
+
+The estimator keeps a window of the last ``N + 1`` samples (nodes ``0..N``, node ``N`` the
+present) and, at every update, solves
+
+.. math::
+
+    \\min_{z_{0..N},\\, w_{0..N-1}} \\;
+    \\|z_0 - \\bar z\\|^2_{P_a^{-1}}
+    + \\sum_{k<N} \\|w_k\\|^2_{Q_w^{-1}}
+    + \\sum_{k \\le N} \\sum_{s} m_{k,s} \\|y_{k,s} - h_s(z_k)\\|^2_{R_s^{-1}}
+    \\quad \\text{s.t.} \\quad z_{k+1} = f(z_k, u_k, w_k), \\;
+    \\underline z \\le z_k \\le \\bar z_{\\max}
+
+over the same augmented state as :class:`~omnictrl.estimation.EKF`
+(``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n]``), whose prediction and
+measurement Functions it reuses (it builds one EKF and takes them from it: one model, one
+set of noise figures). ``m_{k,s}`` is a 0/1 mask parameter per node and sensor kind, so the
+NLP has one fixed structure whatever arrives; a late pose fix is placed at the node where it
+was *taken*, so its latency is handled exactly by the window.
+
+The process noise ``w_k = [w_tau, w_b, w_d]`` is the EKF's: a wheel-torque noise (N m) the
+plant receives on top of ``u + d``, and the random-walk steps of the gyro bias (rad/s) and of
+the torque disturbance (N m).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from enum import Enum
+
+import casadi as ca
+import numpy as np
+from scipy.stats import chi2
+
+from .. import sensors as S
+from .. import validation as V
+from ..codegen import compile_function
+from ..errors import ConfigError
+from ..model import OmniRobot
+from ..ocp import StagewiseNLP
+from .base import Estimate
+from .ekf import EKF, check_measurements, wrap_angle
+
+__all__ = ["MHE", "MHESolver", "ArrivalUpdate"]
+
+log = logging.getLogger(__name__)
+
+#: Sensor kinds in the order of the mask parameters.
+_KINDS = ("encoders", "gyro", "pose")
+
+#: FATROP's initial barrier parameter (as the NMPC's): the solves start from a shifted,
+#: nearly optimal guess.
+_FATROP_MU_INIT = 1e-2
+
+#: Return statuses that count as a converged solve.
+_OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_Becomes_Too_Small"}
+
+
+class MHESolver(str, Enum):
+    """How the MHE solves its window each sample."""
+
+    #: IPOPT to convergence (bounded by ``max_iter`` and ``max_solve_time``), with the
+    #: Gauss-Newton Hessian (the cost's; the model's second derivatives are left out).
+    IPOPT = "ipopt"
+    #: FATROP to convergence, exploiting the stage-wise structure (bounded by ``max_iter``),
+    #: with the exact Hessian (FATROP takes no Hessian of its own). It does not scale the
+    #: problem: with near-perfect sensors (weights ~1e13) its solves fail (and are counted).
+    FATROP = "fatrop"
+    #: One Gauss-Newton SQP iteration per sample from the shifted previous solution (the
+    #: real-time-iteration mode): one sparse KKT solve, the step projected on the bounds.
+    SQP_RTI = "sqp-rti"
+
+
+class ArrivalUpdate(str, Enum):
+    """Where the arrival cost's mean comes from when the window moves on."""
+
+    #: An EKF that runs ``N`` samples behind the present: the dropped node's measurements fused
+    #: into the previous arrival mean, then one model step. Each measurement is counted once.
+    FILTERED = "filtered"
+    #: The previous solution's node 1 (a smoothed estimate), with the covariance of the EKF step
+    #: linearised at that solution: what many MHE codes do (do-mpc); it counts the window's
+    #: measurements again in the arrival cost, and is overconfident.
+    SMOOTHED = "smoothed"
+
+
+class MHE:
+    """Moving-horizon estimator for an omnidirectional robot (same interface as the EKF).
+
+    Parameters
+    ----------
+    robot : OmniRobot
+        The model the window is constrained by.
+    sensors : SensorSuite
+        What the robot measures; the noise figures (encoder resolution, gyro noise and bias
+        walk, pose-fix covariance and latency) come from it, through the EKF it shares its
+        model with.
+    dt : float
+        Update period (s), one node per update.
+    horizon : int
+        Number of intervals ``N`` of the window (``N + 1`` nodes, ``N dt`` seconds). It must
+        cover the largest latency of the suite, or late fixes would fall out of it.
+    solver : {"sqp-rti", "ipopt", "fatrop"} or MHESolver
+        See :class:`MHESolver`. The default, one Gauss-Newton step per sample, gives the same
+        estimates as IPOPT to convergence on this (nearly linear) problem at a fraction of the
+        time (benchmarks/bench_estimation.py).
+    estimate_disturbance : bool
+        Augment the state with the wheel-torque disturbance ``d`` (N m).
+    estimate_gyro_bias : bool
+        Augment the state with the gyro bias (rad/s); ignored without a gyro.
+    process_noise : float
+        Standard deviation of the wheel-torque process noise (N m, > 0), as the EKF's.
+    disturbance_noise : float
+        Random-walk intensity of ``d`` (N m/sqrt(s)).
+    disturbance_std : float
+        Initial standard deviation of ``d`` (N m).
+    P0 : array_like or None
+        Initial covariance, ``(6, 6)`` or the full augmented one (see :class:`EKF`).
+    max_speed : float
+        Bound on ``|Xdot|`` and ``|Ydot|`` at every node (m/s; inf: none).
+    max_yaw_rate : float
+        Bound on ``|phidot|`` (rad/s; inf: none).
+    max_disturbance : float
+        Bound on every ``|d_i|`` (N m; inf: none).
+    max_iter : int
+        Iteration limit of one solve (IPOPT, FATROP; the RTI mode always takes one).
+    max_solve_time : float
+        Wall-time limit of one solve (s): IPOPT's ``max_wall_time``. FATROP has no time
+        limit (``max_iter`` bounds it); the RTI step is one linear solve of fixed size.
+    tol : float
+        Convergence tolerance of IPOPT and FATROP.
+    gate : float or None
+        Probability of the Mahalanobis (chi-square) gate, as the EKF's: a measurement whose
+        NIS against the prior exceeds the ``gate`` quantile of chi-square (its size as degrees
+        of freedom) is left out of the window (masked), counted in :attr:`rejected` and named
+        in ``Estimate.rejected``. ``None``: no gating.
+    arrival : {"filtered", "smoothed"} or ArrivalUpdate
+        How the arrival cost moves on with the window (see :class:`ArrivalUpdate`).
+    assume_no_latency : bool
+        Place every measurement at the present node (ignore ``t_taken``): wrong for late pose
+        fixes, offered to measure what the correct placement gains.
+    compiled : bool
+        Compiled C from the cache (:func:`omnictrl.codegen.build_nlpsol`; for ``"sqp-rti"``
+        the step's model data through :func:`omnictrl.codegen.compile_function`, ~20 s to
+        build once). It saves little here: the KKT solve dominates.
+
+    Attributes
+    ----------
+    failures : int
+        Solves that failed (an exception, a non-converged or non-finite result) since the
+        last reset; the estimate then is the shifted previous solution propagated with the
+        model (the solver's warm start).
+    dropped : int
+        Measurements taken before the window's first node, dropped.
+    covariance_resets : int
+        Times the arrival covariance stopped being positive definite and was reset to ``P0``.
+    rejected : dict
+        Measurements gated out, per kind, since the last reset.
+    projections : int
+        RTI steps that left the bounds and were projected back on them.
+    solve_times : list of float
+        Wall time of every solve since the last reset (s).
+    last_status : str
+        The last solve's status (the solver's return status, or the exception's message).
+
+    Notes
+    -----
+    *Filling.* The NLP always has ``N + 1`` nodes. While fewer than ``N`` samples have passed,
+    node 0 is the reset time and the nodes after the present carry no measurement: their
+    process noise is zero at the optimum and they do not change the estimate, which is node
+    ``k`` of the window (the same solution as an NLP grown to ``k + 1`` nodes).
+
+    *Arrival cost.* When the window moves, ``(zbar, P_a)`` takes one EKF step: the dropped
+    node's measurements (all of them: the window covers the latency) are fused, then one
+    prediction (``F P F^T + Q``, Jacobians of the model Function by CasADi). With
+    ``arrival="filtered"`` (the default) the mean is that EKF's own, an EKF running ``N``
+    samples behind, so each measurement is counted once; with ``"smoothed"`` it is the
+    previous solution's node 1 (do-mpc's choice), which counts the window's measurements
+    twice: on the benchmark run its position RMSE is twice the filtered one and its NEES
+    several times too large.
+
+    *Covariance.* ``Estimate.P`` is the covariance of the present node of the linearised
+    window problem: the arrival covariance propagated through the window by the EKF
+    recursion (fusing every masked measurement, predicting between nodes), which for the
+    linearised problem equals the inverse of the reduced Hessian's last-node block. It is
+    re-run at each update from the oldest node that received a measurement (linearised at
+    the new solution); the nodes before keep their values. The tests check it against the
+    EKF's covariance (within 5 %) and the NEES against its 6 degrees of freedom. The NIS of
+    a measurement is its residual at the warm start (the prior) against ``H P_prior H^T + R``.
+
+    *Heading.* The pose fix's heading residual is ``atan2(sin e, cos e)``, smooth and wrapped.
+    """
+
+    def __init__(
+        self,
+        robot: OmniRobot,
+        sensors: S.SensorSuite,
+        dt: float,
+        horizon: int = 20,
+        *,
+        solver: str | MHESolver = MHESolver.SQP_RTI,
+        estimate_disturbance: bool = True,
+        estimate_gyro_bias: bool = True,
+        process_noise: float = 0.02,
+        disturbance_noise: float = 0.05,
+        disturbance_std: float = 0.1,
+        P0: object = None,
+        max_speed: float = 10.0,
+        max_yaw_rate: float = 50.0,
+        max_disturbance: float = 5.0,
+        max_iter: int = 50,
+        max_solve_time: float = 0.1,
+        tol: float = 1e-6,
+        gate: float | None = 0.999,
+        arrival: str | ArrivalUpdate = ArrivalUpdate.FILTERED,
+        assume_no_latency: bool = False,
+        compiled: bool = False,
+    ) -> None:
+        self.dt = V.positive("dt", dt, unit="s")
+        self.horizon = V.integer("horizon", horizon, minimum=1, maximum=1000)
+        self.solver = V.choice("solver", solver, MHESolver)
+        V.positive("process_noise", process_noise, unit="N m")
+        self.max_speed = V.positive("max_speed", max_speed, allow_inf=True, unit="m/s")
+        self.max_yaw_rate = V.positive("max_yaw_rate", max_yaw_rate, allow_inf=True, unit="rad/s")
+        self.max_disturbance = V.positive("max_disturbance", max_disturbance, allow_inf=True, unit="N m")
+        self.max_iter = V.integer("max_iter", max_iter, minimum=1)
+        self.max_solve_time = V.positive("max_solve_time", max_solve_time, unit="s")
+        self.tol = V.positive("tol", tol)
+        self.arrival = V.choice("arrival", arrival, ArrivalUpdate)
+        self.gate = None if gate is None else V.in_range("gate", gate, 0.0, 1.0, lo_open=True, hi_open=True)
+        self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
+        self.compiled = V.flag("compiled", compiled)
+        # One model, one set of noise figures: the EKF's (it validates robot, sensors and the rest).
+        self._ekf = EKF(
+            robot,
+            sensors,
+            self.dt,
+            process_noise=process_noise,
+            estimate_disturbance=estimate_disturbance,
+            disturbance_noise=disturbance_noise,
+            disturbance_std=disturbance_std,
+            estimate_gyro_bias=estimate_gyro_bias,
+            gate=None,
+            P0=P0,
+            assume_no_latency=assume_no_latency,
+        )
+        ekf = self._ekf
+        self.robot, self.sensors = robot, sensors
+        self.process_noise = ekf.process_noise
+        self.estimate_disturbance, self.estimate_gyro_bias = ekf.estimate_disturbance, ekf.estimate_gyro_bias
+        self.nu, self.nz, self.index = ekf.nu, ekf.nz, ekf.index
+        lat = max([s.latency for s in sensors.sensors] + [0.0])
+        if not self.assume_no_latency and lat > self.horizon * self.dt + 1e-9:
+            raise ConfigError.field("horizon", horizon, f"at least {math.ceil(lat / self.dt - 1e-9)} samples (the pose fix's latency {lat:g} s at dt = {self.dt:g} s)")
+        self._R = {k: np.asarray(R, float) for k, R in ekf._R.items()}
+        self._H = {k: np.asarray(H, float) for k, (H, _) in ekf._affine.items()}
+        self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items()}
+        self._build()
+
+    # --- construction ------------------------------------------------------------------------
+
+    def _noise_layout(self) -> None:
+        """The process noise per interval, ``w = [w_tau (n), w_b, w_d (n)]``, and its weights."""
+        ekf, n, ix = self._ekf, self.nu, self.index
+        var = [self.process_noise**2] * n
+        E = []  # where each random-walk component enters the state
+        if self.estimate_gyro_bias and ekf.gyro.bias_random_walk > 0:
+            var.append(ekf.gyro.bias_random_walk**2 * self.dt)
+            E.append(ix["bias"].start)
+        if self.estimate_disturbance and ekf.disturbance_noise > 0:
+            var += [ekf.disturbance_noise**2 * self.dt] * n
+            E += list(range(ix["d"].start, ix["d"].stop))
+        self.nw = len(var)
+        self._w_var = np.array(var)
+        self._E = np.zeros((self.nz, self.nw))
+        for j, row in enumerate(E):
+            self._E[row, n + j] = 1.0
+
+    def _build(self) -> None:
+        self._noise_layout()
+        N, n, nz, nw, ix = self.horizon, self.nu, self.nz, self.nw, self.index
+        ekf = self._ekf
+        # Bounds on the nodes: velocities and the disturbance.
+        lbz, ubz = np.full(nz, -np.inf), np.full(nz, np.inf)
+        ubz[3:5], ubz[5] = self.max_speed, self.max_yaw_rate
+        ubz[ix["d"]] = self.max_disturbance
+        lbz[3:6], lbz[ix["d"]] = -ubz[3:6], -ubz[ix["d"]]
+        self._lbz, self._ubz = lbz, ubz
+
+        nlp = StagewiseNLP("SX")
+        for k in range(N + 1):
+            nlp.add_variables(k, f"z{k}", nz, lbz, ubz)
+            if k < N:
+                nlp.add_variables(k, f"w{k}", nw)
+        Z = [nlp[f"z{k}"] for k in range(N + 1)]
+        W = [nlp[f"w{k}"] for k in range(N)]
+        U = ca.SX.sym("u", n, N)
+        Ye = ca.SX.sym("y_enc", n, N + 1)
+        Yg = ca.SX.sym("y_gyro", 1, N + 1)
+        Yp = ca.SX.sym("y_pose", 3, N + 1)
+        M = ca.SX.sym("mask", 3, N + 1)
+        zbar = ca.SX.sym("zbar", nz)
+        Wa = ca.SX.sym("Pa_inv", nz, nz)
+        nlp.parameters(ca.vec(U), ca.vec(Ye), ca.vec(Yg), ca.vec(Yp), ca.vec(M), zbar, ca.vec(Wa))
+        self._p_slices = {}
+        o = 0
+        for name, size in (("u", n * N), ("enc", n * (N + 1)), ("gyro", N + 1), ("pose", 3 * (N + 1)), ("mask", 3 * (N + 1)), ("zbar", nz), ("Wa", nz * nz)):
+            self._p_slices[name] = slice(o, o + size)
+            o += size
+        self._np = o
+
+        z, u, w = ca.SX.sym("z", nz), ca.SX.sym("u", n), ca.SX.sym("w", nw)
+        zn = ekf.transition(z, u + w[:n]) + self._E @ w
+        #: ``(z, u, w) -> z_next``: the EKF's RK4 step with the process noise added.
+        self.step = ca.Function("mhe_step", [z, u, w], [zn], ["z", "u", "w"], ["z_next"])
+        for k in range(N):
+            nlp.add_constraint(Z[k + 1] - self.step(Z[k], U[:, k], W[k]), 0.0, 0.0, f"model (interval {k})", stage=k)
+
+        Re, Rg, Rp = (np.linalg.inv(self._R[s]) if s in self._R else None for s in _KINDS)
+        e0 = Z[0] - zbar
+        cost = ca.bilin(Wa, e0, e0)
+        iw = 1.0 / self._w_var
+        for k in range(N):
+            cost += ca.sum1(iw * W[k] ** 2)
+        for k in range(N + 1):
+            zk = Z[k]
+            if Re is not None:
+                r = Ye[:, k] - zk[ix["theta"]]
+                cost += M[0, k] * ca.bilin(Re, r, r)
+            if Rg is not None:
+                r = Yg[0, k] - ekf.measurement_models["gyro"](zk)[0]
+                cost += M[1, k] * Rg[0, 0] * r**2
+            if Rp is not None:
+                dphi = Yp[2, k] - zk[2]
+                r = ca.vertcat(Yp[0, k] - zk[0], Yp[1, k] - zk[1], ca.atan2(ca.sin(dphi), ca.cos(dphi)))
+                cost += M[2, k] * ca.bilin(Rp, r, r)
+        solver = self.solver
+        self._nlp = nlp
+        if solver is MHESolver.SQP_RTI:
+            self._build_rti(nlp, cost)
+        else:
+            self._build_nlpsol(nlp, cost)
+        self._zb = [nlp.block(f"z{k}") for k in range(N + 1)]
+        self._wb = [nlp.block(f"w{k}") for k in range(N)]
+        self._build_covariance()
+
+    def _build_rti(self, nlp: StagewiseNLP, cost) -> None:
+        """One Gauss-Newton SQP step as one Function ``(w, p) -> w_next``: the KKT system of the
+        QP with the cost's (constant) Hessian and the linearised model, solved by CasADi's sparse
+        QR linsol (the structure is analysed once). Bounds are enforced by projecting the step."""
+        w, p = nlp.w, nlp.p
+        data = ca.Function("mhe_gn_data", [w, p], [ca.hessian(cost, w)[0], ca.gradient(cost, w), nlp.g, ca.jacobian(nlp.g, w)])
+        if self.compiled:
+            data = compile_function(data)
+        W, Pm = ca.MX.sym("w", nlp.nw), ca.MX.sym("p", p.numel())
+        H, gr, g, J = data(W, Pm)
+        # Equilibrated: the weights span 1e0..1e13 (fine encoders, precise fixes), which left
+        # the plain KKT matrix numerically singular. Variables scaled by 1/sqrt(H_ii) (where
+        # H_ii > 1), model rows to unit norm.
+        sv = 1.0 / ca.sqrt(ca.fmax(ca.diag(H), 1.0))
+        Sv = ca.diag(sv)
+        Js = ca.mtimes(J, Sv)
+        sr = 1.0 / ca.sqrt(ca.fmax(ca.sum2(Js * Js), 1e-300))
+        Js = ca.mtimes(ca.diag(sr), Js)
+        K = ca.blockcat([[ca.mtimes([Sv, H, Sv]), Js.T], [Js, ca.MX(nlp.ng, nlp.ng)]])
+        # Sparse QR: exact on this saddle-point matrix (an LDL^T without pivoting meets zero
+        # pivots on it, and regularising it changed the RMSE by 0.6 %).
+        dw = sv * ca.solve(K, -ca.vertcat(sv * gr, sr * g), "qr")[: nlp.nw]
+        self._rti = ca.Function("mhe_rti", [W, Pm], [W + dw], ["w", "p"], ["w_next"])
+
+    def _build_nlpsol(self, nlp: StagewiseNLP, cost) -> None:
+        solver = self.solver
+        plugin = solver.value
+        extra: dict = {}
+        if solver is MHESolver.IPOPT:
+            # Gauss-Newton: the Hessian of the cost alone (constant: the residuals are affine in
+            # the variables but for the wrapped heading, whose curvature vanishes), not the
+            # model's second derivatives, which cost ~5 ms per evaluation in the VM.
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp.ng)
+            Hc = ca.triu(ca.hessian(cost, nlp.w)[0])
+            extra["hess_lag"] = ca.Function("mhe_gauss_newton", [nlp.w, nlp.p, lam_f, lam_g], [lam_f * Hc], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        opts = nlp.options(
+            plugin,
+            deadline_name="mhe_deadline",
+            tol=self.tol,
+            max_iter=self.max_iter,
+            mu_init=_FATROP_MU_INIT if solver is MHESolver.FATROP else None,
+            time_limit=self.max_solve_time,
+            compiled=self.compiled,
+            extra=extra,
+        )
+        nlp.build(f"mhe_{self.horizon}", plugin, cost, opts, compiled=self.compiled)
+
+    def _build_covariance(self) -> None:
+        """The window's covariance recursion, one node's step as a Function: fuse the node's
+        masked measurements (Joseph form), then predict one step."""
+        ekf, n, nz = self._ekf, self.nu, self.nz
+        z, u, m = ca.SX.sym("z", nz), ca.SX.sym("u", n), ca.SX.sym("m", 3)
+        P = ca.SX.sym("P", nz, nz)
+        eye = ca.DM.eye(nz)
+        Pp = P
+        for j, kind in enumerate(_KINDS):
+            if kind not in self._R:
+                continue
+            H, R = self._H[kind], self._R[kind]
+            Si = ca.inv(H @ Pp @ H.T + R)
+            K = m[j] * (Pp @ H.T @ Si)
+            IKH = eye - K @ H
+            Pp = IKH @ Pp @ IKH.T + K @ R @ K.T
+        Pp = 0.5 * (Pp + Pp.T)
+        F, G = ekf.transition_jacobians(z, u)
+        Q = ekf.process_covariance(z, u)
+        Pn = F @ Pp @ F.T + Q
+        Pn = 0.5 * (Pn + Pn.T)
+        #: ``(P_prior, z, u, mask) -> (P_prior of the next node, P_post)`` of one node.
+        self._cov_node = ca.Function("mhe_cov_node", [P, z, u, m], [Pn, Pp], ["P", "z", "u", "m"], ["P_next", "P_post"])
+
+    def __repr__(self) -> str:
+        aug = [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance)) if on]
+        return f"MHE(N={self.horizon}, nz={self.nz}{', + ' + ' + '.join(aug) if aug else ''}, dt={self.dt:g} s, solver={self.solver.value!r})"
+
+    # --- the estimator protocol --------------------------------------------------------------
+
+    def reset(self, x0: object, P0: object = None, t0: float = 0.0) -> None:
+        """Start at world state ``x0`` (6 values; wheel angles, bias and ``d`` zero) with
+        covariance ``P0`` (``(6, 6)`` or ``(nz, nz)``; None: the constructor's) at ``t0`` (s)."""
+        self._ekf.reset(x0, P0, t0)
+        N, n = self.horizon, self.nu
+        z0 = self._ekf.z
+        self._t0 = self._ekf._t0
+        self._k = 0  # samples since the reset
+        self._start = 0  # the absolute sample of node 0
+        self._Pa = self._ekf.P_full
+        self._zbar = z0.copy()
+        self._U = np.zeros((n, N + 1))  # column N: the torque held after the present
+        self._Y = {"encoders": np.zeros((n, N + 1)), "gyro": np.zeros((1, N + 1)), "pose": np.zeros((3, N + 1))}
+        self._M = np.zeros((3, N + 1))
+        self._w = np.zeros(self._nlp.nw)
+        for k in range(N + 1):
+            self._w[self._zb[k]] = z0
+        self._guess = self._w.copy()
+        # Per node: the covariance before and after fusing its measurements (priors: one past N).
+        self._Pprior = np.repeat(self._Pa[None], N + 2, axis=0)
+        self._Ppost = self._Pprior[: N + 1].copy()
+        self.failures = 0
+        self.dropped = 0
+        self.covariance_resets = 0
+        self.projections = 0
+        #: Measurements rejected by the gate, per kind, since the last reset.
+        self.rejected: dict[str, int] = {k: 0 for k in self._R}
+        self.solve_times: list[float] = []
+        self.last_status = ""
+        self._est = self._estimate(())
+
+    @property
+    def t(self) -> float:
+        """Time of the current belief (s)."""
+        return self._t0 + self._k * self.dt
+
+    @property
+    def window(self) -> np.ndarray:
+        """The window's nodes (``N + 1`` by ``nz``, a copy): node ``k`` is sample ``start + k``."""
+        return np.array([self._w[b] for b in self._zb])
+
+    def update(self, measurements: Sequence[S.Measurement], u: object) -> Estimate:
+        """Advance by ``dt`` under torque ``u`` (N m, ``nu`` values; None: no time passes), place
+        ``measurements`` at the nodes where they were taken, and solve the window."""
+        if not hasattr(self, "_k"):
+            raise ConfigError("MHE.update: call reset(x0) first")
+        if u is not None:
+            u = V.vector("u", u, self.nu, unit="N m")
+        t_next = self.t + (self.dt if u is not None else 0.0)
+        ms = check_measurements(measurements, self.sensors, self.nu, t_next, self.dt)
+        if u is not None:
+            self._advance(u)
+        nnew = self._place(ms)
+        if u is None and not nnew:
+            return self._est
+        prior = self._w.copy()
+        nis, rejected = self._nis(prior, nnew)
+        self._solve()
+        self._covariance(min([i for i, _ in nnew], default=self._k - self._start))
+        self._est = self._estimate(tuple(nis), tuple(rejected))
+        return self._est
+
+    # --- internals ---------------------------------------------------------------------------
+
+    def _advance(self, u: np.ndarray) -> None:
+        """One sample later: shift the window if it is full (arrival cost update), set the
+        torque of the new interval and extend the warm start by one model step."""
+        N = self.horizon
+        self._k += 1
+        w = self._w
+        if self._k - self._start > N:
+            self._start += 1
+            # Arrival cost: the dropped node's EKF step (its measurements fused, one prediction).
+            if self.arrival is ArrivalUpdate.FILTERED:
+                za, Pa = self._zbar, self._Pa
+                for j, kind in enumerate(_KINDS):
+                    if self._M[j, 0]:
+                        za, Pa, _, _ = self._ekf._fuse(za, Pa, kind, self._Y[kind][:, 0].copy(), self._R[kind], gated=False)
+                self._zbar, Pa = self._ekf._predict_step(za, Pa, self._U[:, 0])
+            else:
+                self._zbar = w[self._zb[1]].copy()
+                Pa = self._Pprior[1].copy()
+            if not (np.all(np.isfinite(Pa)) and _is_pd(Pa)):
+                self.covariance_resets += 1
+                log.warning("MHE: the arrival covariance stopped being positive definite at t = %.4g s; reset to P0 (%d so far)", self.t, self.covariance_resets)
+                Pa = self._ekf._P0.copy()
+            self._Pa = Pa
+            nzw = self.nz + self.nw
+            w[: w.size - nzw] = w[nzw:].copy()  # nodes 1..N and noises 1..N-1 move one stage down
+            w[self._wb[N - 1]] = 0.0
+            self._U[:, :-1] = self._U[:, 1:]
+            for Y in self._Y.values():
+                Y[:, :-1] = Y[:, 1:]
+                Y[:, -1] = 0.0
+            self._M[:, :-1] = self._M[:, 1:]
+            self._M[:, -1] = 0.0
+            self._Pprior[:-1] = self._Pprior[1:].copy()
+            self._Ppost[:-1] = self._Ppost[1:].copy()
+            self._Pprior[0] = self._Pa
+        i = self._k - self._start  # the present node
+        self._U[:, i - 1 :] = u[:, None]  # the torque over the last dt, held after the present
+        for j in range(i, N + 1):
+            z = w[self._zb[j - 1]]
+            w[self._zb[j]] = np.clip(np.asarray(self.step(z, u, np.zeros(self.nw))).ravel(), self._lbz, self._ubz)
+        self._guess = w.copy()
+
+    def _place(self, ms: list[S.Measurement]) -> list[tuple[int, str]]:
+        """Put each measurement at its node; returns ``(node, kind)`` of those placed."""
+        out = []
+        for m in ms:
+            j = self._k if self.assume_no_latency else min(self._k, int(round((m.t_taken - self._t0) / self.dt)))
+            i = j - self._start
+            if i < 0:
+                self.dropped += 1
+                log.warning("MHE: a %s measurement taken at %.4g s is older than the window (%d samples); dropped", m.kind, m.t_taken, self.horizon)
+                continue
+            if m.kind == "encoders":
+                y = self._ekf.encoders.angles(m.value)
+            else:
+                y = np.asarray(m.value, dtype=float).reshape(-1)
+            if m.kind == "pose":
+                # Near the node's heading, so that the window's data stay continuous.
+                zphi = self._w[self._zb[i]][2]
+                y = y.copy()
+                y[2] = zphi + wrap_angle(y[2] - zphi)
+            self._Y[m.kind][:, i] = y
+            self._M[_KINDS.index(m.kind), i] = 1.0
+            out.append((i, m.kind))
+        return out
+
+    def _nis(self, prior: np.ndarray, placed: list[tuple[int, str]]) -> tuple[list, list]:
+        """NIS of each placed measurement against the prior; those beyond the gate are masked
+        out again (rejected, counted)."""
+        out, rejected = [], []
+        for i, kind in placed:
+            H, R = self._H[kind], self._R[kind]
+            z = prior[self._zb[i]]
+            c = self._ekf._affine[kind][1]
+            r = self._Y[kind][:, i] - (H @ z + c)
+            if kind == "pose":
+                r[2] = wrap_angle(r[2])
+            P = self._Pprior[i]
+            q = float(r @ np.linalg.solve(H @ P @ H.T + R, r))
+            out.append((kind, q, R.shape[0]))
+            if self.gate is not None and q > self._thr[kind]:
+                self._M[_KINDS.index(kind), i] = 0.0
+                self.rejected[kind] += 1
+                rejected.append(kind)
+        return out, rejected
+
+    def _params(self) -> np.ndarray:
+        p = np.empty(self._np)
+        sl = self._p_slices
+        p[sl["u"]] = self._U[:, : self.horizon].ravel(order="F")
+        p[sl["enc"]] = self._Y["encoders"].ravel(order="F")
+        p[sl["gyro"]] = self._Y["gyro"].ravel(order="F")
+        p[sl["pose"]] = self._Y["pose"].ravel(order="F")
+        p[sl["mask"]] = self._M.ravel(order="F")
+        p[sl["zbar"]] = self._zbar
+        p[sl["Wa"]] = np.linalg.inv(self._Pa).ravel(order="F")
+        return p
+
+    def _solve(self) -> None:
+        """Solve the window from the warm start; on failure keep the (propagated) warm start."""
+        nlp = self._nlp
+        w0 = np.clip(self._w, nlp.lbw, nlp.ubw)
+        t = time.perf_counter()
+        try:
+            if self.solver is MHESolver.SQP_RTI:
+                w = self._rti_step(w0)
+                ok, status = w is not None, "one Gauss-Newton step"
+                if not ok:
+                    raise FloatingPointError("the Gauss-Newton step is not finite")
+            else:
+                w, status, ok = self._nlp_solve(w0)
+        except Exception as exc:  # a solver error must not end the loop
+            w, status, ok = None, f"exception: {exc}", False
+        self.solve_times.append(time.perf_counter() - t)
+        self.last_status = status
+        if ok:
+            self._w = w
+        else:
+            self.failures += 1
+            log.warning("MHE: the solve at t = %.4g s failed (%s); keeping the propagated estimate (%d failures so far)", self.t, status, self.failures)
+            self._w = self._guess.copy()
+
+    def _rti_step(self, w0: np.ndarray) -> np.ndarray | None:
+        """The Gauss-Newton step, projected on the bounds (counted in :attr:`projections`)."""
+        w = np.asarray(self._rti(w0, self._params())).ravel()
+        if not np.all(np.isfinite(w)):
+            return None
+        lb, ub = self._nlp.lbw, self._nlp.ubw
+        if np.any(w < lb) or np.any(w > ub):
+            self.projections += 1
+            w = np.clip(w, lb, ub)
+        return w
+
+    def _nlp_solve(self, w0: np.ndarray) -> tuple[np.ndarray, str, bool]:
+        nlp = self._nlp
+        w, st = nlp.solve(w0, self._params())
+        status = str(st.get("return_status", ""))
+        self.last_stats = st
+        ok = (bool(st.get("success", False)) or status in _OK) and bool(np.all(np.isfinite(w)))
+        return w, status, ok
+
+    def _covariance(self, first: int) -> None:
+        """Re-run the covariance recursion from node ``first`` to the present, linearised at the
+        solution; the earlier nodes keep the values of the solves that last changed them."""
+        i_now = self._k - self._start
+        w = self._w
+        for j in range(min(first, i_now), i_now + 1):
+            Pn, Pp = self._cov_node(self._Pprior[j], w[self._zb[j]], self._U[:, j], self._M[:, j])
+            self._Pprior[j + 1], self._Ppost[j] = np.asarray(Pn), np.asarray(Pp)
+        P = self._Ppost[i_now]
+        if not (np.all(np.isfinite(P)) and _is_pd(P)):
+            self.covariance_resets += 1
+            log.warning("MHE: the covariance stopped being positive definite at t = %.4g s; reset to P0 (%d so far)", self.t, self.covariance_resets)
+            self._Pa = self._ekf._P0.copy()
+            self._Pprior[:] = self._Pa
+            self._Ppost[:] = self._Pa
+
+    def _estimate(self, nis: tuple, rejected: tuple = ()) -> Estimate:
+        ix = self.index
+        i = self._k - self._start
+        z = self._w[self._zb[i]]
+        P = self._Ppost[i]
+        return Estimate(
+            t=self.t,
+            x=z[:6].copy(),
+            P=P[:6, :6].copy(),
+            d=z[ix["d"]].copy() if self.estimate_disturbance else None,
+            gyro_bias=float(z[ix["bias"]][0]) if self.estimate_gyro_bias else None,
+            nis=nis,
+            rejected=rejected,
+        )
+
+    @property
+    def z(self) -> np.ndarray:
+        """The present node's full augmented state (a copy; see :attr:`index`)."""
+        return self._w[self._zb[self._k - self._start]].copy()
+
+    @property
+    def P_full(self) -> np.ndarray:
+        """The present node's full augmented covariance (a copy)."""
+        return self._Ppost[self._k - self._start].copy()
+
+
+def _is_pd(P: np.ndarray) -> bool:
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True

@@ -1,0 +1,155 @@
+"""The closed loop a real robot has: plant, sensors, estimator, controller.
+
+What the issue asks to be shown, on the project's own plant under +20 % mass and Iz and
+wheel friction (lemniscate, 20 s, RTI NMPC every 50 ms), and the plumbing of
+``closed_loop(sensors=..., estimator=...)``.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+from omnictrl.errors import ConfigError
+from omnictrl.estimation import Estimate
+
+DT, T = 0.05, 20.0
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return oc.OmniRobot(oc.RobotParams())
+
+
+@pytest.fixture(scope="module")
+def plant(robot):
+    return oc.OmniRobot(robot.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
+
+
+def _suite(std=0.01, seed=1):
+    return oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, latency=0.05, std=std)], dt=DT, seed=seed)
+
+
+def _nmpc(robot, offset_free=0.2):
+    return oc.NMPC(robot, horizon=20, dt=DT, backend="rti", options=oc.MPCOptions(offset_free=offset_free))
+
+
+@pytest.fixture(scope="module")
+def truth_offset_free(robot, plant):
+    """Today's offset-free NMPC (its own one-step offset estimator) on the true state."""
+    return oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), T)
+
+
+def test_the_ekf_disturbance_estimate_beats_the_internal_offset_estimator(robot, plant, truth_offset_free):
+    """Same controller, same true state: the EKF's disturbance estimate (observe='truth')
+    tracks at least as well as the NMPC's own offset estimator; without any offset-free
+    action the error is several times larger (the comparison is not vacuous)."""
+    plain = oc.closed_loop(plant, _nmpc(robot, 0.0), oc.Lemniscate(), T)
+    fed = oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), T, estimator=oc.EKF(robot, _suite(), DT), observe="truth")
+    assert fed.estimation is not None and fed.estimation.d is not None
+    assert plain.position_rmse > 3 * truth_offset_free.position_rmse
+    assert fed.position_rmse <= truth_offset_free.position_rmse
+    # The measured state the controller saw is the truth in this mode.
+    np.testing.assert_allclose(fed.measured, fed.trajectory.x[:-1], atol=0)
+
+
+def test_tracking_through_the_ekf_within_1_5x_of_the_true_state(robot, plant, truth_offset_free):
+    """Encoders, gyro and a 10 Hz pose fix 50 ms late with a motion-capture-grade 2 mm noise:
+    the loop that sees only the EKF's estimate tracks within 1.5x of the true-state loop.
+    (With a 1 cm fix the estimate's own error, about 2.7 mm RMS, is larger than the whole
+    true-state tracking error: the sensors, not the loop, then bound the tracking.)"""
+    res = oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), T, estimator=oc.EKF(robot, _suite(std=0.002), DT))
+    es = res.estimation
+    assert res.position_rmse <= 1.5 * truth_offset_free.position_rmse, (res.position_rmse, truth_offset_free.position_rmse)
+    # The controller saw the estimate, not the truth.
+    np.testing.assert_allclose(res.measured, es.x, atol=0)
+    assert np.max(np.abs(res.measured - res.trajectory.x[:-1])) > 1e-5
+    # A consistent filter: average NEES near 6 (a loose single-run check; the 50-run test is in test_ekf).
+    assert 3.0 < float(np.mean(es.nees)) < 10.0
+    summary = res.summary()["estimation"]
+    assert summary["estimator"] == "EKF" and "pose fix 10 Hz 50 ms late" in summary["sensors"]
+    # Fixes taken at 0, 0.1, ..., 19.9 s; the last arrives at 19.95 s, the last sample.
+    assert summary["NIS by kind"]["pose"]["fused"] == int(T * 10)
+
+
+class Recorder:
+    """An estimator that records what closed_loop gives it and returns a shifted truth-free
+    guess (the last pose fix, zero velocity), so that the plumbing can be checked."""
+
+    def __init__(self, suite):
+        self.sensors, self.dt = suite, suite.dt
+        self.calls: list[tuple[list, object]] = []
+
+    def reset(self, x0, P0=None, t0=0.0):
+        self.x, self.t = np.asarray(x0, dtype=float).copy(), t0
+        self.resets = getattr(self, "resets", 0) + 1
+
+    def update(self, measurements, u):
+        self.calls.append((list(measurements), None if u is None else np.array(u)))
+        if u is not None:
+            self.t += self.dt
+        for m in measurements:
+            if m.kind == "pose":
+                self.x = np.r_[m.value, 0.0, 0.0, 0.0]
+        return Estimate(t=self.t, x=self.x.copy(), P=np.eye(6) * 1e-4)
+
+
+def test_the_loop_feeds_the_estimator_what_a_robot_would(robot):
+    rec = Recorder(oc.SensorSuite([oc.Encoders(1024), oc.PoseFix(rate=10.0, latency=0.1, std=0.001)], dt=DT, seed=3))
+    res = oc.closed_loop(robot, oc.FeedForward(robot, dt=DT), oc.Lemniscate(), 2.0, estimator=rec)
+    K = 40
+    assert rec.resets == 1 and len(rec.calls) == K
+    assert rec.calls[0][1] is None  # no time passes before the first estimate
+    for k in range(1, K):
+        np.testing.assert_allclose(rec.calls[k][1], res.commanded[k - 1])  # the torque sent over the last period
+    for k, (ms, _) in enumerate(rec.calls):
+        t = k * DT
+        assert all(m.t_arrived <= t + 1e-9 and m.t_taken <= m.t_arrived for m in ms)
+        poses = [m for m in ms if m.kind == "pose"]
+        assert len(poses) == (1 if k >= 2 and k % 2 == 0 else 0)  # taken every 0.1 s, 0.1 s late
+        for m in poses:
+            assert m.t_taken == pytest.approx(t - 0.1)
+        enc = [m for m in ms if m.kind == "encoders"]
+        assert len(enc) == 1 and enc[0].t_taken == pytest.approx(t)
+    np.testing.assert_allclose(res.measured, res.estimation.x)
+
+
+def test_estimation_record_round_trips_and_json_is_strict(tmp_path, robot):
+    suite = oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, latency=0.05)], dt=DT, seed=0)
+    res = oc.closed_loop(robot, _nmpc(robot, 0.0), oc.Lemniscate(), 3.0, estimator=oc.Odometry(robot, oc.SensorSuite([oc.Encoders(2048), oc.Gyro()], dt=DT), DT))
+    back = oc.ClosedLoopResult.from_npz(res.to_npz(tmp_path / "r.npz"))
+    for a in ("x", "P", "truth", "t", "nis_value"):
+        np.testing.assert_array_equal(getattr(back.estimation, a), getattr(res.estimation, a))
+    assert back.estimation.sensors == res.estimation.sensors == "encoders 2048 counts/rev, gyro"
+    json.loads(res.to_json(tmp_path / "s.json").read_text())  # strict JSON: no NaN, even without NEES
+    ekf = oc.closed_loop(robot, _nmpc(robot), oc.Lemniscate(), 3.0, estimator=oc.EKF(robot, suite, DT))
+    back = oc.ClosedLoopResult.from_npz(ekf.to_npz(tmp_path / "e.npz"))
+    np.testing.assert_array_equal(back.estimation.d, ekf.estimation.d)
+    assert back.estimation.summary() == ekf.estimation.summary()
+    assert "estimation (EKF)" in repr(ekf)
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(sensors="encoders"), "sensors"),
+        (dict(estimator="ekf"), "estimator"),
+        (dict(estimator="suite-dt"), "estimator.dt"),
+        (dict(estimator="ekf-ok", disturbances=oc.Disturbances(noise_std=1e-3)), "disturbances.noise_std"),
+        (dict(estimator="ekf-ok", observe="both"), "observe"),
+        (dict(estimator="ekf-ok", sensors=42), "sensors"),
+        (dict(estimator="ekf-ok", sensors=oc.SensorSuite([oc.Gyro()], dt=0.1)), "sensors.dt"),
+        (dict(estimator="ekf-ok", x0_estimate=[0, 0, 0]), "x0_estimate"),
+    ],
+)
+def test_bad_inputs(robot, kwargs, field):
+    if kwargs.get("estimator") == "ekf-ok":
+        kwargs["estimator"] = oc.EKF(robot, _suite(), DT)
+    elif kwargs.get("estimator") == "suite-dt":
+        kwargs["estimator"] = oc.EKF(robot, oc.SensorSuite([oc.Encoders()], dt=0.01), 0.01)
+    with pytest.raises(ConfigError) as e:
+        oc.closed_loop(robot, oc.FeedForward(robot, dt=DT), oc.Lemniscate(), 1.0, **kwargs)
+    assert str(e.value).startswith(field) and "\n" not in str(e.value)
