@@ -42,6 +42,7 @@ from .planning import (
     plan,
     verify_plan,
 )
+from .plants import Plant, RigidPlant
 from .references import (
     Circle,
     ConstantAcceleration,
@@ -119,6 +120,8 @@ __all__ = [
     "force_analysis",
     "paper_case",
     "simulate",
+    "Plant",
+    "RigidPlant",
     "EKF",
     "MHE",
     "Encoders",

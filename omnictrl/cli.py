@@ -803,6 +803,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("planning: minimum time around an obstacle", lambda: main(plan_argv)),
         ("animation: the plan", lambda: _demo_result(plan_argv, V.output_dir("--out", anim) / "plan.npz") or main(["animate", str(anim / "plan.npz"), "--out", str(anim / "plan.gif")])),
         ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(mpc_argv)),
+        (
+            "NMPC on the EKF's estimate: encoders, gyro, a 10 Hz pose fix 50 ms late (estimation.png)",
+            lambda: main(["mpc", "--reference", "lemniscate", "--backend", "rti", "--mismatch", "0.2", "--friction", "0.002", "--offset-free", "0.2",
+                          "--estimator", "ekf", "--sensors", DEFAULT_SENSORS, "--out", str(out / "estimation")]),
+        ),
         ("animation: the NMPC closed loop", lambda: _demo_result(mpc_argv, V.output_dir("--out", anim) / "mpc.npz") or main(["animate", str(anim / "mpc.npz"), "--out", str(anim / "mpc.gif")])),
         ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--dt", "0.005", "--out", str(out / "tune")])),
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),

@@ -25,6 +25,7 @@ DEFAULT_OUT = {
     "mpc_closed_loop.py": "out/examples/mpc",
     "tune_velocity_loop.py": "out/examples/tuning",
     "sweep_velocity_loop.py": "out/examples/sweep",
+    "estimation_closed_loop.py": "out/examples/estimation",
 }
 
 #: What each example says (in its docstring and last line) that it writes into OUT_DIR.
@@ -35,6 +36,7 @@ WRITES = {
     "mpc_closed_loop.py": ["mpc_rti.png", "mpc_fatrop.png"],
     "tune_velocity_loop.py": ["bode.png", "step.png"],
     "sweep_velocity_loop.py": ["grid.csv", "montecarlo.csv", "grid.png", "montecarlo.png"],
+    "estimation_closed_loop.py": ["ekf.png", "mhe.png", "odometry.png"],
 }
 
 

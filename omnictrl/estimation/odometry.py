@@ -17,6 +17,11 @@ from .ekf import _STD0, check_measurements
 __all__ = ["Odometry"]
 
 
+#: Variance of the extrapolated end-of-interval velocity over that of one interval's mean:
+#: (1.5^2 + 2^2 + 0.5^2) / (1^2 + 1^2) for independent quantisation errors of the readings.
+EXTRAPOLATION_VARIANCE = 6.5 / 2.0
+
+
 class Odometry:
     """Wheel odometry (with the gyro's yaw rate when the suite has one), integrated to the pose.
 
@@ -25,7 +30,9 @@ class Odometry:
     wheels, the best fit for more). With a gyro, the heading change is the gyro's yaw rate
     integrated over the interval (trapezoid of its two latest samples) instead of the encoders'
     ``ds[2]``. The pose advances by ``ds`` rotated at the interval's mid heading; the velocity is
-    the displacement over the interval (the yaw rate the gyro's latest sample). Pose fixes are
+    the displacement over the interval, extrapolated to the interval's end from the previous
+    interval's (the mean lags by half an interval under acceleration); the yaw rate is the
+    gyro's latest sample. Pose fixes are
     ignored: the drift is the point.
 
     Parameters
@@ -124,6 +131,7 @@ class Odometry:
         self._t_enc = self._t0
         self._gyro: tuple[float, float] | None = None
         self._dphi = 0.0
+        self._vmid: np.ndarray | None = None
 
     @property
     def t(self) -> float:
@@ -174,8 +182,15 @@ class Odometry:
             Q[3, 3] = self.gyro.bias_random_walk**2 * h
         self._C = J @ self._C @ J.T + Q
         self._C = 0.5 * (self._C + self._C.T)
-        self._vel = (nxt - self._pose) / h
-        Pv = (Qn + (Qg if self.gyro is not None else 0.0)) / h**2
+        # The increment gives the mean velocity over the interval, which lags the velocity at
+        # its end by a h / 2 under an acceleration a: extrapolate linearly from the previous
+        # interval's mean, v_end = v_k + (v_k - v_{k-1}) / 2 (error O(jerk h^2)). It weighs
+        # three quantised readings by (1.5, -2, 0.5) / h instead of two by (1, -1) / h:
+        # EXTRAPOLATION_VARIANCE times the variance of one interval's mean.
+        vmid = (nxt - self._pose) / h
+        prev, self._vmid = self._vmid, vmid
+        self._vel = vmid if prev is None else vmid + 0.5 * (vmid - prev)
+        Pv = (Qn + (Qg if self.gyro is not None else 0.0)) / h**2 * (1.0 if prev is None else EXTRAPOLATION_VARIANCE)
         if self.gyro is not None:
             self._vel[2] = self._gyro[1] if self._gyro is not None else self._vel[2]
             Pv[2, :] = Pv[:, 2] = 0.0
