@@ -256,14 +256,13 @@ def fallback_table() -> str:
     rows, ff = [], None
     for name, make in ctrls:
         res = oc.closed_loop(plant, make(), ref, T)
-        s = res.summary()
         rmse = res.position_rmse
         ff = rmse if ff is None else ff
         xe = res.trajectory.x[-1]
         rows.append(
             [
                 name,
-                f"{res.fallbacks} ({s['fallback: shifted plan [samples]']} / {s['safe-torque samples']} / {s['safe-stop samples']})",
+                f"{res.fallbacks} ({res.fallback_counts['fallback']} / {res.fallback_counts['safe']} / {res.fallback_counts['stop']})",
                 f"{rmse:.4f}",
                 f"{res.position_max_error:.4f}",
                 f"{rmse / ff:.3f}x",

@@ -37,7 +37,7 @@ def main(argv: list[str]) -> int:
         es = res.estimation
         print(
             f"{name:9s} tracking RMSE {res.position_rmse * 1e3:6.3f} mm; estimation RMSE {es.position_rmse * 1e3:6.3f} mm, "
-            f"{es.heading_rmse * 1e3:6.3f} mrad" + (f", NEES mean {es.summary()['NEES mean']:.2f} (6 if consistent)" if es.nees is not None else "")
+            f"{es.heading_rmse * 1e3:6.3f} mrad" + (f", NEES mean {es.nees.mean():.2f} (6 if consistent)" if es.nees is not None else "")
         )
         fig, _ = plot_estimation(res)
         savefig(fig, out / f"{name}.png", dpi=100)

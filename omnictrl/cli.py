@@ -503,15 +503,15 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     est = None if make is None else make(args.dt)
     seen = "true state" if est is None else f"{args.estimator.upper() if args.estimator != 'odometry' else 'odometry'} estimate from {args.sensors or DEFAULT_SENSORS}"
     res = closed_loop(plant, ctrl, ref, T, disturbances=dist, estimator=est, progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
-    s = _write_closed_loop(
+    _write_closed_loop(
         res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}, on the {seen}; {run_conditions(robot.params, plant.params, dist)}"
     )
     fallbacks = f"fallbacks {res.fallbacks}"
     if res.fallbacks:
         # Which fallback carried the robot, and the most frequent reason.
         fallbacks += (
-            f" (shifted plan {s['fallback: shifted plan [samples]']}, feed-forward {s['safe-torque samples']}, "
-            f"stop {s['safe-stop samples']}; most often: {next(iter(s['fallback reasons']))})"
+            f" (shifted plan {res.fallback_counts['fallback']}, feed-forward {res.fallback_counts['safe']}, "
+            f"stop {res.fallback_counts['stop']}; most often: {next(iter(res.fallback_reasons))})"
         )
     print(
         f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "

@@ -211,6 +211,18 @@ class ClosedLoopResult:
         return int(sum(s != "ok" for s in self.status))
 
     @property
+    def fallback_counts(self) -> dict[str, int]:
+        """Samples by what was applied instead of a good solve: ``"fallback"`` (the shifted
+        previous plan), ``"safe"`` (feed-forward torque), ``"stop"`` (braking)."""
+        return {k: int(sum(s == k for s in self.status)) for k in ("fallback", "safe", "stop")}
+
+    @property
+    def fallback_reasons(self) -> dict[str, int]:
+        """The most frequent fallback messages with their counts (at most five, most frequent
+        first; the rest summed under one key)."""
+        return dict(self._fallback_summary()["fallback reasons"])
+
+    @property
     def limits_report(self) -> LimitReport:
         """Applied torques (at the control samples) and wheel speeds (at the plant's step)
         against the plant's limits; torques the controller asked for beyond the limit are
@@ -263,9 +275,9 @@ class ClosedLoopResult:
             "solve time p95 [ms]": self.solve_time_p95 * 1e3,
             "solve time max [ms]": self.solve_time_max * 1e3,
             "fallbacks": int(n_fail),
-            "fallback: shifted plan [samples]": int(sum(s == "fallback" for s in self.status)),
-            "safe-torque samples": int(sum(s == "safe" for s in self.status)),
-            "safe-stop samples": int(sum(s == "stop" for s in self.status)),
+            "fallback: shifted plan [samples]": self.fallback_counts["fallback"],
+            "safe-torque samples": self.fallback_counts["safe"],
+            "safe-stop samples": self.fallback_counts["stop"],
             "solver failures": int(n_fail),
             **self._fallback_summary(),
             "limits": self.limits_report.to_dict(),
