@@ -3,4 +3,14 @@
 from .base import Plant, SteppedPlant, as_plant
 from .rigid import RigidPlant
 
-__all__ = ["Plant", "RigidPlant", "SteppedPlant", "as_plant"]
+__all__ = ["MujocoPlant", "Plant", "RigidPlant", "SteppedPlant", "as_plant"]
+
+
+def __getattr__(name: str):
+    # MujocoPlant is loaded on first use: its module imports without the optional package
+    # mujoco, and constructing the plant without it raises a ConfigError naming the extra.
+    if name == "MujocoPlant":
+        from .mujoco import MujocoPlant
+
+        return MujocoPlant
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
