@@ -18,7 +18,8 @@ omnictrl runs with ``arrival="smoothed"``, IPOPT, on the same formulation; the r
 are omnictrl's own choices. do-mpc starts once the window is full (it needs a full window),
 warm-started with omnictrl's window; all rows are timed and scored over the same samples.
 
-Run: ``python benchmarks/bench_estimation.py`` (``--T 3 --drift-T 10`` for a short run).
+Run: ``python benchmarks/bench_estimation.py`` (``--T 3 --drift-T 10`` for a short run,
+``--only ekf`` for the EKF rows alone).
 """
 
 from __future__ import annotations
@@ -224,15 +225,28 @@ def mhe_vs_dompc(robot, T: float, max_iter: int) -> str:
         est = MHE(robot, suite, DT, N, max_iter=max_iter, **kw)
         xe, te = run(est, x0, U, meas)
         rows.append([name, te[N:], pos_rmse(xe, X, sel), est.failures])
-    ekf = oc.EKF(robot, suite, DT)
-    xe, te = run(ekf, x0, U, meas)
-    rows.append(["omnictrl EKF (predict + update)", te[N:], pos_rmse(xe, X, sel), ekf.covariance_resets])
+    for name, kw in (("omnictrl EKF (predict + update)", {}), ("omnictrl EKF, compiled (predict + update)", {"compiled": True})):
+        ekf = oc.EKF(robot, suite, DT, **kw)
+        xe, te = run(ekf, x0, U, meas)
+        rows.append([name, te[N:], pos_rmse(xe, X, sel), ekf.covariance_resets])
     out = []
     for name, t, r, f in rows:
         med = float(np.median(t))
         out.append([name, fmt_time(med), fmt_time(float(np.percentile(t, 95))), f"{base_t / med:.1f}x", f"{r * 1e3:.3f}", f"{r / base_r:.3f}x", f])
     head = f"MHE step, horizon N = {N} samples ({N * DT * 1e3:.0f} ms), {T:g} s at dt = {DT * 1e3:.0f} ms, {K - N} steps scored\n\n"
     return head + table(["estimator", "median / step", "p95 / step", "speed-up vs do-mpc", "position RMSE [mm]", "RMSE vs do-mpc", "failures"], out)
+
+
+def ekf_steps(robot, T: float) -> str:
+    """The EKF rows alone (``--only ekf``): the same run, the same samples scored."""
+    suite, x0, U, meas = record(robot, T)[:4]
+    out = []
+    for name, kw in (("omnictrl EKF (predict + update)", {}), ("omnictrl EKF, compiled (predict + update)", {"compiled": True})):
+        ekf = oc.EKF(robot, suite, DT, **kw)
+        _, te = run(ekf, x0, U, meas)
+        out.append([name, fmt_time(float(np.median(te[N:]))), fmt_time(float(np.percentile(te[N:], 95))), f"{len(te) - N}"])
+    head = f"EKF step, {T:g} s at dt = {DT * 1e3:.0f} ms (encoders, gyro, 10 Hz fix 50 ms late)\n\n"
+    return head + table(["estimator", "median / step", "p95 / step", "steps scored"], out)
 
 
 def drift(robot, T: float) -> str:
@@ -257,10 +271,11 @@ def main(argv=None) -> str:
     ap.add_argument("--T", type=float, default=10.0, help="length of the MHE comparison run (s)")
     ap.add_argument("--drift-T", type=float, default=60.0, help="length of the drift run (s)")
     ap.add_argument("--max-iter", type=int, default=50, help="iteration limit of the IPOPT and FATROP solves (both codes)")
+    ap.add_argument("--only", choices=["all", "ekf"], default="all", help="'ekf': only the EKF step rows (no MHE, do-mpc or drift runs)")
     a = ap.parse_args(argv)
     robot = oc.OmniRobot(oc.RobotParams())
     load0 = os.getloadavg()
-    parts = [mhe_vs_dompc(robot, a.T, a.max_iter), drift(robot, a.drift_T)]
+    parts = [ekf_steps(robot, a.T)] if a.only == "ekf" else [mhe_vs_dompc(robot, a.T, a.max_iter), drift(robot, a.drift_T)]
     load1 = os.getloadavg()
     return (
         f"State estimation ({machine()}; load average {load0[0]:.1f} at the start, {load1[0]:.1f} at the end; "

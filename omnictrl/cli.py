@@ -409,14 +409,20 @@ def _add_estimation_args(p: argparse.ArgumentParser) -> None:
         "--sensors",
         default=None,
         metavar="SPEC",
-        help=f"what the robot measures, e.g. '{DEFAULT_SENSORS}' (the default with --estimator), 'encoders:4096,gyro,pose@5Hz+100ms~0.02'",
+        help=(
+            f"what the robot measures (default with --estimator: '{DEFAULT_SENSORS}'): comma-separated parts "
+            "encoders[:COUNTS_PER_REV][@RATEHz], gyro[@RATEHz], pose[@RATEHz][+LATENCYms][~STD_m]; rates and latencies "
+            "whole multiples of the control period, e.g. 'encoders:4096,gyro,pose@5Hz+100ms~0.02'"
+        ),
     )
     g.add_argument("--estimator", choices=ESTIMATORS, default="truth", help="what the controller sees: the true state, or an estimate from the sensors")
+    g.add_argument("--mhe-horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="samples in the MHE's window (--estimator mhe)")
 
 
-def _estimation(args: argparse.Namespace, robot: OmniRobot) -> Callable[[float], object] | None:
-    """A factory ``dt -> estimator`` for ``--estimator`` (None for ``truth``); bad
-    ``--sensors`` or a noise option with an estimator are one-line ConfigErrors."""
+def _estimation(args: argparse.Namespace, robot: OmniRobot, dts: Sequence[float]) -> Callable[[float], object] | None:
+    """A factory ``dt -> estimator`` for ``--estimator`` (None for ``truth``), checked at
+    the control periods ``dts`` (s) before any solver is built; bad ``--sensors`` or a noise
+    option with an estimator are one-line ConfigErrors."""
     from .estimation import EKF, MHE, Odometry
     from .sensors import SensorSuite, parse_sensors
 
@@ -434,14 +440,20 @@ def _estimation(args: argparse.Namespace, robot: OmniRobot) -> Callable[[float],
     if not sensors:
         raise ConfigError.field("--sensors", args.sensors, f"at least one sensor with --estimator {kind}, e.g. '{DEFAULT_SENSORS}'")
     cls = {"ekf": EKF, "mhe": MHE, "odometry": Odometry}[kind]
+    extra = {"horizon": args.mhe_horizon} if kind == "mhe" else {}
 
     def make(dt: float):
-        return cls(robot, SensorSuite(sensors, dt, seed=args.seed), dt)
+        return cls(robot, SensorSuite(sensors, dt, seed=args.seed), dt, **extra)
 
-    try:
-        make(0.05)  # checks the sensors against the estimator now: one-line errors before any run
-    except ConfigError as e:
-        raise ConfigError(f"--sensors: {e}") from None
+    which = f"--sensors {args.sensors!r}" if args.sensors is not None else f"--sensors (default {DEFAULT_SENSORS!r})"
+    for dt in dts:
+        try:
+            make(dt)  # the sensors against the estimator and the period, before any run
+        except ConfigError as e:
+            msg = str(e)
+            if msg.startswith("horizon"):
+                raise ConfigError(f"--mhe-horizon: {msg}") from None
+            raise ConfigError(f"{which} at a control period of {dt:g} s: {msg}") from None
     return make
 
 
@@ -457,19 +469,24 @@ def _add_closed_loop_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=_SEED, default=0, help="noise seed, in [0, 2**32 - 1]")
 
 
-def _write_closed_loop(res, robot: OmniRobot, out: Path, title: str) -> dict:
-    from .fileio import savefig
+def _write_closed_loop(res, robot: OmniRobot, out: Path, title: str, run: dict | None = None) -> dict:
+    """closed_loop.csv/png, estimation.png (with an estimator; a stale one from an earlier
+    run in ``out`` is removed otherwise) and summary.json (with the run's settings)."""
+    from .fileio import savefig, write_json
     from .plotting import plot_closed_loop, plot_estimation
 
     out.mkdir(parents=True, exist_ok=True)
+    summary = res.summary() | ({"run": run} if run else {})
     res.to_csv(out / "closed_loop.csv")
-    res.to_json(out / "summary.json")
+    write_json(out / "summary.json", summary)
     fig, _ = plot_closed_loop(res, robot.params, title=title)
     savefig(fig, out / "closed_loop.png", dpi=100)
     if res.estimation is not None:
         fig, _ = plot_estimation(res)
         savefig(fig, out / "estimation.png", dpi=100)
-    return res.summary()
+    else:
+        (out / "estimation.png").unlink(missing_ok=True)
+    return summary
 
 
 def _estimation_line(res) -> str:
@@ -495,16 +512,30 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     robot = _robot(args)
     ref = _reference(args, robot)
     T = _whole_periods(args.T if args.T is not None else ref.duration, args.dt)
-    make = _estimation(args, robot)
+    make = _estimation(args, robot, (args.dt,))
     ctrl = NMPC(
         robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp, offset_free=args.offset_free)
     )
+    from .sensors import describe
+
     plant, dist = _plant(args, robot), _disturbances(args)
     est = None if make is None else make(args.dt)
-    seen = "true state" if est is None else f"{args.estimator.upper() if args.estimator != 'odometry' else 'odometry'} estimate from {args.sensors or DEFAULT_SENSORS}"
+    seen = "true state" if est is None else f"{args.estimator.upper() if args.estimator != 'odometry' else 'odometry'} estimate ({describe(est.sensors)})"
+    if args.offset_free:
+        seen += f", offset-free {args.offset_free:g}" + (" (the estimator's disturbance)" if args.estimator in ("ekf", "mhe") else "")
     res = closed_loop(plant, ctrl, ref, T, disturbances=dist, estimator=est, progress=_Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
+    run = {
+        "controller": f"NMPC {args.backend}", "horizon": args.horizon, "dt [s]": args.dt, "offset-free gain": args.offset_free,
+        "reference": ref.name or args.reference, "T [s]": T, "mass and Iz mismatch": args.mismatch, "J mismatch": args.J_mismatch,
+        "plant friction [N m s/rad]": plant.params.friction, "noise std [m]": args.noise, "input delay": args.delay,
+        "saturation": not args.no_saturation, "seed": args.seed, "estimator": args.estimator,
+        "sensors": None if est is None else describe(est.sensors),
+    }
     _write_closed_loop(
-        res, robot, Path(args.out), f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}, on the {seen}; {run_conditions(robot.params, plant.params, dist)}"
+        res, robot, Path(args.out),
+        f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}, on the {seen}; "
+        f"{run_conditions(robot.params, plant.params, dist if est is None else None)}",
+        run=run,
     )
     fallbacks = f"fallbacks {res.fallbacks}"
     if res.fallbacks:
@@ -714,11 +745,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     plant = _plant(args, model)
     ref = Lemniscate(center=args.center, amplitude=args.amplitude, period=args.period)
     gains = design_pi(model, args.bandwidth, args.phase_margin)
-    make = _estimation(args, model)
+    make = _estimation(args, model, (0.005, 0.05))
     T = _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100)
     results = compare_controllers(model, plant, ref, T, gains=gains, disturbances=_disturbances(args), estimation=make)
-    seen = "" if make is None else f"; controllers see the {args.estimator} estimate from {args.sensors or DEFAULT_SENSORS}"
-    rows = write_comparison(results, model.params, args.out, title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args))}{seen}")
+    seen = "" if make is None else f"; each controller sees its own {args.estimator} estimate at its own period ({args.sensors or DEFAULT_SENSORS})"
+    rows = write_comparison(
+        results, model.params, args.out,
+        title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args) if make is None else None)}{seen}",
+    )
     for r, res in zip(rows, results.values()):
         print(
             f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m; {r['limits']}"
@@ -804,7 +838,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("animation: the plan", lambda: _demo_result(plan_argv, V.output_dir("--out", anim) / "plan.npz") or main(["animate", str(anim / "plan.npz"), "--out", str(anim / "plan.gif")])),
         ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(mpc_argv)),
         (
-            "NMPC on the EKF's estimate: encoders, gyro, a 10 Hz pose fix 50 ms late (estimation.png)",
+            "NMPC, offset-free 0.2 on the EKF's estimate and disturbance: encoders, gyro, a 10 Hz pose fix 50 ms late (estimation.png)",
             lambda: main(["mpc", "--reference", "lemniscate", "--backend", "rti", "--mismatch", "0.2", "--friction", "0.002", "--offset-free", "0.2",
                           "--estimator", "ekf", "--sensors", DEFAULT_SENSORS, "--out", str(out / "estimation")]),
         ),

@@ -20,7 +20,8 @@ from .fileio import dumps, savez, write_json, write_text
 from .limits import LimitReport, limit_report
 from .model import OmniRobot
 from .params import Limits
-from .plants import Plant, RigidPlant, SteppedPlant, as_plant
+from .plants import Plant, RigidPlant, as_plant
+from .plants.base import uses_advance
 from .references import Reference, TrajectoryReference
 from .simulate import check_state
 from .trajectory import RESULT_KIND_KEY, STATE_NAMES, STATE_UNITS, Trajectory, read_npz
@@ -598,6 +599,17 @@ def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
     return sensors
 
 
+def _reading(name: str, value: object, n: int) -> np.ndarray:
+    """A plant reading as a float vector of ``n`` values, or a one-line ConfigError."""
+    try:
+        a = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ConfigError.field(name, V.shown(value), f"{n} numbers") from None
+    if a.size != n:
+        raise ConfigError.field(name, f"{a.size} values", f"{n} values (see omnictrl.plants.Plant)")
+    return a
+
+
 class _Run:
     """The buffers of a closed-loop run, filled sample by sample."""
 
@@ -617,8 +629,9 @@ class _Run:
         self.status: list[str] = []
         self.messages: list[str] = []
         self.times = np.empty(K)
-        self.X[0] = self.Xf[0] = s.plant.state
-        self.Wf[0] = s.plant.wheel_speeds
+        self.X[0] = self.Xf[0] = _reading("plant.state", s.plant.state, 6)
+        self.Wf[0] = _reading("plant.wheel_speeds", s.plant.wheel_speeds, n)
+        self.advance = uses_advance(s.plant)
         self.pending = np.zeros(n)
         self.last_sent: np.ndarray | None = None
         self.est = _EstimateLog(K, n) if s.estimator is not None else None
@@ -657,16 +670,31 @@ class _Run:
         # The estimator is told what was sent (clipped by the drive it knows), not the delay.
         self.last_sent = cmd
         self.U[k] = u
-        m, rows = s.m, slice(k * s.m + 1, (k + 1) * s.m + 1)
-        if isinstance(s.plant, SteppedPlant):
-            self.Xf[rows], self.Wf[rows] = s.plant.advance(u, self.h, m)
-        else:
-            for i in range(m):
-                s.plant.step(u, self.h)
-                self.Xf[k * m + 1 + i], self.Wf[k * m + 1 + i] = s.plant.state, s.plant.wheel_speeds
+        self._step_plant(k, u)
+        self.X[k + 1] = self.Xf[(k + 1) * s.m]
+
+    def _step_plant(self, k: int, u: np.ndarray) -> None:
+        """The plant over sample ``k``: ``m`` steps (or one ``advance``), its readings checked."""
+        s, m, t = self.s, self.s.m, k * self.s.dtc
+        rows = slice(k * m + 1, (k + 1) * m + 1)
+        try:
+            if self.advance:
+                X, W = s.plant.advance(u, self.h, m)
+            else:
+                X, W = np.empty((m, 6)), np.empty((m, s.plant.nu))
+                for i in range(m):
+                    s.plant.step(u, self.h)
+                    X[i], W[i] = _reading("plant.state", s.plant.state, 6), _reading("plant.wheel_speeds", s.plant.wheel_speeds, s.plant.nu)
+        except (ConfigError, SolverFailed):
+            raise
+        except Exception as exc:
+            raise SolverFailed(f"the plant ({type(s.plant).__name__}) raised at t = {t:.4g} s: {type(exc).__name__}: {exc}") from exc
+        self.Xf[rows], self.Wf[rows] = X, W
         if not np.all(np.isfinite(self.Xf[rows])):
             raise SolverFailed(f"the plant state became non-finite at t = {t:.4g} s; the torques were {u}")
-        self.X[k + 1] = self.Xf[(k + 1) * m]
+        t_end = (k + 1) * s.dtc
+        if abs(float(s.plant.t) - t_end) > 1e-6 * max(1.0, t_end):
+            raise ConfigError.field("plant.t", float(s.plant.t), f"{t_end:g} s after stepping to it (the plant's step(u, dt) must advance its time by dt)")
 
     def result(self) -> ClosedLoopResult:
         s, K, m = self.s, self.s.K, self.s.m

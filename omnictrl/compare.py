@@ -5,6 +5,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from . import validation as V
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .estimation import Estimator
@@ -35,7 +37,8 @@ def compare_controllers(
     start and disturbances. Returns the closed-loop results by name.
 
     ``estimation``, if given, builds an estimator (with its sensor suite) for a control period
-    (s): each controller then sees only its own estimator's estimate."""
+    (s): each controller then sees only its own estimator's estimate, run at its own control
+    period (feed-forward, which never reads the state, runs without one)."""
     V.callable_or_none("estimation", estimation, "a callable dt -> estimator, or None")
     ctrls = {
         "velocity loop (PI + pose feedback + feed-forward)": VelocityLoop(model, gains, dt=velocity_dt),
@@ -43,8 +46,12 @@ def compare_controllers(
         "NMPC (RTI, offset-free 0.2)": NMPC(model, horizon=horizon, dt=mpc_dt, backend="rti", options=MPCOptions(offset_free=0.2)),
         "feed-forward only": FeedForward(model, dt=velocity_dt),
     }
+    # Feed-forward never reads the state: it runs without an estimator.
     return {
-        name: closed_loop(plant, c, reference, T, x0=x0, disturbances=disturbances, estimator=None if estimation is None else estimation(c.dt), name=name)
+        name: closed_loop(
+            plant, c, reference, T, x0=x0, disturbances=disturbances, name=name,
+            estimator=None if estimation is None or isinstance(c, FeedForward) else estimation(c.dt),
+        )
         for name, c in ctrls.items()
     }
 
@@ -79,6 +86,12 @@ def write_comparison(results: dict[str, ClosedLoopResult], params, out_dir: str 
                 "limits": lim.summary_line(),
             }
         )
+        if any(r.estimation is not None for r in results.values()):
+            es = res.estimation
+            rows[-1]["estimator"] = "none (does not read the state)" if es is None else f"{es.estimator} every {res.trajectory.t[1] * 1e3:g} ms"
+            rows[-1]["estimation RMSE [mm]"] = None if es is None else es.position_rmse * 1e3
+            nees = None if es is None else es.nees
+            rows[-1]["NEES mean"] = None if nees is None else float(np.mean(nees))
     head = list(rows[0])
     # CRLF line ends: the bytes this table has always had (the csv module's default).
     write_csv(out / "compare.csv", head, [list(r.values()) for r in rows], lineterminator="\r\n")

@@ -1315,7 +1315,7 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     Returns the axes path, X/Y error, heading error, velocity error, NEES (and disturbance)."""
     from scipy.stats import chi2
 
-    es = result.estimation
+    es = getattr(result, "estimation", None)
     if es is None:
         raise ConfigError.field("result.estimation", None, "an EstimationRecord: run closed_loop with an estimator")
     has_d = es.d is not None
@@ -1376,7 +1376,7 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
         ax.grid(True, alpha=0.3)
     rej = sum(es.rejected.values())
     head = (
-        f"{es.estimator} on {result.name}: position RMSE {es.position_rmse * 1e3:.3g} mm, heading RMSE "
+        f"{es.estimator} estimate in the run {result.name!r}: position RMSE {es.position_rmse * 1e3:.3g} mm, heading RMSE "
         f"{np.degrees(es.heading_rmse):.3g} deg, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
         + (f", NEES mean {np.mean(nees):.3g} (6 if consistent)" if nees is not None else "")
         + f"; outliers rejected {rej}"

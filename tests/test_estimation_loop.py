@@ -153,3 +153,36 @@ def test_bad_inputs(robot, kwargs, field):
     with pytest.raises(ConfigError) as e:
         oc.closed_loop(robot, oc.FeedForward(robot, dt=DT), oc.Lemniscate(), 1.0, **kwargs)
     assert str(e.value).startswith(field) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("make", [lambda r, s: oc.EKF(r, s, 0.01), lambda r, s: oc.MHE(r, s, 0.01), lambda r, s: oc.Odometry(r, s, 0.01)])
+def test_an_estimator_runs_at_its_suites_period(robot, make):
+    """An estimator updated once per poll must have the suite's period: a mismatch would run
+    its clock ahead of the plant's (seen: 47 m off after 3 s in a hand-written loop)."""
+    with pytest.raises(ConfigError) as e:
+        make(robot, oc.SensorSuite([oc.Encoders(), oc.Gyro()], dt=DT))
+    assert str(e.value).startswith("dt = 0.01") and "0.05 s" in str(e.value)
+
+
+def test_cli_estimation_outputs(tmp_path, capsys):
+    from omnictrl.cli import main
+
+    out = tmp_path / "run"
+    assert main(["mpc", "--T", "2", "--horizon", "10", "--estimator", "ekf", "--offset-free", "0.2", "--out", str(out)]) == 0
+    assert (out / "estimation.png").exists()
+    s = json.loads((out / "summary.json").read_text())
+    assert s["run"]["estimator"] == "ekf" and s["run"]["offset-free gain"] == 0.2 and "pose fix" in s["run"]["sensors"]
+    assert s["estimation"]["estimator"] == "EKF"
+    line = capsys.readouterr().out
+    assert "EKF: estimation RMSE" in line and "estimation.png" in line
+    # A later run without an estimator in the same folder leaves no stale estimation figure.
+    assert main(["mpc", "--T", "2", "--horizon", "10", "--out", str(out)]) == 0
+    assert not (out / "estimation.png").exists()
+    assert json.loads((out / "summary.json").read_text())["estimation"] is None
+    capsys.readouterr()
+    # The default sensors at a period they do not fit: named, before any solver is built.
+    assert main(["mpc", "--estimator", "ekf", "--dt", "0.03", "--T", "3", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--sensors (default 'encoders,gyro,pose@10Hz+50ms') at a control period of 0.03 s" in err
+    assert main(["mpc", "--estimator", "mhe", "--sensors", "encoders,pose@10Hz+2000ms", "--out", str(out)]) == 2
+    assert "--mhe-horizon" in capsys.readouterr().err

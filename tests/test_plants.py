@@ -146,3 +146,65 @@ def test_bad_inputs(robot, make, field):
         make(robot)
     msg = str(e.value)
     assert msg.startswith(field) and "\n" not in msg
+
+
+class OffsetRigid(RigidPlant):
+    """A subclass that overrides ``step`` only: its ``advance`` (inherited) must not be used."""
+
+    def step(self, u, dt):
+        super().step(np.asarray(u) + np.array([0.05, -0.05, 0.0]), dt)
+
+
+class Forwarding:
+    """A wrapper forwarding everything it does not define (``advance`` included) to a plant."""
+
+    def __init__(self, inner, offset):
+        self._inner, self.offset = inner, np.asarray(offset, dtype=float)
+
+    def step(self, u, dt):
+        self._inner.step(np.asarray(u) + self.offset, dt)
+
+    def __getattr__(self, name):
+        return getattr(self._inner, name)
+
+
+def test_a_plants_own_step_is_what_runs(robot):
+    """closed_loop takes ``advance`` only where the class defines it with ``step``: an
+    overriding subclass and a forwarding wrapper are stepped through their own ``step``."""
+    from omnictrl.plants.base import uses_advance
+
+    ref, ff = oc.Lemniscate(amplitude=0.5, period=8.0), oc.FeedForward(robot, dt=0.01)
+    clean = oc.closed_loop(robot, ff, ref, 1.0)
+    for plant in (OffsetRigid(robot, max_step=1e-3), Forwarding(RigidPlant(robot, max_step=1e-3), [0.05, -0.05, 0.0])):
+        assert not uses_advance(plant)
+        res = oc.closed_loop(plant, oc.FeedForward(robot, dt=0.01), ref, 1.0)
+        replay = oc.simulate(robot, res.fine.x[0], np.repeat(res.trajectory.u + [0.05, -0.05, 0.0], 10, axis=0), T=1.0, dt=1e-3)
+        np.testing.assert_allclose(res.fine.x, replay.x, atol=1e-12)
+        assert np.max(np.abs(res.fine.x - clean.fine.x)) > 1e-4
+    assert uses_advance(RigidPlant(robot))
+
+
+class Broken(OffsetPlant):
+    def __init__(self, robot, fault):
+        super().__init__(robot, np.zeros(3))
+        self.fault = fault
+
+    def step(self, u, dt):
+        if self.fault == "raises":
+            raise RuntimeError("motor driver fault")
+        if self.fault != "frozen":
+            super().step(u, dt)
+
+    @property
+    def state(self):
+        return self._inner.state[:3] if self.fault == "short" else self._inner.state
+
+
+@pytest.mark.parametrize(
+    "fault, error, says",
+    [("short", ConfigError, "plant.state"), ("frozen", ConfigError, "plant.t"), ("raises", oc.SolverFailed, "motor driver fault")],
+)
+def test_a_faulty_plant_is_named_not_a_traceback(robot, fault, error, says):
+    with pytest.raises(error) as e:
+        oc.closed_loop(Broken(robot, fault), oc.FeedForward(robot, dt=0.01), oc.Lemniscate(), 0.1)
+    assert says in str(e.value) and "\n" not in str(e.value)

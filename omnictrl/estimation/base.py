@@ -9,6 +9,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from .. import _display as _d
 from ..sensors import Measurement
 
 __all__ = ["Estimate", "EstimationRecord", "Estimator"]
@@ -46,6 +47,19 @@ class Estimate:
     gyro_bias: float | None = None
     nis: tuple = field(default_factory=tuple)
     rejected: tuple = field(default_factory=tuple)
+
+    def __repr__(self) -> str:
+        """Time, state, standard deviations and what this update fused, in a few lines."""
+        sd = np.sqrt(np.maximum(np.diag(np.asarray(self.P, dtype=float))[:6], 0.0))
+        lines = [
+            f"x = {_d.nums(self.x[:3], '')} m, m, rad; velocities {_d.nums(self.x[3:], '')} m/s, m/s, rad/s",
+            f"std {_d.nums(sd[:3], '')} (pose), {_d.nums(sd[3:], '')} (velocities)",
+            f"d = {_d.nums(self.d, 'N m')}" if self.d is not None else "",
+            f"gyro bias {_d.num(self.gyro_bias, 'rad/s')}" if self.gyro_bias is not None else "",
+            ("fused " + ", ".join(f"{k} (NIS {v:.3g}, {n} dof)" for k, v, n in self.nis)) if self.nis else "",
+            f"rejected {', '.join(self.rejected)}" if self.rejected else "",
+        ]
+        return _d.block(f"Estimate at t = {_d.num(self.t, 's')}", lines)
 
 
 @runtime_checkable
@@ -87,8 +101,10 @@ class EstimationRecord:
         The plant's true state at the samples.
     d : numpy.ndarray or None, shape (K, n)
         Estimated wheel-torque disturbance (N m), if the estimator has one.
-    nis_t, nis_value : numpy.ndarray, shape (M,)
-        Time (s) and normalised innovation squared of every fused measurement.
+    nis_t : numpy.ndarray, shape (M,)
+        Time (s) of the update that weighed each reading (the rejected ones included).
+    nis_value : numpy.ndarray, shape (M,)
+        Its normalised innovation squared.
     nis_kind : numpy.ndarray of str, shape (M,)
         Its kind (``"encoders"``, ``"gyro"``, ``"pose"``).
     nis_dof : numpy.ndarray of int, shape (M,)
@@ -111,6 +127,20 @@ class EstimationRecord:
     nis_dof: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     rejected: dict = field(default_factory=dict)
     sensors: str = ""
+
+    def __repr__(self) -> str:
+        """Estimator, sensors, errors, NEES and outliers in a few lines (the arrays are
+        attributes; :meth:`summary` is the JSON form)."""
+        nees = self.nees
+        ne = f"NEES mean {float(np.mean(nees)):.3g} (6 if consistent), {100 * self.nees_inside():.0f} % inside chi2(6) 95 %" if nees is not None else "no finite covariance (NEES undefined)"
+        rej = sum(self.rejected.values())
+        lines = [
+            f"sensors: {self.sensors}" if self.sensors else "",
+            f"position RMSE {_d.num(self.position_rmse * 1e3, 'mm')}, heading RMSE {_d.num(self.heading_rmse * 1e3, 'mrad')}, "
+            f"velocity RMSE {_d.num(self.velocity_rmse * 1e3, 'mm/s')}",
+            f"{ne}; {len(self.nis_value)} readings weighed, {rej} rejected as outliers",
+        ]
+        return _d.block(f"EstimationRecord ({self.estimator}): {len(self.t)} samples", lines)
 
     @property
     def error(self) -> np.ndarray:

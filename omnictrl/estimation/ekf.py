@@ -12,7 +12,9 @@ The filter's state is the robot's world state augmented with what the sensors ne
 
 The prediction is one RK4 step of this augmented model, a CasADi Function built once, and its
 Jacobians come from ``casadi.jacobian`` of that Function's expression (never by hand). The
-measurement models are CasADi Functions with their Jacobians, too.
+measurement models are CasADi Functions with their Jacobians, too. A filter step (the
+prediction with its covariance, then the Joseph-form fusion of the measurements of that step,
+with their NIS and the gate) is one call of one CasADi Function (see :class:`EKF`, Notes).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy.linalg.lapack import dpotrf
 from scipy.stats import chi2
 
 from .. import sensors as S
@@ -40,56 +43,162 @@ log = logging.getLogger(__name__)
 #: Default standard deviations of the initial world state (m, m, rad, m/s, m/s, rad/s).
 _STD0 = np.array([0.01, 0.01, 0.01, 0.01, 0.01, 0.01])
 
+#: Sizes of the measurement kinds other than the encoders (whose size is the wheel count).
+_SIZES = {"gyro": 1, "pose": 3}
+
+#: Step Functions a filter builds on demand, at most (beyond, a step is split into the
+#: prediction and one fusion per measurement, which are always there).
+_MAX_KERNELS = 32
+
+_INF = math.inf
+_F64, _I64 = np.dtype(np.float64), np.dtype(np.int64)
+
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
     """``a`` wrapped into (-pi, pi] (rad)."""
     return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
 
 
+def _wrap_sx(a: ca.SX) -> ca.SX:
+    """:func:`wrap_angle` in CasADi, operation for operation: numpy's float ``mod`` is C's
+    ``fmod`` moved into ``[0, 2 pi)`` when negative."""
+    two_pi = 2.0 * math.pi
+    m = ca.fmod(math.pi - a, two_pi)
+    return math.pi - ca.if_else(m < 0, m + two_pi, m)
+
+
+def _finite(a: np.ndarray) -> bool:
+    """Whether every entry of the small array ``a`` is finite (faster than numpy's ufuncs on a
+    few values)."""
+    return all(map(math.isfinite, a.ravel().tolist()))
+
+
 def check_measurements(measurements: object, suite: S.SensorSuite, n: int, t_now: float, dt: float) -> list[S.Measurement]:
     """The measurements of one update, checked: each a :class:`~omnictrl.sensors.Measurement`
     of a kind the suite has, of the right size, finite, and not taken after ``t_now`` (s).
 
-    Raises a one-line ConfigError naming the offending measurement otherwise.
+    Raises a one-line ConfigError naming the offending measurement otherwise. It runs at every
+    update of an estimator, so the common case (a list of float or integer arrays, float
+    times) takes the short path of each check.
     """
-    if isinstance(measurements, S.Measurement) or isinstance(measurements, (str, bytes)) or not isinstance(measurements, Sequence):
+    if type(measurements) is not list and (
+        isinstance(measurements, (S.Measurement, str, bytes)) or not isinstance(measurements, Sequence)
+    ):
         raise ConfigError.field("measurements", V.shown(measurements), "a list of Measurement (what SensorSuite.poll returns)")
-    sizes = {"encoders": n, "gyro": 1, "pose": 3}
+    if not measurements:
+        return []
     have = [s.kind for s in suite.sensors]
-    tol = 1e-6 * dt
+    limit = t_now + 1e-6 * dt
     for i, m in enumerate(measurements):
-        name = f"measurements[{i}]"
         if not isinstance(m, S.Measurement):
-            raise ConfigError.field(name, V.shown(m), "a Measurement")
-        if m.kind not in have:
-            raise ConfigError.field(f"{name}.kind", m.kind, f"one of the suite's kinds {have}")
-        a = np.asarray(m.value)
-        if m.kind == "encoders":
-            ok = a.dtype.kind in "iu" and a.shape == (n,)
-            what = f"{n} integer encoder counts"
+            raise ConfigError.field(f"measurements[{i}]", V.shown(m), "a Measurement")
+        kind = m.kind
+        if kind not in have:
+            raise ConfigError.field(f"measurements[{i}].kind", kind, f"one of the suite's kinds {have}")
+        a = m.value
+        if type(a) is not np.ndarray:
+            a = np.asarray(a)
+        if kind == "encoders":
+            if a.dtype.kind not in "iu" or a.shape != (n,):
+                raise ConfigError.field(f"measurements[{i}].value ({kind})", V.shown(m.value), f"{n} integer encoder counts")
         else:
-            ok = a.dtype.kind in "iuf" and a.size == sizes[m.kind] and a.ndim <= 1 and bool(np.all(np.isfinite(a)))
-            what = f"{sizes[m.kind]} finite numbers ({'rad/s' if m.kind == 'gyro' else 'm, m, rad'})"
-        if not ok:
-            raise ConfigError.field(f"{name}.value ({m.kind})", V.shown(m.value), what)
-        t = V.real(f"{name}.t_taken", m.t_taken)
+            size = _SIZES[kind]
+            if a.dtype.kind not in "iuf" or a.size != size or a.ndim > 1 or not _finite(a):
+                units = "rad/s" if kind == "gyro" else "m, m, rad"
+                raise ConfigError.field(f"measurements[{i}].value ({kind})", V.shown(m.value), f"{size} finite numbers ({units})")
+        t = m.t_taken
+        if type(t) is not float:
+            t = V.real(f"measurements[{i}].t_taken", t)
         if not math.isfinite(t):
-            raise ConfigError.field(f"{name}.t_taken", m.t_taken, "a finite time (s)")
-        if t > t_now + tol:
-            raise ConfigError.field(f"{name}.t_taken ({m.kind})", t, f"at or before the estimator's time {t_now:.6g} s (not from the future)")
+            raise ConfigError.field(f"measurements[{i}].t_taken", m.t_taken, "a finite time (s)")
+        if t > limit:
+            raise ConfigError.field(f"measurements[{i}].t_taken ({kind})", t, f"at or before the estimator's time {t_now:.6g} s (not from the future)")
     return list(measurements)
 
 
 @dataclass
 class _Step:
     """One step of the filter's history: its prior (before any fusion at this step), the
-    torque that led to it, and the measurements accepted at it (kind, value, covariance)."""
+    torque that led to it, the measurements accepted at it (kind, value), and its posterior
+    (the prior with those fused, in order). The arrays are never changed in place (they are
+    shared with the filter's state)."""
 
     k: int
     u: np.ndarray | None
-    z: np.ndarray
-    P: np.ndarray
+    z: np.ndarray | None
+    P: np.ndarray | None
     meas: list = field(default_factory=list)
+    z_post: np.ndarray | None = None
+    P_post: np.ndarray | None = None
+
+
+def _mirrored(A: ca.SX) -> ca.SX:
+    """The symmetric matrix with ``A``'s upper triangle (dense): ``A``'s lower triangle is
+    never evaluated, which halves the cost of a symmetric product."""
+    n = A.shape[0]
+    return ca.densify(ca.reshape(ca.vertcat(*[A[min(i, j), max(i, j)] for j in range(n) for i in range(n)]), n, n))
+
+
+class _Kernel:
+    """A step Function bound to numpy buffers: one input vector ``[z, P, u, y, thresholds]``
+    and one output vector ``[z_prior, P_prior, z, P, nis]`` (no DM conversion on the way in or
+    out, which is most of the cost of a Python call of a Function this size).
+
+    ``P`` goes in in C order (the Function reads it transposed and transposes it back), ``u``
+    only if the Function predicts, the thresholds only for its gated measurements; the prior
+    comes out only if it predicts, the posterior and the NIS only if it fuses.
+    """
+
+    __slots__ = ("fn", "predict", "n", "gated", "_buffer", "_eval", "_in", "_out", "_nz", "_slices", "_zv", "_Pv", "_uv", "_yv", "_tv")
+
+    def __init__(self, fn: ca.Function, predict: bool, nz: int, nu: int, sizes: Sequence[int], gated: Sequence[int]) -> None:
+        self.fn, self.predict, self.n, self.gated, self._nz = fn, predict, len(sizes), tuple(gated), nz
+        nn = nz * nz
+        self._in = np.zeros(fn.nnz_in(0))
+        self._out = np.zeros(fn.nnz_out(0))
+        self._buffer, self._eval = fn.buffer()
+        self._buffer.set_arg(0, memoryview(self._in))
+        self._buffer.set_res(0, memoryview(self._out))
+        # Views of the input vector, written in place (slice assignment is the cheapest copy).
+        self._zv, self._Pv = self._in[:nz], self._in[nz : nz + nn].reshape(nz, nz)
+        o = nz + nn
+        self._uv = self._in[o : o + nu] if predict else None
+        o += nu if predict else 0
+        self._yv = []
+        for size in sizes:
+            self._yv.append(self._in[o : o + size])
+            o += size
+        self._tv = self._in[o:]
+        o, sl = 0, []
+        for size in ([nz, nn] if predict else []) + ([nz, nn, len(sizes)] if sizes else []):
+            sl.append(slice(o, o + size))
+            o += size
+        self._slices = sl
+
+    def __call__(self, z: np.ndarray, P: np.ndarray, u: np.ndarray | None, ys: Sequence[np.ndarray], thr: Sequence[float]):
+        """``(z_prior, P_prior, z, P, nis)`` of the step: views of one fresh array (the prior
+        is the input when the Function does not predict, the posterior the prior when it fuses
+        nothing)."""
+        nz = self._nz
+        self._zv[:] = z
+        self._Pv[:] = P
+        if self.predict:
+            self._uv[:] = u
+        for v, y in zip(self._yv, ys):
+            v[:] = y
+        if self.gated:
+            self._tv[:] = [thr[i] for i in self.gated]
+        self._eval()
+        out = self._out.copy()
+        sl = self._slices
+        if self.predict:
+            zp, Pp = out[sl[0]], out[sl[1]].reshape(nz, nz)
+            sl = sl[2:]
+        else:
+            zp, Pp = z, P
+        if not self.n:
+            return zp, Pp, zp, Pp, ()
+        return zp, Pp, out[sl[0]], out[sl[1]].reshape(nz, nz), out[sl[2]].tolist()
 
 
 class EKF:
@@ -142,9 +251,9 @@ class EKF:
         Fuse every measurement as if it were taken now (ignore its ``t_taken``): wrong for late
         pose fixes, offered to measure what the correct fusion gains.
     compiled : bool
-        Compile the prediction step and its Jacobians to C with
-        :func:`omnictrl.codegen.compile_function` (cached on disk; the first build takes about
-        2 s): same values, a faster step.
+        Compile the filter's step Functions to C with :func:`omnictrl.codegen.compile_function`
+        (cached on disk; the first build takes several seconds, at construction): same values,
+        a faster step.
 
     Notes
     -----
@@ -157,20 +266,38 @@ class EKF:
     measurement older than the buffer is dropped and counted (:attr:`dropped`).
 
     *Update.* Sequential per measurement, Joseph form ``(I - K H) P (I - K H)^T + K R K^T``,
-    symmetrised; the pose fix's heading innovation is wrapped to (-pi, pi]. The encoders count
-    the wheel angles (mid-bin angles, variance ``resolution**2 / 12``), the gyro measures
-    ``phidot + b`` (its scale error is not modelled), the pose fix ``[X, Y, phi]``. The
-    encoders' quantisation is treated as white noise, which holds while the wheels turn by
+    symmetric by construction; the pose fix's heading innovation is wrapped to (-pi, pi]. The
+    encoders count the wheel angles (mid-bin angles, variance ``resolution**2 / 12``), the gyro
+    measures ``phidot + b`` (its scale error is not modelled), the pose fix ``[X, Y, phi]``.
+    The encoders' quantisation is treated as white noise, which holds while the wheels turn by
     more than a count or so per step; at a standstill successive errors are equal and the
     filter is somewhat overconfident about the velocity. If the covariance stops being positive
-    definite, it is reset to its initial value, logged and counted (:attr:`covariance_resets`).
+    definite (a Cholesky factorisation fails) or the state is not finite, the covariance is
+    reset to its initial value, logged and counted (:attr:`covariance_resets`).
 
     *Gating.* ``Estimate.nis`` lists every new measurement with its NIS (accepted or not),
     ``Estimate.rejected`` the kinds gated out; :attr:`rejected` counts them per kind since the
     reset, :attr:`forced` the fusions past the gate that break a lock-out.
 
+    *Implementation.* One filter step, the prediction ``z' = f(z, u)``,
+    ``P' = F P F^T + G sigma^2 G^T + Q_c`` and the fusion of that step's measurements one after
+    the other (each with its NIS, the gate a comparison inside the Function), is one call of
+    one CasADi SX Function, bound to preallocated numpy buffers: no numpy linear algebra and
+    no DM conversion per step. The symmetric products are formed on their upper triangle only.
+    A Function is built at the first step that needs it (some 50 ms each, in the CasADi
+    virtual machine), one per sequence met (usually three: the first fusion at the reset time,
+    the prediction followed by the sensors read at every poll, e.g. encoders and gyro, and the
+    late pose fix fused after them), at most 32 per filter; beyond, and in the compiled filter
+    (whose Functions are built at construction) for a sequence other than the usual ones, the
+    step is split into the prediction and one call per measurement. A roll-back starts from the
+    stored posterior of the step the late measurement was taken at and costs one call per
+    re-propagated step. Results equal those of a filter that fuses one measurement at a time
+    with numpy to round-off (about 1e-12 m on a 20 s run).
+
     The attributes ``transition``, ``transition_jacobians``, ``process_covariance`` and
-    ``measurement_models`` are the CasADi Functions the filter runs on (the MHE reuses them).
+    ``measurement_models`` are the CasADi Functions the filter runs on; :meth:`predict`,
+    :meth:`fuse`, :meth:`measurement_noise` and :meth:`measurement_matrix` give its prediction,
+    its fusion and its noise figures for any belief (the MHE's arrival cost uses them).
     """
 
     def __init__(
@@ -198,6 +325,8 @@ class EKF:
             raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite (omnictrl.sensors)")
         self.robot, self.sensors = robot, sensors
         self.dt = V.positive("dt", dt, unit="s")
+        if abs(self.dt - sensors.dt) > 1e-9 * self.dt:
+            raise ConfigError.field("dt", self.dt, f"the sensor suite's poll period, {sensors.dt:g} s (one update per poll)")
         self.process_noise = V.nonnegative("process_noise", process_noise, unit="N m")
         self.estimate_disturbance = V.flag("estimate_disturbance", estimate_disturbance)
         self.disturbance_noise = V.nonnegative("disturbance_noise", disturbance_noise, unit="N m/sqrt(s)")
@@ -221,20 +350,24 @@ class EKF:
         #: Slices of the augmented state: "x", "theta", "bias", "d" (the last two may be empty).
         self.index = {"x": slice(0, 6), "theta": slice(6, 6 + n), "bias": slice(6 + n, 6 + n + nb), "d": slice(6 + n + nb, self.nz)}
         self._P0 = self._initial_covariance(P0, "P0")
-        self._eye = np.eye(self.nz)
-        self._build()
 
         lat = max([s.latency for s in sensors.sensors] + [0.0])
         #: Steps of history kept for late measurements (the suite's largest latency, in steps).
         self.buffer_steps = 0 if self.assume_no_latency else int(math.ceil(lat / self.dt - 1e-9)) + 1
-        self._R = {}
+        self._R: dict[str, np.ndarray] = {}
         if self.encoders is not None:
             self._R["encoders"] = self.encoders.angle_variance * np.eye(n)
+            self._resolution = self.encoders.resolution
         if self.gyro is not None:
             self._R["gyro"] = np.array([[self.gyro.variance(sensors.period("gyro"))]])
         if self.pose is not None:
             self._R["pose"] = np.asarray(self.pose.variance, dtype=float).reshape(3, 3)
         self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items() if k in self.gate_kinds}
+        # The kinds read at every poll without latency, in the order a poll returns them: the
+        # measurements of a step, after its prediction, in the usual case.
+        self._common = tuple(s.kind for s in sensors.sensors if s.latency == 0.0 and sensors.period(s.kind) <= self.dt * (1 + 1e-9))
+        self._build()
+        self._t0 = 0.0
         self._k: int | None = None
         self._zero_counters()
 
@@ -267,7 +400,7 @@ class EKF:
         return full
 
     def _build(self) -> None:
-        """The prediction and measurement Functions, built once."""
+        """The model Functions and the step Functions' parts, built once."""
         n, nz, ix = self.nu, self.nz, self.index
         z = ca.SX.sym("z", nz)
         u = ca.SX.sym("u", n)
@@ -301,21 +434,9 @@ class EKF:
         Q = self.process_noise**2 * (G @ G.T) + Qc
         self.process_covariance = ca.Function("ekf_process_noise", [z, u], [Q], ["z", "u"], ["Q"])
         self._Qc, self._s2 = Qc, self.process_noise**2
-        # One evaluation per prediction gives the step and both Jacobians (dense, column-major);
-        # the covariance products are cheaper in numpy than as a Function of a symbolic P.
-        self._step = ca.Function("ekf_step", [z, u], [zn, ca.densify(F), ca.densify(G)], ["z", "u"], ["z_next", "F", "G"])
-        if self.compiled:
-            from ..codegen import compile_function
-
-            self._step = compile_function(self._step)
-        # Evaluated through a buffer bound to numpy arrays: no DM conversion on the way in or
-        # out, which is most of the cost of a Python call of a Function this small.
-        self._io = (np.zeros(nz), np.zeros(n)), (np.zeros(nz), np.zeros(nz * nz), np.zeros(nz * n))
-        self._buffer, self._eval = self._step.buffer()
-        for i, a in enumerate(self._io[0]):
-            self._buffer.set_arg(i, memoryview(a))
-        for i, a in enumerate(self._io[1]):
-            self._buffer.set_res(i, memoryview(a))
+        # The step and both Jacobians from one expression graph (sparse F and G), inlined into
+        # the step Functions.
+        self._model = ca.Function("ekf_model", [z, u], [zn, F, G])
 
         models = {}
         if self.encoders is not None:
@@ -326,13 +447,83 @@ class EKF:
             models["pose"] = z[:3]
         #: ``kind -> Function (z) -> (y_pred, H)``: each measurement model with its Jacobian.
         self.measurement_models = {k: ca.Function(f"h_{k}", [z], [e, ca.jacobian(e, z)], ["z"], ["y", "H"]) for k, e in models.items()}
-        # A model whose Jacobian does not depend on z is affine, y = H z + c: evaluated in numpy
-        # from its Function's H and c, which saves a Function call per measurement.
+        # A model whose Jacobian does not depend on z is affine, y = H z + c (all of them here).
         self._affine: dict[str, tuple[np.ndarray, np.ndarray]] = {}
         for k, e in models.items():
             if not ca.depends_on(ca.jacobian(e, z), z):
                 c, H = self.measurement_models[k](np.zeros(nz))
                 self._affine[k] = (np.asarray(H, dtype=float), np.asarray(c, dtype=float).ravel())
+
+        self._kernels: dict[tuple[bool, tuple[str, ...]], _Kernel] = {}
+        if self.compiled:
+            # Compiled at construction (and cached on disk), never in the middle of a run: the
+            # usual steps and the pieces any other step is split into.
+            keys = [(True, ()), (True, self._common), (False, self._common)] + [(False, (k,)) for k in self._R]
+            for key in dict.fromkeys(k for k in keys if k[0] or k[1]):
+                self._kernels[key] = self._make_kernel(*key)
+
+    def _make_kernel(self, predict: bool, kinds: tuple[str, ...]) -> _Kernel:
+        """The step Function of one sequence: predict (if ``predict``), then fuse ``kinds`` in
+        order, the gated kinds behind ``q > threshold`` (an input: ``inf`` fuses unconditionally)."""
+        nz, n = self.nz, self.nu
+        sizes = [self._R[k].shape[0] for k in kinds]
+        gated = [i for i, k in enumerate(kinds) if k in self._thr]
+        n_in = nz + nz * nz + (n if predict else 0) + sum(sizes) + len(gated)
+        w = ca.SX.sym("in", n_in)
+        z = w[:nz]
+        o = nz + nz * nz
+        zc, Pc = z, ca.reshape(w[nz:o], nz, nz).T  # numpy passes P in C order
+        outs = []
+        if predict:
+            u = w[o : o + n]
+            o += n
+            zn, F, G = self._model(z, u)
+            Pn = ca.mtimes(ca.mtimes(F, Pc), F.T) + self._s2 * ca.mtimes(G, G.T) + ca.sparsify(ca.DM(self._Qc))
+            zc, Pc = zn, _mirrored(Pn)
+            outs += [zc, ca.vec(Pc)]
+        y = w[o : o + sum(sizes)]
+        thr = w[o + sum(sizes) :]
+        qs = []
+        eye = ca.DM.eye(nz)
+        o = 0
+        for i, kind in enumerate(kinds):
+            m = sizes[i]
+            yp, H = self.measurement_models[kind](zc)
+            nu = y[o : o + m] - yp
+            o += m
+            if kind == "pose":
+                nu[2] = _wrap_sx(nu[2])
+            R = ca.sparsify(ca.DM(self._R[kind]))
+            PHt = ca.mtimes(Pc, H.T)
+            Sm = ca.mtimes(H, PHt) + R
+            Si = 1.0 / Sm if m == 1 else ca.inv(Sm)
+            q = ca.bilin(Si, nu, nu)
+            K = ca.mtimes(PHt, Si)
+            IKH = eye - ca.mtimes(K, H)
+            Pj = _mirrored(ca.mtimes(ca.mtimes(IKH, Pc), IKH.T) + ca.mtimes(ca.mtimes(K, R), K.T))
+            zj = zc + ca.mtimes(K, nu)
+            if i in gated:
+                rejected = q > thr[gated.index(i)]
+                zj, Pj = ca.if_else(rejected, zc, zj), ca.if_else(rejected, Pc, Pj)
+            zc, Pc = zj, Pj
+            qs.append(q)
+        if kinds:
+            outs += [zc, ca.vec(Pc), ca.vertcat(*qs)]
+        name = "ekf_step_" + ("predict_" if predict else "") + "_".join(kinds)
+        # Common subexpressions merged (identical operations: the same values, fewer of them).
+        fn = ca.Function(name, [w], [ca.densify(ca.cse(ca.vertcat(*outs)))])
+        if self.compiled:
+            from ..codegen import compile_function
+
+            fn = compile_function(fn)
+        return _Kernel(fn, predict, nz, n, sizes, gated)
+
+    def _kernel(self, predict: bool, kinds: tuple[str, ...], *, build: bool = False) -> _Kernel | None:
+        key = (predict, kinds)
+        kern = self._kernels.get(key)
+        if kern is None and (build or (not self.compiled and len(self._kernels) < _MAX_KERNELS)):
+            kern = self._kernels[key] = self._make_kernel(predict, kinds)
+        return kern
 
     def __repr__(self) -> str:
         parts = ["world state", "wheel angles"] + [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance)) if on]
@@ -349,7 +540,7 @@ class EKF:
         z = np.zeros(self.nz)
         z[:6] = x0
         self._z, self._P, self._k = z, P, 0
-        self._buf: deque[_Step] = deque([_Step(0, None, z.copy(), P.copy())], maxlen=self.buffer_steps + 1)
+        self._buf: deque[_Step] = deque([_Step(0, None, z, P, [], z, P)], maxlen=self.buffer_steps + 1)
         self._zero_counters()
 
     def _zero_counters(self) -> None:
@@ -371,14 +562,96 @@ class EKF:
         return self._t0 + (self._k or 0) * self.dt
 
     @property
+    def t0(self) -> float:
+        """Time of the last :meth:`reset` (s; 0 before the first): step ``k`` is at ``t0 + k dt``."""
+        return self._t0
+
+    @property
+    def state(self) -> np.ndarray:
+        """The full augmented state ``z`` (a copy, ``nz`` values; see :attr:`index` for its parts)."""
+        return self._z.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The full augmented covariance (a copy, ``(nz, nz)``, units of :attr:`state` squared)."""
+        return self._P.copy()
+
+    @property
     def z(self) -> np.ndarray:
-        """The full augmented state (a copy; see :attr:`index`)."""
+        """The full augmented state (a copy; the same as :attr:`state`)."""
         return self._z.copy()
 
     @property
     def P_full(self) -> np.ndarray:
-        """The full augmented covariance (a copy)."""
+        """The full augmented covariance (a copy; the same as :attr:`covariance`)."""
         return self._P.copy()
+
+    @property
+    def initial_covariance(self) -> np.ndarray:
+        """The constructor's initial covariance of the full augmented state (a copy, ``(nz, nz)``):
+        what :meth:`reset` starts from without ``P0``, and what a covariance reset restores."""
+        return self._P0.copy()
+
+    @property
+    def measurement_kinds(self) -> tuple[str, ...]:
+        """The kinds of measurement the filter fuses (its suite's), in the suite's order of kinds
+        ``"encoders"``, ``"gyro"``, ``"pose"``."""
+        return tuple(self._R)
+
+    def measurement_noise(self, kind: str) -> np.ndarray:
+        """Covariance ``R`` of one ``kind`` of measurement, in the units of the model's ``y``
+        (a copy): ``resolution**2 / 12`` times the identity for the encoders (rad^2), the gyro's
+        white-noise variance at its sample period (rad^2/s^2), the pose fix's ``diag(std**2)``."""
+        return self._R[self._kind(kind)].copy()
+
+    def measurement_matrix(self, kind: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(H, c)`` of one ``kind`` of measurement (copies): its model is affine,
+        ``y = H z + c`` (``H`` of shape ``(m, nz)``, ``c`` of ``m`` values)."""
+        H, c = self._affine[self._kind(kind)]
+        return H.copy(), c.copy()
+
+    def _kind(self, kind: object) -> str:
+        if not isinstance(kind, str) or kind not in self._R:
+            raise ConfigError.field("kind", V.shown(kind), f"one of the filter's measurement kinds {list(self._R)}")
+        return kind
+
+    def predict(self, z: object, P: object, u: object) -> tuple[np.ndarray, np.ndarray]:
+        """One prediction step of the belief ``(z, P)`` (``nz`` values, ``(nz, nz)``) under torque
+        ``u`` (N m, ``nu`` values): ``(f(z, u), F P F^T + Q)``, what :meth:`update` does before it
+        fuses. The filter's own belief is not changed."""
+        z, P = self._belief(z, P)
+        u = self._torque(u)
+        zp, Pp, *_ = self._kernel(True, (), build=True)(z, P, u, (), ())
+        return zp, Pp
+
+    def fuse(self, z: object, P: object, kind: str, y: object) -> tuple[np.ndarray, np.ndarray, float]:
+        """The belief ``(z, P)`` after fusing one measurement ``y`` of ``kind``, in the model's
+        units (wheel angles in rad for the encoders, not counts; rad/s; m, m, rad), with the
+        filter's noise ``R`` and Joseph-form update, ungated: ``(z_post, P_post, NIS)``. The
+        filter's own belief is not changed."""
+        z, P = self._belief(z, P)
+        kind = self._kind(kind)
+        y = V.vector(f"y ({kind})", y, self._R[kind].shape[0])
+        _, _, zf, Pf, q = self._kernel(False, (kind,), build=True)(z, P, None, (y,), (_INF,))
+        return zf, Pf, q[0]
+
+    def _belief(self, z: object, P: object) -> tuple[np.ndarray, np.ndarray]:
+        nz = self.nz
+        z = V.vector("z", z, nz)
+        try:
+            a = np.asarray(P, dtype=float)
+        except (TypeError, ValueError):
+            a = None
+        if a is None or a.shape != (nz, nz) or not _finite(a):
+            raise ConfigError.field("P", V.shown(P), f"a finite ({nz}, {nz}) covariance matrix")
+        return z, a
+
+    def _torque(self, u: object) -> np.ndarray:
+        """``u`` as ``nu`` finite floats (a copy): the short path for a float array, the full
+        check otherwise."""
+        if type(u) is np.ndarray and u.dtype is _F64 and u.shape == (self.nu,) and _finite(u):
+            return u.copy()
+        return V.vector("u", u, self.nu, unit="N m")
 
     def update(self, measurements: Sequence[S.Measurement], u: object) -> Estimate:
         """Advance by ``dt`` under torque ``u`` (N m, ``nu`` values; None: no time passes), then
@@ -386,13 +659,12 @@ class EKF:
         if self._k is None:
             raise ConfigError("EKF.update: call reset(x0) first")
         if u is not None:
-            u = V.vector("u", u, self.nu, unit="N m")
-        t_next = self.t + (self.dt if u is not None else 0.0)
+            u = self._torque(u)
+        t_next = self._t0 + self._k * self.dt + (self.dt if u is not None else 0.0)
         ms = check_measurements(measurements, self.sensors, self.nu, t_next, self.dt)
         if u is not None:
-            self._z, self._P = self._predict_step(self._z, self._P, u)
             self._k += 1
-            self._buf.append(_Step(self._k, u, self._z.copy(), self._P.copy()))
+            self._buf.append(_Step(self._k, u, None, None))  # its prior and posterior: below
         k, first = self._k, self._buf[0].k
         groups: dict[int, list] = {}
         for m in ms:
@@ -401,116 +673,159 @@ class EKF:
                 self.dropped += 1
                 log.warning("EKF: a %s measurement taken at %.4g s is older than the buffer (%d steps); dropped", m.kind, m.t_taken, self.buffer_steps)
                 continue
-            groups.setdefault(j, []).append(self._prepared(m))
+            g = groups.get(j)
+            if g is None:
+                g = groups[j] = []
+            g.append(self._prepared(m))
         nis: list[tuple[str, float, int]] = []
         rejected: list[str] = []
-        if groups:
-            start = min(groups)
-            if start == k:
-                z, P = self._fuse_new(self._z, self._P, groups[k], self._buf[-1], nis, rejected)
-            else:
-                steps = list(self._buf)[start - first:]
-                z, P = steps[0].z, steps[0].P
-                for st in steps:
-                    if st.k > start:
-                        z, P = self._predict_step(z, P, st.u)
-                        st.z, st.P = z.copy(), P.copy()
-                    for kind, y, R in st.meas:
-                        z, P, _, _ = self._fuse(z, P, kind, y, R, gated=False)
-                    if st.k in groups:
-                        z, P = self._fuse_new(z, P, groups[st.k], st, nis, rejected)
+        start = min(groups) if groups else k
+        if start == k:
+            if u is not None or groups:
+                self._z, self._P = self._step(self._z, self._P, u, self._buf[-1], groups.get(k, ()), nis, rejected)
+        else:
+            # Roll back to the step the oldest new measurement was taken at: from its posterior
+            # (its prior with its stored measurements fused, as they were), fuse the new ones
+            # there, then re-propagate with the stored torques and measurements.
+            steps = list(self._buf)[start - first :]
+            st = steps[0]
+            z, P = self._step(st.z_post, st.P_post, None, st, groups[start], nis, rejected, refuse=False)
+            for st in steps[1:]:
+                z, P = self._step(z, P, st.u, st, groups.get(st.k, ()), nis, rejected)
             self._z, self._P = z, P
         self._check_covariance()
         return self._estimate(tuple(nis), tuple(rejected))
 
     # --- internals ---------------------------------------------------------------------------
 
-    def _predict_step(self, z: np.ndarray, P: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        (zi, ui), (zo, Fo, Go) = self._io
-        zi[:] = z
-        ui[:] = u
-        self._eval()
-        nz = self.nz
-        F, G = Fo.reshape(nz, nz).T, Go.reshape(self.nu, nz).T  # column-major outputs
-        Pn = F @ P @ F.T + self._s2 * (G @ G.T) + self._Qc
-        return zo.copy(), 0.5 * (Pn + Pn.T)
-
-    def _prepared(self, m: S.Measurement) -> tuple[str, np.ndarray, np.ndarray]:
+    def _prepared(self, m: S.Measurement) -> tuple[str, np.ndarray]:
+        """A checked measurement in the model's units (the encoders' mid-bin angles, as
+        :meth:`omnictrl.sensors.Encoders.angles` computes them)."""
+        v = m.value
         if m.kind == "encoders":
-            y = self.encoders.angles(m.value)
-        else:
-            y = np.asarray(m.value, dtype=float).reshape(-1)
-        return m.kind, y, self._R[m.kind]
+            v = np.asarray(v)
+            return "encoders", ((v if v.dtype is _I64 else v.astype(np.int64)) + 0.5) * self._resolution
+        if type(v) is np.ndarray and v.dtype is _F64 and v.ndim == 1:
+            return m.kind, v
+        return m.kind, np.asarray(v, dtype=float).reshape(-1)
 
-    def _fuse_new(self, z, P, items, step: _Step, nis: list, rejected: list):
-        for kind, y, R in items:
-            gated = kind in self._thr and self._streak[kind] < self.max_rejections
-            if kind in self._thr and not gated:
-                self.forced += 1
-                (log.warning if self.forced == 1 else log.debug)(
-                    "EKF: %d %s measurements rejected in a row at t = %.4g s; fusing the next one past the gate (%d so far)", self._streak[kind], kind, self.t, self.forced
-                )
-            z, P, q, ok = self._fuse(z, P, kind, y, R, gated=gated)
-            nis.append((kind, q, R.shape[0]))
-            if ok:
-                step.meas.append((kind, y, R))
-                self.fused += 1
-                self._streak[kind] = 0
-            else:
-                rejected.append(kind)
-                self.rejected[kind] += 1
-                self._streak[kind] += 1
+    def _step(self, z, P, u, step: _Step, new: Sequence, nis: list, rejected: list, *, refuse: bool = True):
+        """Step ``step.k`` from ``(z, P)``, the posterior of the step before (or, with
+        ``refuse=False``, this step's own): predict (unless ``u`` is None; the prior is stored
+        in ``step``), re-fuse the measurements ``step`` holds (if ``refuse``), fuse and gate the
+        ``new`` ones (stored in ``step`` when accepted). Stores and returns the posterior."""
+        old = step.meas if refuse else ()
+        kinds = [m[0] for m in old]
+        ys = [m[1] for m in old]
+        gates = self._thr
+        if not any(m[0] in gates for m in new):
+            # The usual case, nothing to gate: one call.
+            for kind, y in new:
+                kinds.append(kind)
+                ys.append(y)
+            zp, Pp, z, P, q = self._run(z, P, u, tuple(kinds), ys, [_INF] * len(kinds))
+            if u is not None:
+                step.z, step.P = zp, Pp
+            for i in range(len(old), len(kinds)):
+                nis.append((kinds[i], q[i], ys[i].size))
+            step.meas.extend(new)
+            self.fused += len(new)
+        else:
+            z, P = self._step_gated(z, P, u, step, kinds, ys, new, nis, rejected)
+        step.z_post, step.P_post = z, P
         return z, P
 
-    def _fuse(self, z: np.ndarray, P: np.ndarray, kind: str, y: np.ndarray, R: np.ndarray, *, gated: bool):
-        """One measurement's Joseph-form update; returns ``(z, P, NIS, accepted)``."""
-        aff = self._affine.get(kind)
-        if aff is not None:
-            H, c = aff
-            nu = y - (H @ z + c)
-        else:
-            yp, H = self.measurement_models[kind](z)
-            H = np.asarray(H)
-            nu = y - np.asarray(yp).ravel()
-        if kind == "pose":
-            nu[2] = wrap_angle(nu[2])
-        PHt = P @ H.T
-        Sm = H @ PHt + R
-        Si = 1.0 / Sm if Sm.shape == (1, 1) else np.linalg.inv(Sm)
-        q = float(nu @ Si @ nu)
-        if gated and q > self._thr.get(kind, math.inf):
-            return z, P, q, False
-        K = PHt @ Si
-        IKH = self._eye - K @ H
-        P = IKH @ P @ IKH.T + K @ R @ K.T
-        return z + K @ nu, 0.5 * (P + P.T), q, True
+    def _step_gated(self, z, P, u, step: _Step, kinds: list, ys: list, new: Sequence, nis: list, rejected: list):
+        """:meth:`_step` with new measurements to gate (``kinds``, ``ys``: the stored ones)."""
+        gates = self._thr
+        nold = len(kinds)
+        thr = [_INF] * nold
+        todo = list(new)
+        while True:
+            chunk: list[str] = []
+            # A gated kind met twice among the new measurements: its second gate depends on the
+            # first's outcome (the rejection streak), so it goes to the next call.
+            while todo and not (todo[0][0] in gates and todo[0][0] in chunk):
+                kind, y = todo.pop(0)
+                t = _INF
+                if kind in gates:
+                    if self._streak[kind] < self.max_rejections:
+                        t = gates[kind]
+                    else:
+                        self.forced += 1
+                        (log.warning if self.forced == 1 else log.debug)(
+                            "EKF: %d %s measurements rejected in a row at t = %.4g s; fusing the next one past the gate (%d so far)", self._streak[kind], kind, self.t, self.forced
+                        )
+                chunk.append(kind)
+                kinds.append(kind)
+                ys.append(y)
+                thr.append(t)
+            zp, Pp, z, P, q = self._run(z, P, u, tuple(kinds), ys, thr)
+            if u is not None:
+                step.z, step.P = zp, Pp
+            for i in range(nold, len(kinds)):
+                kind, qi = kinds[i], q[i]
+                nis.append((kind, qi, ys[i].size))
+                if qi > thr[i]:
+                    rejected.append(kind)
+                    self.rejected[kind] += 1
+                    self._streak[kind] += 1
+                else:
+                    step.meas.append((kind, ys[i]))
+                    self.fused += 1
+                    self._streak[kind] = 0
+            if not todo:
+                return z, P
+            u, kinds, ys, thr, nold = None, [], [], [], 0
+
+    def _run(self, z, P, u, kinds: tuple[str, ...], ys: list, thr: list):
+        """``(z_prior, P_prior, z, P, nis)`` of one step sequence: one Function call, or the
+        pieces that are built when there is no Function for the whole sequence."""
+        if u is None and not kinds:
+            return z, P, z, P, []
+        kern = self._kernels.get((u is not None, kinds)) or self._kernel(u is not None, kinds)
+        if kern is not None:
+            return kern(z, P, u, ys, thr)
+        zp, Pp, q, pos, c = z, P, [], 0, self._common
+        while u is not None or pos < len(kinds):
+            rest = kinds[pos:]
+            if c and rest[: len(c)] == c:
+                key = (u is not None, c)
+            else:
+                key = (u is not None, () if u is not None else rest[:1])
+            m = len(key[1])
+            zp_, Pp_, z, P, qi = self._kernel(*key, build=True)(z, P, u, ys[pos : pos + m], thr[pos : pos + m])
+            if u is not None:
+                zp, Pp = zp_, Pp_
+            q += list(qi)
+            pos += m
+            u = None
+        return zp, Pp, z, P, q
 
     def _check_covariance(self) -> None:
-        if np.all(np.isfinite(self._z)) and _is_pd(self._P):
+        if _finite(self._z) and _is_pd(self._P):
             return
         self.covariance_resets += 1
         log.warning("EKF: the covariance stopped being positive definite at t = %.4g s; reset to its initial value (%d so far)", self.t, self.covariance_resets)
         if not np.all(np.isfinite(self._z)):
             self._z = self._buf[0].z.copy() if np.all(np.isfinite(self._buf[0].z)) else np.zeros(self.nz)
         self._P = self._P0.copy()
-        self._buf = deque([_Step(self._k, None, self._z.copy(), self._P.copy())], maxlen=self.buffer_steps + 1)
+        self._buf = deque([_Step(self._k, None, self._z, self._P, [], self._z, self._P)], maxlen=self.buffer_steps + 1)
 
     def _estimate(self, nis: tuple, rejected: tuple) -> Estimate:
-        ix = self.index
+        z = self._z
         return Estimate(
-            t=self.t,
-            x=self._z[:6].copy(),
+            t=self._t0 + self._k * self.dt,
+            x=z[:6].copy(),
             P=self._P[:6, :6].copy(),
-            d=self._z[ix["d"]].copy() if self.estimate_disturbance else None,
-            gyro_bias=float(self._z[ix["bias"]][0]) if self.estimate_gyro_bias else None,
+            d=z[self.index["d"]].copy() if self.estimate_disturbance else None,
+            gyro_bias=z.item(self.index["bias"].start) if self.estimate_gyro_bias else None,
             nis=nis,
             rejected=rejected,
         )
 
 
 def _is_pd(P: np.ndarray) -> bool:
-    try:
-        np.linalg.cholesky(P)
-    except np.linalg.LinAlgError:
-        return False
-    return True
+    """Whether the symmetric ``P`` is positive definite: LAPACK's Cholesky factorisation (the
+    one ``numpy.linalg.cholesky`` runs, without its per-call overhead) succeeds."""
+    return dpotrf(P, lower=1)[1] == 0

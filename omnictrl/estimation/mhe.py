@@ -219,7 +219,7 @@ class MHE:
         assume_no_latency: bool = False,
         compiled: bool = False,
     ) -> None:
-        self.dt = V.positive("dt", dt, unit="s")
+        self.dt = V.positive("dt", dt, unit="s")  # the internal EKF checks it against the suite's
         self.horizon = V.integer("horizon", horizon, minimum=1, maximum=1000)
         self.solver = V.choice("solver", solver, MHESolver)
         V.positive("process_noise", process_noise, unit="N m")
@@ -255,8 +255,10 @@ class MHE:
         lat = max([s.latency for s in sensors.sensors] + [0.0])
         if not self.assume_no_latency and lat > self.horizon * self.dt + 1e-9:
             raise ConfigError.field("horizon", horizon, f"at least {math.ceil(lat / self.dt - 1e-9)} samples (the pose fix's latency {lat:g} s at dt = {self.dt:g} s)")
-        self._R = {k: np.asarray(R, float) for k, R in ekf._R.items()}
-        self._H = {k: np.asarray(H, float) for k, (H, _) in ekf._affine.items()}
+        self._R = {k: ekf.measurement_noise(k) for k in ekf.measurement_kinds}
+        self._H, self._c = {}, {}
+        for k in ekf.measurement_kinds:
+            self._H[k], self._c[k] = ekf.measurement_matrix(k)
         self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items()}
         self._build()
 
@@ -429,11 +431,11 @@ class MHE:
         covariance ``P0`` (``(6, 6)`` or ``(nz, nz)``; None: the constructor's) at ``t0`` (s)."""
         self._ekf.reset(x0, P0, t0)
         N, n = self.horizon, self.nu
-        z0 = self._ekf.z
-        self._t0 = self._ekf._t0
+        z0 = self._ekf.state
+        self._t0 = self._ekf.t0
         self._k = 0  # samples since the reset
         self._start = 0  # the absolute sample of node 0
-        self._Pa = self._ekf.P_full
+        self._Pa = self._ekf.covariance
         self._zbar = z0.copy()
         self._U = np.zeros((n, N + 1))  # column N: the torque held after the present
         self._Y = {"encoders": np.zeros((n, N + 1)), "gyro": np.zeros((1, N + 1)), "pose": np.zeros((3, N + 1))}
@@ -501,15 +503,15 @@ class MHE:
                 za, Pa = self._zbar, self._Pa
                 for j, kind in enumerate(_KINDS):
                     if self._M[j, 0]:
-                        za, Pa, _, _ = self._ekf._fuse(za, Pa, kind, self._Y[kind][:, 0].copy(), self._R[kind], gated=False)
-                self._zbar, Pa = self._ekf._predict_step(za, Pa, self._U[:, 0])
+                        za, Pa, _ = self._ekf.fuse(za, Pa, kind, self._Y[kind][:, 0])
+                self._zbar, Pa = self._ekf.predict(za, Pa, self._U[:, 0])
             else:
                 self._zbar = w[self._zb[1]].copy()
                 Pa = self._Pprior[1].copy()
             if not (np.all(np.isfinite(Pa)) and _is_pd(Pa)):
                 self.covariance_resets += 1
                 log.warning("MHE: the arrival covariance stopped being positive definite at t = %.4g s; reset to P0 (%d so far)", self.t, self.covariance_resets)
-                Pa = self._ekf._P0.copy()
+                Pa = self._ekf.initial_covariance
             self._Pa = Pa
             nzw = self.nz + self.nw
             w[: w.size - nzw] = w[nzw:].copy()  # nodes 1..N and noises 1..N-1 move one stage down
@@ -561,7 +563,7 @@ class MHE:
         for i, kind in placed:
             H, R = self._H[kind], self._R[kind]
             z = prior[self._zb[i]]
-            c = self._ekf._affine[kind][1]
+            c = self._c[kind]
             r = self._Y[kind][:, i] - (H @ z + c)
             if kind == "pose":
                 r[2] = wrap_angle(r[2])
@@ -641,7 +643,7 @@ class MHE:
         if not (np.all(np.isfinite(P)) and _is_pd(P)):
             self.covariance_resets += 1
             log.warning("MHE: the covariance stopped being positive definite at t = %.4g s; reset to P0 (%d so far)", self.t, self.covariance_resets)
-            self._Pa = self._ekf._P0.copy()
+            self._Pa = self._ekf.initial_covariance
             self._Pprior[:] = self._Pa
             self._Ppost[:] = self._Pa
 

@@ -70,6 +70,8 @@ class Odometry:
             raise ConfigError.field("sensors", S.describe(sensors) or "no sensors", "a SensorSuite with Encoders (odometry integrates the wheel angles)")
         self.robot, self.sensors = robot, sensors
         self.dt = V.positive("dt", dt, unit="s")
+        if abs(self.dt - sensors.dt) > 1e-9 * self.dt:
+            raise ConfigError.field("dt", self.dt, f"the sensor suite's poll period, {sensors.dt:g} s (one update per poll)")
         self.gyro = sensors.get("gyro") if V.flag("use_gyro", use_gyro) else None
         n = self.nu = robot.nu
         #: Least-squares body displacement from wheel increments: ``pinv(A^T / r)``, (3, n).

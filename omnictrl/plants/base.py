@@ -36,7 +36,7 @@ from ..errors import ConfigError
 from ..model import OmniRobot
 from ..params import Limits
 
-__all__ = ["Plant", "SteppedPlant", "as_plant"]
+__all__ = ["Plant", "SteppedPlant", "as_plant", "uses_advance"]
 
 
 @runtime_checkable
@@ -68,9 +68,26 @@ class SteppedPlant(Plant, Protocol):
     """A plant that can also take ``m`` steps of ``h`` seconds in one call and return the
     state and wheel speeds after each (``advance(u, h, m) -> (states[m, 6],
     wheel_speeds[m, nu])``): a simulator does this far faster than ``m`` calls of ``step``.
-    ``closed_loop`` uses it when the plant has it; the results are the same."""
+    ``closed_loop`` uses it when the plant's own class defines it with ``step`` (see
+    :func:`uses_advance`); the results are the same."""
 
     def advance(self, u: np.ndarray, h: float, m: int) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def _owner(cls: type, name: str) -> type | None:
+    """The class of ``cls``'s MRO whose own namespace defines ``name`` (None: none does)."""
+    return next((c for c in cls.__mro__ if name in vars(c)), None)
+
+
+def uses_advance(plant: object) -> bool:
+    """Whether ``closed_loop`` may take ``plant.advance(u, h, m)`` for ``m`` calls of
+    ``plant.step(u, h)``: only when the class that defines ``advance`` also defines ``step``
+    or derives from the one that does. A subclass that overrides ``step`` alone (to add an
+    offset, slip, a fault), or a wrapper that forwards ``advance`` through ``__getattr__``,
+    is stepped one ``step`` at a time, so that its own ``step`` is what runs."""
+    cls = type(plant)
+    adv, stp = _owner(cls, "advance"), _owner(cls, "step")
+    return adv is not None and stp is not None and issubclass(adv, stp)
 
 
 def as_plant(plant: object, name: str = "plant") -> Plant:
