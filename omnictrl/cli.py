@@ -410,7 +410,7 @@ def _add_estimation_args(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="SPEC",
         help=(
-            f"what the robot measures (default with --estimator: '{DEFAULT_SENSORS}'): comma-separated parts "
+            f"what the robot measures ('{DEFAULT_SENSORS}' when --estimator is given without it): comma-separated parts "
             "encoders[:COUNTS_PER_REV][@RATEHz], gyro[@RATEHz], pose[@RATEHz][+LATENCYms][~STD_m]; rates and latencies "
             "whole multiples of the control period, e.g. 'encoders:4096,gyro,pose@5Hz+100ms~0.02'"
         ),
