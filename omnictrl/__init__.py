@@ -14,6 +14,7 @@ from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .estimation import EKF, MHE, Odometry
+from .identification import Excitation, Identification, Log, excitation, identify
 from .integrators import Method
 from .inverse import (
     FeasibilityReport,
@@ -131,4 +132,9 @@ __all__ = [
     "PoseFix",
     "SensorSuite",
     "symmetric_layout",
+    "Excitation",
+    "Identification",
+    "Log",
+    "excitation",
+    "identify",
 ]

@@ -787,6 +787,56 @@ def cmd_params(args: argparse.Namespace) -> int:
     return 0
 
 
+def _area(text: str) -> tuple[float, float]:
+    """``WxD`` of ``excite --area`` (m), e.g. ``2x2`` or ``3x1.5``."""
+    parts = text.lower().split("x")
+    try:
+        vals = [float(v) for v in parts]
+    except ValueError:
+        vals = []
+    if len(vals) != 2 or not all(math.isfinite(v) and v > 0 for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be WIDTHxDEPTH in m, two positive numbers such as 2x2")
+    return vals[0], vals[1]
+
+
+def cmd_excite(args: argparse.Namespace) -> int:
+    from .fileio import write_json
+    from .identification import excitation
+    from .identification.plots import plot_excitation, save
+
+    out = V.output_dir("--out", args.out)
+    V.sample_count("--T/--dt", V.positive("--T", args.T), V.positive("--dt", args.dt), limit=1_000_000)
+    robot = _robot(args)
+    ex = excitation(robot, args.T, args.kind, area=args.area, dt=args.dt, seed=args.seed, estimate=args.estimate)
+    ex.to_csv(out / "schedule.csv")
+    save(plot_excitation(ex), out / "excitation.png")
+    write_json(out / "summary.json", ex.summary())
+    c = ex.check
+    print(f"{ex.kind} excitation {ex.T:g} s ({ex.status}): {ex.message}; torque {100 * c['torque / tau_max']:.0f} % of the limit, "
+          f"wheel speed {100 * c['wheel speed / omega_max']:.0f} %, area {100 * max(c['|X| / half width'], c['|Y| / half depth']):.0f} %")
+    print(f"wrote schedule.csv, excitation.png, summary.json to {args.out}")
+    return 0
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from .identification import Log, identify
+
+    V.output_dir("--out", args.out)
+    robot = _robot(args)
+    logs = [Log.from_csv(path) for path in args.logs]
+    val = [Log.from_csv(path) for path in (args.validate or [])]
+    ident = identify(robot, logs, args.estimate, method=args.method, loss=args.loss, coulomb=args.coulomb, validate=val or None,
+                     max_iter=args.max_iter, time_limit=args.time_limit)
+    ident.write(args.out)
+    vals = ", ".join(f"{k} {'not identified' if v is None else f'{v:.5g}'}" for k, v in ident.values.items())
+    print(f"identified ({ident.status}): {vals}; {ident.message}")
+    print(f"wrote robot.toml, report.md, summary.json and figures to {args.out}")
+    if not ident.converged:
+        print(f"omnictrl identify: the identification did not converge: {ident.message}", file=sys.stderr)
+        return 3
+    return 0
+
+
 def cmd_animate(args: argparse.Namespace) -> int:
     from .animation import animate, frame_count, load_result, output_format
 
@@ -1040,6 +1090,44 @@ def _add_compare_command(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_compare)
 
 
+def _estimate_list(text: str) -> tuple[str, ...]:
+    names = tuple(v.strip() for v in text.split(",") if v.strip())
+    allowed = ("m", "Iz", "J", "friction")
+    if not names or any(v not in allowed for v in names) or len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be distinct comma-separated names among {', '.join(allowed)}")
+    return names
+
+
+def _add_excite_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl excite``: a torque schedule for identification experiments."""
+    p = sub.add_parser("excite", help="design an identification experiment: torque schedule CSV and its predicted motion")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--T", type=_POS, default=20.0, help="duration (s)")
+    p.add_argument("--dt", type=_POS, default=0.01, help="sample period of the schedule (s)")
+    p.add_argument("--area", type=_area, default="2x2", help="free floor WIDTHxDEPTH (m), centred on the start pose")
+    p.add_argument("--kind", choices=("multisine", "prbs", "optimal"), default="multisine", help="excitation kind")
+    p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters the design should inform (optimal)")
+    p.add_argument("--seed", type=_SEED, default=0, help="seed of the random phases / bits")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_excite)
+
+
+def _add_identify_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl identify``: robot parameters from logged experiments."""
+    p = sub.add_parser("identify", help="identify m, Iz, J and friction from logs; robot.toml, report.md, figures")
+    p.add_argument("logs", metavar="LOG.csv", nargs="+", help="estimation logs (Log.to_csv layout: t[s], tau1[N m], ..., theta1[rad] or counts1, ...)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate")
+    p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")
+    p.add_argument("--method", choices=("multiple-shooting", "simulation-error"), default="multiple-shooting", help="prediction method")
+    p.add_argument("--loss", choices=("l2", "huber"), default="l2", help="least squares or a robust Huber loss")
+    p.add_argument("--coulomb", action="store_true", help="also estimate a (smoothed) Coulomb wheel friction")
+    p.add_argument("--max-iter", type=_checked(V.integer, int, minimum=1), default=100, help="IPOPT iteration limit")
+    p.add_argument("--time-limit", type=_POS, default=60.0, help="IPOPT wall-time limit (s)")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_identify)
+
+
 def _add_params_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl params``: robot parameters as TOML."""
     p = sub.add_parser("params", help="print or write robot parameters as TOML")
@@ -1094,6 +1182,8 @@ def build_parser() -> argparse.ArgumentParser:
         _add_montecarlo_command,
         _add_compare_command,
         _add_params_command,
+        _add_excite_command,
+        _add_identify_command,
         _add_cache_command,
         _add_animate_command,
         _add_demo_command,

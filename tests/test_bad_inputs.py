@@ -390,6 +390,8 @@ VERBS = {
     "montecarlo": ["montecarlo"],
     "compare": ["compare"],
     "demo": ["demo"],
+    "excite": ["excite"],
+    "identify": ["identify", "none.csv"],
 }
 
 
@@ -474,6 +476,22 @@ CLI_PARAMS = [
     ("out under a file", ["--out", "{under}/p.toml"], "--out"),
     ("params binary", ["--params", "{binary}"], "params file"),
 ]
+CLI_EXCITE = [
+    ("T 0", ["--T", "0"], "--T"),
+    ("T too long", ["--T", "1e9"], "--T"),
+    ("area one number", ["--area", "2"], "--area"),
+    ("area negative", ["--area", "2x-1"], "--area"),
+    ("kind unknown", ["--kind", "chirp"], "--kind"),
+    ("estimate unknown", ["--estimate", "mass"], "--estimate"),
+]
+CLI_IDENTIFY = [
+    ("log binary", ["{binary}"], "log file"),
+    ("log missing", ["{root}/missing.csv"], "log file"),
+    ("log too short", ["{file}"], "afile"),
+    ("estimate repeated", ["{file}", "--estimate", "m,m"], "--estimate"),
+    ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
+    ("method unknown", ["{file}", "--method", "kalman"], "--method"),
+]
 CLI_PARSER = [
     ("unknown option", ["mpc", "--bogus", "--out", "{root}/x"], "--bogus"),
     ("unknown verb", ["nosuchverb"], "nosuchverb"),
@@ -524,6 +542,16 @@ def test_cli_params(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "params", args), field)
 
 
+@pytest.mark.parametrize("label, args, field", CLI_EXCITE, ids=ids(CLI_EXCITE))
+def test_cli_excite(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "excite", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_IDENTIFY, ids=ids(CLI_IDENTIFY))
+def test_cli_identify(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "identify", args), field)
+
+
 @pytest.mark.parametrize("label, args, field", CLI_PARSER, ids=ids(CLI_PARSER))
 def test_cli_parser(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "", args), field)
@@ -571,6 +599,29 @@ def test_cli_subprocess(args, field, paths):
     assert "Traceback" not in out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and field in lines[0], out.stderr
+
+
+# ----------------------------------------------------------------------------- identification
+_T5 = np.arange(5) * 0.01
+LOG = oc.Log(_T5, np.full((5, 3), 0.1), np.outer(_T5, [1.0, 2.0, 3.0]))
+IDENTIFICATION = [
+    ("excitation T 0", lambda: oc.excitation(ROBOT, 0), "T = 0"),
+    ("excitation kind", lambda: oc.excitation(ROBOT, 5.0, "chirp"), "kind = 'chirp'"),
+    ("excitation area", lambda: oc.excitation(ROBOT, 5.0, area=(2.0, -1.0)), "area"),
+    ("excitation margin", lambda: oc.excitation(ROBOT, 5.0, margin=1.5), "margin = 1.5"),
+    ("identify estimate", lambda: oc.identify(ROBOT, LOG, ("mass",)), "estimate"),
+    ("identify method", lambda: oc.identify(ROBOT, LOG, method="kalman"), "method = 'kalman'"),
+    ("identify not a log", lambda: oc.identify(ROBOT, [1]), "logs[0]"),
+    ("identify max_iter", lambda: oc.identify(ROBOT, LOG, max_iter=1.5), "max_iter = 1.5"),
+    ("log time nan", lambda: oc.Log([0.0, NAN, 0.02], np.zeros((3, 3)), np.zeros((3, 3))), "column t row 1"),
+    ("log torque inf", lambda: oc.Log(_T5, np.where(np.eye(5, 3) > 0, INF, 0.0), np.zeros((5, 3))), "column tau[0] row 0"),
+    ("log both angles and counts", lambda: oc.Log(_T5, np.zeros((5, 3)), np.zeros((5, 3)), counts=np.zeros((5, 3), int), counts_per_rev=100), "wheel_angles/counts"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", IDENTIFICATION, ids=ids(IDENTIFICATION))
+def test_identification(label, call, field):
+    refused(call, field)
 
 
 # --------------------------------------------------------------------------- the shared checks

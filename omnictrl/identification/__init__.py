@@ -1,0 +1,15 @@
+"""System identification: experiment logs, excitation design and parameter estimation.
+
+    log = record(plant, excitation(robot, T=20.0).tau, dt=0.01)   # or Log.from_csv(...)
+    ident = identify(robot, [log], estimate=("m", "Iz", "J", "friction"))
+    ident.params.to_toml("robot.toml")
+
+See :mod:`.log`, :mod:`.excitation`, :mod:`.identify`; figures in :mod:`.plots`
+(matplotlib is imported only there, inside the functions).
+"""
+
+from .excitation import Excitation, excitation
+from .identify import ESTIMABLE, Identification, identify
+from .log import CHANNELS, Log, record
+
+__all__ = ["CHANNELS", "ESTIMABLE", "Excitation", "Identification", "Log", "excitation", "identify", "record"]

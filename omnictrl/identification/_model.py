@@ -1,0 +1,121 @@
+"""The robot's dynamics with its inertial and friction parameters as symbols.
+
+The identification state of one log is ``s = [vx, vy, omega, theta_1..n]`` (body twist, m/s and
+rad/s, then the wheel angles, rad), followed by ``[X, Y, phi]`` (m, rad) when the log has a pose
+channel: the twist dynamics do not depend on the pose, so a log without pose fixes leaves the
+pose out and every state of the model stays observable. The parameter vector is always
+``P = [m, Iz, J, b, c]`` (kg, kg m^2, kg m^2, N m s/rad, N m): ``b`` the viscous and ``c`` the
+Coulomb wheel friction, smoothed as ``c tanh(thetadot / eps)``.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import casadi as ca
+import numpy as np
+
+from ..params import RobotParams
+
+#: Every parameter the model has, in the order of ``P``.
+PARAMS = ("m", "Iz", "J", "friction", "coulomb")
+UNITS = {"m": "kg", "Iz": "kg m^2", "J": "kg m^2", "friction": "N m s/rad", "coulomb": "N m"}
+
+#: Speed scale of the smoothed Coulomb friction ``c tanh(thetadot / eps)`` (rad/s).
+COULOMB_EPS = 0.05
+
+
+def param_vector(params: RobotParams, coulomb: float = 0.0) -> np.ndarray:
+    """``P`` of a RobotParams (and a Coulomb friction torque, N m)."""
+    return np.array([params.m, params.Iz, params.J, params.friction, coulomb], dtype=float)
+
+
+def twist_rates(params: RobotParams, nu, tau, P, eps: float = COULOMB_EPS):
+    """``(nudot, thetadot)`` of body twist ``nu`` under torques ``tau`` with parameters ``P``."""
+    A = params.A
+    r = params.r
+    m, Iz, J, b, c = (P[i] for i in range(5))
+    thd = (A.T @ nu) / r
+    AA = A @ A.T
+    Mbar = ca.diag(ca.vertcat(m, m, Iz)) + (J / r**2) * AA
+    H = ca.vertcat(-m * nu[2] * nu[1], m * nu[2] * nu[0], 0)
+    rhs = (A / r) @ (tau - b * thd - c * ca.tanh(thd / eps)) - H
+    return ca.solve(Mbar, rhs), thd
+
+
+def state_size(n: int, pose: bool) -> int:
+    return 3 + n + (3 if pose else 0)
+
+
+def step_function(params: RobotParams, pose: bool, substeps: int, eps: float = COULOMB_EPS) -> ca.Function:
+    """``(s, tau, h, P) -> s_next``: ``substeps`` RK4 steps over ``h`` seconds, torque held."""
+    n = params.n_wheels
+    ns = state_size(n, pose)
+    s = ca.SX.sym("s", ns)
+    tau = ca.SX.sym("tau", n)
+    h = ca.SX.sym("h")
+    P = ca.SX.sym("P", 5)
+
+    def f(z):
+        nu = z[0:3]
+        nud, thd = twist_rates(params, nu, tau, P, eps)
+        parts = [nud, thd]
+        if pose:
+            phi = z[3 + n + 2]
+            c, si = ca.cos(phi), ca.sin(phi)
+            parts.append(ca.vertcat(c * nu[0] - si * nu[1], si * nu[0] + c * nu[1], nu[2]))
+        return ca.vertcat(*parts)
+
+    z = s
+    hs = h / substeps
+    for _ in range(substeps):
+        k1 = f(z)
+        k2 = f(z + hs / 2 * k1)
+        k3 = f(z + hs / 2 * k2)
+        k4 = f(z + hs * k3)
+        z = z + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return ca.Function("ident_step", [s, tau, h, P], [z], ["s", "tau", "h", "P"], ["s_next"])
+
+
+def output_function(params: RobotParams, pose: bool, channels: tuple[str, ...]) -> ca.Function:
+    """``(s) -> y``: the channels' predicted measurements, stacked in ``channels`` order."""
+    n = params.n_wheels
+    s = ca.SX.sym("s", state_size(n, pose))
+    nu = s[0:3]
+    parts = []
+    for ch in channels:
+        if ch == "wheel_angles":
+            parts.append(s[3:3 + n])
+        elif ch == "wheel_speeds":
+            parts.append((params.A.T @ nu) / params.r)
+        elif ch == "gyro":
+            parts.append(nu[2])
+        elif ch == "pose":
+            parts.append(s[3 + n:3 + n + 3])
+    return ca.Function("ident_output", [s], [ca.vertcat(*parts)], ["s"], ["y"])
+
+
+@functools.lru_cache(maxsize=64)
+def segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float = COULOMB_EPS) -> ca.Function:
+    """``(s0, TAU[n x (L-1)], H[1 x (L-1)], P) -> Y[ny x L]``: the predicted outputs of ``L``
+    consecutive rows from the state ``s0`` at the first (cached per arguments)."""
+    F = step_function(params, pose, substeps, eps)
+    g = output_function(params, pose, channels)
+    n = params.n_wheels
+    s0 = ca.MX.sym("s0", state_size(n, pose))
+    P = ca.MX.sym("P", 5)
+    TAU = ca.MX.sym("TAU", n, L - 1)
+    H = ca.MX.sym("H", 1, L - 1)
+    if L > 1:
+        Xs = F.mapaccum("ident_roll", L - 1, [0], [0])(s0, TAU, H, P)
+        S = ca.horzcat(s0, Xs)
+    else:
+        S = s0
+    Y = g.map(L)(S)
+    f = ca.Function(f"ident_segment_{L}", [s0, TAU, H, P], [Y], ["s0", "TAU", "H", "P"], ["Y"])
+    # Short segments as one SX expression: evaluated and differentiated several times faster.
+    return f.expand() if (L - 1) * substeps <= EXPAND_STEPS else f
+
+
+#: Longest segment (in RK4 steps) built as a single SX expression.
+EXPAND_STEPS = 1000

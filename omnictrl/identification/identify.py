@@ -1,0 +1,701 @@
+"""Parameter identification: weighted least squares on the CasADi model over one or more logs.
+
+The unknowns are the chosen physical parameters (any of ``m``, ``Iz``, ``J``, ``friction`` and,
+with ``coulomb=True``, a smoothed Coulomb wheel friction) and, for every segment of every log,
+the state at the segment's first row (body twist, wheel angles, and the pose when the log has
+one). ``method="multiple-shooting"`` cuts each log into segments of ``segment`` seconds, each
+predicted from its own free initial state (slow drift of an unmodelled effect cannot pile up
+over a long log); ``"simulation-error"`` predicts each whole log from one initial state. The
+residuals are the measurements minus the predictions, each divided by its channel's noise
+standard deviation (:meth:`Log.std`); the loss is their sum of squares (``"l2"``) or a smooth
+Huber loss (``"huber"``, outliers count linearly beyond ``huber`` standard deviations).
+
+IPOPT solves it within bounds from physics (m, Iz > 0; J, friction >= 0) and is bounded in
+iterations and wall time; its Hessian is the Gauss-Newton one ``J^T J`` (exact at a zero
+residual, and the Fisher information of the estimate). The parameters' covariance is that
+information's inverse (the nuisance initial states eliminated) times the residual variance.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .. import validation as V
+from ..errors import ConfigError
+from ..fileio import write_json, write_text
+from ..model import OmniRobot
+from ..ocp import solver_options
+from ..params import RobotParams
+from ._model import PARAMS, UNITS, param_vector, segment_function, state_size
+from .log import Log, _as_logs
+
+__all__ = ["identify", "Identification", "ESTIMABLE", "Z95"]
+
+#: Parameters ``identify`` can estimate (``coulomb`` through ``coulomb=True``).
+ESTIMABLE = ("m", "Iz", "J", "friction")
+
+#: Two-sided 95 % quantile of the standard normal distribution.
+Z95 = 1.959963984540054
+
+#: Scale of each parameter when its prior value is zero or tiny (its unit).
+_FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3}
+
+_SOLVERS: OrderedDict[tuple, tuple] = OrderedDict()
+_MAX_SOLVERS = 8
+
+
+@dataclass
+class _LogData:
+    log: Log
+    channels: tuple[str, ...]
+    pose: bool
+    ns: int
+    ny: int
+    groups: list[tuple[int, list[int]]]  # (length L, segment start rows)
+    Y: np.ndarray  # (ny, K) measured, NaN -> 0
+    W: np.ndarray  # (ny, K) weights 1/std, 0 where missing
+    guess: np.ndarray  # (ns, S) initial state guesses, segment order of groups
+    sscale: np.ndarray  # (ns,)
+
+
+def _segments(K: int, L: int) -> list[tuple[int, int]]:
+    """Segments ``(start, length)`` of ``L`` rows covering ``0..K-1``; the remainder joins the last."""
+    L = min(L, K)
+    S = max(1, K // L)
+    segs = [(j * L, L) for j in range(S)]
+    a, l0 = segs[-1]
+    segs[-1] = (a, K - a)
+    return segs
+
+
+def _prepare(params: RobotParams, log: Log, L: int | None) -> _LogData:
+    channels = log.channels
+    pose = "pose" in channels
+    n, K = log.n, log.K
+    ns = state_size(n, pose)
+    Ys, Ws = [], []
+    for ch in channels:
+        a = getattr(log, ch)
+        a = a.reshape(K, -1).T.copy()
+        if ch == "pose":
+            ok = np.isfinite(a[2])
+            if ok.any():
+                ph = a[2, ok]
+                a[2, ok] = np.unwrap(ph)
+        w = np.where(np.isfinite(a), 1.0 / log.std(ch)[:, None], 0.0)
+        Ys.append(np.where(np.isfinite(a), a, 0.0))
+        Ws.append(w)
+    Y, W = np.vstack(Ys), np.vstack(Ws)
+    segs = _segments(K, K if L is None else L)
+    by_len: dict[int, list[int]] = {}
+    for a, ln in segs:
+        by_len.setdefault(ln, []).append(a)
+    groups = sorted(by_len.items())
+    # Initial guesses: wheel angles as measured, twist from the wheel-angle differences.
+    th = np.asarray(log.wheel_angles)
+    thd = np.gradient(th, log.t, axis=0)
+    if log.wheel_speeds is not None:
+        ws = log.wheel_speeds
+        thd = np.where(np.isfinite(ws), ws, thd)
+    Bt = params.A.T / params.r
+    nu = np.linalg.lstsq(Bt, thd.T, rcond=None)[0]  # (3, K)
+    if log.gyro is not None:
+        nu[2] = np.where(np.isfinite(log.gyro), log.gyro, nu[2])
+    cols = []
+    for _ln, starts in groups:
+        for a in starts:
+            s = [nu[:, a], th[a]]
+            if pose:
+                P = np.asarray(log.pose)
+                ok = np.flatnonzero(np.isfinite(P[:, 0]))
+                j = ok[np.argmin(np.abs(ok - a))] if ok.size else None
+                s.append(np.zeros(3) if j is None else Y[-3:, j])
+            cols.append(np.concatenate(s))
+    guess = np.column_stack(cols)
+    sscale = np.concatenate([[0.05, 0.05, 0.1], np.full(n, 0.01)] + ([np.full(3, 0.01)] if pose else []))
+    return _LogData(log, channels, pose, ns, Y.shape[0], groups, Y, W, guess, sscale)
+
+
+def _structure_key(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], loss: str, delta: float, substeps: Sequence[int], opts: tuple) -> tuple:
+    wl = tuple((w.position, w.distance, w.drive) for w in params.wheels)
+    logs = tuple((d.channels, d.pose, tuple((ln, len(st)) for ln, st in d.groups)) for d in data)
+    return (params.r, wl, est, loss, delta, logs, tuple(substeps), opts)
+
+
+def _build(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], loss: str, delta: float, substeps: Sequence[int], opts: dict):
+    """The NLP (decision variables, parameter vector layout) and its IPOPT solver."""
+    n = params.n_wheels
+    ne = len(est)
+    q = ca.MX.sym("q", ne)
+    P0 = ca.MX.sym("P0", 5)
+    pscale = ca.MX.sym("pscale", 5)
+    Pl = [P0[i] for i in range(5)]
+    for j, nm in enumerate(est):
+        i = PARAMS.index(nm)
+        Pl[i] = pscale[i] * q[j]
+    Pv = ca.vertcat(*Pl)
+    xs, ps = [q], [P0, pscale]
+    res = []
+    for d, sub in zip(data, substeps, strict=True):
+        S = sum(len(st) for _, st in d.groups)
+        z = ca.MX.sym("z", d.ns, S)
+        guess = ca.MX.sym("guess", d.ns, S)
+        sc = ca.MX.sym("sscale", d.ns)
+        xs.append(ca.vec(z))
+        ps += [ca.vec(guess), sc]
+        S0 = guess + ca.repmat(sc, 1, S) * z
+        col = 0
+        for ln, starts in d.groups:
+            m = len(starts)
+            seg = segment_function(params, d.pose, d.channels, ln, sub)
+            TAU = ca.MX.sym("TAU", n, max(ln - 1, 1) * m)
+            H = ca.MX.sym("H", 1, max(ln - 1, 1) * m)
+            Y = ca.MX.sym("Y", d.ny, ln * m)
+            Wm = ca.MX.sym("W", d.ny, ln * m)
+            ps += [ca.vec(TAU), ca.vec(H), ca.vec(Y), ca.vec(Wm)]
+            Yhat = seg.map(m)(S0[:, col:col + m], TAU, H, Pv)
+            res.append(ca.vec(Wm * (Y - Yhat)))
+            col += m
+    x = ca.vertcat(*xs)
+    p = ca.vertcat(*ps)
+    e = ca.vertcat(*res)
+    if loss == "l2":
+        f = 0.5 * ca.sumsqr(e)
+        w2 = None
+    else:
+        u = 1.0 + (e / delta) ** 2
+        f = delta**2 * ca.sum1(ca.sqrt(u) - 1.0)
+        w2 = u ** (-1.5)
+    Jm = ca.jacobian(e, x)
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", 0)
+    JW = Jm if w2 is None else Jm * ca.repmat(ca.sqrt(w2), 1, x.numel())
+    hess = ca.Function("ident_gn_hessian", [x, p, lam_f, lam_g], [ca.triu(lam_f * (JW.T @ JW))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+    so = solver_options("ipopt", tol=opts["tol"], max_iter=opts["max_iter"], time_limit=opts["time_limit"], verbose=opts["verbose"])
+    so["hess_lag"] = hess
+    solver = ca.nlpsol("identify", "ipopt", {"x": x, "p": p, "f": f}, so)
+    evaluate = ca.Function("ident_residuals", [x, p], [e, Jm])
+    return solver, evaluate, x.numel(), p.numel()
+
+
+def _pvec(params: RobotParams, data: Sequence[_LogData], P0: np.ndarray, pscale: np.ndarray) -> np.ndarray:
+    parts = [P0, pscale]
+    for d in data:
+        parts += [d.guess.ravel(order="F"), d.sscale]
+        tau = np.asarray(d.log.tau).T
+        h = np.diff(d.log.t)[None, :]
+        for ln, starts in d.groups:
+            T_, H_, Y_, W_ = [], [], [], []
+            for a in starts:
+                if ln > 1:
+                    T_.append(tau[:, a:a + ln - 1])
+                    H_.append(h[:, a:a + ln - 1])
+                else:
+                    T_.append(np.zeros((d.log.n, 1)))
+                    H_.append(np.ones((1, 1)))
+                Y_.append(d.Y[:, a:a + ln])
+                W_.append(d.W[:, a:a + ln])
+            for blk in (T_, H_, Y_, W_):
+                parts.append(np.hstack(blk).ravel(order="F"))
+    return np.concatenate(parts)
+
+
+def _status(stats: dict, max_iter: int, time_limit: float) -> tuple[str, bool, str]:
+    rs = str(stats.get("return_status", "unknown"))
+    it = int(stats.get("iter_count", -1))
+    if stats.get("success") or rs in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+        return "converged", True, f"IPOPT converged in {it} iterations ({rs})"
+    if rs == "Maximum_Iterations_Exceeded":
+        return "max_iter", False, f"IPOPT stopped at its iteration limit ({max_iter}) before converging ({rs}): raise max_iter, start from better prior parameters or add informative logs"
+    if rs in ("Maximum_WallTime_Exceeded", "Maximum_CpuTime_Exceeded"):
+        return "time_limit", False, f"IPOPT stopped at its time limit ({time_limit:g} s) after {it} iterations ({rs}): raise time_limit or shorten the logs"
+    return "failed", False, f"IPOPT failed after {it} iterations ({rs}): check the logs' units and the prior parameters"
+
+
+def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, coulomb0: float, segment: float | None, loss: str, delta: float,
+           max_step: float, opts: dict) -> dict:
+    """One bounded solve; returns the raw numbers (decision vector, residuals, Jacobian, stats)."""
+    data, subs = [], []
+    for lg in logs:
+        dt = float(np.median(np.diff(lg.t)))
+        L = None if segment is None else max(3, int(round(segment / dt)))
+        data.append(_prepare(params, lg, L))
+        subs.append(max(1, math.ceil(float(np.max(np.diff(lg.t))) / max_step - 1e-9)))
+    P0 = param_vector(params, coulomb0)
+    pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS)])
+    key = _structure_key(params, data, est, loss, delta, subs, tuple(sorted(opts.items())))
+    hit = _SOLVERS.get(key)
+    if hit is None:
+        hit = _build(params, data, est, loss, delta, subs, opts)
+        _SOLVERS[key] = hit
+        while len(_SOLVERS) > _MAX_SOLVERS:
+            _SOLVERS.popitem(last=False)
+    else:
+        _SOLVERS.move_to_end(key)
+    solver, evaluate, nx, npar = hit
+    p = _pvec(params, data, P0, pscale)
+    assert p.size == npar
+    lb = np.full(nx, -np.inf)
+    ub = np.full(nx, np.inf)
+    x0 = np.zeros(nx)
+    for j, nm in enumerate(est):
+        i = PARAMS.index(nm)
+        lo = {"m": 1e-3 * P0[0], "Iz": 1e-3 * P0[1]}.get(nm, 0.0) / pscale[i]
+        lb[j] = lo
+        ub[j] = 1e3 * max(P0[i], _FLOOR[nm] * 10) / pscale[i]
+        x0[j] = max(P0[i] / pscale[i], lo)
+    t0 = time.perf_counter()
+    sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
+    wall = time.perf_counter() - t0
+    x = np.asarray(sol["x"]).ravel()
+    e, Jm = evaluate(x, p)
+    stats = solver.stats()
+    return {"x": x, "e": np.asarray(e).ravel(), "J": np.asarray(ca.DM(Jm).full()), "stats": stats, "wall": wall,
+            "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs}
+
+
+def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]:
+    """Per log: times, measured and predicted channels (missing samples NaN)."""
+    out = []
+    ne = raw["x"].size - sum(d.ns * d.guess.shape[1] for d in raw["data"])
+    off = ne
+    for d, sub in zip(raw["data"], raw["subs"], strict=True):
+        S = d.guess.shape[1]
+        z = raw["x"][off:off + d.ns * S].reshape(d.ns, S, order="F")
+        off += d.ns * S
+        S0 = d.guess + d.sscale[:, None] * z
+        Yhat = np.full_like(d.Y, np.nan)
+        col = 0
+        tau = np.asarray(d.log.tau).T
+        h = np.diff(d.log.t)[None, :]
+        for ln, starts in d.groups:
+            seg = segment_function(params, d.pose, d.channels, ln, sub)
+            for a in starts:
+                T_ = tau[:, a:a + ln - 1] if ln > 1 else np.zeros((d.log.n, 1))
+                H_ = h[:, a:a + ln - 1] if ln > 1 else np.ones((1, 1))
+                Yhat[:, a:a + ln] = np.asarray(seg(S0[:, col], T_, H_, Pest))
+                col += 1
+        Ymeas = np.where(d.W > 0, d.Y, np.nan)
+        out.append({"log": d.log, "channels": d.channels, "t": np.asarray(d.log.t), "y": Ymeas, "yhat": Yhat, "starts": [a for _, st in d.groups for a in st]})
+    return out
+
+
+def _labels(log: Log, channels: Sequence[str]) -> list[str]:
+    n = log.n
+    lab = []
+    for ch in channels:
+        if ch == "wheel_angles":
+            lab += [f"theta{i + 1}" for i in range(n)]
+        elif ch == "wheel_speeds":
+            lab += [f"omega{i + 1}" for i in range(n)]
+        elif ch == "gyro":
+            lab += ["gyro"]
+        else:
+            lab += ["X", "Y", "phi"]
+    return lab
+
+
+def _nrmse(pred: dict) -> dict:
+    """Fit per channel and overall: ``100 * ||y - yhat|| / ||y - mean(y)||`` (NRMSE, %)."""
+    y, yh = pred["y"], pred["yhat"]
+    out: dict[str, float] = {}
+    labels = _labels(pred["log"], pred["channels"])
+    vals = []
+    for i, lab in enumerate(labels):
+        ok = np.isfinite(y[i]) & np.isfinite(yh[i])
+        if ok.sum() < 2:
+            continue
+        den = float(np.linalg.norm(y[i, ok] - y[i, ok].mean()))
+        v = 100.0 * float(np.linalg.norm(y[i, ok] - yh[i, ok])) / den if den > 0 else math.nan
+        out[lab] = v
+        vals.append(v)
+    finite = [v for v in vals if math.isfinite(v)]
+    return {"log": pred["log"].name, "NRMSE %": float(np.mean(finite)) if finite else math.nan, "channels": out}
+
+
+@dataclass
+class Identification:
+    """The result of :func:`identify`.
+
+    Attributes
+    ----------
+    params : RobotParams
+        The prior parameters with every identified value replaced (a refused parameter keeps
+        its prior value: see ``values``).
+    estimate : tuple of str
+        The parameters estimated.
+    values : dict
+        ``name -> value`` (SI units), ``None`` for a parameter the data cannot determine.
+    std : dict
+        ``name -> standard deviation`` (None where refused).
+    intervals : dict
+        ``name -> (low, high)``, the 95 % confidence intervals (None where refused).
+    covariance : numpy.ndarray, shape (p, p)
+        Covariance of the estimated parameters (``estimate`` order; rows of refused ones NaN).
+    correlation : numpy.ndarray, shape (p, p)
+        The correlation matrix of ``covariance``.
+    identifiable : dict
+        ``name -> bool``.
+    refused : dict
+        ``name -> {"reason", "suggestion"}`` for every parameter not determined.
+    combinations : list of dict
+        What the data determine about the refused parameters: ``{"text", "coefficients",
+        "value", "std"}`` (e.g. ``m + 937.5 J`` from a translation-only log).
+    fim : numpy.ndarray
+        Fisher information of the parameters in relative units (``d theta / scale``, the scale the
+        prior value or a floor), the initial
+        states eliminated, at the stated noise levels.
+    eigen : list of dict
+        Its eigenvalues, eigenvectors and the relative standard deviations ``1 / sqrt(lambda)``.
+    fit : dict
+        ``{"estimation": [...], "validation": [...]}``, one NRMSE (%) entry per log.
+    status : str
+        ``"converged"``, ``"max_iter"``, ``"time_limit"`` or ``"failed"``.
+    converged : bool
+    message : str
+        Why the solve ended, and what to do when it did not converge.
+    iterations : int
+    solve_time : float
+        Wall time of the solve (s).
+    residual_std : float
+        ``sqrt(SSR / (N - n_unknowns))`` of the whitened residuals (1 when the noise levels
+        stated in the logs are right).
+    method, loss : str
+    coulomb : float or None
+        The Coulomb friction torque (N m) when estimated.
+    predictions : list of dict
+        Per estimation and validation log: ``t``, measured ``y`` and predicted ``yhat``.
+    """
+
+    params: RobotParams
+    estimate: tuple[str, ...]
+    values: dict
+    std: dict
+    intervals: dict
+    covariance: np.ndarray
+    correlation: np.ndarray
+    identifiable: dict
+    refused: dict
+    combinations: list
+    fim: np.ndarray
+    eigen: list
+    fit: dict
+    status: str
+    converged: bool
+    message: str
+    iterations: int
+    solve_time: float
+    residual_std: float
+    method: str
+    loss: str
+    coulomb: float | None = None
+    prior: RobotParams | None = None
+    predictions: list = field(default_factory=list, repr=False)
+
+    def __repr__(self) -> str:
+        vals = ", ".join(f"{k}={'None' if v is None else f'{v:.6g}'}" for k, v in self.values.items())
+        return f"Identification({self.status}, {vals})"
+
+    def to_toml(self, path: str | Path | None = None) -> str:
+        """The identified robot as TOML (``RobotParams.to_toml``), with comment lines giving
+        each estimate's 95 % interval and every refused parameter; returns the text."""
+        lines = [f"# identified by omnictrl ({self.method}, {self.loss} loss): {self.status}"]
+        for nm in self.estimate:
+            if self.values[nm] is None:
+                lines.append(f"# {nm}: NOT identified, prior value kept ({self.refused[nm]['reason']})")
+            else:
+                lo, hi = self.intervals[nm]
+                lines.append(f"# {nm} = {self.values[nm]:.6g} {UNITS[nm]}, 95 % interval [{lo:.6g}, {hi:.6g}]")
+        text = "\n".join(lines) + "\n" + self.params.to_toml()
+        if path is not None:
+            V.output_file("path", path)
+            write_text(path, text)
+        return text
+
+    def summary(self) -> dict:
+        """Plain data for ``summary.json``."""
+        return {
+            "status": self.status, "converged": self.converged, "message": self.message, "iterations": self.iterations,
+            "solve time [s]": self.solve_time, "method": self.method, "loss": self.loss, "estimate": list(self.estimate),
+            "values": self.values, "std": self.std, "intervals": {k: (None if v is None else list(v)) for k, v in self.intervals.items()},
+            "identifiable": self.identifiable, "refused": self.refused, "combinations": self.combinations,
+            "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
+            "coulomb [N m]": self.coulomb, "params": self.params.to_dict(),
+            "prior": None if self.prior is None else self.prior.to_dict(),
+        }
+
+    def report(self) -> str:
+        """A Markdown report: status, estimates with intervals, refusals, correlation, fit."""
+        out = [f"# Identification: {self.status}", "", self.message, "",
+               f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s; "
+               f"residual std {self.residual_std:.3g} (1 when the logs' noise levels are right).", "",
+               "| parameter | prior | estimate | std | 95 % interval | unit |", "|---|---|---|---|---|---|"]
+        for nm in self.estimate:
+            prior = getattr(self.prior, nm) if (self.prior is not None and nm != "coulomb") else (0.0 if nm == "coulomb" else math.nan)
+            v = self.values[nm]
+            if v is None:
+                out.append(f"| {nm} | {prior:.6g} | not identified | | | {UNITS[nm]} |")
+            else:
+                lo, hi = self.intervals[nm]
+                out.append(f"| {nm} | {prior:.6g} | {v:.6g} | {self.std[nm]:.3g} | [{lo:.6g}, {hi:.6g}] | {UNITS[nm]} |")
+        if self.refused:
+            out += ["", "## Not identified", ""]
+            for nm, why in self.refused.items():
+                out.append(f"- **{nm}**: {why['reason']}. Would help: {why['suggestion']}.")
+        if self.combinations:
+            out += ["", "What the data do determine:", ""]
+            for c in self.combinations:
+                out.append(f"- {c['text']} = {c['value']:.6g} +- {Z95 * c['std']:.3g} (95 %)")
+        out += ["", "## Correlation", "", "| | " + " | ".join(self.estimate) + " |", "|---" * (len(self.estimate) + 1) + "|"]
+        for i, a in enumerate(self.estimate):
+            out.append(f"| {a} | " + " | ".join("" if not math.isfinite(self.correlation[i, j]) else f"{self.correlation[i, j]:+.3f}" for j in range(len(self.estimate))) + " |")
+        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", "| log | use | NRMSE % |", "|---|---|---|"]
+        for use in ("estimation", "validation"):
+            for f in self.fit.get(use, []):
+                out.append(f"| {f['log']} | {use} | {f['NRMSE %']:.4g} |")
+        out += ["", "## Information (relative units)", "", "| eigenvalue | relative std | direction |", "|---|---|---|"]
+        for ev in self.eigen:
+            vec = ", ".join(f"{nm} {c:+.2f}" for nm, c in zip(self.estimate, ev["vector"], strict=True))
+            out.append(f"| {ev['value']:.4g} | {ev['relative std']:.3g} | {vec} |")
+        return "\n".join(out) + "\n"
+
+    def write(self, out: str | Path, *, figures: bool = True) -> list[Path]:
+        """Write ``robot.toml``, ``report.md``, ``summary.json`` and (``figures``) the residual
+        figures into the folder ``out``; returns the paths."""
+        d = V.output_dir("out", out)
+        paths = [d / "robot.toml", d / "report.md", d / "summary.json"]
+        self.to_toml(paths[0])
+        write_text(paths[1], self.report())
+        write_json(paths[2], self.summary())
+        if figures:
+            from .plots import plot_residuals, save
+
+            for i, pred in enumerate(self.predictions):
+                fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})")
+                paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png"))
+        return paths
+
+
+def _suggest(name: str, logs: list[Log], params: RobotParams, raw: dict, Pest: np.ndarray) -> str:
+    wmax = vmax = 0.0
+    Bt = params.A.T / params.r
+    for lg in logs:
+        thd = np.gradient(np.asarray(lg.wheel_angles), lg.t, axis=0)
+        nu = np.linalg.lstsq(Bt, thd.T, rcond=None)[0]
+        wmax = max(wmax, float(np.max(np.abs(nu[2]))))
+        vmax = max(vmax, float(np.max(np.hypot(nu[0], nu[1]))))
+    if name == "Iz" and wmax < 0.05:
+        return "add rotation (yaw motion): the logs barely turn the robot"
+    if name in ("m", "J", "Iz") and wmax < 0.05:
+        return "add rotation while translating: translation alone only sees m + (J / r^2) times the layout's A A^T"
+    if name in ("m", "J", "Iz") and vmax < 0.02:
+        return "add translation while rotating"
+    if name in ("m", "J", "Iz"):
+        return "add motion that rotates and translates at once (the centripetal term m omega v separates m from J), or longer logs"
+    if name == "friction":
+        return "add longer motion at several steady wheel speeds"
+    return "add slow motion with wheel-speed reversals"
+
+
+def identify(
+    robot: OmniRobot | RobotParams,
+    logs: Log | Sequence[Log],
+    estimate: Sequence[str] = ("m", "Iz", "J", "friction"),
+    *,
+    method: str = "multiple-shooting",
+    segment: float = 0.5,
+    loss: str = "l2",
+    huber: float = 3.0,
+    coulomb: bool = False,
+    validate: Log | Sequence[Log] | None = None,
+    max_iter: int = 100,
+    time_limit: float = 60.0,
+    tol: float = 1e-10,
+    max_step: float = 5e-3,
+    max_relative_std: float = 0.5,
+    verbose: bool = False,
+) -> Identification:
+    """Identify a robot's inertial and friction parameters from logs.
+
+    Parameters
+    ----------
+    robot : OmniRobot or RobotParams
+        The prior model: its geometry (wheel layout, radius) is taken as known; its ``m``,
+        ``Iz``, ``J``, ``friction`` are the initial guess and the values of the parameters not
+        estimated.
+    logs : Log or sequence of Log
+        The estimation experiments (:func:`omnictrl.identification.record`, :meth:`Log.from_csv`).
+    estimate : sequence of str
+        Among ``"m"``, ``"Iz"``, ``"J"``, ``"friction"`` (viscous wheel friction).
+    method : {"multiple-shooting", "simulation-error"}
+        Segments of ``segment`` seconds each from a free initial state, or each whole log from
+        one initial state.
+    segment : float
+        Segment length of multiple shooting (s).
+    loss : {"l2", "huber"}
+        Least squares, or a smooth Huber loss that counts residuals beyond ``huber`` noise
+        standard deviations linearly (robust to outliers).
+    huber : float
+        The Huber threshold (in noise standard deviations).
+    coulomb : bool
+        Also estimate a Coulomb wheel friction torque ``c`` (N m), smoothed as
+        ``c tanh(thetadot / 0.05 rad/s)`` (it is not a RobotParams field: see ``.coulomb``).
+    validate : Log or sequence of Log, optional
+        Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
+        the same way, with the identified parameters and its own free initial states).
+    max_iter : int
+        IPOPT iteration limit.
+    time_limit : float
+        IPOPT wall-time limit (s).
+    tol : float
+        IPOPT tolerance.
+    max_step : float
+        Longest RK4 step of the prediction (s); a log's sample period is split into as many
+        equal steps as needed (default 5 ms: 2 steps at 100 Hz).
+    max_relative_std : float
+        A direction of the (relative) parameter space counts as determined when its relative
+        standard deviation at the stated noise is at most this.
+    verbose : bool
+        Print IPOPT's iteration log.
+
+    Returns
+    -------
+    Identification
+
+    Raises
+    ------
+    ConfigError
+        Bad arguments, logs that do not match the robot's wheels, or a log without excitation.
+    """
+    prior = robot.params if isinstance(robot, OmniRobot) else robot
+    if not isinstance(prior, RobotParams):
+        raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot or RobotParams (the prior model)")
+    if isinstance(estimate, str) or not isinstance(estimate, Sequence):
+        raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {list(ESTIMABLE)}")
+    est = tuple(estimate)
+    bad = [e for e in est if e not in ESTIMABLE]
+    if bad or not est or len(set(est)) != len(est):
+        raise ConfigError.field("estimate", V.shown(list(estimate)), f"distinct names among {list(ESTIMABLE)}, at least one")
+    coulomb = V.flag("coulomb", coulomb)
+    if coulomb:
+        est = est + ("coulomb",)
+    method = V.choice("method", method, ("multiple-shooting", "simulation-error"))
+    loss = V.choice("loss", loss, ("l2", "huber"))
+    huber = V.positive("huber", huber, unit="noise standard deviations")
+    segment = V.positive("segment", segment, unit="s")
+    max_iter = V.integer("max_iter", max_iter, minimum=0, maximum=100000)
+    time_limit = V.positive("time_limit", time_limit, unit="s")
+    tol = V.positive("tol", tol)
+    max_step = V.positive("max_step", max_step, unit="s")
+    max_relative_std = V.positive("max_relative_std", max_relative_std)
+    verbose = V.flag("verbose", verbose)
+    logs = _as_logs(logs)
+    vlogs = [] if validate is None else _as_logs(validate, "validate")
+    for nm, group in (("logs", logs), ("validate", vlogs)):
+        for i, lg in enumerate(group):
+            if lg.n != prior.n_wheels:
+                raise ConfigError.field(f"{nm}[{i}] wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
+            lg.check_excitation(f"{nm}[{i}]")
+            if segment is not None and method == "multiple-shooting" and lg.duration < 2 * float(np.median(np.diff(lg.t))):
+                raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
+    seg = segment if method == "multiple-shooting" else None
+    opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
+    raw = _solve(prior, logs, est, coulomb0=0.0, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
+    status, converged, message = _status(raw["stats"], max_iter, time_limit)
+    ne = len(est)
+    idx = [PARAMS.index(nm) for nm in est]
+    q = raw["x"][:ne]
+    Pest = raw["P0"].copy()
+    Pest[idx] = raw["pscale"][idx] * q
+    theta = Pest[idx]
+    e, Jm = raw["e"], raw["J"]
+    nres = int(sum(np.count_nonzero(d.W) for d in raw["data"]))
+    dof = max(nres - raw["x"].size, 1)
+    s2 = float(e @ e) / dof
+    F = Jm.T @ Jm
+    Fpp, Fps, Fss = F[:ne, :ne], F[:ne, ne:], F[ne:, ne:]
+    if Fss.size:
+        Feff = Fpp - Fps @ np.linalg.lstsq(Fss, Fps.T, rcond=None)[0]
+    else:
+        Feff = Fpp
+    Feff = 0.5 * (Feff + Feff.T)
+    ps = raw["pscale"][idx]
+    # Relative units on the prior's scale (not the estimate's: an estimate at a bound, e.g. J = 0
+    # along an undetermined direction, must not shrink its own axis).
+    D = ps.copy()
+    Frel = (D / ps)[:, None] * Feff * (D / ps)[None, :]
+    lam, Vec = np.linalg.eigh(Frel)
+    lam = np.maximum(lam, 0.0)
+    lmax = float(lam.max()) if lam.size else 0.0
+    rel_std = np.where(lam > 0, 1.0 / np.sqrt(np.where(lam > 0, lam, 1.0)), np.inf)
+    good = (rel_std <= max_relative_std) & (lam > 1e-12 * max(lmax, 1e-300))
+    poor_weight = (Vec[:, ~good] ** 2).sum(axis=1)
+    ident = {nm: bool(poor_weight[j] < 0.05) for j, nm in enumerate(est)}
+    # Covariance in relative units on the determined subspace, then absolute.
+    inv_l = np.where(good, 1.0 / np.where(lam > 0, lam, 1.0), 0.0)
+    cov_rel = (Vec * inv_l) @ Vec.T * s2
+    cov = D[:, None] * cov_rel * D[None, :]
+    refused_ix = [j for j, nm in enumerate(est) if not ident[nm]]
+    for j in refused_ix:
+        cov[j, :] = np.nan
+        cov[:, j] = np.nan
+    sd = np.sqrt(np.abs(np.diag(cov)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        corr = cov / np.outer(sd, sd)
+    values, stds, intervals, refused = {}, {}, {}, {}
+    for j, nm in enumerate(est):
+        if ident[nm]:
+            values[nm] = float(theta[j])
+            stds[nm] = float(sd[j])
+            intervals[nm] = (float(theta[j] - Z95 * sd[j]), float(theta[j] + Z95 * sd[j]))
+        else:
+            values[nm] = stds[nm] = intervals[nm] = None
+            worst = max((float(rel_std[k]) for k in np.flatnonzero(~good) if Vec[j, k] ** 2 >= 0.05 / ne), default=math.inf)
+            refused[nm] = {"reason": f"the data do not determine it (relative std {worst:.3g} along a direction it lies in; at most {max_relative_std:g} needed)",
+                           "suggestion": _suggest(nm, logs, prior, raw, Pest)}
+    combos = []
+    for k in np.flatnonzero(good):
+        v = Vec[:, k]
+        if sum(v[j] ** 2 for j in refused_ix) < 0.05:
+            continue
+        coef = v / D
+        lead = max(refused_ix, key=lambda j: abs(v[j]))
+        alpha = 1.0 / coef[lead]
+        coef = coef * alpha
+        keep = [j for j in range(ne) if abs(v[j]) > 0.05]
+        text = " + ".join(f"{coef[j]:.6g} {est[j]}" if j != lead else est[j] for j in sorted(keep, key=lambda j: j != lead)).replace("+ -", "- ")
+        combos.append({"text": text, "coefficients": {est[j]: float(coef[j]) for j in keep},
+                       "value": float(sum(coef[j] * theta[j] for j in keep)), "std": float(abs(alpha) * math.sqrt(s2 / lam[k]))})
+    for nm in refused:
+        mine = [c["text"] for c in combos if nm in c["coefficients"]]
+        if mine:
+            refused[nm]["reason"] = "the data determine only the combination " + "; ".join(mine) + ", not its terms"
+    changes = {nm: values[nm] for nm in est if nm != "coulomb" and values[nm] is not None}
+    ident_params = prior.replace(**changes, name=f"{prior.name} (identified)") if changes else prior
+    eig = [{"value": float(lam[k]), "relative std": float(rel_std[k]), "vector": Vec[:, k].tolist(), "determined": bool(good[k])} for k in range(ne)]
+    preds = _predictions(prior, raw, Pest)
+    for pr in preds:
+        pr["use"] = "estimation"
+    fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
+    if vlogs:
+        est_fixed = prior.replace(**{nm: float(Pest[PARAMS.index(nm)]) for nm in ("m", "Iz", "J", "friction")})
+        vraw = _solve(est_fixed, vlogs, (), coulomb0=float(Pest[4]), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+        vp = _predictions(est_fixed, vraw, vraw["P0"])
+        for pr in vp:
+            pr["use"] = "validation"
+        fit["validation"] = [_nrmse(pr) for pr in vp]
+        preds += vp
+    return Identification(
+        params=ident_params, estimate=est, values=values, std=stds, intervals=intervals, covariance=cov, correlation=corr,
+        identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
+        message=message, iterations=int(raw["stats"].get("iter_count", -1)), solve_time=raw["wall"], residual_std=math.sqrt(s2),
+        method=method, loss=loss, coulomb=float(Pest[4]) if coulomb else None, prior=prior, predictions=preds,
+    )

@@ -1,0 +1,283 @@
+"""Identification: logs, excitation design and parameter estimation on the rigid plant."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+from omnictrl.errors import ConfigError
+from omnictrl.identification import Log, excitation, identify, record
+from omnictrl.identification.excitation import information
+from omnictrl.plants import RigidPlant
+
+TRUTH = oc.RobotParams(friction=0.02)
+PRIOR = TRUTH.scaled(mass=1.2, Iz=0.8, J=1.3, friction=0.01)
+
+
+@pytest.fixture(scope="module")
+def multisine():
+    return excitation(PRIOR, 4.0, "multisine", dt=0.01, seed=3)
+
+
+def test_noise_free_logs_recover_the_truth(multisine):
+    log = record(RigidPlant(TRUTH), multisine.tau, 0.01)
+    assert log.channels == ("wheel_angles", "wheel_speeds", "gyro", "pose")
+    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"))
+    assert ident.converged and ident.status == "converged"
+    for nm in ("m", "Iz", "J", "friction"):
+        assert ident.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-6), nm
+    assert ident.params.m == ident.values["m"] and ident.params.r == TRUTH.r
+    assert ident.fit["estimation"][0]["NRMSE %"] < 1e-4
+    # A Coulomb friction the plant does not have is found to be zero (at its bound c >= 0,
+    # where IPOPT's barrier leaves ~1e-7 N m).
+    withc = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True)
+    assert withc.converged and withc.estimate[-1] == "coulomb"
+    assert 0.0 <= withc.coulomb < 1e-5 * TRUTH.limits.tau_max
+    for nm in ("m", "Iz", "J", "friction"):
+        assert withc.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-4), nm
+    # The simulation-error method reaches the same optimum.
+    ident2 = identify(PRIOR, log, ("m", "Iz", "J", "friction"), method="simulation-error")
+    for nm in ("m", "Iz", "J", "friction"):
+        assert ident2.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-6), nm
+
+
+def test_excitations_respect_limits_and_area():
+    for kind in ("multisine", "prbs"):
+        ex = excitation(PRIOR, 6.0, kind, dt=0.01, area=(1.0, 1.0), seed=1)
+        assert ex.check["ok"], (kind, ex.check)
+        assert np.max(np.abs(ex.tau)) <= PRIOR.limits.tau_max + 1e-12
+        assert np.max(np.abs(ex.x[:, :2])) <= 0.5
+        # The prediction is the model's own replay of the schedule (independent path: simulate).
+        traj = oc.simulate(oc.OmniRobot(PRIOR), np.zeros(6), ex.tau, T=ex.T, dt=0.01)
+        np.testing.assert_allclose(traj.x[-1, :3], ex.x[-1, :3], atol=1e-6)
+        assert math.isfinite(ex.logdet)
+
+
+def _coverage_run(seed: int, ex, plant) -> dict:
+    log = record(plant, ex.tau, 0.02, noise={"wheel_angles": 2e-3, "gyro": 2e-3}, seed=seed)
+    # J is not estimated here, so the prior holds its true value (a wrong fixed J would bias the rest).
+    ident = identify(PRIOR.replace(J=TRUTH.J), log, ("m", "Iz", "friction"), segment=1.0)
+    assert ident.converged, ident.message
+    return {nm: ident.intervals[nm][0] <= getattr(TRUTH, nm) <= ident.intervals[nm][1] for nm in ("m", "Iz", "friction")}
+
+
+def test_intervals_cover_the_truth_in_90_to_99_percent_of_seeded_runs():
+    ex = excitation(PRIOR, 2.0, "multisine", dt=0.02, seed=7, band=(0.5, 4.0))
+    plant = RigidPlant(TRUTH)
+    runs = [_coverage_run(seed, ex, plant) for seed in range(100)]
+    coverage = {nm: 100.0 * sum(r[nm] for r in runs) / len(runs) for nm in ("m", "Iz", "friction")}
+    print(f"95 % interval coverage over 100 seeded runs: {coverage}")
+    for nm, c in coverage.items():
+        assert 90.0 <= c <= 99.0, (nm, coverage)
+
+
+def _translation_only(T: float = 3.0, dt: float = 0.01) -> np.ndarray:
+    robot = oc.OmniRobot(PRIOR)
+    Bp = np.linalg.pinv(robot.B)
+    t = np.arange(int(round(T / dt))) * dt
+    F = np.stack([0.4 * np.sin(2 * np.pi * 0.7 * t), 0.4 * np.sin(2 * np.pi * 1.1 * t + 1.0), 0 * t])
+    return (Bp @ F).T / np.max(np.abs(Bp @ F)) * 0.4
+
+
+def test_translation_alone_determines_only_m_plus_3J_over_2r2_and_rotation_separates_them(multisine):
+    tau = _translation_only()
+    assert np.allclose(tau.sum(axis=1), 0.0, atol=1e-12)  # no yaw torque
+    trans = record(RigidPlant(TRUTH), tau, 0.01, noise={"wheel_angles": 1e-3}, seed=1, name="translation")
+    prior = PRIOR.replace(Iz=TRUTH.Iz, friction=TRUTH.friction)  # only m and J unknown
+    ident = identify(prior, trans, ("m", "J"))
+    assert ident.values["m"] is None and ident.values["J"] is None
+    assert ident.intervals["m"] is None
+    assert "rotation" in ident.refused["m"]["suggestion"]
+    (combo,) = ident.combinations
+    r = TRUTH.r
+    assert combo["coefficients"]["m"] == 1.0
+    assert combo["coefficients"]["J"] == pytest.approx(1.5 / r**2, rel=1e-3)
+    assert abs(combo["value"] - (TRUTH.m + 1.5 * TRUTH.J / r**2)) < 4 * combo["std"] < 2e-3 * TRUTH.m
+    assert "not identified" in ident.report() and "NOT identified" in ident.to_toml()
+    rot = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=2, name="with rotation")
+    both = identify(prior, [trans, rot], ("m", "J"))
+    assert both.identifiable == {"m": True, "J": True}
+    for nm in ("m", "J"):
+        lo, hi = both.intervals[nm]
+        assert lo < getattr(TRUTH, nm) < hi
+        assert (hi - lo) / getattr(TRUTH, nm) < 0.05
+
+
+def test_optimal_excitation_gives_smaller_intervals_than_a_multisine():
+    est = ("m", "Iz", "J", "friction")
+    ms = excitation(PRIOR, 3.0, "multisine", dt=0.02, seed=0)
+    opt = excitation(PRIOR, 3.0, "optimal", dt=0.02, seed=0, estimate=est, max_iter=60)
+    assert opt.status == "ok", opt.message
+    assert opt.check["ok"] and opt.logdet > ms.logdet
+    widths = {}
+    for name, ex in (("multisine", ms), ("optimal", opt)):
+        log = record(RigidPlant(TRUTH), ex.tau, 0.02, noise={"wheel_angles": 1e-3}, seed=5)
+        ident = identify(PRIOR, log, est, method="simulation-error")
+        widths[name] = np.array([ident.std[nm] / getattr(TRUTH, nm) for nm in est])
+    print(f"relative std: multisine {widths['multisine']}, optimal {widths['optimal']}")
+    assert np.exp(np.mean(np.log(widths["optimal"]))) < np.exp(np.mean(np.log(widths["multisine"])))
+
+
+def test_huber_loss_ignores_outliers_that_pull_least_squares(multisine):
+    """Eight 0.1 rad spikes (100 noise std) in the wheel angles: the Huber estimate stays at
+    the clean log's least-squares estimate; least squares on the spiked log moves away."""
+    est = ("m", "Iz", "J", "friction")
+    clean = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=11)
+    rng = np.random.default_rng(0)
+    th = np.array(clean.wheel_angles)
+    th[rng.choice(clean.K, 8, replace=False), rng.integers(0, 3, 8)] += 0.1
+    spiked = Log(clean.t, clean.tau, th, meta=clean.meta)
+    ref = identify(PRIOR, clean, est)
+    hub = identify(PRIOR, spiked, est, loss="huber")
+    l2 = identify(PRIOR, spiked, est)
+    for nm in est:
+        assert abs(hub.values[nm] - ref.values[nm]) < 0.3 * ref.std[nm], nm
+    assert max(abs(l2.values[nm] - ref.values[nm]) / ref.std[nm] for nm in est) > 1.0
+
+
+def test_information_matches_finite_differences(multisine):
+    """The design's Fisher information from sensitivities equals one from finite differences
+    of the wheel angles simulated with perturbed parameters."""
+    est = ("m", "Iz")
+    tau = multisine.tau[:150]
+    F = information(PRIOR, tau, 0.01, est, sigma=1e-3)
+
+    def angles(params):
+        log = record(RigidPlant(params, max_step=0.01), tau, 0.01)
+        return np.asarray(log.wheel_angles)[1:]
+
+    S = []
+    for nm in est:
+        h = 1e-6 * getattr(PRIOR, nm)
+        up = angles(PRIOR.replace(**{nm: getattr(PRIOR, nm) + h}))
+        dn = angles(PRIOR.replace(**{nm: getattr(PRIOR, nm) - h}))
+        S.append(((up - dn) / (2 * h) * getattr(PRIOR, nm)).ravel())
+    S = np.array(S).T
+    np.testing.assert_allclose(F, S.T @ S / 1e-6, rtol=1e-4)
+
+
+def test_log_files_round_trip(tmp_path, multisine):
+    log = record(RigidPlant(TRUTH), multisine.tau[:50], 0.01, noise={"wheel_angles": 1e-3, "gyro": 2e-3}, seed=4, name="rt")
+    log.to_csv(tmp_path / "log.csv")
+    back = Log.from_csv(tmp_path / "log.csv")
+    np.testing.assert_array_equal(back.t, log.t)
+    np.testing.assert_array_equal(back.wheel_angles, log.wheel_angles)
+    np.testing.assert_array_equal(back.gyro, log.gyro)
+    assert back.std("gyro")[0] == 2e-3 and back.name == "rt"
+    log.to_npz(tmp_path / "log.npz")
+    z = Log.from_npz(tmp_path / "log.npz")
+    np.testing.assert_array_equal(z.tau, log.tau)
+    assert z.meta["std"] == log.meta["std"]
+
+
+def test_from_csv_with_a_robots_own_columns_and_units(tmp_path):
+    t = np.arange(5) * 10.0  # ms
+    lines = ["stamp_ms,m1,m2,m3,e1,e2,e3,yaw_dps"]
+    for k in range(5):
+        lines.append(f"{t[k]},{0.1 * k},0.2,0.3,{10 * k},{20 * k},{30 * k},{45.0}")
+    (tmp_path / "robot.csv").write_text("\n".join(lines) + "\n")
+    cols = {"t": ("stamp_ms", "ms"), "tau1": "m1", "tau2": "m2", "tau3": "m3", "counts1": "e1", "counts2": "e2", "counts3": "e3", "gyro": ("yaw_dps", "deg/s")}
+    log = Log.from_csv(tmp_path / "robot.csv", cols, counts_per_rev=4096)
+    np.testing.assert_allclose(log.t, t * 1e-3)
+    np.testing.assert_allclose(log.wheel_angles[2, 1], (40 + 0.5) * 2 * np.pi / 4096)
+    np.testing.assert_allclose(log.gyro, np.pi / 4)
+    assert log.std("wheel_angles")[0] == pytest.approx(2 * np.pi / 4096 / np.sqrt(12))
+
+
+def test_record_with_sensor_models():
+    ex = excitation(PRIOR, 1.0, "multisine", dt=0.01)
+    sensors = [oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, latency=0.05)]
+    log = record(RigidPlant(TRUTH), ex.tau, 0.01, sensors, seed=3)
+    assert log.counts is not None and log.counts_per_rev == 2048
+    # 10 Hz over 1 s, taken at rows 0, 10, ..., 100; the last arrives 50 ms after the log ends.
+    assert np.isfinite(log.pose[:, 0]).sum() == 10 and np.isfinite(log.pose[90, 0])
+    assert np.isfinite(log.gyro).all()
+
+
+def _base_log(**changes):
+    t = np.arange(6) * 0.01
+    kw = dict(t=t, tau=np.ones((6, 3)) * 0.1, wheel_angles=np.outer(t, [1.0, 2.0, 3.0]))
+    kw.update(changes)
+    return kw
+
+
+BAD_LOGS = [
+    ("time not increasing", dict(t=np.array([0, 0.01, 0.02, 0.02, 0.04, 0.05])), "column t row 3"),
+    ("NaN torque", dict(tau=np.where(np.arange(18).reshape(6, 3) == 7, np.nan, 0.1)), "column tau[1] row 2"),
+    ("NaN angle", dict(wheel_angles=np.where(np.arange(18).reshape(6, 3) == 17, np.nan, 0.0)), "column wheel_angles[2] row 5"),
+    ("wrong size", dict(wheel_angles=np.zeros((5, 3))), "wheel_angles shape"),
+    ("two wheels", dict(tau=np.zeros((6, 2))), "tau shape"),
+]
+
+
+@pytest.mark.parametrize("label, changes, field", BAD_LOGS, ids=[b[0] for b in BAD_LOGS])
+def test_bad_logs_name_column_and_row(label, changes, field):
+    with pytest.raises(ConfigError) as info:
+        kw = _base_log(**changes)
+        Log(kw.pop("t"), kw.pop("tau"), kw.pop("wheel_angles"))
+    assert field in str(info.value) and "\n" not in str(info.value)
+
+
+def test_bad_csv_and_no_excitation(tmp_path):
+    kw = _base_log()
+    Log(kw["t"], kw["tau"], kw["wheel_angles"]).to_csv(tmp_path / "ok.csv")
+    text = (tmp_path / "ok.csv").read_text().splitlines()
+    bad = text[:3] + [text[3].replace(text[3].split(",")[1], "nan", 1)] + text[4:]
+    (tmp_path / "nan.csv").write_text("\n".join(bad) + "\n")
+    with pytest.raises(ConfigError, match=r"column 'tau1\[N m\]' row 2"):
+        Log.from_csv(tmp_path / "nan.csv")
+    with pytest.raises(ConfigError, match=r"column 'torque_a' \(tau1\)"):
+        Log.from_csv(tmp_path / "ok.csv", {"tau1": "torque_a"})
+    with pytest.raises(ConfigError, match="unit"):
+        Log.from_csv(tmp_path / "ok.csv", {"t": ("t[s]", "fortnights")})
+    idle = Log(kw["t"], np.zeros((6, 3)), np.zeros((6, 3)), meta={"name": "idle"})
+    with pytest.raises(ConfigError, match=r"column tau rows 0-4: every torque is 0"):
+        identify(PRIOR, idle)
+    still = Log(kw["t"], np.ones((6, 3)), np.zeros((6, 3)))
+    with pytest.raises(ConfigError, match="column wheel_angles rows 0-5"):
+        identify(PRIOR, still)
+
+
+def test_non_converging_identification_returns_a_status(multisine):
+    log = record(RigidPlant(TRUTH), multisine.tau[:100], 0.01, noise={"wheel_angles": 1e-3}, seed=0)
+    ident = identify(PRIOR, log, ("m", "Iz"), max_iter=1)
+    assert not ident.converged and ident.status == "max_iter"
+    assert "iteration limit (1)" in ident.message and "max_iter" in ident.message
+    assert "max_iter" in ident.report()
+
+
+def test_validation_fit_and_outputs(tmp_path, multisine):
+    est_log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=8, name="est")
+    other = excitation(PRIOR, 2.0, "prbs", dt=0.01, seed=9)
+    val_log = record(RigidPlant(TRUTH), other.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=9, name="val")
+    ident = identify(PRIOR, est_log, ("m", "Iz", "J", "friction"), validate=val_log, loss="huber")
+    assert ident.converged
+    (v,) = ident.fit["validation"]
+    assert v["log"] == "val" and v["NRMSE %"] < 1.0
+    paths = ident.write(tmp_path)
+    names = {p.name for p in paths}
+    assert {"robot.toml", "report.md", "summary.json", "residuals_0_estimation.png", "residuals_1_validation.png"} <= names
+    back = oc.RobotParams.from_toml(tmp_path / "robot.toml")
+    assert back.m == ident.values["m"]
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["status"] == "converged" and s["values"]["J"] == ident.values["J"]
+
+
+def test_cli_excite_and_identify(tmp_path, capsys):
+    from omnictrl.cli import main
+
+    assert main(["excite", "--T", "3", "--area", "1.5x1.5", "--kind", "multisine", "--out", str(tmp_path / "ex")]) == 0
+    sched = np.genfromtxt(tmp_path / "ex" / "schedule.csv", delimiter=",", skip_header=1)
+    assert sched.shape == (300, 4) and np.max(np.abs(sched[:, 1:])) <= TRUTH.limits.tau_max
+    assert (tmp_path / "ex" / "excitation.png").stat().st_size > 10_000
+    log = record(RigidPlant(oc.RobotParams()), sched[:, 1:], 0.01, noise={"wheel_angles": 1e-3}, seed=1)
+    log.to_csv(tmp_path / "log.csv")
+    out = tmp_path / "id"
+    assert main(["identify", str(tmp_path / "log.csv"), "--estimate", "m,Iz", "--validate", str(tmp_path / "log.csv"), "--out", str(out)]) == 0
+    assert oc.RobotParams.from_toml(out / "robot.toml").m == pytest.approx(oc.RobotParams().m, rel=0.02)
+    assert (out / "report.md").exists() and (out / "summary.json").exists()
+    assert "identified" in capsys.readouterr().out
