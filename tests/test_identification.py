@@ -129,7 +129,7 @@ def test_huber_loss_ignores_outliers_that_pull_least_squares(multisine):
     clean = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=11)
     rng = np.random.default_rng(0)
     th = np.array(clean.wheel_angles)
-    th[rng.choice(clean.K, 8, replace=False), rng.integers(0, 3, 8)] += 0.1
+    th[rng.choice(clean.rows, 8, replace=False), rng.integers(0, 3, 8)] += 0.1
     spiked = Log(clean.t, clean.tau, th, meta=clean.meta)
     ref = identify(PRIOR, clean, est)
     hub = identify(PRIOR, spiked, est, loss="huber")

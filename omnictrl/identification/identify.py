@@ -79,7 +79,7 @@ def _segments(K: int, L: int) -> list[tuple[int, int]]:
 def _prepare(params: RobotParams, log: Log, L: int | None) -> _LogData:
     channels = log.channels
     pose = "pose" in channels
-    n, K = log.n, log.K
+    n, K = log.n, log.rows
     ns = state_size(n, pose)
     Ys, Ws = [], []
     for ch in channels:

@@ -187,8 +187,8 @@ class Log:
         return self.tau.shape[1]
 
     @property
-    def K(self) -> int:
-        """Number of sample rows."""
+    def rows(self) -> int:
+        """Number of sample rows (a Trajectory's ``K`` counts intervals, one fewer)."""
         return self.t.size
 
     @property
@@ -218,12 +218,12 @@ class Log:
         return np.broadcast_to(np.asarray(given, dtype=float), (ncol,)).copy()
 
     def __repr__(self) -> str:
-        return f"Log({self.name!r}, K={self.K}, n={self.n}, {self.duration:.4g} s, channels={list(self.channels)})"
+        return f"Log({self.name!r}, rows={self.rows}, n={self.n}, {self.duration:.4g} s, channels={list(self.channels)})"
 
     def check_excitation(self, where: str = "log") -> None:
         """Refuse a log that cannot inform an identification: torques all zero, or wheels that
         never turned (a ConfigError naming the column and the rows)."""
-        rows = f"rows 0-{self.K - 2}"
+        rows = f"rows 0-{self.rows - 2}"
         tau_max = float(np.max(np.abs(self.tau[:-1])))
         if tau_max <= 1e-12:
             raise ConfigError(f"{where} {self.name!r}: column tau {rows}: every torque is 0 (no excitation): must drive the wheels (see omnictrl.excitation)")
@@ -231,7 +231,7 @@ class Log:
         res = float(np.max(self.std("wheel_angles")))
         if float(np.max(span)) <= 3.0 * res:
             raise ConfigError(
-                f"{where} {self.name!r}: column wheel_angles rows 0-{self.K - 1}: the wheels turned at most {float(np.max(span)):.3g} rad "
+                f"{where} {self.name!r}: column wheel_angles rows 0-{self.rows - 1}: the wheels turned at most {float(np.max(span)):.3g} rad "
                 f"(no motion; noise {res:.3g} rad): must move (larger or longer torques, see omnictrl.excitation)"
             )
 
@@ -255,7 +255,7 @@ class Log:
     def to_csv(self, path: str | Path) -> Path:
         """Write the log as CSV (``t[s], tau1[N m], ..., theta1[rad] or counts1, ...``); a
         missing sample is an empty cell. Read back with :meth:`from_csv`; the encoder's
-        ``counts_per_rev`` and the noise levels go into a ``# `` comment line at the top.
+        ``counts_per_rev`` and the noise levels go into a comment line (starting with ``#``) at the top.
 
         Returns
         -------
@@ -270,7 +270,7 @@ class Log:
                 return int(v)
             return None if not math.isfinite(v) else float(v)
 
-        rows = ([cell(a[k]) for a in data] for k in range(self.K))
+        rows = ([cell(a[k]) for a in data] for k in range(self.rows))
         V.output_file("path", path)
         write_csv(path, header, rows)
         note = self._note()
