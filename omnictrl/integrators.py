@@ -34,6 +34,18 @@ class Method(str, Enum):
             raise ConfigError.field(field, value, f"one of {[m.value for m in cls]}") from None
 
 
+def rk4(f, z, h, steps: int = 1):
+    """``steps`` classic RK4 steps of length ``h`` of ``zdot = f(z)`` (``f`` any callable on
+    CasADi or NumPy values, with its inputs, such as the torques, bound in it)."""
+    for _ in range(steps):
+        k1 = f(z)
+        k2 = f(z + h / 2 * k1)
+        k3 = f(z + h / 2 * k2)
+        k4 = f(z + h * k3)
+        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return z
+
+
 def rk4_states(ode: ca.Function, x, u, h, substeps: int = 1) -> list:
     """The states after each of ``substeps`` RK4 steps of length ``h / substeps``.
 

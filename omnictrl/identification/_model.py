@@ -15,6 +15,7 @@ import functools
 import casadi as ca
 import numpy as np
 
+from ..integrators import rk4
 from ..params import RobotParams
 
 #: Every parameter the model has, in the order of ``P``.
@@ -66,14 +67,7 @@ def step_function(params: RobotParams, pose: bool, substeps: int, eps: float = C
             parts.append(ca.vertcat(c * nu[0] - si * nu[1], si * nu[0] + c * nu[1], nu[2]))
         return ca.vertcat(*parts)
 
-    z = s
-    hs = h / substeps
-    for _ in range(substeps):
-        k1 = f(z)
-        k2 = f(z + hs / 2 * k1)
-        k3 = f(z + hs / 2 * k2)
-        k4 = f(z + hs * k3)
-        z = z + hs / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    z = rk4(f, s, h / substeps, substeps)
     return ca.Function("ident_step", [s, tau, h, P], [z], ["s", "tau", "h", "P"], ["s_next"])
 
 

@@ -35,6 +35,7 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError
 from ..fileio import column, write_csv
+from ..integrators import rk4
 from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import Limits, RobotParams
@@ -289,12 +290,7 @@ def _info_functions(params: RobotParams, est: tuple[str, ...], dt: float, M: int
     zz = z
     Finc = ca.SX.zeros(pe, pe)
     for _ in range(M):
-        for _ in range(sub):
-            k1 = rhs(zz)
-            k2 = rhs(zz + h / 2 * k1)
-            k3 = rhs(zz + h / 2 * k2)
-            k4 = rhs(zz + h * k3)
-            zz = zz + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        zz = rk4(rhs, zz, h, sub)
         St = ca.reshape(zz[6:], ns, pe)[3:, :]
         Finc = Finc + (St.T @ St) / sigma**2
     return ca.Function("excite_info", [z, u, P, psc], [zz, Finc], ["z", "u", "P", "pscale"], ["z_next", "F"])

@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import validation as V
 from ..errors import ConfigError, SolverFailed
+from ..integrators import rk4
 from ..model import OmniRobot
 from ..params import Limits, RobotParams
 from ..simulate import check_state
@@ -73,13 +74,7 @@ class RigidPlant:
             def ode(z):
                 return ca.vertcat(fd(z[:6], tau), ws(z[:6]))
 
-            z = ca.vertcat(x0, th0)
-            for _ in range(m):
-                k1 = ode(z)
-                k2 = ode(z + h / 2 * k1)
-                k3 = ode(z + h / 2 * k2)
-                k4 = ode(z + h * k3)
-                z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+            z = rk4(ode, ca.vertcat(x0, th0), h, m)
             f = ca.Function("rigid_plant_step", [x0, th0, tau], [z[:6], z[6:], ws(z[:6])])
             self._steps[key] = f
         return f
