@@ -259,7 +259,7 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, coulom
     e, Jm = evaluate(x, p)
     stats = solver.stats()
     return {"x": x, "e": np.asarray(e).ravel(), "J": np.asarray(ca.DM(Jm).full()), "stats": stats, "wall": wall,
-            "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs}
+            "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs, "lb": lb, "ub": ub}
 
 
 def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]:
@@ -612,7 +612,9 @@ def identify(
     status, converged, message = _status(raw["stats"], max_iter, time_limit)
     ne = len(est)
     idx = [PARAMS.index(nm) for nm in est]
-    q = raw["x"][:ne]
+    # IPOPT may end a hair outside its bounds (its bound_relax_factor, 1e-8): clip, so that an
+    # estimate at a bound (e.g. J = 0) is a valid RobotParams value (J = -3e-11 is not).
+    q = np.clip(raw["x"][:ne], raw["lb"][:ne], raw["ub"][:ne])
     Pest = raw["P0"].copy()
     Pest[idx] = raw["pscale"][idx] * q
     theta = Pest[idx]
