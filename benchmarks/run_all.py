@@ -14,4 +14,6 @@ SCRIPTS = ["bench_core", "bench_inverse", "bench_plan", "bench_mpc", "bench_code
 if __name__ == "__main__":
     only = sys.argv[1:] or SCRIPTS
     for name in only:
-        print(importlib.import_module(name).main())
+        table = importlib.import_module(name).main()
+        if isinstance(table, str):  # the others print their own tables
+            print(table)
