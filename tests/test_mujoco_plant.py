@@ -4,6 +4,7 @@ model, the plant protocol, the closed loop, and the error without MuJoCo."""
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 
@@ -20,6 +21,11 @@ T_CASE = 3.0
 
 @pytest.fixture(scope="module")
 def mj():
+    # mujoco is in the test extra: CI must run these tests, never skip them.
+    if os.environ.get("CI"):
+        import mujoco
+
+        return mujoco
     return pytest.importorskip("mujoco")
 
 
