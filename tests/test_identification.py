@@ -281,3 +281,24 @@ def test_cli_excite_and_identify(tmp_path, capsys):
     assert oc.RobotParams.from_toml(out / "robot.toml").m == pytest.approx(oc.RobotParams().m, rel=0.02)
     assert (out / "report.md").exists() and (out / "summary.json").exists()
     assert "identified" in capsys.readouterr().out
+
+
+def test_the_identification_model_is_the_robots_model():
+    """identification/_model.py writes the dynamics with the parameters as symbols (the
+    identification needs them so); at the robot's own parameters, without Coulomb friction, it
+    must give OmniRobot.body_dynamics' accelerations and wheel speeds (an independent check of
+    the second copy), for three and four wheels and with viscous friction."""
+    import casadi as ca
+
+    from omnictrl.identification._model import param_vector, twist_rates
+
+    rng = np.random.default_rng(4)
+    for params in (oc.RobotParams().scaled(friction=3e-3), oc.RobotParams.four_wheel()):
+        robot = oc.OmniRobot(params)
+        for _ in range(5):
+            z = np.r_[rng.normal(size=3), rng.normal(scale=0.5, size=3)]
+            tau = rng.normal(scale=0.2, size=robot.nu)
+            nudot, thd = twist_rates(params, ca.DM(z[3:]), ca.DM(tau), ca.DM(param_vector(params)))
+            ref = np.asarray(robot.body_dynamics(z, tau)).ravel()[3:]
+            np.testing.assert_allclose(np.asarray(nudot).ravel(), ref, rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(np.asarray(thd).ravel(), np.asarray(robot.wheel_speeds_body(z[3:])).ravel(), rtol=1e-12, atol=1e-12)

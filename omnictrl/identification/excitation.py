@@ -206,22 +206,27 @@ def _multisine(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, ar
     lo, hi = 0.0, 0.5 * min(area)
     while worst(hi) <= 1.0 and hi < 100:
         lo, hi = hi, 2 * hi
-    for _ in range(30):
+    lo = _largest_within(worst, lo, hi, 30)
+    return schedule(lo), f"multisine over {band[0]:g}-{band[1]:g} Hz, motion amplitude scale {lo:.3g} m"
+
+
+def _largest_within(worst, lo: float, hi: float, iterations: int) -> float:
+    """Bisection for the largest scale in ``[lo, hi]`` whose ``worst(scale)`` (the largest
+    limit ratio) stays <= 1, given ``worst(lo) <= 1``."""
+    for _ in range(iterations):
         mid = 0.5 * (lo + hi)
         if worst(mid) <= 1.0:
             lo = mid
         else:
             hi = mid
-    return schedule(lo), f"multisine over {band[0]:g}-{band[1]:g} Hz, motion amplitude scale {lo:.3g} m"
+    return lo
 
 
 def _prbs(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area, margin: float, clock: float, rng) -> tuple[np.ndarray, str]:
     n = robot.nu
     ticks = max(1, int(round(clock / dt)))
     bits = rng.integers(0, 2, size=(K // ticks + 1, n)) * 2.0 - 1.0
-    B = robot.B
-    Bp = B.T @ np.linalg.inv(B @ B.T)
-    Mbar = robot.Mbar
+    ID = robot.inverse_dynamics
     F = robot.discrete(dt, "rk4", max(1, math.ceil(dt / 2.5e-3 - 1e-9)))
     wn = 2 * math.pi / max(4.0, T / 4)
 
@@ -229,10 +234,9 @@ def _prbs(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area, m
         x = np.zeros(6)
         tau = np.zeros((K, n))
         for k in range(K):
-            c, s = math.cos(x[2]), math.sin(x[2])
-            acc_w = np.array([-wn**2 * x[0] - 2 * wn * x[3], -wn**2 * x[1] - 2 * wn * x[4], -wn**2 * x[2] - 2 * wn * x[5]])
-            acc_b = np.array([c * acc_w[0] + s * acc_w[1], -s * acc_w[0] + c * acc_w[1], acc_w[2]])
-            u = a * bits[k // ticks] + Bp @ (Mbar @ acc_b)
+            # Centring: the model's own torques for a critically damped pull back to the start.
+            acc_w = -(wn**2) * x[:3] - 2 * wn * x[3:]
+            u = a * bits[k // ticks] + np.asarray(ID(x, acc_w)).ravel()
             u = np.clip(u, -margin * limits.tau_max, margin * limits.tau_max)
             tau[k] = u
             x = np.asarray(F(x, u)).ravel()
@@ -243,16 +247,8 @@ def _prbs(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area, m
         x, om = _predict(robot, tau, dt)
         return _worst(_check(robot, tau, x, om, Limits(limits.tau_max, margin * limits.omega_max), (margin * area[0], margin * area[1])))
 
-    lo, hi = 0.0, margin * limits.tau_max
-    if worst(hi) <= 1.0:
-        lo = hi
-    else:
-        for _ in range(12):
-            mid = 0.5 * (lo + hi)
-            if worst(mid) <= 1.0:
-                lo = mid
-            else:
-                hi = mid
+    hi = margin * limits.tau_max
+    lo = hi if worst(hi) <= 1.0 else _largest_within(worst, 0.0, hi, 12)
     return run(lo), f"PRBS, clock {ticks * dt:g} s, level {lo:.3g} N m plus an offline centring term"
 
 
