@@ -14,6 +14,7 @@ from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .estimation import EKF, MHE, Odometry
+from .export import CController, export_c, load_c
 from .identification import Excitation, Identification, Log, excitation, identify
 from .integrators import Method
 from .inverse import (
@@ -117,6 +118,9 @@ __all__ = [
     "FeedForward",
     "PIGains",
     "VelocityLoop",
+    "CController",
+    "export_c",
+    "load_c",
     "Wheel",
     "force_analysis",
     "paper_case",

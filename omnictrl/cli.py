@@ -1112,6 +1112,12 @@ def _add_excite_command(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_excite)
 
 
+def _export_command(sub: argparse._SubParsersAction) -> None:
+    from .export.cli_verb import add_export_command
+
+    add_export_command(sub)
+
+
 def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl identify``: robot parameters from logged experiments."""
     p = sub.add_parser("identify", help="identify m, Iz, J and friction from logs; robot.toml, report.md, figures")
@@ -1184,6 +1190,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_params_command,
         _add_excite_command,
         _add_identify_command,
+        _export_command,
         _add_cache_command,
         _add_animate_command,
         _add_demo_command,

@@ -37,6 +37,10 @@ _SOLVED = ("solved", "solved inaccurate")
 #: speed does not depend on the state (never the case for a wheel of nonzero radius; the norm is
 #: ~1/r, about 25 s/rad here), far below any real norm so it never changes a real scale.
 _MIN_ROW_NORM = 1e-12
+#: Refinement steps of OSQP's polish (see ``RTISolver._setup_osqp``).
+_POLISH_REFINE_ITER = 10
+#: Tolerance of the continued solve when OSQP's polish failed (see ``_finish_unpolished``).
+_FINISH_EPS = 1e-9
 
 
 def _riccati_backward_step(spA: ca.Sparsity, spB: ca.Sparsity, cut: np.ndarray, n: int, Q: np.ndarray, R: np.ndarray) -> ca.Function:
@@ -210,6 +214,10 @@ class RTISolver:
             verbose=False,
             warm_starting=True,
             polishing=options.osqp_polishing,
+            # Iterative refinement of the polished solution: OSQP's default 3 steps left up to
+            # 1.6e-6 N m against the exact active-set solution (qrqp, the exported C step's) in
+            # saturated samples; 10 leave 1e-13, at a few back-substitutions more.
+            polish_refine_iter=_POLISH_REFINE_ITER,
             # No Ruiz scaling: OSQP would redo it on every matrix update, and this QP (states of
             # order one, weights chosen per unit) converges in fewer iterations without it.
             scaling=0,
@@ -350,6 +358,21 @@ class RTISolver:
                 out[a:b] = np.vstack([blk[1:], blk[-1:]]).ravel()
         return out
 
+    def _finish_unpolished(self, res):
+        """A solve whose polish failed (its guess of the active bounds was wrong) is only
+        ``osqp_eps`` accurate: 2e-3 N m off the exact solution was seen with a wheel-speed bound
+        active. Continue it, warm-started, at a tolerance of ``_FINISH_EPS`` (then polished
+        again), within the same iteration and time limits. Returns the better result and the
+        extra iterations."""
+        eps = self.options.extra.get("eps_abs", self.options.osqp_eps), self.options.extra.get("eps_rel", self.options.osqp_eps)
+        self.qp.update_settings(eps_abs=_FINISH_EPS, eps_rel=_FINISH_EPS)
+        try:
+            self.qp.warm_start(x=res.x, y=res.y)
+            res2 = self.qp.solve(raise_error=False)
+        finally:
+            self.qp.update_settings(eps_abs=eps[0], eps_rel=eps[1])
+        return (res2 if res2.info.status in _SOLVED else res), int(res2.info.iter)
+
     def reset(self) -> None:
         """Forget the duals of the previous sample."""
         self._y = None
@@ -392,8 +415,11 @@ class RTISolver:
                 else:
                     self.qp.warm_start(x=self._x0, y=self._y_guess(it))
                 res = self.qp.solve(raise_error=False)
-                self._y = res.y
                 qp_iters += int(res.info.iter)
+                if self.options.osqp_polishing and res.info.status in _SOLVED and res.info.status_polish != 1:
+                    res, more = self._finish_unpolished(res)
+                    qp_iters += more
+                self._y = res.y
                 if res.info.status not in _SOLVED:
                     return BackendSolution(xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters)
                 z = res.x

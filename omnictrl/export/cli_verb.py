@@ -1,0 +1,51 @@
+"""``omnictrl export``: the RTI NMPC or the wheel-velocity loop as a C99 library."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def cmd_export(args: argparse.Namespace) -> int:
+    from .. import validation as V
+    from ..cli import _robot
+    from ..mpc import NMPC
+    from ..references import Lemniscate
+    from ..tuning import design_pi
+    from ..velocity_loop import VelocityLoop
+    from . import export_c
+
+    T = V.positive("--T", args.T, unit="s of reference for the harness")
+    robot = _robot(args)
+    out = V.output_dir("--out", args.out)
+    ref = Lemniscate()
+    if args.controller == "rti":
+        dt = V.positive("--dt", args.dt, unit="s") if args.dt is not None else 0.05
+        ctrl = NMPC(robot, horizon=V.integer("--horizon", args.horizon, minimum=2), dt=dt, reference=ref)
+    else:
+        dt = V.positive("--dt", args.dt, unit="s") if args.dt is not None else 0.005
+        ctrl = VelocityLoop(robot, design_pi(robot, args.bandwidth, args.phase_margin), dt=dt, reference=ref)
+    res = export_c(ctrl, out, precision=args.precision, build=not args.no_build, T=T)
+    what = "library and harness built" if res.library else "sources only (make -C OUT to build)"
+    print(f"export: {res.kind} controller to {out} ({len(res.files)} files, {what}, {res.build_time:.1f} s)")
+    if res.harness:
+        print(f"  run the harness: {res.harness} {out / 'reference.txt'}")
+        print(f"  load it in Python: omnictrl.load_c({str(out)!r})")
+    return 0
+
+
+def add_export_command(sub: argparse._SubParsersAction) -> None:
+    """Register ``omnictrl export``."""
+    from ..cli import _add_robot_args
+
+    p = sub.add_parser("export", help="the RTI NMPC or the velocity loop as standalone C: sources, library, test harness")
+    p.add_argument("--controller", choices=("rti", "velocity"), default="rti", help="what to export")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--horizon", type=int, default=20, help="NMPC horizon N (rti)")
+    p.add_argument("--dt", type=float, default=None, help="control period (s); rti 0.05, velocity 0.005 when omitted")
+    p.add_argument("--bandwidth", type=float, default=20.0, help="velocity-loop design bandwidth (rad/s)")
+    p.add_argument("--phase-margin", type=float, default=60.0, help="velocity-loop design phase margin (deg)")
+    p.add_argument("--precision", choices=("double", "float"), default="double", help="floating-point type of the generated code")
+    p.add_argument("--T", type=float, default=20.0, help="seconds of the lemniscate written to reference.txt for the harness")
+    p.add_argument("--no-build", action="store_true", help="write the sources only")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_export)

@@ -1,0 +1,118 @@
+/* harness.c: test program of an exported omnictrl controller.
+ *
+ *   ./harness [reference.txt] [torques.csv]
+ *
+ * Runs the controller in closed loop on its own prediction model (oc_sim: the exported model
+ * stepped over one control period) along the reference in reference.txt (written by
+ * omnictrl.export_c: a line "K N nu", then K + N + 1 states of 6 values and K + N torques of nu
+ * values on the control grid), writes the torques to torques.csv (optional) and prints the
+ * step's compute time (median, p99, max, in microseconds), the tracking error and the number
+ * of heap allocations made after init (linked with -Wl,--wrap=malloc,...: must be 0).
+ * Exit status 0 when the run tracked and allocated nothing after init.
+ */
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+
+#include CONTROLLER_HEADER
+
+static long n_alloc = 0;
+static int counting = 0;
+void* __real_malloc(size_t n);
+void* __real_calloc(size_t n, size_t s);
+void* __real_realloc(void* p, size_t n);
+void* __wrap_malloc(size_t n) { if (counting) ++n_alloc; return __real_malloc(n); }
+void* __wrap_calloc(size_t n, size_t s) { if (counting) ++n_alloc; return __real_calloc(n, s); }
+void* __wrap_realloc(void* p, size_t n) { if (counting) ++n_alloc; return __real_realloc(p, n); }
+
+static double now_us(void) {
+  struct timespec ts;
+  clock_gettime(CLOCK_MONOTONIC, &ts);
+  return ts.tv_sec * 1e6 + ts.tv_nsec * 1e-3;
+}
+
+static int cmp(const void* a, const void* b) {
+  double x = *(const double*)a, y = *(const double*)b;
+  return x < y ? -1 : x > y;
+}
+
+#ifdef HARNESS_RTI
+#define CTRL_N OC_N
+static omnictrl_rti_mem mem;
+#else
+#define CTRL_N 0
+static omnictrl_vel_mem mem;
+#endif
+
+int main(int argc, char** argv) {
+  const char* ref_path = argc > 1 ? argv[1] : "reference.txt";
+  const char* out_path = argc > 2 ? argv[2] : NULL;
+  FILE* f = fopen(ref_path, "r");
+  long K, N, nu, k, i;
+  double *X, *U, *times, *torques, err2 = 0, errmax = 0;
+  oc_real x[6], xn[6], u[OC_NU];
+  const oc_real* sarg[OC_SZ_ARG];
+  oc_real* sres[OC_SZ_RES];
+  static casadi_int siw[OC_SZ_IW];
+  static oc_real sw[OC_SZ_W];
+  oc_real *xwin, *uwin;
+  if (!f) { fprintf(stderr, "harness: cannot open %s\n", ref_path); return 2; }
+  if (fscanf(f, "%ld %ld %ld", &K, &N, &nu) != 3 || N != CTRL_N || nu != OC_NU || K < 1) {
+    fprintf(stderr, "harness: %s: expected a header \"K %d %d\"\n", ref_path, CTRL_N, OC_NU);
+    return 2;
+  }
+  X = malloc(sizeof(double) * 6 * (K + N + 1));
+  U = malloc(sizeof(double) * OC_NU * (K + N));
+  times = malloc(sizeof(double) * K);
+  torques = malloc(sizeof(double) * OC_NU * K);
+  xwin = malloc(sizeof(oc_real) * 6 * (N + 1));
+  uwin = malloc(sizeof(oc_real) * OC_NU * (N > 0 ? N : 1));
+  for (i = 0; i < 6 * (K + N + 1); ++i)
+    if (fscanf(f, "%lf", &X[i]) != 1) { fprintf(stderr, "harness: %s: too few states\n", ref_path); return 2; }
+  for (i = 0; i < OC_NU * (K + N); ++i)
+    if (fscanf(f, "%lf", &U[i]) != 1) { fprintf(stderr, "harness: %s: too few torques\n", ref_path); return 2; }
+  fclose(f);
+#ifdef HARNESS_RTI
+  if (omnictrl_rti_init(&mem, NULL)) { fprintf(stderr, "harness: init failed\n"); return 1; }
+#else
+  if (omnictrl_vel_init(&mem)) { fprintf(stderr, "harness: init failed\n"); return 1; }
+#endif
+  for (i = 0; i < 6; ++i) x[i] = (oc_real)X[i];
+  counting = 1;
+  for (k = 0; k < K; ++k) {
+    double t0, e;
+    for (i = 0; i < 6 * (N + 1); ++i) xwin[i] = (oc_real)X[6 * k + i];
+    for (i = 0; i < OC_NU * (N > 0 ? N : 1); ++i) uwin[i] = (oc_real)U[OC_NU * k + i];
+    t0 = now_us();
+#ifdef HARNESS_RTI
+    omnictrl_rti_step(&mem, x, (oc_real)(k * OC_DT), xwin, uwin, u);
+#else
+    omnictrl_vel_step(&mem, x, xwin, uwin, u);
+#endif
+    times[k] = now_us() - t0;
+    for (i = 0; i < OC_NU; ++i) torques[OC_NU * k + i] = u[i];
+    sarg[0] = x; sarg[1] = u; sres[0] = xn;
+    oc_sim(sarg, sres, siw, sw, 0);
+    memcpy(x, xn, sizeof(x));
+    e = hypot(x[0] - X[6 * (k + 1)], x[1] - X[6 * (k + 1) + 1]);
+    err2 += e * e;
+    if (e > errmax) errmax = e;
+  }
+  counting = 0;
+  if (out_path) {
+    FILE* o = fopen(out_path, "w");
+    if (!o) { fprintf(stderr, "harness: cannot write %s\n", out_path); return 2; }
+    for (k = 0; k < K; ++k) {
+      for (i = 0; i < OC_NU; ++i) fprintf(o, i ? ",%.17g" : "%.17g", torques[OC_NU * k + i]);
+      fprintf(o, "\n");
+    }
+    fclose(o);
+  }
+  qsort(times, K, sizeof(double), cmp);
+  printf("samples %ld\nstep_us_median %.3f\nstep_us_p99 %.3f\nstep_us_max %.3f\n", K, times[K / 2], times[(long)(0.99 * (K - 1))], times[K - 1]);
+  printf("position_rmse_m %.3e\nposition_max_m %.3e\nheap_allocations_after_init %ld\n", sqrt(err2 / K), errmax, n_alloc);
+  return (n_alloc == 0 && errmax < 0.05) ? 0 : 1;
+}

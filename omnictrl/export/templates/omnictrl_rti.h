@@ -1,0 +1,93 @@
+/* omnictrl_rti.h: the RTI NMPC exported by omnictrl (C99, no heap, no Python, no libcasadi).
+ *
+ * One sample:  omnictrl_rti_step(&mem, x, t, xref, uref, u)
+ *   x     measured state [X, Y, phi, Xdot, Ydot, phidot] (m, rad, m/s, rad/s), world frame
+ *   t     time (s); used only for the safe stop (seconds without a good solve)
+ *   xref  reference states over the horizon, OC_N + 1 rows of 6, row after row
+ *   uref  feed-forward torques over the horizon (N m), OC_N rows of OC_NU
+ *   u     out: the torques to apply (N m), OC_NU values, always within +-tau_max
+ * It returns the step's status (OMNICTRL_RTI_OK, _FALLBACK, _SAFE, _STOP) or
+ * OMNICTRL_RTI_BAD_INPUT (a non-finite measurement: u is then zero).
+ *
+ * The model, horizon, weights and period are fixed at export (omnictrl_rti_data.h); the
+ * torque and wheel-speed limits and the fallback settings are in omnictrl_rti_config and may be
+ * changed before omnictrl_rti_init. Memory: one omnictrl_rti_mem, allocated by the caller
+ * (static or on the stack; about sizeof(omnictrl_rti_mem) bytes); no function allocates.
+ */
+#ifndef OMNICTRL_RTI_H
+#define OMNICTRL_RTI_H
+
+#include "omnictrl_rti_data.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define OMNICTRL_RTI_OK 0
+#define OMNICTRL_RTI_FALLBACK 1
+#define OMNICTRL_RTI_SAFE 2
+#define OMNICTRL_RTI_STOP 3
+#define OMNICTRL_RTI_BAD_INPUT -1
+
+#define OMNICTRL_RTI_API_VERSION 1
+
+typedef struct {
+  oc_real tau_max;        /* torque limit (N m) */
+  oc_real omega_max;      /* wheel-speed limit (rad/s); ignored unless OC_SPEED_LIMITED */
+  int fallback_samples;   /* samples the last good plan is followed after a failure (<= N - 1) */
+  oc_real safe_stop_after;/* s without a good solve before braking; < 0: never */
+} omnictrl_rti_config;
+
+typedef struct {
+  int status;             /* of the last step (OMNICTRL_RTI_*) */
+  int qp_iterations;      /* QP iterations of the last step (1 per Riccati step) */
+  int used_active_set;    /* 1 when the last step needed the bounded QP (qrqp) */
+  int qp_flag;            /* qrqp's return flag of the last bounded QP (0: solved) */
+  long n_fallbacks;       /* steps that were not "ok" since init */
+  long n_active_set;      /* steps that needed the bounded QP since init */
+  long n_steps;
+} omnictrl_rti_info;
+
+typedef struct {
+  omnictrl_rti_config cfg;
+  omnictrl_rti_info info;
+  /* warm start: the last plan (shifted each sample), its age and the time of the last good solve */
+  oc_real xbar[(OC_N + 1) * 6], ubar[OC_N * OC_NU];
+  oc_real xs[(OC_N + 1) * 6], us[OC_N * OC_NU];
+  int have_plan, age, have_t_good, last_status;
+  oc_real t_good;
+  oc_real d[OC_NU];
+  /* the linearisation and the QP's data */
+  oc_real Z[(12 + OC_NU) * OC_N], L[OC_NROW * OC_N], q[OC_NZ], e0[6];
+  oc_real lq_z[OC_NZ], lq_lam[6 * (OC_N + 1)], lq_om[OC_NU * OC_N];
+  oc_real qp_a[OC_NNZ_A], lba[OC_NA], uba[OC_NA], lbx[OC_NZ], ubx[OC_NZ];
+  oc_real qp_x[OC_NZ], lam_x[OC_NZ], lam_a[OC_NA], lam_x0[OC_NZ], lam_a0[OC_NA];
+  int have_duals;
+  /* CasADi work vectors, shared by the generated functions */
+  const oc_real* arg[OC_SZ_ARG];
+  oc_real* res[OC_SZ_RES];
+  casadi_int iw[OC_SZ_IW];
+  oc_real w[OC_SZ_W];
+} omnictrl_rti_mem;
+
+/* The limits and fallback settings of the exported controller. */
+void omnictrl_rti_default_config(omnictrl_rti_config* cfg);
+/* 0 on success; -1 if cfg is invalid (limits not positive), -2 if the generated code needs
+ * larger work vectors than this header reserves (a build from mismatched sources). */
+int omnictrl_rti_init(omnictrl_rti_mem* mem, const omnictrl_rti_config* cfg);
+/* Forget the warm start, the duals, the disturbance and the time of the last good solve. */
+void omnictrl_rti_reset(omnictrl_rti_mem* mem);
+/* A torque offset d (N m, OC_NU values) that the plant adds to every command, e.g. an
+ * estimator's; the prediction then uses u + d. NULL sets it to zero. */
+void omnictrl_rti_set_disturbance(omnictrl_rti_mem* mem, const oc_real* d);
+int omnictrl_rti_step(omnictrl_rti_mem* mem, const oc_real* x, oc_real t, const oc_real* xref, const oc_real* uref, oc_real* u);
+/* The plan of the last step: (OC_N + 1) x 6 states and OC_N x OC_NU torques, row after row. */
+void omnictrl_rti_plan(const omnictrl_rti_mem* mem, oc_real* x_plan, oc_real* u_plan);
+const omnictrl_rti_info* omnictrl_rti_get_info(const omnictrl_rti_mem* mem);
+/* sizeof(omnictrl_rti_mem), sizeof(oc_real) and the dimensions, for foreign-function callers. */
+int omnictrl_rti_sizes(long* mem_bytes, int* real_bytes, int* N, int* nu);
+
+#ifdef __cplusplus
+}
+#endif
+#endif
