@@ -10,6 +10,7 @@ Quick start::
 
 from __future__ import annotations
 
+from . import realtime  # noqa: F401  (omnictrl.realtime.run: the fixed-rate loop over an IO link)
 from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .errors import ConfigError, OmniCtrlError, SolverFailed

@@ -28,6 +28,7 @@ from .errors import ConfigError, OmniCtrlError
 from .geometry import FOOTPRINT_FACTOR
 from .model import OmniRobot
 from .params import Limits, RobotParams
+from .realtime.cli_verbs import add_run_command, add_serve_plant_command
 
 log = logging.getLogger("omnictrl.cli")
 
@@ -1194,6 +1195,8 @@ def build_parser() -> argparse.ArgumentParser:
         _add_cache_command,
         _add_animate_command,
         _add_demo_command,
+        add_serve_plant_command,
+        add_run_command,
     ):
         add_command(sub)
     return ap

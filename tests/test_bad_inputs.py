@@ -392,6 +392,7 @@ VERBS = {
     "demo": ["demo"],
     "excite": ["excite"],
     "identify": ["identify", "none.csv"],
+    "run": ["run", "--connect", "udp://127.0.0.1:5600", "--controller", "velocity"],
 }
 
 
@@ -492,6 +493,46 @@ CLI_IDENTIFY = [
     ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
     ("method unknown", ["{file}", "--method", "kalman"], "--method"),
 ]
+URL = "udp://127.0.0.1:5600"  # nothing is sent: every row is refused before the link opens
+CLI_RUN = [
+    ("connect not a url", ["--connect", "127.0.0.1:5600"], "--connect"),
+    ("connect tcp", ["--connect", "tcp://127.0.0.1:5600"], "--connect"),
+    ("connect no port", ["--connect", "udp://127.0.0.1"], "--connect"),
+    ("connect port 0", ["--connect", "udp://127.0.0.1:0"], "--connect"),
+    ("connect port too big", ["--connect", "udp://127.0.0.1:70000"], "--connect"),
+    ("connect non-loopback", ["--connect", "udp://192.0.2.1:5600"], "loopback"),
+    ("connect host name", ["--connect", "udp://example.com:5600"], "--connect"),
+    ("rate 0", ["--connect", URL, "--rate", "0"], "--rate"),
+    ("rate nan", ["--connect", URL, "--rate", "nan"], "--rate"),
+    ("rate too high", ["--connect", URL, "--rate", "1e6"], "--rate"),
+    ("rate text", ["--connect", URL, "--rate", "fast"], "--rate"),
+    ("T 0", ["--connect", URL, "--T", "0"], "--T"),
+    ("T shorter than a period", ["--connect", URL, "--rate", "20", "--T", "0.01"], "--T"),
+    ("watchdog 0", ["--connect", URL, "--watchdog", "0"], "--watchdog"),
+    ("max-age 0", ["--connect", URL, "--max-age", "0"], "--max-age"),
+    ("library without c", ["--connect", URL, "--controller", "velocity", "--library", "{file}"], "--library"),
+    ("c without library", ["--connect", URL, "--controller", "c"], "--library"),
+    ("c library missing", ["--connect", URL, "--controller", "c", "--library", "{root}/missing.so"], "--library"),
+    ("controller unknown", ["--connect", URL, "--controller", "lqr"], "--controller"),
+]
+# ``--duration`` bounds a row that were not refused; each is refused before the socket opens.
+CLI_SERVE = [
+    ("port negative", ["--port", "-1"], "--port"),
+    ("port too big", ["--port", "70000"], "--port"),
+    ("port text", ["--port", "http"], "--port"),
+    ("host non-loopback", ["--port", "0", "--host", "192.0.2.1"], "--host"),
+    ("host name", ["--port", "0", "--host", "example.com"], "--host"),
+    ("loss 1", ["--port", "0", "--loss", "1"], "--loss"),
+    ("loss negative", ["--port", "0", "--loss", "-0.1"], "--loss"),
+    ("loss nan", ["--port", "0", "--loss", "nan"], "--loss"),
+    ("delay unit", ["--port", "0", "--delay", "2xs"], "--delay"),
+    ("delay without unit", ["--port", "0", "--delay", "2"], "--delay"),
+    ("delay too long", ["--port", "0", "--delay", "5s"], "--delay"),
+    ("rate 0", ["--port", "0", "--rate", "0"], "--rate"),
+    ("sensors unknown", ["--port", "0", "--sensors", "sonar"], "--sensors"),
+    ("sensors off the grid", ["--port", "0", "--rate", "500", "--sensors", "pose@7Hz"], "--sensors"),
+    ("command-timeout 0", ["--port", "0", "--command-timeout", "0"], "--command-timeout"),
+]
 CLI_PARSER = [
     ("unknown option", ["mpc", "--bogus", "--out", "{root}/x"], "--bogus"),
     ("unknown verb", ["nosuchverb"], "nosuchverb"),
@@ -555,6 +596,16 @@ def test_cli_identify(label, args, field, paths, capsys):
 @pytest.mark.parametrize("label, args, field", CLI_PARSER, ids=ids(CLI_PARSER))
 def test_cli_parser(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_RUN, ids=ids(CLI_RUN))
+def test_cli_run(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "run", args), field)
+
+
+@pytest.mark.parametrize("label, args, field", CLI_SERVE, ids=ids(CLI_SERVE))
+def test_cli_serve_plant(label, args, field, paths, capsys):
+    cli_refuses(capsys, _argv(paths, "", ["serve-plant", *args, "--duration", "0.5"]), field)
 
 
 def test_cli_params_writes_into_a_missing_folder(tmp_path, capsys):

@@ -26,6 +26,7 @@ DEFAULT_OUT = {
     "tune_velocity_loop.py": "out/examples/tuning",
     "sweep_velocity_loop.py": "out/examples/sweep",
     "estimation_closed_loop.py": "out/examples/estimation",
+    "robot_bridge_adapter.py": "out/examples/bridge",
 }
 
 #: What each example says (in its docstring and last line) that it writes into OUT_DIR.
@@ -37,6 +38,7 @@ WRITES = {
     "tune_velocity_loop.py": ["bode.png", "step.png"],
     "sweep_velocity_loop.py": ["grid.csv", "montecarlo.csv", "grid.png", "montecarlo.png"],
     "estimation_closed_loop.py": ["ekf.png", "mhe.png", "odometry.png"],
+    "robot_bridge_adapter.py": ["bridge.png", "timing.png"],
 }
 
 

@@ -1,0 +1,104 @@
+"""Real-time loop benchmark (issue 14, section 3): ``omnictrl serve-plant`` + ``omnictrl run``
+as two processes over UDP on 127.0.0.1.
+
+Rows: the NMPC (RTI, N = 20) at 20 Hz and the velocity loop (PI tuned as ``omnictrl tune``'s
+defaults) at 200 Hz on the default lemniscate, each on a clean link and with
+``--loss 0.05 --delay 2ms`` (each direction). Per row: late samples (command written after the
+next deadline), samples without a new measurement, wake-up jitter and controller compute time
+(p50 / p99 / max), measurements missing (sequence gaps) and dropped, and the position RMSE, as
+measured and of the plant at the sample times (from its own record).
+
+Run: ``python benchmarks/bench_realtime.py [--T 60] [--out DIR]`` (``--T 5`` for a quick check).
+Each row starts its own plant server on a free loopback port and stops it afterwards.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import machine, table
+
+ROWS = [
+    ("NMPC (RTI, N = 20)", "rti", 20.0, ()),
+    ("velocity loop", "velocity", 200.0, ()),
+    ("NMPC (RTI, N = 20)", "rti", 20.0, ("--loss", "0.05", "--delay", "2ms")),
+    ("velocity loop", "velocity", 200.0, ("--loss", "0.05", "--delay", "2ms")),
+]
+ENV = os.environ | {"MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
+
+
+def start_server(args: tuple, timeout: float = 120.0) -> tuple[subprocess.Popen, str]:
+    cmd = [sys.executable, "-m", "omnictrl", "serve-plant", "--port", "0", "--once", "--duration", "3600", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if select.select([proc.stdout], [], [], 0.5)[0]:
+            m = re.search(r"udp://127\.0\.0\.1:\d+", proc.stdout.readline())
+            if m:
+                return proc, m.group(0)
+        if proc.poll() is not None:
+            break
+    proc.kill()
+    raise SystemExit("serve-plant did not start")
+
+
+def one(label: str, controller: str, rate: float, link: tuple, T: float, out: Path) -> list:
+    server, url = start_server(link)
+    try:
+        p = subprocess.run(
+            [sys.executable, "-m", "omnictrl", "run", "--connect", url, "--controller", controller, "--rate", f"{rate:g}", "--T", f"{T:g}", "--out", str(out)],
+            capture_output=True, text=True, env=ENV, timeout=T + 600,
+        )
+    finally:
+        try:
+            server.wait(15)
+        except subprocess.TimeoutExpired:
+            server.send_signal(signal.SIGINT)
+            server.wait(15)
+    if p.returncode != 0:
+        raise SystemExit(f"run failed ({p.returncode}): {p.stderr.strip().splitlines()[-1:]}")
+    s = json.loads((out / "summary.json").read_text())
+    rt = s["realtime"]
+    j, c = rt["jitter [ms]"], rt["compute [ms]"]
+    drops = rt["dropped packets total"]
+    return [
+        label, f"{rate:g} Hz", "5 % loss, 2 ms delay" if link else "clean", f"{rt['late samples']} / {rt['samples']}", rt["samples without a new measurement"],
+        f"{j['p50']:.3f} / {j['p99']:.3f} / {j['max']:.2f}", f"{c['p50']:.3f} / {c['p99']:.3f} / {c['max']:.2f}",
+        f"{rt['measurements missing (sequence gaps)']} / {drops}",
+        f"{s['position RMSE [m]'] * 1e3:.3f}", f"{rt['plant position RMSE at the samples [m]'] * 1e3:.3f}",
+    ]
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--T", type=float, default=60.0, help="seconds per row")
+    ap.add_argument("--out", default=None, help="keep each row's run folder here (default: a temporary folder)")
+    args = ap.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="bench_realtime.") as tmp:
+        base = Path(args.out) if args.out else Path(tmp)
+        for i, (label, ctrl, rate, link) in enumerate(ROWS):
+            rows.append(one(label, ctrl, rate, link, args.T, base / f"row{i}"))
+            print(f"  done: {' | '.join(str(c) for c in rows[-1])}", file=sys.stderr)
+    print(f"serve-plant (rigid, 500 Hz) + run, {args.T:g} s each, default lemniscate; {machine()}")
+    print()
+    print(table(
+        ["controller", "rate", "link", "late", "no new meas.", "jitter p50/p99/max [ms]", "compute p50/p99/max [ms]", "missing / dropped", "RMSE meas. [mm]", "RMSE plant [mm]"],
+        rows,
+    ))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

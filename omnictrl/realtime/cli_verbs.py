@@ -1,0 +1,238 @@
+"""The ``serve-plant`` and ``run`` verbs of the command line (registered in :mod:`omnictrl.cli`).
+
+Two terminals::
+
+    omnictrl serve-plant --port 5600
+    omnictrl run --connect udp://127.0.0.1:5600 --controller rti --rate 20 --T 20 --out out/rt
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import sys
+from pathlib import Path
+
+from .. import validation as V
+from ..errors import ConfigError
+
+#: Highest loop or plant rate accepted on the command line (Hz).
+MAX_RATE = 10_000.0
+_DURATION = re.compile(r"^\s*((?:\d+(?:\.\d*)?|\.\d+)(?:e[-+]?\d+)?)\s*(us|ms|s)?\s*$", re.IGNORECASE)
+
+
+def parse_delay(text: str) -> float:
+    """``"2ms"``, ``"500us"``, ``"0.002s"`` or ``"0"`` as seconds (argparse type)."""
+    m = _DURATION.match(text)
+    allowed = "a delay such as 2ms, 500us or 0.002s, from 0 to 1 s"
+    if not m or (m.group(2) is None and float(m.group(1)) != 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    v = float(m.group(1)) * {"us": 1e-6, "ms": 1e-3, "s": 1.0, None: 1.0}[(m.group(2) or "").lower() or None]
+    if not (math.isfinite(v) and 0.0 <= v <= 1.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    return v
+
+
+def _rate(text: str) -> float:
+    allowed = f"a rate in Hz, > 0 and at most {MAX_RATE:g}"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
+    if not (math.isfinite(v) and 0.0 < v <= MAX_RATE):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    return v
+
+
+def _loss(text: str) -> float:
+    allowed = "a probability in [0, 1)"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
+    if not (math.isfinite(v) and 0.0 <= v < 1.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    return v
+
+
+def _port(text: str) -> int:
+    allowed = "a UDP port in 0..65535 (0: a free one, printed)"
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+    return v
+
+
+def add_serve_plant_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl serve-plant``: a plant in real time behind a UDP socket."""
+    from ..cli import _POS, _SEED, _add_robot_args
+
+    p = sub.add_parser("serve-plant", help="run a plant in real time behind a UDP socket, for `omnictrl run` or a robot bridge")
+    p.add_argument("--port", type=_port, required=True, help="UDP port to listen on (0: a free one, printed)")
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on: a loopback address unless --allow-remote")
+    p.add_argument("--allow-remote", action="store_true", help="allow a host that is not a loopback address")
+    p.add_argument("--plant", choices=("rigid", "mujoco"), default="rigid", help="the rigid model, or MuJoCo contact physics (extra mujoco)")
+    p.add_argument("--rate", type=_rate, default=500.0, help="plant steps and measurements per second (Hz)")
+    p.add_argument("--loss", type=_loss, default=0.0, help="simulated packet loss probability, each direction")
+    p.add_argument("--delay", type=parse_delay, default=0.0, help="simulated one-way delay, each direction, e.g. 2ms")
+    p.add_argument("--seed", type=_SEED, default=0, help="seed of the simulated loss and the sensor noise")
+    p.add_argument("--sensors", default=None, metavar="SPEC", help="sensor readings sent with the measurements, e.g. 'encoders,gyro,pose@10Hz+50ms'")
+    p.add_argument("--command-timeout", type=_POS, default=0.2, help="torques go to zero when no command has arrived for this long (s)")
+    p.add_argument("--duration", type=_POS, default=None, help="stop after this long (s); default: until Ctrl-C")
+    p.add_argument("--once", action="store_true", help="stop when the first client says bye or goes silent")
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_serve_plant)
+
+
+def add_run_command(sub: argparse._SubParsersAction) -> None:
+    """``omnictrl run``: a controller at a fixed rate against a plant server."""
+    from ..cli import _PM, _POS, _add_reference_args, _add_robot_args, _checked
+
+    p = sub.add_parser("run", help="drive a plant server (serve-plant) or robot bridge in real time over UDP with a controller")
+    p.add_argument("--connect", required=True, metavar="URL", help="the plant, udp://HOST:PORT (HOST a loopback address unless --allow-remote)")
+    p.add_argument("--allow-remote", action="store_true", help="allow a host that is not a loopback address")
+    p.add_argument("--controller", choices=("rti", "velocity", "c"), default="rti", help="NMPC (RTI), the wheel-speed PI loop, or the C-exported controller (--library)")
+    p.add_argument("--library", default=None, metavar="PATH", help="the export folder (or its library) of `omnictrl export`, for --controller c")
+    p.add_argument("--rate", type=_rate, default=20.0, help="loop rate (Hz); the controller's period is 1 / rate")
+    p.add_argument("--T", type=_POS, default=None, help="duration (s); default the reference's duration or period")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="NMPC prediction steps N")
+    p.add_argument("--bandwidth", type=_POS, default=20.0, help="velocity loop: PI crossover (rad/s), as `omnictrl tune`")
+    p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity loop: PI phase margin (deg), as `omnictrl tune`")
+    p.add_argument("--watchdog", type=_checked(V.integer, int, minimum=1, maximum=1000), default=3, metavar="K", help="safe stop after K periods without a new measurement")
+    p.add_argument("--max-age", type=_POS, default=0.1, help="measurements older than this are dropped as stale (s)")
+    p.add_argument("--startup-timeout", type=_POS, default=5.0, help="longest wait for the first measurement (s)")
+    _add_reference_args(p)
+    _add_robot_args(p)
+    p.set_defaults(func=cmd_run)
+
+
+def cmd_serve_plant(args: argparse.Namespace) -> int:
+    from ..cli import _robot
+    from ..plants import RigidPlant
+    from .io import check_host
+    from .server import PlantServer
+
+    host = check_host("--host", args.host, allow_remote=args.allow_remote)
+    robot = _robot(args)
+    suite = None
+    if args.sensors:
+        from ..sensors import SensorSuite, parse_sensors
+
+        try:
+            suite = SensorSuite(parse_sensors(args.sensors), 1.0 / args.rate, seed=args.seed)
+        except ConfigError as e:
+            raise ConfigError(f"--sensors {args.sensors!r} at --rate {args.rate:g} Hz: {e}") from None
+    if args.plant == "mujoco":
+        from ..plants import MujocoPlant
+
+        plant = MujocoPlant(robot.params)
+    else:
+        plant = RigidPlant(robot, max_step=min(1e-3, 1.0 / args.rate))
+    server = PlantServer(
+        plant, host=host, port=args.port, rate_hz=args.rate, loss=args.loss, delay=args.delay, seed=args.seed, sensors=suite,
+        command_timeout=args.command_timeout, allow_remote=args.allow_remote,
+    )
+    with server:
+        port = server.open()
+        print(
+            f"omnictrl serve-plant: {args.plant} plant on udp://{host}:{port} at {args.rate:g} Hz (loss {args.loss:g}, delay {args.delay * 1e3:g} ms"
+            + (f", sensors {args.sensors}" if args.sensors else "") + "); Ctrl-C to stop",
+            flush=True,
+        )
+        try:
+            stats = server.serve(args.duration, once=args.once, events=lambda line: print(f"omnictrl serve-plant: {line}", flush=True))
+        except KeyboardInterrupt:
+            print(f"omnictrl serve-plant: stopped: {server.stats.line()}", flush=True)
+            return 130
+    print(f"omnictrl serve-plant: done: {stats.line()}", flush=True)
+    return 0
+
+
+def _controller(args: argparse.Namespace, robot, period: float):
+    kind = args.controller
+    if kind != "c" and args.library is not None:
+        raise ConfigError.field("--library", args.library, "given only with --controller c")
+    if kind == "rti":
+        from ..mpc import NMPC
+
+        return NMPC(robot, horizon=args.horizon, dt=period, backend="rti")
+    if kind == "velocity":
+        from ..tuning import design_pi
+        from ..velocity_loop import VelocityLoop
+
+        return VelocityLoop(robot, design_pi(robot, args.bandwidth, args.phase_margin), dt=period)
+    if args.library is None:
+        raise ConfigError.field("--library", None, "the export folder of the C controller with --controller c (omnictrl export --out DIR)")
+    lib = Path(args.library)
+    if not lib.exists():
+        raise ConfigError.field("--library", str(lib), "an existing export folder (or its library) written by omnictrl.export_c / omnictrl export")
+    try:
+        from ..export import load_c
+    except ImportError as exc:
+        raise ConfigError.field("--controller", "c", f"a controller whose loader is installed: omnictrl.export.load_c is not available ({exc})") from None
+    ctrl = load_c(str(lib))
+    dt = getattr(ctrl, "dt", None)
+    if dt is None or abs(float(dt) - period) > 1e-9 * period:
+        raise ConfigError.field("--rate", args.rate, f"1 / the C controller's period ({dt} s)")
+    return ctrl
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from ..cli import _Progress, _reference, _robot, _write_closed_loop
+    from ..fileio import savefig
+    from .io import UDPIO, parse_url
+    from .loop import plot_timing, run
+
+    host, port = parse_url(args.connect, allow_remote=args.allow_remote)
+    out = V.output_dir("--out", args.out)
+    robot = _robot(args)
+    ref = _reference(args, robot)
+    period = 1.0 / args.rate
+    T = args.T if args.T is not None else ref.duration
+    K = round(T / period)
+    if K < 1:
+        raise ConfigError.field("--T", T, f"at least one period (--rate {args.rate:g} Hz: {period:g} s)")
+    V.sample_count("--T * --rate", T, period, limit=V.MAX_SAMPLES // 100)
+    if abs(K * period - T) > 1e-9 * T:
+        print(f"omnictrl: note: --T {T:g} s rounded to {K * period:g} s, a whole number of periods (--rate {args.rate:g} Hz)", file=sys.stderr)
+    T = K * period
+    ctrl = _controller(args, robot, period)
+    label = {"rti": f"NMPC (RTI, N = {args.horizon})", "velocity": "velocity loop (PI + pose feedback + feed-forward)", "c": "C-exported controller"}[args.controller]
+    with UDPIO(host, port, x0=ref.state(0.0), max_age=args.max_age, allow_remote=args.allow_remote) as io:
+        res = run(
+            ctrl, io, args.rate, T, reference=ref, watchdog_periods=args.watchdog, startup_timeout=args.startup_timeout,
+            name=f"{label} at {args.rate:g} Hz, real time", on_sample=_Progress(f"run {args.controller}"),
+        )
+        sent = io.counters.sent
+    rt = res.realtime
+    settings = {
+        "connect": f"udp://{host}:{port}", "controller": label, "rate [Hz]": args.rate, "T [s]": T, "reference": ref.name or args.reference,
+        "watchdog periods": args.watchdog, "max age [s]": args.max_age, "packets sent": sent,
+    }
+    _write_closed_loop(res, robot, out, f"{res.name} over udp://{host}:{port} on the {ref.name or args.reference}: {rt.outcome}", run=settings)
+    fig, _ = plot_timing(res)
+    savefig(fig, out / "timing.png", dpi=100)
+    res.to_npz(out / "result.npz")
+    res.timing_to_npz(out / "timing.npz")
+    wrote = f"wrote closed_loop.csv/png, timing.png, result.npz, timing.npz, summary.json to {out}"
+    plant = f"{rt.plant_rmse * 1e3:.3f} mm (max {rt.plant_max_error * 1e3:.3f} mm)" if math.isfinite(rt.plant_rmse) else "n/a"
+    print(
+        f"position RMSE as measured {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), of the plant at the samples {plant}, "
+        f"heading RMSE {res.heading_rmse:.2e} rad; {rt.line()}; {wrote}"
+    )
+    if rt.outcome == "watchdog":
+        print(
+            f"omnictrl run: watchdog: no new measurement for more than {args.watchdog} periods at t = {rt.stop_time:.3f} s: safe stop "
+            f"(torques {', '.join(f'{v:g}' for v in rt.safe_torque)} N m)",
+            file=sys.stderr,
+        )
+        return 3
+    if rt.outcome == "interrupted":
+        print(f"omnictrl run: interrupted at t = {rt.stop_time:.3f} s: zero torques sent; {wrote}", file=sys.stderr)
+        return 130
+    return 0

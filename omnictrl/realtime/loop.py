@@ -1,0 +1,490 @@
+"""The fixed-rate control loop: a controller driving an :class:`~omnictrl.realtime.IO` on
+the monotonic clock, with deadline monitoring, a watchdog and a clean stop on Ctrl-C."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .. import validation as V
+from ..closedloop import ClosedLoopResult
+from ..control import Controller
+from ..errors import ConfigError, SolverFailed
+from ..fileio import savez
+from ..params import Limits
+from ..references import Reference, TrajectoryReference
+from ..trajectory import Trajectory
+from .io import IO, PlantMeasurement
+from .packet import DROP_REASONS
+
+__all__ = ["RealtimeResult", "RealtimeStats", "plot_timing", "run"]
+
+#: How the run ended (:attr:`RealtimeStats.outcome`).
+OUTCOMES = ("completed", "watchdog", "interrupted")
+
+
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+def _pct(a: np.ndarray, q: float) -> float:
+    return float(np.percentile(a, q)) if a.size else 0.0
+
+
+@dataclass(frozen=True)
+class RealtimeStats:
+    """Timing and link statistics of a real-time run.
+
+    Attributes
+    ----------
+    rate_hz : float
+        The loop's rate (Hz); its period is ``1 / rate_hz``.
+    outcome : str
+        ``"completed"`` (ran for T), ``"watchdog"`` (no new measurement for
+        ``watchdog_periods`` periods: safe stop), ``"interrupted"`` (Ctrl-C / SIGTERM).
+    watchdog_periods : int
+        Periods without a new measurement that trip the watchdog.
+    stop_time : float or None
+        Loop time of the sample at which the watchdog tripped or the run was interrupted (s).
+    safe_torque : numpy.ndarray
+        The last torques written (zero after a safe stop, an interrupt or the end) (N m).
+    jitter : numpy.ndarray, shape (K,)
+        Wake-up time minus the sample's deadline ``start + k / rate_hz`` (s, >= 0).
+    compute : numpy.ndarray, shape (K,)
+        The controller's time per sample (s).
+    cycle : numpy.ndarray, shape (K,)
+        Deadline to command written: read, controller, write (s).
+    age : numpy.ndarray, shape (K,)
+        Age of the measurement used at each sample (s, now minus its stamp; for a held
+        measurement the time since it was made).
+    fresh : numpy.ndarray of bool, shape (K,)
+        Whether a new measurement arrived for the sample (otherwise the last one was held).
+    late : int
+        Samples whose command went out after the next deadline (the period was overrun).
+    dropped : dict
+        Datagrams dropped by the IO, by reason.
+    received : int
+        Measurements accepted over the run.
+    missing : int
+        Sequence numbers skipped between accepted measurements (lost on the way or dropped).
+    plant_rmse, plant_max_error : float
+        Position error of the plant against the reference *at the sample times*, from the
+        plant's own record (``fine``, interpolated) rather than from the measurements, which
+        are up to a plant step plus the link's delay old when used (m).
+    """
+
+    rate_hz: float
+    outcome: str
+    watchdog_periods: int
+    stop_time: float | None
+    safe_torque: np.ndarray
+    jitter: np.ndarray
+    compute: np.ndarray
+    cycle: np.ndarray
+    age: np.ndarray
+    fresh: np.ndarray
+    late: int
+    dropped: dict = field(default_factory=dict)
+    received: int = 0
+    missing: int = 0
+    plant_rmse: float = math.nan
+    plant_max_error: float = math.nan
+
+    @property
+    def period(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def held_samples(self) -> int:
+        """Samples without a new measurement (the last one was used again)."""
+        return int(np.sum(~self.fresh))
+
+    def summary(self) -> dict:
+        """The statistics as a JSON-ready dict (times in ms)."""
+        ms = 1e3
+
+        def stats(a: np.ndarray) -> dict:
+            return {"p50": _pct(a, 50) * ms, "p99": _pct(a, 99) * ms, "max": float(a.max()) * ms if a.size else 0.0}
+
+        return {
+            "rate [Hz]": self.rate_hz,
+            "outcome": self.outcome,
+            "watchdog periods": self.watchdog_periods,
+            "stop time [s]": self.stop_time,
+            "samples": int(self.jitter.size),
+            "late samples": int(self.late),
+            "samples without a new measurement": self.held_samples,
+            "jitter [ms]": stats(self.jitter),
+            "compute [ms]": stats(self.compute),
+            "cycle [ms]": stats(self.cycle),
+            "measurement age [ms]": stats(self.age),
+            "measurements received": int(self.received),
+            "measurements missing (sequence gaps)": int(self.missing),
+            "plant position RMSE at the samples [m]": _finite_or_none(self.plant_rmse),
+            "plant position max error at the samples [m]": _finite_or_none(self.plant_max_error),
+            "dropped packets": {k: int(v) for k, v in self.dropped.items() if v},
+            "dropped packets total": int(sum(self.dropped.values())),
+            "last torques [N m]": [float(v) for v in self.safe_torque],
+        }
+
+    def line(self) -> str:
+        """One line: outcome, late samples, jitter and compute percentiles, drops."""
+        s = self.summary()
+        j, c = s["jitter [ms]"], s["compute [ms]"]
+        return (
+            f"{s['outcome']}: {s['samples']} samples at {self.rate_hz:g} Hz, {s['late samples']} late, "
+            f"{s['samples without a new measurement']} without a new measurement; jitter p50 {j['p50']:.3f} ms, p99 {j['p99']:.3f} ms, "
+            f"max {j['max']:.3f} ms; compute p50 {c['p50']:.3f} ms, p99 {c['p99']:.3f} ms, max {c['max']:.3f} ms; "
+            f"{s['measurements received']} measurements ({self.missing} missing), {s['dropped packets total']} dropped"
+            + (f" ({', '.join(f'{k} {v}' for k, v in s['dropped packets'].items())})" if s["dropped packets"] else "")
+        )
+
+
+@dataclass(frozen=True)
+class RealtimeResult(ClosedLoopResult):
+    """A :class:`~omnictrl.ClosedLoopResult` of a real-time run, with its timing.
+
+    ``trajectory`` holds the states *as measured* at the samples (the plant's own record is
+    ``fine``, every measurement received, on the plant's clock shifted to the loop's start);
+    ``realtime`` holds the loop's timing and link statistics. ``summary()``, ``to_json`` and
+    the ``summary_json`` of ``to_npz`` include them; :meth:`timing_to_npz` writes the
+    per-sample timing arrays.
+    """
+
+    realtime: RealtimeStats | None = None
+
+    def __repr__(self) -> str:
+        base = super().__repr__()
+        return base if self.realtime is None else f"{base}\n  realtime {self.realtime.line()}"
+
+    def summary(self) -> dict:
+        out = super().summary()
+        if self.realtime is not None:
+            out["realtime"] = self.realtime.summary()
+        return out
+
+    def timing_to_npz(self, path: str | Path) -> Path:
+        """The per-sample timing (``jitter``, ``compute``, ``cycle``, ``age``, ``fresh``, s) as ``.npz``."""
+        rt = self.realtime
+        if rt is None:
+            raise ConfigError.field("realtime", None, "the statistics of a real-time run")
+        return savez(Path(path), jitter=rt.jitter, compute=rt.compute, cycle=rt.cycle, age=rt.age, fresh=rt.fresh, rate_hz=np.array(rt.rate_hz))
+
+
+def _limits(controller: object, limits: Limits | None) -> Limits:
+    if limits is not None:
+        if not isinstance(limits, Limits):
+            raise ConfigError.field("limits", type(limits).__name__, "a Limits or None (the controller's)")
+        return limits
+    lim = getattr(controller, "limits", None)
+    if isinstance(lim, Limits):
+        return lim
+    params = getattr(getattr(controller, "robot", None), "params", None)
+    if isinstance(getattr(params, "limits", None), Limits):
+        return params.limits
+    raise ConfigError.field("limits", None, "given: the controller has no limits or robot to take the torque limit from")
+
+
+def _sleep_until(deadline: float) -> None:
+    """Sleep until ``time.monotonic() >= deadline`` (absolute: no drift accumulates)."""
+    while True:
+        rest = deadline - time.monotonic()
+        if rest <= 0:
+            return
+        time.sleep(rest)
+
+
+def run(
+    controller: Controller,
+    io: IO,
+    rate_hz: float,
+    T: float,
+    *,
+    reference: Reference | Trajectory | None = None,
+    watchdog_periods: int = 3,
+    startup_timeout: float = 5.0,
+    limits: Limits | None = None,
+    brake: bool = True,
+    name: str = "",
+    on_sample: Callable[[int, int], None] | None = None,
+) -> RealtimeResult:
+    """Run ``controller`` on ``io`` at ``rate_hz`` for ``T`` seconds, in real time.
+
+    Parameters
+    ----------
+    controller : Controller
+        Its ``dt`` must be the period ``1 / rate_hz`` (s). Given ``reference`` (or keeping its
+        own) and reset before the first sample.
+    io : IO
+        Where measurements come from and commands go (:class:`~omnictrl.realtime.UDPIO`,
+        :class:`~omnictrl.realtime.LocalIO`, a robot bridge).
+    rate_hz : float
+        Loop rate (Hz).
+    T : float
+        Duration (s), a whole number of periods.
+    reference : Reference or Trajectory, optional
+        What to track; default the controller's own reference.
+    watchdog_periods : int
+        No new measurement for more than this many periods: the safe stop (below) and the end
+        of the run with outcome ``"watchdog"``.
+    startup_timeout : float
+        Longest wait for the first measurement before the clock starts (s); then a
+        :class:`~omnictrl.errors.SolverFailed` saying no measurement arrived.
+    limits : Limits, optional
+        Torque limit the commands are clipped to (default the controller's).
+    brake : bool
+        On a watchdog stop, write the controller's braking torques at the last measured state
+        if it offers them (a public ``brake(x)`` method; clipped to the limit; they stay the
+        last command, for the plant side to time out), else zero. Every other ending (T
+        reached, Ctrl-C, an error) writes zero torques last.
+    name : str, optional
+        Label of the result.
+    on_sample : callable(k, K), optional
+        Called after each sample's command is written (progress).
+
+    Returns
+    -------
+    RealtimeResult
+        A :class:`~omnictrl.ClosedLoopResult` (tracking of the measured state, torques,
+        status per sample) with :class:`RealtimeStats`; cut at the sample where the watchdog
+        tripped or the run was interrupted.
+
+    Notes
+    -----
+    Sample ``k`` is due at ``start + k / rate_hz`` on ``time.monotonic()`` (``start``: when the
+    first measurement arrived); the loop sleeps until that absolute deadline, so a late sample
+    does not shift the ones after it, and a sample that wakes after its deadline runs at once
+    (counted in the jitter; a command written after the next deadline counts as late). Each
+    sample reads the newest measurement; without a new one the last is used again, for at
+    most ``watchdog_periods`` periods. A KeyboardInterrupt (Ctrl-C; SIGTERM under the
+    command line) ends the loop: zero torques are written and the result so far returned.
+    """
+    if not isinstance(controller, Controller):
+        raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
+    for m in ("read", "write", "close"):
+        if not callable(getattr(io, m, None)):
+            raise ConfigError.field("io", type(io).__name__, "an IO with read(), write(u) and close() (see omnictrl.realtime.IO)")
+    rate = V.positive("rate_hz", rate_hz, unit="Hz")
+    period = 1.0 / rate
+    dtc = V.positive("controller.dt", controller.dt, unit="s")
+    if abs(dtc - period) > 1e-9 * period:
+        raise ConfigError.field("controller.dt", dtc, f"the loop period 1 / rate_hz = {period:g} s")
+    T = V.positive("T", T, unit="s")
+    V.sample_count("run(T, 1 / rate_hz)", T, period)
+    K = int(round(T * rate))
+    if K < 1 or abs(K * period - T) > 1e-9 * max(T, 1.0):
+        raise ConfigError.field("T", T, f"a positive whole multiple of the period {period:g} s")
+    kw = V.integer("watchdog_periods", watchdog_periods, minimum=1)
+    startup_timeout = V.positive("startup_timeout", startup_timeout, unit="s")
+    brake = V.flag("brake", brake)
+    V.callable_or_none("on_sample", on_sample, "a callable on_sample(k, K) or None")
+    lim = _limits(controller, limits)
+    tmax = lim.tau_max
+    n = int(controller.nu)
+    if reference is None:
+        reference = controller.reference
+        if reference is None:
+            raise ConfigError.field("reference", None, "given, or set on the controller (set_reference)")
+    if isinstance(reference, Trajectory):
+        reference = TrajectoryReference(reference)
+    if not isinstance(reference, Reference):
+        raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+    name = V.text("name", name) or f"{type(controller).__name__} on {reference.name} at {rate:g} Hz (real time)"
+    controller.set_reference(reference, K * period)
+    controller.reset()
+
+    X = np.empty((K + 1, 6))
+    W = np.empty((K + 1, n))
+    U, Ucmd, Y = np.zeros((K, n)), np.zeros((K, n)), np.empty((K, 6))
+    jitter, compute, cycle, age = np.zeros(K), np.zeros(K), np.zeros(K), np.zeros(K)
+    fresh = np.zeros(K, dtype=bool)
+    status: list[str] = []
+    messages: list[str] = []
+    late = 0
+    outcome, stop_time = "completed", None
+    zeros = np.zeros(n)
+    last_written = zeros
+
+    # The first measurement starts the clock.
+    t_wait = time.monotonic()
+    m: PlantMeasurement | None = None
+    try:
+        while m is None:
+            m = io.read()
+            if m is None:
+                if time.monotonic() - t_wait > startup_timeout:
+                    raise SolverFailed(f"no measurement arrived within {startup_timeout:g} s from {io!r}: is the plant (omnictrl serve-plant) running?")
+                time.sleep(min(0.001, period))
+    except KeyboardInterrupt:
+        _write_safely(io, zeros)
+        raise
+    start = time.monotonic()
+    first_t = m.t
+    last, last_new = m, start
+    k_done = 0
+    try:
+        for k in range(K):
+            deadline = start + k * period
+            if k:
+                _sleep_until(deadline)
+            wake = time.monotonic()
+            jitter[k] = wake - deadline
+            got = io.read() if k else None
+            if got is not None:
+                last, last_new = got, time.monotonic()
+            fresh[k] = k == 0 or got is not None
+            x = last.x
+            age[k] = time.monotonic() - last.stamp
+            X[k], W[k], Y[k] = x, last.omega, x
+            if wake - last_new > kw * period:
+                # The watchdog: no new measurement for more than kw periods.
+                u = zeros
+                safe = getattr(controller, "brake", None)
+                if brake and callable(safe):
+                    try:
+                        u = np.clip(np.asarray(safe(x), dtype=float).reshape(n), -tmax, tmax)
+                    except Exception:
+                        u = zeros
+                io.write(u)
+                last_written = u
+                U[k], Ucmd[k] = u, u
+                status.append("stop")
+                messages.append(f"watchdog: no new measurement for {(wake - last_new) * 1e3:.1f} ms (> {kw} periods)")
+                cycle[k] = time.monotonic() - deadline
+                outcome, stop_time = "watchdog", k * period
+                k_done = k + 1
+                break
+            c0 = time.perf_counter()
+            step = controller.step(x, k * period)
+            c1 = time.perf_counter()
+            cmd = np.asarray(step.u, dtype=float).reshape(-1)
+            if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
+                raise SolverFailed(f"the controller returned torques {cmd.tolist()} at t = {k * period:.4g} s: must be {n} finite values")
+            u = np.clip(cmd, -tmax, tmax)
+            io.write(u)
+            last_written = u
+            done = time.monotonic()
+            compute[k] = step.solve_time if step.solve_time > 0 else c1 - c0
+            cycle[k] = done - deadline
+            if done > deadline + period:
+                late += 1
+            U[k], Ucmd[k] = u, cmd
+            status.append(step.status)
+            messages.append(str(getattr(step, "message", "") or ""))
+            k_done = k + 1
+            if on_sample is not None:
+                on_sample(k + 1, K)
+        else:
+            _sleep_until(start + K * period)
+            got = io.read()
+            if got is not None:
+                last = got
+    except KeyboardInterrupt:
+        outcome, stop_time = "interrupted", k_done * period
+    finally:
+        # Zero torques at the end, whatever ended the run; a watchdog stop with the
+        # controller's braking torques leaves those as the last command (the plant side
+        # zeroes them when commands stop: serve-plant --command-timeout).
+        if not (outcome == "watchdog" and np.any(last_written)):
+            _write_safely(io, zeros)
+            last_written = zeros
+    Kd = k_done
+    if Kd == 0:  # interrupted before the first sample finished: keep the first measurement
+        X[0], W[0], Y[0], Kd = last.x, last.omega, last.x, 1
+        status, messages = ["stop"], ["interrupted before the first command"]
+        U[0] = Ucmd[0] = zeros
+    X[Kd], W[Kd] = last.x, last.omega
+    t = np.arange(Kd + 1) * period
+    traj = Trajectory(t=t, x=X[: Kd + 1].copy(), u=U[:Kd].copy(), omega=W[: Kd + 1].copy(), name=name)
+    log = [r for r in (getattr(io, "log", None) or []) if r.t >= first_t]
+    # The plant's clock on the loop's: the first measurement was age[0] old at the start
+    # (when its stamp is on this machine's clock; otherwise taken as fresh).
+    lag = age[0] if 0.0 <= age[0] < period else 0.0
+    fine = _fine(log, first_t + lag, traj)
+    ref_t = reference.state(t)
+    inside = (t >= fine.t[0]) & (t <= fine.t[-1])
+    if np.any(inside):
+        px = np.interp(t[inside], fine.t, fine.x[:, 0]) - ref_t[inside, 0]
+        py = np.interp(t[inside], fine.t, fine.x[:, 1]) - ref_t[inside, 1]
+        pe = np.hypot(px, py)
+        plant_rmse, plant_max = float(np.sqrt(np.mean(pe**2))), float(pe.max())
+    else:
+        plant_rmse = plant_max = math.nan
+    rt = RealtimeStats(
+        rate_hz=rate, outcome=outcome, watchdog_periods=kw, stop_time=stop_time, safe_torque=np.asarray(last_written, dtype=float),
+        jitter=jitter[:Kd].copy(), compute=compute[:Kd].copy(), cycle=cycle[:Kd].copy(), age=age[:Kd].copy(), fresh=fresh[:Kd].copy(), late=late,
+        dropped=dict(getattr(io, "dropped", None) or dict.fromkeys(DROP_REASONS, 0)), received=len(getattr(io, "log", None) or []),
+        missing=int(getattr(getattr(io, "receiver", None), "missing", 0)),
+        plant_rmse=plant_rmse,
+        plant_max_error=plant_max,
+    )
+    return RealtimeResult(
+        trajectory=traj, reference=ref_t, measured=Y[:Kd].copy(), commanded=Ucmd[:Kd].copy(), status=status[:Kd],
+        solve_times=compute[:Kd].copy(), fine=fine, limits_tau=tmax, limits_omega=lim.omega_max, name=name, messages=messages[:Kd], realtime=rt,
+    )
+
+
+def _write_safely(io: IO, u: np.ndarray) -> None:
+    """Write ``u`` (zero torques at the end), also while a second Ctrl-C arrives."""
+    for _ in range(3):
+        try:
+            io.write(u)
+            return
+        except KeyboardInterrupt:
+            continue
+        except Exception:
+            return
+
+
+def _fine(log: list[PlantMeasurement], t0: float, traj: Trajectory) -> Trajectory:
+    """The plant's own record: every measurement received, its plant time minus ``t0``
+    (the loop's clock); the samples themselves when the IO keeps no log."""
+    if len(log) >= 2:
+        t = np.array([r.t for r in log]) - t0
+        keep = np.concatenate([[True], np.diff(t) > 0])
+        log = [r for r, k in zip(log, keep) if k]
+        t = t[keep]
+        if len(log) >= 2:
+            return Trajectory(
+                t=t, x=np.array([r.x for r in log]), u=np.array([r.u_applied for r in log[1:]]), omega=np.array([r.omega for r in log]), name="plant (as received)"
+            )
+    return Trajectory(t=traj.t, x=traj.x, u=traj.u, omega=traj.omega, name="plant (samples)")
+
+
+def plot_timing(result: RealtimeResult, *, title: str = ""):
+    """Histograms of a real-time run's timing: wake-up jitter and controller compute time
+    (ms), with their p50, p99 and the period marked, and the cycle time (deadline to command)
+    over the run. Returns ``(fig, axes)``."""
+    from matplotlib.figure import Figure
+
+    rt = result.realtime
+    if rt is None:
+        raise ConfigError.field("result.realtime", None, "the statistics of a real-time run (omnictrl.realtime.run)")
+    fig = Figure(figsize=(13, 4.2), layout="constrained")
+    axes = fig.subplots(1, 3)
+    per = rt.period * 1e3
+    for ax, data, what in ((axes[0], rt.jitter, "wake-up jitter"), (axes[1], rt.compute, "controller compute time")):
+        d = np.asarray(data) * 1e3
+        ax.hist(d, bins=min(60, max(5, d.size // 5)), color="C0", alpha=0.8)
+        for q, c in ((50, "C1"), (99, "C3")):
+            v = _pct(d, q)
+            ax.axvline(v, color=c, ls="--", lw=1.2, label=f"p{q} {v:.3f} ms")
+        ax.axvline(d.max() if d.size else 0.0, color="k", ls=":", lw=1.0, label=f"max {d.max() if d.size else 0.0:.3f} ms")
+        ax.set_xlabel(f"{what} [ms]")
+        ax.set_ylabel("samples [-]")
+        ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=3, fontsize=8, frameon=False)
+    t = np.arange(rt.cycle.size) * rt.period
+    axes[2].plot(t, rt.cycle * 1e3, ".", ms=2, color="C0", label="deadline to command written")
+    axes[2].axhline(per, color="r", lw=1.0, label=f"period {per:g} ms")
+    axes[2].set_xlabel("time [s]")
+    axes[2].set_ylabel("cycle time [ms]")
+    axes[2].set_ylim(0.0, 1.1 * max(per, float(rt.cycle.max()) * 1e3 if rt.cycle.size else per))
+    axes[2].legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=2, fontsize=8, frameon=False)
+    head = title or result.name
+    fig.suptitle(f"{head}: {rt.outcome}, {rt.late} late of {rt.jitter.size} samples, {rt.held_samples} without a new measurement", fontsize=10)
+    return fig, list(axes)

@@ -1,0 +1,301 @@
+"""The plant server: a plant stepping in real time in its own process, behind a UDP socket.
+
+``omnictrl serve-plant`` runs :meth:`PlantServer.serve`. The server waits for a hello,
+resets the plant (to the start state the hello asks for, if any), then steps it on the
+monotonic clock at ``rate_hz`` and sends a measurement to that client after every step. It
+applies the latest valid command from that client (zero torque before the first one, and
+again when none has arrived for ``command_timeout``). Packet loss and delay are simulated on
+both directions (seeded). A bye, or silence from the client for ``client_timeout``, ends the
+session: torques go to zero and the next hello starts a new one.
+"""
+
+from __future__ import annotations
+
+import heapq
+import ipaddress
+import math
+import select
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import validation as V
+from ..errors import ConfigError
+from . import packet as P
+from .io import check_host, send_bounded
+
+__all__ = ["PlantServer", "ServerStats"]
+
+#: Datagrams handled per wake-up at most (bounds the time spent reading).
+MAX_DRAIN = 1000
+
+
+@dataclass
+class ServerStats:
+    """What a plant server did: sessions, packets, simulated losses, late ticks."""
+
+    sessions: int = 0
+    ticks: int = 0
+    late_ticks: int = 0
+    sent: int = 0
+    send_failed: int = 0
+    lost_out: int = 0
+    lost_in: int = 0
+    commands: int = 0
+    command_timeouts: int = 0
+    dropped: dict = field(default_factory=lambda: dict.fromkeys(P.DROP_REASONS, 0))
+
+    def line(self) -> str:
+        drops = {k: v for k, v in self.dropped.items() if v}
+        return (
+            f"{self.sessions} sessions, {self.ticks} plant steps ({self.late_ticks} caught up late), {self.sent} measurements sent, "
+            f"{self.commands} commands applied, {self.command_timeouts} command timeouts, simulated loss {self.lost_out} out / {self.lost_in} in"
+            + (f", dropped {', '.join(f'{k} {v}' for k, v in drops.items())}" if drops else "")
+        )
+
+
+class PlantServer:
+    """A plant behind a UDP socket, stepped in real time.
+
+    Parameters
+    ----------
+    plant : Plant
+        What the torques act on (``RigidPlant``, ``MujocoPlant``, ...).
+    host : str
+        Address to bind; a loopback address unless ``allow_remote``.
+    port : int
+        UDP port (0: a free one, see :attr:`port` after :meth:`open`).
+    rate_hz : float
+        Plant steps and measurements per second (Hz).
+    loss : float
+        Probability in [0, 1) that a datagram is lost, each direction (simulated, seeded).
+    delay : float
+        Added one-way delay of every datagram, each direction (s, simulated).
+    seed : int
+        Seed of the simulated loss.
+    sensors : SensorSuite, optional
+        Read after every step (its ``dt`` must be the step ``1 / rate_hz``); its readings ride
+        on the measurements.
+    command_timeout : float
+        Without a new valid command for this long (s), the torques go to zero.
+    client_timeout : float
+        Without any packet from the client for this long (s), the session ends.
+    max_age : float
+        Commands older than this (s) are dropped as stale.
+    allow_remote : bool
+        Allow binding a non-loopback address.
+    """
+
+    def __init__(
+        self,
+        plant,
+        *,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        rate_hz: float = 500.0,
+        loss: float = 0.0,
+        delay: float = 0.0,
+        seed: int = 0,
+        sensors=None,
+        command_timeout: float = 0.2,
+        client_timeout: float = 2.0,
+        max_age: float = 0.1,
+        allow_remote: bool = False,
+    ) -> None:
+        from ..plants import as_plant
+
+        self.plant = as_plant(plant)
+        self.host = check_host("host", host, allow_remote=allow_remote)
+        self.port = V.integer("port", port, minimum=0, maximum=65535)
+        self.rate_hz = V.positive("rate_hz", rate_hz, unit="Hz")
+        if self.rate_hz > 10_000:
+            raise ConfigError.field("rate_hz", rate_hz, "at most 10000 Hz")
+        self.h = 1.0 / self.rate_hz
+        self.loss = V.in_range("loss", loss, 0.0, 1.0, hi_open=True)
+        self.delay = V.in_range("delay", delay, 0.0, 1.0, unit="s")
+        self.seed = V.seed("seed", seed)
+        self.sensors = sensors
+        if sensors is not None and abs(sensors.dt - self.h) > 1e-9 * self.h:
+            raise ConfigError.field("sensors.dt", sensors.dt, f"the plant step 1 / rate_hz = {self.h:g} s")
+        self.command_timeout = V.positive("command_timeout", command_timeout, unit="s")
+        self.client_timeout = V.positive("client_timeout", client_timeout, unit="s")
+        self.max_age = V.positive("max_age", max_age, unit="s")
+        self.stats = ServerStats()
+        self.n = self.plant.nu
+        self._rng = np.random.default_rng(self.seed)
+        self._sock: socket.socket | None = None
+        self._stop = False
+
+    def __repr__(self) -> str:
+        return f"PlantServer({type(self.plant).__name__} on udp://{self.host}:{self.port} at {self.rate_hz:g} Hz, loss {self.loss:g}, delay {self.delay * 1e3:g} ms)"
+
+    def open(self) -> int:
+        """Bind the socket; returns the port (the one chosen when ``port`` was 0)."""
+        if self._sock is None:
+            sock = socket.socket(socket.AF_INET6 if ":" in self.host else socket.AF_INET, socket.SOCK_DGRAM)
+            try:
+                sock.setblocking(False)
+                sock.bind((self.host, self.port))
+            except OSError as exc:
+                sock.close()
+                raise ConfigError.field("port", self.port, f"a free UDP port on {self.host} ({exc.strerror or exc})") from None
+            self._sock = sock
+            self.port = sock.getsockname()[1]
+            # One step now builds whatever the plant builds on its first step (a compiled
+            # step function), so that the first session does not start late; the hello
+            # resets the plant anyway.
+            x_init, t_init = self.plant.state, float(self.plant.t)
+            self.plant.step(np.zeros(self.n), self.h)
+            self.plant.reset(x_init, t_init)
+        return self.port
+
+    def close(self) -> None:
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def __enter__(self) -> PlantServer:
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def stop(self) -> None:
+        """Ask :meth:`serve` to return at its next wake-up."""
+        self._stop = True
+
+    def _lost(self) -> bool:
+        return self.loss > 0 and self._rng.random() < self.loss
+
+    def serve(self, duration: float | None = None, *, once: bool = False, events: Callable[[str], None] | None = None) -> ServerStats:
+        """Serve until ``duration`` seconds have passed (None: until :meth:`stop` or Ctrl-C),
+        or, with ``once``, until the first session ends. ``events``, if given, is called with
+        a line when a session starts or ends. Returns the statistics."""
+        V.callable_or_none("events", events, "a callable events(line) or None")
+        say = events or (lambda line: None)
+        self.open()
+        sock = self._sock
+        t_end = math.inf if duration is None else time.monotonic() + V.positive("duration", duration, unit="s")
+        recv = P.Receiver(peer=None, kinds=(P.HELLO,), max_age=self.max_age, shared_clock=True)
+        outq: list = []  # (release time, order, datagram, address)
+        inq: list = []  # (release time, order, datagram, address, received)
+        order = 0
+        peer = None
+        seq = 0
+        start = 0.0
+        ticks = 0
+        u = np.zeros(self.n)
+        last_cmd = -math.inf
+        last_heard = -math.inf
+        timed_out = True
+        ended = False
+
+        def end_session(why: str) -> None:
+            nonlocal peer, ended, u
+            say(f"session {self.stats.sessions} with {peer[0]}:{peer[1]} ended ({why})")
+            peer, ended = None, True
+            u = np.zeros(self.n)
+            recv.kinds = (P.HELLO,)
+            recv.bind_peer(None)
+
+        while not self._stop:
+            now = time.monotonic()
+            if now >= t_end or (once and ended):
+                break
+            wake = min(t_end, now + 0.05)
+            if peer is not None:
+                wake = min(wake, start + (ticks + 1) * self.h)
+            if outq:
+                wake = min(wake, outq[0][0])
+            if inq:
+                wake = min(wake, inq[0][0])
+            r, _, _ = select.select([sock], [], [], max(0.0, wake - now))
+            if r:
+                for _ in range(MAX_DRAIN):
+                    try:
+                        data, addr = sock.recvfrom(P.MAX_PACKET + 1)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        continue
+                    if self._lost():
+                        self.stats.lost_in += 1
+                        continue
+                    order += 1
+                    heapq.heappush(inq, (time.monotonic() + self.delay, order, data, addr))
+            now = time.monotonic()
+            while inq and inq[0][0] <= now:
+                _, _, data, addr = heapq.heappop(inq)
+                if peer is None:
+                    got = recv.accept(data, addr, now, P.parse_hello)
+                    if got is None:
+                        continue
+                    x0 = got[1]
+                    peer = tuple(addr[:2])
+                    recv.bind_peer(peer)
+                    # Stamps are comparable with this clock only from this machine.
+                    recv.shared_clock = ipaddress.ip_address(peer[0]).is_loopback
+                    recv.kinds = (P.HELLO, P.COMMAND, P.BYE)
+                    recv.last_seq = got[0].seq
+                    self.plant.reset(self.plant.state if x0 is None else x0, 0.0)
+                    if self.sensors is not None:
+                        self.sensors.reset(self.plant)
+                    start, ticks, u, last_cmd, last_heard, timed_out = now, 0, np.zeros(self.n), -math.inf, now, True
+                    self.stats.sessions += 1
+                    say(f"session {self.stats.sessions}: client {peer[0]}:{peer[1]} connected")
+                    self._send_measurement(sock, peer, seq := seq + 1, u, [], outq, order := order + 1)
+                    continue
+                got = recv.accept(data, addr, now, lambda p: P.parse_command(p, self.n) if p.kind == P.COMMAND else None)
+                if got is None:
+                    continue
+                p, cmd = got
+                last_heard = now
+                if p.kind == P.BYE:
+                    end_session("bye")
+                elif p.kind == P.COMMAND:
+                    tmax = self.plant.limits.tau_max
+                    u = np.clip(cmd, -tmax, tmax)
+                    last_cmd, timed_out = now, False
+                    self.stats.commands += 1
+                # a repeated hello within the session changes nothing
+            if peer is not None and now - last_heard > self.client_timeout:
+                end_session(f"silent for {self.client_timeout:g} s")
+            if peer is not None:
+                due = int((now - start) / self.h)
+                if due > ticks:
+                    if due - ticks > 1:
+                        self.stats.late_ticks += due - ticks - 1
+                    blocks = []
+                    while ticks < due:
+                        if not timed_out and now - last_cmd > self.command_timeout:
+                            timed_out = True
+                            self.stats.command_timeouts += 1
+                        applied = np.zeros(self.n) if timed_out else u
+                        self.plant.step(applied, self.h)
+                        ticks += 1
+                        self.stats.ticks += 1
+                        if self.sensors is not None:
+                            blocks += [P.SensorBlock(mm.kind, mm.t_taken, mm.value) for mm in self.sensors.poll(self.plant)]
+                    self._send_measurement(sock, peer, seq := seq + 1, applied, blocks, outq, order := order + 1)
+            now = time.monotonic()
+            while outq and outq[0][0] <= now:
+                _, _, data, addr = heapq.heappop(outq)
+                ok = send_bounded(sock, data, addr)
+                self.stats.sent += ok
+                self.stats.send_failed += not ok
+        for reason, v in recv.dropped.items():
+            self.stats.dropped[reason] += v
+        return self.stats
+
+    def _send_measurement(self, sock, peer, seq: int, applied: np.ndarray, blocks: list, outq: list, order: int) -> None:
+        """Queue a measurement of the plant now (it leaves after the simulated delay)."""
+        pl = self.plant
+        data = P.encode_measurement(seq, time.monotonic(), float(pl.t), pl.state, pl.wheel_speeds, applied, blocks[:8])
+        if self._lost():
+            self.stats.lost_out += 1
+            return
+        heapq.heappush(outq, (time.monotonic() + self.delay, order, data, peer))
