@@ -80,11 +80,11 @@ def one(label: str, controller: str, rate: float, link: tuple, T: float, out: Pa
     ]
 
 
-def main(argv: list[str]) -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--T", type=float, default=60.0, help="seconds per row")
     ap.add_argument("--out", default=None, help="keep each row's run folder here (default: a temporary folder)")
-    args = ap.parse_args(argv)
+    args = ap.parse_args([] if argv is None else argv)  # run_all.py calls main() with none
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_realtime.") as tmp:
         base = Path(args.out) if args.out else Path(tmp)

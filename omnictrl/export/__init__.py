@@ -366,14 +366,20 @@ class CController(TrackingController):
         self._x = np.zeros(6, dtype=self._np)
         ptr = ctypes.POINTER(self._real)
         self._ptr = ptr
+        # Persistent buffers and their addresses, made once: each step only copies into them,
+        # so the call costs what the C step costs plus ctypes' own few microseconds.
+        rows = self.N + 1 if self.kind == "rti" else 1
+        self._xw = np.zeros((rows, 6), dtype=self._np)
+        self._uw = np.zeros((max(self.N, 1), self.nu), dtype=self._np)
+        vp = ctypes.c_void_p
+        self._addr = [ctypes.addressof(self._mem), *(a.ctypes.data for a in (self._x, self._xw, self._uw, self._u))]
         if self.kind == "rti":
-            for fn in (L.omnictrl_rti_step,):
-                fn.restype = ctypes.c_int
-                fn.argtypes = [ctypes.c_void_p, ptr, self._real, ptr, ptr, ptr]
+            L.omnictrl_rti_step.restype = ctypes.c_int
+            L.omnictrl_rti_step.argtypes = [vp, vp, self._real, vp, vp, vp]
             rc = L.omnictrl_rti_init(self._mem, None)
         else:
             L.omnictrl_vel_step.restype = ctypes.c_int
-            L.omnictrl_vel_step.argtypes = [ctypes.c_void_p, ptr, ptr, ptr, ptr]
+            L.omnictrl_vel_step.argtypes = [vp, vp, vp, vp, vp]
             rc = L.omnictrl_vel_init(self._mem)
         if rc != 0:
             raise ConfigError.field("library", pre, f"an init that succeeds (returned {rc})")
@@ -430,17 +436,18 @@ class CController(TrackingController):
             self._validity.check(x)
         xr, ur = self._reference_at(t)
         self._x[:] = x
+        m, px, pxw, puw, pu = self._addr
         if self.kind == "rti":
-            xw = np.ascontiguousarray(xr, dtype=self._np)
-            uw = np.ascontiguousarray(ur, dtype=self._np)
+            self._xw[:] = xr
+            self._uw[:] = ur
             t0 = time.perf_counter()
-            rc = self._lib.omnictrl_rti_step(self._mem, self._p(self._x), self._real(t), self._p(xw), self._p(uw), self._p(self._u))
+            rc = self._lib.omnictrl_rti_step(m, px, t, pxw, puw, pu)
             el = time.perf_counter() - t0
         else:
-            xw = np.ascontiguousarray(xr[0], dtype=self._np)
-            uw = np.ascontiguousarray(ur[0], dtype=self._np)
+            self._xw[0] = xr[0]
+            self._uw[0] = ur[0]
             t0 = time.perf_counter()
-            rc = self._lib.omnictrl_vel_step(self._mem, self._p(self._x), self._p(xw), self._p(uw), self._p(self._u))
+            rc = self._lib.omnictrl_vel_step(m, px, pxw, puw, pu)
             el = time.perf_counter() - t0
         status = _STATUS.get(int(rc), f"code {rc}")
         if status != "ok":
