@@ -816,7 +816,29 @@ def cmd_excite(args: argparse.Namespace) -> int:
     print(f"{ex.kind} excitation {ex.T:g} s ({ex.status}): {ex.message}; torque {100 * c['torque / tau_max']:.0f} % of the limit, "
           f"wheel speed {100 * c['wheel speed / omega_max']:.0f} %, area {100 * max(c['|X| / half width'], c['|Y| / half depth']):.0f} %")
     print(f"wrote schedule.csv, excitation.png, summary.json to {args.out}")
+    if args.plant is not None:
+        from .identification.log import record
+
+        if args.plant == "mujoco":
+            from .plants import MujocoPlant
+
+            plant = MujocoPlant(robot.params)
+        else:
+            from .plants import RigidPlant
+
+            plant = RigidPlant(robot)
+        c0 = time.perf_counter()
+        log = record(plant, ex.tau, args.dt, noise=EXCITE_LOG_NOISE, seed=args.seed, name=f"{ex.kind}-seed{args.seed}-{args.plant}")
+        log.to_csv(out / "log.csv")
+        print(f"played it on {type(plant).__name__} in {time.perf_counter() - c0:.1f} s: wrote log.csv ({log.rows} rows) to {args.out}")
     return 0
+
+
+#: White-noise standard deviations of the log ``excite --plant`` writes: wheel angles (rad),
+#: wheel speeds (rad/s), gyro (rad/s), pose (m and rad); those of
+#: benchmarks/bench_identify_mujoco.py: a 16384-count encoder quantises at 1.1e-4 rad (2048
+#: counts at 9e-4 rad), a MEMS gyro at 100 Hz about 1e-3 rad/s, a motion-capture fix 1 mm.
+EXCITE_LOG_NOISE = {"wheel_angles": 1e-4, "wheel_speeds": 1e-2, "gyro": 1e-3, "pose": 1e-3}
 
 
 def cmd_identify(args: argparse.Namespace) -> int:
@@ -826,8 +848,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     robot = _robot(args)
     logs = [Log.from_csv(path) for path in args.logs]
     val = [Log.from_csv(path) for path in (args.validate or [])]
-    ident = identify(robot, logs, args.estimate, method=args.method, loss=args.loss, coulomb=args.coulomb, validate=val or None,
-                     max_iter=args.max_iter, time_limit=args.time_limit)
+    ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
+                     validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
     ident.write(args.out)
     vals = ", ".join(f"{k} {'not identified' if v is None else f'{v:.5g}'}" for k, v in ident.values.items())
     print(f"identified ({ident.status}): {vals}; {ident.message}")
@@ -876,6 +898,30 @@ def _demo_result(argv: list[str], path: Path) -> int:
     return 0
 
 
+def _demo_identification(out: Path) -> int:
+    """The demo's identification section: excite, log on MujocoPlant, identify (with a
+    validation run), as a user would with the verbs; skipped with one line without mujoco."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError as exc:
+        print(f"skipped: mujoco is not importable ({exc}); it is the optional extra omnictrl[mujoco]")
+        return 0
+    from .plants import MujocoPlant
+
+    est, val = out / "excite", out / "validate"
+    rc = (main(["excite", "--T", "20", "--seed", "0", "--plant", "mujoco", "--out", str(est)])
+          or main(["excite", "--T", "10", "--seed", "7", "--plant", "mujoco", "--out", str(val)])
+          # 2 s segments: the README's 4 s (for predictions that long) take twice as long to build.
+          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--segment", "2", "--out", str(out)]))
+    if rc:
+        return rc
+    lumped, got = MujocoPlant(RobotParams()).lumped_params(), RobotParams.from_toml(out / "robot.toml")
+    print("identified / lumped (the rigid parameters of the bodies as built): "
+          + ", ".join(f"{k} {getattr(got, k) / getattr(lumped, k):.3f}" for k in ("m", "Iz", "J"))
+          + f", friction {got.friction:.3g} N m s/rad (lumped {lumped.friction:g})")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     out = V.output_dir("--out", args.out)
     anim = out / "animations"
@@ -897,6 +943,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--dt", "0.005", "--out", str(out / "tune")])),
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
+        ("identification on the MuJoCo contact plant", lambda: _demo_identification(out / "identify")),
     ]
     for title, run in sections:
         print(f"== {title}")
@@ -1108,7 +1155,11 @@ def _add_excite_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--area", type=_area, default="2x2", help="free floor WIDTHxDEPTH (m), centred on the start pose")
     p.add_argument("--kind", choices=("multisine", "prbs", "optimal"), default="multisine", help="excitation kind")
     p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters the design should inform (optimal)")
-    p.add_argument("--seed", type=_SEED, default=0, help="seed of the random phases / bits")
+    p.add_argument("--seed", type=_SEED, default=0, help="seed of the random phases / bits (and of --plant's sensor noise)")
+    p.add_argument("--plant", choices=("rigid", "mujoco"), default=None,
+                   help="also play the schedule on this simulated plant (built from the robot's parameters; mujoco needs the "
+                        "omnictrl[mujoco] extra) and write its log, log.csv, for identify: true wheel angles, wheel speeds, "
+                        "gyro and pose plus white noise of typical sensor levels (1e-4 rad, 1e-2 rad/s, 1e-3 rad/s, 1 mm and 1 mrad)")
     _add_robot_args(p)
     p.set_defaults(func=cmd_excite)
 
@@ -1127,6 +1178,8 @@ def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate")
     p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")
     p.add_argument("--method", choices=("multiple-shooting", "simulation-error"), default="multiple-shooting", help="prediction method")
+    p.add_argument("--segment", type=_POS, default=0.5,
+                   help="multiple-shooting segment length (s); on a contact plant about the prediction horizon you need, e.g. 4")
     p.add_argument("--loss", choices=("l2", "huber"), default="l2", help="least squares or a robust Huber loss")
     p.add_argument("--coulomb", action="store_true", help="also estimate a (smoothed) Coulomb wheel friction")
     p.add_argument("--max-iter", type=_checked(V.integer, int, minimum=1), default=100, help="IPOPT iteration limit")

@@ -3,10 +3,11 @@
 State ``x = [X, Y, phi, Xdot, Ydot, phidot]`` in the world frame (m, rad, m/s, rad/s);
 input ``tau`` the wheel torques (N m) in the robot's wheel order.
 
-Body dynamics (the paper's eqs. 14-18), with viscous wheel friction ``b``::
+Body dynamics (the paper's eqs. 14-18), with viscous wheel friction ``b`` and a smoothed
+Coulomb wheel friction ``c`` (``eps = COULOMB_EPS``, 0.05 rad/s)::
 
-    Mbar nudot + H(omega) nu = B (tau - b thetadot),   thetadot = A^T nu / r
-    Mbar = diag(m, m, Iz) + (J / r^2) A A^T,           B = A / r
+    Mbar nudot + H(omega) nu = B (tau - b thetadot - c tanh(thetadot / eps)),   thetadot = A^T nu / r
+    Mbar = diag(m, m, Iz) + (J / r^2) A A^T,                                   B = A / r
 
 and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``, where ``nu = R(phi)^T qdot =
 [vx, vy, omega]`` is the body twist (the formulas' name for it; in code it is ``twist``, and
@@ -24,14 +25,87 @@ from . import validation as V
 from .codegen import compile_function
 from .errors import ConfigError
 from .integrators import Method, build_discrete
-from .params import RobotParams
+from .params import COULOMB_EPS, RobotParams
 
-__all__ = ["OmniRobot"]
+__all__ = ["OmniRobot", "body_twist_rates", "wheel_friction"]
 
 
 def _rotation(phi: ca.SX) -> ca.SX:
     c, s = ca.cos(phi), ca.sin(phi)
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+def _is_zero(v) -> bool:
+    """``v`` is a plain number equal to 0 (a CasADi symbol never is)."""
+    return isinstance(v, (int, float, np.floating, np.integer)) and float(v) == 0.0
+
+
+def wheel_friction(thetadot, b, c, eps: float = COULOMB_EPS):
+    """Friction torque at each wheel, ``b thetadot + c tanh(thetadot / eps)`` (N m).
+
+    ``b`` (N m s/rad) and ``c`` (N m) are numbers or CasADi expressions; a term whose
+    coefficient is the number 0 is left out, so a robot without Coulomb friction has exactly
+    the expressions (and compiled-code cache keys) it had before the term existed.
+
+    Parameters
+    ----------
+    thetadot : casadi expression, shape (n, 1)
+        Wheel speeds (rad/s).
+    b, c : float or casadi expression
+        Viscous and Coulomb friction coefficients.
+    eps : float
+        Speed scale of the Coulomb term's smoothing (rad/s).
+    """
+    out = b * thetadot
+    if not _is_zero(c):
+        out = out + c * ca.tanh(thetadot / eps)
+    return out
+
+
+def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULOMB_EPS):
+    """``(twist_dot, thetadot)``: the body-frame velocity dynamics, the one builder of them.
+
+    ``Mbar twist_dot = B (tau - b thetadot - c tanh(thetadot / eps)) - H(omega) twist`` with
+    ``thetadot = A^T twist / r``: the layout ``A`` and radius ``r`` are always ``params``'s.
+
+    Parameters
+    ----------
+    params : RobotParams
+        Geometry, and the values of ``m, Iz, J, friction, coulomb`` when ``P`` is omitted.
+    twist : casadi expression, shape (3, 1)
+        Body twist ``[vx, vy, omega]`` (m/s, rad/s).
+    tau : casadi expression, shape (n, 1)
+        Wheel torques (N m).
+    P : sequence of 5, optional
+        ``[m, Iz, J, friction, coulomb]`` (kg, kg m^2, kg m^2, N m s/rad, N m) as numbers or
+        CasADi symbols (identification). Omitted: ``params``'s numbers, with ``Mbar^-1``
+        computed in numpy (the robot's own Functions); given: ``Mbar`` is solved symbolically.
+    eps : float
+        Speed scale of the smoothed Coulomb friction (rad/s).
+
+    Returns
+    -------
+    twist_dot, thetadot : casadi expressions
+        Body acceleration (m/s^2, rad/s^2) and wheel speeds (rad/s).
+    """
+    A, r = params.A, params.r
+    if P is None:
+        m, Iz, J, b, c = params.m, params.Iz, params.J, params.friction, params.coulomb
+    else:
+        m, Iz, J, b, c = (P[i] for i in range(5))
+    thetadot = (A.T @ twist) / r
+    H_twist = ca.vertcat(-m * twist[2] * twist[1], m * twist[2] * twist[0], 0)
+    # Written term by term (not tau - wheel_friction(...)) so that the floating-point operations,
+    # and hence every result, are the ones of the two copies this builder replaced.
+    tau_eff = tau - b * thetadot
+    if not _is_zero(c):
+        tau_eff = tau_eff - c * ca.tanh(thetadot / eps)
+    rhs = (A / r) @ tau_eff - H_twist
+    if P is None:
+        Mbar = np.diag([m, m, Iz]) + (J / r**2) * (A @ A.T)
+        return np.linalg.inv(Mbar) @ rhs, thetadot
+    Mbar = ca.diag(ca.vertcat(m, m, Iz)) + (J / r**2) * (A @ A.T)
+    return ca.solve(Mbar, rhs), thetadot
 
 
 #: Most derived Functions (discretisations, rollouts, maps) an OmniRobot keeps; the least
@@ -122,26 +196,24 @@ class OmniRobot:
         self.B = A / p.r
         M = np.diag([p.m, p.m, p.Iz])
         self.Mbar = M + (p.J / p.r**2) * (A @ A.T)
-        Minv = np.linalg.inv(self.Mbar)
         # Least-norm right inverse of B: exact inverse for 3 wheels.
         Bpinv = self.B.T @ np.linalg.inv(self.B @ self.B.T)
 
-        self._build_world_functions(Minv, Bpinv)
-        self._build_body_functions(Minv)
+        self._build_world_functions(Bpinv)
+        self._build_body_functions()
         self._cache = _FunctionCache(CACHE_SIZE)
 
-    def _build_world_functions(self, Minv: np.ndarray, Bpinv: np.ndarray) -> None:
+    def _build_world_functions(self, Bpinv: np.ndarray) -> None:
         """The Functions of the world-frame state ``x``: forward and inverse dynamics, wheel
-        speeds, body twist, kinetic energy and ``to_body``.
+        speeds, body twist, kinetic energy and ``to_body`` (the velocity dynamics from
+        :func:`body_twist_rates`).
 
         Parameters
         ----------
-        Minv : numpy.ndarray, shape (3, 3)
-            ``Mbar^-1``.
         Bpinv : numpy.ndarray, shape (n, 3)
             The least-norm right inverse of ``B`` (its inverse for three wheels).
         """
-        p, A, n = self.params, self.A, self.nu
+        p, n = self.params, self.nu
         x = ca.SX.sym("x", 6)
         tau = ca.SX.sym("tau", n)
         qdd_in = ca.SX.sym("qdd", 3)
@@ -150,13 +222,11 @@ class OmniRobot:
         R = _rotation(phi)
         twist = R.T @ qdot
         vx, vy, om = twist[0], twist[1], twist[2]
-        thetadot = (A.T @ twist) / p.r
         # H(omega) twist, and the transport term of the rotating frame: qdd = R (twist_dot + S twist).
         H_twist = ca.vertcat(-p.m * om * vy, p.m * om * vx, 0)
         S_twist = ca.vertcat(-om * vy, om * vx, 0)
 
-        tau_eff = tau - p.friction * thetadot
-        twist_dot = Minv @ (self.B @ tau_eff - H_twist)
+        twist_dot, thetadot = body_twist_rates(p, twist, tau)
         qdd = R @ (twist_dot + S_twist)
         self.forward_dynamics = ca.Function(
             "forward_dynamics", [x, tau], [ca.vertcat(qdot, qdd)], ["x", "tau"], ["xdot"]
@@ -164,7 +234,7 @@ class OmniRobot:
 
         twist_dot_des = R.T @ qdd_in - S_twist
         wrench = self.Mbar @ twist_dot_des + H_twist
-        tau_out = Bpinv @ wrench + p.friction * thetadot
+        tau_out = Bpinv @ wrench + wheel_friction(thetadot, p.friction, p.coulomb)
         self.inverse_dynamics = ca.Function(
             "inverse_dynamics", [x, qdd_in], [tau_out], ["x", "qdd"], ["tau"]
         )
@@ -176,10 +246,10 @@ class OmniRobot:
         self.kinetic_energy = ca.Function("kinetic_energy", [x], [energy], ["x"], ["E"])
         self.to_body = ca.Function("to_body", [x], [ca.vertcat(x[:3], twist)], ["x"], ["z"])
 
-    def _build_body_functions(self, Minv: np.ndarray) -> None:
+    def _build_body_functions(self) -> None:
         """The same dynamics in body coordinates ``z``: ``body_dynamics``,
-        ``wheel_speeds_body`` and ``to_world`` (``Minv`` is ``Mbar^-1``)."""
-        p, A, n = self.params, self.A, self.nu
+        ``wheel_speeds_body`` and ``to_world`` (from :func:`body_twist_rates`)."""
+        p, n = self.params, self.nu
         tau = ca.SX.sym("tau", n)
         # The same dynamics in body coordinates z = [X, Y, phi, vx, vy, omega]: an exact change
         # of variables (twist = R^T qdot) in which the velocity dynamics are bilinear and the wheel
@@ -187,9 +257,7 @@ class OmniRobot:
         z = ca.SX.sym("z", 6)
         twist_b = z[3:6]
         Rz = _rotation(z[2])
-        thd_b = (A.T @ twist_b) / p.r
-        H_twist_b = ca.vertcat(-p.m * twist_b[2] * twist_b[1], p.m * twist_b[2] * twist_b[0], 0)
-        twist_dot_b = Minv @ (self.B @ (tau - p.friction * thd_b) - H_twist_b)
+        twist_dot_b, thd_b = body_twist_rates(p, twist_b, tau)
         self.body_dynamics = ca.Function(
             "body_dynamics", [z, tau], [ca.vertcat(Rz @ twist_b, twist_dot_b)], ["z", "tau"], ["zdot"]
         )

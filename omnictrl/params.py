@@ -26,7 +26,11 @@ from .geometry import matrix_rank, wheel_matrix
 from .validation import finite as _finite
 from .validation import positive as _positive
 
-__all__ = ["Wheel", "Limits", "RobotParams", "symmetric_layout", "PAPER_LAYOUT"]
+__all__ = ["Wheel", "Limits", "RobotParams", "symmetric_layout", "PAPER_LAYOUT", "COULOMB_EPS"]
+
+#: Speed scale of the smoothed Coulomb wheel friction ``c tanh(thetadot / COULOMB_EPS)``
+#: (rad/s): the friction torque reaches 76 % of ``c`` at 0.05 rad/s, 96 % at 0.1 rad/s.
+COULOMB_EPS = 0.05
 
 
 @dataclass(frozen=True)
@@ -134,6 +138,10 @@ class RobotParams:
     friction : float
         Viscous wheel friction ``b`` (N m s/rad): friction torque ``-b thetadot_i`` at each
         wheel. Default 0, as in the paper.
+    coulomb : float
+        Coulomb wheel friction ``c`` (N m): friction torque ``-c tanh(thetadot_i / eps)`` at
+        each wheel, a smoothed ``-c sign(thetadot_i)`` with ``eps = COULOMB_EPS`` (0.05 rad/s).
+        Default 0 (none). A TOML file without it reads as 0.
     name : str
         A label for reports.
     """
@@ -145,6 +153,7 @@ class RobotParams:
     wheels: tuple[Wheel, ...] = PAPER_LAYOUT
     limits: Limits = field(default_factory=Limits)
     friction: float = 0.0
+    coulomb: float = 0.0
     name: str = "paper-3w (Robotino-like numbers, assumed)"
 
     def __post_init__(self) -> None:
@@ -152,6 +161,7 @@ class RobotParams:
             object.__setattr__(self, f, _positive(f"RobotParams.{f}", getattr(self, f)))
         object.__setattr__(self, "J", V.nonnegative("RobotParams.J", self.J, unit="kg m^2; 0 neglects wheel inertia"))
         object.__setattr__(self, "friction", V.nonnegative("RobotParams.friction", self.friction, unit="N m s/rad"))
+        object.__setattr__(self, "coulomb", V.nonnegative("RobotParams.coulomb", self.coulomb, unit="N m"))
         try:
             if isinstance(self.wheels, (str, bytes, Mapping)):
                 raise TypeError
@@ -211,7 +221,9 @@ class RobotParams:
         _known_fields(type(self), changes, "RobotParams.replace")
         return dataclasses.replace(self, **changes)
 
-    def scaled(self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None) -> RobotParams:
+    def scaled(
+        self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None, coulomb: float | None = None
+    ) -> RobotParams:
         """A mismatched copy for robustness studies: m, Iz and J scaled, friction replaced.
 
         Parameters
@@ -220,16 +232,23 @@ class RobotParams:
             Factors (> 0) on the body mass, yaw inertia and wheel inertia.
         friction : float, optional
             Viscous wheel friction of the copy (N m s/rad); unchanged when omitted.
+        coulomb : float, optional
+            Coulomb wheel friction of the copy (N m); unchanged when omitted.
         """
         mass, Iz, J = (_positive(nm, v, unit="a scale factor") for nm, v in (("mass", mass), ("Iz", Iz), ("J", J)))
         if friction is not None:
             friction = V.nonnegative("friction", friction, unit="N m s/rad")
+        if coulomb is not None:
+            coulomb = V.nonnegative("coulomb", coulomb, unit="N m")
+        b = self.friction if friction is None else friction
+        c = self.coulomb if coulomb is None else coulomb
         return self.replace(
             m=self.m * mass,
             Iz=self.Iz * Iz,
             J=self.J * J,
-            friction=self.friction if friction is None else friction,
-            name=f"{self.name} (m x{mass:g}, Iz x{Iz:g}, J x{J:g}, b {self.friction if friction is None else friction:g})",
+            friction=b,
+            coulomb=c,
+            name=f"{self.name} (m x{mass:g}, Iz x{Iz:g}, J x{J:g}, b {b:g}" + (f", c {c:g})" if c else ")"),
         )
 
     # ------------------------------------------------------------------ TOML
@@ -242,6 +261,7 @@ class RobotParams:
             "r": self.r,
             "J": self.J,
             "friction": self.friction,
+            "coulomb": self.coulomb,
             "limits": {"tau_max": self.limits.tau_max, "omega_max": self.limits.omega_max},
             "wheels": [
                 {"position": w.position, "distance": w.distance, "drive": w.drive}
@@ -258,14 +278,15 @@ class RobotParams:
         data : mapping
             The :meth:`to_dict` layout; keys left out take the defaults unless ``complete``.
         complete : bool
-            Require every key (as :meth:`from_toml` does: a file says everything).
+            Require every key (as :meth:`from_toml` does: a file says everything), except the
+            ones added later with a neutral default (``coulomb``: 0), so older files still read.
         source : str
             Prefix of the field names in messages (e.g. the file name).
         """
         pre = f"{source}: " if source else ""
         _table(f"{pre}robot parameters", data)
-        known = ("name", "m", "Iz", "r", "J", "friction", "limits", "wheels")
-        missing = _keys(f"{pre}robot parameters", data, known)
+        known = ("name", "m", "Iz", "r", "J", "friction", "coulomb", "limits", "wheels")
+        missing = [k for k in _keys(f"{pre}robot parameters", data, known) if k not in _OPTIONAL_KEYS]
         kw: dict[str, Any] = {k: data[k] for k in known if k in data and k not in ("limits", "wheels")}
         if "limits" in data:
             lim = data["limits"]
@@ -287,7 +308,7 @@ class RobotParams:
         out = cls(**kw)
         if complete and missing:
             raise ConfigError(
-                f"{pre}robot parameters: missing key(s) {missing}: must give all of {list(known)} "
+                f"{pre}robot parameters: missing key(s) {missing}: must give all of {[k for k in known if k not in _OPTIONAL_KEYS]} "
                 "with [limits] tau_max, omega_max (see `omnictrl params`)"
             )
         return out
@@ -315,6 +336,7 @@ class RobotParams:
             f"r = {num(d['r'])}        # m",
             f"J = {num(d['J'])}       # kg m^2, per wheel, reflected to the wheel",
             f"friction = {num(d['friction'])}  # N m s/rad, viscous, per wheel",
+            f"coulomb = {num(d['coulomb'])}  # N m, Coulomb (c tanh(thetadot / {COULOMB_EPS:g} rad/s)), per wheel",
             "",
             "[limits]",
             f"tau_max = {num(d['limits']['tau_max'])}    # N m",
@@ -347,6 +369,10 @@ class RobotParams:
                 "params file", str(p), "a TOML file with the robot's parameters (it is empty or only comments; see `omnictrl params`)"
             )
         return cls.from_dict(data, complete=True, source=p.name)
+
+
+#: Keys a complete parameter file may leave out (added after files were written without them).
+_OPTIONAL_KEYS = ("coulomb",)
 
 
 def _table(name: str, value: Any) -> None:

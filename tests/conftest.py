@@ -24,6 +24,15 @@ def drot(phi: float) -> np.ndarray:
     return np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 0.0]])
 
 
+#: The documented speed scale of the smoothed Coulomb friction (rad/s), written out here.
+COULOMB_EPS = 0.05
+
+
+def wheel_friction_torque(params: oc.RobotParams, thetadot: np.ndarray) -> np.ndarray:
+    """Viscous plus smoothed Coulomb friction torque at each wheel (N m), in numpy."""
+    return params.friction * thetadot + params.coulomb * np.tanh(thetadot / COULOMB_EPS)
+
+
 def constrained_dynamics(params: oc.RobotParams, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
     """World-frame qddot from the multiplier (KKT) formulation, in numpy."""
     n = params.n_wheels
@@ -33,7 +42,7 @@ def constrained_dynamics(params: oc.RobotParams, x: np.ndarray, tau: np.ndarray)
     phi, qdot = x[2], x[3:]
     thetadot = (rot(phi) @ A).T @ qdot / params.r
     Mf = np.diag([params.m, params.m, params.Iz] + [params.J] * n)
-    Q = np.concatenate([np.zeros(3), tau - params.friction * thetadot])
+    Q = np.concatenate([np.zeros(3), tau - wheel_friction_torque(params, thetadot)])
     # Constraint G(q) zdot = 0 with z = (q, theta): -(R A)^T qdot + r thetadot = 0.
     G = np.hstack([-(rot(phi) @ A).T, params.r * np.eye(n)])
     Gdot_zdot = -(drot(phi) @ A).T @ qdot * qdot[2]
@@ -56,6 +65,16 @@ def robot4() -> oc.OmniRobot:
 @pytest.fixture(scope="session")
 def robot3_friction() -> oc.OmniRobot:
     return oc.OmniRobot(oc.RobotParams(friction=2e-3))
+
+
+@pytest.fixture(scope="session")
+def robot3_coulomb() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams(friction=2e-3, coulomb=0.03))
+
+
+@pytest.fixture(scope="session")
+def robot4_coulomb() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams.four_wheel(coulomb=0.05))
 
 
 def random_states(rng: np.random.Generator, k: int) -> np.ndarray:

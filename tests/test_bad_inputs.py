@@ -193,6 +193,9 @@ ROBOT_PARAMS = [
     ("scaled str", lambda: oc.RobotParams().scaled(mass="a"), "mass = 'a'"),
     ("scaled friction bool", lambda: oc.RobotParams().scaled(friction=True), "friction = True"),
     ("friction bool", lambda: oc.RobotParams(friction=True), "RobotParams.friction = True"),
+    ("coulomb negative", lambda: oc.RobotParams(coulomb=-0.01), "RobotParams.coulomb = -0.01"),
+    ("coulomb nan", lambda: oc.RobotParams(coulomb=float("nan")), "RobotParams.coulomb = nan"),
+    ("scaled coulomb negative", lambda: oc.RobotParams().scaled(coulomb=-1.0), "coulomb = -1.0"),
     ("wheels str", lambda: oc.RobotParams(wheels="abc"), "RobotParams.wheels = 'abc'"),
     ("symmetric_layout huge", lambda: oc.symmetric_layout(10**9, 0.1), "n = 1000000000"),
 ]

@@ -284,21 +284,86 @@ def test_cli_excite_and_identify(tmp_path, capsys):
 
 
 def test_the_identification_model_is_the_robots_model():
-    """identification/_model.py writes the dynamics with the parameters as symbols (the
-    identification needs them so); at the robot's own parameters, without Coulomb friction, it
-    must give OmniRobot.body_dynamics' accelerations and wheel speeds (an independent check of
-    the second copy), for three and four wheels and with viscous friction."""
+    """identification/_model.py takes the dynamics from omnictrl.model.body_twist_rates with the
+    parameters as symbols (Mbar solved symbolically); at the robot's own parameters it must give
+    OmniRobot.body_dynamics' accelerations (Mbar inverted in numpy) and wheel speeds, for three
+    and four wheels, with viscous and with Coulomb friction."""
     import casadi as ca
 
     from omnictrl.identification._model import param_vector, twist_rates
 
     rng = np.random.default_rng(4)
-    for params in (oc.RobotParams().scaled(friction=3e-3), oc.RobotParams.four_wheel()):
+    for params in (oc.RobotParams().scaled(friction=3e-3), oc.RobotParams.four_wheel(), oc.RobotParams(friction=1e-3, coulomb=0.04)):
         robot = oc.OmniRobot(params)
         for _ in range(5):
-            z = np.r_[rng.normal(size=3), rng.normal(scale=0.5, size=3)]
+            z = np.r_[rng.normal(size=3), rng.normal(scale=0.5 if _ % 2 else 2e-3, size=3)]
             tau = rng.normal(scale=0.2, size=robot.nu)
             nudot, thd = twist_rates(params, ca.DM(z[3:]), ca.DM(tau), ca.DM(param_vector(params)))
             ref = np.asarray(robot.body_dynamics(z, tau)).ravel()[3:]
             np.testing.assert_allclose(np.asarray(nudot).ravel(), ref, rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(np.asarray(thd).ravel(), np.asarray(robot.wheel_speeds_body(z[3:])).ravel(), rtol=1e-12, atol=1e-12)
+
+
+def test_coulomb_friction_is_recovered_and_written_to_the_params(tmp_path):
+    """A rigid plant with Coulomb wheel friction (RobotParams.coulomb, in the plant's own model):
+    noise-free, identify(coulomb=True) recovers c, b, m, Iz, J tightly and puts c into
+    Identification.params, hence into robot.toml; without coulomb=True the prior's c is held."""
+    truth = TRUTH.replace(coulomb=0.03)
+    ex = excitation(PRIOR, 4.0, "multisine", dt=0.01, seed=3)
+    # The plant integrates with identify's own RK4 step (5 ms): the smoothed Coulomb term is
+    # stiff at wheel reversals, and a plant at 1 ms would leave a ~1e-4 discretisation bias.
+    log = record(RigidPlant(truth, max_step=5e-3), ex.tau, 0.01)
+    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True)
+    assert ident.converged, ident.message
+    assert ident.estimate[-1] == "coulomb"
+    assert ident.values["coulomb"] == pytest.approx(0.03, rel=1e-6)
+    assert ident.coulomb == pytest.approx(0.03, rel=1e-6)
+    assert ident.params.coulomb == ident.values["coulomb"]
+    for nm in ("m", "Iz", "J", "friction"):
+        assert ident.values[nm] == pytest.approx(getattr(truth, nm), rel=1e-6), nm
+    ident.write(tmp_path, figures=False)
+    back = oc.RobotParams.from_toml(tmp_path / "robot.toml")
+    assert back.coulomb == ident.params.coulomb and back.m == ident.params.m
+    assert "| coulomb | 0 |" in (tmp_path / "report.md").read_text()
+    # Not estimated: the prior's Coulomb friction is part of the fixed model (here the truth's),
+    # so the other parameters still come out right.
+    fixed = identify(PRIOR.replace(coulomb=0.03), log, ("m", "Iz", "J", "friction"))
+    assert fixed.params.coulomb == 0.03 and fixed.coulomb is None
+    for nm in ("m", "Iz", "J", "friction"):
+        assert fixed.values[nm] == pytest.approx(getattr(truth, nm), rel=1e-6), nm
+
+
+def test_cli_excite_plays_on_a_plant_and_identify_takes_segment(tmp_path, capsys):
+    """``excite --plant rigid`` writes the plant's log (the schedule's torques, the stated noise
+    levels); ``identify --segment`` on it recovers the robot (rigid plant = the model)."""
+    from omnictrl.cli import EXCITE_LOG_NOISE, main
+
+    ex = tmp_path / "ex"
+    assert main(["excite", "--T", "4", "--plant", "rigid", "--seed", "2", "--out", str(ex)]) == 0
+    log = Log.from_csv(ex / "log.csv")
+    sched = np.genfromtxt(ex / "schedule.csv", delimiter=",", skip_header=1)
+    assert log.rows == sched.shape[0] + 1
+    np.testing.assert_allclose(log.tau[:-1], sched[:, 1:], rtol=0, atol=1e-12)
+    assert log.std("pose")[0] == EXCITE_LOG_NOISE["pose"] and log.std("wheel_speeds")[0] == EXCITE_LOG_NOISE["wheel_speeds"]
+    # the log is what RigidPlant does under the schedule, plus that noise
+    truth = record(RigidPlant(oc.RobotParams()), sched[:, 1:], 0.01)
+    assert np.abs(log.wheel_angles - truth.wheel_angles).max() < 6 * EXCITE_LOG_NOISE["wheel_angles"]
+    out = tmp_path / "id"
+    assert main(["identify", str(ex / "log.csv"), "--segment", "1", "--out", str(out)]) == 0
+    got = oc.RobotParams.from_toml(out / "robot.toml")
+    assert got.m == pytest.approx(oc.RobotParams().m, rel=0.02) and got.Iz == pytest.approx(oc.RobotParams().Iz, rel=0.05)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["method"] == "multiple-shooting"
+
+
+def test_demo_identification_section_skips_without_mujoco(tmp_path, capsys, monkeypatch):
+    import sys
+
+    from omnictrl.cli import _demo_identification
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco -> ImportError
+    assert _demo_identification(tmp_path / "identify") == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1 and out[0].startswith("skipped:") and "omnictrl[mujoco]" in out[0]
+    assert not (tmp_path / "identify").exists()
+

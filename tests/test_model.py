@@ -7,10 +7,10 @@ import pytest
 
 import omnictrl as oc
 
-from .conftest import constrained_dynamics, random_states
+from .conftest import constrained_dynamics, random_states, wheel_friction_torque
 
 
-@pytest.fixture(params=["robot3", "robot4", "robot3_friction"])
+@pytest.fixture(params=["robot3", "robot4", "robot3_friction", "robot3_coulomb", "robot4_coulomb"])
 def robot(request) -> oc.OmniRobot:
     return request.getfixturevalue(request.param)
 
@@ -43,8 +43,8 @@ def test_inverse_after_forward_round_trip(robot):
         qdd = np.asarray(robot.forward_dynamics(x, tau)).ravel()[3:]
         tau_back = np.asarray(robot.inverse_dynamics(x, qdd)).ravel()
         thd = np.asarray(robot.wheel_speeds(x)).ravel()
-        b = robot.params.friction
-        expected = P @ (tau - b * thd) + b * thd
+        fr = wheel_friction_torque(robot.params, thd)
+        expected = P @ (tau - fr) + fr
         np.testing.assert_allclose(tau_back, expected, rtol=1e-11, atol=1e-12)
         if robot.nu == 3:
             np.testing.assert_allclose(tau_back, tau, rtol=1e-11, atol=1e-12)
@@ -70,7 +70,8 @@ def test_inverse_is_least_norm_for_four_wheels(robot4):
 
 
 def test_power_balance(robot):
-    """d/dt kinetic energy = tau . thetadot - b |thetadot|^2 on random states."""
+    """d/dt kinetic energy = tau . thetadot - (b thetadot + c tanh(thetadot / eps)) . thetadot
+    on random states."""
     import casadi as ca
 
     xs = ca.SX.sym("x", 6)
@@ -81,7 +82,7 @@ def test_power_balance(robot):
     for x in random_states(rng, 50):
         tau = rng.uniform(-0.5, 0.5, robot.nu)
         thd = np.asarray(robot.wheel_speeds(x)).ravel()
-        expected = tau @ thd - robot.params.friction * thd @ thd
+        expected = tau @ thd - wheel_friction_torque(robot.params, thd) @ thd
         assert float(power(x, tau)) == pytest.approx(expected, rel=1e-11, abs=1e-11)
 
 
@@ -182,3 +183,59 @@ def test_derived_functions_are_cached_but_bounded():
     assert robot.discrete(0.01) is not F  # the least recently used went first
     x, u = np.full(6, 0.1), np.full(3, 0.05)
     np.testing.assert_array_equal(np.asarray(robot.discrete(0.01)(x, u)), np.asarray(F(x, u)))
+
+
+def _slow_states(rng: np.random.Generator, k: int) -> np.ndarray:
+    """States slow enough that the wheel speeds are of the order of the Coulomb smoothing scale
+    (0.05 rad/s), where tanh is far from saturated, plus some at a few rad/s."""
+    x = random_states(rng, k)
+    x[:, 3:] *= np.where(np.arange(k) % 2 == 0, 1e-3, 5e-2)[:, None]
+    return x
+
+
+@pytest.mark.parametrize("which", ["robot3_coulomb", "robot4_coulomb"])
+def test_coulomb_friction_forward_and_inverse(which, request):
+    """With Coulomb friction, forward dynamics (world and body) equal the independent
+    Lagrange-d'Alembert computation with the friction torque b thetadot + c tanh(thetadot / 0.05),
+    and inverse dynamics inverts them (exactly for three wheels, on the torques that reach the
+    body for four)."""
+    robot = request.getfixturevalue(which)
+    assert robot.params.coulomb > 0
+    rng = np.random.default_rng(11)
+    Pj = np.linalg.pinv(robot.B) @ robot.B
+    for x in _slow_states(rng, 40):
+        tau = rng.uniform(-0.1, 0.1, robot.nu)
+        thd = np.asarray(robot.wheel_speeds(x)).ravel()
+        xdot = np.asarray(robot.forward_dynamics(x, tau)).ravel()
+        np.testing.assert_allclose(xdot[3:], constrained_dynamics(robot.params, x, tau), rtol=1e-11, atol=1e-12)
+        # the Coulomb term matters here: without it the accelerations differ
+        assert np.abs(xdot[3:] - constrained_dynamics(robot.params.replace(coulomb=0.0), x, tau)).max() > 1e-3
+        z = np.asarray(robot.to_body(x)).ravel()
+        tau_back = np.asarray(robot.inverse_dynamics(x, xdot[3:])).ravel()
+        fr = wheel_friction_torque(robot.params, thd)
+        np.testing.assert_allclose(tau_back, Pj @ (tau - fr) + fr, rtol=1e-10, atol=1e-12)
+        if robot.nu == 3:
+            np.testing.assert_allclose(tau_back, tau, rtol=1e-10, atol=1e-12)
+        qdd = rng.normal(scale=0.3, size=3)
+        np.testing.assert_allclose(np.asarray(robot.forward_dynamics(x, robot.inverse_dynamics(x, qdd))).ravel()[3:], qdd, rtol=1e-10, atol=1e-11)
+        # body coordinates: the same accelerations after the change of variables
+        zdot = np.asarray(robot.body_dynamics(z, tau)).ravel()
+        c, s = np.cos(x[2]), np.sin(x[2])
+        nu, om = z[3:], z[5]
+        Rt = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1.0]])
+        np.testing.assert_allclose(zdot[3:], Rt @ xdot[3:] - np.array([-om * nu[1], om * nu[0], 0]), rtol=1e-10, atol=1e-12)
+
+
+def test_coulomb_term_only_when_nonzero():
+    """coulomb = 0 leaves the tanh term out of every Function (so the expressions, and the
+    compiled-code cache keys made from them, are the ones without Coulomb friction)."""
+    import casadi as ca
+
+    def has_tanh(f: ca.Function) -> bool:
+        return any(f.instruction_id(k) == ca.OP_TANH for k in range(f.n_instructions()))
+
+    plain, coul = oc.OmniRobot(oc.RobotParams(friction=1e-3)), oc.OmniRobot(oc.RobotParams(friction=1e-3, coulomb=0.02))
+    for name in ("forward_dynamics", "inverse_dynamics", "body_dynamics"):
+        assert not has_tanh(getattr(plain, name)), name
+        assert has_tanh(getattr(coul, name)), name
+    assert plain.discrete(0.01).serialize() == oc.OmniRobot(oc.RobotParams(friction=1e-3, coulomb=0.0)).discrete(0.01).serialize()

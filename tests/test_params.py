@@ -22,7 +22,7 @@ def test_config_error_is_value_error():
         oc.RobotParams(m=-1)
 
 
-@pytest.mark.parametrize("field", ["J", "friction"])
+@pytest.mark.parametrize("field", ["J", "friction", "coulomb"])
 def test_negative_inertia_and_friction_rejected(field):
     with pytest.raises(oc.ConfigError, match=rf"RobotParams\.{field} = -1"):
         oc.RobotParams(**{field: -1.0})
@@ -69,12 +69,14 @@ def test_paper_layout_is_default():
     np.testing.assert_allclose([math.degrees(w.position) for w in p.wheels], [-120.0, 0.0, 120.0], atol=1e-12)
 
 
-@pytest.mark.parametrize("preset", ["default", "four_wheel", "custom"])
+@pytest.mark.parametrize("preset", ["default", "four_wheel", "custom", "coulomb"])
 def test_toml_round_trip(tmp_path, preset):
     if preset == "default":
         p = oc.RobotParams()
     elif preset == "four_wheel":
         p = oc.RobotParams.four_wheel(friction=1e-3)
+    elif preset == "coulomb":
+        p = oc.RobotParams(friction=2.5e-3, coulomb=0.0123456789012345)
     else:
         p = oc.RobotParams(m=7.25, J=0.0, limits=oc.Limits(tau_max=1.5, omega_max=math.inf), name='odd "name"')
     path = tmp_path / "p.toml"
@@ -95,3 +97,26 @@ def test_toml_errors_name_the_problem(tmp_path):
         oc.RobotParams.from_toml(path)
     with pytest.raises(oc.ConfigError, match="an existing TOML file"):
         oc.RobotParams.from_toml(tmp_path / "missing.toml")
+
+
+def test_coulomb_field_in_toml_and_older_files_still_read(tmp_path):
+    p = oc.RobotParams(friction=1e-3, coulomb=0.031)
+    text = p.to_toml(tmp_path / "c.toml")
+    assert "coulomb = 0.031" in text
+    q = oc.RobotParams.from_toml(tmp_path / "c.toml")
+    assert q.coulomb == 0.031 and q == p
+    assert p.to_dict()["coulomb"] == 0.031 and oc.RobotParams.from_dict(p.to_dict()) == p
+    # A file written before the field existed reads with coulomb = 0 (and nothing else changes).
+    old = "\n".join(line for line in oc.RobotParams(friction=1e-3).to_toml().splitlines() if not line.startswith("coulomb"))
+    (tmp_path / "old.toml").write_text(old + "\n")
+    r = oc.RobotParams.from_toml(tmp_path / "old.toml")
+    assert r.coulomb == 0.0 and r == oc.RobotParams(friction=1e-3)
+    # but the other keys are still required
+    (tmp_path / "nom.toml").write_text("\n".join(line for line in old.splitlines() if not line.startswith("m =")) + "\n")
+    with pytest.raises(oc.ConfigError, match=r"missing key\(s\) \['m'\]"):
+        oc.RobotParams.from_toml(tmp_path / "nom.toml")
+    # repr and scaled carry it
+    assert "coulomb=0.031" in repr(p)
+    s = p.scaled(mass=1.1)
+    assert s.coulomb == 0.031 and "c 0.031" in s.name
+    assert p.scaled(coulomb=0.0).coulomb == 0.0 and p.scaled(coulomb=0.2).coulomb == 0.2

@@ -5,7 +5,9 @@ rad/s, then the wheel angles, rad), followed by ``[X, Y, phi]`` (m, rad) when th
 channel: the twist dynamics do not depend on the pose, so a log without pose fixes leaves the
 pose out and every state of the model stays observable. The parameter vector is always
 ``P = [m, Iz, J, b, c]`` (kg, kg m^2, kg m^2, N m s/rad, N m): ``b`` the viscous and ``c`` the
-Coulomb wheel friction, smoothed as ``c tanh(thetadot / eps)``.
+Coulomb wheel friction, smoothed as ``c tanh(thetadot / eps)`` (``RobotParams.friction`` and
+``RobotParams.coulomb``). The dynamics are :func:`omnictrl.model.body_twist_rates`, the builder
+of ``OmniRobot``'s own, with ``P`` as symbols.
 """
 
 from __future__ import annotations
@@ -16,32 +18,25 @@ import casadi as ca
 import numpy as np
 
 from ..integrators import rk4
-from ..params import RobotParams
+from ..model import body_twist_rates
+from ..params import COULOMB_EPS, RobotParams
 
 #: Every parameter the model has, in the order of ``P``.
 PARAMS = ("m", "Iz", "J", "friction", "coulomb")
 UNITS = {"m": "kg", "Iz": "kg m^2", "J": "kg m^2", "friction": "N m s/rad", "coulomb": "N m"}
 
-#: Speed scale of the smoothed Coulomb friction ``c tanh(thetadot / eps)`` (rad/s).
-COULOMB_EPS = 0.05
+__all__ = ["PARAMS", "UNITS", "COULOMB_EPS", "param_vector", "twist_rates", "step_function", "output_function", "segment_function", "geometry"]
 
 
-def param_vector(params: RobotParams, coulomb: float = 0.0) -> np.ndarray:
-    """``P`` of a RobotParams (and a Coulomb friction torque, N m)."""
-    return np.array([params.m, params.Iz, params.J, params.friction, coulomb], dtype=float)
+def param_vector(params: RobotParams) -> np.ndarray:
+    """``P`` of a RobotParams: ``[m, Iz, J, friction, coulomb]``."""
+    return np.array([params.m, params.Iz, params.J, params.friction, params.coulomb], dtype=float)
 
 
 def twist_rates(params: RobotParams, nu, tau, P, eps: float = COULOMB_EPS):
-    """``(nudot, thetadot)`` of body twist ``nu`` under torques ``tau`` with parameters ``P``."""
-    A = params.A
-    r = params.r
-    m, Iz, J, b, c = (P[i] for i in range(5))
-    thd = (A.T @ nu) / r
-    AA = A @ A.T
-    Mbar = ca.diag(ca.vertcat(m, m, Iz)) + (J / r**2) * AA
-    H = ca.vertcat(-m * nu[2] * nu[1], m * nu[2] * nu[0], 0)
-    rhs = (A / r) @ (tau - b * thd - c * ca.tanh(thd / eps)) - H
-    return ca.solve(Mbar, rhs), thd
+    """``(nudot, thetadot)`` of body twist ``nu`` under torques ``tau`` with parameters ``P``
+    (:func:`omnictrl.model.body_twist_rates` with ``P`` given)."""
+    return body_twist_rates(params, nu, tau, P, eps)
 
 
 def state_size(n: int, pose: bool) -> int:
@@ -89,10 +84,25 @@ def output_function(params: RobotParams, pose: bool, channels: tuple[str, ...]) 
     return ca.Function("ident_output", [s], [ca.vertcat(*parts)], ["s"], ["y"])
 
 
-@functools.lru_cache(maxsize=64)
+def geometry(params: RobotParams) -> RobotParams:
+    """``params`` with only its geometry (radius, wheel layout): every other value is a symbol of
+    ``P`` in the Functions here, so this is their cache key."""
+    return RobotParams(r=params.r, wheels=params.wheels, name="geometry")
+
+
 def segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float = COULOMB_EPS) -> ca.Function:
     """``(s0, TAU[n x (L-1)], H[1 x (L-1)], P) -> Y[ny x L]``: the predicted outputs of ``L``
-    consecutive rows from the state ``s0`` at the first (cached per arguments)."""
+    consecutive rows from the state ``s0`` at the first.
+
+    Cached per geometry (not per inertial or friction value: those are ``P``) and arguments, so
+    that a validation solve with the identified parameters reuses the Function, and the
+    derivatives CasADi keeps on it, from the estimation solve.
+    """
+    return _segment_function(geometry(params), pose, channels, L, substeps, eps)
+
+
+@functools.lru_cache(maxsize=64)
+def _segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float) -> ca.Function:
     F = step_function(params, pose, substeps, eps)
     g = output_function(params, pose, channels)
     n = params.n_wheels

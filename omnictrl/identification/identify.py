@@ -10,9 +10,11 @@ residuals are the measurements minus the predictions, each divided by its channe
 standard deviation (:meth:`Log.std`); the loss is their sum of squares (``"l2"``) or a smooth
 Huber loss (``"huber"``, outliers count linearly beyond ``huber`` standard deviations).
 
-IPOPT solves it within bounds from physics (m, Iz > 0; J, friction >= 0) and is bounded in
+IPOPT solves it within bounds from physics (m, Iz > 0; J, friction, coulomb >= 0) and is bounded in
 iterations and wall time; its Hessian is the Gauss-Newton one ``J^T J`` (exact at a zero
-residual, and the Fisher information of the estimate). The parameters' covariance is that
+residual, and the Fisher information of the estimate; with the Huber loss ``J^T rho'' J``,
+after at most 25 reweighted-least-squares iterations from the prior, whose steps stay sensible
+where the loss's curvature vanishes). The parameters' covariance is that
 information's inverse (the nuisance initial states eliminated) times the residual variance.
 """
 
@@ -47,6 +49,10 @@ Z95 = 1.959963984540054
 
 #: Scale of each parameter when its prior value is zero or tiny (its unit).
 _FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3}
+
+#: The Huber loss's first phase (reweighted least squares): its tolerance and iteration limit.
+HUBER_START_TOL = 1e-3
+HUBER_START_ITER = 25
 
 _SOLVERS: OrderedDict[tuple, tuple] = OrderedDict()
 _MAX_SOLVERS = 8
@@ -177,13 +183,28 @@ def _build(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], 
     Jm = ca.jacobian(e, x)
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", 0)
-    JW = Jm if w2 is None else Jm * ca.repmat(ca.sqrt(w2), 1, x.numel())
-    hess = ca.Function("ident_gn_hessian", [x, p, lam_f, lam_g], [ca.triu(lam_f * (JW.T @ JW))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-    so = solver_options("ipopt", tol=opts["tol"], max_iter=opts["max_iter"], time_limit=opts["time_limit"], verbose=opts["verbose"])
-    so["hess_lag"] = hess
-    solver = ca.nlpsol("identify", "ipopt", {"x": x, "p": p, "f": f}, so)
+
+    def gn_solver(w, name: str, **kw) -> ca.Function:
+        JW = Jm if w is None else Jm * ca.repmat(ca.sqrt(w), 1, x.numel())
+        hess = ca.Function(f"{name}_gn_hessian", [x, p, lam_f, lam_g], [ca.triu(lam_f * (JW.T @ JW))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
+        so = solver_options("ipopt", verbose=opts["verbose"], **kw)
+        so["hess_lag"] = hess
+        return ca.nlpsol(name, "ipopt", {"x": x, "p": p, "f": f}, so)
+
+    solver = gn_solver(w2, "identify", tol=opts["tol"], max_iter=opts["max_iter"], time_limit=opts["time_limit"])
+    start = None
+    if w2 is not None:
+        # The Huber loss's curvature rho''(e) = u^-3/2 vanishes far beyond delta (a rigid model
+        # on a contact plant leaves residuals of hundreds of noise stds): from the prior the
+        # Gauss-Newton model is flat, IPOPT's steps grew to 1e43, into parameters whose RK4
+        # prediction overflows ("nlp_f failed: NaN detected", hundreds of line-search cuts).
+        # So first a few iterations with the reweighted-least-squares weight rho'(e) / e = u^-1/2,
+        # which majorises the loss (full, descent steps of sensible size, but only linear
+        # convergence), then the curvature's fast convergence from there; same minimiser.
+        start = gn_solver(u ** (-0.5), "identify_irls", tol=HUBER_START_TOL, max_iter=min(opts["max_iter"], HUBER_START_ITER),
+                          time_limit=0.5 * opts["time_limit"])
     evaluate = ca.Function("ident_residuals", [x, p], [e, Jm])
-    return solver, evaluate, x.numel(), p.numel()
+    return (solver, start), evaluate, x.numel(), p.numel()
 
 
 def _pvec(params: RobotParams, data: Sequence[_LogData], P0: np.ndarray, pscale: np.ndarray) -> np.ndarray:
@@ -220,7 +241,7 @@ def _status(stats: dict, max_iter: int, time_limit: float) -> tuple[str, bool, s
     return "failed", False, f"IPOPT failed after {it} iterations ({rs}): check the logs' units and the prior parameters"
 
 
-def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, coulomb0: float, segment: float | None, loss: str, delta: float,
+def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segment: float | None, loss: str, delta: float,
            max_step: float, opts: dict) -> dict:
     """One bounded solve; returns the raw numbers (decision vector, residuals, Jacobian, stats)."""
     data, subs = [], []
@@ -229,7 +250,7 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, coulom
         L = None if segment is None else max(3, int(round(segment / dt)))
         data.append(_prepare(params, lg, L))
         subs.append(max(1, math.ceil(float(np.max(np.diff(lg.t))) / max_step - 1e-9)))
-    P0 = param_vector(params, coulomb0)
+    P0 = param_vector(params)
     pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS)])
     key = _structure_key(params, data, est, loss, delta, subs, tuple(sorted(opts.items())))
     hit = _SOLVERS.get(key)
@@ -240,7 +261,7 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, coulom
             _SOLVERS.popitem(last=False)
     else:
         _SOLVERS.move_to_end(key)
-    solver, evaluate, nx, npar = hit
+    (solver, start), evaluate, nx, npar = hit
     p = _pvec(params, data, P0, pscale)
     assert p.size == npar
     lb = np.full(nx, -np.inf)
@@ -253,11 +274,23 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, coulom
         ub[j] = 1e3 * max(P0[i], _FLOOR[nm] * 10) / pscale[i]
         x0[j] = max(P0[i] / pscale[i], lo)
     t0 = time.perf_counter()
-    sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
+    it0, sol, stats = 0, None, None
+    if start is not None:
+        sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
+        st = start.stats()
+        inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
+        if st.get("success") and float(inf_du[-1]) <= opts["tol"]:
+            stats = dict(st)  # the first phase already met the final tolerance
+        else:
+            it0 = int(st.get("iter_count", 0))
+            x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
+    if stats is None:
+        sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
+        stats = dict(solver.stats())
+    stats["iter_count"] = int(stats.get("iter_count", 0)) + it0
     wall = time.perf_counter() - t0
     x = np.asarray(sol["x"]).ravel()
     e, Jm = evaluate(x, p)
-    stats = solver.stats()
     return {"x": x, "e": np.asarray(e).ravel(), "J": np.asarray(ca.DM(Jm).full()), "stats": stats, "wall": wall,
             "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs, "lb": lb, "ub": ub}
 
@@ -370,7 +403,8 @@ class Identification:
         stated in the logs are right).
     method, loss : str
     coulomb : float or None
-        The Coulomb friction torque (N m) when estimated.
+        The Coulomb friction torque (N m) when estimated (also ``params.coulomb``, so that
+        ``robot.toml`` carries it).
     predictions : list of dict
         Per estimation and validation log: ``t``, measured ``y`` and predicted ``yhat``.
     """
@@ -439,7 +473,7 @@ class Identification:
                f"residual std {self.residual_std:.3g} (1 when the logs' noise levels are right).", "",
                "| parameter | prior | estimate | std | 95 % interval | unit |", "|---|---|---|---|---|---|"]
         for nm in self.estimate:
-            prior = getattr(self.prior, nm) if (self.prior is not None and nm != "coulomb") else (0.0 if nm == "coulomb" else math.nan)
+            prior = getattr(self.prior, nm) if self.prior is not None else math.nan
             v = self.values[nm]
             if v is None:
                 out.append(f"| {nm} | {prior:.6g} | not identified | | | {UNITS[nm]} |")
@@ -529,8 +563,8 @@ def identify(
     ----------
     robot : OmniRobot or RobotParams
         The prior model: its geometry (wheel layout, radius) is taken as known; its ``m``,
-        ``Iz``, ``J``, ``friction`` are the initial guess and the values of the parameters not
-        estimated.
+        ``Iz``, ``J``, ``friction``, ``coulomb`` are the initial guess and the values of the
+        parameters not estimated.
     logs : Log or sequence of Log
         The estimation experiments (:func:`omnictrl.identification.record`, :meth:`Log.from_csv`).
     estimate : sequence of str
@@ -546,8 +580,9 @@ def identify(
     huber : float
         The Huber threshold (in noise standard deviations).
     coulomb : bool
-        Also estimate a Coulomb wheel friction torque ``c`` (N m), smoothed as
-        ``c tanh(thetadot / 0.05 rad/s)`` (it is not a RobotParams field: see ``.coulomb``).
+        Also estimate the Coulomb wheel friction torque ``RobotParams.coulomb`` (N m), smoothed
+        as ``c tanh(thetadot / COULOMB_EPS)`` (0.05 rad/s); without it the prior's ``coulomb`` is
+        held fixed, like every parameter not estimated.
     validate : Log or sequence of Log, optional
         Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
         the same way, with the identified parameters and its own free initial states).
@@ -608,7 +643,7 @@ def identify(
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
     seg = segment if method == "multiple-shooting" else None
     opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
-    raw = _solve(prior, logs, est, coulomb0=0.0, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
+    raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
     status, converged, message = _status(raw["stats"], max_iter, time_limit)
     ne = len(est)
     idx = [PARAMS.index(nm) for nm in est]
@@ -680,7 +715,7 @@ def identify(
         mine = [c["text"] for c in combos if nm in c["coefficients"]]
         if mine:
             refused[nm]["reason"] = "the data determine only the combination " + "; ".join(mine) + ", not its terms"
-    changes = {nm: values[nm] for nm in est if nm != "coulomb" and values[nm] is not None}
+    changes = {nm: values[nm] for nm in est if values[nm] is not None}
     ident_params = prior.replace(**changes, name=f"{prior.name} (identified)") if changes else prior
     eig = [{"value": float(lam[k]), "relative std": float(rel_std[k]), "vector": Vec[:, k].tolist(), "determined": bool(good[k])} for k in range(ne)]
     preds = _predictions(prior, raw, Pest)
@@ -688,8 +723,8 @@ def identify(
         pr["use"] = "estimation"
     fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
     if vlogs:
-        est_fixed = prior.replace(**{nm: float(Pest[PARAMS.index(nm)]) for nm in ("m", "Iz", "J", "friction")})
-        vraw = _solve(est_fixed, vlogs, (), coulomb0=float(Pest[4]), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+        est_fixed = prior.replace(**{nm: float(Pest[PARAMS.index(nm)]) for nm in PARAMS})
+        vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
         vp = _predictions(est_fixed, vraw, vraw["P0"])
         for pr in vp:
             pr["use"] = "validation"
