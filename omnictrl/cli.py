@@ -898,6 +898,31 @@ def _demo_result(argv: list[str], path: Path) -> int:
     return 0
 
 
+def _demo_export(out: Path) -> int:
+    """The demo's deployment section: ``export`` the RTI NMPC, then run the built harness (the
+    C step in closed loop: compute time, tracking, heap allocations after init)."""
+    import subprocess
+
+    from .codegen import _compiler
+
+    cc, why = _compiler()
+    if cc is None:
+        print(f"skipped: {why} (export_c needs one to build the library)")
+        return 0
+    rc = main(["export", "--controller", "rti", "--out", str(out)])
+    if rc:
+        return rc
+    r = subprocess.run([str(out / "harness"), str(out / "reference.txt"), str(out / "torques.csv")], capture_output=True, text=True, timeout=300)
+    vals = dict(line.split(maxsplit=1) for line in r.stdout.splitlines() if " " in line)
+    print(f"harness: {vals.get('samples', '?')} samples, C step median {vals.get('step_us_median', '?')} us (p99 {vals.get('step_us_p99', '?')}, "
+          f"max {vals.get('step_us_max', '?')}), position RMSE {vals.get('position_rmse_m', '?')} m, "
+          f"heap allocations after init {vals.get('heap_allocations_after_init', '?')}")
+    if r.returncode != 0:
+        print(f"the harness failed (exit {r.returncode}): {r.stderr.strip() or r.stdout.strip()}")
+        return 1
+    return 0
+
+
 def _demo_identification(out: Path) -> int:
     """The demo's identification section: excite, log on MujocoPlant, identify (with a
     validation run), as a user would with the verbs; skipped with one line without mujoco."""
@@ -944,6 +969,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
         ("identification on the MuJoCo contact plant", lambda: _demo_identification(out / "identify")),
+        ("deployment: the RTI NMPC as standalone C, and its test harness", lambda: _demo_export(out / "export")),
     ]
     for title, run in sections:
         print(f"== {title}")
