@@ -45,7 +45,7 @@ def _asymmetric() -> oc.RobotParams:
     """Three wheels at unequal distances and angles, one not tangential: the chassis's own
     centre of mass must be offset so the robot's stays at the body origin."""
     wheels = (oc.Wheel(-2.0, 0.12, -2.0 + math.pi / 2), oc.Wheel(0.1, 0.15, 0.1 + math.pi / 2 + 0.2), oc.Wheel(2.2, 0.14, 2.2 + math.pi / 2))
-    return oc.RobotParams(m=9.0, Iz=0.17, J=2.5e-3, r=0.035, wheels=wheels, friction=0.01, limits=oc.Limits(tau_max=0.8))
+    return oc.RobotParams(m=9.0, Iz=0.17, J=2.5e-3, r=0.035, wheels=wheels, friction=0.01, coulomb=0.02, limits=oc.Limits(tau_max=0.8))
 
 
 @pytest.mark.parametrize("params", [oc.RobotParams(), oc.RobotParams.four_wheel(), _asymmetric()], ids=["paper", "four", "asymmetric"])
@@ -55,11 +55,30 @@ def test_lumped_params_equal_the_params_built_from(mj, params):
     from omnictrl.plants import MujocoPlant
 
     lp = MujocoPlant(params, settle=0.0).lumped_params()
-    for f in ("m", "Iz", "J", "friction"):
+    for f in ("m", "Iz", "J", "friction", "coulomb"):
         assert getattr(lp, f) == pytest.approx(getattr(params, f), rel=1e-9, abs=1e-15), f
     assert lp.r == pytest.approx(params.r, rel=1e-8)  # the middle of the rim envelope
     np.testing.assert_allclose(lp.A, params.A, atol=1e-9)
     assert lp.limits.tau_max == params.limits.tau_max
+
+
+def test_coulomb_friction_holds_the_wheels_below_it(mj):
+    """RobotParams.coulomb is the hub joints' dry friction: torques below it hold the robot
+    (MuJoCo's dry friction is a soft constraint: it creeps, here 2 % of the free motion);
+    above it, it moves, less far than without the friction."""
+    from omnictrl.plants import MujocoPlant
+
+    tau = np.array([0.03, -0.03, 0.0])
+    moved = {}
+    for c in (0.0, 0.05):
+        for scale in (1.0, 4.0):
+            p = MujocoPlant(oc.RobotParams(coulomb=c))
+            p.reset(np.zeros(6))
+            for _ in range(50):
+                p.step(scale * tau, 0.01)
+            moved[c, scale] = float(np.hypot(*p.state[:2]))
+    assert moved[0.05, 1.0] < 0.05 * moved[0.0, 1.0]
+    assert 1e-3 < moved[0.05, 4.0] < moved[0.0, 4.0]
 
 
 def test_rim_envelope(mj, plant):

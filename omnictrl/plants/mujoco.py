@@ -300,7 +300,7 @@ def _design(p: RobotParams, shape: RollerShape, rollers: int, rows: int, roller_
 
 def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float, float]], *, shape: RollerShape,
                contact_friction: float, solref: tuple[float, float], solimp: tuple[float, ...], timestep: float,
-               cone: str, impratio: float, friction: float, noslip: int) -> str:
+               cone: str, impratio: float, friction: float, noslip: int, coulomb: float = 0.0) -> str:
     """The MJCF text of the robot (the mechanism of :mod:`omnictrl.plants.mujoco`).
 
     Bodies ``chassis``, ``hub{i}``, ``roller{i}_{k}``; joints ``root`` (free), ``wheel{i}``;
@@ -322,6 +322,10 @@ def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float
         Hub joint damping (N m s/rad).
     noslip : int
         MuJoCo's ``noslip_iterations``.
+    coulomb : float
+        Hub joint dry friction, MuJoCo's ``frictionloss`` (N m): the plant's Coulomb wheel
+        friction (the rigid model smooths it as ``c tanh(thetadot / eps)``; MuJoCo's is a
+        constraint, exact at rest).
 
     Returns
     -------
@@ -348,7 +352,9 @@ def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float
         hp = [w.distance * math.cos(w.position), w.distance * math.sin(w.position), 0.0]
         lines += [
             f'      <body name="hub{i}" pos="{_vec(hp)}" xyaxes="{_vec(x)} {_vec(y)}">',
-            f'        <joint name="wheel{i}" type="hinge" axis="0 0 -1" damping="{_f(friction)}" armature="{_f(geo.armature)}"/>',
+            f'        <joint name="wheel{i}" type="hinge" axis="0 0 -1" damping="{_f(friction)}"'
+            + (f' frictionloss="{_f(coulomb)}"' if coulomb > 0 else "")
+            + f' armature="{_f(geo.armature)}"/>',
             f'        <inertial pos="0 0 0" mass="{_f(geo.hub_mass)}" diaginertia="{_vec(geo.hub_inertia[[0, 1, 2]])}"/>',
             f'        <geom type="cylinder" size="{_f(geo.roller_centre - geo.roller_radius)} {_f(0.3 * geo.roller_radius)}" contype="0" conaffinity="0"/>',
         ]
@@ -393,8 +399,8 @@ class MujocoPlant:
     Parameters
     ----------
     params : RobotParams or OmniRobot
-        The robot to build: ``m``, ``Iz``, ``J``, ``r``, the wheel layout, ``friction`` and the
-        limits. :meth:`lumped_params` gives them back from the bodies as built.
+        The robot to build: ``m``, ``Iz``, ``J``, ``r``, the wheel layout, ``friction``,
+        ``coulomb`` (the hub joints' ``frictionloss``) and the limits. :meth:`lumped_params` gives them back from the bodies as built.
     friction : float, optional
         Viscous wheel friction ``b`` (N m s/rad, hub joint damping), replacing ``params``'s own
         (as in :class:`~omnictrl.plants.RigidPlant`).
@@ -519,7 +525,7 @@ class MujocoPlant:
         self.geometry, placements = _design(params, shape, rollers, rows, b, spacing, wheel_mass, roller_mass)
         self.xml = build_mjcf(params, self.geometry, placements, shape=shape, contact_friction=contact_friction, solref=tuple(sr),
                               solimp=tuple(si), timestep=timestep, cone=cone, impratio=impratio, friction=params.friction,
-                              noslip=noslip)
+                              noslip=noslip, coulomb=params.coulomb)
         self._mj = mj
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
@@ -668,7 +674,8 @@ class MujocoPlant:
         (``mj_forward`` on a fresh state): ``m`` the total mass; the centre of mass; ``Iz``
         the yaw inertia of all bodies about the vertical through it; ``J`` each hub's subtree
         (hub and rollers) about its axle plus the joint's armature (the mean over the wheels);
-        ``friction`` the hub joints' damping (the mean); ``r`` the distance from the axle to the
+        ``friction`` the hub joints' damping and ``coulomb`` their ``frictionloss`` (the
+        means); ``r`` the distance from the axle to the
         farthest roller surface, at a roller's middle; wheel positions relative to the centre
         of mass and drives ``axle x z``; the limits as built (``ctrlrange``).
 
@@ -692,7 +699,7 @@ class MujocoPlant:
             return out
 
         Iz = float(inertia_about(range(1, m.nbody), com)[2, 2])
-        Js, wheels, damp, rad = [], [], [], []
+        Js, wheels, damp, dry, rad = [], [], [], [], []
         for i in range(self.nu):
             jid = m.joint(f"wheel{i}").id
             hub = m.jnt_bodyid[jid]
@@ -700,6 +707,7 @@ class MujocoPlant:
             sub = [k for k in range(1, m.nbody) if k == hub or m.body_parentid[k] == hub]
             Js.append(float(axle @ inertia_about(sub, d.xpos[hub]) @ axle) + float(m.dof_armature[m.jnt_dofadr[jid]]))
             damp.append(float(m.dof_damping[m.jnt_dofadr[jid]]))
+            dry.append(float(m.dof_frictionloss[m.jnt_dofadr[jid]]))
             p = d.xpos[hub] - com
             drive = np.cross(axle, [0.0, 0.0, 1.0])
             b = math.atan2(p[1], p[0])
@@ -722,5 +730,6 @@ class MujocoPlant:
             wheels=tuple(wheels),
             limits=Limits(tau_max=tau_max, omega_max=self.limits.omega_max),
             friction=float(np.mean(damp)),
+            coulomb=float(np.mean(dry)),
             name=f"{self.params.name} (lumped from MuJoCo)",
         )
