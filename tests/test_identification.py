@@ -161,13 +161,13 @@ def test_information_matches_finite_differences(multisine):
 
 
 def test_log_files_round_trip(tmp_path, multisine):
-    log = record(RigidPlant(TRUTH), multisine.tau[:50], 0.01, noise={"wheel_angles": 1e-3, "gyro": 2e-3}, seed=4, name="rt")
+    log = record(RigidPlant(TRUTH), multisine.tau[:50], 0.01, noise={"wheel_angles": 1e-3, "gyro": 2e-3}, seed=4, name="rt on a 2 x 2 m floor")
     log.to_csv(tmp_path / "log.csv")
     back = Log.from_csv(tmp_path / "log.csv")
     np.testing.assert_array_equal(back.t, log.t)
     np.testing.assert_array_equal(back.wheel_angles, log.wheel_angles)
     np.testing.assert_array_equal(back.gyro, log.gyro)
-    assert back.std("gyro")[0] == 2e-3 and back.name == "rt"
+    assert back.std("gyro")[0] == 2e-3 and back.name == "rt on a 2 x 2 m floor"
     log.to_npz(tmp_path / "log.npz")
     z = Log.from_npz(tmp_path / "log.npz")
     np.testing.assert_array_equal(z.tau, log.tau)

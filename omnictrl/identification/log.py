@@ -288,7 +288,8 @@ class Log:
         for k, v in self.meta.get("std", {}).items():
             parts.append(f"std.{k}=" + ";".join(repr(float(x)) for x in np.atleast_1d(v)))
         if "name" in self.meta:
-            parts.append(f"name={self.meta['name']}")
+            # Last, and read to the end of the line: a name may hold spaces (not line breaks).
+            parts.append("name=" + " ".join(str(self.meta["name"]).split()))
         return ("# omnictrl log " + " ".join(parts) + "\n") if parts else ""
 
     def to_npz(self, path: str | Path) -> Path:
@@ -371,7 +372,10 @@ class Log:
         while body_start < len(lines) and (lines[body_start].startswith("#") or not lines[body_start].strip()):
             ln = lines[body_start]
             if ln.startswith("# omnictrl log"):
-                for part in ln[len("# omnictrl log"):].split():
+                body, sep, name = ln[len("# omnictrl log"):].partition(" name=")
+                if sep:
+                    note["name"] = name.strip()
+                for part in body.split():
                     k, _, v = part.partition("=")
                     note[k] = v
             body_start += 1
