@@ -193,7 +193,7 @@ def test_export_bad_input(make, kwargs, match, tmp_path):
 
 
 def test_load_c_bad_input(tmp_path, rti_default):
-    with pytest.raises(ConfigError, match="path"):
+    with pytest.raises(ConfigError, match="missing"):
         load_c(tmp_path / "missing")
     (tmp_path / "manifest.json").write_text("{not json")
     with pytest.raises(ConfigError, match="manifest"):
@@ -241,3 +241,42 @@ def test_demo_export_section(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "heap allocations after init 0" in out and "400 samples" in out
     assert (tmp_path / "export" / "torques.csv").is_file()
+
+
+def test_export_refuses_a_folder_of_other_files_and_replaces_an_earlier_export(tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "Makefile").write_text("my own\n")
+    with pytest.raises(ConfigError, match="out_dir.*other files: Makefile"):
+        export_c(oc.NMPC(oc.OmniRobot(), horizon=5), mine, build=False)
+    assert (mine / "Makefile").read_text() == "my own\n"
+    out = tmp_path / "e"
+    export_c(oc.NMPC(oc.OmniRobot(), horizon=5), out, build=False)
+    assert (out / "omnictrl_rti.c").is_file()
+    export_c(oc.VelocityLoop(oc.OmniRobot(), oc.PIGains(0.05, 0.8)), out, build=False)
+    names = {p.name for p in out.iterdir()}
+    assert "omnictrl_vel.c" in names and not any(n.startswith("omnictrl_rti") for n in names)
+
+
+def test_load_c_of_your_own_build(tmp_path):
+    out = tmp_path / "e"
+    export_c(oc.VelocityLoop(oc.OmniRobot(), oc.PIGains(0.05, 0.8)), out, build=False)
+    with pytest.raises(ConfigError, match="build=True"):
+        load_c(out)
+    r = subprocess.run(["make", "-s", "libomnictrl_vel.so"], cwd=out, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    c = load_c(out, library=out / "libomnictrl_vel.so", reference=REF)
+    assert c.step(np.zeros(6), 0.0).status == "ok"
+    (out / "omnictrl_vel.c").write_text((out / "omnictrl_vel.c").read_text() + "\n/* edited */\n")
+    with pytest.raises(ConfigError, match="omnictrl_vel.c differs"):
+        load_c(out, library=out / "libomnictrl_vel.so")
+
+
+def test_cli_export_refuses_a_folder_of_other_files_before_building(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    r = subprocess.run([sys.executable, "-m", "omnictrl", "export", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--out" in r.stderr and "notes.txt" in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
+    bad = tmp_path / "new"
+    r = subprocess.run([sys.executable, "-m", "omnictrl", "export", "--out", str(bad), "--horizon", "0"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and not bad.exists()

@@ -25,6 +25,7 @@ so the QP solver runs only in saturated samples. See benchmarks/README.md for it
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
@@ -63,6 +64,7 @@ class ExportResult:
     def __init__(self, out_dir: Path, kind: str, files: list[str], library: Path | None, harness: Path | None, build_time: float) -> None:
         self.out_dir, self.kind, self.files = out_dir, kind, files
         self.library, self.harness, self.build_time = library, harness, build_time
+        self.prefix = "omnictrl_rti" if kind == "rti" else "omnictrl_vel"
 
     def __repr__(self) -> str:
         lib = f", library {self.library.name}" if self.library else ", not built"
@@ -199,6 +201,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         kind, prefix, ex = "velocity", "omnictrl_vel", _velocity.build(controller)
     else:
         kind, prefix, ex = "rti", "omnictrl_rti", _rti.build(controller)
+    old = _earlier_export(out_dir)
     out = V.output_dir("out_dir", out_dir)
     t0 = time.perf_counter()
     F = controller.robot.discrete(controller.dt, "rk4", getattr(getattr(controller, "options", None), "substeps", 1))
@@ -262,9 +265,33 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
             os.chmod(tmpdst, 0o755)
             os.replace(tmpdst, dst)
         write_json(out / "manifest.json", manifest)
+    # An earlier export's files that this one did not write (another kind, or no build now).
+    for name in old - set(hashes) - {"manifest.json"}:
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
     if built:
         lib, harness = out / f"lib{prefix}.so", out / "harness"
     return ExportResult(out, kind, sorted([*files, *built, "manifest.json"]), lib, harness, time.perf_counter() - t0)
+
+
+def _earlier_export(out_dir, name: str = "out_dir") -> set[str]:
+    """The files of an earlier export in ``out_dir`` (its manifest's list), or an empty set
+    for a missing or empty folder; a folder holding anything else is refused, so an export
+    never overwrites files it did not write."""
+    p = Path(os.fspath(out_dir)) if isinstance(out_dir, (str, os.PathLike)) and str(out_dir) else None
+    if p is None or not p.is_dir():
+        return set()
+    present = {q.name for q in p.iterdir()}
+    if not present:
+        return set()
+    try:
+        man = json.loads((p / "manifest.json").read_text())
+        files = set(man["sha256"]) if man.get("omnictrl_export") == MANIFEST_VERSION else None
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        files = None
+    if files is None:
+        raise ConfigError.field(name, str(p), "an empty or missing folder, or an earlier export (it holds other files: " + ", ".join(sorted(present)[:5]) + ")")
+    return {f for f in files if Path(f).name == f}
 
 
 def _verified_library(folder: Path) -> tuple[dict, bytes]:
@@ -293,7 +320,7 @@ def _verified_library(folder: Path) -> tuple[dict, bytes]:
     return man, data
 
 
-def load_c(path: str | os.PathLike, *, reference=None) -> CController:
+def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLike | None = None) -> CController:
     """Load an exported, built controller as a :class:`CController` (the Controller protocol:
     ``closed_loop`` and ``omnictrl.realtime.run`` drive it like the Python one).
 
@@ -303,6 +330,13 @@ def load_c(path: str | os.PathLike, *, reference=None) -> CController:
         The export folder (or its ``manifest.json`` or library).
     reference : Reference or Trajectory, optional
         What to track (settable later with ``set_reference``).
+    library : path, optional
+        A library you built yourself from the folder's sources (its ``Makefile`` or
+        ``CMakeLists.txt``, e.g. after ``export_c(..., build=False)``). Its bytes cannot be
+        checked against the manifest, so instead every source file must match the manifest's
+        SHA-256, the library must be a regular file of yours that others cannot write, and its
+        sizes, precision and wheel count (``omnictrl_*_sizes``) must match the manifest.
+        Omitted: the library export_c built, verified by its SHA-256.
 
     Raises
     ------
@@ -310,12 +344,42 @@ def load_c(path: str | os.PathLike, *, reference=None) -> CController:
         If the folder is not an export of this version, or the library's owner, mode or
         SHA-256 does not match its manifest (it is never loaded then).
     """
+    if not isinstance(path, (str, os.PathLike)) or not str(path):
+        raise ConfigError.field("path", path, "an export folder written by omnictrl.export_c")
     p = Path(os.fspath(path))
     folder = p if p.is_dir() else p.parent
-    if not folder.is_dir():
-        raise ConfigError.field("path", str(path), "an export folder written by omnictrl.export_c")
-    man, data = _verified_library(folder)
+    if not p.exists() or not folder.is_dir():
+        raise ConfigError.field("path", str(path), "an existing export folder written by omnictrl.export_c")
+    if library is None:
+        man, data = _verified_library(folder)
+    else:
+        man, data = _own_build(folder, library)
     return CController(man, data, reference=reference)
+
+
+_SOURCES = (".c", ".h")
+
+
+def _own_build(folder: Path, library) -> tuple[dict, bytes]:
+    """The manifest and the bytes of a library the user built from the export's sources."""
+    uid = os.getuid()
+    why = _safe_file(folder / "manifest.json", uid)
+    if why:
+        raise ConfigError.field("path", str(folder), f"an export folder with a manifest.json of yours ({why})")
+    try:
+        man = json.loads((folder / "manifest.json").read_text())
+        files = dict(man["sha256"])
+        man["kind"], man["prefix"]
+    except (OSError, ValueError, KeyError, TypeError):
+        raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c (manifest unreadable)") from None
+    for name, digest in files.items():
+        if name.endswith(_SOURCES) and (not (folder / name).is_file() or _sha256(folder / name) != digest):
+            raise ConfigError.field("library", str(library), f"a build of this export's sources ({name} differs from its manifest: export again)")
+    lib = Path(os.fspath(library))
+    why = _safe_file(lib, uid)
+    if why:
+        raise ConfigError.field("library", str(lib), f"a regular file of yours, not writable by others ({why})")
+    return man, lib.read_bytes()
 
 
 class CController(TrackingController):

@@ -12,11 +12,11 @@ def cmd_export(args: argparse.Namespace) -> int:
     from ..references import Lemniscate
     from ..tuning import design_pi
     from ..velocity_loop import VelocityLoop
-    from . import export_c
+    from . import _earlier_export, export_c
 
     T = V.positive("--T", args.T, unit="s of reference for the harness")
+    _earlier_export(args.out, "--out")  # before anything is built: a folder of other files is refused
     robot = _robot(args)
-    out = V.output_dir("--out", args.out)
     ref = Lemniscate()
     if args.controller == "rti":
         dt = V.positive("--dt", args.dt, unit="s") if args.dt is not None else 0.05
@@ -24,8 +24,9 @@ def cmd_export(args: argparse.Namespace) -> int:
     else:
         dt = V.positive("--dt", args.dt, unit="s") if args.dt is not None else 0.005
         ctrl = VelocityLoop(robot, design_pi(robot, args.bandwidth, args.phase_margin), dt=dt, reference=ref)
-    res = export_c(ctrl, out, precision=args.precision, build=not args.no_build, T=T)
-    what = "library and harness built" if res.library else "sources only (make -C OUT to build)"
+    res = export_c(ctrl, args.out, precision=args.precision, build=not args.no_build, T=T)
+    out = res.out_dir
+    what = "library and harness built" if res.library else f"sources only: make -C {out}, then omnictrl.load_c({str(out)!r}, library={str(out / ('lib' + res.prefix + '.so'))!r})"
     print(f"export: {res.kind} controller to {out} ({len(res.files)} files, {what}, {res.build_time:.1f} s)")
     if res.harness:
         print(f"  run the harness: {res.harness} {out / 'reference.txt'}")
