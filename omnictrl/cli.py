@@ -1166,7 +1166,7 @@ def _add_compare_command(sub: argparse._SubParsersAction) -> None:
 
 def _estimate_list(text: str) -> tuple[str, ...]:
     names = tuple(v.strip() for v in text.split(",") if v.strip())
-    allowed = ("m", "Iz", "J", "friction")
+    allowed = ("m", "Iz", "J", "friction", "yaw_damping")
     if not names or any(v not in allowed for v in names) or len(set(names)) != len(names):
         raise argparse.ArgumentTypeError(f"{text!r}: must be distinct comma-separated names among {', '.join(allowed)}")
     return names
@@ -1201,7 +1201,7 @@ def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("identify", help="identify m, Iz, J and friction from logs; robot.toml, report.md, figures")
     p.add_argument("logs", metavar="LOG.csv", nargs="+", help="estimation logs (Log.to_csv layout: t[s], tau1[N m], ..., theta1[rad] or counts1, ...)")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate")
+    p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate, among m, Iz, J, friction, yaw_damping (a viscous yaw torque -d omega on the body, N m s/rad)")
     p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")
     p.add_argument("--method", choices=("multiple-shooting", "simulation-error"), default="multiple-shooting", help="prediction method")
     p.add_argument("--segment", type=_POS, default=0.5,

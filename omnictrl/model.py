@@ -3,10 +3,12 @@
 State ``x = [X, Y, phi, Xdot, Ydot, phidot]`` in the world frame (m, rad, m/s, rad/s);
 input ``tau`` the wheel torques (N m) in the robot's wheel order.
 
-Body dynamics (the paper's eqs. 14-18), with viscous wheel friction ``b`` and a smoothed
-Coulomb wheel friction ``c`` (``eps = COULOMB_EPS``, 0.05 rad/s)::
+Body dynamics (the paper's eqs. 14-18), with viscous wheel friction ``b``, a smoothed
+Coulomb wheel friction ``c`` (``eps = COULOMB_EPS``, 0.05 rad/s) and a viscous yaw damping
+``d`` of the body (roller scrub)::
 
-    Mbar nudot + H(omega) nu = B (tau - b thetadot - c tanh(thetadot / eps)),   thetadot = A^T nu / r
+    Mbar nudot + H(omega) nu = B (tau - b thetadot - c tanh(thetadot / eps)) - [0, 0, d omega],
+    thetadot = A^T nu / r
     Mbar = diag(m, m, Iz) + (J / r^2) A A^T,                                   B = A / r
 
 and ``qddot = R(phi) (nudot + [-omega vy, omega vx, 0])``, where ``nu = R(phi)^T qdot =
@@ -65,21 +67,25 @@ def wheel_friction(thetadot, b, c, eps: float = COULOMB_EPS):
 def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULOMB_EPS):
     """``(twist_dot, thetadot)``: the body-frame velocity dynamics, the one builder of them.
 
-    ``Mbar twist_dot = B (tau - b thetadot - c tanh(thetadot / eps)) - H(omega) twist`` with
-    ``thetadot = A^T twist / r``: the layout ``A`` and radius ``r`` are always ``params``'s.
+    ``Mbar twist_dot = B (tau - b thetadot - c tanh(thetadot / eps)) - H(omega) twist
+    - [0, 0, d omega]`` with ``thetadot = A^T twist / r``: the layout ``A`` and radius ``r`` are
+    always ``params``'s. A friction or damping term whose coefficient is the number 0 is left
+    out (so the expressions, and compiled-code cache keys, are those of the model without it).
 
     Parameters
     ----------
     params : RobotParams
-        Geometry, and the values of ``m, Iz, J, friction, coulomb`` when ``P`` is omitted.
+        Geometry, and the values of ``m, Iz, J, friction, coulomb, yaw_damping`` when ``P`` is
+        omitted.
     twist : casadi expression, shape (3, 1)
         Body twist ``[vx, vy, omega]`` (m/s, rad/s).
     tau : casadi expression, shape (n, 1)
         Wheel torques (N m).
-    P : sequence of 5, optional
-        ``[m, Iz, J, friction, coulomb]`` (kg, kg m^2, kg m^2, N m s/rad, N m) as numbers or
-        CasADi symbols (identification). Omitted: ``params``'s numbers, with ``Mbar^-1``
-        computed in numpy (the robot's own Functions); given: ``Mbar`` is solved symbolically.
+    P : sequence of 5 or 6, optional
+        ``[m, Iz, J, friction, coulomb, yaw_damping]`` (kg, kg m^2, kg m^2, N m s/rad, N m,
+        N m s/rad) as numbers or CasADi symbols (identification); of 5, without yaw damping.
+        Omitted: ``params``'s numbers, with ``Mbar^-1`` computed in numpy (the robot's own
+        Functions); given: ``Mbar`` is solved symbolically.
     eps : float
         Speed scale of the smoothed Coulomb friction (rad/s).
 
@@ -90,9 +96,13 @@ def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULO
     """
     A, r = params.A, params.r
     if P is None:
-        m, Iz, J, b, c = params.m, params.Iz, params.J, params.friction, params.coulomb
+        m, Iz, J, b, c, d = params.m, params.Iz, params.J, params.friction, params.coulomb, params.yaw_damping
     else:
+        npar = P.numel() if hasattr(P, "numel") else len(P)
+        if npar not in (5, 6):
+            raise ConfigError.field("P", f"{npar} entries", "5 ([m, Iz, J, friction, coulomb]) or 6 (and yaw_damping)")
         m, Iz, J, b, c = (P[i] for i in range(5))
+        d = P[5] if npar == 6 else 0.0
     thetadot = (A.T @ twist) / r
     H_twist = ca.vertcat(-m * twist[2] * twist[1], m * twist[2] * twist[0], 0)
     # Written term by term (not tau - wheel_friction(...)) so that the floating-point operations,
@@ -101,6 +111,8 @@ def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULO
     if not _is_zero(c):
         tau_eff = tau_eff - c * ca.tanh(thetadot / eps)
     rhs = (A / r) @ tau_eff - H_twist
+    if not _is_zero(d):
+        rhs = rhs - ca.vertcat(0, 0, d * twist[2])
     if P is None:
         Mbar = np.diag([m, m, Iz]) + (J / r**2) * (A @ A.T)
         return np.linalg.inv(Mbar) @ rhs, thetadot
@@ -234,6 +246,8 @@ class OmniRobot:
 
         twist_dot_des = R.T @ qdd_in - S_twist
         wrench = self.Mbar @ twist_dot_des + H_twist
+        if p.yaw_damping != 0.0:
+            wrench = wrench + ca.vertcat(0, 0, p.yaw_damping * om)
         tau_out = Bpinv @ wrench + wheel_friction(thetadot, p.friction, p.coulomb)
         self.inverse_dynamics = ca.Function(
             "inverse_dynamics", [x, qdd_in], [tau_out], ["x", "qdd"], ["tau"]

@@ -142,6 +142,11 @@ class RobotParams:
         Coulomb wheel friction ``c`` (N m): friction torque ``-c tanh(thetadot_i / eps)`` at
         each wheel, a smoothed ``-c sign(thetadot_i)`` with ``eps = COULOMB_EPS`` (0.05 rad/s).
         Default 0 (none). A TOML file without it reads as 0.
+    yaw_damping : float
+        Viscous yaw damping ``d`` of the body (N m s/rad): a torque ``-d omega`` on the body's
+        yaw, not through the wheels (the scrub of omni-wheel rollers when the robot turns: two
+        staggered roller rows put the contact alternately at ``L +- s/2``, so turning makes the
+        wheels slip at each roller change). Default 0 (none). A TOML file without it reads as 0.
     name : str
         A label for reports.
     """
@@ -154,6 +159,7 @@ class RobotParams:
     limits: Limits = field(default_factory=Limits)
     friction: float = 0.0
     coulomb: float = 0.0
+    yaw_damping: float = 0.0
     name: str = "paper-3w (Robotino-like numbers, assumed)"
 
     def __post_init__(self) -> None:
@@ -162,6 +168,7 @@ class RobotParams:
         object.__setattr__(self, "J", V.nonnegative("RobotParams.J", self.J, unit="kg m^2; 0 neglects wheel inertia"))
         object.__setattr__(self, "friction", V.nonnegative("RobotParams.friction", self.friction, unit="N m s/rad"))
         object.__setattr__(self, "coulomb", V.nonnegative("RobotParams.coulomb", self.coulomb, unit="N m"))
+        object.__setattr__(self, "yaw_damping", V.nonnegative("RobotParams.yaw_damping", self.yaw_damping, unit="N m s/rad"))
         try:
             if isinstance(self.wheels, (str, bytes, Mapping)):
                 raise TypeError
@@ -222,7 +229,14 @@ class RobotParams:
         return dataclasses.replace(self, **changes)
 
     def scaled(
-        self, *, mass: float = 1.0, Iz: float = 1.0, J: float = 1.0, friction: float | None = None, coulomb: float | None = None
+        self,
+        *,
+        mass: float = 1.0,
+        Iz: float = 1.0,
+        J: float = 1.0,
+        friction: float | None = None,
+        coulomb: float | None = None,
+        yaw_damping: float | None = None,
     ) -> RobotParams:
         """A mismatched copy for robustness studies: m, Iz and J scaled, friction replaced.
 
@@ -234,21 +248,27 @@ class RobotParams:
             Viscous wheel friction of the copy (N m s/rad); unchanged when omitted.
         coulomb : float, optional
             Coulomb wheel friction of the copy (N m); unchanged when omitted.
+        yaw_damping : float, optional
+            Yaw damping of the copy (N m s/rad); unchanged when omitted.
         """
         mass, Iz, J = (_positive(nm, v, unit="a scale factor") for nm, v in (("mass", mass), ("Iz", Iz), ("J", J)))
         if friction is not None:
             friction = V.nonnegative("friction", friction, unit="N m s/rad")
         if coulomb is not None:
             coulomb = V.nonnegative("coulomb", coulomb, unit="N m")
+        if yaw_damping is not None:
+            yaw_damping = V.nonnegative("yaw_damping", yaw_damping, unit="N m s/rad")
         b = self.friction if friction is None else friction
         c = self.coulomb if coulomb is None else coulomb
+        d = self.yaw_damping if yaw_damping is None else yaw_damping
         return self.replace(
             m=self.m * mass,
             Iz=self.Iz * Iz,
             J=self.J * J,
             friction=b,
             coulomb=c,
-            name=f"{self.name} (m x{mass:g}, Iz x{Iz:g}, J x{J:g}, b {b:g}" + (f", c {c:g})" if c else ")"),
+            yaw_damping=d,
+            name=f"{self.name} (m x{mass:g}, Iz x{Iz:g}, J x{J:g}, b {b:g}" + (f", c {c:g}" if c else "") + (f", d {d:g})" if d else ")"),
         )
 
     # ------------------------------------------------------------------ TOML
@@ -262,6 +282,7 @@ class RobotParams:
             "J": self.J,
             "friction": self.friction,
             "coulomb": self.coulomb,
+            "yaw_damping": self.yaw_damping,
             "limits": {"tau_max": self.limits.tau_max, "omega_max": self.limits.omega_max},
             "wheels": [
                 {"position": w.position, "distance": w.distance, "drive": w.drive}
@@ -279,13 +300,13 @@ class RobotParams:
             The :meth:`to_dict` layout; keys left out take the defaults unless ``complete``.
         complete : bool
             Require every key (as :meth:`from_toml` does: a file says everything), except the
-            ones added later with a neutral default (``coulomb``: 0), so older files still read.
+            ones added later with a neutral default (``coulomb``, ``yaw_damping``: 0), so older files still read.
         source : str
             Prefix of the field names in messages (e.g. the file name).
         """
         pre = f"{source}: " if source else ""
         _table(f"{pre}robot parameters", data)
-        known = ("name", "m", "Iz", "r", "J", "friction", "coulomb", "limits", "wheels")
+        known = ("name", "m", "Iz", "r", "J", "friction", "coulomb", "yaw_damping", "limits", "wheels")
         missing = [k for k in _keys(f"{pre}robot parameters", data, known) if k not in _OPTIONAL_KEYS]
         kw: dict[str, Any] = {k: data[k] for k in known if k in data and k not in ("limits", "wheels")}
         if "limits" in data:
@@ -337,6 +358,7 @@ class RobotParams:
             f"J = {num(d['J'])}       # kg m^2, per wheel, reflected to the wheel",
             f"friction = {num(d['friction'])}  # N m s/rad, viscous, per wheel",
             f"coulomb = {num(d['coulomb'])}  # N m, Coulomb (c tanh(thetadot / {COULOMB_EPS:g} rad/s)), per wheel",
+            f"yaw_damping = {num(d['yaw_damping'])}  # N m s/rad, viscous, on the body's yaw (roller scrub)",
             "",
             "[limits]",
             f"tau_max = {num(d['limits']['tau_max'])}    # N m",
@@ -372,7 +394,7 @@ class RobotParams:
 
 
 #: Keys a complete parameter file may leave out (added after files were written without them).
-_OPTIONAL_KEYS = ("coulomb",)
+_OPTIONAL_KEYS = ("coulomb", "yaw_damping")
 
 
 def _table(name: str, value: Any) -> None:

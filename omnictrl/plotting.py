@@ -183,7 +183,8 @@ def _robot_text(params: RobotParams) -> str:
         f"J = {params.J:g} kg m², limits {params.limits.tau_max:g} N m and {params.limits.omega_max:g} rad/s"
     )
     text += f", wheel friction {params.friction:g} N m s/rad" if params.friction else ""
-    return text + (f", Coulomb {params.coulomb:g} N m" if params.coulomb else "")
+    text += f", Coulomb {params.coulomb:g} N m" if params.coulomb else ""
+    return text + (f", yaw damping {params.yaw_damping:g} N m s/rad" if params.yaw_damping else "")
 
 
 def run_conditions(model: RobotParams, plant: RobotParams, disturbances=None) -> str:
@@ -195,7 +196,8 @@ def run_conditions(model: RobotParams, plant: RobotParams, disturbances=None) ->
     parts = [f"plant mass and Iz x{rm:.3g}" if abs(rm - ri) <= 1e-12 * rm else f"plant mass x{rm:.3g}, Iz x{ri:.3g}"]
     if abs(rj - 1.0) > 1e-12:
         parts.append(f"J x{rj:.3g}")
-    parts.append(f"wheel friction {plant.friction:g} N m s/rad" + (f" + Coulomb {plant.coulomb:g} N m" if plant.coulomb else ""))
+    parts.append(f"wheel friction {plant.friction:g} N m s/rad" + (f" + Coulomb {plant.coulomb:g} N m" if plant.coulomb else "")
+                 + (f", yaw damping {plant.yaw_damping:g} N m s/rad" if plant.yaw_damping else ""))
     if disturbances is not None:
         sd = disturbances.std()
         parts.append(f"noise std {sd[0] * 1e3:g} mm, {sd[2] * 1e3:g} mrad (seed {disturbances.seed})" if sd.any() else "no noise")

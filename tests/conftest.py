@@ -34,7 +34,8 @@ def wheel_friction_torque(params: oc.RobotParams, thetadot: np.ndarray) -> np.nd
 
 
 def constrained_dynamics(params: oc.RobotParams, x: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """World-frame qddot from the multiplier (KKT) formulation, in numpy."""
+    """World-frame qddot from the multiplier (KKT) formulation, in numpy (the yaw damping a
+    generalised force ``-d phidot`` on ``phi``)."""
     n = params.n_wheels
     A = np.array(
         [[np.cos(w.drive), np.sin(w.drive), w.distance * np.sin(w.drive - w.position)] for w in params.wheels]
@@ -42,7 +43,7 @@ def constrained_dynamics(params: oc.RobotParams, x: np.ndarray, tau: np.ndarray)
     phi, qdot = x[2], x[3:]
     thetadot = (rot(phi) @ A).T @ qdot / params.r
     Mf = np.diag([params.m, params.m, params.Iz] + [params.J] * n)
-    Q = np.concatenate([np.zeros(3), tau - wheel_friction_torque(params, thetadot)])
+    Q = np.concatenate([[0.0, 0.0, -params.yaw_damping * qdot[2]], tau - wheel_friction_torque(params, thetadot)])
     # Constraint G(q) zdot = 0 with z = (q, theta): -(R A)^T qdot + r thetadot = 0.
     G = np.hstack([-(rot(phi) @ A).T, params.r * np.eye(n)])
     Gdot_zdot = -(drot(phi) @ A).T @ qdot * qdot[2]
@@ -75,6 +76,16 @@ def robot3_coulomb() -> oc.OmniRobot:
 @pytest.fixture(scope="session")
 def robot4_coulomb() -> oc.OmniRobot:
     return oc.OmniRobot(oc.RobotParams.four_wheel(coulomb=0.05))
+
+
+@pytest.fixture(scope="session")
+def robot3_yaw() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams(friction=2e-3, coulomb=0.03, yaw_damping=0.09))
+
+
+@pytest.fixture(scope="session")
+def robot4_yaw() -> oc.OmniRobot:
+    return oc.OmniRobot(oc.RobotParams.four_wheel(yaw_damping=0.1))
 
 
 def random_states(rng: np.random.Generator, k: int) -> np.ndarray:

@@ -196,6 +196,11 @@ ROBOT_PARAMS = [
     ("coulomb negative", lambda: oc.RobotParams(coulomb=-0.01), "RobotParams.coulomb = -0.01"),
     ("coulomb nan", lambda: oc.RobotParams(coulomb=float("nan")), "RobotParams.coulomb = nan"),
     ("scaled coulomb negative", lambda: oc.RobotParams().scaled(coulomb=-1.0), "coulomb = -1.0"),
+    ("yaw_damping negative", lambda: oc.RobotParams(yaw_damping=-0.01), "RobotParams.yaw_damping = -0.01"),
+    ("yaw_damping nan", lambda: oc.RobotParams(yaw_damping=float("nan")), "RobotParams.yaw_damping = nan"),
+    ("yaw_damping inf", lambda: oc.RobotParams(yaw_damping=float("inf")), "RobotParams.yaw_damping = inf"),
+    ("yaw_damping str", lambda: oc.RobotParams(yaw_damping="0.1"), "RobotParams.yaw_damping = '0.1'"),
+    ("scaled yaw_damping negative", lambda: oc.RobotParams().scaled(yaw_damping=-1.0), "yaw_damping = -1.0"),
     ("wheels str", lambda: oc.RobotParams(wheels="abc"), "RobotParams.wheels = 'abc'"),
     ("symmetric_layout huge", lambda: oc.symmetric_layout(10**9, 0.1), "n = 1000000000"),
 ]

@@ -287,13 +287,14 @@ def test_the_identification_model_is_the_robots_model():
     """identification/_model.py takes the dynamics from omnictrl.model.body_twist_rates with the
     parameters as symbols (Mbar solved symbolically); at the robot's own parameters it must give
     OmniRobot.body_dynamics' accelerations (Mbar inverted in numpy) and wheel speeds, for three
-    and four wheels, with viscous and with Coulomb friction."""
+    and four wheels, with viscous and with Coulomb friction and with yaw damping (P of 6)."""
     import casadi as ca
 
     from omnictrl.identification._model import param_vector, twist_rates
 
     rng = np.random.default_rng(4)
-    for params in (oc.RobotParams().scaled(friction=3e-3), oc.RobotParams.four_wheel(), oc.RobotParams(friction=1e-3, coulomb=0.04)):
+    for params in (oc.RobotParams().scaled(friction=3e-3), oc.RobotParams.four_wheel(), oc.RobotParams(friction=1e-3, coulomb=0.04),
+                   oc.RobotParams.four_wheel(friction=1e-3, yaw_damping=0.09)):
         robot = oc.OmniRobot(params)
         for _ in range(5):
             z = np.r_[rng.normal(size=3), rng.normal(scale=0.5 if _ % 2 else 2e-3, size=3)]
@@ -366,4 +367,43 @@ def test_demo_identification_section_skips_without_mujoco(tmp_path, capsys, monk
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith("skipped:") and "omnictrl[mujoco]" in out[0]
     assert not (tmp_path / "identify").exists()
+
+
+def test_yaw_damping_is_recovered_and_written_to_the_params(tmp_path, multisine, capsys):
+    """A rigid plant with yaw damping (RobotParams.yaw_damping, a torque -d omega on the body):
+    noise-free, identify(estimate=(m, Iz, J, friction, yaw_damping)) recovers d with m, Iz, J, b
+    (relative 1e-6), determined by its Fisher information, and writes it into
+    Identification.params, robot.toml and the report (with its unit); without it in the
+    estimate, the prior's d is held (here the truth's, so the rest is still exact)."""
+    from omnictrl.cli import build_parser, main
+
+    truth = TRUTH.replace(yaw_damping=0.08)
+    log = record(RigidPlant(truth), multisine.tau, 0.01)
+    est = ("m", "Iz", "J", "friction", "yaw_damping")
+    ident = identify(PRIOR, log, est)
+    assert ident.converged, ident.message
+    assert ident.estimate == est and all(ident.identifiable.values()) and not ident.refused
+    for nm in est:
+        assert ident.values[nm] == pytest.approx(getattr(truth, nm), rel=1e-6), nm
+    assert ident.params.yaw_damping == ident.values["yaw_damping"]
+    assert ident.std["yaw_damping"] < 1e-6  # noise-free: a tiny (residual-scaled) spread
+    ident.write(tmp_path, figures=False)
+    back = oc.RobotParams.from_toml(tmp_path / "robot.toml")
+    assert back.yaw_damping == ident.params.yaw_damping and back.friction == ident.params.friction
+    report = (tmp_path / "report.md").read_text()
+    assert "| yaw_damping | 0 |" in report and "N m s/rad |" in report.split("| yaw_damping |")[1].splitlines()[0]
+    assert "# yaw_damping = 0.08 N m s/rad" in (tmp_path / "robot.toml").read_text()
+    # Without d in the model the fit is biased (the damping is real): m, Iz, J, b cannot all match.
+    plain = identify(PRIOR, log, est[:4])
+    assert max(abs(plain.values[nm] / getattr(truth, nm) - 1) for nm in est[:4]) > 1e-3
+    fixed = identify(PRIOR.replace(yaw_damping=0.08), log, est[:4])
+    assert fixed.params.yaw_damping == 0.08
+    for nm in est[:4]:
+        assert fixed.values[nm] == pytest.approx(getattr(truth, nm), rel=1e-6), nm
+    # The CLI's --estimate takes the name (and still refuses unknown ones).
+    parser = build_parser()
+    args = parser.parse_args(["identify", "log.csv", "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(tmp_path)])
+    assert args.estimate == est
+    assert main(["identify", str(tmp_path / "missing.csv"), "--estimate", "m,yaw", "--out", str(tmp_path / "x")]) == 2
+    assert "among m, Iz, J, friction, yaw_damping" in capsys.readouterr().err
 

@@ -10,7 +10,7 @@ import omnictrl as oc
 from .conftest import constrained_dynamics, random_states, wheel_friction_torque
 
 
-@pytest.fixture(params=["robot3", "robot4", "robot3_friction", "robot3_coulomb", "robot4_coulomb"])
+@pytest.fixture(params=["robot3", "robot4", "robot3_friction", "robot3_coulomb", "robot4_coulomb", "robot3_yaw", "robot4_yaw"])
 def robot(request) -> oc.OmniRobot:
     return request.getfixturevalue(request.param)
 
@@ -71,7 +71,7 @@ def test_inverse_is_least_norm_for_four_wheels(robot4):
 
 def test_power_balance(robot):
     """d/dt kinetic energy = tau . thetadot - (b thetadot + c tanh(thetadot / eps)) . thetadot
-    on random states."""
+    - d omega^2 on random states."""
     import casadi as ca
 
     xs = ca.SX.sym("x", 6)
@@ -82,7 +82,7 @@ def test_power_balance(robot):
     for x in random_states(rng, 50):
         tau = rng.uniform(-0.5, 0.5, robot.nu)
         thd = np.asarray(robot.wheel_speeds(x)).ravel()
-        expected = tau @ thd - wheel_friction_torque(robot.params, thd) @ thd
+        expected = tau @ thd - wheel_friction_torque(robot.params, thd) @ thd - robot.params.yaw_damping * x[5] ** 2
         assert float(power(x, tau)) == pytest.approx(expected, rel=1e-11, abs=1e-11)
 
 
@@ -239,3 +239,98 @@ def test_coulomb_term_only_when_nonzero():
         assert not has_tanh(getattr(plain, name)), name
         assert has_tanh(getattr(coul, name)), name
     assert plain.discrete(0.01).serialize() == oc.OmniRobot(oc.RobotParams(friction=1e-3, coulomb=0.0)).discrete(0.01).serialize()
+
+
+def test_yaw_damping_spin_decays_exponentially():
+    """A symmetric three-wheel robot spinning in place with zero torque and yaw damping d only:
+    A A^T = diag(3/2, 3/2, 3 L^2), so Izbar = Iz + 3 J L^2 / r^2 and
+    omega(t) = omega0 exp(-d t / Izbar), phi(t) = omega0 Izbar / d (1 - exp(-d t / Izbar)),
+    while the centre stays put (the analytic solution against RK4 on forward_dynamics)."""
+    L, d, om0 = 0.13, 0.09, 2.5
+    p = oc.RobotParams(wheels=oc.symmetric_layout(3, L), yaw_damping=d)
+    robot = oc.OmniRobot(p)
+    Izbar = p.Iz + 3.0 * p.J * L**2 / p.r**2
+    assert robot.Mbar[2, 2] == pytest.approx(Izbar, rel=1e-14)
+    # instantaneous: omegadot = -d omega / Izbar at any heading, no translation
+    for phi in (0.0, 0.7, -2.9):
+        xdot = np.asarray(robot.forward_dynamics([0.0, 0.0, phi, 0.0, 0.0, om0], np.zeros(3))).ravel()
+        np.testing.assert_allclose(xdot[3:], [0.0, 0.0, -d * om0 / Izbar], rtol=1e-13, atol=1e-15)
+    dt, K = 2e-3, 1500
+    X = np.asarray(robot.rollout(dt, K)(np.array([0.0, 0.0, 0.0, 0.0, 0.0, om0]), np.zeros((3, K))))
+    t = dt * np.arange(1, K + 1)
+    decay = np.exp(-d * t / Izbar)
+    np.testing.assert_allclose(X[5], om0 * decay, rtol=1e-10)
+    np.testing.assert_allclose(X[2], om0 * Izbar / d * (1.0 - decay), rtol=1e-10)
+    np.testing.assert_allclose(X[[0, 1, 3, 4]], 0.0, atol=1e-14)
+    assert X[5, -1] < 0.7 * om0  # the damping matters over these 3 s
+    # without it the spin would not decay at all
+    X0 = np.asarray(oc.OmniRobot(p.replace(yaw_damping=0.0)).rollout(dt, K)(np.array([0.0, 0.0, 0.0, 0.0, 0.0, om0]), np.zeros((3, K))))
+    np.testing.assert_allclose(X0[5], om0, rtol=1e-14)
+
+
+@pytest.mark.parametrize("which", ["robot3_yaw", "robot4_yaw"])
+def test_yaw_damping_forward_body_and_inverse(which, request):
+    """With yaw damping: world forward dynamics against the Lagrange-d'Alembert computation (the
+    damping a generalised force -d phidot), body dynamics the same after the change of variables,
+    and the inverse dynamics' wrench B (tau - friction) = Mbar twist_dot + H twist + [0, 0, d omega]
+    inverts it (exactly for three wheels, on the torques reaching the body for four)."""
+    robot = request.getfixturevalue(which)
+    d = robot.params.yaw_damping
+    assert d > 0
+    rng = np.random.default_rng(12)
+    Pj = np.linalg.pinv(robot.B) @ robot.B
+    for x in random_states(rng, 30):
+        tau = rng.uniform(-0.3, 0.3, robot.nu)
+        xdot = np.asarray(robot.forward_dynamics(x, tau)).ravel()
+        np.testing.assert_allclose(xdot[3:], constrained_dynamics(robot.params, x, tau), rtol=1e-11, atol=1e-12)
+        # the term matters: without it the yaw acceleration differs by d omega / Izbar (these
+        # layouts' Mbar is diagonal), the translation not at all
+        no = constrained_dynamics(robot.params.replace(yaw_damping=0.0), x, tau)
+        np.testing.assert_allclose(xdot[3:] - no, [0.0, 0.0, -d * x[5] / robot.Mbar[2, 2]], rtol=1e-9, atol=1e-12)
+        assert abs(d * x[5] / robot.Mbar[2, 2]) > 1e-4
+        z = np.asarray(robot.to_body(x)).ravel()
+        zdot = np.asarray(robot.body_dynamics(z, tau)).ravel()
+        c, s = np.cos(x[2]), np.sin(x[2])
+        nu, om = z[3:], z[5]
+        Rt = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1.0]])
+        np.testing.assert_allclose(zdot[3:], Rt @ xdot[3:] - np.array([-om * nu[1], om * nu[0], 0]), rtol=1e-10, atol=1e-12)
+        # the body-frame balance with the damping written out, in numpy
+        thd = robot.A.T @ nu / robot.params.r
+        H = robot.params.m * np.array([-om * nu[1], om * nu[0], 0.0])
+        lhs = robot.Mbar @ zdot[3:] + H + np.array([0.0, 0.0, d * om])
+        np.testing.assert_allclose(lhs, robot.B @ (tau - wheel_friction_torque(robot.params, thd)), rtol=1e-10, atol=1e-12)
+        tau_back = np.asarray(robot.inverse_dynamics(x, xdot[3:])).ravel()
+        fr = wheel_friction_torque(robot.params, thd)
+        np.testing.assert_allclose(tau_back, Pj @ (tau - fr) + fr, rtol=1e-10, atol=1e-12)
+        if robot.nu == 3:
+            np.testing.assert_allclose(tau_back, tau, rtol=1e-10, atol=1e-12)
+        qdd = rng.normal(scale=0.3, size=3)
+        np.testing.assert_allclose(np.asarray(robot.forward_dynamics(x, robot.inverse_dynamics(x, qdd))).ravel()[3:], qdd, rtol=1e-10, atol=1e-11)
+
+
+def test_yaw_damping_term_only_when_nonzero():
+    """yaw_damping = 0 leaves the term out: the Functions (hence compiled-code cache keys) are
+    those of a robot without the field, and a 5-entry P still works in body_twist_rates."""
+    import casadi as ca
+
+    from omnictrl.model import body_twist_rates
+
+    for base in (oc.RobotParams(), oc.RobotParams(friction=1e-3), oc.RobotParams.four_wheel()):
+        a, b = oc.OmniRobot(base), oc.OmniRobot(base.replace(yaw_damping=0.0))
+        for name in ("forward_dynamics", "inverse_dynamics", "body_dynamics"):
+            assert getattr(a, name).serialize() == getattr(b, name).serialize(), name
+        c = oc.OmniRobot(base.replace(yaw_damping=0.05))
+        for name in ("forward_dynamics", "inverse_dynamics", "body_dynamics"):
+            assert getattr(c, name).n_instructions() > getattr(a, name).n_instructions(), name
+    p = oc.RobotParams(friction=1e-3, coulomb=0.02)
+    nu, tau = ca.DM([0.1, -0.2, 0.7]), ca.DM([0.05, -0.1, 0.02])
+    P5 = [p.m, p.Iz, p.J, p.friction, p.coulomb]
+    a5, _ = body_twist_rates(p, nu, tau, P5)
+    a6, _ = body_twist_rates(p, nu, tau, [*P5, 0.0])
+    a6d, _ = body_twist_rates(p, nu, tau, ca.DM([*P5, 0.08]))
+    np.testing.assert_array_equal(np.asarray(a5), np.asarray(a6))
+    ref = np.asarray(oc.OmniRobot(p.replace(yaw_damping=0.08)).body_dynamics(np.r_[0.0, 0.0, 0.0, np.asarray(nu).ravel()], tau)).ravel()[3:]
+    np.testing.assert_allclose(np.asarray(a6d).ravel(), ref, rtol=1e-12, atol=1e-14)
+    with pytest.raises(oc.ConfigError, match=r"^P = '4 entries'"):
+        body_twist_rates(p, nu, tau, P5[:4])
+

@@ -55,7 +55,7 @@ def test_lumped_params_equal_the_params_built_from(mj, params):
     from omnictrl.plants import MujocoPlant
 
     lp = MujocoPlant(params, settle=0.0).lumped_params()
-    for f in ("m", "Iz", "J", "friction", "coulomb"):
+    for f in ("m", "Iz", "J", "friction", "coulomb", "yaw_damping"):
         assert getattr(lp, f) == pytest.approx(getattr(params, f), rel=1e-9, abs=1e-15), f
     assert lp.r == pytest.approx(params.r, rel=1e-8)  # the middle of the rim envelope
     np.testing.assert_allclose(lp.A, params.A, atol=1e-9)
@@ -196,10 +196,12 @@ def test_bad_inputs(mj, kw, field):
     assert "\n" not in str(e.value)
 
 
-@pytest.mark.parametrize("params, field", [(oc.RobotParams(J=0.0), "params.J"), (oc.RobotParams(Iz=0.01), "params.Iz"), (oc.RobotParams(J=1e-4), "wheel_mass")])
+@pytest.mark.parametrize("params, field", [(oc.RobotParams(J=0.0), "params.J"), (oc.RobotParams(Iz=0.01), "params.Iz"), (oc.RobotParams(J=1e-4), "wheel_mass"),
+                                           (oc.RobotParams(yaw_damping=0.08), r"RobotParams\.yaw_damping = 0\.08: must be 0 for MujocoPlant")])
 def test_params_the_bodies_cannot_have(mj, params, field):
     """No wheel inertia; less yaw inertia than the wheels alone carry (3 x 0.2 kg at 0.13 m);
-    a J below the inertia of the hub and rollers themselves."""
+    a J below the inertia of the hub and rollers themselves; a yaw damping (no element is built
+    for it: the rollers' contacts scrub by themselves)."""
     from omnictrl.plants import MujocoPlant
 
     with pytest.raises(ConfigError, match=f"^{field}"):

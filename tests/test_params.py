@@ -22,7 +22,7 @@ def test_config_error_is_value_error():
         oc.RobotParams(m=-1)
 
 
-@pytest.mark.parametrize("field", ["J", "friction", "coulomb"])
+@pytest.mark.parametrize("field", ["J", "friction", "coulomb", "yaw_damping"])
 def test_negative_inertia_and_friction_rejected(field):
     with pytest.raises(oc.ConfigError, match=rf"RobotParams\.{field} = -1"):
         oc.RobotParams(**{field: -1.0})
@@ -69,7 +69,7 @@ def test_paper_layout_is_default():
     np.testing.assert_allclose([math.degrees(w.position) for w in p.wheels], [-120.0, 0.0, 120.0], atol=1e-12)
 
 
-@pytest.mark.parametrize("preset", ["default", "four_wheel", "custom", "coulomb"])
+@pytest.mark.parametrize("preset", ["default", "four_wheel", "custom", "coulomb", "yaw_damping"])
 def test_toml_round_trip(tmp_path, preset):
     if preset == "default":
         p = oc.RobotParams()
@@ -77,6 +77,8 @@ def test_toml_round_trip(tmp_path, preset):
         p = oc.RobotParams.four_wheel(friction=1e-3)
     elif preset == "coulomb":
         p = oc.RobotParams(friction=2.5e-3, coulomb=0.0123456789012345)
+    elif preset == "yaw_damping":
+        p = oc.RobotParams.four_wheel(friction=1e-3, coulomb=0.02, yaw_damping=0.0876543210987654)
     else:
         p = oc.RobotParams(m=7.25, J=0.0, limits=oc.Limits(tau_max=1.5, omega_max=math.inf), name='odd "name"')
     path = tmp_path / "p.toml"
@@ -120,3 +122,23 @@ def test_coulomb_field_in_toml_and_older_files_still_read(tmp_path):
     s = p.scaled(mass=1.1)
     assert s.coulomb == 0.031 and "c 0.031" in s.name
     assert p.scaled(coulomb=0.0).coulomb == 0.0 and p.scaled(coulomb=0.2).coulomb == 0.2
+
+
+def test_yaw_damping_field_in_toml_and_older_files_still_read(tmp_path):
+    p = oc.RobotParams(friction=1e-3, coulomb=0.02, yaw_damping=0.085)
+    text = p.to_toml(tmp_path / "d.toml")
+    assert "yaw_damping = 0.085" in text
+    q = oc.RobotParams.from_toml(tmp_path / "d.toml")
+    assert q.yaw_damping == 0.085 and q == p
+    assert p.to_dict()["yaw_damping"] == 0.085 and oc.RobotParams.from_dict(p.to_dict()) == p
+    # A file written before the field existed (nor coulomb) reads with yaw_damping = 0.
+    old = "\n".join(line for line in oc.RobotParams(friction=1e-3).to_toml().splitlines() if not line.startswith(("yaw_damping", "coulomb")))
+    (tmp_path / "old.toml").write_text(old + "\n")
+    r = oc.RobotParams.from_toml(tmp_path / "old.toml")
+    assert r.yaw_damping == 0.0 and r == oc.RobotParams(friction=1e-3)
+    # repr and scaled carry it
+    assert "yaw_damping=0.085" in repr(p)
+    s = p.scaled(mass=1.1)
+    assert s.yaw_damping == 0.085 and "d 0.085" in s.name and "c 0.02" in s.name
+    assert p.scaled(yaw_damping=0.0).yaw_damping == 0.0 and p.scaled(yaw_damping=0.2).yaw_damping == 0.2
+    assert "d " not in oc.RobotParams().scaled(mass=1.1).name.split("(")[-1]

@@ -3,10 +3,12 @@
 The identification state of one log is ``s = [vx, vy, omega, theta_1..n]`` (body twist, m/s and
 rad/s, then the wheel angles, rad), followed by ``[X, Y, phi]`` (m, rad) when the log has a pose
 channel: the twist dynamics do not depend on the pose, so a log without pose fixes leaves the
-pose out and every state of the model stays observable. The parameter vector is always
+pose out and every state of the model stays observable. The parameter vector is
 ``P = [m, Iz, J, b, c]`` (kg, kg m^2, kg m^2, N m s/rad, N m): ``b`` the viscous and ``c`` the
 Coulomb wheel friction, smoothed as ``c tanh(thetadot / eps)`` (``RobotParams.friction`` and
-``RobotParams.coulomb``). The dynamics are :func:`omnictrl.model.body_twist_rates`, the builder
+``RobotParams.coulomb``), and ``P = [m, Iz, J, b, c, d]`` when the yaw damping ``d``
+(``RobotParams.yaw_damping``, N m s/rad) is estimated or nonzero (:func:`n_params`), so that a
+model without it keeps exactly the Functions it had before the term existed. The dynamics are :func:`omnictrl.model.body_twist_rates`, the builder
 of ``OmniRobot``'s own, with ``P`` as symbols.
 """
 
@@ -22,15 +24,22 @@ from ..model import body_twist_rates
 from ..params import COULOMB_EPS, RobotParams
 
 #: Every parameter the model has, in the order of ``P``.
-PARAMS = ("m", "Iz", "J", "friction", "coulomb")
-UNITS = {"m": "kg", "Iz": "kg m^2", "J": "kg m^2", "friction": "N m s/rad", "coulomb": "N m"}
+PARAMS = ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")
+UNITS = {"m": "kg", "Iz": "kg m^2", "J": "kg m^2", "friction": "N m s/rad", "coulomb": "N m", "yaw_damping": "N m s/rad"}
 
-__all__ = ["PARAMS", "UNITS", "COULOMB_EPS", "param_vector", "twist_rates", "step_function", "output_function", "segment_function", "geometry"]
+__all__ = ["PARAMS", "UNITS", "COULOMB_EPS", "n_params", "param_vector", "twist_rates", "step_function", "output_function", "segment_function", "geometry"]
 
 
-def param_vector(params: RobotParams) -> np.ndarray:
-    """``P`` of a RobotParams: ``[m, Iz, J, friction, coulomb]``."""
-    return np.array([params.m, params.Iz, params.J, params.friction, params.coulomb], dtype=float)
+def n_params(params: RobotParams, estimate: tuple[str, ...] = ()) -> int:
+    """Length of ``P``: 6 when ``yaw_damping`` is in ``estimate`` or nonzero in ``params``, else 5."""
+    return 6 if ("yaw_damping" in estimate or params.yaw_damping != 0.0) else 5
+
+
+def param_vector(params: RobotParams, npar: int | None = None) -> np.ndarray:
+    """``P`` of a RobotParams: ``[m, Iz, J, friction, coulomb]`` and, when ``npar`` is 6 (by
+    default when its yaw damping is nonzero), ``yaw_damping``."""
+    npar = n_params(params) if npar is None else npar
+    return np.array([getattr(params, nm) for nm in PARAMS[:npar]], dtype=float)
 
 
 def twist_rates(params: RobotParams, nu, tau, P, eps: float = COULOMB_EPS):
@@ -43,14 +52,14 @@ def state_size(n: int, pose: bool) -> int:
     return 3 + n + (3 if pose else 0)
 
 
-def step_function(params: RobotParams, pose: bool, substeps: int, eps: float = COULOMB_EPS) -> ca.Function:
-    """``(s, tau, h, P) -> s_next``: ``substeps`` RK4 steps over ``h`` seconds, torque held."""
+def step_function(params: RobotParams, pose: bool, substeps: int, eps: float = COULOMB_EPS, npar: int = 5) -> ca.Function:
+    """``(s, tau, h, P[npar]) -> s_next``: ``substeps`` RK4 steps over ``h`` seconds, torque held."""
     n = params.n_wheels
     ns = state_size(n, pose)
     s = ca.SX.sym("s", ns)
     tau = ca.SX.sym("tau", n)
     h = ca.SX.sym("h")
-    P = ca.SX.sym("P", 5)
+    P = ca.SX.sym("P", npar)
 
     def f(z):
         nu = z[0:3]
@@ -90,24 +99,25 @@ def geometry(params: RobotParams) -> RobotParams:
     return RobotParams(r=params.r, wheels=params.wheels, name="geometry")
 
 
-def segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float = COULOMB_EPS) -> ca.Function:
-    """``(s0, TAU[n x (L-1)], H[1 x (L-1)], P) -> Y[ny x L]``: the predicted outputs of ``L``
+def segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float = COULOMB_EPS,
+                     npar: int = 5) -> ca.Function:
+    """``(s0, TAU[n x (L-1)], H[1 x (L-1)], P[npar]) -> Y[ny x L]``: the predicted outputs of ``L``
     consecutive rows from the state ``s0`` at the first.
 
     Cached per geometry (not per inertial or friction value: those are ``P``) and arguments, so
     that a validation solve with the identified parameters reuses the Function, and the
     derivatives CasADi keeps on it, from the estimation solve.
     """
-    return _segment_function(geometry(params), pose, channels, L, substeps, eps)
+    return _segment_function(geometry(params), pose, channels, L, substeps, eps, npar)
 
 
 @functools.lru_cache(maxsize=64)
-def _segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float) -> ca.Function:
-    F = step_function(params, pose, substeps, eps)
+def _segment_function(params: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, eps: float, npar: int) -> ca.Function:
+    F = step_function(params, pose, substeps, eps, npar)
     g = output_function(params, pose, channels)
     n = params.n_wheels
     s0 = ca.MX.sym("s0", state_size(n, pose))
-    P = ca.MX.sym("P", 5)
+    P = ca.MX.sym("P", npar)
     TAU = ca.MX.sym("TAU", n, L - 1)
     H = ca.MX.sym("H", 1, L - 1)
     if L > 1:

@@ -39,7 +39,7 @@ from ..integrators import rk4
 from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import Limits, RobotParams
-from ._model import PARAMS, param_vector, twist_rates
+from ._model import PARAMS, n_params, param_vector, twist_rates
 
 __all__ = ["Excitation", "excitation", "information", "KINDS"]
 
@@ -47,7 +47,10 @@ KINDS = ("multisine", "prbs", "optimal")
 
 #: Step (s) at which the optimal design integrates the sensitivities and samples the information.
 DESIGN_STEP = 0.05
-_FLOOR = {"m": 1e-2, "Iz": 1e-4, "J": 1e-4, "friction": 1e-2, "coulomb": 1e-2}
+_FLOOR = {"m": 1e-2, "Iz": 1e-4, "J": 1e-4, "friction": 1e-2, "coulomb": 1e-2, "yaw_damping": 1e-2}
+
+#: Parameters a design can inform (those ``identify`` estimates by name).
+_DESIGNABLE = ("m", "Iz", "J", "friction", "yaw_damping")
 
 
 @dataclass
@@ -253,7 +256,7 @@ def _prbs(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area, m
 
 
 def _info_functions(params: RobotParams, est: tuple[str, ...], dt: float, M: int, sigma: float, max_h: float = 0.02):
-    """``(z[6 + ns*p], u[n], P[5]) -> (z_next, Finc[p x p])`` over M samples of ``dt`` (RK4),
+    """``(z[6 + ns*p], u[n], P[5 or 6]) -> (z_next, Finc[p x p])`` over M samples of ``dt`` (RK4),
     where ``z = [X, Y, phi, nu, vec(S)]`` and ``S = d[nu; theta] / d(P_est / pscale)``; Finc sums
     ``S_theta^T S_theta / sigma^2`` at the M samples; RK4 steps of at most ``max_h`` (s)."""
     n = params.n_wheels
@@ -262,8 +265,9 @@ def _info_functions(params: RobotParams, est: tuple[str, ...], dt: float, M: int
     ns = 3 + n
     z = ca.SX.sym("z", 6 + ns * pe)
     u = ca.SX.sym("u", n)
-    P = ca.SX.sym("P", 5)
-    psc = ca.SX.sym("pscale", 5)
+    npar = n_params(params, est)
+    P = ca.SX.sym("P", npar)
+    psc = ca.SX.sym("pscale", npar)
     nu_s = ca.SX.sym("nu", 3)
     nud, thd = twist_rates(params, nu_s, u, P)
     f_nu = ca.jacobian(nud, nu_s)
@@ -293,8 +297,8 @@ def _info_functions(params: RobotParams, est: tuple[str, ...], dt: float, M: int
 
 
 def _pscale(params: RobotParams, est: tuple[str, ...]) -> np.ndarray:
-    P = param_vector(params)
-    return np.array([max(abs(P[i]), _FLOOR[nm]) for i, nm in enumerate(PARAMS)])
+    P = param_vector(params, n_params(params, est))
+    return np.array([max(abs(P[i]), _FLOOR[nm]) for i, nm in enumerate(PARAMS[:P.size])])
 
 
 def information(robot: OmniRobot | RobotParams, tau: Any, dt: float, estimate: Sequence[str] = ("m", "Iz", "J", "friction"), *, sigma: float = 1e-3) -> np.ndarray:
@@ -313,7 +317,7 @@ def information(robot: OmniRobot | RobotParams, tau: Any, dt: float, estimate: S
     f = _info_functions(robot.params, est, dt, 1, sigma)
     K = tau.shape[0]
     acc = f.mapaccum("excite_info_roll", K, [0], [0])
-    P, psc = param_vector(robot.params), _pscale(robot.params, est)
+    P, psc = param_vector(robot.params, n_params(robot.params, est)), _pscale(robot.params, est)
     z0 = np.zeros(6 + (3 + robot.nu) * len(est))
     _, Fk = acc(z0, tau.T, P, psc)
     Fk = np.asarray(Fk)
@@ -328,10 +332,10 @@ def _logdet(F: np.ndarray) -> float:
 
 def _estimate(estimate: Any) -> tuple[str, ...]:
     if isinstance(estimate, str) or not isinstance(estimate, Sequence):
-        raise ConfigError.field("estimate", V.shown(estimate), "a sequence of names among ['m', 'Iz', 'J', 'friction']")
+        raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {list(_DESIGNABLE)}")
     est = tuple(estimate)
-    if not est or len(set(est)) != len(est) or any(e not in ("m", "Iz", "J", "friction") for e in est):
-        raise ConfigError.field("estimate", V.shown(list(estimate)), "distinct names among ['m', 'Iz', 'J', 'friction'], at least one")
+    if not est or len(set(est)) != len(est) or any(e not in _DESIGNABLE for e in est):
+        raise ConfigError.field("estimate", V.shown(list(estimate)), f"distinct names among {list(_DESIGNABLE)}, at least one")
     return est
 
 
@@ -350,7 +354,7 @@ def _optimal(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area
     pe = len(est)
     nz = 6 + (3 + n) * pe
     U = ca.MX.sym("U", n, N)
-    P, psc = param_vector(p), _pscale(p, est)
+    P, psc = param_vector(p, n_params(p, est)), _pscale(p, est)
     z0 = np.zeros(nz)
     # Single shooting: the states follow from the torques, so every iterate is a real motion.
     Z, Fi = f.mapaccum("excite_roll", N, [0], [0])(ca.DM(z0), U, ca.DM(P), ca.DM(psc))

@@ -1,7 +1,7 @@
 """Parameter identification: weighted least squares on the CasADi model over one or more logs.
 
-The unknowns are the chosen physical parameters (any of ``m``, ``Iz``, ``J``, ``friction`` and,
-with ``coulomb=True``, a smoothed Coulomb wheel friction) and, for every segment of every log,
+The unknowns are the chosen physical parameters (any of ``m``, ``Iz``, ``J``, ``friction``,
+``yaw_damping`` and, with ``coulomb=True``, a smoothed Coulomb wheel friction) and, for every segment of every log,
 the state at the segment's first row (body twist, wheel angles, and the pose when the log has
 one). ``method="multiple-shooting"`` cuts each log into segments of ``segment`` seconds, each
 predicted from its own free initial state (slow drift of an unmodelled effect cannot pile up
@@ -10,7 +10,7 @@ residuals are the measurements minus the predictions, each divided by its channe
 standard deviation (:meth:`Log.std`); the loss is their sum of squares (``"l2"``) or a smooth
 Huber loss (``"huber"``, outliers count linearly beyond ``huber`` standard deviations).
 
-IPOPT solves it within bounds from physics (m, Iz > 0; J, friction, coulomb >= 0) and is bounded in
+IPOPT solves it within bounds from physics (m, Iz > 0; J, friction, coulomb, yaw_damping >= 0) and is bounded in
 iterations and wall time; its Hessian is the Gauss-Newton one ``J^T J`` (exact at a zero
 residual, and the Fisher information of the estimate; with the Huber loss ``J^T rho'' J``,
 after at most 25 reweighted-least-squares iterations from the prior, whose steps stay sensible
@@ -36,19 +36,19 @@ from ..fileio import write_json, write_text
 from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import RobotParams
-from ._model import PARAMS, UNITS, param_vector, segment_function, state_size
+from ._model import PARAMS, UNITS, n_params, param_vector, segment_function, state_size
 from .log import Log, _as_logs
 
 __all__ = ["identify", "Identification", "ESTIMABLE", "Z95"]
 
 #: Parameters ``identify`` can estimate (``coulomb`` through ``coulomb=True``).
-ESTIMABLE = ("m", "Iz", "J", "friction")
+ESTIMABLE = ("m", "Iz", "J", "friction", "yaw_damping")
 
 #: Two-sided 95 % quantile of the standard normal distribution.
 Z95 = 1.959963984540054
 
 #: Scale of each parameter when its prior value is zero or tiny (its unit).
-_FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3}
+_FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3, "yaw_damping": 1e-3}
 
 #: The Huber loss's first phase (reweighted least squares): its tolerance and iteration limit.
 HUBER_START_TOL = 1e-3
@@ -133,17 +133,18 @@ def _prepare(params: RobotParams, log: Log, L: int | None) -> _LogData:
 def _structure_key(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], loss: str, delta: float, substeps: Sequence[int], opts: tuple) -> tuple:
     wl = tuple((w.position, w.distance, w.drive) for w in params.wheels)
     logs = tuple((d.channels, d.pose, tuple((ln, len(st)) for ln, st in d.groups)) for d in data)
-    return (params.r, wl, est, loss, delta, logs, tuple(substeps), opts)
+    return (params.r, wl, est, loss, delta, logs, tuple(substeps), opts, n_params(params, est))
 
 
 def _build(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], loss: str, delta: float, substeps: Sequence[int], opts: dict):
     """The NLP (decision variables, parameter vector layout) and its IPOPT solver."""
     n = params.n_wheels
     ne = len(est)
+    npar = n_params(params, est)
     q = ca.MX.sym("q", ne)
-    P0 = ca.MX.sym("P0", 5)
-    pscale = ca.MX.sym("pscale", 5)
-    Pl = [P0[i] for i in range(5)]
+    P0 = ca.MX.sym("P0", npar)
+    pscale = ca.MX.sym("pscale", npar)
+    Pl = [P0[i] for i in range(npar)]
     for j, nm in enumerate(est):
         i = PARAMS.index(nm)
         Pl[i] = pscale[i] * q[j]
@@ -161,7 +162,7 @@ def _build(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], 
         col = 0
         for ln, starts in d.groups:
             m = len(starts)
-            seg = segment_function(params, d.pose, d.channels, ln, sub)
+            seg = segment_function(params, d.pose, d.channels, ln, sub, npar=npar)
             TAU = ca.MX.sym("TAU", n, max(ln - 1, 1) * m)
             H = ca.MX.sym("H", 1, max(ln - 1, 1) * m)
             Y = ca.MX.sym("Y", d.ny, ln * m)
@@ -250,8 +251,8 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
         L = None if segment is None else max(3, int(round(segment / dt)))
         data.append(_prepare(params, lg, L))
         subs.append(max(1, math.ceil(float(np.max(np.diff(lg.t))) / max_step - 1e-9)))
-    P0 = param_vector(params)
-    pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS)])
+    P0 = param_vector(params, n_params(params, est))
+    pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS[:P0.size])])
     key = _structure_key(params, data, est, loss, delta, subs, tuple(sorted(opts.items())))
     hit = _SOLVERS.get(key)
     if hit is None:
@@ -310,7 +311,7 @@ def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]
         tau = np.asarray(d.log.tau).T
         h = np.diff(d.log.t)[None, :]
         for ln, starts in d.groups:
-            seg = segment_function(params, d.pose, d.channels, ln, sub)
+            seg = segment_function(params, d.pose, d.channels, ln, sub, npar=len(Pest))
             for a in starts:
                 T_ = tau[:, a:a + ln - 1] if ln > 1 else np.zeros((d.log.n, 1))
                 H_ = h[:, a:a + ln - 1] if ln > 1 else np.ones((1, 1))
@@ -536,6 +537,8 @@ def _suggest(name: str, logs: list[Log], params: RobotParams, raw: dict, Pest: n
         return "add motion that rotates and translates at once (the centripetal term m omega v separates m from J), or longer logs"
     if name == "friction":
         return "add longer motion at several steady wheel speeds"
+    if name == "yaw_damping":
+        return "add sustained rotation at several yaw rates (the damping torque is d omega)"
     return "add slow motion with wheel-speed reversals"
 
 
@@ -563,12 +566,14 @@ def identify(
     ----------
     robot : OmniRobot or RobotParams
         The prior model: its geometry (wheel layout, radius) is taken as known; its ``m``,
-        ``Iz``, ``J``, ``friction``, ``coulomb`` are the initial guess and the values of the
+        ``Iz``, ``J``, ``friction``, ``coulomb``, ``yaw_damping`` are the initial guess and the values of the
         parameters not estimated.
     logs : Log or sequence of Log
         The estimation experiments (:func:`omnictrl.identification.record`, :meth:`Log.from_csv`).
     estimate : sequence of str
-        Among ``"m"``, ``"Iz"``, ``"J"``, ``"friction"`` (viscous wheel friction).
+        Among ``"m"``, ``"Iz"``, ``"J"``, ``"friction"`` (viscous wheel friction) and
+        ``"yaw_damping"`` (``RobotParams.yaw_damping``, N m s/rad: a viscous torque ``-d omega``
+        on the body's yaw, e.g. the scrub of omni-wheel rollers; bounded below by 0).
     method : {"multiple-shooting", "simulation-error"}
         Segments of ``segment`` seconds each from a free initial state, or each whole log from
         one initial state.
@@ -723,7 +728,7 @@ def identify(
         pr["use"] = "estimation"
     fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
     if vlogs:
-        est_fixed = prior.replace(**{nm: float(Pest[PARAMS.index(nm)]) for nm in PARAMS})
+        est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
         vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
         vp = _predictions(est_fixed, vraw, vraw["P0"])
         for pr in vp:

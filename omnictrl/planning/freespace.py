@@ -38,7 +38,7 @@ class MotionBounds:
         Largest yaw rate (rad/s) likewise.
     a_max : float
         Largest rate of change of the speed (m/s^2) the torque limit allows, or inf when it
-        cannot be bounded this simply (wheel friction, a mass matrix coupling x, y and yaw).
+        cannot be bounded this simply (wheel friction, yaw damping, a mass matrix coupling x, y and yaw).
     alpha_max : float
         Largest yaw acceleration (rad/s^2), or inf likewise.
     """
@@ -72,7 +72,7 @@ class MotionBounds:
         B = np.asarray(robot.B, float)
         a_max = alpha_max = math.inf
         iso = abs(Mb[0, 0] - Mb[1, 1]) < 1e-9 * Mb[0, 0] and np.abs(Mb[:2, 2]).max() < 1e-9 * Mb[0, 0] and abs(Mb[0, 1]) < 1e-9 * Mb[0, 0]
-        if p.friction == 0.0 and p.coulomb == 0.0 and iso and n <= 12:
+        if p.friction == 0.0 and p.coulomb == 0.0 and p.yaw_damping == 0.0 and iso and n <= 12:
             # Mbar nudot + H nu = B tau with H nu = m S nu and qdd = R (nudot + S nu): the
             # velocity terms are perpendicular to the velocity, so d|v|/dt <= |(B tau)_xy| / Mbar_xx.
             # |(B tau)_xy| is convex in tau: its maximum over the torque box is at a corner.

@@ -401,6 +401,8 @@ class MujocoPlant:
     params : RobotParams or OmniRobot
         The robot to build: ``m``, ``Iz``, ``J``, ``r``, the wheel layout, ``friction``,
         ``coulomb`` (the hub joints' ``frictionloss``) and the limits. :meth:`lumped_params` gives them back from the bodies as built.
+        ``yaw_damping`` must be 0 (a ConfigError otherwise): no element is built for it, the
+        roller scrub it stands for in the rigid model arises here from the contacts themselves.
     friction : float, optional
         Viscous wheel friction ``b`` (N m s/rad, hub joint damping), replacing ``params``'s own
         (as in :class:`~omnictrl.plants.RigidPlant`).
@@ -494,6 +496,9 @@ class MujocoPlant:
             params = params.replace(friction=V.nonnegative("friction", friction, unit="N m s/rad"))
         if params.J <= 0.0:
             raise ConfigError.field("params.J", params.J, "positive for MujocoPlant (the wheels are bodies with inertia)")
+        if params.yaw_damping != 0.0:
+            raise ConfigError.field("RobotParams.yaw_damping", params.yaw_damping,
+                                    "0 for MujocoPlant (it builds no yaw damping: the rollers' contacts scrub by themselves)")
         shape = V.choice("roller_shape", roller_shape, RollerShape)
         rollers = V.integer("rollers", rollers, minimum=3, maximum=64)
         rows = V.integer("rows", rows, minimum=1, maximum=2)
@@ -675,7 +680,7 @@ class MujocoPlant:
         the yaw inertia of all bodies about the vertical through it; ``J`` each hub's subtree
         (hub and rollers) about its axle plus the joint's armature (the mean over the wheels);
         ``friction`` the hub joints' damping and ``coulomb`` their ``frictionloss`` (the
-        means); ``r`` the distance from the axle to the
+        means); ``yaw_damping`` 0 (no element has it; the contacts' scrub is not lumped); ``r`` the distance from the axle to the
         farthest roller surface, at a roller's middle; wheel positions relative to the centre
         of mass and drives ``axle x z``; the limits as built (``ctrlrange``).
 
