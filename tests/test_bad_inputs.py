@@ -522,6 +522,9 @@ CLI_RUN = [
     ("c without library", ["--connect", URL, "--controller", "c"], "--library"),
     ("c library missing", ["--connect", URL, "--controller", "c", "--library", "{root}/missing.so"], "--library"),
     ("controller unknown", ["--connect", URL, "--controller", "lqr"], "--controller"),
+    ("horizon with velocity", ["--connect", URL, "--controller", "velocity", "--horizon", "10"], "--horizon"),
+    ("bandwidth with rti", ["--connect", URL, "--controller", "rti", "--bandwidth", "5"], "--bandwidth"),
+    ("phase-margin with rti", ["--connect", URL, "--phase-margin", "45"], "--phase-margin"),
 ]
 # ``--duration`` bounds a row that were not refused; each is refused before the socket opens.
 CLI_SERVE = [
@@ -536,6 +539,8 @@ CLI_SERVE = [
     ("delay unit", ["--port", "0", "--delay", "2xs"], "--delay"),
     ("delay without unit", ["--port", "0", "--delay", "2"], "--delay"),
     ("delay too long", ["--port", "0", "--delay", "5s"], "--delay"),
+    ("delay negative", ["--port", "0", "--delay", "-2ms"], "from 0 to 1 s"),
+    ("delay negative with =", ["--port", "0", "--delay=-2ms"], "from 0 to 1 s"),
     ("rate 0", ["--port", "0", "--rate", "0"], "--rate"),
     ("sensors unknown", ["--port", "0", "--sensors", "sonar"], "--sensors"),
     ("sensors off the grid", ["--port", "0", "--rate", "500", "--sensors", "pose@7Hz"], "--sensors"),

@@ -341,3 +341,138 @@ def test_plant_server_applies_clips_times_out_and_ignores_strangers():
     st = srv.stats
     assert st.sessions == 1 and st.command_timeouts >= 1 and st.commands == 1 and st.dropped["unexpected_peer"] == 1
     assert events[0].startswith("session 1: client 127.0.0.1:") and events[-1].endswith("ended (bye)")
+
+
+# ------------------------------------------------- the plant checked, held states, the figure
+def test_a_plant_with_other_wheels_or_a_lower_torque_limit_is_refused_before_the_loop():
+    four = oc.OmniRobot(oc.RobotParams.four_wheel())
+    io = _Recording(ROBOT, x0=REF.state(0.0))  # 3 wheels
+    with pytest.raises(ConfigError, match=r"^the plant has 3 wheels, the controller 4: "):
+        run(oc.VelocityLoop(four, oc.PIGains(0.2, 2.5), dt=0.02), io, 50.0, 1.0, reference=REF)
+    assert io.written == []  # refused before any command
+    io4 = _Recording(four, x0=REF.state(0.0))
+    with pytest.raises(ConfigError, match=r"^the plant has 4 wheels, the controller 3: "):
+        run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=0.02), io4, 50.0, 1.0, reference=REF)
+    # The plant's stated torque limit: a controller assuming more is refused, less is fine.
+    tmax = ROBOT.params.limits.tau_max
+    weak = _Recording(ROBOT, x0=REF.state(0.0))
+    weak.plant_info = oc.realtime.PlantInfo(3, 0.5 * tmax, 1000.0)
+    with pytest.raises(ConfigError, match=rf"plant's torque limit is {0.5 * tmax:g} N m, the controller's {tmax:g} N m"):
+        run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=0.02), weak, 50.0, 1.0, reference=REF)
+    strong = LocalIO(ROBOT, x0=REF.state(0.0))
+    strong.plant_info = oc.realtime.PlantInfo(3, 2 * tmax, 1000.0)
+    assert run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=0.02), strong, 50.0, 0.1, reference=REF).realtime.outcome == "completed"
+
+
+def test_plant_hello_round_trip_and_urls():
+    p = P.decode(P.encode_plant_hello(4, 1.5, 3, 0.6, 500.0))
+    assert p.kind == P.HELLO and P.parse_plant_hello(p) == (3, 0.6, 500.0)
+    with pytest.raises(P.PacketError, match="plant hello"):
+        P.parse_plant_hello(P.decode(P.encode_hello(1, 2.0, X)))  # a client's hello
+    from omnictrl.realtime import format_url
+
+    assert format_url("::1", 5641) == "udp://[::1]:5641" and format_url("127.0.0.1", 5641) == "udp://127.0.0.1:5641"
+    assert parse_url(format_url("::1", 5641)) == ("::1", 5641)
+
+
+
+def _vline_at(line, t: float) -> bool:
+    x = np.asarray(line.get_xdata(), dtype=float)
+    return x.shape == (2,) and np.allclose(x, t)
+
+
+def test_an_interrupt_in_the_sleep_leaves_the_held_end_state_out_of_the_metrics(tmp_path):
+    from omnictrl.realtime import plot_run
+
+    def stop(k, K):
+        if k == 10:
+            raise KeyboardInterrupt
+
+    rate = 50.0
+    res = run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1 / rate), LocalIO(ROBOT, x0=REF.state(0.0)), rate, 5.0, reference=REF, on_sample=stop)
+    rt = res.realtime
+    assert rt.outcome == "interrupted" and len(res.status) == 10 and rt.stop_time == pytest.approx(0.2)
+    # The end state is the measurement of the last sample again, compared with the reference
+    # one period later: the held state is left out, the other 10 states are in.
+    np.testing.assert_array_equal(res.trajectory.x[10], res.trajectory.x[9])
+    assert rt.tracked.tolist() == [True] * 10 + [False] and rt.last_measurement_time == pytest.approx(0.18)
+    pe = res.position_error
+    assert pe[10] > 5 * pe[:10].max()  # what the false last sample was (the lemniscate moves ~ 4 mm a period)
+    assert res.position_rmse == pytest.approx(np.sqrt(np.mean(pe[:10] ** 2)), rel=1e-12) and res.position_max_error == pytest.approx(pe[:10].max())
+    s = res.summary()
+    assert s["position RMSE [m]"] == res.position_rmse and s["realtime"]["states with a new measurement (the tracking metrics are over them)"] == 10
+    assert np.array_equal(np.load(res.timing_to_npz(tmp_path / "t.npz"))["tracked"], rt.tracked)
+    # The figure: drawn up to the last measurement, the interrupt marked, the last torque dashed.
+    fig, axes = plot_run(res, ROBOT.params)
+    ax_e, ax_t = axes[1], axes[2]
+    assert max(line.get_xdata()[-1] for line in ax_e.get_lines() if len(line.get_xdata()) > 2) == pytest.approx(0.18)
+    assert any(_vline_at(line, 0.2) for line in ax_e.get_lines())
+    assert any("interrupted at 0.200 s" in t.get_text() for t in ax_e.texts)
+    assert any("commanded (not measured)" in t.get_text() for t in ax_t.texts)
+
+
+def test_a_watchdog_stop_reports_the_error_up_to_the_last_measurement():
+    from omnictrl.realtime import plot_run
+
+    rate = 50.0
+    io = LocalIO(ROBOT, x0=REF.state(0.0), fail_after=0.3)
+    res = run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1 / rate), io, rate, 5.0, reference=REF, watchdog_periods=3)
+    rt = res.realtime
+    assert rt.outcome == "watchdog"
+    held = ~rt.tracked
+    assert held[-1] and held.sum() >= 4 and np.array_equal(rt.tracked[:-1], rt.fresh)
+    pe = res.position_error
+    assert pe[held].max() > 3 * pe[~held].max()  # the held states show an error the plant never had
+    assert res.position_max_error == pytest.approx(pe[~held].max())
+    last = int(np.flatnonzero(rt.tracked)[-1])
+    assert rt.last_measurement_time == pytest.approx(res.trajectory.t[last])
+    # The plant's own record ends at its last measurement: its error is over that range only.
+    assert rt.plant_max_error < 0.01
+    fig, axes = plot_run(res, ROBOT.params)
+    ax_t = axes[2]
+    assert any("commanded (no plant)" in t.get_text() for t in ax_t.texts)
+    assert any("watchdog: safe stop" in t.get_text() for t in ax_t.texts)
+    assert any(_vline_at(line, rt.stop_time) for line in ax_t.get_lines())
+
+
+def test_the_plant_server_answers_the_hello_with_its_wheels_and_limit():
+    import threading
+
+    four = oc.OmniRobot(oc.RobotParams.four_wheel())
+    srv = PlantServer(oc.RigidPlant(four), rate_hz=500.0)
+    port = srv.open()
+    th = threading.Thread(target=srv.serve, kwargs=dict(duration=20.0, once=True))
+    th.start()
+    try:
+        with UDPIO("127.0.0.1", port) as io:
+            first = _wait_for(io, lambda m: True)
+            assert io.plant_info == oc.realtime.PlantInfo(4, four.params.limits.tau_max, 500.0) and first.omega.size == 4
+            assert io.dropped["bad_kind"] == 0 and "4 wheels" in repr(srv)
+    finally:
+        th.join(20)
+        srv.close()
+    assert srv.stats.line().startswith("1 session, ")
+
+
+def test_run_makes_no_out_folder_when_it_fails(tmp_path, capsys):
+    from omnictrl.cli import main
+
+    # Nothing listens on this port: the hello goes unanswered.
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    url = f"udp://127.0.0.1:{port}"
+    cases = [
+        (["--controller", "velocity", "--startup-timeout", "0.3"], "no measurement arrived"),
+        (["--controller", "c"], "--library"),
+        (["--controller", "rti", "--library", str(tmp_path)], "--library"),
+        (["--controller", "velocity", "--horizon", "10"], "--horizon"),
+        (["--controller", "rti", "--bandwidth", "5"], "--bandwidth"),
+    ]
+    for args, what in cases:
+        out = tmp_path / "new" / "deeper"
+        assert main(["run", "--connect", url, "--out", str(out), *args]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], err
+        assert not (tmp_path / "new").exists(), args

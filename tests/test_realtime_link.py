@@ -50,7 +50,8 @@ def _wait_line(proc: subprocess.Popen, pattern: str, timeout: float = 60.0) -> r
 class Server:
     def __init__(self, *args: str) -> None:
         self.proc = _omnictrl("serve-plant", "--port", "0", "--duration", "120", *args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-        self.port = int(_wait_line(self.proc, r"udp://127\.0\.0\.1:(\d+)").group(1))
+        m = _wait_line(self.proc, r"\((\d+) wheels, torque limit [\d.]+ N m\) on udp://127\.0\.0\.1:(\d+) .*stops after 120 s")
+        self.wheels, self.port = int(m.group(1)), int(m.group(2))
         self.url = f"udp://127.0.0.1:{self.port}"
 
     def stop(self) -> None:
@@ -163,9 +164,18 @@ def test_killing_the_plant_trips_the_watchdog(server, tmp_path):
     assert rt["outcome"] == "watchdog" and rt["last torques [N m]"] == [0.0, 0.0, 0.0]
     res = oc.ClosedLoopResult.from_npz(out / "result.npz")
     assert res.status[-1] == "stop" and np.array_equal(res.trajectory.u[-1], np.zeros(3))
-    fresh = np.load(out / "timing.npz")["fresh"]
+    timing = np.load(out / "timing.npz")
+    fresh, tracked = timing["fresh"], timing["tracked"]
     assert len(fresh) - 1 - np.flatnonzero(fresh)[-1] <= 3 + 1  # stopped within k (+ the check's sample)
     assert len(res.status) < 60 * 20
+    # The headline is over the states with a new measurement, not the held ones after the
+    # plant died (each a period further from the reference); the plant's own error up to its end.
+    pe = res.position_error
+    assert not tracked[-1] and np.array_equal(tracked[:-1], fresh)
+    assert summary["position RMSE [m]"] == pytest.approx(np.sqrt(np.mean(pe[tracked] ** 2)), rel=1e-9)
+    assert summary["position max error [m]"] == pytest.approx(pe[tracked].max(), rel=1e-9)
+    assert pe[~tracked].max() > pe[tracked].max()
+    assert rt["plant position RMSE at the samples [m]"] < 5e-3 and rt["last new measurement at [s]"] < rt["stop time [s]"]
 
 
 def test_ctrl_c_of_run_exits_cleanly_with_its_result(server, tmp_path):
@@ -187,6 +197,11 @@ def test_ctrl_c_of_run_exits_cleanly_with_its_result(server, tmp_path):
     assert rt["outcome"] == "interrupted" and rt["last torques [N m]"] == [0.0, 0.0, 0.0]
     res = oc.ClosedLoopResult.from_npz(out / "result.npz")
     assert 0 < len(res.status) < 60 * 20
+    # The end state, if held (Ctrl-C in the sleep), is left out of the metrics.
+    tracked = np.load(out / "timing.npz")["tracked"]
+    pe = res.position_error
+    assert tracked.shape == (len(res.status) + 1,) and tracked[:-1].all()
+    assert json.loads((out / "summary.json").read_text())["position RMSE [m]"] == pytest.approx(np.sqrt(np.mean(pe[tracked] ** 2)), rel=1e-9)
     # The server saw the client go: a bye after the zero torques.
     _wait_line(server.proc, r"ended \(bye\)", timeout=10)
 
@@ -202,6 +217,29 @@ def test_the_exported_c_controller_drives_the_plant(server, tmp_path):
     lib = tmp_path / "cvel"
     export.export_c(oc.VelocityLoop(ROBOT, design_pi(ROBOT, 20.0, 60.0), dt=0.05), lib)
     out = tmp_path / "c"
+    # Options of the exported controller are its own; the rate is 1 / its period.
+    for args, msg in ((["--rate", "10"], "--rate = 10.0: must be 20 Hz"), (["--rate", "20", "--bandwidth", "5"], "not read with --controller c")):
+        p = _run(server, out, "--controller", "c", "--library", str(lib), *args)
+        assert p.returncode == 2 and msg in p.stderr and not out.exists(), p.stderr
     p = _run(server, out, "--controller", "c", "--library", str(lib), "--rate", "20", "--T", "3")
     assert p.returncode == 0, p.stderr
     _check_tracks(out, 20.0, 3.0, rmse=5e-3, du_rms=0.1)
+    assert json.loads((out / "summary.json").read_text())["run"]["controller"] == "C export of VelocityLoop"
+
+
+@pytest.mark.parametrize("server", [("--four-wheel",)], indirect=True)
+def test_a_wheel_count_mismatch_is_one_line_before_the_loop(server, tmp_path):
+    """A 4-wheel plant and a 3-wheel controller: refused at the first measurement, nothing written."""
+    assert server.wheels == 4
+    out = tmp_path / "mismatch"
+    p = _run(server, out, "--controller", "velocity", "--rate", "20", "--T", "2")
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.strip().splitlines() == [
+        "omnictrl run: error: the plant has 4 wheels, the controller 3: give both ends the same robot "
+        "(--four-wheel or --params for serve-plant and for run, or the robot of the export)"
+    ]
+    assert not out.exists()
+    # The plant got no command: its session ended with the bye.
+    server.proc.send_signal(signal.SIGINT)
+    rest = server.proc.communicate(timeout=10)[0]
+    assert "ended (bye)" in rest and "1 session, " in rest and " 0 commands applied" in rest, rest

@@ -12,8 +12,8 @@
 
 from __future__ import annotations
 
-from .io import IO, UDPIO, LocalIO, PlantMeasurement, check_host, parse_url
-from .loop import RealtimeResult, RealtimeStats, plot_timing, run
+from .io import IO, UDPIO, LocalIO, PlantInfo, PlantMeasurement, check_host, format_url, parse_url
+from .loop import RealtimeResult, RealtimeStats, check_plant, plot_run, plot_timing, run
 from .packet import DROP_REASONS, PacketError, Receiver
 from .server import PlantServer, ServerStats
 
@@ -22,6 +22,7 @@ __all__ = [
     "IO",
     "LocalIO",
     "PacketError",
+    "PlantInfo",
     "PlantMeasurement",
     "PlantServer",
     "RealtimeResult",
@@ -30,7 +31,10 @@ __all__ = [
     "ServerStats",
     "UDPIO",
     "check_host",
+    "check_plant",
+    "format_url",
     "parse_url",
+    "plot_run",
     "plot_timing",
     "run",
 ]

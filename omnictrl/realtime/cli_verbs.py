@@ -10,9 +10,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import sys
 from pathlib import Path
+
+import numpy as np
 
 from .. import validation as V
 from ..errors import ConfigError
@@ -78,13 +81,16 @@ def add_serve_plant_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plant", choices=("rigid", "mujoco"), default="rigid", help="the rigid model, or MuJoCo contact physics (extra mujoco)")
     p.add_argument("--rate", type=_rate, default=500.0, help="plant steps and measurements per second (Hz)")
     p.add_argument("--loss", type=_loss, default=0.0, help="simulated packet loss probability, each direction")
-    p.add_argument("--delay", type=parse_delay, default=0.0, help="simulated one-way delay, each direction, e.g. 2ms")
+    p.add_argument("--delay", type=parse_delay, default=0.0, help="simulated one-way delay, each direction, e.g. 2ms (0 to 1 s)")
     p.add_argument("--seed", type=_SEED, default=0, help="seed of the simulated loss and the sensor noise")
     p.add_argument("--sensors", default=None, metavar="SPEC", help="sensor readings sent with the measurements, e.g. 'encoders,gyro,pose@10Hz+50ms'")
     p.add_argument("--command-timeout", type=_POS, default=0.2, help="torques go to zero when no command has arrived for this long (s)")
     p.add_argument("--duration", type=_POS, default=None, help="stop after this long (s); default: until Ctrl-C")
     p.add_argument("--once", action="store_true", help="stop when the first client says bye or goes silent")
     _add_robot_args(p)
+    # "--delay -2ms" reaches parse_delay (a one-line "must be ... from 0 to 1 s") rather than
+    # argparse's "expected one argument": no option of this verb looks like a negative number.
+    p._negative_number_matcher = re.compile(r"^-\.?\d")
     p.set_defaults(func=cmd_serve_plant)
 
 
@@ -100,9 +106,9 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate", type=_rate, default=20.0, help="loop rate (Hz); the controller's period is 1 / rate")
     p.add_argument("--T", type=_POS, default=None, help="duration (s); default the reference's duration or period")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="NMPC prediction steps N")
-    p.add_argument("--bandwidth", type=_POS, default=20.0, help="velocity loop: PI crossover (rad/s), as `omnictrl tune`")
-    p.add_argument("--phase-margin", type=_PM, default=60.0, help="velocity loop: PI phase margin (deg), as `omnictrl tune`")
+    p.add_argument("--horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=None, help="--controller rti: NMPC prediction steps N (20 if not given; the C export has its own)")
+    p.add_argument("--bandwidth", type=_POS, default=None, help="--controller velocity: PI crossover (rad/s, 20 if not given), as `omnictrl tune`")
+    p.add_argument("--phase-margin", type=_PM, default=None, help="--controller velocity: PI phase margin (deg, 60 if not given), as `omnictrl tune`")
     p.add_argument("--watchdog", type=_checked(V.integer, int, minimum=1, maximum=1000), default=3, metavar="K", help="safe stop after K periods without a new measurement")
     p.add_argument("--max-age", type=_POS, default=0.1, help="measurements older than this are dropped as stale (s)")
     p.add_argument("--startup-timeout", type=_POS, default=5.0, help="longest wait for the first measurement (s)")
@@ -114,7 +120,7 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
 def cmd_serve_plant(args: argparse.Namespace) -> int:
     from ..cli import _robot
     from ..plants import RigidPlant
-    from .io import check_host
+    from .io import check_host, format_url
     from .server import PlantServer
 
     host = check_host("--host", args.host, allow_remote=args.allow_remote)
@@ -139,9 +145,12 @@ def cmd_serve_plant(args: argparse.Namespace) -> int:
     )
     with server:
         port = server.open()
+        until = f"stops after {args.duration:g} s (or Ctrl-C)" if args.duration is not None else "Ctrl-C to stop"
+        if args.once:
+            until = f"stops when the client leaves{f' or after {args.duration:g} s' if args.duration is not None else ''} (or Ctrl-C)"
         print(
-            f"omnictrl serve-plant: {args.plant} plant on udp://{host}:{port} at {args.rate:g} Hz (loss {args.loss:g}, delay {args.delay * 1e3:g} ms"
-            + (f", sensors {args.sensors}" if args.sensors else "") + "); Ctrl-C to stop",
+            f"omnictrl serve-plant: {args.plant} plant ({server.n} wheels, torque limit {plant.limits.tau_max:g} N m) on {format_url(host, port)} "
+            f"at {args.rate:g} Hz (loss {args.loss:g}, delay {args.delay * 1e3:g} ms" + (f", sensors {args.sensors}" if args.sensors else "") + f"); {until}",
             flush=True,
         )
         try:
@@ -153,19 +162,41 @@ def cmd_serve_plant(args: argparse.Namespace) -> int:
     return 0
 
 
+#: The options of ``run`` that only one controller reads: (option, attribute, controller).
+_OWN_OPTIONS = (("--horizon", "horizon", "rti"), ("--bandwidth", "bandwidth", "velocity"), ("--phase-margin", "phase_margin", "velocity"))
+
+
+def _c_label(ctrl) -> str:
+    """What the C export is, from its manifest: "C export of RTI NMPC N = 20" or "C export of VelocityLoop"."""
+    kind = getattr(ctrl, "kind", None)
+    if kind == "rti":
+        return f"C export of RTI NMPC N = {int(getattr(ctrl, 'N', 0))}"
+    if kind == "velocity":
+        return "C export of VelocityLoop"
+    return f"C export of {kind or 'a controller'}"
+
+
 def _controller(args: argparse.Namespace, robot, period: float):
+    """The controller ``run`` drives and its label; options that it does not read are refused."""
     kind = args.controller
     if kind != "c" and args.library is not None:
         raise ConfigError.field("--library", args.library, "given only with --controller c")
+    if kind != "c":
+        for opt, attr, owner in _OWN_OPTIONS:
+            if getattr(args, attr) is not None and owner != kind:
+                raise ConfigError.field(opt, getattr(args, attr), f"given only with --controller {owner} (--controller {kind} does not read it)")
     if kind == "rti":
         from ..mpc import NMPC
 
-        return NMPC(robot, horizon=args.horizon, dt=period, backend="rti")
+        N = args.horizon if args.horizon is not None else 20
+        return NMPC(robot, horizon=N, dt=period, backend="rti"), f"NMPC (RTI, N = {N})"
     if kind == "velocity":
         from ..tuning import design_pi
         from ..velocity_loop import VelocityLoop
 
-        return VelocityLoop(robot, design_pi(robot, args.bandwidth, args.phase_margin), dt=period)
+        bw = args.bandwidth if args.bandwidth is not None else 20.0
+        pm = args.phase_margin if args.phase_margin is not None else 60.0
+        return VelocityLoop(robot, design_pi(robot, bw, pm), dt=period), "velocity loop (PI + pose feedback + feed-forward)"
     if args.library is None:
         raise ConfigError.field("--library", None, "the export folder of the C controller with --controller c (omnictrl export --out DIR)")
     lib = Path(args.library)
@@ -176,20 +207,65 @@ def _controller(args: argparse.Namespace, robot, period: float):
     except ImportError as exc:
         raise ConfigError.field("--controller", "c", f"a controller whose loader is installed: omnictrl.export.load_c is not available ({exc})") from None
     ctrl = load_c(str(lib))
+    label = _c_label(ctrl)
+    for opt, attr, _owner in _OWN_OPTIONS:
+        if getattr(args, attr) is not None:
+            fixed = f"the exported horizon N = {int(getattr(ctrl, 'N', 0))}" if attr == "horizon" and getattr(ctrl, "kind", None) == "rti" else "the exported settings"
+            raise ConfigError(f"{opt} {getattr(args, attr)!r}: not read with --controller c: the {label} runs with {fixed} (export again to change them)")
     dt = getattr(ctrl, "dt", None)
     if dt is None or abs(float(dt) - period) > 1e-9 * period:
-        raise ConfigError.field("--rate", args.rate, f"1 / the C controller's period ({dt} s)")
-    return ctrl
+        need = f"{1.0 / float(dt):g} Hz, the rate of the C controller's period {float(dt):g} s" if dt else "the rate of the C controller's period"
+        raise ConfigError.field("--rate", args.rate, f"{need} ({label})")
+    return ctrl, label
+
+
+def _check_out(path: object) -> Path:
+    """``--out`` checked as :func:`omnictrl.validation.output_dir` does, but left as it was:
+    the folder is made only when there is something to write in it."""
+    if not isinstance(path, (str, os.PathLike)) or str(path) == "":
+        return V.output_dir("--out", path)  # refuses it
+    p = Path(path)
+    made = []
+    q = p
+    while not q.exists() and q != q.parent:
+        made.append(q)
+        q = q.parent
+    try:
+        V.output_dir("--out", p)
+    finally:
+        for d in made:  # the deepest first: only what the check made
+            try:
+                d.rmdir()
+            except OSError:
+                pass
+    return p
+
+
+def _write_run(res, robot, out: Path, title: str, settings: dict) -> None:
+    """closed_loop.csv/png (the stop marked), summary.json, timing.png, result.npz, timing.npz."""
+    from ..fileio import savefig, write_json
+    from .loop import plot_run, plot_timing
+
+    res.to_csv(out / "closed_loop.csv")
+    write_json(out / "summary.json", res.summary() | {"run": settings})
+    fig, _ = plot_run(res, robot.params, title=title)
+    savefig(fig, out / "closed_loop.png", dpi=100)
+    (out / "estimation.png").unlink(missing_ok=True)  # from an earlier run with an estimator
+    fig, _ = plot_timing(res, title=title.split(" over ")[0])
+    savefig(fig, out / "timing.png", dpi=100)
+    res.to_npz(out / "result.npz")
+    res.timing_to_npz(out / "timing.npz")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..cli import _Progress, _reference, _robot, _write_closed_loop
-    from ..fileio import savefig
-    from .io import UDPIO, parse_url
-    from .loop import plot_timing, run
+    from ..cli import _Progress, _reference, _robot
+    from .io import UDPIO, format_url, parse_url
+    from .loop import run
 
+    # Everything is checked, and the plant reached and matched, before --out is made.
     host, port = parse_url(args.connect, allow_remote=args.allow_remote)
-    out = V.output_dir("--out", args.out)
+    url = format_url(host, port)
+    _check_out(args.out)
     robot = _robot(args)
     ref = _reference(args, robot)
     period = 1.0 / args.rate
@@ -201,8 +277,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if abs(K * period - T) > 1e-9 * T:
         print(f"omnictrl: note: --T {T:g} s rounded to {K * period:g} s, a whole number of periods (--rate {args.rate:g} Hz)", file=sys.stderr)
     T = K * period
-    ctrl = _controller(args, robot, period)
-    label = {"rti": f"NMPC (RTI, N = {args.horizon})", "velocity": "velocity loop (PI + pose feedback + feed-forward)", "c": "C-exported controller"}[args.controller]
+    ctrl, label = _controller(args, robot, period)
     with UDPIO(host, port, x0=ref.state(0.0), max_age=args.max_age, allow_remote=args.allow_remote) as io:
         res = run(
             ctrl, io, args.rate, T, reference=ref, watchdog_periods=args.watchdog, startup_timeout=args.startup_timeout,
@@ -210,19 +285,24 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         sent = io.counters.sent
     rt = res.realtime
+    out = V.output_dir("--out", args.out)
     settings = {
-        "connect": f"udp://{host}:{port}", "controller": label, "rate [Hz]": args.rate, "T [s]": T, "reference": ref.name or args.reference,
+        "connect": url, "controller": label, "rate [Hz]": args.rate, "T [s]": T, "reference": ref.name or args.reference,
         "watchdog periods": args.watchdog, "max age [s]": args.max_age, "packets sent": sent,
     }
-    _write_closed_loop(res, robot, out, f"{res.name} over udp://{host}:{port} on the {ref.name or args.reference}: {rt.outcome}", run=settings)
-    fig, _ = plot_timing(res)
-    savefig(fig, out / "timing.png", dpi=100)
-    res.to_npz(out / "result.npz")
-    res.timing_to_npz(out / "timing.npz")
+    plant = f"RMSE {rt.plant_rmse * 1e3:.3f} mm (max {rt.plant_max_error * 1e3:.3f} mm)" if math.isfinite(rt.plant_rmse) else "n/a (no plant record)"
+    n_tr = int(rt.tracked.sum()) if rt.tracked is not None else len(res.status) + 1
+    held = len(res.status) + 1 - n_tr
+    upto = f" up to the last measurement at t = {rt.last_measurement_time:.3f} s" if rt.outcome != "completed" and rt.last_measurement_time is not None else ""
+    age = float(np.median(rt.age)) * 1e3 if rt.age.size else 0.0
+    title = f"{res.name} over {url} on the {ref.name or args.reference}: {rt.outcome}; tracking error (the plant at the sample times) {plant}{upto}"
+    _write_run(res, robot, out, title, settings)
     wrote = f"wrote closed_loop.csv/png, timing.png, result.npz, timing.npz, summary.json to {out}"
-    plant = f"{rt.plant_rmse * 1e3:.3f} mm (max {rt.plant_max_error * 1e3:.3f} mm)" if math.isfinite(rt.plant_rmse) else "n/a"
     print(
-        f"position RMSE as measured {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), of the plant at the samples {plant}, "
+        f"tracking error (the plant at the sample times){upto}: position {plant}; "
+        f"as measured (the state the controller used, a median {age:.1f} ms old, against the reference at the sample time"
+        + (f"; {held} held state{'' if held == 1 else 's'} left out" if held else "")
+        + f"): position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
         f"heading RMSE {res.heading_rmse:.2e} rad; {rt.line()}; {wrote}"
     )
     if rt.outcome == "watchdog":

@@ -25,7 +25,7 @@ from .. import validation as V
 from ..errors import ConfigError
 from . import packet as P
 
-__all__ = ["IO", "LocalIO", "PlantMeasurement", "UDPIO", "check_host", "parse_url"]
+__all__ = ["IO", "LocalIO", "PlantInfo", "PlantMeasurement", "UDPIO", "check_host", "format_url", "parse_url"]
 
 #: Datagrams read per ``read()`` at most (a bound on the time one call takes).
 MAX_DRAIN = 1000
@@ -66,6 +66,25 @@ class PlantMeasurement:
     omega: np.ndarray
     u_applied: np.ndarray
     sensors: tuple = ()
+
+
+@dataclass(frozen=True)
+class PlantInfo:
+    """What the plant says about itself in its answer to the hello.
+
+    Attributes
+    ----------
+    n_wheels : int
+        Its wheel count (the length of a command it accepts).
+    tau_max : float
+        Its torque limit (N m): it clips every command to it.
+    rate_hz : float
+        Its steps and measurements per second (Hz).
+    """
+
+    n_wheels: int
+    tau_max: float
+    rate_hz: float
 
 
 @runtime_checkable
@@ -112,6 +131,12 @@ def parse_url(url: object, *, allow_remote: bool = False, name: str = "--connect
     if u.scheme != "udp" or not u.hostname or port is None or not 1 <= port <= 65535 or u.path not in ("", "/") or u.query or u.fragment:
         raise ConfigError.field(name, url, allowed)
     return check_host(name, u.hostname, allow_remote=allow_remote), port
+
+
+def format_url(host: str, port: int) -> str:
+    """``udp://HOST:PORT``, an IPv6 host in brackets (``udp://[::1]:5600``), as
+    :func:`parse_url` reads it."""
+    return f"udp://[{host}]:{port}" if ":" in host else f"udp://{host}:{port}"
 
 
 def _family(host: str) -> int:
@@ -177,7 +202,9 @@ class UDPIO:
     Notes
     -----
     The first ``read()`` sends the hello (so a simulated plant starts when the loop is ready
-    for it), repeated every ``hello_interval`` until a measurement arrives. The socket is
+    for it), repeated every ``hello_interval`` until a measurement arrives. The plant's answer
+    to the hello (its wheel count and torque limit, :class:`PlantInfo`) is kept in
+    :attr:`plant_info` (None until it arrives, or from a bridge that sends none). The socket is
     non-blocking: ``read()`` drains what has arrived (at most
     :data:`MAX_DRAIN` datagrams) and returns at once; ``write()`` waits at most 5 ms for room
     in the send buffer. Datagrams from any other address than ``(host, port)``, malformed,
@@ -205,7 +232,8 @@ class UDPIO:
         self.keep_log = V.flag("keep_log", keep_log)
         self.peer = (self.host, self.port)
         shared = ipaddress.ip_address(self.host).is_loopback
-        self.receiver = P.Receiver(peer=self.peer, kinds=(P.MEASUREMENT,), max_age=self.max_age, shared_clock=shared)
+        self.receiver = P.Receiver(peer=self.peer, kinds=(P.MEASUREMENT, P.HELLO), max_age=self.max_age, shared_clock=shared)
+        self.plant_info: PlantInfo | None = None
         self.counters = _Counters()
         self._seq = 0
         self._sock: socket.socket | None = _nonblocking_socket(self.host)
@@ -218,7 +246,7 @@ class UDPIO:
         self._last_hello = -math.inf
 
     def __repr__(self) -> str:
-        return f"UDPIO(udp://{self.host}:{self.port}, {self.counters.received} received, {self.receiver.total_dropped} dropped)"
+        return f"UDPIO({format_url(self.host, self.port)}, {self.counters.received} received, {self.receiver.total_dropped} dropped)"
 
     def __enter__(self) -> UDPIO:
         return self
@@ -265,8 +293,11 @@ class UDPIO:
             except OSError:  # e.g. ICMP port unreachable reported on the socket
                 continue
             now = time.monotonic()
-            got = self.receiver.accept(data, addr, now, P.parse_measurement)
+            got = self.receiver.accept(data, addr, now, lambda p: P.parse_plant_hello(p) if p.kind == P.HELLO else P.parse_measurement(p))
             if got is None:
+                continue
+            if got[0].kind == P.HELLO:
+                self.plant_info = PlantInfo(*got[1])
                 continue
             p, (t, x, om, u, sensors) = got
             m = PlantMeasurement(p.seq, p.stamp, now, t, x, om, u, sensors)
@@ -334,6 +365,7 @@ class LocalIO:
         self.dropped: dict[str, int] = dict.fromkeys(P.DROP_REASONS, 0)
         self.log: list[PlantMeasurement] = []
         self.writes = 0
+        self.plant_info = PlantInfo(self.n, float(self.plant.limits.tau_max), 1.0 / self.h)
 
     def read(self) -> PlantMeasurement | None:
         now = time.monotonic()

@@ -22,7 +22,7 @@ from ..trajectory import Trajectory
 from .io import IO, PlantMeasurement
 from .packet import DROP_REASONS
 
-__all__ = ["RealtimeResult", "RealtimeStats", "plot_timing", "run"]
+__all__ = ["RealtimeResult", "RealtimeStats", "check_plant", "plot_run", "plot_timing", "run"]
 
 #: How the run ended (:attr:`RealtimeStats.outcome`).
 OUTCOMES = ("completed", "watchdog", "interrupted")
@@ -73,9 +73,19 @@ class RealtimeStats:
     missing : int
         Sequence numbers skipped between accepted measurements (lost on the way or dropped).
     plant_rmse, plant_max_error : float
-        Position error of the plant against the reference *at the sample times*, from the
-        plant's own record (``fine``, interpolated) rather than from the measurements, which
-        are up to a plant step plus the link's delay old when used (m).
+        The tracking error: position error of the plant against the reference *at the sample
+        times*, from the plant's own record (``fine``, interpolated), up to its last
+        measurement (m). The result's ``position_rmse`` instead compares the measurement each
+        sample used, up to a plant step plus the link's delay old, with the reference at the
+        sample's time: larger by about the speed times that age.
+    tracked : numpy.ndarray of bool, shape (K+1,), optional
+        The states of the trajectory that are a measurement which arrived for that sample
+        (the last: one that arrived for the end of the run); held measurements (no new one,
+        after a lost packet, after the plant stopped, at an interrupt) are not, and the
+        result's tracking metrics leave them out.
+    last_measurement_time : float or None
+        Loop time of the last sample with a new measurement (s): after it, the torques
+        went out with no measurement showing that a plant applied them.
     """
 
     rate_hz: float
@@ -94,6 +104,8 @@ class RealtimeStats:
     missing: int = 0
     plant_rmse: float = math.nan
     plant_max_error: float = math.nan
+    tracked: np.ndarray | None = None
+    last_measurement_time: float | None = None
 
     @property
     def period(self) -> float:
@@ -119,6 +131,8 @@ class RealtimeStats:
             "samples": int(self.jitter.size),
             "late samples": int(self.late),
             "samples without a new measurement": self.held_samples,
+            "states with a new measurement (the tracking metrics are over them)": None if self.tracked is None else int(np.sum(self.tracked)),
+            "last new measurement at [s]": self.last_measurement_time,
             "jitter [ms]": stats(self.jitter),
             "compute [ms]": stats(self.compute),
             "cycle [ms]": stats(self.cycle),
@@ -126,6 +140,11 @@ class RealtimeStats:
             "measurements received": int(self.received),
             "measurements missing (sequence gaps)": int(self.missing),
             "plant position RMSE at the samples [m]": _finite_or_none(self.plant_rmse),
+            "which is the tracking error": (
+                "'plant position RMSE at the samples [m]' (the plant's own record at the sample times, up to its last measurement); "
+                "the top-level 'position RMSE [m]' is as measured: the measurement each sample used, a plant step plus the link's delay old, "
+                "against the reference at the sample's time (over the states with a new measurement)"
+            ),
             "plant position max error at the samples [m]": _finite_or_none(self.plant_max_error),
             "dropped packets": {k: int(v) for k, v in self.dropped.items() if v},
             "dropped packets total": int(sum(self.dropped.values())),
@@ -154,13 +173,56 @@ class RealtimeResult(ClosedLoopResult):
     ``realtime`` holds the loop's timing and link statistics. ``summary()``, ``to_json`` and
     the ``summary_json`` of ``to_npz`` include them; :meth:`timing_to_npz` writes the
     per-sample timing arrays.
+
+    The tracking metrics (``position_rmse``, ``position_max_error``, ``heading_rmse``,
+    ``heading_max_error``) are over the states with a new measurement
+    (:attr:`RealtimeStats.tracked`): a held measurement (after a lost packet, after the plant
+    stopped answering, at an interrupt) compared with the reference at a later time would
+    show an error the plant never had. They are *as measured*; the tracking error of the
+    plant itself at the sample times is :attr:`RealtimeStats.plant_rmse`.
     """
 
     realtime: RealtimeStats | None = None
 
     def __repr__(self) -> str:
         base = super().__repr__()
-        return base if self.realtime is None else f"{base}\n  realtime {self.realtime.line()}"
+        rt = self.realtime
+        if rt is None:
+            return base
+        n = int(np.sum(self._tracked())) if isinstance(self._tracked(), np.ndarray) else self.trajectory.x.shape[0]
+        plant = f"{rt.plant_rmse * 1e3:.4g} mm (max {rt.plant_max_error * 1e3:.4g} mm)" if math.isfinite(rt.plant_rmse) else "n/a"
+        return (
+            f"{base}\n  tracking error (the plant at the sample times) RMSE {plant}; as measured, over the {n} states with a new "
+            f"measurement: RMSE {self.position_rmse * 1e3:.4g} mm (max {self.position_max_error * 1e3:.4g} mm)\n  realtime {rt.line()}"
+        )
+
+    def _tracked(self) -> np.ndarray | slice:
+        """The states the tracking metrics are over (all without the statistics)."""
+        m = None if self.realtime is None else self.realtime.tracked
+        if m is None:
+            return slice(None)
+        m = np.asarray(m, dtype=bool)
+        return m if m.shape == (self.trajectory.x.shape[0],) and m.any() else slice(None)
+
+    @property
+    def position_rmse(self) -> float:
+        """RMS distance from the reference over the states with a new measurement (m)."""
+        return float(np.sqrt(np.mean(self.position_error[self._tracked()] ** 2)))
+
+    @property
+    def position_max_error(self) -> float:
+        """Largest distance from the reference at a state with a new measurement (m)."""
+        return float(self.position_error[self._tracked()].max())
+
+    @property
+    def heading_rmse(self) -> float:
+        """RMS heading error over the states with a new measurement (rad)."""
+        return float(np.sqrt(np.mean(self.heading_error[self._tracked()] ** 2)))
+
+    @property
+    def heading_max_error(self) -> float:
+        """Largest absolute heading error at a state with a new measurement (rad)."""
+        return float(np.abs(self.heading_error[self._tracked()]).max())
 
     def summary(self) -> dict:
         out = super().summary()
@@ -169,11 +231,15 @@ class RealtimeResult(ClosedLoopResult):
         return out
 
     def timing_to_npz(self, path: str | Path) -> Path:
-        """The per-sample timing (``jitter``, ``compute``, ``cycle``, ``age``, ``fresh``, s) as ``.npz``."""
+        """The per-sample timing (``jitter``, ``compute``, ``cycle``, ``age``, ``fresh``, s) and
+        ``tracked`` (per state, K+1: the states the tracking metrics are over) as ``.npz``."""
         rt = self.realtime
         if rt is None:
             raise ConfigError.field("realtime", None, "the statistics of a real-time run")
-        return savez(Path(path), jitter=rt.jitter, compute=rt.compute, cycle=rt.cycle, age=rt.age, fresh=rt.fresh, rate_hz=np.array(rt.rate_hz))
+        tracked = np.ones(self.trajectory.x.shape[0], dtype=bool) if rt.tracked is None else np.asarray(rt.tracked, dtype=bool)
+        return savez(
+            Path(path), jitter=rt.jitter, compute=rt.compute, cycle=rt.cycle, age=rt.age, fresh=rt.fresh, tracked=tracked, rate_hz=np.array(rt.rate_hz)
+        )
 
 
 def _limits(controller: object, limits: Limits | None) -> Limits:
@@ -188,6 +254,36 @@ def _limits(controller: object, limits: Limits | None) -> Limits:
     if isinstance(getattr(params, "limits", None), Limits):
         return params.limits
     raise ConfigError.field("limits", None, "given: the controller has no limits or robot to take the torque limit from")
+
+
+def check_plant(io: IO, first: PlantMeasurement, n_wheels: int, tau_max: float) -> None:
+    """Refuse a plant that does not match the controller, before the loop starts.
+
+    The wheel count is that of the first measurement (and of the plant's answer to the hello,
+    ``io.plant_info``, when the IO has one); the plant's torque limit, when it states one,
+    must be at least the controller's ``tau_max`` (N m): the plant clips every command to its
+    own limit, which a controller assuming a larger one does not know.
+
+    Raises
+    ------
+    ConfigError
+        One line naming both values.
+    """
+    info = getattr(io, "plant_info", None)
+    nw = int(np.size(first.omega))
+    if info is not None and int(getattr(info, "n_wheels", nw)) != nw:
+        nw = int(info.n_wheels)
+    if nw != int(n_wheels):
+        raise ConfigError(
+            f"the plant has {nw} wheels, the controller {int(n_wheels)}: give both ends the same robot "
+            "(--four-wheel or --params for serve-plant and for run, or the robot of the export)"
+        )
+    plant_tau = getattr(info, "tau_max", None)
+    if plant_tau is not None and float(tau_max) > float(plant_tau) * (1 + 1e-9):
+        raise ConfigError(
+            f"the plant's torque limit is {float(plant_tau):g} N m, the controller's {float(tau_max):g} N m: give both ends the same robot "
+            "(--params), or the controller a limit no larger than the plant's"
+        )
 
 
 def _sleep_until(deadline: float) -> None:
@@ -303,6 +399,7 @@ def run(
     U, Ucmd, Y = np.zeros((K, n)), np.zeros((K, n)), np.empty((K, 6))
     jitter, compute, cycle, age = np.zeros(K), np.zeros(K), np.zeros(K), np.zeros(K)
     fresh = np.zeros(K, dtype=bool)
+    seq_used = np.zeros(K, dtype=np.int64)  # the sequence number of the measurement each sample used
     status: list[str] = []
     messages: list[str] = []
     late = 0
@@ -323,6 +420,7 @@ def run(
     except KeyboardInterrupt:
         _write_safely(io, zeros)
         raise
+    check_plant(io, m, n, tmax)
     start = time.monotonic()
     first_t = m.t
     last, last_new = m, start
@@ -338,6 +436,7 @@ def run(
             if got is not None:
                 last, last_new = got, time.monotonic()
             fresh[k] = k == 0 or got is not None
+            seq_used[k] = last.seq
             x = last.x
             age[k] = time.monotonic() - last.stamp
             X[k], W[k], Y[k] = x, last.omega, x
@@ -399,6 +498,10 @@ def run(
         status, messages = ["stop"], ["interrupted before the first command"]
         U[0] = Ucmd[0] = zeros
     X[Kd], W[Kd] = last.x, last.omega
+    # The end state is a measurement only if a new one arrived after the last sample's (at
+    # the end of the run; not after a watchdog stop, nor at an interrupt during the sleep).
+    fresh_end = k_done > 0 and int(last.seq) != int(seq_used[Kd - 1])
+    tracked = np.concatenate([fresh[:Kd], [fresh_end]]) if k_done > 0 else np.array([True, False])
     t = np.arange(Kd + 1) * period
     traj = Trajectory(t=t, x=X[: Kd + 1].copy(), u=U[:Kd].copy(), omega=W[: Kd + 1].copy(), name=name)
     log = [r for r in (getattr(io, "log", None) or []) if r.t >= first_t]
@@ -422,6 +525,8 @@ def run(
         missing=int(getattr(getattr(io, "receiver", None), "missing", 0)),
         plant_rmse=plant_rmse,
         plant_max_error=plant_max,
+        tracked=tracked,
+        last_measurement_time=float(t[np.flatnonzero(tracked)[-1]]),
     )
     return RealtimeResult(
         trajectory=traj, reference=ref_t, measured=Y[:Kd].copy(), commanded=Ucmd[:Kd].copy(), status=status[:Kd],
@@ -488,3 +593,61 @@ def plot_timing(result: RealtimeResult, *, title: str = ""):
     head = title or result.name
     fig.suptitle(f"{head}: {rt.outcome}, {rt.late} late of {rt.jitter.size} samples, {rt.held_samples} without a new measurement", fontsize=10)
     return fig, list(axes)
+
+
+def plot_run(result: RealtimeResult, params, *, title: str = ""):
+    """:func:`omnictrl.plotting.plot_closed_loop` of a real-time run, with where it stopped.
+
+    The run is drawn up to its last state with a new measurement (a held measurement at the
+    end, after the plant stopped answering or at an interrupt, would show an error the plant
+    never had); held states before it are marked on the position error. A run stopped by the
+    watchdog or an interrupt has a vertical line and a label at the stop on every time axis,
+    and the torques sent after the last new measurement are drawn dashed on a shaded span,
+    labelled "commanded (no plant)" after a watchdog stop (nothing showed a plant applying
+    them) or "commanded (not measured)" after an interrupt. Returns ``(fig, axes)`` as
+    ``plot_closed_loop``.
+    """
+    import dataclasses
+
+    from ..plotting import _legend_right, plot_closed_loop
+
+    rt = result.realtime
+    if rt is None:
+        raise ConfigError.field("result.realtime", None, "the statistics of a real-time run (omnictrl.realtime.run)")
+    tr = result.trajectory
+    t = tr.t
+    tracked = None if rt.tracked is None or len(rt.tracked) != len(t) else np.asarray(rt.tracked, dtype=bool)
+    e = len(t) - 1 if tracked is None or not tracked.any() else int(np.flatnonzero(tracked)[-1])
+    shown = result
+    if 1 <= e < len(t) - 1:
+        shown = dataclasses.replace(
+            result,
+            trajectory=Trajectory(t=t[: e + 1], x=tr.x[: e + 1], u=tr.u[:e], omega=tr.omega[: e + 1], name=tr.name),
+            reference=result.reference[: e + 1], measured=result.measured[:e], commanded=result.commanded[:e], status=list(result.status[:e]),
+            solve_times=result.solve_times[:e], messages=list(result.messages[:e]), realtime=dataclasses.replace(rt, tracked=tracked[: e + 1]),
+        )
+    else:
+        e = len(t) - 1
+    fig, axes = plot_closed_loop(shown, params, title=title)
+    _, ax_e, ax_t, _, _, ax_w, ax_he = axes
+    if tracked is not None and not np.all(tracked[: e + 1]):
+        held = ~tracked[: e + 1]
+        ax_e.plot(t[: e + 1][held], shown.position_error[held] * 1e3, "x", color="0.4", ms=5, label="held (no new measurement; not in the RMSE)")
+        _legend_right(ax_e)
+    if e < len(t) - 1:
+        no_plant = rt.outcome == "watchdog"
+        what = "commanded (no plant)" if no_plant else "commanded (not measured)"
+        ax_t.axvspan(t[e], t[-1], color="0.88", zorder=0)
+        u = np.vstack([tr.u[e:], tr.u[-1:]])
+        for i in range(u.shape[1]):
+            ax_t.step(t[e:], u[:, i], where="post", ls="--", lw=1, color=f"C{i}", alpha=0.7, label=what if i == 0 else None)
+        ax_t.text(t[e], 0.04, f" {what}", transform=ax_t.get_xaxis_transform(), ha="left", va="bottom", fontsize=8, color="0.3")
+        _legend_right(ax_t)
+    if rt.outcome != "completed" and rt.stop_time is not None:
+        what = {"watchdog": f"watchdog: safe stop at {rt.stop_time:.3f} s", "interrupted": f"interrupted at {rt.stop_time:.3f} s"}[rt.outcome]
+        for ax in (ax_e, ax_he, ax_t, ax_w):
+            ax.axvline(rt.stop_time, color="r", ls="--", lw=1.2)
+        for ax in (ax_e, ax_t):
+            ax.text(rt.stop_time, 0.96, what + " ", transform=ax.get_xaxis_transform(), ha="right", va="top", fontsize=8, color="r", rotation=90)
+        ax_w.set_xlim(min(ax_w.get_xlim()[0], t[0]), max(ax_w.get_xlim()[1], t[-1] + 0.02 * (t[-1] - t[0])))
+    return fig, axes

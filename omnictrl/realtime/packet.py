@@ -15,8 +15,12 @@ Every datagram is one packet (little-endian, :mod:`struct`)::
 
 Payloads (float64 unless said):
 
-- ``hello``: empty, or 6 values: the start state ``x0`` a *simulated* plant is reset to (a
-  real robot ignores it).
+- ``hello`` from the client: empty, or 6 values: the start state ``x0`` a *simulated* plant
+  is reset to (a real robot ignores it).
+- ``hello`` from the plant (its answer to each hello, before the first measurement; a bridge
+  may send none): 3 values: the wheel count, the torque limit (N m) and the plant's rate
+  (Hz), so that the client checks them before its loop starts (a measurement carries the
+  wheel count too).
 - ``command``: ``n`` wheel torques (N m), ``1 <= n <= MAX_WHEELS``.
 - ``measurement``: ``uint8 n, uint8 blocks, uint16 0``; the plant time (s); the state
   ``[X, Y, phi, Xdot, Ydot, phidot]``; ``n`` wheel speeds (rad/s); the ``n`` torques the plant
@@ -58,9 +62,11 @@ __all__ = [
     "encode_command",
     "encode_hello",
     "encode_measurement",
+    "encode_plant_hello",
     "parse_command",
     "parse_hello",
     "parse_measurement",
+    "parse_plant_hello",
 ]
 
 MAGIC = b"OCRT"
@@ -184,6 +190,22 @@ def parse_hello(p: Packet) -> np.ndarray | None:
     if a.size not in (0, 6):
         raise PacketError("bad_payload", f"hello: {a.size} values (0 or 6)")
     return a if a.size else None
+
+
+def encode_plant_hello(seq: int, stamp: float, n_wheels: int, tau_max: float, rate_hz: float) -> bytes:
+    """The plant's answer to a hello: its wheel count, torque limit (N m) and rate (Hz)."""
+    a = np.array([n_wheels, tau_max, rate_hz], dtype="<f8")
+    if not (1 <= n_wheels <= MAX_WHEELS and np.all(np.isfinite(a)) and tau_max > 0 and rate_hz > 0):
+        raise ValueError(f"plant hello {a.tolist()}: must be 1 to {MAX_WHEELS} wheels, a positive torque limit and rate")
+    return encode(HELLO, seq, stamp, a.tobytes())
+
+
+def parse_plant_hello(p: Packet) -> tuple[int, float, float]:
+    """``(n_wheels, tau_max, rate_hz)`` of the plant's hello, checked."""
+    a = _floats(p.payload, "plant hello")
+    if a.size != 3 or a[0] != round(a[0]) or not 1 <= a[0] <= MAX_WHEELS or a[1] <= 0 or a[2] <= 0:
+        raise PacketError("bad_payload", f"plant hello: {a.tolist()} (3 values: wheel count, torque limit > 0, rate > 0)")
+    return int(a[0]), float(a[1]), float(a[2])
 
 
 def encode_command(seq: int, stamp: float, u: np.ndarray) -> bytes:

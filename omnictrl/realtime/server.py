@@ -1,7 +1,8 @@
 """The plant server: a plant stepping in real time in its own process, behind a UDP socket.
 
 ``omnictrl serve-plant`` runs :meth:`PlantServer.serve`. The server waits for a hello,
-resets the plant (to the start state the hello asks for, if any), then steps it on the
+resets the plant (to the start state the hello asks for, if any), answers with a hello of
+its own (its wheel count, torque limit and rate: the client checks them), then steps it on the
 monotonic clock at ``rate_hz`` and sends a measurement to that client after every step. It
 applies the latest valid command from that client (zero torque before the first one, and
 again when none has arrived for ``command_timeout``). Packet loss and delay are simulated on
@@ -25,7 +26,7 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError
 from . import packet as P
-from .io import check_host, send_bounded
+from .io import check_host, format_url, send_bounded
 
 __all__ = ["PlantServer", "ServerStats"]
 
@@ -51,7 +52,7 @@ class ServerStats:
     def line(self) -> str:
         drops = {k: v for k, v in self.dropped.items() if v}
         return (
-            f"{self.sessions} sessions, {self.ticks} plant steps ({self.late_ticks} caught up late), {self.sent} measurements sent, "
+            f"{self.sessions} session{'' if self.sessions == 1 else 's'}, {self.ticks} plant steps ({self.late_ticks} caught up late), {self.sent} measurements sent, "
             f"{self.commands} commands applied, {self.command_timeouts} command timeouts, simulated loss {self.lost_out} out / {self.lost_in} in"
             + (f", dropped {', '.join(f'{k} {v}' for k, v in drops.items())}" if drops else "")
         )
@@ -130,7 +131,7 @@ class PlantServer:
         self._stop = False
 
     def __repr__(self) -> str:
-        return f"PlantServer({type(self.plant).__name__} on udp://{self.host}:{self.port} at {self.rate_hz:g} Hz, loss {self.loss:g}, delay {self.delay * 1e3:g} ms)"
+        return f"PlantServer({type(self.plant).__name__}, {self.n} wheels, on {format_url(self.host, self.port)} at {self.rate_hz:g} Hz, loss {self.loss:g}, delay {self.delay * 1e3:g} ms)"
 
     def open(self) -> int:
         """Bind the socket; returns the port (the one chosen when ``port`` was 0)."""
@@ -247,6 +248,7 @@ class PlantServer:
                     start, ticks, u, last_cmd, last_heard, timed_out = now, 0, np.zeros(self.n), -math.inf, now, True
                     self.stats.sessions += 1
                     say(f"session {self.stats.sessions}: client {peer[0]}:{peer[1]} connected")
+                    self._send_info(peer, seq := seq + 1, outq, order := order + 1)
                     self._send_measurement(sock, peer, seq := seq + 1, u, [], outq, order := order + 1)
                     continue
                 got = recv.accept(data, addr, now, lambda p: P.parse_command(p, self.n) if p.kind == P.COMMAND else None)
@@ -261,7 +263,8 @@ class PlantServer:
                     u = np.clip(cmd, -tmax, tmax)
                     last_cmd, timed_out = now, False
                     self.stats.commands += 1
-                # a repeated hello within the session changes nothing
+                elif p.kind == P.HELLO:  # a repeated hello changes nothing but is answered
+                    self._send_info(peer, seq := seq + 1, outq, order := order + 1)
             if peer is not None and now - last_heard > self.client_timeout:
                 end_session(f"silent for {self.client_timeout:g} s")
             if peer is not None:
@@ -290,6 +293,14 @@ class PlantServer:
         for reason, v in recv.dropped.items():
             self.stats.dropped[reason] += v
         return self.stats
+
+    def _send_info(self, peer, seq: int, outq: list, order: int) -> None:
+        """Queue the answer to a hello: wheel count, torque limit (N m) and rate (Hz)."""
+        data = P.encode_plant_hello(seq, time.monotonic(), self.n, float(self.plant.limits.tau_max), self.rate_hz)
+        if self._lost():
+            self.stats.lost_out += 1
+            return
+        heapq.heappush(outq, (time.monotonic() + self.delay, order, data, peer))
 
     def _send_measurement(self, sock, peer, seq: int, applied: np.ndarray, blocks: list, outq: list, order: int) -> None:
         """Queue a measurement of the plant now (it leaves after the simulated delay)."""
