@@ -53,7 +53,7 @@ def main(argv=None) -> int:
                 worst = max(worst, wall)
             z = ", ".join(f"{nm} {(ident.values[nm] - getattr(truth, nm)) / ident.std[nm]:+.2f}" for nm in EST)
             rows.append([method, call, fmt_time(wall), fmt_time(ident.solve_time), ident.iterations, ident.status, z])
-    print(f"identify from {args.T:g} s at {1 / args.dt:g} Hz ({log.K} samples, wheel angles + gyro), {machine()}")
+    print(f"identify from {args.T:g} s at {1 / args.dt:g} Hz ({log.rows} samples, wheel angles + gyro), {machine()}")
     print(f"excitation design (multisine): {fmt_time(t_ex)}")
     print(table(["method", "call", "wall", "IPOPT", "iterations", "status", "(estimate - truth) / std"], rows))
     print(f"target: at most 5 s for multiple shooting: worst {worst:.2f} s -> {'met' if worst <= 5.0 else 'NOT met'}")

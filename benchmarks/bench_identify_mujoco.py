@@ -4,7 +4,7 @@
   MujocoPlant, logged by ``record`` with white noise (wheel angles 1e-4 rad, wheel speeds
   1e-2 rad/s, gyro 1e-3 rad/s, pose 1 mm).
 - ``oc.identify`` of ``m, Iz, J, friction`` in several settings (multiple-shooting segment
-  length, the estimated set, and the multisine together with a lemniscate of its own,
+  length, the estimated set (also with ``yaw_damping``), and the multisine together with a lemniscate of its own,
   amplitude 0.4 m, period 8 s, under feed-forward), against ``lumped_params()`` (the rigid
   parameters of the bodies as built), with 95 % intervals.
 - A bound: the rigid model (m, Iz, J, friction) fitted directly to the metric below on the
@@ -52,9 +52,12 @@ SETTINGS = {
     "identify, multisine, m Iz J (friction 0), segment 2 s": (("ms",), dict(segment=2.0, estimate=("m", "Iz", "J"))),
     "identify, multisine + lemniscate 0.4 m 8 s, segment 0.5 s": (("ms", "lem"), dict()),
     "identify, multisine + lemniscate 0.4 m 8 s, segment 4 s": (("ms", "lem"), dict(segment=4.0)),
+    "identify + yaw_damping, multisine, segment 4 s": (("ms",), dict(segment=4.0, estimate=EST + ("yaw_damping",))),
+    "identify + yaw_damping, multisine + lemniscate, segment 4 s": (("ms", "lem"), dict(segment=4.0, estimate=EST + ("yaw_damping",))),
 }
 NMPC_MODELS = ("lumped", "identify, multisine, segment 0.5 s (default)", "identify, multisine, segment 4 s",
-               "identify, multisine + lemniscate 0.4 m 8 s, segment 4 s", "bound: fitted to the metric (estimation run)")
+               "identify, multisine + lemniscate 0.4 m 8 s, segment 4 s", "identify + yaw_damping, multisine, segment 4 s",
+               "identify + yaw_damping, multisine + lemniscate, segment 4 s", "bound: fitted to the metric (estimation run)")
 
 
 def run(plant, U, x0=None) -> np.ndarray:
@@ -124,7 +127,7 @@ def main() -> None:
     prow = []
     for nm, (p, idn) in models.items():
         cells = [nm]
-        for k in EST:
+        for k in (*EST, "yaw_damping"):
             v = getattr(p, k)
             if idn is not None and idn.intervals.get(k) is not None:
                 lo, hi = idn.intervals[k]
@@ -151,7 +154,7 @@ def main() -> None:
     print()
     print(f"Identification on MujocoPlant ({machine()}); estimation: {T:g} s runs at {1 / DT:g} Hz, noise {NOISE}.")
     print()
-    print(table(["model", *[f"{k} [95 %]" for k in EST]], prow))
+    print(table(["model", *[f"{k} [95 %]" for k in (*EST, "yaw_damping")]], prow))
     print()
     print(f"{H:g} s-ahead RMS position error from the true state every {EVERY:g} s (ratio to lumped):")
     print()

@@ -937,7 +937,7 @@ def _demo_identification(out: Path) -> int:
     rc = (main(["excite", "--T", "20", "--seed", "0", "--plant", "mujoco", "--out", str(est)])
           or main(["excite", "--T", "10", "--seed", "7", "--plant", "mujoco", "--out", str(val)])
           # 2 s segments: the README's 4 s (for predictions that long) take twice as long to build.
-          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--segment", "2", "--out", str(out)]))
+          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--segment", "2", "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(out)]))
     if rc:
         return rc
     lumped, got = MujocoPlant(RobotParams()).lumped_params(), RobotParams.from_toml(out / "robot.toml")

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import hashlib
 import json
 import os
 import shutil
@@ -294,27 +295,34 @@ def _earlier_export(out_dir, name: str = "out_dir") -> set[str]:
     return {f for f in files if Path(f).name == f}
 
 
-def _verified_library(folder: Path) -> tuple[dict, bytes]:
-    """The manifest and the library's bytes, refusing anything that does not match."""
-    uid = os.getuid()
-    why = _safe_file(folder / "manifest.json", uid)
+def _read_manifest(folder: Path) -> dict:
+    """The export's manifest: a regular file of yours, readable, of this version and kind."""
+    why = _safe_file(folder / "manifest.json", os.getuid())
     if why:
         raise ConfigError.field("path", str(folder), f"an export folder with a manifest.json of yours ({why})")
     try:
         man = json.loads((folder / "manifest.json").read_text())
-        lib_name, digest = man["library"], man["sha256"][man["library"]]
-        kind = man["kind"]
+        dict(man["sha256"]), man["kind"], man["prefix"]
     except (OSError, ValueError, KeyError, TypeError):
-        raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c with build=True (manifest unreadable or lists no library)") from None
-    if man.get("omnictrl_export") != MANIFEST_VERSION or kind not in ("rti", "velocity"):
+        raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c (manifest.json unreadable)") from None
+    if man.get("omnictrl_export") != MANIFEST_VERSION or man["kind"] not in ("rti", "velocity"):
         raise ConfigError.field("manifest.json", man.get("omnictrl_export"), f"an omnictrl export of version {MANIFEST_VERSION}")
+    return man
+
+
+def _verified_library(folder: Path) -> tuple[dict, bytes]:
+    """The manifest and the library's bytes, refusing anything that does not match."""
+    uid = os.getuid()
+    man = _read_manifest(folder)
+    lib_name = man.get("library")
+    digest = man["sha256"].get(lib_name) if lib_name else None
+    if digest is None:
+        raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c with build=True (its manifest lists no library; for your own build give load_c(..., library=PATH))")
     lib = folder / str(lib_name)
     why = _safe_file(lib, uid)
     if why:
         raise ConfigError.field("library", str(lib), f"a regular file of yours, not writable by others ({why})")
     data = lib.read_bytes()
-    import hashlib
-
     if hashlib.sha256(data).hexdigest() != digest:
         raise ConfigError.field("library", str(lib), "the SHA-256 recorded in manifest.json (modified or rebuilt: export again)")
     return man, data
@@ -363,15 +371,8 @@ _SOURCES = (".c", ".h")
 def _own_build(folder: Path, library) -> tuple[dict, bytes]:
     """The manifest and the bytes of a library the user built from the export's sources."""
     uid = os.getuid()
-    why = _safe_file(folder / "manifest.json", uid)
-    if why:
-        raise ConfigError.field("path", str(folder), f"an export folder with a manifest.json of yours ({why})")
-    try:
-        man = json.loads((folder / "manifest.json").read_text())
-        files = dict(man["sha256"])
-        man["kind"], man["prefix"]
-    except (OSError, ValueError, KeyError, TypeError):
-        raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c (manifest unreadable)") from None
+    man = _read_manifest(folder)
+    files = dict(man["sha256"])
     for name, digest in files.items():
         if name.endswith(_SOURCES) and (not (folder / name).is_file() or _sha256(folder / name) != digest):
             raise ConfigError.field("library", str(library), f"a build of this export's sources ({name} differs from its manifest: export again)")
