@@ -531,6 +531,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         "plant friction [N m s/rad]": plant.params.friction, "noise std [m]": args.noise, "input delay": args.delay,
         "saturation": not args.no_saturation, "seed": args.seed, "estimator": args.estimator,
         "sensors": None if est is None else describe(est.sensors),
+        "model": {"name": robot.params.name, "source": args.params, **{k: getattr(robot.params, k) for k in ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")}},
     }
     _write_closed_loop(
         res, robot, Path(args.out),
@@ -805,10 +806,22 @@ def cmd_excite(args: argparse.Namespace) -> int:
     from .identification import excitation
     from .identification.plots import plot_excitation, save
 
-    out = V.output_dir("--out", args.out)
     V.sample_count("--T/--dt", V.positive("--T", args.T), V.positive("--dt", args.dt), limit=1_000_000)
     robot = _robot(args)
     ex = excitation(robot, args.T, args.kind, area=args.area, dt=args.dt, seed=args.seed, estimate=args.estimate)
+    plant = None
+    if args.plant == "mujoco":  # built before anything is written: a plant that cannot be built writes nothing
+        from .plants.mujoco import MujocoPlant, plant_params
+
+        pp, note = plant_params(robot.params)
+        plant = MujocoPlant(pp)
+        if note:
+            print(note)
+    elif args.plant is not None:
+        from .plants import RigidPlant
+
+        plant = RigidPlant(robot)
+    out = V.output_dir("--out", args.out)
     ex.to_csv(out / "schedule.csv")
     save(plot_excitation(ex), out / "excitation.png")
     write_json(out / "summary.json", ex.summary())
@@ -816,17 +829,9 @@ def cmd_excite(args: argparse.Namespace) -> int:
     print(f"{ex.kind} excitation {ex.T:g} s ({ex.status}): {ex.message}; torque {100 * c['torque / tau_max']:.0f} % of the limit, "
           f"wheel speed {100 * c['wheel speed / omega_max']:.0f} %, area {100 * max(c['|X| / half width'], c['|Y| / half depth']):.0f} %")
     print(f"wrote schedule.csv, excitation.png, summary.json to {args.out}")
-    if args.plant is not None:
+    if plant is not None:
         from .identification.log import record
 
-        if args.plant == "mujoco":
-            from .plants import MujocoPlant
-
-            plant = MujocoPlant(robot.params)
-        else:
-            from .plants import RigidPlant
-
-            plant = RigidPlant(robot)
         c0 = time.perf_counter()
         log = record(plant, ex.tau, args.dt, noise=EXCITE_LOG_NOISE, seed=args.seed, name=f"{ex.kind}-seed{args.seed}-{args.plant}")
         log.to_csv(out / "log.csv")

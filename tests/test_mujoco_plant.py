@@ -220,3 +220,21 @@ def test_without_mujoco_omnictrl_imports_and_the_plant_names_the_extra():
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().count("\n") == 0
     assert "pip install 'omnictrl[mujoco]'" in out.stdout
+
+
+def test_excite_on_mujoco_from_an_identified_robot_file(mj, tmp_path, capsys):
+    """An identified robot.toml carries yaw_damping, which MuJoCo's contacts make by
+    themselves: the command line builds the plant without it and says so; the Python class
+    refuses it."""
+    from omnictrl.cli import main
+    from omnictrl.plants import MujocoPlant
+    from omnictrl.plants.mujoco import plant_params
+
+    p = oc.RobotParams(yaw_damping=0.05)
+    p.to_toml(tmp_path / "robot.toml")
+    assert main(["excite", "--T", "1", "--plant", "mujoco", "--params", str(tmp_path / "robot.toml"), "--out", str(tmp_path / "x")]) == 0
+    assert "yaw_damping 0.05 N m s/rad not built" in capsys.readouterr().out
+    assert (tmp_path / "x" / "log.csv").is_file()
+    assert plant_params(p)[0].yaw_damping == 0.0 and plant_params(oc.RobotParams())[1] == ""
+    with pytest.raises(oc.ConfigError, match="yaw_damping"):
+        MujocoPlant(p)

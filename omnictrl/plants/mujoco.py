@@ -380,6 +380,18 @@ def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float
     return "\n".join(lines)
 
 
+def plant_params(params: RobotParams) -> tuple[RobotParams, str]:
+    """The parameters a MujocoPlant can be built from, and a note of what was left out.
+
+    An identified ``robot.toml`` may carry ``yaw_damping``, which a rigid model needs for the
+    roller scrub but MuJoCo's contacts produce by themselves: it is set to 0 (and said so), so
+    the command line can build the contact plant from any robot file.
+    """
+    if params.yaw_damping == 0.0:
+        return params, ""
+    return params.replace(yaw_damping=0.0), f"MujocoPlant: yaw_damping {params.yaw_damping:g} N m s/rad not built (its contacts scrub by themselves)"
+
+
 def _yaw(q: np.ndarray) -> float:
     """Yaw (rad, wrapped) of a unit quaternion ``[w, x, y, z]``."""
     w, x, y, z = q

@@ -134,9 +134,12 @@ def cmd_serve_plant(args: argparse.Namespace) -> int:
         except ConfigError as e:
             raise ConfigError(f"--sensors {args.sensors!r} at --rate {args.rate:g} Hz: {e}") from None
     if args.plant == "mujoco":
-        from ..plants import MujocoPlant
+        from ..plants.mujoco import MujocoPlant, plant_params
 
-        plant = MujocoPlant(robot.params)
+        pp, note = plant_params(robot.params)
+        plant = MujocoPlant(pp)
+        if note:
+            print(note, flush=True)
     else:
         plant = RigidPlant(robot, max_step=min(1e-3, 1.0 / args.rate))
     server = PlantServer(
