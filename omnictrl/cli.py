@@ -851,8 +851,9 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
     V.output_dir("--out", args.out)
     robot = _robot(args)
-    logs = [Log.from_csv(path) for path in args.logs]
-    val = [Log.from_csv(path) for path in (args.validate or [])]
+    read = {"columns": args.columns, "counts_per_rev": args.counts_per_rev}
+    logs = [Log.from_csv(path, **read) for path in args.logs]
+    val = [Log.from_csv(path, **read) for path in (args.validate or [])]
     ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
                      validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
     ident.write(args.out)
@@ -1172,8 +1173,16 @@ def _add_compare_command(sub: argparse._SubParsersAction) -> None:
 def _estimate_list(text: str) -> tuple[str, ...]:
     names = tuple(v.strip() for v in text.split(",") if v.strip())
     allowed = ("m", "Iz", "J", "friction", "yaw_damping")
-    if not names or any(v not in allowed for v in names) or len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be distinct comma-separated names among {', '.join(allowed)}")
+    among = f"comma-separated names among {', '.join(allowed)}"
+    if not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be {among}, at least one")
+    for v in names:
+        if v not in allowed:
+            hint = " (Coulomb friction is identify's --coulomb flag)" if v.lower() == "coulomb" else ""
+            raise argparse.ArgumentTypeError(f"{text!r}: {v!r} is not one of {', '.join(allowed)}{hint}")
+    twice = next((v for v in names if names.count(v) > 1), None)
+    if twice is not None:
+        raise argparse.ArgumentTypeError(f"{text!r}: {twice!r} given twice: must be distinct {among}")
     return names
 
 
@@ -1201,10 +1210,34 @@ def _export_command(sub: argparse._SubParsersAction) -> None:
     add_export_command(sub)
 
 
+def _columns_json(text: str) -> dict:
+    """``--columns``: a JSON object from column keys to a name or ``[name, unit]`` (the values
+    are checked by ``Log.from_csv``, against the file's header)."""
+    import json
+
+    try:
+        spec = json.loads(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"{text[:80]!r}: must be a JSON object such as '{{\"t\": \"time\"}}' ({exc})") from None
+    if not isinstance(spec, dict) or not spec:
+        raise argparse.ArgumentTypeError(f"{text[:80]!r}: must be a non-empty JSON object from keys t, tau1, theta1 or counts1, ... to a column name or [name, unit]")
+    for k, v in spec.items():
+        ok = isinstance(v, str) or (isinstance(v, list) and len(v) == 2 and all(isinstance(x, str) for x in v))
+        if not ok:
+            raise argparse.ArgumentTypeError(f"key {k!r} = {json.dumps(v)[:60]}: must be a column name or [name, unit]")
+    return spec
+
+
 def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl identify``: robot parameters from logged experiments."""
     p = sub.add_parser("identify", help="identify m, Iz, J and friction from logs; robot.toml, report.md, figures")
-    p.add_argument("logs", metavar="LOG.csv", nargs="+", help="estimation logs (Log.to_csv layout: t[s], tau1[N m], ..., theta1[rad] or counts1, ...)")
+    p.add_argument("logs", metavar="LOG.csv", nargs="+",
+                   help="estimation logs (Log.to_csv layout: t[s], tau1[N m], ..., theta1[rad] or counts1, ...; other names and units: --columns)")
+    p.add_argument("--columns", metavar="JSON", type=_columns_json, default=None,
+                   help="the logs' own column names and units, as Log.from_csv's columns: a JSON object such as "
+                        "'{\"t\": [\"time\", \"ms\"], \"tau1\": \"cmd_a\", \"counts1\": \"enc_a\"}' (every log and --validate log)")
+    p.add_argument("--counts-per-rev", type=_checked(V.integer, int, minimum=1), default=None,
+                   help="encoder counts per wheel revolution, for logs holding counts1 ... without an '# omnictrl log' line stating it")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate, among m, Iz, J, friction, yaw_damping (a viscous yaw torque -d omega on the body, N m s/rad)")
     p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")
@@ -1326,8 +1359,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     _show_progress()
     where = f"omnictrl {args.command}"
     old_term = _terminate_as_interrupt()
+    new_out = _new_out(args)
     try:
-        return int(args.func(args))
+        rc = int(args.func(args))
+        return _user_error(new_out) if rc == 2 else rc
     except BrokenPipeError:
         # The reader went away (``omnictrl cache list | head``): not an error of ours.
         with contextlib.suppress(OSError):
@@ -1335,13 +1370,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     except OmniCtrlError as exc:
         print(f"{where}: error: {_one_line(exc)}", file=sys.stderr)
-        return 2
+        return _user_error(new_out)
     except _UsageError as exc:
         print(_one_line(exc), file=sys.stderr)
-        return 2
+        return _user_error(new_out)
     except OSError as exc:
         print(f"{where}: error: {_os_error(exc)}", file=sys.stderr)
-        return 2
+        return _user_error(new_out)
     except KeyboardInterrupt:
         print(f"{where}: interrupted", file=sys.stderr)
         return 130
@@ -1357,6 +1392,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
+
+
+def _new_out(args: argparse.Namespace) -> Path | None:
+    """The verb's ``--out`` when it does not exist yet (it may be created, then left empty by a
+    user error), else None."""
+    out = getattr(args, "out", None)
+    if not isinstance(out, (str, os.PathLike)) or str(out) == "":
+        return None
+    try:
+        return None if os.path.lexists(out) else Path(out)
+    except (OSError, ValueError):
+        return None
+
+
+def _user_error(new_out: Path | None) -> int:
+    """Exit status 2 of a user error; a ``--out`` folder the failed run created and left empty
+    is removed (only that folder: not its parents, never a folder holding a file)."""
+    if new_out is not None:
+        with contextlib.suppress(OSError):
+            if new_out.is_dir() and not new_out.is_symlink() and not any(new_out.iterdir()):
+                new_out.rmdir()
+    return 2
 
 
 def _terminate_as_interrupt():

@@ -497,7 +497,14 @@ CLI_IDENTIFY = [
     ("log binary", ["{binary}"], "log file"),
     ("log missing", ["{root}/missing.csv"], "log file"),
     ("log too short", ["{file}"], "afile"),
-    ("estimate repeated", ["{file}", "--estimate", "m,m"], "--estimate"),
+    ("estimate repeated", ["{file}", "--estimate", "m,m"], "'m' given twice"),
+    ("estimate unknown named", ["{file}", "--estimate", "m,Iz,mass"], "'mass' is not one of m, Iz"),
+    ("estimate coulomb hint", ["{file}", "--estimate", "m,coulomb"], "--coulomb flag"),
+    ("estimate empty", ["{file}", "--estimate", ","], "at least one"),
+    ("columns not JSON", ["{file}", "--columns", "{{'t': 'time'}}"], "--columns"),
+    ("columns not an object", ["{file}", "--columns", "[1, 2]"], "--columns"),
+    ("columns bad value", ["{file}", "--columns", '{{"t": ["time"]}}'], "key 't'"),
+    ("counts-per-rev 0", ["{file}", "--counts-per-rev", "0"], "--counts-per-rev"),
     ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
     ("method unknown", ["{file}", "--method", "kalman"], "--method"),
 ]
@@ -604,6 +611,25 @@ def test_cli_excite(label, args, field, paths, capsys):
 @pytest.mark.parametrize("label, args, field", CLI_IDENTIFY, ids=ids(CLI_IDENTIFY))
 def test_cli_identify(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "identify", args), field)
+
+
+def test_cli_user_error_leaves_no_new_out_folder(paths, tmp_path, capsys):
+    """A run refused with a user error (exit 2) removes the --out folder it created, empty;
+    a folder that existed before stays, and so does one the run wrote into."""
+    bad_log = tmp_path / "bad.csv"
+    bad_log.write_text("t[s],tau1[N m],theta1[rad]\n0,0,0\n0.01,0,0\n0.02,0,0\n")
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text('m = "heavy"\n')
+    for argv in (["identify", str(bad_log)], ["mpc", "--params", str(bad_toml)], ["plan", "--goal", "1,0,0", "--params", str(bad_toml)],
+                 ["identify", str(bad_log), "--params", str(bad_toml)]):
+        out = tmp_path / "new" / argv[0]
+        cli_refuses(capsys, argv + ["--out", out], "")
+        assert not out.exists(), argv
+        assert (tmp_path / "new").is_dir()  # only the --out folder itself is removed
+    kept = tmp_path / "kept"
+    kept.mkdir()
+    cli_refuses(capsys, ["identify", str(bad_log), "--out", kept], "tau2")
+    assert kept.is_dir()
 
 
 @pytest.mark.parametrize("label, args, field", CLI_PARSER, ids=ids(CLI_PARSER))

@@ -405,5 +405,98 @@ def test_yaw_damping_is_recovered_and_written_to_the_params(tmp_path, multisine,
     args = parser.parse_args(["identify", "log.csv", "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(tmp_path)])
     assert args.estimate == est
     assert main(["identify", str(tmp_path / "missing.csv"), "--estimate", "m,yaw", "--out", str(tmp_path / "x")]) == 2
-    assert "among m, Iz, J, friction, yaw_damping" in capsys.readouterr().err
+    assert "'yaw' is not one of m, Iz, J, friction, yaw_damping" in capsys.readouterr().err
 
+
+def test_csv_messages_name_the_missing_torque_column_and_show_plain_numbers(tmp_path):
+    kw = _base_log()
+    Log(kw["t"], kw["tau"], kw["wheel_angles"], wheel_speeds=kw["wheel_angles"], gyro=kw["t"], pose=np.zeros((6, 3))).to_csv(tmp_path / "ok.csv")
+    lines = (tmp_path / "ok.csv").read_text().splitlines()
+    header = lines[0].split(",")
+    assert len(header) == 14
+    drop = header.index("tau2[N m]")
+    (tmp_path / "no_tau2.csv").write_text("\n".join(",".join(c for i, c in enumerate(ln.split(",")) if i != drop) for ln in lines) + "\n")
+    with pytest.raises(ConfigError) as info:
+        Log.from_csv(tmp_path / "no_tau2.csv")
+    msg = str(info.value)
+    assert "'tau2[N m]' (tau2) not found" in msg and "\n" not in msg
+    assert "'phi[rad]'" in msg and "'Y[m]'" in msg  # the header in full (13 columns), last ones too
+    assert "columns={'tau2': NAME" in msg  # how to map the user's own name
+    # A long header is cut with a count of what was left out.
+    wide = [f"extra{i}" for i in range(30)]
+    (tmp_path / "wide.csv").write_text(",".join(["t[s]", "tau1[N m]", *wide]) + "\n" + "\n".join(",".join(["0"] * 32) for _ in range(3)) + "\n")
+    with pytest.raises(ConfigError, match=r"'extra21', \.\.\. and 8 more\]"):
+        Log.from_csv(tmp_path / "wide.csv")
+    # Time that does not increase: plain numbers, no numpy repr.
+    rows = lines[:4] + [lines[4].replace(lines[4].split(",")[0], "0.01", 1)] + lines[5:]
+    (tmp_path / "back.csv").write_text("\n".join(rows) + "\n")
+    with pytest.raises(ConfigError) as info:
+        Log.from_csv(tmp_path / "back.csv")
+    assert "previous time stamp 0.02 s" in str(info.value) and "np." not in str(info.value)
+    with pytest.raises(ConfigError) as info:
+        Log(np.array([0.0, 1.01, 1.01]), np.ones((3, 3)), np.zeros((3, 3)))
+    assert "previous time stamp 1.01 s" in str(info.value) and "np." not in str(info.value)
+
+
+def test_reprs_are_short_and_state_intervals_fit_and_limits(multisine):
+    text = repr(multisine)
+    assert len(text) < 800 and "array" not in text
+    assert f"{multisine.tau.shape[0]} rows x 3 wheels" in text
+    assert f"[{np.min(multisine.tau):.4g}, {np.max(multisine.tau):.4g}] N m (limit +-{PRIOR.limits.tau_max:.4g} N m)" in text
+    assert f"wheel speed peak {np.max(np.abs(multisine.omega)):.4g} rad/s" in text
+    used = 100 * max(np.max(np.abs(multisine.x[:, 0])), np.max(np.abs(multisine.x[:, 1]))) / (multisine.area[0] / 2)
+    assert f"uses {used:.0f} % of its half-sizes" in text
+    log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=4, name="est4")
+    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"), validate=log)
+    text = repr(ident)
+    for nm in ("m", "Iz", "J", "friction"):
+        lo, hi = ident.intervals[nm]
+        assert f"95 % [{lo:.6g}, {hi:.6g}]" in text
+    assert f"'est4' {ident.fit['estimation'][0]['NRMSE %']:.3g} %" in text and "fit NRMSE (validation)" in text
+    assert f"residual std {ident.residual_std:.3g}" in text and "scaled by it" in text
+    assert ident.params.name == "identified from est4 (prior: paper-3w)"
+
+
+def test_report_says_what_the_stds_are(multisine):
+    """The intervals are scaled by the residual std (here made large by understating the noise
+    10x); the Information table's second std column is the interval's std over the scale."""
+    log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=5, name="est5")
+    log.meta["std"] = {"wheel_angles": 1e-4}  # declared 10x below the true noise
+    ident = identify(TRUTH, log, ("friction",))
+    assert ident.residual_std == pytest.approx(10.0, rel=0.1)
+    (ev,) = ident.eigen
+    scale = ident.scales["friction"]
+    assert scale == TRUTH.friction
+    # std = scale x relative std (at the declared noise) x residual std.
+    assert ident.std["friction"] == pytest.approx(scale * ev["relative std"] * ident.residual_std, rel=1e-9)
+    report = ident.report()
+    assert "the std and 95 % intervals are scaled by it" in report and "model error" in report
+    assert f"| {ev['relative std']:.3g} | {ev['relative std'] * ident.residual_std:.3g} | yes |" in report
+    assert "std / scale, declared noise" in report
+    assert "each 0.5 s segment of every log, validation logs too, starts from its own fitted state" in report
+    assert "model error" in repr(ident)
+
+
+def test_cli_identify_reads_a_robots_own_columns(tmp_path, multisine, capsys):
+    from omnictrl.cli import main
+
+    robot = oc.RobotParams()  # the CLI's prior without --params
+    log = record(RigidPlant(robot), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=6, name="own")
+    deg = np.degrees(log.wheel_angles)
+    rows = [",".join(repr(float(v)) for v in (1000 * t, *u, *a)) for t, u, a in zip(log.t, log.tau, deg, strict=True)]
+    (tmp_path / "own.csv").write_text("time_ms,cmd_a,cmd_b,cmd_c,enc_a,enc_b,enc_c\n" + "\n".join(rows) + "\n")
+    cols = {"t": ["time_ms", "ms"], "tau1": "cmd_a", "tau2": "cmd_b", "tau3": "cmd_c",
+            "theta1": ["enc_a", "deg"], "theta2": ["enc_b", "deg"], "theta3": ["enc_c", "deg"]}
+    out = tmp_path / "id"
+    assert main(["identify", str(tmp_path / "own.csv"), "--estimate", "m,Iz", "--columns", json.dumps(cols), "--out", str(out)]) == 0
+    capsys.readouterr()
+    got = oc.RobotParams.from_toml(out / "robot.toml")
+    ref = identify(robot, Log.from_csv(tmp_path / "own.csv", cols), ("m", "Iz"))
+    assert got.m == pytest.approx(ref.values["m"], rel=1e-9) and got.Iz == pytest.approx(ref.values["Iz"], rel=1e-9)
+    assert got.m == pytest.approx(robot.m, rel=0.02) and got.Iz == pytest.approx(robot.Iz, rel=0.05)
+    # A mapping naming a column the file does not have: one line, exit 2, no folder left.
+    bad = dict(cols, tau2="cmd_x")
+    assert main(["identify", str(tmp_path / "own.csv"), "--columns", json.dumps(bad), "--out", str(tmp_path / "bad")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'cmd_x' (tau2)" in err[0]
+    assert not (tmp_path / "bad").exists()

@@ -84,6 +84,10 @@ class Excitation:
     estimate : tuple of str
     area : tuple of float
         The area's size (m x m).
+    params : RobotParams or None
+        The nominal model's parameters.
+    limits : Limits or None
+        The torque and wheel-speed limits the schedule was designed within.
     """
 
     t: np.ndarray
@@ -99,11 +103,33 @@ class Excitation:
     estimate: tuple[str, ...]
     area: tuple[float, float]
     params: RobotParams | None = field(default=None, repr=False)
+    limits: Limits | None = field(default=None, repr=False)
 
     @property
     def T(self) -> float:
         """Duration (s)."""
         return self.tau.shape[0] * self.dt
+
+    def __repr__(self) -> str:
+        from .._display import block, clip, num
+
+        c = self.check
+        lim = self.limits if self.limits is not None else (self.params.limits if self.params is not None else None)
+        K, n = self.tau.shape
+        tau_lo, tau_hi = float(np.min(self.tau)), float(np.max(self.tau))
+        tau_lim = f" (limit +-{num(lim.tau_max, 'N m')})" if lim is not None else ""
+        om_peak = float(np.max(np.abs(self.omega))) if np.all(np.isfinite(self.omega)) else math.inf
+        om_lim = f" (limit {num(lim.omega_max, 'rad/s')})" if lim is not None and math.isfinite(lim.omega_max) else " (no limit)"
+        used = max(c["|X| / half width"], c["|Y| / half depth"])
+        head = f"Excitation {self.kind!r} ({self.status}): T = {num(self.T, 's')}, dt = {num(self.dt, 's')}, {K} rows x {n} wheels"
+        return block(head, [
+            f"torque [{tau_lo:.4g}, {tau_hi:.4g}] N m{tau_lim}: peak {100 * c['torque / tau_max']:.0f} % of the limit",
+            f"wheel speed peak {num(om_peak, 'rad/s')}{om_lim}: {100 * c['wheel speed / omega_max']:.0f} %",
+            f"area {self.area[0]:g} x {self.area[1]:g} m, predicted motion uses {100 * used:.0f} % of its half-sizes "
+            f"(|X| {100 * c['|X| / half width']:.0f} %, |Y| {100 * c['|Y| / half depth']:.0f} %)",
+            f"checks {'ok' if c['ok'] else 'FAILED'}; informs {', '.join(self.estimate)}: log det FIM {num(self.logdet)}",
+            clip(self.message),
+        ])
 
     def to_csv(self, path: str | Path) -> Path:
         """The schedule a robot can play: ``t[s], tau1[N m], ...`` one row per sample."""
@@ -513,4 +539,4 @@ def excitation(
     chk = _check(robot, tau, x, om, limits, area)
     ld = _logdet(information(robot, tau, dt, est))
     return Excitation(t=np.arange(K) * dt, tau=tau, dt=dt, kind=produced, status=status, message=msg, x=x, omega=om, check=chk,
-                      logdet=ld, estimate=est, area=area, params=robot.params)
+                      logdet=ld, estimate=est, area=area, params=robot.params, limits=limits)

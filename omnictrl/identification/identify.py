@@ -388,7 +388,9 @@ class Identification:
         prior value or a floor), the initial
         states eliminated, at the stated noise levels.
     eigen : list of dict
-        Its eigenvalues, eigenvectors and the relative standard deviations ``1 / sqrt(lambda)``.
+        Its eigenvalues, eigenvectors and the relative standard deviations ``1 / sqrt(lambda)``
+        along them: in units of ``scales`` (0.01 = 1 % of the prior value), at the declared
+        noise (times ``residual_std`` for the std the intervals use).
     fit : dict
         ``{"estimation": [...], "validation": [...]}``, one NRMSE (%) entry per log.
     status : str
@@ -400,14 +402,23 @@ class Identification:
     solve_time : float
         Wall time of the solve (s).
     residual_std : float
-        ``sqrt(SSR / (N - n_unknowns))`` of the whitened residuals (1 when the noise levels
-        stated in the logs are right).
+        ``sqrt(SSR / (N - n_unknowns))`` of the whitened residuals (1 when the model fits to
+        within the noise levels stated in the logs). ``covariance``, ``std``, ``intervals`` and
+        the combinations' std are scaled by it (the inverse information times its square);
+        ``fim`` and ``eigen`` are not (they are at the declared noise).
     method, loss : str
     coulomb : float or None
         The Coulomb friction torque (N m) when estimated (also ``params.coulomb``, so that
         ``robot.toml`` carries it).
     predictions : list of dict
         Per estimation and validation log: ``t``, measured ``y`` and predicted ``yhat``.
+    scales : dict
+        ``name -> scale`` of the relative units of ``fim`` and ``eigen`` (the prior value, or a
+        floor when it is zero or tiny; SI units).
+    max_relative_std : float
+        The relative std (at the declared noise) up to which a direction counts as determined.
+    segment : float or None
+        Multiple-shooting segment length (s); None for the simulation-error method.
     """
 
     params: RobotParams
@@ -434,10 +445,42 @@ class Identification:
     coulomb: float | None = None
     prior: RobotParams | None = None
     predictions: list = field(default_factory=list, repr=False)
+    scales: dict = field(default_factory=dict)
+    max_relative_std: float = 0.5
+    segment: float | None = None
+
+    def noise_note(self) -> str:
+        """What the residual std says, and that the intervals are scaled by it (one line)."""
+        rs = self.residual_std
+        text = (f"residual std {rs:.3g} (whitened residuals' RMS; 1 when the model fits to within the logs' declared noise); "
+                f"the std and 95 % intervals are scaled by it")
+        if rs > 3.0:
+            text += (f": the misfit is {rs:.3g}x the declared noise, so it is model error (effects the rigid model lacks, "
+                     "e.g. contact physics) or understated noise levels, not sensor noise; such misfit is correlated in time, so the "
+                     "intervals are optimistic")
+        elif rs < 1.0 / 3.0:
+            text += f": the misfit is {rs:.3g}x the declared noise (the logs' noise levels look overstated)"
+        return text
 
     def __repr__(self) -> str:
-        vals = ", ".join(f"{k}={'None' if v is None else f'{v:.6g}'}" for k, v in self.values.items())
-        return f"Identification({self.status}, {vals})"
+        from .._display import block, clip, num
+
+        head = (f"Identification {self.status} ({self.method}, {self.loss} loss; {self.iterations} iterations, "
+                f"{self.solve_time:.3g} s)")
+        lines = []
+        for nm in self.estimate:
+            v = self.values[nm]
+            if v is None:
+                lines.append(clip(f"{nm}: not identified, prior kept ({self.refused[nm]['reason']})"))
+            else:
+                lo, hi = self.intervals[nm]
+                lines.append(f"{nm} = {num(v, UNITS[nm], 6)}, 95 % [{lo:.6g}, {hi:.6g}]")
+        for use in ("estimation", "validation"):
+            fits = self.fit.get(use, [])
+            if fits:
+                lines.append(f"fit NRMSE ({use}): " + ", ".join(f"{f['log']!r} {f['NRMSE %']:.3g} %" for f in fits))
+        lines.append(clip(self.noise_note(), 240))
+        return block(head, lines)
 
     def to_toml(self, path: str | Path | None = None) -> str:
         """The identified robot as TOML (``RobotParams.to_toml``), with comment lines giving
@@ -467,11 +510,20 @@ class Identification:
             "prior": None if self.prior is None else self.prior.to_dict(),
         }
 
+    def segments_note(self) -> str:
+        """How the predictions start (why a residual jumps at a segment start), one line."""
+        if self.segment is None:
+            return "Each log is predicted from one fitted initial state (simulation error)"
+        return (f"Multiple shooting: each {self.segment:g} s segment of every log, validation logs too, starts from its own fitted "
+                "state, so the predictions and residuals jump at the segment starts")
+
     def report(self) -> str:
         """A Markdown report: status, estimates with intervals, refusals, correlation, fit."""
+        from .._display import num
+
         out = [f"# Identification: {self.status}", "", self.message, "",
-               f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s; "
-               f"residual std {self.residual_std:.3g} (1 when the logs' noise levels are right).", "",
+               f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s.", "",
+               self.noise_note()[0].upper() + self.noise_note()[1:] + ".", "",
                "| parameter | prior | estimate | std | 95 % interval | unit |", "|---|---|---|---|---|---|"]
         for nm in self.estimate:
             prior = getattr(self.prior, nm) if self.prior is not None else math.nan
@@ -492,14 +544,21 @@ class Identification:
         out += ["", "## Correlation", "", "| | " + " | ".join(self.estimate) + " |", "|---" * (len(self.estimate) + 1) + "|"]
         for i, a in enumerate(self.estimate):
             out.append(f"| {a} | " + " | ".join("" if not math.isfinite(self.correlation[i, j]) else f"{self.correlation[i, j]:+.3f}" for j in range(len(self.estimate))) + " |")
-        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", "| log | use | NRMSE % |", "|---|---|---|"]
+        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", self.segments_note() + ".", "", "| log | use | NRMSE % |", "|---|---|---|"]
         for use in ("estimation", "validation"):
             for f in self.fit.get(use, []):
                 out.append(f"| {f['log']} | {use} | {f['NRMSE %']:.4g} |")
-        out += ["", "## Information (relative units)", "", "| eigenvalue | relative std | direction |", "|---|---|---|"]
+        scales = ", ".join(f"{nm} {num(self.scales[nm], UNITS[nm])}" for nm in self.estimate if nm in self.scales)
+        out += ["", "## Information (relative units)", "",
+                "Eigen-decomposition of the Fisher information at the logs' declared noise, each parameter in units of its scale "
+                f"(its prior value, or a floor when that is 0 or tiny: {scales or 'n/a'}). A direction's std is 1 / sqrt(eigenvalue) "
+                f"in those units (0.01 = 1 % of the scale, not of the estimate), at the declared noise; it counts as determined when "
+                f"at most {self.max_relative_std:g}. Times the residual std ({self.residual_std:.3g}) it is the std the intervals use.", "",
+                "| eigenvalue | std / scale, declared noise | std / scale, x residual std | determined | direction |", "|---|---|---|---|---|"]
         for ev in self.eigen:
             vec = ", ".join(f"{nm} {c:+.2f}" for nm, c in zip(self.estimate, ev["vector"], strict=True))
-            out.append(f"| {ev['value']:.4g} | {ev['relative std']:.3g} | {vec} |")
+            rs = ev["relative std"]
+            out.append(f"| {ev['value']:.4g} | {rs:.3g} | {rs * self.residual_std:.3g} | {'yes' if ev.get('determined') else 'no'} | {vec} |")
         return "\n".join(out) + "\n"
 
     def write(self, out: str | Path, *, figures: bool = True) -> list[Path]:
@@ -514,9 +573,19 @@ class Identification:
             from .plots import plot_residuals, save
 
             for i, pred in enumerate(self.predictions):
-                fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})")
+                fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})\n"
+                                                 f"{self.segments_note()}")
                 paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png"))
         return paths
+
+
+def _identified_name(logs: Sequence[Log], prior: RobotParams) -> str:
+    """``identified from <logs> (prior: <name>)``: short (the first two log names, then how many
+    more; the prior's name up to its first parenthesis)."""
+    names = [lg.name for lg in logs]
+    shown = ", ".join(names[:2]) + (f" and {len(names) - 2} more" if len(names) > 2 else "")
+    base = prior.name.split(" (")[0].strip() or prior.name
+    return f"identified from {shown} (prior: {base})"
 
 
 def _suggest(name: str, logs: list[Log], params: RobotParams, raw: dict, Pest: np.ndarray) -> str:
@@ -622,8 +691,12 @@ def identify(
         raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {list(ESTIMABLE)}")
     est = tuple(estimate)
     bad = [e for e in est if e not in ESTIMABLE]
-    if bad or not est or len(set(est)) != len(est):
-        raise ConfigError.field("estimate", V.shown(list(estimate)), f"distinct names among {list(ESTIMABLE)}, at least one")
+    if bad:
+        hint = " (Coulomb friction is coulomb=True)" if str(bad[0]).lower() == "coulomb" else ""
+        raise ConfigError.field("estimate", V.shown(list(estimate)), f"names among {list(ESTIMABLE)} ({bad[0]!r} is not one){hint}")
+    if not est or len(set(est)) != len(est):
+        twice = [e for e in est if est.count(e) > 1]
+        raise ConfigError.field("estimate", V.shown(list(estimate)), "distinct names, at least one" + (f" ({twice[0]!r} given twice)" if twice else ""))
     coulomb = V.flag("coulomb", coulomb)
     if coulomb:
         est = est + ("coulomb",)
@@ -721,7 +794,7 @@ def identify(
         if mine:
             refused[nm]["reason"] = "the data determine only the combination " + "; ".join(mine) + ", not its terms"
     changes = {nm: values[nm] for nm in est if values[nm] is not None}
-    ident_params = prior.replace(**changes, name=f"{prior.name} (identified)") if changes else prior
+    ident_params = prior.replace(**changes, name=_identified_name(logs, prior)) if changes else prior
     eig = [{"value": float(lam[k]), "relative std": float(rel_std[k]), "vector": Vec[:, k].tolist(), "determined": bool(good[k])} for k in range(ne)]
     preds = _predictions(prior, raw, Pest)
     for pr in preds:
@@ -740,4 +813,5 @@ def identify(
         identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
         message=message, iterations=int(raw["stats"].get("iter_count", -1)), solve_time=raw["wall"], residual_std=math.sqrt(s2),
         method=method, loss=loss, coulomb=float(Pest[4]) if coulomb else None, prior=prior, predictions=preds,
+        scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
     )

@@ -53,6 +53,19 @@ def _units_text() -> str:
     return ", ".join(UNITS)
 
 
+#: Most header columns a message lists (then how many more there are).
+HEADER_SHOWN = 24
+
+
+def _header_text(header: Sequence[str]) -> str:
+    """A CSV header for a one-line message: in full, or its first :data:`HEADER_SHOWN` names
+    and how many were left out."""
+    head = list(header)
+    if len(head) <= HEADER_SHOWN:
+        return repr(head)
+    return repr(head[:HEADER_SHOWN])[:-1] + f", ... and {len(head) - HEADER_SHOWN} more]"
+
+
 def _table(name: str, value: Any, n: int | None, K: int, *, allow_missing: bool, row0: int = 0) -> np.ndarray:
     """``value`` as a float array of K rows (and n columns when n is given), every entry finite
     (NaN allowed when ``allow_missing``); the first bad entry is named by column and row."""
@@ -131,7 +144,7 @@ class Log:
         d = np.diff(t)
         if np.any(d <= 0.0):
             k = int(np.argmax(d <= 0.0)) + 1
-            raise ConfigError.field(f"column t row {k}", float(t[k]), f"greater than the previous time stamp {t[k - 1]!r} s (time must increase strictly)")
+            raise ConfigError.field(f"column t row {k}", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
         tau_a = np.asarray(tau, dtype=float) if not isinstance(tau, (str, bytes)) else tau
         n = tau_a.shape[1] if isinstance(tau_a, np.ndarray) and tau_a.ndim == 2 else None
         if n is None or n < 3:
@@ -392,7 +405,12 @@ class Log:
         while f"tau{n + 1}" in spec or column(f"tau{n + 1}", "N m") in header:
             n += 1
         if n < 3:
-            raise ConfigError.field(f"{where}: columns", header[:12], "torque columns for at least 3 wheels (tau1[N m], tau2[N m], ... or columns={'tau1': NAME, ...})")
+            miss = column(f"tau{n + 1}", "N m")
+            raise ConfigError(
+                f"{where}: column {miss!r} (tau{n + 1}) not found among the header's columns {_header_text(header)}: "
+                f"must hold torque columns for at least 3 wheels (tau1[N m], tau2[N m], tau3[N m] ..., or map yours with "
+                f"columns={{'tau{n + 1}': NAME, ...}}; --columns in the CLI)"
+            )
         for i in range(1, n + 1):
             defaults |= {f"tau{i}": column(f"tau{i}", "N m"), f"theta{i}": column(f"theta{i}", "rad"), f"counts{i}": f"counts{i}", f"omega{i}": column(f"omega{i}", "rad/s")}
         unknown = sorted(set(spec) - set(defaults))
@@ -412,7 +430,7 @@ class Log:
                 raise ConfigError.field(f"columns[{key!r}]", V.shown(name), "a column name (str) or (name, unit)")
             if name not in head_ix:
                 if given or required:
-                    raise ConfigError.field(f"{where}: column {name!r} ({key})", "not found", f"one of the header's columns {header[:16]}")
+                    raise ConfigError.field(f"{where}: column {name!r} ({key})", "not found", f"one of the header's columns {_header_text(header)}")
                 return None
             factor = 1.0
             if unit is not None:
@@ -441,7 +459,7 @@ class Log:
         d = np.diff(t)
         if np.any(d <= 0):
             k = int(np.argmax(d <= 0)) + 1
-            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {body_start + k + 2})", float(t[k]), f"greater than the previous time stamp {t[k - 1]!r} s (time must increase strictly)")
+            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {body_start + k + 2})", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
         tau = np.column_stack([get(f"tau{i}", True) for i in range(1, n + 1)])
         use_counts = any(f"counts{i}" in spec for i in range(1, n + 1)) or (
             not any(f"theta{i}" in spec for i in range(1, n + 1)) and "counts1" in head_ix and column("theta1", "rad") not in head_ix

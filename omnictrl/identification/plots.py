@@ -47,7 +47,8 @@ def plot_residuals(pred: dict, *, title: str = ""):
     ----------
     pred : dict
         One entry of :attr:`Identification.predictions` (``t``, ``y``, ``yhat``, ``channels``,
-        ``log``, ``starts`` the segment start rows).
+        ``log``, ``starts`` the segment start rows: under multiple shooting each segment is
+        predicted from its own fitted initial state, so prediction and residual jump there).
 
     Returns
     -------
@@ -76,7 +77,8 @@ def plot_residuals(pred: dict, *, title: str = ""):
         axr.axhline(0.0, color="k", lw=0.6)
         row += m
     axes[0, 0].set_title("measured (dots) and predicted (lines)", fontsize=9)
-    axes[0, 1].set_title("residual = measured - predicted (grey: segment starts)", fontsize=9)
+    # Identification.write's title says why (each segment starts from its own fitted state).
+    axes[0, 1].set_title("residual = measured - predicted" + (" (grey: segment starts)" if len(pred.get("starts", [])) > 1 else ""), fontsize=9)
     for ax in axes[-1]:
         ax.set_xlabel("t [s]")
     if title:
