@@ -37,37 +37,24 @@ def parse_delay(text: str) -> float:
     return v
 
 
-def _rate(text: str) -> float:
-    allowed = f"a rate in Hz, > 0 and at most {MAX_RATE:g}"
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
-    if not (math.isfinite(v) and 0.0 < v <= MAX_RATE):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
-    return v
+def _bounded(convert, ok, allowed: str):
+    """An argparse type: ``convert(text)`` that ``ok`` accepts, else "TEXT: must be ALLOWED"."""
+
+    def parse(text: str):
+        try:
+            v = convert(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
+        if not ok(v):
+            raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
+        return v
+
+    return parse
 
 
-def _loss(text: str) -> float:
-    allowed = "a probability in [0, 1)"
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
-    if not (math.isfinite(v) and 0.0 <= v < 1.0):
-        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
-    return v
-
-
-def _port(text: str) -> int:
-    allowed = "a UDP port in 0..65535 (0: a free one, printed)"
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"{text!r}: must be {allowed}")
-    return v
+_rate = _bounded(float, lambda v: math.isfinite(v) and 0.0 < v <= MAX_RATE, f"a rate in Hz, > 0 and at most {MAX_RATE:g}")
+_loss = _bounded(float, lambda v: math.isfinite(v) and 0.0 <= v < 1.0, "a probability in [0, 1)")
+_port = _bounded(int, lambda v: 0 <= v <= 65535, "a UDP port in 0..65535 (0: a free one, printed)")
 
 
 def add_serve_plant_command(sub: argparse._SubParsersAction) -> None:
