@@ -6,7 +6,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -227,11 +226,13 @@ def test_cli_export_writes_a_runnable_export(tmp_path):
         (["--T", "0"], "--T"),
     ],
 )
-def test_cli_export_bad_input_is_one_line_and_exit_2(argv, field, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "omnictrl", "export", "--out", str(tmp_path / "o"), "--no-build", *argv], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2
-    assert len(r.stderr.strip().splitlines()) == 1 and field in r.stderr
-    assert "Traceback" not in r.stderr
+def test_cli_export_bad_input_is_one_line_and_exit_2(argv, field, tmp_path, capsys):
+    from omnictrl.cli import main
+
+    assert main(["export", "--out", str(tmp_path / "o"), "--no-build", *argv]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and field in err
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
 
 
 def test_demo_export_section(tmp_path, capsys):
@@ -272,11 +273,13 @@ def test_load_c_of_your_own_build(tmp_path):
         load_c(out, library=out / "libomnictrl_vel.so")
 
 
-def test_cli_export_refuses_a_folder_of_other_files_before_building(tmp_path):
+def test_cli_export_refuses_a_folder_of_other_files_before_building(tmp_path, capsys):
+    from omnictrl.cli import main
+
     (tmp_path / "notes.txt").write_text("x")
-    r = subprocess.run([sys.executable, "-m", "omnictrl", "export", "--out", str(tmp_path)], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "--out" in r.stderr and "notes.txt" in r.stderr
+    assert main(["export", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "--out" in err and "notes.txt" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"]
     bad = tmp_path / "new"
-    r = subprocess.run([sys.executable, "-m", "omnictrl", "export", "--out", str(bad), "--horizon", "0"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and not bad.exists()
+    assert main(["export", "--out", str(bad), "--horizon", "0"]) == 2 and not bad.exists()
