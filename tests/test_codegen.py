@@ -25,7 +25,8 @@ import omnictrl as oc
 from omnictrl import codegen
 from omnictrl.codegen import CacheError, build_nlpsol, cache_entries, clear_cache, compile_function, prune_cache
 
-needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None, reason="no C compiler")
+# CI has a compiler: there a missing one fails these tests rather than skipping them.
+needs_cc = pytest.mark.skipif(shutil.which("gcc") is None and shutil.which("cc") is None and not os.environ.get("CI"), reason="no C compiler")
 
 
 @pytest.fixture(autouse=True)

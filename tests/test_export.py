@@ -16,7 +16,9 @@ from omnictrl.errors import ConfigError
 from omnictrl.export import export_c, load_c
 
 CC, WHY = _compiler()
-pytestmark = pytest.mark.skipif(CC is None, reason=f"no C compiler: {WHY}")
+# CI has a compiler: there a missing one fails these tests (they error on the build) rather
+# than skipping them; elsewhere they skip, saying why.
+pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason=f"no C compiler: {WHY}")
 
 REF = oc.Lemniscate()
 SATURATING = oc.RobotParams().replace(limits=oc.Limits(tau_max=0.3, omega_max=25.0))
@@ -122,7 +124,7 @@ def test_the_makefile_builds_the_export(rti_default, tmp_path):
     assert r.returncode == 0 and "heap_allocations_after_init 0" in r.stdout
 
 
-@pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not installed")
+@pytest.mark.skipif(shutil.which("cmake") is None and not os.environ.get("CI"), reason="cmake not installed")
 def test_cmake_builds_the_export(rti_default, tmp_path):
     _, out, _ = rti_default
     src = tmp_path / "src"
