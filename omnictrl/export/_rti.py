@@ -35,7 +35,7 @@ QP_TOL = 1e-10
 
 
 @dataclasses.dataclass
-class RTIExport:
+class Sources:
     """What the C sources of one exported RTI NMPC are made of."""
 
     functions: list  # CasADi Functions to generate
@@ -62,7 +62,7 @@ def _check_controller(ctrl) -> None:
         raise ConfigError.field("controller.options.time_budget", o.time_budget, "None (the fixed-rate loop keeps the deadline: omnictrl.realtime)")
 
 
-def build(ctrl) -> RTIExport:
+def build(ctrl) -> Sources:
     """The generated Functions and data tables of ``ctrl`` (an NMPC with the RTI backend)."""
     _check_controller(ctrl)
     robot, N, n, dt = ctrl.robot, ctrl.N, ctrl.nu, ctrl.dt
@@ -174,4 +174,4 @@ def build(ctrl) -> RTIExport:
         "model": {"name": p.name, "m": p.m, "Iz": p.Iz, "J": p.J, "r": p.r, "friction": p.friction},
         "qp": {"solver": "qrqp (CasADi, generated)", "variables": nz, "rows": na, "nnz_A": int(spAqp.nnz()), "max_iter": QP_MAX_ITER, "tol": QP_TOL},
     }
-    return RTIExport([lin, lq, oc_qp, invdyn], {**defines, **fdefines}, tables, summary)
+    return Sources([lin, lq, oc_qp, invdyn], {**defines, **fdefines}, tables, summary)

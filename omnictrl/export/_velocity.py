@@ -8,10 +8,10 @@ import math
 import casadi as ca
 import numpy as np
 
-from ._rti import RTIExport as Export
+from ._rti import Sources
 
 
-def build(ctrl) -> Export:
+def build(ctrl) -> Sources:
     """The generated Functions and data tables of a :class:`omnictrl.VelocityLoop`."""
     robot = ctrl.robot
     xs = ca.SX.sym("x", 6)
@@ -29,4 +29,4 @@ def build(ctrl) -> Export:
         "pose_gain": k.tolist() if pose else None, "feedforward": ctrl.feedforward, "antiwindup": ctrl.antiwindup,
         "model": {"name": p.name, "m": p.m, "Iz": p.Iz, "J": p.J, "r": p.r, "friction": p.friction},
     }
-    return Export([speeds], defines, {"OC_POSE_GAIN": ("double", k)}, summary)
+    return Sources([speeds], defines, {"OC_POSE_GAIN": ("double", k)}, summary)
