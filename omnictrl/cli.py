@@ -855,7 +855,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     logs = [Log.from_csv(path, **read) for path in args.logs]
     val = [Log.from_csv(path, **read) for path in (args.validate or [])]
     ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
-                     validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
+                     noise=args.noise, validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
     ident.write(args.out)
     vals = ", ".join(f"{k} {'not identified' if v is None else f'{v:.5g}'}" for k, v in ident.values.items())
     print(f"identified ({ident.status}): {vals}; {ident.message}")
@@ -942,8 +942,9 @@ def _demo_identification(out: Path) -> int:
     est, val = out / "excite", out / "validate"
     rc = (main(["excite", "--T", "20", "--seed", "0", "--plant", "mujoco", "--out", str(est)])
           or main(["excite", "--T", "10", "--seed", "7", "--plant", "mujoco", "--out", str(val)])
-          # 2 s segments: the README's 4 s (for predictions that long) take twice as long to build.
-          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--segment", "2", "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(out)]))
+          # As the README advises for a contact plant (benchmarks/README.md: the best of the settings tried).
+          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--segment", "2", "--noise", "estimate",
+                   "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(out)]))
     if rc:
         return rc
     lumped, got = MujocoPlant(RobotParams()).lumped_params(), RobotParams.from_toml(out / "robot.toml")
@@ -1246,6 +1247,9 @@ def _add_identify_command(sub: argparse._SubParsersAction) -> None:
                    help="multiple-shooting segment length (s); on a contact plant about the prediction horizon you need, e.g. 4")
     p.add_argument("--loss", choices=("l2", "huber"), default="l2", help="least squares or a robust Huber loss")
     p.add_argument("--coulomb", action="store_true", help="also estimate a (smoothed) Coulomb wheel friction")
+    p.add_argument("--noise", choices=("declared", "estimate"), default="declared",
+                   help="weight each channel by the noise std its log declares, or by its own residual level (re-weighted "
+                        "solves; for a real robot or contact plant, whose misfit is model error, not sensor noise)")
     p.add_argument("--max-iter", type=_checked(V.integer, int, minimum=1), default=100, help="IPOPT iteration limit")
     p.add_argument("--time-limit", type=_POS, default=60.0, help="IPOPT wall-time limit (s)")
     _add_robot_args(p)

@@ -505,6 +505,7 @@ CLI_IDENTIFY = [
     ("columns not an object", ["{file}", "--columns", "[1, 2]"], "--columns"),
     ("columns bad value", ["{file}", "--columns", '{{"t": ["time"]}}'], "key 't'"),
     ("counts-per-rev 0", ["{file}", "--counts-per-rev", "0"], "--counts-per-rev"),
+    ("noise unknown", ["{file}", "--noise", "auto"], "--noise"),
     ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
     ("method unknown", ["{file}", "--method", "kalman"], "--method"),
 ]
@@ -703,6 +704,7 @@ IDENTIFICATION = [
     ("identify method", lambda: oc.identify(ROBOT, LOG, method="kalman"), "method = 'kalman'"),
     ("identify not a log", lambda: oc.identify(ROBOT, [1]), "logs[0]"),
     ("identify max_iter", lambda: oc.identify(ROBOT, LOG, max_iter=1.5), "max_iter = 1.5"),
+    ("identify noise", lambda: oc.identify(ROBOT, LOG, noise="auto"), "noise = 'auto'"),
     ("log time nan", lambda: oc.Log([0.0, NAN, 0.02], np.zeros((3, 3)), np.zeros((3, 3))), "column t row 1"),
     ("log torque inf", lambda: oc.Log(_T5, np.where(np.eye(5, 3) > 0, INF, 0.0), np.zeros((5, 3))), "column tau[0] row 0"),
     ("log both angles and counts", lambda: oc.Log(_T5, np.zeros((5, 3)), np.zeros((5, 3)), counts=np.zeros((5, 3), int), counts_per_rev=100), "wheel_angles/counts"),

@@ -75,6 +75,43 @@ def test_intervals_cover_the_truth_in_90_to_99_percent_of_seeded_runs():
         assert 90.0 <= c <= 99.0, (nm, coverage)
 
 
+def test_estimated_noise_levels_recover_a_misdeclared_channel(multisine, tmp_path):
+    """noise="estimate": a gyro 20x noisier than its log declares is found at its true level
+    (the residual RMS, to the sampling error of 400 samples), the correctly declared encoders
+    keep their level, and the whitened residual std comes out 1 (under the declared levels the
+    gyro's misfit makes it several times 1)."""
+    true_gyro = 2e-2
+    log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3, "gyro": true_gyro}, seed=5)
+    log.meta["std"]["gyro"] = 1e-3  # misdeclared 20x too low
+    est = ("m", "Iz", "J", "friction")
+    dec = identify(PRIOR, log, est, segment=1.0)
+    got = identify(PRIOR, log, est, segment=1.0, noise="estimate")
+    assert dec.converged and got.converged and got.noise == "estimate" and dec.noise == "declared"
+    assert dec.noise_std[0]["gyro"] == [1e-3] and dec.residual_std > 5.0
+    assert got.noise_std[0]["gyro"][0] == pytest.approx(true_gyro, rel=0.1)
+    # Never below the declared level (the encoders' fitted residual is a hair below it).
+    assert got.noise_std[0]["wheel_angles"] == pytest.approx([1e-3] * 3, rel=0.05)
+    assert min(got.noise_std[0]["wheel_angles"]) >= 1e-3
+    assert got.residual_std == pytest.approx(1.0, abs=0.1)
+    for nm in est:
+        lo, hi = got.intervals[nm]
+        assert lo < getattr(TRUTH, nm) < hi, nm
+    # Reported where a user reads it: report.md's table and summary.json; an earlier run's
+    # files in the folder are gone (a folder never mixes two identifications).
+    (tmp_path / "residuals_7_validation.png").write_bytes(b"old")
+    got.write(tmp_path, figures=False)
+    assert not (tmp_path / "residuals_7_validation.png").exists()
+    assert "estimated std (per column)" in (tmp_path / "report.md").read_text()
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    gyro = summary["noise std"][0]["channels"]["gyro"]
+    assert summary["noise"] == "estimate" and gyro["declared"] == [1e-3] and gyro["used"][0] == pytest.approx(true_gyro, rel=0.1)
+    assert summary["solves"] == got.solves >= 2 and f"{got.solves} solves" in got.message
+    # A first solve that does not converge is not re-weighted, and the result says so.
+    short = identify(PRIOR, log, est, segment=1.0, noise="estimate", max_iter=1)
+    assert not short.converged and short.noise == "declared" and short.solves == 1 and "not estimated" in short.message
+    assert short.noise_std == short.noise_declared
+
+
 def _translation_only(T: float = 3.0, dt: float = 0.01) -> np.ndarray:
     robot = oc.OmniRobot(PRIOR)
     Bp = np.linalg.pinv(robot.B)
@@ -467,12 +504,12 @@ def test_report_says_what_the_stds_are(multisine):
     (ev,) = ident.eigen
     scale = ident.scales["friction"]
     assert scale == TRUTH.friction
-    # std = scale x relative std (at the declared noise) x residual std.
+    # std = scale x relative std (at the weighting noise) x residual std.
     assert ident.std["friction"] == pytest.approx(scale * ev["relative std"] * ident.residual_std, rel=1e-9)
     report = ident.report()
     assert "the std and 95 % intervals are scaled by it" in report and "model error" in report
     assert f"| {ev['relative std']:.3g} | {ev['relative std'] * ident.residual_std:.3g} | yes |" in report
-    assert "std / scale, declared noise" in report
+    assert "std / scale, weighting noise" in report
     assert "each 0.5 s segment of every log, validation logs too, starts from its own fitted state" in report
     assert "model error" in repr(ident)
 

@@ -53,6 +53,12 @@ _FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3, "
 #: The Huber loss's first phase (reweighted least squares): its tolerance and iteration limit.
 HUBER_START_TOL = 1e-3
 HUBER_START_ITER = 25
+#: Units of each log channel's columns (reports).
+CHANNEL_UNITS = {"wheel_angles": "rad", "wheel_speeds": "rad/s", "gyro": "rad/s", "pose": "m, m, rad"}
+#: ``noise="estimate"``: at most this many re-weighted solves; they stop when no channel's
+#: estimated noise std moves by more than ``NOISE_RTOL`` (relative).
+NOISE_ITER = 4
+NOISE_RTOL = 0.05
 
 _SOLVERS: OrderedDict[tuple, tuple] = OrderedDict()
 _MAX_SOLVERS = 8
@@ -82,7 +88,9 @@ def _segments(K: int, L: int) -> list[tuple[int, int]]:
     return segs
 
 
-def _prepare(params: RobotParams, log: Log, L: int | None) -> _LogData:
+def _prepare(params: RobotParams, log: Log, L: int | None, std: dict | None = None) -> _LogData:
+    """A log's measurements, weights (``1 / std``: ``std[channel]`` where given, else the
+    log's declared noise), segments and initial guesses."""
     channels = log.channels
     pose = "pose" in channels
     n, K = log.n, log.rows
@@ -96,7 +104,8 @@ def _prepare(params: RobotParams, log: Log, L: int | None) -> _LogData:
             if ok.any():
                 ph = a[2, ok]
                 a[2, ok] = np.unwrap(ph)
-        w = np.where(np.isfinite(a), 1.0 / log.std(ch)[:, None], 0.0)
+        sd = log.std(ch) if std is None or ch not in std else np.asarray(std[ch], dtype=float)
+        w = np.where(np.isfinite(a), 1.0 / sd[:, None], 0.0)
         Ys.append(np.where(np.isfinite(a), a, 0.0))
         Ws.append(w)
     Y, W = np.vstack(Ys), np.vstack(Ws)
@@ -243,13 +252,15 @@ def _status(stats: dict, max_iter: int, time_limit: float) -> tuple[str, bool, s
 
 
 def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segment: float | None, loss: str, delta: float,
-           max_step: float, opts: dict) -> dict:
-    """One bounded solve; returns the raw numbers (decision vector, residuals, Jacobian, stats)."""
+           max_step: float, opts: dict, stds: Sequence[dict] | None = None) -> dict:
+    """One bounded solve; returns the raw numbers (decision vector, residuals, Jacobian, stats).
+    ``stds``: per log, channel -> noise std overriding the declared one (the weights are NLP
+    parameters, so a re-weighted solve reuses the built solver)."""
     data, subs = [], []
-    for lg in logs:
+    for i, lg in enumerate(logs):
         dt = float(np.median(np.diff(lg.t)))
         L = None if segment is None else max(3, int(round(segment / dt)))
-        data.append(_prepare(params, lg, L))
+        data.append(_prepare(params, lg, L, None if stds is None else stds[i]))
         subs.append(max(1, math.ceil(float(np.max(np.diff(lg.t))) / max_step - 1e-9)))
     P0 = param_vector(params, n_params(params, est))
     pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS[:P0.size])])
@@ -322,6 +333,37 @@ def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]
     return out
 
 
+def _estimates(raw: dict, idx: Sequence[int]) -> np.ndarray:
+    """The full parameter vector of a solve: the prior's, with the estimated entries replaced.
+
+    IPOPT may end a hair outside its bounds (its bound_relax_factor, 1e-8): the estimates are
+    clipped, so that one at a bound (e.g. J = 0) is a valid RobotParams value (J = -3e-11 is not).
+    """
+    ne = len(idx)
+    q = np.clip(raw["x"][:ne], raw["lb"][:ne], raw["ub"][:ne])
+    Pest = raw["P0"].copy()
+    Pest[list(idx)] = raw["pscale"][list(idx)] * q
+    return Pest
+
+
+def _channel_stds(preds: Sequence[dict], logs: Sequence[Log]) -> list[dict]:
+    """Per log, channel -> the residuals' RMS per column (channel units), never below the
+    declared noise: the maximum-likelihood noise levels of a fit whose misfit is model error."""
+    out = []
+    for pr, lg in zip(preds, logs, strict=True):
+        res = pr["y"] - pr["yhat"]
+        row, mine = 0, {}
+        for ch in pr["channels"]:
+            decl = lg.std(ch)
+            r = res[row:row + decl.size]
+            row += decl.size
+            ok = np.isfinite(r)
+            rms = np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
+            mine[ch] = np.maximum(decl, rms)
+        out.append(mine)
+    return out
+
+
 def _labels(log: Log, channels: Sequence[str]) -> list[str]:
     n = log.n
     lab = []
@@ -386,10 +428,10 @@ class Identification:
     fim : numpy.ndarray
         Fisher information of the parameters in relative units (``d theta / scale``, the scale the
         prior value or a floor), the initial
-        states eliminated, at the stated noise levels.
+        states eliminated, at the noise levels that weighted the fit (``noise_std``).
     eigen : list of dict
         Its eigenvalues, eigenvectors and the relative standard deviations ``1 / sqrt(lambda)``
-        along them: in units of ``scales`` (0.01 = 1 % of the prior value), at the declared
+        along them: in units of ``scales`` (0.01 = 1 % of the prior value), at the weighting
         noise (times ``residual_std`` for the std the intervals use).
     fit : dict
         ``{"estimation": [...], "validation": [...]}``, one NRMSE (%) entry per log.
@@ -399,13 +441,14 @@ class Identification:
     message : str
         Why the solve ended, and what to do when it did not converge.
     iterations : int
+        IPOPT iterations, summed over the solves.
     solve_time : float
-        Wall time of the solve (s).
+        Wall time of the solves (s), summed.
     residual_std : float
         ``sqrt(SSR / (N - n_unknowns))`` of the whitened residuals (1 when the model fits to
         within the noise levels stated in the logs). ``covariance``, ``std``, ``intervals`` and
         the combinations' std are scaled by it (the inverse information times its square);
-        ``fim`` and ``eigen`` are not (they are at the declared noise).
+        ``fim`` and ``eigen`` are not (they are at the weighting noise).
     method, loss : str
     coulomb : float or None
         The Coulomb friction torque (N m) when estimated (also ``params.coulomb``, so that
@@ -416,9 +459,22 @@ class Identification:
         ``name -> scale`` of the relative units of ``fim`` and ``eigen`` (the prior value, or a
         floor when it is zero or tiny; SI units).
     max_relative_std : float
-        The relative std (at the declared noise) up to which a direction counts as determined.
+        The relative std up to which a direction counts as determined: at the weighting noise
+        times ``max(1, residual_std)`` (the std the intervals use, never below the noise).
     segment : float or None
         Multiple-shooting segment length (s); None for the simulation-error method.
+    noise : str
+        ``"declared"`` (each channel weighted by the noise std its log declares) or
+        ``"estimate"`` (by its own residual level; see :func:`identify`).
+    noise_std : list of dict
+        Per estimation log, channel -> the noise std per column that weighted it (channel
+        units): the declared ones, or the estimated ones (never below the declared). The
+        validation logs are always weighted by their declared noise.
+    noise_declared : list of dict
+        The same for the declared levels.
+    solves : int
+        IPOPT solves: 1, or with ``noise="estimate"`` 1 at the declared levels plus the
+        re-weighted ones (``iterations`` and ``solve_time`` are summed over them).
     """
 
     params: RobotParams
@@ -448,10 +504,28 @@ class Identification:
     scales: dict = field(default_factory=dict)
     max_relative_std: float = 0.5
     segment: float | None = None
+    noise: str = "declared"
+    noise_std: list = field(default_factory=list)
+    noise_declared: list = field(default_factory=list)
+    solves: int = 1
 
     def noise_note(self) -> str:
         """What the residual std says, and that the intervals are scaled by it (one line)."""
         rs = self.residual_std
+        if self.noise == "estimate":
+            worst, where = 1.0, ""
+            for i, (used, decl) in enumerate(zip(self.noise_std, self.noise_declared, strict=False)):
+                for ch in used:
+                    k = max(u / d for u, d in zip(used[ch], decl[ch], strict=True))
+                    if k > worst:
+                        name = self.predictions[i]["log"].name if i < len(self.predictions) else str(i)
+                        worst, where = k, f" ({ch} of log {name!r})"
+            text = (f"residual std {rs:.3g} (whitened residuals' RMS) on noise levels estimated per channel from the residuals "
+                    f"(noise=\"estimate\"), so near 1 by construction; the std and 95 % intervals are scaled by it")
+            if worst > 3.0:
+                text += (f"; the estimated levels are up to {worst:.3g}x the declared noise{where}: that misfit is model error (effects "
+                         "the rigid model lacks, e.g. contact physics), correlated in time, so the intervals are optimistic")
+            return text
         text = (f"residual std {rs:.3g} (whitened residuals' RMS; 1 when the model fits to within the logs' declared noise); "
                 f"the std and 95 % intervals are scaled by it")
         if rs > 3.0:
@@ -506,7 +580,12 @@ class Identification:
             "values": self.values, "std": self.std, "intervals": {k: (None if v is None else list(v)) for k, v in self.intervals.items()},
             "identifiable": self.identifiable, "refused": self.refused, "combinations": self.combinations,
             "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
-            "coulomb [N m]": self.coulomb, "params": self.params.to_dict(),
+            "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves,
+            "noise std": [{"log": self.predictions[i]["log"].name if i < len(self.predictions) else str(i),
+                           "channels": {ch: {"unit": CHANNEL_UNITS[ch], "declared": dv[ch], "used": lv[ch]} for ch in lv}}
+                          for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False))],
+            "noise std note": "estimation logs; validation logs are weighted by their declared noise",
+            "params": self.params.to_dict(),
             "prior": None if self.prior is None else self.prior.to_dict(),
         }
 
@@ -523,8 +602,19 @@ class Identification:
 
         out = [f"# Identification: {self.status}", "", self.message, "",
                f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s.", "",
-               self.noise_note()[0].upper() + self.noise_note()[1:] + ".", "",
-               "| parameter | prior | estimate | std | 95 % interval | unit |", "|---|---|---|---|---|---|"]
+               self.noise_note()[0].upper() + self.noise_note()[1:] + ".", ""]
+        if self.noise == "estimate" and self.noise_std:
+            out += [f"Noise levels that weighted the fit ({self.solves} solves: 1 at the declared levels, then re-weighted): each "
+                    "channel's residual RMS per column, never below its declared std (a level equal to the declared one had a "
+                    "residual at or below it). Validation logs are weighted by their declared noise.", "",
+                    "| log | channel | unit | declared std | estimated std (per column) |", "|---|---|---|---|---|"]
+            for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False)):
+                name = self.predictions[i]["log"].name if i < len(self.predictions) else str(i)
+                for ch, v in lv.items():
+                    out.append(f"| {name} | {ch} | {CHANNEL_UNITS[ch]} | {', '.join(f'{x:.3g}' for x in dv[ch])} | "
+                               f"{', '.join(f'{x:.3g}' for x in v)} |")
+            out.append("")
+        out += ["| parameter | prior | estimate | std | 95 % interval | unit |", "|---|---|---|---|---|---|"]
         for nm in self.estimate:
             prior = getattr(self.prior, nm) if self.prior is not None else math.nan
             v = self.values[nm]
@@ -550,11 +640,12 @@ class Identification:
                 out.append(f"| {f['log']} | {use} | {f['NRMSE %']:.4g} |")
         scales = ", ".join(f"{nm} {num(self.scales[nm], UNITS[nm])}" for nm in self.estimate if nm in self.scales)
         out += ["", "## Information (relative units)", "",
-                "Eigen-decomposition of the Fisher information at the logs' declared noise, each parameter in units of its scale "
-                f"(its prior value, or a floor when that is 0 or tiny: {scales or 'n/a'}). A direction's std is 1 / sqrt(eigenvalue) "
-                f"in those units (0.01 = 1 % of the scale, not of the estimate), at the declared noise; it counts as determined when "
-                f"at most {self.max_relative_std:g}. Times the residual std ({self.residual_std:.3g}) it is the std the intervals use.", "",
-                "| eigenvalue | std / scale, declared noise | std / scale, x residual std | determined | direction |", "|---|---|---|---|---|"]
+                f"Eigen-decomposition of the Fisher information at the noise levels that weighted the fit ({self.noise}), each parameter "
+                f"in units of its scale (its prior value, or a floor when that is 0 or tiny: {scales or 'n/a'}). A direction's std is "
+                "1 / sqrt(eigenvalue) in those units (0.01 = 1 % of the scale, not of the estimate), at that noise; times the residual "
+                f"std ({self.residual_std:.3g}) it is the std the intervals use. A direction counts as determined when that std "
+                f"(or, if the residual std is below 1, the std at the weighting noise) is at most {self.max_relative_std:g}.", "",
+                "| eigenvalue | std / scale, weighting noise | std / scale, x residual std | determined | direction |", "|---|---|---|---|---|"]
         for ev in self.eigen:
             vec = ", ".join(f"{nm} {c:+.2f}" for nm, c in zip(self.estimate, ev["vector"], strict=True))
             rs = ev["relative std"]
@@ -565,10 +656,12 @@ class Identification:
         """Write ``robot.toml``, ``report.md``, ``summary.json`` and (``figures``) the residual
         figures into the folder ``out``; returns the paths."""
         d = V.output_dir("out", out)
-        paths = [d / "robot.toml", d / "report.md", d / "summary.json"]
-        self.to_toml(paths[0])
-        write_text(paths[1], self.report())
-        write_json(paths[2], self.summary())
+        # An earlier identification's files go first, and robot.toml comes last: a folder
+        # never mixes two runs, and one without robot.toml was not completed.
+        for old in [d / "robot.toml", d / "summary.json", d / "report.md", *d.glob("residuals_*_estimation.png"),
+                    *d.glob("residuals_*_validation.png")]:
+            old.unlink(missing_ok=True)
+        paths = []
         if figures:
             from .plots import plot_residuals, save
 
@@ -576,7 +669,10 @@ class Identification:
                 fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})\n"
                                                  f"{self.segments_note()}")
                 paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png"))
-        return paths
+        write_text(d / "report.md", self.report())
+        write_json(d / "summary.json", self.summary())
+        self.to_toml(d / "robot.toml")
+        return [d / "robot.toml", d / "report.md", d / "summary.json", *paths]
 
 
 def _identified_name(logs: Sequence[Log], prior: RobotParams) -> str:
@@ -621,6 +717,7 @@ def identify(
     loss: str = "l2",
     huber: float = 3.0,
     coulomb: bool = False,
+    noise: str = "declared",
     validate: Log | Sequence[Log] | None = None,
     max_iter: int = 100,
     time_limit: float = 60.0,
@@ -657,6 +754,17 @@ def identify(
         Also estimate the Coulomb wheel friction torque ``RobotParams.coulomb`` (N m), smoothed
         as ``c tanh(thetadot / COULOMB_EPS)`` (0.05 rad/s); without it the prior's ``coulomb`` is
         held fixed, like every parameter not estimated.
+    noise : {"declared", "estimate"}
+        How the channels are weighted. ``"declared"``: by the noise std each log declares
+        (``meta["std"]``), right when the model fits to within the sensor noise (a rigid
+        plant, a well-modelled robot). ``"estimate"``: after the first solve each channel of
+        each log (per column) is re-weighted by its own residual RMS (never below the declared
+        std) and the fit solved again, up to 4 times until no level moves by 5 %: the
+        maximum-likelihood fit with unknown per-channel noise. Use it on a real robot or a
+        contact plant, where the misfit is model error hundreds of times the sensor noise and
+        the declared levels would let the most precise sensor (the encoders, which also see
+        the wheels' slip) decide the fit alone; the intervals are then on the estimated levels
+        (``residual_std`` near 1) and ``noise_std`` holds them.
     validate : Log or sequence of Log, optional
         Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
         the same way, with the identified parameters and its own free initial states).
@@ -671,7 +779,8 @@ def identify(
         equal steps as needed (default 5 ms: 2 steps at 100 Hz).
     max_relative_std : float
         A direction of the (relative) parameter space counts as determined when its relative
-        standard deviation at the stated noise is at most this.
+        standard deviation, at the noise levels that weighted the fit times
+        ``max(1, residual_std)`` (the std the intervals use), is at most this.
     verbose : bool
         Print IPOPT's iteration log.
 
@@ -701,6 +810,7 @@ def identify(
     if coulomb:
         est = est + ("coulomb",)
     method = V.choice("method", method, ("multiple-shooting", "simulation-error"))
+    noise = V.choice("noise", noise, ("declared", "estimate"))
     loss = V.choice("loss", loss, ("l2", "huber"))
     huber = V.positive("huber", huber, unit="noise standard deviations")
     segment = V.positive("segment", segment, unit="s")
@@ -721,15 +831,32 @@ def identify(
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
     seg = segment if method == "multiple-shooting" else None
     opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
-    raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
-    status, converged, message = _status(raw["stats"], max_iter, time_limit)
     ne = len(est)
     idx = [PARAMS.index(nm) for nm in est]
-    # IPOPT may end a hair outside its bounds (its bound_relax_factor, 1e-8): clip, so that an
-    # estimate at a bound (e.g. J = 0) is a valid RobotParams value (J = -3e-11 is not).
-    q = np.clip(raw["x"][:ne], raw["lb"][:ne], raw["ub"][:ne])
-    Pest = raw["P0"].copy()
-    Pest[idx] = raw["pscale"][idx] * q
+    raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
+    wall, levels, solves = raw["wall"], None, 1
+    iters = int(raw["stats"].get("iter_count", 0))
+    if noise == "estimate":
+        # Iteratively re-weighted: each channel weighted by its own residual level (the
+        # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
+        for _ in range(NOISE_ITER):
+            if not _status(raw["stats"], max_iter, time_limit)[1]:
+                break
+            new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
+            if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
+                                          for a, b in zip(new, levels, strict=True) for ch in a):
+                break
+            levels = new
+            raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=levels)
+            wall, solves = wall + raw["wall"], solves + 1
+            iters += int(raw["stats"].get("iter_count", 0))
+    status, converged, message = _status(raw["stats"], max_iter, time_limit)
+    if noise == "estimate" and levels is None:
+        noise = "declared"
+        message += " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)"
+    elif solves > 1:
+        message += f" (the last of {solves} solves: 1 at the declared noise, {solves - 1} re-weighted by the estimated noise)"
+    Pest = _estimates(raw, idx)
     theta = Pest[idx]
     e, Jm = raw["e"], raw["J"]
     nres = int(sum(np.count_nonzero(d.W) for d in raw["data"]))
@@ -751,7 +878,9 @@ def identify(
     lam = np.maximum(lam, 0.0)
     lmax = float(lam.max()) if lam.size else 0.0
     rel_std = np.where(lam > 0, 1.0 / np.sqrt(np.where(lam > 0, lam, 1.0)), np.inf)
-    good = (rel_std <= max_relative_std) & (lam > 1e-12 * max(lmax, 1e-300))
+    # Judged at the std the intervals use (a model-error misfit widens it), never below the noise.
+    inflate = max(1.0, math.sqrt(s2))
+    good = (rel_std * inflate <= max_relative_std) & (lam > 1e-12 * max(lmax, 1e-300))
     poor_weight = (Vec[:, ~good] ** 2).sum(axis=1)
     ident = {nm: bool(poor_weight[j] < 0.05) for j, nm in enumerate(est)}
     # Covariance in relative units on the determined subspace, then absolute.
@@ -773,7 +902,7 @@ def identify(
             intervals[nm] = (float(theta[j] - Z95 * sd[j]), float(theta[j] + Z95 * sd[j]))
         else:
             values[nm] = stds[nm] = intervals[nm] = None
-            worst = max((float(rel_std[k]) for k in np.flatnonzero(~good) if Vec[j, k] ** 2 >= 0.05 / ne), default=math.inf)
+            worst = max((float(rel_std[k]) * inflate for k in np.flatnonzero(~good) if Vec[j, k] ** 2 >= 0.05 / ne), default=math.inf)
             refused[nm] = {"reason": f"the data do not determine it (relative std {worst:.3g} along a direction it lies in; at most {max_relative_std:g} needed)",
                            "suggestion": _suggest(nm, logs, prior, raw, Pest)}
     combos = []
@@ -811,7 +940,9 @@ def identify(
     return Identification(
         params=ident_params, estimate=est, values=values, std=stds, intervals=intervals, covariance=cov, correlation=corr,
         identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
-        message=message, iterations=int(raw["stats"].get("iter_count", -1)), solve_time=raw["wall"], residual_std=math.sqrt(s2),
+        message=message, iterations=iters, solve_time=wall, residual_std=math.sqrt(s2), solves=solves,
         method=method, loss=loss, coulomb=float(Pest[4]) if coulomb else None, prior=prior, predictions=preds,
         scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
+        noise=noise, noise_std=[{ch: (lg.std(ch) if levels is None else levels[i][ch]).tolist() for ch in lg.channels} for i, lg in enumerate(logs)],
+        noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs],
     )
