@@ -11,14 +11,25 @@
   estimation run (scipy least squares), i.e. the best any identification of these parameters
   could do on that run's kind of motion; and each run fitted to its own metric (in-sample):
   what no rigid model with these parameters can beat on that run.
-- Validation runs (not used for estimation): another multisine (seed 7) and a lemniscate
-  (amplitude 0.5 m, period 10 s) under feed-forward torques. Metric: from the plant's true
-  state every 0.5 s, roll each rigid model out 2 s under the logged torques (``oc.simulate``)
-  and compare positions; RMS over the starts; ratio identified / lumped.
+- ``noise="estimate"``: each channel weighted by its own residual level (re-weighted solves)
+  instead of the declared sensor noise, under which the encoders (1e-4 rad, but they also
+  see the wheels' slip) decide the fit alone.
+- Validation runs (not used for estimation): eight other multisines (seeds 1-8; the median,
+  minimum and maximum of their ratios) and a lemniscate (amplitude 0.5 m, period 10 s) under
+  feed-forward torques. Metric: from the plant's true state every 0.5 s, roll each rigid
+  model out 2 s under the logged torques (``oc.simulate``) and compare positions; RMS over the
+  starts; ratio identified / lumped.
+- Two floors. The best constant rigid model for multisine motion: m, Iz, J, friction and
+  yaw_damping fitted to the metric of the eight validation multisines together (in-sample,
+  so no identification from other runs can expect to beat it). And the plant itself: MuJoCo
+  restarted from its own full state at each start with only the hub angles (the roller phase
+  under each wheel) drawn at random, the mean of 4 draws as the prediction: what a model
+  exact in everything but the roller phase would predict, so what a model without it cannot
+  beat by much.
 - The NMPC (N = 20, 50 ms, no offset-free correction) with each model on MujocoPlant, on the
   default lemniscate for 20 s: position RMSE.
 
-Run: ``python benchmarks/bench_identify_mujoco.py`` (needs the ``mujoco`` extra; about 3 min).
+Run: ``python benchmarks/bench_identify_mujoco.py`` (needs the ``mujoco`` extra; about 12 min).
 """
 
 from __future__ import annotations
@@ -54,19 +65,50 @@ SETTINGS = {
     "identify, multisine + lemniscate 0.4 m 8 s, segment 4 s": (("ms", "lem"), dict(segment=4.0)),
     "identify + yaw_damping, multisine, segment 4 s": (("ms",), dict(segment=4.0, estimate=EST + ("yaw_damping",))),
     "identify + yaw_damping, multisine + lemniscate, segment 4 s": (("ms", "lem"), dict(segment=4.0, estimate=EST + ("yaw_damping",))),
+    "identify + yaw_damping, multisine, segment 2 s, noise estimated": (("ms",), dict(segment=2.0, estimate=EST + ("yaw_damping",), noise="estimate")),
+    "identify + yaw_damping, multisine, segment 4 s, noise estimated": (("ms",), dict(segment=4.0, estimate=EST + ("yaw_damping",), noise="estimate")),
+    "identify + yaw_damping, multisine + lemniscate, segment 4 s, noise estimated": (("ms", "lem"), dict(segment=4.0, estimate=EST + ("yaw_damping",), noise="estimate")),
 }
+VAL_SEEDS = range(1, 9)
+PHASES = 4
 NMPC_MODELS = ("lumped", "identify, multisine, segment 0.5 s (default)", "identify, multisine, segment 4 s",
                "identify, multisine + lemniscate 0.4 m 8 s, segment 4 s", "identify + yaw_damping, multisine, segment 4 s",
-               "identify + yaw_damping, multisine + lemniscate, segment 4 s", "bound: fitted to the metric (estimation run)")
+               "identify + yaw_damping, multisine + lemniscate, segment 4 s", "identify + yaw_damping, multisine, segment 2 s, noise estimated",
+               "identify + yaw_damping, multisine, segment 4 s, noise estimated", "identify + yaw_damping, multisine + lemniscate, segment 4 s, noise estimated",
+               "bound: fitted to the metric (estimation run)", "floor: best rigid model for the 8 multisines (in-sample)")
 
 
-def run(plant, U, x0=None) -> np.ndarray:
+def run(plant, U, x0=None, snapshots: dict | None = None) -> np.ndarray:
+    """The plant's true states under ``U``; ``snapshots`` (if given) gets MuJoCo's full state
+    at every prediction start."""
     plant.reset(np.zeros(6) if x0 is None else x0, 0.0)
     X = [plant.state]
-    for u in U:
+    every = int(round(EVERY / DT))
+    for k, u in enumerate(U):
+        if snapshots is not None and k % every == 0:
+            snapshots[k] = (plant.data.qpos.copy(), plant.data.qvel.copy(), plant._phi)
         plant.step(u, DT)
         X.append(plant.state)
     return np.array(X)
+
+
+def phase_floor(plant, X, U, snapshots: dict, rng) -> np.ndarray:
+    """Position errors of the plant itself restarted from its full state at each start with
+    the hub angles (roller phase) drawn at random, the mean of PHASES draws as the prediction."""
+    mj, h, e = plant._mj, int(round(H / DT)), []
+    for k in range(0, len(U) - h, int(round(EVERY / DT))):
+        ends = []
+        for _ in range(PHASES):
+            qpos, qvel, phi = snapshots[k]
+            mj.mj_resetData(plant.model, plant.data)
+            plant.data.qpos[:], plant.data.qvel[:], plant._phi = qpos, qvel, phi
+            plant.data.qpos[plant._hub_q] += rng.uniform(0.0, 2.0 * np.pi, plant.nu)
+            mj.mj_forward(plant.model, plant.data)
+            for j in range(h):
+                plant.step(U[k + j], DT)
+            ends.append(plant.state[:2].copy())
+        e.append(np.mean(ends, axis=0) - X[k + h, :2])
+    return np.array(e)
 
 
 def pred_errors(params, X, U) -> np.ndarray:
@@ -95,12 +137,15 @@ def main() -> None:
     tg = np.arange(int(T / DT)) * DT + 0.5 * DT
     U2 = np.clip(oc.inverse_torques(robot, lem2, tg), -base.limits.tau_max, base.limits.tau_max)
     logs = {"ms": log, "lem": record(plant, U2, DT, x0=lem2.state(0.0), noise=NOISE, seed=1, name="lemniscate 0.4 m 8 s")}
-    Xest = run(plant, U)
     lem = oc.Lemniscate(amplitude=0.5, period=10.0)
-    val = {"multisine seed 7": (oc.excitation(robot, T, kind="multisine", dt=DT, seed=7).tau, None),
-           "lemniscate, feed-forward": (np.clip(oc.inverse_torques(robot, lem, tg), -base.limits.tau_max, base.limits.tau_max), lem.state(0.0))}
-    runs = {"estimation run": (U, Xest)}
-    runs.update({nm: (Uv, run(plant, Uv, x0)) for nm, (Uv, x0) in val.items()})
+    val = {f"multisine seed {s}": (oc.excitation(robot, T, kind="multisine", dt=DT, seed=s).tau, None) for s in VAL_SEEDS}
+    val["lemniscate, feed-forward"] = (np.clip(oc.inverse_torques(robot, lem, tg), -base.limits.tau_max, base.limits.tau_max), lem.state(0.0))
+    snaps: dict[str, dict] = {"estimation run": {}}
+    runs = {"estimation run": (U, run(plant, U, snapshots=snaps["estimation run"]))}
+    for nm, (Uv, x0) in val.items():
+        snaps[nm] = {}
+        runs[nm] = (Uv, run(plant, Uv, x0, snapshots=snaps[nm]))
+    ms_runs = [f"multisine seed {s}" for s in VAL_SEEDS]
 
     models = {"lumped": (lumped, None)}
     for nm, (which, kw) in SETTINGS.items():
@@ -110,24 +155,36 @@ def main() -> None:
         idn = oc.identify(lumped, [logs[w] for w in which], estimate=est, **kw)
         models[nm] = (idn.params, idn)
         print(f"{nm}: {idn.status}, {time.perf_counter() - t0:.1f} s", flush=True)
-    # The bound: the same four parameters fitted to the metric itself on the estimation run.
-    sc = np.array([lumped.m, lumped.Iz, lumped.J, 1e-3])
+    names = (*EST, "yaw_damping")
+    sc = np.array([lumped.m, lumped.Iz, lumped.J, 1e-3, 0.05])
 
-    def fitted(X, Ur):
+    def fitted(which, yaw: bool):
+        """m, Iz, J, friction (and yaw_damping) fitted to the metric of the runs ``which``."""
+        def make(q):
+            kw = {k: q[i] * sc[i] for i, k in enumerate(names[:len(q)])}
+            return lumped.replace(**kw)
+
+        el = {rn: rms(pred_errors(lumped, runs[rn][1], runs[rn][0])) for rn in which}
+
         def fun(q):
-            return pred_errors(lumped.replace(m=q[0] * sc[0], Iz=q[1] * sc[1], J=q[2] * sc[2], friction=q[3] * sc[3]), X, Ur).ravel()
+            p = make(q)
+            return np.concatenate([pred_errors(p, runs[rn][1], runs[rn][0]).ravel() / el[rn] for rn in which])
 
-        q = least_squares(fun, np.array([1.0, 1.0, 1.0, 0.0]), bounds=([0.1, 0.1, 0.0, 0.0], np.inf)).x
-        return lumped.replace(m=q[0] * sc[0], Iz=q[1] * sc[1], J=q[2] * sc[2], friction=q[3] * sc[3])
+        q0 = np.array([1.0, 1.0, 1.0, 0.0] + ([0.0] if yaw else []))
+        return make(least_squares(fun, q0, bounds=([0.1, 0.1, 0.0, 0.0] + ([0.0] if yaw else []), np.inf)).x)
 
-    models["bound: fitted to the metric (estimation run)"] = (fitted(Xest, U), None)
-    # Each run's own fit: what no rigid (m, Iz, J, friction) model can beat on that run.
-    own = {rn: fitted(X, Ur) for rn, (Ur, X) in runs.items()}
+    # The bound: the same four parameters fitted to the metric itself on the estimation run.
+    models["bound: fitted to the metric (estimation run)"] = (fitted(["estimation run"], False), None)
+    models["floor: best rigid model for the 8 multisines (in-sample)"] = (fitted(ms_runs, True), None)
+    print("bounds fitted", flush=True)
+    rng = np.random.default_rng(0)
+    floor = {rn: rms(phase_floor(plant, X, Ur, snaps[rn], rng)) for rn, (Ur, X) in runs.items()}
+    print("phase floor done", flush=True)
 
     prow = []
     for nm, (p, idn) in models.items():
         cells = [nm]
-        for k in (*EST, "yaw_damping"):
+        for k in names:
             v = getattr(p, k)
             if idn is not None and idn.intervals.get(k) is not None:
                 lo, hi = idn.intervals[k]
@@ -135,16 +192,25 @@ def main() -> None:
             else:
                 cells.append(f"{v:.4g}")
         prow.append(cells)
-    erow = []
     el = {rn: rms(pred_errors(lumped, X, Ur)) for rn, (Ur, X) in runs.items()}
-    for nm, (p, _) in models.items():
-        cells = [nm]
-        for rn, (Ur, X) in runs.items():
-            e = rms(pred_errors(p, X, Ur))
-            cells.append(f"{e * 1e3:.2f} mm ({e / el[rn]:.2f})")
-        erow.append(cells)
-    erow.append(["in-sample bound: each run fitted to its own metric",
-                 *[f"{rms(pred_errors(own[rn], X, Ur)) * 1e3:.2f} mm ({rms(pred_errors(own[rn], X, Ur)) / el[rn]:.2f})" for rn, (Ur, X) in runs.items()]])
+
+    def cells(err: dict) -> list[str]:
+        r = np.array([err[rn] / el[rn] for rn in ms_runs])
+        mm = np.array([err[rn] for rn in ms_runs])
+        return [f"{err['estimation run'] * 1e3:.2f} mm ({err['estimation run'] / el['estimation run']:.2f})",
+                f"{np.median(mm) * 1e3:.2f} mm ({np.median(r):.2f} [{r.min():.2f}, {r.max():.2f}])",
+                f"{err['lemniscate, feed-forward'] * 1e3:.2f} mm ({err['lemniscate, feed-forward'] / el['lemniscate, feed-forward']:.2f})"]
+
+    errs = {nm: {rn: rms(pred_errors(p, X, Ur)) for rn, (Ur, X) in runs.items()} for nm, (p, _) in models.items()}
+    erow = [[nm, *cells(e)] for nm, e in errs.items()]
+    erow.append(["floor: the plant itself, roller phase unknown", *cells(floor)])
+    per_seed = ("identify + yaw_damping, multisine, segment 4 s", "identify + yaw_damping, multisine, segment 2 s, noise estimated",
+                "identify + yaw_damping, multisine, segment 4 s, noise estimated", "floor: best rigid model for the 8 multisines (in-sample)")
+    srow = [[rn.replace("multisine ", ""), f"{el[rn] * 1e3:.2f} mm", *(f"{errs[m][rn] / el[rn]:.3f}" for m in per_seed),
+             f"{floor[rn] / el[rn]:.3f}"] for rn in ms_runs]
+    srow.append(["median", f"{np.median([el[rn] for rn in ms_runs]) * 1e3:.2f} mm",
+                 *(f"{np.median([errs[m][rn] / el[rn] for rn in ms_runs]):.3f}" for m in per_seed),
+                 f"{np.median([floor[rn] / el[rn] for rn in ms_runs]):.3f}"])
     nrow = []
     for nm in NMPC_MODELS:
         m = oc.OmniRobot(models[nm][0])
@@ -154,11 +220,16 @@ def main() -> None:
     print()
     print(f"Identification on MujocoPlant ({machine()}); estimation: {T:g} s runs at {1 / DT:g} Hz, noise {NOISE}.")
     print()
-    print(table(["model", *[f"{k} [95 %]" for k in (*EST, "yaw_damping")]], prow))
+    print(table(["model", *[f"{k} [95 %]" for k in names]], prow))
     print()
-    print(f"{H:g} s-ahead RMS position error from the true state every {EVERY:g} s (ratio to lumped):")
+    print(f"{H:g} s-ahead RMS position error from the true state every {EVERY:g} s (ratio to lumped; multisines: median [min, max] of the ratios):")
     print()
-    print(table(["model", *runs], erow))
+    print(table(["model", "estimation run", f"multisines, seeds {VAL_SEEDS[0]}-{VAL_SEEDS[-1]}", "lemniscate, feed-forward"], erow))
+    print()
+    print("Per validation multisine (ratios to lumped):")
+    print()
+    print(table(["seed", "lumped", "identify + yaw, seg 4 s", "+ yaw, seg 2 s, noise estimated", "+ yaw, seg 4 s, noise estimated",
+                 "best rigid (in-sample)", "plant, roller phase unknown"], srow))
     print()
     print("NMPC (N = 20, 50 ms) on MujocoPlant, default lemniscate, 20 s:")
     print()
