@@ -11,6 +11,7 @@
   estimation run (scipy least squares), i.e. the best any identification of these parameters
   could do on that run's kind of motion; and each run fitted to its own metric (in-sample):
   what no rigid model with these parameters can beat on that run.
+- More estimation data: two and three 20 s multisines (seeds 0, 9, 10).
 - ``noise="estimate"``: each channel weighted by its own residual level (re-weighted solves)
   instead of the declared sensor noise, under which the encoders (1e-4 rad, but they also
   see the wheels' slip) decide the fit alone.
@@ -68,6 +69,8 @@ SETTINGS = {
     "identify + yaw_damping, multisine, segment 2 s, noise estimated": (("ms",), dict(segment=2.0, estimate=EST + ("yaw_damping",), noise="estimate")),
     "identify + yaw_damping, multisine, segment 4 s, noise estimated": (("ms",), dict(segment=4.0, estimate=EST + ("yaw_damping",), noise="estimate")),
     "identify + yaw_damping, multisine + lemniscate, segment 4 s, noise estimated": (("ms", "lem"), dict(segment=4.0, estimate=EST + ("yaw_damping",), noise="estimate")),
+    "identify + yaw_damping, 2 multisines (40 s), segment 2 s, noise estimated": (("ms", "ms9"), dict(segment=2.0, estimate=EST + ("yaw_damping",), noise="estimate")),
+    "identify + yaw_damping, 3 multisines (60 s), segment 2 s, noise estimated": (("ms", "ms9", "ms10"), dict(segment=2.0, estimate=EST + ("yaw_damping",), noise="estimate")),
 }
 VAL_SEEDS = range(1, 9)
 PHASES = 4
@@ -75,6 +78,7 @@ NMPC_MODELS = ("lumped", "identify, multisine, segment 0.5 s (default)", "identi
                "identify, multisine + lemniscate 0.4 m 8 s, segment 4 s", "identify + yaw_damping, multisine, segment 4 s",
                "identify + yaw_damping, multisine + lemniscate, segment 4 s", "identify + yaw_damping, multisine, segment 2 s, noise estimated",
                "identify + yaw_damping, multisine, segment 4 s, noise estimated", "identify + yaw_damping, multisine + lemniscate, segment 4 s, noise estimated",
+               "identify + yaw_damping, 3 multisines (60 s), segment 2 s, noise estimated",
                "bound: fitted to the metric (estimation run)", "floor: best rigid model for the 8 multisines (in-sample)")
 
 
@@ -137,6 +141,9 @@ def main() -> None:
     tg = np.arange(int(T / DT)) * DT + 0.5 * DT
     U2 = np.clip(oc.inverse_torques(robot, lem2, tg), -base.limits.tau_max, base.limits.tau_max)
     logs = {"ms": log, "lem": record(plant, U2, DT, x0=lem2.state(0.0), noise=NOISE, seed=1, name="lemniscate 0.4 m 8 s")}
+    # More estimation data: multisines of seeds outside the validation ones.
+    for s in (9, 10):
+        logs[f"ms{s}"] = record(plant, oc.excitation(robot, T, kind="multisine", dt=DT, seed=s).tau, DT, noise=NOISE, seed=s, name=f"excite {s}")
     lem = oc.Lemniscate(amplitude=0.5, period=10.0)
     val = {f"multisine seed {s}": (oc.excitation(robot, T, kind="multisine", dt=DT, seed=s).tau, None) for s in VAL_SEEDS}
     val["lemniscate, feed-forward"] = (np.clip(oc.inverse_torques(robot, lem, tg), -base.limits.tau_max, base.limits.tau_max), lem.state(0.0))
@@ -205,7 +212,7 @@ def main() -> None:
     erow = [[nm, *cells(e)] for nm, e in errs.items()]
     erow.append(["floor: the plant itself, roller phase unknown", *cells(floor)])
     per_seed = ("identify + yaw_damping, multisine, segment 4 s", "identify + yaw_damping, multisine, segment 2 s, noise estimated",
-                "identify + yaw_damping, multisine, segment 4 s, noise estimated", "floor: best rigid model for the 8 multisines (in-sample)")
+                "identify + yaw_damping, 3 multisines (60 s), segment 2 s, noise estimated", "floor: best rigid model for the 8 multisines (in-sample)")
     srow = [[rn.replace("multisine ", ""), f"{el[rn] * 1e3:.2f} mm", *(f"{errs[m][rn] / el[rn]:.3f}" for m in per_seed),
              f"{floor[rn] / el[rn]:.3f}"] for rn in ms_runs]
     srow.append(["median", f"{np.median([el[rn] for rn in ms_runs]) * 1e3:.2f} mm",
@@ -228,7 +235,7 @@ def main() -> None:
     print()
     print("Per validation multisine (ratios to lumped):")
     print()
-    print(table(["seed", "lumped", "identify + yaw, seg 4 s", "+ yaw, seg 2 s, noise estimated", "+ yaw, seg 4 s, noise estimated",
+    print(table(["seed", "lumped", "identify + yaw, seg 4 s", "+ yaw, seg 2 s, noise estimated", "+ yaw, 3 multisines, seg 2 s, noise estimated",
                  "best rigid (in-sample)", "plant, roller phase unknown"], srow))
     print()
     print("NMPC (N = 20, 50 ms) on MujocoPlant, default lemniscate, 20 s:")

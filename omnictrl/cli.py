@@ -1248,8 +1248,9 @@ def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--loss", choices=("l2", "huber"), default="l2", help="least squares or a robust Huber loss")
     p.add_argument("--coulomb", action="store_true", help="also estimate a (smoothed) Coulomb wheel friction")
     p.add_argument("--noise", choices=("declared", "estimate"), default="declared",
-                   help="weight each channel by the noise std its log declares, or by its own residual level (re-weighted "
-                        "solves; for a real robot or contact plant, whose misfit is model error, not sensor noise)")
+                   help="weight each channel by the noise std its log declares, or by its own residual RMS, never below the "
+                        "declared std (up to 4 re-weighted solves; for a real robot or contact plant, whose misfit is model "
+                        "error, not sensor noise; --validate logs keep their declared noise)")
     p.add_argument("--max-iter", type=_checked(V.integer, int, minimum=1), default=100, help="IPOPT iteration limit")
     p.add_argument("--time-limit", type=_POS, default=60.0, help="IPOPT wall-time limit (s)")
     _add_robot_args(p)

@@ -465,7 +465,9 @@ class Identification:
         Multiple-shooting segment length (s); None for the simulation-error method.
     noise : str
         ``"declared"`` (each channel weighted by the noise std its log declares) or
-        ``"estimate"`` (by its own residual level; see :func:`identify`).
+        ``"estimate"`` (by its own residual level; see :func:`identify`). ``"declared"`` also
+        when ``"estimate"`` was asked for but the first solve did not converge (``message``
+        says so).
     noise_std : list of dict
         Per estimation log, channel -> the noise std per column that weighted it (channel
         units): the declared ones, or the estimated ones (never below the declared). The
