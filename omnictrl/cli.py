@@ -1231,7 +1231,7 @@ def _columns_json(text: str) -> dict:
 
 def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl identify``: robot parameters from logged experiments."""
-    p = sub.add_parser("identify", help="identify m, Iz, J and friction from logs; robot.toml, report.md, figures")
+    p = sub.add_parser("identify", help="identify m, Iz, J, friction, yaw damping (and Coulomb friction) from logs; robot.toml, report.md, figures")
     p.add_argument("logs", metavar="LOG.csv", nargs="+",
                    help="estimation logs (Log.to_csv layout: t[s], tau1[N m], ..., theta1[rad] or counts1, ...; other names and units: --columns)")
     p.add_argument("--columns", metavar="JSON", type=_columns_json, default=None,
@@ -1244,7 +1244,7 @@ def _add_identify_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")
     p.add_argument("--method", choices=("multiple-shooting", "simulation-error"), default="multiple-shooting", help="prediction method")
     p.add_argument("--segment", type=_POS, default=0.5,
-                   help="multiple-shooting segment length (s); on a contact plant about the prediction horizon you need, e.g. 4")
+                   help="multiple-shooting segment length (s); on a contact plant about the prediction horizon you need, e.g. 2")
     p.add_argument("--loss", choices=("l2", "huber"), default="l2", help="least squares or a robust Huber loss")
     p.add_argument("--coulomb", action="store_true", help="also estimate a (smoothed) Coulomb wheel friction")
     p.add_argument("--noise", choices=("declared", "estimate"), default="declared",

@@ -705,6 +705,8 @@ IDENTIFICATION = [
     ("identify not a log", lambda: oc.identify(ROBOT, [1]), "logs[0]"),
     ("identify max_iter", lambda: oc.identify(ROBOT, LOG, max_iter=1.5), "max_iter = 1.5"),
     ("identify noise", lambda: oc.identify(ROBOT, LOG, noise="auto"), "noise = 'auto'"),
+    ("identify milliseconds read as seconds", lambda: oc.identify(ROBOT, oc.Log(_T5 * 1000, LOG.tau, LOG.wheel_angles * 1000)),
+     "sample period (s) = 10.0: must be at most 0.5 s"),
     ("log time nan", lambda: oc.Log([0.0, NAN, 0.02], np.zeros((3, 3)), np.zeros((3, 3))), "column t row 1"),
     ("log torque inf", lambda: oc.Log(_T5, np.where(np.eye(5, 3) > 0, INF, 0.0), np.zeros((5, 3))), "column tau[0] row 0"),
     ("log both angles and counts", lambda: oc.Log(_T5, np.zeros((5, 3)), np.zeros((5, 3)), counts=np.zeros((5, 3), int), counts_per_rev=100), "wheel_angles/counts"),

@@ -37,6 +37,8 @@ def test_noise_free_logs_recover_the_truth(multisine):
     withc = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True)
     assert withc.converged and withc.estimate[-1] == "coulomb"
     assert 0.0 <= withc.coulomb < 1e-5 * TRUTH.limits.tau_max
+    assert withc.at_bound == ["coulomb"] and ident.at_bound == []  # said, in report.md too
+    assert "coulomb | 0 | " in withc.report() and "on its lower bound" in withc.report()
     for nm in ("m", "Iz", "J", "friction"):
         assert withc.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-4), nm
     # The simulation-error method reaches the same optimum.
@@ -533,6 +535,7 @@ def test_cli_identify_reads_a_robots_own_columns(tmp_path, multisine, capsys):
     assert got.m == pytest.approx(robot.m, rel=0.02) and got.Iz == pytest.approx(robot.Iz, rel=0.05)
     # A mapping naming a column the file does not have: one line, exit 2, no folder left.
     bad = dict(cols, tau2="cmd_x")
+    capsys.readouterr()  # the Python identify above reports its progress too (the CLI showed that logger)
     assert main(["identify", str(tmp_path / "own.csv"), "--columns", json.dumps(bad), "--out", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'cmd_x' (tau2)" in err[0]

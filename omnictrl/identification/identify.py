@@ -20,6 +20,7 @@ information's inverse (the nuisance initial states eliminated) times the residua
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections import OrderedDict
@@ -41,6 +42,9 @@ from .log import Log, _as_logs
 
 __all__ = ["identify", "Identification", "ESTIMABLE", "Z95"]
 
+#: Long steps report here (the CLI shows this logger on stderr).
+_progress = logging.getLogger("omnictrl.progress")
+
 #: Parameters ``identify`` can estimate (``coulomb`` through ``coulomb=True``).
 ESTIMABLE = ("m", "Iz", "J", "friction", "yaw_damping")
 
@@ -53,6 +57,9 @@ _FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3, "
 #: The Huber loss's first phase (reweighted least squares): its tolerance and iteration limit.
 HUBER_START_TOL = 1e-3
 HUBER_START_ITER = 25
+#: Longest median sample period of a log (s): the dynamics change within a second, and a
+#: longer period is almost always a time column in the wrong unit (milliseconds read as s).
+MAX_PERIOD = 0.5
 #: Units of each log channel's columns (reports).
 CHANNEL_UNITS = {"wheel_angles": "rad", "wheel_speeds": "rad/s", "gyro": "rad/s", "pose": "m, m, rad"}
 #: ``noise="estimate"``: at most this many re-weighted solves; they stop when no channel's
@@ -474,6 +481,10 @@ class Identification:
         validation logs are always weighted by their declared noise.
     noise_declared : list of dict
         The same for the declared levels.
+    at_bound : list of str
+        Estimated parameters that ended on their physical lower bound (0 for J, friction,
+        yaw_damping; 1e-3 of the prior for m, Iz): the data would push them beyond it, so the
+        model lacks something or the segments are too long; their interval is not meaningful.
     solves : int
         IPOPT solves: 1, or with ``noise="estimate"`` 1 at the declared levels plus the
         re-weighted ones (``iterations`` and ``solve_time`` are summed over them).
@@ -510,6 +521,7 @@ class Identification:
     noise_std: list = field(default_factory=list)
     noise_declared: list = field(default_factory=list)
     solves: int = 1
+    at_bound: list = field(default_factory=list)
 
     def noise_note(self) -> str:
         """What the residual std says, and that the intervals are scaled by it (one line)."""
@@ -582,7 +594,7 @@ class Identification:
             "values": self.values, "std": self.std, "intervals": {k: (None if v is None else list(v)) for k, v in self.intervals.items()},
             "identifiable": self.identifiable, "refused": self.refused, "combinations": self.combinations,
             "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
-            "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves,
+            "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves, "at bound": self.at_bound,
             "noise std": [{"log": self.predictions[i]["log"].name if i < len(self.predictions) else str(i),
                            "channels": {ch: {"unit": CHANNEL_UNITS[ch], "declared": dv[ch], "used": lv[ch]} for ch in lv}}
                           for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False))],
@@ -624,7 +636,8 @@ class Identification:
                 out.append(f"| {nm} | {prior:.6g} | not identified | | | {UNITS[nm]} |")
             else:
                 lo, hi = self.intervals[nm]
-                out.append(f"| {nm} | {prior:.6g} | {v:.6g} | {self.std[nm]:.3g} | [{lo:.6g}, {hi:.6g}] | {UNITS[nm]} |")
+                flag = " (on its lower bound: the data push it beyond; the interval says nothing)" if nm in self.at_bound else ""
+                out.append(f"| {nm} | {prior:.6g} | {v:.6g}{flag} | {self.std[nm]:.3g} | [{lo:.6g}, {hi:.6g}] | {UNITS[nm]} |")
         if self.refused:
             out += ["", "## Not identified", ""]
             for nm, why in self.refused.items():
@@ -829,15 +842,23 @@ def identify(
             if lg.n != prior.n_wheels:
                 raise ConfigError.field(f"{nm}[{i}] wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
             lg.check_excitation(f"{nm}[{i}]")
+            period = float(np.median(np.diff(lg.t)))
+            if period > MAX_PERIOD:
+                raise ConfigError.field(f"{nm}[{i}] ({lg.name!r}) sample period (s)", float(f"{period:.4g}"),
+                                        f"at most {MAX_PERIOD:g} s (a robot log is sampled faster; a time column in milliseconds "
+                                        "needs its unit: columns={'t': [name, 'ms']}, --columns '{\"t\": [name, \"ms\"]}')")
             if segment is not None and method == "multiple-shooting" and lg.duration < 2 * float(np.median(np.diff(lg.t))):
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
     seg = segment if method == "multiple-shooting" else None
     opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
     ne = len(est)
     idx = [PARAMS.index(nm) for nm in est]
+    _progress.info("identify %s from %d log(s), %d samples (%s%s): building and solving at the declared noise", ",".join(est),
+                   len(logs), sum(lg.rows for lg in logs), method, "" if seg is None else f", {seg:g} s segments")
     raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
     wall, levels, solves = raw["wall"], None, 1
     iters = int(raw["stats"].get("iter_count", 0))
+    _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
     if noise == "estimate":
         # Iteratively re-weighted: each channel weighted by its own residual level (the
         # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
@@ -849,9 +870,13 @@ def identify(
                                           for a, b in zip(new, levels, strict=True) for ch in a):
                 break
             levels = new
+            worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(levels, logs, strict=True) for ch in a)
+            _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
             raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=levels)
             wall, solves = wall + raw["wall"], solves + 1
             iters += int(raw["stats"].get("iter_count", 0))
+            _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
+                           int(raw["stats"].get("iter_count", 0)), raw["wall"])
     status, converged, message = _status(raw["stats"], max_iter, time_limit)
     if noise == "estimate" and levels is None:
         noise = "declared"
@@ -860,6 +885,9 @@ def identify(
         message += f" (the last of {solves} solves: 1 at the declared noise, {solves - 1} re-weighted by the estimated noise)"
     Pest = _estimates(raw, idx)
     theta = Pest[idx]
+    # An estimate on its physical lower bound (e.g. J = 0, friction = 0): the data push it
+    # beyond, and its symmetric interval is not a statement about it.
+    at_bound = [nm for j, nm in enumerate(est) if raw["x"][j] <= raw["lb"][j] + 1e-4 * max(1.0, abs(raw["lb"][j]))]
     e, Jm = raw["e"], raw["J"]
     nres = int(sum(np.count_nonzero(d.W) for d in raw["data"]))
     dof = max(nres - raw["x"].size, 1)
@@ -932,6 +960,7 @@ def identify(
         pr["use"] = "estimation"
     fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
     if vlogs:
+        _progress.info("identify: predicting %d validation log(s)", len(vlogs))
         est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
         vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
         vp = _predictions(est_fixed, vraw, vraw["P0"])
@@ -946,5 +975,5 @@ def identify(
         method=method, loss=loss, coulomb=float(Pest[4]) if coulomb else None, prior=prior, predictions=preds,
         scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
         noise=noise, noise_std=[{ch: (lg.std(ch) if levels is None else levels[i][ch]).tolist() for ch in lg.channels} for i, lg in enumerate(logs)],
-        noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs],
+        noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs], at_bound=at_bound,
     )

@@ -378,7 +378,7 @@ class Log:
         """
         text = V.input_file("log file", path, what="CSV file")
         p = Path(path)
-        where = p.name
+        where = str(path)
         lines = text.splitlines()
         note: dict[str, Any] = {}
         body_start = 0
