@@ -297,6 +297,11 @@ def test_validation_fit_and_outputs(tmp_path, multisine):
     assert ident.converged
     (v,) = ident.fit["validation"]
     assert v["log"] == "val" and v["NRMSE %"] < 1.0
+    # The prior (20 % heavy, half the friction) predicts the validation log worse: the report
+    # shows what the identification changed.
+    (vp,) = ident.fit["validation, prior"]
+    assert vp["log"] == "val" and vp["NRMSE %"] > 3 * v["NRMSE %"]
+    assert "| val | validation, the prior model |" in ident.report()
     paths = ident.write(tmp_path)
     names = {p.name for p in paths}
     assert {"robot.toml", "report.md", "summary.json", "residuals_0_estimation.png", "residuals_1_validation.png"} <= names

@@ -441,7 +441,9 @@ class Identification:
         along them: in units of ``scales`` (0.01 = 1 % of the prior value), at the weighting
         noise (times ``residual_std`` for the std the intervals use).
     fit : dict
-        ``{"estimation": [...], "validation": [...]}``, one NRMSE (%) entry per log.
+        ``{"estimation": [...], "validation": [...]}``, one NRMSE (%) entry per log; with
+        validation logs also ``"validation, prior"``: the same for the prior's parameters
+        (what the identification changed).
     status : str
         ``"converged"``, ``"max_iter"``, ``"time_limit"`` or ``"failed"``.
     converged : bool
@@ -563,7 +565,7 @@ class Identification:
             else:
                 lo, hi = self.intervals[nm]
                 lines.append(f"{nm} = {num(v, UNITS[nm], 6)}, 95 % [{lo:.6g}, {hi:.6g}]")
-        for use in ("estimation", "validation"):
+        for use in ("estimation", "validation", "validation, prior"):
             fits = self.fit.get(use, [])
             if fits:
                 lines.append(f"fit NRMSE ({use}): " + ", ".join(f"{f['log']!r} {f['NRMSE %']:.3g} %" for f in fits))
@@ -650,9 +652,9 @@ class Identification:
         for i, a in enumerate(self.estimate):
             out.append(f"| {a} | " + " | ".join("" if not math.isfinite(self.correlation[i, j]) else f"{self.correlation[i, j]:+.3f}" for j in range(len(self.estimate))) + " |")
         out += ["", "## Fit (NRMSE %, 0 is perfect)", "", self.segments_note() + ".", "", "| log | use | NRMSE % |", "|---|---|---|"]
-        for use in ("estimation", "validation"):
+        for use in ("estimation", "validation", "validation, prior"):
             for f in self.fit.get(use, []):
-                out.append(f"| {f['log']} | {use} | {f['NRMSE %']:.4g} |")
+                out.append(f"| {f['log']} | {use.replace('validation, prior', 'validation, the prior model')} | {f['NRMSE %']:.4g} |")
         scales = ", ".join(f"{nm} {num(self.scales[nm], UNITS[nm])}" for nm in self.estimate if nm in self.scales)
         out += ["", "## Information (relative units)", "",
                 f"Eigen-decomposition of the Fisher information at the noise levels that weighted the fit ({self.noise}), each parameter "
@@ -968,6 +970,9 @@ def identify(
             pr["use"] = "validation"
         fit["validation"] = [_nrmse(pr) for pr in vp]
         preds += vp
+        # The same validation with the prior's parameters: what the identification changed.
+        praw = _solve(prior, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+        fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
     return Identification(
         params=ident_params, estimate=est, values=values, std=stds, intervals=intervals, covariance=cov, correlation=corr,
         identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
