@@ -305,6 +305,11 @@ def test_validation_fit_and_outputs(tmp_path, multisine):
     paths = ident.write(tmp_path)
     names = {p.name for p in paths}
     assert {"robot.toml", "report.md", "summary.json", "residuals_0_estimation.png", "residuals_1_validation.png"} <= names
+    from omnictrl.identification.plots import plot_residuals
+
+    fig = plot_residuals(ident.predictions[0])  # each multi-column panel says which line is which
+    legends = [[tx.get_text() for tx in ax.get_legend().get_texts()] for ax in fig.axes if ax.get_legend() is not None]
+    assert legends == [["wheel 1", "wheel 2", "wheel 3"]], legends  # this log: wheel angles (one column: no legend)
     back = oc.RobotParams.from_toml(tmp_path / "robot.toml")
     assert back.m == ident.values["m"]
     s = json.loads((tmp_path / "summary.json").read_text())
@@ -545,3 +550,10 @@ def test_cli_identify_reads_a_robots_own_columns(tmp_path, multisine, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "'cmd_x' (tau2)" in err[0]
     assert not (tmp_path / "bad").exists()
+
+
+def test_a_segment_longer_than_the_logs_is_reported_as_one_segment_per_log(multisine):
+    log = record(RigidPlant(TRUTH), multisine.tau, 0.01)
+    ident = identify(PRIOR, log, ("m", "Iz"), segment=100.0)
+    assert ident.converged and "each log is one segment" in ident.segments_note()
+    assert "each 100 s segment" not in ident.report()

@@ -609,6 +609,10 @@ class Identification:
         """How the predictions start (why a residual jumps at a segment start), one line."""
         if self.segment is None:
             return "Each log is predicted from one fitted initial state (simulation error)"
+        longest = max((pr["log"].duration for pr in self.predictions), default=0.0)
+        if self.predictions and self.segment >= longest:
+            return (f"Multiple shooting with {self.segment:g} s segments, as long as every log or longer: each log is one segment "
+                    "from one fitted initial state")
         return (f"Multiple shooting: each {self.segment:g} s segment of every log, validation logs too, starts from its own fitted "
                 "state, so the predictions and residuals jump at the segment starts")
 

@@ -40,6 +40,13 @@ def save(fig: Any, path: str | Path) -> Path:
 _GROUPS = {"wheel_angles": ("wheel angles", "rad"), "wheel_speeds": ("wheel speeds", "rad/s"), "gyro": ("yaw rate (gyro)", "rad/s"), "pose": ("pose X, Y, phi", "m, rad")}
 
 
+def _column_label(channel: str, j: int) -> str:
+    """The legend entry of column ``j`` of a channel, with its unit where the panel mixes units."""
+    if channel == "pose":
+        return ("X [m]", "Y [m]", "phi [rad]")[j]
+    return {"wheel_angles": f"wheel {j + 1}", "wheel_speeds": f"wheel {j + 1}"}.get(channel, "gyro")
+
+
 def plot_residuals(pred: dict, *, title: str = ""):
     """Measured vs predicted (left) and residuals (right) of one log, one row per channel.
 
@@ -68,11 +75,13 @@ def plot_residuals(pred: dict, *, title: str = ""):
         for j in range(m):
             ok = np.isfinite(y[row + j])
             ax.plot(t[ok], y[row + j, ok], ".", ms=2, color=f"C{j}", alpha=0.5)
-            ax.plot(t, yh[row + j], "-", lw=1, color=f"C{j}")
+            ax.plot(t, yh[row + j], "-", lw=1, color=f"C{j}", label=_column_label(ch, j))
             axr.plot(t[ok], (y[row + j] - yh[row + j])[ok], ".", ms=2, color=f"C{j}")
         for a in pred.get("starts", [])[1:]:
             axr.axvline(t[a], color="0.85", lw=0.5, zorder=0)
         ax.set_ylabel(f"{name} [{unit}]", fontsize=8)
+        if m > 1:
+            ax.legend(fontsize=7, ncols=m, loc="upper right")
         axr.set_ylabel(f"residual [{unit}]", fontsize=8)
         axr.axhline(0.0, color="k", lw=0.6)
         row += m
