@@ -17,17 +17,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import re
-import select
 import signal
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, table
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
+from robot_bridge_adapter import start_plant_server
 
 ROWS = [
     ("NMPC (RTI, N = 20)", "rti", 20.0, ()),
@@ -39,18 +39,8 @@ ENV = os.environ | {"MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
 
 
 def start_server(args: tuple, timeout: float = 120.0) -> tuple[subprocess.Popen, str]:
-    cmd = [sys.executable, "-m", "omnictrl", "serve-plant", "--port", "0", "--once", "--duration", "3600", *args]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=ENV)
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if select.select([proc.stdout], [], [], 0.5)[0]:
-            m = re.search(r"udp://127\.0\.0\.1:\d+", proc.stdout.readline())
-            if m:
-                return proc, m.group(0)
-        if proc.poll() is not None:
-            break
-    proc.kill()
-    raise SystemExit("serve-plant did not start")
+    """The example's server start-up (examples/robot_bridge_adapter.py), for an hour."""
+    return start_plant_server(timeout, args=args, duration=3600.0, env=ENV)
 
 
 def one(label: str, controller: str, rate: float, link: tuple, T: float, out: Path) -> list:

@@ -156,10 +156,12 @@ class ServePlantAPI:
         self.io.close()
 
 
-def start_plant_server(timeout: float = 60.0) -> tuple[subprocess.Popen, str]:
-    """``omnictrl serve-plant`` on 127.0.0.1 and a free port; returns the process and its URL."""
-    cmd = [sys.executable, "-m", "omnictrl", "serve-plant", "--port", "0", "--once", "--duration", "300"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+def start_plant_server(timeout: float = 60.0, *, args: tuple = (), duration: float = 300.0,
+                       env: dict | None = None) -> tuple[subprocess.Popen, str]:
+    """``omnictrl serve-plant`` on 127.0.0.1 and a free port (its options ``args``, serving one
+    client for at most ``duration`` s); returns the process and its URL."""
+    cmd = [sys.executable, "-m", "omnictrl", "serve-plant", "--port", "0", "--once", "--duration", f"{duration:g}", *args]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if select.select([proc.stdout], [], [], 0.5)[0]:

@@ -193,6 +193,20 @@ def _slow_states(rng: np.random.Generator, k: int) -> np.ndarray:
     return x
 
 
+def _assert_inverse_inverts(robot, x, xdot, tau, thd, rng) -> None:
+    """Inverse dynamics gives back the torques that reach the body (all of them for three
+    wheels; the friction torque at wheel speeds ``thd`` passes through), and the forward
+    dynamics of the inverse of a random acceleration is that acceleration."""
+    Pj = np.linalg.pinv(robot.B) @ robot.B
+    tau_back = np.asarray(robot.inverse_dynamics(x, xdot[3:])).ravel()
+    fr = wheel_friction_torque(robot.params, thd)
+    np.testing.assert_allclose(tau_back, Pj @ (tau - fr) + fr, rtol=1e-10, atol=1e-12)
+    if robot.nu == 3:
+        np.testing.assert_allclose(tau_back, tau, rtol=1e-10, atol=1e-12)
+    qdd = rng.normal(scale=0.3, size=3)
+    np.testing.assert_allclose(np.asarray(robot.forward_dynamics(x, robot.inverse_dynamics(x, qdd))).ravel()[3:], qdd, rtol=1e-10, atol=1e-11)
+
+
 @pytest.mark.parametrize("which", ["robot3_coulomb", "robot4_coulomb"])
 def test_coulomb_friction_forward_and_inverse(which, request):
     """With Coulomb friction, forward dynamics (world and body) equal the independent
@@ -202,7 +216,6 @@ def test_coulomb_friction_forward_and_inverse(which, request):
     robot = request.getfixturevalue(which)
     assert robot.params.coulomb > 0
     rng = np.random.default_rng(11)
-    Pj = np.linalg.pinv(robot.B) @ robot.B
     for x in _slow_states(rng, 40):
         tau = rng.uniform(-0.1, 0.1, robot.nu)
         thd = np.asarray(robot.wheel_speeds(x)).ravel()
@@ -211,13 +224,7 @@ def test_coulomb_friction_forward_and_inverse(which, request):
         # the Coulomb term matters here: without it the accelerations differ
         assert np.abs(xdot[3:] - constrained_dynamics(robot.params.replace(coulomb=0.0), x, tau)).max() > 1e-3
         z = np.asarray(robot.to_body(x)).ravel()
-        tau_back = np.asarray(robot.inverse_dynamics(x, xdot[3:])).ravel()
-        fr = wheel_friction_torque(robot.params, thd)
-        np.testing.assert_allclose(tau_back, Pj @ (tau - fr) + fr, rtol=1e-10, atol=1e-12)
-        if robot.nu == 3:
-            np.testing.assert_allclose(tau_back, tau, rtol=1e-10, atol=1e-12)
-        qdd = rng.normal(scale=0.3, size=3)
-        np.testing.assert_allclose(np.asarray(robot.forward_dynamics(x, robot.inverse_dynamics(x, qdd))).ravel()[3:], qdd, rtol=1e-10, atol=1e-11)
+        _assert_inverse_inverts(robot, x, xdot, tau, thd, rng)
         # body coordinates: the same accelerations after the change of variables
         zdot = np.asarray(robot.body_dynamics(z, tau)).ravel()
         c, s = np.cos(x[2]), np.sin(x[2])
@@ -278,7 +285,6 @@ def test_yaw_damping_forward_body_and_inverse(which, request):
     d = robot.params.yaw_damping
     assert d > 0
     rng = np.random.default_rng(12)
-    Pj = np.linalg.pinv(robot.B) @ robot.B
     for x in random_states(rng, 30):
         tau = rng.uniform(-0.3, 0.3, robot.nu)
         xdot = np.asarray(robot.forward_dynamics(x, tau)).ravel()
@@ -299,13 +305,7 @@ def test_yaw_damping_forward_body_and_inverse(which, request):
         H = robot.params.m * np.array([-om * nu[1], om * nu[0], 0.0])
         lhs = robot.Mbar @ zdot[3:] + H + np.array([0.0, 0.0, d * om])
         np.testing.assert_allclose(lhs, robot.B @ (tau - wheel_friction_torque(robot.params, thd)), rtol=1e-10, atol=1e-12)
-        tau_back = np.asarray(robot.inverse_dynamics(x, xdot[3:])).ravel()
-        fr = wheel_friction_torque(robot.params, thd)
-        np.testing.assert_allclose(tau_back, Pj @ (tau - fr) + fr, rtol=1e-10, atol=1e-12)
-        if robot.nu == 3:
-            np.testing.assert_allclose(tau_back, tau, rtol=1e-10, atol=1e-12)
-        qdd = rng.normal(scale=0.3, size=3)
-        np.testing.assert_allclose(np.asarray(robot.forward_dynamics(x, robot.inverse_dynamics(x, qdd))).ravel()[3:], qdd, rtol=1e-10, atol=1e-11)
+        _assert_inverse_inverts(robot, x, xdot, tau, thd, rng)
 
 
 def test_yaw_damping_term_only_when_nonzero():
