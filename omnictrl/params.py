@@ -99,16 +99,23 @@ class Limits:
         Wheel angular-speed bound, ``|thetadot_i| <= omega_max`` (rad/s). Default 25 rad/s:
         about 3800 rpm at the motor through the 16:1 gear, 1 m/s at the rim for r = 0.04 m.
         ``inf`` means no bound.
+    traction : float
+        Floor friction coefficient ``mu`` the controllers respect: no wheel is asked to push
+        the floor harder than ``mu`` times its load, as a torque bound (see
+        :mod:`omnictrl.traction`). Default ``inf``: no traction limit (the floor holds
+        whatever the drives give). A TOML file without it reads as ``inf``.
     """
 
     tau_max: float = 0.6
     omega_max: float = 25.0
+    traction: float = math.inf
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tau_max", _positive("Limits.tau_max", self.tau_max, allow_inf=True))
         object.__setattr__(
             self, "omega_max", _positive("Limits.omega_max", self.omega_max, allow_inf=True)
         )
+        object.__setattr__(self, "traction", V.positive("Limits.traction", self.traction, allow_inf=True, unit="floor friction coefficient mu"))
 
 
 @dataclass(frozen=True)
@@ -283,7 +290,8 @@ class RobotParams:
             "friction": self.friction,
             "coulomb": self.coulomb,
             "yaw_damping": self.yaw_damping,
-            "limits": {"tau_max": self.limits.tau_max, "omega_max": self.limits.omega_max},
+            "limits": {"tau_max": self.limits.tau_max, "omega_max": self.limits.omega_max,
+                       **({"traction": self.limits.traction} if math.isfinite(self.limits.traction) else {})},
             "wheels": [
                 {"position": w.position, "distance": w.distance, "drive": w.drive}
                 for w in self.wheels
@@ -312,7 +320,7 @@ class RobotParams:
         if "limits" in data:
             lim = data["limits"]
             _table(f"{pre}limits", lim)
-            missing += [f"limits.{k}" for k in _keys(f"{pre}limits", lim, ("tau_max", "omega_max"))]
+            missing += [f"limits.{k}" for k in _keys(f"{pre}limits", lim, ("tau_max", "omega_max", "traction")) if k != "traction"]
             kw["limits"] = Limits(**lim)
         if "wheels" in data:
             ws = data["wheels"]
@@ -364,6 +372,8 @@ class RobotParams:
             f"tau_max = {num(d['limits']['tau_max'])}    # N m",
             f"omega_max = {num(d['limits']['omega_max'])}  # rad/s",
         ]
+        if "traction" in d["limits"]:
+            lines.append(f"traction = {num(d['limits']['traction'])}  # floor friction coefficient mu the controllers respect")
         for w in d["wheels"]:
             lines += [
                 "",

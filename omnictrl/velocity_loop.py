@@ -62,11 +62,15 @@ class PIGains:
 
 
 def _limits(limits: object, robot: OmniRobot) -> Limits:
+    """The limits in force: ``limits`` (or the robot's) with a traction limit turned into the
+    torque bound it implies (:func:`omnictrl.traction.effective_limits`)."""
+    from .traction import effective_limits
+
     if limits is None:
-        return robot.params.limits
+        return effective_limits(robot.params, robot.params.limits)
     if not isinstance(limits, Limits):
         raise ConfigError.field("limits", type(limits).__name__, "a Limits or None (the robot's)")
-    return limits
+    return effective_limits(robot.params, limits)
 
 
 class VelocityLoop(TrackingController):

@@ -450,7 +450,7 @@ class CController(TrackingController):
             raise ConfigError.field("library", pre, f"an init that succeeds (returned {rc})")
         from ..mpc.base import MPCOptions, StateValidity
 
-        self._validity = StateValidity(self.robot, self.limits, MPCOptions()) if self.kind == "rti" else None
+        self.validity = StateValidity(self.robot, self.limits, MPCOptions()) if self.kind == "rti" else None
         self._init_reference(reference)
 
     def __repr__(self) -> str:
@@ -497,8 +497,8 @@ class CController(TrackingController):
         """Torques for the measured state ``x`` at time ``t`` (s), from the C step."""
         x = check_measurement(x)
         t = V.finite("t", t)
-        if self._validity is not None:
-            self._validity.check(x)
+        if self.validity is not None:
+            self.validity.check(x)
         xr, ur = self._reference_at(t)
         self._x[:] = x
         m, px, pxw, puw, pu = self._addr

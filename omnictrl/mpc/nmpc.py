@@ -14,6 +14,7 @@ from ..errors import ConfigError
 from ..model import OmniRobot
 from ..params import Limits
 from ..references import Reference
+from ..traction import effective_limits
 from ..trajectory import Trajectory
 from .base import (
     Backend,
@@ -63,7 +64,9 @@ class NMPC(TrackingController):
         Control period (s).
     weights : MPCWeights
     limits : Limits, optional
-        Defaults to the robot's.
+        Defaults to the robot's. With a finite ``traction`` the torque bound is lowered to what
+        the floor takes (:func:`omnictrl.traction.effective_limits`); :attr:`limits` holds the
+        bound in force.
     backend : {"rti", "ipopt", "fatrop", "sqpmethod"}
         ``"rti"``: one Gauss-Newton SQP step per sample by OSQP; the others converge the NLP.
     reference : Reference or Trajectory, optional
@@ -114,9 +117,12 @@ class NMPC(TrackingController):
         self.robot, self.N, self.dt = robot, horizon, dt
         self.nu = robot.nu
         self.weights = weights or MPCWeights()
-        self.limits = limits or robot.params.limits
+        # The traction limit, if the limits carry one, is a lower torque bound (omnictrl.traction).
+        self.limits = effective_limits(robot.params, limits or robot.params.limits)
         self.options = options or MPCOptions()
-        self._validity = StateValidity(robot, self.limits, self.options)
+        #: The measured states the model is fit for (:class:`StateValidity`): ``step`` refuses
+        #: others, and :func:`omnictrl.closed_loop` treats such an estimate as a fault.
+        self.validity = StateValidity(robot, self.limits, self.options)
         if self.backend is Backend.RTI:
             # OSQP's own wall-time limit; raw settings in ``extra`` still take precedence.
             opts = dataclasses.replace(self.options, extra={"time_limit": self.options.max_solve_time, **self.options.extra})
@@ -169,7 +175,7 @@ class NMPC(TrackingController):
         """
         x = check_measurement(x)
         t = V.finite("t", t)
-        self._validity.check(x)
+        self.validity.check(x)
         t0 = time.perf_counter()
         xref, uref = self._reference_at(t)
         tmax = self.limits.tau_max

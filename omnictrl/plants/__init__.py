@@ -1,9 +1,10 @@
 """Plants: what the torques act on (see :mod:`omnictrl.plants.base` for the protocol)."""
 
 from .base import Plant, SteppedPlant, as_plant
+from .family import ActuatorEffects, FamilyMember, FamilyRanges, PlantFamily
 from .rigid import RigidPlant
 
-__all__ = ["MujocoPlant", "Plant", "RigidPlant", "SteppedPlant", "as_plant"]
+__all__ = ["ActuatorEffects", "FamilyMember", "FamilyRanges", "MujocoPlant", "Plant", "PlantFamily", "RigidPlant", "SteppedPlant", "as_plant"]
 
 
 def __getattr__(name: str):

@@ -209,8 +209,10 @@ def _hub_frame(w: Wheel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _design(p: RobotParams, shape: RollerShape, rollers: int, rows: int, roller_radius: float, row_spacing: float,
-            wheel_mass: float, roller_mass: float) -> tuple[MujocoGeometry, list[tuple[float, float]]]:
-    """Masses, inertias and roller placements such that the lumped rigid parameters are ``p``'s.
+            wheel_mass: float, roller_mass: float, com_offset: tuple[float, float] = (0.0, 0.0)) -> tuple[MujocoGeometry, list[tuple[float, float]]]:
+    """Masses, inertias and roller placements such that the lumped rigid parameters are ``p``'s
+    (with ``com_offset`` zero; otherwise the robot's centre of mass lies ``com_offset`` (m, body
+    frame) from the centre of the wheel layout, and its yaw inertia about it is ``p.Iz``).
 
     Returns the geometry and, per roller, ``(angle in the wheel plane (rad), offset along the
     axle (m))``.
@@ -276,9 +278,11 @@ def _design(p: RobotParams, shape: RollerShape, rollers: int, rows: int, roller_
     if m_c <= 0.0:
         raise ConfigError.field("wheel_mass", wheel_mass, f"below m / {n} = {p.m / n:g} kg (the chassis needs mass)")
     pos = np.array([[w.distance * math.cos(w.position), w.distance * math.sin(w.position)] for w in p.wheels])
-    com = -wheel_mass * pos.sum(axis=0) / m_c
-    Iz_wheels = n * float(Iw[1, 1]) + wheel_mass * float((pos**2).sum())
-    Iz_c = p.Iz - Iz_wheels - m_c * float(com @ com)
+    off = np.asarray(com_offset, dtype=float)
+    # The chassis's own centre of mass, placed so that the robot's lies at ``off``.
+    com = (p.m * off - wheel_mass * pos.sum(axis=0)) / m_c
+    Iz_wheels = n * float(Iw[1, 1]) + wheel_mass * float(((pos - off) ** 2).sum())
+    Iz_c = p.Iz - Iz_wheels - m_c * float((com - off) @ (com - off))
     if Iz_c <= 0.0:
         raise ConfigError.field("params.Iz", p.Iz, f"above the wheels' own share {Iz_wheels + m_c * float(com @ com):.4g} kg m^2 (or lighter wheels)")
     geo = MujocoGeometry(
@@ -300,7 +304,8 @@ def _design(p: RobotParams, shape: RollerShape, rollers: int, rows: int, roller_
 
 def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float, float]], *, shape: RollerShape,
                contact_friction: float, solref: tuple[float, float], solimp: tuple[float, ...], timestep: float,
-               cone: str, impratio: float, friction: float, noslip: int, coulomb: float = 0.0) -> str:
+               cone: str, impratio: float, friction: float, noslip: int, coulomb: float = 0.0, roller_damping: float = 0.0,
+               gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)) -> str:
     """The MJCF text of the robot (the mechanism of :mod:`omnictrl.plants.mujoco`).
 
     Bodies ``chassis``, ``hub{i}``, ``roller{i}_{k}``; joints ``root`` (free), ``wheel{i}``;
@@ -326,6 +331,10 @@ def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float
         Hub joint dry friction, MuJoCo's ``frictionloss`` (N m): the plant's Coulomb wheel
         friction (the rigid model smooths it as ``c tanh(thetadot / eps)``; MuJoCo's is a
         constraint, exact at rest).
+    roller_damping : float
+        Viscous damping of each roller's spin (N m s/rad, the roller joints' ``damping``).
+    gravity : tuple of 3 floats
+        Gravity in the world frame (m/s^2); a tilted floor is a tilted gravity.
 
     Returns
     -------
@@ -338,7 +347,7 @@ def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float
         '<mujoco model="omnictrl">',
         '  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>',
         f'  <option timestep="{_f(timestep)}" integrator="implicitfast" cone="{cone}" impratio="{_f(impratio)}" noslip_iterations="{noslip}"'
-        ' gravity="0 0 -9.81"/>',
+        f' gravity="{_vec(gravity)}"/>',
         "  <worldbody>",
         f'    <geom name="floor" type="plane" size="0 0 1" contype="0" conaffinity="1" condim="3" friction="{_f(contact_friction)} 0 0"'
         f' solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>',
@@ -367,7 +376,7 @@ def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float
             size = f"{_f(b)} {_f(b)} {_f(a)}" if shape is RollerShape.ELLIPSOID else _f(b)
             lines += [
                 f'        <body name="roller{i}_{k}" pos="{_vec(c)}" xyaxes="{_vec(radial)} 0 0 1">',
-                '          <joint type="hinge" axis="0 0 1"/>',
+                '          <joint type="hinge" axis="0 0 1"' + (f' damping="{_f(roller_damping)}"' if roller_damping > 0 else "") + "/>",
                 f'          <inertial pos="0 0 0" mass="{_f(geo.roller_mass)}" diaginertia="{_vec(geo.roller_inertia)}"/>',
                 f'          <geom type="{shape.value}" size="{size}" contype="1" conaffinity="0" condim="3"'
                 f' friction="{_f(contact_friction)} 0 0" solref="{_vec(solref)}" solimp="{_vec(solimp)}"/>',
@@ -452,6 +461,18 @@ class MujocoPlant:
         resting height; ``reset`` then starts there, with no drop (default 0.3 s).
     noslip_iterations : int
         MuJoCo's no-slip post-processing iterations (default 0, off).
+    roller_damping : float
+        Viscous damping of each roller's spin (N m s/rad; default 0, free rollers).
+    com_offset : tuple of 2 floats
+        Where the robot's centre of mass lies in the body frame (m), from the centre of the
+        wheel layout (default at it): a payload off the middle. ``state`` stays the chassis
+        frame (the layout's centre); :meth:`lumped_params` gives the wheels relative to the
+        centre of mass.
+    floor_tilt : float
+        Slope of the floor (rad, at most 0.3; default 0), as a tilted gravity: the robot
+        feels ``g sin(floor_tilt)`` downhill.
+    tilt_direction : float
+        World direction (rad from +X) that the floor slopes down towards.
 
     Attributes
     ----------
@@ -499,6 +520,10 @@ class MujocoPlant:
         timestep: float = 1e-3,
         settle: float = 0.3,
         noslip_iterations: int = 0,
+        roller_damping: float = 0.0,
+        com_offset: tuple[float, float] = (0.0, 0.0),
+        floor_tilt: float = 0.0,
+        tilt_direction: float = 0.0,
     ) -> None:
         if isinstance(params, OmniRobot):
             params = params.params
@@ -532,6 +557,15 @@ class MujocoPlant:
             raise ConfigError.field("solref", tuple(solref), f"a time constant of at least 2 * timestep = {2 * timestep:g} s (MuJoCo's rule for a stable contact)")
         settle = V.nonnegative("settle", settle, unit="s")
         noslip = V.integer("noslip_iterations", noslip_iterations, minimum=0, maximum=1000)
+        roller_damping = V.nonnegative("roller_damping", roller_damping, unit="N m s/rad")
+        off = V.vector("com_offset", com_offset, 2, unit="m")
+        L_min = min(w.distance for w in params.wheels)
+        if float(np.hypot(*off)) >= 0.5 * L_min:
+            raise ConfigError.field("com_offset", tuple(off.tolist()), f"less than half the nearest wheel's distance, {0.5 * L_min:g} m, from the centre")
+        tilt = V.in_range("floor_tilt", floor_tilt, 0.0, 0.3, unit="rad, at most 0.3 (17 deg)")
+        tdir = V.finite("tilt_direction", tilt_direction)
+        g = 9.81
+        gravity = (g * math.sin(tilt) * math.cos(tdir), g * math.sin(tilt) * math.sin(tdir), -g * math.cos(tilt))
         mj = _mujoco()
 
         self.params = params
@@ -539,10 +573,12 @@ class MujocoPlant:
         self.limits: Limits = params.limits
         self.roller_shape = shape
         self.timestep = timestep
-        self.geometry, placements = _design(params, shape, rollers, rows, b, spacing, wheel_mass, roller_mass)
+        self.geometry, placements = _design(params, shape, rollers, rows, b, spacing, wheel_mass, roller_mass, tuple(off))
+        self.com_offset = off
+        self.gravity = np.array(gravity)
         self.xml = build_mjcf(params, self.geometry, placements, shape=shape, contact_friction=contact_friction, solref=tuple(sr),
                               solimp=tuple(si), timestep=timestep, cone=cone, impratio=impratio, friction=params.friction,
-                              noslip=noslip, coulomb=params.coulomb)
+                              noslip=noslip, coulomb=params.coulomb, roller_damping=roller_damping, gravity=gravity)
         self._mj = mj
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
