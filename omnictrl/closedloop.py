@@ -3,6 +3,8 @@ estimator when given (the controller then sees only the estimate)."""
 
 from __future__ import annotations
 
+import inspect
+import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -13,7 +15,7 @@ import numpy as np
 from . import _display as _d
 from . import sensors as _sensors
 from . import validation as V
-from .control import Controller, DisturbanceAware, check_measurement
+from .control import Controller, ControlStep, DisturbanceAware, check_measurement
 from .errors import ConfigError, SolverFailed
 from .estimation.base import Estimate, EstimationRecord, Estimator
 from .fileio import dumps, savez, write_json, write_text
@@ -27,6 +29,8 @@ from .simulate import check_state
 from .trajectory import RESULT_KIND_KEY, STATE_NAMES, STATE_UNITS, Trajectory, read_npz
 
 __all__ = ["Disturbances", "ClosedLoopResult", "closed_loop"]
+
+log = logging.getLogger(__name__)
 
 #: Plant steps per control period when ``dt_plant`` is not given (1 ms at the default 10 ms,
 #: 0.5 ms at 5 ms): RK4's error at that step is far below the effects a controller sees.
@@ -93,7 +97,10 @@ class ClosedLoopResult:
         What the controller asked for (before delay and saturation).
     status : list of str
         Controller status per sample (NMPC: ``"ok"``, or the fallback used: ``"fallback"``,
-        ``"safe"``, ``"stop"``; see :class:`omnictrl.mpc.ControlStep`).
+        ``"safe"``, ``"stop"``; see :class:`omnictrl.mpc.ControlStep`), or ``"fault"``: the
+        estimate could not be used (the estimator raised, or its state was not finite or lay
+        outside the controller's validity region), the controller was not called and the
+        wheels were braked on the encoders (see :func:`closed_loop`).
     solve_times : numpy.ndarray, shape (K,)
         Controller wall time per sample (s).
     fine : Trajectory
@@ -134,9 +141,9 @@ class ClosedLoopResult:
             f"heading RMSE {_d.num(np.sqrt(np.mean(he**2)), 'rad', 3)} (max {_d.num(he.max(), 'rad', 3)})"
         )
         st = np.asarray(self.solve_times, dtype=float) * 1e3
-        n = {s: sum(v == s for v in self.status) for s in ("fallback", "safe", "stop")}
+        n = {s: sum(v == s for v in self.status) for s in ("fallback", "safe", "stop", "fault")}
         bad = K - sum(v == "ok" for v in self.status)
-        fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']})" if bad else "")
+        fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']}, estimate fault {n['fault']})" if bad else "")
         timing = f"solve time median {_d.num(np.median(st), 'ms', 3)} (p95 {_d.num(np.percentile(st, 95), 'ms', 3)}, max {_d.num(st.max(), 'ms', 3)}); {fb}"
         lines = [err, timing, _d.limits_line(self.limits_report)]
         if self.estimation is not None:
@@ -214,8 +221,9 @@ class ClosedLoopResult:
     @property
     def fallback_counts(self) -> dict[str, int]:
         """Samples by what was applied instead of a good solve: ``"fallback"`` (the shifted
-        previous plan), ``"safe"`` (feed-forward torque), ``"stop"`` (braking)."""
-        return {k: int(sum(s == k for s in self.status)) for k in ("fallback", "safe", "stop")}
+        previous plan), ``"safe"`` (feed-forward torque), ``"stop"`` (braking), ``"fault"``
+        (an unusable estimate: braking on the encoders)."""
+        return {k: int(sum(s == k for s in self.status)) for k in ("fallback", "safe", "stop", "fault")}
 
     @property
     def fallback_reasons(self) -> dict[str, int]:
@@ -279,6 +287,7 @@ class ClosedLoopResult:
             "fallback: shifted plan [samples]": self.fallback_counts["fallback"],
             "safe-torque samples": self.fallback_counts["safe"],
             "safe-stop samples": self.fallback_counts["stop"],
+            "estimate-fault samples": self.fallback_counts["fault"],
             "solver failures": int(n_fail),
             **self._fallback_summary(),
             "limits": self.limits_report.to_dict(),
@@ -380,6 +389,7 @@ def _estimation_arrays(es: EstimationRecord | None) -> dict:
         "est.nis_t": es.nis_t, "est.nis_value": es.nis_value, "est.nis_kind": np.asarray(es.nis_kind, dtype=str),
         "est.nis_dof": es.nis_dof, "est.rejected_kinds": np.array(list(es.rejected), dtype=str),
         "est.rejected_counts": np.array(list(es.rejected.values()), dtype=int),
+        "est.event_kinds": np.array(list(es.events), dtype=str), "est.event_counts": np.array(list(es.events.values()), dtype=int),
     }
     if es.d is not None:
         out["est.d"] = es.d
@@ -394,6 +404,7 @@ def _estimation_from(d: dict) -> EstimationRecord | None:
         d=d.get("est.d"), nis_t=d["est.nis_t"], nis_value=d["est.nis_value"], nis_kind=d["est.nis_kind"],
         nis_dof=d["est.nis_dof"],
         rejected={str(k): int(v) for k, v in zip(d["est.rejected_kinds"], d["est.rejected_counts"])},
+        events={str(k): int(v) for k, v in zip(d.get("est.event_kinds", ()), d.get("est.event_counts", ()))},
     )
 
 
@@ -407,10 +418,23 @@ class _EstimateLog:
         self.K, self.n = K, n
         self.nis: list[tuple[float, str, float, int]] = []
         self.rejected: dict[str, int] = {}
+        self.events: dict[str, int] = {}
+
+    def _count(self, kind: str) -> None:
+        self.events[kind] = self.events.get(kind, 0) + 1
+
+    def record_fault(self, k: int, t: float, truth: np.ndarray) -> None:
+        """Sample ``k`` at ``t`` (s) without an estimate (the estimator raised): the last one held."""
+        prev = k - 1 if k > 0 else None
+        self.t[k] = t
+        self.x[k] = self.x[prev] if prev is not None else truth
+        self.P[k] = self.P[prev] if prev is not None else np.eye(6) * np.inf
+        self.truth[k] = truth
+        if self.d is not None and prev is not None:
+            self.d[k] = self.d[prev]
+        self._count("fault: estimator raised")
 
     def record(self, k: int, e: Estimate, truth: np.ndarray) -> None:
-        if not isinstance(e, Estimate):
-            raise ConfigError.field("estimator.update(...)", type(e).__name__, "an Estimate")
         self.t[k], self.x[k], self.truth[k] = float(e.t), e.x, truth
         self.P[k] = np.asarray(e.P, dtype=float)[:6, :6]
         if e.d is not None:
@@ -421,6 +445,8 @@ class _EstimateLog:
             self.nis.append((float(e.t), str(kind), float(value), int(dof)))
         for kind in e.rejected:
             self.rejected[str(kind)] = self.rejected.get(str(kind), 0) + 1
+        for kind in getattr(e, "events", ()):
+            self._count(str(kind))
 
     def finish(self, estimator: str, sensors: str) -> EstimationRecord:
         nis = self.nis
@@ -430,6 +456,7 @@ class _EstimateLog:
             nis_t=np.array([r[0] for r in nis], dtype=float), nis_kind=np.array([r[1] for r in nis], dtype=str),
             nis_value=np.array([r[2] for r in nis], dtype=float), nis_dof=np.array([r[3] for r in nis], dtype=int),
             rejected=dict(self.rejected),
+            events=dict(self.events),
         )
 
 
@@ -610,6 +637,83 @@ def _reading(name: str, value: object, n: int) -> np.ndarray:
     return a
 
 
+class _FaultGuard:
+    """What a closed loop does when the estimate cannot be used (an estimator that raised, a
+    state that is not finite or lies outside the controller's validity region): the controller
+    is not called; the wheels are braked on the encoders' own speeds, within the torque limit,
+    until a usable estimate returns (the controller then resumes from it).
+
+    The brake asks the controller's model (``controller.robot``) for the torques that halve the
+    body twist the encoders count (``A^T nu / r = omega``) in two samples, scaled down so that
+    no torque exceeds the limit; without encoders in the suite, or a controller without a model,
+    the wheels get no torque (they coast to rest on their friction).
+    """
+
+    def __init__(self, controller: Controller, limits: Limits, x0: np.ndarray, suite: _sensors.SensorSuite | None) -> None:
+        self.robot = getattr(controller, "robot", None)
+        self.nu = int(controller.nu)
+        lim = getattr(controller, "limits", None)
+        self.tau_max = float(lim.tau_max if isinstance(lim, Limits) else limits.tau_max)
+        # The controller's own validity region (the NMPC's and the exported controller's);
+        # without one, only a state that is not finite is unusable.
+        self.validity = getattr(controller, "validity", None)
+        self.last_x = np.asarray(x0, dtype=float).copy()
+        enc = suite.get("encoders") if suite is not None else None
+        self.resolution = enc.resolution if enc is not None else None
+        self.counts: np.ndarray | None = None
+        self.omega: np.ndarray | None = None
+        self.dt = 0.0
+
+    def note_encoders(self, measurements: list, dt: float) -> None:
+        """The wheel speeds the encoders counted over the last sample (rad/s)."""
+        if self.resolution is None:
+            return
+        for m in measurements:
+            if getattr(m, "kind", None) == "encoders":
+                c = np.asarray(m.value, dtype=float).reshape(-1)
+                if self.counts is not None and self.counts.shape == c.shape:
+                    self.omega = (c - self.counts) * self.resolution / dt
+                self.counts, self.dt = c, dt
+
+    def check(self, x: object) -> str:
+        """Why the estimate ``x`` must not reach the controller ("" if it may)."""
+        try:
+            a = check_measurement(x)
+            if self.validity is not None:
+                self.validity.check(a)
+        except ConfigError as exc:
+            return f"estimate {exc}"
+        self.last_x = a.copy()
+        return ""
+
+    def restart(self, estimator: Estimator) -> None:
+        """Restart an estimator that raised at the last usable estimate (its own P0), with the
+        wheel angles the encoders read last where its ``reset`` takes them (the EKF's does)."""
+        t = float(getattr(estimator, "t", 0.0))
+        try:
+            if self.counts is not None and "wheel_angles" in inspect.signature(estimator.reset).parameters:
+                estimator.reset(self.last_x, None, t, wheel_angles=(self.counts + 0.5) * self.resolution)
+            else:
+                estimator.reset(self.last_x, None, t)
+        except Exception:
+            log.warning("closed_loop: the estimator raised and could not be reset; it is called again next sample", exc_info=True)
+
+    def brake(self) -> np.ndarray:
+        """The braking torques (N m) on the encoders' wheel speeds."""
+        if not isinstance(self.robot, OmniRobot) or self.omega is None or not np.all(np.isfinite(self.omega)) or self.dt <= 0:
+            return np.zeros(self.nu)
+        r = float(self.robot.params.r)
+        twist = np.linalg.lstsq(np.asarray(self.robot.A, dtype=float).T / r, self.omega, rcond=None)[0]
+        x = np.concatenate([np.zeros(3), twist])  # body frame: phi = 0
+        tau0 = np.asarray(self.robot.inverse_dynamics(x, np.zeros(3)), dtype=float).ravel()
+        b = np.asarray(self.robot.inverse_dynamics(x, -twist / (2.0 * self.dt)), dtype=float).ravel() - tau0
+        tmax = self.tau_max
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(b > 0, (tmax - tau0) / b, np.where(b < 0, (-tmax - tau0) / b, np.inf))
+        s = float(np.clip(np.min(room), 0.0, 1.0)) if room.size else 0.0
+        return np.clip(tau0 + s * b, -tmax, tmax)
+
+
 class _Run:
     """The buffers of a closed-loop run, filled sample by sample."""
 
@@ -635,28 +739,49 @@ class _Run:
         self.pending = np.zeros(n)
         self.last_sent: np.ndarray | None = None
         self.est = _EstimateLog(K, n) if s.estimator is not None else None
+        self.faults = _FaultGuard(s.controller, s.plant.limits, s.x0_estimate, s.suite)
         if s.estimator is not None:
             s.suite.reset(s.plant)
             s.estimator.reset(s.x0_estimate, None, 0.0)
 
-    def observe(self, k: int) -> np.ndarray:
-        """What the controller sees at sample ``k``: the estimate, or the (noisy) true state."""
+    def observe(self, k: int) -> tuple[np.ndarray, str]:
+        """What the controller sees at sample ``k`` (the estimate, or the (noisy) true state),
+        and why it must not see it ("" when it may): an estimator that raised, or an estimate
+        that is not finite or lies outside the controller's validity region."""
         s, x = self.s, self.X[k]
         if s.estimator is None:
-            return x + self.rng.normal(0.0, 1.0, 6) * self.std if np.any(self.std) else x.copy()
-        e = s.estimator.update(s.suite.poll(s.plant), self.last_sent)
+            return (x + self.rng.normal(0.0, 1.0, 6) * self.std if np.any(self.std) else x.copy()), ""
+        ms = s.suite.poll(s.plant)
+        self.faults.note_encoders(ms, s.dtc)
+        try:
+            e = s.estimator.update(ms, self.last_sent)
+            if not isinstance(e, Estimate):
+                raise ConfigError.field("estimator.update(...)", type(e).__name__, "an Estimate")
+        except Exception as exc:
+            why = f"the estimator raised {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+            self.est.record_fault(k, k * s.dtc, x)
+            self.faults.restart(s.estimator)
+            return self.faults.last_x.copy(), why
         self.est.record(k, e, x)
+        why = self.faults.check(e.x)
+        if why:
+            self.est._count("fault: unusable estimate")
+            return self.faults.last_x.copy(), why
         if e.d is not None and isinstance(s.controller, DisturbanceAware):
             s.controller.set_disturbance(e.d)
-        return check_measurement(e.x) if s.observe == "estimate" else x.copy()
+        return (np.asarray(e.x, dtype=float).copy() if s.observe == "estimate" else x.copy()), ""
 
     def sample(self, k: int) -> None:
         s = self.s
         t = k * s.dtc
-        y = self.observe(k)
+        y, fault = self.observe(k)
         self.Y[k] = y
         c0 = time.perf_counter()
-        step = s.controller.step(y, t)
+        if fault:
+            # A bad estimate is not the controller's to act on: brake on the encoders instead.
+            step = ControlStep(self.faults.brake(), "fault", 0.0, message=f"estimate fault: {fault}; braking on the encoders")
+        else:
+            step = s.controller.step(y, t)
         self.times[k] = step.solve_time if step.solve_time > 0 else time.perf_counter() - c0
         cmd = np.asarray(step.u, dtype=float).reshape(-1)
         self.Ucmd[k] = cmd

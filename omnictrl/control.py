@@ -36,7 +36,9 @@ class ControlStep:
         ``"fallback"`` (the previous good plan, for at most its remaining horizon or
         ``MPCOptions.fallback_samples``); ``"safe"`` (no plan left: the reference's
         feed-forward torque, clipped); ``"stop"`` (``MPCOptions.safe_stop_after`` seconds
-        without a good solve: braking to rest within the torque limit).
+        without a good solve: braking to rest within the torque limit). In a
+        :class:`~omnictrl.closedloop.ClosedLoopResult` also ``"fault"``: the estimate could
+        not be used and the wheels were braked on the encoders (the controller was not called).
     solve_time : float
         Wall time of the step (s).
     x_pred : numpy.ndarray or None, shape (N+1, 6)

@@ -812,6 +812,14 @@ def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray) -> N
     ax_he.set_ylabel("heading error [deg]")
     for ax in (ax_e, ax_he):
         ax.axhline(0.0, color="0.5", lw=0.6)
+    # Samples whose estimate could not be used (the wheels were braked on the encoders).
+    fault = np.array([s == "fault" for s in result.status], dtype=bool)
+    if fault.any():
+        dt = float(tr.t[1] - tr.t[0])
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], fault.astype(int), [0]])))
+        for j, (a, b) in enumerate(zip(edges[::2], edges[1::2])):
+            ax_e.axvspan(tr.t[a], tr.t[a] + (b - a) * dt, color="red", alpha=0.15, lw=0,
+                         label=f"estimate fault ({int(fault.sum())} samples): braking" if j == 0 else None)
 
 
 def _closed_loop_limits(ax_t: Axes, ax_w: Axes, result, rep) -> None:
@@ -890,7 +898,8 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
     _closed_loop_time_histogram(ax_h, result)
     figures = (
         f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm; "
-        f"median controller time {result.solve_time_median * 1e3:.3g} ms; fallbacks {result.fallbacks}; "
+        f"median controller time {result.solve_time_median * 1e3:.3g} ms; fallbacks {result.fallbacks}"
+        + (f" (estimate faults {result.fallback_counts['fault']})" if result.fallback_counts["fault"] else "") + "; "
         f"control period {_dt_text(tr.t)}, plant step {_dt_text(fine.t)}"
     )
     _suptitle(fig, (title + "\n" if title else "") + figures + "\n" + rep.summary_line(), fontsize=10, color="k" if rep.ok else "darkred")
@@ -1391,3 +1400,61 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
 
 # Animations live in their own module; they are part of the plotting API.
 from .animation import animate  # noqa: E402
+
+
+def plot_family_spread(runs: Sequence, *, title: str = "") -> tuple[Figure, list[Axes]]:
+    """The spread of a loop over members of a plant family: each member's tracking error over
+    time (the true-state loop dashed, the estimator-fed loop solid, one colour per member), its
+    position estimation error, and the tracking RMSE after the start-up per member and pipeline.
+
+    Parameters
+    ----------
+    runs : sequence of (FamilyRun, ClosedLoopResult)
+        What :func:`omnictrl.robustness.family_run` returns with ``keep=True``; runs that raised
+        are listed in the title, not drawn.
+
+    Returns the axes tracking error, estimation error, RMSE per member."""
+    from .robustness import REFERENCES, SETTLE
+
+    pairs = [(r, res) for r, res in runs if res is not None]
+    if not pairs:
+        raise ConfigError.field("runs", len(runs), "at least one (FamilyRun, ClosedLoopResult) pair whose run completed")
+    fig = Figure(figsize=(14, 8), layout="constrained")
+    gs = fig.add_gridspec(2, 2)
+    ax_t = fig.add_subplot(gs[0, :])
+    ax_e = fig.add_subplot(gs[1, 0], sharex=ax_t)
+    ax_b = fig.add_subplot(gs[1, 1])
+    members = sorted({r.member for r, _ in pairs})
+    pipes = sorted({r.pipeline for r, _ in pairs}, key=lambda p: (p != "truth", p))
+    for r, res in pairs:
+        c = f"C{members.index(r.member) % 10}"
+        t = res.trajectory.t
+        ls = "--" if r.pipeline == "truth" else "-"
+        ax_t.semilogy(t, np.maximum(res.position_error, 1e-5) * 1e3, ls, color=c, lw=1.0,
+                      label=f"member {r.member}, {r.pipeline}")
+        es = res.estimation
+        if es is not None:
+            ax_e.semilogy(es.t, np.maximum(np.hypot(es.error[:, 0], es.error[:, 1]), 1e-6) * 1e3, "-", color=c, lw=0.9,
+                          label=f"member {r.member}")
+    ax_t.axvline(SETTLE, color="0.5", lw=0.8, ls=":")
+    ax_t.set_ylabel("tracking position error [mm]")
+    ax_t.set_title(f"tracking from rest (dashed: true state; solid: estimate-fed); scored after {SETTLE:g} s", fontsize=10)
+    _legend_below(ax_t, ncols=min(6, len(pairs)))
+    ax_e.set_xlabel("t [s]")
+    ax_e.set_ylabel("position estimation error [mm]")
+    ax_e.set_title("estimation error", fontsize=10)
+    width = 0.8 / max(len(pipes), 1)
+    for j, p in enumerate(pipes):
+        vals = [next((r.rmse * 1e3 for r, _ in pairs if r.member == m and r.pipeline == p), np.nan) for m in members]
+        ax_b.bar(np.arange(len(members)) + (j - (len(pipes) - 1) / 2) * width, vals, width, label=p)
+    ax_b.set_xticks(np.arange(len(members)), [str(m) for m in members])
+    ax_b.set_xlabel("family member")
+    ax_b.set_ylabel(f"tracking RMSE after {SETTLE:g} s [mm]")
+    ax_b.set_title("tracking per member", fontsize=10)
+    ax_b.legend(fontsize=8)
+    raised = [f"{r.member}/{r.pipeline}" for r, res in runs if res is None]
+    first = pairs[0][0]
+    ref = REFERENCES.get(first.reference, (first.reference,))[0]
+    fig.suptitle((title or f"{first.controller} on {len(members)} family members, {ref}, from rest")
+                 + (f"; raised: {', '.join(raised)}" if raised else ""), fontsize=11)
+    return fig, [ax_t, ax_e, ax_b]

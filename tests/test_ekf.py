@@ -2,7 +2,8 @@
 disturbance estimate, Jacobians, outlier gating, drift and bad inputs.
 
 The simulated truth is drawn from the filter's own model wherever consistency is checked: the
-initial error from P0, the gyro bias and the torque disturbance from their priors, a white torque
+initial error from P0, the gyro bias, the torque disturbance and the wheels' kinematic scale
+errors from their priors, a white torque
 noise of the filter's ``process_noise`` on top of the feed-forward torques of a lemniscate.
 """
 
@@ -50,6 +51,9 @@ def _run(robot, seed, *, T=2.5, pose=None, noise=SIGMA, offset=None, bias_std=1e
         d = d + rng.normal(size=n) * ekf.disturbance_std
     plant = RigidPlant(robot)
     plant.reset(x0)
+    if draw_prior and ekf.estimate_wheel_scale:  # a separate stream: the other draws stay as they were
+        srng = np.random.default_rng(20_000 + seed)
+        plant = _ScaledWheels(plant, srng.normal(size=n) * ekf.wheel_scale_std, ekf.wheel_scale_noise, DT, srng)
     suite.reset(plant)
     xe0 = x0 + (rng.normal(size=6) * np.sqrt(np.diag(P0)) if draw_prior else 0.0)
     ekf.reset(xe0, P0)
@@ -73,6 +77,27 @@ def _run(robot, seed, *, T=2.5, pose=None, noise=SIGMA, offset=None, bias_std=1e
         err[k] = ex
         dest.append(e.d)
     return {"nees": nees, "err": err, "d": np.array(dest) if ekf.estimate_disturbance else None, "d_true": d, "ekf": ekf, "fixes": fixes, "nis": nis}
+
+
+class _ScaledWheels:
+    """The rigid plant as its encoders see it with a per-wheel kinematic scale error ``s`` (a
+    random walk, the EKF's own model of a rolling-radius error): each wheel's angle advances by
+    ``(1 + s_i)`` times the plant's. Everything else is the plant's."""
+
+    def __init__(self, plant, s0, noise, dt, rng):
+        self._p, self.s, self._noise, self._dt, self._rng = plant, np.array(s0, dtype=float), noise, dt, rng
+        self._last = plant.wheel_angles.copy()
+        self.wheel_angles = self._last.copy()
+
+    def step(self, u, dt):
+        self._p.step(u, dt)
+        new = self._p.wheel_angles
+        self.wheel_angles = self.wheel_angles + (new - self._last) * (1.0 + self.s)
+        self._last = new.copy()
+        self.s = self.s + self._rng.normal(size=self.s.size) * self._noise * np.sqrt(self._dt)
+
+    def __getattr__(self, name):
+        return getattr(self._p, name)
 
 
 _GOOD: dict[int, dict] = {}
@@ -193,7 +218,12 @@ def test_gate_lockout_is_broken(robot3):
     """Gating the encoders of a filter whose model is off (an unmodelled torque offset) locks it
     out of its data: it rejects nearly every reading and drifts away. After max_rejections in a
     row the next reading is fused past the gate, and the filter stays within millimetres."""
-    kw = dict(T=4.0, offset=np.array([0.06, -0.04, 0.03]), noise=0.0, draw_prior=False, estimate_disturbance=False, gate_kinds=("encoders", "pose"))
+    # The gate alone: without the disturbance state the wheel-scale state would take part of the
+    # unmodelled torque as a rolling-radius error (measured: 15 mm position RMSE with it, 2.7 mm
+    # without; the scale belongs with the disturbance state), and the slip model would let most
+    # of the readings through bounded instead of rejecting them.
+    kw = dict(T=4.0, offset=np.array([0.06, -0.04, 0.03]), noise=0.0, draw_prior=False, estimate_disturbance=False,
+              estimate_wheel_scale=False, slip_threshold=None, gate_kinds=("encoders", "pose"))
     locked = _run(robot3, 0, max_rejections=10**9, **kw)
     guarded = _run(robot3, 0, **kw)
     assert locked["ekf"].rejected["encoders"] > 300 and locked["ekf"].forced == 0
@@ -205,7 +235,8 @@ def test_gate_lockout_is_broken(robot3):
 
 
 def _rk4_augmented(params: oc.RobotParams, z: np.ndarray, u: np.ndarray, dt: float, nb: int) -> np.ndarray:
-    """The augmented step in numpy on the independent Lagrange-multiplier model of conftest."""
+    """The augmented step in numpy on the independent Lagrange-multiplier model of conftest;
+    ``z = [x, theta, bias (nb), d, s]``, each wheel turning ``1 + s_i`` times its rolling speed."""
     n = params.n_wheels
     A = np.array([[np.cos(w.drive), np.sin(w.drive), w.distance * np.sin(w.drive - w.position)] for w in params.wheels]).T
 
@@ -217,7 +248,7 @@ def _rk4_augmented(params: oc.RobotParams, z: np.ndarray, u: np.ndarray, dt: flo
         out = np.zeros_like(zz)
         out[:3] = x[3:]
         out[3:6] = constrained_dynamics(params, x, tau)
-        out[6 : 6 + n] = A.T @ twist / params.r
+        out[6 : 6 + n] = A.T @ twist / params.r * (1.0 + zz[6 + 2 * n + nb : 6 + 3 * n + nb])
         return out
 
     k1 = f(z)
@@ -235,7 +266,7 @@ def test_transition_and_jacobians_against_independent_model(which, request):
     ekf = EKF(robot, suite, DT)
     rng = np.random.default_rng(5)
     for _ in range(3):
-        z = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-1.5, 1.5, 3), rng.uniform(-3, 3, n), [0.01], rng.uniform(-0.1, 0.1, n)])
+        z = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-1.5, 1.5, 3), rng.uniform(-3, 3, n), [0.01], rng.uniform(-0.1, 0.1, n), rng.uniform(-0.03, 0.03, n)])
         u = rng.uniform(-0.5, 0.5, n)
         zn = np.asarray(ekf.transition(z, u)).ravel()
         np.testing.assert_allclose(zn, _rk4_augmented(robot.params, z, u, DT, 1), rtol=1e-9, atol=1e-11)
@@ -259,7 +290,7 @@ def test_transition_and_jacobians_against_independent_model(which, request):
 def test_prediction_matches_the_rigid_plant(robot3):
     """Without noise, the filter's one-step prediction is the plant's step (same RK4 sub-steps)."""
     suite = SensorSuite([Encoders(2048)], DT, seed=0)
-    ekf = EKF(robot3, suite, DT, substeps=10, estimate_disturbance=False)
+    ekf = EKF(robot3, suite, DT, substeps=10, estimate_disturbance=False, estimate_wheel_scale=False)
     plant = RigidPlant(robot3, max_step=DT / 10)
     x0 = np.array([0.1, -0.2, 0.3, 0.4, -0.3, 1.0])
     plant.reset(x0)

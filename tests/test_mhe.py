@@ -77,7 +77,8 @@ def rti_run(robot, noisy):
 @pytest.fixture(scope="module")
 def ekf_run(robot, noisy):
     s, data = noisy
-    return run(oc.EKF(robot, s, DT), data)
+    # The EKF of the MHE's own model (no wheel-scale state, no slip bound): the two must agree.
+    return run(oc.EKF(robot, s, DT, estimate_wheel_scale=False, slip_threshold=None), data)
 
 
 @pytest.mark.parametrize("solver", ["ipopt", "sqp-rti"])

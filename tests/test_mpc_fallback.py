@@ -56,7 +56,7 @@ def test_permanently_failing_qp_does_no_worse_than_feed_forward(robot3, monkeypa
         assert res.status[:21] == ["ok"] + ["fallback"] * 19 + ["safe"]
         assert s["fallback reasons"] == {"injected: QP failed": 399}
         assert res.fallback_reasons == s["fallback reasons"]
-        assert res.fallback_counts == {"fallback": 19, "safe": 380, "stop": 0} and res.fallbacks == 399
+        assert res.fallback_counts == {"fallback": 19, "safe": 380, "stop": 0, "fault": 0} and res.fallbacks == 399
         assert s["first fallback"]["t [s]"] == pytest.approx(0.05)
         assert s["longest time without a good solve [s]"] == pytest.approx(19.95)
 

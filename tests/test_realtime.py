@@ -4,6 +4,7 @@ peer, and the fixed-rate loop on an in-process plant (tracking, watchdog, Ctrl-C
 
 from __future__ import annotations
 
+import dataclasses
 import socket
 import struct
 import time
@@ -249,6 +250,46 @@ def test_watchdog_brakes_within_the_limit_when_the_controller_offers_it():
     assert res.realtime.outcome == "watchdog"
     np.testing.assert_array_equal(io.written[-1], [tmax, -tmax, 0.01])
     np.testing.assert_array_equal(res.trajectory.u[-1], [tmax, -tmax, 0.01])
+
+
+class _Flaky(_Braking):
+    """Raises at 0.1 s, returns NaN torques at 0.2 s, is refused a state at 0.3 s."""
+
+    def __init__(self, *a, **kw):
+        super().__init__(*a, **kw)
+
+        class _Validity:
+            calls = 0
+
+            def check(self_, x):  # called once per sample, before step
+                self_.calls += 1
+                if self_.calls == 16:
+                    raise ConfigError.field("x[X, Y]", list(x[:2]), "within the test's region")
+
+        self.validity = _Validity()
+
+    def step(self, x, t):
+        if abs(t - 0.1) < 1e-9:
+            raise RuntimeError("solver crashed")
+        out = super().step(x, t)
+        if abs(t - 0.2) < 1e-9:
+            out = dataclasses.replace(out, u=np.full(3, np.nan))
+        return out
+
+
+def test_a_controller_that_raises_or_a_refused_state_is_a_fault_not_an_exception():
+    """Before: the loop raised out of realtime.run (SolverFailed on NaN torques, whatever the
+    controller raised). Now each is a "fault" sample with the braking torques, and the run goes on."""
+    io = _Recording(ROBOT, x0=REF.state(0.0))
+    ctrl = _Flaky(ROBOT, oc.PIGains(0.2, 2.5), dt=0.02)
+    res = run(ctrl, io, 50.0, 1.0, reference=REF)
+    tmax = ROBOT.params.limits.tau_max
+    faults = [k for k, s in enumerate(res.status) if s == "fault"]
+    assert res.realtime.outcome == "completed" and len(res.status) == 50
+    assert faults == [5, 10, 15] and "RuntimeError" in res.messages[5] and "finite" in res.messages[10]
+    assert "test's region" in res.messages[15]
+    np.testing.assert_array_equal(res.commanded[5], [tmax, -tmax, 0.01])
+    assert res.fallback_counts["fault"] == len(faults)
 
 
 class _Interrupting(oc.VelocityLoop):

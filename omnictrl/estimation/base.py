@@ -38,6 +38,13 @@ class Estimate:
         squared and its degrees of freedom), the rejected ones included.
     rejected : tuple of str
         Kinds of the measurements gated out as outliers by this update.
+    events : tuple of str
+        What else this update did to stay sound, one entry each (e.g. ``"slip"``: the
+        encoders disagreed with each other and the gyro and a slipping wheel was
+        down-weighted; ``"recovery"``: the belief was re-opened, on the pose fix after a run of
+        rejections or on the encoders when they kept contradicting the velocity;
+        ``"implausible encoders"``: a reading no drive can produce was dropped); see each
+        estimator.
     """
 
     t: float
@@ -47,6 +54,7 @@ class Estimate:
     gyro_bias: float | None = None
     nis: tuple = field(default_factory=tuple)
     rejected: tuple = field(default_factory=tuple)
+    events: tuple = field(default_factory=tuple)
 
     def __repr__(self) -> str:
         """Time, state, standard deviations and what this update fused, in a few lines."""
@@ -58,6 +66,7 @@ class Estimate:
             f"gyro bias {_d.num(self.gyro_bias, 'rad/s')}" if self.gyro_bias is not None else "",
             ("fused " + ", ".join(f"{k} (NIS {v:.3g}, {n} dof)" for k, v, n in self.nis)) if self.nis else "",
             f"rejected {', '.join(self.rejected)}" if self.rejected else "",
+            f"events {', '.join(self.events)}" if self.events else "",
         ]
         return _d.block(f"Estimate at t = {_d.num(self.t, 's')}", lines)
 
@@ -113,6 +122,10 @@ class EstimationRecord:
         Measurements gated out as outliers, counted by kind.
     sensors : str
         What was measured (:func:`omnictrl.sensors.describe`).
+    events : dict
+        The estimator's events (:attr:`Estimate.events`) counted by kind, and, from
+        :func:`omnictrl.closed_loop`, ``"fault: ..."`` samples whose estimate the controller
+        did not get (the estimator raised, or its estimate was not usable).
     """
 
     estimator: str
@@ -127,6 +140,7 @@ class EstimationRecord:
     nis_dof: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
     rejected: dict = field(default_factory=dict)
     sensors: str = ""
+    events: dict = field(default_factory=dict)
 
     def __repr__(self) -> str:
         """Estimator, sensors, errors, NEES and outliers in a few lines (the arrays are
@@ -139,6 +153,7 @@ class EstimationRecord:
             f"position RMSE {_d.num(self.position_rmse * 1e3, 'mm')}, heading RMSE {_d.num(self.heading_rmse * 1e3, 'mrad')}, "
             f"velocity RMSE {_d.num(self.velocity_rmse * 1e3, 'mm/s')}",
             f"{ne}; {len(self.nis_value)} readings weighed, {rej} rejected as outliers",
+            ("events: " + ", ".join(f"{k} {v}" for k, v in sorted(self.events.items()))) if self.events else "",
         ]
         return _d.block(f"EstimationRecord ({self.estimator}): {len(self.t)} samples", lines)
 
@@ -228,4 +243,5 @@ class EstimationRecord:
             "NEES samples inside chi2(6) 95% [%]": None if nees is None else 100.0 * self.nees_inside(),
             "NIS by kind": self.nis_mean(),
             "outliers rejected": {str(k): int(v) for k, v in self.rejected.items()},
+            "events": {str(k): int(v) for k, v in sorted(self.events.items())},
         }

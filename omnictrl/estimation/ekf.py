@@ -2,10 +2,14 @@
 
 The filter's state is the robot's world state augmented with what the sensors need:
 
-``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n]``
+``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n, s_1..s_n]``
 
 - ``theta`` (rad): the wheel angles, which the encoders count directly; their rate is the rigid
-  model's wheel speed ``robot.wheel_speeds(x)`` (no slip).
+  model's wheel speed ``robot.wheel_speeds(x)`` times ``1 + s_i`` (no slip but a scale).
+- ``s`` (optional): each wheel's kinematic scale error, a slow random walk: a rolling radius off
+  its nominal ``r`` (tread wear, tyre compression: a wheel 2 % larger counts 2 % fewer radians
+  per metre) and steady longitudinal creep of a soft contact. Observable from the pose fixes
+  while the robot moves.
 - ``b`` (rad/s, optional): the gyro bias, a random walk (the gyro's ``bias_random_walk``).
 - ``d`` (N m, optional): a wheel-torque disturbance, a random walk: the plant behaves as if it
   received ``u + d``. An offset-free controller uses it (``Estimate.d``).
@@ -139,6 +143,13 @@ def _mirrored(A: ca.SX) -> ca.SX:
     return ca.densify(ca.reshape(ca.vertcat(*[A[min(i, j), max(i, j)] for j in range(n) for i in range(n)]), n, n))
 
 
+def _left_null(rows: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (columns) of the vectors ``c`` with ``c^T rows = 0``."""
+    u, sv, _ = np.linalg.svd(rows, full_matrices=True)
+    rank = int(np.sum(sv > 1e-12 * max(sv.max(), 1.0)))
+    return u[:, rank:]
+
+
 class _Kernel:
     """A step Function bound to numpy buffers: one input vector ``[z, P, u, y, thresholds]``
     and one output vector ``[z_prior, P_prior, z, P, nis]`` (no DM conversion on the way in or
@@ -149,10 +160,12 @@ class _Kernel:
     comes out only if it predicts, the posterior and the NIS only if it fuses.
     """
 
-    __slots__ = ("fn", "predict", "n", "gated", "_buffer", "_eval", "_in", "_out", "_nz", "_slices", "_zv", "_Pv", "_uv", "_yv", "_tv")
+    __slots__ = ("fn", "predict", "n", "gated", "slips", "_buffer", "_eval", "_in", "_out", "_nz", "_slices", "_zv", "_Pv", "_uv", "_yv", "_tv")
 
-    def __init__(self, fn: ca.Function, predict: bool, nz: int, nu: int, sizes: Sequence[int], gated: Sequence[int]) -> None:
+    def __init__(self, fn: ca.Function, predict: bool, nz: int, nu: int, sizes: Sequence[int], gated: Sequence[int], slips: Sequence[int] = ()) -> None:
         self.fn, self.predict, self.n, self.gated, self._nz = fn, predict, len(sizes), tuple(gated), nz
+        #: Positions of the measurements (encoders) whose slipping-wheel count follows the NIS.
+        self.slips = tuple(slips)
         nn = nz * nz
         self._in = np.zeros(fn.nnz_in(0))
         self._out = np.zeros(fn.nnz_out(0))
@@ -170,7 +183,7 @@ class _Kernel:
             o += size
         self._tv = self._in[o:]
         o, sl = 0, []
-        for size in ([nz, nn] if predict else []) + ([nz, nn, len(sizes)] if sizes else []):
+        for size in ([nz, nn] if predict else []) + ([nz, nn, len(sizes) + len(self.slips)] if sizes else []):
             sl.append(slice(o, o + size))
             o += size
         self._slices = sl
@@ -178,7 +191,8 @@ class _Kernel:
     def __call__(self, z: np.ndarray, P: np.ndarray, u: np.ndarray | None, ys: Sequence[np.ndarray], thr: Sequence[float]):
         """``(z_prior, P_prior, z, P, nis)`` of the step: views of one fresh array (the prior
         is the input when the Function does not predict, the posterior the prior when it fuses
-        nothing)."""
+        nothing). ``nis`` lists the NIS of each measurement, then the number of slipping
+        wheels of each encoder reading (:attr:`slips`)."""
         nz = self._nz
         self._zv[:] = z
         self._Pv[:] = P
@@ -239,9 +253,10 @@ class EKF:
         the gyro have none, and gating them would only lock a filter out of its best data
         when its model is off).
     max_rejections : int
-        After this many consecutive rejections of one kind, the next measurement of that kind
-        is fused without the gate (counted in :attr:`forced`): a filter that has drifted away
-        would otherwise reject every fix from then on (gate lock-out).
+        After this many consecutive rejections of one kind (default 5), the belief is re-opened
+        where the next measurement of that kind says it is wrong and that measurement is fused
+        without the gate (a *recovery*, counted in :attr:`forced` and as an event): a filter
+        that has drifted away would otherwise reject every fix from then on (gate lock-out).
     P0 : array_like or None
         Default initial covariance: ``(6, 6)`` for the world state (the augmented states take
         their defaults) or the full ``(nz, nz)``. ``None``: ``diag(0.01**2)`` (m^2, rad^2, ...).
@@ -254,6 +269,26 @@ class EKF:
         Compile the filter's step Functions to C with :func:`omnictrl.codegen.compile_function`
         (cached on disk; the first build takes several seconds, at construction): same values,
         a faster step.
+    estimate_wheel_scale : bool
+        Augment the state with each wheel's kinematic scale error ``s`` (see the module).
+        Ignored when the suite has no encoders. Keep it with ``estimate_disturbance``: without
+        the disturbance state an unmodelled torque is partly taken as a scale error (an
+        unmodelled 0.06 N m offset: 15 mm position RMSE with the scale, 2.7 mm without).
+    wheel_scale_std : float
+        Initial standard deviation of ``s`` (default 0.03: 3 % of radius).
+    wheel_scale_noise : float
+        Random-walk intensity of ``s`` (1/sqrt(s); default 1e-3).
+    slip_threshold : float or None
+        Slip detection and bound, in standard deviations (default 4): an encoder reading whose
+        wheel rates disagree with each other and the gyro by more than this (the equivalent
+        chi-square quantile) is a slip, and on such a reading each wheel whose innovation is
+        beyond this many standard deviations has its angle re-opened before the count is fused
+        (see *Slip*). ``None``: every count is fused as the rigid no-slip model predicts it.
+    plausible_speed : float or None
+        Wheel speed (rad/s) beyond which an encoder reading is implausible (no drive turns a
+        wheel that fast): it is dropped, the wheel's angle re-anchored on it, and counted
+        (:attr:`implausible`). The gyro's bound is the yaw rate such wheel speeds give,
+        ``plausible_speed r / L``. Default ``10 omega_max`` (1000 rad/s without a limit).
 
     Notes
     -----
@@ -277,7 +312,46 @@ class EKF:
 
     *Gating.* ``Estimate.nis`` lists every new measurement with its NIS (accepted or not),
     ``Estimate.rejected`` the kinds gated out; :attr:`rejected` counts them per kind since the
-    reset, :attr:`forced` the fusions past the gate that break a lock-out.
+    reset, :attr:`forced` the recoveries that break a lock-out.
+
+    *Slip.* The encoders count the wheels, and a wheel that slips turns by more than the body
+    moves: fused as the no-slip model predicts it, its count would drag the velocity with it
+    (on a slippery floor at start-up the estimate ran off by tens of cm/s, the pose fixes were
+    then gated out, and the loop diverged). The filter treats an encoder innovation beyond
+    ``slip_threshold`` standard deviations as a slip increment of that wheel's angle, a process
+    noise on the angle alone whose variance is just what makes the innovation
+    ``slip_threshold`` standard deviations (a Huber-like bounded influence): the count re-anchors
+    the angle, the velocities move by at most a threshold's worth, and the gyro and the pose fix
+    carry the motion. Each such update is a ``"slip"`` event (:attr:`slips`).
+
+    The bound applies only to readings that are *kinematically* inconsistent: the wheel rates
+    of the count increments, with the gyro's yaw rate (the average of its readings at both
+    ends of the increment, less the bias estimate), must be one body twist; the weighted
+    least-squares residual (``n + 1 - 3`` degrees of freedom; without a gyro ``n - 3``) beyond
+    the ``slip_threshold`` quantile is a slip. The test does not involve the dynamics, so a
+    filter whose velocity is wrong (a bad start, an unmodelled push) still fuses its encoders in
+    full and converges on them within a few samples, instead of mistaking its own error for
+    slip (an innovation test alone made a 0.5 m/s start-up error last for seconds). A robot with
+    three wheels and no gyro has no redundancy to test: its innovation alone decides. A slip
+    that keeps the wheels consistent with a twist and the gyro (all wheels spinning together in
+    a translation) passes, and is left to the pose fixes and their recovery.
+
+    *Recovery.* A filter can be wrong beyond its own covariance (a bad start with a tight
+    ``P0``, a slip the test missed). Three things re-open it, each counted in :attr:`forced` and
+    as a ``"recovery"`` event: ``max_rejections`` gated readings of one kind rejected in a row
+    (the pose and heading variances grow by the next fix's innovation squared, the velocities by
+    the drift over the gap; that fix is fused past the gate); ``max_rejections`` slip-free
+    encoder readings in a row with a NIS beyond its 99.9 % quantile; a wheel scale estimate
+    beyond three prior standard deviations (a rim that far off is a velocity error the scale
+    absorbed; the scale is reset to its prior). The last two re-open the velocities by the
+    drives' own top speed, so the next encoder readings put the velocity where they say.
+    Started 0.3 m and 0.5 m/s off with the default ``P0``, the estimate is within 3 mm after
+    1 s (without the recoveries: 23 mm).
+
+    *Plausibility.* A reading no drive can produce (a wheel faster than ``plausible_speed``, a
+    yaw rate beyond what such wheel speeds give) is never fused; it is counted in
+    :attr:`implausible` and as an ``"implausible <kind>"`` event. An implausible encoder count
+    re-anchors its wheel's angle (an encoder that jumped keeps counting from where it jumped to).
 
     *Implementation.* One filter step, the prediction ``z' = f(z, u)``,
     ``P' = F P F^T + G sigma^2 G^T + Q_c`` and the fusion of that step's measurements one after
@@ -318,6 +392,11 @@ class EKF:
         substeps: int = 1,
         assume_no_latency: bool = False,
         compiled: bool = False,
+        slip_threshold: float | None = 4.0,
+        plausible_speed: float | None = None,
+        estimate_wheel_scale: bool = True,
+        wheel_scale_std: float = 0.03,
+        wheel_scale_noise: float = 1e-3,
     ) -> None:
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
@@ -338,6 +417,25 @@ class EKF:
             raise ConfigError.field("gate_kinds", V.shown(gate_kinds), "a sequence of kinds among 'encoders', 'gyro', 'pose'")
         self.gate_kinds = tuple(V.choice("gate_kinds", k, ["encoders", "gyro", "pose"]) for k in gate_kinds)
         self.max_rejections = V.integer("max_rejections", max_rejections, minimum=1)
+        self.estimate_wheel_scale = V.flag("estimate_wheel_scale", estimate_wheel_scale)
+        self.wheel_scale_std = V.in_range("wheel_scale_std", wheel_scale_std, 0.0, 0.5, lo_open=True, unit="relative")
+        self.wheel_scale_noise = V.nonnegative("wheel_scale_noise", wheel_scale_noise, unit="1/sqrt(s)")
+        self.slip_threshold = None if slip_threshold is None else V.in_range("slip_threshold", slip_threshold, 1.0, 1e3, unit="standard deviations, or None")
+        om = float(robot.params.limits.omega_max)
+        if plausible_speed is None:
+            plausible_speed = 10.0 * om if math.isfinite(om) else 1000.0
+        self.plausible_speed = V.positive("plausible_speed", plausible_speed, unit="rad/s")
+        # The largest yaw rate wheel speeds of plausible_speed can turn the body at (rad/s).
+        r, L = float(robot.params.r), min(w.distance for w in robot.params.wheels)
+        self.plausible_yaw_rate = self.plausible_speed * r / L
+        # Wheel rates of a body twist [vx, vy, omega] (rad/s; the kinematic slip test).
+        self._twist_rows = np.asarray(robot.params.A, dtype=float).T / r
+        # Left null spaces of the slip test's rows (wheels; wheels and gyro): what no twist explains.
+        self._slip_null = {g: _left_null(np.vstack([self._twist_rows, [[0.0, 0.0, 1.0]]]) if g else self._twist_rows) for g in (False, True)}
+        self._slip_chi2: dict[int, float] = {}
+        # Body speeds a velocity recovery re-opens the belief by (m/s, rad/s): the drives' own.
+        self._recovery_speed = (om if math.isfinite(om) else 25.0) * r
+        self._recovery_yaw = self._recovery_speed / L
         self.substeps = V.integer("substeps", substeps, minimum=1)
         self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
         self.compiled = V.flag("compiled", compiled)
@@ -346,9 +444,12 @@ class EKF:
         n = self.nu = robot.nu
         nb = 1 if self.estimate_gyro_bias else 0
         nd = n if self.estimate_disturbance else 0
-        self.nz = 6 + n + nb + nd
-        #: Slices of the augmented state: "x", "theta", "bias", "d" (the last two may be empty).
-        self.index = {"x": slice(0, 6), "theta": slice(6, 6 + n), "bias": slice(6 + n, 6 + n + nb), "d": slice(6 + n + nb, self.nz)}
+        ns = n if self.estimate_wheel_scale and self.encoders is not None else 0
+        self.estimate_wheel_scale = ns > 0
+        self.nz = 6 + n + nb + nd + ns
+        #: Slices of the augmented state: "x", "theta", "bias", "d", "scale" (the last three may be empty).
+        o = 6 + n + nb + nd
+        self.index = {"x": slice(0, 6), "theta": slice(6, 6 + n), "bias": slice(6 + n, 6 + n + nb), "d": slice(6 + n + nb, o), "scale": slice(o, self.nz)}
         self._P0 = self._initial_covariance(P0, "P0")
 
         lat = max([s.latency for s in sensors.sensors] + [0.0])
@@ -363,6 +464,8 @@ class EKF:
         if self.pose is not None:
             self._R["pose"] = np.asarray(self.pose.variance, dtype=float).reshape(3, 3)
         self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items() if k in self.gate_kinds}
+        # An encoder NIS beyond this, on readings that fit no slip, is the filter's error (a recovery).
+        self._enc_bound = float(chi2.ppf(0.999, n))
         # The kinds read at every poll without latency, in the order a poll returns them: the
         # measurements of a step, after its prediction, in the usual case.
         self._common = tuple(s.kind for s in sensors.sensors if s.latency == 0.0 and sensors.period(s.kind) <= self.dt * (1 + 1e-9))
@@ -383,6 +486,8 @@ class EKF:
             full[ix["bias"], ix["bias"]] = max(abs(self.gyro.initial_bias), 1e-3) ** 2
         if self.estimate_disturbance:
             full[ix["d"], ix["d"]] = np.eye(n) * self.disturbance_std**2
+        if self.estimate_wheel_scale:
+            full[ix["scale"], ix["scale"]] = np.eye(n) * self.wheel_scale_std**2
         if P0 is None:
             return full
         try:
@@ -407,9 +512,11 @@ class EKF:
         fd, ws = self.robot.forward_dynamics, self.robot.wheel_speeds
         tau = u + z[ix["d"]] if self.estimate_disturbance else u
         zeros = ca.SX.zeros(nz - 6 - n)
+        sc = ix["scale"]
 
         def ode(zz):
-            return ca.vertcat(fd(zz[:6], tau), ws(zz[:6]), zeros)
+            w = ws(zz[:6]) * (1 + zz[sc]) if self.estimate_wheel_scale else ws(zz[:6])
+            return ca.vertcat(fd(zz[:6], tau), w, zeros)
 
         h = self.dt / self.substeps
         zn = z
@@ -430,6 +537,8 @@ class EKF:
             Qc[ix["bias"], ix["bias"]] = self.gyro.bias_random_walk**2 * self.dt
         if self.estimate_disturbance:
             Qc[ix["d"], ix["d"]] = np.eye(n) * self.disturbance_noise**2 * self.dt
+        if self.estimate_wheel_scale:
+            Qc[ix["scale"], ix["scale"]] = np.eye(n) * self.wheel_scale_noise**2 * self.dt
         #: The process noise covariance of one step, ``Q(z, u) = G sigma^2 G^T + Q_c`` (see the class).
         Q = self.process_noise**2 * (G @ G.T) + Qc
         self.process_covariance = ca.Function("ekf_process_noise", [z, u], [Q], ["z", "u"], ["Q"])
@@ -462,11 +571,16 @@ class EKF:
             for key in dict.fromkeys(k for k in keys if k[0] or k[1]):
                 self._kernels[key] = self._make_kernel(*key)
 
+    def _ysize(self, kind: str) -> int:
+        """Values a ``kind`` measurement takes in a kernel: its own, and for the encoders with
+        the slip model one more, the reading's slip bound (see :meth:`_slip_bound`)."""
+        return self._R[kind].shape[0] + (1 if kind == "encoders" and self.slip_threshold is not None else 0)
+
     def _make_kernel(self, predict: bool, kinds: tuple[str, ...]) -> _Kernel:
         """The step Function of one sequence: predict (if ``predict``), then fuse ``kinds`` in
         order, the gated kinds behind ``q > threshold`` (an input: ``inf`` fuses unconditionally)."""
-        nz, n = self.nz, self.nu
-        sizes = [self._R[k].shape[0] for k in kinds]
+        nz, n, ix = self.nz, self.nu, self.index
+        sizes = [self._ysize(k) for k in kinds]
         gated = [i for i, k in enumerate(kinds) if k in self._thr]
         n_in = nz + nz * nz + (n if predict else 0) + sum(sizes) + len(gated)
         w = ca.SX.sym("in", n_in)
@@ -483,14 +597,15 @@ class EKF:
             outs += [zc, ca.vec(Pc)]
         y = w[o : o + sum(sizes)]
         thr = w[o + sum(sizes) :]
-        qs = []
+        qs, slips, slip_pos = [], [], []
         eye = ca.DM.eye(nz)
         o = 0
         for i, kind in enumerate(kinds):
-            m = sizes[i]
+            m = self._R[kind].shape[0]
             yp, H = self.measurement_models[kind](zc)
             nu = y[o : o + m] - yp
-            o += m
+            c = y[o + m] if sizes[i] > m else None  # the encoders' slip bound (inf: no slip)
+            o += sizes[i]
             if kind == "pose":
                 nu[2] = _wrap_sx(nu[2])
             R = ca.sparsify(ca.DM(self._R[kind]))
@@ -498,6 +613,23 @@ class EKF:
             Sm = ca.mtimes(H, PHt) + R
             Si = 1.0 / Sm if m == 1 else ca.inv(Sm)
             q = ca.bilin(Si, nu, nu)
+            if c is not None:
+                # Slip: on a reading the kinematic test flagged (c finite), a wheel whose count is
+                # further from the rigid model's angle than c standard deviations turned by more
+                # than the body moved. Its
+                # angle state is re-opened (variance raised until the innovation is exactly at
+                # the threshold: a slip increment as process noise), so the count re-anchors
+                # that angle and moves the velocities by at most a threshold's worth.
+                c2 = c * c
+                s_ii = ca.diag(Sm)
+                grow = ca.fmax(0.0, nu * nu / c2 - s_ii)
+                th = ix["theta"]
+                Pc = Pc + ca.diagcat(ca.SX.zeros(th.start, th.start), ca.diag(grow), ca.SX.zeros(nz - th.stop, nz - th.stop))
+                PHt = ca.mtimes(Pc, H.T)
+                Sm = ca.mtimes(H, PHt) + R
+                Si = ca.inv(Sm)
+                slips.append(ca.sum1(grow > 0))
+                slip_pos.append(i)
             K = ca.mtimes(PHt, Si)
             IKH = eye - ca.mtimes(K, H)
             Pj = _mirrored(ca.mtimes(ca.mtimes(IKH, Pc), IKH.T) + ca.mtimes(ca.mtimes(K, R), K.T))
@@ -508,7 +640,7 @@ class EKF:
             zc, Pc = zj, Pj
             qs.append(q)
         if kinds:
-            outs += [zc, ca.vec(Pc), ca.vertcat(*qs)]
+            outs += [zc, ca.vec(Pc), ca.vertcat(*qs, *slips)]
         name = "ekf_step_" + ("predict_" if predict else "") + "_".join(kinds)
         # Common subexpressions merged (identical operations: the same values, fewer of them).
         fn = ca.Function(name, [w], [ca.densify(ca.cse(ca.vertcat(*outs)))])
@@ -516,7 +648,7 @@ class EKF:
             from ..codegen import compile_function
 
             fn = compile_function(fn)
-        return _Kernel(fn, predict, nz, n, sizes, gated)
+        return _Kernel(fn, predict, nz, n, sizes, gated, slip_pos)
 
     def _kernel(self, predict: bool, kinds: tuple[str, ...], *, build: bool = False) -> _Kernel | None:
         key = (predict, kinds)
@@ -526,19 +658,25 @@ class EKF:
         return kern
 
     def __repr__(self) -> str:
-        parts = ["world state", "wheel angles"] + [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance)) if on]
+        parts = ["world state", "wheel angles"] + [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance),
+                                                                     ("wheel scale", self.estimate_wheel_scale)) if on]
         return f"EKF(nz={self.nz}: {', '.join(parts)}; dt={self.dt:g} s, gate={self.gate}, buffer={self.buffer_steps} steps)"
 
     # --- the estimator protocol --------------------------------------------------------------
 
-    def reset(self, x0: object, P0: object = None, t0: float = 0.0) -> None:
-        """Start at world state ``x0`` (6 values; wheel angles zero, bias and ``d`` zero) with
-        covariance ``P0`` (``(6, 6)`` or ``(nz, nz)``; None: the constructor's) at ``t0`` (s)."""
+    def reset(self, x0: object, P0: object = None, t0: float = 0.0, wheel_angles: object = None) -> None:
+        """Start at world state ``x0`` (6 values; bias and ``d`` zero) with covariance ``P0``
+        (``(6, 6)`` or ``(nz, nz)``; None: the constructor's) at ``t0`` (s). The wheel angles
+        start at ``wheel_angles`` (rad, what the encoders read at ``t0``; default zero, the
+        encoders' own start): a restart in the middle of a run must give them, or the first
+        count after it would read as the whole distance driven in one sample."""
         x0 = V.vector("x0", x0, 6, unit="m, m, rad, m/s, m/s, rad/s")
         P = self._P0.copy() if P0 is None else self._initial_covariance(P0, "P0")
         self._t0 = V.finite("t0", t0)
         z = np.zeros(self.nz)
         z[:6] = x0
+        if wheel_angles is not None:
+            z[self.index["theta"]] = V.vector("wheel_angles", wheel_angles, self.nu, unit="rad")
         self._z, self._P, self._k = z, P, 0
         self._buf: deque[_Step] = deque([_Step(0, None, z, P, [], z, P)], maxlen=self.buffer_steps + 1)
         self._zero_counters()
@@ -552,9 +690,20 @@ class EKF:
         self.covariance_resets = 0
         #: Measurements fused (accepted by the gate) since the last reset.
         self.fused = 0
-        #: Measurements fused past the gate after ``max_rejections`` consecutive rejections.
+        #: Recoveries: the belief re-opened after ``max_rejections`` consecutive rejections of a
+        #: kind (its next measurement fused past the gate).
         self.forced = 0
+        #: Updates in which an encoder count was taken as slip.
+        self.slips = 0
+        #: Readings dropped as physically implausible, per kind.
+        self.implausible: dict[str, int] = {k: 0 for k in self._R}
         self._streak: dict[str, int] = {k: 0 for k in self._R}
+        self._last_fused: dict[str, float] = {}
+        self._enc_prev: tuple[float, np.ndarray] | None = None
+        self._enc_streak = 0
+        self._gyro_prev: float | None = None
+        self._events: list[str] = []
+        self._slips: dict[int, float] = {}
 
     @property
     def t(self) -> float:
@@ -570,6 +719,12 @@ class EKF:
     def state(self) -> np.ndarray:
         """The full augmented state ``z`` (a copy, ``nz`` values; see :attr:`index` for its parts)."""
         return self._z.copy()
+
+    @property
+    def wheel_scale(self) -> np.ndarray | None:
+        """The estimated kinematic scale error of each wheel (``s``: ``+0.02`` counts 2 % more
+        radians per metre than the nominal radius gives), or None when not estimated."""
+        return self._z[self.index["scale"]].copy() if self.estimate_wheel_scale else None
 
     @property
     def covariance(self) -> np.ndarray:
@@ -632,6 +787,8 @@ class EKF:
         z, P = self._belief(z, P)
         kind = self._kind(kind)
         y = V.vector(f"y ({kind})", y, self._R[kind].shape[0])
+        if self._ysize(kind) > y.size:
+            y = np.append(y, _INF)
         _, _, zf, Pf, q = self._kernel(False, (kind,), build=True)(z, P, None, (y,), (_INF,))
         return zf, Pf, q[0]
 
@@ -662,6 +819,9 @@ class EKF:
             u = self._torque(u)
         t_next = self._t0 + self._k * self.dt + (self.dt if u is not None else 0.0)
         ms = check_measurements(measurements, self.sensors, self.nu, t_next, self.dt)
+        self._events = []
+        if ms:
+            ms = [m for m in ms if self._plausible(m, t_next)]
         if u is not None:
             self._k += 1
             self._buf.append(_Step(self._k, u, None, None))  # its prior and posterior: below
@@ -676,7 +836,7 @@ class EKF:
             g = groups.get(j)
             if g is None:
                 g = groups[j] = []
-            g.append(self._prepared(m))
+            g.append(self._with_slip_bound(self._prepared(m), m, ms))
         nis: list[tuple[str, float, int]] = []
         rejected: list[str] = []
         start = min(groups) if groups else k
@@ -693,10 +853,142 @@ class EKF:
             for st in steps[1:]:
                 z, P = self._step(z, P, st.u, st, groups.get(st.k, ()), nis, rejected)
             self._z, self._P = z, P
+        self._after_update()
         self._check_covariance()
         return self._estimate(tuple(nis), tuple(rejected))
 
+    def _plausible(self, m: S.Measurement, t_next: float) -> bool:
+        """Whether ``m`` is a reading a drive can produce (see *Plausibility* in the class notes);
+        an implausible one is counted, and an implausible encoder count re-anchors its wheels."""
+        kind = m.kind
+        if kind == "gyro":
+            if abs(float(np.asarray(m.value, dtype=float).reshape(-1)[0])) <= self.plausible_yaw_rate:
+                return True
+        elif kind == "encoders":
+            y = self._prepared(m)[1]
+            th = self.index["theta"]
+            # The belief is at the previous step; the reading at most one step and its age later.
+            span = max(t_next - self.t, 0.0) + max(t_next - float(m.t_taken), 0.0) + self.dt
+            bad = np.abs(y - self._z[th]) > self.plausible_speed * span + 10.0 * self._resolution
+            if not bad.any():
+                return True
+            z, P = self._z.copy(), self._P.copy()
+            idx = np.arange(th.start, th.stop)[bad]
+            z[idx] = y[bad]
+            self._enc_prev = None
+            P[idx, :] = 0.0
+            P[:, idx] = 0.0
+            P[idx, idx] = self.encoders.angle_variance
+            self._z, self._P = z, P
+            last = self._buf[-1]
+            last.z_post, last.P_post = z, P
+        else:
+            return True
+        self.implausible[kind] += 1
+        self._events.append(f"implausible {kind}")
+        log.debug("EKF: an implausible %s reading at %.4g s was dropped", kind, float(m.t_taken))
+        return False
+
+    def _note_encoders(self, q: float, y: np.ndarray) -> None:
+        """Track the run of encoder readings that fit no slip yet are far from the belief (NIS
+        beyond the 99.9 % quantile): the filter's velocity, not the floor, is then wrong."""
+        slip_free = self.slip_threshold is None or not math.isfinite(float(y[-1])) or y.size == self.nu
+        if slip_free and q > self._enc_bound:
+            self._enc_streak += 1
+        else:
+            self._enc_streak = 0
+
+    def _after_update(self) -> None:
+        """Count this update's slip (an update with a slipping wheel counts once). Then a
+        *velocity recovery* when the filter, not the floor, is wrong: ``max_rejections``
+        slip-free encoder readings in a row far from the belief, or a wheel scale estimate
+        beyond three prior standard deviations (a rim that far off is a velocity error the scale
+        absorbed). The velocities are re-opened by the drives' own speed and the scales reset
+        to their prior, so the next readings put the velocity where the encoders say."""
+        if "slip" in self._events:
+            self.slips += 1
+        z = self._z
+        wild = None
+        if self.estimate_wheel_scale:
+            sc = np.arange(self.nz)[self.index["scale"]]
+            wild = sc[np.abs(z[sc]) > 3.0 * self.wheel_scale_std]
+        if self._enc_streak < self.max_rejections and (wild is None or wild.size == 0):
+            return
+        why = "a wheel scale beyond 3 prior standard deviations" if wild is not None and wild.size else f"{self.max_rejections} slip-free encoder readings in a row far from the belief"
+        self._enc_streak = 0
+        self.forced += 1
+        self._events.append("recovery")
+        (log.warning if self.forced == 1 else log.debug)(
+            "EKF: %s at t = %.4g s; re-opening the velocities (%d recoveries so far)", why, self.t, self.forced,
+        )
+        P = self._P.copy()
+        if wild is not None and wild.size:
+            z = z.copy()
+            z[wild] = 0.0
+            P[wild, :] = 0.0
+            P[:, wild] = 0.0
+            self._z = z
+        P[3, 3] += self._recovery_speed**2
+        P[4, 4] += self._recovery_speed**2
+        P[5, 5] += self._recovery_yaw**2
+        if self.estimate_wheel_scale:
+            sc = np.arange(self.nz)[self.index["scale"]]
+            P[sc, sc] = np.maximum(P[sc, sc], self.wheel_scale_std**2)
+        self._P = P
+        last = self._buf[-1]
+        last.z_post, last.P_post = self._z, P
+
     # --- internals ---------------------------------------------------------------------------
+
+    def _with_slip_bound(self, prepared: tuple[str, np.ndarray], m: S.Measurement, ms: Sequence[S.Measurement]) -> tuple[str, np.ndarray]:
+        """An encoder reading with its slip bound appended (the kinematic test of *Slip*): the
+        ``slip_threshold`` when its wheel rates and the gyro are no one body twist, ``inf``
+        (no slip) when they are or the test cannot be made. Other kinds pass unchanged."""
+        kind, y = prepared
+        if kind != "encoders" or self.slip_threshold is None:
+            return prepared
+        t = float(m.t_taken)
+        g_now = None
+        for o in ms:
+            if o.kind == "gyro" and abs(float(o.t_taken) - t) <= 0.5 * self.dt:
+                g_now = float(np.asarray(o.value, dtype=float).reshape(-1)[0])
+        prev, g_prev = self._enc_prev, self._gyro_prev
+        self._enc_prev, self._gyro_prev = (t, y), g_now
+        n = self.nu
+        if n <= 3 and self.gyro is None:
+            return kind, np.append(y, self.slip_threshold)  # no redundancy: the innovation alone
+        if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
+            return kind, np.append(y, _INF)
+        span = t - prev[0]
+        rates = (y - prev[1]) / span
+        var = np.full(n, 2.0 * self.encoders.angle_variance / span**2)
+        if self.estimate_wheel_scale:
+            sc = self.index["scale"]
+            s = self._z[sc]
+            rates = rates / (1.0 + s)
+            var = var + rates**2 * np.diag(self._P)[sc]
+        rhs = rates
+        if g_now is not None:
+            b = float(self._z[self.index["bias"]][0]) if self.estimate_gyro_bias else 0.0
+            vb = float(self._P[self.index["bias"], self.index["bias"]][0, 0]) if self.estimate_gyro_bias else 0.0
+            rg = float(self._R["gyro"][0, 0])
+            g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
+            rhs = np.append(rhs, g - b)
+            var = np.append(var, vg + vb)
+        # The weighted least-squares residual of rhs = rows @ twist: with C a basis of the
+        # left null space of rows, chi2 = v^T (C^T diag(var) C)^-1 v, v = C^T rhs (exact, and
+        # no least-squares solve per reading).
+        C = self._slip_null[g_now is not None]
+        dof = C.shape[1]
+        if dof <= 0:
+            return kind, np.append(y, _INF)
+        v = C.T @ rhs
+        Sv = (C.T * var) @ C
+        q = float(v[0] * v[0] / Sv[0, 0]) if dof == 1 else float(v @ np.linalg.solve(Sv, v))
+        bound = self._slip_chi2.get(dof)
+        if bound is None:
+            bound = self._slip_chi2[dof] = float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), dof))
+        return kind, np.append(y, self.slip_threshold if q > bound else _INF)
 
     def _prepared(self, m: S.Measurement) -> tuple[str, np.ndarray]:
         """A checked measurement in the model's units (the encoders' mid-bin angles, as
@@ -723,11 +1015,16 @@ class EKF:
             for kind, y in new:
                 kinds.append(kind)
                 ys.append(y)
+            self._slips = {}
             zp, Pp, z, P, q = self._run(z, P, u, tuple(kinds), ys, [_INF] * len(kinds))
             if u is not None:
                 step.z, step.P = zp, Pp
             for i in range(len(old), len(kinds)):
-                nis.append((kinds[i], q[i], ys[i].size))
+                nis.append((kinds[i], q[i], self._R[kinds[i]].shape[0]))
+                if self._slips.get(i, 0) > 0:
+                    self._events.append("slip")
+                if kinds[i] == "encoders":
+                    self._note_encoders(q[i], ys[i])
             step.meas.extend(new)
             self.fused += len(new)
         else:
@@ -736,36 +1033,53 @@ class EKF:
         return z, P
 
     def _step_gated(self, z, P, u, step: _Step, kinds: list, ys: list, new: Sequence, nis: list, rejected: list):
-        """:meth:`_step` with new measurements to gate (``kinds``, ``ys``: the stored ones)."""
+        """:meth:`_step` with new measurements to gate (``kinds``, ``ys``: the stored ones).
+
+        A gated kind rejected ``max_rejections`` times in a row is *recovered*: before its next
+        measurement the belief is re-opened where that measurement says it is wrong (the
+        pose and heading variances raised by the innovation squared, the velocity variances by
+        the drift over the time since the last accepted one, explained as a velocity error),
+        and the measurement is fused past the gate. A filter that has drifted (a bad start,
+        a slip the encoders hid) thereby re-converges on the absolute sensor instead of
+        rejecting it for ever (gate lock-out); a lone outlier never reaches the streak."""
         gates = self._thr
         nold = len(kinds)
         thr = [_INF] * nold
         todo = list(new)
         while True:
             chunk: list[str] = []
+            recover = False
             # A gated kind met twice among the new measurements: its second gate depends on the
-            # first's outcome (the rejection streak), so it goes to the next call.
+            # first's outcome (the rejection streak), so it goes to the next call. So does a
+            # recovery, which re-opens the belief that the measurements before it left.
             while todo and not (todo[0][0] in gates and todo[0][0] in chunk):
-                kind, y = todo.pop(0)
+                kind, y = todo[0]
                 t = _INF
                 if kind in gates:
                     if self._streak[kind] < self.max_rejections:
                         t = gates[kind]
+                    elif chunk:
+                        break
                     else:
-                        self.forced += 1
-                        (log.warning if self.forced == 1 else log.debug)(
-                            "EKF: %d %s measurements rejected in a row at t = %.4g s; fusing the next one past the gate (%d so far)", self._streak[kind], kind, self.t, self.forced
-                        )
+                        recover = True
+                todo.pop(0)
                 chunk.append(kind)
                 kinds.append(kind)
                 ys.append(y)
                 thr.append(t)
+                if recover:
+                    break
+            if recover:
+                z, P = self._reopen(z, P, kinds[-1], ys[-1])
+            self._slips = {}
             zp, Pp, z, P, q = self._run(z, P, u, tuple(kinds), ys, thr)
             if u is not None:
                 step.z, step.P = zp, Pp
             for i in range(nold, len(kinds)):
                 kind, qi = kinds[i], q[i]
-                nis.append((kind, qi, ys[i].size))
+                nis.append((kind, qi, self._R[kind].shape[0]))
+                if self._slips.get(i, 0) > 0:
+                    self._events.append("slip")
                 if qi > thr[i]:
                     rejected.append(kind)
                     self.rejected[kind] += 1
@@ -774,18 +1088,43 @@ class EKF:
                     step.meas.append((kind, ys[i]))
                     self.fused += 1
                     self._streak[kind] = 0
+                    self._last_fused[kind] = self.t
             if not todo:
                 return z, P
             u, kinds, ys, thr, nold = None, [], [], [], 0
 
+    def _reopen(self, z: np.ndarray, P: np.ndarray, kind: str, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The belief ``(z, P)`` re-opened for a recovery on a ``kind`` measurement ``y`` (see
+        :meth:`_step_gated`); counted in :attr:`forced` and as a ``"recovery"`` event."""
+        self.forced += 1
+        self._events.append("recovery")
+        (log.warning if self.forced == 1 else log.debug)(
+            "EKF: %d %s measurements rejected in a row at t = %.4g s; re-opening the belief and fusing the next one (%d so far)",
+            self._streak[kind], kind, self.t, self.forced,
+        )
+        if kind != "pose":
+            return z, P
+        nu = np.asarray(y, dtype=float) - z[:3]
+        nu[2] = wrap_angle(nu[2])
+        gap = max(self.t - self._last_fused.get(kind, self._t0), self.dt)
+        P = P.copy()
+        grow = np.zeros(self.nz)
+        grow[:3] = nu**2
+        grow[3:5] = (nu[0] ** 2 + nu[1] ** 2) / gap**2
+        grow[5] = nu[2] ** 2 / gap**2
+        P[np.diag_indices(self.nz)] += grow
+        return z, P
+
     def _run(self, z, P, u, kinds: tuple[str, ...], ys: list, thr: list):
         """``(z_prior, P_prior, z, P, nis)`` of one step sequence: one Function call, or the
-        pieces that are built when there is no Function for the whole sequence."""
+        pieces that are built when there is no Function for the whole sequence. The slipping
+        wheels of each encoder reading are added to :attr:`_slips` by position."""
         if u is None and not kinds:
             return z, P, z, P, []
         kern = self._kernels.get((u is not None, kinds)) or self._kernel(u is not None, kinds)
         if kern is not None:
-            return kern(z, P, u, ys, thr)
+            zp, Pp, z, P, q = kern(z, P, u, ys, thr)
+            return zp, Pp, z, P, self._split_slips(q, len(kinds), kern.slips, 0)
         zp, Pp, q, pos, c = z, P, [], 0, self._common
         while u is not None or pos < len(kinds):
             rest = kinds[pos:]
@@ -794,13 +1133,22 @@ class EKF:
             else:
                 key = (u is not None, () if u is not None else rest[:1])
             m = len(key[1])
-            zp_, Pp_, z, P, qi = self._kernel(*key, build=True)(z, P, u, ys[pos : pos + m], thr[pos : pos + m])
+            kern = self._kernel(*key, build=True)
+            zp_, Pp_, z, P, qi = kern(z, P, u, ys[pos : pos + m], thr[pos : pos + m])
             if u is not None:
                 zp, Pp = zp_, Pp_
-            q += list(qi)
+            q += self._split_slips(qi, m, kern.slips, pos)
             pos += m
             u = None
         return zp, Pp, z, P, q
+
+    def _split_slips(self, q, m: int, slips: tuple, offset: int) -> list:
+        """The first ``m`` values of a kernel's NIS output; the slipping-wheel counts that
+        follow are recorded in :attr:`_slips` at the measurements' positions (plus ``offset``)."""
+        q = list(q)
+        for j, pos in enumerate(slips):
+            self._slips[offset + pos] = q[m + j]
+        return q[:m]
 
     def _check_covariance(self) -> None:
         if _finite(self._z) and _is_pd(self._P):
@@ -822,6 +1170,7 @@ class EKF:
             gyro_bias=z.item(self.index["bias"].start) if self.estimate_gyro_bias else None,
             nis=nis,
             rejected=rejected,
+            events=tuple(self._events),
         )
 
 

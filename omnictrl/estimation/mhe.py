@@ -246,6 +246,10 @@ class MHE:
             gate=None,
             P0=P0,
             assume_no_latency=assume_no_latency,
+            # The MHE's window has no wheel-scale or slip model (yet): its EKF keeps the rigid
+            # no-slip encoders of the window's own cost.
+            estimate_wheel_scale=False,
+            slip_threshold=None,
         )
         ekf = self._ekf
         self.robot, self.sensors = robot, sensors

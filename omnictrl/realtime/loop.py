@@ -3,6 +3,7 @@ the monotonic clock, with deadline monitoring, a watchdog and a clean stop on Ct
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -21,6 +22,8 @@ from ..references import Reference, TrajectoryReference
 from ..trajectory import Trajectory
 from .io import IO, PlantMeasurement
 from .packet import DROP_REASONS
+
+log = logging.getLogger(__name__)
 
 __all__ = ["RealtimeResult", "RealtimeStats", "check_plant", "plot_run", "plot_timing", "run"]
 
@@ -348,7 +351,11 @@ def run(
     RealtimeResult
         A :class:`~omnictrl.ClosedLoopResult` (tracking of the measured state, torques,
         status per sample) with :class:`RealtimeStats`; cut at the sample where the watchdog
-        tripped or the run was interrupted.
+        tripped or the run was interrupted. A sample whose measured state the controller
+        must not act on (not finite, outside its ``validity`` region), or whose controller
+        raised or returned torques that are not finite, has status ``"fault"`` with its reason
+        in ``messages`` and the braking torques (with ``brake``) or zero: nothing the link or
+        the controller does ends the run with an exception.
 
     Notes
     -----
@@ -403,6 +410,7 @@ def run(
     status: list[str] = []
     messages: list[str] = []
     late = 0
+    faults = 0
     outcome, stop_time = "completed", None
     zeros = np.zeros(n)
     last_written = zeros
@@ -459,22 +467,39 @@ def run(
                 k_done = k + 1
                 break
             c0 = time.perf_counter()
-            step = controller.step(x, k * period)
+            # Nothing the link or the controller does ends the run with an exception: a state
+            # the controller must not act on (not finite, outside its validity region), a
+            # controller that raised or returned torques that are not finite, is a "fault"
+            # sample with the braking torques (the controller's brake(x), else zero).
+            why, step, cmd = _unusable(controller, x), None, zeros
+            if not why:
+                try:
+                    step = controller.step(x, k * period)
+                    cmd = np.asarray(step.u, dtype=float).reshape(-1)
+                    if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
+                        why = f"the controller returned torques {cmd.tolist()}: must be {n} finite values"
+                except Exception as exc:
+                    why = f"the controller raised {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
             c1 = time.perf_counter()
-            cmd = np.asarray(step.u, dtype=float).reshape(-1)
-            if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
-                raise SolverFailed(f"the controller returned torques {cmd.tolist()} at t = {k * period:.4g} s: must be {n} finite values")
+            if why:
+                cmd = _brake(controller, x, n, tmax) if brake else zeros
             u = np.clip(cmd, -tmax, tmax)
             io.write(u)
             last_written = u
             done = time.monotonic()
-            compute[k] = step.solve_time if step.solve_time > 0 else c1 - c0
+            compute[k] = step.solve_time if step is not None and not why and step.solve_time > 0 else c1 - c0
             cycle[k] = done - deadline
             if done > deadline + period:
                 late += 1
             U[k], Ucmd[k] = u, cmd
-            status.append(step.status)
-            messages.append(str(getattr(step, "message", "") or ""))
+            if why:
+                faults += 1
+                (log.warning if faults == 1 else log.debug)("realtime.run at t = %.4g s: %s; braking", k * period, why)
+                status.append("fault")
+                messages.append(f"fault: {why}; braking")
+            else:
+                status.append(step.status)
+                messages.append(str(getattr(step, "message", "") or ""))
             k_done = k + 1
             if on_sample is not None:
                 on_sample(k + 1, K)
@@ -504,11 +529,11 @@ def run(
     tracked = np.concatenate([fresh[:Kd], [fresh_end]]) if k_done > 0 else np.array([True, False])
     t = np.arange(Kd + 1) * period
     traj = Trajectory(t=t, x=X[: Kd + 1].copy(), u=U[:Kd].copy(), omega=W[: Kd + 1].copy(), name=name)
-    log = [r for r in (getattr(io, "log", None) or []) if r.t >= first_t]
+    plant_log = [r for r in (getattr(io, "log", None) or []) if r.t >= first_t]
     # The plant's clock on the loop's: the first measurement was age[0] old at the start
     # (when its stamp is on this machine's clock; otherwise taken as fresh).
     lag = age[0] if 0.0 <= age[0] < period else 0.0
-    fine = _fine(log, first_t + lag, traj)
+    fine = _fine(plant_log, first_t + lag, traj)
     ref_t = reference.state(t)
     inside = (t >= fine.t[0]) & (t <= fine.t[-1])
     if np.any(inside):
@@ -532,6 +557,32 @@ def run(
         trajectory=traj, reference=ref_t, measured=Y[:Kd].copy(), commanded=Ucmd[:Kd].copy(), status=status[:Kd],
         solve_times=compute[:Kd].copy(), fine=fine, limits_tau=tmax, limits_omega=lim.omega_max, name=name, messages=messages[:Kd], realtime=rt,
     )
+
+
+def _unusable(controller: Controller, x: np.ndarray) -> str:
+    """Why the controller must not act on the measured state ``x`` ("" if it may)."""
+    if not np.all(np.isfinite(x)):
+        return f"the measured state {np.asarray(x).tolist()} is not finite"
+    validity = getattr(controller, "validity", None)
+    if validity is not None:
+        try:
+            validity.check(x)
+        except ConfigError as exc:
+            return f"the measured state {exc}"
+    return ""
+
+
+def _brake(controller: Controller, x: np.ndarray, n: int, tmax: float) -> np.ndarray:
+    """The controller's braking torques at ``x`` (its public ``brake(x)``), else zero."""
+    safe = getattr(controller, "brake", None)
+    if callable(safe) and np.all(np.isfinite(x)):
+        try:
+            u = np.asarray(safe(x), dtype=float).reshape(n)
+            if np.all(np.isfinite(u)):
+                return np.clip(u, -tmax, tmax)
+        except Exception:
+            pass
+    return np.zeros(n)
 
 
 def _write_safely(io: IO, u: np.ndarray) -> None:
