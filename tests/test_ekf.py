@@ -103,11 +103,13 @@ class _ScaledWheels:
 _GOOD: dict[int, dict] = {}
 
 
-def _good_run(robot, seed: int) -> dict:
-    """:func:`_run` with the defaults, computed once per seed (tests 1 and 2 share them)."""
-    if seed not in _GOOD:
-        _GOOD[seed] = _run(robot, seed)
-    return _GOOD[seed]
+def _good_run(robot, seed: int, scale=False) -> dict:
+    """:func:`_run` with the defaults (and ``estimate_wheel_scale=scale``), computed once per
+    seed (tests 1 and 2 share them)."""
+    key = (seed, scale)
+    if key not in _GOOD:
+        _GOOD[key] = _run(robot, seed, estimate_wheel_scale=scale)
+    return _GOOD[key]
 
 
 def _pose_error(fix: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -123,16 +125,18 @@ def _pos_rmse(runs) -> float:
 # --- 1. consistency ------------------------------------------------------------------------------
 
 
-def test_nees_inside_its_95_percent_band_over_50_runs(robot3):
+@pytest.mark.parametrize("scale", [False, "per-wheel"])
+def test_nees_inside_its_95_percent_band_over_50_runs(robot3, scale):
     """50 seeded runs of 2.5 s: the 50-run average NEES (6 dof) lies in the two-sided 95 % band
     chi2(6 * 50) / 50 = [5.08, 7.00], both averaged over time and at (nearly) every step.
 
     The band is that of a 50-run average at one time step (Bar-Shalom's test); the time average
     is checked against the same band, not a narrower one, because successive NEES values of a
     run are strongly correlated (a narrower band would assume 300 independent samples per run).
-    The pose fixes' NIS (3 dof) is checked in its band too."""
+    The pose fixes' NIS (3 dof) is checked in its band too. With the wheel-scale state, the
+    encoders' scale errors are drawn from its prior too."""
     N = 50
-    runs = [_good_run(robot3, s) for s in range(N)]
+    runs = [_good_run(robot3, s, scale) for s in range(N)]
     nees = np.array([r["nees"] for r in runs])
     lo, hi = chi2.ppf([0.025, 0.975], 6 * N) / N
     avg = nees.mean(axis=0)
@@ -143,6 +147,8 @@ def test_nees_inside_its_95_percent_band_over_50_runs(robot3):
     assert lo3 < q.mean() < hi3, (q.mean(), lo3, hi3)
     # False alarms of the 99.9 % gate on the (outlier-free) fixes: about 0.1 % of them.
     assert sum(r["ekf"].rejected["pose"] for r in runs) <= 0.005 * q.size
+    if scale:
+        return
     # A filter told a tenth of the true process noise is overconfident: the same test fails.
     bad = np.array([_run(robot3, s, noise=10 * SIGMA)["nees"] for s in range(10)])
     assert bad.mean() > chi2.ppf(0.975, 60) / 10
@@ -263,7 +269,7 @@ def test_transition_and_jacobians_against_independent_model(which, request):
     robot = request.getfixturevalue(which)
     n = robot.nu
     suite = SensorSuite([Encoders(2048), Gyro(), PoseFix()], DT, seed=0)
-    ekf = EKF(robot, suite, DT)
+    ekf = EKF(robot, suite, DT, estimate_wheel_scale="per-wheel")
     rng = np.random.default_rng(5)
     for _ in range(3):
         z = np.concatenate([rng.uniform(-1, 1, 3), rng.uniform(-1.5, 1.5, 3), rng.uniform(-3, 3, n), [0.01], rng.uniform(-0.1, 0.1, n), rng.uniform(-0.03, 0.03, n)])

@@ -2,14 +2,16 @@
 
 The filter's state is the robot's world state augmented with what the sensors need:
 
-``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n, s_1..s_n]``
+``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n, s]``
 
 - ``theta`` (rad): the wheel angles, which the encoders count directly; their rate is the rigid
   model's wheel speed ``robot.wheel_speeds(x)`` times ``1 + s_i`` (no slip but a scale).
-- ``s`` (optional): each wheel's kinematic scale error, a slow random walk: a rolling radius off
-  its nominal ``r`` (tread wear, tyre compression: a wheel 2 % larger counts 2 % fewer radians
-  per metre) and steady longitudinal creep of a soft contact. Observable from the pose fixes
-  while the robot moves.
+- ``s`` (optional): the wheels' kinematic scale error, a slow random walk: a rolling radius off
+  its nominal ``r`` (tread wear, tyre compression under a payload: a wheel 2 % larger counts 2 %
+  fewer radians per metre) and steady longitudinal creep of a soft contact. One value shared by
+  every wheel by default (``estimate_wheel_scale="common"``; what a payload or a wheel set's
+  wear changes alike), or one per wheel (``"per-wheel"``: ``s_1..s_n``). Observable from the
+  gyro while the robot turns and from the pose fixes while it moves.
 - ``b`` (rad/s, optional): the gyro bias, a random walk (the gyro's ``bias_random_walk``).
 - ``d`` (N m, optional): a wheel-torque disturbance, a random walk: the plant behaves as if it
   received ``u + d``. An offset-free controller uses it (``Estimate.d``).
@@ -269,11 +271,19 @@ class EKF:
         Compile the filter's step Functions to C with :func:`omnictrl.codegen.compile_function`
         (cached on disk; the first build takes several seconds, at construction): same values,
         a faster step.
-    estimate_wheel_scale : bool
-        Augment the state with each wheel's kinematic scale error ``s`` (see the module).
-        Ignored when the suite has no encoders. Keep it with ``estimate_disturbance``: without
-        the disturbance state an unmodelled torque is partly taken as a scale error (an
-        unmodelled 0.06 N m offset: 15 mm position RMSE with the scale, 2.7 mm without).
+    estimate_wheel_scale : bool or {"common", "per-wheel"}
+        Augment the state with the wheels' kinematic scale error ``s`` (see the module): one
+        per wheel (``"per-wheel"``) or one shared by every wheel (``"common"``, or True);
+        default False: none. Ignored when the suite has no encoders. Turn it on for a robot
+        whose wheels are not exactly the nominal radius (every real one): on the plant family
+        (radius +-2 %) the estimation error of two members with radii 1.7 % and 1.3 % off fell from
+        6.2 to 1.1 and 0.7 mm RMS with ``"per-wheel"`` (20 s lemniscate).
+        It is not the default because it costs a robot whose radius *is* nominal: the scale
+        is pinned only slowly by the pose fixes and weakens what the encoders say about the
+        velocity meanwhile (the rigid plant with +20 % mass, 2 mm fixes: 0.79 instead of
+        0.53 mm RMS; ``"common"``: 0.76). Keep it with ``estimate_disturbance``: without the
+        disturbance state an unmodelled torque is partly taken as a scale error (an unmodelled
+        0.06 N m offset: 15 mm position RMSE with the scale, 2.7 mm without).
     wheel_scale_std : float
         Initial standard deviation of ``s`` (default 0.03: 3 % of radius).
     wheel_scale_noise : float
@@ -345,7 +355,7 @@ class EKF:
     beyond three prior standard deviations (a rim that far off is a velocity error the scale
     absorbed; the scale is reset to its prior). The last two re-open the velocities by the
     drives' own top speed, so the next encoder readings put the velocity where they say.
-    Started 0.3 m and 0.5 m/s off with the default ``P0``, the estimate is within 3 mm after
+    Started 0.3 m and 0.5 m/s off with the default ``P0``, the estimate is within 1.6 mm after
     1 s (without the recoveries: 23 mm).
 
     *Plausibility.* A reading no drive can produce (a wheel faster than ``plausible_speed``, a
@@ -394,7 +404,7 @@ class EKF:
         compiled: bool = False,
         slip_threshold: float | None = 4.0,
         plausible_speed: float | None = None,
-        estimate_wheel_scale: bool = True,
+        estimate_wheel_scale: bool | str = False,
         wheel_scale_std: float = 0.03,
         wheel_scale_noise: float = 1e-3,
     ) -> None:
@@ -417,7 +427,12 @@ class EKF:
             raise ConfigError.field("gate_kinds", V.shown(gate_kinds), "a sequence of kinds among 'encoders', 'gyro', 'pose'")
         self.gate_kinds = tuple(V.choice("gate_kinds", k, ["encoders", "gyro", "pose"]) for k in gate_kinds)
         self.max_rejections = V.integer("max_rejections", max_rejections, minimum=1)
-        self.estimate_wheel_scale = V.flag("estimate_wheel_scale", estimate_wheel_scale)
+        if estimate_wheel_scale is True:
+            estimate_wheel_scale = "common"
+        if estimate_wheel_scale is not False:
+            estimate_wheel_scale = V.choice("estimate_wheel_scale", estimate_wheel_scale, ["common", "per-wheel"])
+        #: ``"common"``, ``"per-wheel"`` or None (no scale state).
+        self.wheel_scale_kind = estimate_wheel_scale or None
         self.wheel_scale_std = V.in_range("wheel_scale_std", wheel_scale_std, 0.0, 0.5, lo_open=True, unit="relative")
         self.wheel_scale_noise = V.nonnegative("wheel_scale_noise", wheel_scale_noise, unit="1/sqrt(s)")
         self.slip_threshold = None if slip_threshold is None else V.in_range("slip_threshold", slip_threshold, 1.0, 1e3, unit="standard deviations, or None")
@@ -444,8 +459,10 @@ class EKF:
         n = self.nu = robot.nu
         nb = 1 if self.estimate_gyro_bias else 0
         nd = n if self.estimate_disturbance else 0
-        ns = n if self.estimate_wheel_scale and self.encoders is not None else 0
+        ns = (n if self.wheel_scale_kind == "per-wheel" else 1) if self.wheel_scale_kind and self.encoders is not None else 0
         self.estimate_wheel_scale = ns > 0
+        if not self.estimate_wheel_scale:
+            self.wheel_scale_kind = None
         self.nz = 6 + n + nb + nd + ns
         #: Slices of the augmented state: "x", "theta", "bias", "d", "scale" (the last three may be empty).
         o = 6 + n + nb + nd
@@ -487,7 +504,7 @@ class EKF:
         if self.estimate_disturbance:
             full[ix["d"], ix["d"]] = np.eye(n) * self.disturbance_std**2
         if self.estimate_wheel_scale:
-            full[ix["scale"], ix["scale"]] = np.eye(n) * self.wheel_scale_std**2
+            full[ix["scale"], ix["scale"]] = np.eye(ix["scale"].stop - ix["scale"].start) * self.wheel_scale_std**2
         if P0 is None:
             return full
         try:
@@ -538,7 +555,7 @@ class EKF:
         if self.estimate_disturbance:
             Qc[ix["d"], ix["d"]] = np.eye(n) * self.disturbance_noise**2 * self.dt
         if self.estimate_wheel_scale:
-            Qc[ix["scale"], ix["scale"]] = np.eye(n) * self.wheel_scale_noise**2 * self.dt
+            Qc[ix["scale"], ix["scale"]] = np.eye(ix["scale"].stop - ix["scale"].start) * self.wheel_scale_noise**2 * self.dt
         #: The process noise covariance of one step, ``Q(z, u) = G sigma^2 G^T + Q_c`` (see the class).
         Q = self.process_noise**2 * (G @ G.T) + Qc
         self.process_covariance = ca.Function("ekf_process_noise", [z, u], [Q], ["z", "u"], ["Q"])
@@ -723,8 +740,11 @@ class EKF:
     @property
     def wheel_scale(self) -> np.ndarray | None:
         """The estimated kinematic scale error of each wheel (``s``: ``+0.02`` counts 2 % more
-        radians per metre than the nominal radius gives), or None when not estimated."""
-        return self._z[self.index["scale"]].copy() if self.estimate_wheel_scale else None
+        radians per metre than the nominal radius gives; ``nu`` values, equal with a common
+        scale), or None when not estimated."""
+        if not self.estimate_wheel_scale:
+            return None
+        return np.broadcast_to(self._z[self.index["scale"]], (self.nu,)).copy()
 
     @property
     def covariance(self) -> np.ndarray:
