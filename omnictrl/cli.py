@@ -544,7 +544,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         # Which fallback carried the robot, and the most frequent reason.
         fallbacks += (
             f" (shifted plan {res.fallback_counts['fallback']}, feed-forward {res.fallback_counts['safe']}, "
-            f"stop {res.fallback_counts['stop']}; most often: {next(iter(res.fallback_reasons))})"
+            f"stop {res.fallback_counts['stop']}, estimate fault {res.fallback_counts['fault']}; most often: {next(iter(res.fallback_reasons))})"
         )
     print(
         f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
@@ -954,6 +954,36 @@ def _demo_identification(out: Path) -> int:
     return 0
 
 
+def _demo_robustness(out: Path) -> int:
+    """The demo's robustness section: the EKF-fed offset-free NMPC and the true-state loop from
+    rest on four members of the plant family (family.png, runs.json); skipped without mujoco."""
+    try:
+        import mujoco  # noqa: F401
+    except ImportError as exc:
+        print(f"skipped: mujoco is not importable ({exc}); it is the optional extra omnictrl[mujoco]")
+        return 0
+    from . import fileio
+    from .plants import PlantFamily
+    from .plotting import plot_family_spread
+    from .robustness import family_run
+
+    fam = PlantFamily(seed=0)
+    runs = []
+    for i in range(4):
+        print(fam.member(i).describe())
+        for pipe in ("truth", "ekf"):
+            run, res = family_run(fam, i, pipe, "rti-of", "lem20", keep=True)
+            runs.append((run, res))
+            est = f", estimate RMSE {run.est_rmse * 1e3:.2f} mm (max {run.est_max * 1e3:.1f})" if run.est_rmse is not None else ""
+            print(f"  {pipe:5s}: " + (f"raised {run.raised}" if run.raised else f"tracking RMSE after 4 s {run.rmse * 1e3:.2f} mm{est}, fallbacks {run.fallbacks}"))
+    out = V.output_dir("--out", out)
+    fileio.write_json(out / "runs.json", [r.to_dict() for r, _ in runs])
+    fig, _ = plot_family_spread(runs)
+    fileio.savefig(fig, out / "family.png")
+    print(f"wrote {out / 'family.png'} and {out / 'runs.json'}")
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     out = V.output_dir("--out", args.out)
     anim = out / "animations"
@@ -976,6 +1006,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
         ("identification on the MuJoCo contact plant", lambda: _demo_identification(out / "identify")),
+        ("robustness: the EKF-fed offset-free NMPC from rest on four members of the plant family (family.png)", lambda: _demo_robustness(out / "robustness")),
         ("deployment: the RTI NMPC as standalone C, and its test harness", lambda: _demo_export(out / "export")),
     ]
     for title, run in sections:

@@ -423,8 +423,9 @@ class _EstimateLog:
     def _count(self, kind: str) -> None:
         self.events[kind] = self.events.get(kind, 0) + 1
 
-    def record_fault(self, k: int, t: float, truth: np.ndarray) -> None:
-        """Sample ``k`` at ``t`` (s) without an estimate (the estimator raised): the last one held."""
+    def record_fault(self, k: int, t: float, truth: np.ndarray, kind: str = "fault: estimator raised") -> None:
+        """Sample ``k`` at ``t`` (s) without a usable estimate (the estimator raised, or gave
+        one that cannot be used): the last one held, counted as ``kind``."""
         prev = k - 1 if k > 0 else None
         self.t[k] = t
         self.x[k] = self.x[prev] if prev is not None else truth
@@ -432,7 +433,7 @@ class _EstimateLog:
         self.truth[k] = truth
         if self.d is not None and prev is not None:
             self.d[k] = self.d[prev]
-        self._count("fault: estimator raised")
+        self._count(kind)
 
     def record(self, k: int, e: Estimate, truth: np.ndarray) -> None:
         self.t[k], self.x[k], self.truth[k] = float(e.t), e.x, truth
@@ -675,6 +676,19 @@ class _FaultGuard:
                     self.omega = (c - self.counts) * self.resolution / dt
                 self.counts, self.dt = c, dt
 
+    def check_estimate(self, e: Estimate, n: int) -> str:
+        """Why the estimate ``e`` must not reach the controller ("" if it may): a state that is
+        not 6 finite numbers or lies outside the validity region, a covariance that is not
+        6 x 6 (or larger) and finite, a disturbance that is not ``n`` finite numbers."""
+        P = np.asarray(e.P, dtype=float) if e.P is not None else None
+        if P is None or P.ndim != 2 or P.shape[0] < 6 or P.shape[1] < 6 or not np.all(np.isfinite(P[:6, :6])):
+            return f"estimate P with shape {None if P is None else P.shape}: must be a finite (6, 6) covariance"
+        if e.d is not None:
+            d = np.asarray(e.d, dtype=float).reshape(-1)
+            if d.shape != (n,) or not np.all(np.isfinite(d)):
+                return f"estimate d = {d.tolist()}: must be {n} finite numbers (N m)"
+        return self.check(e.x)
+
     def check(self, x: object) -> str:
         """Why the estimate ``x`` must not reach the controller ("" if it may)."""
         try:
@@ -683,13 +697,15 @@ class _FaultGuard:
                 self.validity.check(a)
         except ConfigError as exc:
             return f"estimate {exc}"
+        except Exception as exc:  # an x that is not even an array of numbers
+            return f"estimate x: {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
         self.last_x = a.copy()
         return ""
 
-    def restart(self, estimator: Estimator) -> None:
-        """Restart an estimator that raised at the last usable estimate (its own P0), with the
-        wheel angles the encoders read last where its ``reset`` takes them (the EKF's does)."""
-        t = float(getattr(estimator, "t", 0.0))
+    def restart(self, estimator: Estimator, t: float) -> None:
+        """Restart an estimator that raised at the last usable estimate (its own P0) at the
+        loop's time ``t`` (s: the next readings are then its next step's), with the wheel
+        angles the encoders read last where its ``reset`` takes them (the EKF's does)."""
         try:
             if self.counts is not None and "wheel_angles" in inspect.signature(estimator.reset).parameters:
                 estimator.reset(self.last_x, None, t, wheel_angles=(self.counts + 0.5) * self.resolution)
@@ -760,13 +776,14 @@ class _Run:
         except Exception as exc:
             why = f"the estimator raised {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
             self.est.record_fault(k, k * s.dtc, x)
-            self.faults.restart(s.estimator)
+            self.faults.restart(s.estimator, k * s.dtc)
+            return self.faults.last_x.copy(), why
+        why = self.faults.check_estimate(e, int(s.controller.nu))
+        if why:
+            # Not recorded as an estimate (its shape or values may not fit the record).
+            self.est.record_fault(k, k * s.dtc, x, kind="fault: unusable estimate")
             return self.faults.last_x.copy(), why
         self.est.record(k, e, x)
-        why = self.faults.check(e.x)
-        if why:
-            self.est._count("fault: unusable estimate")
-            return self.faults.last_x.copy(), why
         if e.d is not None and isinstance(s.controller, DisturbanceAware):
             s.controller.set_disturbance(e.d)
         return (np.asarray(e.x, dtype=float).copy() if s.observe == "estimate" else x.copy()), ""

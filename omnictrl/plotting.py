@@ -868,7 +868,8 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
     error against the reference, a zoom on the largest error, position error (and its X, Y
     components, mm) and heading error (deg) over time, applied torques and wheel speeds (at
     the plant's step) with their limits and violations shaded and annotated, and a histogram
-    of the controller's time per sample.
+    of the controller's time per sample. Samples whose estimate could not be used (status
+    ``"fault"``: the loop braked) are shaded red on the error panel and counted in the title.
 
     Returns the axes path, position error, torque, time histogram, zoom, wheel speed, heading
     error."""
@@ -1255,6 +1256,8 @@ def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w:
     ax_w.set_ylabel("peak |wheel speed| [rad/s]")
     ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
     ax_w.set_xlabel("t [s]")
+    if ax_e.get_lines():
+        ax_e.legend(fontsize=8, ncols=2)
     ax_e.set_xlabel("t [s]")
     ax_h.set_xlabel("t [s]")
     ax_t.set_xlabel("t [s]")
@@ -1416,6 +1419,11 @@ def plot_family_spread(runs: Sequence, *, title: str = "") -> tuple[Figure, list
     Returns the axes tracking error, estimation error, RMSE per member."""
     from .robustness import REFERENCES, SETTLE
 
+    from .robustness import FamilyRun
+
+    ok = isinstance(runs, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 and isinstance(p[0], FamilyRun) for p in runs)
+    if not ok:
+        raise ConfigError.field("runs", type(runs).__name__, "a sequence of (FamilyRun, ClosedLoopResult or None) pairs (family_run(..., keep=True))")
     pairs = [(r, res) for r, res in runs if res is not None]
     if not pairs:
         raise ConfigError.field("runs", len(runs), "at least one (FamilyRun, ClosedLoopResult) pair whose run completed")
@@ -1440,13 +1448,16 @@ def plot_family_spread(runs: Sequence, *, title: str = "") -> tuple[Figure, list
     ax_t.set_ylabel("tracking position error [mm]")
     ax_t.set_title(f"tracking from rest (dashed: true state; solid: estimate-fed); scored after {SETTLE:g} s", fontsize=10)
     _legend_below(ax_t, ncols=min(6, len(pairs)))
+    if ax_e.get_lines():
+        ax_e.legend(fontsize=8, ncols=2)
     ax_e.set_xlabel("t [s]")
     ax_e.set_ylabel("position estimation error [mm]")
     ax_e.set_title("estimation error", fontsize=10)
     width = 0.8 / max(len(pipes), 1)
     for j, p in enumerate(pipes):
         vals = [next((r.rmse * 1e3 for r, _ in pairs if r.member == m and r.pipeline == p), np.nan) for m in members]
-        ax_b.bar(np.arange(len(members)) + (j - (len(pipes) - 1) / 2) * width, vals, width, label=p)
+        ax_b.bar(np.arange(len(members)) + (j - (len(pipes) - 1) / 2) * width, vals, width, label=p,
+                 color=("0.55" if p == "truth" else "0.2"), edgecolor="k", lw=0.5)
     ax_b.set_xticks(np.arange(len(members)), [str(m) for m in members])
     ax_b.set_xlabel("family member")
     ax_b.set_ylabel(f"tracking RMSE after {SETTLE:g} s [mm]")

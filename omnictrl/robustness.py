@@ -143,6 +143,18 @@ class FamilyRun:
     raised: str | None = None
     wall: float = 0.0
 
+    def __str__(self) -> str:
+        """One line with units: what the run gave."""
+        head = f"member {self.member}, {self.pipeline} + {self.controller} on {self.reference}" + (f" (traction mu {self.traction:g})" if self.traction else "")
+        if self.raised:
+            return f"{head}: raised {self.raised}"
+        est = "" if self.est_rmse is None else (
+            f", estimation RMSE {self.est_rmse * 1e3:.3g} mm (max {self.est_max * 1e3:.3g} mm{', diverged' if self.diverged else ''})"
+            + (f", NEES median {self.nees:.3g}" if self.nees is not None else ""))
+        ev = ", ".join(f"{k} {v}" for k, v in sorted(self.events.items()))
+        return (f"{head}: tracking RMSE after {SETTLE:g} s {self.rmse * 1e3:.3g} mm (whole run {self.rmse_all * 1e3:.3g} mm){est}, "
+                f"fallbacks {self.fallbacks} (faults {self.faults})" + (f", events: {ev}" if ev else "") + f"; {self.wall:.1f} s")
+
     def to_dict(self) -> dict:
         """The run as plain data (non-finite numbers as None: strict JSON)."""
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in asdict(self).items()}
@@ -181,7 +193,8 @@ def family_run(family, member: int, pipeline: str = "ekf", controller: str = "rt
     pipeline = V.choice("pipeline", pipeline, list(PIPELINES))
     controller = V.choice("controller", controller, list(CONTROLLERS))
     reference = V.choice("reference", reference, list(REFERENCES))
-    traction = None if traction is None else V.positive("traction", traction, unit="floor friction coefficient")
+    traction = None if traction is None else V.positive("traction", traction, unit="floor friction coefficient", allow_inf=True)
+    keep = V.flag("keep", keep)
     run = FamilyRun(member, pipeline, controller, reference, traction)
     res = None
     try:

@@ -148,9 +148,10 @@ class _Flaky:
     """An estimator that wraps the EKF and raises, or returns a non-finite or absurd estimate,
     at the given samples."""
 
-    def __init__(self, ekf, raise_at=(), nan_at=(), absurd_at=()):
+    def __init__(self, ekf, raise_at=(), nan_at=(), absurd_at=(), short_at=(), bad_d_at=()):
         self.ekf, self.k = ekf, 0
         self.raise_at, self.nan_at, self.absurd_at = set(raise_at), set(nan_at), set(absurd_at)
+        self.short_at, self.bad_d_at = set(short_at), set(bad_d_at)
         self.sensors, self.dt, self.resets = ekf.sensors, ekf.dt, 0
 
     def reset(self, x0, P0=None, t0=0.0, wheel_angles=None):
@@ -166,6 +167,10 @@ class _Flaky:
             return Estimate(t=e.t, x=np.full(6, np.nan), P=e.P)
         if self.k in self.absurd_at:
             return Estimate(t=e.t, x=np.array([0.0, 0.0, 0.0, 12.0, -28.0, -24.0]), P=e.P)
+        if self.k in self.short_at:
+            return Estimate(t=e.t, x=e.x[:5], P=e.P)
+        if self.k in self.bad_d_at:
+            return Estimate(t=e.t, x=e.x, P=e.P, d=np.full(3, np.nan))
         return e
 
     def __getattr__(self, name):
@@ -178,18 +183,22 @@ def test_closed_loop_never_raises_on_a_bad_estimate(robot):
     the encoders within the torque limit; the run completes and tracks again afterwards."""
     dt = 0.05
     suite = SensorSuite([Encoders(2048), Gyro(), PoseFix(rate=10.0, latency=0.05)], dt, seed=2)
-    est = _Flaky(EKF(robot, suite, dt), raise_at={40}, nan_at={60}, absurd_at={80, 81})
-    nmpc = oc.NMPC(robot, horizon=10, dt=dt)
+    est = _Flaky(EKF(robot, suite, dt), raise_at=set(range(40, 50)), nan_at={60}, absurd_at={80, 81}, short_at={90}, bad_d_at={95})
+    nmpc = oc.NMPC(robot, horizon=10, dt=dt, options=oc.MPCOptions(offset_free=0.2))
     ref = oc.Lemniscate(amplitude=1.0, period=20.0)
     res = oc.closed_loop(robot, nmpc, ref, 8.0, estimator=est)
     status = np.array(res.status)
-    assert list(np.flatnonzero(status == "fault")) == [39, 59, 79, 80]
-    assert res.fallback_counts["fault"] == 4 and res.summary()["estimate-fault samples"] == 4
+    # Ten samples in a row raised: the estimator is restarted at the loop's time each time and
+    # works again the sample after the last (before: it was restarted at its own frozen time and
+    # refused every later reading as "from the future").
+    assert list(np.flatnonzero(status == "fault")) == [*range(39, 49), 59, 79, 80, 89, 94]
+    assert res.fallback_counts["fault"] == 15 and res.summary()["estimate-fault samples"] == 15
     assert np.all(np.abs(res.commanded) <= robot.params.limits.tau_max + 1e-9)
     assert "estimate fault" in res.messages[39] and "RuntimeError" in res.messages[39]
     assert est.resets >= 2  # the estimator restarted after it raised
     assert res.position_error[-40:].max() < 0.02
-    assert res.estimation.events["fault: estimator raised"] == 1 and res.estimation.events["fault: unusable estimate"] == 3
+    assert res.estimation.events["fault: estimator raised"] == 10 and res.estimation.events["fault: unusable estimate"] == 5
+    assert "must be 3 finite numbers" in res.messages[94]
 
 
 # --- the robustness runs -------------------------------------------------------------------------

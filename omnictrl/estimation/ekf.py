@@ -6,11 +6,11 @@ The filter's state is the robot's world state augmented with what the sensors ne
 
 - ``theta`` (rad): the wheel angles, which the encoders count directly; their rate is the rigid
   model's wheel speed ``robot.wheel_speeds(x)`` times ``1 + s_i`` (no slip but a scale).
-- ``s`` (optional): the wheels' kinematic scale error, a slow random walk: a rolling radius off
-  its nominal ``r`` (tread wear, tyre compression under a payload: a wheel 2 % larger counts 2 %
-  fewer radians per metre) and steady longitudinal creep of a soft contact. One value shared by
-  every wheel by default (``estimate_wheel_scale="common"``; what a payload or a wheel set's
-  wear changes alike), or one per wheel (``"per-wheel"``: ``s_1..s_n``). Observable from the
+- ``s`` (optional, off by default): the wheels' kinematic scale error, a slow random walk: a
+  rolling radius off its nominal ``r`` (tread wear, tyre compression under a payload: a wheel 2 %
+  larger counts 2 % fewer radians per metre) and steady longitudinal creep of a soft contact.
+  One per wheel (``estimate_wheel_scale="per-wheel"``: ``s_1..s_n``) or one shared by every
+  wheel (``"common"``: what a payload or a wheel set's wear changes alike). Observable from the
   gyro while the robot turns and from the pose fixes while it moves.
 - ``b`` (rad/s, optional): the gyro bias, a random walk (the gyro's ``bias_random_walk``).
 - ``d`` (N m, optional): a wheel-torque disturbance, a random walk: the plant behaves as if it
@@ -454,6 +454,7 @@ class EKF:
         self.substeps = V.integer("substeps", substeps, minimum=1)
         self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
         self.compiled = V.flag("compiled", compiled)
+        self._told: set[str] = set()  # recoveries already logged at their level (once per filter)
         self.encoders, self.pose = sensors.get("encoders"), sensors.get("pose")
 
         n = self.nu = robot.nu
@@ -938,9 +939,11 @@ class EKF:
         self._enc_streak = 0
         self.forced += 1
         self._events.append("recovery")
-        (log.warning if self.forced == 1 else log.debug)(
-            "EKF: %s at t = %.4g s; re-opening the velocities (%d recoveries so far)", why, self.t, self.forced,
+        # Once per filter (not per reset): a start-up slip re-opens the velocities routinely.
+        (log.info if "velocity" not in self._told else log.debug)(
+            "EKF: %s at t = %.4g s; re-opening the velocities (counted in forced and as a 'recovery' event)", why, self.t,
         )
+        self._told.add("velocity")
         P = self._P.copy()
         if wild is not None and wild.size:
             z = z.copy()
@@ -1118,10 +1121,12 @@ class EKF:
         :meth:`_step_gated`); counted in :attr:`forced` and as a ``"recovery"`` event."""
         self.forced += 1
         self._events.append("recovery")
-        (log.warning if self.forced == 1 else log.debug)(
-            "EKF: %d %s measurements rejected in a row at t = %.4g s; re-opening the belief and fusing the next one (%d so far)",
-            self._streak[kind], kind, self.t, self.forced,
+        (log.warning if kind not in self._told else log.debug)(
+            "EKF: %d %s measurements rejected in a row at t = %.4g s; re-opening the belief and fusing the next one "
+            "(counted in forced and as a 'recovery' event; said once per filter)",
+            self._streak[kind], kind, self.t,
         )
+        self._told.add(kind)
         if kind != "pose":
             return z, P
         nu = np.asarray(y, dtype=float) - z[:3]

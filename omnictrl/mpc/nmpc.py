@@ -64,9 +64,10 @@ class NMPC(TrackingController):
         Control period (s).
     weights : MPCWeights
     limits : Limits, optional
-        Defaults to the robot's. With a finite ``traction`` the torque bound is lowered to what
-        the floor takes (:func:`omnictrl.traction.effective_limits`); :attr:`limits` holds the
-        bound in force.
+        Defaults to the robot's (its ``traction`` included); given limits carry their own
+        ``traction`` (default none). With a finite ``traction`` the torque bound is lowered to
+        what the floor takes (:func:`omnictrl.traction.effective_limits`); :attr:`limits` holds
+        the bound in force.
     backend : {"rti", "ipopt", "fatrop", "sqpmethod"}
         ``"rti"``: one Gauss-Newton SQP step per sample by OSQP; the others converge the NLP.
     reference : Reference or Trajectory, optional

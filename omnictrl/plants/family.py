@@ -50,7 +50,9 @@ __all__ = ["ActuatorEffects", "FamilyMember", "FamilyRanges", "PlantFamily"]
 def _interval(name: str, value: object, lo: float, hi: float, unit: str) -> tuple[float, float]:
     """A (low, high) pair within [lo, hi] with low <= high, or a one-line ConfigError."""
     try:
-        a, b = (float(v) for v in value)  # type: ignore[union-attr]
+        if not isinstance(value, (tuple, list, np.ndarray)) or any(isinstance(v, (bool, str, bytes)) for v in value):
+            raise TypeError
+        a, b = (float(v) for v in value)
     except (TypeError, ValueError):
         raise ConfigError.field(name, V.shown(value), f"a (low, high) pair of numbers ({unit}) within [{lo:g}, {hi:g}]") from None
     if not (math.isfinite(a) and math.isfinite(b) and lo <= a <= b <= hi):
@@ -123,7 +125,7 @@ class FamilyRanges:
             raise ConfigError.field("FamilyRanges.rollers", V.shown(self.rollers), "a (low, high) pair of whole numbers of rollers within [3, 64]")
         object.__setattr__(self, "rollers", (int(lo), int(hi)))
         rows = tuple(self.rows) if isinstance(self.rows, (tuple, list)) else None
-        if not rows or any(r not in (1, 2) for r in rows):
+        if not rows or any(isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r not in (1, 2) for r in rows):
             raise ConfigError.field("FamilyRanges.rows", V.shown(self.rows), "a non-empty tuple of row counts among 1 and 2")
         object.__setattr__(self, "rows", rows)
         shapes = tuple(self.roller_shapes) if isinstance(self.roller_shapes, (tuple, list)) else None
@@ -146,6 +148,10 @@ class FamilyRanges:
         object.__setattr__(self, "payload_offset", V.in_range("FamilyRanges.payload_offset", self.payload_offset, 0.0, 0.1, unit="m"))
         object.__setattr__(self, "radius_error", V.in_range("FamilyRanges.radius_error", self.radius_error, 0.0, 0.2, unit="relative"))
         object.__setattr__(self, "floor_tilt", V.in_range("FamilyRanges.floor_tilt", self.floor_tilt, 0.0, 0.3, unit="rad"))
+        lo_ms, hi_ms = math.ceil(self.torque_delay[0] * 1e3 - 1e-9), math.floor(self.torque_delay[1] * 1e3 + 1e-9)
+        if hi_ms < lo_ms:
+            raise ConfigError.field("FamilyRanges.torque_delay", V.shown(self.torque_delay),
+                                    "a (low, high) range in s that contains a whole number of milliseconds (delays are drawn in whole ms)")
 
     @classmethod
     def nominal(cls) -> FamilyRanges:
@@ -317,8 +323,15 @@ class ActuatorEffects:
         return self.plant.wheel_speeds
 
     def lumped_params(self) -> RobotParams:
-        """The wrapped plant's lumped rigid parameters (delay and dead band are not part of them)."""
-        return self.plant.lumped_params()  # type: ignore[attr-defined]
+        """The wrapped plant's lumped rigid parameters (delay and dead band are not part of
+        them): its own ``lumped_params()``, or a rigid plant's ``params``."""
+        own = getattr(self.plant, "lumped_params", None)
+        if callable(own):
+            return own()
+        p = getattr(getattr(self.plant, "robot", None), "params", getattr(self.plant, "params", None))
+        if isinstance(p, RobotParams):
+            return p
+        raise ConfigError.field("plant", type(self.plant).__name__, "a plant with lumped_params() or params (MujocoPlant, RigidPlant)")
 
 
 @dataclass(frozen=True)
@@ -354,7 +367,10 @@ class PlantFamily:
         object.__setattr__(self, "nominal", nom)
         if not isinstance(self.ranges, FamilyRanges):
             raise ConfigError.field("PlantFamily.ranges", type(self.ranges).__name__, "a FamilyRanges")
-        object.__setattr__(self, "seed", V.seed("PlantFamily.seed", self.seed))
+        object.__setattr__(self, "seed", V.integer("PlantFamily.seed", self.seed, minimum=0, maximum=2**32 - 1))
+        if self.ranges.dead_band[1] > 0.0 and not math.isfinite(nom.limits.tau_max):
+            raise ConfigError.field("PlantFamily.nominal.limits.tau_max", nom.limits.tau_max,
+                                    "finite: the dead band is drawn as a fraction of it (or FamilyRanges(dead_band=(0, 0)))")
 
     def member(self, i: int) -> FamilyMember:
         """The draw of member ``i`` (a whole number >= 0)."""
@@ -393,7 +409,7 @@ class PlantFamily:
         tilt, tdir = uni((0.0, rg.floor_tilt)), uni((-math.pi, math.pi))
         lo_ms, hi_ms = math.ceil(rg.torque_delay[0] * 1e3 - 1e-9), math.floor(rg.torque_delay[1] * 1e3 + 1e-9)
         x = next(u)
-        delay = min(lo_ms + int(x * (hi_ms - lo_ms + 1)), hi_ms) * 1e-3 if hi_ms >= lo_ms else rg.torque_delay[0]
+        delay = min(lo_ms + int(x * (hi_ms - lo_ms + 1)), hi_ms) * 1e-3
         band = uni(rg.dead_band) * (self.nominal.limits.tau_max if math.isfinite(self.nominal.limits.tau_max) else 0.0)
         return FamilyMember(seed=i, rollers=rollers, rows=rows, roller_shape=shape, contact_friction=mu, solref=solref, solimp_width=width,
                             roller_mass=roller_mass, roller_damping=roller_damping, payload=payload, com_offset=com, radius_error=rerr,
