@@ -1417,9 +1417,7 @@ def plot_family_spread(runs: Sequence, *, title: str = "") -> tuple[Figure, list
         are listed in the title, not drawn.
 
     Returns the axes tracking error, estimation error, RMSE per member."""
-    from .robustness import REFERENCES, SETTLE
-
-    from .robustness import FamilyRun
+    from .robustness import REFERENCES, SETTLE, FamilyRun
 
     ok = isinstance(runs, (list, tuple)) and all(isinstance(p, (list, tuple)) and len(p) == 2 and isinstance(p[0], FamilyRun) for p in runs)
     if not ok:

@@ -447,6 +447,10 @@ class EKF:
         self._twist_rows = np.asarray(robot.params.A, dtype=float).T / r
         # Left null spaces of the slip test's rows (wheels; wheels and gyro): what no twist explains.
         self._slip_null = {g: _left_null(np.vstack([self._twist_rows, [[0.0, 0.0, 1.0]]]) if g else self._twist_rows) for g in (False, True)}
+        # The one-dof case as floats: the null vector (wheels, then gyro) and the sum of the wheels' squares.
+        self._slip_c1 = {g: tuple(float(v) for v in C[:, 0]) if C.shape[1] == 1 else () for g, C in self._slip_null.items()}
+        self._slip_c1sq = {g: float(np.sum(C[: robot.nu, 0] ** 2)) if C.shape[1] == 1 else 0.0 for g, C in self._slip_null.items()}
+        self._slip_bound1 = float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), 1)) if self.slip_threshold is not None else math.inf
         self._slip_chi2: dict[int, float] = {}
         # Body speeds a velocity recovery re-opens the belief by (m/s, rad/s): the drives' own.
         self._recovery_speed = (om if math.isfinite(om) else 25.0) * r
@@ -456,6 +460,8 @@ class EKF:
         self.compiled = V.flag("compiled", compiled)
         self._told: set[str] = set()  # recoveries already logged at their level (once per filter)
         self.encoders, self.pose = sensors.get("encoders"), sensors.get("pose")
+        # Variance of a wheel rate from two counts, times the span squared (rad^2).
+        self._enc_rate_var = 2.0 * self.encoders.angle_variance if self.encoders is not None else 0.0
 
         n = self.nu = robot.nu
         nb = 1 if self.estimate_gyro_bias else 0
@@ -841,14 +847,15 @@ class EKF:
         t_next = self._t0 + self._k * self.dt + (self.dt if u is not None else 0.0)
         ms = check_measurements(measurements, self.sensors, self.nu, t_next, self.dt)
         self._events = []
-        if ms:
-            ms = [m for m in ms if self._plausible(m, t_next)]
+        # Each reading converted once; the implausible ones dropped (and counted).
+        ready = [(m, p) for m in ms for p in (self._prepared(m),) if self._plausible(m, p[1], t_next)] if ms else []
+        gyro_now = next(((float(m.t_taken), float(p[1][0])) for m, p in ready if p[0] == "gyro"), None)
         if u is not None:
             self._k += 1
             self._buf.append(_Step(self._k, u, None, None))  # its prior and posterior: below
         k, first = self._k, self._buf[0].k
         groups: dict[int, list] = {}
-        for m in ms:
+        for m, prep in ready:
             j = k if self.assume_no_latency else min(k, int(round((m.t_taken - self._t0) / self.dt)))
             if j < first:
                 self.dropped += 1
@@ -857,7 +864,7 @@ class EKF:
             g = groups.get(j)
             if g is None:
                 g = groups[j] = []
-            g.append(self._with_slip_bound(self._prepared(m), m, ms))
+            g.append(self._with_slip_bound(prep, m, gyro_now) if prep[0] == "encoders" else prep)
         nis: list[tuple[str, float, int]] = []
         rejected: list[str] = []
         start = min(groups) if groups else k
@@ -878,21 +885,23 @@ class EKF:
         self._check_covariance()
         return self._estimate(tuple(nis), tuple(rejected))
 
-    def _plausible(self, m: S.Measurement, t_next: float) -> bool:
-        """Whether ``m`` is a reading a drive can produce (see *Plausibility* in the class notes);
-        an implausible one is counted, and an implausible encoder count re-anchors its wheels."""
+    def _plausible(self, m: S.Measurement, y: np.ndarray, t_next: float) -> bool:
+        """Whether ``m`` (``y``: its value in the model's units) is a reading a drive can produce
+        (see *Plausibility* in the class notes); an implausible one is counted, and an
+        implausible encoder count re-anchors its wheels."""
         kind = m.kind
         if kind == "gyro":
-            if abs(float(np.asarray(m.value, dtype=float).reshape(-1)[0])) <= self.plausible_yaw_rate:
+            if abs(float(y[0])) <= self.plausible_yaw_rate:
                 return True
         elif kind == "encoders":
-            y = self._prepared(m)[1]
             th = self.index["theta"]
             # The belief is at the previous step; the reading at most one step and its age later.
             span = max(t_next - self.t, 0.0) + max(t_next - float(m.t_taken), 0.0) + self.dt
-            bad = np.abs(y - self._z[th]) > self.plausible_speed * span + 10.0 * self._resolution
-            if not bad.any():
+            d = np.abs(y - self._z[th])
+            lim = self.plausible_speed * span + 10.0 * self._resolution
+            if d.max() <= lim:
                 return True
+            bad = d > lim
             z, P = self._z.copy(), self._P.copy()
             idx = np.arange(th.start, th.stop)[bad]
             z[idx] = y[bad]
@@ -963,55 +972,74 @@ class EKF:
 
     # --- internals ---------------------------------------------------------------------------
 
-    def _with_slip_bound(self, prepared: tuple[str, np.ndarray], m: S.Measurement, ms: Sequence[S.Measurement]) -> tuple[str, np.ndarray]:
+    def _with_slip_bound(self, prepared: tuple[str, np.ndarray], m: S.Measurement, gyro_now: tuple[float, float] | None) -> tuple[str, np.ndarray]:
         """An encoder reading with its slip bound appended (the kinematic test of *Slip*): the
-        ``slip_threshold`` when its wheel rates and the gyro are no one body twist, ``inf``
-        (no slip) when they are or the test cannot be made. Other kinds pass unchanged."""
+        ``slip_threshold`` when its wheel rates and the gyro (``gyro_now``: the update's
+        reading, time and value) are no one body twist, ``inf`` (no slip) when they are or the
+        test cannot be made."""
         kind, y = prepared
-        if kind != "encoders" or self.slip_threshold is None:
+        if self.slip_threshold is None:
             return prepared
+        n = self.nu
+        out = np.empty(n + 1)
+        out[:n] = y
         t = float(m.t_taken)
-        g_now = None
-        for o in ms:
-            if o.kind == "gyro" and abs(float(o.t_taken) - t) <= 0.5 * self.dt:
-                g_now = float(np.asarray(o.value, dtype=float).reshape(-1)[0])
+        g_now = gyro_now[1] if gyro_now is not None and abs(gyro_now[0] - t) <= 0.5 * self.dt else None
         prev, g_prev = self._enc_prev, self._gyro_prev
         self._enc_prev, self._gyro_prev = (t, y), g_now
-        n = self.nu
         if n <= 3 and self.gyro is None:
-            return kind, np.append(y, self.slip_threshold)  # no redundancy: the innovation alone
+            out[n] = self.slip_threshold  # no redundancy: the innovation alone
+            return kind, out
+        out[n] = _INF
         if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
-            return kind, np.append(y, _INF)
+            return kind, out
         span = t - prev[0]
-        rates = (y - prev[1]) / span
-        var = np.full(n, 2.0 * self.encoders.angle_variance / span**2)
-        if self.estimate_wheel_scale:
-            sc = self.index["scale"]
-            s = self._z[sc]
-            rates = rates / (1.0 + s)
-            var = var + rates**2 * np.diag(self._P)[sc]
-        rhs = rates
-        if g_now is not None:
-            b = float(self._z[self.index["bias"]][0]) if self.estimate_gyro_bias else 0.0
-            vb = float(self._P[self.index["bias"], self.index["bias"]][0, 0]) if self.estimate_gyro_bias else 0.0
-            rg = float(self._R["gyro"][0, 0])
-            g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
-            rhs = np.append(rhs, g - b)
-            var = np.append(var, vg + vb)
-        # The weighted least-squares residual of rhs = rows @ twist: with C a basis of the
-        # left null space of rows, chi2 = v^T (C^T diag(var) C)^-1 v, v = C^T rhs (exact, and
-        # no least-squares solve per reading).
         C = self._slip_null[g_now is not None]
         dof = C.shape[1]
         if dof <= 0:
-            return kind, np.append(y, _INF)
-        v = C.T @ rhs
-        Sv = (C.T * var) @ C
+            return kind, out
+        if dof == 1 and not self.estimate_wheel_scale:
+            # The common case (three wheels and a gyro) in plain floats: a few microseconds.
+            c = self._slip_c1[g_now is not None]
+            v = sum(ci * (a - b) for ci, a, b in zip(c, y.tolist(), prev[1].tolist())) / span
+            Sv = self._slip_c1sq[g_now is not None] * self._enc_rate_var / (span * span)
+            if g_now is not None:
+                ib = self.index["bias"].start
+                b, vb = (float(self._z[ib]), float(self._P[ib, ib])) if self.estimate_gyro_bias else (0.0, 0.0)
+                rg = float(self._R["gyro"][0, 0])
+                g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
+                v += c[n] * (g - b)
+                Sv += c[n] * c[n] * (vg + vb)
+            if v * v / Sv > self._slip_bound1:
+                out[n] = self.slip_threshold
+            return kind, out
+        rates = (y - prev[1]) / span
+        var = np.full(n, self._enc_rate_var / (span * span))
+        if self.estimate_wheel_scale:
+            sc = self.index["scale"]
+            rates = rates / (1.0 + self._z[sc])
+            var = var + rates**2 * np.diag(self._P)[sc]
+        # The weighted least-squares residual of [rates, gyro] = rows @ twist: with C a basis of
+        # the left null space of the rows, chi2 = v^T (C^T diag(var) C)^-1 v, v = C^T [rates,
+        # gyro] (exact, and no least-squares solve per reading).
+        Cw = C[:n]
+        v = Cw.T @ rates
+        Sv = (Cw.T * var) @ Cw
+        if g_now is not None:
+            ib = self.index["bias"]
+            b, vb = (float(self._z[ib.start]), float(self._P[ib.start, ib.start])) if self.estimate_gyro_bias else (0.0, 0.0)
+            rg = self._R["gyro"][0, 0]
+            g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
+            cg = C[n]
+            v = v + cg * (g - b)
+            Sv = Sv + np.outer(cg, cg) * (vg + vb)
         q = float(v[0] * v[0] / Sv[0, 0]) if dof == 1 else float(v @ np.linalg.solve(Sv, v))
         bound = self._slip_chi2.get(dof)
         if bound is None:
             bound = self._slip_chi2[dof] = float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), dof))
-        return kind, np.append(y, self.slip_threshold if q > bound else _INF)
+        if q > bound:
+            out[n] = self.slip_threshold
+        return kind, out
 
     def _prepared(self, m: S.Measurement) -> tuple[str, np.ndarray]:
         """A checked measurement in the model's units (the encoders' mid-bin angles, as
