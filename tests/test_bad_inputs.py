@@ -17,9 +17,10 @@ import numpy as np
 import pytest
 
 import omnictrl as oc
-from omnictrl import tuning, validation
+from omnictrl import robustness, traction, tuning, validation
 from omnictrl.cli import main
 from omnictrl.errors import ConfigError
+from omnictrl.plants import ActuatorEffects, PlantFamily
 
 NAN, INF = math.nan, math.inf
 X0 = np.zeros(6)
@@ -317,6 +318,83 @@ def test_toml_round_trip(params, tmp_path):
 
 
 # ------------------------------------------------------------------------------ NumPy scalars
+def _family(**ranges):
+    from omnictrl.plants import FamilyRanges
+
+    return FamilyRanges(**ranges)
+
+
+def _suite():
+    return oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix()], dt=0.01)
+
+
+ROBUSTNESS = [
+    ("FamilyRanges friction reversed", lambda: _family(contact_friction=(1.2, 0.3)), "FamilyRanges.contact_friction"),
+    ("FamilyRanges friction nan", lambda: _family(contact_friction=(NAN, 1.0)), "FamilyRanges.contact_friction"),
+    ("FamilyRanges friction scalar", lambda: _family(contact_friction=0.5), "FamilyRanges.contact_friction"),
+    ("FamilyRanges rollers fractional", lambda: _family(rollers=(4.5, 6)), "FamilyRanges.rollers"),
+    ("FamilyRanges rows 3", lambda: _family(rows=(3,)), "FamilyRanges.rows"),
+    ("FamilyRanges shape cube", lambda: _family(roller_shapes=("cube",)), "FamilyRanges.roller_shapes"),
+    ("FamilyRanges tilt 1 rad", lambda: _family(floor_tilt=1.0), "FamilyRanges.floor_tilt"),
+    ("FamilyRanges delay negative", lambda: _family(torque_delay=(-0.001, 0.01)), "FamilyRanges.torque_delay"),
+    ("FamilyRanges rim error 0", lambda: _family(max_rim_error=0.0), "FamilyRanges.max_rim_error"),
+    ("FamilyRanges rollers str", lambda: _family(rollers="48"), "FamilyRanges.rollers"),
+    ("FamilyRanges friction set", lambda: _family(contact_friction={0.3, 0.5}), "FamilyRanges.contact_friction"),
+    ("FamilyRanges rows float", lambda: _family(rows=(1.0,)), "FamilyRanges.rows"),
+    ("FamilyRanges rows bool", lambda: _family(rows=(True,)), "FamilyRanges.rows"),
+    ("FamilyRanges delay within a ms", lambda: _family(torque_delay=(0.0103, 0.0107)), "FamilyRanges.torque_delay"),
+    ("PlantFamily seed None", lambda: PlantFamily(seed=None), "PlantFamily.seed"),
+    ("PlantFamily dead band of inf", lambda: PlantFamily(nominal=oc.RobotParams(limits=oc.Limits(tau_max=INF))), "tau_max"),
+    ("family_run keep str", lambda: robustness.family_run(PlantFamily(), 0, keep="no"), "keep"),
+    ("plot_family_spread None", lambda: __import__("omnictrl.plotting", fromlist=["x"]).plot_family_spread(None), "runs"),
+    ("PlantFamily nominal str", lambda: PlantFamily(nominal="robot"), "PlantFamily.nominal"),
+    ("PlantFamily ranges dict", lambda: PlantFamily(ranges={}), "PlantFamily.ranges"),
+    ("PlantFamily seed float", lambda: PlantFamily(seed=1.5), "PlantFamily.seed"),
+    ("PlantFamily member -1", lambda: PlantFamily().member(-1), "i = -1"),
+    ("ActuatorEffects delay negative", lambda: ActuatorEffects(oc.RigidPlant(ROBOT), delay=-0.01), "delay"),
+    ("ActuatorEffects dead band nan", lambda: ActuatorEffects(oc.RigidPlant(ROBOT), dead_band=NAN), "dead_band"),
+    ("ActuatorEffects plant str", lambda: ActuatorEffects("plant"), "plant"),
+    ("ActuatorEffects step u short", lambda: ActuatorEffects(oc.RigidPlant(ROBOT)).step([0.1], 0.01), "u"),
+    ("Limits traction 0", lambda: oc.Limits(traction=0.0), "Limits.traction"),
+    ("Limits traction str", lambda: oc.Limits(traction="0.3"), "Limits.traction"),
+    ("traction limit mu negative", lambda: traction.traction_torque_limit(ROBOT, -0.3), "mu"),
+    ("traction limit params str", lambda: traction.traction_torque_limit("robot", 0.3), "params"),
+    ("EKF slip_threshold 0.5", lambda: oc.EKF(ROBOT, _suite(), 0.01, slip_threshold=0.5), "slip_threshold"),
+    ("EKF estimate_wheel_scale both", lambda: oc.EKF(ROBOT, _suite(), 0.01, estimate_wheel_scale="both"), "estimate_wheel_scale"),
+    ("EKF wheel_scale_std 0", lambda: oc.EKF(ROBOT, _suite(), 0.01, wheel_scale_std=0.0), "wheel_scale_std"),
+    ("EKF plausible_speed -1", lambda: oc.EKF(ROBOT, _suite(), 0.01, plausible_speed=-1.0), "plausible_speed"),
+    ("EKF reset wheel_angles short", lambda: oc.EKF(ROBOT, _suite(), 0.01).reset(X0, wheel_angles=[0.0]), "wheel_angles"),
+    ("family_run pipeline", lambda: robustness.family_run(PlantFamily(), 0, "kalman"), "pipeline"),
+    ("family_run controller", lambda: robustness.family_run(PlantFamily(), 0, "ekf", "lqr"), "controller"),
+    ("family_run reference", lambda: robustness.family_run(PlantFamily(), 0, "ekf", "rti", "circle"), "reference"),
+    ("family_run member", lambda: robustness.family_run(PlantFamily(), -2), "member"),
+    ("family_run family", lambda: robustness.family_run("family", 0), "family"),
+    ("family_run traction", lambda: robustness.family_run(PlantFamily(), 0, traction=NAN), "traction"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", ROBUSTNESS, ids=ids(ROBUSTNESS))
+def test_robustness_api(label, call, field):
+    refused(call, field)
+
+
+MUJOCO_ARGS = [
+    ("com_offset too far", dict(com_offset=(0.2, 0.0)), "com_offset"),
+    ("com_offset nan", dict(com_offset=(NAN, 0.0)), "com_offset"),
+    ("floor_tilt 1 rad", dict(floor_tilt=1.0), "floor_tilt"),
+    ("roller_damping negative", dict(roller_damping=-1e-5), "roller_damping"),
+]
+
+
+@pytest.mark.parametrize("label, kw, field", MUJOCO_ARGS, ids=ids(MUJOCO_ARGS))
+def test_mujoco_plant_new_arguments(label, kw, field):
+    if not os.environ.get("CI"):
+        pytest.importorskip("mujoco")
+    from omnictrl.plants import MujocoPlant
+
+    refused(lambda: MujocoPlant(oc.RobotParams(), **kw), field)
+
+
 def test_numpy_scalars_are_numbers():
     traj = oc.simulate(ROBOT, X0, np.zeros(3), T=np.float64(0.1), dt=np.float32(0.01))
     assert traj.K == 10 and traj.t[-1] == pytest.approx(0.1)

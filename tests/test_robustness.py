@@ -108,7 +108,8 @@ def test_implausible_readings_are_never_fused(robot):
     assert err.max() < 0.005
 
 
-def test_slip_on_one_wheel_is_detected_and_bounded(robot):
+@pytest.mark.parametrize("wheels", [3, 4])
+def test_slip_on_one_wheel_is_detected_and_bounded(wheels):
     """One wheel's encoder runs 20 rad/s ahead of the wheel for 0.3 s (it spins on the floor): the
     kinematic test against the other wheels and the gyro flags it and the filter keeps within
     1 cm; fused as the no-slip model predicts it (``slip_threshold=None``) the estimate runs off."""
@@ -129,6 +130,7 @@ def test_slip_on_one_wheel_is_detected_and_bounded(robot):
             return out
         return corrupt
 
+    robot = oc.OmniRobot() if wheels == 3 else oc.OmniRobot(oc.RobotParams.four_wheel())  # one and two redundant dof
     _, err, ekf, events = _ekf_run(robot, corrupt=corrupt_factory())
     _, err0, ekf0, _ = _ekf_run(robot, corrupt=corrupt_factory(), slip_threshold=None)
     assert ekf.slips >= 20 and "slip" in events
