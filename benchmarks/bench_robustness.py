@@ -13,7 +13,7 @@ within 1.5x), estimation RMSE p50 / max, NEES median, fallbacks and estimator ev
 
 Run: ``python benchmarks/bench_robustness.py [--members 50] [--pipelines truth,ekf]
 [--controllers rti-of] [--references lem8,lem20] [--workers 2] [--traction MU]
-[--json out.json]``. Every run is independent and seeded; two worker processes by default
+[--json out.json] [--dask local|tcp://scheduler:8786]``. Every run is independent and seeded; two worker processes by default
 (the machine has two cores: run nothing else beside it).
 """
 
@@ -124,6 +124,8 @@ def main(argv: list[str] | None = None) -> str:
                     help="give the controllers the traction limit of floor friction MU (e.g. 0.3, the family's lowest floor)")
     ap.add_argument("--json", default=None, help="write every run's figures here (rewritten as runs finish: an interrupted run keeps them)")
     ap.add_argument("--table", default=None, metavar="JSON", help="print the table of the runs saved in JSON (by --json) and exit")
+    ap.add_argument("--dask", default=None, metavar="ADDRESS",
+                    help="run on a dask.distributed cluster: a scheduler address (tcp://host:8786), or 'local' for a LocalCluster of --workers processes")
     a = ap.parse_args([] if argv is None else argv)  # run_all.py calls main() with none
     if a.table:
         try:
@@ -150,7 +152,15 @@ def main(argv: list[str] | None = None) -> str:
     results: list[dict] = []
     # SIGTERM ends the run like Ctrl-C: the workers are stopped and what finished is kept.
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
-    ex = ProcessPoolExecutor(max_workers=a.workers)
+    cluster = None
+    if a.dask:
+        from dask.distributed import Client, LocalCluster
+
+        cluster = LocalCluster(n_workers=a.workers, threads_per_worker=1, processes=True, dashboard_address=None) if a.dask == "local" else None
+        client = Client(cluster if cluster is not None else a.dask)
+        ex = client.get_executor()
+    else:
+        ex = ProcessPoolExecutor(max_workers=a.workers)
     interrupted = False
     try:
         for i, r in enumerate(ex.map(run_one, jobs, chunksize=1)):
@@ -161,10 +171,15 @@ def main(argv: list[str] | None = None) -> str:
                     write_json(a.json, results)
     except KeyboardInterrupt:
         interrupted = True
-        for proc in list(getattr(ex, "_processes", {}).values()):
+        for proc in list((getattr(ex, "_processes", None) or {}).values()):
             proc.terminate()
     finally:
-        ex.shutdown(wait=not interrupted, cancel_futures=True)
+        if a.dask:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        else:
+            ex.shutdown(wait=not interrupted, cancel_futures=True)
     if a.json:
         write_json(a.json, results)
     head = (f"Robustness on PlantFamily(seed={a.family_seed}), members 0-{a.members - 1} ({machine()}); controllers on the nominal model"

@@ -37,6 +37,7 @@ __all__ = [
     "draw_robot",
     "draw_limit",
     "plot_estimation",
+    "plot_family_spread",
     "annotate_limit_check",
     "plot_path",
     "plot_xy",
@@ -1256,8 +1257,6 @@ def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w:
     ax_w.set_ylabel("peak |wheel speed| [rad/s]")
     ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
     ax_w.set_xlabel("t [s]")
-    if ax_e.get_lines():
-        ax_e.legend(fontsize=8, ncols=2)
     ax_e.set_xlabel("t [s]")
     ax_h.set_xlabel("t [s]")
     ax_t.set_xlabel("t [s]")
@@ -1443,11 +1442,12 @@ def plot_family_spread(runs: Sequence, *, title: str = "") -> tuple[Figure, list
             ax_e.semilogy(es.t, np.maximum(np.hypot(es.error[:, 0], es.error[:, 1]), 1e-6) * 1e3, "-", color=c, lw=0.9,
                           label=f"member {r.member}")
     ax_t.axvline(SETTLE, color="0.5", lw=0.8, ls=":")
+    ax_t.set_xlabel("t [s]")
     ax_t.set_ylabel("tracking position error [mm]")
     ax_t.set_title(f"tracking from rest (dashed: true state; solid: estimate-fed); scored after {SETTLE:g} s", fontsize=10)
     _legend_below(ax_t, ncols=min(6, len(pairs)))
     if ax_e.get_lines():
-        ax_e.legend(fontsize=8, ncols=2)
+        _legend_below(ax_e, ncols=min(4, len(ax_e.get_lines())))
     ax_e.set_xlabel("t [s]")
     ax_e.set_ylabel("position estimation error [mm]")
     ax_e.set_title("estimation error", fontsize=10)
@@ -1457,10 +1457,10 @@ def plot_family_spread(runs: Sequence, *, title: str = "") -> tuple[Figure, list
         ax_b.bar(np.arange(len(members)) + (j - (len(pipes) - 1) / 2) * width, vals, width, label=p,
                  color=("0.55" if p == "truth" else "0.2"), edgecolor="k", lw=0.5)
     ax_b.set_xticks(np.arange(len(members)), [str(m) for m in members])
-    ax_b.set_xlabel("family member")
+    ax_b.set_xlabel("family member [-]")
     ax_b.set_ylabel(f"tracking RMSE after {SETTLE:g} s [mm]")
     ax_b.set_title("tracking per member", fontsize=10)
-    ax_b.legend(fontsize=8)
+    _legend_below(ax_b, ncols=len(pipes))
     raised = [f"{r.member}/{r.pipeline}" for r, res in runs if res is None]
     first = pairs[0][0]
     ref = REFERENCES.get(first.reference, (first.reference,))[0]

@@ -215,6 +215,11 @@ def build_data(robot3: oc.OmniRobot) -> dict:
                              rmse_position_m=1e-3 * (1 + (75 - pm) / 60) * 5 / bw, peak_torque_Nm=0.1 + bw / 400, Ms=1.0 + 0.4 * (75 - pm) / 30))
             i += 1
     d["sweep_rows"] = rows
+    from omnictrl.plants import PlantFamily
+    from omnictrl.robustness import family_run
+
+    fam = PlantFamily(seed=0)
+    d["family_runs"] = [family_run(fam, m, p, "rti-of", "p2p", keep=True) for m in (0, 1) for p in ("truth", "ekf")]
     rng = np.random.default_rng(0)
     d["mc_rows"] = [
         dict(id=k, bandwidth=20.0, phase_margin=60.0, mass=float(np.exp(rng.normal(0, 0.1))), Iz=float(np.exp(rng.normal(0, 0.1))),
@@ -257,6 +262,7 @@ FIGURES = {
     "montecarlo": lambda d: P.plot_monte_carlo(d["mc_rows"], task=d["task"]),
     "estimation": lambda d: P.plot_estimation(d["ekf_loop"]),
     "estimation_odometry": lambda d: P.plot_estimation(d["odometry_loop"]),
+    "family": lambda d: P.plot_family_spread(d["family_runs"]),
     "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
 }
 PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
@@ -278,7 +284,7 @@ def test_every_figure_function_is_covered():
     """A new figure function in plotting.py needs its entry in FIGURES."""
     drawn = {"plot_case", "plot_wheels", "plot_xy_time", "plot_path", "plot_states", "plot_wheel_signals", "plot_feasibility", "plot_replay",
              "plot_plan", "plot_closed_loop", "plot_loop_bode", "plot_step_comparison", "plot_sweep", "plot_monte_carlo", "plot_comparison",
-             "plot_estimation"}
+             "plot_estimation", "plot_family_spread"}
     assert {n for n in P.__all__ if n.startswith("plot_")} <= drawn | {"plot_xy"}  # plot_xy draws every path
 
 
