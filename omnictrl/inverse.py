@@ -55,6 +55,8 @@ def inverse_torques(robot: OmniRobot, reference: Reference, t: object) -> np.nda
     numpy.ndarray, shape (K, n)
         Torques (N m); least-norm for more than three wheels.
     """
+    if not isinstance(robot, OmniRobot):
+        raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
     if not isinstance(reference, Reference):
         raise ConfigError.field("reference", type(reference).__name__, "a Reference (omnictrl.references)")
     ta = _times(t)
@@ -107,8 +109,13 @@ def force_analysis(robot: OmniRobot, phi: float | np.ndarray, F_w: object) -> np
     numpy.ndarray, shape (n,) or (K, n)
         Wheel torques (N m).
     """
-    Fw = np.asarray(F_w, dtype=float)
-    ph = np.asarray(phi, dtype=float)
+    if not isinstance(robot, OmniRobot):
+        raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
+    try:
+        Fw = np.asarray(F_w, dtype=float)
+        ph = np.asarray(phi, dtype=float)
+    except (TypeError, ValueError):
+        raise ConfigError.field("F_w/phi", V.shown((F_w, phi)), "numbers: F_w shape (3,) or (K, 3), phi a scalar or shape (K,)") from None
     if Fw.shape[-1:] != (3,) or Fw.ndim > 2:
         raise ConfigError.field("F_w", f"shape {Fw.shape}", "shape (3,) or (K, 3): [F_wx, F_wy, tau_m]")
     if ph.ndim > 1:
@@ -116,10 +123,13 @@ def force_analysis(robot: OmniRobot, phi: float | np.ndarray, F_w: object) -> np
     if not (np.all(np.isfinite(Fw)) and np.all(np.isfinite(ph))):
         raise ConfigError.field("F_w/phi", "non-finite values", "finite")
     c, s = np.cos(ph), np.sin(ph)
-    # Body wrench R(phi)^T F_w, broadcast over samples.
-    fx = c * Fw[..., 0] + s * Fw[..., 1]
-    fy = -s * Fw[..., 0] + c * Fw[..., 1]
-    wrench = np.stack(np.broadcast_arrays(fx, fy, Fw[..., 2]), axis=-1)
+    try:
+        # Body wrench R(phi)^T F_w, broadcast over samples.
+        fx = c * Fw[..., 0] + s * Fw[..., 1]
+        fy = -s * Fw[..., 0] + c * Fw[..., 1]
+        wrench = np.stack(np.broadcast_arrays(fx, fy, Fw[..., 2]), axis=-1)
+    except ValueError:
+        raise ConfigError.field("F_w/phi", f"shapes {Fw.shape} and {ph.shape}", "the same number of samples K (or one of them a single value)") from None
     if robot.nu == 3:
         return np.linalg.solve(robot.B, wrench.T).T
     B = robot.B

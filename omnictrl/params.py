@@ -384,7 +384,9 @@ class RobotParams:
             ]
         text = "\n".join(lines) + "\n"
         if path is not None:
-            write_text(path, text)
+            # One line naming the path when it is a folder or cannot be made (a FileNotFoundError
+            # or IsADirectoryError from deep inside the atomic write, before); a missing folder is made.
+            write_text(V.output_file("path", path), text)
         return text
 
     @classmethod

@@ -28,7 +28,7 @@ import numpy as np
 
 from .errors import ConfigError
 from .trajectory import Trajectory
-from .validation import finite, flag, positive, sample_count, shown, vector
+from .validation import finite, flag, in_range, positive, sample_count, shown, vector
 
 __all__ = [
     "RefSample",
@@ -388,7 +388,9 @@ class PointToPoint(Reference):
     ) -> None:
         self.start = vector("start", start, 3)
         self.goal = vector("goal", goal, 3)
-        self.duration = T = positive("duration", duration)
+        # At least a microsecond: the quintic's boundary system is singular in floating point
+        # for durations near 1e-100 s and below (a LinAlgError, before).
+        self.duration = T = in_range("duration", duration, 1e-6, 1e9, unit="s")
         b = np.vstack([self.start, vector("v0", v0, 3), vector("a0", a0, 3), self.goal, vector("v1", v1, 3), vector("a1", a1, 3)])
         # Rows: q(0), q'(0), q''(0), q(T), q'(T), q''(T) of sum_j c_j t^j, j = 0..5.
         M = np.array(

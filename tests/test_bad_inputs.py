@@ -378,6 +378,27 @@ def test_robustness_api(label, call, field):
     refused(call, field)
 
 
+LEFTOVERS = [  # issue 21's round-1 leftovers: each was a raw exception from deep inside
+    ("PointToPoint duration 1e-200", lambda: oc.PointToPoint(start=[0, 0, 0], goal=[1, 0, 0], duration=1e-200), "duration"),
+    ("inverse_torques robot None", lambda: oc.inverse_torques(None, REF, np.array([0.0, 0.1])), "robot"),
+    ("force_analysis strings", lambda: oc.inverse.force_analysis(ROBOT, "x", "y"), "F_w/phi"),
+    ("force_analysis K mismatch", lambda: oc.inverse.force_analysis(ROBOT, np.zeros(4), np.zeros((2, 3))), "F_w/phi"),
+    ("force_analysis robot params", lambda: oc.inverse.force_analysis(ROBOT.params, 0.0, np.zeros(3)), "robot"),
+    ("to_toml onto a folder", lambda: oc.RobotParams().to_toml(tempfile.gettempdir()), "path"),
+]
+
+
+@pytest.mark.parametrize("label, call, field", LEFTOVERS, ids=ids(LEFTOVERS))
+def test_round_one_leftovers(label, call, field):
+    refused(call, field)
+
+
+def test_to_toml_makes_a_missing_folder(tmp_path):
+    path = tmp_path / "new" / "folder" / "robot.toml"
+    oc.RobotParams().to_toml(path)
+    assert oc.RobotParams.from_toml(path) == oc.RobotParams()
+
+
 MUJOCO_ARGS = [
     ("com_offset too far", dict(com_offset=(0.2, 0.0)), "com_offset"),
     ("com_offset nan", dict(com_offset=(NAN, 0.0)), "com_offset"),
