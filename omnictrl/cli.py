@@ -544,7 +544,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         # Which fallback carried the robot, and the most frequent reason.
         fallbacks += (
             f" (shifted plan {res.fallback_counts['fallback']}, feed-forward {res.fallback_counts['safe']}, "
-            f"stop {res.fallback_counts['stop']}, estimate fault {res.fallback_counts['fault']}; most often: {next(iter(res.fallback_reasons))})"
+            f"stop {res.fallback_counts['stop']}, fault (estimate or controller) {res.fallback_counts['fault']}; most often: {next(iter(res.fallback_reasons))})"
         )
     print(
         f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "

@@ -99,8 +99,9 @@ class ClosedLoopResult:
         Controller status per sample (NMPC: ``"ok"``, or the fallback used: ``"fallback"``,
         ``"safe"``, ``"stop"``; see :class:`omnictrl.mpc.ControlStep`), or ``"fault"``: the
         estimate could not be used (the estimator raised, or its state was not finite or lay
-        outside the controller's validity region), the controller was not called and the
-        wheels were braked on the encoders (see :func:`closed_loop`).
+        outside the controller's validity region) or the controller raised or returned torques
+        that are not finite; the wheels were braked on the encoders (see :func:`closed_loop`;
+        ``messages`` says which).
     solve_times : numpy.ndarray, shape (K,)
         Controller wall time per sample (s).
     fine : Trajectory
@@ -143,7 +144,7 @@ class ClosedLoopResult:
         st = np.asarray(self.solve_times, dtype=float) * 1e3
         n = {s: sum(v == s for v in self.status) for s in ("fallback", "safe", "stop", "fault")}
         bad = K - sum(v == "ok" for v in self.status)
-        fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']}, estimate fault {n['fault']})" if bad else "")
+        fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']}, fault {n['fault']})" if bad else "")
         timing = f"solve time median {_d.num(np.median(st), 'ms', 3)} (p95 {_d.num(np.percentile(st, 95), 'ms', 3)}, max {_d.num(st.max(), 'ms', 3)}); {fb}"
         lines = [err, timing, _d.limits_line(self.limits_report)]
         if self.estimation is not None:
@@ -287,7 +288,7 @@ class ClosedLoopResult:
             "fallback: shifted plan [samples]": self.fallback_counts["fallback"],
             "safe-torque samples": self.fallback_counts["safe"],
             "safe-stop samples": self.fallback_counts["stop"],
-            "estimate-fault samples": self.fallback_counts["fault"],
+            "fault samples (estimate or controller)": self.fallback_counts["fault"],
             "solver failures": int(n_fail),
             **self._fallback_summary(),
             "limits": self.limits_report.to_dict(),
@@ -794,11 +795,23 @@ class _Run:
         y, fault = self.observe(k)
         self.Y[k] = y
         c0 = time.perf_counter()
-        if fault:
-            # A bad estimate is not the controller's to act on: brake on the encoders instead.
-            step = ControlStep(self.faults.brake(), "fault", 0.0, message=f"estimate fault: {fault}; braking on the encoders")
+        step = None
+        if not fault:
+            # A controller that raises or returns torques that are not n finite numbers is a
+            # fault too (as in realtime.run): the run goes on, braking on the encoders.
+            try:
+                step = s.controller.step(y, t)
+                u_try = np.asarray(step.u, dtype=float).reshape(-1)
+                n = int(s.controller.nu)
+                if u_try.shape != (n,) or not np.all(np.isfinite(u_try)):
+                    fault = f"controller fault: the controller returned torques {u_try.tolist()}: must be {n} finite values"
+            except Exception as exc:
+                fault = f"controller fault: the controller raised {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
         else:
-            step = s.controller.step(y, t)
+            fault = f"estimate fault: {fault}"
+        if fault:
+            # Not the controller's to act on (a bad estimate), or it failed: brake on the encoders.
+            step = ControlStep(self.faults.brake(), "fault", 0.0, message=f"{fault}; braking on the encoders")
         self.times[k] = step.solve_time if step.solve_time > 0 else time.perf_counter() - c0
         cmd = np.asarray(step.u, dtype=float).reshape(-1)
         self.Ucmd[k] = cmd

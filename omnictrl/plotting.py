@@ -820,7 +820,7 @@ def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray) -> N
         edges = np.flatnonzero(np.diff(np.concatenate([[0], fault.astype(int), [0]])))
         for j, (a, b) in enumerate(zip(edges[::2], edges[1::2])):
             ax_e.axvspan(tr.t[a], tr.t[a] + (b - a) * dt, color="red", alpha=0.15, lw=0,
-                         label=f"estimate fault ({int(fault.sum())} samples): braking" if j == 0 else None)
+                         label=f"fault ({int(fault.sum())} samples): braking" if j == 0 else None)
 
 
 def _closed_loop_limits(ax_t: Axes, ax_w: Axes, result, rep) -> None:
@@ -901,7 +901,7 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
     figures = (
         f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm; "
         f"median controller time {result.solve_time_median * 1e3:.3g} ms; fallbacks {result.fallbacks}"
-        + (f" (estimate faults {result.fallback_counts['fault']})" if result.fallback_counts["fault"] else "") + "; "
+        + (f" (faults {result.fallback_counts['fault']})" if result.fallback_counts["fault"] else "") + "; "
         f"control period {_dt_text(tr.t)}, plant step {_dt_text(fine.t)}"
     )
     _suptitle(fig, (title + "\n" if title else "") + figures + "\n" + rep.summary_line(), fontsize=10, color="k" if rep.ok else "darkred")

@@ -110,3 +110,16 @@ def _private_cache(tmp_path_factory):
         os.environ.pop("OMNICTRL_CACHE", None)
     else:
         os.environ["OMNICTRL_CACHE"] = old
+
+
+@pytest.fixture
+def mujoco_available():
+    """MuJoCo, which the test extra installs: under CI a missing one fails the test (never a
+    skip); a local run without the extra skips it."""
+    import os
+
+    if os.environ.get("CI"):
+        import mujoco
+
+        return mujoco
+    return pytest.importorskip("mujoco")

@@ -408,9 +408,7 @@ MUJOCO_ARGS = [
 
 
 @pytest.mark.parametrize("label, kw, field", MUJOCO_ARGS, ids=ids(MUJOCO_ARGS))
-def test_mujoco_plant_new_arguments(label, kw, field):
-    if not os.environ.get("CI"):
-        pytest.importorskip("mujoco")
+def test_mujoco_plant_new_arguments(label, kw, field, mujoco_available):
     from omnictrl.plants import MujocoPlant
 
     refused(lambda: MujocoPlant(oc.RobotParams(), **kw), field)

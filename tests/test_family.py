@@ -56,10 +56,7 @@ def test_family_members_are_reproducible_within_their_ranges_and_independent():
     assert p.m == pytest.approx(fam.nominal.m * (1 + a.payload)) and p.r == pytest.approx(fam.nominal.r * (1 + a.radius_error))
 
 
-def test_a_family_member_is_a_plant_with_its_own_lumped_params():
-    # mujoco is in the test extra: CI runs this, never skips it.
-    if not __import__("os").environ.get("CI"):
-        pytest.importorskip("mujoco")
+def test_a_family_member_is_a_plant_with_its_own_lumped_params(mujoco_available):
     fam = PlantFamily(seed=0)
     plant = fam.plant(2)
     d = fam.member(2)

@@ -8,6 +8,7 @@ The family-wide numbers (every member, every pipeline) are the benchmark's
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -194,7 +195,7 @@ def test_closed_loop_never_raises_on_a_bad_estimate(robot):
     # works again the sample after the last (before: it was restarted at its own frozen time and
     # refused every later reading as "from the future").
     assert list(np.flatnonzero(status == "fault")) == [*range(39, 49), 59, 79, 80, 89, 94]
-    assert res.fallback_counts["fault"] == 15 and res.summary()["estimate-fault samples"] == 15
+    assert res.fallback_counts["fault"] == 15 and res.summary()["fault samples (estimate or controller)"] == 15
     assert np.all(np.abs(res.commanded) <= robot.params.limits.tau_max + 1e-9)
     assert "estimate fault" in res.messages[39] and "RuntimeError" in res.messages[39]
     assert est.resets >= 2  # the estimator restarted after it raised
@@ -206,11 +207,9 @@ def test_closed_loop_never_raises_on_a_bad_estimate(robot):
 # --- the robustness runs -------------------------------------------------------------------------
 
 
-def test_family_run_scores_what_the_loop_did_and_plots_the_spread():
+def test_family_run_scores_what_the_loop_did_and_plots_the_spread(mujoco_available):
     """family_run's numbers are the closed-loop result's own, recomputed here; the run's JSON
     is strict; the spread figure draws one line per run."""
-    if not __import__("os").environ.get("CI"):
-        pytest.importorskip("mujoco")
     from omnictrl.plotting import plot_family_spread
     from omnictrl.robustness import SETTLE, family_run
 
@@ -230,15 +229,13 @@ def test_family_run_scores_what_the_loop_did_and_plots_the_spread():
     assert len(axes[0].get_lines()) >= 2 and len(axes[1].get_lines()) == 1
 
 
-def test_the_8s_divergence_on_family_members():
+def test_the_8s_divergence_on_family_members(mujoco_available):
     """The 8 s lemniscate from rest, EKF-fed offset-free RTI NMPC. Member 8 (floor 0.98, 9 ms
     torque delay, payload +9 % at 23 mm): before, the estimate ran 62 mm off; now it holds to
     a few millimetres. Member 29 (floor 0.30, 29 % less mass): its floor cannot carry this
     reference, the plant slides away and the estimate with it; before, the run ended with a
     ConfigError raised from inside closed_loop; now the unusable estimates are counted faults
     that brake within the torque limit, and the run completes."""
-    if not __import__("os").environ.get("CI"):
-        pytest.importorskip("mujoco")
     from omnictrl.robustness import family_run
 
     fam = PlantFamily(seed=0)
@@ -247,7 +244,7 @@ def test_the_8s_divergence_on_family_members():
     run, res = family_run(fam, 29, "ekf", "rti-of", "lem8", keep=True)
     assert run.raised is None and res is not None and run.faults > 0
     status = np.array(res.status)
-    assert run.faults == int(np.sum(status == "fault")) == res.summary()["estimate-fault samples"]
+    assert run.faults == int(np.sum(status == "fault")) == res.summary()["fault samples (estimate or controller)"]
     tmax = fam.nominal.limits.tau_max
     assert np.all(np.abs(res.commanded[status == "fault"]) <= tmax + 1e-9)
 
@@ -266,3 +263,28 @@ def test_the_slip_statistic_is_the_weighted_least_squares_residual():
         v = C.T @ y
         assert C.shape == (m, m - 3)
         assert v @ np.linalg.solve((C.T * var) @ C, v) == pytest.approx(np.sum(((y - H @ sol) * w) ** 2), rel=1e-12)
+
+
+class _FlakyController(oc.FeedForward):
+    """Raises at sample 10 and returns NaN torques at sample 20."""
+
+    def step(self, x, t):
+        k = int(round(t / self.dt))
+        if k == 10:
+            raise RuntimeError("QP workspace corrupted")
+        out = super().step(x, t)
+        if k == 20:
+            return dataclasses.replace(out, u=np.full(3, np.nan))
+        return out
+
+
+def test_closed_loop_never_raises_on_a_failing_controller(robot):
+    """Before: a controller that raised ended the run with its exception. Now it is a fault
+    sample that brakes within the limit, like an unusable estimate, and the run completes."""
+    res = oc.closed_loop(robot, _FlakyController(robot, dt=0.05), oc.Lemniscate(amplitude=1.0, period=20.0), 2.0)
+    status = np.array(res.status)
+    assert list(np.flatnonzero(status == "fault")) == [10, 20]
+    assert "controller fault" in res.messages[10] and "RuntimeError" in res.messages[10]
+    assert "finite" in res.messages[20]
+    assert np.all(np.isfinite(res.commanded)) and np.all(np.abs(res.commanded) <= robot.params.limits.tau_max + 1e-12)
+    assert res.summary()["fault samples (estimate or controller)"] == 2
