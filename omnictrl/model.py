@@ -29,7 +29,14 @@ from .errors import ConfigError
 from .integrators import Method, build_discrete
 from .params import COULOMB_EPS, RobotParams
 
-__all__ = ["OmniRobot", "body_twist_rates", "wheel_friction"]
+__all__ = ["OmniRobot", "body_twist_rates", "mass_matrix", "wheel_friction"]
+
+
+def mass_matrix(p: RobotParams) -> np.ndarray:
+    """``Mbar = diag(m, m, Iz) + (J / r^2) A A^T`` (kg, kg, kg m^2): the body's mass matrix with
+    the wheels' reflected inertia, in the body frame."""
+    A = p.A
+    return np.diag([p.m, p.m, p.Iz]) + (p.J / p.r**2) * (A @ A.T)
 
 
 def _rotation(phi: ca.SX) -> ca.SX:
@@ -206,8 +213,7 @@ class OmniRobot:
         self.nu = n
         self.A = A
         self.B = A / p.r
-        M = np.diag([p.m, p.m, p.Iz])
-        self.Mbar = M + (p.J / p.r**2) * (A @ A.T)
+        self.Mbar = mass_matrix(p)
         # Least-norm right inverse of B: exact inverse for 3 wheels.
         Bpinv = self.B.T @ np.linalg.inv(self.B @ self.B.T)
 

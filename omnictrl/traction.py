@@ -38,6 +38,7 @@ import numpy as np
 
 from . import validation as V
 from .errors import ConfigError
+from .model import mass_matrix
 from .params import Limits, RobotParams
 
 __all__ = ["GRAVITY", "effective_limits", "traction_matrix", "traction_torque_limit", "wheel_loads"]
@@ -84,8 +85,7 @@ def traction_matrix(params: object) -> np.ndarray:
     (see the module: wheel inertia included, friction and the rotating-frame term left out)."""
     p = _params(params)
     A, r, J = p.A, p.r, p.J
-    Mbar = np.diag([p.m, p.m, p.Iz]) + (J / r**2) * A @ A.T
-    return (np.eye(p.n_wheels) - (J / r**2) * A.T @ np.linalg.solve(Mbar, A)) / r
+    return (np.eye(p.n_wheels) - (J / r**2) * A.T @ np.linalg.solve(mass_matrix(p), A)) / r
 
 
 def traction_torque_limit(params: object, mu: float | None = None) -> float:
