@@ -23,8 +23,10 @@ REF = oc.Lemniscate()
 X = np.array([0.1, -0.2, 0.3, 0.4, -0.5, 0.6])
 
 
-def _measurement(seq=1, stamp=None, n=3, sensors=()):
-    return P.encode_measurement(seq, time.monotonic() if stamp is None else stamp, 1.25, X, np.arange(n) + 0.5, -np.arange(n) - 0.25, sensors)
+def _measurement(seq=1, stamp=None, n=3, sensors=(), t=None):
+    """A measurement; its plant time advances with ``seq`` (1.25 s at seq 7) unless given."""
+    t = 1.25 + 0.002 * (seq - 7) if t is None else t
+    return P.encode_measurement(seq, time.monotonic() if stamp is None else stamp, t, X, np.arange(n) + 0.5, -np.arange(n) - 0.25, sensors)
 
 
 # ----------------------------------------------------------------------------------- packets
@@ -253,7 +255,7 @@ def test_watchdog_brakes_within_the_limit_when_the_controller_offers_it():
 
 
 class _Flaky(_Braking):
-    """Raises at 0.1 s, returns NaN torques at 0.2 s, is refused a state at 0.3 s."""
+    """Raises at 0.1 s, returns NaN torques at 0.2 s, refuses the measurement of 0.3 s."""
 
     def __init__(self, *a, **kw):
         super().__init__(*a, **kw)
@@ -261,7 +263,7 @@ class _Flaky(_Braking):
         class _Validity:
             calls = 0
 
-            def check(self_, x):  # called once per sample, before step
+            def check(self_, x):  # called once per new measurement (the first at the start)
                 self_.calls += 1
                 if self_.calls == 16:
                     raise ConfigError.field("x[X, Y]", list(x[:2]), "within the test's region")
@@ -279,15 +281,17 @@ class _Flaky(_Braking):
 
 def test_a_controller_that_raises_or_a_refused_state_is_a_fault_not_an_exception():
     """Before: the loop raised out of realtime.run (SolverFailed on NaN torques, whatever the
-    controller raised). Now each is a "fault" sample with the braking torques, and the run goes on."""
+    controller raised). Now each is a "fault" sample with the braking torques, and the run goes
+    on; a measurement outside the controller's validity is dropped and counted (the sample holds
+    the last usable one)."""
     io = _Recording(ROBOT, x0=REF.state(0.0))
     ctrl = _Flaky(ROBOT, oc.PIGains(0.2, 2.5), dt=0.02)
     res = run(ctrl, io, 50.0, 1.0, reference=REF)
     tmax = ROBOT.params.limits.tau_max
     faults = [k for k, s in enumerate(res.status) if s == "fault"]
     assert res.realtime.outcome == "completed" and len(res.status) == 50
-    assert faults == [5, 10, 15] and "RuntimeError" in res.messages[5] and "finite" in res.messages[10]
-    assert "test's region" in res.messages[15]
+    assert faults == [5, 10] and "RuntimeError" in res.messages[5] and "finite" in res.messages[10]
+    assert not res.realtime.fresh[15] and res.realtime.dropped["bad_state"] == 1 and res.status[15] != "fault"
     np.testing.assert_array_equal(res.commanded[5], [tmax, -tmax, 0.01])
     assert res.fallback_counts["fault"] == len(faults)
 

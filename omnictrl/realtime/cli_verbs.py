@@ -99,6 +99,11 @@ def add_run_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--watchdog", type=_checked(V.integer, int, minimum=1, maximum=1000), default=3, metavar="K", help="safe stop after K periods without a new measurement")
     p.add_argument("--max-age", type=_POS, default=0.1, help="measurements older than this are dropped as stale (s)")
     p.add_argument("--startup-timeout", type=_POS, default=5.0, help="longest wait for the first measurement (s)")
+    p.add_argument(
+        "--keep", type=_POS, default=60.0,
+        help="seconds of samples kept in memory for the figures, result.npz and timing.npz (the newest); "
+        "closed_loop.csv holds every sample, streamed as the loop runs, and the statistics are over the whole run",
+    )
     _add_reference_args(p)
     _add_robot_args(p)
     p.set_defaults(func=cmd_run)
@@ -231,12 +236,23 @@ def _check_out(path: object) -> Path:
     return p
 
 
+#: The CSV ``run`` streams every sample to while it runs; renamed to closed_loop.csv at the end.
+PARTIAL_CSV = "closed_loop.partial.csv"
+
+
 def _write_run(res, robot, out: Path, title: str, settings: dict) -> None:
-    """closed_loop.csv/png (the stop marked), summary.json, timing.png, result.npz, timing.npz."""
+    """closed_loop.csv (the streamed record of every sample; the result's samples if the
+    record failed)/png (the stop marked), summary.json, timing.png, result.npz, timing.npz."""
     from ..fileio import savefig, write_json
     from .loop import plot_run, plot_timing
 
-    res.to_csv(out / "closed_loop.csv")
+    whole = res.realtime.whole or {}
+    partial = out / PARTIAL_CSV
+    if whole.get("record rows") is not None and not whole.get("record error") and partial.is_file():
+        os.replace(partial, out / "closed_loop.csv")
+    else:
+        res.to_csv(out / "closed_loop.csv")
+        partial.unlink(missing_ok=True)
     write_json(out / "summary.json", res.summary() | {"run": settings})
     fig, _ = plot_run(res, robot.params, title=title)
     savefig(fig, out / "closed_loop.png", dpi=100)
@@ -272,6 +288,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         res = run(
             ctrl, io, args.rate, T, reference=ref, watchdog_periods=args.watchdog, startup_timeout=args.startup_timeout,
             name=f"{label} at {args.rate:g} Hz, real time", on_sample=_Progress(f"run {args.controller}"),
+            keep=args.keep, record=Path(args.out) / PARTIAL_CSV,
         )
         sent = io.counters.sent
     rt = res.realtime
@@ -281,8 +298,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         "watchdog periods": args.watchdog, "max age [s]": args.max_age, "packets sent": sent,
     }
     plant = f"RMSE {rt.plant_rmse * 1e3:.3f} mm (max {rt.plant_max_error * 1e3:.3f} mm)" if math.isfinite(rt.plant_rmse) else "n/a (no plant record)"
-    n_tr = int(rt.tracked.sum()) if rt.tracked is not None else len(res.status) + 1
-    held = len(res.status) + 1 - n_tr
+    held = rt.samples + 1 - rt.measured_states
     upto = f" up to the last measurement at t = {rt.last_measurement_time:.3f} s" if rt.outcome != "completed" and rt.last_measurement_time is not None else ""
     age = float(np.median(rt.age)) * 1e3 if rt.age.size else 0.0
     title = f"{res.name} over {url} on the {ref.name or args.reference}: {rt.outcome}; tracking error (the plant at the sample times) {plant}{upto}"
@@ -292,8 +308,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         f"tracking error (the plant at the sample times){upto}: position {plant}; "
         f"as measured (the state the controller used, a median {age:.1f} ms old, against the reference at the sample time"
         + (f"; {held} held state{'' if held == 1 else 's'} left out" if held else "")
-        + f"): position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
-        f"heading RMSE {res.heading_rmse:.2e} rad; {rt.line()}; {wrote}"
+        + f"): position RMSE {rt.measured_rmse * 1e3:.3f} mm (max {rt.measured_max_error * 1e3:.3f} mm), "
+        f"heading RMSE {rt.heading_rmse:.2e} rad; {rt.line()}; {wrote}"
+        + (f" (the figures, result.npz and timing.npz hold the newest {args.keep:g} s; closed_loop.csv every sample)" if rt.windowed else "")
     )
     if rt.outcome == "watchdog":
         print(

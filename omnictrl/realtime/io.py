@@ -10,6 +10,7 @@ implements the same three methods (``examples/robot_bridge_adapter.py``).
 
 from __future__ import annotations
 
+import collections
 import ipaddress
 import math
 import select
@@ -31,6 +32,10 @@ __all__ = ["IO", "LocalIO", "PlantInfo", "PlantMeasurement", "UDPIO", "check_hos
 MAX_DRAIN = 1000
 #: The port of the examples and the documentation (``omnictrl serve-plant --port 5600``).
 DEFAULT_PORT = 5600
+#: Measurements :class:`UDPIO` keeps in :attr:`UDPIO.log` by default: the newest minute of a
+#: 500 Hz plant (about 20 MB); older ones are forgotten, so a loop of hours keeps a bounded
+#: memory. ``omnictrl.realtime.run`` folds each measurement into its statistics as it comes.
+DEFAULT_LOG_SIZE = 30_000
 
 
 @dataclass(frozen=True)
@@ -174,7 +179,8 @@ class _Counters:
     send_failed: int = 0
     received: int = 0
     hellos: int = 0
-    log: list = field(default_factory=list)
+    log: collections.deque = field(default_factory=lambda: collections.deque(maxlen=DEFAULT_LOG_SIZE))
+    refused: str | None = None
 
 
 class UDPIO:
@@ -196,15 +202,21 @@ class UDPIO:
         Allow a host that is not a loopback address.
     hello_interval : float
         The hello is repeated every this many seconds until the first measurement arrives (s).
-    keep_log : bool
-        Keep every accepted measurement in :attr:`log` (the run's plant record).
+    keep_log : bool or int
+        Keep the newest accepted measurements in :attr:`log` (the run's plant record):
+        ``True`` keeps :data:`DEFAULT_LOG_SIZE`, an int that many (at least 2), ``False``
+        none. The log is a ring: memory stays bounded however long the link runs.
 
     Notes
     -----
     The first ``read()`` sends the hello (so a simulated plant starts when the loop is ready
     for it), repeated every ``hello_interval`` until a measurement arrives. The plant's answer
     to the hello (its wheel count and torque limit, :class:`PlantInfo`) is kept in
-    :attr:`plant_info` (None until it arrives, or from a bridge that sends none). The socket is
+    :attr:`plant_info` (None until it arrives, or from a bridge that sends none); a plant that
+    refuses the hello (a refuse packet, e.g. a start state it cannot take) leaves its reason
+    in :attr:`refused`. The wheel count is fixed by the plant's hello, else by the first
+    measurement: a measurement with another count is dropped (``"bad_payload"``), as is one
+    whose plant time does not advance (``"bad_time"``). The socket is
     non-blocking: ``read()`` drains what has arrived (at most
     :data:`MAX_DRAIN` datagrams) and returns at once; ``write()`` waits at most 5 ms for room
     in the send buffer. Datagrams from any other address than ``(host, port)``, malformed,
@@ -222,19 +234,25 @@ class UDPIO:
         max_age: float = 0.1,
         allow_remote: bool = False,
         hello_interval: float = 0.2,
-        keep_log: bool = True,
+        keep_log: bool | int = True,
     ) -> None:
         self.host = check_host("host", host, allow_remote=allow_remote)
         self.port = V.integer("port", port, minimum=1, maximum=65535)
         self.x0 = None if x0 is None else V.vector("x0", x0, 6)
         self.max_age = V.positive("max_age", max_age, unit="s")
         self.hello_interval = V.positive("hello_interval", hello_interval, unit="s")
-        self.keep_log = V.flag("keep_log", keep_log)
+        if isinstance(keep_log, bool):
+            size = DEFAULT_LOG_SIZE if keep_log else 0
+        else:
+            size = V.integer("keep_log", keep_log, minimum=2, maximum=10_000_000)
+        self.keep_log = size > 0
         self.peer = (self.host, self.port)
         shared = ipaddress.ip_address(self.host).is_loopback
-        self.receiver = P.Receiver(peer=self.peer, kinds=(P.MEASUREMENT, P.HELLO), max_age=self.max_age, shared_clock=shared)
+        self.receiver = P.Receiver(peer=self.peer, kinds=(P.MEASUREMENT, P.HELLO, P.REFUSE), max_age=self.max_age, shared_clock=shared)
         self.plant_info: PlantInfo | None = None
-        self.counters = _Counters()
+        self.counters = _Counters(log=collections.deque(maxlen=max(size, 1)))
+        self._n: int | None = None  # the wheel count, once the plant's hello or the first measurement fixed it
+        self._last_t = -math.inf  # the plant time of the last accepted measurement
         self._seq = 0
         self._sock: socket.socket | None = _nonblocking_socket(self.host)
         try:
@@ -260,9 +278,15 @@ class UDPIO:
         return dict(self.receiver.dropped)
 
     @property
-    def log(self) -> list[PlantMeasurement]:
-        """Every measurement accepted, in order (with ``keep_log``)."""
+    def log(self) -> collections.deque:
+        """The newest measurements accepted, oldest first (with ``keep_log``; a ring of
+        bounded size)."""
         return self.counters.log
+
+    @property
+    def refused(self) -> str | None:
+        """The plant's reason for refusing the hello (None: not refused)."""
+        return self.counters.refused
 
     def _next_seq(self) -> int:
         self._seq += 1
@@ -293,13 +317,26 @@ class UDPIO:
             except OSError:  # e.g. ICMP port unreachable reported on the socket
                 continue
             now = time.monotonic()
-            got = self.receiver.accept(data, addr, now, lambda p: P.parse_plant_hello(p) if p.kind == P.HELLO else P.parse_measurement(p))
+            got = self.receiver.accept(data, addr, now, self._parse)
             if got is None:
                 continue
+            if got[0].kind == P.REFUSE:
+                self.counters.refused = got[1]
+                continue
             if got[0].kind == P.HELLO:
-                self.plant_info = PlantInfo(*got[1])
+                info = PlantInfo(*got[1])
+                if self.plant_info is None and self._n is None:
+                    self.plant_info, self._n = info, info.n_wheels
+                elif info != self.plant_info:  # another plant, or the same one changed, mid-session
+                    self.receiver.drop("bad_payload")
                 continue
             p, (t, x, om, u, sensors) = got
+            if not t > self._last_t:
+                self.receiver.drop("bad_time")
+                continue
+            self._last_t = t
+            if self._n is None:
+                self._n = int(om.size)
             m = PlantMeasurement(p.seq, p.stamp, now, t, x, om, u, sensors)
             self.counters.received += 1
             if self.keep_log:
@@ -310,6 +347,14 @@ class UDPIO:
         elif not self._connected and time.monotonic() - self._last_hello >= self.hello_interval:
             self._hello()
         return newest
+
+    def _parse(self, p: P.Packet):
+        """The content of a packet the client acts on (a :class:`~omnictrl.realtime.packet.PacketError` if malformed)."""
+        if p.kind == P.HELLO:
+            return P.parse_plant_hello(p)
+        if p.kind == P.REFUSE:
+            return P.parse_refuse(p)
+        return P.parse_measurement(p, self._n)
 
     def write(self, u: object) -> None:
         """Send the wheel torques ``u`` (N m)."""
@@ -342,6 +387,8 @@ class LocalIO:
     fail_after : float, optional
         Stop producing measurements this many seconds after the first read (a dead link,
         for the watchdog).
+    log_size : int
+        Measurements kept in :attr:`log` (a ring, oldest forgotten; at least 2).
 
     Notes
     -----
@@ -349,7 +396,7 @@ class LocalIO:
     ``read()`` advances the plant by the whole plant steps elapsed since the first read.
     """
 
-    def __init__(self, plant, *, x0: object | None = None, dt_plant: float = 1e-3, fail_after: float | None = None) -> None:
+    def __init__(self, plant, *, x0: object | None = None, dt_plant: float = 1e-3, fail_after: float | None = None, log_size: int = DEFAULT_LOG_SIZE) -> None:
         from ..model import OmniRobot
         from ..plants import RigidPlant, as_plant
 
@@ -363,7 +410,7 @@ class LocalIO:
         self._steps = 0
         self._seq = 0
         self.dropped: dict[str, int] = dict.fromkeys(P.DROP_REASONS, 0)
-        self.log: list[PlantMeasurement] = []
+        self.log: collections.deque = collections.deque(maxlen=V.integer("log_size", log_size, minimum=2, maximum=10_000_000))
         self.writes = 0
         self.plant_info = PlantInfo(self.n, float(self.plant.limits.tau_max), 1.0 / self.h)
 

@@ -20,6 +20,7 @@ from ..fileio import savez
 from ..params import Limits
 from ..references import Reference, TrajectoryReference
 from ..trajectory import Trajectory
+from ._tape import CsvRecord, PlantFold, Quantiles, ReferenceChunks, new_records
 from .io import IO, PlantMeasurement
 from .packet import DROP_REASONS
 
@@ -89,6 +90,19 @@ class RealtimeStats:
     last_measurement_time : float or None
         Loop time of the last sample with a new measurement (s): after it, the torques
         went out with no measurement showing that a plant applied them.
+    whole : dict, optional
+        The whole run when the arrays above hold only its newest samples (``run(keep=...)``):
+        ``"samples"``, ``"first kept sample"``, ``"held"``, ``"jitter"`` / ``"compute"`` /
+        ``"cycle"`` / ``"age"`` as ``(p50, p99, max)`` (s; percentiles from a histogram,
+        within 1.2 %, the maximum exact), ``"bad measurements"``, ``"record rows"`` and
+        ``"record error"``. :meth:`summary` reports these when the run was longer than the
+        arrays.
+    measured_rmse, measured_max_error : float
+        The tracking error as measured over the whole run's states with a new measurement (m).
+    heading_rmse : float
+        Its heading error over the same states (rad).
+    measured_states : int
+        How many states those are.
     """
 
     rate_hz: float
@@ -109,37 +123,65 @@ class RealtimeStats:
     plant_max_error: float = math.nan
     tracked: np.ndarray | None = None
     last_measurement_time: float | None = None
+    whole: dict | None = None
+    measured_rmse: float = math.nan
+    measured_max_error: float = math.nan
+    heading_rmse: float = math.nan
+    measured_states: int = 0
 
     @property
     def period(self) -> float:
         return 1.0 / self.rate_hz
 
     @property
+    def windowed(self) -> bool:
+        """Whether the arrays hold only the newest samples of a longer run."""
+        return self.whole is not None and int(self.whole.get("samples", 0)) > int(self.jitter.size)
+
+    @property
+    def samples(self) -> int:
+        """Samples of the whole run."""
+        return int(self.whole["samples"]) if self.windowed else int(self.jitter.size)
+
+    @property
     def held_samples(self) -> int:
-        """Samples without a new measurement (the last one was used again)."""
-        return int(np.sum(~self.fresh))
+        """Samples without a new measurement (the last one was used again), whole run."""
+        return int(self.whole["held"]) if self.windowed else int(np.sum(~self.fresh))
 
     def summary(self) -> dict:
         """The statistics as a JSON-ready dict (times in ms)."""
         ms = 1e3
 
-        def stats(a: np.ndarray) -> dict:
+        w = self.windowed
+
+        def stats(a: np.ndarray, key: str) -> dict:
+            if w:
+                p50, p99, mx = self.whole[key]
+                return {"p50": p50 * ms, "p99": p99 * ms, "max": mx * ms}
             return {"p50": _pct(a, 50) * ms, "p99": _pct(a, 99) * ms, "max": float(a.max()) * ms if a.size else 0.0}
 
+        whole = self.whole or {}
         return {
             "rate [Hz]": self.rate_hz,
             "outcome": self.outcome,
             "watchdog periods": self.watchdog_periods,
             "stop time [s]": self.stop_time,
-            "samples": int(self.jitter.size),
+            "samples": self.samples,
+            "samples kept in the result (the newest)": int(self.jitter.size),
+            "timing percentiles": "from a histogram, within 1.2 % (maximum exact)" if w else "exact",
             "late samples": int(self.late),
             "samples without a new measurement": self.held_samples,
             "states with a new measurement (the tracking metrics are over them)": None if self.tracked is None else int(np.sum(self.tracked)),
             "last new measurement at [s]": self.last_measurement_time,
-            "jitter [ms]": stats(self.jitter),
-            "compute [ms]": stats(self.compute),
-            "cycle [ms]": stats(self.cycle),
-            "measurement age [ms]": stats(self.age),
+            "jitter [ms]": stats(self.jitter, "jitter"),
+            "compute [ms]": stats(self.compute, "compute"),
+            "cycle [ms]": stats(self.cycle, "cycle"),
+            "measurement age [ms]": stats(self.age, "age"),
+            "as-measured position RMSE over the whole run [m]": _finite_or_none(self.measured_rmse),
+            "as-measured position max error over the whole run [m]": _finite_or_none(self.measured_max_error),
+            "as-measured heading RMSE over the whole run [rad]": _finite_or_none(self.heading_rmse),
+            "bad measurements dropped (wheel count, validity)": int(whole.get("bad measurements", 0) or 0),
+            "record": None if whole.get("record rows") is None else {"rows": int(whole["record rows"]), "error": whole.get("record error")},
             "measurements received": int(self.received),
             "measurements missing (sequence gaps)": int(self.missing),
             "plant position RMSE at the samples [m]": _finite_or_none(self.plant_rmse),
@@ -311,6 +353,8 @@ def run(
     brake: bool = True,
     name: str = "",
     on_sample: Callable[[int, int], None] | None = None,
+    keep: float | None = 60.0,
+    record: str | Path | None = None,
 ) -> RealtimeResult:
     """Run ``controller`` on ``io`` at ``rate_hz`` for ``T`` seconds, in real time.
 
@@ -345,6 +389,18 @@ def run(
         Label of the result.
     on_sample : callable(k, K), optional
         Called after each sample's command is written (progress).
+    keep : float or None
+        The result holds the newest ``keep`` seconds of samples (s; None: all of them). The
+        statistics (timing percentiles, late and held samples, the tracking errors as
+        measured and of the plant) are over the whole run whatever ``keep`` is, so memory
+        stays bounded however long the loop runs: about 0.2 kB per sample kept, plus the
+        IO's own ring of measurements (:data:`omnictrl.realtime.io.DEFAULT_LOG_SIZE`).
+    record : str or Path, optional
+        Stream every sample to this CSV as it runs (the columns of
+        :meth:`omnictrl.ClosedLoopResult.to_csv`), flushed once a second of loop time: a
+        run killed mid-way leaves every sample up to the last flush. A failure to write
+        stops the record with a warning (``whole["record error"]`` of the statistics),
+        never the loop.
 
     Returns
     -------
@@ -355,7 +411,10 @@ def run(
         must not act on (not finite, outside its ``validity`` region), or whose controller
         raised or returned torques that are not finite, has status ``"fault"`` with its reason
         in ``messages`` and the braking torques (with ``brake``) or zero: nothing the link or
-        the controller does ends the run with an exception.
+        the controller does ends the run with an exception. A measurement the controller must
+        not act on (another wheel count, not finite, outside its ``validity`` region) is
+        dropped and counted (``dropped["bad_state"]``): the sample holds the last usable one,
+        and a run of them trips the watchdog.
 
     Notes
     -----
@@ -378,7 +437,8 @@ def run(
     if abs(dtc - period) > 1e-9 * period:
         raise ConfigError.field("controller.dt", dtc, f"the loop period 1 / rate_hz = {period:g} s")
     T = V.positive("T", T, unit="s")
-    V.sample_count("run(T, 1 / rate_hz)", T, period)
+    # Memory is bounded with ``keep``; without it every sample is held.
+    V.sample_count("run(T, 1 / rate_hz)", T, period, limit=V.MAX_SAMPLES if keep is None else 100 * V.MAX_SAMPLES)
     K = int(round(T * rate))
     if K < 1 or abs(K * period - T) > 1e-9 * max(T, 1.0):
         raise ConfigError.field("T", T, f"a positive whole multiple of the period {period:g} s")
@@ -386,6 +446,12 @@ def run(
     startup_timeout = V.positive("startup_timeout", startup_timeout, unit="s")
     brake = V.flag("brake", brake)
     V.callable_or_none("on_sample", on_sample, "a callable on_sample(k, K) or None")
+    if keep is not None:
+        keep = V.positive("keep", keep, unit="s")
+    if record is not None and not isinstance(record, (str, Path)):
+        raise ConfigError.field("record", type(record).__name__, "a path (str or pathlib.Path) of the CSV to stream the samples to, or None")
+    if record is not None and (str(record) == "" or Path(record).is_dir()):
+        raise ConfigError.field("record", str(record), "a path of a CSV file to write (not a folder)")
     lim = _limits(controller, limits)
     tmax = lim.tau_max
     n = int(controller.nu)
@@ -401,77 +467,127 @@ def run(
     controller.set_reference(reference, K * period)
     controller.reset()
 
-    X = np.empty((K + 1, 6))
-    W = np.empty((K + 1, n))
-    U, Ucmd, Y = np.zeros((K, n)), np.zeros((K, n)), np.empty((K, 6))
-    jitter, compute, cycle, age = np.zeros(K), np.zeros(K), np.zeros(K), np.zeros(K)
-    fresh = np.zeros(K, dtype=bool)
-    seq_used = np.zeros(K, dtype=np.int64)  # the sequence number of the measurement each sample used
-    status: list[str] = []
-    messages: list[str] = []
+    C = K if keep is None else max(1, min(K, int(math.ceil(keep * rate - 1e-9))))
+    X, W = np.empty((C, 6)), np.empty((C, n))
+    U, Ucmd = np.zeros((C, n)), np.zeros((C, n))
+    jitter, compute, cycle, age = np.zeros(C), np.zeros(C), np.zeros(C), np.zeros(C)
+    fresh = np.zeros(C, dtype=bool)
+    status = np.empty(C, dtype=object)
+    messages = np.empty(C, dtype=object)
+    q = {k: Quantiles() for k in ("jitter", "compute", "cycle", "age")}
+    held = 0
     late = 0
     faults = 0
+    bad_states = 0
     outcome, stop_time = "completed", None
     zeros = np.zeros(n)
     last_written = zeros
+    refs = ReferenceChunks(reference, period)
+    fold = PlantFold(refs, period)
+    meas_sumsq = head_sumsq = meas_max = head_max = 0.0
+    meas_count = 0
+    io_log = getattr(io, "log", None)
+    seen_seq = None
+    received = 0
 
-    # The first measurement starts the clock.
+    validity = _validity(controller, lim)
+    plausible = _validity(controller, lim, own=False)  # for the plant's record: the default region only
+
+    def bad_measurement(got: PlantMeasurement, region=validity) -> str:
+        if np.shape(got.omega) != (n,) or np.shape(got.x) != (6,):
+            return f"a measurement of {np.size(got.omega)} wheel speeds and {np.size(got.x)} states (the controller has {n} wheels)"
+        return _unusable(region, got.x)
+
+    def dropped_bad(why: str) -> None:
+        nonlocal bad_states
+        bad_states += 1
+        (log.warning if bad_states == 1 else log.debug)("realtime.run: measurement dropped: %s", why)
+
+    # The first usable measurement starts the clock.
     t_wait = time.monotonic()
     m: PlantMeasurement | None = None
+    why_bad = ""
     try:
         while m is None:
-            m = io.read()
+            got = io.read()
+            refused = getattr(io, "refused", None)
+            if refused:
+                raise SolverFailed(f"the plant refused the hello: {refused}")
+            if got is not None and np.shape(got.omega) == (n,):
+                why_bad = bad_measurement(got)
+                if why_bad:
+                    dropped_bad(why_bad)
+                    got = None
+            m = got
             if m is None:
                 if time.monotonic() - t_wait > startup_timeout:
+                    if bad_states:
+                        raise SolverFailed(f"no usable measurement arrived within {startup_timeout:g} s from {io!r}: {bad_states} dropped, the last: {why_bad}")
                     raise SolverFailed(f"no measurement arrived within {startup_timeout:g} s from {io!r}: is the plant (omnictrl serve-plant) running?")
                 time.sleep(min(0.001, period))
     except KeyboardInterrupt:
         _write_safely(io, zeros)
         raise
     check_plant(io, m, n, tmax)
+    rec = CsvRecord(Path(record), n, rate) if record is not None else None
     start = time.monotonic()
     first_t = m.t
     last, last_new = m, start
+    seq_last_used = m.seq
     k_done = 0
+    x = m.x
+
+    def fold_plant(limit_k: int) -> None:
+        nonlocal seen_seq, received
+        if io_log is None:
+            return
+        recs = new_records(io_log, seen_seq)
+        if recs:
+            seen_seq = recs[-1].seq
+            received += len(recs)
+            fold.feed([r for r in recs if not bad_measurement(r, plausible)], limit_k)  # the plant's record without what is implausible
+
     try:
         for k in range(K):
+            i = k % C
             deadline = start + k * period
             if k:
                 _sleep_until(deadline)
             wake = time.monotonic()
-            jitter[k] = wake - deadline
+            jitter[i] = wake - deadline
             got = io.read() if k else None
             if got is not None:
+                why_bad = bad_measurement(got)
+                if why_bad:
+                    dropped_bad(why_bad)
+                    got = None
+            if got is not None:
                 last, last_new = got, time.monotonic()
-            fresh[k] = k == 0 or got is not None
-            seq_used[k] = last.seq
+            fresh[i] = k == 0 or got is not None
+            seq_last_used = last.seq
             x = last.x
-            age[k] = time.monotonic() - last.stamp
-            X[k], W[k], Y[k] = x, last.omega, x
+            age[i] = time.monotonic() - last.stamp
+            if k == 0:
+                fold.start(first_t + (age[0] if 0.0 <= age[0] < period else 0.0))
+            X[i], W[i] = x, last.omega
             if wake - last_new > kw * period:
                 # The watchdog: no new measurement for more than kw periods.
-                u = zeros
-                safe = getattr(controller, "brake", None)
-                if brake and callable(safe):
-                    try:
-                        u = np.clip(np.asarray(safe(x), dtype=float).reshape(n), -tmax, tmax)
-                    except Exception:
-                        u = zeros
+                u = _brake(controller, x, n, tmax) if brake else zeros
                 io.write(u)
                 last_written = u
-                U[k], Ucmd[k] = u, u
-                status.append("stop")
-                messages.append(f"watchdog: no new measurement for {(wake - last_new) * 1e3:.1f} ms (> {kw} periods)")
-                cycle[k] = time.monotonic() - deadline
+                U[i], Ucmd[i] = u, u
+                status[i] = "stop"
+                messages[i] = f"watchdog: no new measurement for {(wake - last_new) * 1e3:.1f} ms (> {kw} periods)"
+                cycle[i] = time.monotonic() - deadline
                 outcome, stop_time = "watchdog", k * period
                 k_done = k + 1
                 break
             c0 = time.perf_counter()
-            # Nothing the link or the controller does ends the run with an exception: a state
-            # the controller must not act on (not finite, outside its validity region), a
-            # controller that raised or returned torques that are not finite, is a "fault"
-            # sample with the braking torques (the controller's brake(x), else zero).
-            why, step, cmd = _unusable(controller, x), None, zeros
+            # Nothing the link or the controller does ends the run with an exception: a
+            # controller that raised or returned torques that are not finite is a "fault"
+            # sample with the braking torques (the controller's brake(x), else zero). The
+            # state was checked when it arrived (bad_measurement).
+            why, step, cmd = "", None, zeros
             if not why:
                 try:
                     step = controller.step(x, k * period)
@@ -487,26 +603,38 @@ def run(
             io.write(u)
             last_written = u
             done = time.monotonic()
-            compute[k] = step.solve_time if step is not None and not why and step.solve_time > 0 else c1 - c0
-            cycle[k] = done - deadline
+            compute[i] = step.solve_time if step is not None and not why and step.solve_time > 0 else c1 - c0
+            cycle[i] = done - deadline
             if done > deadline + period:
                 late += 1
-            U[k], Ucmd[k] = u, cmd
+            U[i], Ucmd[i] = u, cmd
             if why:
                 faults += 1
                 (log.warning if faults == 1 else log.debug)("realtime.run at t = %.4g s: %s; braking", k * period, why)
-                status.append("fault")
-                messages.append(f"fault: {why}; braking")
+                status[i] = "fault"
+                messages[i] = f"fault: {why}; braking"
             else:
-                status.append(step.status)
-                messages.append(str(getattr(step, "message", "") or ""))
+                status[i] = step.status
+                messages[i] = str(getattr(step, "message", "") or "")
+            # After the command went out: the whole run's statistics and record.
+            for key, arr in (("jitter", jitter), ("compute", compute), ("cycle", cycle), ("age", age)):
+                q[key].add(arr[i])
+            held += not fresh[i]
+            ref = refs.at(k)
+            if fresh[i]:
+                e, h = math.hypot(x[0] - ref[0], x[1] - ref[1]), abs(_wrap(x[2] - ref[2]))
+                meas_sumsq, head_sumsq, meas_count = meas_sumsq + e * e, head_sumsq + h * h, meas_count + 1
+                meas_max, head_max = max(meas_max, e), max(head_max, h)
+            if rec is not None:
+                rec.row(k * period, x, ref, u, status[i], compute[i])
+            fold_plant(k + 1)
             k_done = k + 1
             if on_sample is not None:
                 on_sample(k + 1, K)
         else:
             _sleep_until(start + K * period)
             got = io.read()
-            if got is not None:
+            if got is not None and not bad_measurement(got):
                 last = got
     except KeyboardInterrupt:
         outcome, stop_time = "interrupted", k_done * period
@@ -517,53 +645,95 @@ def run(
         if not (outcome == "watchdog" and np.any(last_written)):
             _write_safely(io, zeros)
             last_written = zeros
+        if rec is not None:
+            rec.close()
     Kd = k_done
     if Kd == 0:  # interrupted before the first sample finished: keep the first measurement
-        X[0], W[0], Y[0], Kd = last.x, last.omega, last.x, 1
-        status, messages = ["stop"], ["interrupted before the first command"]
+        X[0], W[0], Kd = last.x, last.omega, 1
+        status[0], messages[0] = "stop", "interrupted before the first command"
         U[0] = Ucmd[0] = zeros
-    X[Kd], W[Kd] = last.x, last.omega
+        fresh[0] = True
+        for key in q:
+            q[key].add(0.0)
+    elif outcome == "watchdog":
+        # The stop sample (watchdog) is in the arrays but not yet in the statistics.
+        i = (Kd - 1) % C
+        for key, arr in (("jitter", jitter), ("compute", compute), ("cycle", cycle), ("age", age)):
+            q[key].add(arr[i])
+        held += not fresh[i]
+    fold_plant(Kd + 1)
     # The end state is a measurement only if a new one arrived after the last sample's (at
     # the end of the run; not after a watchdog stop, nor at an interrupt during the sleep).
-    fresh_end = k_done > 0 and int(last.seq) != int(seq_used[Kd - 1])
-    tracked = np.concatenate([fresh[:Kd], [fresh_end]]) if k_done > 0 else np.array([True, False])
-    t = np.arange(Kd + 1) * period
-    traj = Trajectory(t=t, x=X[: Kd + 1].copy(), u=U[:Kd].copy(), omega=W[: Kd + 1].copy(), name=name)
-    plant_log = [r for r in (getattr(io, "log", None) or []) if r.t >= first_t]
-    # The plant's clock on the loop's: the first measurement was age[0] old at the start
-    # (when its stamp is on this machine's clock; otherwise taken as fresh).
-    lag = age[0] if 0.0 <= age[0] < period else 0.0
+    fresh_end = k_done > 0 and int(last.seq) != int(seq_last_used)
+    if fresh_end:
+        ref = refs.at(Kd)
+        e, h = math.hypot(last.x[0] - ref[0], last.x[1] - ref[1]), abs(_wrap(last.x[2] - ref[2]))
+        meas_sumsq, head_sumsq, meas_count = meas_sumsq + e * e, head_sumsq + h * h, meas_count + 1
+        meas_max, head_max = max(meas_max, e), max(head_max, h)
+    # The kept window: samples k0 .. Kd-1 (chronological) and the end state.
+    k0 = max(0, Kd - C)
+    order = np.arange(k0, Kd) % C
+    t = np.arange(k0, Kd + 1) * period
+    Xw = np.vstack([X[order], last.x[None, :]])
+    Ww = np.vstack([W[order], np.asarray(last.omega, dtype=float).reshape(1, n)])
+    tracked = np.concatenate([fresh[order], [fresh_end]]) if k_done > 0 else np.array([True, False])
+    traj = Trajectory(t=t, x=Xw, u=U[order].copy(), omega=Ww, name=name)
+    lag = fold.t0 - first_t if fold.t0 is not None else 0.0
+    plant_log = [r for r in (io_log or []) if r.t >= first_t + lag + t[0] - period and not bad_measurement(r, plausible)]
     fine = _fine(plant_log, first_t + lag, traj)
     ref_t = reference.state(t)
-    inside = (t >= fine.t[0]) & (t <= fine.t[-1])
-    if np.any(inside):
-        px = np.interp(t[inside], fine.t, fine.x[:, 0]) - ref_t[inside, 0]
-        py = np.interp(t[inside], fine.t, fine.x[:, 1]) - ref_t[inside, 1]
-        pe = np.hypot(px, py)
-        plant_rmse, plant_max = float(np.sqrt(np.mean(pe**2))), float(pe.max())
-    else:
-        plant_rmse = plant_max = math.nan
+    whole = {
+        "samples": int(Kd), "first kept sample": int(k0), "held": int(held),
+        **{key: qq.stats() for key, qq in q.items()},
+        "bad measurements": int(bad_states), "record rows": None if rec is None else rec.rows, "record error": None if rec is None else rec.error,
+    }
+    dropped = dict(getattr(io, "dropped", None) or dict.fromkeys(DROP_REASONS, 0))
+    dropped["bad_state"] = dropped.get("bad_state", 0) + bad_states
     rt = RealtimeStats(
         rate_hz=rate, outcome=outcome, watchdog_periods=kw, stop_time=stop_time, safe_torque=np.asarray(last_written, dtype=float),
-        jitter=jitter[:Kd].copy(), compute=compute[:Kd].copy(), cycle=cycle[:Kd].copy(), age=age[:Kd].copy(), fresh=fresh[:Kd].copy(), late=late,
-        dropped=dict(getattr(io, "dropped", None) or dict.fromkeys(DROP_REASONS, 0)), received=len(getattr(io, "log", None) or []),
+        jitter=jitter[order].copy(), compute=compute[order].copy(), cycle=cycle[order].copy(), age=age[order].copy(), fresh=fresh[order].copy(), late=late,
+        dropped=dropped, received=received if io_log is not None else int(Kd - held),
         missing=int(getattr(getattr(io, "receiver", None), "missing", 0)),
-        plant_rmse=plant_rmse,
-        plant_max_error=plant_max,
+        plant_rmse=fold.rmse,
+        plant_max_error=fold.max if fold.count else math.nan,
         tracked=tracked,
-        last_measurement_time=float(t[np.flatnonzero(tracked)[-1]]),
+        last_measurement_time=float(t[np.flatnonzero(tracked)[-1]]) if tracked.any() else None,
+        whole=whole,
+        measured_rmse=math.sqrt(meas_sumsq / meas_count) if meas_count else math.nan,
+        measured_max_error=meas_max if meas_count else math.nan,
+        heading_rmse=math.sqrt(head_sumsq / meas_count) if meas_count else math.nan,
+        measured_states=int(meas_count),
     )
     return RealtimeResult(
-        trajectory=traj, reference=ref_t, measured=Y[:Kd].copy(), commanded=Ucmd[:Kd].copy(), status=status[:Kd],
-        solve_times=compute[:Kd].copy(), fine=fine, limits_tau=tmax, limits_omega=lim.omega_max, name=name, messages=messages[:Kd], realtime=rt,
+        trajectory=traj, reference=ref_t, measured=X[order].copy(), commanded=Ucmd[order].copy(), status=list(status[order]),
+        solve_times=compute[order].copy(), fine=fine, limits_tau=tmax, limits_omega=lim.omega_max, name=name, messages=list(messages[order]), realtime=rt,
     )
 
 
-def _unusable(controller: Controller, x: np.ndarray) -> str:
+def _wrap(a: float) -> float:
+    """An angle wrapped to (-pi, pi] (rad)."""
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _validity(controller: Controller, lim: Limits, *, own: bool = True):
+    """What a measured state must satisfy: the controller's own ``validity`` region (with
+    ``own``), else the NMPC's default one (positions and headings within 1e6, wheel speeds
+    within 10 x the limit) for the controller's robot; None for a controller with neither."""
+    region = getattr(controller, "validity", None) if own else None
+    if region is not None:
+        return region
+    robot = getattr(controller, "robot", None)
+    if robot is None or not hasattr(robot, "A"):
+        return None
+    from ..mpc.base import MPCOptions, StateValidity
+
+    return StateValidity(robot, lim, MPCOptions())
+
+
+def _unusable(validity, x: np.ndarray) -> str:
     """Why the controller must not act on the measured state ``x`` ("" if it may)."""
     if not np.all(np.isfinite(x)):
         return f"the measured state {np.asarray(x).tolist()} is not finite"
-    validity = getattr(controller, "validity", None)
     if validity is not None:
         try:
             validity.check(x)

@@ -28,6 +28,8 @@ Payloads (float64 unless said):
   (1 encoders, 2 gyro, 3 pose), ``uint8 count``, ``uint16 0``, the time it was taken (s, plant
   time) and ``count`` values (encoder counts, yaw rate in rad/s, or ``[X, Y, phi]``).
 - ``bye``: empty.
+- ``refuse`` from the plant (its answer to a hello it will not act on, e.g. a start state
+  outside what the plant can be put in): a UTF-8 reason, at most 512 bytes.
 
 :func:`decode` refuses anything else (:class:`PacketError` with a reason); a
 :class:`Receiver` also drops what is valid but must not be acted on (from another peer,
@@ -52,6 +54,7 @@ __all__ = [
     "MAX_PACKET",
     "MAX_WHEELS",
     "MEASUREMENT",
+    "REFUSE",
     "VERSION",
     "Packet",
     "PacketError",
@@ -63,20 +66,33 @@ __all__ = [
     "encode_hello",
     "encode_measurement",
     "encode_plant_hello",
+    "encode_refuse",
     "parse_command",
     "parse_hello",
     "parse_measurement",
     "parse_plant_hello",
+    "parse_refuse",
 ]
 
 MAGIC = b"OCRT"
 VERSION = 1
-HELLO, MEASUREMENT, COMMAND, BYE = 1, 2, 3, 4
-KIND_NAMES = {HELLO: "hello", MEASUREMENT: "measurement", COMMAND: "command", BYE: "bye"}
+HELLO, MEASUREMENT, COMMAND, BYE, REFUSE = 1, 2, 3, 4, 5
+KIND_NAMES = {HELLO: "hello", MEASUREMENT: "measurement", COMMAND: "command", BYE: "bye", REFUSE: "refuse"}
 #: Most wheels a command or a measurement carries.
 MAX_WHEELS = 16
 #: Largest datagram sent or accepted (bytes): far above a measurement with every sensor.
 MAX_PACKET = 2048
+#: A sequence number may run ahead of the last accepted one by at most this many, plus
+#: :data:`MAX_SEQ_RATE` per second since it was accepted: no sender sends faster, so a larger
+#: jump (a corrupt or forged number such as 2**64 - 1) is refused instead of making every
+#: later packet of the peer look out of order.
+MAX_SEQ_JUMP = 1000
+#: Packets per second a sender is assumed never to exceed (the loop and plant rates are at
+#: most 10 kHz).
+MAX_SEQ_RATE = 50_000.0
+#: A packet stamped this far (s) ahead of the receiver's clock (when the clocks are shared) is
+#: refused as from the future: a monotonic clock on one machine is one clock.
+FUTURE_TOLERANCE = 1e-3
 
 _HEADER = struct.Struct("<4sBBHQdI")
 _CRC = struct.Struct("<I")
@@ -98,6 +114,11 @@ DROP_REASONS = (
     "duplicate",  # sequence number equal to the last accepted
     "out_of_order",  # sequence number below the last accepted
     "stale",  # older than the receiver's max_age
+    "bad_sequence",  # a sequence number further ahead of the last accepted than any sender can go (MAX_SEQ_JUMP)
+    "future",  # stamped ahead of the receiver's clock (shared clock), or its clock ran ahead of the receiver's by more than max_age
+    "bad_time",  # a measurement whose plant time did not advance past the last accepted one
+    "bad_state",  # a measurement the controller must not act on (wheel count, outside the model's validity), dropped by the loop
+    "bad_hello",  # a hello a plant server refused (its start state), answered with a refuse
 )
 
 
@@ -208,6 +229,18 @@ def parse_plant_hello(p: Packet) -> tuple[int, float, float]:
     return int(a[0]), float(a[1]), float(a[2])
 
 
+def encode_refuse(seq: int, stamp: float, reason: str) -> bytes:
+    """The plant's refusal of a hello, with its reason (UTF-8, cut to 512 bytes)."""
+    return encode(REFUSE, seq, stamp, str(reason).encode("utf-8", "replace")[:512])
+
+
+def parse_refuse(p: Packet) -> str:
+    """The reason a plant gave for refusing the hello."""
+    if len(p.payload) > 512:
+        raise PacketError("bad_payload", f"refuse: {len(p.payload)} bytes (at most 512)")
+    return p.payload.decode("utf-8", "replace")
+
+
 def encode_command(seq: int, stamp: float, u: np.ndarray) -> bytes:
     """A command of wheel torques (N m)."""
     a = np.asarray(u, dtype="<f8").reshape(-1)
@@ -281,16 +314,23 @@ class Receiver:
         Packets older than this (s) are dropped as ``"stale"``.
     shared_clock : bool
         The sender's stamps are on this machine's monotonic clock (same host, the loopback):
-        the age is ``now - stamp``. Otherwise the age is measured from the fastest delivery
-        seen (``now - stamp - min(now - stamp)``), which needs no common clock.
+        the age is ``now - stamp``, and a stamp more than :data:`FUTURE_TOLERANCE` ahead of
+        ``now`` is refused as ``"future"``. Otherwise the age is measured from the fastest
+        delivery seen (``now - stamp - min(now - stamp)``), which needs no common clock; a
+        packet whose stamp ran ahead of the last accepted one's by more than the time that
+        passed here plus ``max_age`` is refused as ``"future"`` (it would make every later
+        packet look stale).
 
     Notes
     -----
     :attr:`missing` counts the sequence numbers skipped between accepted packets (lost on
     the way, or dropped here). Sequence numbers only increase: a packet whose number equals the last accepted one is a
     duplicate, one below it is out of order; neither is acted on (a late packet carries an
-    older state or command than one already used). :meth:`reset` forgets the sequence (a new
-    session after a hello).
+    older state or command than one already used). A number further ahead than any sender
+    can go since the last accepted packet (:data:`MAX_SEQ_JUMP` plus :data:`MAX_SEQ_RATE`
+    per second) is refused as ``"bad_sequence"`` and not taken, so that one corrupt number
+    cannot lock the peer out. :meth:`reset` forgets the sequence (a new session after a
+    hello).
     """
 
     peer: tuple | None = None
@@ -302,6 +342,8 @@ class Receiver:
     missing: int = 0
     last_seq: int = 0
     _min_delay: float = math.inf
+    _last_at: float = -math.inf  # when the last packet was accepted (this clock, s)
+    _last_stamp: float = -math.inf  # its stamp (the sender's clock, s)
 
     def bind_peer(self, peer: tuple | None) -> None:
         """Accept packets from ``peer`` only (None: from anyone) and restart the sequence."""
@@ -312,6 +354,13 @@ class Receiver:
         """Forget the last sequence number and the delay estimate (a new session)."""
         self.last_seq = 0
         self._min_delay = math.inf
+        self._last_at = self._last_stamp = -math.inf
+
+    def take(self, seq: int, now: float, stamp: float) -> None:
+        """Continue the sequence from a packet accepted elsewhere (a server's hello, before
+        :meth:`bind_peer` reset it): number ``seq``, received at ``now``, stamped ``stamp``."""
+        self.last_seq = int(seq)
+        self._last_at, self._last_stamp = float(now), float(stamp)
 
     def drop(self, reason: str) -> None:
         self.dropped[reason] += 1
@@ -341,12 +390,20 @@ class Receiver:
         if p.seq < self.last_seq:
             self.drop("out_of_order")
             return None
+        if self.last_seq and p.seq - self.last_seq > MAX_SEQ_JUMP + MAX_SEQ_RATE * max(0.0, now - self._last_at):
+            self.drop("bad_sequence")
+            return None
         delay = now - p.stamp
         if self.shared_clock:
+            if delay < -FUTURE_TOLERANCE:
+                self.drop("future")
+                return None
             age = delay
         else:
-            self._min_delay = min(self._min_delay, delay)
-            age = delay - self._min_delay
+            if p.stamp - self._last_stamp > (now - self._last_at) + self.max_age:
+                self.drop("future")
+                return None
+            age = delay - min(self._min_delay, delay)
         if age > self.max_age:
             self.drop("stale")
             return None
@@ -360,6 +417,9 @@ class Receiver:
         if self.last_seq:
             self.missing += p.seq - self.last_seq - 1
         self.last_seq = p.seq
+        self._last_at, self._last_stamp = now, p.stamp
+        if not self.shared_clock:
+            self._min_delay = min(self._min_delay, delay)
         self.accepted += 1
         return p if parse is None else (p, content)
 

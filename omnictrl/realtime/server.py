@@ -7,7 +7,13 @@ monotonic clock at ``rate_hz`` and sends a measurement to that client after ever
 applies the latest valid command from that client (zero torque before the first one, and
 again when none has arrived for ``command_timeout``). Packet loss and delay are simulated on
 both directions (seeded). A bye, or silence from the client for ``client_timeout``, ends the
-session: torques go to zero and the next hello starts a new one.
+session: torques go to zero and the next hello starts a new one. A hello from the client
+after its first command starts a new session (the plant reset again).
+
+No datagram stops the server: a hello whose start state the plant cannot take (beyond
+:data:`MAX_START_POSITION`, or wheel speeds beyond the plant's limit) is refused with a
+``refuse`` packet that says why, and counted; a plant step that fails or leaves a state that
+is not finite ends the session (zero torques, the plant reset to rest) and is counted.
 """
 
 from __future__ import annotations
@@ -32,6 +38,12 @@ __all__ = ["PlantServer", "ServerStats"]
 
 #: Datagrams handled per wake-up at most (bounds the time spent reading).
 MAX_DRAIN = 1000
+#: The largest start position (m) and heading (rad) a hello may ask for.
+MAX_START_POSITION = 1e4
+#: A hello may ask for wheel speeds up to this multiple of the plant's limit (rad/s); with
+#: no limit, up to :data:`MAX_START_WHEEL_SPEED`.
+START_SPEED_FACTOR = 1.5
+MAX_START_WHEEL_SPEED = 1e4
 
 
 @dataclass
@@ -47,6 +59,9 @@ class ServerStats:
     lost_in: int = 0
     commands: int = 0
     command_timeouts: int = 0
+    refused_hellos: int = 0
+    restarts: int = 0
+    plant_faults: int = 0
     dropped: dict = field(default_factory=lambda: dict.fromkeys(P.DROP_REASONS, 0))
 
     def line(self) -> str:
@@ -54,6 +69,9 @@ class ServerStats:
         return (
             f"{self.sessions} session{'' if self.sessions == 1 else 's'}, {self.ticks} plant steps ({self.late_ticks} caught up late), {self.sent} measurements sent, "
             f"{self.commands} commands applied, {self.command_timeouts} command timeouts, simulated loss {self.lost_out} out / {self.lost_in} in"
+            + (f", {self.refused_hellos} hello{'' if self.refused_hellos == 1 else 's'} refused" if self.refused_hellos else "")
+            + (f", {self.restarts} session{'' if self.restarts == 1 else 's'} restarted by a new hello" if self.restarts else "")
+            + (f", {self.plant_faults} plant fault{'' if self.plant_faults == 1 else 's'}" if self.plant_faults else "")
             + (f", dropped {', '.join(f'{k} {v}' for k, v in drops.items())}" if drops else "")
         )
 
@@ -203,6 +221,39 @@ class PlantServer:
             recv.kinds = (P.HELLO,)
             recv.bind_peer(None)
 
+        def parse_in_session(p: P.Packet):
+            if p.kind == P.COMMAND:
+                return P.parse_command(p, self.n)
+            return P.parse_hello(p) if p.kind == P.HELLO else None
+
+        def start_session(got, addr, now: float) -> None:
+            """Reset the plant to the hello's start state and answer, or refuse the hello."""
+            nonlocal peer, start, ticks, u, last_cmd, last_heard, timed_out, seq, order
+            x0 = got[1]
+            why = self._start_refused(x0)
+            if why:
+                self.stats.refused_hellos += 1
+                recv.dropped["bad_hello"] += 1
+                recv.reset()  # the next hello (any sequence number) is judged afresh
+                say(f"refused a hello from {addr[0]}:{addr[1]}: {why}")
+                order += 1
+                seq += 1
+                heapq.heappush(outq, (time.monotonic() + self.delay, order, P.encode_refuse(seq, time.monotonic(), why), tuple(addr[:2])))
+                return
+            peer = tuple(addr[:2])
+            recv.bind_peer(peer)
+            # Stamps are comparable with this clock only from this machine.
+            recv.shared_clock = ipaddress.ip_address(peer[0]).is_loopback
+            recv.kinds = (P.HELLO, P.COMMAND, P.BYE)
+            recv.take(got[0].seq, now, got[0].stamp)
+            if self.sensors is not None:
+                self.sensors.reset(self.plant)
+            start, ticks, u, last_cmd, last_heard, timed_out = now, 0, np.zeros(self.n), -math.inf, now, True
+            self.stats.sessions += 1
+            say(f"session {self.stats.sessions}: client {peer[0]}:{peer[1]} connected")
+            self._send_info(peer, seq := seq + 1, outq, order := order + 1)
+            self._send_measurement(sock, peer, seq := seq + 1, u, [], outq, order := order + 1)
+
         while not self._stop:
             now = time.monotonic()
             if now >= t_end or (once and ended):
@@ -233,38 +284,28 @@ class PlantServer:
                 _, _, data, addr = heapq.heappop(inq)
                 if peer is None:
                     got = recv.accept(data, addr, now, P.parse_hello)
-                    if got is None:
-                        continue
-                    x0 = got[1]
-                    peer = tuple(addr[:2])
-                    recv.bind_peer(peer)
-                    # Stamps are comparable with this clock only from this machine.
-                    recv.shared_clock = ipaddress.ip_address(peer[0]).is_loopback
-                    recv.kinds = (P.HELLO, P.COMMAND, P.BYE)
-                    recv.last_seq = got[0].seq
-                    self.plant.reset(self.plant.state if x0 is None else x0, 0.0)
-                    if self.sensors is not None:
-                        self.sensors.reset(self.plant)
-                    start, ticks, u, last_cmd, last_heard, timed_out = now, 0, np.zeros(self.n), -math.inf, now, True
-                    self.stats.sessions += 1
-                    say(f"session {self.stats.sessions}: client {peer[0]}:{peer[1]} connected")
-                    self._send_info(peer, seq := seq + 1, outq, order := order + 1)
-                    self._send_measurement(sock, peer, seq := seq + 1, u, [], outq, order := order + 1)
+                    if got is not None:
+                        start_session(got, addr, now)
                     continue
-                got = recv.accept(data, addr, now, lambda p: P.parse_command(p, self.n) if p.kind == P.COMMAND else None)
+                got = recv.accept(data, addr, now, parse_in_session)
                 if got is None:
                     continue
-                p, cmd = got
+                p, content = got
                 last_heard = now
                 if p.kind == P.BYE:
                     end_session("bye")
                 elif p.kind == P.COMMAND:
                     tmax = self.plant.limits.tau_max
-                    u = np.clip(cmd, -tmax, tmax)
+                    u = np.clip(content, -tmax, tmax)
                     last_cmd, timed_out = now, False
                     self.stats.commands += 1
-                elif p.kind == P.HELLO:  # a repeated hello changes nothing but is answered
-                    self._send_info(peer, seq := seq + 1, outq, order := order + 1)
+                elif p.kind == P.HELLO:
+                    if last_cmd > -math.inf:  # after its first command: the client started again
+                        self.stats.restarts += 1
+                        end_session("a new hello from the client: a new session")
+                        start_session(got, addr, now)
+                    else:  # a repeated hello (the client repeats it until a measurement arrives)
+                        self._send_info(peer, seq := seq + 1, outq, order := order + 1)
             if peer is not None and now - last_heard > self.client_timeout:
                 end_session(f"silent for {self.client_timeout:g} s")
             if peer is not None:
@@ -273,17 +314,23 @@ class PlantServer:
                     if due - ticks > 1:
                         self.stats.late_ticks += due - ticks - 1
                     blocks = []
+                    failed = ""
                     while ticks < due:
                         if not timed_out and now - last_cmd > self.command_timeout:
                             timed_out = True
                             self.stats.command_timeouts += 1
                         applied = np.zeros(self.n) if timed_out else u
-                        self.plant.step(applied, self.h)
+                        failed = self._step_failed(applied)
+                        if failed:
+                            break
                         ticks += 1
                         self.stats.ticks += 1
                         if self.sensors is not None:
                             blocks += [P.SensorBlock(mm.kind, mm.t_taken, mm.value) for mm in self.sensors.poll(self.plant)]
-                    self._send_measurement(sock, peer, seq := seq + 1, applied, blocks, outq, order := order + 1)
+                    if failed:
+                        end_session(f"the plant failed: {failed}; reset to rest")
+                    else:
+                        self._send_measurement(sock, peer, seq := seq + 1, applied, blocks, outq, order := order + 1)
             now = time.monotonic()
             while outq and outq[0][0] <= now:
                 _, _, data, addr = heapq.heappop(outq)
@@ -293,6 +340,49 @@ class PlantServer:
         for reason, v in recv.dropped.items():
             self.stats.dropped[reason] += v
         return self.stats
+
+    def _start_refused(self, x0) -> str:
+        """Why the plant cannot start at the hello's ``x0`` ("" if it can; it is then reset to it)."""
+        if x0 is None:
+            x0 = self.plant.state
+        x0 = np.asarray(x0, dtype=float)
+        if abs(x0[0]) > MAX_START_POSITION or abs(x0[1]) > MAX_START_POSITION or abs(x0[2]) > MAX_START_POSITION:
+            return f"start state {x0.tolist()}: X, Y and phi must be within +-{MAX_START_POSITION:g} (m, rad)"
+        om = float(self.plant.limits.omega_max)
+        bound = START_SPEED_FACTOR * om if math.isfinite(om) else MAX_START_WHEEL_SPEED
+        try:
+            self.plant.reset(x0, 0.0)
+            w = np.asarray(self.plant.wheel_speeds, dtype=float)
+            bad = not np.all(np.isfinite(w)) or not np.all(np.isfinite(self.plant.state))
+        except Exception as exc:  # a plant that cannot be put there
+            self._rest()
+            return f"start state {x0.tolist()}: the plant cannot start there ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})"
+        if bad or float(np.max(np.abs(w))) > bound:
+            self._rest()
+            shown = "not finite" if bad else f"{float(np.max(np.abs(w))):.4g} rad/s"
+            return f"start state {x0.tolist()}: its wheel speeds ({shown}) must be within {bound:g} rad/s ({START_SPEED_FACTOR:g} x the plant's limit)"
+        return ""
+
+    def _rest(self) -> None:
+        """Put the plant at rest at the origin (after a refused start or a failed step)."""
+        try:
+            self.plant.reset(np.zeros(6), 0.0)
+        except Exception:
+            pass
+
+    def _step_failed(self, applied: np.ndarray) -> str:
+        """Step the plant; why it failed ("" if it did not), the plant then put at rest."""
+        try:
+            self.plant.step(applied, self.h)
+            x = np.asarray(self.plant.state, dtype=float)
+            if np.all(np.isfinite(x)):
+                return ""
+            why = f"its state became {x.tolist()}"
+        except Exception as exc:
+            why = f"{type(exc).__name__}: {' '.join(str(exc).split())[:160]}"
+        self.stats.plant_faults += 1
+        self._rest()
+        return why
 
     def _send_info(self, peer, seq: int, outq: list, order: int) -> None:
         """Queue the answer to a hello: wheel count, torque limit (N m) and rate (Hz)."""
