@@ -12,10 +12,28 @@ Layout of an export folder (``out_dir``)::
     omnictrl_rti.h, omnictrl_rti.c          the API and the step (omnictrl_vel.* for a VelocityLoop)
     omnictrl_rti_data.h                     sizes, weights, limits, the QP's assembly tables
     omnictrl_rti_gen.c, omnictrl_rti_gen.h  CasADi-generated code
+    omnictrl_rti_manifest.c                 the SHA-256 of manifest.json, compiled in
     harness.c, reference.txt                closed-loop test program and its reference
     Makefile, CMakeLists.txt                to build it yourself (make; make run)
     libomnictrl_rti.so, harness             built here (build=True), in a temporary folder
     manifest.json                           what was exported, and the SHA-256 of every file
+
+What :func:`load_c` verifies, in this order, before anything of the export runs (each failure
+a one-line :class:`~omnictrl.errors.ConfigError` naming the file and what is wrong):
+
+1. the folder is yours and others cannot write to it (nor rename it: its parents are yours,
+   root's, or sticky like /tmp), as the compiled-code cache requires of its folders;
+2. ``manifest.json`` is a regular file of yours, of this version, lists exactly the files
+   export_c writes (plain names inside the folder) and names ``lib<prefix>.so`` as the library,
+   and hashes to the ``manifest_sha256`` it records: its *own* SHA-256, of its canonical JSON
+   (sorted keys, no spaces) without ``manifest_sha256`` and without the SHA-256 of the three
+   files that embed it (``<prefix>_manifest.c``, the library, the harness);
+3. every file is a regular file of yours that others cannot write to and matches its SHA-256;
+   ``<prefix>_manifest.c`` is exactly the source for that hash and the harness contains it;
+4. only then the library is loaded (a private copy of the bytes just hashed), and its
+   ``<prefix>_manifest_sha256()`` must return the manifest's hash. An edit of the manifest
+   that also rewrites ``manifest_sha256`` passes step 2 but not this one: the hash it must
+   match is compiled into the library, which the manifest's own SHA-256 entry pins.
 
 Why qrqp for the QP: it ships as source with CasADi (nothing to install), allocates nothing,
 and is an active-set method, so its solution is exact (the Python RTI polishes OSQP's for the
@@ -31,6 +49,7 @@ import hashlib
 import json
 import os
 import shutil
+import stat
 import subprocess
 import tempfile
 import time
@@ -43,7 +62,7 @@ from .. import validation as V
 from ..codegen import _compiler, _safe_file, _sha256
 from ..control import ControlStep, TrackingController, check_measurement
 from ..errors import ConfigError
-from ..fileio import write_json, write_text
+from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, write_json, write_text
 from ..model import OmniRobot
 from ..params import Limits, RobotParams
 from . import _rti, _velocity
@@ -56,7 +75,66 @@ EXPORT_FLAGS: tuple[str, ...] = ("-O2", "-std=c99", "-fPIC")
 _WRAP = "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc"
 _STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
 _PRECISIONS = ("double", "float")
-MANIFEST_VERSION = 1
+#: Version 2: the manifest's own SHA-256 is compiled into the library (``<prefix>_manifest.c``).
+MANIFEST_VERSION = 2
+#: Versions of an earlier export that export_c replaces (version 1 folders load no more).
+_REPLACEABLE = (1, 2)
+_PREFIX = {"rti": "omnictrl_rti", "velocity": "omnictrl_vel"}
+_HEX = frozenset("0123456789abcdef")
+
+
+def _file_names(prefix: str, built: bool) -> list[str]:
+    """Every file of an export besides ``manifest.json``, as export_c writes them."""
+    names = [f"{prefix}.h", f"{prefix}.c", f"{prefix}_data.h", f"{prefix}_gen.c", f"{prefix}_gen.h", f"{prefix}_manifest.c",
+             "harness.c", "reference.txt", "Makefile", "CMakeLists.txt"]
+    return names + ([f"lib{prefix}.so", "harness"] if built else [])
+
+
+def _embedding(prefix: str) -> frozenset[str]:
+    """The files whose content holds the manifest's own SHA-256, so their SHA-256 cannot be
+    part of what it covers (each is bound to it otherwise: see :func:`load_c`)."""
+    return frozenset({f"{prefix}_manifest.c", f"lib{prefix}.so", "harness"})
+
+
+def _manifest_digest(man: dict) -> str:
+    """The manifest's own SHA-256 (hex): of its canonical JSON (sorted keys, no spaces, ASCII)
+    without ``manifest_sha256`` and without the SHA-256 of the files that embed it."""
+    embedding = _embedding(str(man.get("prefix")))
+    core = {k: v for k, v in man.items() if k != "manifest_sha256"}
+    core["sha256"] = {n: d for n, d in dict(man["sha256"]).items() if n not in embedding}
+    text = json.dumps(core, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
+
+
+def _manifest_source(prefix: str, digest: str) -> str:
+    """``<prefix>_manifest.c``: the manifest's own SHA-256 as a string the library returns."""
+    return (
+        f"/* {prefix}_manifest.c: generated by omnictrl.export_c. The SHA-256 of this export's manifest.json\n"
+        " * (of its canonical JSON without manifest_sha256 and without the SHA-256 of this file, the\n"
+        " * library and the harness, which embed it); omnictrl.load_c refuses a manifest that does not\n"
+        " * hash to what the library returns. */\n"
+        f'#include "{prefix}.h"\n\n'
+        f'const char* {prefix}_manifest_sha256(void) {{ return "{digest}"; }}\n'
+    )
+
+
+def _as_written(obj: dict) -> dict:
+    """``obj`` as a reader gets it back from the file :func:`~omnictrl.fileio.write_json` writes
+    (non-finite numbers null, and listed under its key)."""
+    bad = nonfinite_paths(obj)
+    return json.loads(dumps({**obj, NONFINITE_KEY: bad} if bad else obj))
+
+
+def _is_digest(v: object) -> bool:
+    return isinstance(v, str) and len(v) == 64 and set(v) <= _HEX
+
+
+def _drop_others_write(path: Path) -> None:
+    """Clear the group and other write bits of what export_c wrote (whatever the umask), so
+    that load_c, which refuses files others may write, loads it."""
+    mode = stat.S_IMODE(os.lstat(path).st_mode)
+    if mode & 0o022:
+        os.chmod(path, mode & ~0o022)
 
 
 class ExportResult:
@@ -124,7 +202,7 @@ def _makefile(prefix: str, kind: str, flags: tuple[str, ...]) -> str:
     return f"""# Builds the exported controller: the shared library and the closed-loop test harness.
 CC ?= cc
 CFLAGS ?= {' '.join(flags)}
-SRC = {prefix}.c {prefix}_gen.c
+SRC = {prefix}.c {prefix}_gen.c {prefix}_manifest.c
 
 all: lib{prefix}.so harness
 
@@ -152,11 +230,12 @@ set(CMAKE_C_STANDARD 99)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
-add_library({prefix} SHARED {prefix}.c {prefix}_gen.c)
+set(SRC {prefix}.c {prefix}_gen.c {prefix}_manifest.c)
+add_library({prefix} SHARED ${{SRC}})
 target_link_libraries({prefix} m)
-add_library({prefix}_static STATIC {prefix}.c {prefix}_gen.c)
+add_library({prefix}_static STATIC ${{SRC}})
 set_target_properties({prefix}_static PROPERTIES POSITION_INDEPENDENT_CODE ON)
-add_executable(harness harness.c {prefix}.c {prefix}_gen.c)
+add_executable(harness harness.c ${{SRC}})
 target_compile_definitions(harness PRIVATE {harness_def} CONTROLLER_HEADER="{prefix}.h")
 target_link_libraries(harness m "{_WRAP}")
 """
@@ -203,7 +282,10 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
     else:
         kind, prefix, ex = "rti", "omnictrl_rti", _rti.build(controller)
     old = _earlier_export(out_dir)
+    new_folder = not os.path.lexists(os.fspath(out_dir)) if isinstance(out_dir, (str, os.PathLike)) and str(out_dir) else False
     out = V.output_dir("out_dir", out_dir)
+    if new_folder:
+        _drop_others_write(out)  # a folder made here is one load_c accepts, whatever the umask
     t0 = time.perf_counter()
     F = controller.robot.discrete(controller.dt, "rk4", getattr(getattr(controller, "options", None), "substeps", 1))
     xin, uin = F.mx_in(0), F.mx_in(1)
@@ -231,13 +313,26 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         files["CMakeLists.txt"] = _cmake(prefix, kind)
         for name, text in files.items():
             (tmpd / name).write_text(text)
+        # The manifest without what depends on its own hash (as a reader will parse it), its
+        # hash, and the source that compiles that hash into the library and the harness.
+        core = _as_written({
+            "omnictrl_export": MANIFEST_VERSION, "kind": kind, "prefix": prefix, "precision": precision,
+            "casadi": ca.__version__, "flags": list(EXPORT_FLAGS), "built": build,
+            "library": f"lib{prefix}.so" if build else None, "params": controller.robot.params.to_dict(),
+            "controller": ex.summary, "sizes": sizes, "sha256": {name: _sha256(tmpd / name) for name in files},
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        })
+        digest = _manifest_digest(core)
+        id_name = f"{prefix}_manifest.c"
+        files[id_name] = _manifest_source(prefix, digest)
+        (tmpd / id_name).write_text(files[id_name])
         lib = harness = None
         built: dict[str, Path] = {}
         if build:
             cc, why = _compiler()
             if cc is None:
                 raise ConfigError.field("build", True, f"a working C compiler ({why}); or build=False and build the sources yourself")
-            src = [f"{prefix}.c", f"{prefix}_gen.c"]
+            src = [f"{prefix}.c", f"{prefix}_gen.c", id_name]
             hdef = ["-DHARNESS_RTI"] if kind == "rti" else []
             cmds = {
                 f"lib{prefix}.so": [*cc, *EXPORT_FLAGS, "-shared", "-o", f"lib{prefix}.so", *src, "-lm"],
@@ -249,16 +344,14 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
                     first = next((ln for ln in r.stderr.splitlines() if "error" in ln), r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "")
                     raise ConfigError.field("build", target, f"a successful compile; {cc[0]} said: {first}")
                 built[target] = tmpd / target
-        hashes = {name: _sha256(tmpd / name) for name in [*files, *built]}
-        manifest = {
-            "omnictrl_export": MANIFEST_VERSION, "kind": kind, "prefix": prefix, "precision": precision,
-            "casadi": ca.__version__, "flags": list(EXPORT_FLAGS), "built": bool(built),
-            "library": f"lib{prefix}.so" if built else None, "params": controller.robot.params.to_dict(),
-            "controller": ex.summary, "sizes": sizes, "sha256": hashes, "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-        }
+        hashes = {**core["sha256"], **{name: _sha256(tmpd / name) for name in [id_name, *built]}}
+        manifest = {**core, "sha256": hashes, "manifest_sha256": digest}
+        if sorted(hashes) != sorted(_file_names(prefix, build)) or _manifest_digest(manifest) != digest:
+            raise RuntimeError("export_c: the manifest does not verify as load_c checks it (a bug)")
         # Into out_dir, each file atomically; the manifest last, so a folder with a manifest is complete.
         for name, text in files.items():
             write_text(out / name, text)
+            _drop_others_write(out / name)
         for name, p in built.items():
             dst = out / name
             tmpdst = out / f".{name}.tmp-{os.getpid()}"
@@ -266,6 +359,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
             os.chmod(tmpdst, 0o755)
             os.replace(tmpdst, dst)
         write_json(out / "manifest.json", manifest)
+        _drop_others_write(out / "manifest.json")
     # An earlier export's files that this one did not write (another kind, or no build now).
     for name in old - set(hashes) - {"manifest.json"}:
         with contextlib.suppress(FileNotFoundError):
@@ -287,7 +381,7 @@ def _earlier_export(out_dir, name: str = "out_dir") -> set[str]:
         return set()
     try:
         man = json.loads((p / "manifest.json").read_text())
-        files = set(man["sha256"]) if man.get("omnictrl_export") == MANIFEST_VERSION else None
+        files = set(man["sha256"]) if man.get("omnictrl_export") in _REPLACEABLE else None
     except (OSError, ValueError, KeyError, TypeError, AttributeError):
         files = None
     if files is None:
@@ -295,42 +389,134 @@ def _earlier_export(out_dir, name: str = "out_dir") -> set[str]:
     return {f for f in files if Path(f).name == f}
 
 
+def _untouched(folder: Path, what: str) -> ConfigError:
+    """The one-line error of an export that is not as export_c wrote it."""
+    return ConfigError.field("path", str(folder), f"an untouched export of omnictrl.export_c ({what}: export again)")
+
+
+def _folder_problem(folder: Path, uid: int) -> str:
+    """'' when ``folder`` is a folder of ``uid`` that nobody else may write to or rename (its
+    parents belong to ``uid`` or root, or are sticky like /tmp), else what is wrong, as the
+    compiled-code cache (:func:`omnictrl.codegen.cache_dir`) requires of its folders."""
+    try:
+        st = folder.stat()  # a link the caller named is followed, as the cache does
+    except OSError as exc:
+        return f"it cannot be read: {exc.strerror}"
+    if not stat.S_ISDIR(st.st_mode):
+        return "it is not a folder"
+    if st.st_uid != uid:
+        return f"it is owned by uid {st.st_uid}, not by you, uid {uid}; code is loaded from it"
+    if st.st_mode & 0o022:
+        return f"its mode {stat.S_IMODE(st.st_mode):04o} lets others write to it: run `chmod go-w {folder}`"
+    for parent in folder.resolve().parents:
+        try:
+            pst = parent.stat()
+        except OSError as exc:
+            return f"its parent {parent} cannot be read: {exc.strerror}"
+        if pst.st_uid not in (0, uid) or (pst.st_mode & 0o022 and not pst.st_mode & stat.S_ISVTX):
+            return (f"its parent {parent} may be changed by others, owner uid {pst.st_uid}, mode {stat.S_IMODE(pst.st_mode):04o}: "
+                    "use a folder under one only you can write to")
+    return ""
+
+
 def _read_manifest(folder: Path) -> dict:
-    """The export's manifest: a regular file of yours, readable, of this version and kind."""
+    """The export's manifest, verified on its own (step 2 of :func:`load_c`): a regular file of
+    yours, of this version and a known kind, listing exactly the files export_c writes under
+    plain names, naming the folder's own library, and hashing to the ``manifest_sha256`` it
+    records. What it returns is the dict parsed from the bytes that were hashed."""
     why = _safe_file(folder / "manifest.json", os.getuid())
     if why:
         raise ConfigError.field("path", str(folder), f"an export folder with a manifest.json of yours ({why})")
     try:
-        man = json.loads((folder / "manifest.json").read_text())
-        dict(man["sha256"]), man["kind"], man["prefix"]
+        man = json.loads((folder / "manifest.json").read_bytes(), parse_constant=_no_constant)
+        if not isinstance(man, dict) or not isinstance(man["sha256"], dict) or not all(isinstance(man[k], str) for k in ("kind", "prefix")):
+            raise TypeError("not an object with a sha256 object, a kind and a prefix")
     except (OSError, ValueError, KeyError, TypeError):
         raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c (manifest.json unreadable)") from None
-    if man.get("omnictrl_export") != MANIFEST_VERSION or man["kind"] not in ("rti", "velocity"):
-        raise ConfigError.field("manifest.json", man.get("omnictrl_export"), f"an omnictrl export of version {MANIFEST_VERSION}")
+    version = man.get("omnictrl_export")
+    if version != MANIFEST_VERSION:
+        old = " (version 1 does not record its own SHA-256)" if version == 1 else ""
+        raise ConfigError.field("manifest.json", version, f"an omnictrl export of version {MANIFEST_VERSION}{old}: export again")
+    kind, prefix, built = man["kind"], man["prefix"], man.get("built")
+    if kind not in _PREFIX:
+        raise _untouched(folder, f"manifest.json names kind {kind!r}, not one of {', '.join(map(repr, _PREFIX))}")
+    if prefix != _PREFIX[kind]:
+        raise _untouched(folder, f"manifest.json names prefix {prefix!r}, not {_PREFIX[kind]!r} of a {kind} export")
+    if not isinstance(built, bool):
+        raise _untouched(folder, f"manifest.json has built = {built!r}, not true or false")
+    listed = man["sha256"]
+    for name, digest in listed.items():
+        if not isinstance(name, str) or not name or Path(name).name != name or "/" in name or "\\" in name or name in (".", ".."):
+            raise _untouched(folder, f"manifest.json lists {name!r}, which is not a file name inside the export folder")
+        if not _is_digest(digest):
+            raise _untouched(folder, f"manifest.json gives {name} the SHA-256 {digest!r}, not 64 hex digits")
+    expected = _file_names(prefix, built)
+    if set(listed) != set(expected):
+        extra, missing = sorted(set(listed) - set(expected)), sorted(set(expected) - set(listed))
+        what = "; ".join(([f"lists {', '.join(extra)}, which export_c does not write"] if extra else [])
+                         + ([f"does not list {', '.join(missing)}"] if missing else []))
+        raise _untouched(folder, f"manifest.json {what}")
+    lib = man.get("library")
+    want = f"lib{prefix}.so" if built else None
+    if lib != want:
+        raise _untouched(folder, f"manifest.json names the library {lib!r}, not {want!r} of this folder")
+    recorded = man.get("manifest_sha256")
+    if not _is_digest(recorded):
+        raise _untouched(folder, f"manifest.json records manifest_sha256 = {recorded!r}, not 64 hex digits")
+    if _manifest_digest(man) != recorded:
+        raise _untouched(folder, f"manifest.json was edited after export: its content hashes to {_manifest_digest(man)[:16]}..., "
+                                 f"it records {recorded[:16]}...")
     return man
 
 
-def _verified_library(folder: Path) -> tuple[dict, bytes]:
-    """The manifest and the library's bytes, refusing anything that does not match."""
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not strict JSON")
+
+
+def _verified_files(folder: Path, man: dict, *, own_build: bool) -> bytes | None:
+    """Step 3 of :func:`load_c`: every file the manifest lists is a regular file of yours that
+    others cannot write to and matches its SHA-256; the manifest source is the one for the
+    manifest's hash and the harness holds that hash. Returns the library's bytes (those that
+    were hashed), or None for ``own_build`` (the built files are then not checked: a build of
+    your own replaces them)."""
     uid = os.getuid()
-    man = _read_manifest(folder)
-    lib_name = man.get("library")
-    digest = man["sha256"].get(lib_name) if lib_name else None
-    if digest is None:
-        raise ConfigError.field("path", str(folder), "an export folder written by omnictrl.export_c with build=True (its manifest lists no library; for your own build give load_c(..., library=PATH))")
-    lib = folder / str(lib_name)
-    why = _safe_file(lib, uid)
-    if why:
-        raise ConfigError.field("library", str(lib), f"a regular file of yours, not writable by others ({why})")
-    data = lib.read_bytes()
-    if hashlib.sha256(data).hexdigest() != digest:
-        raise ConfigError.field("library", str(lib), "the SHA-256 recorded in manifest.json (modified or rebuilt: export again)")
-    return man, data
+    prefix, digest = man["prefix"], man["manifest_sha256"]
+    lib_name = f"lib{prefix}.so"
+    data = None
+    for name in _file_names(prefix, man["built"]):
+        if own_build and name in (lib_name, "harness"):
+            continue
+        f = folder / name
+        why = _safe_file(f, uid)
+        if why:
+            if name == lib_name:
+                raise ConfigError.field("library", str(f), f"a regular file of yours, not writable by others ({why})")
+            raise ConfigError.field("path", str(folder), f"an export whose files are regular files of yours that only you can write to ({why})")
+        try:
+            content = f.read_bytes()
+        except OSError as exc:
+            raise _untouched(folder, f"{name} cannot be read ({exc.strerror})") from None
+        if hashlib.sha256(content).hexdigest() != man["sha256"][name]:
+            if name == lib_name:
+                raise ConfigError.field("library", str(f), "the SHA-256 recorded in manifest.json (modified or rebuilt: export again)")
+            raise _untouched(folder, f"{name} differs from its SHA-256 in manifest.json, so it was modified after export")
+        if name == f"{prefix}_manifest.c" and content != _manifest_source(prefix, digest).encode():
+            raise _untouched(folder, f"{name} is not the source of the manifest's SHA-256 {digest[:16]}...")
+        if name == "harness" and digest.encode("ascii") not in content:
+            raise _untouched(folder, f"the harness was not built with this manifest (it lacks its SHA-256 {digest[:16]}...)")
+        if name == lib_name:
+            data = content
+    return data
 
 
 def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLike | None = None) -> CController:
     """Load an exported, built controller as a :class:`CController` (the Controller protocol:
     ``closed_loop`` and ``omnictrl.realtime.run`` drive it like the Python one).
+
+    Nothing of the export runs before it is verified: the folder is yours and private, the
+    manifest hashes to its own recorded SHA-256, every file matches the manifest, and only then
+    is the library loaded, whose compiled-in ``<prefix>_manifest_sha256()`` must equal the
+    manifest's hash (see the module docstring for the steps).
 
     Parameters
     ----------
@@ -341,16 +527,21 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
     library : path, optional
         A library you built yourself from the folder's sources (its ``Makefile`` or
         ``CMakeLists.txt``, e.g. after ``export_c(..., build=False)``). Its bytes cannot be
-        checked against the manifest, so instead every source file must match the manifest's
-        SHA-256, the library must be a regular file of yours that others cannot write, and its
-        sizes, precision and wheel count (``omnictrl_*_sizes``) must match the manifest.
-        Omitted: the library export_c built, verified by its SHA-256.
+        checked against the manifest, so instead every other file of the export must match the
+        manifest's SHA-256, the library and its folder must be yours and not writable by
+        others, and the library must return the manifest's SHA-256 (it does when built from
+        these sources) and match its sizes, precision and wheel count. It is loaded before
+        those last checks: a library you name is trusted to be yours. Omitted: the library
+        export_c built, verified by its SHA-256 before it is loaded.
 
     Raises
     ------
     ConfigError
-        If the folder is not an export of this version, or the library's owner, mode or
-        SHA-256 does not match its manifest (it is never loaded then).
+        One line naming the file and what is wrong, if the folder or a file is not yours or
+        others may write to it, the folder is not an export of this version, the manifest was
+        edited or names a file outside the folder, a file does not match its SHA-256, or the
+        library does not load or was built for another manifest. A library of the export is
+        never loaded then.
     """
     if not isinstance(path, (str, os.PathLike)) or not str(path):
         raise ConfigError.field("path", path, "an export folder written by omnictrl.export_c")
@@ -358,29 +549,36 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
     folder = p if p.is_dir() else p.parent
     if not p.exists() or not folder.is_dir():
         raise ConfigError.field("path", str(path), "an existing export folder written by omnictrl.export_c")
+    why = _folder_problem(folder, os.getuid())
+    if why:
+        raise ConfigError.field("path", str(folder), f"an export folder only you can write to ({why})")
+    man = _read_manifest(folder)
     if library is None:
-        man, data = _verified_library(folder)
+        if not man["built"]:
+            raise ConfigError.field(
+                "path", str(folder), "an export folder written by omnictrl.export_c with build=True (its manifest lists no library; "
+                "for your own build give load_c(..., library=PATH))"
+            )
+        data = _verified_files(folder, man, own_build=False)
     else:
-        man, data = _own_build(folder, library)
+        data = _own_build(folder, man, library)
     return CController(man, data, reference=reference)
 
 
-_SOURCES = (".c", ".h")
-
-
-def _own_build(folder: Path, library) -> tuple[dict, bytes]:
-    """The manifest and the bytes of a library the user built from the export's sources."""
-    uid = os.getuid()
-    man = _read_manifest(folder)
-    files = dict(man["sha256"])
-    for name, digest in files.items():
-        if name.endswith(_SOURCES) and (not (folder / name).is_file() or _sha256(folder / name) != digest):
-            raise ConfigError.field("library", str(library), f"a build of this export's sources ({name} differs from its manifest: export again)")
+def _own_build(folder: Path, man: dict, library) -> bytes:
+    """The bytes of a library the user built from the export's sources, after every other
+    file of the export and the library's own file and folder are checked."""
+    if not isinstance(library, (str, os.PathLike)) or not str(library):
+        raise ConfigError.field("library", library, "the path of a library built from the export's sources")
+    _verified_files(folder, man, own_build=True)
     lib = Path(os.fspath(library))
-    why = _safe_file(lib, uid)
+    why = _safe_file(lib, os.getuid())
     if why:
         raise ConfigError.field("library", str(lib), f"a regular file of yours, not writable by others ({why})")
-    return man, lib.read_bytes()
+    why = _folder_problem(lib.parent if str(lib.parent) else Path("."), os.getuid())
+    if why:
+        raise ConfigError.field("library", str(lib), f"a library in a folder only you can write to (its folder: {why})")
+    return lib.read_bytes()
 
 
 class CController(TrackingController):
@@ -389,17 +587,33 @@ class CController(TrackingController):
     ``step(x, t)`` gives the C step the reference window at ``t`` (computed here, as the
     Python controllers do) and returns a :class:`ControlStep` whose ``solve_time`` is the
     wall time of the C call alone. ``info()`` returns the C step's counters.
+
+    Parameters
+    ----------
+    manifest : dict
+        The export's manifest, as :func:`load_c` verified it; its ``manifest_sha256`` is what
+        the library's ``<prefix>_manifest_sha256()`` must return, or nothing else is called.
+    library : bytes
+        The shared library's bytes (loaded from a private copy).
+    reference : Reference or Trajectory, optional
+        What to track.
     """
 
     def __init__(self, manifest: dict, library: bytes, *, reference=None) -> None:
         self.manifest = manifest
-        self.kind = manifest["kind"]
-        c = manifest["controller"]
-        self.robot = OmniRobot(RobotParams.from_dict(manifest["params"]))
-        self.dt, self.nu = float(c["dt"]), int(c["nu"])
-        self.N = int(c.get("N", 0))
+        try:
+            self.kind = manifest["kind"]
+            c = manifest["controller"]
+            self.robot = OmniRobot(RobotParams.from_dict(manifest["params"]))
+            self.dt, self.nu = float(c["dt"]), int(c["nu"])
+            self.N = int(c.get("N", 0))
+            self.limits = Limits(tau_max=float(c["tau_max"]), omega_max=float(c["omega_max"]) if c.get("omega_max") is not None else float("inf"))
+            pre, digest = str(manifest["prefix"]), manifest["manifest_sha256"]
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError.field("manifest.json", type(exc).__name__, f"the manifest of an omnictrl export ({exc})") from None
         self._preview = max(self.N, 1)
-        self.limits = Limits(tau_max=float(c["tau_max"]), omega_max=float(c["omega_max"]) if c.get("omega_max") is not None else float("inf"))
         self.n_fallbacks = 0
         self._real = ctypes.c_float if manifest["precision"] == "float" else ctypes.c_double
         self._np = np.float32 if manifest["precision"] == "float" else np.float64
@@ -412,10 +626,24 @@ class CController(TrackingController):
             fh.write(library)
         try:
             self._lib = ctypes.CDLL(str(libpath))
+        except OSError as exc:  # not a shared library (the dynamic loader's reason, without the private path)
+            why = str(exc).replace(str(libpath) + ": ", "").strip().splitlines()[-1][:200] if str(exc).strip() else type(exc).__name__
+            raise ConfigError.field("library", f"lib{pre}.so", f"a shared library that loads ({why})") from None
         finally:
             shutil.rmtree(self._tmp, ignore_errors=True)
-        pre = manifest["prefix"]
         L = self._lib
+        # Before anything else of it is called: the library must be the one built for this manifest.
+        ident = getattr(L, f"{pre}_manifest_sha256", None)
+        if ident is None:
+            raise ConfigError.field("library", f"lib{pre}.so", f"a library built from this export's sources (it has no {pre}_manifest_sha256)")
+        ident.restype, ident.argtypes = ctypes.c_char_p, []
+        got = ident()
+        got = got.decode("ascii", "replace") if got is not None else None
+        if got != digest:
+            raise ConfigError.field(
+                "library", f"lib{pre}.so",
+                f"the library built for this manifest.json (it returns manifest SHA-256 {str(got)[:16]}..., the manifest hashes to {str(digest)[:16]}...)",
+            )
         size, rb, n_out = ctypes.c_long(), ctypes.c_int(), ctypes.c_int()
         if self.kind == "rti":
             N_out = ctypes.c_int()

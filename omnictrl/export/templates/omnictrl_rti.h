@@ -86,6 +86,9 @@ void omnictrl_rti_plan(const omnictrl_rti_mem* mem, oc_real* x_plan, oc_real* u_
 const omnictrl_rti_info* omnictrl_rti_get_info(const omnictrl_rti_mem* mem);
 /* sizeof(omnictrl_rti_mem), sizeof(oc_real) and the dimensions, for foreign-function callers. */
 int omnictrl_rti_sizes(long* mem_bytes, int* real_bytes, int* N, int* nu);
+/* The SHA-256 (64 hex digits) of this export's manifest.json, compiled in from
+ * omnictrl_rti_manifest.c; omnictrl.load_c refuses a manifest that does not hash to it. */
+const char* omnictrl_rti_manifest_sha256(void);
 
 #ifdef __cplusplus
 }

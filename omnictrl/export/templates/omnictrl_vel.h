@@ -35,6 +35,9 @@ int omnictrl_vel_init(omnictrl_vel_mem* mem);
 void omnictrl_vel_reset(omnictrl_vel_mem* mem);
 int omnictrl_vel_step(omnictrl_vel_mem* mem, const oc_real* x, const oc_real* xref, const oc_real* uref, oc_real* u);
 int omnictrl_vel_sizes(long* mem_bytes, int* real_bytes, int* nu);
+/* The SHA-256 (64 hex digits) of this export's manifest.json, compiled in from
+ * omnictrl_vel_manifest.c; omnictrl.load_c refuses a manifest that does not hash to it. */
+const char* omnictrl_vel_manifest_sha256(void);
 
 #ifdef __cplusplus
 }
