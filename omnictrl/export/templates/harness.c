@@ -114,10 +114,5 @@ int main(int argc, char** argv) {
   qsort(times, K, sizeof(double), cmp);
   printf("samples %ld\nstep_us_median %.3f\nstep_us_p99 %.3f\nstep_us_max %.3f\n", K, times[K / 2], times[(long)(0.99 * (K - 1))], times[K - 1]);
   printf("position_rmse_m %.3e\nposition_max_m %.3e\nheap_allocations_after_init %ld\n", sqrt(err2 / K), errmax, n_alloc);
-#ifdef HARNESS_RTI
-  printf("manifest_sha256 %s\n", omnictrl_rti_manifest_sha256());
-#else
-  printf("manifest_sha256 %s\n", omnictrl_vel_manifest_sha256());
-#endif
   return (n_alloc == 0 && errmax < 0.05) ? 0 : 1;
 }
