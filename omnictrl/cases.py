@@ -18,6 +18,13 @@ from .trajectory import Trajectory
 
 __all__ = ["PaperCase", "paper_case"]
 
+#: What a case's limit excess means (said wherever the excess is reported).
+PAPER_LIMITS_NOTE = (
+    "as the paper publishes it: the paper applies constant torques for the whole case with no wheel-speed limit, "
+    "so this excess is the paper's open-loop result reproduced, not a fault of the run; a drive held to the limit "
+    "saturates instead, and the planner, the NMPC and the velocity loop keep within it"
+)
+
 _TEXT = {
     1: (
         "Case 1: 1 N along X",
@@ -214,6 +221,8 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
             "invariants": inv,
             "limits": lim.to_dict(),
         }
+        if not lim.ok:
+            entry["limits note"] = PAPER_LIMITS_NOTE
         if robot.params.friction == 0.0 and robot.params.coulomb == 0.0 and robot.params.yaw_damping == 0.0:
             try:
                 err = float(np.abs(case.closed_form(robot, traj.t) - traj.x).max())
@@ -231,6 +240,8 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
         ]
         lines += [f"- {key}: {val:.3e}" for key, val in inv.items()]
         lines.append(f"- limits ({robot.params.limits.tau_max:g} N m, {robot.params.limits.omega_max:g} rad/s): {lim.summary_line()}")
+        if not lim.ok:
+            lines.append(f"- {PAPER_LIMITS_NOTE}")
         if "max |x - closed form|" in entry:
             lines.append(f"- largest deviation from the closed-form solution: {entry['max |x - closed form|']:.3e}")
         lines.append("")

@@ -103,6 +103,23 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{self.prog}: error: {' '.join(message.split())}")
 
 
+#: Parameters of the library named as the flags the command line reads them from.
+_FLAG_OF = {"phase_margin": "--phase-margin", "bandwidth": "--bandwidth", "dt": "--dt", "delay": "--delay"}
+
+
+def _design_pi(robot, bandwidth: float, phase_margin: float, **kw):
+    """:func:`omnictrl.tuning.design_pi`, its refusals naming the command line's flags."""
+    from .tuning import design_pi
+
+    try:
+        return design_pi(robot, bandwidth, phase_margin, **kw)
+    except ConfigError as exc:
+        text = str(exc)
+        for name, flag in _FLAG_OF.items():
+            text = re.sub(rf"\b{name} = ", f"{flag} ", text)
+        raise ConfigError(text) from None
+
+
 def _checked(check: Callable, convert: Callable = float, **kw):
     """An argparse type: the text converted, then checked by a :mod:`omnictrl.validation`
     function; a refusal names the value and what is allowed, argparse adds the option."""
@@ -220,7 +237,7 @@ def _reference(args: argparse.Namespace, robot: OmniRobot):
         return R.Hold(args.start, duration=args.duration)
     if kind == "spline":
         if args.waypoints is None:
-            raise ConfigError.field("--waypoints", None, "given for --reference spline ('X,Y,phi;X,Y,phi;...')")
+            raise ConfigError("--reference spline needs --waypoints 'X,Y,phi;X,Y,phi;...' (the waypoints to pass through)")
         times = args.times if args.times is not None else list(np.linspace(0.0, args.duration, len(args.waypoints)))
         return R.Spline(args.waypoints, times)
     k = int(kind[-1])
@@ -593,13 +610,13 @@ def _tune_step_figure(args: argparse.Namespace, robot: OmniRobot, gains, lin: di
 def cmd_tune(args: argparse.Namespace) -> int:
     from .fileio import savefig, write_json
     from .plotting import plot_loop_bode
-    from .tuning import analyse_loop, body_step_response, design_pi, nonlinear_step_response
+    from .tuning import analyse_loop, body_step_response, nonlinear_step_response
 
     if not (math.isfinite(args.step) and args.step != 0.0):
         raise ConfigError.field("--step", args.step, "a finite, non-zero body-velocity step (m/s): the response is normalised by it")
     V.output_dir("--out", args.out)
     robot = _robot(args)
-    gains = design_pi(robot, args.bandwidth, args.phase_margin, discrete=args.discrete, dt=args.dt, delay=args.delay if args.discrete else 0)
+    gains = _design_pi(robot, args.bandwidth, args.phase_margin, discrete=args.discrete, dt=args.dt, delay=args.delay if args.discrete else 0)
     rep = analyse_loop(robot, gains, dt=args.dt, delay=args.delay)
     lin = body_step_response(robot, gains)
     nl = nonlinear_step_response(robot, gains, v=args.step, dt=args.dt)
@@ -740,13 +757,12 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .compare import compare_controllers, write_comparison
     from .plotting import run_conditions
     from .references import Lemniscate
-    from .tuning import design_pi
 
     V.output_dir("--out", args.out)
     model = _robot(args)
     plant = _plant(args, model)
     ref = Lemniscate(center=args.center, amplitude=args.amplitude, period=args.period)
-    gains = design_pi(model, args.bandwidth, args.phase_margin)
+    gains = _design_pi(model, args.bandwidth, args.phase_margin)
     make = _estimation(args, model, (0.005, 0.05))
     T = _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100)
     results = compare_controllers(model, plant, ref, T, gains=gains, disturbances=_disturbances(args), estimation=make)
@@ -773,7 +789,7 @@ def cmd_cases(args: argparse.Namespace) -> int:
     summary = write_case_report(robot, args.out, phi0=args.phi0, dt=args.dt)
     for c in summary["cases"]:
         inv = ", ".join(f"{k} {v:.1e}" for k, v in c["invariants"].items())
-        print(f"case {c['case']}: {c['expected']}; {inv}; {c['limits']['text']}")
+        print(f"case {c['case']}: {c['expected']}; {inv}; {c['limits']['text']}" + (f"; {c['limits note']}" if "limits note" in c else ""))
     print(f"wrote CSV, figures and summary.md to {args.out}")
     return 0
 

@@ -419,6 +419,11 @@ class PointToPoint(Reference):
         return _extrapolated(t, 0.0, self.duration, self._inside)
 
 
+#: Closest two spline knots may be (s): closer, the second derivatives overflow (1e-300 s apart
+#: gave infinite accelerations, accepted silently).
+MIN_KNOT_SPACING = 1e-6
+
+
 class Spline(Reference):
     """C2 cubic spline through waypoints ``[X, Y, phi]`` at given times.
 
@@ -449,8 +454,8 @@ class Spline(Reference):
             raise ConfigError.field("times", f"shape {tk.shape}", f"shape ({W.shape[0]},), one per waypoint")
         if not (np.all(np.isfinite(W)) and np.all(np.isfinite(tk))):
             raise ConfigError.field("waypoints/times", "non-finite values", "finite")
-        if np.any(np.diff(tk) <= 0):
-            raise ConfigError.field("times", tk.tolist(), "strictly increasing")
+        if np.any(np.diff(tk) < MIN_KNOT_SPACING):
+            raise ConfigError.field("times", tk.tolist(), f"strictly increasing, at least {MIN_KNOT_SPACING:g} s apart")
         self.waypoints, self.times = W, tk
         self.duration = float(tk[-1] - tk[0])
         self.name = name
@@ -468,6 +473,8 @@ class Spline(Reference):
             S[i, i - 1], S[i, i], S[i, i + 1] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
             rhs[i] = 6 * ((W[i + 1] - W[i]) / h[i] - (W[i] - W[i - 1]) / h[i - 1])
         self._m = np.linalg.solve(S, rhs)
+        if not np.all(np.isfinite(self._m)):
+            raise ConfigError.field("waypoints/times", "a spline whose accelerations overflow", "waypoints the times allow reaching (finite accelerations)")
         self._h = h
 
     def _inside(self, t):

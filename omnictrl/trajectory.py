@@ -101,6 +101,11 @@ class Trajectory:
             raise ConfigError.field(
                 "Trajectory.omega", f"shape {om.shape}", f"shape ({K + 1}, {u.shape[1]})"
             )
+        for name, a in (("t", t), ("x", x), ("u", u), ("omega", om)):
+            bad = ~np.isfinite(a)
+            if bad.any():
+                k = int(np.flatnonzero(bad.reshape(a.shape[0], -1).any(axis=1))[0])
+                raise ConfigError.field(f"Trajectory.{name}", f"non-finite values from sample {k}", "finite (a NaN or inf sample is no motion to plot, track or save)")
         if K > 0 and np.any(np.diff(t) <= 0):
             raise ConfigError.field("Trajectory.t", "non-increasing times", "strictly increasing")
         object.__setattr__(self, "t", t)
@@ -235,9 +240,11 @@ class Trajectory:
                     data[k, j] = float(c)
                 except ValueError:
                     raise ConfigError.field(f"{p}: line {k + 2}, {head[j]}", V.shown(c), "a number") from None
-        return cls(
-            t=data[:, 0], x=data[:, 1:7], u=data[:-1, 7 : 7 + n], omega=data[:, 7 + n :], name=p.stem if name is None else V.text("name", name)
-        )
+        label = p.stem if name is None else V.text("name", name)
+        try:
+            return cls(t=data[:, 0], x=data[:, 1:7], u=data[:-1, 7 : 7 + n], omega=data[:, 7 + n :], name=label)
+        except ConfigError as exc:  # e.g. a "nan" cell: name the file
+            raise ConfigError(f"{p}: {exc}") from None
 
     @staticmethod
     def _csv_names(n: int) -> list[str]:

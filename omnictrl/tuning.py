@@ -148,7 +148,31 @@ def design_pi(
     bandwidth = V.positive("bandwidth", bandwidth, unit="crossover frequency, rad/s")
     phase_margin = V.in_range("phase_margin", phase_margin, 0.0, 90.0, lo_open=True, hi_open=True, unit="deg, for a PI on this plant")
     if V.flag("discrete", discrete):
-        return _design_pi_sampled(robot, bandwidth, phase_margin, nu_op, *_check_dt_delay(dt, delay))
+        return _with_integral_action(_design_pi_sampled(robot, bandwidth, phase_margin, nu_op, *_check_dt_delay(dt, delay)), bandwidth, phase_margin)
+    return _with_integral_action(_design_pi_continuous(robot, bandwidth, phase_margin, nu_op, delay), bandwidth, phase_margin)
+
+
+#: The PI's integral corner ``ki / kp`` must be at least this fraction of the crossover: below,
+#: the "PI" is a P controller whose integrator takes over a hundred crossover periods to act
+#: (``tune --phase-margin 89.9`` gave an integral time of 28 s at a 20 rad/s crossover).
+MIN_INTEGRAL_RATIO = 0.01
+
+
+def _with_integral_action(g: PIGains, wc: float, phase_margin: float) -> PIGains:
+    """``g`` if its integrator acts within a hundred crossover periods, else a ConfigError
+    naming the largest phase margin that keeps it."""
+    ratio = g.ki / (g.kp * wc) if g.kp > 0 else math.inf
+    if ratio < MIN_INTEGRAL_RATIO:
+        pm_max = phase_margin - (math.degrees(math.atan(MIN_INTEGRAL_RATIO)) - math.degrees(math.atan(max(ratio, 0.0))))
+        raise ConfigError(
+            f"phase_margin = {phase_margin}: leaves the PI almost no integral action at {wc:g} rad/s (ki / kp = {g.ki / g.kp:.3g} rad/s, "
+            f"an integral time of {g.kp / g.ki if g.ki > 0 else math.inf:.3g} s); choose a phase margin up to about {math.floor(pm_max * 10) / 10:.1f} deg "
+            f"(ki / kp >= {MIN_INTEGRAL_RATIO:g} x the crossover)"
+        )
+    return g
+
+
+def _design_pi_continuous(robot: OmniRobot, bandwidth: float, phase_margin: float, nu_op, delay) -> PIGains:
     if delay != 0:
         raise ConfigError.field("delay", V.shown(delay), "0 unless discrete=True (a delay needs the sampled design)")
     P = linearize(robot, nu_op)

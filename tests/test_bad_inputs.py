@@ -229,6 +229,10 @@ def test_feedforward_and_cache(label, call, field):
 REFERENCES = [
     ("Circle clockwise str", lambda: oc.Circle(clockwise="no"), "clockwise = 'no'"),
     ("Spline waypoints str", lambda: oc.Spline([["0", "0", "0"], ["1", "0", "0"]], [0, 1]), "waypoints"),
+    ("Spline knots 1e-300 apart", lambda: oc.Spline([[0, 0, 0], [1, 0, 0]], [0, 1e-300]), "at least 1e-06 s apart"),
+    ("Trajectory NaN x", lambda: oc.Trajectory(t=[0, 1], x=[[0] * 6, [np.nan] + [0] * 5], u=np.zeros((1, 3)), omega=np.zeros((2, 3))), "Trajectory.x"),
+    ("Trajectory inf t", lambda: oc.Trajectory(t=[0, np.inf], x=np.zeros((2, 6)), u=np.zeros((1, 3)), omega=np.zeros((2, 3))), "Trajectory.t"),
+    ("design_pi no integral action", lambda: __import__("omnictrl.tuning").tuning.design_pi(oc.OmniRobot(oc.RobotParams()), 20, 89.9), "integral action"),
     ("Spline times str", lambda: oc.Spline([[0, 0, 0], [1, 0, 0]], "ab"), "times = 'ab'"),
     ("evaluate str", lambda: REF.evaluate("a"), "t = 'a'"),
     ("grid too fine", lambda: REF.grid(1e-12), "steps"),
@@ -565,6 +569,7 @@ CLI_TUNE = [
     ("dt nan", ["--dt", "nan"], "--dt"),
     ("step 0", ["--step", "0"], "--step"),
     ("phase margin 90", ["--phase-margin", "90"], "--phase-margin"),
+    ("phase margin 89.9 (no integral action)", ["--phase-margin", "89.9"], "integral action"),
     ("loop settles within one period", ["--bandwidth", "1e9"], "dt = 0.001"),
     ("loop too slow to simulate", ["--bandwidth", "1e-9"], "steps"),
 ]
@@ -624,7 +629,7 @@ CLI_RUN = [
     ("watchdog 0", ["--connect", URL, "--watchdog", "0"], "--watchdog"),
     ("max-age 0", ["--connect", URL, "--max-age", "0"], "--max-age"),
     ("library without c", ["--connect", URL, "--controller", "velocity", "--library", "{file}"], "--library"),
-    ("c without library", ["--connect", URL, "--controller", "c"], "--library"),
+    ("c without library", ["--connect", URL, "--controller", "c"], "--controller c needs --library DIR"),
     ("c library missing", ["--connect", URL, "--controller", "c", "--library", "{root}/missing.so"], "--library"),
     ("controller unknown", ["--connect", URL, "--controller", "lqr"], "--controller"),
     ("horizon with velocity", ["--connect", URL, "--controller", "velocity", "--horizon", "10"], "--horizon"),

@@ -80,3 +80,17 @@ def test_case_one_with_viscous_friction(robot3_friction):
 def test_bad_case_number():
     with pytest.raises(oc.ConfigError, match="k = 4: must be 1, 2 or 3"):
         oc.paper_case(4)
+
+
+def test_case_2s_limit_excess_is_said_to_be_the_papers_result(tmp_path):
+    """Issue 21, finding 14: the demo printed "LIMITS VIOLATED 4.31x" for case 2 and exited 0
+    without saying that the excess is the paper's open-loop case as published."""
+    import json
+
+    from omnictrl.cli import main
+
+    assert main(["cases", "--out", str(tmp_path), "--dt", "0.01"]) == 0
+    cases = json.loads((tmp_path / "summary.json").read_text())["cases"]
+    assert [("limits note" in c) for c in cases] == [False, True, False]
+    assert not cases[1]["limits"]["ok"] and "paper applies constant torques" in cases[1]["limits note"]
+    assert "as the paper publishes it" in (tmp_path / "summary.md").read_text()

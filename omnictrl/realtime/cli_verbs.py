@@ -186,14 +186,14 @@ def _controller(args: argparse.Namespace, robot, period: float):
         N = args.horizon if args.horizon is not None else 20
         return NMPC(robot, horizon=N, dt=period, backend="rti"), f"NMPC (RTI, N = {N})"
     if kind == "velocity":
-        from ..tuning import design_pi
+        from ..cli import _design_pi
         from ..velocity_loop import VelocityLoop
 
         bw = args.bandwidth if args.bandwidth is not None else 20.0
         pm = args.phase_margin if args.phase_margin is not None else 60.0
-        return VelocityLoop(robot, design_pi(robot, bw, pm), dt=period), "velocity loop (PI + pose feedback + feed-forward)"
+        return VelocityLoop(robot, _design_pi(robot, bw, pm), dt=period), "velocity loop (PI + pose feedback + feed-forward)"
     if args.library is None:
-        raise ConfigError.field("--library", None, "the export folder of the C controller with --controller c (omnictrl export --out DIR)")
+        raise ConfigError("--controller c needs --library DIR: the export folder of the C controller (written by omnictrl export --out DIR)")
     lib = Path(args.library)
     if not lib.exists():
         raise ConfigError.field("--library", str(lib), "an existing export folder (or its library) written by omnictrl.export_c / omnictrl export")
