@@ -59,9 +59,11 @@ def one(kind: str, T: float, out: Path, every: float) -> list:
             time.sleep(every)
         _, err = proc.communicate(timeout=600)
     finally:
+        if proc.poll() is None:
+            proc.kill()
         try:
             server.wait(15)
-        except subprocess.TimeoutExpired:
+        except subprocess.TimeoutExpired:  # the run ended without a bye (it failed)
             server.send_signal(signal.SIGINT)
             server.wait(15)
     if proc.returncode != 0:
