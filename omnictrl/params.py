@@ -402,7 +402,11 @@ class RobotParams:
             raise ConfigError.field(
                 "params file", str(p), "a TOML file with the robot's parameters (it is empty or only comments; see `omnictrl params`)"
             )
-        return cls.from_dict(data, complete=True, source=p.name)
+        try:
+            return cls.from_dict(data, complete=True, source=p.name)
+        except ConfigError as exc:  # a value the parameters refuse: say which file holds it
+            text = str(exc)
+            raise ConfigError(text if str(p) in text or p.name in text else f"{p}: {text}") from None
 
 
 #: Keys a complete parameter file may leave out (added after files were written without them).

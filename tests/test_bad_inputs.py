@@ -285,7 +285,8 @@ TOML = [
 def test_from_toml(label, text, field, tmp_path):
     path = tmp_path / "p.toml"
     path.write_text(text)
-    refused(lambda: oc.RobotParams.from_toml(path), field)
+    line = refused(lambda: oc.RobotParams.from_toml(path), field)
+    assert "p.toml" in line, line  # every refusal names the file (a value error did not)
 
 
 def test_from_toml_refuses_binary_files_folders_and_missing_files(tmp_path):
