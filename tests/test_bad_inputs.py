@@ -606,6 +606,11 @@ CLI_IDENTIFY = [
     ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
     ("method unknown", ["{file}", "--method", "kalman"], "--method"),
 ]
+# Logs that omnictrl identify refuses (issue 21): one line, before any solve.
+CLI_IDENTIFY_LOGS = [
+    ("row with a cell too many", ["{extra_cell}"], "line 9 (data row 6) = '15 cells': must be 14 cells"),
+    ("row with a cell missing", ["{missing_cell}"], "line 9 (data row 6) = '13 cells': must be 14 cells"),
+]
 URL = "udp://127.0.0.1:5600"  # nothing is sent: every row is refused before the link opens
 CLI_RUN = [
     ("connect not a url", ["--connect", "127.0.0.1:5600"], "--connect"),
@@ -709,6 +714,43 @@ def test_cli_excite(label, args, field, paths, capsys):
 @pytest.mark.parametrize("label, args, field", CLI_IDENTIFY, ids=ids(CLI_IDENTIFY))
 def test_cli_identify(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "identify", args), field)
+
+
+@pytest.fixture(scope="module")
+def log_paths(tmp_path_factory):
+    """CSV logs (2 s of three sines on the rigid plant, every channel) with one defect each."""
+    from omnictrl.identification import Log, record
+    from omnictrl.plants import RigidPlant
+
+    root = tmp_path_factory.mktemp("logs")
+    t = np.arange(200) * 0.01
+    tau = 0.25 * np.sin(2 * np.pi * np.array([0.7, 1.1, 1.7]) * t[:, None] + np.array([0.0, 1.0, 2.0]))
+    log = record(RigidPlant(oc.RobotParams()), tau, 0.01, noise={"wheel_angles": 1e-3, "wheel_speeds": 1e-2, "gyro": 1e-3, "pose": 1e-3})
+    undeclared = {k: v for k, v in log.meta.items() if k != "dt"}
+    chans = {c: getattr(log, c) for c in ("wheel_speeds", "gyro", "pose")}
+    th = log.wheel_angles.copy()
+    th[57:, 1] += 2 * np.pi * 32
+    out = {}
+    for name, lg in {
+        "good": log,
+        "tenths": Log(log.t * 10, log.tau, log.wheel_angles, meta=log.meta, **chans),
+        "tenths_angles_only": Log(log.t * 10, log.tau, log.wheel_angles, meta=undeclared),
+        "tenths_undeclared": Log(log.t * 10, log.tau, log.wheel_angles, meta=undeclared, **chans),
+        "tenx_undeclared": Log(log.t * 0.1, log.tau, log.wheel_angles, meta=undeclared, **chans),
+        "huge_torques": Log(log.t, log.tau * 1e6, log.wheel_angles, meta=log.meta, **chans),
+        "angle_jump": Log(log.t, log.tau, th, meta=log.meta, **chans),
+    }.items():
+        out[name] = lg.to_csv(root / f"{name}.csv")
+    lines = out["good"].read_text().splitlines()  # line 1 the '# omnictrl log' comment, 2 the header (14 columns)
+    for name, row in (("extra_cell", lines[8] + ",0.5"), ("missing_cell", lines[8].rsplit(",", 1)[0])):
+        out[name] = root / f"{name}.csv"
+        out[name].write_text("\n".join(lines[:8] + [row] + lines[9:]) + "\n")
+    return out
+
+
+@pytest.mark.parametrize("label, args, field", CLI_IDENTIFY_LOGS, ids=ids(CLI_IDENTIFY_LOGS))
+def test_cli_identify_bad_logs(label, args, field, paths, log_paths, capsys):
+    cli_refuses(capsys, _argv(paths | log_paths, "identify", args), field)
 
 
 def test_cli_user_error_leaves_no_new_out_folder(paths, tmp_path, capsys):

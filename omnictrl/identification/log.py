@@ -117,6 +117,11 @@ class Log:
         channel to noise standard deviation, in the channel's units) sets the weights of the
         identification (:data:`DEFAULT_STD` for a channel it omits).
 
+    Attributes
+    ----------
+    lines : integer array, shape (K,), or None
+        The file line of each row, for a log read by :meth:`from_csv` (messages name it).
+
     Raises
     ------
     ConfigError
@@ -182,6 +187,8 @@ class Log:
         if meta is not None and not isinstance(meta, Mapping):
             raise ConfigError.field("meta", V.shown(meta), "a mapping (dict) or None")
         self.meta: dict[str, Any] = dict(meta or {})
+        #: File line of each row (from_csv), for messages; None otherwise.
+        self.lines: np.ndarray | None = None
         std = self.meta.get("std", {})
         if not isinstance(std, Mapping) or set(std) - set(CHANNELS):
             raise ConfigError.field("meta['std']", V.shown(std), f"a mapping from channels {list(CHANNELS)} to noise standard deviations")
@@ -208,6 +215,10 @@ class Log:
     def duration(self) -> float:
         """``t[-1] - t[0]`` (s)."""
         return float(self.t[-1] - self.t[0])
+
+    def row_text(self, k: int) -> str:
+        """``"row k"``, with its file line when the log was read from CSV: ``"row 7 (line 9)"``."""
+        return f"row {k}" if self.lines is None else f"row {k} (line {int(self.lines[k])})"
 
     @property
     def name(self) -> str:
@@ -372,9 +383,10 @@ class Log:
         Raises
         ------
         ConfigError
-            A missing or unknown column, a unit not known, a cell that is not a number, NaN,
-            time that does not increase: one line naming the column and the row (data rows
-            count from 0; the file line is given too).
+            A missing or unknown column, a unit not known, a row with more or fewer cells than
+            the header has columns, a cell that is not a number, NaN, time that does not
+            increase: one line naming the column and the row (data rows count from 0; the file
+            line is given too).
         """
         text = V.input_file("log file", path, what="CSV file")
         p = Path(path)
@@ -392,13 +404,27 @@ class Log:
                     k, _, v = part.partition("=")
                     note[k] = v
             body_start += 1
-        rows = list(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
+        # Every row with its line in the file (1-based); blank lines carry nothing and are skipped.
+        rows, line_of = [], []
+        reader = csv.reader(io.StringIO("\n".join(lines[body_start:])))
+        for row in reader:
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
+            rows.append(row)
+            line_of.append(body_start + reader.line_num)
         if not rows:
             raise ConfigError.field(f"{where}", "no header row", "a CSV with a header row and data rows")
         header = [h.strip() for h in rows[0]]
         data = rows[1:]
+        lines_no = line_of[1:]
         if len(data) < 3:
             raise ConfigError.field(f"{where}: rows", len(data), "at least 3 data rows")
+        # A row with a cell too many or too few has its cells under the wrong columns (a torque
+        # read as an angle): refused, not guessed.
+        for k, row in enumerate(data):
+            if len(row) != len(header):
+                raise ConfigError.field(f"{where}: line {lines_no[k]} (data row {k})", f"{len(row)} cells",
+                                        f"{len(header)} cells, one per column of the header (line {line_of[0]})")
         spec = dict(columns or {})
         defaults = {"t": "t[s]", "gyro": "gyro[rad/s]", "X": "X[m]", "Y": "Y[m]", "phi": "phi[rad]"}
         n = 0
@@ -440,18 +466,18 @@ class Log:
             j = head_ix[name]
             out = np.empty(K)
             for k, row in enumerate(data):
-                cell = row[j].strip() if j < len(row) else ""
+                cell = row[j].strip()
                 if cell == "":
                     if not allow_missing:
-                        raise ConfigError.field(f"{where}: column {name!r} row {k} (line {body_start + k + 2})", "an empty cell", "a finite number")
+                        raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", "an empty cell", "a finite number")
                     out[k] = math.nan
                     continue
                 try:
                     v = float(cell)
                 except ValueError:
-                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {body_start + k + 2})", cell, "a number") from None
+                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", cell, "a number") from None
                 if not math.isfinite(v) and not (allow_missing and math.isnan(v)):
-                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {body_start + k + 2})", v, "a finite number")
+                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", v, "a finite number")
                 out[k] = v * factor
             return out
 
@@ -459,7 +485,7 @@ class Log:
         d = np.diff(t)
         if np.any(d <= 0):
             k = int(np.argmax(d <= 0)) + 1
-            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {body_start + k + 2})", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
+            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {lines_no[k]})", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
         tau = np.column_stack([get(f"tau{i}", True) for i in range(1, n + 1)])
         use_counts = any(f"counts{i}" in spec for i in range(1, n + 1)) or (
             not any(f"theta{i}" in spec for i in range(1, n + 1)) and "counts1" in head_ix and column("theta1", "rad") not in head_ix
@@ -493,9 +519,11 @@ class Log:
             m["std"] = {k: (v[0] if len(v) == 1 else v) for k, v in std.items()}
         m |= dict(meta or {})
         try:
-            return cls(t, tau, angles, meta=m, **kw)
+            log = cls(t, tau, angles, meta=m, **kw)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+        log.lines = np.asarray(lines_no, dtype=np.int64)
+        return log
 
 
 def record(
