@@ -610,6 +610,8 @@ CLI_IDENTIFY = [
 CLI_IDENTIFY_LOGS = [
     ("row with a cell too many", ["{extra_cell}"], "line 9 (data row 6) = '15 cells': must be 14 cells"),
     ("row with a cell missing", ["{missing_cell}"], "line 9 (data row 6) = '13 cells': must be 14 cells"),
+    ("torques x1e6", ["{huge_torques}"], "column tau2 row 0 (line 3) = 210368 N m"),
+    ("wheel angle jump", ["{angle_jump}"], "column theta2 row 56 (line 59)"),
 ]
 URL = "udp://127.0.0.1:5600"  # nothing is sent: every row is refused before the link opens
 CLI_RUN = [
@@ -849,6 +851,9 @@ IDENTIFICATION = [
     ("log time nan", lambda: oc.Log([0.0, NAN, 0.02], np.zeros((3, 3)), np.zeros((3, 3))), "column t row 1"),
     ("log torque inf", lambda: oc.Log(_T5, np.where(np.eye(5, 3) > 0, INF, 0.0), np.zeros((5, 3))), "column tau[0] row 0"),
     ("log both angles and counts", lambda: oc.Log(_T5, np.zeros((5, 3)), np.zeros((5, 3)), counts=np.zeros((5, 3), int), counts_per_rev=100), "wheel_angles/counts"),
+    ("identify torques x1e6", lambda: oc.identify(ROBOT, oc.Log(_T5, LOG.tau * 1e6, LOG.wheel_angles)), "column tau1 row 0 = 100000 N m"),
+    ("identify wheel angle jump", lambda: oc.identify(ROBOT, oc.Log(_T5, LOG.tau, LOG.wheel_angles + np.where(_T5[:, None] > 0.015, 1e3, 0.0))),
+     "column theta1 row 1"),
 ]
 
 

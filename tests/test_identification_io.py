@@ -1,18 +1,20 @@
-"""Identification's inputs under stress (issue 21): ragged CSV rows. Short logs (2 s at 100 Hz) on
-the rigid plant keep every identification here to about a second."""
+"""Identification's inputs under stress (issue 21): ragged CSV rows, gaps in the time stamps,
+absurd magnitudes, solves that overflow. Short logs (2 s at 100 Hz) on the rigid plant keep
+every identification here to about a second."""
 
 from __future__ import annotations
 
 import functools
 import importlib
+import json
 import os
 
 import numpy as np
 import pytest
 
 import omnictrl as oc
-from omnictrl.errors import ConfigError
-from omnictrl.identification import Log, record
+from omnictrl.errors import ConfigError, SolverFailed
+from omnictrl.identification import Log, identify, record
 from omnictrl.plants import RigidPlant
 
 TRUTH = oc.RobotParams(friction=0.02)
@@ -74,3 +76,60 @@ def test_from_csv_names_the_file_line_of_a_bad_cell_after_blank_lines(tmp_path):
     _one_line(lambda: Log.from_csv(tmp_path / "bad.csv"), "column 'tau1[N m]' row 7 (line 11)")
     back = Log.from_csv(tmp_path / "log.csv")
     assert back.row_text(0) == "row 0 (line 3)"
+
+
+# ------------------------------------------------------------------------------ gaps
+def test_a_log_with_a_gap_is_split_there_and_identifies_as_the_intact_one(tmp_path):
+    """A 1 s logger drop-out (before: every RK4 interval split as finely as the gap needed, the
+    solve ran into its time limit). Now the log is split at the gap: no step spans it, the part
+    after it starts from its own fitted state, and the noise-free log still gives the truth."""
+    log = _log()
+    t = log.t.copy()
+    t[121:] += 1.0
+    gap = _variant(log, t=t, meta=log.meta | {"name": "gap"})
+    assert gap.gaps() == [(120, pytest.approx(1.2), pytest.approx(1.01))]
+    ident = identify(PRIOR, gap)
+    assert ident.converged, ident.message
+    for nm in ("m", "Iz", "J", "friction"):
+        assert ident.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-6), nm
+    assert ident.gaps == [{"log": "gap", "use": "estimation", "row": 120, "t [s]": pytest.approx(1.2), "gap [s]": pytest.approx(1.01)}]
+    assert "1 gap in the time stamps" in ident.message and 121 in ident.predictions[0]["starts"]
+    ident.write(tmp_path, figures=False)
+    assert "Gaps in the time stamps" in (tmp_path / "report.md").read_text()
+    assert json.loads((tmp_path / "summary.json").read_text())["gaps"][0]["row"] == 120
+    # The same with simulation error: each gap-free stretch from one initial state.
+    sim = identify(PRIOR, gap, method="simulation-error")
+    assert sim.converged and sorted(sim.predictions[0]["starts"]) == [0, 121]
+
+
+def test_segments_never_cross_a_break():
+    assert identify_module._segments(10, 4) == [(0, 4), (4, 6)]
+    assert identify_module._segments(12, 4, [3]) == [(0, 3), (3, 4), (7, 5)]
+    assert identify_module._segments(10, None, [3, 4]) == [(0, 3), (3, 1), (4, 6)]
+
+
+# ------------------------------------------------------------------------------ magnitudes
+def test_absurd_torques_and_wheel_angle_jumps_are_refused_naming_column_and_row():
+    log = _log()
+    _one_line(lambda: identify(PRIOR, _variant(log, tau=log.tau * 1e6)), "column tau2 row 0 = 210368 N m", "100x the robot's torque limit")
+    th = log.wheel_angles.copy()
+    th[57:, 1] += 2 * np.pi * 32  # a 16-bit counter of a 2048-count encoder that wrapped
+    jump = Log(log.t, log.tau, th, meta=log.meta)
+    _one_line(lambda: identify(PRIOR, jump), "column theta2 row 56", "wrapped")
+
+
+def test_a_prediction_that_overflows_is_a_clear_error_not_a_linalg_crash():
+    """Torques a robot with (absurdly) large limits may give, on a prior that cannot carry them:
+    the RK4 prediction overflows. Before: ``LinAlgError: SVD did not converge`` and a LAPACK
+    line on stderr."""
+    log = _log()
+    big = PRIOR.replace(limits=oc.Limits(tau_max=1e9, omega_max=1e9))
+    _one_line(lambda: identify(big, _variant(log, tau=log.tau * 1e6)), "not finite", "units", error=SolverFailed)
+
+
+def test_a_linear_algebra_failure_is_a_clear_error(monkeypatch):
+    def broken(*args, **kwargs):
+        raise np.linalg.LinAlgError("SVD did not converge in Linear Least Squares")
+
+    monkeypatch.setattr(identify_module.np.linalg, "eigh", broken)
+    _one_line(lambda: identify(PRIOR, _log()), "linear algebra on the fit failed", "SVD did not converge", error=SolverFailed)

@@ -10,6 +10,8 @@ residuals are the measurements minus the predictions, each divided by its channe
 standard deviation (:meth:`Log.std`); the loss is their sum of squares (``"l2"``) or a smooth
 Huber loss (``"huber"``, outliers count linearly beyond ``huber`` standard deviations).
 
+A log is split at gaps in its time stamps (each part from its own initial state, as a segment).
+
 IPOPT solves it within bounds from physics (m, Iz > 0; J, friction, coulomb, yaw_damping >= 0) and is bounded in
 iterations and wall time; its Hessian is the Gauss-Newton one ``J^T J`` (exact at a zero
 residual, and the Fisher information of the estimate; with the Huber loss ``J^T rho'' J``,
@@ -32,13 +34,13 @@ import casadi as ca
 import numpy as np
 
 from .. import validation as V
-from ..errors import ConfigError
+from ..errors import ConfigError, SolverFailed
 from ..fileio import write_json, write_text
 from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import RobotParams
 from ._model import PARAMS, UNITS, n_params, param_vector, segment_function, state_size
-from .log import Log, _as_logs
+from .log import GAP_FACTOR, Log, _as_logs
 
 __all__ = ["identify", "Identification", "ESTIMABLE", "Z95"]
 
@@ -60,6 +62,10 @@ HUBER_START_ITER = 25
 #: Longest median sample period of a log (s): the dynamics change within a second, and a
 #: longer period is almost always a time column in the wrong unit (milliseconds read as s).
 MAX_PERIOD = 0.5
+#: A log's torques, wheel speeds or wheel-angle rates beyond this many times the prior's limits
+#: (``tau_max``, ``omega_max``) are refused: no robot near the prior gives them (a torque column
+#: in mN m read as N m is 1000x), and the model's prediction would overflow.
+PLAUSIBLE = 100.0
 #: Units of each log channel's columns (reports).
 CHANNEL_UNITS = {"wheel_angles": "rad", "wheel_speeds": "rad/s", "gyro": "rad/s", "pose": "m, m, rad"}
 #: ``noise="estimate"``: at most this many re-weighted solves; they stop when no channel's
@@ -85,13 +91,20 @@ class _LogData:
     sscale: np.ndarray  # (ns,)
 
 
-def _segments(K: int, L: int) -> list[tuple[int, int]]:
-    """Segments ``(start, length)`` of ``L`` rows covering ``0..K-1``; the remainder joins the last."""
-    L = min(L, K)
-    S = max(1, K // L)
-    segs = [(j * L, L) for j in range(S)]
-    a, l0 = segs[-1]
-    segs[-1] = (a, K - a)
+def _segments(K: int, L: int | None, breaks: Sequence[int] = ()) -> list[tuple[int, int]]:
+    """Segments ``(start, length)`` of ``L`` rows (None: as long as possible) covering
+    ``0..K-1`` and never across a break (a row that starts a new stretch after a gap); in each
+    stretch the remainder joins its last segment."""
+    segs: list[tuple[int, int]] = []
+    edges = [0, *breaks, K]
+    for a0, a1 in zip(edges[:-1], edges[1:], strict=True):
+        n = a1 - a0
+        Lr = n if L is None else min(L, n)
+        S = max(1, n // Lr)
+        part = [(a0 + j * Lr, Lr) for j in range(S)]
+        a, _ = part[-1]
+        part[-1] = (a, a1 - a)
+        segs += part
     return segs
 
 
@@ -116,7 +129,7 @@ def _prepare(params: RobotParams, log: Log, L: int | None, std: dict | None = No
         Ys.append(np.where(np.isfinite(a), a, 0.0))
         Ws.append(w)
     Y, W = np.vstack(Ys), np.vstack(Ws)
-    segs = _segments(K, K if L is None else L)
+    segs = _segments(K, L, [k + 1 for k, _, _ in log.gaps()])
     by_len: dict[int, list[int]] = {}
     for a, ln in segs:
         by_len.setdefault(ln, []).append(a)
@@ -265,10 +278,14 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
     parameters, so a re-weighted solve reuses the built solver)."""
     data, subs = [], []
     for i, lg in enumerate(logs):
-        dt = float(np.median(np.diff(lg.t)))
+        dt = lg.period
         L = None if segment is None else max(3, int(round(segment / dt)))
         data.append(_prepare(params, lg, L, None if stds is None else stds[i]))
-        subs.append(max(1, math.ceil(float(np.max(np.diff(lg.t))) / max_step - 1e-9)))
+        # RK4 steps per interval, from the longest interval a segment integrates over (a gap
+        # is not integrated: the log is split there).
+        h = np.diff(lg.t)
+        h = h[h <= GAP_FACTOR * dt]
+        subs.append(max(1, math.ceil(float(np.max(h, initial=dt)) / max_step - 1e-9)))
     P0 = param_vector(params, n_params(params, est))
     pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS[:P0.size])])
     key = _structure_key(params, data, est, loss, delta, subs, tuple(sorted(opts.items())))
@@ -310,7 +327,15 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
     wall = time.perf_counter() - t0
     x = np.asarray(sol["x"]).ravel()
     e, Jm = evaluate(x, p)
-    return {"x": x, "e": np.asarray(e).ravel(), "J": np.asarray(ca.DM(Jm).full()), "stats": stats, "wall": wall,
+    e, Jm = np.asarray(e).ravel(), np.asarray(ca.DM(Jm).full())
+    if not (np.isfinite(x).all() and np.isfinite(e).all() and np.isfinite(Jm).all()):
+        # An overflowing prediction (a log or prior far off in its units): no statistics exist.
+        why = _status(stats, opts["max_iter"], opts["time_limit"])[2]
+        raise SolverFailed(
+            f"identify: the model's prediction of the log(s) {[lg.name for lg in logs]} is not finite (NaN or an overflow) where "
+            f"IPOPT ended ({why.split(':')[0]}): check the logs' units (t in s, torques in N m, angles in rad) against the "
+            "prior parameters (verbose=True or -v shows IPOPT's iterations)")
+    return {"x": x, "e": e, "J": Jm, "stats": stats, "wall": wall,
             "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs, "lb": lb, "ub": ub}
 
 
@@ -490,6 +515,10 @@ class Identification:
     solves : int
         IPOPT solves: 1, or with ``noise="estimate"`` 1 at the declared levels plus the
         re-weighted ones (``iterations`` and ``solve_time`` are summed over them).
+    gaps : list of dict
+        The gaps in the logs' time stamps (intervals longer than
+        :data:`~omnictrl.identification.log.GAP_FACTOR` times the median period), where each log
+        was split: ``{"log", "use", "row", "t [s]", "gap [s]"}`` (the gap starts after ``t``).
     """
 
     params: RobotParams
@@ -524,6 +553,7 @@ class Identification:
     noise_declared: list = field(default_factory=list)
     solves: int = 1
     at_bound: list = field(default_factory=list)
+    gaps: list = field(default_factory=list)
 
     def noise_note(self) -> str:
         """What the residual std says, and that the intervals are scaled by it (one line)."""
@@ -597,6 +627,7 @@ class Identification:
             "identifiable": self.identifiable, "refused": self.refused, "combinations": self.combinations,
             "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
             "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves, "at bound": self.at_bound,
+            "gaps": self.gaps,
             "noise std": [{"log": self.predictions[i]["log"].name if i < len(self.predictions) else str(i),
                            "channels": {ch: {"unit": CHANNEL_UNITS[ch], "declared": dv[ch], "used": lv[ch]} for ch in lv}}
                           for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False))],
@@ -655,7 +686,15 @@ class Identification:
         out += ["", "## Correlation", "", "| | " + " | ".join(self.estimate) + " |", "|---" * (len(self.estimate) + 1) + "|"]
         for i, a in enumerate(self.estimate):
             out.append(f"| {a} | " + " | ".join("" if not math.isfinite(self.correlation[i, j]) else f"{self.correlation[i, j]:+.3f}" for j in range(len(self.estimate))) + " |")
-        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", self.segments_note() + ".", "", "| log | use | NRMSE % |", "|---|---|---|"]
+        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", self.segments_note() + ".", ""]
+        if self.gaps:
+            out += ["Gaps in the time stamps (longer than "
+                    f"{GAP_FACTOR:g} median sample periods): what the robot did in them is not in the log, so each log is split there "
+                    "and the part after a gap is predicted from its own fitted initial state.", "",
+                    "| log | use | after t [s] | row | gap [s] |", "|---|---|---|---|---|"]
+            out += [f"| {g['log']} | {g['use']} | {g['t [s]']:.6g} | {g['row']} | {g['gap [s]']:.4g} |" for g in self.gaps]
+            out.append("")
+        out += ["| log | use | NRMSE % |", "|---|---|---|"]
         for use in ("estimation", "validation", "validation, prior"):
             for f in self.fit.get(use, []):
                 out.append(f"| {f['log']} | {use.replace('validation, prior', 'validation, the prior model')} | {f['NRMSE %']:.4g} |")
@@ -790,9 +829,12 @@ def identify(
         Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
         the same way, with the identified parameters and its own free initial states).
     max_iter : int
-        IPOPT iteration limit.
+        IPOPT iteration limit of each solve.
     time_limit : float
-        IPOPT wall-time limit (s).
+        IPOPT wall-time (and CPU-time) limit of each solve (s); with ``loss="huber"`` its
+        first, reweighted phase has half of it on top. ``identify`` runs at most 1 solve
+        (``noise="declared"``) or 5 (``"estimate"``), plus 2 with validation logs, so it ends
+        within that many time limits plus building the model and the predictions.
     tol : float
         IPOPT tolerance.
     max_step : float
@@ -812,7 +854,21 @@ def identify(
     Raises
     ------
     ConfigError
-        Bad arguments, logs that do not match the robot's wheels, or a log without excitation.
+        Bad arguments, logs that do not match the robot's wheels, a log without excitation, a
+        sample period beyond :data:`MAX_PERIOD`, torques, wheel speeds or wheel-angle rates beyond
+        :data:`PLAUSIBLE` times the prior's limits: one line naming the log, the column and the
+        row (and the file line of a CSV log).
+    SolverFailed
+        The model's prediction is not finite where IPOPT ended (NaN, an overflow), or the
+        linear algebra of the statistics fails: one line saying what to check.
+
+    Notes
+    -----
+    A log with gaps in its time stamps (an interval longer than
+    :data:`~omnictrl.identification.log.GAP_FACTOR` = 2.5 median periods: a logger drop-out)
+    is split there: what the robot did during a gap is not in the log, so the part after it is
+    predicted from its own fitted initial state, as a multiple-shooting segment is (with either
+    method), and no RK4 step spans the gap. ``Identification.gaps`` lists them.
     """
     prior = robot.params if isinstance(robot, OmniRobot) else robot
     if not isinstance(prior, RobotParams):
@@ -845,50 +901,131 @@ def identify(
     vlogs = [] if validate is None else _as_logs(validate, "validate")
     for nm, group in (("logs", logs), ("validate", vlogs)):
         for i, lg in enumerate(group):
-            if lg.n != prior.n_wheels:
-                raise ConfigError.field(f"{nm}[{i}] wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
-            lg.check_excitation(f"{nm}[{i}]")
-            period = float(np.median(np.diff(lg.t)))
-            if period > MAX_PERIOD:
-                raise ConfigError.field(f"{nm}[{i}] ({lg.name!r}) sample period (s)", float(f"{period:.4g}"),
-                                        f"at most {MAX_PERIOD:g} s (a robot log is sampled faster; a time column in milliseconds "
-                                        "needs its unit: columns={'t': [name, 'ms']}, --columns '{\"t\": [name, \"ms\"]}')")
-            if segment is not None and method == "multiple-shooting" and lg.duration < 2 * float(np.median(np.diff(lg.t))):
+            _check_log(lg, prior, f"{nm}[{i}]")
+            if segment is not None and method == "multiple-shooting" and lg.duration < 2 * lg.period:
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
     seg = segment if method == "multiple-shooting" else None
     opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
-    ne = len(est)
-    idx = [PARAMS.index(nm) for nm in est]
+    gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
+            for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
+    for g in gaps:
+        _progress.info("identify: log %r has a %.3g s gap in its time stamps after t = %.6g s (row %d): split there",
+                       g["log"], g["gap [s]"], g["t [s]"], g["row"])
     _progress.info("identify %s from %d log(s), %d samples (%s%s): building and solving at the declared noise", ",".join(est),
                    len(logs), sum(lg.rows for lg in logs), method, "" if seg is None else f", {seg:g} s segments")
-    raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
-    wall, levels, solves = raw["wall"], None, 1
-    iters = int(raw["stats"].get("iter_count", 0))
-    _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
-    if noise == "estimate":
-        # Iteratively re-weighted: each channel weighted by its own residual level (the
-        # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
-        for _ in range(NOISE_ITER):
-            if not _status(raw["stats"], max_iter, time_limit)[1]:
-                break
-            new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
-            if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
-                                          for a, b in zip(new, levels, strict=True) for ch in a):
-                break
-            levels = new
-            worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(levels, logs, strict=True) for ch in a)
-            _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
-            raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=levels)
-            wall, solves = wall + raw["wall"], solves + 1
-            iters += int(raw["stats"].get("iter_count", 0))
-            _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
-                           int(raw["stats"].get("iter_count", 0)), raw["wall"])
+    return _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, gaps, method, coulomb, max_relative_std)
+
+
+def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, gaps, method, coulomb, max_relative_std):
+    """The solves of :func:`identify` (its arguments checked) and the result."""
+    idx = [PARAMS.index(nm) for nm in est]
+    max_iter, time_limit = opts["max_iter"], opts["time_limit"]
+    try:
+        raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
+        wall, levels, solves = raw["wall"], None, 1
+        iters = int(raw["stats"].get("iter_count", 0))
+        _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
+        if noise == "estimate":
+            # Iteratively re-weighted: each channel weighted by its own residual level (the
+            # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
+            for _ in range(NOISE_ITER):
+                if not _status(raw["stats"], max_iter, time_limit)[1]:
+                    break
+                new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
+                if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
+                                              for a, b in zip(new, levels, strict=True) for ch in a):
+                    break
+                worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(new, logs, strict=True) for ch in a)
+                _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
+                nxt = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=new)
+                raw, levels = nxt, new  # only a finished solve replaces the last one
+                wall, solves = wall + raw["wall"], solves + 1
+                iters += int(raw["stats"].get("iter_count", 0))
+                _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
+                               int(raw["stats"].get("iter_count", 0)), raw["wall"])
+        result = _result(prior, logs, est, raw, levels, noise, solves, iters, wall, max_iter, time_limit, max_relative_std,
+                         method, loss, coulomb, seg, gaps)
+        if vlogs:
+            _validate(result, prior, raw, idx, vlogs, seg, huber, max_step, opts)
+    except np.linalg.LinAlgError as exc:
+        raise SolverFailed(f"identify: linear algebra on the fit failed ({_one_line(exc)}): the logs or the prior are far off in their "
+                           "units (t in s, torques in N m, angles in rad), or the logs do not excite the robot") from None
+    return result
+
+
+def _validate(result: Identification, prior: RobotParams, raw: dict, idx: list[int], vlogs: list[Log], seg: float | None,
+              huber: float, max_step: float, opts: dict) -> None:
+    """Predict the validation logs with the identified and with the prior parameters (two
+    solves, each with its own free initial states): ``result.fit``, ``result.predictions``."""
+    _progress.info("identify: predicting %d validation log(s)", len(vlogs))
+    Pest = _estimates(raw, idx)
+    est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
+    vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+    vp = _predictions(est_fixed, vraw, vraw["P0"])
+    for pr in vp:
+        pr["use"] = "validation"
+    result.fit["validation"] = [_nrmse(pr) for pr in vp]
+    result.predictions += vp
+    # The same validation with the prior's parameters: what the identification changed.
+    praw = _solve(prior, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+    result.fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
+    """Refuse a log that cannot be identified on: wheels that are not the robot's, no
+    excitation, a sample period beyond :data:`MAX_PERIOD`, magnitudes no robot near the prior
+    gives (:data:`PLAUSIBLE`)."""
+    if lg.n != prior.n_wheels:
+        raise ConfigError.field(f"{where} wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
+    lg.check_excitation(where)
+    period = lg.period
+    if period > MAX_PERIOD:
+        raise ConfigError.field(f"{where} ({lg.name!r}) sample period (s)", float(f"{period:.4g}"),
+                                f"at most {MAX_PERIOD:g} s (a robot log is sampled faster; a time column in milliseconds "
+                                "needs its unit: columns={'t': [name, 'ms']}, --columns '{\"t\": [name, \"ms\"]}')")
+    lim = prior.limits
+    ok = np.diff(lg.t) <= GAP_FACTOR * period
+    rate = (np.diff(lg.wheel_angles, axis=0) / np.diff(lg.t)[:, None])[ok]
+    rows = np.flatnonzero(ok)
+    checks = [("tau", "N m", lg.tau, np.arange(lg.rows), lim.tau_max, "the robot's torque limit tau_max", "'mN m'"),
+              ("theta", "rad/s", rate, rows, lim.omega_max, "the robot's wheel-speed limit omega_max (the wheel angles' rate from "
+               "row k to k + 1: a jump, e.g. an encoder counter that wrapped?)", "'deg'")]
+    if lg.wheel_speeds is not None:
+        checks.append(("omega", "rad/s", lg.wheel_speeds, np.arange(lg.rows), lim.omega_max, "the robot's wheel-speed limit omega_max",
+                       "'rpm'"))
+    for col, unit, a, rws, limit, what, hint in checks:
+        if not math.isfinite(limit):
+            continue
+        big = np.abs(np.nan_to_num(a)) > PLAUSIBLE * limit
+        if big.any():
+            r, j = np.argwhere(big)[0]
+            k = int(rws[r])
+            raise ConfigError(
+                f"{where} ({lg.name!r}): column {col}{j + 1} {lg.row_text(k)} = {float(a[r, j]):.6g} {unit}: must be at most "
+                f"{PLAUSIBLE:g}x {what} = {limit:g} {unit}, more than such a robot gives: a column in another unit? "
+                f"(give it: columns={{'{col}{j + 1}': [name, {hint}]}}) or the prior's limits")
+
+
+def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict, levels: list | None, noise: str, solves: int,
+            iters: int, wall: float, max_iter: int, time_limit: float, max_relative_std: float, method: str, loss: str,
+            coulomb: bool, seg: float | None, gaps: list[dict]) -> Identification:
+    """The Identification of a finished estimation solve ``raw`` (statistics, refusals, fit on
+    the estimation logs; no validation)."""
+    ne = len(est)
+    idx = [PARAMS.index(nm) for nm in est]
     status, converged, message = _status(raw["stats"], max_iter, time_limit)
     if noise == "estimate" and levels is None:
         noise = "declared"
         message += " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)"
     elif solves > 1:
         message += f" (the last of {solves} solves: 1 at the declared noise, {solves - 1} re-weighted by the estimated noise)"
+    if gaps:
+        message += (f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the time stamps, the longest "
+                    f"{max(g['gap [s]'] for g in gaps):.3g} s: each log split there, each part predicted from its own fitted state)")
     Pest = _estimates(raw, idx)
     theta = Pest[idx]
     # An estimate on its physical lower bound (e.g. J = 0, friction = 0): the data push it
@@ -965,18 +1102,6 @@ def identify(
     for pr in preds:
         pr["use"] = "estimation"
     fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
-    if vlogs:
-        _progress.info("identify: predicting %d validation log(s)", len(vlogs))
-        est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
-        vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
-        vp = _predictions(est_fixed, vraw, vraw["P0"])
-        for pr in vp:
-            pr["use"] = "validation"
-        fit["validation"] = [_nrmse(pr) for pr in vp]
-        preds += vp
-        # The same validation with the prior's parameters: what the identification changed.
-        praw = _solve(prior, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
-        fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
     return Identification(
         params=ident_params, estimate=est, values=values, std=stds, intervals=intervals, covariance=cov, correlation=corr,
         identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
@@ -985,4 +1110,5 @@ def identify(
         scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
         noise=noise, noise_std=[{ch: (lg.std(ch) if levels is None else levels[i][ch]).tolist() for ch in lg.channels} for i, lg in enumerate(logs)],
         noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs], at_bound=at_bound,
+        gaps=gaps,
     )

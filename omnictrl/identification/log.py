@@ -29,7 +29,7 @@ from .. import validation as V
 from ..errors import ConfigError
 from ..fileio import column, savez, write_csv
 
-__all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS"]
+__all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS", "GAP_FACTOR"]
 
 #: The measured channels a log may hold, in the order of a CSV's columns.
 CHANNELS = ("wheel_angles", "wheel_speeds", "gyro", "pose")
@@ -47,6 +47,13 @@ UNITS = {
     "rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2.0 * math.pi / 60.0, "rev/s": 2.0 * math.pi,
     "m": 1.0, "mm": 1e-3, "cm": 1e-2, "1": 1.0,
 }
+
+
+#: An interval between time stamps longer than this many times the log's median sample period is
+#: a gap (a logger drop-out): what the robot did in it is not in the log, so the identification
+#: splits the log there (each part predicted from its own fitted initial state). One missed
+#: sample (2x) is not a gap: its torque row is held over both periods.
+GAP_FACTOR = 2.5
 
 
 def _units_text() -> str:
@@ -215,6 +222,17 @@ class Log:
     def duration(self) -> float:
         """``t[-1] - t[0]`` (s)."""
         return float(self.t[-1] - self.t[0])
+
+    @property
+    def period(self) -> float:
+        """The sample period (s): the median of the time-stamp differences."""
+        return float(np.median(np.diff(self.t)))
+
+    def gaps(self) -> list[tuple[int, float, float]]:
+        """The gaps in the time stamps: ``(k, t[k], t[k + 1] - t[k])`` (row, s, s) for every
+        interval longer than :data:`GAP_FACTOR` times :attr:`period`."""
+        d = np.diff(self.t)
+        return [(int(k), float(self.t[k]), float(d[k])) for k in np.flatnonzero(d > GAP_FACTOR * self.period)]
 
     def row_text(self, k: int) -> str:
         """``"row k"``, with its file line when the log was read from CSV: ``"row 7 (line 9)"``."""
