@@ -851,7 +851,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
     V.output_dir("--out", args.out)
     robot = _robot(args)
-    read = {"columns": args.columns, "counts_per_rev": args.counts_per_rev}
+    read = {"columns": args.columns, "counts_per_rev": args.counts_per_rev, "dt": args.dt}
     logs = [Log.from_csv(path, **read) for path in args.logs]
     val = [Log.from_csv(path, **read) for path in (args.validate or [])]
     ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
@@ -1270,6 +1270,9 @@ def _add_identify_command(sub: argparse._SubParsersAction) -> None:
                         "'{\"t\": [\"time\", \"ms\"], \"tau1\": \"cmd_a\", \"counts1\": \"enc_a\"}' (every log and --validate log)")
     p.add_argument("--counts-per-rev", type=_checked(V.integer, int, minimum=1), default=None,
                    help="encoder counts per wheel revolution, for logs holding counts1 ... without an '# omnictrl log' line stating it")
+    p.add_argument("--dt", type=_POS, default=None,
+                   help="the sample period the logs were recorded at (s): a log whose time stamps disagree with it by more than "
+                        "10 %% is refused (a time column in another unit); default: the dt of an '# omnictrl log' line, else unchecked")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate, among m, Iz, J, friction, yaw_damping (a viscous yaw torque -d omega on the body, N m s/rad)")
     p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")

@@ -605,11 +605,16 @@ CLI_IDENTIFY = [
     ("noise unknown", ["{file}", "--noise", "auto"], "--noise"),
     ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
     ("method unknown", ["{file}", "--method", "kalman"], "--method"),
+    ("dt 0", ["{file}", "--dt", "0"], "--dt"),
 ]
 # Logs that omnictrl identify refuses (issue 21): one line, before any solve.
 CLI_IDENTIFY_LOGS = [
     ("row with a cell too many", ["{extra_cell}"], "line 9 (data row 6) = '15 cells': must be 14 cells"),
     ("row with a cell missing", ["{missing_cell}"], "line 9 (data row 6) = '13 cells': must be 14 cells"),
+    ("time in tenths of s, dt declared", ["{tenths}"], "sample period (s) = 0.1: must be the declared 0.01 s"),
+    ("time in tenths of s, --dt", ["{tenths_angles_only}", "--dt", "0.01"], "sample period (s) = 0.1: must be the declared 0.01 s"),
+    ("time in tenths of s, wheel speeds", ["{tenths_undeclared}"], "sample period (s) = 0.1: must be about 0.01 s"),
+    ("time 10x too fine, wheel speeds", ["{tenx_undeclared}"], "sample period (s) = 0.001: must be about 0.01 s"),
     ("torques x1e6", ["{huge_torques}"], "column tau2 row 0 (line 3) = 210368 N m"),
     ("wheel angle jump", ["{angle_jump}"], "column theta2 row 56 (line 59)"),
 ]
@@ -851,9 +856,13 @@ IDENTIFICATION = [
     ("log time nan", lambda: oc.Log([0.0, NAN, 0.02], np.zeros((3, 3)), np.zeros((3, 3))), "column t row 1"),
     ("log torque inf", lambda: oc.Log(_T5, np.where(np.eye(5, 3) > 0, INF, 0.0), np.zeros((5, 3))), "column tau[0] row 0"),
     ("log both angles and counts", lambda: oc.Log(_T5, np.zeros((5, 3)), np.zeros((5, 3)), counts=np.zeros((5, 3), int), counts_per_rev=100), "wheel_angles/counts"),
+    ("log meta dt 0", lambda: oc.Log(_T5, LOG.tau, LOG.wheel_angles, meta={"dt": 0}), "meta['dt']"),
+    ("log meta dt text", lambda: oc.Log(_T5, LOG.tau, LOG.wheel_angles, meta={"dt": "10ms"}), "meta['dt']"),
     ("identify torques x1e6", lambda: oc.identify(ROBOT, oc.Log(_T5, LOG.tau * 1e6, LOG.wheel_angles)), "column tau1 row 0 = 100000 N m"),
     ("identify wheel angle jump", lambda: oc.identify(ROBOT, oc.Log(_T5, LOG.tau, LOG.wheel_angles + np.where(_T5[:, None] > 0.015, 1e3, 0.0))),
      "column theta1 row 1"),
+    ("identify time 10x, dt declared", lambda: oc.identify(ROBOT, oc.Log(_T5 * 10, LOG.tau, LOG.wheel_angles, meta={"dt": 0.01})),
+     "sample period (s) = 0.1: must be the declared 0.01 s"),
 ]
 
 

@@ -1,6 +1,6 @@
-"""Identification's inputs under stress (issue 21): ragged CSV rows, gaps in the time stamps,
-absurd magnitudes, solves that overflow. Short logs (2 s at 100 Hz) on the rigid plant keep
-every identification here to about a second."""
+"""Identification's inputs under stress (issue 21): ragged CSV rows, time columns in another unit,
+gaps in the time stamps, absurd magnitudes, solves that overflow. Short logs (2 s at 100 Hz) on
+the rigid plant keep every identification here to about a second."""
 
 from __future__ import annotations
 
@@ -75,7 +75,44 @@ def test_from_csv_names_the_file_line_of_a_bad_cell_after_blank_lines(tmp_path):
     (tmp_path / "bad.csv").write_text("\n".join(lines) + "\n")
     _one_line(lambda: Log.from_csv(tmp_path / "bad.csv"), "column 'tau1[N m]' row 7 (line 11)")
     back = Log.from_csv(tmp_path / "log.csv")
-    assert back.row_text(0) == "row 0 (line 3)"
+    assert back.row_text(0) == "row 0 (line 3)" and back.meta["dt"] == 0.01  # the dt= of the comment line
+
+
+# ------------------------------------------------------------------------------ time scale
+@pytest.mark.parametrize("scale", [10.0, 0.1], ids=["tenths of s read as s", "10x too fine"])
+def test_a_time_column_in_another_unit_is_refused(scale):
+    log = _log(True)
+    t = log.t * scale
+    period = f"sample period (s) = {0.01 * scale:.4g}"
+    # Declared dt (record's, or the '# omnictrl log dt=' line): measured against expected.
+    _one_line(lambda: identify(PRIOR, _variant(log, t=t)), period, "the declared 0.01 s")
+    # Nothing declared: the wheel speeds against the wheel angles' rate ...
+    _one_line(lambda: identify(PRIOR, _variant(log, t=t, meta=_undeclared(log))), period, "about 0.01 s", "wheel speeds")
+    # ... the gyro against the pose's heading ...
+    _one_line(lambda: identify(PRIOR, _variant(log, t=t, meta=_undeclared(log), channels=("gyro", "pose"))), period, "about 0.01 s",
+              "the gyro")
+    # ... and the gyro against the yaw rate of the wheel angles (the wheel layout is known).
+    _one_line(lambda: identify(PRIOR, _variant(log, t=t, meta=_undeclared(log), channels=("gyro",))), period, "about 0.01 s",
+              "yaw rate of the wheel angles")
+
+
+def test_the_time_scale_checks_pass_real_sensor_logs():
+    """No false alarm: quantised encoders, a noisy gyro, a 10 Hz pose fix with latency, a slow log."""
+    sensors = [oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, latency=0.05)]
+    for amp in (0.25, 0.03):
+        log = record(RigidPlant(TRUTH), _sines(amp=amp), 0.01, sensors, seed=3)
+        log.check_timing()
+        identify_module._check_log(_variant(log, meta=_undeclared(log), channels=("gyro", "pose")), PRIOR, "logs[0]")
+    _log(True).check_timing()
+
+
+def test_from_csv_dt_declares_the_period(tmp_path):
+    log = _log(True)
+    _variant(log, t=log.t * 10, meta=_undeclared(log), channels=()).to_csv(tmp_path / "tenths.csv")
+    plain = Log.from_csv(tmp_path / "tenths.csv")
+    assert "dt" not in plain.meta  # nothing declared, and no channel that sees the time scale
+    _one_line(lambda: identify(PRIOR, Log.from_csv(tmp_path / "tenths.csv", dt=0.01)), "sample period (s) = 0.1", "declared 0.01 s")
+    _one_line(lambda: Log.from_csv(tmp_path / "tenths.csv", dt=0), "dt")
 
 
 # ------------------------------------------------------------------------------ gaps

@@ -855,7 +855,9 @@ def identify(
     ------
     ConfigError
         Bad arguments, logs that do not match the robot's wheels, a log without excitation, a
-        sample period beyond :data:`MAX_PERIOD`, torques, wheel speeds or wheel-angle rates beyond
+        time column in another unit than seconds (:meth:`Log.check_timing`; also the yaw rate
+        of the wheel angles against the gyro, the wheel layout taken as known), a sample period
+        beyond :data:`MAX_PERIOD`, torques, wheel speeds or wheel-angle rates beyond
         :data:`PLAUSIBLE` times the prior's limits: one line naming the log, the column and the
         row (and the file line of a CSV log).
     SolverFailed
@@ -977,8 +979,8 @@ def _one_line(exc: BaseException) -> str:
 
 def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
     """Refuse a log that cannot be identified on: wheels that are not the robot's, no
-    excitation, a sample period beyond :data:`MAX_PERIOD`, magnitudes no robot near the prior
-    gives (:data:`PLAUSIBLE`)."""
+    excitation, a time column in another unit (:meth:`Log.check_timing`), a sample period
+    beyond :data:`MAX_PERIOD`, magnitudes no robot near the prior gives (:data:`PLAUSIBLE`)."""
     if lg.n != prior.n_wheels:
         raise ConfigError.field(f"{where} wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
     lg.check_excitation(where)
@@ -1008,6 +1010,22 @@ def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
                 f"{where} ({lg.name!r}): column {col}{j + 1} {lg.row_text(k)} = {float(a[r, j]):.6g} {unit}: must be at most "
                 f"{PLAUSIBLE:g}x {what} = {limit:g} {unit}, more than such a robot gives: a column in another unit? "
                 f"(give it: columns={{'{col}{j + 1}': [name, {hint}]}}) or the prior's limits")
+    # Model-free timing checks, then the yaw rate of the wheels' kinematics (the geometry is
+    # taken as known) against the gyro.
+    lg.check_timing(where)
+    if lg.gyro is not None:
+        from .log import _rate_scale
+
+        Bt = prior.A.T / prior.r
+        yaw = np.linalg.lstsq(Bt, rate.T, rcond=None)[0][2]
+        g = 0.5 * (lg.gyro[1:] + lg.gyro[:-1])[ok]
+        scale = _rate_scale(yaw, g, float(lg.std("gyro")[0]))
+        if scale is not None:
+            raise ConfigError.field(
+                f"{where} ({lg.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
+                f"about {period * scale:.3g} s, the period at which the yaw rate of the wheel angles (the robot's wheel layout) "
+                f"matches the gyro (it is {scale:.3g}x the gyro): the time column or the gyro column is in another unit (give it: "
+                "columns={'t': [name, 'ms']} or {'gyro': [name, 'deg/s']}), or the wheel layout is not the robot's")
 
 
 def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict, levels: list | None, noise: str, solves: int,

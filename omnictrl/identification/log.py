@@ -29,7 +29,7 @@ from .. import validation as V
 from ..errors import ConfigError
 from ..fileio import column, savez, write_csv
 
-__all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS", "GAP_FACTOR"]
+__all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS", "GAP_FACTOR", "PERIOD_RTOL", "RATE_FACTOR"]
 
 #: The measured channels a log may hold, in the order of a CSV's columns.
 CHANNELS = ("wheel_angles", "wheel_speeds", "gyro", "pose")
@@ -54,6 +54,16 @@ UNITS = {
 #: splits the log there (each part predicted from its own fitted initial state). One missed
 #: sample (2x) is not a gap: its torque row is held over both periods.
 GAP_FACTOR = 2.5
+
+#: A declared sample period (``meta["dt"]``) and the median of the time-stamp differences may
+#: differ by this fraction (jitter, a clock a few per cent off); more is a time column in
+#: another unit.
+PERIOD_RTOL = 0.1
+
+#: Two of a log's own channels that measure the same rate (the wheel angles and the wheel
+#: speeds; the heading of the pose and the gyro) may disagree by this factor at most, at three
+#: standard errors: a factor 10 is a time column (or a rate column) in another unit.
+RATE_FACTOR = 3.0
 
 
 def _units_text() -> str:
@@ -97,6 +107,28 @@ def _table(name: str, value: Any, n: int | None, K: int, *, allow_missing: bool,
     return a
 
 
+def _rate_scale(rate: np.ndarray, ref: np.ndarray, sd: float) -> float | None:
+    """How many times ``ref`` the measured ``rate`` is (least squares through the origin over the
+    samples where both are finite), when that factor is positive and beyond :data:`RATE_FACTOR`
+    either way at three standard errors; None when they agree, or the data cannot tell (fewer
+    than 10 samples, ``ref`` within 5 times its noise level ``sd``, opposite signs: a sign
+    convention, not a unit)."""
+    rate, ref = np.ravel(rate), np.ravel(ref)
+    m = np.isfinite(rate) & np.isfinite(ref)
+    rate, ref = rate[m], ref[m]
+    if rate.size < 10:
+        return None
+    ss = float(ref @ ref)
+    if ss <= (5.0 * sd) ** 2 * rate.size:  # ref barely above its noise: the fit would be biased
+        return None
+    s = float(rate @ ref) / ss
+    se = math.sqrt(float(np.sum((rate - s * ref) ** 2)) / (rate.size - 1) / ss)
+    lo, hi = s - 3.0 * se, s + 3.0 * se
+    if lo > RATE_FACTOR or 0.0 < lo <= hi < 1.0 / RATE_FACTOR:
+        return s
+    return None
+
+
 class Log:
     """One experiment: time stamps, commanded torques and what the sensors measured.
 
@@ -122,7 +154,9 @@ class Log:
     meta : mapping, optional
         Free-form facts (name, source, plant, sensors). The key ``"std"`` (a mapping from
         channel to noise standard deviation, in the channel's units) sets the weights of the
-        identification (:data:`DEFAULT_STD` for a channel it omits).
+        identification (:data:`DEFAULT_STD` for a channel it omits); ``"dt"`` (s) is the
+        sample period the log was recorded at, which :meth:`check_timing` holds the time
+        stamps to.
 
     Attributes
     ----------
@@ -132,8 +166,8 @@ class Log:
     Raises
     ------
     ConfigError
-        A non-finite entry, a time stamp that does not increase, mismatched sizes: one line
-        naming the column and the row.
+        A non-finite entry, a time stamp that does not increase, mismatched sizes, a
+        ``meta["dt"]`` that is not a positive number: one line naming the column and the row.
     """
 
     def __init__(
@@ -194,6 +228,8 @@ class Log:
         if meta is not None and not isinstance(meta, Mapping):
             raise ConfigError.field("meta", V.shown(meta), "a mapping (dict) or None")
         self.meta: dict[str, Any] = dict(meta or {})
+        if self.meta.get("dt") is not None:
+            self.meta["dt"] = V.positive("meta['dt'] (the declared sample period)", self.meta["dt"], unit="s")
         #: File line of each row (from_csv), for messages; None otherwise.
         self.lines: np.ndarray | None = None
         std = self.meta.get("std", {})
@@ -277,6 +313,53 @@ class Log:
                 f"(no motion; noise {res:.3g} rad): must move (larger or longer torques, see omnictrl.excitation)"
             )
 
+    def check_timing(self, where: str = "log") -> None:
+        """Refuse a time column in another unit than seconds (a ConfigError naming the measured
+        and the expected sample period).
+
+        The median sample period :attr:`period` must be within :data:`PERIOD_RTOL` of the one the
+        log declares (``meta["dt"]``: :func:`record`, the ``# omnictrl log dt=`` line
+        :meth:`to_csv` writes, ``from_csv(dt=...)``). Whatever it declares, the log's own
+        channels that measure one rate twice must agree on the time scale to within
+        :data:`RATE_FACTOR` (at three standard errors): the wheel angles' differences over the
+        time stamps against the wheel speeds, and the pose's heading against the gyro. A log
+        holding only torques and wheel angles, declaring no period, is not checked here (its
+        time scale shows only through the model: see :func:`omnictrl.identify`).
+        """
+        period = self.period
+        dt = self.meta.get("dt")
+        if dt is not None and abs(period / dt - 1.0) > PERIOD_RTOL:
+            raise ConfigError.field(
+                f"{where} ({self.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
+                f"the declared {dt:.4g} s (meta['dt'], the '# omnictrl log dt=' line or --dt) within {100 * PERIOD_RTOL:g} %: "
+                f"{period / dt:.3g}x it, a time column in another unit? (give its unit: columns={{'t': [name, 'ms']}})")
+        ok = np.diff(self.t) <= GAP_FACTOR * period  # intervals within gap-free stretches
+        pairs = []
+        if self.wheel_speeds is not None:
+            rate = np.diff(self.wheel_angles, axis=0) / np.diff(self.t)[:, None]
+            mean = 0.5 * (self.wheel_speeds[1:] + self.wheel_speeds[:-1])
+            pairs.append(("the wheel angles' rate", "the wheel speeds", rate[ok], mean[ok], float(np.max(self.std("wheel_speeds"))),
+                          "omega1"))
+        if self.gyro is not None and self.pose is not None:
+            fix = np.flatnonzero(np.isfinite(self.pose[:, 2]))
+            if fix.size >= 3:
+                phi = np.unwrap(self.pose[fix, 2])
+                rate, mean = [], []
+                for a, b, d in zip(fix[:-1], fix[1:], np.diff(phi), strict=True):
+                    g = self.gyro[a:b + 1]
+                    if ok[a:b].all() and np.isfinite(g).sum() >= 2:
+                        rate.append(d / (self.t[b] - self.t[a]))
+                        mean.append(float(np.nanmean(g)))
+                pairs.append(("the heading's rate (pose phi)", "the gyro", np.array(rate), np.array(mean), float(self.std("gyro")[0]), "gyro"))
+        for what, other, rate, mean, sd, col in pairs:
+            scale = _rate_scale(rate, mean, sd)
+            if scale is not None:
+                raise ConfigError.field(
+                    f"{where} ({self.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
+                    f"about {period * scale:.3g} s, the period at which {what} matches {other} ({what} is {scale:.3g}x "
+                    f"{other}): the time column or the {col} column is in another unit (give it: columns={{'t': [name, 'ms']}} "
+                    f"or {{'{col}': [name, 'rpm']}})")
+
     # ------------------------------------------------------------------ files
     def _columns(self) -> list[tuple[str, np.ndarray]]:
         n = self.n
@@ -327,6 +410,8 @@ class Log:
         parts = []
         if self.counts_per_rev is not None:
             parts.append(f"counts_per_rev={self.counts_per_rev}")
+        if self.meta.get("dt") is not None:
+            parts.append(f"dt={float(self.meta['dt'])!r}")
         for k, v in self.meta.get("std", {}).items():
             parts.append(f"std.{k}=" + ";".join(repr(float(x)) for x in np.atleast_1d(v)))
         if "name" in self.meta:
@@ -376,7 +461,8 @@ class Log:
         )
 
     @classmethod
-    def from_csv(cls, path: str | Path, columns: Mapping[str, Any] | None = None, *, counts_per_rev: int | None = None, meta: Mapping[str, Any] | None = None) -> Log:
+    def from_csv(cls, path: str | Path, columns: Mapping[str, Any] | None = None, *, counts_per_rev: int | None = None,
+                 dt: float | None = None, meta: Mapping[str, Any] | None = None) -> Log:
         """Read a log from CSV, with the robot's own column names and units.
 
         Parameters
@@ -395,6 +481,11 @@ class Log:
             ...); a key not given falls back to that default name when the file has it.
         counts_per_rev : int, optional
             Encoder resolution, when the file holds counts.
+        dt : float, optional
+            The sample period the robot logged at (s), ``meta["dt"]``: :func:`omnictrl.identify`
+            refuses a log whose time stamps disagree with it (by more than :data:`PERIOD_RTOL`),
+            e.g. a time column in tenths of seconds labelled as seconds. Default: the ``dt=`` of
+            the file's ``# omnictrl log`` line (which :meth:`to_csv` writes), else none declared.
         meta : mapping, optional
             Merged over what the file's comment line says (e.g. ``{"std": {...}}``).
 
@@ -532,6 +623,13 @@ class Log:
                 raise ConfigError.field(f"{where}: pose columns", [k for k, v in zip(("X", "Y", "phi"), pz) if v is None], "X, Y and phi all present or none")
             kw["pose"] = np.column_stack(pz)
         m: dict[str, Any] = {"name": note.get("name", p.stem), "source": str(p)}
+        if dt is not None:
+            m["dt"] = V.positive("dt (the log's sample period)", dt, unit="s")
+        elif "dt" in note:
+            try:
+                m["dt"] = float(note["dt"])
+            except ValueError:
+                raise ConfigError.field(f"{where}: the '# omnictrl log' line's dt", note["dt"], "a sample period in s") from None
         std = {k[4:]: [float(x) for x in v.split(";")] for k, v in note.items() if k.startswith("std.")}
         if std:
             m["std"] = {k: (v[0] if len(v) == 1 else v) for k, v in std.items()}
