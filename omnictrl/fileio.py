@@ -2,8 +2,10 @@
 
 Every file omnictrl writes goes through these helpers: the content is written to a temporary
 file in the target's own folder, flushed to disk, then renamed over the target, so a crash or a
-``kill -9`` leaves either the old file or the new one, never half of one. JSON is strict
-(RFC 8259): NaN and infinities become ``null``.
+``kill -9`` leaves either the old file or the new one, never half of one. A set of files that
+belongs together (an identification's results) is written into a temporary folder that then
+takes the place of the old one (:func:`replaced_dir`). JSON is strict (RFC 8259): NaN and
+infinities become ``null``.
 """
 
 from __future__ import annotations
@@ -12,8 +14,12 @@ import contextlib
 import csv
 import io
 import json
+import logging
 import math
 import os
+import shutil
+import stat
+import sys
 import tempfile
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
@@ -35,6 +41,8 @@ __all__ = [
     "write_with",
     "nonfinite_paths",
     "NONFINITE_KEY",
+    "replaced_dir",
+    "TEMP_MARKER",
 ]
 
 
@@ -257,3 +265,247 @@ def write_with(path: str | os.PathLike, writer: Callable[[Path], Any]) -> Path:
     with atomic_path(path) as tmp:
         writer(tmp)
     return Path(path)
+
+
+# ------------------------------------------------------------------ folders
+#: The file that marks a temporary folder of :func:`replaced_dir`: a later run removes a
+#: leftover folder beside its target only if it is named ``.<target>.omnictrl-tmp-<pid>-*``,
+#: holds this file, and process ``pid`` has ended.
+TEMP_MARKER = ".omnictrl-temporary"
+
+#: At most this many entries of other files (not the writer's) are carried into the new
+#: folder by :func:`replaced_dir` (as hard links); more, and the folder is written in place.
+MAX_CARRIED = 1000
+
+_progress = logging.getLogger("omnictrl.progress")
+
+
+class _InPlace(Exception):
+    """The folder cannot be replaced as a whole (the reason is the message)."""
+
+
+def _temp_prefix(target: Path) -> str:
+    return f".{target.name}.omnictrl-tmp-"
+
+
+def _pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:
+        return True  # another user's, or unknown: alive as far as we can tell
+    return True
+
+
+def _mark(folder: Path, target: Path) -> None:
+    (folder / TEMP_MARKER).write_text(
+        f"omnictrl temporary folder for {target} (process {os.getpid()}); the next omnictrl run writing there removes it "
+        "once that process has ended\n")
+
+
+def _remove_temp_dirs(target: Path) -> None:
+    """Delete the leftover temporary folders of ``target`` that provably are omnictrl's: named
+    for it, marked (:data:`TEMP_MARKER`), their process ended; and only while ``target`` itself
+    exists (when it does not, a leftover may hold the only copy of a run)."""
+    if not target.is_dir():
+        return
+    prefix = _temp_prefix(target)
+    try:
+        candidates = [p for p in target.parent.iterdir() if p.name.startswith(prefix)]
+    except OSError:
+        return
+    for p in candidates:
+        pid_text = p.name[len(prefix):].split("-", 1)[0]
+        if not pid_text.isdigit() or _pid_alive(int(pid_text)):
+            continue
+        marker = p / TEMP_MARKER
+        if p.is_symlink() or not p.is_dir() or marker.is_symlink() or not marker.is_file():
+            continue
+        shutil.rmtree(p, ignore_errors=True)
+
+
+def _carry(src: Path, dst: Path, owned: Callable[[str], bool], top: bool = True, count: list[int] | None = None) -> None:
+    """Hard-link the entries of ``src`` that are not ``owned`` (the writer's) into ``dst``:
+    files linked, symbolic links re-made, folders re-made with their mode; ``src`` unchanged."""
+    count = [0] if count is None else count
+    dev = src.stat().st_dev
+    for entry in os.scandir(src):
+        if top and (owned(entry.name) or entry.name == TEMP_MARKER):
+            continue
+        count[0] += 1
+        if count[0] > MAX_CARRIED:
+            raise _InPlace(f"it holds more than {MAX_CARRIED} other files")
+        st = entry.stat(follow_symlinks=False)
+        target = dst / entry.name
+        if stat.S_ISLNK(st.st_mode):
+            os.symlink(os.readlink(entry.path), target)
+        elif stat.S_ISDIR(st.st_mode):
+            if st.st_dev != dev:
+                raise _InPlace(f"{entry.path} is another file system")
+            os.mkdir(target)
+            _carry(Path(entry.path), target, owned, False, count)
+            shutil.copystat(entry.path, target, follow_symlinks=False)
+        elif stat.S_ISREG(st.st_mode):
+            try:
+                os.link(entry.path, target, follow_symlinks=False)
+            except (OSError, NotImplementedError) as exc:
+                raise _InPlace(f"its file {entry.name!r} cannot be hard-linked ({getattr(exc, 'strerror', None) or exc})") from None
+        else:
+            raise _InPlace(f"{entry.path} is not a file, folder or link")
+
+
+_RENAME_EXCHANGE = 2
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths atomically (Linux ``renameat2(RENAME_EXCHANGE)``); False where the system
+    or the file system cannot."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        return False
+    fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+    at_fdcwd = -100
+    if fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE) == 0:
+        return True
+    err = ctypes.get_errno()
+    if err in (22, 38, 95):  # EINVAL, ENOSYS, EOPNOTSUPP: not supported here
+        return False
+    raise OSError(err, os.strerror(err), str(b))
+
+
+def _in_place_reason(real: Path) -> str | None:
+    """Why the folder ``real`` cannot be replaced by a renamed one, or None."""
+    if not real.exists():
+        return None
+    try:
+        cwd = Path(os.path.realpath(os.getcwd()))
+    except OSError:
+        cwd = None
+    if cwd is not None and (cwd == real or real in cwd.parents):
+        return "it is the working folder or holds it"
+    if os.path.ismount(real):
+        return "it is a mount point"
+    if not os.access(real.parent, os.W_OK | os.X_OK):
+        return f"its parent {str(real.parent)!r} is not writable"
+    return None
+
+
+def _clear_owned(folder: Path, owned: Callable[[str], bool]) -> None:
+    for entry in list(folder.iterdir()):
+        if owned(entry.name) or entry.name == TEMP_MARKER:
+            with contextlib.suppress(FileNotFoundError):
+                entry.unlink()
+
+
+@contextlib.contextmanager
+def replaced_dir(path: str | os.PathLike, *, owned: Callable[[str], bool], last: str = "robot.toml") -> Iterator[Path]:
+    """Yield a new folder to write a run's files into; on normal exit it takes the place of ``path``.
+
+    The new folder is made beside ``path`` (``.<name>.omnictrl-tmp-<pid>-<random>``, same parent,
+    so renaming is atomic) and marked with :data:`TEMP_MARKER`. On exit, the entries of ``path``
+    that are not the writer's (``owned(name)`` false: a log, a sub-folder) are hard-linked into
+    it, and it is exchanged with ``path`` in one atomic step (Linux ``renameat2``; elsewhere two
+    renames), and the earlier folder is removed. A crash or ``kill -9`` at any moment leaves
+    ``path`` with the complete earlier run or the complete new one (where the exchange is not
+    atomic, an instant between the two renames leaves ``path`` missing and both runs in the
+    leftovers), plus at most a leftover temporary folder beside it, which the next call
+    removes once its process has ended. On an exception the new folder is removed and ``path``
+    is left as it was.
+
+    Where ``path`` cannot be replaced (it is the working folder or holds it, a mount point, its
+    parent is not writable, it holds more than :data:`MAX_CARRIED` other entries or ones that
+    cannot be hard-linked), the run is written in place instead, as one line on the
+    ``omnictrl.progress`` logger says: the writer's earlier files are removed first (never a
+    mix of two runs) and the new files are written where they go, ``last`` (the file that says
+    the run is complete) last.
+
+    Parameters
+    ----------
+    path : str or PathLike
+        The output folder (made if missing; a symbolic link to a folder: the folder it points
+        to is replaced, the link stays).
+    owned : callable
+        ``owned(name) -> bool`` for a top-level entry: the writer's own files, which the new run
+        replaces; every other entry is kept.
+    last : str
+        The file written last in place, or moved last out of the new folder when it cannot
+        take the place of ``path`` after all.
+    """
+    target = Path(path)
+    real = Path(os.path.realpath(target))
+    _remove_temp_dirs(real)
+    why = _in_place_reason(real)
+    tmp = None
+    if why is None:
+        try:
+            tmp = Path(tempfile.mkdtemp(prefix=f"{_temp_prefix(real)}{os.getpid()}-", dir=real.parent))
+        except OSError as exc:
+            why = f"a folder beside it cannot be made ({exc.strerror})"
+    if tmp is None:
+        _progress.info("writing into %s in place (%s): its earlier files are removed first", target, why)
+        real.mkdir(parents=True, exist_ok=True)
+        _clear_owned(real, owned)
+        yield real
+        return
+    swapped = False
+    try:
+        _mark(tmp, real)
+        yield tmp
+        old = None
+        try:
+            if real.exists():
+                _carry(real, tmp, owned)
+                os.chmod(tmp, stat.S_IMODE(real.stat().st_mode))
+            else:
+                os.chmod(tmp, 0o777 & ~_umask())
+            if not real.exists():
+                os.rename(tmp, real)
+            elif _exchange(tmp, real):
+                old = tmp  # now holds the earlier run
+            else:
+                aside = real.parent / f"{_temp_prefix(real)}{os.getpid()}-{os.urandom(4).hex()}"
+                os.rename(real, aside)
+                try:
+                    os.rename(tmp, real)
+                except BaseException:
+                    os.rename(aside, real)
+                    raise
+                old = aside
+            swapped = True
+        except (_InPlace, OSError) as exc:
+            if swapped or not tmp.exists():
+                raise
+            why = str(exc) if isinstance(exc, _InPlace) else f"{exc.strerror or exc}"
+            _progress.info("writing into %s in place (%s): its earlier files are removed first", target, why)
+            for entry in list(tmp.iterdir()):
+                if not owned(entry.name):
+                    shutil.rmtree(entry) if entry.is_dir() and not entry.is_symlink() else entry.unlink()
+            _clear_owned(real, owned)
+            names = sorted(p.name for p in tmp.iterdir())
+            for name in [n for n in names if n != last] + [n for n in names if n == last]:
+                os.replace(tmp / name, real / name)
+            shutil.rmtree(tmp, ignore_errors=True)
+            return
+        with contextlib.suppress(OSError):
+            (real / TEMP_MARKER).unlink()
+        if old is not None:
+            with contextlib.suppress(OSError):
+                _mark(old, real)
+                # Entries another process made in the earlier folder meanwhile: kept.
+                for entry in list(old.iterdir()):
+                    if not owned(entry.name) and entry.name != TEMP_MARKER and not os.path.lexists(real / entry.name):
+                        os.rename(entry, real / entry.name)
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        if not swapped:  # (after the swap a leftover is the earlier run, marked: the next run removes it)
+            shutil.rmtree(tmp, ignore_errors=True)
+        raise

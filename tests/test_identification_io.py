@@ -1,18 +1,27 @@
-"""Identification's inputs under stress (issue 21): ragged CSV rows, time columns in another unit,
-gaps in the time stamps, absurd magnitudes, solves that overflow. Short logs (2 s at 100 Hz) on
-the rigid plant keep every identification here to about a second."""
+"""Identification's inputs and outputs under stress (issue 21): ragged CSV rows, time columns in
+another unit, gaps in the time stamps, absurd magnitudes, solves that overflow, and ``kill -9``
+while the results are written. Short logs (2 s at 100 Hz) on the rigid plant keep every
+identification here to about a second."""
 
 from __future__ import annotations
 
 import functools
+import hashlib
 import importlib
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 import omnictrl as oc
+from omnictrl import fileio
+from omnictrl.cli import main
 from omnictrl.errors import ConfigError, SolverFailed
 from omnictrl.identification import Log, identify, record
 from omnictrl.plants import RigidPlant
@@ -170,3 +179,108 @@ def test_a_linear_algebra_failure_is_a_clear_error(monkeypatch):
 
     monkeypatch.setattr(identify_module.np.linalg, "eigh", broken)
     _one_line(lambda: identify(PRIOR, _log()), "linear algebra on the fit failed", "SVD did not converge", error=SolverFailed)
+
+
+# ------------------------------------------------------------------------------ kill -9
+def _digest(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_kill_9_while_writing_leaves_the_earlier_run_or_the_new_one(tmp_path):
+    """Before: the folder was left with a 0-byte temporary PNG, the earlier robot.toml,
+    report.md and summary.json gone."""
+    _log(True).to_csv(tmp_path / "log.csv")
+    out = tmp_path / "out"
+    identify(PRIOR, _log(True)).write(out)  # the earlier, complete run
+    (out / "notes.txt").write_text("mine")  # and the user's own files
+    (out / "logs").mkdir()
+    (out / "logs" / "a.csv").write_text("1,2\n")
+    before = _digest(out)
+    proc = subprocess.Popen([sys.executable, "-m", "omnictrl", "identify", str(tmp_path / "log.csv"), "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV)
+    try:
+        # Kill it as soon as it starts writing: a temporary folder beside --out appears (or,
+        # writing in place, the earlier robot.toml goes).
+        while proc.poll() is None:
+            if any(p.name.startswith(".out.omnictrl-tmp-") for p in tmp_path.iterdir()) or not (out / "robot.toml").exists():
+                proc.send_signal(signal.SIGKILL)
+                break
+            time.sleep(0.002)
+    finally:
+        proc.wait(timeout=300)
+    now = _digest(out)
+    if now != before:  # then it must be the complete new run
+        assert {"robot.toml", "report.md", "summary.json", "notes.txt", "logs/a.csv"} <= set(now), sorted(now)
+        json.loads((out / "summary.json").read_text())
+    assert (out / "notes.txt").read_text() == "mine" and (out / "logs" / "a.csv").read_text() == "1,2\n"
+    leftovers = [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]
+    assert all(p.name.startswith(".out.omnictrl-tmp-") for p in leftovers), leftovers
+    # The next run removes the leftover (its process ended, its marker is there) and swaps in.
+    assert main(["identify", str(tmp_path / "log.csv"), "--out", str(out)]) == 0
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.")]
+    assert (out / "notes.txt").read_text() == "mine" and (out / "logs" / "a.csv").read_text() == "1,2\n"
+    assert not (out / fileio.TEMP_MARKER).exists()
+
+
+# ------------------------------------------------------------------------------ replaced_dir
+def _owned(name: str) -> bool:
+    return name in ("result.txt", "done.txt")
+
+
+def _write(folder: Path, text: str) -> None:
+    fileio.write_text(folder / "result.txt", text)
+    fileio.write_text(folder / "done.txt", text)
+
+
+@pytest.mark.parametrize("exchange", [True, False], ids=["renameat2 exchange", "two renames"])
+def test_replaced_dir_swaps_keeps_other_files_and_rolls_back(tmp_path, monkeypatch, exchange):
+    if not exchange:
+        monkeypatch.setattr(fileio, "_exchange", lambda a, b: False)
+    out = tmp_path / "out"
+    with fileio.replaced_dir(out, owned=_owned, last="done.txt") as d:
+        assert d.parent == tmp_path and d.name.startswith(".out.omnictrl-tmp-") and (d / fileio.TEMP_MARKER).is_file()
+        _write(d, "one")
+    assert sorted(p.name for p in out.iterdir()) == ["done.txt", "result.txt"]
+    (out / "mine.txt").write_text("mine")
+    (out / "old.txt").write_text("x")
+    with fileio.replaced_dir(out, owned=lambda n: _owned(n) or n == "old.txt", last="done.txt") as d:
+        fileio.write_text(d / "result.txt", "two")
+        assert (out / "result.txt").read_text() == "one"  # the earlier run stays until the end
+    assert sorted(p.name for p in out.iterdir()) == ["mine.txt", "result.txt"]
+    assert (out / "result.txt").read_text() == "two" and (out / "mine.txt").read_text() == "mine"
+    with pytest.raises(RuntimeError), fileio.replaced_dir(out, owned=_owned) as d:
+        _write(d, "three")
+        raise RuntimeError("writer failed")
+    assert (out / "result.txt").read_text() == "two" and sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_replaced_dir_removes_only_leftovers_that_are_provably_its_own(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True).stdout.strip()
+    mine = tmp_path / f".out.omnictrl-tmp-{dead}-abc"
+    unmarked = tmp_path / f".out.omnictrl-tmp-{dead}-def"
+    alive = tmp_path / f".out.omnictrl-tmp-{os.getppid()}-ghi"
+    other = tmp_path / ".out.something-else"
+    for p in (mine, unmarked, alive, other):
+        p.mkdir()
+        (p / "x").write_text("x")
+    for p in (mine, alive, other):
+        (p / fileio.TEMP_MARKER).write_text("omnictrl")
+    with fileio.replaced_dir(out, owned=_owned) as d:
+        _write(d, "one")
+    assert not mine.exists() and unmarked.exists() and alive.exists() and other.exists()
+
+
+def test_replaced_dir_writes_the_working_folder_in_place(tmp_path, monkeypatch):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "result.txt").write_text("old")
+    (out / "done.txt").write_text("old")
+    (out / "mine.txt").write_text("mine")
+    monkeypatch.chdir(out)
+    with fileio.replaced_dir(".", owned=_owned, last="done.txt") as d:
+        assert d == out and not (out / "done.txt").exists() and not (out / "result.txt").exists()  # the earlier run first
+        _write(d, "new")
+    assert sorted(p.name for p in out.iterdir()) == ["done.txt", "mine.txt", "result.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -35,7 +36,7 @@ import numpy as np
 
 from .. import validation as V
 from ..errors import ConfigError, SolverFailed
-from ..fileio import write_json, write_text
+from ..fileio import replaced_dir, write_json, write_text
 from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import RobotParams
@@ -714,25 +715,44 @@ class Identification:
 
     def write(self, out: str | Path, *, figures: bool = True) -> list[Path]:
         """Write ``robot.toml``, ``report.md``, ``summary.json`` and (``figures``) the residual
-        figures into the folder ``out``; returns the paths."""
-        d = V.output_dir("out", out)
-        # An earlier identification's files go first, and robot.toml comes last: a folder
-        # never mixes two runs, and one without robot.toml was not completed.
-        for old in [d / "robot.toml", d / "summary.json", d / "report.md", *d.glob("residuals_*_estimation.png"),
-                    *d.glob("residuals_*_validation.png")]:
-            old.unlink(missing_ok=True)
-        paths = []
-        if figures:
-            from .plots import plot_residuals, save
+        figures into the folder ``out``; returns the paths.
 
-            for i, pred in enumerate(self.predictions):
-                fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})\n"
-                                                 f"{self.segments_note()}")
-                paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png"))
-        write_text(d / "report.md", self.report())
-        write_json(d / "summary.json", self.summary())
-        self.to_toml(d / "robot.toml")
-        return [d / "robot.toml", d / "report.md", d / "summary.json", *paths]
+        The files are written into a new folder beside ``out`` (``.<name>.omnictrl-tmp-<pid>-*``)
+        that then takes the place of ``out`` (:func:`omnictrl.fileio.replaced_dir`): a crash or
+        ``kill -9`` at any moment leaves ``out`` holding the complete earlier identification or
+        the complete new one, never a mix and never neither; other files in ``out`` (a log, a
+        sub-folder) are kept. Where the folder cannot be swapped (it is the working folder, a
+        mount point, its parent is not writable ...) the files are written in place: the earlier
+        run's files are removed first and ``robot.toml`` comes last, so a folder without
+        ``robot.toml`` holds no completed run.
+        """
+        V.output_dir("out", out)
+        with replaced_dir(out, owned=_owned) as d:
+            paths = []
+            if figures:
+                from .plots import plot_residuals, save
+
+                for i, pred in enumerate(self.predictions):
+                    fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})\n"
+                                                     f"{self.segments_note()}")
+                    paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png").name)
+            write_text(d / "report.md", self.report())
+            write_json(d / "summary.json", self.summary())
+            self.to_toml(d / "robot.toml")
+        o = Path(out)
+        return [o / "robot.toml", o / "report.md", o / "summary.json", *(o / p for p in paths)]
+
+
+#: The files :meth:`Identification.write` writes (an earlier run's are replaced, others kept),
+#: and the temporary files of their atomic writes (``.robot.toml.<pid>.<random>.toml``) that a
+#: killed writer left.
+_OUTPUT_NAMES = r"(?:robot\.toml|report\.md|summary\.json|residuals_\d+_(?:estimation|validation)\.png)"
+_OWNED = re.compile(rf"{_OUTPUT_NAMES}|\.{_OUTPUT_NAMES}\.\d+\..+")
+
+
+def _owned(name: str) -> bool:
+    """Whether ``name`` in an output folder is an identification's file (or a temporary one of it)."""
+    return _OWNED.fullmatch(name) is not None
 
 
 def _identified_name(logs: Sequence[Log], prior: RobotParams) -> str:
