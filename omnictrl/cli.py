@@ -846,17 +846,41 @@ def cmd_excite(args: argparse.Namespace) -> int:
 EXCITE_LOG_NOISE = {"wheel_angles": 1e-4, "wheel_speeds": 1e-2, "gyro": 1e-3, "pose": 1e-3}
 
 
+def _write_identification(ident, out) -> bool:
+    """``ident.write(out)``; False (said on stderr) when Ctrl-C stops it: ``out`` is then left
+    as it was (the results go into a folder beside it that is swapped in only when complete)."""
+    try:
+        ident.write(out)
+    except KeyboardInterrupt:
+        print(f"omnictrl identify: interrupted while writing the results: nothing saved, {out} left as it was", file=sys.stderr)
+        return False
+    return True
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from .identification import Log, identify
+    from .identification.identify import IdentificationInterrupted
 
     V.output_dir("--out", args.out)
     robot = _robot(args)
     read = {"columns": args.columns, "counts_per_rev": args.counts_per_rev, "dt": args.dt}
     logs = [Log.from_csv(path, **read) for path in args.logs]
     val = [Log.from_csv(path, **read) for path in (args.validate or [])]
-    ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
-                     noise=args.noise, validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
-    ident.write(args.out)
+    try:
+        ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
+                         noise=args.noise, validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
+    except IdentificationInterrupted as exc:
+        # Ctrl-C after a solve had converged: that solve's result is saved, marked as partial.
+        if not _write_identification(exc.partial, args.out):
+            return 130
+        print(f"omnictrl identify: {exc.partial.interrupted}; saved in {args.out} (robot.toml, report.md and summary.json say so)",
+              file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print("omnictrl identify: interrupted before a result was complete: nothing saved", file=sys.stderr)
+        return 130
+    if not _write_identification(ident, args.out):
+        return 130
     vals = ", ".join(f"{k} {'not identified' if v is None else f'{v:.5g}'}" for k, v in ident.values.items())
     print(f"identified ({ident.status}): {vals}; {ident.message}")
     print(f"wrote robot.toml, report.md, summary.json and figures to {args.out}")
@@ -1401,6 +1425,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     new_out = _new_out(args)
     try:
         rc = int(args.func(args))
+        if rc == 130:
+            _remove_if_empty(new_out)
         return _user_error(new_out) if rc == 2 else rc
     except BrokenPipeError:
         # The reader went away (``omnictrl cache list | head``): not an error of ours.
@@ -1418,6 +1444,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _user_error(new_out)
     except KeyboardInterrupt:
         print(f"{where}: interrupted", file=sys.stderr)
+        _remove_if_empty(new_out)
         return 130
     except Exception as exc:
         if args.verbose:
@@ -1427,6 +1454,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"{where}: internal error: {type(exc).__name__}: {_one_line(exc)}", file=sys.stderr)
         else:
             print(f"{where}: internal error: {type(exc).__name__}: {_one_line(exc)} (rerun with -v for the traceback)", file=sys.stderr)
+        _remove_if_empty(new_out)
         return 1
     finally:
         if old_term is not None:
@@ -1448,11 +1476,17 @@ def _new_out(args: argparse.Namespace) -> Path | None:
 def _user_error(new_out: Path | None) -> int:
     """Exit status 2 of a user error; a ``--out`` folder the failed run created and left empty
     is removed (only that folder: not its parents, never a folder holding a file)."""
+    _remove_if_empty(new_out)
+    return 2
+
+
+def _remove_if_empty(new_out: Path | None) -> None:
+    """Remove the ``--out`` folder this run created if it is empty (a run refused, interrupted
+    before it saved anything, or failed)."""
     if new_out is not None:
         with contextlib.suppress(OSError):
             if new_out.is_dir() and not new_out.is_symlink() and not any(new_out.iterdir()):
                 new_out.rmdir()
-    return 2
 
 
 def _terminate_as_interrupt():

@@ -1,7 +1,7 @@
 """Identification's inputs and outputs under stress (issue 21): ragged CSV rows, time columns in
-another unit, gaps in the time stamps, absurd magnitudes, solves that overflow, and ``kill -9``
-while the results are written. Short logs (2 s at 100 Hz) on the rigid plant keep every
-identification here to about a second."""
+another unit, gaps in the time stamps, absurd magnitudes, solves that overflow, Ctrl-C after a
+solve, and ``kill -9`` while the results are written. Short logs (2 s at 100 Hz) on the rigid
+plant keep every identification here to about a second."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -179,6 +180,100 @@ def test_a_linear_algebra_failure_is_a_clear_error(monkeypatch):
 
     monkeypatch.setattr(identify_module.np.linalg, "eigh", broken)
     _one_line(lambda: identify(PRIOR, _log()), "linear algebra on the fit failed", "SVD did not converge", error=SolverFailed)
+
+
+# ------------------------------------------------------------------------------ Ctrl-C
+def _interrupt_on_call(monkeypatch, n: int) -> None:
+    real = identify_module._solve
+    calls = []
+
+    def solve(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(identify_module, "_solve", solve)
+
+
+def test_ctrl_c_after_the_first_solve_saves_it_marked_partial(tmp_path, monkeypatch, capsys):
+    _log(True).to_csv(tmp_path / "log.csv")
+    _interrupt_on_call(monkeypatch, 2)
+    out = tmp_path / "out"
+    assert main(["identify", str(tmp_path / "log.csv"), "--noise", "estimate", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    text = "interrupted: partial result of solve 1 of up to 5"
+    assert text in err and "saved in" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"].startswith(text) and summary["status"] == "converged" and summary["solves"] == 1
+    assert text in (out / "report.md").read_text() and f"# {text}" in (out / "robot.toml").read_text()
+    assert oc.RobotParams.from_toml(out / "robot.toml").m == pytest.approx(summary["values"]["m"])
+    # In the API: an IdentificationInterrupted (a KeyboardInterrupt) carrying the partial result.
+    _interrupt_on_call(monkeypatch, 2)
+    with pytest.raises(KeyboardInterrupt) as info:
+        identify(PRIOR, _log(True), validate=_log(True))
+    assert info.value.partial.interrupted.startswith("interrupted: partial result of solve 1 of 3")
+
+
+def test_ctrl_c_before_any_solve_finished_says_nothing_was_saved_and_removes_the_new_folder(tmp_path, monkeypatch, capsys):
+    _log(True).to_csv(tmp_path / "log.csv")
+    _interrupt_on_call(monkeypatch, 1)
+    out = tmp_path / "new" / "out"
+    assert main(["identify", str(tmp_path / "log.csv"), "--out", str(out)]) == 130
+    assert "interrupted before a result was complete: nothing saved" in capsys.readouterr().err
+    assert not out.exists() and (tmp_path / "new").is_dir()
+
+
+def test_ctrl_c_while_writing_leaves_the_earlier_run(tmp_path, monkeypatch, capsys):
+    _log(True).to_csv(tmp_path / "log.csv")
+    out = tmp_path / "out"
+    identify(PRIOR, _log(True)).write(out, figures=False)
+    before = _digest(out)
+
+    def stopped(path, obj):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(identify_module, "write_json", stopped)
+    assert main(["identify", str(tmp_path / "log.csv"), "--out", str(out)]) == 130
+    assert "interrupted while writing the results: nothing saved" in capsys.readouterr().err
+    assert _digest(out) == before and sorted(p.name for p in tmp_path.iterdir()) == ["log.csv", "out"]
+
+
+def test_a_signal_casadi_swallows_is_raised_again():
+    """CasADi ends a solve interrupted by Ctrl-C as a failed one (NonIpopt_Exception_Thrown) and
+    returns normally; inside the identification it comes out as KeyboardInterrupt."""
+
+    class Objective(ca.Callback):
+        def __init__(self):
+            ca.Callback.__init__(self)
+            self.calls = 0
+            self.construct("objective", {"enable_fd": True})
+
+        def get_n_in(self):
+            return 1
+
+        def get_n_out(self):
+            return 1
+
+        def get_sparsity_in(self, i):
+            return ca.Sparsity.dense(2)
+
+        def eval(self, arg):
+            self.calls += 1
+            if self.calls == 3:
+                os.kill(os.getpid(), signal.SIGINT)
+            return [(arg[0][0] - 1) ** 2 + (arg[0][1] - 2) ** 2]
+
+    f = Objective()
+    x = ca.MX.sym("x", 2)
+    solver = ca.nlpsol("toy", "ipopt", {"x": x, "f": f(x)}, {"ipopt.print_level": 0, "print_time": 0,
+                                                             "ipopt.hessian_approximation": "limited-memory"})
+    solver(x0=[0, 0])
+    assert not solver.stats()["success"]  # swallowed: a "failed" solve
+    f.calls = 0
+    with pytest.raises(KeyboardInterrupt), identify_module._interruptible():
+        solver(x0=[0, 0])
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 # ------------------------------------------------------------------------------ kill -9

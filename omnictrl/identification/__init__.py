@@ -9,7 +9,7 @@ See :mod:`.log`, :mod:`.excitation`, :mod:`.identify`; figures in :mod:`.plots`
 """
 
 from .excitation import Excitation, excitation
-from .identify import ESTIMABLE, Identification, identify
+from .identify import ESTIMABLE, Identification, IdentificationInterrupted, identify
 from .log import CHANNELS, Log, record
 
-__all__ = ["CHANNELS", "ESTIMABLE", "Excitation", "Identification", "Log", "excitation", "identify", "record"]
+__all__ = ["CHANNELS", "ESTIMABLE", "Excitation", "Identification", "IdentificationInterrupted", "Log", "excitation", "identify", "record"]

@@ -22,14 +22,18 @@ information's inverse (the nuisance initial states eliminated) times the residua
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import re
+import signal
+import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -43,7 +47,7 @@ from ..params import RobotParams
 from ._model import PARAMS, UNITS, n_params, param_vector, segment_function, state_size
 from .log import GAP_FACTOR, Log, _as_logs
 
-__all__ = ["identify", "Identification", "ESTIMABLE", "Z95"]
+__all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE", "Z95"]
 
 #: Long steps report here (the CLI shows this logger on stderr).
 _progress = logging.getLogger("omnictrl.progress")
@@ -312,18 +316,19 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
         x0[j] = max(P0[i] / pscale[i], lo)
     t0 = time.perf_counter()
     it0, sol, stats = 0, None, None
-    if start is not None:
-        sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
-        st = start.stats()
-        inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
-        if st.get("success") and float(inf_du[-1]) <= opts["tol"]:
-            stats = dict(st)  # the first phase already met the final tolerance
-        else:
-            it0 = int(st.get("iter_count", 0))
-            x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
-    if stats is None:
-        sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
-        stats = dict(solver.stats())
+    with _interruptible():
+        if start is not None:
+            sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
+            st = start.stats()
+            inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
+            if st.get("success") and float(inf_du[-1]) <= opts["tol"]:
+                stats = dict(st)  # the first phase already met the final tolerance
+            else:
+                it0 = int(st.get("iter_count", 0))
+                x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
+        if stats is None:
+            sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
+            stats = dict(solver.stats())
     stats["iter_count"] = int(stats.get("iter_count", 0)) + it0
     wall = time.perf_counter() - t0
     x = np.asarray(sol["x"]).ravel()
@@ -338,6 +343,56 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
             "prior parameters (verbose=True or -v shows IPOPT's iterations)")
     return {"x": x, "e": e, "J": Jm, "stats": stats, "wall": wall,
             "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs, "lb": lb, "ub": ub}
+
+
+#: Signals received during the outermost :func:`_interruptible` (main thread only).
+_HIT: list[int] = []
+_DEPTH = [0]
+
+
+@contextlib.contextmanager
+def _interruptible() -> Iterator[None]:
+    """Ctrl-C (and SIGTERM where the caller made it raise, as the CLI does) inside the block
+    leaves it as KeyboardInterrupt, whatever CasADi made of it.
+
+    CasADi turns a KeyboardInterrupt raised inside IPOPT into a failed solve
+    ("NonIpopt_Exception_Thrown") and returns normally, and one raised while SWIG converts a
+    Function's arguments into a ``NotImplementedError`` ("Wrong number or type of arguments"):
+    the outermost block records every such signal, and on leaving any block, normally or with
+    another exception, a recorded signal is raised as KeyboardInterrupt, so that an interrupted
+    solve is never taken for a failed one and a run is not carried on. Off the main thread,
+    nothing changes.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    olds: dict[int, Any] = {}
+    if main and _DEPTH[0] == 0:
+        _HIT.clear()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old = signal.getsignal(sig)
+            if callable(old):
+                def handler(signum, frame, _old=old):
+                    _HIT.append(signum)
+                    _old(signum, frame)
+
+                olds[sig] = old
+                signal.signal(sig, handler)
+    if main:
+        _DEPTH[0] += 1
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise
+    except Exception:
+        if main and _HIT:
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        if main:
+            _DEPTH[0] -= 1
+        for sig, old in olds.items():
+            signal.signal(sig, old)
+    if main and _HIT:
+        raise KeyboardInterrupt
 
 
 def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]:
@@ -516,6 +571,11 @@ class Identification:
     solves : int
         IPOPT solves: 1, or with ``noise="estimate"`` 1 at the declared levels plus the
         re-weighted ones (``iterations`` and ``solve_time`` are summed over them).
+    interrupted : str or None
+        None for a finished identification. After Ctrl-C (raised as
+        :class:`IdentificationInterrupted`, which carries this result): ``"interrupted: partial
+        result of solve k of K (...)"``, saying what is missing (re-weighting, validation); the
+        values are those of the last solve that had finished.
     gaps : list of dict
         The gaps in the logs' time stamps (intervals longer than
         :data:`~omnictrl.identification.log.GAP_FACTOR` times the median period), where each log
@@ -554,6 +614,7 @@ class Identification:
     noise_declared: list = field(default_factory=list)
     solves: int = 1
     at_bound: list = field(default_factory=list)
+    interrupted: str | None = None
     gaps: list = field(default_factory=list)
 
     def noise_note(self) -> str:
@@ -588,7 +649,7 @@ class Identification:
 
         head = (f"Identification {self.status} ({self.method}, {self.loss} loss; {self.iterations} iterations, "
                 f"{self.solve_time:.3g} s)")
-        lines = []
+        lines = [] if self.interrupted is None else [self.interrupted]
         for nm in self.estimate:
             v = self.values[nm]
             if v is None:
@@ -607,6 +668,8 @@ class Identification:
         """The identified robot as TOML (``RobotParams.to_toml``), with comment lines giving
         each estimate's 95 % interval and every refused parameter; returns the text."""
         lines = [f"# identified by omnictrl ({self.method}, {self.loss} loss): {self.status}"]
+        if self.interrupted is not None:
+            lines.append(f"# {self.interrupted}")
         for nm in self.estimate:
             if self.values[nm] is None:
                 lines.append(f"# {nm}: NOT identified, prior value kept ({self.refused[nm]['reason']})")
@@ -628,7 +691,7 @@ class Identification:
             "identifiable": self.identifiable, "refused": self.refused, "combinations": self.combinations,
             "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
             "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves, "at bound": self.at_bound,
-            "gaps": self.gaps,
+            "interrupted": self.interrupted, "gaps": self.gaps,
             "noise std": [{"log": self.predictions[i]["log"].name if i < len(self.predictions) else str(i),
                            "channels": {ch: {"unit": CHANNEL_UNITS[ch], "declared": dv[ch], "used": lv[ch]} for ch in lv}}
                           for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False))],
@@ -652,7 +715,11 @@ class Identification:
         """A Markdown report: status, estimates with intervals, refusals, correlation, fit."""
         from .._display import num
 
-        out = [f"# Identification: {self.status}", "", self.message, "",
+        out = [f"# Identification: {self.status}" + ("" if self.interrupted is None else " (interrupted)"), ""]
+        if self.interrupted is not None:
+            out += [f"**{self.interrupted[0].upper() + self.interrupted[1:]}**: the values below are those of the last solve that "
+                    "had finished when the run was stopped.", ""]
+        out += [self.message, "",
                f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s.", "",
                self.noise_note()[0].upper() + self.noise_note()[1:] + ".", ""]
         if self.noise == "estimate" and self.noise_std:
@@ -883,6 +950,9 @@ def identify(
     SolverFailed
         The model's prediction is not finite where IPOPT ended (NaN, an overflow), or the
         linear algebra of the statistics fails: one line saying what to check.
+    IdentificationInterrupted
+        Ctrl-C (a KeyboardInterrupt) after a solve had converged: it carries that solve's
+        result as ``partial`` (marked ``interrupted``). Before that, a plain KeyboardInterrupt.
 
     Notes
     -----
@@ -928,6 +998,7 @@ def identify(
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
     seg = segment if method == "multiple-shooting" else None
     opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
+    planned = (1 + (NOISE_ITER if noise == "estimate" else 0), 2 if vlogs else 0)  # estimation, validation solves
     gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
             for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
     for g in gaps:
@@ -935,10 +1006,11 @@ def identify(
                        g["log"], g["gap [s]"], g["t [s]"], g["row"])
     _progress.info("identify %s from %d log(s), %d samples (%s%s): building and solving at the declared noise", ",".join(est),
                    len(logs), sum(lg.rows for lg in logs), method, "" if seg is None else f", {seg:g} s segments")
-    return _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, gaps, method, coulomb, max_relative_std)
+    with _interruptible():
+        return _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, planned, gaps, method, coulomb, max_relative_std)
 
 
-def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, gaps, method, coulomb, max_relative_std):
+def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, planned, gaps, method, coulomb, max_relative_std):
     """The solves of :func:`identify` (its arguments checked) and the result."""
     idx = [PARAMS.index(nm) for nm in est]
     max_iter, time_limit = opts["max_iter"], opts["time_limit"]
@@ -947,31 +1019,47 @@ def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, 
         wall, levels, solves = raw["wall"], None, 1
         iters = int(raw["stats"].get("iter_count", 0))
         _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
-        if noise == "estimate":
-            # Iteratively re-weighted: each channel weighted by its own residual level (the
-            # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
-            for _ in range(NOISE_ITER):
-                if not _status(raw["stats"], max_iter, time_limit)[1]:
-                    break
-                new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
-                if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
-                                              for a, b in zip(new, levels, strict=True) for ch in a):
-                    break
-                worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(new, logs, strict=True) for ch in a)
-                _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
-                nxt = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=new)
-                raw, levels = nxt, new  # only a finished solve replaces the last one
-                wall, solves = wall + raw["wall"], solves + 1
-                iters += int(raw["stats"].get("iter_count", 0))
-                _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
-                               int(raw["stats"].get("iter_count", 0)), raw["wall"])
+        interrupted = None
+        try:
+            with _interruptible():
+                if noise == "estimate":
+                    # Iteratively re-weighted: each channel weighted by its own residual level (the
+                    # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
+                    for _ in range(NOISE_ITER):
+                        if not _status(raw["stats"], max_iter, time_limit)[1]:
+                            break
+                        new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
+                        if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
+                                                      for a, b in zip(new, levels, strict=True) for ch in a):
+                            break
+                        worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(new, logs, strict=True) for ch in a)
+                        _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
+                        nxt = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=new)
+                        raw, levels = nxt, new  # only a finished solve replaces the last one
+                        wall, solves = wall + raw["wall"], solves + 1
+                        iters += int(raw["stats"].get("iter_count", 0))
+                        _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
+                                       int(raw["stats"].get("iter_count", 0)), raw["wall"])
+        except KeyboardInterrupt:
+            if not _status(raw["stats"], max_iter, time_limit)[1]:
+                raise
+            interrupted = _interrupted_text(solves, planned, "no further re-weighting by the estimated noise" + (", no validation" if vlogs else ""))
         result = _result(prior, logs, est, raw, levels, noise, solves, iters, wall, max_iter, time_limit, max_relative_std,
-                         method, loss, coulomb, seg, gaps)
-        if vlogs:
-            _validate(result, prior, raw, idx, vlogs, seg, huber, max_step, opts)
+                         method, loss, coulomb, seg, interrupted, gaps)
+        if vlogs and interrupted is None:
+            try:
+                with _interruptible():
+                    _validate(result, prior, raw, idx, vlogs, seg, huber, max_step, opts)
+            except KeyboardInterrupt:
+                done = solves + ("validation" in result.fit and bool(result.fit["validation"])) + ("validation, prior" in result.fit)
+                result.interrupted = _interrupted_text(done, planned, "the validation logs not predicted"
+                                                       + (" with the prior" if result.fit["validation"] else ""))
     except np.linalg.LinAlgError as exc:
         raise SolverFailed(f"identify: linear algebra on the fit failed ({_one_line(exc)}): the logs or the prior are far off in their "
                            "units (t in s, torques in N m, angles in rad), or the logs do not excite the robot") from None
+    if result.interrupted is not None:
+        result.message += f"; {result.interrupted}"
+        raise IdentificationInterrupted(result)
     return result
 
 
@@ -993,8 +1081,33 @@ def _validate(result: Identification, prior: RobotParams, raw: dict, idx: list[i
     result.fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
 
 
+def _interrupted_text(done: int, planned: tuple[int, int], missing: str) -> str:
+    """``"interrupted: partial result of solve k of K: <what is missing>"`` (``planned``: the
+    estimation solves at most, the validation solves)."""
+    est_n, val_n = planned
+    up = "up to " if est_n > 1 else ""
+    return f"interrupted: partial result of solve {done} of {up}{est_n + val_n}: {missing}"
+
+
 def _one_line(exc: BaseException) -> str:
     return " ".join(str(exc).split())
+
+
+class IdentificationInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM in the CLI) during :func:`identify` after a solve had converged.
+
+    Attributes
+    ----------
+    partial : Identification
+        The result of the last converged solve, complete in itself (estimates, intervals, fit
+        on the estimation logs), marked ``interrupted`` (``"interrupted: partial result of solve
+        k of K (...)"``, also in its message, report and summary): what a re-weighted solve or
+        the validation would have added is missing. :meth:`Identification.write` saves it.
+    """
+
+    def __init__(self, partial: Identification) -> None:
+        self.partial = partial
+        super().__init__(partial.interrupted)
 
 
 def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
@@ -1050,7 +1163,7 @@ def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
 
 def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict, levels: list | None, noise: str, solves: int,
             iters: int, wall: float, max_iter: int, time_limit: float, max_relative_std: float, method: str, loss: str,
-            coulomb: bool, seg: float | None, gaps: list[dict]) -> Identification:
+            coulomb: bool, seg: float | None, interrupted: str | None, gaps: list[dict]) -> Identification:
     """The Identification of a finished estimation solve ``raw`` (statistics, refusals, fit on
     the estimation logs; no validation)."""
     ne = len(est)
@@ -1058,7 +1171,8 @@ def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict
     status, converged, message = _status(raw["stats"], max_iter, time_limit)
     if noise == "estimate" and levels is None:
         noise = "declared"
-        message += " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)"
+        message += (" (noise levels not estimated: the declared levels weighted it)" if interrupted is not None else
+                    " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)")
     elif solves > 1:
         message += f" (the last of {solves} solves: 1 at the declared noise, {solves - 1} re-weighted by the estimated noise)"
     if gaps:
@@ -1148,5 +1262,5 @@ def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict
         scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
         noise=noise, noise_std=[{ch: (lg.std(ch) if levels is None else levels[i][ch]).tolist() for ch in lg.channels} for i, lg in enumerate(logs)],
         noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs], at_bound=at_bound,
-        gaps=gaps,
+        interrupted=interrupted, gaps=gaps,
     )
