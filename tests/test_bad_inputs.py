@@ -611,6 +611,18 @@ CLI_IDENTIFY = [
     ("noise unknown", ["{file}", "--noise", "auto"], "--noise"),
     ("max-iter 0", ["{file}", "--max-iter", "0"], "--max-iter"),
     ("method unknown", ["{file}", "--method", "kalman"], "--method"),
+    ("dt 0", ["{file}", "--dt", "0"], "--dt"),
+]
+# Logs that omnictrl identify refuses (issue 21): one line, before any solve.
+CLI_IDENTIFY_LOGS = [
+    ("row with a cell too many", ["{extra_cell}"], "line 9 (data row 6) = '15 cells': must be 14 cells"),
+    ("row with a cell missing", ["{missing_cell}"], "line 9 (data row 6) = '13 cells': must be 14 cells"),
+    ("time in tenths of s, dt declared", ["{tenths}"], "sample period (s) = 0.1: must be the declared 0.01 s"),
+    ("time in tenths of s, --dt", ["{tenths_angles_only}", "--dt", "0.01"], "sample period (s) = 0.1: must be the declared 0.01 s"),
+    ("time in tenths of s, wheel speeds", ["{tenths_undeclared}"], "sample period (s) = 0.1: must be about 0.01 s"),
+    ("time 10x too fine, wheel speeds", ["{tenx_undeclared}"], "sample period (s) = 0.001: must be about 0.01 s"),
+    ("torques x1e6", ["{huge_torques}"], "column tau2 row 0 (line 3) = 210368 N m"),
+    ("wheel angle jump", ["{angle_jump}"], "column theta2 row 56 (line 59)"),
 ]
 URL = "udp://127.0.0.1:5600"  # nothing is sent: every row is refused before the link opens
 CLI_RUN = [
@@ -717,6 +729,43 @@ def test_cli_identify(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "identify", args), field)
 
 
+@pytest.fixture(scope="module")
+def log_paths(tmp_path_factory):
+    """CSV logs (2 s of three sines on the rigid plant, every channel) with one defect each."""
+    from omnictrl.identification import Log, record
+    from omnictrl.plants import RigidPlant
+
+    root = tmp_path_factory.mktemp("logs")
+    t = np.arange(200) * 0.01
+    tau = 0.25 * np.sin(2 * np.pi * np.array([0.7, 1.1, 1.7]) * t[:, None] + np.array([0.0, 1.0, 2.0]))
+    log = record(RigidPlant(oc.RobotParams()), tau, 0.01, noise={"wheel_angles": 1e-3, "wheel_speeds": 1e-2, "gyro": 1e-3, "pose": 1e-3})
+    undeclared = {k: v for k, v in log.meta.items() if k != "dt"}
+    chans = {c: getattr(log, c) for c in ("wheel_speeds", "gyro", "pose")}
+    th = log.wheel_angles.copy()
+    th[57:, 1] += 2 * np.pi * 32
+    out = {}
+    for name, lg in {
+        "good": log,
+        "tenths": Log(log.t * 10, log.tau, log.wheel_angles, meta=log.meta, **chans),
+        "tenths_angles_only": Log(log.t * 10, log.tau, log.wheel_angles, meta=undeclared),
+        "tenths_undeclared": Log(log.t * 10, log.tau, log.wheel_angles, meta=undeclared, **chans),
+        "tenx_undeclared": Log(log.t * 0.1, log.tau, log.wheel_angles, meta=undeclared, **chans),
+        "huge_torques": Log(log.t, log.tau * 1e6, log.wheel_angles, meta=log.meta, **chans),
+        "angle_jump": Log(log.t, log.tau, th, meta=log.meta, **chans),
+    }.items():
+        out[name] = lg.to_csv(root / f"{name}.csv")
+    lines = out["good"].read_text().splitlines()  # line 1 the '# omnictrl log' comment, 2 the header (14 columns)
+    for name, row in (("extra_cell", lines[8] + ",0.5"), ("missing_cell", lines[8].rsplit(",", 1)[0])):
+        out[name] = root / f"{name}.csv"
+        out[name].write_text("\n".join(lines[:8] + [row] + lines[9:]) + "\n")
+    return out
+
+
+@pytest.mark.parametrize("label, args, field", CLI_IDENTIFY_LOGS, ids=ids(CLI_IDENTIFY_LOGS))
+def test_cli_identify_bad_logs(label, args, field, paths, log_paths, capsys):
+    cli_refuses(capsys, _argv(paths | log_paths, "identify", args), field)
+
+
 def test_cli_user_error_leaves_no_new_out_folder(paths, tmp_path, capsys):
     """A run refused with a user error (exit 2) removes the --out folder it created, empty;
     a folder that existed before stays, and so does one the run wrote into."""
@@ -813,6 +862,13 @@ IDENTIFICATION = [
     ("log time nan", lambda: oc.Log([0.0, NAN, 0.02], np.zeros((3, 3)), np.zeros((3, 3))), "column t row 1"),
     ("log torque inf", lambda: oc.Log(_T5, np.where(np.eye(5, 3) > 0, INF, 0.0), np.zeros((5, 3))), "column tau[0] row 0"),
     ("log both angles and counts", lambda: oc.Log(_T5, np.zeros((5, 3)), np.zeros((5, 3)), counts=np.zeros((5, 3), int), counts_per_rev=100), "wheel_angles/counts"),
+    ("log meta dt 0", lambda: oc.Log(_T5, LOG.tau, LOG.wheel_angles, meta={"dt": 0}), "meta['dt']"),
+    ("log meta dt text", lambda: oc.Log(_T5, LOG.tau, LOG.wheel_angles, meta={"dt": "10ms"}), "meta['dt']"),
+    ("identify torques x1e6", lambda: oc.identify(ROBOT, oc.Log(_T5, LOG.tau * 1e6, LOG.wheel_angles)), "column tau1 row 0 = 100000 N m"),
+    ("identify wheel angle jump", lambda: oc.identify(ROBOT, oc.Log(_T5, LOG.tau, LOG.wheel_angles + np.where(_T5[:, None] > 0.015, 1e3, 0.0))),
+     "column theta1 row 1"),
+    ("identify time 10x, dt declared", lambda: oc.identify(ROBOT, oc.Log(_T5 * 10, LOG.tau, LOG.wheel_angles, meta={"dt": 0.01})),
+     "sample period (s) = 0.1: must be the declared 0.01 s"),
 ]
 
 

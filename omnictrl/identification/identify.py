@@ -10,6 +10,8 @@ residuals are the measurements minus the predictions, each divided by its channe
 standard deviation (:meth:`Log.std`); the loss is their sum of squares (``"l2"``) or a smooth
 Huber loss (``"huber"``, outliers count linearly beyond ``huber`` standard deviations).
 
+A log is split at gaps in its time stamps (each part from its own initial state, as a segment).
+
 IPOPT solves it within bounds from physics (m, Iz > 0; J, friction, coulomb, yaw_damping >= 0) and is bounded in
 iterations and wall time; its Hessian is the Gauss-Newton one ``J^T J`` (exact at a zero
 residual, and the Fisher information of the estimate; with the Huber loss ``J^T rho'' J``,
@@ -20,27 +22,32 @@ information's inverse (the nuisance initial states eliminated) times the residua
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
+import re
+import signal
+import threading
 import time
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import casadi as ca
 import numpy as np
 
 from .. import validation as V
-from ..errors import ConfigError
-from ..fileio import write_json, write_text
+from ..errors import ConfigError, SolverFailed
+from ..fileio import replaced_dir, write_json, write_text
 from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import RobotParams
 from ._model import PARAMS, UNITS, n_params, param_vector, segment_function, state_size
-from .log import Log, _as_logs
+from .log import GAP_FACTOR, Log, _as_logs
 
-__all__ = ["identify", "Identification", "ESTIMABLE", "Z95"]
+__all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE", "Z95"]
 
 #: Long steps report here (the CLI shows this logger on stderr).
 _progress = logging.getLogger("omnictrl.progress")
@@ -60,6 +67,10 @@ HUBER_START_ITER = 25
 #: Longest median sample period of a log (s): the dynamics change within a second, and a
 #: longer period is almost always a time column in the wrong unit (milliseconds read as s).
 MAX_PERIOD = 0.5
+#: A log's torques, wheel speeds or wheel-angle rates beyond this many times the prior's limits
+#: (``tau_max``, ``omega_max``) are refused: no robot near the prior gives them (a torque column
+#: in mN m read as N m is 1000x), and the model's prediction would overflow.
+PLAUSIBLE = 100.0
 #: Units of each log channel's columns (reports).
 CHANNEL_UNITS = {"wheel_angles": "rad", "wheel_speeds": "rad/s", "gyro": "rad/s", "pose": "m, m, rad"}
 #: ``noise="estimate"``: at most this many re-weighted solves; they stop when no channel's
@@ -85,13 +96,20 @@ class _LogData:
     sscale: np.ndarray  # (ns,)
 
 
-def _segments(K: int, L: int) -> list[tuple[int, int]]:
-    """Segments ``(start, length)`` of ``L`` rows covering ``0..K-1``; the remainder joins the last."""
-    L = min(L, K)
-    S = max(1, K // L)
-    segs = [(j * L, L) for j in range(S)]
-    a, l0 = segs[-1]
-    segs[-1] = (a, K - a)
+def _segments(K: int, L: int | None, breaks: Sequence[int] = ()) -> list[tuple[int, int]]:
+    """Segments ``(start, length)`` of ``L`` rows (None: as long as possible) covering
+    ``0..K-1`` and never across a break (a row that starts a new stretch after a gap); in each
+    stretch the remainder joins its last segment."""
+    segs: list[tuple[int, int]] = []
+    edges = [0, *breaks, K]
+    for a0, a1 in zip(edges[:-1], edges[1:], strict=True):
+        n = a1 - a0
+        Lr = n if L is None else min(L, n)
+        S = max(1, n // Lr)
+        part = [(a0 + j * Lr, Lr) for j in range(S)]
+        a, _ = part[-1]
+        part[-1] = (a, a1 - a)
+        segs += part
     return segs
 
 
@@ -116,7 +134,7 @@ def _prepare(params: RobotParams, log: Log, L: int | None, std: dict | None = No
         Ys.append(np.where(np.isfinite(a), a, 0.0))
         Ws.append(w)
     Y, W = np.vstack(Ys), np.vstack(Ws)
-    segs = _segments(K, K if L is None else L)
+    segs = _segments(K, L, [k + 1 for k, _, _ in log.gaps()])
     by_len: dict[int, list[int]] = {}
     for a, ln in segs:
         by_len.setdefault(ln, []).append(a)
@@ -265,10 +283,14 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
     parameters, so a re-weighted solve reuses the built solver)."""
     data, subs = [], []
     for i, lg in enumerate(logs):
-        dt = float(np.median(np.diff(lg.t)))
+        dt = lg.period
         L = None if segment is None else max(3, int(round(segment / dt)))
         data.append(_prepare(params, lg, L, None if stds is None else stds[i]))
-        subs.append(max(1, math.ceil(float(np.max(np.diff(lg.t))) / max_step - 1e-9)))
+        # RK4 steps per interval, from the longest interval a segment integrates over (a gap
+        # is not integrated: the log is split there).
+        h = np.diff(lg.t)
+        h = h[h <= GAP_FACTOR * dt]
+        subs.append(max(1, math.ceil(float(np.max(h, initial=dt)) / max_step - 1e-9)))
     P0 = param_vector(params, n_params(params, est))
     pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS[:P0.size])])
     key = _structure_key(params, data, est, loss, delta, subs, tuple(sorted(opts.items())))
@@ -294,24 +316,83 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
         x0[j] = max(P0[i] / pscale[i], lo)
     t0 = time.perf_counter()
     it0, sol, stats = 0, None, None
-    if start is not None:
-        sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
-        st = start.stats()
-        inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
-        if st.get("success") and float(inf_du[-1]) <= opts["tol"]:
-            stats = dict(st)  # the first phase already met the final tolerance
-        else:
-            it0 = int(st.get("iter_count", 0))
-            x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
-    if stats is None:
-        sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
-        stats = dict(solver.stats())
+    with _interruptible():
+        if start is not None:
+            sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
+            st = start.stats()
+            inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
+            if st.get("success") and float(inf_du[-1]) <= opts["tol"]:
+                stats = dict(st)  # the first phase already met the final tolerance
+            else:
+                it0 = int(st.get("iter_count", 0))
+                x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
+        if stats is None:
+            sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
+            stats = dict(solver.stats())
     stats["iter_count"] = int(stats.get("iter_count", 0)) + it0
     wall = time.perf_counter() - t0
     x = np.asarray(sol["x"]).ravel()
     e, Jm = evaluate(x, p)
-    return {"x": x, "e": np.asarray(e).ravel(), "J": np.asarray(ca.DM(Jm).full()), "stats": stats, "wall": wall,
+    e, Jm = np.asarray(e).ravel(), np.asarray(ca.DM(Jm).full())
+    if not (np.isfinite(x).all() and np.isfinite(e).all() and np.isfinite(Jm).all()):
+        # An overflowing prediction (a log or prior far off in its units): no statistics exist.
+        why = _status(stats, opts["max_iter"], opts["time_limit"])[2]
+        raise SolverFailed(
+            f"identify: the model's prediction of the log(s) {[lg.name for lg in logs]} is not finite (NaN or an overflow) where "
+            f"IPOPT ended ({why.split(':')[0]}): check the logs' units (t in s, torques in N m, angles in rad) against the "
+            "prior parameters (verbose=True or -v shows IPOPT's iterations)")
+    return {"x": x, "e": e, "J": Jm, "stats": stats, "wall": wall,
             "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs, "lb": lb, "ub": ub}
+
+
+#: Signals received during the outermost :func:`_interruptible` (main thread only).
+_HIT: list[int] = []
+_DEPTH = [0]
+
+
+@contextlib.contextmanager
+def _interruptible() -> Iterator[None]:
+    """Ctrl-C (and SIGTERM where the caller made it raise, as the CLI does) inside the block
+    leaves it as KeyboardInterrupt, whatever CasADi made of it.
+
+    CasADi turns a KeyboardInterrupt raised inside IPOPT into a failed solve
+    ("NonIpopt_Exception_Thrown") and returns normally, and one raised while SWIG converts a
+    Function's arguments into a ``NotImplementedError`` ("Wrong number or type of arguments"):
+    the outermost block records every such signal, and on leaving any block, normally or with
+    another exception, a recorded signal is raised as KeyboardInterrupt, so that an interrupted
+    solve is never taken for a failed one and a run is not carried on. Off the main thread,
+    nothing changes.
+    """
+    main = threading.current_thread() is threading.main_thread()
+    olds: dict[int, Any] = {}
+    if main and _DEPTH[0] == 0:
+        _HIT.clear()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old = signal.getsignal(sig)
+            if callable(old):
+                def handler(signum, frame, _old=old):
+                    _HIT.append(signum)
+                    _old(signum, frame)
+
+                olds[sig] = old
+                signal.signal(sig, handler)
+    if main:
+        _DEPTH[0] += 1
+    try:
+        yield
+    except KeyboardInterrupt:
+        raise
+    except Exception:
+        if main and _HIT:
+            raise KeyboardInterrupt from None
+        raise
+    finally:
+        if main:
+            _DEPTH[0] -= 1
+        for sig, old in olds.items():
+            signal.signal(sig, old)
+    if main and _HIT:
+        raise KeyboardInterrupt
 
 
 def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]:
@@ -490,6 +571,15 @@ class Identification:
     solves : int
         IPOPT solves: 1, or with ``noise="estimate"`` 1 at the declared levels plus the
         re-weighted ones (``iterations`` and ``solve_time`` are summed over them).
+    interrupted : str or None
+        None for a finished identification. After Ctrl-C (raised as
+        :class:`IdentificationInterrupted`, which carries this result): ``"interrupted: partial
+        result of solve k of K (...)"``, saying what is missing (re-weighting, validation); the
+        values are those of the last solve that had finished.
+    gaps : list of dict
+        The gaps in the logs' time stamps (intervals longer than
+        :data:`~omnictrl.identification.log.GAP_FACTOR` times the median period), where each log
+        was split: ``{"log", "use", "row", "t [s]", "gap [s]"}`` (the gap starts after ``t``).
     """
 
     params: RobotParams
@@ -524,6 +614,8 @@ class Identification:
     noise_declared: list = field(default_factory=list)
     solves: int = 1
     at_bound: list = field(default_factory=list)
+    interrupted: str | None = None
+    gaps: list = field(default_factory=list)
 
     def noise_note(self) -> str:
         """What the residual std says, and that the intervals are scaled by it (one line)."""
@@ -557,7 +649,7 @@ class Identification:
 
         head = (f"Identification {self.status} ({self.method}, {self.loss} loss; {self.iterations} iterations, "
                 f"{self.solve_time:.3g} s)")
-        lines = []
+        lines = [] if self.interrupted is None else [self.interrupted]
         for nm in self.estimate:
             v = self.values[nm]
             if v is None:
@@ -576,6 +668,8 @@ class Identification:
         """The identified robot as TOML (``RobotParams.to_toml``), with comment lines giving
         each estimate's 95 % interval and every refused parameter; returns the text."""
         lines = [f"# identified by omnictrl ({self.method}, {self.loss} loss): {self.status}"]
+        if self.interrupted is not None:
+            lines.append(f"# {self.interrupted}")
         for nm in self.estimate:
             if self.values[nm] is None:
                 lines.append(f"# {nm}: NOT identified, prior value kept ({self.refused[nm]['reason']})")
@@ -597,6 +691,7 @@ class Identification:
             "identifiable": self.identifiable, "refused": self.refused, "combinations": self.combinations,
             "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
             "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves, "at bound": self.at_bound,
+            "interrupted": self.interrupted, "gaps": self.gaps,
             "noise std": [{"log": self.predictions[i]["log"].name if i < len(self.predictions) else str(i),
                            "channels": {ch: {"unit": CHANNEL_UNITS[ch], "declared": dv[ch], "used": lv[ch]} for ch in lv}}
                           for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False))],
@@ -620,7 +715,11 @@ class Identification:
         """A Markdown report: status, estimates with intervals, refusals, correlation, fit."""
         from .._display import num
 
-        out = [f"# Identification: {self.status}", "", self.message, "",
+        out = [f"# Identification: {self.status}" + ("" if self.interrupted is None else " (interrupted)"), ""]
+        if self.interrupted is not None:
+            out += [f"**{self.interrupted[0].upper() + self.interrupted[1:]}**: the values below are those of the last solve that "
+                    "had finished when the run was stopped.", ""]
+        out += [self.message, "",
                f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s.", "",
                self.noise_note()[0].upper() + self.noise_note()[1:] + ".", ""]
         if self.noise == "estimate" and self.noise_std:
@@ -655,7 +754,15 @@ class Identification:
         out += ["", "## Correlation", "", "| | " + " | ".join(self.estimate) + " |", "|---" * (len(self.estimate) + 1) + "|"]
         for i, a in enumerate(self.estimate):
             out.append(f"| {a} | " + " | ".join("" if not math.isfinite(self.correlation[i, j]) else f"{self.correlation[i, j]:+.3f}" for j in range(len(self.estimate))) + " |")
-        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", self.segments_note() + ".", "", "| log | use | NRMSE % |", "|---|---|---|"]
+        out += ["", "## Fit (NRMSE %, 0 is perfect)", "", self.segments_note() + ".", ""]
+        if self.gaps:
+            out += ["Gaps in the time stamps (longer than "
+                    f"{GAP_FACTOR:g} median sample periods): what the robot did in them is not in the log, so each log is split there "
+                    "and the part after a gap is predicted from its own fitted initial state.", "",
+                    "| log | use | after t [s] | row | gap [s] |", "|---|---|---|---|---|"]
+            out += [f"| {g['log']} | {g['use']} | {g['t [s]']:.6g} | {g['row']} | {g['gap [s]']:.4g} |" for g in self.gaps]
+            out.append("")
+        out += ["| log | use | NRMSE % |", "|---|---|---|"]
         for use in ("estimation", "validation", "validation, prior"):
             for f in self.fit.get(use, []):
                 out.append(f"| {f['log']} | {use.replace('validation, prior', 'validation, the prior model')} | {f['NRMSE %']:.4g} |")
@@ -675,25 +782,44 @@ class Identification:
 
     def write(self, out: str | Path, *, figures: bool = True) -> list[Path]:
         """Write ``robot.toml``, ``report.md``, ``summary.json`` and (``figures``) the residual
-        figures into the folder ``out``; returns the paths."""
-        d = V.output_dir("out", out)
-        # An earlier identification's files go first, and robot.toml comes last: a folder
-        # never mixes two runs, and one without robot.toml was not completed.
-        for old in [d / "robot.toml", d / "summary.json", d / "report.md", *d.glob("residuals_*_estimation.png"),
-                    *d.glob("residuals_*_validation.png")]:
-            old.unlink(missing_ok=True)
-        paths = []
-        if figures:
-            from .plots import plot_residuals, save
+        figures into the folder ``out``; returns the paths.
 
-            for i, pred in enumerate(self.predictions):
-                fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})\n"
-                                                 f"{self.segments_note()}")
-                paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png"))
-        write_text(d / "report.md", self.report())
-        write_json(d / "summary.json", self.summary())
-        self.to_toml(d / "robot.toml")
-        return [d / "robot.toml", d / "report.md", d / "summary.json", *paths]
+        The files are written into a new folder beside ``out`` (``.<name>.omnictrl-tmp-<pid>-*``)
+        that then takes the place of ``out`` (:func:`omnictrl.fileio.replaced_dir`): a crash or
+        ``kill -9`` at any moment leaves ``out`` holding the complete earlier identification or
+        the complete new one, never a mix and never neither; other files in ``out`` (a log, a
+        sub-folder) are kept. Where the folder cannot be swapped (it is the working folder, a
+        mount point, its parent is not writable ...) the files are written in place: the earlier
+        run's files are removed first and ``robot.toml`` comes last, so a folder without
+        ``robot.toml`` holds no completed run.
+        """
+        V.output_dir("out", out)
+        with replaced_dir(out, owned=_owned) as d:
+            paths = []
+            if figures:
+                from .plots import plot_residuals, save
+
+                for i, pred in enumerate(self.predictions):
+                    fig = plot_residuals(pred, title=f"{pred['use']} log {pred['log'].name!r}: measured vs predicted ({self.method})\n"
+                                                     f"{self.segments_note()}")
+                    paths.append(save(fig, d / f"residuals_{i}_{pred['use']}.png").name)
+            write_text(d / "report.md", self.report())
+            write_json(d / "summary.json", self.summary())
+            self.to_toml(d / "robot.toml")
+        o = Path(out)
+        return [o / "robot.toml", o / "report.md", o / "summary.json", *(o / p for p in paths)]
+
+
+#: The files :meth:`Identification.write` writes (an earlier run's are replaced, others kept),
+#: and the temporary files of their atomic writes (``.robot.toml.<pid>.<random>.toml``) that a
+#: killed writer left.
+_OUTPUT_NAMES = r"(?:robot\.toml|report\.md|summary\.json|residuals_\d+_(?:estimation|validation)\.png)"
+_OWNED = re.compile(rf"{_OUTPUT_NAMES}|\.{_OUTPUT_NAMES}\.\d+\..+")
+
+
+def _owned(name: str) -> bool:
+    """Whether ``name`` in an output folder is an identification's file (or a temporary one of it)."""
+    return _OWNED.fullmatch(name) is not None
 
 
 def _identified_name(logs: Sequence[Log], prior: RobotParams) -> str:
@@ -790,9 +916,12 @@ def identify(
         Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
         the same way, with the identified parameters and its own free initial states).
     max_iter : int
-        IPOPT iteration limit.
+        IPOPT iteration limit of each solve.
     time_limit : float
-        IPOPT wall-time limit (s).
+        IPOPT wall-time (and CPU-time) limit of each solve (s); with ``loss="huber"`` its
+        first, reweighted phase has half of it on top. ``identify`` runs at most 1 solve
+        (``noise="declared"``) or 5 (``"estimate"``), plus 2 with validation logs, so it ends
+        within that many time limits plus building the model and the predictions.
     tol : float
         IPOPT tolerance.
     max_step : float
@@ -812,7 +941,26 @@ def identify(
     Raises
     ------
     ConfigError
-        Bad arguments, logs that do not match the robot's wheels, or a log without excitation.
+        Bad arguments, logs that do not match the robot's wheels, a log without excitation, a
+        time column in another unit than seconds (:meth:`Log.check_timing`; also the yaw rate
+        of the wheel angles against the gyro, the wheel layout taken as known), a sample period
+        beyond :data:`MAX_PERIOD`, torques, wheel speeds or wheel-angle rates beyond
+        :data:`PLAUSIBLE` times the prior's limits: one line naming the log, the column and the
+        row (and the file line of a CSV log).
+    SolverFailed
+        The model's prediction is not finite where IPOPT ended (NaN, an overflow), or the
+        linear algebra of the statistics fails: one line saying what to check.
+    IdentificationInterrupted
+        Ctrl-C (a KeyboardInterrupt) after a solve had converged: it carries that solve's
+        result as ``partial`` (marked ``interrupted``). Before that, a plain KeyboardInterrupt.
+
+    Notes
+    -----
+    A log with gaps in its time stamps (an interval longer than
+    :data:`~omnictrl.identification.log.GAP_FACTOR` = 2.5 median periods: a logger drop-out)
+    is split there: what the robot did during a gap is not in the log, so the part after it is
+    predicted from its own fitted initial state, as a multiple-shooting segment is (with either
+    method), and no RK4 step spans the gap. ``Identification.gaps`` lists them.
     """
     prior = robot.params if isinstance(robot, OmniRobot) else robot
     if not isinstance(prior, RobotParams):
@@ -845,50 +993,191 @@ def identify(
     vlogs = [] if validate is None else _as_logs(validate, "validate")
     for nm, group in (("logs", logs), ("validate", vlogs)):
         for i, lg in enumerate(group):
-            if lg.n != prior.n_wheels:
-                raise ConfigError.field(f"{nm}[{i}] wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
-            lg.check_excitation(f"{nm}[{i}]")
-            period = float(np.median(np.diff(lg.t)))
-            if period > MAX_PERIOD:
-                raise ConfigError.field(f"{nm}[{i}] ({lg.name!r}) sample period (s)", float(f"{period:.4g}"),
-                                        f"at most {MAX_PERIOD:g} s (a robot log is sampled faster; a time column in milliseconds "
-                                        "needs its unit: columns={'t': [name, 'ms']}, --columns '{\"t\": [name, \"ms\"]}')")
-            if segment is not None and method == "multiple-shooting" and lg.duration < 2 * float(np.median(np.diff(lg.t))):
+            _check_log(lg, prior, f"{nm}[{i}]")
+            if segment is not None and method == "multiple-shooting" and lg.duration < 2 * lg.period:
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
     seg = segment if method == "multiple-shooting" else None
     opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
-    ne = len(est)
-    idx = [PARAMS.index(nm) for nm in est]
+    planned = (1 + (NOISE_ITER if noise == "estimate" else 0), 2 if vlogs else 0)  # estimation, validation solves
+    gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
+            for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
+    for g in gaps:
+        _progress.info("identify: log %r has a %.3g s gap in its time stamps after t = %.6g s (row %d): split there",
+                       g["log"], g["gap [s]"], g["t [s]"], g["row"])
     _progress.info("identify %s from %d log(s), %d samples (%s%s): building and solving at the declared noise", ",".join(est),
                    len(logs), sum(lg.rows for lg in logs), method, "" if seg is None else f", {seg:g} s segments")
-    raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
-    wall, levels, solves = raw["wall"], None, 1
-    iters = int(raw["stats"].get("iter_count", 0))
-    _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
-    if noise == "estimate":
-        # Iteratively re-weighted: each channel weighted by its own residual level (the
-        # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
-        for _ in range(NOISE_ITER):
+    with _interruptible():
+        return _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, planned, gaps, method, coulomb, max_relative_std)
+
+
+def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, planned, gaps, method, coulomb, max_relative_std):
+    """The solves of :func:`identify` (its arguments checked) and the result."""
+    idx = [PARAMS.index(nm) for nm in est]
+    max_iter, time_limit = opts["max_iter"], opts["time_limit"]
+    try:
+        raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
+        wall, levels, solves = raw["wall"], None, 1
+        iters = int(raw["stats"].get("iter_count", 0))
+        _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
+        interrupted = None
+        try:
+            with _interruptible():
+                if noise == "estimate":
+                    # Iteratively re-weighted: each channel weighted by its own residual level (the
+                    # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
+                    for _ in range(NOISE_ITER):
+                        if not _status(raw["stats"], max_iter, time_limit)[1]:
+                            break
+                        new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
+                        if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
+                                                      for a, b in zip(new, levels, strict=True) for ch in a):
+                            break
+                        worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(new, logs, strict=True) for ch in a)
+                        _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
+                        nxt = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=new)
+                        raw, levels = nxt, new  # only a finished solve replaces the last one
+                        wall, solves = wall + raw["wall"], solves + 1
+                        iters += int(raw["stats"].get("iter_count", 0))
+                        _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
+                                       int(raw["stats"].get("iter_count", 0)), raw["wall"])
+        except KeyboardInterrupt:
             if not _status(raw["stats"], max_iter, time_limit)[1]:
-                break
-            new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
-            if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
-                                          for a, b in zip(new, levels, strict=True) for ch in a):
-                break
-            levels = new
-            worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(levels, logs, strict=True) for ch in a)
-            _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
-            raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=levels)
-            wall, solves = wall + raw["wall"], solves + 1
-            iters += int(raw["stats"].get("iter_count", 0))
-            _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
-                           int(raw["stats"].get("iter_count", 0)), raw["wall"])
+                raise
+            interrupted = _interrupted_text(solves, planned, "no further re-weighting by the estimated noise" + (", no validation" if vlogs else ""))
+        result = _result(prior, logs, est, raw, levels, noise, solves, iters, wall, max_iter, time_limit, max_relative_std,
+                         method, loss, coulomb, seg, interrupted, gaps)
+        if vlogs and interrupted is None:
+            try:
+                with _interruptible():
+                    _validate(result, prior, raw, idx, vlogs, seg, huber, max_step, opts)
+            except KeyboardInterrupt:
+                done = solves + ("validation" in result.fit and bool(result.fit["validation"])) + ("validation, prior" in result.fit)
+                result.interrupted = _interrupted_text(done, planned, "the validation logs not predicted"
+                                                       + (" with the prior" if result.fit["validation"] else ""))
+    except np.linalg.LinAlgError as exc:
+        raise SolverFailed(f"identify: linear algebra on the fit failed ({_one_line(exc)}): the logs or the prior are far off in their "
+                           "units (t in s, torques in N m, angles in rad), or the logs do not excite the robot") from None
+    if result.interrupted is not None:
+        result.message += f"; {result.interrupted}"
+        raise IdentificationInterrupted(result)
+    return result
+
+
+def _validate(result: Identification, prior: RobotParams, raw: dict, idx: list[int], vlogs: list[Log], seg: float | None,
+              huber: float, max_step: float, opts: dict) -> None:
+    """Predict the validation logs with the identified and with the prior parameters (two
+    solves, each with its own free initial states): ``result.fit``, ``result.predictions``."""
+    _progress.info("identify: predicting %d validation log(s)", len(vlogs))
+    Pest = _estimates(raw, idx)
+    est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
+    vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+    vp = _predictions(est_fixed, vraw, vraw["P0"])
+    for pr in vp:
+        pr["use"] = "validation"
+    result.fit["validation"] = [_nrmse(pr) for pr in vp]
+    result.predictions += vp
+    # The same validation with the prior's parameters: what the identification changed.
+    praw = _solve(prior, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
+    result.fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
+
+
+def _interrupted_text(done: int, planned: tuple[int, int], missing: str) -> str:
+    """``"interrupted: partial result of solve k of K: <what is missing>"`` (``planned``: the
+    estimation solves at most, the validation solves)."""
+    est_n, val_n = planned
+    up = "up to " if est_n > 1 else ""
+    return f"interrupted: partial result of solve {done} of {up}{est_n + val_n}: {missing}"
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+class IdentificationInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or SIGTERM in the CLI) during :func:`identify` after a solve had converged.
+
+    Attributes
+    ----------
+    partial : Identification
+        The result of the last converged solve, complete in itself (estimates, intervals, fit
+        on the estimation logs), marked ``interrupted`` (``"interrupted: partial result of solve
+        k of K (...)"``, also in its message, report and summary): what a re-weighted solve or
+        the validation would have added is missing. :meth:`Identification.write` saves it.
+    """
+
+    def __init__(self, partial: Identification) -> None:
+        self.partial = partial
+        super().__init__(partial.interrupted)
+
+
+def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
+    """Refuse a log that cannot be identified on: wheels that are not the robot's, no
+    excitation, a time column in another unit (:meth:`Log.check_timing`), a sample period
+    beyond :data:`MAX_PERIOD`, magnitudes no robot near the prior gives (:data:`PLAUSIBLE`)."""
+    if lg.n != prior.n_wheels:
+        raise ConfigError.field(f"{where} wheels", lg.n, f"{prior.n_wheels} (the robot's wheels)")
+    lg.check_excitation(where)
+    period = lg.period
+    if period > MAX_PERIOD:
+        raise ConfigError.field(f"{where} ({lg.name!r}) sample period (s)", float(f"{period:.4g}"),
+                                f"at most {MAX_PERIOD:g} s (a robot log is sampled faster; a time column in milliseconds "
+                                "needs its unit: columns={'t': [name, 'ms']}, --columns '{\"t\": [name, \"ms\"]}')")
+    lim = prior.limits
+    ok = np.diff(lg.t) <= GAP_FACTOR * period
+    rate = (np.diff(lg.wheel_angles, axis=0) / np.diff(lg.t)[:, None])[ok]
+    rows = np.flatnonzero(ok)
+    checks = [("tau", "N m", lg.tau, np.arange(lg.rows), lim.tau_max, "the robot's torque limit tau_max", "'mN m'"),
+              ("theta", "rad/s", rate, rows, lim.omega_max, "the robot's wheel-speed limit omega_max (the wheel angles' rate from "
+               "row k to k + 1: a jump, e.g. an encoder counter that wrapped?)", "'deg'")]
+    if lg.wheel_speeds is not None:
+        checks.append(("omega", "rad/s", lg.wheel_speeds, np.arange(lg.rows), lim.omega_max, "the robot's wheel-speed limit omega_max",
+                       "'rpm'"))
+    for col, unit, a, rws, limit, what, hint in checks:
+        if not math.isfinite(limit):
+            continue
+        big = np.abs(np.nan_to_num(a)) > PLAUSIBLE * limit
+        if big.any():
+            r, j = np.argwhere(big)[0]
+            k = int(rws[r])
+            raise ConfigError(
+                f"{where} ({lg.name!r}): column {col}{j + 1} {lg.row_text(k)} = {float(a[r, j]):.6g} {unit}: must be at most "
+                f"{PLAUSIBLE:g}x {what} = {limit:g} {unit}, more than such a robot gives: a column in another unit? "
+                f"(give it: columns={{'{col}{j + 1}': [name, {hint}]}}) or the prior's limits")
+    # Model-free timing checks, then the yaw rate of the wheels' kinematics (the geometry is
+    # taken as known) against the gyro.
+    lg.check_timing(where)
+    if lg.gyro is not None:
+        from .log import _rate_scale
+
+        Bt = prior.A.T / prior.r
+        yaw = np.linalg.lstsq(Bt, rate.T, rcond=None)[0][2]
+        g = 0.5 * (lg.gyro[1:] + lg.gyro[:-1])[ok]
+        scale = _rate_scale(yaw, g, float(lg.std("gyro")[0]))
+        if scale is not None:
+            raise ConfigError.field(
+                f"{where} ({lg.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
+                f"about {period * scale:.3g} s, the period at which the yaw rate of the wheel angles (the robot's wheel layout) "
+                f"matches the gyro (it is {scale:.3g}x the gyro): the time column or the gyro column is in another unit (give it: "
+                "columns={'t': [name, 'ms']} or {'gyro': [name, 'deg/s']}), or the wheel layout is not the robot's")
+
+
+def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict, levels: list | None, noise: str, solves: int,
+            iters: int, wall: float, max_iter: int, time_limit: float, max_relative_std: float, method: str, loss: str,
+            coulomb: bool, seg: float | None, interrupted: str | None, gaps: list[dict]) -> Identification:
+    """The Identification of a finished estimation solve ``raw`` (statistics, refusals, fit on
+    the estimation logs; no validation)."""
+    ne = len(est)
+    idx = [PARAMS.index(nm) for nm in est]
     status, converged, message = _status(raw["stats"], max_iter, time_limit)
     if noise == "estimate" and levels is None:
         noise = "declared"
-        message += " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)"
+        message += (" (noise levels not estimated: the declared levels weighted it)" if interrupted is not None else
+                    " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)")
     elif solves > 1:
         message += f" (the last of {solves} solves: 1 at the declared noise, {solves - 1} re-weighted by the estimated noise)"
+    if gaps:
+        message += (f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the time stamps, the longest "
+                    f"{max(g['gap [s]'] for g in gaps):.3g} s: each log split there, each part predicted from its own fitted state)")
     Pest = _estimates(raw, idx)
     theta = Pest[idx]
     # An estimate on its physical lower bound (e.g. J = 0, friction = 0): the data push it
@@ -965,18 +1254,6 @@ def identify(
     for pr in preds:
         pr["use"] = "estimation"
     fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
-    if vlogs:
-        _progress.info("identify: predicting %d validation log(s)", len(vlogs))
-        est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
-        vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
-        vp = _predictions(est_fixed, vraw, vraw["P0"])
-        for pr in vp:
-            pr["use"] = "validation"
-        fit["validation"] = [_nrmse(pr) for pr in vp]
-        preds += vp
-        # The same validation with the prior's parameters: what the identification changed.
-        praw = _solve(prior, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
-        fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
     return Identification(
         params=ident_params, estimate=est, values=values, std=stds, intervals=intervals, covariance=cov, correlation=corr,
         identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
@@ -985,4 +1262,5 @@ def identify(
         scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
         noise=noise, noise_std=[{ch: (lg.std(ch) if levels is None else levels[i][ch]).tolist() for ch in lg.channels} for i, lg in enumerate(logs)],
         noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs], at_bound=at_bound,
+        interrupted=interrupted, gaps=gaps,
     )

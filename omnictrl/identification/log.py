@@ -29,7 +29,7 @@ from .. import validation as V
 from ..errors import ConfigError
 from ..fileio import column, savez, write_csv
 
-__all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS"]
+__all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS", "GAP_FACTOR", "PERIOD_RTOL", "RATE_FACTOR"]
 
 #: The measured channels a log may hold, in the order of a CSV's columns.
 CHANNELS = ("wheel_angles", "wheel_speeds", "gyro", "pose")
@@ -47,6 +47,23 @@ UNITS = {
     "rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2.0 * math.pi / 60.0, "rev/s": 2.0 * math.pi,
     "m": 1.0, "mm": 1e-3, "cm": 1e-2, "1": 1.0,
 }
+
+
+#: An interval between time stamps longer than this many times the log's median sample period is
+#: a gap (a logger drop-out): what the robot did in it is not in the log, so the identification
+#: splits the log there (each part predicted from its own fitted initial state). One missed
+#: sample (2x) is not a gap: its torque row is held over both periods.
+GAP_FACTOR = 2.5
+
+#: A declared sample period (``meta["dt"]``) and the median of the time-stamp differences may
+#: differ by this fraction (jitter, a clock a few per cent off); more is a time column in
+#: another unit.
+PERIOD_RTOL = 0.1
+
+#: Two of a log's own channels that measure the same rate (the wheel angles and the wheel
+#: speeds; the heading of the pose and the gyro) may disagree by this factor at most, at three
+#: standard errors: a factor 10 is a time column (or a rate column) in another unit.
+RATE_FACTOR = 3.0
 
 
 def _units_text() -> str:
@@ -90,6 +107,28 @@ def _table(name: str, value: Any, n: int | None, K: int, *, allow_missing: bool,
     return a
 
 
+def _rate_scale(rate: np.ndarray, ref: np.ndarray, sd: float) -> float | None:
+    """How many times ``ref`` the measured ``rate`` is (least squares through the origin over the
+    samples where both are finite), when that factor is positive and beyond :data:`RATE_FACTOR`
+    either way at three standard errors; None when they agree, or the data cannot tell (fewer
+    than 10 samples, ``ref`` within 5 times its noise level ``sd``, opposite signs: a sign
+    convention, not a unit)."""
+    rate, ref = np.ravel(rate), np.ravel(ref)
+    m = np.isfinite(rate) & np.isfinite(ref)
+    rate, ref = rate[m], ref[m]
+    if rate.size < 10:
+        return None
+    ss = float(ref @ ref)
+    if ss <= (5.0 * sd) ** 2 * rate.size:  # ref barely above its noise: the fit would be biased
+        return None
+    s = float(rate @ ref) / ss
+    se = math.sqrt(float(np.sum((rate - s * ref) ** 2)) / (rate.size - 1) / ss)
+    lo, hi = s - 3.0 * se, s + 3.0 * se
+    if lo > RATE_FACTOR or 0.0 < lo <= hi < 1.0 / RATE_FACTOR:
+        return s
+    return None
+
+
 class Log:
     """One experiment: time stamps, commanded torques and what the sensors measured.
 
@@ -115,13 +154,20 @@ class Log:
     meta : mapping, optional
         Free-form facts (name, source, plant, sensors). The key ``"std"`` (a mapping from
         channel to noise standard deviation, in the channel's units) sets the weights of the
-        identification (:data:`DEFAULT_STD` for a channel it omits).
+        identification (:data:`DEFAULT_STD` for a channel it omits); ``"dt"`` (s) is the
+        sample period the log was recorded at, which :meth:`check_timing` holds the time
+        stamps to.
+
+    Attributes
+    ----------
+    lines : integer array, shape (K,), or None
+        The file line of each row, for a log read by :meth:`from_csv` (messages name it).
 
     Raises
     ------
     ConfigError
-        A non-finite entry, a time stamp that does not increase, mismatched sizes: one line
-        naming the column and the row.
+        A non-finite entry, a time stamp that does not increase, mismatched sizes, a
+        ``meta["dt"]`` that is not a positive number: one line naming the column and the row.
     """
 
     def __init__(
@@ -182,6 +228,10 @@ class Log:
         if meta is not None and not isinstance(meta, Mapping):
             raise ConfigError.field("meta", V.shown(meta), "a mapping (dict) or None")
         self.meta: dict[str, Any] = dict(meta or {})
+        if self.meta.get("dt") is not None:
+            self.meta["dt"] = V.positive("meta['dt'] (the declared sample period)", self.meta["dt"], unit="s")
+        #: File line of each row (from_csv), for messages; None otherwise.
+        self.lines: np.ndarray | None = None
         std = self.meta.get("std", {})
         if not isinstance(std, Mapping) or set(std) - set(CHANNELS):
             raise ConfigError.field("meta['std']", V.shown(std), f"a mapping from channels {list(CHANNELS)} to noise standard deviations")
@@ -208,6 +258,21 @@ class Log:
     def duration(self) -> float:
         """``t[-1] - t[0]`` (s)."""
         return float(self.t[-1] - self.t[0])
+
+    @property
+    def period(self) -> float:
+        """The sample period (s): the median of the time-stamp differences."""
+        return float(np.median(np.diff(self.t)))
+
+    def gaps(self) -> list[tuple[int, float, float]]:
+        """The gaps in the time stamps: ``(k, t[k], t[k + 1] - t[k])`` (row, s, s) for every
+        interval longer than :data:`GAP_FACTOR` times :attr:`period`."""
+        d = np.diff(self.t)
+        return [(int(k), float(self.t[k]), float(d[k])) for k in np.flatnonzero(d > GAP_FACTOR * self.period)]
+
+    def row_text(self, k: int) -> str:
+        """``"row k"``, with its file line when the log was read from CSV: ``"row 7 (line 9)"``."""
+        return f"row {k}" if self.lines is None else f"row {k} (line {int(self.lines[k])})"
 
     @property
     def name(self) -> str:
@@ -247,6 +312,53 @@ class Log:
                 f"{where} {self.name!r}: column wheel_angles rows 0-{self.rows - 1}: the wheels turned at most {float(np.max(span)):.3g} rad "
                 f"(no motion; noise {res:.3g} rad): must move (larger or longer torques, see omnictrl.excitation)"
             )
+
+    def check_timing(self, where: str = "log") -> None:
+        """Refuse a time column in another unit than seconds (a ConfigError naming the measured
+        and the expected sample period).
+
+        The median sample period :attr:`period` must be within :data:`PERIOD_RTOL` of the one the
+        log declares (``meta["dt"]``: :func:`record`, the ``# omnictrl log dt=`` line
+        :meth:`to_csv` writes, ``from_csv(dt=...)``). Whatever it declares, the log's own
+        channels that measure one rate twice must agree on the time scale to within
+        :data:`RATE_FACTOR` (at three standard errors): the wheel angles' differences over the
+        time stamps against the wheel speeds, and the pose's heading against the gyro. A log
+        holding only torques and wheel angles, declaring no period, is not checked here (its
+        time scale shows only through the model: see :func:`omnictrl.identify`).
+        """
+        period = self.period
+        dt = self.meta.get("dt")
+        if dt is not None and abs(period / dt - 1.0) > PERIOD_RTOL:
+            raise ConfigError.field(
+                f"{where} ({self.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
+                f"the declared {dt:.4g} s (meta['dt'], the '# omnictrl log dt=' line or --dt) within {100 * PERIOD_RTOL:g} %: "
+                f"{period / dt:.3g}x it, a time column in another unit? (give its unit: columns={{'t': [name, 'ms']}})")
+        ok = np.diff(self.t) <= GAP_FACTOR * period  # intervals within gap-free stretches
+        pairs = []
+        if self.wheel_speeds is not None:
+            rate = np.diff(self.wheel_angles, axis=0) / np.diff(self.t)[:, None]
+            mean = 0.5 * (self.wheel_speeds[1:] + self.wheel_speeds[:-1])
+            pairs.append(("the wheel angles' rate", "the wheel speeds", rate[ok], mean[ok], float(np.max(self.std("wheel_speeds"))),
+                          "omega1"))
+        if self.gyro is not None and self.pose is not None:
+            fix = np.flatnonzero(np.isfinite(self.pose[:, 2]))
+            if fix.size >= 3:
+                phi = np.unwrap(self.pose[fix, 2])
+                rate, mean = [], []
+                for a, b, d in zip(fix[:-1], fix[1:], np.diff(phi), strict=True):
+                    g = self.gyro[a:b + 1]
+                    if ok[a:b].all() and np.isfinite(g).sum() >= 2:
+                        rate.append(d / (self.t[b] - self.t[a]))
+                        mean.append(float(np.nanmean(g)))
+                pairs.append(("the heading's rate (pose phi)", "the gyro", np.array(rate), np.array(mean), float(self.std("gyro")[0]), "gyro"))
+        for what, other, rate, mean, sd, col in pairs:
+            scale = _rate_scale(rate, mean, sd)
+            if scale is not None:
+                raise ConfigError.field(
+                    f"{where} ({self.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
+                    f"about {period * scale:.3g} s, the period at which {what} matches {other} ({what} is {scale:.3g}x "
+                    f"{other}): the time column or the {col} column is in another unit (give it: columns={{'t': [name, 'ms']}} "
+                    f"or {{'{col}': [name, 'rpm']}})")
 
     # ------------------------------------------------------------------ files
     def _columns(self) -> list[tuple[str, np.ndarray]]:
@@ -298,6 +410,8 @@ class Log:
         parts = []
         if self.counts_per_rev is not None:
             parts.append(f"counts_per_rev={self.counts_per_rev}")
+        if self.meta.get("dt") is not None:
+            parts.append(f"dt={float(self.meta['dt'])!r}")
         for k, v in self.meta.get("std", {}).items():
             parts.append(f"std.{k}=" + ";".join(repr(float(x)) for x in np.atleast_1d(v)))
         if "name" in self.meta:
@@ -347,7 +461,8 @@ class Log:
         )
 
     @classmethod
-    def from_csv(cls, path: str | Path, columns: Mapping[str, Any] | None = None, *, counts_per_rev: int | None = None, meta: Mapping[str, Any] | None = None) -> Log:
+    def from_csv(cls, path: str | Path, columns: Mapping[str, Any] | None = None, *, counts_per_rev: int | None = None,
+                 dt: float | None = None, meta: Mapping[str, Any] | None = None) -> Log:
         """Read a log from CSV, with the robot's own column names and units.
 
         Parameters
@@ -366,15 +481,21 @@ class Log:
             ...); a key not given falls back to that default name when the file has it.
         counts_per_rev : int, optional
             Encoder resolution, when the file holds counts.
+        dt : float, optional
+            The sample period the robot logged at (s), ``meta["dt"]``: :func:`omnictrl.identify`
+            refuses a log whose time stamps disagree with it (by more than :data:`PERIOD_RTOL`),
+            e.g. a time column in tenths of seconds labelled as seconds. Default: the ``dt=`` of
+            the file's ``# omnictrl log`` line (which :meth:`to_csv` writes), else none declared.
         meta : mapping, optional
             Merged over what the file's comment line says (e.g. ``{"std": {...}}``).
 
         Raises
         ------
         ConfigError
-            A missing or unknown column, a unit not known, a cell that is not a number, NaN,
-            time that does not increase: one line naming the column and the row (data rows
-            count from 0; the file line is given too).
+            A missing or unknown column, a unit not known, a row with more or fewer cells than
+            the header has columns, a cell that is not a number, NaN, time that does not
+            increase: one line naming the column and the row (data rows count from 0; the file
+            line is given too).
         """
         text = V.input_file("log file", path, what="CSV file")
         p = Path(path)
@@ -392,13 +513,27 @@ class Log:
                     k, _, v = part.partition("=")
                     note[k] = v
             body_start += 1
-        rows = list(csv.reader(io.StringIO("\n".join(lines[body_start:]))))
+        # Every row with its line in the file (1-based); blank lines carry nothing and are skipped.
+        rows, line_of = [], []
+        reader = csv.reader(io.StringIO("\n".join(lines[body_start:])))
+        for row in reader:
+            if not row or (len(row) == 1 and not row[0].strip()):
+                continue
+            rows.append(row)
+            line_of.append(body_start + reader.line_num)
         if not rows:
             raise ConfigError.field(f"{where}", "no header row", "a CSV with a header row and data rows")
         header = [h.strip() for h in rows[0]]
         data = rows[1:]
+        lines_no = line_of[1:]
         if len(data) < 3:
             raise ConfigError.field(f"{where}: rows", len(data), "at least 3 data rows")
+        # A row with a cell too many or too few has its cells under the wrong columns (a torque
+        # read as an angle): refused, not guessed.
+        for k, row in enumerate(data):
+            if len(row) != len(header):
+                raise ConfigError.field(f"{where}: line {lines_no[k]} (data row {k})", f"{len(row)} cells",
+                                        f"{len(header)} cells, one per column of the header (line {line_of[0]})")
         spec = dict(columns or {})
         defaults = {"t": "t[s]", "gyro": "gyro[rad/s]", "X": "X[m]", "Y": "Y[m]", "phi": "phi[rad]"}
         n = 0
@@ -440,18 +575,18 @@ class Log:
             j = head_ix[name]
             out = np.empty(K)
             for k, row in enumerate(data):
-                cell = row[j].strip() if j < len(row) else ""
+                cell = row[j].strip()
                 if cell == "":
                     if not allow_missing:
-                        raise ConfigError.field(f"{where}: column {name!r} row {k} (line {body_start + k + 2})", "an empty cell", "a finite number")
+                        raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", "an empty cell", "a finite number")
                     out[k] = math.nan
                     continue
                 try:
                     v = float(cell)
                 except ValueError:
-                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {body_start + k + 2})", cell, "a number") from None
+                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", cell, "a number") from None
                 if not math.isfinite(v) and not (allow_missing and math.isnan(v)):
-                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {body_start + k + 2})", v, "a finite number")
+                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", v, "a finite number")
                 out[k] = v * factor
             return out
 
@@ -459,7 +594,7 @@ class Log:
         d = np.diff(t)
         if np.any(d <= 0):
             k = int(np.argmax(d <= 0)) + 1
-            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {body_start + k + 2})", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
+            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {lines_no[k]})", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
         tau = np.column_stack([get(f"tau{i}", True) for i in range(1, n + 1)])
         use_counts = any(f"counts{i}" in spec for i in range(1, n + 1)) or (
             not any(f"theta{i}" in spec for i in range(1, n + 1)) and "counts1" in head_ix and column("theta1", "rad") not in head_ix
@@ -488,14 +623,23 @@ class Log:
                 raise ConfigError.field(f"{where}: pose columns", [k for k, v in zip(("X", "Y", "phi"), pz) if v is None], "X, Y and phi all present or none")
             kw["pose"] = np.column_stack(pz)
         m: dict[str, Any] = {"name": note.get("name", p.stem), "source": str(p)}
+        if dt is not None:
+            m["dt"] = V.positive("dt (the log's sample period)", dt, unit="s")
+        elif "dt" in note:
+            try:
+                m["dt"] = float(note["dt"])
+            except ValueError:
+                raise ConfigError.field(f"{where}: the '# omnictrl log' line's dt", note["dt"], "a sample period in s") from None
         std = {k[4:]: [float(x) for x in v.split(";")] for k, v in note.items() if k.startswith("std.")}
         if std:
             m["std"] = {k: (v[0] if len(v) == 1 else v) for k, v in std.items()}
         m |= dict(meta or {})
         try:
-            return cls(t, tau, angles, meta=m, **kw)
+            log = cls(t, tau, angles, meta=m, **kw)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
+        log.lines = np.asarray(lines_no, dtype=np.int64)
+        return log
 
 
 def record(
