@@ -103,6 +103,31 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(f"{self.prog}: error: {' '.join(message.split())}")
 
 
+#: The files each verb writes into --out (its own: a new run replaces them all at once).
+_VERB_FILES = {
+    "cases": tuple(f"case{k}{ext}" for k in (1, 2, 3) for ext in (".csv", ".png", "_wheels.png")) + ("case3_xy_time.png", "summary.json", "summary.md"),
+    "inverse": ("inverse.csv", "inverse.png", "replay.png", "summary.json"),
+    "plan": ("plan.csv", "plan.npz", "plan.png", "summary.json"),
+    "mpc": ("closed_loop.csv", "closed_loop.png", "estimation.png", "result.npz", "summary.json"),
+    "tune": ("gains.json", "summary.json", "bode.png", "step.png"),
+    "compare": ("compare.csv", "compare.md", "compare.json", "compare.png"),
+    "excite": ("schedule.csv", "excitation.png", "summary.json", "log.csv"),
+}
+
+
+@contextlib.contextmanager
+def _published(out: str | os.PathLike, verb: str, last: str = "summary.json"):
+    """A folder to write ``verb``'s files into that takes the place of ``out`` when they are all
+    written (:func:`omnictrl.fileio.replaced_dir`): a crash, ``kill -9`` or Ctrl-C leaves ``out``
+    with the earlier run or the new one, never a mix; files in ``out`` that are not the verb's
+    are kept."""
+    from .fileio import replaced_dir
+
+    own = set(_VERB_FILES[verb])
+    with replaced_dir(out, owned=lambda name: name in own, last=last) as tmp:
+        yield Path(tmp)
+
+
 #: Parameters of the library named as the flags the command line reads them from.
 _FLAG_OF = {"phase_margin": "--phase-margin", "bandwidth": "--bandwidth", "dt": "--dt", "delay": "--delay"}
 
@@ -263,11 +288,6 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     T = ref.duration if args.T is None else args.T
     t = ref.grid(args.dt, T)
     rep = check_feasibility(robot, ref, t)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rep.to_csv(out / "inverse.csv")
-    fig, _ = plot_feasibility(rep, robot.params)
-    savefig(fig, out / "inverse.png", dpi=110)
     # Replay the torques open loop at 1 ms: how well feed-forward alone reproduces the motion.
     # Saturated by default, as a real drive is: an infeasible reference must not look tracked.
     dt_sim = 1e-3
@@ -278,11 +298,15 @@ def cmd_inverse(args: argparse.Namespace) -> int:
         "dt [s]": args.dt,
         "replay (open loop, RK4, 1 ms, midpoint-held torques)": replay.to_dict(),
     }
-    write_json(out / "summary.json", summary)
-    fig, _ = plot_replay(replay, title=ref.name or args.reference)
-    savefig(fig, out / "replay.png", dpi=110)
+    with _published(args.out, "inverse") as out:
+        rep.to_csv(out / "inverse.csv")
+        fig, _ = plot_feasibility(rep, robot.params)
+        savefig(fig, out / "inverse.png", dpi=110)
+        fig, _ = plot_replay(replay, title=ref.name or args.reference)
+        savefig(fig, out / "replay.png", dpi=110)
+        write_json(out / "summary.json", summary)
     print(rep.verdict)
-    print(f"{replay.summary_line()}; wrote inverse.csv, inverse.png, replay.png, summary.json to {out}")
+    print(f"{replay.summary_line()}; wrote inverse.csv, inverse.png, replay.png, summary.json to {args.out}")
     return 0
 
 
@@ -355,19 +379,21 @@ def cmd_plan(args: argparse.Namespace) -> int:
     res = planner.solve()
     summary = res.summary()
     if res.raw is None:  # refused before solving (no gap, too short): there is no plan to write
-        write_json(out / "summary.json", summary)
+        with _published(out, "plan") as staged:  # an earlier plan's files do not stay beside it
+            write_json(staged / "summary.json", summary)
         print(f"omnictrl plan: {res.status.value}: {res.message}", file=sys.stderr)
         print(f"no plan computed; wrote summary.json to {out}")
         return 3
-    res.trajectory.to_csv(out / "plan.csv")
-    res.trajectory.to_npz(out / "plan.npz")
     if res.verification is not None:
         # The key earlier versions wrote (full-state max-norm at the nodes), kept for readers of it.
         summary["replay max deviation (RK4, <= 1 ms steps)"] = summary["verification"]["max replay state deviation (max-norm, mixed units)"]
-    write_json(out / "summary.json", summary)
     replay = res.verification.replay if res.verification is not None else None
-    fig, _ = plot_plan(res, robot.params, limits=limits, replay=replay)
-    savefig(fig, out / "plan.png", dpi=110)
+    with _published(out, "plan") as staged:
+        res.trajectory.to_csv(staged / "plan.csv")
+        res.trajectory.to_npz(staged / "plan.npz")
+        fig, _ = plot_plan(res, robot.params, limits=limits, replay=replay)
+        savefig(fig, staged / "plan.png", dpi=110)
+        write_json(staged / "summary.json", summary)
     print(f"{res.status.value}: {res.message}")
     cost = f"cost {res.cost:.6g}" if math.isfinite(res.cost) else "no cost (no plan)"
     print(f"{res.line()}; {cost}; wrote plan.csv, plan.npz, plan.png, summary.json to {out}")
@@ -550,12 +576,13 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         "sensors": None if est is None else describe(est.sensors),
         "model": {"name": robot.params.name, "source": args.params, **{k: getattr(robot.params, k) for k in ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")}},
     }
-    _write_closed_loop(
-        res, robot, Path(args.out),
-        f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}, on the {seen}; "
-        f"{run_conditions(robot.params, plant.params, dist if est is None else None)}",
-        run=run,
-    )
+    with _published(args.out, "mpc") as staged:
+        _write_closed_loop(
+            res, robot, staged,
+            f"NMPC ({args.backend}, N = {args.horizon}, every {args.dt:g} s) on the {ref.name or args.reference}, on the {seen}; "
+            f"{run_conditions(robot.params, plant.params, dist if est is None else None)}",
+            run=run,
+        )
     fallbacks = f"fallbacks {res.fallbacks}"
     if res.fallbacks:
         # Which fallback carried the robot, and the most frequent reason.
@@ -621,12 +648,12 @@ def cmd_tune(args: argparse.Namespace) -> int:
     lin = body_step_response(robot, gains)
     nl = nonlinear_step_response(robot, gains, v=args.step, dt=args.dt)
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json(out / "gains.json", {"kp": gains.kp, "ki": gains.ki})
-    write_json(out / "summary.json", _tune_summary(args, rep, nl))
-    fig, _ = plot_loop_bode(rep, dt=args.dt, bandwidth=args.bandwidth, phase_margin=args.phase_margin)
-    savefig(fig, out / "bode.png", dpi=100)
-    savefig(_tune_step_figure(args, robot, gains, lin, nl), out / "step.png", dpi=100)
+    with _published(out, "tune") as staged:
+        write_json(staged / "gains.json", {"kp": gains.kp, "ki": gains.ki})
+        fig, _ = plot_loop_bode(rep, dt=args.dt, bandwidth=args.bandwidth, phase_margin=args.phase_margin)
+        savefig(fig, staged / "bode.png", dpi=100)
+        savefig(_tune_step_figure(args, robot, gains, lin, nl), staged / "step.png", dpi=100)
+        write_json(staged / "summary.json", _tune_summary(args, rep, nl))
     pm = ", ".join(f"{p:.1f}" for p in rep.phase_margins)
     wc = ", ".join(f"{w:.3g}" for w in rep.crossovers)
     print(f"kp = {gains.kp:.5g} N m s/rad, ki = {gains.ki:.5g} N m/rad")
@@ -767,10 +794,11 @@ def cmd_compare(args: argparse.Namespace) -> int:
     T = _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100)
     results = compare_controllers(model, plant, ref, T, gains=gains, disturbances=_disturbances(args), estimation=make)
     seen = "" if make is None else f"; each controller sees its own {args.estimator} estimate at its own period ({args.sensors or DEFAULT_SENSORS})"
-    rows = write_comparison(
-        results, model.params, args.out,
-        title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args) if make is None else None)}{seen}",
-    )
+    with _published(args.out, "compare", last="compare.json") as staged:
+        rows = write_comparison(
+            results, model.params, staged,
+                title=f"lemniscate {args.amplitude:g} m / {args.period:g} s; {run_conditions(model.params, plant.params, _disturbances(args) if make is None else None)}{seen}",
+        )
     for r, res in zip(rows, results.values()):
         print(
             f"{r['controller']:52s} RMSE {r['position RMSE [mm]']:9.4f} mm, max {r['position max [mm]']:9.4f} mm, peak torque {r['peak torque [N m]']:.3f} N m; {r['limits']}"
@@ -786,7 +814,8 @@ def cmd_cases(args: argparse.Namespace) -> int:
     V.output_dir("--out", args.out)
     V.sample_count("--dt (the paper's cases)", max(paper_case(k).T for k in (1, 2, 3)), V.positive("--dt", args.dt))
     robot = _robot(args)
-    summary = write_case_report(robot, args.out, phi0=args.phi0, dt=args.dt)
+    with _published(args.out, "cases") as staged:
+        summary = write_case_report(robot, staged, phi0=args.phi0, dt=args.dt)
     for c in summary["cases"]:
         inv = ", ".join(f"{k} {v:.1e}" for k, v in c["invariants"].items())
         print(f"case {c['case']}: {c['expected']}; {inv}; {c['limits']['text']}" + (f"; {c['limits note']}" if "limits note" in c else ""))
@@ -837,21 +866,26 @@ def cmd_excite(args: argparse.Namespace) -> int:
         from .plants import RigidPlant
 
         plant = RigidPlant(robot)
-    out = V.output_dir("--out", args.out)
-    ex.to_csv(out / "schedule.csv")
-    save(plot_excitation(ex), out / "excitation.png")
-    write_json(out / "summary.json", ex.summary())
-    c = ex.check
-    print(f"{ex.kind} excitation {ex.T:g} s ({ex.status}): {ex.message}; torque {100 * c['torque / tau_max']:.0f} % of the limit, "
-          f"wheel speed {100 * c['wheel speed / omega_max']:.0f} %, area {100 * max(c['|X| / half width'], c['|Y| / half depth']):.0f} %")
-    print(f"wrote schedule.csv, excitation.png, summary.json to {args.out}")
+    V.output_dir("--out", args.out)
+    log = None
     if plant is not None:
         from .identification.log import record
 
         c0 = time.perf_counter()
         log = record(plant, ex.tau, args.dt, noise=EXCITE_LOG_NOISE, seed=args.seed, name=f"{ex.kind}-seed{args.seed}-{args.plant}")
-        log.to_csv(out / "log.csv")
-        print(f"played it on {type(plant).__name__} in {time.perf_counter() - c0:.1f} s: wrote log.csv ({log.rows} rows) to {args.out}")
+        played = time.perf_counter() - c0
+    with _published(args.out, "excite") as staged:
+        ex.to_csv(staged / "schedule.csv")
+        save(plot_excitation(ex), staged / "excitation.png")
+        if log is not None:
+            log.to_csv(staged / "log.csv")
+        write_json(staged / "summary.json", ex.summary())
+    c = ex.check
+    print(f"{ex.kind} excitation {ex.T:g} s ({ex.status}): {ex.message}; torque {100 * c['torque / tau_max']:.0f} % of the limit, "
+          f"wheel speed {100 * c['wheel speed / omega_max']:.0f} %, area {100 * max(c['|X| / half width'], c['|Y| / half depth']):.0f} %")
+    print(f"wrote schedule.csv, excitation.png, summary.json to {args.out}")
+    if log is not None:
+        print(f"played it on {type(plant).__name__} in {played:.1f} s: wrote log.csv ({log.rows} rows) to {args.out}")
     return 0
 
 
@@ -873,6 +907,22 @@ def _write_identification(ident, out) -> bool:
     return True
 
 
+#: Keyword arguments of ``Log.from_csv`` and the flags of ``identify`` that give them.
+_LOG_FLAGS = {"counts_per_rev": "--counts-per-rev", "columns": "--columns", "dt": "--dt"}
+
+
+def _read_log(Log, path: str, read: dict):
+    """``Log.from_csv(path, **read)``, its refusals naming the command line's flags."""
+    try:
+        return Log.from_csv(path, **read)
+    except ConfigError as exc:
+        text = str(exc)
+        for name, flag in _LOG_FLAGS.items():
+            text = re.sub(rf"(?<![\w.\[]){name} = None: must be ", f"{flag} must be given: ", text)
+            text = re.sub(rf"(?<![\w.\[]){name} = ", f"{flag} ", text)
+        raise ConfigError(text) from None
+
+
 def cmd_identify(args: argparse.Namespace) -> int:
     from .identification import Log, identify
     from .identification.identify import IdentificationInterrupted
@@ -880,8 +930,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     V.output_dir("--out", args.out)
     robot = _robot(args)
     read = {"columns": args.columns, "counts_per_rev": args.counts_per_rev, "dt": args.dt}
-    logs = [Log.from_csv(path, **read) for path in args.logs]
-    val = [Log.from_csv(path, **read) for path in (args.validate or [])]
+    logs = [_read_log(Log, path, read) for path in args.logs]
+    val = [_read_log(Log, path, read) for path in (args.validate or [])]
     try:
         ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
                          noise=args.noise, validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)

@@ -623,6 +623,7 @@ CLI_IDENTIFY_LOGS = [
     ("time 10x too fine, wheel speeds", ["{tenx_undeclared}"], "sample period (s) = 0.001: must be about 0.01 s"),
     ("torques x1e6", ["{huge_torques}"], "column tau2 row 0 (line 3) = 210368 N m"),
     ("wheel angle jump", ["{angle_jump}"], "column theta2 row 56 (line 59)"),
+    ("counts without counts per revolution", ["{counts_no_cpr}"], "--counts-per-rev must be given"),
 ]
 URL = "udp://127.0.0.1:5600"  # nothing is sent: every row is refused before the link opens
 CLI_RUN = [
@@ -758,6 +759,10 @@ def log_paths(tmp_path_factory):
     for name, row in (("extra_cell", lines[8] + ",0.5"), ("missing_cell", lines[8].rsplit(",", 1)[0])):
         out[name] = root / f"{name}.csv"
         out[name].write_text("\n".join(lines[:8] + [row] + lines[9:]) + "\n")
+    counts = Log(log.t, log.tau, counts=np.round(log.wheel_angles / (2 * np.pi) * 2048).astype(int), counts_per_rev=2048, meta=undeclared)
+    text = counts.to_csv(root / "counts.csv").read_text().splitlines()
+    out["counts_no_cpr"] = root / "counts_no_cpr.csv"  # encoder counts, and no comment line saying how many per revolution
+    out["counts_no_cpr"].write_text("\n".join(ln for ln in text if not ln.startswith("#")) + "\n")
     return out
 
 

@@ -54,15 +54,29 @@ def runs(tmp_path_factory):
     """Every verb above run once in-process, recording each file that was renamed into place."""
     root = tmp_path_factory.mktemp("outputs")
     renamed: list[Path] = []
-    real_replace = os.replace
+    moved: list[tuple[Path, Path]] = []  # staged folders that took the place of --out
+    real_replace, real_rename, real_exchange = os.replace, os.rename, fileio._exchange
 
     def spy(src, dst, *a, **kw):
         renamed.append(Path(dst).resolve())
         return real_replace(src, dst, *a, **kw)
 
+    def spy_rename(src, dst, *a, **kw):
+        if Path(src).is_dir():
+            moved.append((Path(src).resolve(), Path(dst).resolve()))
+        return real_rename(src, dst, *a, **kw)
+
+    def spy_exchange(a, b):
+        done = real_exchange(a, b)
+        if done:
+            moved.append((Path(a).resolve(), Path(b).resolve()))
+        return done
+
     out = {}
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(fileio.os, "replace", spy)
+        mp.setattr(fileio.os, "rename", spy_rename)
+        mp.setattr(fileio, "_exchange", spy_exchange)
         for name, argv in RUNS.items():
             folder = root / name
             buf = io.StringIO()
@@ -76,7 +90,14 @@ def runs(tmp_path_factory):
         toml.parent.mkdir()
         with contextlib.redirect_stdout(io.StringIO()):
             out["params"] = {"rc": main(["params", "--four-wheel", "--out", str(toml)]), "dir": toml.parent, "stdout": ""}
-    return {"root": root, "runs": out, "renamed": set(renamed)}
+    # A file renamed into a staged folder is in place where that folder was moved to.
+    final = set()
+    for f in renamed:
+        for src, dst in moved:
+            if f.is_relative_to(src):
+                f = dst / f.relative_to(src)
+        final.add(f)
+    return {"root": root, "runs": out, "renamed": final}
 
 
 def test_every_run_succeeds(runs):
