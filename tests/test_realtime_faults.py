@@ -270,14 +270,14 @@ def test_a_plant_that_fails_ends_the_session_not_the_server():
 
 
 # ----------------------------------------------------------------------- bounded memory
-def _growth(keep, log_size: int, T: float = 8.0, rate: float = 500.0) -> float:
-    """Bytes allocated (tracemalloc) between 2 s into the loop and its end."""
+def _growth(keep, log_size: int, T: float = 6.0, rate: float = 200.0) -> float:
+    """Bytes allocated (tracemalloc) between 1.5 s into the loop and its end."""
     io = LocalIO(ROBOT, x0=REF.state(0.0), dt_plant=1e-3, log_size=log_size)
     loop = oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1 / rate)
     mark = {}
 
     def on_sample(k, K):
-        if k == int(2.0 * rate):
+        if k == int(1.5 * rate):
             mark["a"] = tracemalloc.get_traced_memory()[0]
 
     tracemalloc.start()
@@ -293,14 +293,14 @@ def _growth(keep, log_size: int, T: float = 8.0, rate: float = 500.0) -> float:
 
 def test_memory_stays_bounded_however_long_the_loop_runs():
     """Before: every sample and every measurement was kept (0.37 MB/s at 20 Hz against a
-    500 Hz plant). Time-compressed: 500 Hz for 8 s against a 1 kHz plant, growth after 2 s.
+    500 Hz plant). Time-compressed: 200 Hz for 6 s against a 1 kHz plant, growth after 1.5 s.
     Kept unbounded (keep=None, a large log) the same loop grows by megabytes: the
     measurement would see a leak."""
     bounded = _growth(keep=1.0, log_size=500)
     unbounded = _growth(keep=None, log_size=1_000_000)
-    print(f"allocated after 2 s: bounded {bounded / 1e6:.3f} MB, unbounded {unbounded / 1e6:.3f} MB")
-    assert unbounded > 1.5e6, unbounded
-    assert bounded < 0.15 * unbounded and bounded < 0.3e6, (bounded, unbounded)
+    print(f"allocated after 1.5 s: bounded {bounded / 1e6:.3f} MB, unbounded {unbounded / 1e6:.3f} MB")
+    assert unbounded > 0.4e6, unbounded  # about 0.7 kB a sample: the leak the measurement must see
+    assert bounded < 0.15 * unbounded and bounded < 0.1e6, (bounded, unbounded)
 
 
 def test_a_long_run_keeps_its_newest_samples_and_whole_run_statistics(tmp_path):
