@@ -9,7 +9,8 @@ run), for the controller's process and for the plant server's.
 
 Run: ``python benchmarks/bench_realtime_memory.py [--T 3600] [--rows rti,velocity]``
 (``--T 180`` for a quick check; the goal is a growth below 10 MB after the first minute of a
-one-hour run).
+one-hour run). The runs use ``--watchdog 1000``: the benchmark measures memory, and a stall of
+the busy machine must not end it with a safe stop (late and held samples are in the table).
 """
 
 from __future__ import annotations
@@ -44,10 +45,10 @@ def rss_mb(pid: int) -> float | None:
     return None
 
 
-def one(kind: str, T: float, out: Path, every: float) -> list:
+def one(kind: str, T: float, out: Path, every: float, watchdog: int) -> list:
     label, rate = ROWS[kind]
     server, url = start_server(T)
-    cmd = [sys.executable, "-m", "omnictrl", "run", "--connect", url, "--controller", kind, "--rate", f"{rate:g}", "--T", f"{T:g}", "--out", str(out)]
+    cmd = [sys.executable, "-m", "omnictrl", "run", "--connect", url, "--controller", kind, "--rate", f"{rate:g}", "--T", f"{T:g}", "--out", str(out), "--watchdog", str(watchdog)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     samples: list[tuple[float, float, float]] = []  # (time since start, run RSS, server RSS)
     t0 = time.monotonic()
@@ -76,8 +77,11 @@ def one(kind: str, T: float, out: Path, every: float) -> list:
         raise SystemExit(f"--T {T:g} s is too short to measure after the first minute (give at least 120)")
     (ta, ra, sa), (tb, rb, sb) = after[0], after[-1]
     per_h = 3600.0 / max(tb - ta, 1e-9)
+    import json
+
+    rt = json.loads((out / "summary.json").read_text())["realtime"]
     return [
-        label, f"{rate:g} Hz", f"{T:g}", f"{ra:.1f}", f"{rb:.1f}", f"{rb - ra:+.1f}", f"{(rb - ra) * per_h:+.1f}",
+        label, f"{rate:g} Hz", f"{T:g}", f"{rt['samples']} ({rt['late samples']} late, {rt['samples without a new measurement']} held)", f"{ra:.1f}", f"{rb:.1f}", f"{rb - ra:+.1f}", f"{(rb - ra) * per_h:+.1f}",
         f"{sa:.1f}", f"{sb:.1f}", f"{(sb - sa) * per_h:+.1f}",
     ]
 
@@ -91,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--T", type=float, default=3600.0, help="seconds per row (at least 120)")
     ap.add_argument("--rows", default="rti,velocity", help="comma-separated: rti, velocity")
     ap.add_argument("--every", type=float, default=2.0, help="RSS sampling interval (s)")
+    ap.add_argument("--watchdog", type=int, default=1000, help="run --watchdog K (periods)")
     args = ap.parse_args([] if argv is None else argv)
     kinds = [k.strip() for k in args.rows.split(",") if k.strip()]
     bad = [k for k in kinds if k not in ROWS]
@@ -103,12 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     with tempfile.TemporaryDirectory(prefix="bench_realtime_memory.") as tmp:
         for kind in kinds:
-            rows.append(one(kind, args.T, Path(tmp) / kind, args.every))
+            rows.append(one(kind, args.T, Path(tmp) / kind, args.every, args.watchdog))
             print(f"  done: {' | '.join(rows[-1])}", file=sys.stderr)
     print(f"serve-plant (rigid, 500 Hz) + run on the default lemniscate, RSS from /proc; {machine()}")
     print()
     print(table(
-        ["controller", "rate", "T [s]", "run RSS at 1 min [MB]", "at end [MB]", "growth [MB]", "growth per hour [MB/h]",
+        ["controller", "rate", "T [s]", "samples", "run RSS at 1 min [MB]", "at end [MB]", "growth [MB]", "growth per hour [MB/h]",
          "server RSS at 1 min [MB]", "at end [MB]", "server growth per hour [MB/h]"],
         rows,
     ))
