@@ -128,6 +128,24 @@ def _published(out: str | os.PathLike, verb: str, last: str = "summary.json"):
         yield Path(tmp)
 
 
+def _swappable_out(out: object) -> Path:
+    """``--out`` checked as :func:`omnictrl.validation.output_dir` does, and refused when it is the
+    working folder or holds it: a verb's results are swapped in whole (:func:`_published`), and
+    such a folder cannot be replaced, so a kill while writing in place would lose the earlier run."""
+    path = V.output_dir("--out", out)
+    try:
+        cwd = Path(os.path.realpath(os.getcwd()))
+    except OSError:
+        return path
+    real = Path(os.path.realpath(path))
+    if cwd == real or real in cwd.parents:
+        raise ConfigError.field(
+            "--out", str(out), "a folder that is not the working folder and does not hold it, e.g. --out out/results "
+            "(the results are swapped in whole when complete, which such a folder does not allow)"
+        )
+    return path
+
+
 #: Parameters of the library named as the flags the command line reads them from.
 _FLAG_OF = {"phase_margin": "--phase-margin", "bandwidth": "--bandwidth", "dt": "--dt", "delay": "--delay"}
 
@@ -281,7 +299,7 @@ def cmd_inverse(args: argparse.Namespace) -> int:
     from .inverse import check_feasibility, replay_feedforward
     from .plotting import plot_feasibility, plot_replay
 
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     robot = _robot(args)
     ref = _reference(args, robot)
     _inverse_span(args, ref)
@@ -345,7 +363,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     from .planning import Planner, PlanProblem, SolverOptions, VerifyOptions
     from .plotting import plot_plan
 
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     robot = _robot(args)
     limits = robot.params.limits
     if args.tau_max is not None or args.omega_max is not None:
@@ -552,7 +570,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     from .mpc import NMPC, MPCOptions
     from .plotting import run_conditions
 
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     robot = _robot(args)
     ref = _reference(args, robot)
     T = _whole_periods(args.T if args.T is not None else ref.duration, args.dt)
@@ -641,7 +659,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
     if not (math.isfinite(args.step) and args.step != 0.0):
         raise ConfigError.field("--step", args.step, "a finite, non-zero body-velocity step (m/s): the response is normalised by it")
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     robot = _robot(args)
     gains = _design_pi(robot, args.bandwidth, args.phase_margin, discrete=args.discrete, dt=args.dt, delay=args.delay if args.discrete else 0)
     rep = analyse_loop(robot, gains, dt=args.dt, delay=args.delay)
@@ -785,7 +803,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     from .plotting import run_conditions
     from .references import Lemniscate
 
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     model = _robot(args)
     plant = _plant(args, model)
     ref = Lemniscate(center=args.center, amplitude=args.amplitude, period=args.period)
@@ -811,7 +829,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 def cmd_cases(args: argparse.Namespace) -> int:
     from .cases import paper_case, write_case_report
 
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     V.sample_count("--dt (the paper's cases)", max(paper_case(k).T for k in (1, 2, 3)), V.positive("--dt", args.dt))
     robot = _robot(args)
     with _published(args.out, "cases") as staged:
@@ -866,7 +884,7 @@ def cmd_excite(args: argparse.Namespace) -> int:
         from .plants import RigidPlant
 
         plant = RigidPlant(robot)
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     log = None
     if plant is not None:
         from .identification.log import record
@@ -927,7 +945,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     from .identification import Log, identify
     from .identification.identify import IdentificationInterrupted
 
-    V.output_dir("--out", args.out)
+    _swappable_out(args.out)
     robot = _robot(args)
     read = {"columns": args.columns, "counts_per_rev": args.counts_per_rev, "dt": args.dt}
     logs = [_read_log(Log, path, read) for path in args.logs]

@@ -75,7 +75,7 @@ class FakePlant:
             if self.inject is not None:
                 f = self.inject(i, f) or f
             n = f["n"]
-            self.sock.sendto(P.encode_measurement(f["seq"], f["stamp"], f["t"], f["x"], np.zeros(n), np.zeros(n)), client)
+            self.sock.sendto(P.encode_measurement(f["seq"], f["stamp"], f["t"], f["x"], f.get("omega", np.zeros(n)), np.zeros(n)), client)
             while True:
                 try:
                     data, _ = self.sock.recvfrom(4096)
@@ -110,6 +110,8 @@ def _faults(i: int, f: dict) -> dict:
         f["stamp"] = time.monotonic() + 1e6  # from the future
     elif i == 120:
         f["t"] = 0.01  # the plant's time running backwards
+    elif 140 <= i < 146:  # wheel speeds of 1e5 rad/s with a state at rest
+        f["omega"] = np.array([0.0, 0.0, 1e5])
     return f
 
 
@@ -124,8 +126,9 @@ def test_each_bad_measurement_is_dropped_counted_and_the_run_completes():
     rt = res.realtime
     assert rt.outcome == "completed" and len(res.status) == 75 and "fault" not in res.status
     d = rt.dropped
-    assert 1 <= d["bad_state"] <= 2 and d["bad_payload"] == 1 and d["bad_sequence"] == 1 and d["future"] == 1 and d["bad_time"] == 1, d
+    assert 2 <= d["bad_state"] <= 4 and d["bad_payload"] == 1 and d["bad_sequence"] == 1 and d["future"] == 1 and d["bad_time"] == 1, d
     assert np.all(np.abs(res.trajectory.x[:, :2]) < 10.0)  # the 1e7 m state never reached the controller
+    assert np.all(np.abs(res.trajectory.omega) < 1e3) and np.all(np.abs(res.fine.omega) < 1e3)  # nor the 1e5 rad/s, nor the record
     assert rt.measured_rmse < 5e-3 and rt.received >= 250  # the reference itself, a few ms old
     assert len(fake.commands) >= 75 and all(np.all(np.isfinite(c)) for c in fake.commands)
 
@@ -365,3 +368,33 @@ def test_kill_9_of_run_leaves_the_streamed_samples_and_the_earlier_result(tmp_pa
     assert len(rows) > 250 and rows[0].startswith("t[s],X[m]")
     assert all(len(r.split(",")) == len(rows[0].split(",")) for r in rows[1:-1])  # whole rows up to the last flush
     assert {f: (out / f).read_bytes() for f in before} == before  # the earlier run is intact
+    # The next run keeps the killed run's record aside instead of overwriting it.
+    srv = Server()
+    try:
+        again = subprocess.run([*argv[:5], srv.url, *argv[6:], "--T", "0.5"], capture_output=True, text=True, timeout=180, env=ENV)
+    finally:
+        srv.stop()
+    assert again.returncode == 0 and "was left by a run that did not finish" in again.stderr, again.stderr
+    kept = list(out.glob("closed_loop.killed-*.csv"))
+    assert len(kept) == 1 and kept[0].read_text().splitlines() == rows
+
+
+def test_a_first_packet_with_an_absurd_sequence_number_is_refused():
+    r = P.Receiver(peer=None, kinds=(P.HELLO,))
+    now = time.monotonic()
+    assert r.accept(P.encode_hello(2**64 - 1, now), ("127.0.0.1", 1), now) is None and r.dropped["bad_sequence"] == 1
+    assert r.accept(P.encode_hello(1, now), ("127.0.0.1", 1), now) is not None  # the peer is not locked out
+
+
+def test_a_link_slower_than_max_age_says_so_at_start_up():
+    """Every measurement dropped as stale said "is the plant running?" (found trying it)."""
+    srv = PlantServer(oc.RigidPlant(ROBOT), rate_hz=100.0, delay=0.15, max_age=0.3)
+    port = srv.open()
+    th = _serve(srv, [], duration=10.0)
+    try:
+        with UDPIO("127.0.0.1", port, x0=REF.state(0.0)) as io, pytest.raises(SolverFailed, match=r"dropped \(.*stale \d+.*raise --max-age"):
+            run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=0.02), io, 50.0, 1.0, reference=REF, startup_timeout=1.5)
+    finally:
+        srv.stop()
+        th.join(10)
+        srv.close()

@@ -71,3 +71,17 @@ def test_kill_9_during_a_verb_leaves_the_earlier_run_or_the_new_one(verb, argv, 
     names = {p.name for p in out.iterdir()}
     assert names <= set(_VERB_FILES[verb]) | {"notes.txt"} and probe in names and fileio.TEMP_MARKER not in names
     assert (out / "notes.txt").read_text() == "mine"
+
+
+@pytest.mark.parametrize("verb", ["cases", "tune", "identify"])
+def test_the_working_folder_as_out_is_refused_before_anything_runs(verb, tmp_path, monkeypatch, capsys):
+    """A kill while writing into the working folder (which cannot be swapped) lost the earlier run
+    (found trying it as a user): such an --out is refused, in one line, before the verb runs."""
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path / "sub")
+    for out in (".", ".."):
+        argv = [verb, "log.csv"] if verb == "identify" else [verb]
+        assert main([*argv, "--out", out]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "--out" in err and "working folder" in err, err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["sub"]

@@ -137,7 +137,12 @@ def cmd_serve_plant(args: argparse.Namespace) -> int:
     server = PlantServer(
         plant, host=host, port=args.port, rate_hz=args.rate, loss=args.loss, delay=args.delay, seed=args.seed, sensors=suite,
         command_timeout=args.command_timeout, allow_remote=args.allow_remote,
+        max_age=0.1 + args.delay,  # a command is the simulated delay old when it is applied
     )
+    try:
+        server.open()
+    except ConfigError as exc:
+        raise ConfigError(str(exc).replace("port = ", "--port ", 1)) from None
     with server:
         port = server.open()
         until = f"stops after {args.duration:g} s (or Ctrl-C)" if args.duration is not None else "Ctrl-C to stop"
@@ -263,6 +268,23 @@ def _write_run(res, robot, out: Path, title: str, settings: dict) -> None:
     res.timing_to_npz(out / "timing.npz")
 
 
+def _keep_killed_record(out: Path) -> None:
+    """A ``closed_loop.partial.csv`` left by a run that was killed is that run's only record:
+    renamed aside (``closed_loop.killed-<its time>.csv``), not overwritten by this run."""
+    import time
+
+    partial = out / PARTIAL_CSV
+    if partial.is_file():
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.localtime(partial.stat().st_mtime))
+        aside = out / f"closed_loop.killed-{stamp}.csv"
+        n = 1
+        while aside.exists():
+            n += 1
+            aside = out / f"closed_loop.killed-{stamp}-{n}.csv"
+        os.replace(partial, aside)
+        print(f"omnictrl run: note: {partial} was left by a run that did not finish: kept as {aside.name}", file=sys.stderr)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from ..cli import _Progress, _reference, _robot
     from .io import UDPIO, format_url, parse_url
@@ -284,6 +306,7 @@ def cmd_run(args: argparse.Namespace) -> int:
         print(f"omnictrl: note: --T {T:g} s rounded to {K * period:g} s, a whole number of periods (--rate {args.rate:g} Hz)", file=sys.stderr)
     T = K * period
     ctrl, label = _controller(args, robot, period)
+    _keep_killed_record(Path(args.out))
     with UDPIO(host, port, x0=ref.state(0.0), max_age=args.max_age, allow_remote=args.allow_remote) as io:
         res = run(
             ctrl, io, args.rate, T, reference=ref, watchdog_periods=args.watchdog, startup_timeout=args.startup_timeout,
@@ -314,7 +337,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     if rt.outcome == "watchdog":
         print(
-            f"omnictrl run: watchdog: no new measurement for more than {args.watchdog} periods at t = {rt.stop_time:.3f} s: safe stop "
+            f"omnictrl run: watchdog: no new usable measurement for more than {args.watchdog} periods at t = {rt.stop_time:.3f} s: safe stop "
             f"(torques {', '.join(f'{v:g}' for v in rt.safe_torque)} N m)",
             file=sys.stderr,
         )

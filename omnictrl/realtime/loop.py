@@ -496,6 +496,12 @@ def run(
     def bad_measurement(got: PlantMeasurement, region=validity) -> str:
         if np.shape(got.omega) != (n,) or np.shape(got.x) != (6,):
             return f"a measurement of {np.size(got.omega)} wheel speeds and {np.size(got.x)} states (the controller has {n} wheels)"
+        om = np.asarray(got.omega, dtype=float)
+        wmax = getattr(region, "wheel_speed", None)
+        if not np.all(np.isfinite(om)):
+            return f"the measured wheel speeds {om.tolist()} rad/s: must be finite"
+        if wmax is not None and float(np.max(np.abs(om))) > wmax:
+            return f"the measured wheel speeds {om.tolist()} rad/s: must be within {wmax:g} rad/s"
         return _unusable(region, got.x)
 
     def dropped_bad(why: str) -> None:
@@ -523,7 +529,17 @@ def run(
                 if time.monotonic() - t_wait > startup_timeout:
                     if bad_states:
                         raise SolverFailed(f"no usable measurement arrived within {startup_timeout:g} s from {io!r}: {bad_states} dropped, the last: {why_bad}")
-                    raise SolverFailed(f"no measurement arrived within {startup_timeout:g} s from {io!r}: is the plant (omnictrl serve-plant) running?")
+                    drops = {k: v for k, v in (getattr(io, "dropped", None) or {}).items() if v}
+                    if drops:
+                        hint = "; raise --max-age (max_age) if the link is slower" if "stale" in drops else ""
+                        raise SolverFailed(
+                            f"no usable measurement arrived within {startup_timeout:g} s from {io!r}: every datagram was dropped "
+                            f"({', '.join(f'{k} {v}' for k, v in drops.items())}){hint}"
+                        )
+                    raise SolverFailed(
+                        f"no measurement arrived within {startup_timeout:g} s from {io!r}: is the plant (omnictrl serve-plant) running, "
+                        "and not serving another client (it takes one at a time)?"
+                    )
                 time.sleep(min(0.001, period))
     except KeyboardInterrupt:
         _write_safely(io, zeros)
@@ -577,7 +593,7 @@ def run(
                 last_written = u
                 U[i], Ucmd[i] = u, u
                 status[i] = "stop"
-                messages[i] = f"watchdog: no new measurement for {(wake - last_new) * 1e3:.1f} ms (> {kw} periods)"
+                messages[i] = f"watchdog: no new usable measurement for {(wake - last_new) * 1e3:.1f} ms (> {kw} periods)"
                 cycle[i] = time.monotonic() - deadline
                 outcome, stop_time = "watchdog", k * period
                 k_done = k + 1

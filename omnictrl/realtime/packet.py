@@ -87,6 +87,9 @@ MAX_PACKET = 2048
 #: jump (a corrupt or forged number such as 2**64 - 1) is refused instead of making every
 #: later packet of the peer look out of order.
 MAX_SEQ_JUMP = 1000
+#: The largest sequence number a first packet may carry: a sender starts at 1, and at 10 kHz
+#: would take 900 years to get here (2**64 - 1 as a first number is corrupt or forged).
+MAX_FIRST_SEQ = 2**48
 #: Packets per second a sender is assumed never to exceed (the loop and plant rates are at
 #: most 10 kHz).
 MAX_SEQ_RATE = 50_000.0
@@ -390,7 +393,7 @@ class Receiver:
         if p.seq < self.last_seq:
             self.drop("out_of_order")
             return None
-        if self.last_seq and p.seq - self.last_seq > MAX_SEQ_JUMP + MAX_SEQ_RATE * max(0.0, now - self._last_at):
+        if (p.seq > MAX_FIRST_SEQ if not self.last_seq else p.seq - self.last_seq > MAX_SEQ_JUMP + MAX_SEQ_RATE * max(0.0, now - self._last_at)):
             self.drop("bad_sequence")
             return None
         delay = now - p.stamp

@@ -254,91 +254,93 @@ class PlantServer:
             self._send_info(peer, seq := seq + 1, outq, order := order + 1)
             self._send_measurement(sock, peer, seq := seq + 1, u, [], outq, order := order + 1)
 
-        while not self._stop:
-            now = time.monotonic()
-            if now >= t_end or (once and ended):
-                break
-            wake = min(t_end, now + 0.05)
-            if peer is not None:
-                wake = min(wake, start + (ticks + 1) * self.h)
-            if outq:
-                wake = min(wake, outq[0][0])
-            if inq:
-                wake = min(wake, inq[0][0])
-            r, _, _ = select.select([sock], [], [], max(0.0, wake - now))
-            if r:
-                for _ in range(MAX_DRAIN):
-                    try:
-                        data, addr = sock.recvfrom(P.MAX_PACKET + 1)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:
-                        continue
-                    if self._lost():
-                        self.stats.lost_in += 1
-                        continue
-                    order += 1
-                    heapq.heappush(inq, (time.monotonic() + self.delay, order, data, addr))
-            now = time.monotonic()
-            while inq and inq[0][0] <= now:
-                _, _, data, addr = heapq.heappop(inq)
-                if peer is None:
-                    got = recv.accept(data, addr, now, P.parse_hello)
-                    if got is not None:
-                        start_session(got, addr, now)
-                    continue
-                got = recv.accept(data, addr, now, parse_in_session)
-                if got is None:
-                    continue
-                p, content = got
-                last_heard = now
-                if p.kind == P.BYE:
-                    end_session("bye")
-                elif p.kind == P.COMMAND:
-                    tmax = self.plant.limits.tau_max
-                    u = np.clip(content, -tmax, tmax)
-                    last_cmd, timed_out = now, False
-                    self.stats.commands += 1
-                elif p.kind == P.HELLO:
-                    if last_cmd > -math.inf:  # after its first command: the client started again
-                        self.stats.restarts += 1
-                        end_session("a new hello from the client: a new session")
-                        start_session(got, addr, now)
-                    else:  # a repeated hello (the client repeats it until a measurement arrives)
-                        self._send_info(peer, seq := seq + 1, outq, order := order + 1)
-            if peer is not None and now - last_heard > self.client_timeout:
-                end_session(f"silent for {self.client_timeout:g} s")
-            if peer is not None:
-                due = int((now - start) / self.h)
-                if due > ticks:
-                    if due - ticks > 1:
-                        self.stats.late_ticks += due - ticks - 1
-                    blocks = []
-                    failed = ""
-                    while ticks < due:
-                        if not timed_out and now - last_cmd > self.command_timeout:
-                            timed_out = True
-                            self.stats.command_timeouts += 1
-                        applied = np.zeros(self.n) if timed_out else u
-                        failed = self._step_failed(applied)
-                        if failed:
+        try:
+            while not self._stop:
+                now = time.monotonic()
+                if now >= t_end or (once and ended):
+                    break
+                wake = min(t_end, now + 0.05)
+                if peer is not None:
+                    wake = min(wake, start + (ticks + 1) * self.h)
+                if outq:
+                    wake = min(wake, outq[0][0])
+                if inq:
+                    wake = min(wake, inq[0][0])
+                r, _, _ = select.select([sock], [], [], max(0.0, wake - now))
+                if r:
+                    for _ in range(MAX_DRAIN):
+                        try:
+                            data, addr = sock.recvfrom(P.MAX_PACKET + 1)
+                        except (BlockingIOError, InterruptedError):
                             break
-                        ticks += 1
-                        self.stats.ticks += 1
-                        if self.sensors is not None:
-                            blocks += [P.SensorBlock(mm.kind, mm.t_taken, mm.value) for mm in self.sensors.poll(self.plant)]
-                    if failed:
-                        end_session(f"the plant failed: {failed}; reset to rest")
-                    else:
-                        self._send_measurement(sock, peer, seq := seq + 1, applied, blocks, outq, order := order + 1)
-            now = time.monotonic()
-            while outq and outq[0][0] <= now:
-                _, _, data, addr = heapq.heappop(outq)
-                ok = send_bounded(sock, data, addr)
-                self.stats.sent += ok
-                self.stats.send_failed += not ok
-        for reason, v in recv.dropped.items():
-            self.stats.dropped[reason] += v
+                        except OSError:
+                            continue
+                        if self._lost():
+                            self.stats.lost_in += 1
+                            continue
+                        order += 1
+                        heapq.heappush(inq, (time.monotonic() + self.delay, order, data, addr))
+                now = time.monotonic()
+                while inq and inq[0][0] <= now:
+                    _, _, data, addr = heapq.heappop(inq)
+                    if peer is None:
+                        got = recv.accept(data, addr, now, P.parse_hello)
+                        if got is not None:
+                            start_session(got, addr, now)
+                        continue
+                    got = recv.accept(data, addr, now, parse_in_session)
+                    if got is None:
+                        continue
+                    p, content = got
+                    last_heard = now
+                    if p.kind == P.BYE:
+                        end_session("bye")
+                    elif p.kind == P.COMMAND:
+                        tmax = self.plant.limits.tau_max
+                        u = np.clip(content, -tmax, tmax)
+                        last_cmd, timed_out = now, False
+                        self.stats.commands += 1
+                    elif p.kind == P.HELLO:
+                        if last_cmd > -math.inf:  # after its first command: the client started again
+                            self.stats.restarts += 1
+                            end_session("a new hello from the client: a new session")
+                            start_session(got, addr, now)
+                        else:  # a repeated hello (the client repeats it until a measurement arrives)
+                            self._send_info(peer, seq := seq + 1, outq, order := order + 1)
+                if peer is not None and now - last_heard > self.client_timeout:
+                    end_session(f"silent for {self.client_timeout:g} s")
+                if peer is not None:
+                    due = int((now - start) / self.h)
+                    if due > ticks:
+                        if due - ticks > 1:
+                            self.stats.late_ticks += due - ticks - 1
+                        blocks = []
+                        failed = ""
+                        while ticks < due:
+                            if not timed_out and now - last_cmd > self.command_timeout:
+                                timed_out = True
+                                self.stats.command_timeouts += 1
+                            applied = np.zeros(self.n) if timed_out else u
+                            failed = self._step_failed(applied)
+                            if failed:
+                                break
+                            ticks += 1
+                            self.stats.ticks += 1
+                            if self.sensors is not None:
+                                blocks += [P.SensorBlock(mm.kind, mm.t_taken, mm.value) for mm in self.sensors.poll(self.plant)]
+                        if failed:
+                            end_session(f"the plant failed: {failed}; reset to rest")
+                        else:
+                            self._send_measurement(sock, peer, seq := seq + 1, applied, blocks, outq, order := order + 1)
+                now = time.monotonic()
+                while outq and outq[0][0] <= now:
+                    _, _, data, addr = heapq.heappop(outq)
+                    ok = send_bounded(sock, data, addr)
+                    self.stats.sent += ok
+                    self.stats.send_failed += not ok
+        finally:  # also on Ctrl-C: the statistics say what was dropped
+            for reason, v in recv.dropped.items():
+                self.stats.dropped[reason] += v
         return self.stats
 
     def _start_refused(self, x0) -> str:
