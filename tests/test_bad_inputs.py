@@ -710,6 +710,22 @@ def test_cli_tune(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "tune", args), field)
 
 
+CLI_EXPORT = [  # each refused before anything is built
+    ("horizon with velocity", ["--controller", "velocity", "--horizon", "10"], "--horizon"),
+    ("bandwidth with rti", ["--bandwidth", "30"], "--bandwidth"),
+    ("phase margin with rti", ["--phase-margin", "45"], "--phase-margin"),
+    ("bandwidth beyond Nyquist", ["--controller", "velocity", "--bandwidth", "1e9"], "--bandwidth"),
+    ("phase margin without integral action", ["--controller", "velocity", "--phase-margin", "89.9"], "--phase-margin"),
+    ("T 0", ["--T", "0"], "--T"),
+]
+
+
+@pytest.mark.parametrize("label, args, field", CLI_EXPORT, ids=ids(CLI_EXPORT))
+def test_cli_export(label, args, field, paths, capsys):
+    """Before: --horizon with the velocity loop was ignored and --bandwidth 1e9 exported gains of 1e15."""
+    cli_refuses(capsys, _argv(paths, "export", args), field)
+
+
 @pytest.mark.parametrize("label, args, field", CLI_COMPARE, ids=ids(CLI_COMPARE))
 def test_cli_compare(label, args, field, paths, capsys):
     cli_refuses(capsys, _argv(paths, "compare", args), field)
