@@ -14,6 +14,7 @@ once ("all 3 wheels"), and torques held over a sample are drawn as stairs up to 
 from __future__ import annotations
 
 import math
+import re
 import textwrap
 from collections.abc import Sequence
 
@@ -72,10 +73,18 @@ _SAME = 1e-9
 # ------------------------------------------------------------------------------ helpers
 
 
+#: Spaces a line may not break at: between a number and the word after it ("0.6 N m",
+#: "20 s", "3 wheels") and inside a unit ("N m s/rad", "kg m²").
+_GLUE = re.compile(r"(?<=\d) (?=[^\W\d_]|%)|(?<=\bN) (?=m\b)|(?<=\bN m) (?=s\b)|(?<=\bkg) (?=m)")
+_NBSP = "\u00a0"
+
+
 def _wrap(text: str, width_in: float, fontsize: float) -> str:
-    """``text`` wrapped to ``width_in`` inches at ``fontsize`` (each given line on its own)."""
+    """``text`` wrapped to ``width_in`` inches at ``fontsize`` (each given line on its own),
+    never between a number and its unit nor inside a unit."""
     chars = max(24, int(width_in * 72.0 / (_EM * fontsize)))
-    return "\n".join(_balanced(line, chars) for line in text.split("\n"))
+    glued = _GLUE.sub(_NBSP, text)
+    return "\n".join(_balanced(line, chars) for line in glued.split("\n")).replace(_NBSP, " ")
 
 
 def _balanced(line: str, chars: int) -> str:

@@ -8,7 +8,8 @@ and read back what matplotlib placed, with ``get_window_extent(renderer)``:
 - every legend lies outside the data area of every axes;
 - every axis that shows tick labels is labelled "quantity [unit]": one unit, in brackets;
 - the time stamps of the drawn footprints lie outside every footprint;
-- the figure has a title (which carries the run's conditions).
+- the figure has a title (which carries the run's conditions);
+- no text breaks a line between a number and its unit, or inside a unit.
 
 "Drawn" is exact: ``Text.draw`` is wrapped while the canvas draws, so a text counts when
 matplotlib drew it (a tick outside the view, an axes switched off, an empty label do not).
@@ -152,6 +153,23 @@ def footprint_problems(fig: Figure, params: oc.RobotParams) -> list[str]:
                 gap = math.hypot(max(b.x0 - cx, 0.0, cx - b.x1), max(b.y0 - cy, 0.0, cy - b.y1))
                 if gap < rad - TOL:
                     bad.append(f"time stamp {t.get_text()!r} lies on the footprint at {c.center}")
+    return bad
+
+
+#: Units that a line break must not separate from their number.
+_UNIT_START = re.compile(r"^(N m|N|m|mm|cm|s|ms|rad|mrad|deg|Hz|kg|%|rad/s|m/s|mm/s|1/s|dB)(\b|$|[ ,;:)/])")
+
+
+def break_problems(fig: Figure) -> list[str]:
+    """Drawn texts broken between a number and its unit, or inside a unit ("N" / "m s/rad")."""
+    texts, _ = _render(fig)
+    bad = []
+    for t, _ in texts:
+        lines = t.get_text().split("\n")
+        for a, b in zip(lines, lines[1:]):
+            a, b = a.rstrip(), b.lstrip()
+            if (re.search(r"\d$", a) and _UNIT_START.match(b)) or (re.search(r"\bN( m)?( s)?$", a) and re.match(r"^(m|s)\b", b)):
+                bad.append(f"{_name(t)} breaks {a[-12:]!r} | {b[:12]!r}")
     return bad
 
 
@@ -312,6 +330,12 @@ def test_figures_have_a_title(figs, name):
     assert fig.get_suptitle().strip()
 
 
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_no_text_breaks_between_a_number_and_its_unit(figs, name):
+    fig, _ = figs(name)
+    assert break_problems(fig) == []
+
+
 @pytest.mark.parametrize("name", PATHS)
 def test_footprint_time_stamps_lie_outside_the_footprints(figs, data, name):
     fig, _ = figs(name)
@@ -432,6 +456,17 @@ def test_the_checks_catch_the_old_figures(data):
     assert len(label_problems(fig)) == 2
     fig.axes[0].set_ylabel("error")
     assert len(label_problems(fig)) == 2
+
+
+def test_the_new_checks_catch_the_old_figures():
+    """Defects of issue 21 (finding 13), rebuilt as the figures drew them, are reported."""
+    # compare.png: the title wrapped between "0.002" and "N m s/rad".
+    fig = Figure(figsize=(14, 3), layout="constrained")
+    fig.suptitle("controller comparison: lemniscate 1 m / 20 s; plant mass and Iz x1.2, wheel friction 0.002\n"
+                 "N m s/rad, noise std 1 mm, 2 mrad (seed 0), no input delay, torques clipped at 0.6 N m")
+    assert any("0.002' | 'N m s/rad" in p for p in break_problems(fig)), break_problems(fig)
+    fig.suptitle("plant mass and Iz x1.2, wheel friction 0.002 N m\ns/rad, noise std 0.5 mm")
+    assert len(break_problems(fig)) == 1
 
 
 @pytest.mark.parametrize("scale", [1e-2, 0.3, 1.0, 3.0, 100.0])
