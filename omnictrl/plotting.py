@@ -1236,9 +1236,10 @@ def plot_monte_carlo(rows: Sequence[dict], *, task=None) -> tuple[Figure, list[A
 
 # -------------------------------------------------------------------------- comparison
 
-#: Line styles of the compared controllers: wide and pale first, so that curves which
-#: coincide stay visible under one another.
-_STYLES = (dict(ls="-", lw=3.2, alpha=0.55), dict(ls="--", lw=2.0), dict(ls="-.", lw=1.6), dict(ls=":", lw=2.0), dict(ls="-", lw=0.9))
+#: Line styles of the compared controllers: told apart by their dashes, none wide enough to
+#: hide another (the first, solid, a little wider and pale: curves that coincide show as
+#: dashes over it).
+_STYLES = (dict(ls="-", lw=1.8, alpha=0.6), dict(ls="--", lw=1.4), dict(ls="-.", lw=1.4), dict(ls=":", lw=1.8), dict(ls="-", lw=0.9))
 
 
 def _limits_short(rep) -> str:
@@ -1248,8 +1249,9 @@ def _limits_short(rep) -> str:
     return "; ".join(parts)
 
 
-def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w: Axes) -> None:
-    """Titles, labels with units, log scales and grids of :func:`plot_comparison`'s axes."""
+def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w: Axes, shaded: dict) -> None:
+    """Titles, labels with units, log scales and grids of :func:`plot_comparison`'s axes;
+    ``shaded`` says whether any sample over the limit was shaded on ``ax_t`` / ``ax_w``."""
     ax_p.set_aspect("equal", adjustable="datalim")
     ax_p.set_xlabel("X [m]")
     ax_p.set_ylabel("Y [m]")
@@ -1261,10 +1263,11 @@ def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w:
     ax_e.set_title("position error (log scale)", fontsize=10)
     ax_h.set_ylabel("|heading error| [deg]")
     ax_h.set_title("heading error (log scale)", fontsize=10)
+    over = {ax: "shaded: over the limit, in the controller's colour" if shaded.get(ax) else "no sample over the limit" for ax in (ax_t, ax_w)}
     ax_t.set_ylabel("peak |torque| over the wheels [N m]")
-    ax_t.set_title("torque (shaded: over the limit)", fontsize=10)
+    ax_t.set_title(f"torque ({over[ax_t]})", fontsize=10)
     ax_w.set_ylabel("peak |wheel speed| [rad/s]")
-    ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
+    ax_w.set_title(f"wheel speed at the plant's step ({over[ax_w]})", fontsize=10)
     ax_w.set_xlabel("t [s]")
     ax_e.set_xlabel("t [s]")
     ax_h.set_xlabel("t [s]")
@@ -1273,11 +1276,28 @@ def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w:
         ax.grid(True, alpha=0.3)
 
 
+def _below_log_view(ax: Axes, line: Line2D, what: str, unit: str) -> str:
+    """A series drawn on a log axis whose every value lies below the view (round-off of a
+    quantity that stays zero, far below the others): drawn along the bottom edge instead,
+    and named. Returns the phrase for its legend entry ("" when it is in view)."""
+    y = np.asarray(line.get_ydata(), dtype=float)
+    pos = y[np.isfinite(y) & (y > 0)]
+    bottom = ax.get_ylim()[0]
+    if pos.size and pos.max() >= bottom:
+        return ""
+    x = np.asarray(line.get_xdata(), dtype=float)
+    ax.plot(x[[0, -1]], [0.012, 0.012], transform=ax.get_xaxis_transform(), clip_on=False, color=line.get_color(),
+            ls=line.get_linestyle(), lw=line.get_linewidth(), alpha=line.get_alpha())
+    line.remove()
+    return f"{what} below the log axis throughout: " + (f"at most {pos.max():.2g} {unit} (drawn along its bottom edge)" if pos.size else "zero (drawn along its bottom edge)")
+
+
 def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """Closed-loop results by name: paths against the reference, position and heading errors
     over time (log scale), and each controller's peak torque and wheel speed over the wheels
     against the limits, with violations shaded; each controller keeps one colour and line
-    style throughout, wide and pale ones first so that coinciding curves stay visible.
+    style throughout. A series that lies wholly below a log axis (a quantity that stays at
+    round-off) is drawn along its bottom edge and says so in the legend.
 
     Returns the axes path, position error, peak torque, heading error, peak wheel speed."""
     fig = Figure(figsize=(14, 11), layout="constrained")
@@ -1292,30 +1312,41 @@ def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axe
     (href,) = ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=0.9, zorder=5)
     handles.append(href)
     labels.append("reference")
+    shaded = {ax_t: False, ax_w: False}
+    logs = []
     for i, (name, res) in enumerate(results.items()):
         st = dict(color=f"C{i}", **_STYLES[i % len(_STYLES)])
         tr, fine, rep = res.trajectory, res.fine, res.limits_report
         (h,) = ax_p.plot(tr.x[:, 0], tr.x[:, 1], **st)
-        ax_e.plot(tr.t, _floor_log(res.position_error * 1e3), **st)
-        ax_h.plot(tr.t, _floor_log(np.degrees(res.heading_error)), **st)
+        (le,) = ax_e.plot(tr.t, _floor_log(res.position_error * 1e3), **st)
+        (lh,) = ax_h.plot(tr.t, _floor_log(np.degrees(res.heading_error)), **st)
+        logs.append((le, lh))
         _held(ax_t, tr.t, np.abs(tr.u).max(axis=1), **st)
         ax_w.plot(fine.t, np.abs(fine.omega).max(axis=1), **st)
         for c, ax, tt in ((rep.torque, ax_t, tr.t), (rep.speed, ax_w, fine.t)):
             for a, b in c.intervals:
                 ax.axvspan(a, b + _pad(tt), color=f"C{i}", alpha=0.15, lw=0)
+                shaded[ax] = True
         handles.append(h)
         labels.append(
             f"{name}, every {_dt_text(tr.t)}: RMSE {res.position_rmse * 1e3:.3g} mm, heading RMSE {np.degrees(res.heading_rmse):.2g} deg; {_limits_short(rep)}"
         )
     draw_limit(ax_t, first.limits_tau, unit="N m")
     draw_limit(ax_w, first.limits_omega, unit="rad/s")
-    for ax in (ax_t, ax_w):
+    limits = []
+    for ax, what, value, unit in ((ax_t, "torque", first.limits_tau, "N m"), (ax_w, "wheel speed", first.limits_omega, "rad/s")):
         ax.set_ylim(bottom=0.0)
         lim = [ln for ln in ax.get_lines() if ln.get_label().startswith("limit")]
         if lim:
-            handles.append(lim[0])
-            labels.append(f"{lim[0].get_label()} ({'torque' if ax is ax_t else 'wheel speed'})")
-    _label_comparison_axes(ax_p, ax_e, ax_h, ax_t, ax_w)
+            limits.append((lim[0], f"±{value:g} {unit} on the {what}"))
+    if limits:  # drawn alike: one entry
+        handles.append(limits[0][0])
+        labels.append(f"limit{'s' if len(limits) > 1 else ''} (red dashes): " + ", ".join(text for _, text in limits))
+    _label_comparison_axes(ax_p, ax_e, ax_h, ax_t, ax_w, shaded)
+    for i, (le, lh) in enumerate(logs):
+        notes = [n for n in (_below_log_view(ax_e, le, "position error", "mm"), _below_log_view(ax_h, lh, "heading error", "deg")) if n]
+        if notes:
+            labels[i + 1] += "; " + "; ".join(notes)
     fig.legend(handles, labels, loc="outside lower center", ncols=1, fontsize=SMALL)
     _suptitle(fig, "controller comparison" + (": " + title if title else ""), fontsize=11)
     return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]

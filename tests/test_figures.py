@@ -9,7 +9,9 @@ and read back what matplotlib placed, with ``get_window_extent(renderer)``:
 - every axis that shows tick labels is labelled "quantity [unit]": one unit, in brackets;
 - the time stamps of the drawn footprints lie outside every footprint;
 - the figure has a title (which carries the run's conditions);
-- no text breaks a line between a number and its unit, or inside a unit.
+- no text breaks a line between a number and its unit, or inside a unit;
+- every data series has a point in its view (none lies wholly below a log axis), and no
+  legend has two entries drawn alike.
 
 "Drawn" is exact: ``Text.draw`` is wrapped while the canvas draws, so a text counts when
 matplotlib drew it (a tick outside the view, an axes switched off, an empty label do not).
@@ -26,9 +28,11 @@ from unittest import mock
 
 import numpy as np
 import pytest
+from matplotlib import colors as mcolors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from matplotlib.patches import Circle
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Patch
 from matplotlib.text import Text
 
 import omnictrl as oc
@@ -153,6 +157,70 @@ def footprint_problems(fig: Figure, params: oc.RobotParams) -> list[str]:
                 gap = math.hypot(max(b.x0 - cx, 0.0, cx - b.x1), max(b.y0 - cy, 0.0, cy - b.y1))
                 if gap < rad - TOL:
                     bad.append(f"time stamp {t.get_text()!r} lies on the footprint at {c.center}")
+    return bad
+
+
+# ------------------------------------------------------------------ the data and its scales
+
+
+def _is_data(artist, ax) -> bool:
+    """Drawn in the axes' data coordinates (not an axhline, axvline, axvspan or a line
+    along an edge)."""
+    try:
+        return artist.get_visible() and artist.get_transform().contains_branch(ax.transData)
+    except (ValueError, AttributeError):
+        return False
+
+
+def _data_lines(ax):
+    return [ln for ln in ax.get_lines() if _is_data(ln, ax) and len(ln.get_xydata())]
+
+
+def _line_pixels(ln) -> np.ndarray:
+    """A line's vertices in pixels (the finite ones)."""
+    xy = np.asarray(ln.get_transform().transform(np.asarray(ln.get_xydata(), dtype=float)), dtype=float)
+    return xy[np.all(np.isfinite(xy), axis=1)]
+
+
+def _inside(xy: np.ndarray, b, pad: float = 0.0) -> np.ndarray:
+    return (xy[:, 0] > b.x0 + pad) & (xy[:, 0] < b.x1 - pad) & (xy[:, 1] > b.y0 + pad) & (xy[:, 1] < b.y1 - pad)
+
+
+def hidden_problems(fig: Figure) -> list[str]:
+    """Data series of which no point lies in the view (e.g. below a log axis)."""
+    _, r = _render(fig)
+    bad = []
+    for ax in _data_axes(fig):
+        ab = ax.get_window_extent(r)
+        for ln in _data_lines(ax):
+            xy = _line_pixels(ln)
+            if len(xy) and not _inside(xy, ab, -1.0).any():
+                bad.append(f"the line {ln.get_label()!r} ({ln.get_color()}) lies wholly outside the view of the axes {ax.get_ylabel()!r}")
+    return bad
+
+
+def _handle_style(h):
+    if isinstance(h, Line2D):
+        return ("line", mcolors.to_hex(h.get_color(), keep_alpha=True), str(h.get_linestyle()), round(float(h.get_linewidth()), 2), str(h.get_marker()))
+    if isinstance(h, Patch):
+        return ("patch", mcolors.to_hex(h.get_facecolor(), keep_alpha=True), mcolors.to_hex(h.get_edgecolor(), keep_alpha=True), h.get_hatch())
+    return None
+
+
+def _legends(fig: Figure):
+    return [ax.get_legend() for ax in fig.axes if ax.get_legend() is not None] + list(fig.legends)
+
+
+def legend_alike_problems(fig: Figure) -> list[str]:
+    """Legends with two entries drawn alike (the reader cannot tell which is which)."""
+    bad = []
+    for lg in _legends(fig):
+        styles: dict = {}
+        for h, t in zip(lg.legend_handles, lg.get_texts()):
+            key = _handle_style(h)
+            if key is not None and key in styles:
+                bad.append(f"legend entries {styles[key]!r} and {t.get_text()!r} are drawn alike")
+            styles.setdefault(key, t.get_text())
     return bad
 
 
@@ -336,6 +404,18 @@ def test_no_text_breaks_between_a_number_and_its_unit(figs, name):
     assert break_problems(fig) == []
 
 
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_every_series_shows_in_its_view(figs, name):
+    fig, _ = figs(name)
+    assert hidden_problems(fig) == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_no_two_legend_entries_are_drawn_alike(figs, name):
+    fig, _ = figs(name)
+    assert legend_alike_problems(fig) == []
+
+
 @pytest.mark.parametrize("name", PATHS)
 def test_footprint_time_stamps_lie_outside_the_footprints(figs, data, name):
     fig, _ = figs(name)
@@ -418,6 +498,36 @@ def test_comparison_has_torque_and_heading_panels_and_one_outside_legend(figs):
     assert all(ax.get_legend() is None for ax in axes) and len(fig.legends) == 1
 
 
+def test_comparison_says_what_is_shaded_hides_no_line_and_names_a_series_below_its_log_axis(figs, data):
+    fig, (ax_p, ax_e, ax_t, ax_h, ax_w) = figs("compare")
+    # A title promises shading exactly when something is shaded.
+    for ax, check in ((ax_t, "torque"), (ax_w, "speed")):
+        over = any(getattr(r.limits_report, check).intervals for r in data["loops"].values())
+        assert bool(ax.patches) == over and ("shaded: over the limit" in ax.get_title()) == over
+        assert ("no sample over the limit" in ax.get_title()) == (not over)
+    # No line is wide enough to hide the others.
+    widths = [ln.get_linewidth() for ax in (ax_p, ax_e, ax_t, ax_h, ax_w) for ln in _data_lines(ax) if ln.get_label() != "reference"]
+    assert max(widths) <= 1.8 and max(widths) <= 2.0 * min(widths)
+    # Feed-forward never reads the state: its heading stays at round-off, below the log axis,
+    # where it is drawn along the edge and named.
+    texts = [t.get_text() for t in fig.legends[0].get_texts()]
+    ff = next(t for t in texts if t.startswith("feed-forward only"))
+    assert "heading error below the log axis throughout: at most" in ff
+    assert sum(t.startswith("limit") for t in texts) == 1 and "±0.6 N m on the torque, ±25 rad/s on the wheel speed" in texts[-1]
+
+
+def test_comparison_shades_nothing_and_says_so_when_no_limit_is_exceeded(robot3, data):
+    slow, plant = oc.Lemniscate(amplitude=1.0, period=20.0), data["plant"]
+    ok = {"velocity loop": oc.closed_loop(plant, oc.VelocityLoop(robot3, oc.PIGains(0.2, 2.5), dt=0.01), slow, 2.0, disturbances=data["dist"]),
+          "feed-forward only": oc.closed_loop(plant, oc.FeedForward(robot3, dt=0.05), slow, 2.0)}
+    assert not any(r.limits_report.violations for r in ok.values())
+    fig, (_, _, ax_t, _, ax_w) = P.plot_comparison(ok, title="within the limits")
+    assert all("no sample over the limit" in ax.get_title() and not ax.patches for ax in (ax_t, ax_w))
+    # Feed-forward on the exact model: no heading error at all; drawn along the edge, and said.
+    ff = [t.get_text() for t in fig.legends[0].get_texts()][2]
+    assert "heading error below the log axis throughout: zero" in ff, ff
+
+
 # ------------------------------------------------------------------ the checks have teeth
 
 
@@ -467,6 +577,18 @@ def test_the_new_checks_catch_the_old_figures():
     assert any("0.002' | 'N m s/rad" in p for p in break_problems(fig)), break_problems(fig)
     fig.suptitle("plant mass and Iz x1.2, wheel friction 0.002 N m\ns/rad, noise std 0.5 mm")
     assert len(break_problems(fig)) == 1
+    # compare.png: a series below the log axis, and the two limits drawn alike in the legend.
+    fig = Figure(figsize=(8, 4), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot([0, 1, 2], [1e-1, 1e-2, 3e-2], lw=3.2)
+    ax.plot([0, 1, 2], [7e-14, 5e-14, 6e-14], ":")
+    ax.set_yscale("log")
+    ax.set_ylim(1e-7, 1.0)
+    ax.axhline(0.6, color="r", ls="--", lw=1, label="limit ±0.6 N m (torque)")
+    ax.axhline(0.5, color="r", ls="--", lw=1, label="limit ±25 rad/s (wheel speed)")
+    ax.set_ylabel("|heading error| [deg]")
+    fig.legend(loc="outside lower center")
+    assert len(hidden_problems(fig)) == 1 and len(legend_alike_problems(fig)) == 1
 
 
 @pytest.mark.parametrize("scale", [1e-2, 0.3, 1.0, 3.0, 100.0])
