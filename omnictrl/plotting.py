@@ -1188,7 +1188,9 @@ def plot_sweep(rows: Sequence[dict], *, task=None) -> tuple[Figure, list[Axes]]:
             handles.append(ln)
             labels.append(f"torque {ln.get_label()}")
             break
-    fig.legend(handles, labels, loc="outside right upper", fontsize=SMALL)
+    # Under the panels it explains, close to their x axes (the upper right corner of the
+    # figure lay beside the title, far from them).
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(handles), fontsize=SMALL)
     plant = sorted({(float(r["mass"]), float(r["Iz"]), float(r["friction"])) for r in rows if "mass" in r})
     ptxt = f"; plant mass x{plant[0][0]:g}, Iz x{plant[0][1]:g}, friction {plant[0][2]:g} N m s/rad" if len(plant) == 1 else ""
     head = "velocity-loop tuning sweep: closed loop on the lemniscate" + ptxt

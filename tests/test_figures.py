@@ -11,7 +11,8 @@ and read back what matplotlib placed, with ``get_window_extent(renderer)``:
 - the figure has a title (which carries the run's conditions);
 - no text breaks a line between a number and its unit, or inside a unit;
 - every data series has a point in its view (none lies wholly below a log axis), and no
-  legend has two entries drawn alike.
+  legend has two entries drawn alike or lies far from every panel (beside, above or below
+  one, within ``NEAR`` inches).
 
 "Drawn" is exact: ``Text.draw`` is wrapped while the canvas draws, so a text counts when
 matplotlib drew it (a tick outside the view, an axes switched off, an empty label do not).
@@ -224,6 +225,30 @@ def legend_alike_problems(fig: Figure) -> list[str]:
     return bad
 
 
+#: How far (in) a legend may lie from the nearest panel it stands beside, above or below.
+NEAR = 0.9
+
+
+def legend_far_problems(fig: Figure) -> list[str]:
+    """Legends far from every panel: not beside one (sharing half its height) nor above or
+    below one (sharing half its width) within ``NEAR`` inches."""
+    _, r = _render(fig)
+    near = NEAR * fig.dpi
+    boxes = [ax.get_window_extent(r) for ax in _data_axes(fig)]
+    bad = []
+    for lg in _legends(fig):
+        lb = lg.get_window_extent(r)
+
+        def close(b):
+            over_y, over_x = min(lb.y1, b.y1) - max(lb.y0, b.y0), min(lb.x1, b.x1) - max(lb.x0, b.x0)
+            gap_x, gap_y = max(b.x0 - lb.x1, lb.x0 - b.x1, 0.0), max(b.y0 - lb.y1, lb.y0 - b.y1, 0.0)
+            return (over_y >= 0.5 * min(lb.height, b.height) and gap_x <= near) or (over_x >= 0.5 * min(lb.width, b.width) and gap_y <= near)
+
+        if boxes and not any(close(b) for b in boxes):
+            bad.append(f"legend {[t.get_text() for t in lg.get_texts()][:2]} lies far from every panel")
+    return bad
+
+
 #: Units that a line break must not separate from their number.
 _UNIT_START = re.compile(r"^(N m|N|m|mm|cm|s|ms|rad|mrad|deg|Hz|kg|%|rad/s|m/s|mm/s|1/s|dB)(\b|$|[ ,;:)/])")
 
@@ -416,6 +441,12 @@ def test_no_two_legend_entries_are_drawn_alike(figs, name):
     assert legend_alike_problems(fig) == []
 
 
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_legends_lie_next_to_their_panels(figs, name):
+    fig, _ = figs(name)
+    assert legend_far_problems(fig) == []
+
+
 @pytest.mark.parametrize("name", PATHS)
 def test_footprint_time_stamps_lie_outside_the_footprints(figs, data, name):
     fig, _ = figs(name)
@@ -589,6 +620,14 @@ def test_the_new_checks_catch_the_old_figures():
     ax.set_ylabel("|heading error| [deg]")
     fig.legend(loc="outside lower center")
     assert len(hidden_problems(fig)) == 1 and len(legend_alike_problems(fig)) == 1
+    # sweep.png: the legend in the figure's upper right corner, beside the title.
+    fig = Figure(figsize=(14, 4.8), layout="constrained")
+    for ax in fig.subplots(1, 3):
+        ax.plot([5, 10, 20, 40], [1, 2, 3, 4], "o-", label="PM 45 deg")
+        ax.plot([5, 10, 20, 40], [2, 2, 3, 5], "s-", label="PM 60 deg")
+    fig.legend(*fig.axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
+    fig.suptitle("velocity-loop tuning sweep: closed loop on the lemniscate\nlemniscate 1 m / 20 s, T = 10 s")
+    assert len(legend_far_problems(fig)) == 1
 
 
 @pytest.mark.parametrize("scale", [1e-2, 0.3, 1.0, 3.0, 100.0])
