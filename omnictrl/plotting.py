@@ -1354,19 +1354,64 @@ def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axe
     return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]
 
 
-def _sigma_band(ax: Axes, t: np.ndarray, err: np.ndarray, var: np.ndarray | None, scale: float, color: str, label: str) -> None:
-    """An error trace with its 3-sigma band (when the variance is finite)."""
+def _sigma_band(ax: Axes, t: np.ndarray, err: np.ndarray, var: np.ndarray | None, scale: float, color: str, label: str, ls: str = "--") -> np.ndarray | None:
+    """An error trace with its ±3-sigma bounds (when the variance is finite) as thin lines of
+    its colour and dashes ``ls`` (not fills: two bands that coincide would mix into a third
+    colour). Returns the bound (scaled), or None."""
     ax.plot(t, err * scale, color=color, lw=1.0, label=label)
-    if var is not None and np.all(np.isfinite(var)):
-        s3 = 3.0 * np.sqrt(np.maximum(var, 0.0)) * scale
-        ax.fill_between(t, -s3, s3, color=color, alpha=0.18, lw=0, label=f"{label}: ±3σ")
+    if var is None or not np.all(np.isfinite(var)):
+        return None
+    s3 = 3.0 * np.sqrt(np.maximum(var, 0.0)) * scale
+    ax.plot(t, s3, color=color, lw=0.9, ls=ls, label=f"{label}: ±3σ")
+    ax.plot(t, -s3, color=color, lw=0.9, ls=ls)
+    return s3
+
+
+#: A 3-sigma bound this many times the largest error does not set the scale (it would
+#: flatten the error); it is clipped, or drawn along the edges when wholly beyond the view.
+_BOUND_OVER_ERROR = 3.0
+
+
+def _error_view(ax: Axes, t: np.ndarray, errors: Sequence[np.ndarray], bounds: Sequence[np.ndarray | None], unit: str) -> None:
+    """A symmetric view set by the errors, and by their 3-sigma bounds after the start-up
+    (the first quarter of the run, while the estimate converges) unless those are more than
+    ``_BOUND_OVER_ERROR`` times the error: a wider bound is clipped, or drawn along the
+    edges when it lies wholly beyond the view, and its legend entry gives its width."""
+    errs = np.concatenate([np.abs(np.asarray(e, dtype=float)).ravel() for e in errors])
+    top = float(np.nanmax(errs)) if errs.size else 0.0
+    shown = [b for b in bounds if b is not None]
+    if not shown:
+        return
+    after = t >= t[0] + 0.25 * (t[-1] - t[0])
+    btop = max(float(np.nanmax(b[after] if after.any() else b)) for b in shown)
+    lim = 1.15 * (top if top > 0 and btop > _BOUND_OVER_ERROR * top else max(top, btop))
+    if not lim > 0:
+        return
+    ax.set_ylim(-lim, lim)
+    for ln in [ln for ln in ax.get_lines() if ln.get_label().endswith(": ±3σ")]:
+        y = np.asarray(ln.get_ydata(), dtype=float)
+        if np.nanmin(y) > lim:
+            style = dict(color=ln.get_color(), ls=ln.get_linestyle(), lw=ln.get_linewidth())
+            for edge in (0.985, 0.015):
+                ax.plot(t[[0, -1]], [edge, edge], transform=ax.get_xaxis_transform(), **style,
+                        label=f"{ln.get_label()}: {np.nanmin(y):.3g} to {np.nanmax(y):.3g} {unit}, beyond the view (on its edges)" if edge > 0.5 else None)
+            for other in [o for o in ax.get_lines() if o is not ln and o.get_label().startswith("_") and np.array_equal(o.get_ydata(), -y)]:
+                other.remove()
+            ln.remove()
+        elif np.nanmax(y) > lim:
+            k = int(np.nanargmax(y))
+            ln.set_label(f"{ln.get_label()} (clipped: {y[k]:.3g} {unit} at t = {t[k]:.3g} s)")
 
 
 def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """Estimate against truth for a closed-loop run with an estimator
-    (:attr:`ClosedLoopResult.estimation`): the paths, the position, heading and velocity
-    estimation errors with the estimator's own 3-sigma bounds, the NEES against its
-    chi-square band, and the disturbance estimate when there is one.
+    (:attr:`ClosedLoopResult.estimation`): the paths, the position (mm), heading (mrad, as the
+    console prints it) and velocity (mm/s) estimation errors with the estimator's own 3-sigma
+    bounds, the NEES against its chi-square band, and the disturbance estimate when there is
+    one. The errors set each panel's scale, with the bounds after the start-up unless these
+    are over three times the error: a wider bound (while the estimate converges, or a
+    pessimistic covariance) is clipped or drawn along the edges, and its legend entry gives
+    its width.
 
     Returns the axes path, X/Y error, heading error, velocity error, NEES (and disturbance)."""
     from scipy.stats import chi2
@@ -1392,15 +1437,19 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     ax_p.set_ylabel("Y [m]")
     ax_p.set_title("paths", fontsize=10)
     _legend_below(ax_p, ncols=1)
-    _sigma_band(ax_xy, t, e[:, 0], var[:, 0] if bounded else None, 1e3, "C0", "X error")
-    _sigma_band(ax_xy, t, e[:, 1], var[:, 1] if bounded else None, 1e3, "C3", "Y error")
+    # One unit per panel, as the console prints them: mm, mrad, mm/s.
+    bx = _sigma_band(ax_xy, t, e[:, 0], var[:, 0] if bounded else None, 1e3, "C0", "X error", "--")
+    by = _sigma_band(ax_xy, t, e[:, 1], var[:, 1] if bounded else None, 1e3, "C3", "Y error", ":")
+    _error_view(ax_xy, t, [e[:, 0] * 1e3, e[:, 1] * 1e3], [bx, by], "mm")
     ax_xy.set_ylabel("position estimation error [mm]")
     ax_xy.set_title("position error" + (" and 3σ bounds" if bounded else " (covariance unbounded)"), fontsize=10)
-    _sigma_band(ax_h, t, e[:, 2], var[:, 2] if bounded else None, 180.0 / np.pi, "C2", "heading error")
-    ax_h.set_ylabel("heading estimation error [deg]")
+    bh = _sigma_band(ax_h, t, e[:, 2], var[:, 2] if bounded else None, 1e3, "C2", "heading error", "--")
+    _error_view(ax_h, t, [e[:, 2] * 1e3], [bh], "mrad")
+    ax_h.set_ylabel("heading estimation error [mrad]")
     ax_h.set_title("heading error", fontsize=10)
-    _sigma_band(ax_v, t, e[:, 3], var[:, 3] if bounded else None, 1e3, "C0", "Xdot error")
-    _sigma_band(ax_v, t, e[:, 4], var[:, 4] if bounded else None, 1e3, "C3", "Ydot error")
+    bvx = _sigma_band(ax_v, t, e[:, 3], var[:, 3] if bounded else None, 1e3, "C0", "Xdot error", "--")
+    bvy = _sigma_band(ax_v, t, e[:, 4], var[:, 4] if bounded else None, 1e3, "C3", "Ydot error", ":")
+    _error_view(ax_v, t, [e[:, 3] * 1e3, e[:, 4] * 1e3], [bvx, bvy], "mm/s")
     ax_v.set_ylabel("velocity estimation error [mm/s]")
     ax_v.set_title("velocity error", fontsize=10)
     nees = es.nees
@@ -1417,7 +1466,8 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     ax_n.set_ylabel("NEES [-]")
     axes = [ax_p, ax_xy, ax_h, ax_v, ax_n]
     for ax in (ax_xy, ax_h, ax_v, ax_n):
-        _legend_below(ax, ncols=2)
+        clipped = any("clipped" in h or "beyond" in h for h in ax.get_legend_handles_labels()[1])
+        _legend_below(ax, ncols=1 if clipped else 2)
         ax.set_xlabel("t [s]")
     if has_d:
         ax_d = fig.add_subplot(gs[2, :], sharex=ax_xy)
@@ -1433,7 +1483,7 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     rej = sum(es.rejected.values())
     head = (
         f"{es.estimator} estimate in the run {result.name!r}: position RMSE {es.position_rmse * 1e3:.3g} mm, heading RMSE "
-        f"{np.degrees(es.heading_rmse):.3g} deg, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
+        f"{es.heading_rmse * 1e3:.3g} mrad, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
         + (f", NEES mean {np.mean(nees):.3g} (6 if consistent)" if nees is not None else "")
         + f"; outliers rejected {rej}"
         + (f"; sensors: {es.sensors}" if es.sensors else "")

@@ -12,7 +12,11 @@ and read back what matplotlib placed, with ``get_window_extent(renderer)``:
 - no text breaks a line between a number and its unit, or inside a unit;
 - every data series has a point in its view (none lies wholly below a log axis), and no
   legend has two entries drawn alike or lies far from every panel (beside, above or below
-  one, within ``NEAR`` inches).
+  one, within ``NEAR`` inches);
+- the data sets the scales: it spans at least ``FILL`` of its panel's height unless a labelled
+  limit needs the room (a reference line or a band does not squash it), a path fills half its
+  equal-aspect panel, no ``FEW`` samples alone (a stale or held one) set a scale or a colour
+  scale, and no two translucent fills of different colours mostly cover one another.
 
 "Drawn" is exact: ``Text.draw`` is wrapped while the canvas draws, so a text counts when
 matplotlib drew it (a tick outside the view, an axes switched off, an empty label do not).
@@ -31,6 +35,7 @@ import numpy as np
 import pytest
 from matplotlib import colors as mcolors
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection, PathCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Patch
@@ -249,6 +254,121 @@ def legend_far_problems(fig: Figure) -> list[str]:
     return bad
 
 
+#: Smallest share of its panel's height (of its larger side, for an equal-aspect panel: half
+#: of it) that the data drawn in it spans, when no labelled limit needs the room.
+FILL = 0.25
+#: Samples that may lie apart from the others without setting the scale alone.
+FEW = 3
+
+
+def _trimmed_span(v: np.ndarray, few: int = FEW) -> float:
+    """The span of ``v`` without its ``few`` most extreme values (split any way between the
+    two ends)."""
+    v = np.sort(np.asarray(v, dtype=float))
+    n = len(v)
+    if n <= 2 * few + 2:
+        return float(v[-1] - v[0]) if n else 0.0
+    return min(float(v[n - 1 - i] - v[j]) for i in range(few + 1) for j in range(few + 1 - i))
+
+
+def _data_points(ax) -> np.ndarray:
+    """The vertices (pixels) of the data lines, scatter points and coloured segments of ``ax``."""
+    pts = [_line_pixels(ln) for ln in _data_lines(ax)]
+    for c in ax.collections:
+        if not c.get_visible():
+            continue
+        if isinstance(c, PathCollection) and len(c.get_offsets()) and _is_offset_data(c, ax):
+            pts.append(c.get_offset_transform().transform(np.asarray(c.get_offsets(), dtype=float)))
+        elif isinstance(c, LineCollection) and _is_data(c, ax):
+            pts += [c.get_transform().transform(np.asarray(sg, dtype=float)) for sg in c.get_segments() if len(sg)]
+    pts = [p[np.all(np.isfinite(p), axis=1)] for p in pts if len(p)]
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+
+def _is_offset_data(c, ax) -> bool:
+    try:
+        return c.get_offset_transform().contains_branch(ax.transData)
+    except ValueError:
+        return False
+
+
+def _limit_levels(ax) -> list[float]:
+    """Pixel heights of the labelled limits drawn across ``ax`` ("limit ..." in the legend, and
+    the unlabelled lines drawn like them: the other side of a symmetric limit), and of a zero
+    baseline the axis was set to start at."""
+    flat = [ln for ln in ax.get_lines() if ln.get_visible() and not _is_data(ln, ax) and np.ptp(np.asarray(ln.get_ydata(), dtype=float)) == 0]
+    styles = {(mcolors.to_hex(ln.get_color()), str(ln.get_linestyle())) for ln in flat if ln.get_label().startswith("limit")}
+    ys = [float(ln.get_ydata()[0]) for ln in flat if (mcolors.to_hex(ln.get_color()), str(ln.get_linestyle())) in styles]
+    if ax.get_ylim()[0] == 0.0 and not ax.get_autoscaley_on():
+        ys.append(0.0)
+    return [float(ax.transData.transform((0.0, y))[1]) for y in ys]
+
+
+def scale_problems(fig: Figure) -> list[str]:
+    """Scales that the data the user came to see does not set: data spanning less than
+    ``FILL`` of its panel's height when no labelled limit needs the room (squashed by a
+    reference line or a band), a path filling less than half its equal-aspect panel, a scale
+    or a colour scale that ``FEW`` samples or fewer set (a stale or held sample)."""
+    _, r = _render(fig)
+    bad = []
+    for ax in _data_axes(fig):
+        ab = ax.get_window_extent(r)
+        name = ax.get_ylabel() or ax.get_title()[:40]
+        pts = _data_points(ax)
+        pts = pts[_inside(pts, ab, -1.0)]
+        if len(pts) < 2:
+            continue
+        lo, hi = float(pts[:, 1].min()), float(pts[:, 1].max())
+        if ax.get_aspect() == 1.0:
+            frac = max(float(np.ptp(pts[:, 0])) / ab.width, (hi - lo) / ab.height)
+            if frac < 2 * FILL:
+                bad.append(f"the data fills {100 * frac:.0f} % of the equal-aspect panel {name!r}")
+            continue
+        if hi - lo < 2.0:  # flat: a quantity that stays constant, drawn so
+            continue
+        need = [y for y in _limit_levels(ax) if ab.y0 - 1.0 <= y <= ab.y1 + 1.0] + [lo, hi]
+        if (hi - lo) / ab.height < FILL and (max(need) - min(need)) / ab.height < 0.75:
+            bad.append(f"the data spans {100 * (hi - lo) / ab.height:.0f} % of the height of the axes {name!r}")
+        rest = _trimmed_span(pts[:, 1])
+        if rest < FILL * (hi - lo):
+            bad.append(f"{FEW} or fewer samples set the scale of the axes {name!r}: the others span {100 * rest / (hi - lo):.0f} % of it")
+    for ax in fig.axes:
+        for c in ax.collections:
+            cb, a = getattr(c, "colorbar", None), c.get_array()
+            if cb is None or a is None or not np.size(a):
+                continue
+            a = np.asarray(a, dtype=float).ravel()
+            full, rest = float(c.norm.vmax - c.norm.vmin), _trimmed_span(a[np.isfinite(a)])
+            if full > 0 and rest < FILL * full:
+                bad.append(f"{FEW} or fewer samples set the colour scale {cb.ax.get_ylabel()!r}: the others span {100 * rest / full:.0f} % of it")
+    return bad
+
+
+def fill_problems(fig: Figure) -> list[str]:
+    """Translucent fills of different colours that mostly cover one another (the eye sees
+    their mix, neither colour)."""
+    _, r = _render(fig)
+    bad = []
+    for ax in _data_axes(fig):
+        ab = ax.get_window_extent(r)
+        gx, gy = np.meshgrid(np.linspace(ab.x0, ab.x1, 120), np.linspace(ab.y0, ab.y1, 80))
+        grid = np.column_stack([gx.ravel(), gy.ravel()])
+        fills = []
+        for c in ax.collections:
+            fc = c.get_facecolor() if isinstance(c, PolyCollection) and c.get_visible() else []
+            if len(fc) and fc[0][3] < 1.0:
+                inside = np.zeros(len(grid), dtype=bool)
+                for path in c.get_paths():
+                    inside |= path.transformed(c.get_transform()).contains_points(grid)
+                fills.append((c.get_label(), tuple(np.round(fc[0][:3], 3)), inside))
+        for i, (la, ca, ma) in enumerate(fills):
+            for lb_, cb, mb in fills[i + 1:]:
+                small = min(int(ma.sum()), int(mb.sum()))
+                if ca != cb and small and (ma & mb).sum() > 0.5 * small:
+                    bad.append(f"the fills {la!r} and {lb_!r} of the axes {ax.get_ylabel()!r} overlap over {100 * (ma & mb).sum() / small:.0f} % of the smaller")
+    return bad
+
+
 #: Units that a line break must not separate from their number.
 _UNIT_START = re.compile(r"^(N m|N|m|mm|cm|s|ms|rad|mrad|deg|Hz|kg|%|rad/s|m/s|mm/s|1/s|dB)(\b|$|[ ,;:)/])")
 
@@ -447,6 +567,18 @@ def test_legends_lie_next_to_their_panels(figs, name):
     assert legend_far_problems(fig) == []
 
 
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_the_data_sets_the_scales(figs, name):
+    fig, _ = figs(name)
+    assert scale_problems(fig) == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
+def test_no_two_translucent_fills_mix_their_colours(figs, name):
+    fig, _ = figs(name)
+    assert fill_problems(fig) == []
+
+
 @pytest.mark.parametrize("name", PATHS)
 def test_footprint_time_stamps_lie_outside_the_footprints(figs, data, name):
     fig, _ = figs(name)
@@ -520,6 +652,24 @@ def test_sweep_ticks_at_the_swept_values(figs, data):
     fig.canvas.draw()
     for ax in axes:
         assert [t.get_text() for t in ax.get_xticklabels()] == ["5", "10", "20", "40"]
+
+
+@pytest.mark.parametrize("name", ["estimation", "estimation_odometry"])
+def test_estimation_heading_in_mrad_as_the_console_and_the_errors_set_the_scales(figs, data, name):
+    fig, (ax_p, ax_xy, ax_h, ax_v, ax_n, *_) = figs(name)
+    es = data["ekf_loop" if name == "estimation" else "odometry_loop"].estimation
+    assert ax_h.get_ylabel() == "heading estimation error [mrad]"
+    assert f"heading RMSE {es.heading_rmse * 1e3:.3g} mrad" in " ".join(fig.get_suptitle().split())  # as _estimation_line prints it
+    for ax, cols, scale in ((ax_xy, (0, 1), 1e3), (ax_h, (2,), 1e3), (ax_v, (3, 4), 1e3)):
+        assert not ax.collections  # the bounds are lines: X's and Y's cannot mix into one colour
+        top = max(np.abs(es.error[:, c]).max() * scale for c in cols)
+        lo, hi = ax.get_ylim()
+        assert hi >= top and hi < 4 * top  # the error fills its panel; a wide start-up bound is clipped
+        for ln in ax.get_lines():  # a bound cut by the view says so, with its width
+            if "±3σ" in ln.get_label() and ln.get_transform() == ax.transData:
+                assert (np.max(ln.get_ydata()) > hi) == ("(clipped:" in ln.get_label())
+            elif "±3σ" in ln.get_label():
+                assert "beyond the view (on its edges)" in ln.get_label()
 
 
 def test_comparison_has_torque_and_heading_panels_and_one_outside_legend(figs):
@@ -628,6 +778,29 @@ def test_the_new_checks_catch_the_old_figures():
     fig.legend(*fig.axes[0].get_legend_handles_labels(), loc="outside right upper", fontsize=8)
     fig.suptitle("velocity-loop tuning sweep: closed loop on the lemniscate\nlemniscate 1 m / 20 s, T = 10 s")
     assert len(legend_far_problems(fig)) == 1
+    # estimation.png: the ±30 mm start-up band sets the scale of a 1-2 mm error, and the X
+    # and Y bands, translucent and alike, mix into one colour.
+    t = np.linspace(0.0, 20.0, 401)
+    band = 3.0 * (1.5 + 20.0 * np.exp(-t / 1.5))
+    fig = Figure(figsize=(5, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot(t, 1.5 * np.sin(t), color="C0")
+    ax.plot(t, 1.0 * np.cos(t), color="C3")
+    ax.fill_between(t, -band, band, color="C0", alpha=0.18, lw=0, label="X error: ±3σ")
+    ax.fill_between(t, -band * 1.02, band * 1.02, color="C3", alpha=0.18, lw=0, label="Y error: ±3σ")
+    ax.set_ylabel("position estimation error [mm]")
+    assert any("spans" in p for p in scale_problems(fig)) and len(fill_problems(fig)) == 1
+    # timing.png: a 50 ms period line over cycle times of 1 to 10 ms.
+    fig = Figure(figsize=(5, 3.5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.plot(t, 1.0 + 9.0 * np.abs(np.sin(3 * t)), ".", ms=2)
+    ax.axhline(50.0, color="r", lw=1.0, label="period 50 ms")
+    ax.set_ylim(0.0, 55.0)
+    assert any("spans" in p for p in scale_problems(fig))
+    ax.lines[-1].set_label("limit 50 ms")  # a labelled limit may need the room
+    fig.canvas.draw()
+    _RENDERED.clear()
+    assert scale_problems(fig) == []
 
 
 @pytest.mark.parametrize("scale", [1e-2, 0.3, 1.0, 3.0, 100.0])
