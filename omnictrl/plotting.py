@@ -772,23 +772,29 @@ def _error_path(ax: Axes, xy: np.ndarray, err_mm: np.ndarray, *, cmap: str = "vi
     return lc
 
 
-def _closed_loop_path(fig: Figure, ax_p: Axes, result, params: RobotParams, pe_mm: np.ndarray) -> None:
-    """The robot's path coloured by its error (mm), the reference thin on top, footprints."""
+def _closed_loop_path(fig: Figure, ax_p: Axes, result, params: RobotParams, pe_mm: np.ndarray, scaled: np.ndarray) -> None:
+    """The robot's path coloured by its error (mm), the reference thin on top, footprints;
+    the colour scale spans the ``scaled`` states (a larger error elsewhere takes the top
+    colour: the bar's arrow)."""
     tr, ref = result.trajectory, result.reference
     lc = _error_path(ax_p, tr.x[:, :2], pe_mm)
+    top = float(pe_mm[scaled].max())
+    over = bool(np.any(np.asarray(lc.get_array()) > top * (1 + 1e-12)))
+    if over:
+        lc.set_clim(float(pe_mm[scaled].min()), top)
     ax_p.plot(ref[:, 0], ref[:, 1], "k--", lw=0.8, label="reference")
     plot_xy(tr.t, tr.x, params, ax=ax_p, n_poses=5, style=None)
-    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8)
+    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8, extend="max" if over else "neither")
     ax_p.add_line(Line2D([], [], color=lc.cmap(0.6), lw=2.5, label="robot (colour: position error)"))
     _legend_below(ax_p, ncols=2)
     ax_p.set_title("path (footprints with their time)", fontsize=10)
 
 
-def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray) -> None:
-    """Reference and robot about the reference point of the largest error (mm, or m when
-    the error is large)."""
+def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray, scaled: np.ndarray) -> None:
+    """Reference and robot about the reference point of the largest error of the ``scaled``
+    states (mm, or m when the error is large)."""
     tr, ref = result.trajectory, result.reference
-    k = int(np.argmax(pe_mm))
+    k = int(np.flatnonzero(scaled)[np.argmax(pe_mm[scaled])])
     span = max(3.0 * float(pe_mm[k]), 1e-3) * 1e-3  # m
     zs, zu = (1e3, "mm") if span < 0.5 else (1.0, "m")
     c = ref[k, :2]
@@ -810,18 +816,56 @@ def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray) -> None:
     _legend_right(ax_z)
 
 
-def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray) -> None:
-    """Position error and its X, Y components (mm); heading error (deg): one unit per axis."""
+def _view_of(ax: Axes, series: Sequence[np.ndarray], scaled: np.ndarray, t: np.ndarray, unit: str, excluded: str) -> None:
+    """The y view of ``ax`` set by the ``scaled`` samples of ``series`` (and zero), with the
+    margins of matplotlib's autoscale; the other samples are marked: at their value in the
+    view, on the edge (and counted in the legend) when the view clips them."""
+    if scaled.all():
+        return
+    ys = [np.asarray(y, dtype=float) for y in series]
+    inside = np.concatenate([y[scaled] for y in ys] + [[0.0]])
+    lo, hi = float(np.nanmin(inside)), float(np.nanmax(inside))
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi), 1e-12)
+    lo, hi = lo - pad, hi + pad
+    y0 = ys[0]  # the excluded samples are marked on the first series
+    out = ~scaled & np.any([(y < lo) | (y > hi) for y in ys], axis=0)
+    shown = ~scaled & ~out
+    if shown.any():
+        ax.plot(t[shown], y0[shown], "x", color="0.35", ms=5, ls="none", label=f"{excluded} (not in the scales)")
+    if out.any():
+        worst = np.flatnonzero(out)[np.argmax(np.abs(y0[out]))]
+        n = int(out.sum())
+        label = f"{excluded}, clipped: " + (f"{n}, the largest " if n > 1 else "") + f"{y0[worst]:.3g} {unit} at {t[worst]:.4g} s"
+        for edge, marker, sel in ((0.985, "^", out & (np.max(ys, axis=0) > hi)), (0.015, "v", out & (np.min(ys, axis=0) < lo))):
+            if sel.any():
+                ax.plot(t[sel], np.full(int(sel.sum()), edge), marker, color="0.35", ms=6, ls="none", transform=ax.get_xaxis_transform(), clip_on=False, label=label)
+                label = None
+    ax.set_ylim(lo, hi)
+
+
+def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray, scaled: np.ndarray, excluded: str, plant_error: np.ndarray | None) -> None:
+    """Position error and its X, Y components (mm); heading error (deg): one unit per axis.
+    The ``scaled`` samples set the views; ``plant_error`` (mm, the plant's own error at the
+    sample times) is drawn too, when the trajectory holds what was measured."""
     tr, ref = result.trajectory, result.reference
-    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error|")
-    ax_e.plot(tr.t, (tr.x[:, 0] - ref[:, 0]) * 1e3, color="C0", lw=1, label="X - X_ref")
-    ax_e.plot(tr.t, (tr.x[:, 1] - ref[:, 1]) * 1e3, color="C1", lw=1, label="Y - Y_ref")
+    measured = plant_error is not None
+    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error| as measured" if measured else "|error|")
+    ex, ey = (tr.x[:, 0] - ref[:, 0]) * 1e3, (tr.x[:, 1] - ref[:, 1]) * 1e3
+    ax_e.plot(tr.t, ex, color="C0", lw=1, label="X - X_ref" + (" as measured" if measured else ""))
+    ax_e.plot(tr.t, ey, color="C1", lw=1, label="Y - Y_ref" + (" as measured" if measured else ""))
+    series = [pe_mm, ex, ey]
+    if measured:
+        ax_e.plot(tr.t, plant_error, color="C4", lw=1.8, label="plant at the sample times (tracking error)")
+        series.append(np.where(np.isfinite(plant_error), plant_error, 0.0))
     ax_e.set_ylabel("position error [mm]")
     ax_e.set_title("tracking errors", fontsize=10)
-    ax_he.plot(tr.t, np.degrees(result.heading_error), color="C2", lw=1, label="phi - phi_ref")
+    he = np.degrees(result.heading_error)
+    ax_he.plot(tr.t, he, color="C2", lw=1, label="phi - phi_ref" + (" as measured" if measured else ""))
     ax_he.set_ylabel("heading error [deg]")
     for ax in (ax_e, ax_he):
         ax.axhline(0.0, color="0.5", lw=0.6)
+    _view_of(ax_e, series, scaled, tr.t, "mm", excluded)
+    _view_of(ax_he, [he], scaled, tr.t, "deg", excluded)
     # Samples whose estimate could not be used (the wheels were braked on the encoders).
     fault = np.array([s == "fault" for s in result.status], dtype=bool)
     if fault.any():
@@ -859,6 +903,13 @@ def _closed_loop_time_histogram(ax_h: Axes, result) -> None:
     if pos.size and pos.max() > 20 * pos.min():
         bins = np.geomspace(pos.min(), pos.max(), 40)
         ax_h.set_xscale("log")
+        # Plain numbers at 1, 2, 5 x 10^k over up to two decades, at the decades beyond; no
+        # minor labels (matplotlib labels them on a short log range: they ran together).
+        decades = math.log10(pos.max() / pos.min())
+        ax_h.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0) if decades <= 2.0 else (1.0,), numticks=12))
+        ax_h.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax_h.xaxis.set_minor_locator(LogLocator(subs="auto", numticks=12))
+        ax_h.xaxis.set_minor_formatter(NullFormatter())
     else:
         bins = 40
         # Measured times vary from run to run; a few ticks keep their labels apart at any range.
@@ -873,13 +924,36 @@ def _closed_loop_time_histogram(ax_h: Axes, result) -> None:
     _legend_right(ax_h)
 
 
-def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
+def plot_closed_loop(
+    result,
+    params: RobotParams,
+    *,
+    title: str = "",
+    scaled: np.ndarray | None = None,
+    excluded: str = "samples",
+    metrics: str | None = None,
+    plant_error: np.ndarray | None = None,
+) -> tuple[Figure, list[Axes]]:
     """A :class:`~omnictrl.closedloop.ClosedLoopResult`: the path coloured by the position
     error against the reference, a zoom on the largest error, position error (and its X, Y
     components, mm) and heading error (deg) over time, applied torques and wheel speeds (at
     the plant's step) with their limits and violations shaded and annotated, and a histogram
     of the controller's time per sample. Samples whose estimate could not be used (status
     ``"fault"``: the loop braked) are shaded red on the error panel and counted in the title.
+
+    Parameters
+    ----------
+    scaled : array of bool, shape (K+1,), optional
+        The states that set the scales: the error axes, the colour of the path and the zoom
+        (default all). The others (a held or stale measurement, whose error the plant never
+        had) are drawn as marks, ``excluded`` naming them, on the edge when the view clips
+        them, and counted in the legend.
+    metrics : str, optional
+        The title's phrase of the error figures (default "position RMSE ..., max ...").
+    plant_error : array, shape (K+1,), optional
+        The plant's own position error at the states (m, NaN where not known), when the
+        trajectory holds what was measured rather than the plant's state (a real-time run):
+        drawn as the tracking error, the trajectory's error labelled "as measured".
 
     Returns the axes path, position error, torque, time histogram, zoom, wheel speed, heading
     error."""
@@ -898,17 +972,22 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
     tr, fine = result.trajectory, result.fine
     rep = result.limits_report
     pe_mm = result.position_error * 1e3
-    _closed_loop_path(fig, ax_p, result, params, pe_mm)
-    _closed_loop_zoom(ax_z, result, pe_mm)
-    _closed_loop_errors(ax_e, ax_he, result, pe_mm)
+    keep = np.ones(pe_mm.size, dtype=bool) if scaled is None else np.asarray(scaled, dtype=bool).reshape(-1)
+    if keep.shape != pe_mm.shape or not keep.any():
+        raise ConfigError.field("scaled", None if scaled is None else np.shape(scaled), f"{pe_mm.size} booleans, one per state, at least one True")
+    _closed_loop_path(fig, ax_p, result, params, pe_mm, keep)
+    _closed_loop_zoom(ax_z, result, pe_mm, keep)
+    _closed_loop_errors(ax_e, ax_he, result, pe_mm, keep, excluded, None if plant_error is None else np.asarray(plant_error, dtype=float) * 1e3)
     _closed_loop_limits(ax_t, ax_w, result, rep)
     _hide_xticklabels(ax_e, ax_he, ax_t)
     for ax in (ax_e, ax_he, ax_t, ax_w):
         ax.grid(True, alpha=0.3)
         _legend_right(ax)
     _closed_loop_time_histogram(ax_h, result)
+    if metrics is None:
+        metrics = f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm"
     figures = (
-        f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm; "
+        f"{metrics}; "
         f"median controller time {result.solve_time_median * 1e3:.3g} ms; fallbacks {result.fallbacks}"
         + (f" (faults {result.fallback_counts['fault']})" if result.fallback_counts["fault"] else "") + "; "
         f"control period {_dt_text(tr.t)}, plant step {_dt_text(fine.t)}"

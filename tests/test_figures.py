@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import re
+import time
 import warnings
 from unittest import mock
 
@@ -44,6 +45,9 @@ from matplotlib.text import Text
 import omnictrl as oc
 from omnictrl import plotting as P
 from omnictrl.geometry import footprint_radius
+from omnictrl.realtime import LocalIO, plot_run
+from omnictrl.realtime import run as realtime_run
+from omnictrl.realtime.io import PlantMeasurement
 
 #: Pixels two boxes may share before they count as overlapping (anti-aliasing, rounding).
 TOL = 0.5
@@ -271,9 +275,35 @@ def _trimmed_span(v: np.ndarray, few: int = FEW) -> float:
     return min(float(v[n - 1 - i] - v[j]) for i in range(few + 1) for j in range(few + 1 - i))
 
 
-def _data_points(ax) -> np.ndarray:
-    """The vertices (pixels) of the data lines, scatter points and coloured segments of ``ax``."""
-    pts = [_line_pixels(ln) for ln in _data_lines(ax)]
+def _clipped(xy: np.ndarray, b) -> np.ndarray:
+    """The ends of the parts of a polyline's segments (pixels) that lie in the box ``b``
+    (Liang-Barsky), so that a segment which crosses a view counts with its visible part."""
+    if len(xy) < 2:
+        return xy[_inside(xy, b, -1.0)] if len(xy) else xy
+    p0, d = xy[:-1], np.diff(xy, axis=0)
+    t0, t1 = np.zeros(len(d)), np.ones(len(d))
+    ok = np.ones(len(d), dtype=bool)
+    for q, lo, hi in ((0, b.x0 - 1.0, b.x1 + 1.0), (1, b.y0 - 1.0, b.y1 + 1.0)):
+        dq = d[:, q]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ta, tb = (lo - p0[:, q]) / dq, (hi - p0[:, q]) / dq
+        flat = dq == 0
+        ok &= ~flat | ((p0[:, q] >= lo) & (p0[:, q] <= hi))
+        t0 = np.where(flat, t0, np.maximum(t0, np.minimum(ta, tb)))
+        t1 = np.where(flat, t1, np.minimum(t1, np.maximum(ta, tb)))
+    ok &= t0 <= t1
+    return np.concatenate([p0[ok] + t0[ok, None] * d[ok], p0[ok] + t1[ok, None] * d[ok]])
+
+
+def _data_points(ax, clip=None) -> np.ndarray:
+    """The vertices (pixels) of the data lines, scatter points and coloured segments of
+    ``ax``; with ``clip`` (a box) the ends of the lines' parts inside it instead (a line
+    drawn between far vertices still shows where it crosses the box)."""
+    def line(ln):
+        xy = _line_pixels(ln)
+        return _clipped(xy, clip) if clip is not None and ln.get_linestyle() not in ("None", "none", "") else xy
+
+    pts = [line(ln) for ln in _data_lines(ax)]
     for c in ax.collections:
         if not c.get_visible():
             continue
@@ -316,14 +346,18 @@ def scale_problems(fig: Figure) -> list[str]:
         name = ax.get_ylabel() or ax.get_title()[:40]
         pts = _data_points(ax)
         pts = pts[_inside(pts, ab, -1.0)]
-        if len(pts) < 2:
+        dense = _data_points(ax, clip=ab)
+        dense = dense[_inside(dense, ab, -2.0)]
+        if len(dense) < 2:
             continue
-        lo, hi = float(pts[:, 1].min()), float(pts[:, 1].max())
         if ax.get_aspect() == 1.0:
-            frac = max(float(np.ptp(pts[:, 0])) / ab.width, (hi - lo) / ab.height)
+            frac = max(float(np.ptp(dense[:, 0])) / ab.width, float(np.ptp(dense[:, 1])) / ab.height)
             if frac < 2 * FILL:
                 bad.append(f"the data fills {100 * frac:.0f} % of the equal-aspect panel {name!r}")
             continue
+        if len(pts) < 2:
+            continue
+        lo, hi = float(pts[:, 1].min()), float(pts[:, 1].max())
         if hi - lo < 2.0:  # flat: a quantity that stays constant, drawn so
             continue
         need = [y for y in _limit_levels(ax) if ab.y0 - 1.0 <= y <= ab.y1 + 1.0] + [lo, hi]
@@ -395,6 +429,38 @@ def data(robot3):
     return build_data(robot3)
 
 
+class DyingPlant(LocalIO):
+    """A :class:`~omnictrl.realtime.LocalIO` plant measured at the loop's sample times (its
+    state at the last whole ``period``: the figure does not depend on the machine's wake-up
+    jitter), killed at ``die`` s: its last datagram, made ``lag`` s before, arrives late (a
+    new measurement, but stale, as a killed ``serve-plant``'s last one), then nothing: the
+    watchdog stops the run."""
+
+    def __init__(self, *args, period: float, die: float, lag: float, **kw):
+        super().__init__(*args, **kw)
+        self.period, self.die, self.lag, self.dead = period, die, lag, False
+
+    def read(self):
+        now = time.monotonic()
+        if self._start is None:
+            self._start = now
+        if self.dead:
+            return None
+        at = now - self._start
+        if at > self.die:
+            self.dead, at = True, self.die - self.lag
+        else:
+            at = math.floor(at / self.period + 1e-6) * self.period
+        while self._steps < round(at / self.h):
+            self.plant.step(self._u.copy(), self.h)
+            self._steps += 1
+        self._seq += 1
+        m = PlantMeasurement(self._seq, self._start + self._steps * self.h, now, float(self.plant.t), self.plant.state,
+                             self.plant.wheel_speeds, self._u.copy(), ())
+        self.log.append(m)
+        return m
+
+
 def build_data(robot3: oc.OmniRobot) -> dict:
     """The small runs behind the figures (also for rendering them by hand)."""
     from omnictrl.inverse import replay_feedforward
@@ -436,6 +502,11 @@ def build_data(robot3: oc.OmniRobot) -> dict:
     d["loop_report4"] = analyse_loop(r4, design_pi(r4, 20.0, 60.0))
     d["step"] = (body_step_response(robot3, gains), nonlinear_step_response(robot3, gains, v=0.05, dt=0.005))
     d["step_rot"] = (body_step_response(robot3, gains, direction=2), nonlinear_step_response(robot3, gains, v=0.05 / 0.13, dt=0.005, direction=2))
+    # A real-time run at 20 Hz whose plant dies at 2 s (its last measurement 40 ms old): the
+    # figure of `omnictrl run` when serve-plant is killed (about 2.3 s of wall time).
+    lem20 = oc.Lemniscate()
+    d["realtime"] = realtime_run(oc.VelocityLoop(robot3, oc.PIGains(0.2, 2.5), dt=0.05), DyingPlant(robot3, x0=lem20.state(0.0), period=0.05, die=2.0, lag=0.04),
+                                 20.0, 10.0, reference=lem20, name="velocity loop at 20 Hz, real time")
     d["task"] = SweepTask(params=robot3.params, T=10.0, dt=0.005, noise=5e-4)
     # Sweep and Monte Carlo rows are made up with the columns of a sweep table: the figures are
     # under test here (a real sweep of 12 closed loops takes a minute; tests/test_sweep.py runs them).
@@ -494,6 +565,7 @@ FIGURES = {
     "estimation": lambda d: P.plot_estimation(d["ekf_loop"]),
     "estimation_odometry": lambda d: P.plot_estimation(d["odometry_loop"]),
     "family": lambda d: P.plot_family_spread(d["family_runs"]),
+    "realtime": lambda d: plot_run(d["realtime"], d["robot"].params, title="velocity loop at 20 Hz, real time on the lemniscate: watchdog"),
     "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
 }
 PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
@@ -801,6 +873,77 @@ def test_the_new_checks_catch_the_old_figures():
     fig.canvas.draw()
     _RENDERED.clear()
     assert scale_problems(fig) == []
+
+
+
+def test_the_checks_catch_the_old_realtime_figure(data):
+    """closed_loop.png of `omnictrl run` when the plant was killed, drawn as it was (the run
+    up to its last new measurement, every state in the scales): the stale last measurement
+    sets the error axis and the colour scale; and the controller-time histogram's log ticks
+    as they were labelled run together."""
+    import dataclasses
+
+    res, params = data["realtime"], data["robot"].params
+    tr, e = res.trajectory, int(np.flatnonzero(res.realtime.tracked)[-1])
+    old = dataclasses.replace(res, trajectory=oc.Trajectory(t=tr.t[: e + 1], x=tr.x[: e + 1], u=tr.u[:e], omega=tr.omega[: e + 1], name=tr.name),
+                              reference=res.reference[: e + 1], measured=res.measured[:e], commanded=res.commanded[:e], status=list(res.status[:e]),
+                              solve_times=res.solve_times[:e], messages=list(res.messages[:e]), realtime=None)
+    fig, _ = P.plot_closed_loop(old, params, title="the old figure")
+    got = scale_problems(fig)
+    assert any("samples set the scale of the axes 'position error [mm]'" in p for p in got), got
+    assert any("samples set the colour scale" in p for p in got), got
+    fig = Figure(figsize=(4, 2.5), layout="constrained")
+    ax = fig.add_subplot()
+    st = np.geomspace(0.15, 5.0, 139)
+    ax.hist(st, bins=np.geomspace(st.min(), st.max(), 40))
+    ax.set_xscale("log")
+    ax.set_xlabel("controller time per sample [ms]")
+    ax.set_ylabel("number of samples [-]")
+    assert any(p.startswith("overlap") for p in text_problems(fig)), text_problems(fig)
+
+
+@pytest.mark.parametrize("lo, ratio", [(0.15, 25.0), (0.15, 33.0), (0.01, 60.0), (0.2, 100.0), (0.05, 300.0), (0.01, 1e4)])
+def test_controller_time_log_ticks_stay_apart(data, lo, ratio):
+    """A wide range of solve times (a real-time run: 0.15 to 5 ms) gets a log axis: its tick
+    labels are plain numbers that do not run together (the minor ones did, '2x10^-1 3x10^-1 ...')."""
+    import dataclasses
+
+    res = data["violating"]
+    st = np.geomspace(lo, lo * ratio, res.solve_times.size) * 1e-3
+    fig, axes = P.plot_closed_loop(dataclasses.replace(res, solve_times=st), data["robot4"].params, title="feed-forward, four wheels")
+    assert text_problems(fig) == []
+    ax_h = axes[3]
+    assert ax_h.get_xscale() == "log"
+    shown = [t for t, _ in _render(fig)[0] if t in ax_h.get_xticklabels(minor=True) or t in ax_h.get_xticklabels()]
+    assert len(shown) >= 2 and all(re.fullmatch(r"[\d.e+\-]+", t.get_text()) for t in shown), [t.get_text() for t in shown]
+
+
+def test_realtime_figure_scaled_by_the_current_measurements_and_titled_with_both_errors(figs, data):
+    res = data["realtime"]
+    rt = res.realtime
+    fig, (ax_p, ax_e, ax_t, ax_h, ax_z, ax_w, ax_he) = figs("realtime")
+    assert rt.outcome == "watchdog"
+    e = int(np.flatnonzero(rt.tracked)[-1])
+    pe = res.position_error[: e + 1] * 1e3
+    stale = np.asarray(rt.fresh[: e + 1]) & (rt.age[: e + 1] > np.median(rt.age[rt.fresh]) + 0.5 * rt.period)
+    assert stale.sum() == 1 and stale[e]  # the killed plant's last datagram: new, but 40 ms old
+    assert pe[e] > 10 * pe[:e].max()
+    # The scales are the current measurements': the stale one is clipped and said.
+    lo, hi = ax_e.get_ylim()
+    assert hi < 2 * max(pe[:e].max(), np.nanmax(_plant_curve(ax_e))) and hi < pe[e]
+    assert any(f"held or stale, clipped: {pe[e]:.3g} mm at {res.trajectory.t[e]:.4g} s" == t for t in ax_e.get_legend_handles_labels()[1])
+    assert ax_z.get_title() == f"zoom at the largest error, t = {res.trajectory.t[int(np.argmax(pe[:e]))]:.4g} s"
+    cb = next(c.colorbar for c in ax_p.collections if getattr(c, "colorbar", None) is not None)
+    assert cb.extend == "max" and cb.mappable.norm.vmax == pytest.approx(pe[:e].max())
+    # The title names which error is which, with the figures the console prints.
+    title = " ".join(fig.get_suptitle().split())
+    assert f"tracking error (the plant at the sample times, up to the last measurement at t = {rt.last_measurement_time:.3f} s) RMSE {rt.plant_rmse * 1e3:.3g} mm" in title
+    assert f"as measured (the state each sample used, against the reference at the sample time, over the {rt.measured_states} states" in title
+    assert f"RMSE {rt.measured_rmse * 1e3:.3g} mm, max {rt.measured_max_error * 1e3:.3g} mm" in title
+
+
+def _plant_curve(ax) -> np.ndarray:
+    return next(np.asarray(ln.get_ydata(), dtype=float) for ln in ax.get_lines() if ln.get_label().startswith("plant at the sample times"))
 
 
 @pytest.mark.parametrize("scale", [1e-2, 0.3, 1.0, 3.0, 100.0])

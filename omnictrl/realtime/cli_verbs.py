@@ -301,7 +301,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     held = rt.samples + 1 - rt.measured_states
     upto = f" up to the last measurement at t = {rt.last_measurement_time:.3f} s" if rt.outcome != "completed" and rt.last_measurement_time is not None else ""
     age = float(np.median(rt.age)) * 1e3 if rt.age.size else 0.0
-    title = f"{res.name} over {url} on the {ref.name or args.reference}: {rt.outcome}; tracking error (the plant at the sample times) {plant}{upto}"
+    # plot_run's title adds which error is which, with the figures printed below.
+    title = f"{res.name} over {url} on the {ref.name or args.reference}: {rt.outcome}"
     _write_run(res, robot, out, title, settings)
     wrote = f"wrote closed_loop.csv/png, timing.png, result.npz, timing.npz, summary.json to {out}"
     print(

@@ -816,12 +816,61 @@ def plot_timing(result: RealtimeResult, *, title: str = ""):
     return fig, list(axes)
 
 
+def _stale(rt: RealtimeStats, n_states: int) -> np.ndarray:
+    """The states whose measurement, though new, was made long before its sample: older than
+    the run's median age by more than half a period (the last datagram of a plant that was
+    killed, a burst delayed on the link). Their error is one the plant never had at the
+    sample time."""
+    out = np.zeros(n_states, dtype=bool)
+    age = np.asarray(rt.age, dtype=float)
+    fresh = np.asarray(rt.fresh, dtype=bool)
+    if age.size and fresh.any():
+        k = min(age.size, n_states)
+        out[:k] = fresh[:k] & (age[:k] > float(np.median(age[fresh])) + 0.5 * rt.period)
+    return out
+
+
+def _plant_error(result: RealtimeResult, t: np.ndarray, ref: np.ndarray) -> np.ndarray | None:
+    """The plant's own position error at the sample times ``t`` (m): its record (``fine``)
+    interpolated, NaN outside it; None when the IO kept no record of its own."""
+    fine = result.fine
+    if fine is None or fine.name != "plant (as received)" or fine.t.size < 2:
+        return None
+    err = np.full(t.size, np.nan)
+    ok = (t >= fine.t[0]) & (t <= fine.t[-1])
+    x = np.interp(t[ok], fine.t, fine.x[:, 0])
+    y = np.interp(t[ok], fine.t, fine.x[:, 1])
+    err[ok] = np.hypot(x - ref[ok, 0], y - ref[ok, 1])
+    return err
+
+
+def _metrics(result: RealtimeResult) -> str:
+    """Which error is which, with the figures the console prints: the plant at the sample
+    times (the tracking error) and as measured."""
+    rt = result.realtime
+    upto = f", up to the last measurement at t = {rt.last_measurement_time:.3f} s" if rt.outcome != "completed" and rt.last_measurement_time is not None else ""
+    plant = (f"RMSE {rt.plant_rmse * 1e3:.3g} mm, max {rt.plant_max_error * 1e3:.3g} mm" if math.isfinite(rt.plant_rmse)
+             else "n/a (no plant record)")
+    rmse, mx = (rt.measured_rmse, rt.measured_max_error) if math.isfinite(rt.measured_rmse) else (result.position_rmse, result.position_max_error)
+    mask = result._tracked()
+    n = rt.measured_states or (int(np.sum(mask)) if isinstance(mask, np.ndarray) else result.trajectory.x.shape[0])
+    return (
+        f"tracking error (the plant at the sample times{upto}) {plant}; as measured (the state each sample used, against the "
+        f"reference at the sample time, over the {n} states with a new measurement) RMSE {rmse * 1e3:.3g} mm, max {mx * 1e3:.3g} mm"
+    )
+
+
 def plot_run(result: RealtimeResult, params, *, title: str = ""):
     """:func:`omnictrl.plotting.plot_closed_loop` of a real-time run, with where it stopped.
 
     The run is drawn up to its last state with a new measurement (a held measurement at the
     end, after the plant stopped answering or at an interrupt, would show an error the plant
-    never had); held states before it are marked on the position error. A run stopped by the
+    never had). The error panel draws the plant's own error at the sample times (its record
+    interpolated: the tracking error) next to the error as measured; the title names both,
+    with the figures the console prints. The scales (error axes, path colour, zoom) are set
+    by the states with a current measurement: held states and stale ones (a new measurement
+    made over half a period before the median age, as the last datagram of a killed plant)
+    are marked on the error panel, on its edge when the view clips them. A run stopped by the
     watchdog or an interrupt has a vertical line and a label at the stop on every time axis,
     and the torques sent after the last new measurement are drawn dashed on a shaded span,
     labelled "commanded (no plant)" after a watchdog stop (nothing showed a plant applying
@@ -849,12 +898,12 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
         )
     else:
         e = len(t) - 1
-    fig, axes = plot_closed_loop(shown, params, title=title)
+    current = (np.ones(e + 1, dtype=bool) if tracked is None else tracked[: e + 1].copy()) & ~_stale(rt, e + 1)
+    if not current.any():
+        current[:] = True
+    fig, axes = plot_closed_loop(shown, params, title=title, scaled=current, excluded="held or stale", metrics=_metrics(result),
+                                 plant_error=_plant_error(result, t[: e + 1], result.reference[: e + 1]))
     _, ax_e, ax_t, _, _, ax_w, ax_he = axes
-    if tracked is not None and not np.all(tracked[: e + 1]):
-        held = ~tracked[: e + 1]
-        ax_e.plot(t[: e + 1][held], shown.position_error[held] * 1e3, "x", color="0.4", ms=5, label="held (no new measurement; not in the RMSE)")
-        _legend_right(ax_e)
     if e < len(t) - 1:
         no_plant = rt.outcome == "watchdog"
         what = "commanded (no plant)" if no_plant else "commanded (not measured)"
