@@ -45,7 +45,7 @@ from matplotlib.text import Text
 import omnictrl as oc
 from omnictrl import plotting as P
 from omnictrl.geometry import footprint_radius
-from omnictrl.realtime import LocalIO, plot_run
+from omnictrl.realtime import LocalIO, plot_run, plot_timing
 from omnictrl.realtime import run as realtime_run
 from omnictrl.realtime.io import PlantMeasurement
 
@@ -461,6 +461,19 @@ class DyingPlant(LocalIO):
         return m
 
 
+def _timed(res, lo: float, hi: float):
+    """``res`` with seeded timing in place of the measured one (that varies with the
+    machine's load): cycle times from ``lo`` to ``hi`` (s), jitter and compute below them."""
+    import dataclasses
+
+    rt = res.realtime
+    rng = np.random.default_rng(1)
+    n = rt.cycle.size
+    compute = lo * rng.uniform(0.1, 0.5, n)
+    cycle = np.sort(rng.uniform(lo, hi, n))[rng.permutation(n)]
+    return dataclasses.replace(res, realtime=dataclasses.replace(rt, jitter=lo * rng.uniform(0.0, 0.3, n), compute=compute, cycle=cycle))
+
+
 def build_data(robot3: oc.OmniRobot) -> dict:
     """The small runs behind the figures (also for rendering them by hand)."""
     from omnictrl.inverse import replay_feedforward
@@ -505,7 +518,7 @@ def build_data(robot3: oc.OmniRobot) -> dict:
     # A real-time run at 20 Hz whose plant dies at 2 s (its last measurement 40 ms old): the
     # figure of `omnictrl run` when serve-plant is killed (about 2.3 s of wall time).
     lem20 = oc.Lemniscate()
-    d["realtime"] = realtime_run(oc.VelocityLoop(robot3, oc.PIGains(0.2, 2.5), dt=0.05), DyingPlant(robot3, x0=lem20.state(0.0), period=0.05, die=2.0, lag=0.04),
+    d["realtime"] = realtime_run(oc.VelocityLoop(robot3, oc.PIGains(0.2, 2.5), dt=0.05), DyingPlant(robot3, x0=lem20.state(0.0), dt_plant=5e-3, period=0.05, die=2.0, lag=0.04),
                                  20.0, 10.0, reference=lem20, name="velocity loop at 20 Hz, real time")
     d["task"] = SweepTask(params=robot3.params, T=10.0, dt=0.005, noise=5e-4)
     # Sweep and Monte Carlo rows are made up with the columns of a sweep table: the figures are
@@ -566,6 +579,8 @@ FIGURES = {
     "estimation_odometry": lambda d: P.plot_estimation(d["odometry_loop"]),
     "family": lambda d: P.plot_family_spread(d["family_runs"]),
     "realtime": lambda d: plot_run(d["realtime"], d["robot"].params, title="velocity loop at 20 Hz, real time on the lemniscate: watchdog"),
+    "timing": lambda d: plot_timing(_timed(d["realtime"], 1e-3, 10e-3), title="velocity loop at 20 Hz, real time"),
+    "timing_near_the_period": lambda d: plot_timing(_timed(d["realtime"], 20e-3, 45e-3), title="velocity loop at 20 Hz, real time"),
     "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
 }
 PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
@@ -940,6 +955,22 @@ def test_realtime_figure_scaled_by_the_current_measurements_and_titled_with_both
     assert f"tracking error (the plant at the sample times, up to the last measurement at t = {rt.last_measurement_time:.3f} s) RMSE {rt.plant_rmse * 1e3:.3g} mm" in title
     assert f"as measured (the state each sample used, against the reference at the sample time, over the {rt.measured_states} states" in title
     assert f"RMSE {rt.measured_rmse * 1e3:.3g} mm, max {rt.measured_max_error * 1e3:.3g} mm" in title
+
+
+@pytest.mark.parametrize("name", ["timing", "timing_near_the_period"])
+def test_timing_cycle_times_set_their_scale_and_the_legend_names_the_axis_quantity(figs, data, name):
+    fig, (_, _, ax_c) = figs(name)
+    cycle = np.asarray(next(ln for ln in ax_c.get_lines() if ln.get_label().startswith("cycle time")).get_ydata())
+    top, per = cycle.max(), data["realtime"].realtime.period * 1e3
+    labels = ax_c.get_legend_handles_labels()[1]
+    assert labels[0] == "cycle time (deadline to command written)" and ax_c.get_ylabel() == "cycle time [ms]"
+    period = [ln for ln in ax_c.get_lines() if ln.get_label().startswith("period")]
+    if name == "timing":  # 1 to 10 ms of a 50 ms period: the cycles set the scale, the period is marked above
+        assert ax_c.get_ylim()[1] == pytest.approx(1.15 * top)
+        assert labels[1] == f"period {per:g} ms, above the view (cycles up to {100 * top / per:.0f} % of it)"
+        assert period[0].get_transform() == ax_c.transAxes
+    else:  # near the period: drawn
+        assert labels[1] == f"period {per:g} ms" and ax_c.get_ylim()[1] == pytest.approx(1.1 * per)
 
 
 def _plant_curve(ax) -> np.ndarray:

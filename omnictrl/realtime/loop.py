@@ -784,8 +784,10 @@ def _fine(log: list[PlantMeasurement], t0: float, traj: Trajectory) -> Trajector
 
 def plot_timing(result: RealtimeResult, *, title: str = ""):
     """Histograms of a real-time run's timing: wake-up jitter and controller compute time
-    (ms), with their p50, p99 and the period marked, and the cycle time (deadline to command)
-    over the run. Returns ``(fig, axes)``."""
+    (ms), with their p50, p99 and maximum marked, and the cycle time (deadline to command)
+    over the run, on a scale set by the cycle times: the period is drawn when they come
+    within half of it, else marked on the top edge with how far below it they stay. Returns
+    ``(fig, axes)``."""
     from matplotlib.figure import Figure
 
     rt = result.realtime
@@ -805,12 +807,21 @@ def plot_timing(result: RealtimeResult, *, title: str = ""):
         ax.set_ylabel("samples [-]")
         ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=3, fontsize=8, frameon=False)
     t = np.arange(rt.cycle.size) * rt.period
-    axes[2].plot(t, rt.cycle * 1e3, ".", ms=2, color="C0", label="deadline to command written")
-    axes[2].axhline(per, color="r", lw=1.0, label=f"period {per:g} ms")
+    cyc = np.asarray(rt.cycle, dtype=float) * 1e3
+    top = float(cyc.max()) if cyc.size else 0.0
+    axes[2].plot(t, cyc, ".", ms=2, color="C0", label="cycle time (deadline to command written)")
+    # The cycle times set the scale; the period is drawn when they come near it, else marked
+    # on the top edge (a 50 ms line over 1-10 ms cycles squashed them into a fifth).
+    if top >= 0.5 * per or not top > 0:
+        axes[2].axhline(per, color="r", lw=1.0, label=f"period {per:g} ms")
+        axes[2].set_ylim(0.0, 1.1 * max(per, top))
+    else:
+        axes[2].set_ylim(0.0, 1.15 * top)
+        axes[2].plot([0.98], [0.985], "^", color="r", ms=6, transform=axes[2].transAxes, clip_on=False, ls="none",
+                     label=f"period {per:g} ms, above the view (cycles up to {100 * top / per:.0f} % of it)")
     axes[2].set_xlabel("time [s]")
     axes[2].set_ylabel("cycle time [ms]")
-    axes[2].set_ylim(0.0, 1.1 * max(per, float(rt.cycle.max()) * 1e3 if rt.cycle.size else per))
-    axes[2].legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=2, fontsize=8, frameon=False)
+    axes[2].legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=1, fontsize=8, frameon=False)
     head = title or result.name
     fig.suptitle(f"{head}: {rt.outcome}, {rt.late} late of {rt.jitter.size} samples, {rt.held_samples} without a new measurement", fontsize=10)
     return fig, list(axes)
