@@ -39,12 +39,13 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PathCollection, PolyCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Patch
+from matplotlib.patches import Circle, Patch, Rectangle
 from matplotlib.text import Text
 
 import omnictrl as oc
 from omnictrl import plotting as P
 from omnictrl.geometry import footprint_radius
+from omnictrl.identification.plots import plot_excitation, plot_residuals
 from omnictrl.realtime import LocalIO, plot_run, plot_timing
 from omnictrl.realtime import run as realtime_run
 from omnictrl.realtime.io import PlantMeasurement
@@ -520,6 +521,18 @@ def build_data(robot3: oc.OmniRobot) -> dict:
     lem20 = oc.Lemniscate()
     d["realtime"] = realtime_run(oc.VelocityLoop(robot3, oc.PIGains(0.2, 2.5), dt=0.05), DyingPlant(robot3, x0=lem20.state(0.0), dt_plant=5e-3, period=0.05, die=2.0, lag=0.04),
                                  20.0, 10.0, reference=lem20, name="velocity loop at 20 Hz, real time")
+    # Identification: a 4 s multisine on the rigid plant, every channel logged (the pose too),
+    # fitted by multiple shooting in 1 s segments; the excitation of `omnictrl excite`.
+    from omnictrl.identification import excitation, identify, record
+    from omnictrl.plants import RigidPlant
+
+    truth = oc.RobotParams(friction=0.02)
+    prior = truth.scaled(mass=1.2, Iz=0.8, J=1.3, friction=0.01)
+    ms = excitation(prior, 4.0, "multisine", dt=0.01, seed=3)
+    noise = {"wheel_angles": 1e-3, "wheel_speeds": 1e-2, "gyro": 1e-3, "pose": [1e-3, 1e-3, 1e-3]}
+    d["identification"] = identify(prior, record(RigidPlant(truth), ms.tau, 0.01, noise=noise, seed=8, name="est"), segment=1.0)
+    d["excitation"] = excitation(robot3, 20.0, "multisine", area=(2.0, 2.0), dt=0.01, seed=0)
+    d["excitation_tight"] = excitation(robot3, 20.0, "multisine", area=(0.3, 0.3), dt=0.01, seed=0)
     d["task"] = SweepTask(params=robot3.params, T=10.0, dt=0.005, noise=5e-4)
     # Sweep and Monte Carlo rows are made up with the columns of a sweep table: the figures are
     # under test here (a real sweep of 12 closed loops takes a minute; tests/test_sweep.py runs them).
@@ -581,6 +594,9 @@ FIGURES = {
     "realtime": lambda d: plot_run(d["realtime"], d["robot"].params, title="velocity loop at 20 Hz, real time on the lemniscate: watchdog"),
     "timing": lambda d: plot_timing(_timed(d["realtime"], 1e-3, 10e-3), title="velocity loop at 20 Hz, real time"),
     "timing_near_the_period": lambda d: plot_timing(_timed(d["realtime"], 20e-3, 45e-3), title="velocity loop at 20 Hz, real time"),
+    "residuals": lambda d: (lambda f: (f, f.axes))(plot_residuals(d["identification"].predictions[0], title="estimation log 'est': measured vs predicted")),
+    "excitation": lambda d: (lambda f: (f, f.axes))(plot_excitation(d["excitation"])),
+    "excitation_tight": lambda d: (lambda f: (f, f.axes))(plot_excitation(d["excitation_tight"])),
     "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
 }
 PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
@@ -889,6 +905,25 @@ def test_the_new_checks_catch_the_old_figures():
     _RENDERED.clear()
     assert scale_problems(fig) == []
 
+    # Identification residuals: the legend inside, over the data at the end of the run, and
+    # m and rad on one axis.
+    fig = Figure(figsize=(6, 3), layout="constrained")
+    ax = fig.add_subplot()
+    for j in range(3):
+        ax.plot(t, (j + 1) * 0.1 * np.sin(t + j), "-", lw=1, color=f"C{j}", label=("X [m]", "Y [m]", "phi [rad]")[j])
+    ax.set_ylabel("pose X, Y, phi [m, rad]")
+    ax.set_xlabel("t [s]")
+    ax.legend(fontsize=7, ncols=3, loc="upper right")
+    assert len(legend_problems(fig)) == 1 and len(label_problems(fig)) == 1
+    # excitation.png: a 2 x 2 m area sets the view of a path of 0.25 m.
+    fig = Figure(figsize=(5, 5), layout="constrained")
+    ax = fig.add_subplot()
+    ax.add_patch(Rectangle((-1, -1), 2, 2, fill=False, ec="r"))
+    ax.plot(0.12 * np.cos(t), 0.06 * np.sin(2 * t))
+    ax.set_aspect("equal")
+    ax.set_xlim(-1.1, 1.1)
+    ax.set_ylim(-1.1, 1.1)
+    assert any("equal-aspect panel" in p for p in scale_problems(fig)), scale_problems(fig)
 
 
 def test_the_checks_catch_the_old_realtime_figure(data):
@@ -971,6 +1006,28 @@ def test_timing_cycle_times_set_their_scale_and_the_legend_names_the_axis_quanti
         assert period[0].get_transform() == ax_c.transAxes
     else:  # near the period: drawn
         assert labels[1] == f"period {per:g} ms" and ax_c.get_ylim()[1] == pytest.approx(1.1 * per)
+
+
+def test_residuals_one_unit_per_axis_and_each_row_says_which_colour_is_which(figs):
+    fig, axes = figs("residuals")
+    left, right = axes[0::2], axes[1::2]
+    assert [ax.get_ylabel() for ax in left] == ["wheel angles [rad]", "wheel speeds [rad/s]", "yaw rate (gyro) [rad/s]", "pose X, Y [m]", "pose heading phi [rad]"]
+    assert [ax.get_ylabel() for ax in right] == ["residual [rad]", "residual [rad/s]", "residual [rad/s]", "residual [m]", "residual [rad]"]
+    legends = [[t.get_text() for t in ax.get_legend().get_texts()] if ax.get_legend() else None for ax in right]
+    assert legends == [["wheel 1", "wheel 2", "wheel 3"]] * 2 + [None, ["X", "Y"], None]
+    assert all(ax.get_legend() is None for ax in left)
+
+
+@pytest.mark.parametrize("name, whole", [("excitation", False), ("excitation_tight", True)])
+def test_excitation_path_sets_its_panel_and_the_area_is_said(figs, data, name, whole):
+    fig, (ax_p, ax_t, ax_w) = figs(name)
+    ex = data[name]
+    w, d = ex.area
+    x0, x1 = ax_p.get_xlim()
+    assert (x1 - x0 >= w) == whole  # the area drawn whole only when the path reaches half of it
+    area = next(t for t in ax_p.get_legend_handles_labels()[1] if t.startswith("area"))
+    assert ("beyond the view" in area) == (not whole)
+    assert [t.get_text() for t in ax_t.get_legend().get_texts()] == ["wheel 1", "wheel 2", "wheel 3", "limit ±0.6 N m"]
 
 
 def _plant_curve(ax) -> np.ndarray:
