@@ -498,8 +498,8 @@ def draw_limit(ax: Axes, limit: float, *, label: str | None = None, unit: str = 
 
 def annotate_limit_check(ax: Axes, check, *, scale: float = 1.0, pad: float = 0.0) -> None:
     """Shade the violation intervals of ``check`` (a :class:`~omnictrl.limits.LimitCheck`), mark
-    its worst sample with its value and ratio, and state the count, worst and first time in
-    the title.
+    its worst sample (its value and ratio in the legend entry of the mark, outside the data),
+    and state the count, worst and first time in the title.
 
     ``scale`` multiplies the values as drawn (e.g. 1 for N m); ``pad`` (s) widens each shaded
     interval to the right (a held sample covers ``[t_k, t_k + dt)``). The text is appended to
@@ -511,22 +511,11 @@ def annotate_limit_check(ax: Axes, check, *, scale: float = 1.0, pad: float = 0.
     for a, b in check.intervals:
         ax.axvspan(a, b + pad, color=colour, alpha=0.15, lw=0)
     y = (check.worst_value if check.worst_value is not None and math.isfinite(check.worst_value) else check.limit) * scale
-    ax.plot([check.t_worst], [y], marker="v" if y > 0 else "^", color="darkred", ms=7, zorder=5)
-    lo, hi = ax.get_xlim()
-    right = check.t_worst > 0.5 * (lo + hi)
     what = "requested" if check.kind == "saturation" else "worst"
-    ax.annotate(
-        f"{what} {abs(y):.4g} {check.unit} = {check.ratio_text} the limit\n(wheel {check.wheel_worst}, t = {check.t_worst:.4g} s)",
-        (check.t_worst, y),
-        textcoords="offset points",
-        xytext=(-12 if right else 12, -10 if y > 0 else 10),
-        ha="right" if right else "left",
-        va="top" if y > 0 else "bottom",
-        fontsize=SMALL,
-        color="darkred",
-        bbox=dict(boxstyle="round,pad=0.25", fc="w", ec="darkred", lw=0.6, alpha=0.9),
-        zorder=6,
-    )
+    # The value goes with the marker into the legend, beside the axes: a note boxed in the
+    # axes hid the curves under it.
+    ax.plot([check.t_worst], [y], marker="v" if y > 0 else "^", color="darkorange" if check.kind == "saturation" else "darkred", ms=7, ls="none", zorder=5,
+            label=f"{what} {abs(y):.4g} {check.unit} = {check.ratio_text} the limit\n(wheel {check.wheel_worst}, t = {check.t_worst:.4g} s)")
     verb = "SATURATED" if check.kind == "saturation" else "OVER THE LIMIT"
     text = (
         f"{check.quantity} {verb}: {check.violations} of {check.samples} samples, worst {check.ratio_text} "

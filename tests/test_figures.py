@@ -13,6 +13,7 @@ and read back what matplotlib placed, with ``get_window_extent(renderer)``:
 - every data series has a point in its view (none lies wholly below a log axis), and no
   legend has two entries drawn alike or lies far from every panel (beside, above or below
   one, within ``NEAR`` inches);
+- no legend or text (a note, an annotation) covers a data line or point;
 - the data sets the scales: it spans at least ``FILL`` of its panel's height unless a labelled
   limit needs the room (a reference line or a band does not squash it), a path fills half its
   equal-aspect panel, no ``FEW`` samples alone (a stale or held one) set a scale or a colour
@@ -35,6 +36,7 @@ from unittest import mock
 import numpy as np
 import pytest
 from matplotlib import colors as mcolors
+from matplotlib import transforms as mtransforms
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection, PathCollection, PolyCollection
 from matplotlib.figure import Figure
@@ -256,6 +258,51 @@ def legend_far_problems(fig: Figure) -> list[str]:
 
         if boxes and not any(close(b) for b in boxes):
             bad.append(f"legend {[t.get_text() for t in lg.get_texts()][:2]} lies far from every panel")
+    return bad
+
+
+def _own_texts(fig: Figure) -> set[int]:
+    """The texts of the axes' frames (titles, axis labels, tick labels, offsets) and the
+    legends' texts: they sit outside the data by construction (or are checked as legends)."""
+    own = {id(fig._suptitle)} if fig._suptitle is not None else set()
+    for ax in fig.axes:
+        own |= {id(ax.title), id(ax._left_title), id(ax._right_title), id(ax.xaxis.label), id(ax.yaxis.label),
+                id(ax.xaxis.offsetText), id(ax.yaxis.offsetText)}
+        for axis in (ax.xaxis, ax.yaxis):
+            for tk in axis.get_major_ticks() + axis.get_minor_ticks():
+                own |= {id(tk.label1), id(tk.label2)}
+    for lg in _legends(fig):
+        own |= {id(t) for t in lg.get_texts()} | {id(lg.get_title())}
+    return own
+
+
+def cover_problems(fig: Figure) -> list[str]:
+    """Legends and texts (annotations, notes) drawn over the data of an axes: a part of a
+    data line, a point or a coloured segment inside their box."""
+    texts, r = _render(fig)
+    own = _own_texts(fig)
+    boxes = [(f"legend {[t.get_text() for t in lg.get_texts()][:2]}", lg.get_window_extent(r)) for lg in _legends(fig)]
+    boxes += [(_name(t), b) for t, b in texts if id(t) not in own]
+    bad = []
+    for ax in _data_axes(fig):
+        ab = ax.get_window_extent(r)
+        for name, b in boxes:
+            inner = mtransforms.Bbox.intersection(b, ab)
+            if inner is None or inner.width <= 2 * TOL or inner.height <= 2 * TOL:
+                continue
+            inner = mtransforms.Bbox.from_extents(inner.x0 + TOL, inner.y0 + TOL, inner.x1 - TOL, inner.y1 - TOL)
+            for ln in _data_lines(ax):
+                xy = _line_pixels(ln)
+                if ln.get_linestyle() in ("None", "none", ""):
+                    hit = int(_inside(xy, inner).sum())
+                else:
+                    hit = len(_clipped(xy, mtransforms.Bbox.from_extents(inner.x0 + 1, inner.y0 + 1, inner.x1 - 1, inner.y1 - 1))) // 2
+                if hit:
+                    bad.append(f"{name} covers the line {ln.get_label()!r} ({hit} segments or points) in the axes {ax.get_ylabel()!r}")
+            pts = _data_points(ax)
+            other = pts[_inside(pts, inner)] if not _data_lines(ax) else np.zeros((0, 2))
+            if len(other):
+                bad.append(f"{name} covers {len(other)} data points in the axes {ax.get_ylabel()!r}")
     return bad
 
 
@@ -671,6 +718,12 @@ def test_legends_lie_next_to_their_panels(figs, name):
 
 
 @pytest.mark.parametrize("name", sorted(FIGURES))
+def test_no_legend_or_text_covers_the_data(figs, name):
+    fig, _ = figs(name)
+    assert cover_problems(fig) == []
+
+
+@pytest.mark.parametrize("name", sorted(FIGURES))
 def test_the_data_sets_the_scales(figs, name):
     fig, _ = figs(name)
     assert scale_problems(fig) == []
@@ -700,11 +753,11 @@ def _legend_texts(ax):
 
 def test_case2_wheels_one_curve_for_identical_wheels_and_the_excess_annotated(figs):
     fig, (ax_t, ax_w) = figs("case2_wheels")
-    assert [t for t in _legend_texts(ax_w) if "wheel" in t] == ["all 3 wheels (identical)"]
-    assert [t for t in _legend_texts(ax_t) if "wheel" in t] == ["all 3 wheels (identical)"]
+    assert [t for t in _legend_texts(ax_w) if t.startswith(("all", "wheel"))] == ["all 3 wheels (identical)"]
+    assert [t for t in _legend_texts(ax_t) if t.startswith(("all", "wheel"))] == ["all 3 wheels (identical)"]
     assert any("limit ±25 rad/s" == t for t in _legend_texts(ax_w))
-    notes = [t.get_text() for t in ax_w.texts]
-    assert any("107.8 rad/s" in s and "4.31x" in s for s in notes)
+    # The worst sample is marked, its value in the mark's legend entry (a note in the axes hid the curve).
+    assert "worst 107.8 rad/s = 4.31x the limit\n(wheel 1, t = 10 s)" in _legend_texts(ax_w) and not ax_w.texts
     assert "OVER THE LIMIT" in ax_w.get_title()
     # The torque is held up to the last sample: the stairs reach T.
     assert max(np.max(ln.get_xdata()) for ln in ax_t.get_lines() if len(ln.get_xdata()) > 2) == pytest.approx(10.0)
@@ -915,6 +968,7 @@ def test_the_new_checks_catch_the_old_figures():
     ax.set_xlabel("t [s]")
     ax.legend(fontsize=7, ncols=3, loc="upper right")
     assert len(legend_problems(fig)) == 1 and len(label_problems(fig)) == 1
+    assert any("covers the line 'phi [rad]'" in p for p in cover_problems(fig)), cover_problems(fig)
     # excitation.png: a 2 x 2 m area sets the view of a path of 0.25 m.
     fig = Figure(figsize=(5, 5), layout="constrained")
     ax = fig.add_subplot()
@@ -942,6 +996,21 @@ def test_the_checks_catch_the_old_realtime_figure(data):
     got = scale_problems(fig)
     assert any("samples set the scale of the axes 'position error [mm]'" in p for p in got), got
     assert any("samples set the colour scale" in p for p in got), got
+    # Its stop written along the stop line, over the torques commanded after the plant died;
+    # the worst wheel speed of a limit check in a boxed note over the curves.
+    fig, axes = P.plot_closed_loop(old, params, title="the old figure")
+    ax_t = axes[2]
+    t_stop = float(tr.t[-1])
+    ax_t.step(tr.t[e:], np.linspace(0.0, 0.5, len(tr.t) - e), where="post", ls="--")
+    ax_t.set_xlim(right=t_stop + 0.1)
+    ax_t.text(t_stop, 0.96, "watchdog: safe stop at 2.2 s ", transform=ax_t.get_xaxis_transform(), ha="right", va="top", fontsize=8, rotation=90)
+    ax_w = axes[5]
+    k = int(np.argmin(np.abs(res.fine.t - 1.0)))
+    ax_w.annotate("worst 10.3 rad/s = 0.41x the limit\n(wheel 2, t = 1 s)", (1.0, res.fine.omega[k, 1]), textcoords="offset points",
+                  xytext=(0, 0), ha="center", va="center", fontsize=8, bbox=dict(boxstyle="round,pad=0.25", fc="w", alpha=0.9))
+    _RENDERED.clear()
+    got = cover_problems(fig)
+    assert any(p.startswith("Text 'watchdog") for p in got) and any(p.startswith("Annotation 'worst") for p in got), got
     fig = Figure(figsize=(4, 2.5), layout="constrained")
     ax = fig.add_subplot()
     st = np.geomspace(0.15, 5.0, 139)

@@ -452,8 +452,8 @@ def test_an_interrupt_in_the_sleep_leaves_the_held_end_state_out_of_the_metrics(
     ax_e, ax_t = axes[1], axes[2]
     assert max(line.get_xdata()[-1] for line in ax_e.get_lines() if len(line.get_xdata()) > 2) == pytest.approx(0.18)
     assert any(_vline_at(line, 0.2) for line in ax_e.get_lines())
-    assert any("interrupted at 0.200 s" in t.get_text() for t in ax_e.texts)
-    assert any("commanded (not measured)" in t.get_text() for t in ax_t.texts)
+    assert "interrupted at 0.200 s" in ax_e.get_legend_handles_labels()[1]
+    assert "commanded (not measured) (shaded)" in ax_t.get_legend_handles_labels()[1]
 
 
 def test_a_watchdog_stop_reports_the_error_up_to_the_last_measurement():
@@ -475,8 +475,8 @@ def test_a_watchdog_stop_reports_the_error_up_to_the_last_measurement():
     assert rt.plant_max_error < 0.01
     fig, axes = plot_run(res, ROBOT.params)
     ax_t = axes[2]
-    assert any("commanded (no plant)" in t.get_text() for t in ax_t.texts)
-    assert any("watchdog: safe stop" in t.get_text() for t in ax_t.texts)
+    assert "commanded (no plant) (shaded)" in ax_t.get_legend_handles_labels()[1]
+    assert any(t.startswith("watchdog: safe stop") for t in ax_t.get_legend_handles_labels()[1])
     assert any(_vline_at(line, rt.stop_time) for line in ax_t.get_lines())
 
 

@@ -882,11 +882,11 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
     by the states with a current measurement: held states and stale ones (a new measurement
     made over half a period before the median age, as the last datagram of a killed plant)
     are marked on the error panel, on its edge when the view clips them. A run stopped by the
-    watchdog or an interrupt has a vertical line and a label at the stop on every time axis,
-    and the torques sent after the last new measurement are drawn dashed on a shaded span,
-    labelled "commanded (no plant)" after a watchdog stop (nothing showed a plant applying
-    them) or "commanded (not measured)" after an interrupt. Returns ``(fig, axes)`` as
-    ``plot_closed_loop``.
+    watchdog or an interrupt has a vertical line at the stop on every time axis, named in its
+    legend, and the torques sent after the last new measurement are drawn dashed on a shaded
+    span, labelled "commanded (no plant)" after a watchdog stop (nothing showed a plant
+    applying them) or "commanded (not measured)" after an interrupt. Returns ``(fig, axes)``
+    as ``plot_closed_loop``.
     """
     import dataclasses
 
@@ -921,14 +921,14 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
         ax_t.axvspan(t[e], t[-1], color="0.88", zorder=0)
         u = np.vstack([tr.u[e:], tr.u[-1:]])
         for i in range(u.shape[1]):
-            ax_t.step(t[e:], u[:, i], where="post", ls="--", lw=1, color=f"C{i}", alpha=0.7, label=what if i == 0 else None)
-        ax_t.text(t[e], 0.04, f" {what}", transform=ax_t.get_xaxis_transform(), ha="left", va="bottom", fontsize=8, color="0.3")
-        _legend_right(ax_t)
+            ax_t.step(t[e:], u[:, i], where="post", ls="--", lw=1, color=f"C{i}", alpha=0.7, label=what + " (shaded)" if i == 0 else None)
     if rt.outcome != "completed" and rt.stop_time is not None:
+        # Named in the legends, beside the axes (a text along the line lay over the torques).
         what = {"watchdog": f"watchdog: safe stop at {rt.stop_time:.3f} s", "interrupted": f"interrupted at {rt.stop_time:.3f} s"}[rt.outcome]
         for ax in (ax_e, ax_he, ax_t, ax_w):
-            ax.axvline(rt.stop_time, color="r", ls="--", lw=1.2)
-        for ax in (ax_e, ax_t):
-            ax.text(rt.stop_time, 0.96, what + " ", transform=ax.get_xaxis_transform(), ha="right", va="top", fontsize=8, color="r", rotation=90)
+            ax.axvline(rt.stop_time, color="darkred", ls="-.", lw=1.2, label=what)
         ax_w.set_xlim(min(ax_w.get_xlim()[0], t[0]), max(ax_w.get_xlim()[1], t[-1] + 0.02 * (t[-1] - t[0])))
+    if e < len(t) - 1 or (rt.outcome != "completed" and rt.stop_time is not None):
+        for ax in (ax_e, ax_he, ax_t, ax_w):
+            _legend_right(ax)
     return fig, axes
