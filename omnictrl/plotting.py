@@ -5,10 +5,14 @@ work on headless machines and leave no global state behind; save them with ``fig
 
 Every figure keeps the same rules (``tests/test_figures.py`` checks them on matplotlib's own
 layout): each axis is labelled with its quantity and one unit in brackets (``[-]`` for a
-ratio), limits are drawn and labelled with their value, legends sit outside the data, no text
-overlaps another or leaves the figure at the default size, and the title or its second line
-says under which conditions the run was made. Signals that coincide on every wheel are drawn
-once ("all 3 wheels"), and torques held over a sample are drawn as stairs up to the end.
+ratio), limits are drawn and labelled with their value, legends sit outside the data and
+next to their panels, no legend or text covers the data, no text overlaps another or leaves
+the figure at the default size, no line breaks between a number and its unit, and the title
+or its second line says under which conditions the run was made. The data the user came to
+see sets the scales: a held or stale sample, a start-up 3-sigma bound, a reference line far
+beyond the data is clipped or marked on the edge, and the legend says so. Signals that
+coincide on every wheel are drawn once ("all 3 wheels"), and torques held over a sample are
+drawn as stairs up to the end.
 """
 
 from __future__ import annotations
