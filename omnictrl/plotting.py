@@ -5,15 +5,20 @@ work on headless machines and leave no global state behind; save them with ``fig
 
 Every figure keeps the same rules (``tests/test_figures.py`` checks them on matplotlib's own
 layout): each axis is labelled with its quantity and one unit in brackets (``[-]`` for a
-ratio), limits are drawn and labelled with their value, legends sit outside the data, no text
-overlaps another or leaves the figure at the default size, and the title or its second line
-says under which conditions the run was made. Signals that coincide on every wheel are drawn
-once ("all 3 wheels"), and torques held over a sample are drawn as stairs up to the end.
+ratio), limits are drawn and labelled with their value, legends sit outside the data and
+next to their panels, no legend or text covers the data, no text overlaps another or leaves
+the figure at the default size, no line breaks between a number and its unit, and the title
+or its second line says under which conditions the run was made. The data the user came to
+see sets the scales: a held or stale sample, a start-up 3-sigma bound, a reference line far
+beyond the data is clipped or marked on the edge, and the legend says so. Signals that
+coincide on every wheel are drawn once ("all 3 wheels"), and torques held over a sample are
+drawn as stairs up to the end.
 """
 
 from __future__ import annotations
 
 import math
+import re
 import textwrap
 from collections.abc import Sequence
 
@@ -72,10 +77,18 @@ _SAME = 1e-9
 # ------------------------------------------------------------------------------ helpers
 
 
+#: Spaces a line may not break at: between a number and the word after it ("0.6 N m",
+#: "20 s", "3 wheels") and inside a unit ("N m s/rad", "kg m²").
+_GLUE = re.compile(r"(?<=\d) (?=[^\W\d_]|%)|(?<=\bN) (?=m\b)|(?<=\bN m) (?=s\b)|(?<=\bkg) (?=m)")
+_NBSP = "\u00a0"
+
+
 def _wrap(text: str, width_in: float, fontsize: float) -> str:
-    """``text`` wrapped to ``width_in`` inches at ``fontsize`` (each given line on its own)."""
+    """``text`` wrapped to ``width_in`` inches at ``fontsize`` (each given line on its own),
+    never between a number and its unit nor inside a unit."""
     chars = max(24, int(width_in * 72.0 / (_EM * fontsize)))
-    return "\n".join(_balanced(line, chars) for line in text.split("\n"))
+    glued = _GLUE.sub(_NBSP, text)
+    return "\n".join(_balanced(line, chars) for line in glued.split("\n")).replace(_NBSP, " ")
 
 
 def _balanced(line: str, chars: int) -> str:
@@ -489,8 +502,8 @@ def draw_limit(ax: Axes, limit: float, *, label: str | None = None, unit: str = 
 
 def annotate_limit_check(ax: Axes, check, *, scale: float = 1.0, pad: float = 0.0) -> None:
     """Shade the violation intervals of ``check`` (a :class:`~omnictrl.limits.LimitCheck`), mark
-    its worst sample with its value and ratio, and state the count, worst and first time in
-    the title.
+    its worst sample (its value and ratio in the legend entry of the mark, outside the data),
+    and state the count, worst and first time in the title.
 
     ``scale`` multiplies the values as drawn (e.g. 1 for N m); ``pad`` (s) widens each shaded
     interval to the right (a held sample covers ``[t_k, t_k + dt)``). The text is appended to
@@ -502,22 +515,11 @@ def annotate_limit_check(ax: Axes, check, *, scale: float = 1.0, pad: float = 0.
     for a, b in check.intervals:
         ax.axvspan(a, b + pad, color=colour, alpha=0.15, lw=0)
     y = (check.worst_value if check.worst_value is not None and math.isfinite(check.worst_value) else check.limit) * scale
-    ax.plot([check.t_worst], [y], marker="v" if y > 0 else "^", color="darkred", ms=7, zorder=5)
-    lo, hi = ax.get_xlim()
-    right = check.t_worst > 0.5 * (lo + hi)
     what = "requested" if check.kind == "saturation" else "worst"
-    ax.annotate(
-        f"{what} {abs(y):.4g} {check.unit} = {check.ratio_text} the limit\n(wheel {check.wheel_worst}, t = {check.t_worst:.4g} s)",
-        (check.t_worst, y),
-        textcoords="offset points",
-        xytext=(-12 if right else 12, -10 if y > 0 else 10),
-        ha="right" if right else "left",
-        va="top" if y > 0 else "bottom",
-        fontsize=SMALL,
-        color="darkred",
-        bbox=dict(boxstyle="round,pad=0.25", fc="w", ec="darkred", lw=0.6, alpha=0.9),
-        zorder=6,
-    )
+    # The value goes with the marker into the legend, beside the axes: a note boxed in the
+    # axes hid the curves under it.
+    ax.plot([check.t_worst], [y], marker="v" if y > 0 else "^", color="darkorange" if check.kind == "saturation" else "darkred", ms=7, ls="none", zorder=5,
+            label=f"{what} {abs(y):.4g} {check.unit} = {check.ratio_text} the limit\n(wheel {check.wheel_worst}, t = {check.t_worst:.4g} s)")
     verb = "SATURATED" if check.kind == "saturation" else "OVER THE LIMIT"
     text = (
         f"{check.quantity} {verb}: {check.violations} of {check.samples} samples, worst {check.ratio_text} "
@@ -763,23 +765,29 @@ def _error_path(ax: Axes, xy: np.ndarray, err_mm: np.ndarray, *, cmap: str = "vi
     return lc
 
 
-def _closed_loop_path(fig: Figure, ax_p: Axes, result, params: RobotParams, pe_mm: np.ndarray) -> None:
-    """The robot's path coloured by its error (mm), the reference thin on top, footprints."""
+def _closed_loop_path(fig: Figure, ax_p: Axes, result, params: RobotParams, pe_mm: np.ndarray, scaled: np.ndarray) -> None:
+    """The robot's path coloured by its error (mm), the reference thin on top, footprints;
+    the colour scale spans the ``scaled`` states (a larger error elsewhere takes the top
+    colour: the bar's arrow)."""
     tr, ref = result.trajectory, result.reference
     lc = _error_path(ax_p, tr.x[:, :2], pe_mm)
+    top = float(pe_mm[scaled].max())
+    over = bool(np.any(np.asarray(lc.get_array()) > top * (1 + 1e-12)))
+    if over:
+        lc.set_clim(float(pe_mm[scaled].min()), top)
     ax_p.plot(ref[:, 0], ref[:, 1], "k--", lw=0.8, label="reference")
     plot_xy(tr.t, tr.x, params, ax=ax_p, n_poses=5, style=None)
-    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8)
+    fig.colorbar(lc, ax=ax_p, label="position error [mm]", shrink=0.8, extend="max" if over else "neither")
     ax_p.add_line(Line2D([], [], color=lc.cmap(0.6), lw=2.5, label="robot (colour: position error)"))
     _legend_below(ax_p, ncols=2)
     ax_p.set_title("path (footprints with their time)", fontsize=10)
 
 
-def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray) -> None:
-    """Reference and robot about the reference point of the largest error (mm, or m when
-    the error is large)."""
+def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray, scaled: np.ndarray) -> None:
+    """Reference and robot about the reference point of the largest error of the ``scaled``
+    states (mm, or m when the error is large)."""
     tr, ref = result.trajectory, result.reference
-    k = int(np.argmax(pe_mm))
+    k = int(np.flatnonzero(scaled)[np.argmax(pe_mm[scaled])])
     span = max(3.0 * float(pe_mm[k]), 1e-3) * 1e-3  # m
     zs, zu = (1e3, "mm") if span < 0.5 else (1.0, "m")
     c = ref[k, :2]
@@ -801,18 +809,56 @@ def _closed_loop_zoom(ax_z: Axes, result, pe_mm: np.ndarray) -> None:
     _legend_right(ax_z)
 
 
-def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray) -> None:
-    """Position error and its X, Y components (mm); heading error (deg): one unit per axis."""
+def _view_of(ax: Axes, series: Sequence[np.ndarray], scaled: np.ndarray, t: np.ndarray, unit: str, excluded: str) -> None:
+    """The y view of ``ax`` set by the ``scaled`` samples of ``series`` (and zero), with the
+    margins of matplotlib's autoscale; the other samples are marked: at their value in the
+    view, on the edge (and counted in the legend) when the view clips them."""
+    if scaled.all():
+        return
+    ys = [np.asarray(y, dtype=float) for y in series]
+    inside = np.concatenate([y[scaled] for y in ys] + [[0.0]])
+    lo, hi = float(np.nanmin(inside)), float(np.nanmax(inside))
+    pad = 0.05 * (hi - lo) if hi > lo else max(abs(hi), 1e-12)
+    lo, hi = lo - pad, hi + pad
+    y0 = ys[0]  # the excluded samples are marked on the first series
+    out = ~scaled & np.any([(y < lo) | (y > hi) for y in ys], axis=0)
+    shown = ~scaled & ~out
+    if shown.any():
+        ax.plot(t[shown], y0[shown], "x", color="0.35", ms=5, ls="none", label=f"{excluded} (not in the scales)")
+    if out.any():
+        worst = np.flatnonzero(out)[np.argmax(np.abs(y0[out]))]
+        n = int(out.sum())
+        label = f"{excluded}, clipped: " + (f"{n}, the largest " if n > 1 else "") + f"{y0[worst]:.3g} {unit} at {t[worst]:.4g} s"
+        for edge, marker, sel in ((0.985, "^", out & (np.max(ys, axis=0) > hi)), (0.015, "v", out & (np.min(ys, axis=0) < lo))):
+            if sel.any():
+                ax.plot(t[sel], np.full(int(sel.sum()), edge), marker, color="0.35", ms=6, ls="none", transform=ax.get_xaxis_transform(), clip_on=False, label=label)
+                label = None
+    ax.set_ylim(lo, hi)
+
+
+def _closed_loop_errors(ax_e: Axes, ax_he: Axes, result, pe_mm: np.ndarray, scaled: np.ndarray, excluded: str, plant_error: np.ndarray | None) -> None:
+    """Position error and its X, Y components (mm); heading error (deg): one unit per axis.
+    The ``scaled`` samples set the views; ``plant_error`` (mm, the plant's own error at the
+    sample times) is drawn too, when the trajectory holds what was measured."""
     tr, ref = result.trajectory, result.reference
-    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error|")
-    ax_e.plot(tr.t, (tr.x[:, 0] - ref[:, 0]) * 1e3, color="C0", lw=1, label="X - X_ref")
-    ax_e.plot(tr.t, (tr.x[:, 1] - ref[:, 1]) * 1e3, color="C1", lw=1, label="Y - Y_ref")
+    measured = plant_error is not None
+    ax_e.plot(tr.t, pe_mm, color="k", lw=1.5, label="|error| as measured" if measured else "|error|")
+    ex, ey = (tr.x[:, 0] - ref[:, 0]) * 1e3, (tr.x[:, 1] - ref[:, 1]) * 1e3
+    ax_e.plot(tr.t, ex, color="C0", lw=1, label="X - X_ref" + (" as measured" if measured else ""))
+    ax_e.plot(tr.t, ey, color="C1", lw=1, label="Y - Y_ref" + (" as measured" if measured else ""))
+    series = [pe_mm, ex, ey]
+    if measured:
+        ax_e.plot(tr.t, plant_error, color="C4", lw=1.8, label="plant at the sample times (tracking error)")
+        series.append(np.where(np.isfinite(plant_error), plant_error, 0.0))
     ax_e.set_ylabel("position error [mm]")
     ax_e.set_title("tracking errors", fontsize=10)
-    ax_he.plot(tr.t, np.degrees(result.heading_error), color="C2", lw=1, label="phi - phi_ref")
+    he = np.degrees(result.heading_error)
+    ax_he.plot(tr.t, he, color="C2", lw=1, label="phi - phi_ref" + (" as measured" if measured else ""))
     ax_he.set_ylabel("heading error [deg]")
     for ax in (ax_e, ax_he):
         ax.axhline(0.0, color="0.5", lw=0.6)
+    _view_of(ax_e, series, scaled, tr.t, "mm", excluded)
+    _view_of(ax_he, [he], scaled, tr.t, "deg", excluded)
     # Samples whose estimate could not be used (the wheels were braked on the encoders).
     fault = np.array([s == "fault" for s in result.status], dtype=bool)
     if fault.any():
@@ -850,6 +896,13 @@ def _closed_loop_time_histogram(ax_h: Axes, result) -> None:
     if pos.size and pos.max() > 20 * pos.min():
         bins = np.geomspace(pos.min(), pos.max(), 40)
         ax_h.set_xscale("log")
+        # Plain numbers at 1, 2, 5 x 10^k over up to two decades, at the decades beyond; no
+        # minor labels (matplotlib labels them on a short log range: they ran together).
+        decades = math.log10(pos.max() / pos.min())
+        ax_h.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0) if decades <= 2.0 else (1.0,), numticks=12))
+        ax_h.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax_h.xaxis.set_minor_locator(LogLocator(subs="auto", numticks=12))
+        ax_h.xaxis.set_minor_formatter(NullFormatter())
     else:
         bins = 40
         # Measured times vary from run to run; a few ticks keep their labels apart at any range.
@@ -864,13 +917,36 @@ def _closed_loop_time_histogram(ax_h: Axes, result) -> None:
     _legend_right(ax_h)
 
 
-def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[Figure, list[Axes]]:
+def plot_closed_loop(
+    result,
+    params: RobotParams,
+    *,
+    title: str = "",
+    scaled: np.ndarray | None = None,
+    excluded: str = "samples",
+    metrics: str | None = None,
+    plant_error: np.ndarray | None = None,
+) -> tuple[Figure, list[Axes]]:
     """A :class:`~omnictrl.closedloop.ClosedLoopResult`: the path coloured by the position
     error against the reference, a zoom on the largest error, position error (and its X, Y
     components, mm) and heading error (deg) over time, applied torques and wheel speeds (at
     the plant's step) with their limits and violations shaded and annotated, and a histogram
     of the controller's time per sample. Samples whose estimate could not be used (status
     ``"fault"``: the loop braked) are shaded red on the error panel and counted in the title.
+
+    Parameters
+    ----------
+    scaled : array of bool, shape (K+1,), optional
+        The states that set the scales: the error axes, the colour of the path and the zoom
+        (default all). The others (a held or stale measurement, whose error the plant never
+        had) are drawn as marks, ``excluded`` naming them, on the edge when the view clips
+        them, and counted in the legend.
+    metrics : str, optional
+        The title's phrase of the error figures (default "position RMSE ..., max ...").
+    plant_error : array, shape (K+1,), optional
+        The plant's own position error at the states (m, NaN where not known), when the
+        trajectory holds what was measured rather than the plant's state (a real-time run):
+        drawn as the tracking error, the trajectory's error labelled "as measured".
 
     Returns the axes path, position error, torque, time histogram, zoom, wheel speed, heading
     error."""
@@ -889,17 +965,22 @@ def plot_closed_loop(result, params: RobotParams, *, title: str = "") -> tuple[F
     tr, fine = result.trajectory, result.fine
     rep = result.limits_report
     pe_mm = result.position_error * 1e3
-    _closed_loop_path(fig, ax_p, result, params, pe_mm)
-    _closed_loop_zoom(ax_z, result, pe_mm)
-    _closed_loop_errors(ax_e, ax_he, result, pe_mm)
+    keep = np.ones(pe_mm.size, dtype=bool) if scaled is None else np.asarray(scaled, dtype=bool).reshape(-1)
+    if keep.shape != pe_mm.shape or not keep.any():
+        raise ConfigError.field("scaled", None if scaled is None else np.shape(scaled), f"{pe_mm.size} booleans, one per state, at least one True")
+    _closed_loop_path(fig, ax_p, result, params, pe_mm, keep)
+    _closed_loop_zoom(ax_z, result, pe_mm, keep)
+    _closed_loop_errors(ax_e, ax_he, result, pe_mm, keep, excluded, None if plant_error is None else np.asarray(plant_error, dtype=float) * 1e3)
     _closed_loop_limits(ax_t, ax_w, result, rep)
     _hide_xticklabels(ax_e, ax_he, ax_t)
     for ax in (ax_e, ax_he, ax_t, ax_w):
         ax.grid(True, alpha=0.3)
         _legend_right(ax)
     _closed_loop_time_histogram(ax_h, result)
+    if metrics is None:
+        metrics = f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm"
     figures = (
-        f"position RMSE {result.position_rmse * 1e3:.3g} mm, max {result.position_max_error * 1e3:.3g} mm; "
+        f"{metrics}; "
         f"median controller time {result.solve_time_median * 1e3:.3g} ms; fallbacks {result.fallbacks}"
         + (f" (faults {result.fallback_counts['fault']})" if result.fallback_counts["fault"] else "") + "; "
         f"control period {_dt_text(tr.t)}, plant step {_dt_text(fine.t)}"
@@ -1179,7 +1260,9 @@ def plot_sweep(rows: Sequence[dict], *, task=None) -> tuple[Figure, list[Axes]]:
             handles.append(ln)
             labels.append(f"torque {ln.get_label()}")
             break
-    fig.legend(handles, labels, loc="outside right upper", fontsize=SMALL)
+    # Under the panels it explains, close to their x axes (the upper right corner of the
+    # figure lay beside the title, far from them).
+    fig.legend(handles, labels, loc="outside lower center", ncols=len(handles), fontsize=SMALL)
     plant = sorted({(float(r["mass"]), float(r["Iz"]), float(r["friction"])) for r in rows if "mass" in r})
     ptxt = f"; plant mass x{plant[0][0]:g}, Iz x{plant[0][1]:g}, friction {plant[0][2]:g} N m s/rad" if len(plant) == 1 else ""
     head = "velocity-loop tuning sweep: closed loop on the lemniscate" + ptxt
@@ -1227,9 +1310,10 @@ def plot_monte_carlo(rows: Sequence[dict], *, task=None) -> tuple[Figure, list[A
 
 # -------------------------------------------------------------------------- comparison
 
-#: Line styles of the compared controllers: wide and pale first, so that curves which
-#: coincide stay visible under one another.
-_STYLES = (dict(ls="-", lw=3.2, alpha=0.55), dict(ls="--", lw=2.0), dict(ls="-.", lw=1.6), dict(ls=":", lw=2.0), dict(ls="-", lw=0.9))
+#: Line styles of the compared controllers: told apart by their dashes, none wide enough to
+#: hide another (the first, solid, a little wider and pale: curves that coincide show as
+#: dashes over it).
+_STYLES = (dict(ls="-", lw=1.8, alpha=0.6), dict(ls="--", lw=1.4), dict(ls="-.", lw=1.4), dict(ls=":", lw=1.8), dict(ls="-", lw=0.9))
 
 
 def _limits_short(rep) -> str:
@@ -1239,8 +1323,9 @@ def _limits_short(rep) -> str:
     return "; ".join(parts)
 
 
-def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w: Axes) -> None:
-    """Titles, labels with units, log scales and grids of :func:`plot_comparison`'s axes."""
+def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w: Axes, shaded: dict) -> None:
+    """Titles, labels with units, log scales and grids of :func:`plot_comparison`'s axes;
+    ``shaded`` says whether any sample over the limit was shaded on ``ax_t`` / ``ax_w``."""
     ax_p.set_aspect("equal", adjustable="datalim")
     ax_p.set_xlabel("X [m]")
     ax_p.set_ylabel("Y [m]")
@@ -1252,10 +1337,11 @@ def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w:
     ax_e.set_title("position error (log scale)", fontsize=10)
     ax_h.set_ylabel("|heading error| [deg]")
     ax_h.set_title("heading error (log scale)", fontsize=10)
+    over = {ax: "shaded: over the limit, in the controller's colour" if shaded.get(ax) else "no sample over the limit" for ax in (ax_t, ax_w)}
     ax_t.set_ylabel("peak |torque| over the wheels [N m]")
-    ax_t.set_title("torque (shaded: over the limit)", fontsize=10)
+    ax_t.set_title(f"torque ({over[ax_t]})", fontsize=10)
     ax_w.set_ylabel("peak |wheel speed| [rad/s]")
-    ax_w.set_title("wheel speed at the plant's step (shaded: over the limit)", fontsize=10)
+    ax_w.set_title(f"wheel speed at the plant's step ({over[ax_w]})", fontsize=10)
     ax_w.set_xlabel("t [s]")
     ax_e.set_xlabel("t [s]")
     ax_h.set_xlabel("t [s]")
@@ -1264,11 +1350,28 @@ def _label_comparison_axes(ax_p: Axes, ax_e: Axes, ax_h: Axes, ax_t: Axes, ax_w:
         ax.grid(True, alpha=0.3)
 
 
+def _below_log_view(ax: Axes, line: Line2D, what: str, unit: str) -> str:
+    """A series drawn on a log axis whose every value lies below the view (round-off of a
+    quantity that stays zero, far below the others): drawn along the bottom edge instead,
+    and named. Returns the phrase for its legend entry ("" when it is in view)."""
+    y = np.asarray(line.get_ydata(), dtype=float)
+    pos = y[np.isfinite(y) & (y > 0)]
+    bottom = ax.get_ylim()[0]
+    if pos.size and pos.max() >= bottom:
+        return ""
+    x = np.asarray(line.get_xdata(), dtype=float)
+    ax.plot(x[[0, -1]], [0.012, 0.012], transform=ax.get_xaxis_transform(), clip_on=False, color=line.get_color(),
+            ls=line.get_linestyle(), lw=line.get_linewidth(), alpha=line.get_alpha())
+    line.remove()
+    return f"{what} below the log axis throughout: " + (f"at most {pos.max():.2g} {unit} (drawn along its bottom edge)" if pos.size else "zero (drawn along its bottom edge)")
+
+
 def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """Closed-loop results by name: paths against the reference, position and heading errors
     over time (log scale), and each controller's peak torque and wheel speed over the wheels
     against the limits, with violations shaded; each controller keeps one colour and line
-    style throughout, wide and pale ones first so that coinciding curves stay visible.
+    style throughout. A series that lies wholly below a log axis (a quantity that stays at
+    round-off) is drawn along its bottom edge and says so in the legend.
 
     Returns the axes path, position error, peak torque, heading error, peak wheel speed."""
     fig = Figure(figsize=(14, 11), layout="constrained")
@@ -1283,48 +1386,104 @@ def plot_comparison(results: dict, *, title: str = "") -> tuple[Figure, list[Axe
     (href,) = ax_p.plot(first.reference[:, 0], first.reference[:, 1], "k--", lw=0.9, zorder=5)
     handles.append(href)
     labels.append("reference")
+    shaded = {ax_t: False, ax_w: False}
+    logs = []
     for i, (name, res) in enumerate(results.items()):
         st = dict(color=f"C{i}", **_STYLES[i % len(_STYLES)])
         tr, fine, rep = res.trajectory, res.fine, res.limits_report
         (h,) = ax_p.plot(tr.x[:, 0], tr.x[:, 1], **st)
-        ax_e.plot(tr.t, _floor_log(res.position_error * 1e3), **st)
-        ax_h.plot(tr.t, _floor_log(np.degrees(res.heading_error)), **st)
+        (le,) = ax_e.plot(tr.t, _floor_log(res.position_error * 1e3), **st)
+        (lh,) = ax_h.plot(tr.t, _floor_log(np.degrees(res.heading_error)), **st)
+        logs.append((le, lh))
         _held(ax_t, tr.t, np.abs(tr.u).max(axis=1), **st)
         ax_w.plot(fine.t, np.abs(fine.omega).max(axis=1), **st)
         for c, ax, tt in ((rep.torque, ax_t, tr.t), (rep.speed, ax_w, fine.t)):
             for a, b in c.intervals:
                 ax.axvspan(a, b + _pad(tt), color=f"C{i}", alpha=0.15, lw=0)
+                shaded[ax] = True
         handles.append(h)
         labels.append(
             f"{name}, every {_dt_text(tr.t)}: RMSE {res.position_rmse * 1e3:.3g} mm, heading RMSE {np.degrees(res.heading_rmse):.2g} deg; {_limits_short(rep)}"
         )
     draw_limit(ax_t, first.limits_tau, unit="N m")
     draw_limit(ax_w, first.limits_omega, unit="rad/s")
-    for ax in (ax_t, ax_w):
+    limits = []
+    for ax, what, value, unit in ((ax_t, "torque", first.limits_tau, "N m"), (ax_w, "wheel speed", first.limits_omega, "rad/s")):
         ax.set_ylim(bottom=0.0)
         lim = [ln for ln in ax.get_lines() if ln.get_label().startswith("limit")]
         if lim:
-            handles.append(lim[0])
-            labels.append(f"{lim[0].get_label()} ({'torque' if ax is ax_t else 'wheel speed'})")
-    _label_comparison_axes(ax_p, ax_e, ax_h, ax_t, ax_w)
+            limits.append((lim[0], f"±{value:g} {unit} on the {what}"))
+    if limits:  # drawn alike: one entry
+        handles.append(limits[0][0])
+        labels.append(f"limit{'s' if len(limits) > 1 else ''} (red dashes): " + ", ".join(text for _, text in limits))
+    _label_comparison_axes(ax_p, ax_e, ax_h, ax_t, ax_w, shaded)
+    for i, (le, lh) in enumerate(logs):
+        notes = [n for n in (_below_log_view(ax_e, le, "position error", "mm"), _below_log_view(ax_h, lh, "heading error", "deg")) if n]
+        if notes:
+            labels[i + 1] += "; " + "; ".join(notes)
     fig.legend(handles, labels, loc="outside lower center", ncols=1, fontsize=SMALL)
     _suptitle(fig, "controller comparison" + (": " + title if title else ""), fontsize=11)
     return fig, [ax_p, ax_e, ax_t, ax_h, ax_w]
 
 
-def _sigma_band(ax: Axes, t: np.ndarray, err: np.ndarray, var: np.ndarray | None, scale: float, color: str, label: str) -> None:
-    """An error trace with its 3-sigma band (when the variance is finite)."""
+def _sigma_band(ax: Axes, t: np.ndarray, err: np.ndarray, var: np.ndarray | None, scale: float, color: str, label: str, ls: str = "--") -> np.ndarray | None:
+    """An error trace with its ±3-sigma bounds (when the variance is finite) as thin lines of
+    its colour and dashes ``ls`` (not fills: two bands that coincide would mix into a third
+    colour). Returns the bound (scaled), or None."""
     ax.plot(t, err * scale, color=color, lw=1.0, label=label)
-    if var is not None and np.all(np.isfinite(var)):
-        s3 = 3.0 * np.sqrt(np.maximum(var, 0.0)) * scale
-        ax.fill_between(t, -s3, s3, color=color, alpha=0.18, lw=0, label=f"{label}: ±3σ")
+    if var is None or not np.all(np.isfinite(var)):
+        return None
+    s3 = 3.0 * np.sqrt(np.maximum(var, 0.0)) * scale
+    ax.plot(t, s3, color=color, lw=0.9, ls=ls, label=f"{label}: ±3σ")
+    ax.plot(t, -s3, color=color, lw=0.9, ls=ls)
+    return s3
+
+
+#: A 3-sigma bound this many times the largest error does not set the scale (it would
+#: flatten the error); it is clipped, or drawn along the edges when wholly beyond the view.
+_BOUND_OVER_ERROR = 3.0
+
+
+def _error_view(ax: Axes, t: np.ndarray, errors: Sequence[np.ndarray], bounds: Sequence[np.ndarray | None], unit: str) -> None:
+    """A symmetric view set by the errors, and by their 3-sigma bounds after the start-up
+    (the first quarter of the run, while the estimate converges) unless those are more than
+    ``_BOUND_OVER_ERROR`` times the error: a wider bound is clipped, or drawn along the
+    edges when it lies wholly beyond the view, and its legend entry gives its width."""
+    errs = np.concatenate([np.abs(np.asarray(e, dtype=float)).ravel() for e in errors])
+    top = float(np.nanmax(errs)) if errs.size else 0.0
+    shown = [b for b in bounds if b is not None]
+    if not shown:
+        return
+    after = t >= t[0] + 0.25 * (t[-1] - t[0])
+    btop = max(float(np.nanmax(b[after] if after.any() else b)) for b in shown)
+    lim = 1.15 * (top if top > 0 and btop > _BOUND_OVER_ERROR * top else max(top, btop))
+    if not lim > 0:
+        return
+    ax.set_ylim(-lim, lim)
+    for ln in [ln for ln in ax.get_lines() if ln.get_label().endswith(": ±3σ")]:
+        y = np.asarray(ln.get_ydata(), dtype=float)
+        if np.nanmin(y) > lim:
+            style = dict(color=ln.get_color(), ls=ln.get_linestyle(), lw=ln.get_linewidth())
+            for edge in (0.985, 0.015):
+                ax.plot(t[[0, -1]], [edge, edge], transform=ax.get_xaxis_transform(), **style,
+                        label=f"{ln.get_label()}: {np.nanmin(y):.3g} to {np.nanmax(y):.3g} {unit}, beyond the view (on its edges)" if edge > 0.5 else None)
+            for other in [o for o in ax.get_lines() if o is not ln and o.get_label().startswith("_") and np.array_equal(o.get_ydata(), -y)]:
+                other.remove()
+            ln.remove()
+        elif np.nanmax(y) > lim:
+            k = int(np.nanargmax(y))
+            ln.set_label(f"{ln.get_label()} (clipped: {y[k]:.3g} {unit} at t = {t[k]:.3g} s)")
 
 
 def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     """Estimate against truth for a closed-loop run with an estimator
-    (:attr:`ClosedLoopResult.estimation`): the paths, the position, heading and velocity
-    estimation errors with the estimator's own 3-sigma bounds, the NEES against its
-    chi-square band, and the disturbance estimate when there is one.
+    (:attr:`ClosedLoopResult.estimation`): the paths, the position (mm), heading (mrad, as the
+    console prints it) and velocity (mm/s) estimation errors with the estimator's own 3-sigma
+    bounds, the NEES against its chi-square band, and the disturbance estimate when there is
+    one. The errors set each panel's scale, with the bounds after the start-up unless these
+    are over three times the error: a wider bound (while the estimate converges, or a
+    pessimistic covariance) is clipped or drawn along the edges, and its legend entry gives
+    its width.
 
     Returns the axes path, X/Y error, heading error, velocity error, NEES (and disturbance)."""
     from scipy.stats import chi2
@@ -1350,15 +1509,19 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     ax_p.set_ylabel("Y [m]")
     ax_p.set_title("paths", fontsize=10)
     _legend_below(ax_p, ncols=1)
-    _sigma_band(ax_xy, t, e[:, 0], var[:, 0] if bounded else None, 1e3, "C0", "X error")
-    _sigma_band(ax_xy, t, e[:, 1], var[:, 1] if bounded else None, 1e3, "C3", "Y error")
+    # One unit per panel, as the console prints them: mm, mrad, mm/s.
+    bx = _sigma_band(ax_xy, t, e[:, 0], var[:, 0] if bounded else None, 1e3, "C0", "X error", "--")
+    by = _sigma_band(ax_xy, t, e[:, 1], var[:, 1] if bounded else None, 1e3, "C3", "Y error", ":")
+    _error_view(ax_xy, t, [e[:, 0] * 1e3, e[:, 1] * 1e3], [bx, by], "mm")
     ax_xy.set_ylabel("position estimation error [mm]")
     ax_xy.set_title("position error" + (" and 3σ bounds" if bounded else " (covariance unbounded)"), fontsize=10)
-    _sigma_band(ax_h, t, e[:, 2], var[:, 2] if bounded else None, 180.0 / np.pi, "C2", "heading error")
-    ax_h.set_ylabel("heading estimation error [deg]")
+    bh = _sigma_band(ax_h, t, e[:, 2], var[:, 2] if bounded else None, 1e3, "C2", "heading error", "--")
+    _error_view(ax_h, t, [e[:, 2] * 1e3], [bh], "mrad")
+    ax_h.set_ylabel("heading estimation error [mrad]")
     ax_h.set_title("heading error", fontsize=10)
-    _sigma_band(ax_v, t, e[:, 3], var[:, 3] if bounded else None, 1e3, "C0", "Xdot error")
-    _sigma_band(ax_v, t, e[:, 4], var[:, 4] if bounded else None, 1e3, "C3", "Ydot error")
+    bvx = _sigma_band(ax_v, t, e[:, 3], var[:, 3] if bounded else None, 1e3, "C0", "Xdot error", "--")
+    bvy = _sigma_band(ax_v, t, e[:, 4], var[:, 4] if bounded else None, 1e3, "C3", "Ydot error", ":")
+    _error_view(ax_v, t, [e[:, 3] * 1e3, e[:, 4] * 1e3], [bvx, bvy], "mm/s")
     ax_v.set_ylabel("velocity estimation error [mm/s]")
     ax_v.set_title("velocity error", fontsize=10)
     nees = es.nees
@@ -1375,7 +1538,8 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     ax_n.set_ylabel("NEES [-]")
     axes = [ax_p, ax_xy, ax_h, ax_v, ax_n]
     for ax in (ax_xy, ax_h, ax_v, ax_n):
-        _legend_below(ax, ncols=2)
+        clipped = any("clipped" in h or "beyond" in h for h in ax.get_legend_handles_labels()[1])
+        _legend_below(ax, ncols=1 if clipped else 2)
         ax.set_xlabel("t [s]")
     if has_d:
         ax_d = fig.add_subplot(gs[2, :], sharex=ax_xy)
@@ -1391,7 +1555,7 @@ def plot_estimation(result, *, title: str = "") -> tuple[Figure, list[Axes]]:
     rej = sum(es.rejected.values())
     head = (
         f"{es.estimator} estimate in the run {result.name!r}: position RMSE {es.position_rmse * 1e3:.3g} mm, heading RMSE "
-        f"{np.degrees(es.heading_rmse):.3g} deg, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
+        f"{es.heading_rmse * 1e3:.3g} mrad, velocity RMSE {es.velocity_rmse * 1e3:.3g} mm/s"
         + (f", NEES mean {np.mean(nees):.3g} (6 if consistent)" if nees is not None else "")
         + f"; outliers rejected {rej}"
         + (f"; sensors: {es.sensors}" if es.sensors else "")

@@ -800,8 +800,10 @@ def _fine(log: list[PlantMeasurement], t0: float, traj: Trajectory) -> Trajector
 
 def plot_timing(result: RealtimeResult, *, title: str = ""):
     """Histograms of a real-time run's timing: wake-up jitter and controller compute time
-    (ms), with their p50, p99 and the period marked, and the cycle time (deadline to command)
-    over the run. Returns ``(fig, axes)``."""
+    (ms), with their p50, p99 and maximum marked, and the cycle time (deadline to command)
+    over the run, on a scale set by the cycle times: the period is drawn when they come
+    within half of it, else marked on the top edge with how far below it they stay. Returns
+    ``(fig, axes)``."""
     from matplotlib.figure import Figure
 
     rt = result.realtime
@@ -821,15 +823,68 @@ def plot_timing(result: RealtimeResult, *, title: str = ""):
         ax.set_ylabel("samples [-]")
         ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=3, fontsize=8, frameon=False)
     t = np.arange(rt.cycle.size) * rt.period
-    axes[2].plot(t, rt.cycle * 1e3, ".", ms=2, color="C0", label="deadline to command written")
-    axes[2].axhline(per, color="r", lw=1.0, label=f"period {per:g} ms")
+    cyc = np.asarray(rt.cycle, dtype=float) * 1e3
+    top = float(cyc.max()) if cyc.size else 0.0
+    axes[2].plot(t, cyc, ".", ms=2, color="C0", label="cycle time (deadline to command written)")
+    # The cycle times set the scale; the period is drawn when they come near it, else marked
+    # on the top edge (a 50 ms line over 1-10 ms cycles squashed them into a fifth).
+    if top >= 0.5 * per or not top > 0:
+        axes[2].axhline(per, color="r", lw=1.0, label=f"period {per:g} ms")
+        axes[2].set_ylim(0.0, 1.1 * max(per, top))
+    else:
+        axes[2].set_ylim(0.0, 1.15 * top)
+        axes[2].plot([0.98], [0.985], "^", color="r", ms=6, transform=axes[2].transAxes, clip_on=False, ls="none",
+                     label=f"period {per:g} ms, above the view (cycles up to {100 * top / per:.0f} % of it)")
     axes[2].set_xlabel("time [s]")
     axes[2].set_ylabel("cycle time [ms]")
-    axes[2].set_ylim(0.0, 1.1 * max(per, float(rt.cycle.max()) * 1e3 if rt.cycle.size else per))
-    axes[2].legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=2, fontsize=8, frameon=False)
+    axes[2].legend(loc="upper left", bbox_to_anchor=(0.0, -0.18), ncols=1, fontsize=8, frameon=False)
     head = title or result.name
     fig.suptitle(f"{head}: {rt.outcome}, {rt.late} late of {rt.jitter.size} samples, {rt.held_samples} without a new measurement", fontsize=10)
     return fig, list(axes)
+
+
+def _stale(rt: RealtimeStats, n_states: int) -> np.ndarray:
+    """The states whose measurement, though new, was made long before its sample: older than
+    the run's median age by more than half a period (the last datagram of a plant that was
+    killed, a burst delayed on the link). Their error is one the plant never had at the
+    sample time."""
+    out = np.zeros(n_states, dtype=bool)
+    age = np.asarray(rt.age, dtype=float)
+    fresh = np.asarray(rt.fresh, dtype=bool)
+    if age.size and fresh.any():
+        k = min(age.size, n_states)
+        out[:k] = fresh[:k] & (age[:k] > float(np.median(age[fresh])) + 0.5 * rt.period)
+    return out
+
+
+def _plant_error(result: RealtimeResult, t: np.ndarray, ref: np.ndarray) -> np.ndarray | None:
+    """The plant's own position error at the sample times ``t`` (m): its record (``fine``)
+    interpolated, NaN outside it; None when the IO kept no record of its own."""
+    fine = result.fine
+    if fine is None or fine.name != "plant (as received)" or fine.t.size < 2:
+        return None
+    err = np.full(t.size, np.nan)
+    ok = (t >= fine.t[0]) & (t <= fine.t[-1])
+    x = np.interp(t[ok], fine.t, fine.x[:, 0])
+    y = np.interp(t[ok], fine.t, fine.x[:, 1])
+    err[ok] = np.hypot(x - ref[ok, 0], y - ref[ok, 1])
+    return err
+
+
+def _metrics(result: RealtimeResult) -> str:
+    """Which error is which, with the figures the console prints: the plant at the sample
+    times (the tracking error) and as measured."""
+    rt = result.realtime
+    upto = f", up to the last measurement at t = {rt.last_measurement_time:.3f} s" if rt.outcome != "completed" and rt.last_measurement_time is not None else ""
+    plant = (f"RMSE {rt.plant_rmse * 1e3:.3g} mm, max {rt.plant_max_error * 1e3:.3g} mm" if math.isfinite(rt.plant_rmse)
+             else "n/a (no plant record)")
+    rmse, mx = (rt.measured_rmse, rt.measured_max_error) if math.isfinite(rt.measured_rmse) else (result.position_rmse, result.position_max_error)
+    mask = result._tracked()
+    n = rt.measured_states or (int(np.sum(mask)) if isinstance(mask, np.ndarray) else result.trajectory.x.shape[0])
+    return (
+        f"tracking error (the plant at the sample times{upto}) {plant}; as measured (the state each sample used, against the "
+        f"reference at the sample time, over the {n} states with a new measurement) RMSE {rmse * 1e3:.3g} mm, max {mx * 1e3:.3g} mm"
+    )
 
 
 def plot_run(result: RealtimeResult, params, *, title: str = ""):
@@ -837,12 +892,17 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
 
     The run is drawn up to its last state with a new measurement (a held measurement at the
     end, after the plant stopped answering or at an interrupt, would show an error the plant
-    never had); held states before it are marked on the position error. A run stopped by the
-    watchdog or an interrupt has a vertical line and a label at the stop on every time axis,
-    and the torques sent after the last new measurement are drawn dashed on a shaded span,
-    labelled "commanded (no plant)" after a watchdog stop (nothing showed a plant applying
-    them) or "commanded (not measured)" after an interrupt. Returns ``(fig, axes)`` as
-    ``plot_closed_loop``.
+    never had). The error panel draws the plant's own error at the sample times (its record
+    interpolated: the tracking error) next to the error as measured; the title names both,
+    with the figures the console prints. The scales (error axes, path colour, zoom) are set
+    by the states with a current measurement: held states and stale ones (a new measurement
+    made over half a period before the median age, as the last datagram of a killed plant)
+    are marked on the error panel, on its edge when the view clips them. A run stopped by the
+    watchdog or an interrupt has a vertical line at the stop on every time axis, named in its
+    legend, and the torques sent after the last new measurement are drawn dashed on a shaded
+    span, labelled "commanded (no plant)" after a watchdog stop (nothing showed a plant
+    applying them) or "commanded (not measured)" after an interrupt. Returns ``(fig, axes)``
+    as ``plot_closed_loop``.
     """
     import dataclasses
 
@@ -865,26 +925,26 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
         )
     else:
         e = len(t) - 1
-    fig, axes = plot_closed_loop(shown, params, title=title)
+    current = (np.ones(e + 1, dtype=bool) if tracked is None else tracked[: e + 1].copy()) & ~_stale(rt, e + 1)
+    if not current.any():
+        current[:] = True
+    fig, axes = plot_closed_loop(shown, params, title=title, scaled=current, excluded="held or stale", metrics=_metrics(result),
+                                 plant_error=_plant_error(result, t[: e + 1], result.reference[: e + 1]))
     _, ax_e, ax_t, _, _, ax_w, ax_he = axes
-    if tracked is not None and not np.all(tracked[: e + 1]):
-        held = ~tracked[: e + 1]
-        ax_e.plot(t[: e + 1][held], shown.position_error[held] * 1e3, "x", color="0.4", ms=5, label="held (no new measurement; not in the RMSE)")
-        _legend_right(ax_e)
     if e < len(t) - 1:
         no_plant = rt.outcome == "watchdog"
         what = "commanded (no plant)" if no_plant else "commanded (not measured)"
         ax_t.axvspan(t[e], t[-1], color="0.88", zorder=0)
         u = np.vstack([tr.u[e:], tr.u[-1:]])
         for i in range(u.shape[1]):
-            ax_t.step(t[e:], u[:, i], where="post", ls="--", lw=1, color=f"C{i}", alpha=0.7, label=what if i == 0 else None)
-        ax_t.text(t[e], 0.04, f" {what}", transform=ax_t.get_xaxis_transform(), ha="left", va="bottom", fontsize=8, color="0.3")
-        _legend_right(ax_t)
+            ax_t.step(t[e:], u[:, i], where="post", ls="--", lw=1, color=f"C{i}", alpha=0.7, label=what + " (shaded)" if i == 0 else None)
     if rt.outcome != "completed" and rt.stop_time is not None:
+        # Named in the legends, beside the axes (a text along the line lay over the torques).
         what = {"watchdog": f"watchdog: safe stop at {rt.stop_time:.3f} s", "interrupted": f"interrupted at {rt.stop_time:.3f} s"}[rt.outcome]
         for ax in (ax_e, ax_he, ax_t, ax_w):
-            ax.axvline(rt.stop_time, color="r", ls="--", lw=1.2)
-        for ax in (ax_e, ax_t):
-            ax.text(rt.stop_time, 0.96, what + " ", transform=ax.get_xaxis_transform(), ha="right", va="top", fontsize=8, color="r", rotation=90)
+            ax.axvline(rt.stop_time, color="darkred", ls="-.", lw=1.2, label=what)
         ax_w.set_xlim(min(ax_w.get_xlim()[0], t[0]), max(ax_w.get_xlim()[1], t[-1] + 0.02 * (t[-1] - t[0])))
+    if e < len(t) - 1 or (rt.outcome != "completed" and rt.stop_time is not None):
+        for ax in (ax_e, ax_he, ax_t, ax_w):
+            _legend_right(ax)
     return fig, axes
