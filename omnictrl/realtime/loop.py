@@ -881,9 +881,13 @@ def _metrics(result: RealtimeResult) -> str:
     rmse, mx = (rt.measured_rmse, rt.measured_max_error) if math.isfinite(rt.measured_rmse) else (result.position_rmse, result.position_max_error)
     mask = result._tracked()
     n = rt.measured_states or (int(np.sum(mask)) if isinstance(mask, np.ndarray) else result.trajectory.x.shape[0])
+    window = ""
+    if rt.windowed:
+        t = result.trajectory.t
+        window = f"; drawn: the newest {t[-1] - t[0]:.4g} s of the {rt.samples * rt.period:.4g} s run (the errors are over the whole run)"
     return (
         f"tracking error (the plant at the sample times{upto}) {plant}; as measured (the state each sample used, against the "
-        f"reference at the sample time, over the {n} states with a new measurement) RMSE {rmse * 1e3:.3g} mm, max {mx * 1e3:.3g} mm"
+        f"reference at the sample time, over the {n} states with a new measurement) RMSE {rmse * 1e3:.3g} mm, max {mx * 1e3:.3g} mm{window}"
     )
 
 
