@@ -49,7 +49,7 @@ import casadi as ca
 
 from . import validation as V
 from .errors import ConfigError
-from .fileio import write_json
+from .fileio import pid_alive, write_json
 
 __all__ = [
     "compile_function",
@@ -395,15 +395,7 @@ def _build_owner_alive(p: Path) -> bool:
         pid = int(p.name.split("-")[1])
     except (IndexError, ValueError):
         return False
-    if pid == os.getpid():
-        return True
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except OSError:
-        return True
-    return True
+    return pid_alive(pid)
 
 
 @contextlib.contextmanager

@@ -288,7 +288,8 @@ def _temp_prefix(target: Path) -> str:
     return f".{target.name}.omnictrl-tmp-"
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` may still run (this one, one that exists, or another user's)."""
     if pid == os.getpid():
         return True
     try:
@@ -319,7 +320,7 @@ def _remove_temp_dirs(target: Path) -> None:
         return
     for p in candidates:
         pid_text = p.name[len(prefix):].split("-", 1)[0]
-        if not pid_text.isdigit() or _pid_alive(int(pid_text)):
+        if not pid_text.isdigit() or pid_alive(int(pid_text)):
             continue
         marker = p / TEMP_MARKER
         if p.is_symlink() or not p.is_dir() or marker.is_symlink() or not marker.is_file():
