@@ -333,6 +333,7 @@ class UDPIO:
             p, (t, x, om, u, sensors) = got
             if not t > self._last_t:
                 self.receiver.drop("bad_time")
+                self.receiver.missing += 1  # its number was taken, the measurement not accepted
                 continue
             self._last_t = t
             if self._n is None:

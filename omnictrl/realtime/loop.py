@@ -75,7 +75,8 @@ class RealtimeStats:
     received : int
         Measurements accepted over the run.
     missing : int
-        Sequence numbers skipped between accepted measurements (lost on the way or dropped).
+        Sequence numbers skipped between the measurements the IO accepted (lost on the way, or
+        dropped by the IO; a ``bad_state`` measurement was accepted by the IO and is not in it).
     plant_rmse, plant_max_error : float
         The tracking error: position error of the plant against the reference *at the sample
         times*, from the plant's own record (``fine``, interpolated), up to its last
