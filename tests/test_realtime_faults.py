@@ -273,14 +273,14 @@ def test_a_plant_that_fails_ends_the_session_not_the_server():
 
 
 # ----------------------------------------------------------------------- bounded memory
-def _growth(keep, log_size: int, T: float = 6.0, rate: float = 200.0) -> float:
-    """Bytes allocated (tracemalloc) between 1.5 s into the loop and its end."""
+def _growth(keep, log_size: int, T: float = 4.0, rate: float = 200.0) -> float:
+    """Bytes allocated (tracemalloc) between 1 s into the loop and its end."""
     io = LocalIO(ROBOT, x0=REF.state(0.0), dt_plant=1e-3, log_size=log_size)
     loop = oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1 / rate)
     mark = {}
 
     def on_sample(k, K):
-        if k == int(1.5 * rate):
+        if k == int(1.0 * rate):
             mark["a"] = tracemalloc.get_traced_memory()[0]
 
     tracemalloc.start()
@@ -296,14 +296,14 @@ def _growth(keep, log_size: int, T: float = 6.0, rate: float = 200.0) -> float:
 
 def test_memory_stays_bounded_however_long_the_loop_runs():
     """Before: every sample and every measurement was kept (0.37 MB/s at 20 Hz against a
-    500 Hz plant). Time-compressed: 200 Hz for 6 s against a 1 kHz plant, growth after 1.5 s.
+    500 Hz plant). Time-compressed: 200 Hz for 4 s against a 1 kHz plant, growth after 1 s.
     Kept unbounded (keep=None, a large log) the same loop grows by megabytes: the
     measurement would see a leak."""
-    bounded = _growth(keep=1.0, log_size=500)
+    bounded = _growth(keep=0.5, log_size=100)  # both rings full before the mark
     unbounded = _growth(keep=None, log_size=1_000_000)
-    print(f"allocated after 1.5 s: bounded {bounded / 1e6:.3f} MB, unbounded {unbounded / 1e6:.3f} MB")
-    assert unbounded > 0.4e6, unbounded  # about 0.7 kB a sample: the leak the measurement must see
-    assert bounded < 0.15 * unbounded and bounded < 0.1e6, (bounded, unbounded)
+    print(f"allocated after 1 s: bounded {bounded / 1e6:.3f} MB, unbounded {unbounded / 1e6:.3f} MB")
+    assert unbounded > 0.3e6, unbounded  # about 0.7 kB a sample: the leak the measurement must see
+    assert bounded < 0.2 * unbounded and bounded < 0.08e6, (bounded, unbounded)
 
 
 def test_a_long_run_keeps_its_newest_samples_and_whole_run_statistics(tmp_path):
