@@ -9,7 +9,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-SCRIPTS = ["bench_core", "bench_inverse", "bench_plan", "bench_mpc", "bench_codegen", "bench_animation", "bench_estimation", "bench_mujoco", "bench_identify", "bench_identify_mujoco", "bench_export", "bench_realtime", "bench_robustness"]
+SCRIPTS = ["bench_core", "bench_inverse", "bench_plan", "bench_mpc", "bench_codegen", "bench_animation", "bench_estimation", "bench_mujoco", "bench_identify", "bench_identify_mujoco", "bench_export", "bench_realtime", "bench_robustness", "bench_independent_slip"]
 
 if __name__ == "__main__":
     only = sys.argv[1:] or SCRIPTS
