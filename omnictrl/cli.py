@@ -971,6 +971,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if not ident.converged:
         print(f"omnictrl identify: the identification did not converge: {ident.message}", file=sys.stderr)
         return 3
+    if ident.values and all(v is None for v in ident.values.values()):
+        print(
+            f"omnictrl identify: none of {', '.join(ident.values)} could be identified from these logs: robot.toml keeps the prior "
+            "(report.md says why; a longer or richer log, see omnictrl excite)",
+            file=sys.stderr,
+        )
+        return 3
     return 0
 
 

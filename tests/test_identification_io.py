@@ -379,3 +379,16 @@ def test_replaced_dir_writes_the_working_folder_in_place(tmp_path, monkeypatch):
         _write(d, "new")
     assert sorted(p.name for p in out.iterdir()) == ["done.txt", "mine.txt", "result.txt"]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_log_that_identifies_nothing_exits_3(tmp_path, capsys):
+    """A 4-row log 'converged' with every parameter not identified and exited 0 (found trying it
+    as a user): the result is written, and the exit status says it is not usable."""
+    from omnictrl.identification import record
+    from omnictrl.plants import RigidPlant
+
+    log = record(RigidPlant(oc.RobotParams()), 0.2 * np.ones((4, 3)), 0.01)
+    log.to_csv(tmp_path / "short.csv")
+    assert main(["identify", str(tmp_path / "short.csv"), "--out", str(tmp_path / "out")]) == 3
+    err = capsys.readouterr().err
+    assert "none of m, Iz, J, friction could be identified" in err and (tmp_path / "out" / "robot.toml").is_file()
