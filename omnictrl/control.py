@@ -106,23 +106,46 @@ def check_measurement(x: object, nx: int = 6) -> np.ndarray:
 
 
 class ReferenceWindow:
-    """Reference states and feed-forward torques over a horizon, tabulated once on the
-    control grid so that each sample only slices arrays (off-grid times are evaluated)."""
+    """Reference states and feed-forward torques over a horizon, tabulated on the control grid
+    a chunk at a time, so that each sample only slices arrays (off-grid times are evaluated).
+
+    The tables hold :data:`CHUNK` samples plus the horizon at a time, so that a controller
+    set up for a run of hours keeps a bounded memory (tabulating an hour at 200 Hz at once
+    took about 300 MB); each chunk is computed when the samples reach it.
+    """
+
+    #: Control samples tabulated at a time.
+    CHUNK = 4096
 
     def __init__(self, robot, reference: Reference, dt: float, N: int, T: float | None = None) -> None:
         self.robot, self.reference, self.dt, self.N = robot, reference, dt, N
-        K = int(math.ceil((T if T is not None else reference.duration) / dt)) + N + 1
-        t = np.arange(K + 1) * dt
-        self._X = reference.state(t)
-        self._U = inverse_torques(robot, reference, t[:-1] + 0.5 * dt)
-        self._K = K
+        self._K = int(math.ceil((T if T is not None else reference.duration) / dt)) + N + 1
+        self._k0: int | None = None
+        self._X = self._U = None
+
+    def tables(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """The states at ``k dt`` for ``k = 0..n`` and the torques at the midpoints ``(k + 1/2) dt``
+        for ``k = 0..n-1``: ``(n + 1, 6)`` and ``(n, nu)``."""
+        t = np.arange(int(n) + 1) * self.dt
+        return self.reference.state(t), inverse_torques(self.robot, self.reference, t[:-1] + 0.5 * self.dt)
+
+    def _load(self, kr: int) -> None:
+        k0 = (kr // self.CHUNK) * self.CHUNK
+        k1 = min(self._K, k0 + self.CHUNK + self.N)
+        t = np.arange(k0, k1 + 1) * self.dt
+        self._X = self.reference.state(t)
+        self._U = inverse_torques(self.robot, self.reference, t[:-1] + 0.5 * self.dt)
+        self._k0 = k0
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         k = t / self.dt
         kr = int(round(k))
         N = self.N
         if abs(k - kr) < 1e-9 and 0 <= kr and kr + N < self._K:
-            return self._X[kr : kr + N + 1], self._U[kr : kr + N]
+            if self._k0 is None or not (self._k0 <= kr < self._k0 + self.CHUNK):
+                self._load(kr)
+            i = kr - self._k0
+            return self._X[i : i + N + 1], self._U[i : i + N]
         tt = t + np.arange(N + 1) * self.dt
         return self.reference.state(tt), inverse_torques(self.robot, self.reference, tt[:-1] + 0.5 * self.dt)
 

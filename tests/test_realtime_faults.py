@@ -398,3 +398,25 @@ def test_a_link_slower_than_max_age_says_so_at_start_up():
         srv.stop()
         th.join(10)
         srv.close()
+
+
+def test_a_controller_set_up_for_an_hour_tabulates_its_reference_a_chunk_at_a_time():
+    """The reference window tabulated the whole run at once (an hour at 200 Hz: the velocity
+    loop's run process took 451 MB at start against 188 MB for the NMPC at 20 Hz). Now a chunk
+    at a time, with the same values as the whole table."""
+    from omnictrl.control import ReferenceWindow
+
+    w = ReferenceWindow(ROBOT, REF, 0.005, 20, 60.0)
+    X, U = w.tables(int(round(60.0 / 0.005)) + 21)
+    for k in (0, 1, 4095, 4096, 4097, 8191, 11999):
+        a, b = w.at(k * 0.005)
+        assert np.array_equal(a, X[k : k + 21]) and np.array_equal(b, U[k : k + 20]), k
+    tracemalloc.start()
+    try:
+        hour = ReferenceWindow(ROBOT, REF, 0.005, 20, 3600.0)
+        for k in (0, 300_000, 719_000):
+            hour.at(k * 0.005)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 10e6, peak

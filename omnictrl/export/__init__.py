@@ -192,7 +192,7 @@ def _reference_text(ctrl, kind: str, T: float) -> str:
     from ..control import ReferenceWindow
 
     w = ReferenceWindow(ctrl.robot, ref, ctrl.dt, max(N, 1), T)
-    X, U = w._X[: K + N + 1], w._U[: K + N]  # the tables the controller's own window slices
+    X, U = w.tables(K + N)  # the tables the controller's own window slices
     out = [f"{K} {N} {ctrl.nu}"]
     out += [" ".join(repr(float(v)) for v in row) for row in X]
     out += [" ".join(repr(float(v)) for v in row) for row in U]
