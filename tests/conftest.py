@@ -123,3 +123,17 @@ def mujoco_available():
 
         return mujoco
     return pytest.importorskip("mujoco")
+
+
+def one_line_error(call, *fields: str, error: type = None) -> str:
+    """``call()`` raises ``error`` (default ConfigError) with a one-line message holding every
+    one of ``fields``; returns the message."""
+    from omnictrl.errors import ConfigError
+
+    with pytest.raises(error or ConfigError) as info:
+        call()
+    msg = str(info.value)
+    assert "\n" not in msg and len(msg) < 500, msg
+    for f in fields:
+        assert f in msg, msg
+    return msg

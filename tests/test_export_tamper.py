@@ -21,8 +21,9 @@ import pytest
 import omnictrl as oc
 from omnictrl import export
 from omnictrl.codegen import _compiler
-from omnictrl.errors import ConfigError
 from omnictrl.export import export_c, load_c
+
+from .conftest import one_line_error
 
 CC, WHY = _compiler()
 pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason=f"no C compiler: {WHY}")
@@ -51,15 +52,7 @@ def _copy(exports: Path, kind: str, dst: Path) -> Path:
     return dst
 
 
-def _refused(call, *matches: str) -> str:
-    """``call()`` raises a one-line ConfigError whose message holds every one of ``matches``."""
-    with pytest.raises(ConfigError) as info:
-        call()
-    msg = str(info.value)
-    assert "\n" not in msg and len(msg) < 500, msg
-    for m in matches:
-        assert m in msg, msg
-    return msg
+_refused = one_line_error
 
 
 def _manifest(d: Path) -> dict:

@@ -23,9 +23,11 @@ import pytest
 import omnictrl as oc
 from omnictrl import fileio
 from omnictrl.cli import main
-from omnictrl.errors import ConfigError, SolverFailed
+from omnictrl.errors import SolverFailed
 from omnictrl.identification import Log, identify, record
 from omnictrl.plants import RigidPlant
+
+from .conftest import one_line_error
 
 TRUTH = oc.RobotParams(friction=0.02)
 PRIOR = TRUTH.scaled(mass=1.2, Iz=0.8, J=1.3, friction=0.01)
@@ -54,14 +56,7 @@ def _undeclared(log: Log) -> dict:
     return {k: v for k, v in log.meta.items() if k != "dt"}
 
 
-def _one_line(call, *fields: str, error=ConfigError) -> str:
-    with pytest.raises(error) as info:
-        call()
-    msg = str(info.value)
-    assert "\n" not in msg and len(msg) < 500, msg
-    for f in fields:
-        assert f in msg, msg
-    return msg
+_one_line = one_line_error
 
 
 # ------------------------------------------------------------------------------ CSV rows
