@@ -640,6 +640,7 @@ CLI_RUN = [
     ("rate text", ["--connect", URL, "--rate", "fast"], "--rate"),
     ("T 0", ["--connect", URL, "--T", "0"], "--T"),
     ("T shorter than a period", ["--connect", URL, "--rate", "20", "--T", "0.01"], "--T"),
+    ("T of too many samples", ["--connect", URL, "--rate", "20", "--T", "1e12"], "--T 1e+12 s at --rate 20 Hz is 2e+13 samples"),
     ("watchdog 0", ["--connect", URL, "--watchdog", "0"], "--watchdog"),
     ("max-age 0", ["--connect", URL, "--max-age", "0"], "--max-age"),
     ("library without c", ["--connect", URL, "--controller", "velocity", "--library", "{file}"], "--library"),

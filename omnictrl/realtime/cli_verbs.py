@@ -301,7 +301,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     K = round(T / period)
     if K < 1:
         raise ConfigError.field("--T", T, f"at least one period (--rate {args.rate:g} Hz: {period:g} s)")
-    V.sample_count("--T * --rate", T, period, limit=100 * V.MAX_SAMPLES)  # memory is bounded (--keep); the CSV takes about 0.2 kB a sample
+    limit = 100 * V.MAX_SAMPLES  # memory is bounded (--keep); closed_loop.csv takes about 0.2 kB a sample
+    if T / period > limit:
+        raise ConfigError(
+            f"--T {T:g} s at --rate {args.rate:g} Hz is {T / period:.3g} samples: must be at most {limit:.3g} "
+            f"(shorten --T or lower --rate; closed_loop.csv takes about 0.2 kB a sample)"
+        )
     if abs(K * period - T) > 1e-9 * T:
         print(f"omnictrl: note: --T {T:g} s rounded to {K * period:g} s, a whole number of periods (--rate {args.rate:g} Hz)", file=sys.stderr)
     T = K * period
