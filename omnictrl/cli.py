@@ -132,13 +132,10 @@ def _swappable_out(out: object) -> Path:
     """``--out`` checked as :func:`omnictrl.validation.output_dir` does, and refused when it is the
     working folder or holds it: a verb's results are swapped in whole (:func:`_published`), and
     such a folder cannot be replaced, so a kill while writing in place would lose the earlier run."""
+    from .fileio import holds_working_folder
+
     path = V.output_dir("--out", out)
-    try:
-        cwd = Path(os.path.realpath(os.getcwd()))
-    except OSError:
-        return path
-    real = Path(os.path.realpath(path))
-    if cwd == real or real in cwd.parents:
+    if holds_working_folder(path):
         raise ConfigError.field(
             "--out", str(out), "a folder that is not the working folder and does not hold it, e.g. --out out/results "
             "(the results are swapped in whole when complete, which such a folder does not allow)"
@@ -150,17 +147,25 @@ def _swappable_out(out: object) -> Path:
 _FLAG_OF = {"phase_margin": "--phase-margin", "bandwidth": "--bandwidth", "dt": "--dt", "delay": "--delay"}
 
 
+def _with_flags(call: Callable, flags: dict[str, str]):
+    """``call()``, a ConfigError it raises reworded to name the command line's flags: the
+    library's ``name = value: must be ...`` becomes ``--flag value: must be ...`` (and
+    ``name = None: must be`` becomes ``--flag must be given:``)."""
+    try:
+        return call()
+    except ConfigError as exc:
+        text = str(exc)
+        for name, flag in flags.items():
+            text = re.sub(rf"(?<![\w.\[]){name} = None: must be ", f"{flag} must be given: ", text)
+            text = re.sub(rf"(?<![\w.\[]){name} = ", f"{flag} ", text)
+        raise ConfigError(text) from None
+
+
 def _design_pi(robot, bandwidth: float, phase_margin: float, **kw):
     """:func:`omnictrl.tuning.design_pi`, its refusals naming the command line's flags."""
     from .tuning import design_pi
 
-    try:
-        return design_pi(robot, bandwidth, phase_margin, **kw)
-    except ConfigError as exc:
-        text = str(exc)
-        for name, flag in _FLAG_OF.items():
-            text = re.sub(rf"\b{name} = ", f"{flag} ", text)
-        raise ConfigError(text) from None
+    return _with_flags(lambda: design_pi(robot, bandwidth, phase_margin, **kw), _FLAG_OF)
 
 
 def _checked(check: Callable, convert: Callable = float, **kw):
@@ -931,14 +936,7 @@ _LOG_FLAGS = {"counts_per_rev": "--counts-per-rev", "columns": "--columns", "dt"
 
 def _read_log(Log, path: str, read: dict):
     """``Log.from_csv(path, **read)``, its refusals naming the command line's flags."""
-    try:
-        return Log.from_csv(path, **read)
-    except ConfigError as exc:
-        text = str(exc)
-        for name, flag in _LOG_FLAGS.items():
-            text = re.sub(rf"(?<![\w.\[]){name} = None: must be ", f"{flag} must be given: ", text)
-            text = re.sub(rf"(?<![\w.\[]){name} = ", f"{flag} ", text)
-        raise ConfigError(text) from None
+    return _with_flags(lambda: Log.from_csv(path, **read), _LOG_FLAGS)
 
 
 def cmd_identify(args: argparse.Namespace) -> int:

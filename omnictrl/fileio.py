@@ -383,15 +383,21 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(b))
 
 
+def holds_working_folder(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is the working folder or holds it (symbolic links resolved)."""
+    try:
+        cwd = Path(os.path.realpath(os.getcwd()))
+    except OSError:
+        return False
+    real = Path(os.path.realpath(path))
+    return cwd == real or real in cwd.parents
+
+
 def _in_place_reason(real: Path) -> str | None:
     """Why the folder ``real`` cannot be replaced by a renamed one, or None."""
     if not real.exists():
         return None
-    try:
-        cwd = Path(os.path.realpath(os.getcwd()))
-    except OSError:
-        cwd = None
-    if cwd is not None and (cwd == real or real in cwd.parents):
+    if holds_working_folder(real):
         return "it is the working folder or holds it"
     if os.path.ismount(real):
         return "it is a mount point"

@@ -414,8 +414,7 @@ def test_histogram_percentiles_within_documented_accuracy():
         plant.join(timeout=5.0)
     rt = res.realtime
     assert not rt.windowed and rt.samples == rt.jitter.size == round(RATE)
-    if rt.whole is None:
-        pytest.skip("no histogram statistics for an unwindowed run")
+    assert rt.whole is not None  # the docs: the whole run's statistics are kept whatever keep is
     for key in ("jitter", "compute", "cycle", "age"):
         a = np.asarray(getattr(rt, key), dtype=float)
         p50, p99, mx = rt.whole[key]

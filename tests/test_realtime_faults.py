@@ -232,10 +232,11 @@ def test_forged_commands_are_dropped_and_later_ones_still_applied():
         np.testing.assert_allclose(applied, [0.1, -0.1, 0.05])
         # A hello after commands starts a new session (it was silently ignored).
         sock.sendto(P.encode_hello(5, time.monotonic(), np.zeros(6)), addr)
-        time.sleep(0.2)
+        end = time.monotonic() + 3.0
+        while srv.stats.restarts == 0 and time.monotonic() < end:  # until the server has taken it
+            time.sleep(0.005)
     finally:
         sock.sendto(P.encode(P.BYE, 6, time.monotonic()), addr)
-        time.sleep(0.1)
         sock.close()
         srv.stop()
         th.join(10)
