@@ -80,6 +80,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="family seed (default 0)")
     ap.add_argument("--T", type=float, default=20.0, help="run length in s (default 20)")
     ap.add_argument("--wheel-scale", choices=("per-wheel", "off"), default="per-wheel", help="EKF estimate_wheel_scale")
+    ap.add_argument("--rigid-encoders", action="store_true",
+                    help="the EKF without the creep and wheel-rate noise of the project's robustness runs (its configuration before issue 20's encoder model)")
     ap.add_argument("--corner", action="store_true", help="also run the family's worst corner (mu 0.3, mass x0.8, s0 50 mm/s, J x1.3)")
     ap.add_argument("--no-baseline", action="store_true", help="skip the baseline row: the project's own RigidPlant (nominal) in the same loop")
     ap.add_argument("--json", type=Path, default=None, help="write every run as JSON here")
@@ -87,8 +89,11 @@ def main(argv=None) -> int:
     if a.members < 1:
         ap.error("--members must be >= 1")
     ws = False if a.wheel_scale == "off" else a.wheel_scale
+    # The project's robustness configuration (omnictrl.robustness.make_estimator), not tuned on this plant.
+    ekf_options = {} if a.rigid_encoders else {"estimate_slip_compliance": "common", "wheel_rate_noise": "adaptive"}
     print(f"machine: {machine_line()}")
-    print(f"family seed {a.seed}, {a.members} members, T = {a.T:g} s, tracking RMSE after {SETTLE:g} s, EKF wheel scale {a.wheel_scale}", flush=True)
+    print(f"family seed {a.seed}, {a.members} members, T = {a.T:g} s, tracking RMSE after {SETTLE:g} s, EKF wheel scale {a.wheel_scale}"
+          + (", rigid encoder model" if a.rigid_encoders else ", creep and adaptive wheel-rate noise"), flush=True)
     t_start = time.perf_counter()
     rows, runs = [], []
     cases = [(str(k), family_member(k, a.seed)) for k in range(a.members)]
@@ -102,7 +107,7 @@ def main(argv=None) -> int:
             for pipe in ("truth", "ekf"):
                 plant = oc.RigidPlant(oc.RobotParams()) if mem is None else member_plant(mem)
                 seed = 1000 + (int(k) if k.isdigit() else 999)
-                r = run_loop(plant, pipe, P, a.T, seed=seed, wheel_scale=ws)
+                r = run_loop(plant, pipe, P, a.T, seed=seed, wheel_scale=ws, ekf_options=ekf_options)
                 r.pop("result", None)
                 r.update(member=k, **{f"m_{key}": v for key, v in (mem or {}).items()})
                 pair[pipe] = r

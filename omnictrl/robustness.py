@@ -11,7 +11,7 @@ NEES, the fallbacks and faults of the loop and the estimator's events, or what t
 the demo runs a few and plots the spread (:func:`omnictrl.plotting.plot_family_spread`).
 
 Pipelines: ``"truth"`` (the controller sees the true state), ``"ekf"`` (with
-``estimate_wheel_scale="per-wheel"``), ``"mhe"``, ``"odometry"``, on encoders (2048 counts/rev), a gyro and a 10 Hz pose fix of 2 mm / 5 mrad,
+``estimate_wheel_scale="per-wheel"``, ``estimate_slip_compliance="common"``, ``wheel_rate_noise="adaptive"``), ``"mhe"``, ``"odometry"``, on encoders (2048 counts/rev), a gyro and a 10 Hz pose fix of 2 mm / 5 mrad,
 50 ms late (:func:`default_sensors`). Controllers: ``"rti"`` (RTI NMPC, N = 20, dt = 50 ms),
 ``"rti-of"`` (the same, offset-free, gain 0.2), ``"vloop"`` (the wheel-velocity loop, 20 rad/s
 and 60 deg, 5 ms; its sensors at that rate). References (:data:`REFERENCES`): ``"lem20"`` and
@@ -90,9 +90,12 @@ def make_estimator(name: str, robot, dt: float, seed: int | None = None):
         return None
     suite = default_sensors(dt, seed)
     if name == "ekf":
-        # A real robot's wheels are not exactly the nominal radius: the EKF estimates each
-        # wheel's scale (off by default, see omnictrl.EKF).
-        return oc.EKF(robot, suite, dt, estimate_wheel_scale="per-wheel")
+        # A real robot's wheels are not exactly the nominal radius, a loaded contact creeps and
+        # wheels with few rollers roll unevenly: the EKF estimates each wheel's scale, the
+        # contacts' slip compliance and the wheel-rate noise (all off by default, see
+        # omnictrl.EKF; docs/robustness.rst has the measurements behind the choice).
+        return oc.EKF(robot, suite, dt, estimate_wheel_scale="per-wheel", estimate_slip_compliance="common",
+                      wheel_rate_noise="adaptive")
     return {"mhe": oc.MHE, "odometry": oc.Odometry}[name](robot, suite, dt)
 
 

@@ -266,11 +266,12 @@ def member_plant(member: dict, nominal: RobotParams | None = None) -> SlipPlant:
 
 
 # ============================================================================ the loop
-def make_loop(pipeline: str, seed: int, *, wheel_scale: str | bool = "per-wheel"):
+def make_loop(pipeline: str, seed: int, *, wheel_scale: str | bool = "per-wheel", ekf_options: dict | None = None):
     """``(controller, estimator)`` on the *nominal* model: the offset-free RTI NMPC of the
     brief and, for ``"ekf"``, an EKF on encoders (2048), a gyro and a 10 Hz pose fix of
     2 mm / 5 mrad arriving 50 ms late (``estimate_wheel_scale="per-wheel"``, as the project's
-    own robustness runs, ``omnictrl.robustness.make_estimator``); ``"truth"``: no estimator."""
+    own robustness runs, ``omnictrl.robustness.make_estimator``; ``ekf_options``: more EKF
+    keywords); ``"truth"``: no estimator."""
     robot = oc.OmniRobot(oc.RobotParams())
     ctrl = oc.NMPC(robot, horizon=20, dt=DT, backend="rti", options=oc.MPCOptions(offset_free=0.2))
     if pipeline == "truth":
@@ -278,7 +279,7 @@ def make_loop(pipeline: str, seed: int, *, wheel_scale: str | bool = "per-wheel"
     if pipeline != "ekf":
         raise ValueError(pipeline)
     suite = oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10, std=(2e-3, 2e-3, 5e-3), latency=0.05)], DT, seed=seed)
-    return ctrl, oc.EKF(robot, suite, DT, estimate_wheel_scale=wheel_scale)
+    return ctrl, oc.EKF(robot, suite, DT, estimate_wheel_scale=wheel_scale, **(ekf_options or {}))
 
 
 def estimation_bound(res, fix_period: float = 0.1, latency: float = 0.05, fix_std: float = 2e-3) -> float:
@@ -295,7 +296,8 @@ def estimation_bound(res, fix_period: float = 0.1, latency: float = 0.05, fix_st
     return float(v * (fix_period + latency) + 3.0 * math.sqrt(2.0) * fix_std)
 
 
-def run_loop(plant, pipeline: str, period: float, T: float, seed: int = 0, *, wheel_scale: str | bool = "per-wheel") -> dict:
+def run_loop(plant, pipeline: str, period: float, T: float, seed: int = 0, *, wheel_scale: str | bool = "per-wheel",
+             ekf_options: dict | None = None) -> dict:
     """One loop from rest on ``plant`` (a :class:`SlipPlant`, or any plant as a baseline)
     against ``Lemniscate(amplitude=1, period=period)``; never raises (what the run raised is
     ``"raised"``). Returns plain numbers (and the ``ClosedLoopResult`` under ``"result"``)."""
@@ -313,7 +315,7 @@ def run_loop(plant, pipeline: str, period: float, T: float, seed: int = 0, *, wh
         slipmax[0] = max(slipmax[0], float(np.abs(plant.slip).max()))
 
     try:
-        ctrl, est = make_loop(pipeline, seed, wheel_scale=wheel_scale)
+        ctrl, est = make_loop(pipeline, seed, wheel_scale=wheel_scale, ekf_options=ekf_options)
         ref = oc.Lemniscate(amplitude=1.0, period=period)
         t0 = time.perf_counter()
         res = oc.closed_loop(plant, ctrl, ref, T, x0=np.zeros(6), estimator=est, progress=watch)

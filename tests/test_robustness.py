@@ -234,19 +234,21 @@ def test_the_8s_divergence_on_family_members(mujoco_available):
     torque delay, payload +9 % at 23 mm): before, the estimate ran 62 mm off; now it holds to
     a few millimetres. Member 29 (floor 0.30, 29 % less mass): its floor cannot carry this
     reference, the plant slides away and the estimate with it; before, the run ended with a
-    ConfigError raised from inside closed_loop; now the unusable estimates are counted faults
-    that brake within the torque limit, and the run completes."""
+    ConfigError raised from inside closed_loop; now the run completes, every command within the
+    torque limit, and any unusable estimate is a counted fault (with the rigid encoder model
+    there were some; with the creep and rate-noise model the estimate stays usable, if wrong,
+    and there are none: the fault path itself is checked exactly above)."""
     from omnictrl.robustness import family_run
 
     fam = PlantFamily(seed=0)
     run = family_run(fam, 8, "ekf", "rti-of", "lem8")
     assert run.raised is None and run.est_max < 0.025, run
     run, res = family_run(fam, 29, "ekf", "rti-of", "lem8", keep=True)
-    assert run.raised is None and res is not None and run.faults > 0
+    assert run.raised is None and res is not None and run.diverged
     status = np.array(res.status)
     assert run.faults == int(np.sum(status == "fault")) == res.summary()["fault samples (estimate or controller)"]
     tmax = fam.nominal.limits.tau_max
-    assert np.all(np.abs(res.commanded[status == "fault"]) <= tmax + 1e-9)
+    assert np.all(np.isfinite(res.commanded)) and np.all(np.abs(res.commanded) <= tmax + 1e-9)
 
 
 def test_the_slip_statistic_is_the_weighted_least_squares_residual():
