@@ -11,7 +11,7 @@ NEES, the fallbacks and faults of the loop and the estimator's events, or what t
 the demo runs a few and plots the spread (:func:`omnictrl.plotting.plot_family_spread`).
 
 Pipelines: ``"truth"`` (the controller sees the true state), ``"ekf"`` (with
-``estimate_wheel_scale="per-wheel"``, ``estimate_slip_compliance="common"``, ``wheel_rate_noise="adaptive"``), ``"mhe"``, ``"odometry"``, on encoders (2048 counts/rev), a gyro and a 10 Hz pose fix of 2 mm / 5 mrad,
+``estimate_wheel_scale="per-wheel"``, ``estimate_slip_compliance="common"``, ``wheel_rate_noise="adaptive"``), ``"mhe"`` (the same encoder model, and ``slip_threshold=4``), ``"odometry"``, on encoders (2048 counts/rev), a gyro and a 10 Hz pose fix of 2 mm / 5 mrad,
 50 ms late (:func:`default_sensors`). Controllers: ``"rti"`` (RTI NMPC, N = 20, dt = 50 ms),
 ``"rti-of"`` (the same, offset-free, gain 0.2), ``"vloop"`` (the wheel-velocity loop, 20 rad/s
 and 60 deg, 5 ms; its sensors at that rate). References (:data:`REFERENCES`): ``"lem20"`` and
@@ -96,7 +96,12 @@ def make_estimator(name: str, robot, dt: float, seed: int | None = None):
         # omnictrl.EKF; docs/robustness.rst has the measurements behind the choice).
         return oc.EKF(robot, suite, dt, estimate_wheel_scale="per-wheel", estimate_slip_compliance="common",
                       wheel_rate_noise="adaptive")
-    return {"mhe": oc.MHE, "odometry": oc.Odometry}[name](robot, suite, dt)
+    if name == "mhe":
+        # The EKF's encoder model in the window: scales, creep, adaptive rate noise and the slip
+        # bound (all off by default, see omnictrl.MHE).
+        return oc.MHE(robot, suite, dt, estimate_wheel_scale="per-wheel", estimate_slip_compliance="common", wheel_rate_noise="adaptive",
+                      slip_threshold=4.0)
+    return oc.Odometry(robot, suite, dt)
 
 
 @dataclass

@@ -35,12 +35,12 @@ def _suite(seed=0):
     return SensorSuite([Encoders(2048), Gyro(), PoseFix(rate=10.0, std=(2e-3, 2e-3, 5e-3), latency=0.05)], DT, seed=seed)
 
 
-def _ekf_run(robot, *, T=3.0, start=None, corrupt=None, seed=0, **kw):
-    """The EKF on the rigid plant along the 8 s lemniscate (feed-forward torques); ``start``
-    offsets the filter's initial state, ``corrupt(k, t, ms)`` edits the readings. Returns the
-    time, the position error norm and the filter."""
+def _ekf_run(robot, *, T=3.0, start=None, corrupt=None, seed=0, cls=EKF, **kw):
+    """The EKF (or ``cls``, e.g. the MHE) on the rigid plant along the 8 s lemniscate
+    (feed-forward torques); ``start`` offsets the filter's initial state, ``corrupt(k, t, ms)``
+    edits the readings. Returns the time, the position error norm and the filter."""
     suite = _suite(seed)
-    ekf = EKF(robot, suite, DT, **kw)
+    ekf = cls(robot, suite, DT, **kw)
     K = int(round(T / DT))
     U = oc.inverse_torques(robot, REF, (np.arange(K) + 0.5) * DT)
     plant = RigidPlant(robot)
@@ -137,6 +137,52 @@ def test_slip_on_one_wheel_is_detected_and_bounded(wheels):
     assert ekf.slips >= 20 and "slip" in events
     assert ekf0.slips == 0
     assert err.max() < 0.01 and err0.max() > 3 * err.max(), (err.max(), err0.max())
+
+
+@pytest.mark.parametrize("wheels", [3, 4])
+def test_mhe_slip_on_one_wheel_is_bounded_in_the_window_and_the_arrival(wheels):
+    """The same slipping wheel under the MHE with ``slip_threshold=4``: the 30 slipping readings
+    are flagged, the wheel's angle noise over those intervals lets the count re-anchor it, and
+    the arrival filter takes that noise along when the intervals leave the window, so the
+    estimate stays within 1 cm; the rigid window (no slip bound) runs 13-23 cm off."""
+    def corrupt_factory():
+        state = {"extra": 0.0}
+        res = 2 * np.pi / 2048
+
+        def corrupt(k, t, ms):
+            if 100 <= k < 130:
+                state["extra"] += 20.0 * DT
+            out = []
+            for m in ms:
+                if m.kind == "encoders" and state["extra"]:
+                    v = np.array(m.value, dtype=np.int64)
+                    v[0] += int(round(state["extra"] / res))
+                    m = Measurement(m.t_taken, m.t_arrived, m.kind, v)
+                out.append(m)
+            return out
+        return corrupt
+
+    robot = oc.OmniRobot() if wheels == 3 else oc.OmniRobot(oc.RobotParams.four_wheel())
+    _, err, mhe, _ = _ekf_run(robot, corrupt=corrupt_factory(), cls=oc.MHE, slip_threshold=4.0)
+    _, err0, mhe0, _ = _ekf_run(robot, corrupt=corrupt_factory(), cls=oc.MHE)
+    assert mhe.slips == 30 and mhe0.slips == 0
+    assert err.max() < 0.01 and err0.max() > 0.1, (err.max(), err0.max())
+    # No false slip on the rigid plant.
+    _, err1, mhe1, _ = _ekf_run(robot, T=4.0, cls=oc.MHE, slip_threshold=4.0)
+    assert mhe1.slips == 0 and err1.max() < 0.005
+
+
+def test_mhe_gate_lockout_is_broken(robot):
+    """The MHE started 0.3 m and 0.5 m/s off: its pose fixes are gated out as outliers, five in
+    a row; the next is placed past the gate with the arrival re-opened (counted in ``forced``),
+    and the estimate is within 5 mm after 1 s. With no recovery (``max_rejections`` huge) every
+    fix is gated out and it stays tens of centimetres off."""
+    start = [0.3, 0.0, 0.0, 0.5, 0.0, 0.0]
+    t, err, mhe, _ = _ekf_run(robot, start=start, cls=oc.MHE)
+    assert err[0] > 0.25 and mhe.forced >= 1
+    assert err[t >= 1.0].max() < 0.005, err[t >= 1.0].max()
+    t, err0, mhe0, _ = _ekf_run(robot, start=start, cls=oc.MHE, max_rejections=10**9)
+    assert mhe0.forced == 0 and mhe0.rejected["pose"] > 20 and err0[t >= 1.0].min() > 0.1, (mhe0.rejected, err0[t >= 1.0].min())
 
 
 def test_no_false_slip_on_the_rigid_plant(robot):

@@ -52,7 +52,7 @@ from ..errors import ConfigError
 from ..model import OmniRobot
 from .base import Estimate
 
-__all__ = ["EKF", "check_measurements", "wrap_angle"]
+__all__ = ["EKF", "RateNoiseEstimate", "check_measurements", "wrap_angle"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +71,38 @@ _INF = math.inf
 #: Memory (s) of the adaptive wheel-rate noise's averages, and its cap (relative).
 _RATE_MEMORY = 1.0
 _RATE_CAP = 0.1
+
+
+class RateNoiseEstimate:
+    """The adaptive wheel-rate noise (``wheel_rate_noise="adaptive"`` of the EKF and the MHE):
+    the relative variance ``j2`` of a white error of each wheel's rate, from the kinematic
+    residual of the encoder readings.
+
+    The residual ``v`` of one reading (what no body twist and the gyro explain,
+    :meth:`EKF.kinematic_residual`) has the expected square ``tr(Sv)``, of which
+    ``j2 * sum_i rates_i^2 |C_i|^2`` is the rate noise; ``j2`` is the ratio of their moments,
+    each averaged over the last ``memory`` seconds, and capped at ``cap`` squared. The
+    residual leaves out the dynamics, so an estimator whose own velocity is off does not read
+    its error as noise."""
+
+    __slots__ = ("memory", "cap", "num", "den")
+
+    def __init__(self, memory: float = _RATE_MEMORY, cap: float = _RATE_CAP) -> None:
+        self.memory, self.cap = float(memory), float(cap)
+        self.num = self.den = 0.0
+
+    def reset(self) -> None:
+        self.num = self.den = 0.0
+
+    def update(self, v: np.ndarray, Sv: np.ndarray, Cw: np.ndarray, rates: np.ndarray, j2: float, span: float) -> float:
+        """Fold one reading in (``Sv`` computed with the level ``j2`` in use, ``span`` its
+        time span in s); returns the new ``j2``."""
+        w = float(np.sum(rates**2 * np.sum(Cw * Cw, axis=1)))
+        num = float(v @ v) - (float(np.trace(Sv)) - j2 * w)
+        a = min(1.0, span / self.memory)
+        self.num += a * (num - self.num)
+        self.den += a * (w - self.den)
+        return min(max(self.num / self.den, 0.0), self.cap**2) if self.den > 0.0 else 0.0
 _F64, _I64 = np.dtype(np.float64), np.dtype(np.int64)
 
 
@@ -565,7 +597,7 @@ class EKF:
         # measurements of a step, after its prediction, in the usual case.
         self._common = tuple(s.kind for s in sensors.sensors if s.latency == 0.0 and sensors.period(s.kind) <= self.dt * (1 + 1e-9))
         self._build()
-        self._rate_num = self._rate_den = 0.0
+        self._rate_est = RateNoiseEstimate()
         self._t0 = 0.0
         self._k: int | None = None
         self._zero_counters()
@@ -798,7 +830,7 @@ class EKF:
             z[self.index["theta"]] = V.vector("wheel_angles", wheel_angles, self.nu, unit="rad")
         self._z, self._P, self._k = z, P, 0
         self._buf: deque[_Step] = deque([_Step(0, None, z, P, [], z, P)], maxlen=self.buffer_steps + 1)
-        self._rate_num = self._rate_den = 0.0
+        self._rate_est.reset()
         self._rate_var[0] = self._j2_fixed
         self._zero_counters()
 
@@ -1170,18 +1202,25 @@ class EKF:
         return kind, out
 
     def _adapt_rate_noise(self, v: np.ndarray, Sv: np.ndarray, Cw: np.ndarray, rates: np.ndarray, j2: float, span: float) -> None:
-        """One reading's update of the adaptive wheel-rate noise (``wheel_rate_noise="adaptive"``):
-        the kinematic residual ``v`` (what no body twist and the gyro explain) has the expected
-        square ``tr(Sv)``, of which ``j2 * sum_i rates_i^2 |C_i|^2`` is the rate noise; ``j2`` is
-        their ratio of moments, averaged over the last :data:`_RATE_MEMORY` seconds and capped at
-        :data:`_RATE_CAP` squared. The residual leaves out the dynamics, so a filter whose own
-        velocity is off does not read its error as noise."""
-        w = float(np.sum(rates**2 * np.sum(Cw * Cw, axis=1)))
-        num = float(v @ v) - (float(np.trace(Sv)) - j2 * w)
-        a = min(1.0, span / _RATE_MEMORY)
-        self._rate_num += a * (num - self._rate_num)
-        self._rate_den += a * (w - self._rate_den)
-        self._rate_var[0] = min(max(self._rate_num / self._rate_den, 0.0), _RATE_CAP**2) if self._rate_den > 0.0 else 0.0
+        """One reading's update of the adaptive wheel-rate noise (see :class:`RateNoiseEstimate`)."""
+        self._rate_var[0] = self._rate_est.update(v, Sv, Cw, rates, j2, span)
+
+    def kinematic_residual(self, rates: np.ndarray, rate_var: np.ndarray, yaw_rate: float | None = None, yaw_var: float = 0.0):
+        """What no body twist explains in the wheel rates ``rates`` (rad/s, ``nu`` values, of
+        variances ``rate_var``) and the gyro's yaw rate (rad/s, bias removed; None: none):
+        ``(v, Sv, Cw)``, the residual ``v = C^T [rates, yaw_rate]`` on a basis ``C`` of the left
+        null space of the twist rows (as the slip test), its covariance and ``C``'s wheel rows.
+        Empty when the reading has no redundancy (three wheels, no gyro)."""
+        n = self.nu
+        C = self._slip_null[yaw_rate is not None]
+        Cw = C[:n]
+        v = Cw.T @ rates
+        Sv = (Cw.T * rate_var) @ Cw
+        if yaw_rate is not None:
+            cg = C[n]
+            v = v + cg * yaw_rate
+            Sv = Sv + np.outer(cg, cg) * yaw_var
+        return v, Sv, Cw
 
     def _prepared(self, m: S.Measurement) -> tuple[str, np.ndarray]:
         """A checked measurement in the model's units (the encoders' mid-bin angles, as

@@ -13,15 +13,16 @@ present) and, at every update, solves
     \\underline z \\le z_k \\le \\bar z_{\\max}
 
 over the same augmented state as :class:`~omnictrl.estimation.EKF`
-(``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n]``), whose prediction and
+(``z = [X, Y, phi, Xdot, Ydot, phidot, theta_1..theta_n, b, d_1..d_n, s, c]``, the wheel
+scales ``s`` and the slip compliance ``c`` when asked for), whose prediction and
 measurement Functions it reuses (it builds one EKF and takes them from it: one model, one
 set of noise figures). ``m_{k,s}`` is a 0/1 mask parameter per node and sensor kind, so the
 NLP has one fixed structure whatever arrives; a late pose fix is placed at the node where it
 was *taken*, so its latency is handled exactly by the window.
 
-The process noise ``w_k = [w_tau, w_b, w_d]`` is the EKF's: a wheel-torque noise (N m) the
-plant receives on top of ``u + d``, and the random-walk steps of the gyro bias (rad/s) and of
-the torque disturbance (N m).
+The process noise ``w_k = [w_tau, w_b, w_d, w_s, w_c]`` is the EKF's: a wheel-torque noise
+(N m) the plant receives on top of ``u + d``, and the random-walk steps of the gyro bias
+(rad/s), the torque disturbance (N m), the wheel scales and the slip compliance.
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from ..errors import ConfigError
 from ..model import OmniRobot
 from ..ocp import StagewiseNLP
 from .base import Estimate
-from .ekf import EKF, check_measurements, wrap_angle
+from .ekf import EKF, RateNoiseEstimate, check_measurements, wrap_angle
 
 __all__ = ["MHE", "MHESolver", "ArrivalUpdate"]
 
@@ -117,6 +118,25 @@ class MHE:
         Random-walk intensity of ``d`` (N m/sqrt(s)).
     disturbance_std : float
         Initial standard deviation of ``d`` (N m).
+    estimate_wheel_scale : bool or {"common", "per-wheel"}
+        Carry the wheels' kinematic scale errors in the window, as the EKF's (default False).
+    estimate_slip_compliance : bool or {"common", "per-wheel"}
+        Carry the contacts' slip compliance in the window, as the EKF's (default False).
+    wheel_rate_noise : float or "adaptive"
+        As the EKF's (default 0: none): each interval gets a noise on the wheel angles,
+        ``w_theta``, of standard deviation ``wheel_rate_noise |w_i| dt`` (its weight a
+        parameter per node, from the window's wheel speeds), so uneven wheels do not drag the
+        velocity with them. ``"adaptive"``: the level comes from the encoders' kinematic
+        residual (:class:`~omnictrl.estimation.ekf.RateNoiseEstimate`); it needs a redundant
+        reading (four wheels, or a gyro). The arrival filter predicts without it.
+    slip_threshold : float or None
+        Slip bound, in standard deviations, as the EKF's (default None: none): an encoder
+        reading whose wheel rates and the gyro are no one body twist beyond this (the
+        equivalent chi-square quantile) is a slip, and each wheel whose rate misses the
+        least-squares twist by more than this many standard deviations gets, over that
+        interval, an angle noise as large as its miss: the count re-anchors the angle instead
+        of dragging the velocity (a Huber-like bounded influence). It needs a redundant
+        reading (four wheels, or a gyro).
     P0 : array_like or None
         Initial covariance, ``(6, 6)`` or the full augmented one (see :class:`EKF`).
     max_speed : float
@@ -137,6 +157,14 @@ class MHE:
         NIS against the prior exceeds the ``gate`` quantile of chi-square (its size as degrees
         of freedom) is left out of the window (masked), counted in :attr:`rejected` and named
         in ``Estimate.rejected``. ``None``: no gating.
+    gate_kinds : sequence of str
+        The kinds gated (default the pose fix alone, as the EKF's: gating the encoders and the
+        gyro, which have no outliers, locked the window out of its best data on a plant with
+        uneven wheels: 302 of 400 encoder readings rejected and the estimate metres off).
+    max_rejections : int
+        After this many consecutive rejections of one kind (default 5), the next measurement
+        of that kind is placed past the gate and the arrival covariance re-opened by its
+        residual (a *recovery*, counted in :attr:`forced`): no gate lock-out.
     arrival : {"filtered", "smoothed"} or ArrivalUpdate
         How the arrival cost moves on with the window (see :class:`ArrivalUpdate`).
     assume_no_latency : bool
@@ -207,6 +235,10 @@ class MHE:
         process_noise: float = 0.02,
         disturbance_noise: float = 0.05,
         disturbance_std: float = 0.1,
+        estimate_wheel_scale: bool | str = False,
+        estimate_slip_compliance: bool | str = False,
+        wheel_rate_noise: float | str = 0.0,
+        slip_threshold: float | None = None,
         P0: object = None,
         max_speed: float = 10.0,
         max_yaw_rate: float = 50.0,
@@ -215,6 +247,8 @@ class MHE:
         max_solve_time: float = 0.1,
         tol: float = 1e-6,
         gate: float | None = 0.999,
+        gate_kinds: Sequence[str] = ("pose",),
+        max_rejections: int = 5,
         arrival: str | ArrivalUpdate = ArrivalUpdate.FILTERED,
         assume_no_latency: bool = False,
         compiled: bool = False,
@@ -231,8 +265,20 @@ class MHE:
         self.tol = V.positive("tol", tol)
         self.arrival = V.choice("arrival", arrival, ArrivalUpdate)
         self.gate = None if gate is None else V.in_range("gate", gate, 0.0, 1.0, lo_open=True, hi_open=True)
+        if isinstance(gate_kinds, (str, bytes)) or not isinstance(gate_kinds, Sequence):
+            raise ConfigError.field("gate_kinds", V.shown(gate_kinds), "a sequence of kinds among 'encoders', 'gyro', 'pose'")
+        self.gate_kinds = tuple(V.choice("gate_kinds", k, list(_KINDS)) for k in gate_kinds)
+        self.max_rejections = V.integer("max_rejections", max_rejections, minimum=1)
         self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
         self.compiled = V.flag("compiled", compiled)
+        if isinstance(wheel_rate_noise, str) and wheel_rate_noise == "adaptive":
+            self.wheel_rate_noise: float | str = "adaptive"
+            j2 = 0.0
+        else:
+            self.wheel_rate_noise = V.in_range("wheel_rate_noise", wheel_rate_noise, 0.0, 1.0, unit="relative, or 'adaptive'")
+            j2 = float(self.wheel_rate_noise) ** 2
+        self._j2_fixed = j2
+        self.slip_threshold = None if slip_threshold is None else V.in_range("slip_threshold", slip_threshold, 1.0, 1e3, unit="standard deviations, or None")
         # One model, one set of noise figures: the EKF's (it validates robot, sensors and the rest).
         self._ekf = EKF(
             robot,
@@ -246,9 +292,10 @@ class MHE:
             gate=None,
             P0=P0,
             assume_no_latency=assume_no_latency,
-            # The MHE's window has no wheel-scale or slip model (yet): its EKF keeps the rigid
-            # no-slip encoders of the window's own cost.
-            estimate_wheel_scale=False,
+            # The window's encoder model: the rigid one, with the scales and the creep when asked
+            # for (the slip test and the adaptive rate noise are the EKF's own, not the window's).
+            estimate_wheel_scale=estimate_wheel_scale,
+            estimate_slip_compliance=estimate_slip_compliance,
             slip_threshold=None,
         )
         ekf = self._ekf
@@ -256,6 +303,18 @@ class MHE:
         self.process_noise = ekf.process_noise
         self.estimate_disturbance, self.estimate_gyro_bias = ekf.estimate_disturbance, ekf.estimate_gyro_bias
         self.nu, self.nz, self.index = ekf.nu, ekf.nz, ekf.index
+        self._adaptive = self.wheel_rate_noise == "adaptive"
+        self._rate_on = (self._adaptive or j2 > 0.0 or self.slip_threshold is not None) and ekf.encoders is not None
+        if self._adaptive and robot.nu <= 3 and ekf.gyro is None:
+            raise ConfigError.field("wheel_rate_noise", "adaptive", "a number here: the adaptive level needs a redundant reading (four wheels, or a gyro)")
+        if self.slip_threshold is not None and robot.nu <= 3 and ekf.gyro is None:
+            raise ConfigError.field("slip_threshold", self.slip_threshold, "None here: the slip test needs a redundant reading (four wheels, or a gyro)")
+        #: Slips found (encoder readings whose wheels are no one twist with the gyro) since the reset.
+        self.slips = 0
+        self._rate_est = RateNoiseEstimate()
+        r = float(robot.params.r)
+        #: Wheel rates of a body twist [vx, vy, omega] (rad/s).
+        self._twist_rows = np.asarray(robot.params.A, dtype=float).T / r
         lat = max([s.latency for s in sensors.sensors] + [0.0])
         if not self.assume_no_latency and lat > self.horizon * self.dt + 1e-9:
             raise ConfigError.field("horizon", horizon, f"at least {math.ceil(lat / self.dt - 1e-9)} samples (the pose fix's latency {lat:g} s at dt = {self.dt:g} s)")
@@ -263,13 +322,13 @@ class MHE:
         self._H, self._c = {}, {}
         for k in ekf.measurement_kinds:
             self._H[k], self._c[k] = ekf.measurement_matrix(k)
-        self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items()}
+        self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items() if k in self.gate_kinds}
         self._build()
 
     # --- construction ------------------------------------------------------------------------
 
     def _noise_layout(self) -> None:
-        """The process noise per interval, ``w = [w_tau (n), w_b, w_d (n)]``, and its weights."""
+        """The process noise per interval, ``w = [w_tau (n), w_b, w_d (n), w_s, w_c]``, and its weights."""
         ekf, n, ix = self._ekf, self.nu, self.index
         var = [self.process_noise**2] * n
         E = []  # where each random-walk component enters the state
@@ -279,6 +338,15 @@ class MHE:
         if self.estimate_disturbance and ekf.disturbance_noise > 0:
             var += [ekf.disturbance_noise**2 * self.dt] * n
             E += list(range(ix["d"].start, ix["d"].stop))
+        for key, sigma in (("scale", ekf.wheel_scale_noise), ("compliance", ekf.slip_compliance_noise)):
+            if ix[key].stop > ix[key].start and sigma > 0:
+                var += [sigma**2 * self.dt] * (ix[key].stop - ix[key].start)
+                E += list(range(ix[key].start, ix[key].stop))
+        #: Where the wheel angles' noise sits in ``w`` (its weights are parameters), if any.
+        self._w_theta = slice(len(var), len(var) + (n if self._rate_on else 0))
+        if self._rate_on:
+            var += [1.0] * n  # placeholders: the weights are parameters
+            E += list(range(ix["theta"].start, ix["theta"].stop))
         self.nw = len(var)
         self._w_var = np.array(var)
         self._E = np.zeros((self.nz, self.nw))
@@ -310,10 +378,13 @@ class MHE:
         M = ca.SX.sym("mask", 3, N + 1)
         zbar = ca.SX.sym("zbar", nz)
         Wa = ca.SX.sym("Pa_inv", nz, nz)
-        nlp.parameters(ca.vec(U), ca.vec(Ye), ca.vec(Yg), ca.vec(Yp), ca.vec(M), zbar, ca.vec(Wa))
+        nt = n if self._rate_on else 0
+        TW = ca.SX.sym("theta_iw", nt, N)
+        nlp.parameters(ca.vec(U), ca.vec(Ye), ca.vec(Yg), ca.vec(Yp), ca.vec(M), zbar, ca.vec(Wa), ca.vec(TW))
         self._p_slices = {}
         o = 0
-        for name, size in (("u", n * N), ("enc", n * (N + 1)), ("gyro", N + 1), ("pose", 3 * (N + 1)), ("mask", 3 * (N + 1)), ("zbar", nz), ("Wa", nz * nz)):
+        for name, size in (("u", n * N), ("enc", n * (N + 1)), ("gyro", N + 1), ("pose", 3 * (N + 1)), ("mask", 3 * (N + 1)), ("zbar", nz), ("Wa", nz * nz),
+                           ("theta_iw", nt * N)):
             self._p_slices[name] = slice(o, o + size)
             o += size
         self._np = o
@@ -329,8 +400,13 @@ class MHE:
         e0 = Z[0] - zbar
         cost = ca.bilin(Wa, e0, e0)
         iw = 1.0 / self._w_var
+        wt = self._w_theta
+        keep = np.ones(nw)
+        keep[wt] = 0.0
         for k in range(N):
-            cost += ca.sum1(iw * W[k] ** 2)
+            cost += ca.sum1(keep * iw * W[k] ** 2)
+            if nt:
+                cost += ca.sum1(TW[:, k] * W[k][wt.start : wt.stop] ** 2)
         for k in range(N + 1):
             zk = Z[k]
             if Re is not None:
@@ -419,13 +495,21 @@ class MHE:
         Pp = 0.5 * (Pp + Pp.T)
         F, G = ekf.transition_jacobians(z, u)
         Q = ekf.process_covariance(z, u)
+        j2 = ca.SX.sym("j2")
+        if self._rate_on:
+            # The wheel angles' noise of the interval (the EKF's without it: its level is ours).
+            th = np.arange(nz)[self.index["theta"]]
+            ws = ca.vertsplit(self.robot.wheel_speeds(z[:6]))
+            Q = Q + ca.sparsify(ca.SX(ca.Sparsity.triplet(nz, nz, [int(i) for i in th], [int(i) for i in th]),
+                                      ca.vertcat(*[j2 * (self.dt * v) ** 2 for v in ws])))
         Pn = F @ Pp @ F.T + Q
         Pn = 0.5 * (Pn + Pn.T)
-        #: ``(P_prior, z, u, mask) -> (P_prior of the next node, P_post)`` of one node.
-        self._cov_node = ca.Function("mhe_cov_node", [P, z, u, m], [Pn, Pp], ["P", "z", "u", "m"], ["P_next", "P_post"])
+        #: ``(P_prior, z, u, mask, j2) -> (P_prior of the next node, P_post)`` of one node.
+        self._cov_node = ca.Function("mhe_cov_node", [P, z, u, m, j2], [Pn, Pp], ["P", "z", "u", "m", "j2"], ["P_next", "P_post"])
 
     def __repr__(self) -> str:
-        aug = [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance)) if on]
+        aug = [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance),
+                               ("wheel scale", self._ekf.estimate_wheel_scale), ("slip compliance", self._ekf.estimate_slip_compliance)) if on]
         return f"MHE(N={self.horizon}, nz={self.nz}{', + ' + ' + '.join(aug) if aug else ''}, dt={self.dt:g} s, solver={self.solver.value!r})"
 
     # --- the estimator protocol --------------------------------------------------------------
@@ -442,6 +526,7 @@ class MHE:
         self._Pa = self._ekf.covariance
         self._zbar = z0.copy()
         self._U = np.zeros((n, N + 1))  # column N: the torque held after the present
+        self._slipvar = np.zeros((n, N + 1))  # column k: the wheels' slip variance over interval k - 1 -> k (rad^2)
         self._Y = {"encoders": np.zeros((n, N + 1)), "gyro": np.zeros((1, N + 1)), "pose": np.zeros((3, N + 1))}
         self._M = np.zeros((3, N + 1))
         self._w = np.zeros(self._nlp.nw)
@@ -457,8 +542,15 @@ class MHE:
         self.projections = 0
         #: Measurements rejected by the gate, per kind, since the last reset.
         self.rejected: dict[str, int] = {k: 0 for k in self._R}
+        #: Recoveries from a gate lock-out (``max_rejections`` in a row), since the last reset.
+        self.forced = 0
+        self.slips = 0
+        self._streak = {k: 0 for k in self._R}
         self.solve_times: list[float] = []
         self.last_status = ""
+        self._j2 = self._j2_fixed
+        self._rate_est.reset()
+        self._enc_prev: tuple[float, np.ndarray] | None = None
         self._est = self._estimate(())
 
     @property
@@ -483,6 +575,8 @@ class MHE:
         if u is not None:
             self._advance(u)
         nnew = self._place(ms)
+        if self._adaptive or self.slip_threshold is not None:
+            self._check_encoders(ms)
         if u is None and not nnew:
             return self._est
         prior = self._w.copy()
@@ -509,6 +603,13 @@ class MHE:
                     if self._M[j, 0]:
                         za, Pa, _ = self._ekf.fuse(za, Pa, kind, self._Y[kind][:, 0])
                 self._zbar, Pa = self._ekf.predict(za, Pa, self._U[:, 0])
+                if self._rate_on:
+                    # The wheel angles' noise of the dropped interval (the rate noise and any
+                    # slip), which the arrival filter's own prediction leaves out.
+                    th = np.arange(self.nz)[self.index["theta"]]
+                    ws = self._wheel_speeds(za[:6])
+                    Pa = Pa.copy()
+                    Pa[th, th] += self._j2 * (ws * self.dt) ** 2 + self._slipvar[:, 1]
             else:
                 self._zbar = w[self._zb[1]].copy()
                 Pa = self._Pprior[1].copy()
@@ -521,6 +622,8 @@ class MHE:
             w[: w.size - nzw] = w[nzw:].copy()  # nodes 1..N and noises 1..N-1 move one stage down
             w[self._wb[N - 1]] = 0.0
             self._U[:, :-1] = self._U[:, 1:]
+            self._slipvar[:, :-1] = self._slipvar[:, 1:]
+            self._slipvar[:, -1] = 0.0
             for Y in self._Y.values():
                 Y[:, :-1] = Y[:, 1:]
                 Y[:, -1] = 0.0
@@ -535,6 +638,63 @@ class MHE:
             z = w[self._zb[j - 1]]
             w[self._zb[j]] = np.clip(np.asarray(self.step(z, u, np.zeros(self.nw))).ravel(), self._lbz, self._ubz)
         self._guess = w.copy()
+
+    def _check_encoders(self, ms: list[S.Measurement]) -> None:
+        """This update's encoder reading, as the EKF's slip test sees it: its count increments
+        since the last reading, with the gyro's reading of the same time (less the present
+        node's bias; scale and creep removed at the present node's estimates). Folded into the
+        adaptive wheel-rate noise, and, beyond ``slip_threshold``, a slip: each wheel whose rate
+        misses the least-squares twist by more than the threshold gets its miss as the angle
+        noise of the interval."""
+        ekf, ix = self._ekf, self.index
+        enc = next((m for m in ms if m.kind == "encoders"), None)
+        if enc is None:
+            return
+        t, y = float(enc.t_taken), ekf.encoders.angles(enc.value)
+        prev, self._enc_prev = self._enc_prev, (t, y)
+        if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
+            return
+        span = t - prev[0]
+        z = self._w[self._zb[self._k - self._start]]
+        rates = (y - prev[1]) / span
+        if ekf.estimate_slip_compliance:
+            tau = self._U[:, max(self._k - self._start - 1, 0)] + (z[ix["d"]] if self.estimate_disturbance else 0.0)
+            rates = rates - z[ix["compliance"]] * tau
+        if ekf.estimate_wheel_scale:
+            rates = rates / (1.0 + z[ix["scale"]])
+        var = 2.0 * ekf.encoders.angle_variance / span**2 + self._j2 * rates**2
+        g = next((m for m in ms if m.kind == "gyro" and abs(float(m.t_taken) - t) <= 0.5 * self.dt), None)
+        yaw = None if g is None else float(np.asarray(g.value).ravel()[0]) - (float(z[ix["bias"]][0]) if self.estimate_gyro_bias else 0.0)
+        if yaw is None and self.nu <= 3:
+            return
+        yaw_var = float(self._R["gyro"][0, 0]) if yaw is not None else 0.0
+        v, Sv, Cw = ekf.kinematic_residual(rates, var, yaw, yaw_var)
+        if self._adaptive:
+            self._j2 = self._rate_est.update(v, Sv, Cw, rates, self._j2, span)
+        if self.slip_threshold is None or v.size == 0:
+            return
+        q = float(v @ np.linalg.solve(Sv, v))
+        if q <= float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), v.size)):
+            return
+        # Each wheel's miss against the prior (the warm start's wheel speeds at the present
+        # node), as the EKF's innovation: the wheel that slipped, not all that the residual
+        # touches.
+        i = self._k - self._start
+        miss = rates - self._wheel_speeds(self._guess[self._zb[i]][:6])
+        big = np.abs(miss) > self.slip_threshold * np.sqrt(var)
+        if np.any(big):
+            self.slips += 1
+            self._slipvar[big, i] = np.maximum(self._slipvar[big, i], (miss[big] * span) ** 2)
+
+    def _wheel_speeds(self, x: np.ndarray) -> np.ndarray:
+        """The rigid model's wheel speeds (rad/s) of world state ``x``."""
+        c, sn = math.cos(x[2]), math.sin(x[2])
+        return self._twist_rows @ np.array([c * x[3] + sn * x[4], -sn * x[3] + c * x[4], x[5]])
+
+    @property
+    def wheel_rate_noise_estimate(self) -> float:
+        """The relative wheel-rate noise the window uses now (0: even wheels)."""
+        return math.sqrt(self._j2)
 
     def _place(self, ms: list[S.Measurement]) -> list[tuple[int, str]]:
         """Put each measurement at its node; returns ``(node, kind)`` of those placed."""
@@ -574,7 +734,26 @@ class MHE:
             P = self._Pprior[i]
             q = float(r @ np.linalg.solve(H @ P @ H.T + R, r))
             out.append((kind, q, R.shape[0]))
-            if self.gate is not None and q > self._thr[kind]:
+            if kind not in self._thr:
+                continue
+            if q <= self._thr[kind]:
+                self._streak[kind] = 0
+            elif self._streak[kind] >= self.max_rejections:
+                # A lock-out: placed past the gate, the arrival re-opened by what it says.
+                self._streak[kind] = 0
+                self.forced += 1
+                Pa = self._Pa.copy()
+                if kind == "pose":
+                    span = max(self.horizon * self.dt, self.dt)
+                    Pa[:3, :3] += np.diag(r**2)
+                    Pa[3:6, 3:6] += np.diag((r / span) ** 2)
+                else:
+                    Pa[:6, :6] += np.diag(np.diag(Pa[:6, :6]))
+                self._Pa = Pa
+                self._Pprior[0] = Pa
+                log.info("MHE: %d %s measurements rejected in a row at t = %.4g s; the next placed past the gate (counted in forced)", self.max_rejections, kind, self.t)
+            else:
+                self._streak[kind] += 1
                 self._M[_KINDS.index(kind), i] = 0.0
                 self.rejected[kind] += 1
                 rejected.append(kind)
@@ -590,6 +769,15 @@ class MHE:
         p[sl["mask"]] = self._M.ravel(order="F")
         p[sl["zbar"]] = self._zbar
         p[sl["Wa"]] = np.linalg.inv(self._Pa).ravel(order="F")
+        if self._rate_on:
+            # The wheel angles' noise weights per interval, from the warm start's wheel speeds
+            # (a floor of 1 % of the encoders' quantisation variance keeps them finite).
+            X = np.array([self._w[self._zb[k]][:6] for k in range(self.horizon)])
+            c, sn = np.cos(X[:, 2]), np.sin(X[:, 2])
+            body = np.column_stack([c * X[:, 3] + sn * X[:, 4], -sn * X[:, 3] + c * X[:, 4], X[:, 5]])
+            ws = body @ self._twist_rows.T
+            var = self._j2 * (ws * self.dt) ** 2 + 0.01 * self._ekf.encoders.angle_variance + self._slipvar[:, 1:].T
+            p[sl["theta_iw"]] = (1.0 / var).ravel()
         return p
 
     def _solve(self) -> None:
@@ -641,7 +829,7 @@ class MHE:
         i_now = self._k - self._start
         w = self._w
         for j in range(min(first, i_now), i_now + 1):
-            Pn, Pp = self._cov_node(self._Pprior[j], w[self._zb[j]], self._U[:, j], self._M[:, j])
+            Pn, Pp = self._cov_node(self._Pprior[j], w[self._zb[j]], self._U[:, j], self._M[:, j], self._j2)
             self._Pprior[j + 1], self._Ppost[j] = np.asarray(Pn), np.asarray(Pp)
         P = self._Ppost[i_now]
         if not (np.all(np.isfinite(P)) and _is_pd(P)):
