@@ -468,6 +468,8 @@ def _disturbances(args: argparse.Namespace):
 #: omnidirectional robot has (2048-count encoders, a MEMS gyro, a 10 Hz pose fix 50 ms late).
 DEFAULT_SENSORS = "encoders,gyro,pose@10Hz+50ms"
 ESTIMATORS = ("truth", "ekf", "mhe", "odometry")
+#: ``--encoder-model``: the estimators' defaults, or :data:`omnictrl.estimation.CONTACT_ENCODERS`.
+ENCODER_MODELS = ("rigid", "contact")
 
 
 def _add_estimation_args(p: argparse.ArgumentParser) -> None:
@@ -484,19 +486,25 @@ def _add_estimation_args(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--estimator", choices=ESTIMATORS, default="truth", help="what the controller sees: the true state, or an estimate from the sensors")
     g.add_argument("--mhe-horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="samples in the MHE's window (--estimator mhe)")
+    g.add_argument("--encoder-model", choices=ENCODER_MODELS, default="rigid",
+                   help="how the EKF or MHE reads the encoders: 'rigid' (wheels that roll without slip), or 'contact' (wheels on a real floor: "
+                        "each wheel's scale, the creep of a loaded contact, uneven rolling, slip; omnictrl.estimation.CONTACT_ENCODERS)")
 
 
 def _estimation(args: argparse.Namespace, robot: OmniRobot, dts: Sequence[float]) -> Callable[[float], object] | None:
     """A factory ``dt -> estimator`` for ``--estimator`` (None for ``truth``), checked at
     the control periods ``dts`` (s) before any solver is built; bad ``--sensors`` or a noise
     option with an estimator are one-line ConfigErrors."""
-    from .estimation import EKF, MHE, Odometry
+    from .estimation import CONTACT_ENCODERS, EKF, MHE, Odometry
     from .sensors import SensorSuite, parse_sensors
 
     kind = V.choice("--estimator", args.estimator, ESTIMATORS)
+    model = V.choice("--encoder-model", getattr(args, "encoder_model", "rigid"), ENCODER_MODELS)
     if kind == "truth":
         if args.sensors:
             raise ConfigError.field("--sensors", args.sensors, "given only with --estimator ekf, mhe or odometry")
+        if model != "rigid":
+            raise ConfigError.field("--encoder-model", model, "given only with --estimator ekf or mhe")
         return None
     if args.noise:
         raise ConfigError.field("--noise", args.noise, "0 with --estimator (the sensors model the measurement noise)")
@@ -508,6 +516,10 @@ def _estimation(args: argparse.Namespace, robot: OmniRobot, dts: Sequence[float]
         raise ConfigError.field("--sensors", args.sensors, f"at least one sensor with --estimator {kind}, e.g. '{DEFAULT_SENSORS}'")
     cls = {"ekf": EKF, "mhe": MHE, "odometry": Odometry}[kind]
     extra = {"horizon": args.mhe_horizon} if kind == "mhe" else {}
+    if model == "contact":
+        if kind == "odometry":
+            raise ConfigError.field("--encoder-model", model, "rigid with --estimator odometry (dead reckoning has no encoder model to choose)")
+        extra.update(CONTACT_ENCODERS[cls.__name__])
 
     def make(dt: float):
         return cls(robot, SensorSuite(sensors, dt, seed=args.seed), dt, **extra)
@@ -596,6 +608,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         "reference": ref.name or args.reference, "T [s]": T, "mass and Iz mismatch": args.mismatch, "J mismatch": args.J_mismatch,
         "plant friction [N m s/rad]": plant.params.friction, "noise std [m]": args.noise, "input delay": args.delay,
         "saturation": not args.no_saturation, "seed": args.seed, "estimator": args.estimator,
+        "encoder model": None if est is None else args.encoder_model,
         "sensors": None if est is None else describe(est.sensors),
         "model": {"name": robot.params.name, "source": args.params, **{k: getattr(robot.params, k) for k in ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")}},
     }

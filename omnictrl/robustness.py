@@ -29,6 +29,7 @@ import numpy as np
 
 from . import validation as V
 from .errors import ConfigError
+from .estimation import CONTACT_ENCODERS
 
 __all__ = ["CONTROLLERS", "DIVERGED", "PIPELINES", "REFERENCES", "SETTLE", "FamilyRun", "default_sensors", "family_run", "make_controller",
            "make_estimator", "make_reference"]
@@ -94,13 +95,11 @@ def make_estimator(name: str, robot, dt: float, seed: int | None = None):
         # wheels with few rollers roll unevenly: the EKF estimates each wheel's scale, the
         # contacts' slip compliance and the wheel-rate noise (all off by default, see
         # omnictrl.EKF; docs/robustness.rst has the measurements behind the choice).
-        return oc.EKF(robot, suite, dt, estimate_wheel_scale="per-wheel", estimate_slip_compliance="common",
-                      wheel_rate_noise="adaptive")
+        return oc.EKF(robot, suite, dt, **CONTACT_ENCODERS["EKF"])
     if name == "mhe":
         # The EKF's encoder model in the window: scales, creep, adaptive rate noise and the slip
         # bound (all off by default, see omnictrl.MHE).
-        return oc.MHE(robot, suite, dt, estimate_wheel_scale="per-wheel", estimate_slip_compliance="common", wheel_rate_noise="adaptive",
-                      slip_threshold=4.0)
+        return oc.MHE(robot, suite, dt, **CONTACT_ENCODERS["MHE"])
     return oc.Odometry(robot, suite, dt)
 
 

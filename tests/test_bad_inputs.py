@@ -578,6 +578,9 @@ CLI_MPC = [
     ("sensors empty", ["--estimator", "ekf", "--sensors", ""], "--sensors"),
     ("odometry without encoders", ["--estimator", "odometry", "--sensors", "gyro"], "--sensors"),
     ("noise with an estimator", ["--estimator", "ekf", "--noise", "0.001"], "--noise"),
+    ("encoder model unknown", ["--estimator", "ekf", "--encoder-model", "slippy"], "--encoder-model"),
+    ("encoder model without estimator", ["--encoder-model", "contact"], "--encoder-model"),
+    ("encoder model with odometry", ["--estimator", "odometry", "--encoder-model", "contact"], "--encoder-model"),
 ]
 CLI_TUNE = [
     ("dt 0", ["--dt", "0"], "--dt"),
@@ -596,6 +599,7 @@ CLI_COMPARE = [
     ("bandwidth 0", ["--bandwidth", "0"], "--bandwidth"),
     ("estimator unknown", ["--estimator", "kalman"], "--estimator"),
     ("sensors unknown part", ["--estimator", "mhe", "--sensors", "lidar"], "--sensors"),
+    ("encoder model without estimator", ["--encoder-model", "contact"], "--encoder-model"),
 ]
 CLI_PARAMS = [
     ("out a folder", ["--out", "{root}"], "--out"),

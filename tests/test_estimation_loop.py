@@ -186,3 +186,32 @@ def test_cli_estimation_outputs(tmp_path, capsys):
     assert err.count("\n") == 0 and "--sensors (default 'encoders,gyro,pose@10Hz+50ms') at a control period of 0.03 s" in err
     assert main(["mpc", "--estimator", "mhe", "--sensors", "encoders,pose@10Hz+2000ms", "--out", str(out)]) == 2
     assert "--mhe-horizon" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("kind", ["ekf", "mhe"])
+def test_encoder_model_contact_builds_the_estimator_the_robustness_runs_use(kind, robot):
+    """``--encoder-model contact`` gives the EKF or MHE exactly the options of
+    ``omnictrl.estimation.CONTACT_ENCODERS`` (what the robustness runs use); ``rigid`` the
+    defaults; with the true state or odometry it is a one-line refusal naming the flag."""
+    import argparse
+
+    from omnictrl import cli
+    from omnictrl.estimation import CONTACT_ENCODERS
+
+    def built(model, estimator=kind):
+        args = argparse.Namespace(estimator=estimator, sensors=None, noise=0.0, mhe_horizon=20, seed=0, encoder_model=model)
+        make = cli._estimation(args, robot, [0.05])
+        return None if make is None else make(0.05)
+
+    contact, rigid = built("contact"), built("rigid")
+    # The attribute each option is kept under (the MHE keeps the state options in its EKF).
+    where = {"estimate_wheel_scale": "wheel_scale_kind", "estimate_slip_compliance": "slip_compliance_kind",
+             "wheel_rate_noise": "wheel_rate_noise", "slip_threshold": "slip_threshold"}
+    for key, value in CONTACT_ENCODERS[type(contact).__name__].items():
+        owner = contact._ekf if kind == "mhe" and key.startswith("estimate_") else contact
+        assert getattr(owner, where[key]) == value, key
+        assert getattr(rigid._ekf if kind == "mhe" and key.startswith("estimate_") else rigid, where[key]) != value, key
+    assert contact.nz == rigid.nz + 4  # three wheel scales and one compliance
+    for other in ("truth", "odometry"):
+        with pytest.raises(oc.ConfigError, match="--encoder-model"):
+            built("contact", other)

@@ -5,4 +5,13 @@ from .ekf import EKF
 from .mhe import MHE
 from .odometry import Odometry
 
-__all__ = ["EKF", "Estimate", "EstimationRecord", "Estimator", "MHE", "Odometry"]
+#: The encoder model for wheels on a real floor, as keyword arguments of the EKF and the MHE:
+#: each wheel's scale error, the creep of a loaded contact, the adaptive wheel-rate noise (and
+#: for the MHE the slip bound the EKF has by default). What the robustness runs use and the
+#: CLI's ``--encoder-model contact``; see docs/robustness.rst for the measurements behind it.
+CONTACT_ENCODERS = {
+    "EKF": {"estimate_wheel_scale": "per-wheel", "estimate_slip_compliance": "common", "wheel_rate_noise": "adaptive"},
+    "MHE": {"estimate_wheel_scale": "per-wheel", "estimate_slip_compliance": "common", "wheel_rate_noise": "adaptive", "slip_threshold": 4.0},
+}
+
+__all__ = ["CONTACT_ENCODERS", "EKF", "Estimate", "EstimationRecord", "Estimator", "MHE", "Odometry"]
