@@ -109,31 +109,34 @@ def test_implausible_readings_are_never_fused(robot):
     assert err.max() < 0.005
 
 
+def _slipping_wheel():
+    """A ``corrupt`` for :func:`_ekf_run`: wheel 0's encoder runs 20 rad/s ahead of the wheel
+    from sample 100 to 130 (0.3 s; it spins on the floor) and keeps the offset after."""
+    state = {"extra": 0.0}
+    res = 2 * np.pi / 2048
+
+    def corrupt(k, t, ms):
+        if 100 <= k < 130:
+            state["extra"] += 20.0 * DT
+        out = []
+        for m in ms:
+            if m.kind == "encoders" and state["extra"]:
+                v = np.array(m.value, dtype=np.int64)
+                v[0] += int(round(state["extra"] / res))
+                m = Measurement(m.t_taken, m.t_arrived, m.kind, v)
+            out.append(m)
+        return out
+    return corrupt
+
+
 @pytest.mark.parametrize("wheels", [3, 4])
 def test_slip_on_one_wheel_is_detected_and_bounded(wheels):
     """One wheel's encoder runs 20 rad/s ahead of the wheel for 0.3 s (it spins on the floor): the
     kinematic test against the other wheels and the gyro flags it and the filter keeps within
     1 cm; fused as the no-slip model predicts it (``slip_threshold=None``) the estimate runs off."""
-    def corrupt_factory():
-        state = {"extra": 0.0}
-        res = 2 * np.pi / 2048
-
-        def corrupt(k, t, ms):
-            if 100 <= k < 130:
-                state["extra"] += 20.0 * DT
-            out = []
-            for m in ms:
-                if m.kind == "encoders" and state["extra"]:
-                    v = np.array(m.value, dtype=np.int64)
-                    v[0] += int(round(state["extra"] / res))
-                    m = Measurement(m.t_taken, m.t_arrived, m.kind, v)
-                out.append(m)
-            return out
-        return corrupt
-
     robot = oc.OmniRobot() if wheels == 3 else oc.OmniRobot(oc.RobotParams.four_wheel())  # one and two redundant dof
-    _, err, ekf, events = _ekf_run(robot, corrupt=corrupt_factory())
-    _, err0, ekf0, _ = _ekf_run(robot, corrupt=corrupt_factory(), slip_threshold=None)
+    _, err, ekf, events = _ekf_run(robot, corrupt=_slipping_wheel())
+    _, err0, ekf0, _ = _ekf_run(robot, corrupt=_slipping_wheel(), slip_threshold=None)
     assert ekf.slips >= 20 and "slip" in events
     assert ekf0.slips == 0
     assert err.max() < 0.01 and err0.max() > 3 * err.max(), (err.max(), err0.max())
@@ -145,26 +148,9 @@ def test_mhe_slip_on_one_wheel_is_bounded_in_the_window_and_the_arrival(wheels):
     are flagged, the wheel's angle noise over those intervals lets the count re-anchor it, and
     the arrival filter takes that noise along when the intervals leave the window, so the
     estimate stays within 1 cm; the rigid window (no slip bound) runs 13-23 cm off."""
-    def corrupt_factory():
-        state = {"extra": 0.0}
-        res = 2 * np.pi / 2048
-
-        def corrupt(k, t, ms):
-            if 100 <= k < 130:
-                state["extra"] += 20.0 * DT
-            out = []
-            for m in ms:
-                if m.kind == "encoders" and state["extra"]:
-                    v = np.array(m.value, dtype=np.int64)
-                    v[0] += int(round(state["extra"] / res))
-                    m = Measurement(m.t_taken, m.t_arrived, m.kind, v)
-                out.append(m)
-            return out
-        return corrupt
-
     robot = oc.OmniRobot() if wheels == 3 else oc.OmniRobot(oc.RobotParams.four_wheel())
-    _, err, mhe, _ = _ekf_run(robot, corrupt=corrupt_factory(), cls=oc.MHE, slip_threshold=4.0)
-    _, err0, mhe0, _ = _ekf_run(robot, corrupt=corrupt_factory(), cls=oc.MHE)
+    _, err, mhe, _ = _ekf_run(robot, corrupt=_slipping_wheel(), cls=oc.MHE, slip_threshold=4.0)
+    _, err0, mhe0, _ = _ekf_run(robot, corrupt=_slipping_wheel(), cls=oc.MHE)
     assert mhe.slips == 30 and mhe0.slips == 0
     assert err.max() < 0.01 and err0.max() > 0.1, (err.max(), err0.max())
     # No false slip on the rigid plant.
