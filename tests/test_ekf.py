@@ -163,7 +163,7 @@ def _good_run(robot, seed: int, scale=False) -> dict:
     key = (seed, scale)
     if key not in _GOOD:
         # The creep prior narrower than the default 1 rad/s per N m: with the truth drawn from
-        # that wide a prior, the bilinear creep c (u + d) is beyond what the filter's
+        # that wide a prior, the bilinear creep c u (and the plant's c d) is beyond what the filter's
         # linearisation keeps consistent (measured: a 12-run NEES average of 8.3 against its
         # band's 7.9; with 0.2 rad/s per N m, 5.4).
         kw = ({"estimate_wheel_scale": "per-wheel", "estimate_slip_compliance": "per-wheel", "slip_compliance_std": 0.3} if scale == "creep"
@@ -282,7 +282,7 @@ def test_constant_torque_offset_is_estimated(robot3):
 
 
 def test_contact_creep_is_estimated(robot3):
-    """Encoders that count ``c tau_i`` more than the wheels roll (a loaded contact's creep, known
+    """Encoders that count ``c u_i`` more than the wheels roll (a loaded contact's creep, known
     per wheel): the per-wheel slip compliance converges to it (within 0.1 rad/s per N m, from a
     zero prior mean), and the position estimate is several times better than the rigid encoder
     model's, whose velocity follows the over-counting wheels. With 2 mm fixes (those of the
@@ -343,7 +343,7 @@ def test_gate_lockout_is_broken(robot3):
 def _rk4_augmented(params: oc.RobotParams, z: np.ndarray, u: np.ndarray, dt: float, nb: int) -> np.ndarray:
     """The augmented step in numpy on the independent Lagrange-multiplier model of conftest;
     ``z = [x, theta, bias (nb), d, s]`` or ``[..., s, c]``, each wheel turning ``1 + s_i`` times
-    its rolling speed, plus ``c_i tau_i`` (its contact's creep) when ``c`` is there."""
+    its rolling speed, plus ``c_i u_i`` (its contact's creep under the command) when ``c`` is there."""
     n = params.n_wheels
     A = np.array([[np.cos(w.drive), np.sin(w.drive), w.distance * np.sin(w.drive - w.position)] for w in params.wheels]).T
 
@@ -357,7 +357,7 @@ def _rk4_augmented(params: oc.RobotParams, z: np.ndarray, u: np.ndarray, dt: flo
         out[3:6] = constrained_dynamics(params, x, tau)
         out[6 : 6 + n] = A.T @ twist / params.r * (1.0 + zz[6 + 2 * n + nb : 6 + 3 * n + nb])
         if zz.size > 6 + 3 * n + nb:
-            out[6 : 6 + n] += zz[6 + 3 * n + nb :] * tau
+            out[6 : 6 + n] += zz[6 + 3 * n + nb :] * u  # the creep of the commanded torque
         return out
 
     k1 = f(z)

@@ -6,7 +6,7 @@ The filter's state is the robot's world state augmented with what the sensors ne
 
 - ``theta`` (rad): the wheel angles, which the encoders count directly; their rate is the rigid
   model's wheel speed ``robot.wheel_speeds(x)`` times ``1 + s_i`` (no slip but a scale), plus
-  ``c_i tau_i`` (the creep of a loaded contact, below).
+  ``c_i u_i`` (the creep of a loaded contact under the commanded torque ``u``, below).
 - ``s`` (optional, off by default): the wheels' kinematic scale error, a slow random walk: a
   rolling radius off its nominal ``r`` (tread wear, tyre compression under a payload: a wheel 2 %
   larger counts 2 % fewer radians per metre) and steady longitudinal creep of a soft contact.
@@ -17,11 +17,15 @@ The filter's state is the robot's world state augmented with what the sensors ne
   walk. A wheel that pushes turns faster than it rolls: a contact of friction ``mu``, load
   ``N`` and slip scale ``s0`` (the slip speed at which the friction saturates, ``F = mu N
   tanh(slip / s0)``, and the soft contacts of a simulator alike) creeps by ``slip ~ s0 F /
-  (mu N)``, so the encoder over-counts by ``c tau_i`` with ``c = s0 / (mu N r^2)`` (the traction
-  force ``F = tau / r``): about 0.9 rad/s per N m for 30 mm/s, mu 0.6 and a third of 11 kg on
-  each 40 mm wheel. It is largest at start-up, where the torque is high and the speed low, so
-  no scale ``s`` can absorb it. One shared by every wheel (``"common"``) or one per wheel
-  (``"per-wheel"``: loads differ with a payload off centre).
+  (mu N)``, so the encoder over-counts by ``c u_i``: with the traction force ``F = (u - J
+  thetaddot) / r``, ``c = kappa s0 / (mu N r^2)``, ``kappa`` the share of the torque that
+  reaches the floor (``m / (m + 3 J / (2 r^2))`` = 0.79 for the default robot translating;
+  less while it turns). ``s0 / (mu N r^2)`` is about 0.9 rad/s per N m for 30 mm/s, mu 0.6 and
+  a third of 11 kg on each 40 mm wheel. It is largest at start-up, where the torque is high and
+  the speed low, so no scale ``s`` can absorb it. The commanded torque, not ``u + d``: with
+  the disturbance in it, the product of two estimates biased ``c`` by -0.12 rad/s per N m on a
+  robot without creep (an independent check's filter, and this one). One shared by every wheel
+  (``"common"``) or one per wheel (``"per-wheel"``: loads differ with a payload off centre).
 - ``b`` (rad/s, optional): the gyro bias, a random walk (the gyro's ``bias_random_walk``).
 - ``d`` (N m, optional): a wheel-torque disturbance, a random walk: the plant behaves as if it
   received ``u + d``. An offset-free controller uses it (``Estimate.d``).
@@ -345,7 +349,7 @@ class EKF:
         Random-walk intensity of ``s`` (1/sqrt(s); default 1e-3).
     estimate_slip_compliance : bool or {"common", "per-wheel"}
         Augment the state with the contacts' slip compliance ``c`` (see the module): the
-        encoders then count ``c tau_i`` more than the wheel rolls. Default False: none.
+        encoders then count ``c u_i`` more than the wheel rolls. Default False: none.
         Ignored when the suite has no encoders.
     slip_compliance_std : float
         Initial standard deviation of ``c`` (rad/s per N m; default 1), its mean being zero.
@@ -647,7 +651,7 @@ class EKF:
         def ode(zz):
             w = ws(zz[:6]) * (1 + zz[sc]) if self.estimate_wheel_scale else ws(zz[:6])
             if self.estimate_slip_compliance:
-                w = w + zz[cc] * tau
+                w = w + zz[cc] * u  # the commanded torque: c * d would be a product of two estimates
             return ca.vertcat(fd(zz[:6], tau), w, zeros)
 
         h = self.dt / self.substeps
@@ -891,7 +895,7 @@ class EKF:
     @property
     def slip_compliance(self) -> np.ndarray | None:
         """The estimated slip compliance of each wheel's contact (``c``, rad/s per N m: the
-        encoder counts ``c tau_i`` faster than the wheel rolls), or None when not estimated."""
+        encoder counts ``c u_i`` faster than the wheel rolls), or None when not estimated."""
         if not self.estimate_slip_compliance:
             return None
         return np.broadcast_to(self._z[self.index["compliance"]], (self.nu,)).copy()
@@ -1163,13 +1167,12 @@ class EKF:
         rates = (y - prev[1]) / span
         var = np.full(n, self._enc_rate_var / (span * span))
         if self.estimate_slip_compliance:
-            # What the contacts' creep adds to the rates under the step's torque (and d).
+            # What the contacts' creep adds to the rates under the step's torque.
             u_last = self._buf[-1].u
             if u_last is not None:
-                tau = u_last + self._z[self.index["d"]] if self.estimate_disturbance else u_last
                 cc = self.index["compliance"]
-                rates = rates - self._z[cc] * tau
-                var = var + tau**2 * np.diag(self._P)[cc]
+                rates = rates - self._z[cc] * u_last
+                var = var + u_last**2 * np.diag(self._P)[cc]
         if self.estimate_wheel_scale:
             sc = self.index["scale"]
             rates = rates / (1.0 + self._z[sc])

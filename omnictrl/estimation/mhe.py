@@ -658,8 +658,7 @@ class MHE:
         z = self._w[self._zb[self._k - self._start]]
         rates = (y - prev[1]) / span
         if ekf.estimate_slip_compliance:
-            tau = self._U[:, max(self._k - self._start - 1, 0)] + (z[ix["d"]] if self.estimate_disturbance else 0.0)
-            rates = rates - z[ix["compliance"]] * tau
+            rates = rates - z[ix["compliance"]] * self._U[:, max(self._k - self._start - 1, 0)]
         if ekf.estimate_wheel_scale:
             rates = rates / (1.0 + z[ix["scale"]])
         var = 2.0 * ekf.encoders.angle_variance / span**2 + self._j2 * rates**2
