@@ -21,17 +21,19 @@ family's worst corner (mu 0.3, mass x0.8, s0 50 mm/s, J x1.3). The summary table
 family members only.
 
 Run: ``python benchmarks/bench_independent_slip.py [--members 8] [--seed 0] [--T 20]
-[--wheel-scale per-wheel|off] [--corner] [--no-baseline] [--json out.json]``. One process;
-about 10 s per member at T = 20 s on a shared 2-core machine.
+[--wheel-scale per-wheel|off] [--rigid-encoders] [--corner] [--no-baseline] [--json out.json]``.
+One process; about 10 s per member at T = 20 s on a shared 2-core machine. The JSON is strict
+and rewritten atomically after every member; Ctrl-C (or SIGTERM) prints the tables of the
+runs that finished, keeps them in the JSON and exits with 130.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
+import signal
 import sys
 import time
 from pathlib import Path
@@ -48,6 +50,8 @@ sys.path.insert(0, str(_ROOT))
 from common import table  # noqa: E402
 
 import omnictrl as oc  # noqa: E402
+from omnictrl.estimation import CONTACT_ENCODERS  # noqa: E402
+from omnictrl.fileio import write_json  # noqa: E402
 from tests.test_independent_slip_plant import LOOP_MEMBERS, SETTLE, family_member, member_plant, run_loop  # noqa: E402
 
 #: The project's own "diverged" threshold (omnictrl.robustness.DIVERGED): 5 cm at any sample.
@@ -87,13 +91,27 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, default=None, help="write every run as JSON here")
     a = ap.parse_args(argv)
     if a.members < 1:
-        ap.error("--members must be >= 1")
+        ap.error(f"--members {a.members}: must be >= 1")
+    if not 0 <= a.seed < 2**32:
+        ap.error(f"--seed {a.seed}: must be in [0, 2**32 - 1]")
+    if not (math.isfinite(a.T) and a.T >= 1.0):
+        ap.error(f"--T {a.T:g}: must be a finite run length of at least 1 s")
+    if a.json is not None and (a.json.is_dir() or not a.json.resolve().parent.is_dir()):
+        ap.error(f"--json {a.json}: must be a file in an existing folder")
     ws = False if a.wheel_scale == "off" else a.wheel_scale
-    # The project's robustness configuration (omnictrl.robustness.make_estimator), not tuned on this plant.
-    ekf_options = {} if a.rigid_encoders else {"estimate_slip_compliance": "common", "wheel_rate_noise": "adaptive"}
+    # The project's robustness configuration (omnictrl.estimation.CONTACT_ENCODERS, as
+    # omnictrl.robustness.make_estimator uses it), not tuned on this plant; the scale is --wheel-scale.
+    ekf_options = {} if a.rigid_encoders else {k: v for k, v in CONTACT_ENCODERS["EKF"].items() if k != "estimate_wheel_scale"}
+    settle = min(SETTLE, a.T / 2)
     print(f"machine: {machine_line()}")
-    print(f"family seed {a.seed}, {a.members} members, T = {a.T:g} s, tracking RMSE after {SETTLE:g} s, EKF wheel scale {a.wheel_scale}"
+    print(f"family seed {a.seed}, {a.members} members, T = {a.T:g} s, tracking RMSE after {settle:g} s, EKF wheel scale {a.wheel_scale}"
           + (", rigid encoder model" if a.rigid_encoders else ", creep and adaptive wheel-rate noise"), flush=True)
+    signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
+
+    def save(wall: float, interrupted: bool = False) -> None:
+        if a.json:
+            write_json(a.json, {"machine": machine_line(), "args": {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(a).items()},
+                                "wall": wall, "interrupted": interrupted, "runs": runs})
     t_start = time.perf_counter()
     rows, runs = [], []
     cases = [(str(k), family_member(k, a.seed)) for k in range(a.members)]
@@ -101,6 +119,21 @@ def main(argv=None) -> int:
         cases.append(("corner", LOOP_MEMBERS["corner"]))
     if not a.no_baseline:
         cases.insert(0, ("RigidPlant", None))
+    interrupted = False
+    try:
+        _run_cases(cases, a, ws, ekf_options, rows, runs, save, t_start)
+    except KeyboardInterrupt:
+        interrupted = True
+        print("interrupted: the tables of the runs that finished", file=sys.stderr, flush=True)
+    wall = time.perf_counter() - t_start
+    save(wall, interrupted)
+    _report(a, rows, runs, len(cases), wall, settle)
+    return 130 if interrupted else 0
+
+
+def _run_cases(cases, a, ws, ekf_options, rows, runs, save, t_start) -> None:
+    """Every (plant, reference) pair, truth and EKF; ``rows`` and ``runs`` grow as they finish
+    (the JSON rewritten after each plant)."""
     for k, mem in cases:
         for P in PERIODS:
             pair = {}
@@ -127,7 +160,11 @@ def main(argv=None) -> int:
             ])
             print(f"  member {k} P {P:g}: truth {mm(tr['rmse'])} mm, EKF {mm(ek['rmse'])} mm, est {mm(ek['est_rmse'])} mm "
                   f"(max {mm(ek['est_max'])}), {tr['wall'] + ek['wall']:.1f} s", flush=True)
-    wall = time.perf_counter() - t_start
+        save(time.perf_counter() - t_start)
+
+
+def _report(a, rows, runs, n_cases, wall, settle) -> None:
+    """The per-run table and the family summary of what finished."""
     print()
     print(table(["member", "mu", "mass x", "s0 [mm/s]", "J x", "P [s]",
                  "truth: track [mm]", "truth: fb (faults)", "truth: sliding [%]",
@@ -153,11 +190,7 @@ def main(argv=None) -> int:
     print(f"Over the {a.members} family members only (not the baseline or the corner):")
     print(table(["reference", "raised truth / EKF", "truth track p50 [mm]", "EKF track p50 [mm]", "ratio p50", "ratio <= 1.5x",
                  "est RMSE p50 [mm]", "est max > 5 cm", "est RMSE >= bound", "EKF faults"], summ))
-    print(f"\n{len(runs)} runs ({len(cases)} plants x 2 references x 2 pipelines) in {wall:.0f} s")
-    if a.json:
-        a.json.write_text(json.dumps({"machine": machine_line(), "args": vars(a) | {"json": str(a.json)}, "wall": wall, "runs": runs},
-                                     default=lambda o: None if isinstance(o, float) and not math.isfinite(o) else str(o), indent=1))
-    return 0
+    print(f"\n{len(runs)} runs ({n_cases} plants x 2 references x 2 pipelines planned) in {wall:.0f} s; tracking RMSE after {settle:g} s")
 
 
 if __name__ == "__main__":

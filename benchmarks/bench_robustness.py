@@ -37,9 +37,14 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, table  # noqa: E402
 
+from omnictrl.errors import ConfigError  # noqa: E402
 from omnictrl.fileio import write_json  # noqa: E402
 from omnictrl.plants import PlantFamily  # noqa: E402
 from omnictrl.robustness import CONTROLLERS, PIPELINES, REFERENCES, family_run  # noqa: E402
+from omnictrl.sweep import kill_pool, worker_init  # noqa: E402
+
+#: How the table's heading says the run was interrupted (and the exit code is then 130).
+INTERRUPTED = "interrupted: the runs that finished"
 
 
 def run_one(job: tuple) -> dict:
@@ -131,11 +136,11 @@ def main(argv: list[str] | None = None) -> str:
         try:
             results = json.loads(Path(a.table).read_text())
             members = sorted({int(r["member"]) for r in results})
-        except (OSError, ValueError, TypeError, KeyError) as exc:
+            if not members:
+                raise UsageError(f"--table {a.table}: holds no runs")
+            return _report(results, f"Robustness, {len(results)} runs from {a.table} (members {members[0]}-{members[-1]})")
+        except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
             raise UsageError(f"--table {a.table}: not a JSON list of runs written by --json ({type(exc).__name__}: {exc})") from None
-        if not members:
-            raise UsageError(f"--table {a.table}: holds no runs")
-        return _report(results, f"Robustness, {len(results)} runs from {a.table} (members {members[0]}-{members[-1]})")
     if a.members < 1 or a.workers < 1 or a.family_seed < 0:
         raise UsageError(f"--members {a.members}, --workers {a.workers}, --family-seed {a.family_seed}: must be >= 1, >= 1 and >= 0")
     if a.traction is not None and not (a.traction > 0.0):
@@ -143,8 +148,12 @@ def main(argv: list[str] | None = None) -> str:
     pipes = _names("--pipelines", a.pipelines, PIPELINES)
     ctrls = _names("--controllers", a.controllers, CONTROLLERS)
     refs = _names("--references", a.references, list(REFERENCES))
-    if a.json and not Path(a.json).resolve().parent.is_dir():
-        raise UsageError(f"--json {a.json}: its folder does not exist")
+    if a.json is not None and (not a.json or Path(a.json).is_dir() or not Path(a.json).resolve().parent.is_dir()):
+        raise UsageError(f"--json {a.json!r}: must be a file in an existing folder")
+    try:
+        PlantFamily(seed=a.family_seed)
+    except ConfigError as exc:
+        raise UsageError(f"--family-seed {a.family_seed}: {exc}") from None
     if "truth" not in pipes:
         pipes = ["truth", *pipes]
     jobs = [(m, p, c, r, a.traction, a.family_seed) for m in range(a.members) for p in pipes for c in ctrls for r in refs]
@@ -160,19 +169,19 @@ def main(argv: list[str] | None = None) -> str:
         client = Client(cluster if cluster is not None else a.dask)
         ex = client.get_executor()
     else:
-        ex = ProcessPoolExecutor(max_workers=a.workers)
+        ex = ProcessPoolExecutor(max_workers=a.workers, initializer=worker_init, initargs=(os.getpid(),))
     interrupted = False
     try:
         for i, r in enumerate(ex.map(run_one, jobs, chunksize=1)):
             results.append(r)
+            if a.json:
+                write_json(a.json, results)
             if (i + 1) % 20 == 0 or i + 1 == len(jobs):
                 print(f"  {i + 1}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s", file=sys.stderr, flush=True)
-                if a.json:
-                    write_json(a.json, results)
     except KeyboardInterrupt:
         interrupted = True
-        for proc in list((getattr(ex, "_processes", None) or {}).values()):
-            proc.terminate()
+        if not a.dask:
+            kill_pool(ex)
     finally:
         if a.dask:
             client.close()
@@ -184,13 +193,15 @@ def main(argv: list[str] | None = None) -> str:
         write_json(a.json, results)
     head = (f"Robustness on PlantFamily(seed={a.family_seed}), members 0-{a.members - 1} ({machine()}); controllers on the nominal model"
             + (f", traction limit mu = {a.traction:g}" if a.traction else "") + f"; {len(results)} of {len(jobs)} runs in {time.perf_counter() - t0:.0f} s"
-            + (" (interrupted: the runs that finished)" if interrupted else "") + ".")
+            + (f" ({INTERRUPTED})" if interrupted else "") + ".")
     return _report(results, head) if results else head
 
 
 if __name__ == "__main__":
     try:
-        print(main(sys.argv[1:]))
+        text = main(sys.argv[1:])
+        print(text)
+        sys.exit(130 if f"({INTERRUPTED})" in text else 0)
     except UsageError as exc:
         print(f"bench_robustness: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -487,8 +487,9 @@ def _add_estimation_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--estimator", choices=ESTIMATORS, default="truth", help="what the controller sees: the true state, or an estimate from the sensors")
     g.add_argument("--mhe-horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="samples in the MHE's window (--estimator mhe)")
     g.add_argument("--encoder-model", choices=ENCODER_MODELS, default="rigid",
-                   help="how the EKF or MHE reads the encoders: 'rigid' (wheels that roll without slip), or 'contact' (wheels on a real floor: "
-                        "each wheel's scale, the creep of a loaded contact, uneven rolling, slip; omnictrl.estimation.CONTACT_ENCODERS)")
+                   help="how the EKF or MHE reads the encoders: 'rigid' (the estimators' defaults: wheels of the nominal radius, no creep, "
+                        "even rolling), or 'contact' (wheels on a real floor: each wheel's scale, the creep of a loaded contact, uneven "
+                        "rolling, the slip bound; omnictrl.estimation.CONTACT_ENCODERS; needs encoders, and a gyro on three wheels)")
 
 
 def _estimation(args: argparse.Namespace, robot: OmniRobot, dts: Sequence[float]) -> Callable[[float], object] | None:
@@ -519,6 +520,11 @@ def _estimation(args: argparse.Namespace, robot: OmniRobot, dts: Sequence[float]
     if model == "contact":
         if kind == "odometry":
             raise ConfigError.field("--encoder-model", model, "rigid with --estimator odometry (dead reckoning has no encoder model to choose)")
+        kinds = {type(s).__name__ for s in sensors}
+        if "Encoders" not in kinds:
+            raise ConfigError.field("--encoder-model", model, "rigid when --sensors has no encoders (the contact model is a model of the encoders)")
+        if "Gyro" not in kinds and robot.nu <= 3:
+            raise ConfigError.field("--encoder-model", model, f"rigid, or --sensors with a gyro: on {robot.nu} wheels without one nothing tells a slipping wheel apart")
         extra.update(CONTACT_ENCODERS[cls.__name__])
 
     def make(dt: float):
@@ -608,7 +614,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         "reference": ref.name or args.reference, "T [s]": T, "mass and Iz mismatch": args.mismatch, "J mismatch": args.J_mismatch,
         "plant friction [N m s/rad]": plant.params.friction, "noise std [m]": args.noise, "input delay": args.delay,
         "saturation": not args.no_saturation, "seed": args.seed, "estimator": args.estimator,
-        "encoder model": None if est is None else args.encoder_model,
+        "encoder model": args.encoder_model if args.estimator in ("ekf", "mhe") else None,
         "sensors": None if est is None else describe(est.sensors),
         "model": {"name": robot.params.name, "source": args.params, **{k: getattr(robot.params, k) for k in ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")}},
     }
@@ -829,7 +835,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
     make = _estimation(args, model, (0.005, 0.05))
     T = _whole_periods(ref.duration if args.T is None else args.T, 0.05, dt_name="the NMPC period", fine=100)
     results = compare_controllers(model, plant, ref, T, gains=gains, disturbances=_disturbances(args), estimation=make)
-    seen = "" if make is None else f"; each controller sees its own {args.estimator} estimate at its own period ({args.sensors or DEFAULT_SENSORS})"
+    seen = "" if make is None else (f"; each controller sees its own {args.estimator} estimate at its own period ({args.sensors or DEFAULT_SENSORS}"
+                                    + (f", {args.encoder_model} encoder model" if args.estimator in ("ekf", "mhe") else "") + ")")
     with _published(args.out, "compare", last="compare.json") as staged:
         rows = write_comparison(
             results, model.params, staged,

@@ -71,6 +71,8 @@ __all__ = [
     "SweepTask",
     "SweepMismatch",
     "SweepInterrupted",
+    "kill_pool",
+    "worker_init",
     "grid_points",
     "monte_carlo_points",
     "evaluate_point",
@@ -539,9 +541,12 @@ def _append(fd: int, data: bytes) -> None:
 _PR_SET_PDEATHSIG = 1
 
 
-def _worker_init(parent_pid: int) -> None:
-    """Process-pool initializer: leave Ctrl-C to the parent, and die with the parent."""
+def worker_init(parent_pid: int) -> None:
+    """Process-pool initializer (``initializer=worker_init, initargs=(os.getpid(),)``): leave
+    Ctrl-C and SIGTERM to the parent (a handler the parent installed is not inherited), and
+    die with the parent, also after ``kill -9``. Used by the sweeps and the benchmarks' pools."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if sys.platform.startswith("linux"):
         try:
             import ctypes
@@ -575,7 +580,7 @@ def _watch_parent(ppid: int) -> None:
             os._exit(1)
 
 
-def _kill_pool(executor: cf.ProcessPoolExecutor) -> None:
+def kill_pool(executor: cf.ProcessPoolExecutor) -> None:
     """Stop the workers now (interrupted: their points are lost anyway, do not wait for them).
 
     ``ProcessPoolExecutor`` has no public way before Python 3.14 (``kill_workers``)."""
@@ -724,7 +729,7 @@ def _compute_points(
     try:
         if own:
             n = min(max_workers or os.cpu_count() or 1, len(todo))
-            executor = cf.ProcessPoolExecutor(max_workers=n, initializer=_worker_init, initargs=(os.getpid(),))
+            executor = cf.ProcessPoolExecutor(max_workers=n, initializer=worker_init, initargs=(os.getpid(),))
         fd = os.open(path, os.O_WRONLY | os.O_APPEND)
         try:
             futures = [executor.submit(evaluate_point, p, task) for p in todo]
@@ -747,5 +752,5 @@ def _compute_points(
             f.cancel()
         if own and executor is not None:
             if not ok:
-                _kill_pool(executor)
+                kill_pool(executor)
             executor.shutdown(wait=True, cancel_futures=True)

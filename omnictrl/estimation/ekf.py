@@ -875,13 +875,19 @@ class EKF:
     @property
     def state(self) -> np.ndarray:
         """The full augmented state ``z`` (a copy, ``nz`` values; see :attr:`index` for its parts)."""
+        self._ready()
         return self._z.copy()
+
+    def _ready(self) -> None:
+        if self._k is None:
+            raise ConfigError("EKF: call reset(x0) first (the filter has no belief yet)")
 
     @property
     def wheel_scale(self) -> np.ndarray | None:
         """The estimated kinematic scale error of each wheel (``s``: ``+0.02`` counts 2 % more
         radians per metre than the nominal radius gives; ``nu`` values, equal with a common
         scale), or None when not estimated."""
+        self._ready()
         if not self.estimate_wheel_scale:
             return None
         return np.broadcast_to(self._z[self.index["scale"]], (self.nu,)).copy()
@@ -896,6 +902,7 @@ class EKF:
     def slip_compliance(self) -> np.ndarray | None:
         """The estimated slip compliance of each wheel's contact (``c``, rad/s per N m: the
         encoder counts ``c u_i`` faster than the wheel rolls), or None when not estimated."""
+        self._ready()
         if not self.estimate_slip_compliance:
             return None
         return np.broadcast_to(self._z[self.index["compliance"]], (self.nu,)).copy()
@@ -903,16 +910,19 @@ class EKF:
     @property
     def covariance(self) -> np.ndarray:
         """The full augmented covariance (a copy, ``(nz, nz)``, units of :attr:`state` squared)."""
+        self._ready()
         return self._P.copy()
 
     @property
     def z(self) -> np.ndarray:
         """The full augmented state (a copy; the same as :attr:`state`)."""
+        self._ready()
         return self._z.copy()
 
     @property
     def P_full(self) -> np.ndarray:
         """The full augmented covariance (a copy; the same as :attr:`covariance`)."""
+        self._ready()
         return self._P.copy()
 
     @property

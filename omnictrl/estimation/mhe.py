@@ -128,15 +128,19 @@ class MHE:
         parameter per node, from the window's wheel speeds), so uneven wheels do not drag the
         velocity with them. ``"adaptive"``: the level comes from the encoders' kinematic
         residual (:class:`~omnictrl.estimation.ekf.RateNoiseEstimate`); it needs a redundant
-        reading (four wheels, or a gyro). The arrival filter predicts without it.
+        reading (four wheels, or a gyro), not the slip test (the EKF's adaptive level comes from
+        its slip test and needs it). The arrival covariance takes the angle noise of each
+        interval leaving the window along. The initial spreads and walks of the scales and the
+        compliance are the EKF's defaults.
     slip_threshold : float or None
         Slip bound, in standard deviations, as the EKF's (default None: none): an encoder
         reading whose wheel rates and the gyro are no one body twist beyond this (the
         equivalent chi-square quantile) is a slip, and each wheel whose rate misses the
         least-squares twist by more than this many standard deviations gets, over that
         interval, an angle noise as large as its miss: the count re-anchors the angle instead
-        of dragging the velocity (a Huber-like bounded influence). It needs a redundant
-        reading (four wheels, or a gyro).
+        of dragging the velocity (a Huber-like bounded influence); counted in :attr:`slips` and
+        as ``"slip"`` events. It needs a redundant reading (four wheels, or a gyro): unlike the
+        EKF, the window has no innovation-only fallback for three wheels without a gyro.
     P0 : array_like or None
         Initial covariance, ``(6, 6)`` or the full augmented one (see :class:`EKF`).
     max_speed : float
@@ -187,6 +191,10 @@ class MHE:
         Times the arrival covariance stopped being positive definite and was reset to ``P0``.
     rejected : dict
         Measurements gated out, per kind, since the last reset.
+    forced : int
+        Recoveries from a gate lock-out since the last reset (also ``"recovery"`` events).
+    slips : int
+        Encoder readings taken as slip since the last reset (``slip_threshold``).
     projections : int
         RTI steps that left the bounds and were projected back on them.
     solve_times : list of float
@@ -312,6 +320,9 @@ class MHE:
         #: Slips found (encoder readings whose wheels are no one twist with the gyro) since the reset.
         self.slips = 0
         self._rate_est = RateNoiseEstimate()
+        self._j2 = j2
+        self.failures = self.dropped = self.covariance_resets = self.projections = self.forced = 0
+        self.rejected: dict[str, int] = {k: 0 for k in _KINDS if sensors.get(k) is not None}
         r = float(robot.params.r)
         #: Wheel rates of a body twist [vx, vy, omega] (rad/s).
         self._twist_rows = np.asarray(robot.params.A, dtype=float).T / r
@@ -551,6 +562,8 @@ class MHE:
         self._j2 = self._j2_fixed
         self._rate_est.reset()
         self._enc_prev: tuple[float, np.ndarray] | None = None
+        self._gyro_prev: float | None = None
+        self._events = []
         self._est = self._estimate(())
 
     @property
@@ -574,6 +587,7 @@ class MHE:
         ms = check_measurements(measurements, self.sensors, self.nu, t_next, self.dt)
         if u is not None:
             self._advance(u)
+        self._events: list[str] = []
         nnew = self._place(ms)
         if self._adaptive or self.slip_threshold is not None:
             self._check_encoders(ms)
@@ -653,6 +667,8 @@ class MHE:
         t, y = float(enc.t_taken), ekf.encoders.angles(enc.value)
         prev, self._enc_prev = self._enc_prev, (t, y)
         if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
+            g = next((m for m in ms if m.kind == "gyro"), None)
+            self._gyro_prev = None if g is None else float(np.asarray(g.value).ravel()[0])
             return
         span = t - prev[0]
         z = self._w[self._zb[self._k - self._start]]
@@ -663,10 +679,16 @@ class MHE:
             rates = rates / (1.0 + z[ix["scale"]])
         var = 2.0 * ekf.encoders.angle_variance / span**2 + self._j2 * rates**2
         g = next((m for m in ms if m.kind == "gyro" and abs(float(m.t_taken) - t) <= 0.5 * self.dt), None)
-        yaw = None if g is None else float(np.asarray(g.value).ravel()[0]) - (float(z[ix["bias"]][0]) if self.estimate_gyro_bias else 0.0)
+        g_now = None if g is None else float(np.asarray(g.value).ravel()[0])
+        g_prev, self._gyro_prev = self._gyro_prev, g_now
+        yaw, yaw_var = None, 0.0
+        if g_now is not None:
+            # The yaw rate over the increment: the mean of the readings at both ends (as the EKF).
+            rg = float(self._R["gyro"][0, 0])
+            yaw, yaw_var = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
+            yaw -= float(z[ix["bias"]][0]) if self.estimate_gyro_bias else 0.0
         if yaw is None and self.nu <= 3:
             return
-        yaw_var = float(self._R["gyro"][0, 0]) if yaw is not None else 0.0
         v, Sv, Cw = ekf.kinematic_residual(rates, var, yaw, yaw_var)
         if self._adaptive:
             self._j2 = self._rate_est.update(v, Sv, Cw, rates, self._j2, span)
@@ -683,6 +705,7 @@ class MHE:
         big = np.abs(miss) > self.slip_threshold * np.sqrt(var)
         if np.any(big):
             self.slips += 1
+            self._events.append("slip")
             self._slipvar[big, i] = np.maximum(self._slipvar[big, i], (miss[big] * span) ** 2)
 
     def _wheel_speeds(self, x: np.ndarray) -> np.ndarray:
@@ -741,6 +764,7 @@ class MHE:
                 # A lock-out: placed past the gate, the arrival re-opened by what it says.
                 self._streak[kind] = 0
                 self.forced += 1
+                self._events.append("recovery")
                 Pa = self._Pa.copy()
                 if kind == "pose":
                     span = max(self.horizon * self.dt, self.dt)
@@ -851,6 +875,7 @@ class MHE:
             gyro_bias=float(z[ix["bias"]][0]) if self.estimate_gyro_bias else None,
             nis=nis,
             rejected=rejected,
+            events=tuple(getattr(self, "_events", ())),
         )
 
     @property
