@@ -82,6 +82,17 @@ def _twist(y: np.ndarray) -> np.ndarray:
     return np.array([c * y[3] + s * y[4], -s * y[3] + c * y[4], y[5]])
 
 
+
+def _rk4(deriv, y: np.ndarray, u: np.ndarray, h: float, m: int) -> np.ndarray:
+    """``m`` classical RK4 steps of ``h`` of ``y' = deriv(y, u)`` (``u`` held)."""
+    for _ in range(m):
+        k1 = deriv(y, u)
+        k2 = deriv(y + 0.5 * h * k1, u)
+        k3 = deriv(y + 0.5 * h * k2, u)
+        k4 = deriv(y + h * k3, u)
+        y = y + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y
+
 class SlipPlant:
     """Planar body on ``n`` wheels, each with its own spin and a tanh slip law (see module).
 
@@ -130,12 +141,7 @@ class SlipPlant:
         m = int(np.ceil(dt / self.h - 1e-9))
         h = dt / m
         y = self.y
-        for _ in range(m):
-            k1 = self.deriv(y, u)
-            k2 = self.deriv(y + 0.5 * h * k1, u)
-            k3 = self.deriv(y + 0.5 * h * k2, u)
-            k4 = self.deriv(y + h * k3, u)
-            y = y + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        y = _rk4(self.deriv, y, u, h, m)
         self.y = y
         self._t += dt
 
@@ -187,12 +193,7 @@ class RollingPlant:
         h = dt / m
         y = self.y
         th0 = y[6 : 6 + N_W].copy()
-        for _ in range(m):
-            k1 = self.deriv(y, u)
-            k2 = self.deriv(y + 0.5 * h * k1, u)
-            k3 = self.deriv(y + 0.5 * h * k2, u)
-            k4 = self.deriv(y + h * k3, u)
-            y = y + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        y = _rk4(self.deriv, y, u, h, m)
         if self.rate_noise:
             y[6 : 6 + N_W] = th0 + (y[6 : 6 + N_W] - th0) * (1.0 + self.rate_noise * self.rng.standard_normal(N_W))
         self.y = y
