@@ -123,6 +123,16 @@ def _wrap_sx(a: ca.SX) -> ca.SX:
     return math.pi - ca.if_else(m < 0, m + two_pi, m)
 
 
+def _state_kind(name: str, value: object) -> str | bool:
+    """An ``estimate_*`` option of an augmented state: False (none), True (``"common"``),
+    ``"common"`` or ``"per-wheel"``; anything else is a one-line ConfigError naming them all."""
+    if value is False or value is True:
+        return "common" if value else False
+    if isinstance(value, str) and value in ("common", "per-wheel"):
+        return value
+    raise ConfigError.field(name, V.shown(value), "False, True (= 'common'), 'common' or 'per-wheel'")
+
+
 def _finite(a: np.ndarray) -> bool:
     """Whether every entry of the small array ``a`` is finite (faster than numpy's ufuncs on a
     few values)."""
@@ -510,18 +520,12 @@ class EKF:
             raise ConfigError.field("gate_kinds", V.shown(gate_kinds), "a sequence of kinds among 'encoders', 'gyro', 'pose'")
         self.gate_kinds = tuple(V.choice("gate_kinds", k, ["encoders", "gyro", "pose"]) for k in gate_kinds)
         self.max_rejections = V.integer("max_rejections", max_rejections, minimum=1)
-        if estimate_wheel_scale is True:
-            estimate_wheel_scale = "common"
-        if estimate_wheel_scale is not False:
-            estimate_wheel_scale = V.choice("estimate_wheel_scale", estimate_wheel_scale, ["common", "per-wheel"])
+        estimate_wheel_scale = _state_kind("estimate_wheel_scale", estimate_wheel_scale)
         #: ``"common"``, ``"per-wheel"`` or None (no scale state).
         self.wheel_scale_kind = estimate_wheel_scale or None
         self.wheel_scale_std = V.in_range("wheel_scale_std", wheel_scale_std, 0.0, 0.5, lo_open=True, unit="relative")
         self.wheel_scale_noise = V.nonnegative("wheel_scale_noise", wheel_scale_noise, unit="1/sqrt(s)")
-        if estimate_slip_compliance is True:
-            estimate_slip_compliance = "common"
-        if estimate_slip_compliance is not False:
-            estimate_slip_compliance = V.choice("estimate_slip_compliance", estimate_slip_compliance, ["common", "per-wheel"])
+        estimate_slip_compliance = _state_kind("estimate_slip_compliance", estimate_slip_compliance)
         #: ``"common"``, ``"per-wheel"`` or None (no slip-compliance state).
         self.slip_compliance_kind = estimate_slip_compliance or None
         self.slip_compliance_std = V.positive("slip_compliance_std", slip_compliance_std, unit="rad/s per N m")
