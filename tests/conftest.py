@@ -8,10 +8,19 @@ code with omnictrl.model, so agreement checks the model's equations, not only th
 
 from __future__ import annotations
 
+import signal
+
 import numpy as np
 import pytest
 
 import omnictrl as oc
+
+# The tests of Ctrl-C need SIGINT delivered: a suite started in the background (`make test &`,
+# nohup, a non-interactive shell's `&`) inherits it ignored, and so would every process it
+# starts (an ignored signal stays ignored across exec), so those tests would fail for the way
+# the suite was started. Python's own handler here; the children then start with the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def rot(phi: float) -> np.ndarray:

@@ -187,9 +187,9 @@ def _pos_rmse(runs) -> float:
 
 @pytest.mark.parametrize("scale", [False, "per-wheel", "creep"])
 def test_nees_inside_its_95_percent_band_over_50_runs(robot3, scale):
-    """50 seeded runs of 2.5 s (25 with the creep): the 50-run average NEES (6 dof) lies in the
-    two-sided 95 % band chi2(6 * 50) / 50 = [5.08, 7.00] (chi2(6 * 25) / 25 for 25), both
-    averaged over time and at (nearly) every step.
+    """50 seeded runs of 2.5 s (25 with the wheel scales or the creep): the 50-run average NEES
+    (6 dof) lies in the two-sided 95 % band chi2(6 * 50) / 50 = [5.08, 7.00] (chi2(6 * 25) / 25
+    = [4.68, 7.44] for 25), both averaged over time and at (nearly) every step.
 
     The band is that of a 50-run average at one time step (Bar-Shalom's test); the time average
     is checked against the same band, not a narrower one, because successive NEES values of a
@@ -197,7 +197,7 @@ def test_nees_inside_its_95_percent_band_over_50_runs(robot3, scale):
     The pose fixes' NIS (3 dof) is checked in its band too. With the wheel-scale state, the
     encoders' scale errors are drawn from its prior too; with the slip compliance (``"creep"``),
     the contacts' compliances as well."""
-    N = 25 if scale == "creep" else 50  # (the creep variant on half the runs, its band wider to match: the suite's time)
+    N = 50 if scale is False else 25  # the augmented variants on half the runs, their band wider to match (the suite's time)
     runs = [_good_run(robot3, s, scale) for s in range(N)]
     nees = np.array([r["nees"] for r in runs])
     lo, hi = chi2.ppf([0.025, 0.975], 6 * N) / N
