@@ -47,6 +47,17 @@ def _wait_line(proc: subprocess.Popen, pattern: str, timeout: float = 60.0) -> r
     raise AssertionError(f"no line matching {pattern!r} from {proc.args} (exit {proc.poll()})")
 
 
+def _wait_samples(out: Path, n: int, timeout: float = 60.0) -> None:
+    """Until ``run``'s streamed record in ``out`` holds ``n`` sample rows (flushed once a second)."""
+    partial = out / "closed_loop.partial.csv"
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if partial.exists() and len(partial.read_text().splitlines()) > n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"no {n} samples in {partial} within {timeout:g} s")
+
+
 class Server:
     def __init__(self, *args: str) -> None:
         self.proc = _omnictrl("serve-plant", "--port", "0", "--duration", "120", *args, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -149,7 +160,7 @@ def test_killing_the_plant_trips_the_watchdog(server, tmp_path):
                     "--out", str(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         _wait_line(server.proc, r"client 127\.0\.0\.1:\d+ connected")
-        time.sleep(1.0)
+        _wait_samples(out, 5)  # the loop is running (its streamed record has rows)
         server.proc.kill()
         server.proc.wait(10)
         _, err = run.communicate(timeout=120)
@@ -184,7 +195,7 @@ def test_ctrl_c_of_run_exits_cleanly_with_its_result(server, tmp_path):
                     "--out", str(out), stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
         _wait_line(server.proc, r"client 127\.0\.0\.1:\d+ connected")
-        time.sleep(1.0)
+        _wait_samples(out, 5)  # the loop is running (its streamed record has rows)
         run.send_signal(signal.SIGINT)
         _, err = run.communicate(timeout=120)
     finally:
