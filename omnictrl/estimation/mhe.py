@@ -323,9 +323,8 @@ class MHE:
         self._j2 = j2
         self.failures = self.dropped = self.covariance_resets = self.projections = self.forced = 0
         self.rejected: dict[str, int] = {k: 0 for k in _KINDS if sensors.get(k) is not None}
-        r = float(robot.params.r)
-        #: Wheel rates of a body twist [vx, vy, omega] (rad/s).
-        self._twist_rows = np.asarray(robot.params.A, dtype=float).T / r
+        # The model's wheel speeds (rad/s) of a world state, one and the window's nodes at once.
+        self._ws_nodes = robot.wheel_speeds.map(self.horizon)
         lat = max([s.latency for s in sensors.sensors] + [0.0])
         if not self.assume_no_latency and lat > self.horizon * self.dt + 1e-9:
             raise ConfigError.field("horizon", horizon, f"at least {math.ceil(lat / self.dt - 1e-9)} samples (the pose fix's latency {lat:g} s at dt = {self.dt:g} s)")
@@ -710,8 +709,7 @@ class MHE:
 
     def _wheel_speeds(self, x: np.ndarray) -> np.ndarray:
         """The rigid model's wheel speeds (rad/s) of world state ``x``."""
-        c, sn = math.cos(x[2]), math.sin(x[2])
-        return self._twist_rows @ np.array([c * x[3] + sn * x[4], -sn * x[3] + c * x[4], x[5]])
+        return np.asarray(self.robot.wheel_speeds(x)).ravel()
 
     @property
     def wheel_rate_noise_estimate(self) -> float:
@@ -796,9 +794,7 @@ class MHE:
             # The wheel angles' noise weights per interval, from the warm start's wheel speeds
             # (a floor of 1 % of the encoders' quantisation variance keeps them finite).
             X = np.array([self._w[self._zb[k]][:6] for k in range(self.horizon)])
-            c, sn = np.cos(X[:, 2]), np.sin(X[:, 2])
-            body = np.column_stack([c * X[:, 3] + sn * X[:, 4], -sn * X[:, 3] + c * X[:, 4], X[:, 5]])
-            ws = body @ self._twist_rows.T
+            ws = np.asarray(self._ws_nodes(X.T)).T
             var = self._j2 * (ws * self.dt) ** 2 + 0.01 * self._ekf.encoders.angle_variance + self._slipvar[:, 1:].T
             p[sl["theta_iw"]] = (1.0 / var).ravel()
         return p
