@@ -1197,17 +1197,14 @@ class EKF:
         # The weighted least-squares residual of [rates, gyro] = rows @ twist: with C a basis of
         # the left null space of the rows, chi2 = v^T (C^T diag(var) C)^-1 v, v = C^T [rates,
         # gyro] (exact, and no least-squares solve per reading).
-        Cw = C[:n]
-        v = Cw.T @ rates
-        Sv = (Cw.T * var) @ Cw
+        yaw, yaw_var = None, 0.0
         if g_now is not None:
             ib = self.index["bias"]
             b, vb = (float(self._z[ib.start]), float(self._P[ib.start, ib.start])) if self.estimate_gyro_bias else (0.0, 0.0)
             rg = self._R["gyro"][0, 0]
             g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
-            cg = C[n]
-            v = v + cg * (g - b)
-            Sv = Sv + np.outer(cg, cg) * (vg + vb)
+            yaw, yaw_var = g - b, vg + vb
+        v, Sv, Cw = self.kinematic_residual(rates, var, yaw, yaw_var)
         q = float(v[0] * v[0] / Sv[0, 0]) if dof == 1 else float(v @ np.linalg.solve(Sv, v))
         if self._adaptive:
             self._adapt_rate_noise(v, Sv, Cw, rates, j2, span)
