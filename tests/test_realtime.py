@@ -366,7 +366,10 @@ def test_plant_server_applies_clips_times_out_and_ignores_strangers():
     try:
         with UDPIO("127.0.0.1", port, x0=np.zeros(6)) as io:
             first = _wait_for(io, lambda m: True)
-            assert np.array_equal(first.u_applied, np.zeros(3)) and first.t == 0.0
+            # The session's first samples, nothing applied yet (read returns the newest that
+            # arrived: on a busy machine the t = 0 one may already have a successor queued).
+            assert np.array_equal(first.u_applied, np.zeros(3)) and 0.0 <= first.t < 0.05
+            assert first.t * 500.0 == pytest.approx(round(first.t * 500.0), abs=1e-6)  # on the plant's 2 ms grid
             stranger.sendto(P.encode_command(10**6, time.monotonic(), np.full(3, -0.3)), ("127.0.0.1", port))
             io.write([10.0, -10.0, 0.1])
             m = _wait_for(io, lambda m: np.any(m.u_applied))
