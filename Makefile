@@ -26,7 +26,7 @@ demo: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m omnictrl demo --out $(OUT)
 
 test: $(STAMP)
-	$(PY) -m ruff check omnictrl tests benchmarks examples docs
+	$(PY) -m ruff check omnictrl tests benchmarks examples docs tools
 	MPLBACKEND=Agg $(PY) -m pytest
 
 bench: $(BENCH_STAMP)

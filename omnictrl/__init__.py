@@ -10,12 +10,12 @@ Quick start::
 
 from __future__ import annotations
 
-from . import realtime  # noqa: F401  (omnictrl.realtime.run: the fixed-rate loop over an IO link)
+from typing import TYPE_CHECKING
+
 from .cases import PaperCase, paper_case
 from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .errors import ConfigError, OmniCtrlError, SolverFailed
 from .estimation import EKF, MHE, Odometry
-from .export import CController, export_c, load_c
 from .identification import Excitation, Identification, Log, excitation, identify
 from .integrators import Method
 from .inverse import (
@@ -64,7 +64,39 @@ from .simulate import simulate
 from .trajectory import Trajectory
 from .velocity_loop import FeedForward, PIGains, VelocityLoop
 
+if TYPE_CHECKING:  # loaded on first use (see __getattr__): ctypes, sockets and compiled code
+    from . import realtime as realtime
+    from .export import CController, export_c, load_c
+
 __version__ = "0.1.0"
+
+#: Names whose modules load when first used, so that ``import omnictrl`` stays light:
+#: name -> (module, attribute or None for the module itself).
+_LAZY = {
+    "realtime": ("omnictrl.realtime", None),  # omnictrl.realtime.run: the fixed-rate loop over an IO link
+    "CController": ("omnictrl.export", "CController"),
+    "export_c": ("omnictrl.export", "export_c"),
+    "load_c": ("omnictrl.export", "load_c"),
+}
+
+
+def __getattr__(name: str):
+    """Load a :data:`_LAZY` name on first use (PEP 562)."""
+    if name not in _LAZY:
+        raise AttributeError(f"module 'omnictrl' has no attribute {name!r}")
+    import importlib
+
+    module, attribute = _LAZY[name]
+    value = importlib.import_module(module)
+    if attribute is not None:
+        value = getattr(value, attribute)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "__version__",

@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .errors import ConfigError
 from .params import Limits
-from .trajectory import Trajectory
+
+if TYPE_CHECKING:  # limits sits below trajectory: Trajectory.limit_report calls into this module
+    from .trajectory import Trajectory
 
 __all__ = ["LimitCheck", "LimitReport", "check_limit", "limit_report", "violation_intervals"]
 
@@ -273,7 +276,7 @@ def limit_report(traj: Trajectory, limits: Limits, *, fine: Trajectory | None = 
         Torques asked for before clipping (a controller's command, a feed-forward schedule);
         those beyond the limit are reported as saturation.
     """
-    if not isinstance(traj, Trajectory):
+    if not all(hasattr(traj, name) for name in ("t", "u", "omega")):  # a Trajectory, checked by what is used
         raise ConfigError.field("traj", type(traj).__name__, "a Trajectory")
     if not isinstance(limits, Limits):
         raise ConfigError.field("limits", limits, "a Limits")

@@ -28,8 +28,17 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import validation as V
+from .closedloop import closed_loop
 from .errors import ConfigError
-from .estimation import CONTACT_ENCODERS
+from .estimation import CONTACT_ENCODERS, EKF, MHE, Odometry
+from .model import OmniRobot
+from .mpc import NMPC, MPCOptions
+from .params import Limits
+from .plants import PlantFamily
+from .references import Lemniscate, PointToPoint
+from .sensors import Encoders, Gyro, PoseFix, SensorSuite
+from .tuning import design_pi
+from .velocity_loop import VelocityLoop
 
 __all__ = ["CONTROLLERS", "DIVERGED", "PIPELINES", "REFERENCES", "SETTLE", "FamilyRun", "default_sensors", "family_run", "make_controller",
            "make_estimator", "make_reference"]
@@ -52,40 +61,30 @@ DIVERGED = 0.05
 
 def make_reference(name: str):
     """``(Reference, duration)`` of a :data:`REFERENCES` name."""
-    import omnictrl as oc
-
     name = V.choice("reference", name, list(REFERENCES))
     if name == "lem20":
-        return oc.Lemniscate(amplitude=1.0, period=20.0), REFERENCES[name][1]
+        return Lemniscate(amplitude=1.0, period=20.0), REFERENCES[name][1]
     if name == "lem8":
-        return oc.Lemniscate(amplitude=1.0, period=8.0), REFERENCES[name][1]
-    return oc.PointToPoint(start=[0.0, 0.0, 0.0], goal=[2.0, 0.0, 0.0], duration=4.0), REFERENCES[name][1]
+        return Lemniscate(amplitude=1.0, period=8.0), REFERENCES[name][1]
+    return PointToPoint(start=[0.0, 0.0, 0.0], goal=[2.0, 0.0, 0.0], duration=4.0), REFERENCES[name][1]
 
 
 def default_sensors(dt: float, seed: int | None = None):
     """The suite of the runs: encoders (2048 counts/rev), a gyro, a 10 Hz pose fix (2 mm, 2 mm,
     5 mrad), 50 ms late, polled every ``dt`` seconds."""
-    import omnictrl as oc
-
-    return oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, std=(2e-3, 2e-3, 5e-3), latency=0.05)], dt, seed=seed)
+    return SensorSuite([Encoders(2048), Gyro(), PoseFix(rate=10.0, std=(2e-3, 2e-3, 5e-3), latency=0.05)], dt, seed=seed)
 
 
 def make_controller(name: str, robot):
     """A :data:`CONTROLLERS` controller on ``robot`` (the nominal model)."""
-    import omnictrl as oc
-
     name = V.choice("controller", name, list(CONTROLLERS))
     if name in ("rti", "rti-of"):
-        return oc.NMPC(robot, horizon=20, dt=0.05, options=oc.MPCOptions(offset_free=0.2 if name == "rti-of" else 0.0))
-    from .tuning import design_pi
-
-    return oc.VelocityLoop(robot, design_pi(robot, 20.0, 60.0), dt=0.005)
+        return NMPC(robot, horizon=20, dt=0.05, options=MPCOptions(offset_free=0.2 if name == "rti-of" else 0.0))
+    return VelocityLoop(robot, design_pi(robot, 20.0, 60.0), dt=0.005)
 
 
 def make_estimator(name: str, robot, dt: float, seed: int | None = None):
     """A :data:`PIPELINES` estimator on ``robot`` with :func:`default_sensors` (None for ``"truth"``)."""
-    import omnictrl as oc
-
     name = V.choice("pipeline", name, list(PIPELINES))
     if name == "truth":
         return None
@@ -95,12 +94,12 @@ def make_estimator(name: str, robot, dt: float, seed: int | None = None):
         # wheels with few rollers roll unevenly: the EKF estimates each wheel's scale, the
         # contacts' slip compliance and the wheel-rate noise (all off by default, see
         # omnictrl.EKF; docs/robustness.rst has the measurements behind the choice).
-        return oc.EKF(robot, suite, dt, **CONTACT_ENCODERS["EKF"])
+        return EKF(robot, suite, dt, **CONTACT_ENCODERS["EKF"])
     if name == "mhe":
         # The EKF's encoder model in the window: scales, creep, adaptive rate noise and the slip
         # bound (all off by default, see omnictrl.MHE).
-        return oc.MHE(robot, suite, dt, **CONTACT_ENCODERS["MHE"])
-    return oc.Odometry(robot, suite, dt)
+        return MHE(robot, suite, dt, **CONTACT_ENCODERS["MHE"])
+    return Odometry(robot, suite, dt)
 
 
 @dataclass
@@ -190,9 +189,6 @@ def family_run(family, member: int, pipeline: str = "ekf", controller: str = "rt
     -------
     FamilyRun, or (FamilyRun, ClosedLoopResult or None) with ``keep``.
     """
-    import omnictrl as oc
-
-    from .plants import PlantFamily
 
     if not isinstance(family, PlantFamily):
         raise ConfigError.field("family", type(family).__name__, "a PlantFamily")
@@ -208,14 +204,14 @@ def family_run(family, member: int, pipeline: str = "ekf", controller: str = "rt
         nominal = family.nominal
         if traction is not None:
             lim = nominal.limits
-            nominal = nominal.replace(limits=oc.Limits(tau_max=lim.tau_max, omega_max=lim.omega_max, traction=traction))
-        robot = oc.OmniRobot(nominal)
+            nominal = nominal.replace(limits=Limits(tau_max=lim.tau_max, omega_max=lim.omega_max, traction=traction))
+        robot = OmniRobot(nominal)
         plant = family.plant(member)
         ctrl = make_controller(controller, robot)
         est = make_estimator(pipeline, robot, ctrl.dt, seed=1000 + member)
         ref, T = make_reference(reference)
         t0 = time.perf_counter()
-        res = oc.closed_loop(plant, ctrl, ref, T, x0=np.zeros(6), estimator=est)
+        res = closed_loop(plant, ctrl, ref, T, x0=np.zeros(6), estimator=est)
         run.wall = time.perf_counter() - t0
         pe = res.position_error
         k0 = int(round(SETTLE / ctrl.dt))
