@@ -339,12 +339,14 @@ class SensorSuite:
     ----------
     sensors : sequence of Encoders, Gyro, PoseFix
         At most one sensor of each kind (an empty sequence: no sensors, the "truth" case).
-    dt : float
+    dt : float or None
         Poll period (s): the control period, at which :meth:`poll` is called (typical 0.005-0.02).
         Every sensor's period ``1 / rate`` (``dt`` when ``rate`` is None) and every latency must
         be a whole multiple of ``dt`` (a latency may also be 0): a reading is taken only at a
         poll, and it is delivered exactly at the poll it arrives at. Nothing is rounded; a rate or
         a latency off the grid is a ConfigError naming the sensor and the allowed values.
+        ``None``: the suite takes the period of what polls it (the estimator or the loop it is
+        given to, see :meth:`bind`), so the period is stated once.
     seed : int or None
         Seed of the noise (0 to 2**32 - 1). Each kind has its own stream
         (``SeedSequence(seed, spawn_key=(kind index,))``), so adding a pose fix does not change
@@ -359,29 +361,69 @@ class SensorSuite:
     a sensor due in between is read once at the next poll (a plant cannot be read in the past).
     """
 
-    def __init__(self, sensors: Sequence[_Sensor], dt: float, seed: int | None = 0) -> None:
-        self.dt = V.positive("SensorSuite.dt", dt, unit="s")
+    def __init__(self, sensors: Sequence[_Sensor], dt: float | None = None, seed: int | None = 0) -> None:
+        self.dt: float | None = None if dt is None else V.positive("SensorSuite.dt", dt, unit="s")
         self.seed = V.seed("SensorSuite.seed", seed)
         if isinstance(sensors, (str, bytes)) or not isinstance(sensors, Sequence):
             raise ConfigError.field(
                 "SensorSuite.sensors", V.shown(sensors), "a list of Encoders, Gyro, PoseFix (see parse_sensors for a text spec)"
             )
         seen: dict[str, _Sensor] = {}
-        periods: list[int] = []
-        latencies: list[int] = []
         for i, s in enumerate(sensors):
             if not isinstance(s, (Encoders, Gyro, PoseFix)):
                 raise ConfigError.field(f"SensorSuite.sensors[{i}]", V.shown(s), "an Encoders, Gyro or PoseFix")
             if s.kind in seen:
                 raise ConfigError.field(f"SensorSuite.sensors[{i}]", s, f"at most one sensor per kind (a {s.kind} sensor is already given)")
             seen[s.kind] = s
-            periods.append(self._period_polls(s))
-            latencies.append(self._latency_polls(s))
         self.sensors: tuple[_Sensor, ...] = tuple(sensors)
-        self._m = periods
-        self._lat = latencies
+        self._m: list[int] = []
+        self._lat: list[int] = []
+        if self.dt is not None:
+            self._on_grid()
         self._entropy = self.seed if self.seed is not None else np.random.SeedSequence().entropy
         self._t0: float | None = None
+
+    def _on_grid(self) -> None:
+        """Each sensor's period and latency in polls (a ConfigError if one is off the grid)."""
+        self._m = [self._period_polls(s) for s in self.sensors]
+        self._lat = [self._latency_polls(s) for s in self.sensors]
+
+    def bind(self, dt: float, name: str = "dt", owner: str = "the estimator") -> SensorSuite:
+        """Give the suite the period of what polls it, or check that it already has it.
+
+        Parameters
+        ----------
+        dt : float
+            The owner's period (s).
+        name : str
+            The owner's field, named in a message.
+        owner : str
+            What polls the suite, named in a message.
+
+        Returns
+        -------
+        SensorSuite
+            This suite.
+        """
+        if self.dt is None:
+            self.dt = V.positive(name, dt, unit="s")
+            try:
+                self._on_grid()
+            except ConfigError:
+                self.dt = None  # still unbound: a suite that fails to bind is left as it was
+                raise
+            return self
+        V.same_period(name, dt, self.dt, f"the sensor suite's poll period, {self.dt:g} s (one update per poll)")
+        return self
+
+    def _bound(self, what: str) -> float:
+        """The poll period, or a ConfigError naming ``what`` needs it."""
+        if self.dt is None:
+            raise ConfigError(
+                f"SensorSuite.{what}: the suite has no poll period yet: give dt to the SensorSuite, "
+                "or the suite to an estimator or closed_loop, which give it theirs"
+            )
+        return self.dt
 
     def _allowed_periods(self) -> str:
         dt = self.dt
@@ -413,7 +455,8 @@ class SensorSuite:
         return m
 
     def __repr__(self) -> str:
-        return f"SensorSuite({list(self.sensors)!r}, dt={self.dt:g}, seed={self.seed})"
+        dt = "None" if self.dt is None else f"{self.dt:g}"
+        return f"SensorSuite({list(self.sensors)!r}, dt={dt}, seed={self.seed})"
 
     def get(self, kind: str) -> _Sensor | None:
         """The sensor of ``kind`` (``"encoders"``, ``"gyro"`` or ``"pose"``), or None if absent."""
@@ -424,12 +467,13 @@ class SensorSuite:
         """Sample period (s) of the sensor of ``kind`` in this suite (None if absent): the
         ``T_s`` of :meth:`Gyro.variance`."""
         s = self.get(kind)
-        return None if s is None else self._m[self.sensors.index(s)] * self.dt
+        return None if s is None else self._bound("period") * self._m[self.sensors.index(s)]
 
     def reset(self, plant: Any) -> None:
         """Start sampling ``plant`` (call after ``plant.reset``): restarts the random streams,
         the gyro bias and the poll count, and drops the queued measurements."""
         _check_plant(plant)
+        self._bound("reset")
         self._t0 = V.finite("plant.t", plant.t)
         self._rngs = [np.random.default_rng(np.random.SeedSequence(self._entropy, spawn_key=(_KINDS[s.kind],))) for s in self.sensors]
         self._ws = [s._start(rng) for s, rng in zip(self.sensors, self._rngs, strict=True)]

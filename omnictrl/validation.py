@@ -220,6 +220,33 @@ def _field(name: str, value: Any, allowed: str) -> ConfigError:
     return ConfigError.field(name, _short(value), allowed)
 
 
+#: Relative tolerance within which two sample periods are the same period (:func:`same_period`).
+PERIOD_RTOL = 1e-9
+
+
+def same_period(name: str, value: Any, period: float, allowed: str) -> float:
+    """``value`` checked positive (s) and equal to ``period`` within :data:`PERIOD_RTOL`.
+
+    The one comparison of sample periods: where two objects both state a period (an estimator
+    and its sensor suite, a loop and its plant server), they must agree.
+
+    Parameters
+    ----------
+    name : str
+        The field named in the message (e.g. ``"estimator.dt"``).
+    value : float
+        The period given (s).
+    period : float
+        The period it must equal (s).
+    allowed : str
+        What the message says is allowed (e.g. ``"the control period 0.02 s"``).
+    """
+    value = positive(name, value, unit="s")
+    if abs(value - period) > PERIOD_RTOL * period:
+        raise ConfigError.field(name, value, allowed)
+    return value
+
+
 def sample_count(name: str, T: float, dt: float, *, width: int = 6, limit: int = MAX_SAMPLES) -> int:
     """The number of steps ``ceil(T / dt)``, refused before allocating if it exceeds ``limit``.
 

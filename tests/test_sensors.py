@@ -11,6 +11,7 @@ import pytest
 from scipy import stats
 
 import omnictrl as oc
+from omnictrl.errors import ConfigError
 from omnictrl.plants import RigidPlant
 from omnictrl.sensors import Encoders, Gyro, Measurement, PoseFix, SensorSuite, parse_sensors
 
@@ -364,3 +365,22 @@ def test_bad_input_is_one_line_config_error(call, names):
         call()
     msg = str(info.value)
     assert "\n" not in msg and names in msg and "must be" in msg
+
+
+def test_a_suite_without_a_period_takes_its_owners_once():
+    # The period has one owner: a suite given no dt takes the poller's; afterwards the two must
+    # agree, and a period the sensors do not fit leaves the suite as it was.
+    suite = SensorSuite([Encoders(2048), PoseFix(rate=10.0, latency=0.05)])
+    assert suite.dt is None and "dt=None" in repr(suite)
+    with pytest.raises(ConfigError, match="no poll period yet"):
+        suite.period("pose")
+    with pytest.raises(ConfigError, match=r"PoseFix.rate = 10.0: must be a rate whose period is a whole multiple of dt = 0.03 s"):
+        suite.bind(0.03)
+    assert suite.dt is None
+    assert suite.bind(0.01, "estimator.dt") is suite
+    assert suite.dt == 0.01 and suite.period("pose") == pytest.approx(0.1)
+    suite.bind(0.01 * (1 + 1e-12))  # the same period up to round-off
+    with pytest.raises(ConfigError, match=r"^estimator.dt = 0.02: must be the sensor suite's poll period, 0.01 s"):
+        suite.bind(0.02, "estimator.dt")
+    bound = SensorSuite([Encoders(2048), PoseFix(rate=10.0, latency=0.05)], 0.01)
+    assert bound._m == suite._m and bound._lat == suite._lat
