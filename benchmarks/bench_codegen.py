@@ -81,7 +81,7 @@ def nmpc_rows(robot, flags, steps=30):
     for backend in ("fatrop",):
 
         def make(compiled):
-            return oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, reference=ref, options=oc.MPCOptions(compiled_nlp=compiled))
+            return oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, reference=ref, options=oc.MPCOptions(nlp=oc.NLPOptions(compiled=compiled)))
 
         def run(ctrl):
             ctrl.reset()

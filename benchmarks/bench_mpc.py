@@ -28,6 +28,7 @@ from common import machine, table
 
 import omnictrl as oc
 from omnictrl.mpc import ControlStep, MPCOptions, MPCWeights
+from omnictrl.ocp import NLPOptions
 
 N, DT, T = 20, 0.05, 20.0
 NO_LIMITS = oc.Limits(tau_max=math.inf, omega_max=math.inf)
@@ -143,8 +144,8 @@ def _controllers(robot, ref, w):
         ("omnictrl IPOPT (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="ipopt")),
         ("omnictrl FATROP (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop")),
         ("omnictrl sqpmethod (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod")),
-        ("omnictrl FATROP (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", options=MPCOptions(compiled_nlp=True))),
-        ("omnictrl sqpmethod (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod", options=MPCOptions(compiled_nlp=True))),
+        ("omnictrl FATROP (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", options=MPCOptions(nlp=NLPOptions(compiled=True)))),
+        ("omnictrl sqpmethod (compiled)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="sqpmethod", options=MPCOptions(nlp=NLPOptions(compiled=True)))),
     ]
     return ctrls, rti
 
@@ -175,7 +176,7 @@ def _tasks(robot, ref, w, ctrls, rti) -> list:
                 ("omnictrl RTI, 60 rad/s, limits off", rti(NO_LIMITS)),
                 ("omnictrl RTI, OSQP every sample (before), 60 rad/s", rti(SPEED_60, OSQP_ONLY)),
                 ("omnictrl RTI, OSQP every sample (before), 60 rad/s, limits off", rti(NO_LIMITS, OSQP_ONLY)),
-                ("omnictrl FATROP (compiled), 60 rad/s", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", limits=SPEED_60, options=MPCOptions(compiled_nlp=True))),
+                ("omnictrl FATROP (compiled), 60 rad/s", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop", limits=SPEED_60, options=MPCOptions(nlp=NLPOptions(compiled=True)))),
             ],
         ),
     ]

@@ -30,6 +30,7 @@ from .inverse import (
 from .limits import LimitCheck, LimitReport, limit_report
 from .model import OmniRobot
 from .mpc import NMPC, ControlStep, MPCOptions, MPCWeights
+from .ocp import NLPOptions
 from .params import Limits, RobotParams, Wheel, symmetric_layout
 from .planning import (
     Objective,
@@ -106,6 +107,7 @@ __all__ = [
     "ControlStep",
     "Disturbances",
     "MPCOptions",
+    "NLPOptions",
     "MPCWeights",
     "NMPC",
     "closed_loop",

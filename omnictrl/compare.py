@@ -12,7 +12,7 @@ from .closedloop import ClosedLoopResult, Disturbances, closed_loop
 from .estimation import Estimator
 from .fileio import savefig, write_csv, write_json, write_text
 from .model import OmniRobot
-from .mpc import NMPC, MPCOptions
+from .mpc import DEFAULT_HORIZON, NMPC, MPCOptions
 from .references import Reference
 from .velocity_loop import FeedForward, PIGains, VelocityLoop
 
@@ -30,7 +30,7 @@ def compare_controllers(
     disturbances: Disturbances | None = None,
     velocity_dt: float = 0.005,
     mpc_dt: float = 0.05,
-    horizon: int = 20,
+    horizon: int = DEFAULT_HORIZON,
     estimation: Callable[[float], Estimator] | None = None,
 ) -> dict[str, ClosedLoopResult]:
     """Run the three controllers on ``plant`` (designed on ``model``) with the same reference,

@@ -31,15 +31,27 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
 
 import casadi as ca
 import numpy as np
 
+from . import validation as V
 from .codegen import DEFAULT_FLAGS, JIT_OPTIONS, build_nlpsol
 from .errors import ConfigError
 
-__all__ = ["StagewiseNLP", "Deadline", "solver_options", "describe_violations", "SOLVERS", "QRQP_MAX_ITER", "VIOLATION_TOL"]
+__all__ = [
+    "NLPOptions",
+    "StagewiseNLP",
+    "Deadline",
+    "solver_options",
+    "describe_violations",
+    "SOLVERS",
+    "QRQP_MAX_ITER",
+    "VIOLATION_TOL",
+    "FATROP_MU_INIT",
+]
 
 #: The nlpsol plugins :func:`solver_options` knows: two interior-point solvers and CasADi's SQP.
 SOLVERS = ("ipopt", "fatrop", "sqpmethod")
@@ -53,7 +65,123 @@ QRQP_MAX_ITER = 200
 #: row's own units: m, rad, rad/s ...); below it is solver round-off at the tolerances used here.
 VIOLATION_TOL = 1e-6
 
+#: FATROP's initial barrier parameter where a capability does not set one: 1e-2 instead of
+#: FATROP's default 1e-1. It saves about a third of the iterations on the planning problems, and
+#: the NMPC's and the MHE's solves start from a shifted, nearly optimal guess. IPOPT keeps its
+#: own default (0.1) in the NMPC and the MHE.
+FATROP_MU_INIT = 1e-2
+
 _KINDS = {"SX": ca.SX, "MX": ca.MX}
+
+
+@dataclass(frozen=True)
+class NLPOptions:
+    """Options of a nonlinear-programme solve: the same for planning, the NMPC's converged
+    backends, the MHE and identification.
+
+    A field left at ``None`` takes the default of the capability it is given to (each states
+    its own: :data:`omnictrl.planning.PLAN_NLP`, :data:`omnictrl.mpc.MPC_NLP`,
+    :data:`omnictrl.estimation.MHE_NLP`, :data:`omnictrl.identification.IDENTIFY_NLP`), so
+    ``NLPOptions(tol=1e-6)`` changes the tolerance and nothing else.
+
+    Parameters
+    ----------
+    tol : float or None
+        Convergence tolerance (IPOPT and FATROP ``tol``; sqpmethod ``tol_pr`` and ``tol_du``).
+    max_iter : int or None
+        Iteration cap of one solve.
+    time_limit : float or None
+        Wall-time limit of one solve (s; ``math.inf``: none). IPOPT ``max_wall_time`` and
+        ``max_cpu_time``; sqpmethod through a deadline callback; FATROP has no such option and
+        is bounded by ``max_iter`` (see :func:`solver_options`).
+    compiled : bool or None
+        Compile the NLP's functions to C and keep the solver in the disk cache
+        (:func:`omnictrl.codegen.default_cache_dir`): the first build of a problem structure
+        takes 10-30 s, later builds load in well under a second, each solve is several times
+        faster.
+    verbose : bool or None
+        Print the solver's iteration log.
+    mu_init : float or None
+        Initial barrier parameter of the interior-point solvers (ignored by sqpmethod).
+    jit_flags : tuple of str or None
+        C compiler flags for ``compiled=True``.
+    extra : dict or None
+        Raw nlpsol options, passed as given and applied last (e.g. ``{"ipopt.linear_solver":
+        "ma27"}``), for what the fields above do not cover.
+
+    Examples
+    --------
+    >>> NLPOptions(tol=1e-6).with_defaults(NLPOptions(tol=1e-8, max_iter=200)).max_iter
+    200
+    """
+
+    tol: float | None = None
+    max_iter: int | None = None
+    time_limit: float | None = None
+    compiled: bool | None = None
+    verbose: bool | None = None
+    mu_init: float | None = None
+    jit_flags: tuple[str, ...] | None = None
+    extra: Mapping | None = None
+
+    def __post_init__(self) -> None:
+        name = type(self).__name__
+        checks = {
+            "tol": lambda f, v: V.positive(f, v),
+            "max_iter": lambda f, v: V.integer(f, v, minimum=1),
+            "time_limit": lambda f, v: V.positive(f, v, allow_inf=True, unit="s"),
+            "compiled": V.flag,
+            "verbose": V.flag,
+            "mu_init": lambda f, v: V.positive(f, v),
+            "jit_flags": _flags,
+            "extra": _extra,
+        }
+        for f, check in checks.items():
+            value = getattr(self, f)
+            if value is not None:
+                object.__setattr__(self, f, check(f"{name}.{f}", value))
+
+    def with_defaults(self, defaults: NLPOptions) -> NLPOptions:
+        """These options with every field left at None taken from ``defaults``."""
+        given = {name: value for name, value in _as_dict(self).items() if value is not None}
+        return NLPOptions(**{**_as_dict(defaults), **given})
+
+    def solver_options(self, solver: str, **kw) -> dict:
+        """The nlpsol options of ``solver`` for these options (:func:`solver_options`; ``kw``:
+        its structural arguments such as ``equality`` and ``iteration_callback``). ``tol`` and
+        ``max_iter`` must be set (:meth:`with_defaults` sets them); the other fields left at None
+        are off: no time limit, not compiled, quiet, the solver's own ``mu_init``."""
+        if self.tol is None or self.max_iter is None:
+            raise ConfigError.field("NLPOptions", self, "tol and max_iter set (see NLPOptions.with_defaults)")
+        time_limit = None if self.time_limit is None or math.isinf(self.time_limit) else self.time_limit
+        return solver_options(
+            solver,
+            tol=self.tol,
+            max_iter=self.max_iter,
+            mu_init=self.mu_init,
+            verbose=bool(self.verbose),
+            time_limit=time_limit,
+            compiled=bool(self.compiled),
+            jit_flags=DEFAULT_FLAGS if self.jit_flags is None else self.jit_flags,
+            extra=dict(self.extra or {}),
+            **kw,
+        )
+
+
+def _as_dict(options: NLPOptions) -> dict:
+    return {f.name: getattr(options, f.name) for f in fields(NLPOptions)}
+
+
+def _flags(name: str, value) -> tuple[str, ...]:
+    if isinstance(value, str) or not isinstance(value, Sequence) or not all(isinstance(v, str) for v in value):
+        raise ConfigError.field(name, V.shown(value), "a sequence of compiler flags (str)")
+    return tuple(value)
+
+
+def _extra(name: str, value) -> dict:
+    if not isinstance(value, Mapping) or not all(isinstance(k, str) for k in value):
+        raise ConfigError.field(name, V.shown(value), "a dict of nlpsol options (str keys)")
+    return dict(value)
 
 
 class Deadline(ca.Callback):

@@ -32,7 +32,7 @@ from .closedloop import closed_loop
 from .errors import ConfigError
 from .estimation import CONTACT_ENCODERS, EKF, MHE, Odometry
 from .model import OmniRobot
-from .mpc import NMPC, MPCOptions
+from .mpc import DEFAULT_HORIZON, NMPC, MPCOptions
 from .params import Limits
 from .plants import PlantFamily
 from .references import Lemniscate, PointToPoint
@@ -79,7 +79,7 @@ def make_controller(name: str, robot):
     """A :data:`CONTROLLERS` controller on ``robot`` (the nominal model)."""
     name = V.choice("controller", name, list(CONTROLLERS))
     if name in ("rti", "rti-of"):
-        return NMPC(robot, horizon=20, dt=0.05, options=MPCOptions(offset_free=0.2 if name == "rti-of" else 0.0))
+        return NMPC(robot, horizon=DEFAULT_HORIZON, dt=0.05, options=MPCOptions(offset_free=0.2 if name == "rti-of" else 0.0))
     return VelocityLoop(robot, design_pi(robot, 20.0, 60.0), dt=0.005)
 
 

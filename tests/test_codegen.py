@@ -230,7 +230,7 @@ def test_compiled_runs_leave_the_working_folder_untouched(robot3, tmp_path, monk
     res = oc.plan(robot3, problem, options=oc.SolverOptions(compiled=True, jit_flags=("-O0",)))
     assert res.trajectory is not None
     ctrl = oc.NMPC(robot3, horizon=4, dt=0.05, backend="ipopt", reference=oc.Hold([0, 0, 0]),
-                   options=oc.MPCOptions(compiled=True, compiled_nlp=True))
+                   options=oc.MPCOptions(compiled=True, nlp=oc.NLPOptions(compiled=True)))
     ctrl.step([0.01, 0, 0, 0, 0, 0], 0.0)
     rti = oc.NMPC(robot3, horizon=4, dt=0.05, backend="rti", reference=oc.Hold([0, 0, 0]), options=oc.MPCOptions(compiled=True))
     rti.step([0.01, 0, 0, 0, 0, 0], 0.0)

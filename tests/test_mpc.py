@@ -69,7 +69,7 @@ def test_rti_iterated_to_convergence_agrees_with_ipopt(robot3):
     ref = oc.Lemniscate(amplitude=1.0, period=20.0)
     x = ref.state(3.0) + np.array([0.3, -0.2, 0.4, 0.1, 0.0, 0.2])  # far enough for active limits
     rti = oc.NMPC(robot3, horizon=20, dt=0.05, backend="rti", reference=ref, options=MPCOptions(rti_iterations=30, rti_tol=1e-11, osqp_eps=1e-8, osqp_max_iter=200000, extra={"scaling": 10, "polishing": True}))
-    nlp = oc.NMPC(robot3, horizon=20, dt=0.05, backend="ipopt", reference=ref, options=MPCOptions(nlp_tol=1e-12))
+    nlp = oc.NMPC(robot3, horizon=20, dt=0.05, backend="ipopt", reference=ref, options=MPCOptions(nlp=oc.NLPOptions(tol=1e-12)))
     a, b = rti.step(x, 3.0), nlp.step(x, 3.0)
     assert a.status == b.status == "ok"
     assert np.abs(a.u).max() == pytest.approx(0.6, rel=1e-6)  # the torque limit is active

@@ -210,10 +210,10 @@ def test_states_just_inside_the_bounds_return(robot3, backend):
 
 
 def test_solver_wall_time_limits_are_applied(robot3):
-    """``max_solve_time`` reaches every solver that has a time limit (IPOPT, OSQP) and the
+    """``time_limit`` reaches every solver that has a time limit (IPOPT, OSQP) and the
     deadline callback of sqpmethod; a solve that hits it is a counted fallback."""
     x = REF.state(3.0) + np.array([0.3, -0.2, 0.4, 0.1, 0.0, 0.2])  # the torque limit is active
-    tiny = MPCOptions(max_solve_time=1e-9, **_NO_SHORTCUT)
+    tiny = MPCOptions(time_limit=1e-9, **_NO_SHORTCUT)
     expect = {"ipopt": "Maximum_(WallTime|CpuTime)_Exceeded", "sqpmethod": "wall-time limit", "rti": "run time limit"}
     for backend, msg in expect.items():
         ctrl = oc.NMPC(robot3, horizon=20, dt=0.05, backend=backend, reference=REF, options=tiny)
@@ -244,12 +244,11 @@ def test_bad_arguments_name_the_field(robot3):
     bad = dict(
         fallback_samples=-1,
         safe_stop_after=-1.0,
-        max_solve_time=0.0,
+        time_limit=0.0,
         valid_position=math.nan,
         valid_heading=0,
         valid_speed_factor=0.5,
         valid_wheel_speed=-1,
-        nlp_max_iter=2.0,
         substeps=True,
         offset_free=2.0,
         time_budget=math.nan,
@@ -257,10 +256,43 @@ def test_bad_arguments_name_the_field(robot3):
     for f, v in bad.items():
         with pytest.raises(oc.ConfigError, match=rf"^MPCOptions\.{f} = "):
             MPCOptions(**{f: v})
+    for f, v in dict(max_iter=2.0, tol=0.0, time_limit=-1.0, compiled=1, extra=["x"]).items():
+        with pytest.raises(oc.ConfigError, match=rf"^NLPOptions\.{f} = "):
+            MPCOptions(nlp=oc.NLPOptions(**{f: v}))
+    with pytest.raises(oc.ConfigError, match=r"^MPCOptions\.nlp = "):
+        MPCOptions(nlp={"tol": 1e-6})
 
 
 def test_numpy_scalars_are_accepted(robot3):
-    ctrl = oc.NMPC(robot3, horizon=np.int64(10), dt=np.float32(0.05), reference=REF, options=MPCOptions(nlp_max_iter=np.int64(50), fallback_samples=np.int32(3), safe_stop_after=np.float64(1.0)))
-    assert ctrl.N == 10 and type(ctrl.N) is int and ctrl.dt == 0.05
-    assert type(ctrl.options.nlp_max_iter) is int and ctrl.options.fallback_samples == 3
+    ctrl = oc.NMPC(robot3, horizon=np.int64(10), dt=np.float32(0.05), reference=REF, options=MPCOptions(nlp=oc.NLPOptions(max_iter=np.int64(50)), fallback_samples=np.int32(3), safe_stop_after=np.float64(1.0)))
+    assert ctrl.horizon == 10 and type(ctrl.horizon) is int and ctrl.dt == 0.05
+    assert type(ctrl.options.nlp.max_iter) is int and ctrl.options.fallback_samples == 3
     assert ctrl.step(REF.state(0.0), np.float64(0.0)).status == "ok"
+
+
+def test_the_renamed_options_still_work_for_one_release(robot3):
+    # nlp_tol, nlp_max_iter, compiled_nlp -> nlp=NLPOptions(...); max_solve_time -> time_limit;
+    # NMPC.N -> NMPC.horizon: the old names give the same options, with a DeprecationWarning.
+    with pytest.warns(DeprecationWarning) as warned:
+        old = MPCOptions(nlp_tol=1e-9, nlp_max_iter=7, compiled_nlp=False, max_solve_time=0.5, offset_free=0.1)
+    assert [str(w.message).split(" is deprecated")[0] for w in warned] == [
+        "omnictrl: MPCOptions(nlp_tol=...)", "omnictrl: MPCOptions(nlp_max_iter=...)",
+        "omnictrl: MPCOptions(compiled_nlp=...)", "omnictrl: MPCOptions(max_solve_time=...)",
+    ]  # fmt: skip
+    assert str(warned[0].message).endswith("use MPCOptions(nlp=NLPOptions(tol=...))") and warned[0].filename == __file__
+    new = MPCOptions(nlp=oc.NLPOptions(tol=1e-9, max_iter=7, compiled=False), time_limit=0.5, offset_free=0.1)
+    assert old == new
+    assert new.nlp_options() == oc.NLPOptions(tol=1e-9, max_iter=7, time_limit=0.5, compiled=False, extra={})
+    with pytest.warns(DeprecationWarning, match=r"MPCOptions\.nlp_max_iter is deprecated"):
+        assert old.nlp_max_iter == 7
+    with pytest.warns(DeprecationWarning, match=r"MPCOptions\.max_solve_time is deprecated"):
+        assert old.max_solve_time == 0.5
+    with pytest.raises(oc.ConfigError, match=r"^MPCOptions\.max_solve_time = 0.5: must be left out when time_limit is given"), pytest.warns(DeprecationWarning):
+        MPCOptions(max_solve_time=0.5, time_limit=0.5)
+    with pytest.raises(AttributeError, match="no_such_option"):
+        MPCOptions().no_such_option  # noqa: B018
+    ctrl = oc.NMPC(robot3, horizon=12, reference=REF)
+    with pytest.warns(DeprecationWarning, match=r"NMPC\.N is deprecated .*use NMPC\.horizon"):
+        assert ctrl.N == 12 == ctrl.horizon
+    # Defaults: unchanged by the rename (the converged backends' tolerance, cap and time limit).
+    assert MPCOptions().nlp_options() == oc.NLPOptions(tol=1e-8, max_iter=200, time_limit=1.0, compiled=False, extra={})

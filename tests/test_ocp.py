@@ -15,7 +15,7 @@ from omnictrl.errors import ConfigError
 from omnictrl.mpc import MPCOptions, MPCWeights
 from omnictrl.mpc.base import Backend
 from omnictrl.mpc.nlp import NLPSolver
-from omnictrl.ocp import QRQP_MAX_ITER, Deadline, StagewiseNLP, describe_violations, solver_options
+from omnictrl.ocp import QRQP_MAX_ITER, Deadline, NLPOptions, StagewiseNLP, describe_violations, solver_options
 
 
 def _steps(N: int, kind: str = "SX", vector: str | None = None, cap: float | None = None) -> StagewiseNLP:
@@ -156,7 +156,7 @@ def test_failed_converged_mpc_solve_names_the_violated_constraint(robot3):
     corners = np.array(np.meshgrid(*[[-lim.tau_max, lim.tau_max]] * robot3.nu)).reshape(robot3.nu, -1).T
     reach = [np.abs(np.asarray(robot3.wheel_speeds(F(x0, u))).ravel()).max() for u in corners]
     assert min(reach) > 20 * lim.omega_max
-    solver = NLPSolver(robot3, N, dt, MPCWeights(), lim, MPCOptions(nlp_max_iter=100), Backend.IPOPT)
+    solver = NLPSolver(robot3, N, dt, MPCWeights(), lim, MPCOptions(nlp=NLPOptions(max_iter=100)), Backend.IPOPT)
     xref = np.zeros((N + 1, 6))
     uref = np.zeros((N, robot3.nu))
     sol = solver.solve(x0, np.tile(x0, (N + 1, 1)), uref.copy(), xref, uref)

@@ -3,18 +3,32 @@
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from .. import validation as _V
+from .._deprecation import renamed
 from ..control import Controller, ControlStep, ReferenceWindow, TrackingController, check_measurement
 from ..errors import ConfigError
+from ..ocp import NLPOptions
 
-__all__ = ["BackendSolution", "MPCBackend", "ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "StateValidity", "TrackingController", "check_measurement"]
+__all__ = ["DEFAULT_HORIZON", "MPC_NLP", "BackendSolution", "MPCBackend", "ControlStep", "Controller", "MPCWeights", "MPCOptions", "Backend", "ReferenceWindow", "StateValidity", "TrackingController", "check_measurement"]
+
+
+#: The NMPC's default horizon (intervals): 20 intervals of 50 ms look 1 s ahead.
+DEFAULT_HORIZON = 20
+
+#: Defaults of the converged backends' NLP options (:class:`~omnictrl.ocp.NLPOptions`); the
+#: time limit, when left at None, is :attr:`MPCOptions.time_limit`.
+MPC_NLP = NLPOptions(tol=1e-8, max_iter=200, compiled=False)
+
+#: Renamed MPCOptions keywords (deprecated): old name -> where the value now goes.
+_RENAMED = {"nlp_tol": "nlp.tol", "nlp_max_iter": "nlp.max_iter", "compiled_nlp": "nlp.compiled", "max_solve_time": "time_limit"}
 
 
 class BackendSolution(NamedTuple):
@@ -124,13 +138,14 @@ class MPCOptions:
         OSQP is skipped (the step then counts as one QP iteration). Exact steps are what let
         RTI track to micrometres on a good model and make results independent of bounds that
         are never reached. ``False``: OSQP every sample, as before.
-    nlp_tol : float
-        Tolerance of the converged backends.
-    nlp_max_iter : int
+    nlp : NLPOptions or None
+        Options of the converged backends' NLP: ``tol`` (default 1e-8), ``max_iter`` (200),
+        ``compiled`` (compile the NLP to C: first build tens of seconds, then cached; default
+        False), ``time_limit`` (default :attr:`time_limit`); see :data:`MPC_NLP`. Replaces
+        ``nlp_tol``, ``nlp_max_iter`` and ``compiled_nlp``, accepted for one release with a
+        DeprecationWarning.
     compiled : bool
         Compile the RTI linearisation to C (once, cached on disk; ~1 s).
-    compiled_nlp : bool
-        Compile the converged backends' NLP to C (first build tens of seconds, then cached).
     time_budget : float or None
         Seconds a solve may take; a later solve is discarded and the fallback used, as a real
         controller would have to (``None``: no budget).
@@ -152,12 +167,13 @@ class MPCOptions:
         torque limit, decelerating without reversing, so the wheel speeds fall towards zero)
         instead of using feed-forward; ``None``: never stop. The first good solve resumes
         tracking.
-    max_solve_time : float
-        Wall-time limit of one solver call (s): IPOPT ``max_wall_time`` and ``max_cpu_time``,
+    time_limit : float
+        Wall-time limit of one solver call (s; formerly ``max_solve_time``, accepted for one
+        release with a DeprecationWarning): IPOPT ``max_wall_time`` and ``max_cpu_time``,
         OSQP ``time_limit``; sqpmethod, which has no time option, through an iteration callback
         (checked between iterations, so it can end one iteration late; its QPs are capped at
         200 qrqp iterations). FATROP has no time option and does not call the callback: it is
-        bounded by ``nlp_max_iter`` and by the measurement checks below, which keep out the
+        bounded by ``nlp.max_iter`` and by the measurement checks below, which keep out the
         states on which it was seen not to return. A late solve is a fallback like any other
         failure; ``time_budget`` is the (softer) real-time deadline.
     valid_position : float
@@ -185,15 +201,13 @@ class MPCOptions:
     osqp_max_iter: int = 4000
     osqp_polishing: bool = True
     rti_riccati: bool = True
-    nlp_tol: float = 1e-8
-    nlp_max_iter: int = 200
+    nlp: NLPOptions | None = None
     compiled: bool = True
-    compiled_nlp: bool = False
     time_budget: float | None = None
     offset_free: float = 0.0
     fallback_samples: int | None = None
     safe_stop_after: float | None = None
-    max_solve_time: float = 1.0
+    time_limit: float = 1.0
     valid_position: float = 1e6
     valid_heading: float = 1e6
     valid_speed_factor: float = 10.0
@@ -201,9 +215,13 @@ class MPCOptions:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for f in ("substeps", "rti_iterations", "osqp_max_iter", "nlp_max_iter", "osqp_check_termination"):
+        for f in ("substeps", "rti_iterations", "osqp_max_iter", "osqp_check_termination"):
             object.__setattr__(self, f, _V.integer(f"MPCOptions.{f}", getattr(self, f), minimum=1))
-        for f in ("rti_tol", "osqp_eps", "nlp_tol"):
+        if self.nlp is None:
+            object.__setattr__(self, "nlp", NLPOptions())
+        elif not isinstance(self.nlp, NLPOptions):
+            raise ConfigError.field("MPCOptions.nlp", _V.shown(self.nlp), "an NLPOptions (omnictrl.ocp.NLPOptions) or None")
+        for f in ("rti_tol", "osqp_eps"):
             object.__setattr__(self, f, _V.positive(f"MPCOptions.{f}", getattr(self, f)))
         for f in ("osqp_polishing", "rti_riccati"):
             object.__setattr__(self, f, _V.flag(f"MPCOptions.{f}", getattr(self, f)))
@@ -214,9 +232,52 @@ class MPCOptions:
             object.__setattr__(self, "fallback_samples", _V.integer("MPCOptions.fallback_samples", self.fallback_samples, minimum=0))
         if self.safe_stop_after is not None:
             object.__setattr__(self, "safe_stop_after", _V.nonnegative("MPCOptions.safe_stop_after", self.safe_stop_after, unit="s, or None"))
-        for f, unit in (("max_solve_time", "s"), ("valid_position", "m"), ("valid_heading", "rad"), ("valid_wheel_speed", "rad/s")):
+        for f, unit in (("time_limit", "s"), ("valid_position", "m"), ("valid_heading", "rad"), ("valid_wheel_speed", "rad/s")):
             object.__setattr__(self, f, _V.positive(f"MPCOptions.{f}", getattr(self, f), unit=unit))
         object.__setattr__(self, "valid_speed_factor", _V.in_range("MPCOptions.valid_speed_factor", self.valid_speed_factor, 1.0, 1e6, unit="multiple of omega_max"))
+
+    def nlp_options(self) -> NLPOptions:
+        """The converged backends' NLP options with every default filled in: :attr:`nlp` over
+        :data:`MPC_NLP`, the time limit :attr:`time_limit` unless ``nlp`` sets one, and
+        :attr:`extra` under ``nlp.extra``."""
+        resolved = self.nlp.with_defaults(replace(MPC_NLP, time_limit=self.time_limit))
+        return replace(resolved, extra={**self.extra, **(resolved.extra or {})})
+
+    def __getattr__(self, name: str):
+        """The deprecated names, read (``options.nlp_tol`` is ``options.nlp_options().tol``)."""
+        if name in _RENAMED:
+            renamed(f"MPCOptions.{name}", f"MPCOptions.{_RENAMED[name]}")
+            return self.time_limit if name == "max_solve_time" else getattr(self.nlp_options(), _RENAMED[name].split(".")[1])
+        raise AttributeError(f"'MPCOptions' object has no attribute {name!r}")
+
+
+def _accepting_renamed(init):
+    """``MPCOptions.__init__`` taking the deprecated keywords (:data:`_RENAMED`) for one release."""
+
+    @functools.wraps(init)
+    def __init__(self, *args, **kwargs) -> None:
+        nlp_kw = {}
+        for old in [k for k in kwargs if k in _RENAMED]:
+            value, new = kwargs.pop(old), _RENAMED[old]
+            if old == "max_solve_time":
+                renamed("MPCOptions(max_solve_time=...)", "MPCOptions(time_limit=...)")
+                if "time_limit" in kwargs:
+                    raise ConfigError.field("MPCOptions.max_solve_time", value, "left out when time_limit is given (it is its old name)")
+                kwargs["time_limit"] = value
+            else:
+                renamed(f"MPCOptions({old}=...)", f"MPCOptions(nlp=NLPOptions({new.split('.')[1]}=...))")
+                nlp_kw[new.split(".")[1]] = value
+        if nlp_kw:
+            nlp = kwargs.get("nlp")
+            if nlp is not None and not isinstance(nlp, NLPOptions):
+                raise ConfigError.field("MPCOptions.nlp", _V.shown(nlp), "an NLPOptions (omnictrl.ocp.NLPOptions) or None")
+            kwargs["nlp"] = replace(nlp or NLPOptions(), **nlp_kw)
+        init(self, *args, **kwargs)
+
+    return __init__
+
+
+MPCOptions.__init__ = _accepting_renamed(MPCOptions.__init__)
 
 
 class StateValidity:

@@ -15,17 +15,11 @@ import casadi as ca
 import numpy as np
 
 from ..model import OmniRobot
-from ..ocp import Deadline, StagewiseNLP, describe_violations
+from ..ocp import FATROP_MU_INIT, Deadline, StagewiseNLP, describe_violations
 from ..params import Limits
 from .base import Backend, BackendSolution, MPCOptions, MPCWeights
 
 __all__ = ["NLPSolver", "FATROP_MU_INIT"]
-
-#: FATROP's initial barrier parameter: 1e-2 instead of FATROP's default 1e-1, as the planner's
-#: default (:class:`omnictrl.planning.SolverOptions`, where it saves about a third of the
-#: iterations); the NMPC solves start from a shifted, nearly optimal guess. IPOPT keeps its own
-#: default (0.1).
-FATROP_MU_INIT = 1e-2
 
 #: How many of the worst violated constraints a failed solve's message names.
 VIOLATIONS_NAMED = 3
@@ -45,8 +39,8 @@ class NLPSolver:
     limits : Limits
         Torque bounds on the inputs; wheel-speed bounds on the nodes after the first.
     options : MPCOptions
-        ``nlp_tol``, ``nlp_max_iter``, ``max_solve_time``, ``compiled_nlp``, ``substeps``,
-        ``extra`` (raw nlpsol options, applied last).
+        :meth:`MPCOptions.nlp_options` (tolerance, iteration cap, time limit, compiled, raw
+        nlpsol options applied last) and ``substeps``.
     backend : Backend
         ``IPOPT``, ``FATROP`` or ``SQP``.
     """
@@ -54,7 +48,8 @@ class NLPSolver:
     def __init__(self, robot: OmniRobot, N: int, dt: float, weights: MPCWeights, limits: Limits, options: MPCOptions, backend: Backend) -> None:
         self.N, self.n = N, robot.nu
         self.backend = backend
-        self.max_solve_time = options.max_solve_time
+        o = options.nlp_options()
+        self.time_limit = o.time_limit
         nlp = StagewiseNLP("SX")
         for k in range(N + 1):
             nlp.add_variables(k, f"x{k}", 6, label=f"state (node {k})")
@@ -72,18 +67,20 @@ class NLPSolver:
         opts = nlp.options(
             backend.value,
             deadline_name="nmpc_deadline",
-            tol=options.nlp_tol,
-            max_iter=options.nlp_max_iter,
-            mu_init=FATROP_MU_INIT if backend is Backend.FATROP else None,
+            tol=o.tol,
+            max_iter=o.max_iter,
+            mu_init=o.mu_init if o.mu_init is not None else (FATROP_MU_INIT if backend is Backend.FATROP else None),
+            verbose=bool(o.verbose),
             # IPOPT's own limit; sqpmethod's by a Deadline callback (60 s per solve were seen
             # without it); FATROP has none: max_iter bounds it, and NMPC refuses the far-out
             # states on which a first iteration was seen never to end.
-            time_limit=options.max_solve_time,
-            compiled=options.compiled_nlp,
-            extra=options.extra,
+            time_limit=None if math.isinf(o.time_limit) else o.time_limit,
+            compiled=bool(o.compiled),
+            extra=o.extra,
+            **({} if o.jit_flags is None else {"jit_flags": o.jit_flags}),
         )
         self._nlp = nlp
-        self.solver = nlp.build(f"nmpc_{N}", backend.value, cost, opts, compiled=options.compiled_nlp)
+        self.solver = nlp.build(f"nmpc_{N}", backend.value, cost, opts, compiled=bool(o.compiled))
         self._x = [nlp.block(f"x{k}") for k in range(N + 1)]
         self._u = [nlp.block(f"u{k}") for k in range(N)]
 
@@ -148,7 +145,7 @@ class NLPSolver:
         torque bounds: a failed sqpmethod may return torques beyond them)."""
         rs, urs = st.get("return_status", "failed"), st.get("unified_return_status", "")
         if rs == "User_Requested_Stop" and self._deadline is not None:
-            rs = f"stopped at the wall-time limit of {self.max_solve_time:g} s (MPCOptions.max_solve_time)"
+            rs = f"stopped at the wall-time limit of {self.time_limit:g} s (MPCOptions.time_limit)"
         msg = f"{self.backend.value}: {rs}" + (f" ({urs})" if urs and urs != "SOLVER_RET_UNKNOWN" else "")
         viol = self._nlp.violations(wopt, p, top=VIOLATIONS_NAMED)
         return msg + (f"; violated: {describe_violations(viol, VIOLATIONS_NAMED)}" if viol else "; no constraint violated at the last iterate")

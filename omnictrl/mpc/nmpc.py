@@ -10,6 +10,7 @@ import casadi as ca
 import numpy as np
 
 from .. import validation as V
+from .._deprecation import renamed
 from ..errors import ConfigError
 from ..model import OmniRobot
 from ..params import Limits
@@ -17,6 +18,7 @@ from ..references import Reference
 from ..traction import effective_limits
 from ..trajectory import Trajectory
 from .base import (
+    DEFAULT_HORIZON,
     Backend,
     BackendSolution,
     ControlStep,
@@ -59,7 +61,8 @@ class NMPC(TrackingController):
     robot : OmniRobot
         The prediction model.
     horizon : int
-        N, steps in the horizon.
+        N, steps in the horizon (default :data:`~omnictrl.mpc.base.DEFAULT_HORIZON`, 20); kept
+        as :attr:`horizon` (formerly ``N``, readable for one release with a DeprecationWarning).
     dt : float
         Control period (s).
     weights : MPCWeights
@@ -90,7 +93,7 @@ class NMPC(TrackingController):
     3. ``"stop"``: once ``MPCOptions.safe_stop_after`` seconds have passed without a good
        solve, brake to rest within the torque limit.
 
-    Every solver call is bounded by ``MPCOptions`` (iterations, and ``max_solve_time`` where
+    Every solver call is bounded by ``MPCOptions`` (iterations, and ``time_limit`` where
     the solver has a time limit), and measurements far outside the model's validity
     (``MPCOptions.valid_*``) are refused with a ConfigError before solving.
     """
@@ -99,7 +102,7 @@ class NMPC(TrackingController):
         self,
         robot: OmniRobot,
         *,
-        horizon: int = 20,
+        horizon: int = DEFAULT_HORIZON,
         dt: float = 0.05,
         weights: MPCWeights | None = None,
         limits: Limits | None = None,
@@ -115,7 +118,7 @@ class NMPC(TrackingController):
         for name, value, kind in (("weights", weights, MPCWeights), ("limits", limits, Limits), ("options", options, MPCOptions)):
             if value is not None and not isinstance(value, kind):
                 raise ConfigError.field(name, V.shown(value), f"a {kind.__name__} or None (the default)")
-        self.robot, self.N, self.dt = robot, horizon, dt
+        self.robot, self.horizon, self.dt = robot, horizon, dt
         self.nu = robot.nu
         self.weights = weights or MPCWeights()
         # The traction limit, if the limits carry one, is a lower torque bound (omnictrl.traction).
@@ -126,11 +129,11 @@ class NMPC(TrackingController):
         self.validity = StateValidity(robot, self.limits, self.options)
         if self.backend is Backend.RTI:
             # OSQP's own wall-time limit; raw settings in ``extra`` still take precedence.
-            opts = dataclasses.replace(self.options, extra={"time_limit": self.options.max_solve_time, **self.options.extra})
-            self._solver: MPCBackend = RTISolver(robot, self.N, self.dt, self.weights, self.limits, opts)
+            opts = dataclasses.replace(self.options, extra={"time_limit": self.options.time_limit, **self.options.extra})
+            self._solver: MPCBackend = RTISolver(robot, self.horizon, self.dt, self.weights, self.limits, opts)
         else:
-            self._solver = NLPSolver(robot, self.N, self.dt, self.weights, self.limits, self.options, self.backend)
-        self._preview = self.N
+            self._solver = NLPSolver(robot, self.horizon, self.dt, self.weights, self.limits, self.options, self.backend)
+        self._preview = self.horizon
         self.n_fallbacks = 0
         if self.options.offset_free > 0:
             F = robot.discrete(self.dt, "rk4", self.options.substeps)
@@ -141,6 +144,12 @@ class NMPC(TrackingController):
             self._predict = ca.Function("predict", [xs, us], [xn, ca.jacobian(xn[3:], us)])
         self.reset()
         self._init_reference(reference)
+
+    @property
+    def N(self) -> int:
+        """Deprecated name of :attr:`horizon`."""
+        renamed("NMPC.N", "NMPC.horizon")
+        return self.horizon
 
     def reset(self) -> None:
         """Forget the warm start (the previous plan and, for RTI, its duals) and the offset."""
@@ -224,7 +233,7 @@ class NMPC(TrackingController):
         self.n_fallbacks += 1
         tmax = self.limits.tau_max
         opt = self.options
-        limit = self.N - 1 if opt.fallback_samples is None else min(opt.fallback_samples, self.N - 1)
+        limit = self.horizon - 1 if opt.fallback_samples is None else min(opt.fallback_samples, self.horizon - 1)
         since = t - self._t_good
         if opt.safe_stop_after is not None and since >= opt.safe_stop_after - _TIME_RTOL * self.dt:
             status, u0, xp, up = "stop", self._brake(x), None, None
