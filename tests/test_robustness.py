@@ -286,7 +286,7 @@ def test_the_8s_divergence_on_family_members(mujoco_available):
 def test_the_slip_statistic_is_the_weighted_least_squares_residual():
     """The EKF's slip test computes chi2 through the left null space of its rows; it is the
     weighted least-squares residual of an independent solve."""
-    from omnictrl.estimation.ekf import _left_null
+    from omnictrl.estimation._kinematic import _left_null
 
     rng = np.random.default_rng(0)
     for m in (4, 5):

@@ -45,141 +45,26 @@ from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
-from scipy.linalg.lapack import dpotrf
-from scipy.stats import chi2
 
 from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot
+from ._common import all_finite, check_gating, check_measurements, is_pd, wrap_angle
+from ._ekf_kernels import EKFKernels
+from ._ekf_options import EKFOptions
+from ._ekf_recovery import EKFRecovery
+from ._kinematic import EKFSlipTest, RateNoiseEstimate
 from .base import Estimate
 
 __all__ = ["EKF", "RateNoiseEstimate", "check_measurements", "wrap_angle"]
 
 log = logging.getLogger(__name__)
 
-#: Default standard deviations of the initial world state (m, m, rad, m/s, m/s, rad/s).
-_STD0 = np.array([0.01, 0.01, 0.01, 0.01, 0.01, 0.01])
-
-#: Sizes of the measurement kinds other than the encoders (whose size is the wheel count).
-_SIZES = {"gyro": 1, "pose": 3}
-
-#: Step Functions a filter builds on demand, at most (beyond, a step is split into the
-#: prediction and one fusion per measurement, which are always there).
-_MAX_KERNELS = 32
-
 _INF = math.inf
 
-#: Memory (s) of the adaptive wheel-rate noise's averages, and its cap (relative).
-_RATE_MEMORY = 1.0
-_RATE_CAP = 0.1
-
-
-class RateNoiseEstimate:
-    """The adaptive wheel-rate noise (``wheel_rate_noise="adaptive"`` of the EKF and the MHE):
-    the relative variance ``j2`` of a white error of each wheel's rate, from the kinematic
-    residual of the encoder readings.
-
-    The residual ``v`` of one reading (what no body twist and the gyro explain,
-    :meth:`EKF.kinematic_residual`) has the expected square ``tr(Sv)``, of which
-    ``j2 * sum_i rates_i^2 |C_i|^2`` is the rate noise; ``j2`` is the ratio of their moments,
-    each averaged over the last ``memory`` seconds, and capped at ``cap`` squared. The
-    residual leaves out the dynamics, so an estimator whose own velocity is off does not read
-    its error as noise."""
-
-    __slots__ = ("memory", "cap", "num", "den")
-
-    def __init__(self, memory: float = _RATE_MEMORY, cap: float = _RATE_CAP) -> None:
-        self.memory, self.cap = float(memory), float(cap)
-        self.num = self.den = 0.0
-
-    def reset(self) -> None:
-        self.num = self.den = 0.0
-
-    def update(self, v: np.ndarray, Sv: np.ndarray, Cw: np.ndarray, rates: np.ndarray, j2: float, span: float) -> float:
-        """Fold one reading in (``Sv`` computed with the level ``j2`` in use, ``span`` its
-        time span in s); returns the new ``j2``."""
-        w = float(np.sum(rates**2 * np.sum(Cw * Cw, axis=1)))
-        num = float(v @ v) - (float(np.trace(Sv)) - j2 * w)
-        a = min(1.0, span / self.memory)
-        self.num += a * (num - self.num)
-        self.den += a * (w - self.den)
-        return min(max(self.num / self.den, 0.0), self.cap**2) if self.den > 0.0 else 0.0
 _F64, _I64 = np.dtype(np.float64), np.dtype(np.int64)
-
-
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """``a`` wrapped into (-pi, pi] (rad)."""
-    return math.pi - np.mod(math.pi - a, 2.0 * math.pi)
-
-
-def _wrap_sx(a: ca.SX) -> ca.SX:
-    """:func:`wrap_angle` in CasADi, operation for operation: numpy's float ``mod`` is C's
-    ``fmod`` moved into ``[0, 2 pi)`` when negative."""
-    two_pi = 2.0 * math.pi
-    m = ca.fmod(math.pi - a, two_pi)
-    return math.pi - ca.if_else(m < 0, m + two_pi, m)
-
-
-def _state_kind(name: str, value: object) -> str | bool:
-    """An ``estimate_*`` option of an augmented state: False (none), True (``"common"``),
-    ``"common"`` or ``"per-wheel"``; anything else is a one-line ConfigError naming them all."""
-    if value is False or value is True:
-        return "common" if value else False
-    if isinstance(value, str) and value in ("common", "per-wheel"):
-        return value
-    raise ConfigError.field(name, V.shown(value), "False, True (= 'common'), 'common' or 'per-wheel'")
-
-
-def _finite(a: np.ndarray) -> bool:
-    """Whether every entry of the small array ``a`` is finite (faster than numpy's ufuncs on a
-    few values)."""
-    return all(map(math.isfinite, a.ravel().tolist()))
-
-
-def check_measurements(measurements: object, suite: S.SensorSuite, n: int, t_now: float, dt: float) -> list[S.Measurement]:
-    """The measurements of one update, checked: each a :class:`~omnictrl.sensors.Measurement`
-    of a kind the suite has, of the right size, finite, and not taken after ``t_now`` (s).
-
-    Raises a one-line ConfigError naming the offending measurement otherwise. It runs at every
-    update of an estimator, so the common case (a list of float or integer arrays, float
-    times) takes the short path of each check.
-    """
-    if type(measurements) is not list and (
-        isinstance(measurements, (S.Measurement, str, bytes)) or not isinstance(measurements, Sequence)
-    ):
-        raise ConfigError.field("measurements", V.shown(measurements), "a list of Measurement (what SensorSuite.poll returns)")
-    if not measurements:
-        return []
-    have = [s.kind for s in suite.sensors]
-    limit = t_now + 1e-6 * dt
-    for i, m in enumerate(measurements):
-        if not isinstance(m, S.Measurement):
-            raise ConfigError.field(f"measurements[{i}]", V.shown(m), "a Measurement")
-        kind = m.kind
-        if kind not in have:
-            raise ConfigError.field(f"measurements[{i}].kind", kind, f"one of the suite's kinds {have}")
-        a = m.value
-        if type(a) is not np.ndarray:
-            a = np.asarray(a)
-        if kind == "encoders":
-            if a.dtype.kind not in "iu" or a.shape != (n,):
-                raise ConfigError.field(f"measurements[{i}].value ({kind})", V.shown(m.value), f"{n} integer encoder counts")
-        else:
-            size = _SIZES[kind]
-            if a.dtype.kind not in "iuf" or a.size != size or a.ndim > 1 or not _finite(a):
-                units = "rad/s" if kind == "gyro" else "m, m, rad"
-                raise ConfigError.field(f"measurements[{i}].value ({kind})", V.shown(m.value), f"{size} finite numbers ({units})")
-        t = m.t_taken
-        if type(t) is not float:
-            t = V.real(f"measurements[{i}].t_taken", t)
-        if not math.isfinite(t):
-            raise ConfigError.field(f"measurements[{i}].t_taken", m.t_taken, "a finite time (s)")
-        if t > limit:
-            raise ConfigError.field(f"measurements[{i}].t_taken ({kind})", t, f"at or before the estimator's time {t_now:.6g} s (not from the future)")
-    return list(measurements)
 
 
 @dataclass
@@ -198,95 +83,10 @@ class _Step:
     P_post: np.ndarray | None = None
 
 
-def _mirrored(A: ca.SX) -> ca.SX:
-    """The symmetric matrix with ``A``'s upper triangle (dense): ``A``'s lower triangle is
-    never evaluated, which halves the cost of a symmetric product."""
-    n = A.shape[0]
-    return ca.densify(ca.reshape(ca.vertcat(*[A[min(i, j), max(i, j)] for j in range(n) for i in range(n)]), n, n))
-
-
-def _left_null(rows: np.ndarray) -> np.ndarray:
-    """An orthonormal basis (columns) of the vectors ``c`` with ``c^T rows = 0``."""
-    u, sv, _ = np.linalg.svd(rows, full_matrices=True)
-    rank = int(np.sum(sv > 1e-12 * max(sv.max(), 1.0)))
-    return u[:, rank:]
-
-
-class _Kernel:
-    """A step Function bound to numpy buffers: one input vector ``[z, P, u, y, thresholds]``
-    and one output vector ``[z_prior, P_prior, z, P, nis]`` (no DM conversion on the way in or
-    out, which is most of the cost of a Python call of a Function this size).
-
-    ``P`` goes in in C order (the Function reads it transposed and transposes it back), ``u``
-    only if the Function predicts, the thresholds only for its gated measurements; the prior
-    comes out only if it predicts, the posterior and the NIS only if it fuses.
-    """
-
-    __slots__ = ("fn", "predict", "n", "gated", "slips", "_buffer", "_eval", "_in", "_out", "_nz", "_slices", "_zv", "_Pv", "_uv", "_yv", "_tv", "_rate", "_nu")
-
-    def __init__(self, fn: ca.Function, predict: bool, nz: int, nu: int, sizes: Sequence[int], gated: Sequence[int], slips: Sequence[int] = (),
-                 rate: np.ndarray | None = None) -> None:
-        self.fn, self.predict, self.n, self.gated, self._nz = fn, predict, len(sizes), tuple(gated), nz
-        # The wheel-rate noise variance (one value the filter updates), read after ``u`` when it predicts.
-        self._rate = rate if predict else None
-        self._nu = nu
-        nu = nu + (1 if self._rate is not None else 0)
-        #: Positions of the measurements (encoders) whose slipping-wheel count follows the NIS.
-        self.slips = tuple(slips)
-        nn = nz * nz
-        self._in = np.zeros(fn.nnz_in(0))
-        self._out = np.zeros(fn.nnz_out(0))
-        self._buffer, self._eval = fn.buffer()
-        self._buffer.set_arg(0, memoryview(self._in))
-        self._buffer.set_res(0, memoryview(self._out))
-        # Views of the input vector, written in place (slice assignment is the cheapest copy).
-        self._zv, self._Pv = self._in[:nz], self._in[nz : nz + nn].reshape(nz, nz)
-        o = nz + nn
-        self._uv = self._in[o : o + nu] if predict else None
-        o += nu if predict else 0
-        self._yv = []
-        for size in sizes:
-            self._yv.append(self._in[o : o + size])
-            o += size
-        self._tv = self._in[o:]
-        o, sl = 0, []
-        for size in ([nz, nn] if predict else []) + ([nz, nn, len(sizes) + len(self.slips)] if sizes else []):
-            sl.append(slice(o, o + size))
-            o += size
-        self._slices = sl
-
-    def __call__(self, z: np.ndarray, P: np.ndarray, u: np.ndarray | None, ys: Sequence[np.ndarray], thr: Sequence[float]):
-        """``(z_prior, P_prior, z, P, nis)`` of the step: views of one fresh array (the prior
-        is the input when the Function does not predict, the posterior the prior when it fuses
-        nothing). ``nis`` lists the NIS of each measurement, then the number of slipping
-        wheels of each encoder reading (:attr:`slips`)."""
-        nz = self._nz
-        self._zv[:] = z
-        self._Pv[:] = P
-        if self.predict:
-            if self._rate is None:
-                self._uv[:] = u
-            else:
-                self._uv[: self._nu] = u
-                self._uv[self._nu] = self._rate[0]
-        for v, y in zip(self._yv, ys):
-            v[:] = y
-        if self.gated:
-            self._tv[:] = [thr[i] for i in self.gated]
-        self._eval()
-        out = self._out.copy()
-        sl = self._slices
-        if self.predict:
-            zp, Pp = out[sl[0]], out[sl[1]].reshape(nz, nz)
-            sl = sl[2:]
-        else:
-            zp, Pp = z, P
-        if not self.n:
-            return zp, Pp, zp, Pp, ()
-        return zp, Pp, out[sl[0]], out[sl[1]].reshape(nz, nz), out[sl[2]].tolist()
-
-
-class EKF:
+# The filter's parts live in the modules of its mixins: the checks of its settings and its state's
+# layout (_ekf_options), its CasADi Functions (_ekf_kernels), the kinematic slip test (_kinematic),
+# the plausibility checks and recoveries (_ekf_recovery). Its protocol and the fusion are here.
+class EKF(EKFOptions, EKFKernels, EKFSlipTest, EKFRecovery):
     """Extended Kalman filter for an omnidirectional robot, on the robot's CasADi model.
 
     Parameters
@@ -501,65 +301,13 @@ class EKF:
         slip_compliance_noise: float = 0.01,
         wheel_rate_noise: float | str = 0.0,
     ) -> None:
-        if not isinstance(robot, OmniRobot):
-            raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
-        if not isinstance(sensors, S.SensorSuite):
-            raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite (omnictrl.sensors)")
-        self.robot, self.sensors = robot, sensors
-        self.dt = V.positive("dt", dt, unit="s")
-        if abs(self.dt - sensors.dt) > 1e-9 * self.dt:
-            raise ConfigError.field("dt", self.dt, f"the sensor suite's poll period, {sensors.dt:g} s (one update per poll)")
-        self.process_noise = V.nonnegative("process_noise", process_noise, unit="N m")
-        self.estimate_disturbance = V.flag("estimate_disturbance", estimate_disturbance)
-        self.disturbance_noise = V.nonnegative("disturbance_noise", disturbance_noise, unit="N m/sqrt(s)")
-        self.disturbance_std = V.positive("disturbance_std", disturbance_std, unit="N m")
-        self.gyro = sensors.get("gyro")
-        self.estimate_gyro_bias = V.flag("estimate_gyro_bias", estimate_gyro_bias) and self.gyro is not None
-        self.gate = None if gate is None else V.in_range("gate", gate, 0.0, 1.0, lo_open=True, hi_open=True)
-        if isinstance(gate_kinds, (str, bytes)) or not isinstance(gate_kinds, Sequence):
-            raise ConfigError.field("gate_kinds", V.shown(gate_kinds), "a sequence of kinds among 'encoders', 'gyro', 'pose'")
-        self.gate_kinds = tuple(V.choice("gate_kinds", k, ["encoders", "gyro", "pose"]) for k in gate_kinds)
-        self.max_rejections = V.integer("max_rejections", max_rejections, minimum=1)
-        estimate_wheel_scale = _state_kind("estimate_wheel_scale", estimate_wheel_scale)
-        #: ``"common"``, ``"per-wheel"`` or None (no scale state).
-        self.wheel_scale_kind = estimate_wheel_scale or None
-        self.wheel_scale_std = V.in_range("wheel_scale_std", wheel_scale_std, 0.0, 0.5, lo_open=True, unit="relative")
-        self.wheel_scale_noise = V.nonnegative("wheel_scale_noise", wheel_scale_noise, unit="1/sqrt(s)")
-        estimate_slip_compliance = _state_kind("estimate_slip_compliance", estimate_slip_compliance)
-        #: ``"common"``, ``"per-wheel"`` or None (no slip-compliance state).
-        self.slip_compliance_kind = estimate_slip_compliance or None
-        self.slip_compliance_std = V.positive("slip_compliance_std", slip_compliance_std, unit="rad/s per N m")
-        self.slip_compliance_noise = V.nonnegative("slip_compliance_noise", slip_compliance_noise, unit="rad/s per N m per sqrt(s)")
-        if isinstance(wheel_rate_noise, str) and wheel_rate_noise == "adaptive":
-            self.wheel_rate_noise: float | str = "adaptive"
-            self._j2_fixed = 0.0
-        else:
-            self.wheel_rate_noise = V.in_range("wheel_rate_noise", wheel_rate_noise, 0.0, 1.0, unit="relative, or 'adaptive'")
-            self._j2_fixed = float(self.wheel_rate_noise) ** 2
-        self._adaptive = self.wheel_rate_noise == "adaptive"
-        self.slip_threshold = None if slip_threshold is None else V.in_range("slip_threshold", slip_threshold, 1.0, 1e3, unit="standard deviations, or None")
-        if self._adaptive and (self.slip_threshold is None or (robot.nu <= 3 and self.gyro is None)):
-            raise ConfigError.field("wheel_rate_noise", "adaptive", "a number here: the adaptive level comes from the slip test's residual, "
-                                    "which needs slip_threshold and a redundant reading (four wheels, or a gyro)")
-        om = float(robot.params.limits.omega_max)
-        if plausible_speed is None:
-            plausible_speed = 10.0 * om if math.isfinite(om) else 1000.0
-        self.plausible_speed = V.positive("plausible_speed", plausible_speed, unit="rad/s")
-        # The largest yaw rate wheel speeds of plausible_speed can turn the body at (rad/s).
-        r, L = float(robot.params.r), min(w.distance for w in robot.params.wheels)
-        self.plausible_yaw_rate = self.plausible_speed * r / L
-        # Wheel rates of a body twist [vx, vy, omega] (rad/s; the kinematic slip test).
-        self._twist_rows = np.asarray(robot.params.A, dtype=float).T / r
-        # Left null spaces of the slip test's rows (wheels; wheels and gyro): what no twist explains.
-        self._slip_null = {g: _left_null(np.vstack([self._twist_rows, [[0.0, 0.0, 1.0]]]) if g else self._twist_rows) for g in (False, True)}
-        # The one-dof case as floats: the null vector (wheels, then gyro) and the sum of the wheels' squares.
-        self._slip_c1 = {g: tuple(float(v) for v in C[:, 0]) if C.shape[1] == 1 else () for g, C in self._slip_null.items()}
-        self._slip_c1sq = {g: float(np.sum(C[: robot.nu, 0] ** 2)) if C.shape[1] == 1 else 0.0 for g, C in self._slip_null.items()}
-        self._slip_bound1 = float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), 1)) if self.slip_threshold is not None else math.inf
-        self._slip_chi2: dict[int, float] = {}
-        # Body speeds a velocity recovery re-opens the belief by (m/s, rad/s): the drives' own.
-        self._recovery_speed = (om if math.isfinite(om) else 25.0) * r
-        self._recovery_yaw = self._recovery_speed / L
+        self._check_inputs(robot, sensors, dt)
+        self._check_noise(process_noise, estimate_disturbance, disturbance_noise, disturbance_std, estimate_gyro_bias)
+        self.gate, self.gate_kinds, self.max_rejections = check_gating(gate, gate_kinds, max_rejections)
+        self._check_wheel_model(estimate_wheel_scale, wheel_scale_std, wheel_scale_noise, estimate_slip_compliance, slip_compliance_std,
+                                slip_compliance_noise, wheel_rate_noise, slip_threshold)
+        self._drive_limits(plausible_speed)
+        self._init_slip_test()
         self.substeps = V.integer("substeps", substeps, minimum=1)
         self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
         self.compiled = V.flag("compiled", compiled)
@@ -567,253 +315,14 @@ class EKF:
         self.encoders, self.pose = sensors.get("encoders"), sensors.get("pose")
         # Variance of a wheel rate from two counts, times the span squared (rad^2).
         self._enc_rate_var = 2.0 * self.encoders.angle_variance if self.encoders is not None else 0.0
-
-        n = self.nu = robot.nu
-        nb = 1 if self.estimate_gyro_bias else 0
-        nd = n if self.estimate_disturbance else 0
-        ns = (n if self.wheel_scale_kind == "per-wheel" else 1) if self.wheel_scale_kind and self.encoders is not None else 0
-        self.estimate_wheel_scale = ns > 0
-        if not self.estimate_wheel_scale:
-            self.wheel_scale_kind = None
-        nc = (n if self.slip_compliance_kind == "per-wheel" else 1) if self.slip_compliance_kind and self.encoders is not None else 0
-        self.estimate_slip_compliance = nc > 0
-        if not self.estimate_slip_compliance:
-            self.slip_compliance_kind = None
-        self.nz = 6 + n + nb + nd + ns + nc
-        #: Slices of the augmented state: "x", "theta", "bias", "d", "scale", "compliance" (the
-        #: last four may be empty).
-        o = 6 + n + nb + nd
-        self.index = {"x": slice(0, 6), "theta": slice(6, 6 + n), "bias": slice(6 + n, 6 + n + nb), "d": slice(6 + n + nb, o),
-                      "scale": slice(o, o + ns), "compliance": slice(o + ns, self.nz)}
+        self._layout_state()
         self._P0 = self._initial_covariance(P0, "P0")
-
-        lat = max([s.latency for s in sensors.sensors] + [0.0])
-        #: Steps of history kept for late measurements (the suite's largest latency, in steps).
-        self.buffer_steps = 0 if self.assume_no_latency else int(math.ceil(lat / self.dt - 1e-9)) + 1
-        self._R: dict[str, np.ndarray] = {}
-        if self.encoders is not None:
-            self._R["encoders"] = self.encoders.angle_variance * np.eye(n)
-            self._resolution = self.encoders.resolution
-        if self.gyro is not None:
-            self._R["gyro"] = np.array([[self.gyro.variance(sensors.period("gyro"))]])
-        if self.pose is not None:
-            self._R["pose"] = np.asarray(self.pose.variance, dtype=float).reshape(3, 3)
-        self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items() if k in self.gate_kinds}
-        # An encoder NIS beyond this, on readings that fit no slip, is the filter's error (a recovery).
-        self._enc_bound = float(chi2.ppf(0.999, n))
-        # The kinds read at every poll without latency, in the order a poll returns them: the
-        # measurements of a step, after its prediction, in the usual case.
-        self._common = tuple(s.kind for s in sensors.sensors if s.latency == 0.0 and sensors.period(s.kind) <= self.dt * (1 + 1e-9))
+        self._init_measurements()
         self._build()
         self._rate_est = RateNoiseEstimate()
         self._t0 = 0.0
         self._k: int | None = None
         self._zero_counters()
-
-    # --- construction ------------------------------------------------------------------------
-
-    def _initial_covariance(self, P0: object, name: str) -> np.ndarray:
-        n, nz = self.nu, self.nz
-        full = np.zeros((nz, nz))
-        full[:6, :6] = np.diag(_STD0**2)
-        ix = self.index
-        full[ix["theta"], ix["theta"]] = np.eye(n) * (self.encoders.angle_variance if self.encoders is not None else 1e-6)
-        if self.estimate_gyro_bias:
-            full[ix["bias"], ix["bias"]] = max(abs(self.gyro.initial_bias), 1e-3) ** 2
-        if self.estimate_disturbance:
-            full[ix["d"], ix["d"]] = np.eye(n) * self.disturbance_std**2
-        if self.estimate_wheel_scale:
-            full[ix["scale"], ix["scale"]] = np.eye(ix["scale"].stop - ix["scale"].start) * self.wheel_scale_std**2
-        if self.estimate_slip_compliance:
-            full[ix["compliance"], ix["compliance"]] = np.eye(ix["compliance"].stop - ix["compliance"].start) * self.slip_compliance_std**2
-        if P0 is None:
-            return full
-        try:
-            a = np.asarray(P0, dtype=float)
-        except (TypeError, ValueError):
-            raise ConfigError.field(name, V.shown(P0), f"a (6, 6) or ({nz}, {nz}) covariance matrix") from None
-        if a.shape == (6, 6):
-            full[:6, :6] = a
-        elif a.shape == (nz, nz):
-            full = a.copy()
-        else:
-            raise ConfigError.field(name, V.shown(P0), f"a (6, 6) or ({nz}, {nz}) covariance matrix")
-        if not np.all(np.isfinite(full)) or not np.allclose(full, full.T, rtol=1e-9, atol=1e-15) or not _is_pd(full):
-            raise ConfigError.field(name, V.shown(P0), "a finite, symmetric, positive definite matrix")
-        return full
-
-    def _build(self) -> None:
-        """The model Functions and the step Functions' parts, built once."""
-        n, nz, ix = self.nu, self.nz, self.index
-        z = ca.SX.sym("z", nz)
-        u = ca.SX.sym("u", n)
-        fd, ws = self.robot.forward_dynamics, self.robot.wheel_speeds
-        tau = u + z[ix["d"]] if self.estimate_disturbance else u
-        zeros = ca.SX.zeros(nz - 6 - n)
-        sc, cc = ix["scale"], ix["compliance"]
-
-        def ode(zz):
-            w = ws(zz[:6]) * (1 + zz[sc]) if self.estimate_wheel_scale else ws(zz[:6])
-            if self.estimate_slip_compliance:
-                w = w + zz[cc] * u  # the commanded torque: c * d would be a product of two estimates
-            return ca.vertcat(fd(zz[:6], tau), w, zeros)
-
-        h = self.dt / self.substeps
-        zn = z
-        for _ in range(self.substeps):
-            k1 = ode(zn)
-            k2 = ode(zn + h / 2 * k1)
-            k3 = ode(zn + h / 2 * k2)
-            k4 = ode(zn + h * k3)
-            zn = zn + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        F = ca.jacobian(zn, z)
-        G = ca.jacobian(zn, u)
-        #: ``(z[nz], u[nu]) -> z_next[nz]``: one step of the augmented model (RK4).
-        self.transition = ca.Function("ekf_transition", [z, u], [zn], ["z", "u"], ["z_next"])
-        #: ``(z, u) -> (F, G)``: its Jacobians with respect to the state and the torque.
-        self.transition_jacobians = ca.Function("ekf_jacobians", [z, u], [F, G], ["z", "u"], ["F", "G"])
-        Qc = np.zeros((nz, nz))
-        if self.estimate_gyro_bias:
-            Qc[ix["bias"], ix["bias"]] = self.gyro.bias_random_walk**2 * self.dt
-        if self.estimate_disturbance:
-            Qc[ix["d"], ix["d"]] = np.eye(n) * self.disturbance_noise**2 * self.dt
-        if self.estimate_wheel_scale:
-            Qc[ix["scale"], ix["scale"]] = np.eye(ix["scale"].stop - ix["scale"].start) * self.wheel_scale_noise**2 * self.dt
-        if self.estimate_slip_compliance:
-            Qc[ix["compliance"], ix["compliance"]] = np.eye(ix["compliance"].stop - ix["compliance"].start) * self.slip_compliance_noise**2 * self.dt
-        # The wheel rates' white error, proportional to the speed (on the angles' diagonal), of
-        # relative variance j2 (an input: the adaptive filter updates it).
-        j2 = ca.SX.sym("j2")
-        Qw = ca.SX(nz, nz)
-        th = np.arange(nz)[ix["theta"]]
-        for i, v in zip(th, ca.vertsplit(ws(z[:6]))):
-            Qw[int(i), int(i)] = j2 * (self.dt * v) ** 2
-        on = self.wheel_rate_noise != 0.0 and self.encoders is not None
-        self._Qw = ca.Function("ekf_rate_noise", [z, j2], [Qw]) if on else None
-        #: The wheel-rate noise's relative variance the prediction uses (the adaptive estimate).
-        self._rate_var = np.array([self._j2_fixed])
-        #: The process noise covariance of one step, ``Q(z, u) = G sigma^2 G^T + Q_c (+ Q_w(z))``
-        #: (see the class and ``wheel_rate_noise``; ``"adaptive"``: Q_w at no rate noise).
-        Q = self.process_noise**2 * (G @ G.T) + Qc + (ca.substitute(Qw, j2, self._j2_fixed) if on else 0)
-        self.process_covariance = ca.Function("ekf_process_noise", [z, u], [Q], ["z", "u"], ["Q"])
-        self._Qc, self._s2 = Qc, self.process_noise**2
-        # The step and both Jacobians from one expression graph (sparse F and G), inlined into
-        # the step Functions.
-        self._model = ca.Function("ekf_model", [z, u], [zn, F, G])
-
-        models = {}
-        if self.encoders is not None:
-            models["encoders"] = z[ix["theta"]]
-        if self.gyro is not None:
-            models["gyro"] = z[5] + (z[ix["bias"]] if self.estimate_gyro_bias else 0)
-        if self.pose is not None:
-            models["pose"] = z[:3]
-        #: ``kind -> Function (z) -> (y_pred, H)``: each measurement model with its Jacobian.
-        self.measurement_models = {k: ca.Function(f"h_{k}", [z], [e, ca.jacobian(e, z)], ["z"], ["y", "H"]) for k, e in models.items()}
-        # A model whose Jacobian does not depend on z is affine, y = H z + c (all of them here).
-        self._affine: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-        for k, e in models.items():
-            if not ca.depends_on(ca.jacobian(e, z), z):
-                c, H = self.measurement_models[k](np.zeros(nz))
-                self._affine[k] = (np.asarray(H, dtype=float), np.asarray(c, dtype=float).ravel())
-
-        self._kernels: dict[tuple[bool, tuple[str, ...]], _Kernel] = {}
-        if self.compiled:
-            # Compiled at construction (and cached on disk), never in the middle of a run: the
-            # usual steps and the pieces any other step is split into.
-            keys = [(True, ()), (True, self._common), (False, self._common)] + [(False, (k,)) for k in self._R]
-            for key in dict.fromkeys(k for k in keys if k[0] or k[1]):
-                self._kernels[key] = self._make_kernel(*key)
-
-    def _ysize(self, kind: str) -> int:
-        """Values a ``kind`` measurement takes in a kernel: its own, and for the encoders with
-        the slip model one more, the reading's slip bound (see :meth:`_slip_bound`)."""
-        return self._R[kind].shape[0] + (1 if kind == "encoders" and self.slip_threshold is not None else 0)
-
-    def _make_kernel(self, predict: bool, kinds: tuple[str, ...]) -> _Kernel:
-        """The step Function of one sequence: predict (if ``predict``), then fuse ``kinds`` in
-        order, the gated kinds behind ``q > threshold`` (an input: ``inf`` fuses unconditionally)."""
-        nz, n, ix = self.nz, self.nu, self.index
-        sizes = [self._ysize(k) for k in kinds]
-        gated = [i for i, k in enumerate(kinds) if k in self._thr]
-        rate = predict and self._Qw is not None
-        n_in = nz + nz * nz + (n + (1 if rate else 0) if predict else 0) + sum(sizes) + len(gated)
-        w = ca.SX.sym("in", n_in)
-        z = w[:nz]
-        o = nz + nz * nz
-        zc, Pc = z, ca.reshape(w[nz:o], nz, nz).T  # numpy passes P in C order
-        outs = []
-        if predict:
-            u = w[o : o + n]
-            o += n
-            zn, F, G = self._model(z, u)
-            Pn = ca.mtimes(ca.mtimes(F, Pc), F.T) + self._s2 * ca.mtimes(G, G.T) + ca.sparsify(ca.DM(self._Qc))
-            if rate:
-                Pn = Pn + self._Qw(z, w[o])
-                o += 1
-            zc, Pc = zn, _mirrored(Pn)
-            outs += [zc, ca.vec(Pc)]
-        y = w[o : o + sum(sizes)]
-        thr = w[o + sum(sizes) :]
-        qs, slips, slip_pos = [], [], []
-        eye = ca.DM.eye(nz)
-        o = 0
-        for i, kind in enumerate(kinds):
-            m = self._R[kind].shape[0]
-            yp, H = self.measurement_models[kind](zc)
-            nu = y[o : o + m] - yp
-            c = y[o + m] if sizes[i] > m else None  # the encoders' slip bound (inf: no slip)
-            o += sizes[i]
-            if kind == "pose":
-                nu[2] = _wrap_sx(nu[2])
-            R = ca.sparsify(ca.DM(self._R[kind]))
-            PHt = ca.mtimes(Pc, H.T)
-            Sm = ca.mtimes(H, PHt) + R
-            Si = 1.0 / Sm if m == 1 else ca.inv(Sm)
-            q = ca.bilin(Si, nu, nu)
-            if c is not None:
-                # Slip: on a reading the kinematic test flagged (c finite), a wheel whose count is
-                # further from the rigid model's angle than c standard deviations turned by more
-                # than the body moved. Its
-                # angle state is re-opened (variance raised until the innovation is exactly at
-                # the threshold: a slip increment as process noise), so the count re-anchors
-                # that angle and moves the velocities by at most a threshold's worth.
-                c2 = c * c
-                s_ii = ca.diag(Sm)
-                grow = ca.fmax(0.0, nu * nu / c2 - s_ii)
-                th = ix["theta"]
-                Pc = Pc + ca.diagcat(ca.SX.zeros(th.start, th.start), ca.diag(grow), ca.SX.zeros(nz - th.stop, nz - th.stop))
-                PHt = ca.mtimes(Pc, H.T)
-                Sm = ca.mtimes(H, PHt) + R
-                Si = ca.inv(Sm)
-                slips.append(ca.sum1(grow > 0))
-                slip_pos.append(i)
-            K = ca.mtimes(PHt, Si)
-            IKH = eye - ca.mtimes(K, H)
-            Pj = _mirrored(ca.mtimes(ca.mtimes(IKH, Pc), IKH.T) + ca.mtimes(ca.mtimes(K, R), K.T))
-            zj = zc + ca.mtimes(K, nu)
-            if i in gated:
-                rejected = q > thr[gated.index(i)]
-                zj, Pj = ca.if_else(rejected, zc, zj), ca.if_else(rejected, Pc, Pj)
-            zc, Pc = zj, Pj
-            qs.append(q)
-        if kinds:
-            outs += [zc, ca.vec(Pc), ca.vertcat(*qs, *slips)]
-        name = "ekf_step_" + ("predict_" if predict else "") + "_".join(kinds)
-        # Common subexpressions merged (identical operations: the same values, fewer of them).
-        fn = ca.Function(name, [w], [ca.densify(ca.cse(ca.vertcat(*outs)))])
-        if self.compiled:
-            from ..codegen import compile_function
-
-            fn = compile_function(fn)
-        return _Kernel(fn, predict, nz, n, sizes, gated, slip_pos, self._rate_var if rate else None)
-
-    def _kernel(self, predict: bool, kinds: tuple[str, ...], *, build: bool = False) -> _Kernel | None:
-        key = (predict, kinds)
-        kern = self._kernels.get(key)
-        if kern is None and (build or (not self.compiled and len(self._kernels) < _MAX_KERNELS)):
-            kern = self._kernels[key] = self._make_kernel(predict, kinds)
-        return kern
 
     def __repr__(self) -> str:
         parts = ["world state", "wheel angles"] + [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance),
@@ -987,14 +496,14 @@ class EKF:
             a = np.asarray(P, dtype=float)
         except (TypeError, ValueError):
             a = None
-        if a is None or a.shape != (nz, nz) or not _finite(a):
+        if a is None or a.shape != (nz, nz) or not all_finite(a):
             raise ConfigError.field("P", V.shown(P), f"a finite ({nz}, {nz}) covariance matrix")
         return z, a
 
     def _torque(self, u: object) -> np.ndarray:
         """``u`` as ``nu`` finite floats (a copy): the short path for a float array, the full
         check otherwise."""
-        if type(u) is np.ndarray and u.dtype is _F64 and u.shape == (self.nu,) and _finite(u):
+        if type(u) is np.ndarray and u.dtype is _F64 and u.shape == (self.nu,) and all_finite(u):
             return u.copy()
         return V.vector("u", u, self.nu, unit="N m")
 
@@ -1046,179 +555,7 @@ class EKF:
         self._check_covariance()
         return self._estimate(tuple(nis), tuple(rejected))
 
-    def _plausible(self, m: S.Measurement, y: np.ndarray, t_next: float) -> bool:
-        """Whether ``m`` (``y``: its value in the model's units) is a reading a drive can produce
-        (see *Plausibility* in the class notes); an implausible one is counted, and an
-        implausible encoder count re-anchors its wheels."""
-        kind = m.kind
-        if kind == "gyro":
-            if abs(float(y[0])) <= self.plausible_yaw_rate:
-                return True
-        elif kind == "encoders":
-            th = self.index["theta"]
-            # The belief is at the previous step; the reading at most one step and its age later.
-            span = max(t_next - self.t, 0.0) + max(t_next - float(m.t_taken), 0.0) + self.dt
-            d = np.abs(y - self._z[th])
-            lim = self.plausible_speed * span + 10.0 * self._resolution
-            if d.max() <= lim:
-                return True
-            bad = d > lim
-            z, P = self._z.copy(), self._P.copy()
-            idx = np.arange(th.start, th.stop)[bad]
-            z[idx] = y[bad]
-            self._enc_prev = None
-            P[idx, :] = 0.0
-            P[:, idx] = 0.0
-            P[idx, idx] = self.encoders.angle_variance
-            self._z, self._P = z, P
-            last = self._buf[-1]
-            last.z_post, last.P_post = z, P
-        else:
-            return True
-        self.implausible[kind] += 1
-        self._events.append(f"implausible {kind}")
-        log.debug("EKF: an implausible %s reading at %.4g s was dropped", kind, float(m.t_taken))
-        return False
-
-    def _note_encoders(self, q: float, y: np.ndarray) -> None:
-        """Track the run of encoder readings that fit no slip yet are far from the belief (NIS
-        beyond the 99.9 % quantile): the filter's velocity, not the floor, is then wrong."""
-        slip_free = self.slip_threshold is None or not math.isfinite(float(y[-1])) or y.size == self.nu
-        if slip_free and q > self._enc_bound:
-            self._enc_streak += 1
-        else:
-            self._enc_streak = 0
-
-    def _after_update(self) -> None:
-        """Count this update's slip (an update with a slipping wheel counts once). Then a
-        *velocity recovery* when the filter, not the floor, is wrong: ``max_rejections``
-        slip-free encoder readings in a row far from the belief, or a wheel scale estimate
-        beyond three prior standard deviations (a rim that far off is a velocity error the scale
-        absorbed). The velocities are re-opened by the drives' own speed, the scales reset
-        to their prior and the slip compliances' variances re-opened to theirs, so the next
-        readings put the velocity where the encoders say."""
-        if "slip" in self._events:
-            self.slips += 1
-        z = self._z
-        wild = None
-        if self.estimate_wheel_scale:
-            sc = np.arange(self.nz)[self.index["scale"]]
-            wild = sc[np.abs(z[sc]) > 3.0 * self.wheel_scale_std]
-        if self._enc_streak < self.max_rejections and (wild is None or wild.size == 0):
-            return
-        why = "a wheel scale beyond 3 prior standard deviations" if wild is not None and wild.size else f"{self.max_rejections} slip-free encoder readings in a row far from the belief"
-        self._enc_streak = 0
-        self.forced += 1
-        self._events.append("recovery")
-        # Once per filter (not per reset): a start-up slip re-opens the velocities routinely.
-        (log.info if "velocity" not in self._told else log.debug)(
-            "EKF: %s at t = %.4g s; re-opening the velocities (counted in forced and as a 'recovery' event)", why, self.t,
-        )
-        self._told.add("velocity")
-        P = self._P.copy()
-        if wild is not None and wild.size:
-            z = z.copy()
-            z[wild] = 0.0
-            P[wild, :] = 0.0
-            P[:, wild] = 0.0
-            self._z = z
-        P[3, 3] += self._recovery_speed**2
-        P[4, 4] += self._recovery_speed**2
-        P[5, 5] += self._recovery_yaw**2
-        if self.estimate_wheel_scale:
-            sc = np.arange(self.nz)[self.index["scale"]]
-            P[sc, sc] = np.maximum(P[sc, sc], self.wheel_scale_std**2)
-        if self.estimate_slip_compliance:
-            cc = np.arange(self.nz)[self.index["compliance"]]
-            P[cc, cc] = np.maximum(P[cc, cc], self.slip_compliance_std**2)
-        self._P = P
-        last = self._buf[-1]
-        last.z_post, last.P_post = self._z, P
-
     # --- internals ---------------------------------------------------------------------------
-
-    def _with_slip_bound(self, prepared: tuple[str, np.ndarray], m: S.Measurement, gyro_now: tuple[float, float] | None) -> tuple[str, np.ndarray]:
-        """An encoder reading with its slip bound appended (the kinematic test of *Slip*): the
-        ``slip_threshold`` when its wheel rates and the gyro (``gyro_now``: the update's
-        reading, time and value) are no one body twist, ``inf`` (no slip) when they are or the
-        test cannot be made."""
-        kind, y = prepared
-        if self.slip_threshold is None:
-            return prepared
-        n = self.nu
-        out = np.empty(n + 1)
-        out[:n] = y
-        t = float(m.t_taken)
-        g_now = gyro_now[1] if gyro_now is not None and abs(gyro_now[0] - t) <= 0.5 * self.dt else None
-        prev, g_prev = self._enc_prev, self._gyro_prev
-        self._enc_prev, self._gyro_prev = (t, y), g_now
-        if n <= 3 and self.gyro is None:
-            out[n] = self.slip_threshold  # no redundancy: the innovation alone
-            return kind, out
-        out[n] = _INF
-        if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
-            return kind, out
-        span = t - prev[0]
-        C = self._slip_null[g_now is not None]
-        dof = C.shape[1]
-        if dof <= 0:
-            return kind, out
-        if dof == 1 and not self.estimate_wheel_scale and not self.estimate_slip_compliance and not self.wheel_rate_noise:
-            # The common case (three wheels and a gyro) in plain floats: a few microseconds.
-            c = self._slip_c1[g_now is not None]
-            v = sum(ci * (a - b) for ci, a, b in zip(c, y.tolist(), prev[1].tolist())) / span
-            Sv = self._slip_c1sq[g_now is not None] * self._enc_rate_var / (span * span)
-            if g_now is not None:
-                ib = self.index["bias"].start
-                b, vb = (float(self._z[ib]), float(self._P[ib, ib])) if self.estimate_gyro_bias else (0.0, 0.0)
-                rg = float(self._R["gyro"][0, 0])
-                g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
-                v += c[n] * (g - b)
-                Sv += c[n] * c[n] * (vg + vb)
-            if v * v / Sv > self._slip_bound1:
-                out[n] = self.slip_threshold
-            return kind, out
-        rates = (y - prev[1]) / span
-        var = np.full(n, self._enc_rate_var / (span * span))
-        if self.estimate_slip_compliance:
-            # What the contacts' creep adds to the rates under the step's torque.
-            u_last = self._buf[-1].u
-            if u_last is not None:
-                cc = self.index["compliance"]
-                rates = rates - self._z[cc] * u_last
-                var = var + u_last**2 * np.diag(self._P)[cc]
-        if self.estimate_wheel_scale:
-            sc = self.index["scale"]
-            rates = rates / (1.0 + self._z[sc])
-            var = var + rates**2 * np.diag(self._P)[sc]
-        j2 = float(self._rate_var[0])
-        if j2:
-            var = var + j2 * rates**2
-        # The weighted least-squares residual of [rates, gyro] = rows @ twist: with C a basis of
-        # the left null space of the rows, chi2 = v^T (C^T diag(var) C)^-1 v, v = C^T [rates,
-        # gyro] (exact, and no least-squares solve per reading).
-        yaw, yaw_var = None, 0.0
-        if g_now is not None:
-            ib = self.index["bias"]
-            b, vb = (float(self._z[ib.start]), float(self._P[ib.start, ib.start])) if self.estimate_gyro_bias else (0.0, 0.0)
-            rg = self._R["gyro"][0, 0]
-            g, vg = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
-            yaw, yaw_var = g - b, vg + vb
-        v, Sv, Cw = self.kinematic_residual(rates, var, yaw, yaw_var)
-        q = float(v[0] * v[0] / Sv[0, 0]) if dof == 1 else float(v @ np.linalg.solve(Sv, v))
-        if self._adaptive:
-            self._adapt_rate_noise(v, Sv, Cw, rates, j2, span)
-        bound = self._slip_chi2.get(dof)
-        if bound is None:
-            bound = self._slip_chi2[dof] = float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), dof))
-        if q > bound:
-            out[n] = self.slip_threshold
-        return kind, out
-
-    def _adapt_rate_noise(self, v: np.ndarray, Sv: np.ndarray, Cw: np.ndarray, rates: np.ndarray, j2: float, span: float) -> None:
-        """One reading's update of the adaptive wheel-rate noise (see :class:`RateNoiseEstimate`)."""
-        self._rate_var[0] = self._rate_est.update(v, Sv, Cw, rates, j2, span)
-
     def kinematic_residual(self, rates: np.ndarray, rate_var: np.ndarray, yaw_rate: float | None = None, yaw_var: float = 0.0):
         """What no body twist explains in the wheel rates ``rates`` (rad/s, ``nu`` values, of
         variances ``rate_var``) and the gyro's yaw rate (rad/s, bias removed; None: none):
@@ -1339,67 +676,8 @@ class EKF:
                 return z, P
             u, kinds, ys, thr, nold = None, [], [], [], 0
 
-    def _reopen(self, z: np.ndarray, P: np.ndarray, kind: str, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The belief ``(z, P)`` re-opened for a recovery on a ``kind`` measurement ``y`` (see
-        :meth:`_step_gated`); counted in :attr:`forced` and as a ``"recovery"`` event."""
-        self.forced += 1
-        self._events.append("recovery")
-        (log.warning if kind not in self._told else log.debug)(
-            "EKF: %d %s measurements rejected in a row at t = %.4g s; re-opening the belief and fusing the next one "
-            "(counted in forced and as a 'recovery' event; said once per filter)",
-            self._streak[kind], kind, self.t,
-        )
-        self._told.add(kind)
-        if kind != "pose":
-            return z, P
-        nu = np.asarray(y, dtype=float) - z[:3]
-        nu[2] = wrap_angle(nu[2])
-        gap = max(self.t - self._last_fused.get(kind, self._t0), self.dt)
-        P = P.copy()
-        grow = np.zeros(self.nz)
-        grow[:3] = nu**2
-        grow[3:5] = (nu[0] ** 2 + nu[1] ** 2) / gap**2
-        grow[5] = nu[2] ** 2 / gap**2
-        P[np.diag_indices(self.nz)] += grow
-        return z, P
-
-    def _run(self, z, P, u, kinds: tuple[str, ...], ys: list, thr: list):
-        """``(z_prior, P_prior, z, P, nis)`` of one step sequence: one Function call, or the
-        pieces that are built when there is no Function for the whole sequence. The slipping
-        wheels of each encoder reading are added to :attr:`_slips` by position."""
-        if u is None and not kinds:
-            return z, P, z, P, []
-        kern = self._kernels.get((u is not None, kinds)) or self._kernel(u is not None, kinds)
-        if kern is not None:
-            zp, Pp, z, P, q = kern(z, P, u, ys, thr)
-            return zp, Pp, z, P, self._split_slips(q, len(kinds), kern.slips, 0)
-        zp, Pp, q, pos, c = z, P, [], 0, self._common
-        while u is not None or pos < len(kinds):
-            rest = kinds[pos:]
-            if c and rest[: len(c)] == c:
-                key = (u is not None, c)
-            else:
-                key = (u is not None, () if u is not None else rest[:1])
-            m = len(key[1])
-            kern = self._kernel(*key, build=True)
-            zp_, Pp_, z, P, qi = kern(z, P, u, ys[pos : pos + m], thr[pos : pos + m])
-            if u is not None:
-                zp, Pp = zp_, Pp_
-            q += self._split_slips(qi, m, kern.slips, pos)
-            pos += m
-            u = None
-        return zp, Pp, z, P, q
-
-    def _split_slips(self, q, m: int, slips: tuple, offset: int) -> list:
-        """The first ``m`` values of a kernel's NIS output; the slipping-wheel counts that
-        follow are recorded in :attr:`_slips` at the measurements' positions (plus ``offset``)."""
-        q = list(q)
-        for j, pos in enumerate(slips):
-            self._slips[offset + pos] = q[m + j]
-        return q[:m]
-
     def _check_covariance(self) -> None:
-        if _finite(self._z) and _is_pd(self._P):
+        if all_finite(self._z) and is_pd(self._P):
             return
         self.covariance_resets += 1
         log.warning("EKF: the covariance stopped being positive definite at t = %.4g s; reset to its initial value (%d so far)", self.t, self.covariance_resets)
@@ -1420,9 +698,3 @@ class EKF:
             rejected=rejected,
             events=tuple(self._events),
         )
-
-
-def _is_pd(P: np.ndarray) -> bool:
-    """Whether the symmetric ``P`` is positive definite: LAPACK's Cholesky factorisation (the
-    one ``numpy.linalg.cholesky`` runs, without its per-call overhead) succeeds."""
-    return dpotrf(P, lower=1)[1] == 0

@@ -11,8 +11,8 @@ from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot, _rotation
+from ._common import STD0, check_measurements
 from .base import Estimate
-from .ekf import _STD0, check_measurements
 
 __all__ = ["Odometry"]
 
@@ -113,7 +113,7 @@ class Odometry:
         as the plant's."""
         x0 = V.vector("x0", x0, 6, unit="m, m, rad, m/s, m/s, rad/s")
         C = np.zeros((4, 4))
-        C[:3, :3] = np.diag(_STD0[:3] ** 2)
+        C[:3, :3] = np.diag(STD0[:3] ** 2)
         if P0 is not None:
             try:
                 a = np.asarray(P0, dtype=float)
@@ -128,7 +128,7 @@ class Odometry:
         self._k = 0
         self._pose, self._vel = x0[:3].copy(), x0[3:].copy()
         self._C = C
-        self._Pv = np.diag(_STD0[3:] ** 2) if P0 is None else np.asarray(P0, dtype=float)[3:, 3:].copy()
+        self._Pv = np.diag(STD0[3:] ** 2) if P0 is None else np.asarray(P0, dtype=float)[3:, 3:].copy()
         self._theta = self.encoders.angles(np.zeros(self.nu, dtype=np.int64))
         self._t_enc = self._t0
         self._gyro: tuple[float, float] | None = None
