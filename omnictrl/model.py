@@ -29,7 +29,7 @@ from .errors import ConfigError
 from .integrators import Method, build_discrete
 from .params import COULOMB_EPS, RobotParams
 
-__all__ = ["OmniRobot", "body_twist_rates", "mass_matrix", "wheel_friction"]
+__all__ = ["OmniRobot", "body_twist_rates", "mass_matrix", "rotation_matrix", "wheel_friction"]
 
 
 def mass_matrix(p: RobotParams) -> np.ndarray:
@@ -39,7 +39,20 @@ def mass_matrix(p: RobotParams) -> np.ndarray:
     return np.diag([p.m, p.m, p.Iz]) + (p.J / p.r**2) * (A @ A.T)
 
 
-def _rotation(phi: ca.SX) -> ca.SX:
+def rotation_matrix(phi: ca.SX) -> ca.SX:
+    """The planar rotation by heading ``phi`` (rad) as a 3 x 3 CasADi matrix: world ``[Xdot,
+    Ydot, phidot] = R(phi) [vx, vy, omega]`` body (m/s, m/s, rad/s); the yaw row is the identity.
+
+    Parameters
+    ----------
+    phi : casadi.SX
+        Heading (rad), a CasADi scalar expression (or a number).
+
+    Returns
+    -------
+    casadi.SX
+        ``[[cos phi, -sin phi, 0], [sin phi, cos phi, 0], [0, 0, 1]]``.
+    """
     c, s = ca.cos(phi), ca.sin(phi)
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
 
@@ -237,7 +250,7 @@ class OmniRobot:
         qdd_in = ca.SX.sym("qdd", 3)
         phi = x[2]
         qdot = x[3:6]
-        R = _rotation(phi)
+        R = rotation_matrix(phi)
         twist = R.T @ qdot
         vx, vy, om = twist[0], twist[1], twist[2]
         # H(omega) twist, and the transport term of the rotating frame: qdd = R (twist_dot + S twist).
@@ -276,7 +289,7 @@ class OmniRobot:
         # speeds linear; the planner works in them because their derivatives are far cheaper.
         z = ca.SX.sym("z", 6)
         twist_b = z[3:6]
-        Rz = _rotation(z[2])
+        Rz = rotation_matrix(z[2])
         twist_dot_b, thd_b = body_twist_rates(p, twist_b, tau)
         self.body_dynamics = ca.Function(
             "body_dynamics", [z, tau], [ca.vertcat(Rz @ twist_b, twist_dot_b)], ["z", "tau"], ["zdot"]

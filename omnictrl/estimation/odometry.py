@@ -10,7 +10,7 @@ import numpy as np
 from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
-from ..model import OmniRobot, _rotation
+from ..model import OmniRobot, rotation_matrix
 from ._common import STD0, check_measurements
 from .base import Estimate
 
@@ -82,7 +82,7 @@ class Odometry:
         dphi = ca.SX.sym("dphi", 1)
         ds = ca.DM(self.twist_map) @ dth
         yaw = dphi if self.gyro is not None else ds[2]
-        mid = _rotation(pose[2] + yaw / 2)
+        mid = rotation_matrix(pose[2] + yaw / 2)
         nxt = pose + mid @ ca.vertcat(ds[0], ds[1], 0) + ca.vertcat(0, 0, yaw)
         #: ``(pose[3], dtheta[n], dphi) -> (pose_next, J_pose, J_dtheta, J_dphi)``: one interval.
         self.increment = ca.Function(
