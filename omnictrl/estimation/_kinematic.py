@@ -1,6 +1,7 @@
 """The kinematic residual of the wheel encoders and the gyro, and what is built on it: the
-EKF's slip test (the slip bound it appends to an encoder reading) and the adaptive wheel-rate
-noise (:class:`RateNoiseEstimate`, the EKF's and the MHE's).
+EKF's slip test (the slip bound it appends to an encoder reading), the MHE's (the angle noise
+of a slipping wheel's interval), and the adaptive wheel-rate noise (:class:`RateNoiseEstimate`,
+the EKF's and the MHE's).
 
 The residual is what no body twist explains in a reading's wheel rates and yaw rate:
 ``v = C^T [rates, yaw_rate]``, ``C`` a basis of the left null space of the twist rows
@@ -17,7 +18,7 @@ from scipy.stats import chi2
 
 from .. import sensors as S
 
-__all__ = ["EKFSlipTest", "RateNoiseEstimate"]
+__all__ = ["EKFSlipTest", "MHESlipTest", "RateNoiseEstimate"]
 
 _INF = math.inf
 
@@ -163,3 +164,64 @@ class EKFSlipTest:
     def _adapt_rate_noise(self, v: np.ndarray, Sv: np.ndarray, Cw: np.ndarray, rates: np.ndarray, j2: float, span: float) -> None:
         """One reading's update of the adaptive wheel-rate noise (see :class:`RateNoiseEstimate`)."""
         self._rate_var[0] = self._rate_est.update(v, Sv, Cw, rates, j2, span)
+
+
+class MHESlipTest:
+    """The MHE's reading of the kinematic residual (a mixin of :class:`~omnictrl.estimation.MHE`,
+    whose window it reads): the adaptive wheel-rate noise and the slips of the window's nodes."""
+
+    def _check_encoders(self, ms: list[S.Measurement]) -> None:
+        """This update's encoder reading, as the EKF's slip test sees it: its count increments
+        since the last reading, with the gyro's reading of the same time (less the present
+        node's bias; scale and creep removed at the present node's estimates). Folded into the
+        adaptive wheel-rate noise, and, beyond ``slip_threshold``, a slip: each wheel whose rate
+        misses the least-squares twist by more than the threshold gets its miss as the angle
+        noise of the interval."""
+        ekf, ix = self._ekf, self.index
+        enc = next((m for m in ms if m.kind == "encoders"), None)
+        if enc is None:
+            return
+        t, y = float(enc.t_taken), ekf.encoders.angles(enc.value)
+        prev, self._enc_prev = self._enc_prev, (t, y)
+        if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
+            g = next((m for m in ms if m.kind == "gyro"), None)
+            self._gyro_prev = None if g is None else float(np.asarray(g.value).ravel()[0])
+            return
+        span = t - prev[0]
+        z = self._w[self._zb[self._k - self._start]]
+        rates = (y - prev[1]) / span
+        if ekf.estimate_slip_compliance:
+            rates = rates - z[ix["compliance"]] * self._U[:, max(self._k - self._start - 1, 0)]
+        if ekf.estimate_wheel_scale:
+            rates = rates / (1.0 + z[ix["scale"]])
+        var = 2.0 * ekf.encoders.angle_variance / span**2 + self._j2 * rates**2
+        g = next((m for m in ms if m.kind == "gyro" and abs(float(m.t_taken) - t) <= 0.5 * self.dt), None)
+        g_now = None if g is None else float(np.asarray(g.value).ravel()[0])
+        g_prev, self._gyro_prev = self._gyro_prev, g_now
+        yaw, yaw_var = None, 0.0
+        if g_now is not None:
+            # The yaw rate over the increment: the mean of the readings at both ends (as the EKF).
+            rg = float(self._R["gyro"][0, 0])
+            yaw, yaw_var = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
+            yaw -= float(z[ix["bias"]][0]) if self.estimate_gyro_bias else 0.0
+        if yaw is None and self.nu <= 3:
+            return
+        v, Sv, Cw = ekf.kinematic_residual(rates, var, yaw, yaw_var)
+        if self._adaptive:
+            self._j2 = self._rate_est.update(v, Sv, Cw, rates, self._j2, span)
+        if self.slip_threshold is None or v.size == 0:
+            return
+        q = float(v @ np.linalg.solve(Sv, v))
+        if q <= float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), v.size)):
+            return
+        # Each wheel's miss against the prior (the warm start's wheel speeds at the present
+        # node), as the EKF's innovation: the wheel that slipped, not all that the residual
+        # touches.
+        i = self._k - self._start
+        miss = rates - self._wheel_speeds(self._guess[self._zb[i]][:6])
+        big = np.abs(miss) > self.slip_threshold * np.sqrt(var)
+        if np.any(big):
+            self.slips += 1
+            self._events.append("slip")
+            self._slipvar[big, i] = np.maximum(self._slipvar[big, i], (miss[big] * span) ** 2)
+

@@ -39,19 +39,18 @@ from scipy.stats import chi2
 
 from .. import sensors as S
 from .. import validation as V
-from ..codegen import compile_function
 from ..errors import ConfigError
 from ..model import OmniRobot
 from ..ocp import StagewiseNLP
+from ._common import KINDS, check_gating, check_measurements, check_slip_threshold, check_wheel_rate_noise, wrap_angle
+from ._kinematic import MHESlipTest, RateNoiseEstimate
+from ._mhe_window import MHEWindow
 from .base import Estimate
-from .ekf import EKF, RateNoiseEstimate, check_measurements, wrap_angle
+from .ekf import EKF
 
 __all__ = ["MHE", "MHESolver", "ArrivalUpdate"]
 
 log = logging.getLogger(__name__)
-
-#: Sensor kinds in the order of the mask parameters.
-_KINDS = ("encoders", "gyro", "pose")
 
 #: FATROP's initial barrier parameter (as the NMPC's): the solves start from a shifted,
 #: nearly optimal guess.
@@ -88,7 +87,9 @@ class ArrivalUpdate(str, Enum):
     SMOOTHED = "smoothed"
 
 
-class MHE:
+# The window problem's construction is in _mhe_window, the reading of the encoders' kinematic
+# residual (rate noise, slips) in _kinematic; the protocol, the arrival cost and the solves here.
+class MHE(MHEWindow, MHESlipTest):
     """Moving-horizon estimator for an omnidirectional robot (same interface as the EKF).
 
     Parameters
@@ -265,28 +266,14 @@ class MHE:
         self.horizon = V.integer("horizon", horizon, minimum=1, maximum=1000)
         self.solver = V.choice("solver", solver, MHESolver)
         V.positive("process_noise", process_noise, unit="N m")
-        self.max_speed = V.positive("max_speed", max_speed, allow_inf=True, unit="m/s")
-        self.max_yaw_rate = V.positive("max_yaw_rate", max_yaw_rate, allow_inf=True, unit="rad/s")
-        self.max_disturbance = V.positive("max_disturbance", max_disturbance, allow_inf=True, unit="N m")
-        self.max_iter = V.integer("max_iter", max_iter, minimum=1)
-        self.max_solve_time = V.positive("max_solve_time", max_solve_time, unit="s")
-        self.tol = V.positive("tol", tol)
+        self._check_limits(max_speed, max_yaw_rate, max_disturbance, max_iter, max_solve_time, tol)
         self.arrival = V.choice("arrival", arrival, ArrivalUpdate)
-        self.gate = None if gate is None else V.in_range("gate", gate, 0.0, 1.0, lo_open=True, hi_open=True)
-        if isinstance(gate_kinds, (str, bytes)) or not isinstance(gate_kinds, Sequence):
-            raise ConfigError.field("gate_kinds", V.shown(gate_kinds), "a sequence of kinds among 'encoders', 'gyro', 'pose'")
-        self.gate_kinds = tuple(V.choice("gate_kinds", k, list(_KINDS)) for k in gate_kinds)
-        self.max_rejections = V.integer("max_rejections", max_rejections, minimum=1)
+        self.gate, self.gate_kinds, self.max_rejections = check_gating(gate, gate_kinds, max_rejections)
         self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
         self.compiled = V.flag("compiled", compiled)
-        if isinstance(wheel_rate_noise, str) and wheel_rate_noise == "adaptive":
-            self.wheel_rate_noise: float | str = "adaptive"
-            j2 = 0.0
-        else:
-            self.wheel_rate_noise = V.in_range("wheel_rate_noise", wheel_rate_noise, 0.0, 1.0, unit="relative, or 'adaptive'")
-            j2 = float(self.wheel_rate_noise) ** 2
+        self.wheel_rate_noise, j2 = check_wheel_rate_noise(wheel_rate_noise)
         self._j2_fixed = j2
-        self.slip_threshold = None if slip_threshold is None else V.in_range("slip_threshold", slip_threshold, 1.0, 1e3, unit="standard deviations, or None")
+        self.slip_threshold = check_slip_threshold(slip_threshold)
         # One model, one set of noise figures: the EKF's (it validates robot, sensors and the rest).
         self._ekf = EKF(
             robot,
@@ -306,129 +293,65 @@ class MHE:
             estimate_slip_compliance=estimate_slip_compliance,
             slip_threshold=None,
         )
-        ekf = self._ekf
-        self.robot, self.sensors = robot, sensors
-        self.process_noise = ekf.process_noise
-        self.estimate_disturbance, self.estimate_gyro_bias = ekf.estimate_disturbance, ekf.estimate_gyro_bias
-        self.nu, self.nz, self.index = ekf.nu, ekf.nz, ekf.index
-        self._adaptive = self.wheel_rate_noise == "adaptive"
-        self._rate_on = (self._adaptive or j2 > 0.0 or self.slip_threshold is not None) and ekf.encoders is not None
-        if self._adaptive and robot.nu <= 3 and ekf.gyro is None:
-            raise ConfigError.field("wheel_rate_noise", "adaptive", "a number here: the adaptive level needs a redundant reading (four wheels, or a gyro)")
-        if self.slip_threshold is not None and robot.nu <= 3 and ekf.gyro is None:
-            raise ConfigError.field("slip_threshold", self.slip_threshold, "None here: the slip test needs a redundant reading (four wheels, or a gyro)")
+        self._adopt_model(robot, sensors)
+        self._check_redundancy(robot)
         #: Slips found (encoder readings whose wheels are no one twist with the gyro) since the reset.
         self.slips = 0
         self._rate_est = RateNoiseEstimate()
         self._j2 = j2
         self.failures = self.dropped = self.covariance_resets = self.projections = self.forced = 0
-        self.rejected: dict[str, int] = {k: 0 for k in _KINDS if sensors.get(k) is not None}
+        self.rejected: dict[str, int] = {k: 0 for k in KINDS if sensors.get(k) is not None}
         # The model's wheel speeds (rad/s) of a world state, one and the window's nodes at once.
         self._ws_nodes = robot.wheel_speeds.map(self.horizon)
         lat = max([s.latency for s in sensors.sensors] + [0.0])
         if not self.assume_no_latency and lat > self.horizon * self.dt + 1e-9:
             raise ConfigError.field("horizon", horizon, f"at least {math.ceil(lat / self.dt - 1e-9)} samples (the pose fix's latency {lat:g} s at dt = {self.dt:g} s)")
+        self._measurement_models()
+        self._build()
+
+    # --- construction ------------------------------------------------------------------------
+
+    def _check_limits(self, max_speed: object, max_yaw_rate: object, max_disturbance: object, max_iter: object, max_solve_time: object,
+                      tol: object) -> None:
+        """The bounds on the nodes and the limits of one solve, checked."""
+        self.max_speed = V.positive("max_speed", max_speed, allow_inf=True, unit="m/s")
+        self.max_yaw_rate = V.positive("max_yaw_rate", max_yaw_rate, allow_inf=True, unit="rad/s")
+        self.max_disturbance = V.positive("max_disturbance", max_disturbance, allow_inf=True, unit="N m")
+        self.max_iter = V.integer("max_iter", max_iter, minimum=1)
+        self.max_solve_time = V.positive("max_solve_time", max_solve_time, unit="s")
+        self.tol = V.positive("tol", tol)
+
+    def _adopt_model(self, robot: OmniRobot, sensors: S.SensorSuite) -> None:
+        """The model, its noise figures and the state's layout, taken from the EKF."""
+        ekf = self._ekf
+        self.robot, self.sensors = robot, sensors
+        self.process_noise = ekf.process_noise
+        self.estimate_disturbance, self.estimate_gyro_bias = ekf.estimate_disturbance, ekf.estimate_gyro_bias
+        self.nu, self.nz, self.index = ekf.nu, ekf.nz, ekf.index
+
+    def _check_redundancy(self, robot: OmniRobot) -> None:
+        """Whether the window's encoder model (rate noise, slip test) is on, and has the redundant reading it needs."""
+        ekf = self._ekf
+        self._adaptive = self.wheel_rate_noise == "adaptive"
+        self._rate_on = (self._adaptive or self._j2_fixed > 0.0 or self.slip_threshold is not None) and ekf.encoders is not None
+        if self._adaptive and robot.nu <= 3 and ekf.gyro is None:
+            raise ConfigError.field("wheel_rate_noise", "adaptive", "a number here: the adaptive level needs a redundant reading (four wheels, or a gyro)")
+        if self.slip_threshold is not None and robot.nu <= 3 and ekf.gyro is None:
+            raise ConfigError.field("slip_threshold", self.slip_threshold, "None here: the slip test needs a redundant reading (four wheels, or a gyro)")
+
+    def _measurement_models(self) -> None:
+        """Each kind's noise ``R`` and affine model ``(H, c)`` (the EKF's), and the gate thresholds."""
+        ekf = self._ekf
         self._R = {k: ekf.measurement_noise(k) for k in ekf.measurement_kinds}
         self._H, self._c = {}, {}
         for k in ekf.measurement_kinds:
             self._H[k], self._c[k] = ekf.measurement_matrix(k)
         self._thr = {} if self.gate is None else {k: float(chi2.ppf(self.gate, R.shape[0])) for k, R in self._R.items() if k in self.gate_kinds}
-        self._build()
-
-    # --- construction ------------------------------------------------------------------------
-
-    def _noise_layout(self) -> None:
-        """The process noise per interval, ``w = [w_tau (n), w_b, w_d (n), w_s, w_c]``, and its weights."""
-        ekf, n, ix = self._ekf, self.nu, self.index
-        var = [self.process_noise**2] * n
-        E = []  # where each random-walk component enters the state
-        if self.estimate_gyro_bias and ekf.gyro.bias_random_walk > 0:
-            var.append(ekf.gyro.bias_random_walk**2 * self.dt)
-            E.append(ix["bias"].start)
-        if self.estimate_disturbance and ekf.disturbance_noise > 0:
-            var += [ekf.disturbance_noise**2 * self.dt] * n
-            E += list(range(ix["d"].start, ix["d"].stop))
-        for key, sigma in (("scale", ekf.wheel_scale_noise), ("compliance", ekf.slip_compliance_noise)):
-            if ix[key].stop > ix[key].start and sigma > 0:
-                var += [sigma**2 * self.dt] * (ix[key].stop - ix[key].start)
-                E += list(range(ix[key].start, ix[key].stop))
-        #: Where the wheel angles' noise sits in ``w`` (its weights are parameters), if any.
-        self._w_theta = slice(len(var), len(var) + (n if self._rate_on else 0))
-        if self._rate_on:
-            var += [1.0] * n  # placeholders: the weights are parameters
-            E += list(range(ix["theta"].start, ix["theta"].stop))
-        self.nw = len(var)
-        self._w_var = np.array(var)
-        self._E = np.zeros((self.nz, self.nw))
-        for j, row in enumerate(E):
-            self._E[row, n + j] = 1.0
 
     def _build(self) -> None:
-        self._noise_layout()
-        N, n, nz, nw, ix = self.horizon, self.nu, self.nz, self.nw, self.index
-        ekf = self._ekf
-        # Bounds on the nodes: velocities and the disturbance.
-        lbz, ubz = np.full(nz, -np.inf), np.full(nz, np.inf)
-        ubz[3:5], ubz[5] = self.max_speed, self.max_yaw_rate
-        ubz[ix["d"]] = self.max_disturbance
-        lbz[3:6], lbz[ix["d"]] = -ubz[3:6], -ubz[ix["d"]]
-        self._lbz, self._ubz = lbz, ubz
-
-        nlp = StagewiseNLP("SX")
-        for k in range(N + 1):
-            nlp.add_variables(k, f"z{k}", nz, lbz, ubz)
-            if k < N:
-                nlp.add_variables(k, f"w{k}", nw)
-        Z = [nlp[f"z{k}"] for k in range(N + 1)]
-        W = [nlp[f"w{k}"] for k in range(N)]
-        U = ca.SX.sym("u", n, N)
-        Ye = ca.SX.sym("y_enc", n, N + 1)
-        Yg = ca.SX.sym("y_gyro", 1, N + 1)
-        Yp = ca.SX.sym("y_pose", 3, N + 1)
-        M = ca.SX.sym("mask", 3, N + 1)
-        zbar = ca.SX.sym("zbar", nz)
-        Wa = ca.SX.sym("Pa_inv", nz, nz)
-        nt = n if self._rate_on else 0
-        TW = ca.SX.sym("theta_iw", nt, N)
-        nlp.parameters(ca.vec(U), ca.vec(Ye), ca.vec(Yg), ca.vec(Yp), ca.vec(M), zbar, ca.vec(Wa), ca.vec(TW))
-        self._p_slices = {}
-        o = 0
-        for name, size in (("u", n * N), ("enc", n * (N + 1)), ("gyro", N + 1), ("pose", 3 * (N + 1)), ("mask", 3 * (N + 1)), ("zbar", nz), ("Wa", nz * nz),
-                           ("theta_iw", nt * N)):
-            self._p_slices[name] = slice(o, o + size)
-            o += size
-        self._np = o
-
-        z, u, w = ca.SX.sym("z", nz), ca.SX.sym("u", n), ca.SX.sym("w", nw)
-        zn = ekf.transition(z, u + w[:n]) + self._E @ w
-        #: ``(z, u, w) -> z_next``: the EKF's RK4 step with the process noise added.
-        self.step = ca.Function("mhe_step", [z, u, w], [zn], ["z", "u", "w"], ["z_next"])
-        for k in range(N):
-            nlp.add_constraint(Z[k + 1] - self.step(Z[k], U[:, k], W[k]), 0.0, 0.0, f"model (interval {k})", stage=k)
-
-        Re, Rg, Rp = (np.linalg.inv(self._R[s]) if s in self._R else None for s in _KINDS)
-        e0 = Z[0] - zbar
-        cost = ca.bilin(Wa, e0, e0)
-        iw = 1.0 / self._w_var
-        wt = self._w_theta
-        keep = np.ones(nw)
-        keep[wt] = 0.0
-        for k in range(N):
-            cost += ca.sum1(keep * iw * W[k] ** 2)
-            if nt:
-                cost += ca.sum1(TW[:, k] * W[k][wt.start : wt.stop] ** 2)
-        for k in range(N + 1):
-            zk = Z[k]
-            if Re is not None:
-                r = Ye[:, k] - zk[ix["theta"]]
-                cost += M[0, k] * ca.bilin(Re, r, r)
-            if Rg is not None:
-                r = Yg[0, k] - ekf.measurement_models["gyro"](zk)[0]
-                cost += M[1, k] * Rg[0, 0] * r**2
-            if Rp is not None:
-                dphi = Yp[2, k] - zk[2]
-                r = ca.vertcat(Yp[0, k] - zk[0], Yp[1, k] - zk[1], ca.atan2(ca.sin(dphi), ca.cos(dphi)))
-                cost += M[2, k] * ca.bilin(Rp, r, r)
+        """The window's NLP and the solver of each sample, then the covariance recursion."""
+        N = self.horizon
+        nlp, cost = self._window_nlp()
         solver = self.solver
         self._nlp = nlp
         if solver is MHESolver.SQP_RTI:
@@ -439,29 +362,6 @@ class MHE:
         self._wb = [nlp.block(f"w{k}") for k in range(N)]
         self._build_covariance()
 
-    def _build_rti(self, nlp: StagewiseNLP, cost) -> None:
-        """One Gauss-Newton SQP step as one Function ``(w, p) -> w_next``: the KKT system of the
-        QP with the cost's (constant) Hessian and the linearised model, solved by CasADi's sparse
-        QR linsol (the structure is analysed once). Bounds are enforced by projecting the step."""
-        w, p = nlp.w, nlp.p
-        data = ca.Function("mhe_gn_data", [w, p], [ca.hessian(cost, w)[0], ca.gradient(cost, w), nlp.g, ca.jacobian(nlp.g, w)])
-        if self.compiled:
-            data = compile_function(data)
-        W, Pm = ca.MX.sym("w", nlp.nw), ca.MX.sym("p", p.numel())
-        H, gr, g, J = data(W, Pm)
-        # Equilibrated: the weights span 1e0..1e13 (fine encoders, precise fixes), which left
-        # the plain KKT matrix numerically singular. Variables scaled by 1/sqrt(H_ii) (where
-        # H_ii > 1), model rows to unit norm.
-        sv = 1.0 / ca.sqrt(ca.fmax(ca.diag(H), 1.0))
-        Sv = ca.diag(sv)
-        Js = ca.mtimes(J, Sv)
-        sr = 1.0 / ca.sqrt(ca.fmax(ca.sum2(Js * Js), 1e-300))
-        Js = ca.mtimes(ca.diag(sr), Js)
-        K = ca.blockcat([[ca.mtimes([Sv, H, Sv]), Js.T], [Js, ca.MX(nlp.ng, nlp.ng)]])
-        # Sparse QR: exact on this saddle-point matrix (an LDL^T without pivoting meets zero
-        # pivots on it, and regularising it changed the RMSE by 0.6 %).
-        dw = sv * ca.solve(K, -ca.vertcat(sv * gr, sr * g), "qr")[: nlp.nw]
-        self._rti = ca.Function("mhe_rti", [W, Pm], [W + dw], ["w", "p"], ["w_next"])
 
     def _build_nlpsol(self, nlp: StagewiseNLP, cost) -> None:
         solver = self.solver
@@ -485,38 +385,6 @@ class MHE:
             extra=extra,
         )
         nlp.build(f"mhe_{self.horizon}", plugin, cost, opts, compiled=self.compiled)
-
-    def _build_covariance(self) -> None:
-        """The window's covariance recursion, one node's step as a Function: fuse the node's
-        masked measurements (Joseph form), then predict one step."""
-        ekf, n, nz = self._ekf, self.nu, self.nz
-        z, u, m = ca.SX.sym("z", nz), ca.SX.sym("u", n), ca.SX.sym("m", 3)
-        P = ca.SX.sym("P", nz, nz)
-        eye = ca.DM.eye(nz)
-        Pp = P
-        for j, kind in enumerate(_KINDS):
-            if kind not in self._R:
-                continue
-            H, R = self._H[kind], self._R[kind]
-            Si = ca.inv(H @ Pp @ H.T + R)
-            K = m[j] * (Pp @ H.T @ Si)
-            IKH = eye - K @ H
-            Pp = IKH @ Pp @ IKH.T + K @ R @ K.T
-        Pp = 0.5 * (Pp + Pp.T)
-        F, G = ekf.transition_jacobians(z, u)
-        Q = ekf.process_covariance(z, u)
-        j2 = ca.SX.sym("j2")
-        if self._rate_on:
-            # The wheel angles' noise of the interval (the EKF's without it: its level is ours).
-            th = np.arange(nz)[self.index["theta"]]
-            ws = ca.vertsplit(self.robot.wheel_speeds(z[:6]))
-            Q = Q + ca.sparsify(ca.SX(ca.Sparsity.triplet(nz, nz, [int(i) for i in th], [int(i) for i in th]),
-                                      ca.vertcat(*[j2 * (self.dt * v) ** 2 for v in ws])))
-        Pn = F @ Pp @ F.T + Q
-        Pn = 0.5 * (Pn + Pn.T)
-        #: ``(P_prior, z, u, mask, j2) -> (P_prior of the next node, P_post)`` of one node.
-        self._cov_node = ca.Function("mhe_cov_node", [P, z, u, m, j2], [Pn, Pp], ["P", "z", "u", "m", "j2"], ["P_next", "P_post"])
-
     def __repr__(self) -> str:
         aug = [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance),
                                ("wheel scale", self._ekf.estimate_wheel_scale), ("slip compliance", self._ekf.estimate_slip_compliance)) if on]
@@ -612,7 +480,7 @@ class MHE:
             # Arrival cost: the dropped node's EKF step (its measurements fused, one prediction).
             if self.arrival is ArrivalUpdate.FILTERED:
                 za, Pa = self._zbar, self._Pa
-                for j, kind in enumerate(_KINDS):
+                for j, kind in enumerate(KINDS):
                     if self._M[j, 0]:
                         za, Pa, _ = self._ekf.fuse(za, Pa, kind, self._Y[kind][:, 0])
                 self._zbar, Pa = self._ekf.predict(za, Pa, self._U[:, 0])
@@ -651,62 +519,6 @@ class MHE:
             z = w[self._zb[j - 1]]
             w[self._zb[j]] = np.clip(np.asarray(self.step(z, u, np.zeros(self.nw))).ravel(), self._lbz, self._ubz)
         self._guess = w.copy()
-
-    def _check_encoders(self, ms: list[S.Measurement]) -> None:
-        """This update's encoder reading, as the EKF's slip test sees it: its count increments
-        since the last reading, with the gyro's reading of the same time (less the present
-        node's bias; scale and creep removed at the present node's estimates). Folded into the
-        adaptive wheel-rate noise, and, beyond ``slip_threshold``, a slip: each wheel whose rate
-        misses the least-squares twist by more than the threshold gets its miss as the angle
-        noise of the interval."""
-        ekf, ix = self._ekf, self.index
-        enc = next((m for m in ms if m.kind == "encoders"), None)
-        if enc is None:
-            return
-        t, y = float(enc.t_taken), ekf.encoders.angles(enc.value)
-        prev, self._enc_prev = self._enc_prev, (t, y)
-        if prev is None or not 0.0 < t - prev[0] <= 3.0 * self.dt:
-            g = next((m for m in ms if m.kind == "gyro"), None)
-            self._gyro_prev = None if g is None else float(np.asarray(g.value).ravel()[0])
-            return
-        span = t - prev[0]
-        z = self._w[self._zb[self._k - self._start]]
-        rates = (y - prev[1]) / span
-        if ekf.estimate_slip_compliance:
-            rates = rates - z[ix["compliance"]] * self._U[:, max(self._k - self._start - 1, 0)]
-        if ekf.estimate_wheel_scale:
-            rates = rates / (1.0 + z[ix["scale"]])
-        var = 2.0 * ekf.encoders.angle_variance / span**2 + self._j2 * rates**2
-        g = next((m for m in ms if m.kind == "gyro" and abs(float(m.t_taken) - t) <= 0.5 * self.dt), None)
-        g_now = None if g is None else float(np.asarray(g.value).ravel()[0])
-        g_prev, self._gyro_prev = self._gyro_prev, g_now
-        yaw, yaw_var = None, 0.0
-        if g_now is not None:
-            # The yaw rate over the increment: the mean of the readings at both ends (as the EKF).
-            rg = float(self._R["gyro"][0, 0])
-            yaw, yaw_var = (g_now, rg) if g_prev is None else (0.5 * (g_now + g_prev), 0.5 * rg)
-            yaw -= float(z[ix["bias"]][0]) if self.estimate_gyro_bias else 0.0
-        if yaw is None and self.nu <= 3:
-            return
-        v, Sv, Cw = ekf.kinematic_residual(rates, var, yaw, yaw_var)
-        if self._adaptive:
-            self._j2 = self._rate_est.update(v, Sv, Cw, rates, self._j2, span)
-        if self.slip_threshold is None or v.size == 0:
-            return
-        q = float(v @ np.linalg.solve(Sv, v))
-        if q <= float(chi2.ppf(chi2.cdf(self.slip_threshold**2, 1), v.size)):
-            return
-        # Each wheel's miss against the prior (the warm start's wheel speeds at the present
-        # node), as the EKF's innovation: the wheel that slipped, not all that the residual
-        # touches.
-        i = self._k - self._start
-        miss = rates - self._wheel_speeds(self._guess[self._zb[i]][:6])
-        big = np.abs(miss) > self.slip_threshold * np.sqrt(var)
-        if np.any(big):
-            self.slips += 1
-            self._events.append("slip")
-            self._slipvar[big, i] = np.maximum(self._slipvar[big, i], (miss[big] * span) ** 2)
-
     def _wheel_speeds(self, x: np.ndarray) -> np.ndarray:
         """The rigid model's wheel speeds (rad/s) of world state ``x``."""
         return np.asarray(self.robot.wheel_speeds(x)).ravel()
@@ -736,7 +548,7 @@ class MHE:
                 y = y.copy()
                 y[2] = zphi + wrap_angle(y[2] - zphi)
             self._Y[m.kind][:, i] = y
-            self._M[_KINDS.index(m.kind), i] = 1.0
+            self._M[KINDS.index(m.kind), i] = 1.0
             out.append((i, m.kind))
         return out
 
@@ -775,7 +587,7 @@ class MHE:
                 log.info("MHE: %d %s measurements rejected in a row at t = %.4g s; the next placed past the gate (counted in forced)", self.max_rejections, kind, self.t)
             else:
                 self._streak[kind] += 1
-                self._M[_KINDS.index(kind), i] = 0.0
+                self._M[KINDS.index(kind), i] = 0.0
                 self.rejected[kind] += 1
                 rejected.append(kind)
         return out, rejected
