@@ -1,7 +1,10 @@
-"""Offline trajectory planning: what (problem), how (transcription), which solver (solve)."""
+"""Offline trajectory planning: what (problem), how (transcription), which solver (solve,
+with its options, initial guesses and result)."""
 
+from .options import Solver, SolverOptions
 from .problem import DEFAULT_COPPER_LOSS, Objective, Obstacle, PlanProblem, Waypoint
-from .solve import Planner, PlanResult, PlanStatus, Solver, SolverOptions, plan
+from .result import PlanResult, PlanStatus
+from .solve import Planner, plan
 from .transcription import DirectCollocation, MultipleShooting, Transcription
 from .verify import Verification, VerifyOptions, verify_plan
 

@@ -1,4 +1,4 @@
-"""Which solver runs a plan: NLP assembly, IPOPT / FATROP, results and diagnosis.
+"""Which solver runs a plan: NLP assembly, IPOPT / FATROP, refinement and diagnosis.
 
 The NLP is laid out stage by stage, ``s_0, v_0, s_1, v_1, ..., s_N``, and its constraints
 likewise: for each stage first the gap-closing equality ``s_{k+1} - gap(s_k, v_k)``, then the
@@ -13,6 +13,10 @@ held, within tolerance of the nodes, clear of every obstacle by the margin, with
 limit), refining and re-solving when it fails; infeasibility that can be proven before
 solving (no gap between obstacles, too short a duration) is reported without a solve
 (:mod:`omnictrl.planning.freespace`).
+
+The pieces around the solve live beside it and are re-exported here: the solver choice and
+its options (:mod:`omnictrl.planning.options`), the initial guesses
+(:mod:`omnictrl.planning.guess`) and the result (:mod:`omnictrl.planning.result`).
 """
 
 from __future__ import annotations
@@ -21,369 +25,37 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields, replace
-from enum import Enum
-from pathlib import Path
+from dataclasses import replace
 from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
 
-from .. import _display as _d
-from ..codegen import DEFAULT_FLAGS
 from ..errors import ConfigError, SolverFailed
-from ..fileio import dumps, savez, write_json
-from ..fileio import strict as _strict_json
 from ..geometry import footprint_radius
 from ..model import OmniRobot
 from ..ocp import StagewiseNLP, describe_violations
 from ..params import Limits
-from ..references import TrajectoryReference
-from ..simulate import simulate
-from ..trajectory import RESULT_KIND_KEY, Trajectory, read_npz
+from ..trajectory import Trajectory
 from .freespace import FreeSpacePath, MotionBounds, free_space_path
-from .problem import Objective, Obstacle, PlanProblem, Waypoint
+from .guess import (  # noqa: F401  (the guess's constants, re-exported where they were)
+    GUESS_DIRECTIONS,
+    GUESS_FORCE_DIVISOR,
+    GUESS_MIN_DISTANCE,
+    GUESS_SPEED_FACTOR,
+    initial_path,
+    path_guess,
+    resampled_guess,
+)
+from .options import Solver, SolverOptions
+from .problem import Objective, Obstacle, PlanProblem
+from .result import PlanResult, PlanStatus
 from .transcription import DirectCollocation, MultipleShooting, Stage, Transcription
 from .verify import Verification, VerifyOptions, verify_plan
 
 __all__ = ["Solver", "SolverOptions", "PlanStatus", "PlanResult", "Planner", "plan", "VerifyOptions", "Verification"]
 
 log = logging.getLogger(__name__)
-
-
-class Solver(str, Enum):
-    """NLP solvers shipped with the casadi wheel."""
-
-    IPOPT = "ipopt"
-    #: Structure-exploiting interior point for optimal control (Riccati-based linear algebra).
-    FATROP = "fatrop"
-
-
-class PlanStatus(str, Enum):
-    """Outcome of a plan.
-
-    ``SOLVED`` means the solver converged *and* the plan passed its own check
-    (:func:`~omnictrl.planning.verify.verify_plan`: fine replay within tolerance, every
-    clearance and limit kept); ``VERIFICATION_FAILED`` means the solver converged but the plan
-    failed that check even after refinement: the message says what failed, when and where.
-    """
-
-    SOLVED = "solved"
-    INFEASIBLE = "infeasible"
-    MAX_ITER = "max_iter"
-    FAILED = "failed"
-    VERIFICATION_FAILED = "verification_failed"
-
-
-@dataclass(frozen=True)
-class SolverOptions:
-    """Options of the NLP solve.
-
-    Parameters
-    ----------
-    tol : float
-        Convergence tolerance of the solver.
-    max_iter : int
-        Iteration limit.
-    compiled : bool
-        Compile the NLP's functions to C (JIT) and keep the compiled solver in the disk cache
-        (:func:`omnictrl.codegen.default_cache_dir`): the first build of a problem structure
-        takes 10-30 s, later builds load in well under a second, and each solve is several
-        times faster.
-    verbose : bool
-        Print the solver's iteration log.
-    mu_init : float
-        Initial barrier parameter of both interior-point solvers. 1e-2 (instead of the
-        solvers' 1e-1) saves about a third of the iterations on the planning problems here.
-    jit_flags : tuple of str
-        C compiler flags for ``compiled=True``.
-    extra : dict
-        Raw options for the CasADi nlpsol, passed as given (e.g. ``{"ipopt.linear_solver":
-        "ma27"}``), for what the fields above do not cover.
-    """
-
-    tol: float = 1e-7
-    max_iter: int = 1000
-    compiled: bool = False
-    verbose: bool = False
-    mu_init: float = 1e-2
-    jit_flags: tuple[str, ...] = DEFAULT_FLAGS
-    extra: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.tol) and self.tol > 0):
-            raise ConfigError.field("SolverOptions.tol", self.tol, "positive")
-        if not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ConfigError.field("SolverOptions.max_iter", self.max_iter, "an integer >= 1")
-
-
-@dataclass(frozen=True)
-class PlanResult:
-    """A plan: the trajectory and how the solve went.
-
-    Attributes
-    ----------
-    trajectory : Trajectory
-        States at the N + 1 nodes, the N torques held over each interval, wheel speeds.
-    status : PlanStatus
-    message : str
-        What happened, in words; for a failure, which constraints could not be met and a hint.
-    iterations : int
-    solve_time : float
-        Wall time of the NLP solve (s), without building.
-    build_time : float
-        Wall time to build (or load) the solver (s).
-    cost : float
-        Objective value at the returned point.
-    T : float
-        Final time (s).
-    violations : list of dict
-        The worst constraint violations at the returned point (``name``, ``amount``).
-    solver, method : str
-    problem : PlanProblem
-        The problem actually solved (after refinement its ``N`` may exceed the one asked for).
-    verification : Verification or None
-        The figures of the plan's self-check on a fine replay (None when no plan was
-        computed, e.g. an infeasibility proven before solving).
-    refinements : int
-        How many times the plan was refined and solved again after failing its check.
-    substeps : int or None
-        RK4 substeps per interval of the returned plan (multiple shooting).
-    """
-
-    trajectory: Trajectory
-    status: PlanStatus
-    message: str
-    iterations: int
-    solve_time: float
-    build_time: float
-    cost: float
-    T: float
-    violations: list
-    solver: str
-    method: str
-    problem: PlanProblem
-    raw: np.ndarray = field(repr=False, default=None)  # the NLP's primal solution (warm start)
-    verification: Verification | None = None
-    refinements: int = 0
-    substeps: int | None = None
-
-    def __repr__(self) -> str:
-        """Status, T, cost, the solver's effort and the self-check's figures in a few lines."""
-        head = f"PlanResult: {self.status.value}"
-        if self.raw is None:
-            return _d.block(head + ", no plan computed", [f"message: {_d.clip(self.message)}"])
-        pr = self.problem
-        head += f", T = {_d.num(self.T, 's')}, N = {pr.N}, objective {pr.objective.value}, cost {_d.num(self.cost)}"
-        effort = (
-            f"{self.solver}, {self.method}: {self.iterations} iterations, solve {_d.num(self.solve_time, 's', 3)}, "
-            f"build {_d.num(self.build_time, 's', 3)}, refinements {self.refinements}"
-        )
-        v = self.verification
-        check = "not verified" if v is None else (
-            f"replay check {'passed' if v.passed else 'FAILED'}: deviation {_d.num(v.max_deviation, 'm', 3)}, "
-            + ("no obstacles" if v.clearance_obstacle is None else f"min clearance {_d.num(v.min_clearance, 'm')}")
-            + f", worst limit ratio {v.worst_limit_ratio:.4f} ({v.worst_limit})"
-        )
-        # A solved plan's message says what the lines above say; a failure's is the diagnosis.
-        return _d.block(head, [effort, check, "" if self.success else f"message: {_d.clip(self.message)}"])
-
-    @property
-    def success(self) -> bool:
-        return self.status is PlanStatus.SOLVED
-
-    @property
-    def max_replay_deviation(self) -> float | None:
-        """Largest node-to-replay distance (m) of the self-check, None without one."""
-        return None if self.verification is None else self.verification.max_deviation
-
-    @property
-    def min_clearance(self) -> float | None:
-        """Smallest footprint-to-obstacle gap (m) on the fine replay, None without a check."""
-        return None if self.verification is None else self.verification.min_clearance
-
-    @property
-    def worst_limit_ratio(self) -> float | None:
-        """Largest torque or wheel-speed ratio to its limit on the replay, None without a check."""
-        return None if self.verification is None else self.verification.worst_limit_ratio
-
-    def line(self) -> str:
-        """Status, T and the verification figures in one line."""
-        if self.raw is None:
-            return f"{self.status.value}: no plan computed"
-        v = "not verified" if self.verification is None else self.verification.line()
-        return f"{self.status.value}: T = {self.T:.4f} s, N = {self.problem.N}, {v}"
-
-    def summary(self) -> dict:
-        """Plain-data summary (strict-JSON-ready: a cost that does not exist is None, with the reason)."""
-        tr = self.trajectory
-        ver = self.verification.summary() if self.verification is not None else None
-        out = {
-            "status": self.status.value,
-            "success": self.success,
-            "message": self.message,
-            "objective": self.problem.objective.value,
-            "cost": self.cost if math.isfinite(self.cost) else None,
-            "T [s]": self.T,
-            "N": self.problem.N,
-            "substeps": self.substeps,
-            "refinements": self.refinements,
-            "solver": self.solver,
-            "method": self.method,
-            "iterations": self.iterations,
-            "solve time [s]": self.solve_time,
-            "build time [s]": self.build_time,
-            "peak torque [N m]": float(np.abs(tr.u).max()) if tr.K else 0.0,
-            "peak wheel speed [rad/s]": float(np.abs(tr.omega).max()),
-            "violations": self.violations,
-            "max replay deviation [m]": None if ver is None else ver["max replay deviation [m]"],
-            "min clearance on replay [m]": None if ver is None else ver["min clearance on replay [m]"],
-            "worst limit ratio": None if ver is None else ver["worst limit ratio"],
-            "verification": ver if ver is not None else {"passed": False, "reason": "no plan was computed"},
-        }
-        if not math.isfinite(self.cost):
-            out["cost reason"] = "no plan was computed" if self.raw is None else "the objective is not finite at the returned point"
-        return _strict_json(out)
-
-    def to_json(self, path: str | Path) -> Path:
-        """Write :meth:`summary` to ``path`` (strict JSON, atomically)."""
-        return write_json(path, self.summary())
-
-    def to_npz(self, path: str | Path) -> Path:
-        """Write the whole result to a NumPy ``.npz`` file (atomically, no pickled objects).
-
-        The file holds the trajectory under the keys of :meth:`Trajectory.to_npz` (so
-        ``Trajectory.from_npz`` reads it too), the solve's figures, the problem (start, goal,
-        obstacles, margin, limits, ...), the verification with its fine replay, the NLP's
-        primal solution and :meth:`summary` as strict JSON text (``summary_json``). ``.npz``
-        is appended to a name without it. :meth:`from_npz` reads it back.
-        """
-        path = Path(path)
-        path = path if path.suffix == ".npz" else path.with_name(path.name + ".npz")
-        tr, pb = self.trajectory, self.problem
-        a: dict[str, np.ndarray] = {
-            RESULT_KIND_KEY: np.array("PlanResult"),
-            "format": np.array(1),
-            "t": tr.t, "x": tr.x, "u": tr.u, "omega": tr.omega, "name": np.array(tr.name),
-            "status": np.array(self.status.value),
-            "message": np.array(self.message),
-            "iterations": np.array(int(self.iterations)),
-            "solve_time": np.array(float(self.solve_time)),
-            "build_time": np.array(float(self.build_time)),
-            "cost": np.array(float(self.cost)),
-            "T": np.array(float(self.T)),
-            "violation_names": np.array([str(v["name"]) for v in self.violations], dtype=str).reshape(-1),
-            "violation_amounts": np.array([float(v["amount"]) for v in self.violations], dtype=float),
-            "solver": np.array(self.solver),
-            "method": np.array(self.method),
-            "refinements": np.array(int(self.refinements)),
-            "problem.start": np.array(pb.start), "problem.goal": np.array(pb.goal),
-            "problem.objective": np.array(pb.objective.value),
-            "problem.N": np.array(pb.N),
-            "problem.T_bounds": np.array(pb.T_bounds),
-            "problem.obstacles": np.array([[o.x, o.y, o.radius] for o in pb.obstacles], dtype=float).reshape(-1, 3),
-            "problem.margin": np.array(pb.margin),
-            # A waypoint without a heading has phi NaN.
-            "problem.waypoints": np.array([[w.x, w.y, math.nan if w.phi is None else w.phi, w.at] for w in pb.waypoints], dtype=float).reshape(-1, 4),
-            "problem.weight_names": np.array(list(pb.weights), dtype=str).reshape(-1),
-            "problem.weight_values": np.array(list(pb.weights.values()), dtype=float),
-            "problem.copper_loss": np.array(pb.copper_loss),
-            "summary_json": np.array(dumps(self.summary())),
-        }
-        # Optional values are absent keys (None).
-        for key, v in (("substeps", self.substeps), ("raw", self.raw), ("problem.T", pb.T), ("problem.robot_radius", pb.robot_radius), ("problem.fixed_heading", pb.fixed_heading)):
-            if v is not None:
-                a[key] = np.asarray(v)
-        if pb.limits is not None:
-            a["problem.tau_max"], a["problem.omega_max"] = np.array(pb.limits.tau_max), np.array(pb.limits.omega_max)
-        ver = self.verification
-        if ver is not None:
-            for f in fields(ver):
-                v = getattr(ver, f.name)
-                if f.name == "replay" or v is None:
-                    continue
-                a[f"verification.{f.name}"] = np.array(v, dtype=str).reshape(-1) if isinstance(v, list) else np.asarray(v)
-            if ver.replay is not None:
-                rp = ver.replay
-                a |= {"replay.t": rp.t, "replay.x": rp.x, "replay.u": rp.u, "replay.omega": rp.omega, "replay.name": np.array(rp.name)}
-        return savez(path, **a)
-
-    @classmethod
-    def from_npz(cls, path: str | Path) -> PlanResult:
-        """Read a file written by :meth:`to_npz`.
-
-        Raises
-        ------
-        ConfigError
-            The file is missing, unreadable, or not a plan result written by :meth:`to_npz`.
-        """
-        d = read_npz(path, name="PlanResult.from_npz(path)")
-        kind = str(d[RESULT_KIND_KEY]) if RESULT_KIND_KEY in d else "no result type (not written by PlanResult.to_npz)"
-        if kind != "PlanResult":
-            raise ConfigError.field(f"{path}: {RESULT_KIND_KEY}", kind, "'PlanResult' (a file written by PlanResult.to_npz)")
-
-        def opt(key):
-            return d[key].item() if key in d else None
-
-        limits = Limits(tau_max=float(d["problem.tau_max"]), omega_max=float(d["problem.omega_max"])) if "problem.tau_max" in d else None
-        problem = PlanProblem(
-            start=d["problem.start"], goal=d["problem.goal"], objective=str(d["problem.objective"]), T=opt("problem.T"),
-            N=int(d["problem.N"]), T_bounds=tuple(float(v) for v in d["problem.T_bounds"]), limits=limits,
-            obstacles=tuple(Obstacle(*map(float, o)) for o in d["problem.obstacles"]), robot_radius=opt("problem.robot_radius"),
-            margin=float(d["problem.margin"]),
-            waypoints=tuple(Waypoint(float(x), float(y), None if math.isnan(p) else float(p), float(at)) for x, y, p, at in d["problem.waypoints"]),
-            fixed_heading=opt("problem.fixed_heading"),
-            weights={str(k): float(v) for k, v in zip(d["problem.weight_names"], d["problem.weight_values"])},
-            copper_loss=float(d["problem.copper_loss"]),
-        )
-        verification = None
-        if "verification.passed" in d:
-            kw = {}
-            for f in fields(Verification):
-                key = f"verification.{f.name}"
-                if key in d:
-                    v = d[key]
-                    kw[f.name] = v.item() if v.ndim == 0 else (v.tolist() if v.dtype.kind == "U" else tuple(v.tolist()))
-            if "replay.t" in d:
-                kw["replay"] = Trajectory(t=d["replay.t"], x=d["replay.x"], u=d["replay.u"], omega=d["replay.omega"], name=str(d["replay.name"]))
-            verification = Verification(**kw)
-        return cls(
-            trajectory=Trajectory(t=d["t"], x=d["x"], u=d["u"], omega=d["omega"], name=str(d["name"])),
-            status=PlanStatus(str(d["status"])),
-            message=str(d["message"]),
-            iterations=int(d["iterations"]),
-            solve_time=float(d["solve_time"]),
-            build_time=float(d["build_time"]),
-            cost=float(d["cost"]),
-            T=float(d["T"]),
-            violations=[{"name": str(n), "amount": float(v)} for n, v in zip(d["violation_names"], d["violation_amounts"])],
-            solver=str(d["solver"]),
-            method=str(d["method"]),
-            problem=problem,
-            raw=d.get("raw"),
-            verification=verification,
-            refinements=int(d["refinements"]),
-            substeps=opt("substeps"),
-        )
-
-    def replay(self, robot: OmniRobot, dt: float = 1e-3) -> tuple[Trajectory, float]:
-        """Simulate the plan's torques at a finer step and compare with the planned nodes.
-
-        Each interval of length ``h`` is split into ``m = ceil(h / dt)`` RK4 steps.
-
-        Returns
-        -------
-        (Trajectory, float)
-            The fine rollout, and the largest deviation from the planned node states
-            (max-norm over the state, mixed units m, rad, m/s, rad/s).
-        """
-        tr = self.trajectory
-        h = tr.t[1] - tr.t[0]
-        m = max(1, math.ceil(h / dt - 1e-9))
-        U = np.repeat(tr.u, m, axis=0)
-        fine = simulate(robot, tr.x[0], U, T=h * tr.K, dt=h / m, name="replay")
-        dev = float(np.abs(fine.x[::m] - tr.x).max())
-        return fine, dev
 
 
 #: Extra clearance (m) planned beyond ``PlanProblem.margin``: the polyline through the check
@@ -419,21 +91,6 @@ DURATION_CAUSE_FACTOR = 2.0
 #: Interval wheel-speed rows may exceed the limit by this fraction of the check's
 #: ``VerifyOptions.limit_tol`` (see :meth:`Planner._path_rows`).
 INTERVAL_SPEED_SLACK = 0.5
-
-#: The default guess's duration assumes accelerations from only a 1 / GUESS_FORCE_DIVISOR
-#: share of the weakest direction's force (and yaw torque): deliberately slow, so that the
-#: guess stays within the torque limits and the solver shortens it.
-GUESS_FORCE_DIVISOR = 3.0
-
-#: Directions (over half a turn) searched for the weakest direction's force in the guess.
-GUESS_DIRECTIONS = 37
-
-#: The default guess's duration is at least this many times the way (m) over the top speed
-#: the wheel-speed limit allows (m/s).
-GUESS_SPEED_FACTOR = 1.9
-
-#: The least way (m) the guess's bang-bang duration estimate assumes (avoids a zero duration).
-GUESS_MIN_DISTANCE = 1e-3
 
 #: Shortest ways around the obstacles kept per planner (cleared when exceeded).
 PATH_CACHE_SIZE = 32
@@ -528,9 +185,10 @@ class Planner:
             if problem.T is not None:
                 T_est = problem.T
             else:
-                L = self._way_length(st, gl, list(problem.obstacles))
+                obs = list(problem.obstacles)
+                L = self._way_length(st, gl, obs)
                 T_need = self._needed_time(st, gl, L) if math.isfinite(L) else 0.0
-                T_est = T_ESTIMATE_FACTOR * T_need if T_need > 0 else self._initial_path(st, gl, list(problem.obstacles))[0]
+                T_est = T_ESTIMATE_FACTOR * T_need if T_need > 0 else initial_path(robot, problem, self.limits, st, gl, obs, self._free_path)[0]
                 T_est = min(max(T_est, problem.T_bounds[0]), problem.T_bounds[1])
             method = replace(method, substeps=method.substeps_for(T_est / problem.N, self.bounds.w_max))
         self.method = method
@@ -1009,23 +667,17 @@ class Planner:
         )
 
     def _guess(self, st, gl, obs, guess) -> np.ndarray:
+        """The NLP's start point: a plan's own solution, a trajectory resampled onto the nodes,
+        or the default path (:mod:`omnictrl.planning.guess`), in the stage-wise layout."""
         pr, N = self.problem, self.problem.N
         if isinstance(guess, PlanResult):
             if guess.raw is not None and guess.raw.size == self._nlp.nw and guess.method == self.method.name:
                 return guess.raw.copy()
             guess = guess.trajectory
         if isinstance(guess, Trajectory):
-            T = guess.T if pr.free_time else pr.T
-            t = np.linspace(0, T, N + 1)
-            ref = TrajectoryReference(guess)
-            X = ref.state(t * guess.T / T)
-            X[:, 3:] *= guess.T / T
-            idx = np.clip(np.searchsorted(guess.t, t[:-1] * guess.T / T, side="right") - 1, 0, guess.K - 1)
-            U = guess.u[idx]
+            T, X, U = resampled_guess(guess, pr)
         else:
-            T, X = self._initial_path(st, gl, obs)
-            qdd = np.gradient(X[:, 3:], T / N, axis=0)
-            U = np.asarray(self.robot.mapped("inverse_dynamics", N + 1)(X.T, qdd.T)).T[:N]
+            T, X, U = path_guess(self.robot, pr, self.limits, st, gl, obs, self._free_path)
         U = np.clip(U, -self.limits.tau_max, self.limits.tau_max)
         X = np.asarray(self.robot.mapped("to_body", N + 1)(X.T)).T
         w = []
@@ -1036,50 +688,6 @@ class Planner:
             if k < N:
                 w.extend(self.stage.v_guess(X[k], X[k + 1], U[k]))
         return np.clip(np.array(w, float), self._nlp.lbw, self._nlp.ubw)
-
-    def _initial_path(self, st, gl, obs) -> tuple[float, np.ndarray]:
-        """The default initial guess: a shortest way around the obstacles (through the
-        waypoints), traversed with a quintic time scaling, and a duration from a bang-bang
-        estimate with a third of the weakest direction's force."""
-        robot, pr, limits, N = self.robot, self.problem, self.limits, self.problem.N
-        st, gl = np.asarray(st, float), np.asarray(gl, float)
-        legs = [st[:2]] + [np.array([w.x, w.y]) for w in pr.waypoints] + [gl[:2]]
-        poly = [legs[0]]
-        for i in range(len(legs) - 1):
-            fp = self._free_path(legs[i], legs[i + 1], obs) if obs else None
-            pts = fp.points if fp is not None and fp.points is not None else np.array([legs[i], legs[i + 1]])
-            poly.extend(pts[1:])
-        poly = np.array(poly)
-        seg = np.hypot(*np.diff(poly, axis=0).T)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        D = float(cum[-1])
-        dphi = abs(gl[2] - st[2])
-        if pr.free_time:
-            Bp = np.linalg.pinv(robot.B)
-            dirs = np.linspace(0, np.pi, GUESS_DIRECTIONS)
-            fmin = min(limits.tau_max / np.abs(Bp @ np.array([math.cos(a), math.sin(a), 0.0])).max() for a in dirs)
-            a_lin = fmin / robot.Mbar[0, 0] / GUESS_FORCE_DIVISOR
-            a_rot = limits.tau_max / np.abs(Bp @ np.array([0, 0, 1.0])).max() / robot.Mbar[2, 2] / GUESS_FORCE_DIVISOR
-            T = max(2 * math.sqrt(max(D, GUESS_MIN_DISTANCE) / a_lin), 2 * math.sqrt(dphi / a_rot), pr.T_bounds[0])
-            if math.isfinite(limits.omega_max):
-                vmax = limits.omega_max * robot.params.r / np.abs(robot.A).max()
-                T = max(T, GUESS_SPEED_FACTOR * D / vmax)
-            T = min(T, pr.T_bounds[1])
-        else:
-            T = pr.T
-        s = np.linspace(0, 1, N + 1)
-        ss = s**3 * (10 - 15 * s + 6 * s**2)
-        q = np.empty((N + 1, 3))
-        if D > 1e-12:
-            q[:, 0] = np.interp(ss * D, cum, poly[:, 0])
-            q[:, 1] = np.interp(ss * D, cum, poly[:, 1])
-        else:
-            q[:, :2] = st[:2]
-        q[:, 2] = st[2] + ss * (gl[2] - st[2])
-        t = np.linspace(0, T, N + 1)
-        qd = np.gradient(q, t, axis=0)
-        qd[0], qd[-1] = st[3:], gl[3:]  # the boundary velocities are given
-        return T, np.hstack([q, qd])
 
 
 def _substeps(method) -> int | None:
