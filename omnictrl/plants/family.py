@@ -164,10 +164,10 @@ class FamilyRanges:
 
 def _rim_error(p: RobotParams, shape: str, rollers: int, rows: int) -> float:
     """The rim's largest distance from round (m) of a MujocoPlant roller design (no MuJoCo needed)."""
-    from .mujoco import RollerShape, _design
+    from .wheel_design import RollerShape, design_geometry
 
     b = p.r / 4.0
-    geo, _ = _design(p, RollerShape(shape), rollers, rows, b, 2.0 * b, 0.2, 0.005)
+    geo, _ = design_geometry(p, RollerShape(shape), rollers, rows, b, 2.0 * b, 0.2, 0.005)
     return geo.rim_error
 
 

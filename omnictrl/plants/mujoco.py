@@ -5,7 +5,9 @@ direction and slides freely along its axle. A real omni-wheel does this with pas
 its rim, and the rollers touch the floor through a soft, frictional contact. This plant builds
 that mechanism in `MuJoCo <https://mujoco.org>`_ from a :class:`~omnictrl.params.RobotParams`
 (MJCF written by :func:`build_mjcf`), so that controllers, sensors and estimators meet physics
-that none of their models is tuned to.
+that none of their models is tuned to. The wheel itself (roller shape, rim, masses and
+inertias) is designed without MuJoCo in :mod:`omnictrl.plants.wheel_design`, whose names are
+re-exported here.
 
 **The mechanism**
 
@@ -77,8 +79,6 @@ rigid model fitted to this plant (identification) absorbs part of it as friction
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from enum import Enum
 from typing import Any
 
 import numpy as np
@@ -88,6 +88,7 @@ from ..errors import ConfigError, SolverFailed
 from ..model import OmniRobot
 from ..params import Limits, RobotParams, Wheel
 from ..simulate import check_state
+from .wheel_design import MujocoGeometry, RollerShape, design_geometry, rim_envelope
 
 __all__ = ["MujocoPlant", "RollerShape", "MujocoGeometry", "build_mjcf", "rim_envelope"]
 
@@ -104,95 +105,6 @@ def _mujoco() -> Any:
     return mujoco
 
 
-class RollerShape(str, Enum):
-    """Shape of the passive rollers (see *Roller shape* in :mod:`omnictrl.plants.mujoco`)."""
-
-    #: Prolate spheroids whose envelope follows the wheel circle (smooth rolling).
-    ELLIPSOID = "ellipsoid"
-    #: Spheres: the wheel is a polygon (for comparison: impacts at each roller change).
-    SPHERE = "sphere"
-
-
-def rim_envelope(shape: RollerShape | str, n: int, d: float, b: float, a: float, samples: int = 2001) -> np.ndarray:
-    """Rim radius of a wheel of ``n`` equally spaced roller profiles, over one roller pitch.
-
-    The radius in a direction of the wheel plane is the largest support function of the
-    rollers' profiles in that direction (what a flat floor touches).
-
-    Parameters
-    ----------
-    shape : RollerShape or str
-    n : int
-        Rollers in the wheel plane (all rows together), >= 3.
-    d : float
-        Distance of the roller centres from the axle (m).
-    b : float
-        Roller radius across its own axis (m).
-    a : float
-        Semi-axis of an ellipsoid along the rim tangent (m; ignored for spheres).
-    samples : int
-        Directions sampled over one pitch ``2 pi / n``.
-
-    Returns
-    -------
-    numpy.ndarray, shape (samples,)
-        The rim radius (m) from a roller centre (first sample) to the next one.
-    """
-    shape = V.choice("roller_shape", shape, RollerShape)
-    alpha = np.linspace(0.0, 2.0 * math.pi / n, samples)
-    R = np.full(samples, -np.inf)
-    for k in (-1, 0, 1, 2):
-        da = alpha - 2.0 * math.pi * k / n
-        if shape is RollerShape.ELLIPSOID:
-            h = d * np.cos(da) + np.sqrt((a * np.sin(da)) ** 2 + (b * np.cos(da)) ** 2)
-        else:
-            h = d * np.cos(da) + b
-        R = np.maximum(R, h)
-    return R
-
-
-@dataclass(frozen=True)
-class MujocoGeometry:
-    """The masses, inertias and roller geometry a :class:`MujocoPlant` was built with.
-
-    Attributes
-    ----------
-    chassis_mass : float
-        kg.
-    chassis_com : numpy.ndarray, shape (2,)
-        The chassis's own centre of mass in the body frame (m), offset so the robot's is at 0.
-    chassis_inertia : numpy.ndarray, shape (3,)
-        Principal inertia of the chassis about its centre of mass (kg m^2), ``Izz`` last.
-    hub_mass, roller_mass : float
-        kg (each).
-    hub_inertia : numpy.ndarray, shape (3,)
-        Hub principal inertia (kg m^2): two diameters, then the axle.
-    roller_inertia : numpy.ndarray, shape (3,)
-        Roller principal inertia (kg m^2): two across, then about its own axle.
-    armature : float
-        Reflected rotor inertia on each hub joint (kg m^2): ``J`` minus hub and rollers.
-    roller_centre : float
-        Distance of the roller centres from the axle (m).
-    roller_radius, roller_half_length : float
-        Roller semi-axes across and along the rim tangent (m).
-    rim_error : float
-        Largest distance of the rim envelope from the circle of radius ``r`` (m).
-    """
-
-    chassis_mass: float
-    chassis_com: np.ndarray
-    chassis_inertia: np.ndarray
-    hub_mass: float
-    hub_inertia: np.ndarray
-    roller_mass: float
-    roller_inertia: np.ndarray
-    armature: float
-    roller_centre: float
-    roller_radius: float
-    roller_half_length: float
-    rim_error: float
-
-
 def _f(v: float) -> str:
     return repr(float(v))
 
@@ -206,100 +118,6 @@ def _hub_frame(w: Wheel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     a = np.array([math.cos(w.drive), math.sin(w.drive), 0.0])
     up = np.array([0.0, 0.0, 1.0])
     return a, up, np.cross(a, up)
-
-
-def _design(p: RobotParams, shape: RollerShape, rollers: int, rows: int, roller_radius: float, row_spacing: float,
-            wheel_mass: float, roller_mass: float, com_offset: tuple[float, float] = (0.0, 0.0)) -> tuple[MujocoGeometry, list[tuple[float, float]]]:
-    """Masses, inertias and roller placements such that the lumped rigid parameters are ``p``'s
-    (with ``com_offset`` zero; otherwise the robot's centre of mass lies ``com_offset`` (m, body
-    frame) from the centre of the wheel layout, and its yaw inertia about it is ``p.Iz``).
-
-    Returns the geometry and, per roller, ``(angle in the wheel plane (rad), offset along the
-    axle (m))``.
-    """
-    from scipy.optimize import minimize_scalar
-
-    r, b = p.r, roller_radius
-    n_ring = rollers * rows
-    # Roller profile: spheroid semi-axis along the tangent chosen (bounded scalar search) so
-    # that the envelope's spread over a pitch is smallest; sqrt(b r) matches the circle's
-    # curvature at the roller's middle and is the starting bracket.
-    if shape is RollerShape.ELLIPSOID:
-        a0 = math.sqrt(b * r)
-
-        def spread(a: float) -> float:
-            R = rim_envelope(shape, n_ring, r - b, b, a, samples=801)
-            return float(R.max() - R.min())
-
-        res = minimize_scalar(spread, bounds=(0.8 * a0, 1.6 * a0), method="bounded", options={"xatol": 1e-9 * r})
-        a = float(res.x)
-    else:
-        a = b
-    # Centre the envelope's extremes on r (a fixed point: the envelope moves with d by cos of
-    # the angle from a roller's middle, slightly less than d itself).
-    d = r - b
-    for _ in range(4):
-        R = rim_envelope(shape, n_ring, d, b, a)
-        d -= 0.5 * float(R.max() + R.min()) - r
-    R = rim_envelope(shape, n_ring, d, b, a)
-    rim_error = float(np.abs(R - r).max())
-    if d <= b:
-        raise ConfigError.field("roller_radius", roller_radius, f"below half the wheel radius ({r / 2:g} m) so the hub has room")
-
-    placements = []
-    for j in range(rows):
-        z = (j - (rows - 1) / 2.0) * row_spacing
-        for k in range(rollers):
-            placements.append((2.0 * math.pi * (k + j / rows) / rollers, z))
-
-    m_hub = wheel_mass - n_ring * roller_mass
-    if m_hub <= 0.0:
-        raise ConfigError.field("roller_mass", roller_mass, f"below wheel_mass / (rollers * rows) = {wheel_mass / n_ring:g} kg")
-    # The hub: a disc of the roller-centre radius; the rollers: solid spheroids.
-    hub_I = np.array([m_hub * d * d / 4.0, m_hub * d * d / 4.0, m_hub * d * d / 2.0])
-    I_spin = 0.4 * roller_mass * b * b
-    I_across = 0.2 * roller_mass * (a * a + b * b)
-    roller_I = np.array([I_across, I_across, I_spin])
-    # The wheel assembly in the hub frame (x drive, y up, z along -axle), about the hub centre.
-    Iw = np.diag(hub_I).astype(float)
-    for beta, z in placements:
-        c = np.array([d * math.cos(beta), d * math.sin(beta), z])
-        t = np.array([-math.sin(beta), math.cos(beta), 0.0])
-        Iw += I_spin * np.outer(t, t) + I_across * (np.eye(3) - np.outer(t, t))
-        Iw += roller_mass * (c @ c * np.eye(3) - np.outer(c, c))
-    J_wheel = float(Iw[2, 2])
-    armature = p.J - J_wheel
-    if armature < 0.0:
-        raise ConfigError.field(
-            "wheel_mass", wheel_mass, f"light enough that hub and rollers stay below J = {p.J:g} kg m^2 about the axle (they give {J_wheel:.3g})"
-        )
-    n = p.n_wheels
-    m_c = p.m - n * wheel_mass
-    if m_c <= 0.0:
-        raise ConfigError.field("wheel_mass", wheel_mass, f"below m / {n} = {p.m / n:g} kg (the chassis needs mass)")
-    pos = np.array([[w.distance * math.cos(w.position), w.distance * math.sin(w.position)] for w in p.wheels])
-    off = np.asarray(com_offset, dtype=float)
-    # The chassis's own centre of mass, placed so that the robot's lies at ``off``.
-    com = (p.m * off - wheel_mass * pos.sum(axis=0)) / m_c
-    Iz_wheels = n * float(Iw[1, 1]) + wheel_mass * float(((pos - off) ** 2).sum())
-    Iz_c = p.Iz - Iz_wheels - m_c * float((com - off) @ (com - off))
-    if Iz_c <= 0.0:
-        raise ConfigError.field("params.Iz", p.Iz, f"above the wheels' own share {Iz_wheels + m_c * float(com @ com):.4g} kg m^2 (or lighter wheels)")
-    geo = MujocoGeometry(
-        chassis_mass=m_c,
-        chassis_com=com,
-        chassis_inertia=np.array([0.6 * Iz_c, 0.6 * Iz_c, Iz_c]),
-        hub_mass=m_hub,
-        hub_inertia=hub_I,
-        roller_mass=roller_mass,
-        roller_inertia=roller_I,
-        armature=armature,
-        roller_centre=d,
-        roller_radius=b,
-        roller_half_length=a,
-        rim_error=rim_error,
-    )
-    return geo, placements
 
 
 def build_mjcf(p: RobotParams, geo: MujocoGeometry, placements: list[tuple[float, float]], *, shape: RollerShape,
@@ -409,6 +227,58 @@ def _yaw(q: np.ndarray) -> float:
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _checked_params(params: object, friction: float | None) -> RobotParams:
+    """The robot a MujocoPlant builds: ``params`` (or an OmniRobot's), with ``friction`` when
+    given, checked (wheels with inertia, no yaw damping)."""
+    if isinstance(params, OmniRobot):
+        params = params.params
+    if not isinstance(params, RobotParams):
+        raise ConfigError.field("params", type(params).__name__, "a RobotParams or OmniRobot")
+    if friction is not None:
+        params = params.replace(friction=V.nonnegative("friction", friction, unit="N m s/rad"))
+    if params.J <= 0.0:
+        raise ConfigError.field("params.J", params.J, "positive for MujocoPlant (the wheels are bodies with inertia)")
+    if params.yaw_damping != 0.0:
+        raise ConfigError.field("RobotParams.yaw_damping", params.yaw_damping,
+                                "0 for MujocoPlant (it builds no yaw damping: the rollers' contacts scrub by themselves)")
+    return params
+
+
+def _checked_contact(contact_friction: float, solref: object, solimp: object, cone: str, impratio: float, timestep: float) -> dict:
+    """The contact and step options of a MujocoPlant, checked, as :func:`build_mjcf`'s keywords
+    (``contact_friction``, ``solref``, ``solimp``, ``timestep``, ``cone``, ``impratio``)."""
+    contact_friction = V.positive("contact_friction", contact_friction, unit="friction coefficient")
+    sr = V.vector("solref", solref, 2)
+    if sr[0] <= 0.0 or sr[1] <= 0.0:
+        raise ConfigError.field("solref", tuple(solref), "(time constant > 0 s, damping ratio > 0)")
+    si = V.vector("solimp", solimp, 5)
+    if not (0.0 < si[0] < 1.0 and 0.0 < si[1] < 1.0 and si[2] > 0.0 and 0.0 < si[3] < 1.0 and si[4] >= 1.0):
+        raise ConfigError.field("solimp", tuple(solimp), "(dmin, dmax, width (m), midpoint, power) with dmin and dmax in (0, 1), width > 0, midpoint in (0, 1), power >= 1")
+    cone = V.choice("cone", cone, ("elliptic", "pyramidal"))
+    impratio = V.positive("impratio", impratio)
+    timestep = V.positive("timestep", timestep, unit="s")
+    if sr[0] < 2.0 * timestep:
+        raise ConfigError.field("solref", tuple(solref), f"a time constant of at least 2 * timestep = {2 * timestep:g} s (MuJoCo's rule for a stable contact)")
+    return {"contact_friction": contact_friction, "solref": tuple(sr), "solimp": tuple(si), "timestep": timestep, "cone": cone, "impratio": impratio}
+
+
+def _checked_com_offset(params: RobotParams, com_offset: object) -> np.ndarray:
+    """The centre-of-mass offset (m, body frame), checked: within half the nearest wheel's distance."""
+    off = V.vector("com_offset", com_offset, 2, unit="m")
+    L_min = min(w.distance for w in params.wheels)
+    if float(np.hypot(*off)) >= 0.5 * L_min:
+        raise ConfigError.field("com_offset", tuple(off.tolist()), f"less than half the nearest wheel's distance, {0.5 * L_min:g} m, from the centre")
+    return off
+
+
+def _floor_gravity(floor_tilt: float, tilt_direction: float) -> tuple[float, float, float]:
+    """Gravity (m/s^2, world frame) on a floor sloping ``floor_tilt`` (rad) down towards ``tilt_direction``."""
+    tilt = V.in_range("floor_tilt", floor_tilt, 0.0, 0.3, unit="rad, at most 0.3 (17 deg)")
+    tdir = V.finite("tilt_direction", tilt_direction)
+    g = 9.81
+    return (g * math.sin(tilt) * math.cos(tdir), g * math.sin(tilt) * math.sin(tdir), -g * math.cos(tilt))
 
 
 class MujocoPlant:
@@ -525,17 +395,7 @@ class MujocoPlant:
         floor_tilt: float = 0.0,
         tilt_direction: float = 0.0,
     ) -> None:
-        if isinstance(params, OmniRobot):
-            params = params.params
-        if not isinstance(params, RobotParams):
-            raise ConfigError.field("params", type(params).__name__, "a RobotParams or OmniRobot")
-        if friction is not None:
-            params = params.replace(friction=V.nonnegative("friction", friction, unit="N m s/rad"))
-        if params.J <= 0.0:
-            raise ConfigError.field("params.J", params.J, "positive for MujocoPlant (the wheels are bodies with inertia)")
-        if params.yaw_damping != 0.0:
-            raise ConfigError.field("RobotParams.yaw_damping", params.yaw_damping,
-                                    "0 for MujocoPlant (it builds no yaw damping: the rollers' contacts scrub by themselves)")
+        params = _checked_params(params, friction)
         shape = V.choice("roller_shape", roller_shape, RollerShape)
         rollers = V.integer("rollers", rollers, minimum=3, maximum=64)
         rows = V.integer("rows", rows, minimum=1, maximum=2)
@@ -543,42 +403,30 @@ class MujocoPlant:
         spacing = 2.0 * b if row_spacing is None else V.nonnegative("row_spacing", row_spacing, unit="m")
         wheel_mass = V.positive("wheel_mass", wheel_mass, unit="kg")
         roller_mass = V.positive("roller_mass", roller_mass, unit="kg")
-        contact_friction = V.positive("contact_friction", contact_friction, unit="friction coefficient")
-        sr = V.vector("solref", solref, 2)
-        if sr[0] <= 0.0 or sr[1] <= 0.0:
-            raise ConfigError.field("solref", tuple(solref), "(time constant > 0 s, damping ratio > 0)")
-        si = V.vector("solimp", solimp, 5)
-        if not (0.0 < si[0] < 1.0 and 0.0 < si[1] < 1.0 and si[2] > 0.0 and 0.0 < si[3] < 1.0 and si[4] >= 1.0):
-            raise ConfigError.field("solimp", tuple(solimp), "(dmin, dmax, width (m), midpoint, power) with dmin and dmax in (0, 1), width > 0, midpoint in (0, 1), power >= 1")
-        cone = V.choice("cone", cone, ("elliptic", "pyramidal"))
-        impratio = V.positive("impratio", impratio)
-        timestep = V.positive("timestep", timestep, unit="s")
-        if sr[0] < 2.0 * timestep:
-            raise ConfigError.field("solref", tuple(solref), f"a time constant of at least 2 * timestep = {2 * timestep:g} s (MuJoCo's rule for a stable contact)")
+        contact = _checked_contact(contact_friction, solref, solimp, cone, impratio, timestep)
         settle = V.nonnegative("settle", settle, unit="s")
         noslip = V.integer("noslip_iterations", noslip_iterations, minimum=0, maximum=1000)
         roller_damping = V.nonnegative("roller_damping", roller_damping, unit="N m s/rad")
-        off = V.vector("com_offset", com_offset, 2, unit="m")
-        L_min = min(w.distance for w in params.wheels)
-        if float(np.hypot(*off)) >= 0.5 * L_min:
-            raise ConfigError.field("com_offset", tuple(off.tolist()), f"less than half the nearest wheel's distance, {0.5 * L_min:g} m, from the centre")
-        tilt = V.in_range("floor_tilt", floor_tilt, 0.0, 0.3, unit="rad, at most 0.3 (17 deg)")
-        tdir = V.finite("tilt_direction", tilt_direction)
-        g = 9.81
-        gravity = (g * math.sin(tilt) * math.cos(tdir), g * math.sin(tilt) * math.sin(tdir), -g * math.cos(tilt))
+        off = _checked_com_offset(params, com_offset)
+        gravity = _floor_gravity(floor_tilt, tilt_direction)
         mj = _mujoco()
 
         self.params = params
         self.nu = params.n_wheels
         self.limits: Limits = params.limits
         self.roller_shape = shape
-        self.timestep = timestep
-        self.geometry, placements = _design(params, shape, rollers, rows, b, spacing, wheel_mass, roller_mass, tuple(off))
+        self.timestep = contact["timestep"]
+        self.geometry, placements = design_geometry(params, shape, rollers, rows, b, spacing, wheel_mass, roller_mass, tuple(off))
         self.com_offset = off
         self.gravity = np.array(gravity)
-        self.xml = build_mjcf(params, self.geometry, placements, shape=shape, contact_friction=contact_friction, solref=tuple(sr),
-                              solimp=tuple(si), timestep=timestep, cone=cone, impratio=impratio, friction=params.friction,
+        self.xml = build_mjcf(params, self.geometry, placements, shape=shape, **contact, friction=params.friction,
                               noslip=noslip, coulomb=params.coulomb, roller_damping=roller_damping, gravity=gravity)
+        self._load(mj)
+        self._settle(settle)
+        self.reset(np.zeros(6))
+
+    def _load(self, mj: Any) -> None:
+        """Load the MJCF into MuJoCo and find the hub joints' and the chassis's indices."""
         self._mj = mj
         self.model = mj.MjModel.from_xml_string(self.xml)
         self.data = mj.MjData(self.model)
@@ -586,15 +434,18 @@ class MujocoPlant:
         self._hub_q = np.array([m.jnt_qposadr[m.joint(f"wheel{i}").id] for i in range(self.nu)])
         self._hub_v = np.array([m.jnt_dofadr[m.joint(f"wheel{i}").id] for i in range(self.nu)])
         self._chassis = m.body("chassis").id
-        self._A = params.A
-        self._z0 = params.r
+        self._A = self.params.A
+        self._z0 = self.params.r
         self._bad = int(mj.mjtWarning.mjWARN_BADQACC)
+
+    def _settle(self, settle: float) -> None:
+        """Rest the robot on the floor for ``settle`` seconds (none: 0) to find its resting height."""
         if settle > 0.0:
+            mj, m = self._mj, self.model
             self.reset(np.zeros(6))
-            self.data.qpos[2] = params.r - 0.5 * self.geometry.rim_error  # no drop from above the floor
+            self.data.qpos[2] = self.params.r - 0.5 * self.geometry.rim_error  # no drop from above the floor
             mj.mj_step(m, self.data, nstep=max(1, int(math.ceil(settle / m.opt.timestep))))
             self._z0 = float(self.data.qpos[2])
-        self.reset(np.zeros(6))
 
     def __repr__(self) -> str:
         return (f"MujocoPlant({self.params.name!r}, nu={self.nu}, {self.roller_shape.value} rollers x{self.model.nbody - 2 - self.nu}, "
