@@ -43,6 +43,7 @@ from common import fmt_time, machine, table  # noqa: E402
 import omnictrl as oc  # noqa: E402
 from omnictrl import sensors as S  # noqa: E402
 from omnictrl.estimation.mhe import MHE  # noqa: E402
+from omnictrl.ocp import NLPOptions  # noqa: E402
 from omnictrl.plants import RigidPlant  # noqa: E402
 
 DT, N = 0.01, 20
@@ -117,7 +118,7 @@ class DoMPCMHE:
         mhe.settings.n_horizon = ref_mhe.horizon
         mhe.settings.t_step = DT
         mhe.settings.store_full_solution = False
-        mhe.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.max_iter": max_iter, "ipopt.tol": ref_mhe.tol}
+        mhe.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0, "ipopt.max_iter": max_iter, "ipopt.tol": ref_mhe.options.tol}
         R = ref_mhe._R
         pv = ca.vertcat(
             m[0] * ca.DM(1.0 / np.diag(R["encoders"])),
@@ -176,7 +177,7 @@ def mhe_vs_dompc(robot, T: float, max_iter: int) -> str:
     sel = slice(N + 1, K + 1)  # samples scored: once the window is full (do-mpc needs it)
     rows = []
     # The peer: do-mpc fed alongside omnictrl's smoothed-arrival MHE (whose P_a it takes).
-    peer = MHE(robot, suite, DT, N, solver="ipopt", arrival="smoothed", max_iter=max_iter)
+    peer = MHE(robot, suite, DT, N, solver="ipopt", arrival="smoothed", options=NLPOptions(max_iter=max_iter))
     dom = DoMPCMHE(peer, max_iter)
     n = robot.nu
     Yabs = {"encoders": np.zeros((n, K + 1)), "gyro": np.zeros((1, K + 1)), "pose": np.zeros((3, K + 1))}
@@ -222,7 +223,7 @@ def mhe_vs_dompc(robot, T: float, max_iter: int) -> str:
         ("omnictrl MHE, FATROP, filtered arrival", dict(solver="fatrop")),
         ("omnictrl MHE, sqp-rti, filtered arrival (the defaults)", dict(solver="sqp-rti")),
     ):
-        est = MHE(robot, suite, DT, N, max_iter=max_iter, **kw)
+        est = MHE(robot, suite, DT, N, options=NLPOptions(max_iter=max_iter), **kw)
         xe, te = run(est, x0, U, meas)
         rows.append([name, te[N:], pos_rmse(xe, X, sel), est.failures])
     for name, kw in (("omnictrl EKF (predict + update)", {}), ("omnictrl EKF, compiled (predict + update)", {"compiled": True})):

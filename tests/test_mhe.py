@@ -15,6 +15,9 @@ from omnictrl.estimation.ekf import wrap_angle
 from omnictrl.plants import RigidPlant
 
 DT = 0.01
+#: The solves checked for their answer, not their speed: the default 0.1 s time limit is a
+#: real-time budget that a loaded machine can exceed (IPOPT then stops, counted as a failure).
+UNHURRIED = oc.NLPOptions(time_limit=30.0)
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +88,7 @@ def ekf_run(robot, noisy):
 def test_noise_free_sensors_give_the_truth(robot, solver):
     s = suite(noise_free=True)
     data = record(robot, s, 1.2)
-    mhe = oc.MHE(robot, s, DT, solver=solver, disturbance_noise=1e-3)
+    mhe = oc.MHE(robot, s, DT, solver=solver, disturbance_noise=1e-3, options=UNHURRIED)
     est = run(mhe, data)
     err = np.abs(np.array([e.x for e in est]) - data[3])
     err[:, 2] = np.abs(wrap_angle(err[:, 2]))
@@ -117,7 +120,7 @@ def test_converged_solvers_agree_with_the_rti_step(robot, noisy, rti_run, solver
     s, data = noisy
     x0, U, meas, X = data
     K = 60
-    mhe = oc.MHE(robot, s, DT, solver=solver)
+    mhe = oc.MHE(robot, s, DT, solver=solver, options=UNHURRIED)
     est = run(mhe, (x0, U[:K], meas[: K + 1], X[: K + 1]))
     assert mhe.failures == 0
     dx = np.array([a.x - b.x for a, b in zip(est, rti_run[1][: K + 1])])
@@ -142,7 +145,7 @@ def test_bounds_hold(robot, noisy, solver):
     s, data = noisy
     x0, U, meas, X = data
     assert np.abs(X[:80, 3:5]).max() > 0.5  # the truth goes beyond the bound below
-    mhe = oc.MHE(robot, s, DT, solver=solver, max_speed=0.5, max_disturbance=0.01)
+    mhe = oc.MHE(robot, s, DT, solver=solver, max_speed=0.5, max_disturbance=0.01, options=UNHURRIED)
     est = run(mhe, (x0, U[:80], meas[:81], X[:81]))
     assert max(np.abs(e.x[3:5]).max() for e in est) <= 0.5 + 1e-8
     assert max(np.abs(e.d).max() for e in est) <= 0.01 + 1e-8
@@ -217,7 +220,7 @@ def test_failing_solves_are_counted_and_the_loop_goes_on(robot, noisy):
     assert np.abs(est[-1].x - X[40]).max() < 1e-6
     # IPOPT limited to one iteration from a start 0.3 m off fails, is counted, and recovers
     # once the limit is lifted (same object, same window).
-    bad = oc.MHE(robot, s, DT, solver="ipopt", max_iter=1)
+    bad = oc.MHE(robot, s, DT, solver="ipopt", options=oc.NLPOptions(max_iter=1))
     bad.reset(x0 + np.array([0.3, -0.3, 0.2, 0, 0, 0]))
     bad.update(meas[0], None)
     for k in range(30):
@@ -251,8 +254,8 @@ def test_covariance_that_stops_being_positive_definite_is_reset(robot, noisy):
         ({"horizon": 3}, "horizon"),  # shorter than the 50 ms latency
         ({"solver": "osqp"}, "solver"),
         ({"process_noise": 0.0}, "process_noise"),
-        ({"max_iter": 0}, "max_iter"),
-        ({"max_solve_time": -1.0}, "max_solve_time"),
+        ({"options": {"max_iter": 0}}, "options"),
+        ({"options": oc.MPCOptions()}, "options"),
         ({"max_speed": 0.0}, "max_speed"),
         ({"max_disturbance": float("nan")}, "max_disturbance"),
         ({"arrival": "exact"}, "arrival"),
@@ -297,3 +300,32 @@ def test_bad_update(robot, measurements, u, field):
     # The estimator is untouched and keeps working.
     e = mhe.update([], np.zeros(3))
     assert e.t == pytest.approx(DT) and np.allclose(e.x, 0.0)
+
+
+def test_the_period_is_stated_once(robot):
+    # A suite without a period takes the MHE's; an MHE without dt takes the suite's; stated
+    # twice, the two must agree (the same message as before the change).
+    free = S.SensorSuite([S.Encoders(2048), S.Gyro(), S.PoseFix(rate=10.0, latency=0.05)], seed=1)
+    mhe = oc.MHE(robot, free, DT)
+    assert free.dt == DT == mhe.dt
+    assert oc.MHE(robot, suite(), None).dt == DT and oc.EKF(robot, suite()).dt == DT and oc.Odometry(robot, suite()).dt == DT
+    with pytest.raises(ConfigError, match=r"^dt = 0.04: must be the sensor suite's poll period, 0.01 s \(one update per poll\)$"):
+        oc.EKF(robot, suite(), 0.04)
+    with pytest.raises(ConfigError, match=r"^dt = None: must be the update period \(s\), given here or to the SensorSuite"):
+        oc.Odometry(robot, S.SensorSuite([S.Encoders(2048)]))
+
+
+def test_the_renamed_solver_keywords_still_work_for_one_release(robot):
+    with pytest.warns(DeprecationWarning) as warned:
+        old = oc.MHE(robot, suite(), DT, max_iter=7, max_solve_time=0.5, tol=1e-7, compiled=False)
+    assert [str(w.message).split(" is deprecated")[0] for w in warned] == [
+        "omnictrl: MHE(max_iter=...)", "omnictrl: MHE(max_solve_time=...)", "omnictrl: MHE(tol=...)", "omnictrl: MHE(compiled=...)",
+    ]  # fmt: skip
+    assert all(w.filename == __file__ for w in warned)
+    new = oc.MHE(robot, suite(), DT, options=oc.NLPOptions(max_iter=7, time_limit=0.5, tol=1e-7))
+    assert old.options == new.options == oc.NLPOptions(tol=1e-7, max_iter=7, time_limit=0.5, compiled=False)
+    with pytest.warns(DeprecationWarning, match=r"MHE\.max_solve_time is deprecated .*use MHE\.options\.time_limit"):
+        assert new.max_solve_time == 0.5
+    assert oc.MHE(robot, suite(), DT).options == oc.estimation.MHE_NLP  # the defaults, unchanged
+    with pytest.raises(TypeError, match="no_such_keyword"):
+        oc.MHE(robot, suite(), DT, no_such_keyword=1)

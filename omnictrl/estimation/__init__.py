@@ -4,7 +4,7 @@ from types import MappingProxyType
 
 from .base import Estimate, EstimationRecord, Estimator
 from .ekf import EKF
-from .mhe import MHE
+from .mhe import MHE, MHE_NLP
 from .odometry import Odometry
 
 #: The encoder model for wheels on a real floor, as keyword arguments of the EKF and the MHE:
@@ -18,4 +18,4 @@ CONTACT_ENCODERS = MappingProxyType({
                              "slip_threshold": 4.0}),
 })
 
-__all__ = ["CONTACT_ENCODERS", "EKF", "Estimate", "EstimationRecord", "Estimator", "MHE", "Odometry"]
+__all__ = ["CONTACT_ENCODERS", "EKF", "MHE_NLP", "Estimate", "EstimationRecord", "Estimator", "MHE", "Odometry"]

@@ -14,7 +14,7 @@ from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 
-__all__ = ["KINDS", "STD0", "all_finite", "check_gating", "check_measurements", "check_slip_threshold", "check_wheel_rate_noise", "is_pd",
+__all__ = ["KINDS", "STD0", "all_finite", "chi2", "suite_period", "check_gating", "check_measurements", "check_slip_threshold", "check_wheel_rate_noise", "is_pd",
            "wrap_angle"]
 
 #: Default standard deviations of the initial world state (m, m, rad, m/s, m/s, rad/s).
@@ -25,6 +25,33 @@ KINDS = ("encoders", "gyro", "pose")
 
 #: Sizes of the measurement kinds other than the encoders (whose size is the wheel count).
 _SIZES = {"gyro": 1, "pose": 3}
+
+
+class _Chi2:
+    """``scipy.stats.chi2``, imported on first use (scipy.stats takes a second to import, and
+    ``import omnictrl`` does not need it)."""
+
+    def __getattr__(self, name: str):
+        from scipy.stats import chi2 as dist
+
+        return getattr(dist, name)
+
+
+#: The chi-square distribution (``chi2.ppf``, ``chi2.cdf``), loaded when first used.
+chi2 = _Chi2()
+
+
+def suite_period(sensors: S.SensorSuite, dt: object) -> float:
+    """An estimator's update period (s): ``dt`` given to a suite without one (and then the
+    suite's), checked against the suite's if it has one, or the suite's when ``dt`` is None.
+    The period is stated once, here or in the SensorSuite."""
+    if dt is None:
+        if sensors.dt is None:
+            raise ConfigError.field("dt", None, "the update period (s), given here or to the SensorSuite (it has none)")
+        return sensors.dt
+    dt = V.positive("dt", dt, unit="s")
+    sensors.bind(dt, "dt")
+    return dt
 
 
 def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:

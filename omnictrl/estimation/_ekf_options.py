@@ -7,13 +7,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
 
 from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot
-from ._common import STD0, check_slip_threshold, check_wheel_rate_noise, is_pd
+from ._common import STD0, check_slip_threshold, check_wheel_rate_noise, chi2, is_pd, suite_period
 
 __all__ = ["EKFOptions"]
 
@@ -39,9 +38,7 @@ class EKFOptions:
         if not isinstance(sensors, S.SensorSuite):
             raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite (omnictrl.sensors)")
         self.robot, self.sensors = robot, sensors
-        self.dt = V.positive("dt", dt, unit="s")
-        if abs(self.dt - sensors.dt) > 1e-9 * self.dt:
-            raise ConfigError.field("dt", self.dt, f"the sensor suite's poll period, {sensors.dt:g} s (one update per poll)")
+        self.dt = suite_period(sensors, dt)
 
     def _check_noise(self, process_noise: object, estimate_disturbance: object, disturbance_noise: object, disturbance_std: object,
                      estimate_gyro_bias: object) -> None:

@@ -14,9 +14,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2
 
 from .. import sensors as S
+from ._common import chi2
 
 __all__ = ["EKFSlipTest", "MHESlipTest", "RateNoiseEstimate"]
 

@@ -119,7 +119,7 @@ class MHEWindow:
         QR linsol (the structure is analysed once). Bounds are enforced by projecting the step."""
         w, p = nlp.w, nlp.p
         data = ca.Function("mhe_gn_data", [w, p], [ca.hessian(cost, w)[0], ca.gradient(cost, w), nlp.g, ca.jacobian(nlp.g, w)])
-        if self.compiled:
+        if self.options.compiled:
             data = compile_function(data)
         W, Pm = ca.MX.sym("w", nlp.nw), ca.MX.sym("p", p.numel())
         H, gr, g, J = data(W, Pm)

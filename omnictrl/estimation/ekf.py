@@ -96,8 +96,10 @@ class EKF(EKFOptions, EKFKernels, EKFSlipTest, EKFRecovery):
     sensors : SensorSuite
         What the robot measures (:mod:`omnictrl.sensors`): the filter takes its noise figures
         (encoder resolution, gyro noise and bias walk, pose-fix covariance and latency) from it.
-    dt : float
+    dt : float or None
         Update period (s): each ``update(measurements, u)`` advances the belief by ``dt``.
+        None: the suite's. The period is stated once, here or in the SensorSuite (a suite
+        without one takes this); given in both, they must agree.
     process_noise : float
         Standard deviation of a white wheel-torque noise (N m), independent per wheel and held
         over each step, that the plant receives on top of ``u`` (and ``d``): the process noise
@@ -277,7 +279,7 @@ class EKF(EKFOptions, EKFKernels, EKFSlipTest, EKFRecovery):
         self,
         robot: OmniRobot,
         sensors: S.SensorSuite,
-        dt: float,
+        dt: float | None = None,
         *,
         process_noise: float = 0.02,
         estimate_disturbance: bool = True,

@@ -31,30 +31,35 @@ import logging
 import math
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from enum import Enum
 
 import casadi as ca
 import numpy as np
-from scipy.stats import chi2
 
 from .. import sensors as S
 from .. import validation as V
+from .._deprecation import renamed
 from ..errors import ConfigError
 from ..model import OmniRobot
-from ..ocp import StagewiseNLP
-from ._common import KINDS, check_gating, check_measurements, check_slip_threshold, check_wheel_rate_noise, wrap_angle
+from ..ocp import FATROP_MU_INIT, NLPOptions, StagewiseNLP
+from ._common import KINDS, check_gating, check_measurements, check_slip_threshold, check_wheel_rate_noise, chi2, suite_period, wrap_angle
 from ._kinematic import MHESlipTest, RateNoiseEstimate
 from ._mhe_window import MHEWindow
 from .base import Estimate
 from .ekf import EKF
 
-__all__ = ["MHE", "MHESolver", "ArrivalUpdate"]
+__all__ = ["MHE", "MHE_NLP", "MHESolver", "ArrivalUpdate"]
 
 log = logging.getLogger(__name__)
 
-#: FATROP's initial barrier parameter (as the NMPC's): the solves start from a shifted,
-#: nearly optimal guess.
-_FATROP_MU_INIT = 1e-2
+#: Defaults of the window's NLP options (:class:`~omnictrl.ocp.NLPOptions`): 50 iterations,
+#: 0.1 s, tolerance 1e-6, not compiled; FATROP starts from ``mu_init`` =
+#: :data:`~omnictrl.ocp.FATROP_MU_INIT` unless the options set one.
+MHE_NLP = NLPOptions(tol=1e-6, max_iter=50, time_limit=0.1, compiled=False)
+
+#: Deprecated MHE keywords: old name -> its NLPOptions field.
+_RENAMED = {"max_iter": "max_iter", "max_solve_time": "time_limit", "tol": "tol", "compiled": "compiled"}
 
 #: Return statuses that count as a converged solve.
 _OK = {"Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_Becomes_Too_Small"}
@@ -100,8 +105,9 @@ class MHE(MHEWindow, MHESlipTest):
         What the robot measures; the noise figures (encoder resolution, gyro noise and bias
         walk, pose-fix covariance and latency) come from it, through the EKF it shares its
         model with.
-    dt : float
-        Update period (s), one node per update.
+    dt : float or None
+        Update period (s), one node per update; None: the suite's (the period is stated once,
+        here or in the SensorSuite).
     horizon : int
         Number of intervals ``N`` of the window (``N + 1`` nodes, ``N dt`` seconds). It must
         cover the largest latency of the suite, or late fixes would fall out of it.
@@ -150,13 +156,16 @@ class MHE(MHEWindow, MHESlipTest):
         Bound on ``|phidot|`` (rad/s; inf: none).
     max_disturbance : float
         Bound on every ``|d_i|`` (N m; inf: none).
-    max_iter : int
-        Iteration limit of one solve (IPOPT, FATROP; the RTI mode always takes one).
-    max_solve_time : float
-        Wall-time limit of one solve (s): IPOPT's ``max_wall_time``. FATROP has no time
-        limit (``max_iter`` bounds it); the RTI step is one linear solve of fixed size.
-    tol : float
-        Convergence tolerance of IPOPT and FATROP.
+    options : NLPOptions or None
+        The window's solve (:class:`~omnictrl.ocp.NLPOptions`, defaults :data:`MHE_NLP`):
+        ``max_iter`` (IPOPT, FATROP; the RTI mode always takes one step), ``time_limit`` (s:
+        IPOPT's ``max_wall_time``; FATROP has no time limit, ``max_iter`` bounds it; the RTI
+        step is one linear solve of fixed size), ``tol`` (IPOPT and FATROP), ``compiled``
+        (compiled C from the cache, :func:`omnictrl.codegen.build_nlpsol`; for ``"sqp-rti"``
+        the step's model data through :func:`omnictrl.codegen.compile_function`, ~20 s to
+        build once; it saves little here: the KKT solve dominates). Kept, resolved, as
+        :attr:`options`. Replaces the keywords ``max_iter``, ``max_solve_time``, ``tol`` and
+        ``compiled``, accepted for one release with a DeprecationWarning.
     gate : float or None
         Probability of the Mahalanobis (chi-square) gate, as the EKF's: a measurement whose
         NIS against the prior exceeds the ``gate`` quantile of chi-square (its size as degrees
@@ -175,10 +184,6 @@ class MHE(MHEWindow, MHESlipTest):
     assume_no_latency : bool
         Place every measurement at the present node (ignore ``t_taken``): wrong for late pose
         fixes, offered to measure what the correct placement gains.
-    compiled : bool
-        Compiled C from the cache (:func:`omnictrl.codegen.build_nlpsol`; for ``"sqp-rti"``
-        the step's model data through :func:`omnictrl.codegen.compile_function`, ~20 s to
-        build once). It saves little here: the KKT solve dominates.
 
     Attributes
     ----------
@@ -235,7 +240,7 @@ class MHE(MHEWindow, MHESlipTest):
         self,
         robot: OmniRobot,
         sensors: S.SensorSuite,
-        dt: float,
+        dt: float | None = None,
         horizon: int = 20,
         *,
         solver: str | MHESolver = MHESolver.SQP_RTI,
@@ -252,25 +257,25 @@ class MHE(MHEWindow, MHESlipTest):
         max_speed: float = 10.0,
         max_yaw_rate: float = 50.0,
         max_disturbance: float = 5.0,
-        max_iter: int = 50,
-        max_solve_time: float = 0.1,
-        tol: float = 1e-6,
+        options: NLPOptions | None = None,
         gate: float | None = 0.999,
         gate_kinds: Sequence[str] = ("pose",),
         max_rejections: int = 5,
         arrival: str | ArrivalUpdate = ArrivalUpdate.FILTERED,
         assume_no_latency: bool = False,
-        compiled: bool = False,
+        **renamed_options,
     ) -> None:
-        self.dt = V.positive("dt", dt, unit="s")  # the internal EKF checks it against the suite's
+        if not isinstance(sensors, S.SensorSuite):
+            raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite (omnictrl.sensors)")
+        self.dt = suite_period(sensors, dt)
         self.horizon = V.integer("horizon", horizon, minimum=1, maximum=1000)
         self.solver = V.choice("solver", solver, MHESolver)
         V.positive("process_noise", process_noise, unit="N m")
-        self._check_limits(max_speed, max_yaw_rate, max_disturbance, max_iter, max_solve_time, tol)
+        self._check_limits(max_speed, max_yaw_rate, max_disturbance)
+        self.options = self._nlp_options(options, renamed_options)
         self.arrival = V.choice("arrival", arrival, ArrivalUpdate)
         self.gate, self.gate_kinds, self.max_rejections = check_gating(gate, gate_kinds, max_rejections)
         self.assume_no_latency = V.flag("assume_no_latency", assume_no_latency)
-        self.compiled = V.flag("compiled", compiled)
         self.wheel_rate_noise, j2 = check_wheel_rate_noise(wheel_rate_noise)
         self._j2_fixed = j2
         self.slip_threshold = check_slip_threshold(slip_threshold)
@@ -311,15 +316,48 @@ class MHE(MHEWindow, MHESlipTest):
 
     # --- construction ------------------------------------------------------------------------
 
-    def _check_limits(self, max_speed: object, max_yaw_rate: object, max_disturbance: object, max_iter: object, max_solve_time: object,
-                      tol: object) -> None:
-        """The bounds on the nodes and the limits of one solve, checked."""
+    def _check_limits(self, max_speed: object, max_yaw_rate: object, max_disturbance: object) -> None:
+        """The bounds on the nodes, checked."""
         self.max_speed = V.positive("max_speed", max_speed, allow_inf=True, unit="m/s")
         self.max_yaw_rate = V.positive("max_yaw_rate", max_yaw_rate, allow_inf=True, unit="rad/s")
         self.max_disturbance = V.positive("max_disturbance", max_disturbance, allow_inf=True, unit="N m")
-        self.max_iter = V.integer("max_iter", max_iter, minimum=1)
-        self.max_solve_time = V.positive("max_solve_time", max_solve_time, unit="s")
-        self.tol = V.positive("tol", tol)
+
+    @staticmethod
+    def _nlp_options(options: object, renamed_options: dict) -> NLPOptions:
+        """The window's NLP options over :data:`MHE_NLP`, the deprecated keywords mapped in."""
+        if options is not None and not isinstance(options, NLPOptions):
+            raise ConfigError.field("options", V.shown(options), "an NLPOptions (omnictrl.NLPOptions) or None")
+        unknown = [k for k in renamed_options if k not in _RENAMED]
+        if unknown:
+            raise TypeError(f"MHE.__init__() got an unexpected keyword argument {unknown[0]!r}")
+        for old in renamed_options:
+            renamed(f"MHE({old}=...)", f"MHE(options=NLPOptions({_RENAMED[old]}=...))", stacklevel=4)
+        mapped = {_RENAMED[k]: v for k, v in renamed_options.items()}
+        return replace(options or NLPOptions(), **mapped).with_defaults(MHE_NLP)
+
+    @property
+    def max_iter(self) -> int:
+        """Deprecated: :attr:`options` ``.max_iter``."""
+        renamed("MHE.max_iter", "MHE.options.max_iter")
+        return self.options.max_iter
+
+    @property
+    def max_solve_time(self) -> float:
+        """Deprecated: :attr:`options` ``.time_limit``."""
+        renamed("MHE.max_solve_time", "MHE.options.time_limit")
+        return self.options.time_limit
+
+    @property
+    def tol(self) -> float:
+        """Deprecated: :attr:`options` ``.tol``."""
+        renamed("MHE.tol", "MHE.options.tol")
+        return self.options.tol
+
+    @property
+    def compiled(self) -> bool:
+        """Deprecated: :attr:`options` ``.compiled``."""
+        renamed("MHE.compiled", "MHE.options.compiled")
+        return self.options.compiled
 
     def _adopt_model(self, robot: OmniRobot, sensors: S.SensorSuite) -> None:
         """The model, its noise figures and the state's layout, taken from the EKF."""
@@ -364,7 +402,7 @@ class MHE(MHEWindow, MHESlipTest):
 
 
     def _build_nlpsol(self, nlp: StagewiseNLP, cost) -> None:
-        solver = self.solver
+        solver, o = self.solver, self.options
         plugin = solver.value
         extra: dict = {}
         if solver is MHESolver.IPOPT:
@@ -377,14 +415,16 @@ class MHE(MHEWindow, MHESlipTest):
         opts = nlp.options(
             plugin,
             deadline_name="mhe_deadline",
-            tol=self.tol,
-            max_iter=self.max_iter,
-            mu_init=_FATROP_MU_INIT if solver is MHESolver.FATROP else None,
-            time_limit=self.max_solve_time,
-            compiled=self.compiled,
-            extra=extra,
+            tol=o.tol,
+            max_iter=o.max_iter,
+            mu_init=o.mu_init if o.mu_init is not None else (FATROP_MU_INIT if solver is MHESolver.FATROP else None),
+            verbose=bool(o.verbose),
+            time_limit=None if math.isinf(o.time_limit) else o.time_limit,
+            compiled=bool(o.compiled),
+            extra={**extra, **(o.extra or {})},
+            **({} if o.jit_flags is None else {"jit_flags": o.jit_flags}),
         )
-        nlp.build(f"mhe_{self.horizon}", plugin, cost, opts, compiled=self.compiled)
+        nlp.build(f"mhe_{self.horizon}", plugin, cost, opts, compiled=bool(o.compiled))
     def __repr__(self) -> str:
         aug = [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance),
                                ("wheel scale", self._ekf.estimate_wheel_scale), ("slip compliance", self._ekf.estimate_slip_compliance)) if on]

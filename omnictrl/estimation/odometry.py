@@ -11,7 +11,7 @@ from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot, rotation_matrix
-from ._common import STD0, check_measurements
+from ._common import STD0, check_measurements, suite_period
 from .base import Estimate
 
 __all__ = ["Odometry"]
@@ -41,8 +41,8 @@ class Odometry:
         Gives ``A`` and ``r``.
     sensors : SensorSuite
         Must have encoders; a gyro is used when present and ``use_gyro``.
-    dt : float
-        Update period (s).
+    dt : float or None
+        Update period (s); None: the suite's (give the period to one of the two).
     use_gyro : bool
         Take the heading from the gyro when the suite has one.
 
@@ -60,7 +60,7 @@ class Odometry:
     Wheel slip, which the encoders cannot see, is not in the model.
     """
 
-    def __init__(self, robot: OmniRobot, sensors: S.SensorSuite, dt: float, *, use_gyro: bool = True) -> None:
+    def __init__(self, robot: OmniRobot, sensors: S.SensorSuite, dt: float | None = None, *, use_gyro: bool = True) -> None:
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
         if not isinstance(sensors, S.SensorSuite):
@@ -69,9 +69,7 @@ class Odometry:
         if self.encoders is None:
             raise ConfigError.field("sensors", S.describe(sensors) or "no sensors", "a SensorSuite with Encoders (odometry integrates the wheel angles)")
         self.robot, self.sensors = robot, sensors
-        self.dt = V.positive("dt", dt, unit="s")
-        if abs(self.dt - sensors.dt) > 1e-9 * self.dt:
-            raise ConfigError.field("dt", self.dt, f"the sensor suite's poll period, {sensors.dt:g} s (one update per poll)")
+        self.dt = suite_period(sensors, dt)
         self.gyro = sensors.get("gyro") if V.flag("use_gyro", use_gyro) else None
         n = self.nu = robot.nu
         #: Least-squares body displacement from wheel increments: ``pinv(A^T / r)``, (3, n).
