@@ -30,7 +30,8 @@ from common import fmt_time, machine, table
 
 import omnictrl as oc
 from omnictrl import codegen
-from omnictrl.planning import Obstacle, Planner, PlanProblem, SolverOptions
+from omnictrl.ocp import NLPOptions
+from omnictrl.planning import Obstacle, Planner, PlanProblem
 
 
 def _timed(fn):
@@ -65,9 +66,9 @@ def plan_rows(robot, flags, repeat=7):
     pr = PlanProblem(start=[0, 0, 0], goal=[2, 1, 1.57], objective="time", N=50, obstacles=(Obstacle(1.0, 0.5, 0.2),))
     rows = []
     for solver in ("fatrop", "ipopt"):
-        vm, vm_build = _timed(lambda: Planner(robot, pr, solver=solver, options=SolverOptions(compiled=False)))
+        vm, vm_build = _timed(lambda: Planner(robot, pr, solver=solver, options=NLPOptions(compiled=False)))
         vm_call = _median_solver_time(vm, repeat)
-        opts = SolverOptions(compiled=True, jit_flags=flags)
+        opts = NLPOptions(compiled=True, jit_flags=flags)
         _, c_build = _timed(lambda: Planner(robot, pr, solver=solver, options=opts))
         c, c_load = _timed(lambda: Planner(robot, pr, solver=solver, options=opts))
         c_call = _median_solver_time(c, repeat)

@@ -27,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import fmt_time, machine, table
 
 import omnictrl as oc
-from omnictrl.planning import Obstacle, Planner, PlanProblem, SolverOptions
+from omnictrl.ocp import NLPOptions
+from omnictrl.planning import Obstacle, Planner, PlanProblem
 
 
 def _solves(planner, repeat=9):
@@ -45,7 +46,7 @@ def part_a(robot) -> str:
     for solver in ("ipopt", "fatrop"):
         for compiled in (False, True):
             t0 = time.perf_counter()
-            planner = Planner(robot, pr, solver=solver, options=SolverOptions(compiled=compiled))
+            planner = Planner(robot, pr, solver=solver, options=NLPOptions(compiled=compiled))
             build = time.perf_counter() - t0
             res, med = _solves(planner)
             rows.append(

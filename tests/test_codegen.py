@@ -227,7 +227,7 @@ def test_compiled_runs_leave_the_working_folder_untouched(robot3, tmp_path, monk
     cache = tmp_path / "cache"
     monkeypatch.setenv("OMNICTRL_CACHE", str(cache))
     problem = oc.PlanProblem(start=[0, 0, 0], goal=[0.5, 0.2, 0.3], objective="effort", T=3.0, N=6)
-    res = oc.plan(robot3, problem, options=oc.SolverOptions(compiled=True, jit_flags=("-O0",)))
+    res = oc.plan(robot3, problem, options=oc.NLPOptions(compiled=True, jit_flags=("-O0",)))
     assert res.trajectory is not None
     ctrl = oc.NMPC(robot3, horizon=4, dt=0.05, backend="ipopt", reference=oc.Hold([0, 0, 0]),
                    options=oc.MPCOptions(compiled=True, nlp=oc.NLPOptions(compiled=True)))

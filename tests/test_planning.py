@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -16,7 +17,6 @@ from omnictrl.planning import (
     Planner,
     PlanProblem,
     PlanStatus,
-    SolverOptions,
     Waypoint,
     plan,
 )
@@ -106,10 +106,28 @@ def test_goal_inside_an_obstacle_is_reported_infeasible(robot3):
 def test_too_short_fixed_time_is_diagnosed(robot3):
     # 3 m in 0.5 s needs ~10x the torque limit.
     pr = PlanProblem(start=[0, 0, 0], goal=[3, 0, 0], objective="effort", T=0.5, N=20)
-    res = plan(robot3, pr, options=SolverOptions(max_iter=200))
+    res = plan(robot3, pr, options=oc.NLPOptions(max_iter=200))
     assert not res.success
     assert res.status in (PlanStatus.INFEASIBLE, PlanStatus.MAX_ITER)
     assert res.violations and "Hint" in res.message
+
+
+def test_the_planners_nlp_options(robot3):
+    # NLPOptions fields left at None take the planner's defaults; the deprecated SolverOptions
+    # gives the same options (it warns); a time limit reaches IPOPT and fails the plan, said so.
+    pr = PlanProblem(start=[0, 0, 0], goal=[1, 0, 0], objective="energy", T=2.0, N=10)
+    planner = oc.Planner(robot3, pr, options=oc.NLPOptions(max_iter=200))
+    assert planner.options == oc.NLPOptions(tol=1e-7, max_iter=200, time_limit=math.inf, compiled=False, verbose=False, mu_init=1e-2,
+                                            jit_flags=oc.planning.PLAN_NLP.jit_flags, extra={})  # fmt: skip
+    with pytest.warns(DeprecationWarning, match=r"^omnictrl: SolverOptions\(\.\.\.\) is deprecated .*use NLPOptions") as warned:
+        old = oc.planning.SolverOptions(max_iter=200)
+    assert warned[0].filename == __file__
+    assert oc.Planner(robot3, pr, options=old).options == planner.options
+    with pytest.raises(oc.ConfigError, match=r"^options = .*must be an NLPOptions"):
+        oc.Planner(robot3, pr, options={"max_iter": 200})
+    late = plan(robot3, pr, options=oc.NLPOptions(time_limit=1e-9))
+    assert late.status is PlanStatus.TIME_LIMIT and not late.success
+    assert re.match(r"ipopt stopped at the time limit \(1e-09 s\) after \d+ iterations \(Maximum_(Wall|Cpu)Time_Exceeded\)", late.message)
 
 
 @pytest.mark.parametrize("k", [1, 2, 3])

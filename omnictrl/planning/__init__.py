@@ -1,7 +1,7 @@
 """Offline trajectory planning: what (problem), how (transcription), which solver (solve,
 with its options, initial guesses and result)."""
 
-from .options import Solver, SolverOptions
+from .options import PLAN_NLP, Solver, SolverOptions
 from .problem import DEFAULT_COPPER_LOSS, Objective, Obstacle, PlanProblem, Waypoint
 from .result import PlanResult, PlanStatus
 from .solve import Planner, plan
@@ -20,6 +20,7 @@ __all__ = [
     "Planner",
     "Solver",
     "SolverOptions",
+    "PLAN_NLP",
     "Transcription",
     "Verification",
     "VerifyOptions",

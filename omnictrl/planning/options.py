@@ -1,5 +1,6 @@
-"""How a plan's NLP is solved: the :class:`Solver` (IPOPT or FATROP) and its
-:class:`SolverOptions` (tolerance, iteration limit, compilation, raw solver options).
+"""How a plan's NLP is solved: the :class:`Solver` (IPOPT or FATROP) and the defaults of its
+:class:`~omnictrl.ocp.NLPOptions` (:data:`PLAN_NLP`); :class:`SolverOptions` is their former,
+deprecated name.
 
 Re-exported by :mod:`omnictrl.planning.solve`, which uses them.
 """
@@ -10,10 +11,11 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 
+from .._deprecation import renamed
 from ..codegen import DEFAULT_FLAGS
-from ..errors import ConfigError
+from ..ocp import NLPOptions
 
-__all__ = ["Solver", "SolverOptions"]
+__all__ = ["PLAN_NLP", "Solver", "SolverOptions"]
 
 
 class Solver(str, Enum):
@@ -24,32 +26,21 @@ class Solver(str, Enum):
     FATROP = "fatrop"
 
 
-@dataclass(frozen=True)
-class SolverOptions:
-    """Options of the NLP solve.
+#: Defaults of a plan's NLP options: tolerance 1e-7, at most 1000 iterations, no time limit,
+#: not compiled, quiet, ``mu_init`` 1e-2 for both interior-point solvers (instead of their 1e-1:
+#: it saves about a third of the iterations on the planning problems here). ``compiled=True``
+#: compiles the NLP's functions to C and keeps the solver in the disk cache
+#: (:func:`omnictrl.codegen.default_cache_dir`): the first build of a problem structure takes
+#: 10-30 s, later builds load in well under a second, and each solve is several times faster.
+PLAN_NLP = NLPOptions(tol=1e-7, max_iter=1000, time_limit=math.inf, compiled=False, verbose=False, mu_init=1e-2, jit_flags=DEFAULT_FLAGS,
+                      extra={})  # fmt: skip
 
-    Parameters
-    ----------
-    tol : float
-        Convergence tolerance of the solver.
-    max_iter : int
-        Iteration limit.
-    compiled : bool
-        Compile the NLP's functions to C (JIT) and keep the compiled solver in the disk cache
-        (:func:`omnictrl.codegen.default_cache_dir`): the first build of a problem structure
-        takes 10-30 s, later builds load in well under a second, and each solve is several
-        times faster.
-    verbose : bool
-        Print the solver's iteration log.
-    mu_init : float
-        Initial barrier parameter of both interior-point solvers. 1e-2 (instead of the
-        solvers' 1e-1) saves about a third of the iterations on the planning problems here.
-    jit_flags : tuple of str
-        C compiler flags for ``compiled=True``.
-    extra : dict
-        Raw options for the CasADi nlpsol, passed as given (e.g. ``{"ipopt.linear_solver":
-        "ma27"}``), for what the fields above do not cover.
-    """
+
+@dataclass(frozen=True)
+class SolverOptions(NLPOptions):
+    """Deprecated name of the planner's :class:`~omnictrl.ocp.NLPOptions` (with the planner's
+    defaults, :data:`PLAN_NLP`, as its field defaults); it warns when made and will be removed
+    in the next release."""
 
     tol: float = 1e-7
     max_iter: int = 1000
@@ -60,7 +51,5 @@ class SolverOptions:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.tol) and self.tol > 0):
-            raise ConfigError.field("SolverOptions.tol", self.tol, "positive")
-        if not isinstance(self.max_iter, int) or self.max_iter < 1:
-            raise ConfigError.field("SolverOptions.max_iter", self.max_iter, "an integer >= 1")
+        renamed("SolverOptions(...)", "NLPOptions(...) (omnictrl.NLPOptions)", stacklevel=4)
+        super().__post_init__()

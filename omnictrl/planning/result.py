@@ -39,6 +39,8 @@ class PlanStatus(str, Enum):
     SOLVED = "solved"
     INFEASIBLE = "infeasible"
     MAX_ITER = "max_iter"
+    #: The solve stopped at :attr:`NLPOptions.time_limit <omnictrl.ocp.NLPOptions.time_limit>`.
+    TIME_LIMIT = "time_limit"
     FAILED = "failed"
     VERIFICATION_FAILED = "verification_failed"
 

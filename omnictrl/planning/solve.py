@@ -31,10 +31,11 @@ from typing import NamedTuple
 import casadi as ca
 import numpy as np
 
+from .. import validation as V
 from ..errors import ConfigError, SolverFailed
 from ..geometry import footprint_radius
 from ..model import OmniRobot
-from ..ocp import StagewiseNLP, describe_violations
+from ..ocp import NLPOptions, StagewiseNLP, describe_violations
 from ..params import Limits
 from ..trajectory import Trajectory
 from .freespace import FreeSpacePath, MotionBounds, free_space_path
@@ -47,13 +48,13 @@ from .guess import (  # noqa: F401  (the guess's constants, re-exported where th
     path_guess,
     resampled_guess,
 )
-from .options import Solver, SolverOptions
+from .options import PLAN_NLP, Solver, SolverOptions
 from .problem import Objective, Obstacle, PlanProblem
 from .result import PlanResult, PlanStatus
 from .transcription import DirectCollocation, MultipleShooting, Stage, Transcription
 from .verify import Verification, VerifyOptions, verify_plan
 
-__all__ = ["Solver", "SolverOptions", "PlanStatus", "PlanResult", "Planner", "plan", "VerifyOptions", "Verification"]
+__all__ = ["PLAN_NLP", "Solver", "SolverOptions", "PlanStatus", "PlanResult", "Planner", "plan", "VerifyOptions", "Verification"]
 
 log = logging.getLogger(__name__)
 
@@ -131,7 +132,10 @@ class Planner:
         expected interval length ``T / N``, see :class:`MultipleShooting`).
     solver : Solver or str
         ``"ipopt"`` or ``"fatrop"``.
-    options : SolverOptions
+    options : NLPOptions or None
+        The NLP solve (:class:`~omnictrl.ocp.NLPOptions`); fields left at None take
+        :data:`~omnictrl.planning.options.PLAN_NLP` (``tol`` 1e-7, ``max_iter`` 1000, no time
+        limit, ``mu_init`` 1e-2, not compiled). The deprecated :class:`SolverOptions` is one.
     verify : VerifyOptions
         What a plan must pass to be returned as solved (fine replay tolerance, clearances,
         limits) and how often a failing plan is refined and solved again.
@@ -151,7 +155,7 @@ class Planner:
         *,
         method: MultipleShooting | DirectCollocation | Transcription | str = "multiple-shooting",
         solver: Solver | str = Solver.IPOPT,
-        options: SolverOptions | None = None,
+        options: NLPOptions | None = None,
         verify: VerifyOptions | None = None,
     ) -> None:
         if not isinstance(robot, OmniRobot):
@@ -171,8 +175,10 @@ class Planner:
             raise ConfigError.field("solver", solver, f"one of {[s.value for s in Solver]}") from None
         if verify is not None and not isinstance(verify, VerifyOptions):
             raise ConfigError.field("verify", verify, "a VerifyOptions or None")
+        if options is not None and not isinstance(options, NLPOptions):
+            raise ConfigError.field("options", V.shown(options), "an NLPOptions (omnictrl.NLPOptions) or None")
         self.robot, self.problem = robot, problem
-        self.options = options or SolverOptions()
+        self.options = (options or NLPOptions()).with_defaults(PLAN_NLP)
         self.verify_options = verify or VerifyOptions()
         self.limits: Limits = problem.limits or robot.params.limits
         self.bounds = MotionBounds.of(robot, self.limits)
@@ -220,6 +226,7 @@ class Planner:
         o = self.options
         opts = nlp.options(
             self.solver_kind.value, tol=o.tol, max_iter=o.max_iter, mu_init=o.mu_init, verbose=o.verbose,
+            time_limit=None if math.isinf(o.time_limit) else o.time_limit,
             compiled=o.compiled, jit_flags=o.jit_flags, expand=not o.compiled, extra=o.extra,
         )
         self._solver = nlp.build("plan", self.solver_kind.value, cost, opts, compiled=o.compiled)
@@ -590,7 +597,12 @@ class Planner:
         if iters >= self.options.max_iter or "Maximum_Iterations" in raw:
             return PlanStatus.MAX_ITER, (
                 f"{self.solver_kind.value} stopped at the iteration limit ({self.options.max_iter}) "
-                f"({raw}). Hint: raise SolverOptions.max_iter or warm-start from a previous plan."
+                f"({raw}). Hint: raise NLPOptions.max_iter or warm-start from a previous plan."
+            )
+        if "Maximum_WallTime_Exceeded" in raw or "Maximum_CpuTime_Exceeded" in raw:
+            return PlanStatus.TIME_LIMIT, (
+                f"{self.solver_kind.value} stopped at the time limit ({self.options.time_limit:g} s) after {iters} iterations "
+                f"({raw}). Hint: raise NLPOptions.time_limit or warm-start from a previous plan."
             )
         if not viol:
             return PlanStatus.FAILED, (
@@ -700,7 +712,7 @@ def plan(
     *,
     method: MultipleShooting | DirectCollocation | Transcription | str = "multiple-shooting",
     solver: Solver | str = Solver.IPOPT,
-    options: SolverOptions | None = None,
+    options: NLPOptions | None = None,
     guess: PlanResult | Trajectory | None = None,
     strict: bool = False,
     verify: VerifyOptions | None = None,
@@ -714,7 +726,8 @@ def plan(
     problem : PlanProblem
     method : transcription, see :class:`Planner`
     solver : {"ipopt", "fatrop"}
-    options : SolverOptions
+    options : NLPOptions or None
+        As :class:`Planner`'s.
     guess : PlanResult or Trajectory, optional
         Warm start.
     strict : bool
