@@ -176,7 +176,19 @@ class CacheEntry:
         }
 
 
-def _sha256(path: Path) -> str:
+def sha256_file(path: Path) -> str:
+    """The SHA-256 of a file's bytes.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file, read in 1 MiB chunks.
+
+    Returns
+    -------
+    str
+        The digest as 64 lowercase hex digits.
+    """
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
@@ -184,8 +196,23 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _safe_file(path: Path, uid: int) -> str:
-    """'' if ``path`` is a regular file (not a link) of ``uid``, not group/world-writable."""
+def safe_file(path: Path, uid: int) -> str:
+    """Why ``path`` may not be trusted, or '' if it is a regular file (not a link) of ``uid``
+    that neither its group nor others can write to.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The file (not followed if a link).
+    uid : int
+        The user that must own it (usually ``os.getuid()``).
+
+    Returns
+    -------
+    str
+        '' when the file is safe, else one line naming the file and what is wrong (missing,
+        not a regular file, owned by another uid, writable by others).
+    """
     try:
         st = path.lstat()
     except FileNotFoundError:
@@ -208,7 +235,7 @@ def _check_entry(entry: Path, key: str | None = None) -> tuple[str, dict]:
         return "missing", {}
     if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid or st.st_mode & 0o022:
         return "entry folder is not a private folder of yours", {}
-    why = _safe_file(entry / _MANIFEST, uid)
+    why = safe_file(entry / _MANIFEST, uid)
     if why:
         return why, {}
     try:
@@ -226,10 +253,10 @@ def _check_entry(entry: Path, key: str | None = None) -> tuple[str, dict]:
         f = entry / fname
         if Path(fname).name != fname:
             return f"manifest names a path outside the entry ({fname})", {}
-        why = _safe_file(f, uid)
+        why = safe_file(f, uid)
         if why:
             return why, {}
-        if _sha256(f) != digest:
+        if sha256_file(f) != digest:
             return f"{fname} does not match its SHA-256 (modified or corrupt)", {}
     return "", man
 
@@ -339,9 +366,17 @@ def prune_cache(max_bytes: int = DEFAULT_MAX_BYTES, path: str | Path | None = No
 
 
 # --------------------------------------------------------------------------- building
-def _compiler() -> tuple[list[str] | None, str]:
-    """(the command of a working C compiler, e.g. ['/usr/bin/gcc'] or ['/usr/bin/ccache',
-    'gcc'], or None; why not)."""
+def find_compiler() -> tuple[list[str] | None, str]:
+    """The system C compiler: ``CC`` if set, else the first of gcc, cc and clang on PATH.
+
+    Returns
+    -------
+    command : list of str or None
+        The command of the compiler, e.g. ``['/usr/bin/gcc']`` or ``['/usr/bin/ccache',
+        'gcc']`` (its arguments kept); None when there is none.
+    why : str
+        Why there is none ('' when there is one).
+    """
     cc = os.environ.get("CC")
     if cc:
         try:
@@ -355,6 +390,9 @@ def _compiler() -> tuple[list[str] | None, str]:
         if found:
             return [found], ""
     return None, "no C compiler (gcc, cc, clang) on PATH"
+
+
+_compiler = find_compiler  # used by the cli until it moves
 
 
 def _warn_once(msg: str) -> None:
@@ -468,7 +506,7 @@ def _build(root, entry, key, name, kind, what, generate, probe, cc, flags) -> bo
                 "key": key,
                 "name": name,
                 "kind": kind,
-                "sha256": {_LIB: _sha256(stage / _LIB)},
+                "sha256": {_LIB: sha256_file(stage / _LIB)},
                 "casadi": ca.__version__,
                 "compiler": " ".join(cc),
                 "flags": list(flags),
@@ -546,7 +584,7 @@ def compile_function(
     if not isinstance(fn, ca.Function):
         raise ConfigError.field("fn", type(fn).__name__, "a casadi.Function")
     root = globals()["cache_dir"](cache_dir)
-    cc, why = _compiler()
+    cc, why = find_compiler()
     flags = tuple(flags)
     key = _key(fn.serialize(), ca.__version__, " ".join(cc or []), " ".join(flags), "function")
 
@@ -608,7 +646,7 @@ def build_nlpsol(
         return ca.nlpsol(name, solver, nlp, opts)
     what = what or f"{name} NLP"
     root = globals()["cache_dir"](cache_dir)
-    cc, why = _compiler()
+    cc, why = find_compiler()
     fn_nlp = ca.Function("nlp", [nlp["x"], nlp["p"]], [nlp["f"], nlp["g"]])
     key = _key(
         fn_nlp.serialize(),

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import omnictrl as oc
-from omnictrl.codegen import _compiler
+from omnictrl.codegen import find_compiler
 from omnictrl.errors import ConfigError
 from omnictrl.export import export_c, load_c
 
-CC, WHY = _compiler()
+CC, WHY = find_compiler()
 # CI has a compiler: there a missing one fails these tests (they error on the build) rather
 # than skipping them; elsewhere they skip, saying why.
 pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason=f"no C compiler: {WHY}")

@@ -20,12 +20,12 @@ import pytest
 
 import omnictrl as oc
 from omnictrl import export
-from omnictrl.codegen import _compiler
+from omnictrl.codegen import find_compiler, sha256_file
 from omnictrl.export import export_c, load_c
 
 from .conftest import one_line_error
 
-CC, WHY = _compiler()
+CC, WHY = find_compiler()
 pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason=f"no C compiler: {WHY}")
 
 REF = oc.Lemniscate()
@@ -76,7 +76,7 @@ def _edit_manifest(fn, *, rehash: bool = False, forge: bool = False):
         if forge:
             name = f"{m['prefix']}_manifest.c"
             (d / name).write_text(export._manifest_source(m["prefix"], m["manifest_sha256"]))
-            m["sha256"][name] = export._sha256(d / name)
+            m["sha256"][name] = sha256_file(d / name)
         _write_manifest(d, m)
 
     return go
@@ -96,7 +96,7 @@ def _append_and_relist(name: str):
     def go(d: Path, exports: Path) -> None:
         _append(name, b"\n/* edited */\n" if name != "harness" else b"\0")(d, exports)
         m = _manifest(d)
-        m["sha256"][name] = export._sha256(d / name)
+        m["sha256"][name] = sha256_file(d / name)
         _write_manifest(d, m)
 
     return go
@@ -110,7 +110,7 @@ def _replace_library(source: str):
         kind, _, name = source.partition("/")
         shutil.copyfile(exports / kind / name, d / "libomnictrl_rti.so")
         m = _manifest(d)
-        m["sha256"]["libomnictrl_rti.so"] = export._sha256(d / "libomnictrl_rti.so")
+        m["sha256"]["libomnictrl_rti.so"] = sha256_file(d / "libomnictrl_rti.so")
         _write_manifest(d, m)
 
     return go

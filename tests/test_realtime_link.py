@@ -221,10 +221,10 @@ def test_the_exported_c_controller_drives_the_plant(server, tmp_path):
     """``run --controller c``: the C-exported velocity loop over the link tracks like the Python
     one in simulation (skipped without a C compiler)."""
     from omnictrl import export
-    from omnictrl.codegen import _compiler
+    from omnictrl.codegen import find_compiler
 
-    if _compiler()[0] is None and not os.environ.get("CI"):  # CI has one: there this fails instead
-        pytest.skip(f"no C compiler: {_compiler()[1]}")
+    if find_compiler()[0] is None and not os.environ.get("CI"):  # CI has one: there this fails instead
+        pytest.skip(f"no C compiler: {find_compiler()[1]}")
     lib = tmp_path / "cvel"
     export.export_c(oc.VelocityLoop(ROBOT, design_pi(ROBOT, 20.0, 60.0), dt=0.05), lib)
     out = tmp_path / "c"

@@ -60,7 +60,7 @@ import casadi as ca
 import numpy as np
 
 from .. import validation as V
-from ..codegen import _compiler, _safe_file, _sha256
+from ..codegen import find_compiler, safe_file, sha256_file
 from ..control import ControlStep, TrackingController, check_measurement
 from ..errors import ConfigError
 from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, write_json, write_text
@@ -321,7 +321,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         built: dict[str, Path] = {}
         cc: list[str] = []
         if build:
-            found, why = _compiler()
+            found, why = find_compiler()
             if found is None:
                 raise ConfigError.field("build", True, f"a working C compiler ({why}); or build=False and build the sources yourself")
             cc = found
@@ -345,7 +345,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
             "omnictrl_export": MANIFEST_VERSION, "kind": kind, "prefix": prefix, "precision": precision,
             "casadi": ca.__version__, "flags": list(EXPORT_FLAGS), "built": build,
             "library": f"lib{prefix}.so" if build else None, "params": controller.robot.params.to_dict(),
-            "controller": ex.summary, "sizes": sizes, "sha256": {name: _sha256(tmpd / name) for name in [*files, *built]},
+            "controller": ex.summary, "sizes": sizes, "sha256": {name: sha256_file(tmpd / name) for name in [*files, *built]},
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         })
         digest = _manifest_digest(core)
@@ -354,7 +354,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         (tmpd / id_name).write_text(files[id_name])
         if build:
             compile_(f"lib{prefix}.so", [*cc, *EXPORT_FLAGS, "-shared", "-o", f"lib{prefix}.so", *src, id_name, "-lm"])
-        hashes = {**core["sha256"], **{name: _sha256(tmpd / name) for name in [id_name, *built] if name not in core["sha256"]}}
+        hashes = {**core["sha256"], **{name: sha256_file(tmpd / name) for name in [id_name, *built] if name not in core["sha256"]}}
         manifest = {**core, "sha256": hashes, "manifest_sha256": digest}
         if sorted(hashes) != sorted(_file_names(prefix, build)) or _manifest_digest(manifest) != digest:
             raise RuntimeError("export_c: the manifest does not verify as load_c checks it (a bug)")
@@ -434,7 +434,7 @@ def _read_manifest(folder: Path) -> dict:
     yours, of this version and a known kind, listing exactly the files export_c writes under
     plain names, naming the folder's own library, and hashing to the ``manifest_sha256`` it
     records. What it returns is the dict parsed from the bytes that were hashed."""
-    why = _safe_file(folder / "manifest.json", os.getuid())
+    why = safe_file(folder / "manifest.json", os.getuid())
     if why:
         raise ConfigError.field("path", str(folder), f"an export folder with a manifest.json of yours ({why})")
     try:
@@ -496,7 +496,7 @@ def _verified_files(folder: Path, man: dict, *, own_build: bool) -> bytes | None
         if own_build and name in (lib_name, "harness"):
             continue
         f = folder / name
-        why = _safe_file(f, uid)
+        why = safe_file(f, uid)
         if why:
             if name == lib_name:
                 raise ConfigError.field("library", str(f), f"a regular file of yours, not writable by others ({why})")
@@ -579,7 +579,7 @@ def _own_build(folder: Path, man: dict, library) -> bytes:
         raise ConfigError.field("library", library, "the path of a library built from the export's sources")
     _verified_files(folder, man, own_build=True)
     lib = Path(os.fspath(library))
-    why = _safe_file(lib, os.getuid())
+    why = safe_file(lib, os.getuid())
     if why:
         raise ConfigError.field("library", str(lib), f"a regular file of yours, not writable by others ({why})")
     why = _folder_problem(lib.parent if str(lib.parent) else Path("."), os.getuid())
