@@ -65,19 +65,41 @@ def _check_controller(ctrl) -> None:
 def build(ctrl) -> Sources:
     """The generated Functions and data tables of ``ctrl`` (an NMPC with the RTI backend)."""
     _check_controller(ctrl)
-    robot, N, n, dt = ctrl.robot, ctrl.N, ctrl.nu, ctrl.dt
+    N = ctrl.N
     opts = dataclasses.replace(ctrl.options, compiled=False)
-    s = RTISolver(robot, N, dt, ctrl.weights, ctrl.limits, opts)
-    cut = [int(c) for c in s._cut]
+    s = RTISolver(ctrl.robot, N, ctrl.dt, ctrl.weights, ctrl.limits, opts)
+    speed = math.isfinite(ctrl.limits.omega_max)
+    lay = _layout(s, N, ctrl.nu, speed)
+    Q, R, Qf = s.cost_diagonals
+    oc_qp = _qp_function(lay, np.concatenate([np.tile(Q, N), Qf, np.tile(R, N)]))
+    lin, lq, invdyn = _model_functions(s, ctrl.robot)
+    defines, tables, summary = _data(ctrl, s, lay, speed)
+    return Sources([lin, lq, oc_qp, invdyn], defines, tables, summary)
+
+
+@dataclasses.dataclass
+class _Layout:
+    """The exported QP's sizes and how the C step assembles its constraint matrix."""
+
+    cut: list  # row offsets of one stage's column of oc_lin's output (RTISolver.cut)
+    nz: int  # variables: the states, then the torques
+    na: int  # constraint rows
+    sparsity: ca.Sparsity  # of the constraint matrix
+    a_src: np.ndarray  # per nonzero (column-major): its entry of oc_lin's output, -1 a constant
+    a_coef: np.ndarray  # per nonzero: the constant, or the factor of that entry
+
+
+def _layout(s: RTISolver, N: int, n: int, speed: bool) -> _Layout:
+    """The constraint matrix of the QP as the C step assembles it (``OC_A_SRC``, ``OC_A_COEF``)."""
+    cut = [int(c) for c in s.cut]
     nrow = cut[-1]
     nxv = 6 * (N + 1)
     nz = nxv + n * N
-    spA, spB, spW = s._sparsity
+    spA, spB, spW = s.sparsity
     pA = np.array(spA.get_triplet()).T
     pB = np.array(spB.get_triplet()).T
     pW = np.array(spW.get_triplet()).T
-    limits = ctrl.limits
-    speed = math.isfinite(limits.omega_max)
+    w_scale = s.w_scale
 
     # Constraint rows of the QP (torques are simple bounds): the initial state, the dynamics and,
     # with a finite limit, the scaled wheel speeds. value = coef * (1 if src < 0 else L[src]),
@@ -103,17 +125,18 @@ def build(ctrl) -> Sources:
     if speed:
         for k in range(N):
             for e, (i, j) in enumerate(pW):
-                entry(na + n * k + i, 6 * (k + 1) + j, k * nrow + cut[4] + e, float(s._w_scale[i]))
+                entry(na + n * k + i, 6 * (k + 1) + j, k * nrow + cut[4] + e, float(w_scale[i]))
         na += n * N
     ids = np.arange(1, len(rows) + 1, dtype=float)
     csc = sp.coo_matrix((ids, (rows, cols)), shape=(na, nz)).tocsc()
     order = csc.data.astype(int) - 1
     spAqp = ca.Sparsity(na, nz, csc.indptr.tolist(), csc.indices.tolist())
-    a_src = np.array(src, dtype=np.int64)[order]
-    a_coef = np.array(coef, dtype=float)[order]
+    return _Layout(cut, nz, na, spAqp, np.array(src, dtype=np.int64)[order], np.array(coef, dtype=float)[order])
 
-    Q, R, Qf = (np.asarray(v, dtype=float) for v in (s._Q, s._R, s._Qf))
-    hdiag = np.concatenate([np.tile(Q, N), Qf, np.tile(R, N)])
+
+def _qp_function(lay: _Layout, hdiag: np.ndarray) -> ca.Function:
+    """``oc_qp``: the bounded QP by qrqp, of the data that changes per sample (H is constant)."""
+    nz, na, spAqp = lay.nz, lay.na, lay.sparsity
     qp = ca.conic(
         "oc_qp_solver",
         "qrqp",
@@ -136,10 +159,14 @@ def build(ctrl) -> Sources:
     lbx, ubx = ca.MX.sym("lbx", nz), ca.MX.sym("ubx", nz)
     x0, lx0, la0 = ca.MX.sym("x0", nz), ca.MX.sym("lam_x0", nz), ca.MX.sym("lam_a0", na)
     sol = qp(h=ca.DM(ca.Sparsity.diag(nz), hdiag), g=g, a=ca.MX(spAqp, anz), lba=lba, uba=uba, lbx=lbx, ubx=ubx, x0=x0, lam_x0=lx0, lam_a0=la0)
-    oc_qp = ca.Function(
+    return ca.Function(
         "oc_qp", [g, anz, lba, uba, lbx, ubx, x0, lx0, la0], [sol["x"], sol["lam_x"], sol["lam_a"]],
         ["g", "a", "lba", "uba", "lbx", "ubx", "x0", "lam_x0", "lam_a0"], ["x", "lam_x", "lam_a"],
     )
+
+
+def _model_functions(s: RTISolver, robot) -> tuple[ca.Function, ca.Function, ca.Function]:
+    """``oc_lin`` (every stage's linearisation), ``oc_lq`` (the Riccati step) and ``oc_invdyn``."""
     lin = s.lin
     zin = lin.mx_in(0)
     lin = ca.Function("oc_lin", [zin], [lin(zin)], ["z"], ["lin"])
@@ -147,11 +174,18 @@ def build(ctrl) -> Sources:
     lq = ca.Function("oc_lq", lqin, s.lq.call(lqin), ["zbar", "lin", "q", "e0"], ["z", "lam", "omega"])
     xs, qdd = ca.SX.sym("x", 6), ca.SX.sym("qdd", 3)
     invdyn = ca.Function("oc_invdyn", [xs, qdd], [robot.inverse_dynamics(xs, qdd)], ["x", "qdd"], ["tau"])
+    return lin, lq, invdyn
 
+
+def _data(ctrl, s: RTISolver, lay: _Layout, speed: bool) -> tuple[dict, dict, dict]:
+    """The macros and tables of the data header, and the manifest's summary of the controller."""
+    N, n, dt, limits, cut, nz, na = ctrl.N, ctrl.nu, ctrl.dt, ctrl.limits, lay.cut, lay.nz, lay.na
+    Q, R, Qf = s.cost_diagonals
+    nnz = int(lay.sparsity.nnz())
     o = ctrl.options
     fb = N - 1 if o.fallback_samples is None else min(o.fallback_samples, N - 1)
     defines = {
-        "OC_N": N, "OC_NU": n, "OC_NROW": nrow, "OC_NZ": nz, "OC_NA": na, "OC_NNZ_A": int(spAqp.nnz()),
+        "OC_N": N, "OC_NU": n, "OC_NROW": cut[-1], "OC_NZ": nz, "OC_NA": na, "OC_NNZ_A": nnz,
         "OC_SPEED_LIMITED": int(speed), "OC_RTI_ITERATIONS": o.rti_iterations,
         "OC_CUT0": cut[0], "OC_CUT1": cut[1], "OC_CUT3": cut[3], "OC_CUT4": cut[4],
         "OC_FALLBACK_SAMPLES": fb,
@@ -163,15 +197,15 @@ def build(ctrl) -> Sources:
     }
     tables = {
         "OC_Q": ("double", Q), "OC_QF": ("double", Qf), "OC_R": ("double", R),
-        "OC_W_SCALE": ("double", np.asarray(s._w_scale, dtype=float)),
-        "OC_A_SRC": ("int", a_src), "OC_A_COEF": ("double", a_coef),
+        "OC_W_SCALE": ("double", np.asarray(s.w_scale, dtype=float)),
+        "OC_A_SRC": ("int", lay.a_src), "OC_A_COEF": ("double", lay.a_coef),
     }
-    p = robot.params
+    p = ctrl.robot.params
     summary = {
         "kind": "rti", "N": N, "nu": n, "dt": dt, "tau_max": limits.tau_max, "omega_max": limits.omega_max if speed else None,
         "rti_iterations": o.rti_iterations, "substeps": o.substeps, "fallback_samples": fb,
         "safe_stop_after": o.safe_stop_after, "weights": {"Q": list(map(float, Q)), "R": list(map(float, R)), "terminal": float(ctrl.weights.terminal)},
         "model": {"name": p.name, "m": p.m, "Iz": p.Iz, "J": p.J, "r": p.r, "friction": p.friction},
-        "qp": {"solver": "qrqp (CasADi, generated)", "variables": nz, "rows": na, "nnz_A": int(spAqp.nnz()), "max_iter": QP_MAX_ITER, "tol": QP_TOL},
+        "qp": {"solver": "qrqp (CasADi, generated)", "variables": nz, "rows": na, "nnz_A": nnz, "max_iter": QP_MAX_ITER, "tol": QP_TOL},
     }
-    return Sources([lin, lq, oc_qp, invdyn], {**defines, **fdefines}, tables, summary)
+    return {**defines, **fdefines}, tables, summary

@@ -377,6 +377,36 @@ class RTISolver:
         """Forget the duals of the previous sample."""
         self._y = None
 
+    @property
+    def cut(self) -> np.ndarray:
+        """Row offsets of one stage's column of ``lin``'s output (read-only copy).
+
+        ``[0, 6, 6 + nnz(A), ... ]``: the next state ``F`` is rows ``cut[0]:cut[1]``, the
+        nonzeros of ``A = dF/dx`` ``cut[1]:cut[2]``, of ``B = dF/du`` ``cut[2]:cut[3]``, the
+        wheel speeds ``cut[3]:cut[4]`` and the nonzeros of ``W = d omega / dx``
+        ``cut[4]:cut[5]``; ``cut[-1]`` is the rows per stage.
+        """
+        return self._cut.copy()
+
+    @property
+    def sparsity(self) -> tuple[ca.Sparsity, ca.Sparsity, ca.Sparsity]:
+        """The structural sparsity of the Jacobians ``A = dF/dx``, ``B = dF/du`` and
+        ``W = d omega / dx`` (CasADi Sparsity, read-only), in the order of their nonzeros
+        in ``lin``'s output."""
+        return self._sparsity
+
+    @property
+    def w_scale(self) -> np.ndarray:
+        """The factor of each wheel's speed rows in the QP (s/rad, one per wheel; read-only
+        copy): the inverse of the row's norm at rest."""
+        return self._w_scale.copy()
+
+    @property
+    def cost_diagonals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The diagonal weights ``(Q, R, Qf)`` of the QP's cost: per state, per wheel, and
+        of the terminal state (read-only copies, in the units of the weights)."""
+        return tuple(np.array(v, dtype=float) for v in (self._Q, self._R, self._Qf))
+
     def solve(self, x0, xbar, ubar, xref, uref, d=None) -> BackendSolution:
         """SQP iterations from ``(xbar, ubar)``; ``d`` is an estimated torque offset that the
         plant adds to every command (the prediction uses ``u + d``).
