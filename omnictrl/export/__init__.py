@@ -291,6 +291,28 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
     if new_folder:
         _drop_others_write(out)  # a folder made here is one load_c accepts, whatever the umask
     t0 = time.perf_counter()
+    funcs, sizes = _functions_and_sizes(controller, ex)
+    with tempfile.TemporaryDirectory(prefix="omnictrl-export-") as tmp:
+        job = _Build(Path(tmp), kind, prefix)
+        job.write_sources(controller, ex, funcs, sizes, precision, T)
+        if build:
+            job.find_compiler()
+        manifest = job.build_and_hash(controller, ex, sizes, precision, build)
+        job.install(out, manifest)
+    hashes = manifest["sha256"]
+    # An earlier export's files that this one did not write (another kind, or no build now).
+    for name in old - set(hashes) - {"manifest.json"}:
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
+    lib = harness = None
+    if job.built:
+        lib, harness = out / f"lib{prefix}.so", out / "harness"
+    return ExportResult(out, kind, sorted([*job.files, *job.built, "manifest.json"]), lib, harness, time.perf_counter() - t0)
+
+
+def _functions_and_sizes(controller, ex) -> tuple[list, dict]:
+    """The CasADi Functions to generate (the export's and ``oc_sim``, the harness's plant) and
+    the work sizes of the largest of them (``OC_SZ_*``)."""
     F = controller.robot.discrete(controller.dt, "rk4", getattr(getattr(controller, "options", None), "substeps", 1))
     xin, uin = F.mx_in(0), F.mx_in(1)
     sim = ca.Function("oc_sim", [xin, uin], [F(xin, uin)], ["x", "u"], ["x_next"])
@@ -299,9 +321,22 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         "OC_SZ_ARG": max(int(f.sz_arg()) for f in funcs), "OC_SZ_RES": max(int(f.sz_res()) for f in funcs),
         "OC_SZ_IW": max(1, max(int(f.sz_iw()) for f in funcs)), "OC_SZ_W": max(1, max(int(f.sz_w()) for f in funcs)),
     }
-    files: dict[str, str] = {}
-    with tempfile.TemporaryDirectory(prefix="omnictrl-export-") as tmp:
-        tmpd = Path(tmp)
+    return funcs, sizes
+
+
+class _Build:
+    """One export in a temporary folder: its sources written, compiled and hashed there, then
+    moved into ``out_dir``."""
+
+    def __init__(self, tmpd: Path, kind: str, prefix: str) -> None:
+        self.tmpd, self.kind, self.prefix = tmpd, kind, prefix
+        self.files: dict[str, str] = {}  # name -> text, in the order written
+        self.built: dict[str, Path] = {}  # name -> the compiled file in tmpd
+        self.cc: list[str] = []
+
+    def write_sources(self, controller, ex, funcs: list, sizes: dict, precision: str, T: float) -> None:
+        """Generate the CasADi code and write every source of the export into the folder."""
+        tmpd, prefix, files = self.tmpd, self.prefix, self.files
         cg = ca.CodeGenerator(f"{prefix}_gen.c", {"with_header": True, "casadi_real": precision})
         for f in funcs:
             cg.add(f)
@@ -312,37 +347,40 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
             text = (_TEMPLATES / name).read_text()
             files[name] = ("#define OC_DATA_TABLES\n" + text) if name == f"{prefix}.c" else text
         files[f"{prefix}_data.h"] = _data_header(prefix, ex, precision, sizes)
-        files["reference.txt"] = _reference_text(controller, kind, T)
-        files["Makefile"] = _makefile(prefix, kind, EXPORT_FLAGS)
-        files["CMakeLists.txt"] = _cmake(prefix, kind)
+        files["reference.txt"] = _reference_text(controller, self.kind, T)
+        files["Makefile"] = _makefile(prefix, self.kind, EXPORT_FLAGS)
+        files["CMakeLists.txt"] = _cmake(prefix, self.kind)
         for name, text in files.items():
             (tmpd / name).write_text(text)
-        lib = harness = None
-        built: dict[str, Path] = {}
-        cc: list[str] = []
-        if build:
-            found, why = find_compiler()
-            if found is None:
-                raise ConfigError.field("build", True, f"a working C compiler ({why}); or build=False and build the sources yourself")
-            cc = found
+
+    def find_compiler(self) -> None:
+        """The system C compiler to build with; a ConfigError when there is none."""
+        found, why = find_compiler()
+        if found is None:
+            raise ConfigError.field("build", True, f"a working C compiler ({why}); or build=False and build the sources yourself")
+        self.cc = found
+
+    def compile(self, target: str, cmd: list[str]) -> None:
+        """Run one compile in the folder; a failure is a ConfigError with the compiler's first error line."""
+        r = subprocess.run(cmd, cwd=self.tmpd, capture_output=True, text=True, timeout=600)
+        if r.returncode != 0:
+            first = next((ln for ln in r.stderr.splitlines() if "error" in ln), r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "")
+            raise ConfigError.field("build", target, f"a successful compile; {self.cc[0]} said: {first}")
+        self.built[target] = self.tmpd / target
+
+    def build_and_hash(self, controller, ex, sizes: dict, precision: str, build: bool) -> dict:
+        """Build the harness, the manifest's own hash and the library holding it; the manifest."""
+        tmpd, prefix, files, built, cc = self.tmpd, self.prefix, self.files, self.built, self.cc
         src = [f"{prefix}.c", f"{prefix}_gen.c"]
-        hdef = ["-DHARNESS_RTI"] if kind == "rti" else []
-
-        def compile_(target: str, cmd: list[str]) -> None:
-            r = subprocess.run(cmd, cwd=tmpd, capture_output=True, text=True, timeout=600)
-            if r.returncode != 0:
-                first = next((ln for ln in r.stderr.splitlines() if "error" in ln), r.stderr.strip().splitlines()[-1] if r.stderr.strip() else "")
-                raise ConfigError.field("build", target, f"a successful compile; {cc[0]} said: {first}")
-            built[target] = tmpd / target
-
+        hdef = ["-DHARNESS_RTI"] if self.kind == "rti" else []
         # The harness does not hold the manifest's own hash, so its SHA-256 is part of what the
         # hash covers: it is built first.
         if build:
-            compile_("harness", [*cc, *EXPORT_FLAGS, *hdef, f'-DCONTROLLER_HEADER="{prefix}.h"', "-o", "harness", "harness.c", *src, "-lm", _WRAP])
+            self.compile("harness", [*cc, *EXPORT_FLAGS, *hdef, f'-DCONTROLLER_HEADER="{prefix}.h"', "-o", "harness", "harness.c", *src, "-lm", _WRAP])
         # The manifest without what depends on its own hash (as a reader will parse it), its
         # hash, and the source that compiles that hash into the library.
         core = _as_written({
-            "omnictrl_export": MANIFEST_VERSION, "kind": kind, "prefix": prefix, "precision": precision,
+            "omnictrl_export": MANIFEST_VERSION, "kind": self.kind, "prefix": prefix, "precision": precision,
             "casadi": ca.__version__, "flags": list(EXPORT_FLAGS), "built": build,
             "library": f"lib{prefix}.so" if build else None, "params": controller.robot.params.to_dict(),
             "controller": ex.summary, "sizes": sizes, "sha256": {name: sha256_file(tmpd / name) for name in [*files, *built]},
@@ -353,16 +391,19 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         files[id_name] = _manifest_source(prefix, digest)
         (tmpd / id_name).write_text(files[id_name])
         if build:
-            compile_(f"lib{prefix}.so", [*cc, *EXPORT_FLAGS, "-shared", "-o", f"lib{prefix}.so", *src, id_name, "-lm"])
+            self.compile(f"lib{prefix}.so", [*cc, *EXPORT_FLAGS, "-shared", "-o", f"lib{prefix}.so", *src, id_name, "-lm"])
         hashes = {**core["sha256"], **{name: sha256_file(tmpd / name) for name in [id_name, *built] if name not in core["sha256"]}}
         manifest = {**core, "sha256": hashes, "manifest_sha256": digest}
         if sorted(hashes) != sorted(_file_names(prefix, build)) or _manifest_digest(manifest) != digest:
             raise RuntimeError("export_c: the manifest does not verify as load_c checks it (a bug)")
-        # Into out_dir, each file atomically; the manifest last, so a folder with a manifest is complete.
-        for name, text in files.items():
+        return manifest
+
+    def install(self, out: Path, manifest: dict) -> None:
+        """Into ``out``, each file atomically; the manifest last, so a folder with a manifest is complete."""
+        for name, text in self.files.items():
             write_text(out / name, text)
             _drop_others_write(out / name)
-        for name, p in built.items():
+        for name, p in self.built.items():
             dst = out / name
             tmpdst = out / f".{name}.tmp-{os.getpid()}"
             shutil.copyfile(p, tmpdst)
@@ -370,13 +411,6 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
             os.replace(tmpdst, dst)
         write_json(out / "manifest.json", manifest)
         _drop_others_write(out / "manifest.json")
-    # An earlier export's files that this one did not write (another kind, or no build now).
-    for name in old - set(hashes) - {"manifest.json"}:
-        with contextlib.suppress(FileNotFoundError):
-            (out / name).unlink()
-    if built:
-        lib, harness = out / f"lib{prefix}.so", out / "harness"
-    return ExportResult(out, kind, sorted([*files, *built, "manifest.json"]), lib, harness, time.perf_counter() - t0)
 
 
 def _earlier_export(out_dir, name: str = "out_dir") -> set[str]:
