@@ -13,8 +13,9 @@
 from __future__ import annotations
 
 from .io import IO, UDPIO, LocalIO, PlantInfo, PlantMeasurement, check_host, format_url, parse_url
-from .loop import RealtimeResult, RealtimeStats, check_plant, plot_run, plot_timing, run
+from .loop import check_plant, plot_run, plot_timing, run
 from .packet import DROP_REASONS, PacketError, Receiver
+from .result import RealtimeResult, RealtimeStats
 from .server import PlantServer, ServerStats
 
 __all__ = [

@@ -7,22 +7,21 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .. import validation as V
-from ..closedloop import ClosedLoopResult
 from ..control import Controller
 from ..errors import ConfigError, SolverFailed
-from ..fileio import savez
 from ..params import Limits
 from ..references import Reference, TrajectoryReference
 from ..trajectory import Trajectory
 from ._tape import CsvRecord, PlantFold, Quantiles, ReferenceChunks, new_records
 from .io import IO, PlantMeasurement
 from .packet import DROP_REASONS
+from .result import RealtimeResult, RealtimeStats
 
 log = logging.getLogger(__name__)
 
@@ -32,260 +31,8 @@ __all__ = ["RealtimeResult", "RealtimeStats", "check_plant", "plot_run", "plot_t
 OUTCOMES = ("completed", "watchdog", "interrupted")
 
 
-def _finite_or_none(v: float) -> float | None:
-    return float(v) if math.isfinite(v) else None
-
-
 def _pct(a: np.ndarray, q: float) -> float:
     return float(np.percentile(a, q)) if a.size else 0.0
-
-
-@dataclass(frozen=True)
-class RealtimeStats:
-    """Timing and link statistics of a real-time run.
-
-    Attributes
-    ----------
-    rate_hz : float
-        The loop's rate (Hz); its period is ``1 / rate_hz``.
-    outcome : str
-        ``"completed"`` (ran for T), ``"watchdog"`` (no new measurement for
-        ``watchdog_periods`` periods: safe stop), ``"interrupted"`` (Ctrl-C / SIGTERM).
-    watchdog_periods : int
-        Periods without a new measurement that trip the watchdog.
-    stop_time : float or None
-        Loop time of the sample at which the watchdog tripped or the run was interrupted (s).
-    safe_torque : numpy.ndarray
-        The last torques written (zero after a safe stop, an interrupt or the end) (N m).
-    jitter : numpy.ndarray, shape (K,)
-        Wake-up time minus the sample's deadline ``start + k / rate_hz`` (s, >= 0).
-    compute : numpy.ndarray, shape (K,)
-        The controller's time per sample (s).
-    cycle : numpy.ndarray, shape (K,)
-        Deadline to command written: read, controller, write (s).
-    age : numpy.ndarray, shape (K,)
-        Age of the measurement used at each sample (s, now minus its stamp; for a held
-        measurement the time since it was made).
-    fresh : numpy.ndarray of bool, shape (K,)
-        Whether a new measurement arrived for the sample (otherwise the last one was held).
-    late : int
-        Samples whose command went out after the next deadline (the period was overrun).
-    dropped : dict
-        Datagrams dropped by the IO, by reason.
-    received : int
-        Measurements accepted over the run.
-    missing : int
-        Sequence numbers skipped between the measurements the IO accepted (lost on the way, or
-        dropped by the IO; a ``bad_state`` measurement was accepted by the IO and is not in it).
-    plant_rmse, plant_max_error : float
-        The tracking error: position error of the plant against the reference *at the sample
-        times*, from the plant's own record (``fine``, interpolated), up to its last
-        measurement (m). The result's ``position_rmse`` instead compares the measurement each
-        sample used, up to a plant step plus the link's delay old, with the reference at the
-        sample's time: larger by about the speed times that age.
-    tracked : numpy.ndarray of bool, shape (K+1,), optional
-        The states of the trajectory that are a measurement which arrived for that sample
-        (the last: one that arrived for the end of the run); held measurements (no new one,
-        after a lost packet, after the plant stopped, at an interrupt) are not, and the
-        result's tracking metrics leave them out.
-    last_measurement_time : float or None
-        Loop time of the last sample with a new measurement (s): after it, the torques
-        went out with no measurement showing that a plant applied them.
-    whole : dict, optional
-        The whole run when the arrays above hold only its newest samples (``run(keep=...)``):
-        ``"samples"``, ``"first kept sample"``, ``"held"``, ``"jitter"`` / ``"compute"`` /
-        ``"cycle"`` / ``"age"`` as ``(p50, p99, max)`` (s; percentiles from a histogram,
-        within 1.2 %, the maximum exact), ``"bad measurements"``, ``"record rows"`` and
-        ``"record error"``. :meth:`summary` reports these when the run was longer than the
-        arrays.
-    measured_rmse, measured_max_error : float
-        The tracking error as measured over the whole run's states with a new measurement (m).
-    heading_rmse : float
-        Its heading error over the same states (rad).
-    measured_states : int
-        How many states those are.
-    """
-
-    rate_hz: float
-    outcome: str
-    watchdog_periods: int
-    stop_time: float | None
-    safe_torque: np.ndarray
-    jitter: np.ndarray
-    compute: np.ndarray
-    cycle: np.ndarray
-    age: np.ndarray
-    fresh: np.ndarray
-    late: int
-    dropped: dict = field(default_factory=dict)
-    received: int = 0
-    missing: int = 0
-    plant_rmse: float = math.nan
-    plant_max_error: float = math.nan
-    tracked: np.ndarray | None = None
-    last_measurement_time: float | None = None
-    whole: dict | None = None
-    measured_rmse: float = math.nan
-    measured_max_error: float = math.nan
-    heading_rmse: float = math.nan
-    measured_states: int = 0
-
-    @property
-    def period(self) -> float:
-        return 1.0 / self.rate_hz
-
-    @property
-    def windowed(self) -> bool:
-        """Whether the arrays hold only the newest samples of a longer run."""
-        return self.whole is not None and int(self.whole.get("samples", 0)) > int(self.jitter.size)
-
-    @property
-    def samples(self) -> int:
-        """Samples of the whole run."""
-        return int(self.whole["samples"]) if self.windowed else int(self.jitter.size)
-
-    @property
-    def held_samples(self) -> int:
-        """Samples without a new measurement (the last one was used again), whole run."""
-        return int(self.whole["held"]) if self.windowed else int(np.sum(~self.fresh))
-
-    def summary(self) -> dict:
-        """The statistics as a JSON-ready dict (times in ms)."""
-        ms = 1e3
-
-        w = self.windowed
-
-        def stats(a: np.ndarray, key: str) -> dict:
-            if w:
-                p50, p99, mx = self.whole[key]
-                return {"p50": p50 * ms, "p99": p99 * ms, "max": mx * ms}
-            return {"p50": _pct(a, 50) * ms, "p99": _pct(a, 99) * ms, "max": float(a.max()) * ms if a.size else 0.0}
-
-        whole = self.whole or {}
-        return {
-            "rate [Hz]": self.rate_hz,
-            "outcome": self.outcome,
-            "watchdog periods": self.watchdog_periods,
-            "stop time [s]": self.stop_time,
-            "samples": self.samples,
-            "samples kept in the result (the newest)": int(self.jitter.size),
-            "timing percentiles": "from a histogram, within 1.2 % (maximum exact)" if w else "exact",
-            "late samples": int(self.late),
-            "samples without a new measurement": self.held_samples,
-            "states with a new measurement (the tracking metrics are over them)": None if self.tracked is None else int(np.sum(self.tracked)),
-            "last new measurement at [s]": self.last_measurement_time,
-            "jitter [ms]": stats(self.jitter, "jitter"),
-            "compute [ms]": stats(self.compute, "compute"),
-            "cycle [ms]": stats(self.cycle, "cycle"),
-            "measurement age [ms]": stats(self.age, "age"),
-            "as-measured position RMSE over the whole run [m]": _finite_or_none(self.measured_rmse),
-            "as-measured position max error over the whole run [m]": _finite_or_none(self.measured_max_error),
-            "as-measured heading RMSE over the whole run [rad]": _finite_or_none(self.heading_rmse),
-            "bad measurements dropped (wheel count, validity)": int(whole.get("bad measurements", 0) or 0),
-            "record": None if whole.get("record rows") is None else {"rows": int(whole["record rows"]), "error": whole.get("record error")},
-            "measurements received": int(self.received),
-            "measurements missing (sequence gaps)": int(self.missing),
-            "plant position RMSE at the samples [m]": _finite_or_none(self.plant_rmse),
-            "which is the tracking error": (
-                "'plant position RMSE at the samples [m]' (the plant's own record at the sample times, up to its last measurement); "
-                "the top-level 'position RMSE [m]' is as measured: the measurement each sample used, a plant step plus the link's delay old, "
-                "against the reference at the sample's time (over the states with a new measurement)"
-            ),
-            "plant position max error at the samples [m]": _finite_or_none(self.plant_max_error),
-            "dropped packets": {k: int(v) for k, v in self.dropped.items() if v},
-            "dropped packets total": int(sum(self.dropped.values())),
-            "last torques [N m]": [float(v) for v in self.safe_torque],
-        }
-
-    def line(self) -> str:
-        """One line: outcome, late samples, jitter and compute percentiles, drops."""
-        s = self.summary()
-        j, c = s["jitter [ms]"], s["compute [ms]"]
-        return (
-            f"{s['outcome']}: {s['samples']} samples at {self.rate_hz:g} Hz, {s['late samples']} late, "
-            f"{s['samples without a new measurement']} without a new measurement; jitter p50 {j['p50']:.3f} ms, p99 {j['p99']:.3f} ms, "
-            f"max {j['max']:.3f} ms; compute p50 {c['p50']:.3f} ms, p99 {c['p99']:.3f} ms, max {c['max']:.3f} ms; "
-            f"{s['measurements received']} measurements ({self.missing} missing), {s['dropped packets total']} dropped"
-            + (f" ({', '.join(f'{k} {v}' for k, v in s['dropped packets'].items())})" if s["dropped packets"] else "")
-        )
-
-
-@dataclass(frozen=True)
-class RealtimeResult(ClosedLoopResult):
-    """A :class:`~omnictrl.ClosedLoopResult` of a real-time run, with its timing.
-
-    ``trajectory`` holds the states *as measured* at the samples (the plant's own record is
-    ``fine``, every measurement received, on the plant's clock shifted to the loop's start);
-    ``realtime`` holds the loop's timing and link statistics. ``summary()``, ``to_json`` and
-    the ``summary_json`` of ``to_npz`` include them; :meth:`timing_to_npz` writes the
-    per-sample timing arrays.
-
-    The tracking metrics (``position_rmse``, ``position_max_error``, ``heading_rmse``,
-    ``heading_max_error``) are over the states with a new measurement
-    (:attr:`RealtimeStats.tracked`): a held measurement (after a lost packet, after the plant
-    stopped answering, at an interrupt) compared with the reference at a later time would
-    show an error the plant never had. They are *as measured*; the tracking error of the
-    plant itself at the sample times is :attr:`RealtimeStats.plant_rmse`.
-    """
-
-    realtime: RealtimeStats | None = None
-
-    def __repr__(self) -> str:
-        base = super().__repr__()
-        rt = self.realtime
-        if rt is None:
-            return base
-        n = int(np.sum(self._tracked())) if isinstance(self._tracked(), np.ndarray) else self.trajectory.x.shape[0]
-        plant = f"{rt.plant_rmse * 1e3:.4g} mm (max {rt.plant_max_error * 1e3:.4g} mm)" if math.isfinite(rt.plant_rmse) else "n/a"
-        return (
-            f"{base}\n  tracking error (the plant at the sample times) RMSE {plant}; as measured, over the {n} states with a new "
-            f"measurement: RMSE {self.position_rmse * 1e3:.4g} mm (max {self.position_max_error * 1e3:.4g} mm)\n  realtime {rt.line()}"
-        )
-
-    def _tracked(self) -> np.ndarray | slice:
-        """The states the tracking metrics are over (all without the statistics)."""
-        m = None if self.realtime is None else self.realtime.tracked
-        if m is None:
-            return slice(None)
-        m = np.asarray(m, dtype=bool)
-        return m if m.shape == (self.trajectory.x.shape[0],) and m.any() else slice(None)
-
-    @property
-    def position_rmse(self) -> float:
-        """RMS distance from the reference over the states with a new measurement (m)."""
-        return float(np.sqrt(np.mean(self.position_error[self._tracked()] ** 2)))
-
-    @property
-    def position_max_error(self) -> float:
-        """Largest distance from the reference at a state with a new measurement (m)."""
-        return float(self.position_error[self._tracked()].max())
-
-    @property
-    def heading_rmse(self) -> float:
-        """RMS heading error over the states with a new measurement (rad)."""
-        return float(np.sqrt(np.mean(self.heading_error[self._tracked()] ** 2)))
-
-    @property
-    def heading_max_error(self) -> float:
-        """Largest absolute heading error at a state with a new measurement (rad)."""
-        return float(np.abs(self.heading_error[self._tracked()]).max())
-
-    def summary(self) -> dict:
-        out = super().summary()
-        if self.realtime is not None:
-            out["realtime"] = self.realtime.summary()
-        return out
-
-    def timing_to_npz(self, path: str | Path) -> Path:
-        """The per-sample timing (``jitter``, ``compute``, ``cycle``, ``age``, ``fresh``, s) and
-        ``tracked`` (per state, K+1: the states the tracking metrics are over) as ``.npz``."""
-        rt = self.realtime
-        if rt is None:
-            raise ConfigError.field("realtime", None, "the statistics of a real-time run")
-        tracked = np.ones(self.trajectory.x.shape[0], dtype=bool) if rt.tracked is None else np.asarray(rt.tracked, dtype=bool)
-        return savez(
-            Path(path), jitter=rt.jitter, compute=rt.compute, cycle=rt.cycle, age=rt.age, fresh=rt.fresh, tracked=tracked, rate_hz=np.array(rt.rate_hz)
-        )
 
 
 def _limits(controller: object, limits: Limits | None) -> Limits:
@@ -427,74 +174,116 @@ def run(
     most ``watchdog_periods`` periods. A KeyboardInterrupt (Ctrl-C; SIGTERM under the
     command line) ends the loop: zero torques are written and the result so far returned.
     """
-    if not isinstance(controller, Controller):
-        raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
-    for m in ("read", "write", "close"):
-        if not callable(getattr(io, m, None)):
-            raise ConfigError.field("io", type(io).__name__, "an IO with read(), write(u) and close() (see omnictrl.realtime.IO)")
-    rate = V.positive("rate_hz", rate_hz, unit="Hz")
-    period = 1.0 / rate
-    dtc = V.positive("controller.dt", controller.dt, unit="s")
-    if abs(dtc - period) > 1e-9 * period:
-        raise ConfigError.field("controller.dt", dtc, f"the loop period 1 / rate_hz = {period:g} s")
-    T = V.positive("T", T, unit="s")
-    # Memory is bounded with ``keep``; without it every sample is held.
-    V.sample_count("run(T, 1 / rate_hz)", T, period, limit=V.MAX_SAMPLES if keep is None else 100 * V.MAX_SAMPLES)
-    K = int(round(T * rate))
-    if K < 1 or abs(K * period - T) > 1e-9 * max(T, 1.0):
-        raise ConfigError.field("T", T, f"a positive whole multiple of the period {period:g} s")
-    kw = V.integer("watchdog_periods", watchdog_periods, minimum=1)
-    startup_timeout = V.positive("startup_timeout", startup_timeout, unit="s")
-    brake = V.flag("brake", brake)
-    V.callable_or_none("on_sample", on_sample, "a callable on_sample(k, K) or None")
-    if keep is not None:
-        keep = V.positive("keep", keep, unit="s")
-    if record is not None and not isinstance(record, (str, Path)):
-        raise ConfigError.field("record", type(record).__name__, "a path (str or pathlib.Path) of the CSV to stream the samples to, or None")
-    if record is not None and (str(record) == "" or Path(record).is_dir()):
-        raise ConfigError.field("record", str(record), "a path of a CSV file to write (not a folder)")
-    lim = _limits(controller, limits)
-    tmax = lim.tau_max
-    n = int(controller.nu)
-    if reference is None:
-        reference = controller.reference
-        if reference is None:
-            raise ConfigError.field("reference", None, "given, or set on the controller (set_reference)")
-    if isinstance(reference, Trajectory):
-        reference = TrajectoryReference(reference)
-    if not isinstance(reference, Reference):
-        raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
-    name = V.text("name", name) or f"{type(controller).__name__} on {reference.name} at {rate:g} Hz (real time)"
-    controller.set_reference(reference, K * period)
+    setup = _Setup.check(controller, io, rate_hz, T, reference, watchdog_periods, startup_timeout, limits, brake, name, on_sample, keep, record)
+    controller.set_reference(setup.reference, setup.K * setup.period)
     controller.reset()
+    loop = _Loop(setup)
+    first = loop.first_measurement()
+    check_plant(io, first, setup.n, setup.tmax)
+    loop.start_clock(first)
+    loop.run_samples()
+    loop.finish()
+    return loop.result()
 
-    C = K if keep is None else max(1, min(K, int(math.ceil(keep * rate - 1e-9))))
-    X, W = np.empty((C, 6)), np.empty((C, n))
-    U, Ucmd = np.zeros((C, n)), np.zeros((C, n))
-    jitter, compute, cycle, age = np.zeros(C), np.zeros(C), np.zeros(C), np.zeros(C)
-    fresh = np.zeros(C, dtype=bool)
-    status = np.empty(C, dtype=object)
-    messages = np.empty(C, dtype=object)
-    q = {k: Quantiles() for k in ("jitter", "compute", "cycle", "age")}
-    held = 0
-    late = 0
-    faults = 0
-    bad_states = 0
-    outcome, stop_time = "completed", None
-    zeros = np.zeros(n)
-    last_written = zeros
-    refs = ReferenceChunks(reference, period)
-    fold = PlantFold(refs, period)
-    meas_sumsq = head_sumsq = meas_max = head_max = 0.0
-    meas_count = 0
-    io_log = getattr(io, "log", None)
-    seen_seq = None
-    received = 0
 
-    validity = _validity(controller, lim)
-    plausible = _validity(controller, lim, own=False)  # for the plant's record: the default region only
+@dataclass(frozen=True)
+class _Setup:
+    """The checked arguments of :func:`run`."""
 
-    def bad_measurement(got: PlantMeasurement, region=validity) -> str:
+    controller: Controller
+    io: IO
+    rate: float  # Hz
+    period: float  # s
+    K: int  # samples asked for
+    kw: int  # watchdog periods
+    startup_timeout: float  # s
+    brake: bool
+    on_sample: Callable[[int, int], None] | None
+    keep: float | None  # s
+    record: str | Path | None
+    lim: Limits
+    tmax: float  # the torque limit the commands are clipped to (N m)
+    n: int  # wheels
+    reference: Reference
+    name: str
+
+    @classmethod
+    def check(cls, controller, io, rate_hz, T, reference, watchdog_periods, startup_timeout, limits, brake, name, on_sample, keep, record) -> _Setup:
+        """Check the arguments of :func:`run` (each failure a ConfigError naming the argument)."""
+        if not isinstance(controller, Controller):
+            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
+        for m in ("read", "write", "close"):
+            if not callable(getattr(io, m, None)):
+                raise ConfigError.field("io", type(io).__name__, "an IO with read(), write(u) and close() (see omnictrl.realtime.IO)")
+        rate = V.positive("rate_hz", rate_hz, unit="Hz")
+        period = 1.0 / rate
+        dtc = V.positive("controller.dt", controller.dt, unit="s")
+        if abs(dtc - period) > 1e-9 * period:
+            raise ConfigError.field("controller.dt", dtc, f"the loop period 1 / rate_hz = {period:g} s")
+        T = V.positive("T", T, unit="s")
+        # Memory is bounded with ``keep``; without it every sample is held.
+        V.sample_count("run(T, 1 / rate_hz)", T, period, limit=V.MAX_SAMPLES if keep is None else 100 * V.MAX_SAMPLES)
+        K = int(round(T * rate))
+        if K < 1 or abs(K * period - T) > 1e-9 * max(T, 1.0):
+            raise ConfigError.field("T", T, f"a positive whole multiple of the period {period:g} s")
+        kw = V.integer("watchdog_periods", watchdog_periods, minimum=1)
+        startup_timeout = V.positive("startup_timeout", startup_timeout, unit="s")
+        brake = V.flag("brake", brake)
+        V.callable_or_none("on_sample", on_sample, "a callable on_sample(k, K) or None")
+        if keep is not None:
+            keep = V.positive("keep", keep, unit="s")
+        if record is not None and not isinstance(record, (str, Path)):
+            raise ConfigError.field("record", type(record).__name__, "a path (str or pathlib.Path) of the CSV to stream the samples to, or None")
+        if record is not None and (str(record) == "" or Path(record).is_dir()):
+            raise ConfigError.field("record", str(record), "a path of a CSV file to write (not a folder)")
+        lim = _limits(controller, limits)
+        n = int(controller.nu)
+        if reference is None:
+            reference = controller.reference
+            if reference is None:
+                raise ConfigError.field("reference", None, "given, or set on the controller (set_reference)")
+        if isinstance(reference, Trajectory):
+            reference = TrajectoryReference(reference)
+        if not isinstance(reference, Reference):
+            raise ConfigError.field("reference", type(reference).__name__, "a Reference or a Trajectory")
+        name = V.text("name", name) or f"{type(controller).__name__} on {reference.name} at {rate:g} Hz (real time)"
+        return cls(controller, io, rate, period, K, kw, startup_timeout, brake, on_sample, keep, record, lim, lim.tau_max, n, reference, name)
+
+
+class _Loop:
+    """A real-time run's state: the ring of the newest samples, the whole run's statistics, the last measurement."""
+
+    def __init__(self, s: _Setup) -> None:
+        self.s = s
+        n, period = s.n, s.period
+        C = self.C = s.K if s.keep is None else max(1, min(s.K, int(math.ceil(s.keep * s.rate - 1e-9))))
+        self.X, self.W = np.empty((C, 6)), np.empty((C, n))
+        self.U, self.Ucmd = np.zeros((C, n)), np.zeros((C, n))
+        self.jitter, self.compute, self.cycle, self.age = np.zeros(C), np.zeros(C), np.zeros(C), np.zeros(C)
+        self.fresh = np.zeros(C, dtype=bool)
+        self.status = np.empty(C, dtype=object)
+        self.messages = np.empty(C, dtype=object)
+        self.q = {k: Quantiles() for k in ("jitter", "compute", "cycle", "age")}
+        self.held = self.late = self.faults = self.bad_states = 0
+        self.outcome, self.stop_time = "completed", None
+        self.zeros = np.zeros(n)
+        self.last_written = self.zeros
+        self.refs = ReferenceChunks(s.reference, period)
+        self.fold = PlantFold(self.refs, period)
+        self.meas_sumsq = self.head_sumsq = self.meas_max = self.head_max = 0.0
+        self.meas_count = 0
+        self.io_log = getattr(s.io, "log", None)
+        self.seen_seq = None
+        self.received = 0
+        self.validity = _validity(s.controller, s.lim)
+        self.plausible = _validity(s.controller, s.lim, own=False)  # for the plant's record: the default region only
+        self.why_bad = ""
+        self.rec: CsvRecord | None = None
+        self.k_done = 0
+
+    def bad_measurement(self, got: PlantMeasurement, region) -> str:
+        """Why the controller must not act on ``got`` in ``region`` ("" if it may)."""
+        n = self.s.n
         if np.shape(got.omega) != (n,) or np.shape(got.x) != (6,):
             return f"a measurement of {np.size(got.omega)} wheel speeds and {np.size(got.x)} states (the controller has {n} wheels)"
         om = np.asarray(got.omega, dtype=float)
@@ -505,226 +294,280 @@ def run(
             return f"the measured wheel speeds {om.tolist()} rad/s: must be within {wmax:g} rad/s"
         return _unusable(region, got.x)
 
-    def dropped_bad(why: str) -> None:
-        nonlocal bad_states
-        bad_states += 1
-        (log.warning if bad_states == 1 else log.debug)("realtime.run: measurement dropped: %s", why)
+    def dropped_bad(self, why: str) -> None:
+        """Count a measurement dropped as unusable (a warning the first time)."""
+        self.bad_states += 1
+        (log.warning if self.bad_states == 1 else log.debug)("realtime.run: measurement dropped: %s", why)
 
-    # The first usable measurement starts the clock.
-    t_wait = time.monotonic()
-    m: PlantMeasurement | None = None
-    why_bad = ""
-    try:
-        while m is None:
-            got = io.read()
-            refused = getattr(io, "refused", None)
-            if refused:
-                raise SolverFailed(f"the plant refused the hello: {refused}")
-            if got is not None and np.shape(got.omega) == (n,):
-                why_bad = bad_measurement(got)
-                if why_bad:
-                    dropped_bad(why_bad)
-                    got = None
-            m = got
-            if m is None:
-                if time.monotonic() - t_wait > startup_timeout:
-                    if bad_states:
-                        raise SolverFailed(f"no usable measurement arrived within {startup_timeout:g} s from {io!r}: {bad_states} dropped, the last: {why_bad}")
-                    drops = {k: v for k, v in (getattr(io, "dropped", None) or {}).items() if v}
-                    if drops:
-                        hint = "; raise --max-age (max_age) if the link is slower" if "stale" in drops else ""
-                        raise SolverFailed(
-                            f"no usable measurement arrived within {startup_timeout:g} s from {io!r}: every datagram was dropped "
-                            f"({', '.join(f'{k} {v}' for k, v in drops.items())}){hint}"
-                        )
-                    raise SolverFailed(
-                        f"no measurement arrived within {startup_timeout:g} s from {io!r}: is the plant (omnictrl serve-plant) running, "
-                        "and not serving another client (it takes one at a time)?"
-                    )
-                time.sleep(min(0.001, period))
-    except KeyboardInterrupt:
-        _write_safely(io, zeros)
-        raise
-    check_plant(io, m, n, tmax)
-    rec = CsvRecord(Path(record), n, rate) if record is not None else None
-    start = time.monotonic()
-    first_t = m.t
-    last, last_new = m, start
-    seq_last_used = m.seq
-    k_done = 0
-    x = m.x
+    def first_measurement(self) -> PlantMeasurement:
+        """Wait for the first usable measurement (it starts the clock); zero torques on Ctrl-C."""
+        s, io = self.s, self.s.io
+        t_wait = time.monotonic()
+        m: PlantMeasurement | None = None
+        try:
+            while m is None:
+                got = io.read()
+                refused = getattr(io, "refused", None)
+                if refused:
+                    raise SolverFailed(f"the plant refused the hello: {refused}")
+                if got is not None and np.shape(got.omega) == (s.n,):
+                    self.why_bad = self.bad_measurement(got, self.validity)
+                    if self.why_bad:
+                        self.dropped_bad(self.why_bad)
+                        got = None
+                m = got
+                if m is None:
+                    if time.monotonic() - t_wait > s.startup_timeout:
+                        raise self.no_measurement()
+                    time.sleep(min(0.001, s.period))
+        except KeyboardInterrupt:
+            _write_safely(io, self.zeros)
+            raise
+        return m
 
-    def fold_plant(limit_k: int) -> None:
-        nonlocal seen_seq, received
-        if io_log is None:
+    def no_measurement(self) -> SolverFailed:
+        """The error when no usable measurement arrived within the startup timeout, with why."""
+        io, wait = self.s.io, self.s.startup_timeout
+        if self.bad_states:
+            return SolverFailed(f"no usable measurement arrived within {wait:g} s from {io!r}: {self.bad_states} dropped, the last: {self.why_bad}")
+        drops = {k: v for k, v in (getattr(io, "dropped", None) or {}).items() if v}
+        if drops:
+            hint = "; raise --max-age (max_age) if the link is slower" if "stale" in drops else ""
+            return SolverFailed(
+                f"no usable measurement arrived within {wait:g} s from {io!r}: every datagram was dropped "
+                f"({', '.join(f'{k} {v}' for k, v in drops.items())}){hint}"
+            )
+        return SolverFailed(
+            f"no measurement arrived within {wait:g} s from {io!r}: is the plant (omnictrl serve-plant) running, "
+            "and not serving another client (it takes one at a time)?"
+        )
+
+    def start_clock(self, m: PlantMeasurement) -> None:
+        """Open the record and start the clock at the first measurement ``m``."""
+        s = self.s
+        self.rec = CsvRecord(Path(s.record), s.n, s.rate) if s.record is not None else None
+        self.start = time.monotonic()
+        self.first_t = m.t
+        self.last, self.last_new = m, self.start
+        self.seq_last_used = m.seq
+        self.k_done = 0
+        self.x = m.x
+
+    def fold_plant(self, limit_k: int) -> None:
+        """Fold the plant's measurements received since the last call into its tracking error."""
+        if self.io_log is None:
             return
-        recs = new_records(io_log, seen_seq)
+        recs = new_records(self.io_log, self.seen_seq)
         if recs:
-            seen_seq = recs[-1].seq
-            received += len(recs)
-            fold.feed([r for r in recs if not bad_measurement(r, plausible)], limit_k)  # the plant's record without what is implausible
+            self.seen_seq = recs[-1].seq
+            self.received += len(recs)
+            self.fold.feed([r for r in recs if not self.bad_measurement(r, self.plausible)], limit_k)  # the plant's record without what is implausible
 
-    try:
-        for k in range(K):
-            i = k % C
-            deadline = start + k * period
-            if k:
-                _sleep_until(deadline)
-            wake = time.monotonic()
-            jitter[i] = wake - deadline
-            got = io.read() if k else None
-            if got is not None:
-                why_bad = bad_measurement(got)
-                if why_bad:
-                    dropped_bad(why_bad)
-                    got = None
-            if got is not None:
-                last, last_new = got, time.monotonic()
-            fresh[i] = k == 0 or got is not None
-            seq_last_used = last.seq
-            x = last.x
-            age[i] = time.monotonic() - last.stamp
-            if k == 0:
-                fold.start(first_t + (age[0] if 0.0 <= age[0] < period else 0.0))
-            X[i], W[i] = x, last.omega
-            if wake - last_new > kw * period:
-                # The watchdog: no new measurement for more than kw periods.
-                u = _brake(controller, x, n, tmax) if brake else zeros
-                io.write(u)
-                last_written = u
-                U[i], Ucmd[i] = u, u
-                status[i] = "stop"
-                messages[i] = f"watchdog: no new usable measurement for {(wake - last_new) * 1e3:.1f} ms (> {kw} periods)"
-                cycle[i] = time.monotonic() - deadline
-                outcome, stop_time = "watchdog", k * period
-                k_done = k + 1
-                break
-            c0 = time.perf_counter()
-            # Nothing the link or the controller does ends the run with an exception: a
-            # controller that raised or returned torques that are not finite is a "fault"
-            # sample with the braking torques (the controller's brake(x), else zero). The
-            # state was checked when it arrived (bad_measurement).
-            why, step, cmd = "", None, zeros
-            if not why:
-                try:
-                    step = controller.step(x, k * period)
-                    cmd = np.asarray(step.u, dtype=float).reshape(-1)
-                    if cmd.shape != (n,) or not np.all(np.isfinite(cmd)):
-                        why = f"the controller returned torques {cmd.tolist()}: must be {n} finite values"
-                except Exception as exc:
-                    why = f"the controller raised {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
-            c1 = time.perf_counter()
-            if why:
-                cmd = _brake(controller, x, n, tmax) if brake else zeros
-            u = np.clip(cmd, -tmax, tmax)
-            io.write(u)
-            last_written = u
-            done = time.monotonic()
-            compute[i] = step.solve_time if step is not None and not why and step.solve_time > 0 else c1 - c0
-            cycle[i] = done - deadline
-            if done > deadline + period:
-                late += 1
-            U[i], Ucmd[i] = u, cmd
-            if why:
-                faults += 1
-                (log.warning if faults == 1 else log.debug)("realtime.run at t = %.4g s: %s; braking", k * period, why)
-                status[i] = "fault"
-                messages[i] = f"fault: {why}; braking"
+    def run_samples(self) -> None:
+        """Every sample up to T, a watchdog stop or Ctrl-C; then zero torques (or the brake's)."""
+        s = self.s
+        try:
+            for k in range(s.K):
+                if not self.sample(k):
+                    break
             else:
-                status[i] = step.status
-                messages[i] = str(getattr(step, "message", "") or "")
-            # After the command went out: the whole run's statistics and record.
-            for key, arr in (("jitter", jitter), ("compute", compute), ("cycle", cycle), ("age", age)):
-                q[key].add(arr[i])
-            held += not fresh[i]
-            ref = refs.at(k)
-            if fresh[i]:
-                e, h = math.hypot(x[0] - ref[0], x[1] - ref[1]), abs(_wrap(x[2] - ref[2]))
-                meas_sumsq, head_sumsq, meas_count = meas_sumsq + e * e, head_sumsq + h * h, meas_count + 1
-                meas_max, head_max = max(meas_max, e), max(head_max, h)
-            if rec is not None:
-                rec.row(k * period, x, ref, u, status[i], compute[i])
-            fold_plant(k + 1)
-            k_done = k + 1
-            if on_sample is not None:
-                on_sample(k + 1, K)
+                _sleep_until(self.start + s.K * s.period)
+                got = s.io.read()
+                if got is not None and not self.bad_measurement(got, self.validity):
+                    self.last = got
+        except KeyboardInterrupt:
+            self.outcome, self.stop_time = "interrupted", self.k_done * s.period
+        finally:
+            # Zero torques at the end, whatever ended the run; a watchdog stop with the
+            # controller's braking torques leaves those as the last command (the plant side
+            # zeroes them when commands stop: serve-plant --command-timeout).
+            if not (self.outcome == "watchdog" and np.any(self.last_written)):
+                _write_safely(s.io, self.zeros)
+                self.last_written = self.zeros
+            if self.rec is not None:
+                self.rec.close()
+
+    def sample(self, k: int) -> bool:
+        """Sample ``k``: measurement, command (or the watchdog's stop), timing; False on a stop."""
+        s, i = self.s, k % self.C
+        deadline = self.start + k * s.period
+        if k:
+            _sleep_until(deadline)
+        wake = time.monotonic()
+        self.jitter[i] = wake - deadline
+        self.measure(k, i)
+        if wake - self.last_new > s.kw * s.period:
+            # The watchdog: no new measurement for more than kw periods.
+            self.watchdog_stop(k, i, wake, deadline)
+            return False
+        step, cmd, why, elapsed = self.control(k)
+        u = np.clip(cmd, -s.tmax, s.tmax)
+        s.io.write(u)
+        self.last_written = u
+        done = time.monotonic()
+        self.compute[i] = step.solve_time if step is not None and not why and step.solve_time > 0 else elapsed
+        self.cycle[i] = done - deadline
+        if done > deadline + s.period:
+            self.late += 1
+        self.U[i], self.Ucmd[i] = u, cmd
+        self.note_status(k, i, step, why)
+        # After the command went out: the whole run's statistics and record.
+        self.add_timing(i)
+        self.held += not self.fresh[i]
+        ref = self.refs.at(k)
+        if self.fresh[i]:
+            self.add_error(self.x, ref)
+        if self.rec is not None:
+            self.rec.row(k * s.period, self.x, ref, u, self.status[i], self.compute[i])
+        self.fold_plant(k + 1)
+        self.k_done = k + 1
+        if s.on_sample is not None:
+            s.on_sample(k + 1, s.K)
+        return True
+
+    def measure(self, k: int, i: int) -> None:
+        """Read the newest measurement for sample ``k`` (slot ``i``), else hold the last one."""
+        got = self.s.io.read() if k else None
+        if got is not None:
+            why_bad = self.bad_measurement(got, self.validity)
+            if why_bad:
+                self.dropped_bad(why_bad)
+                got = None
+        if got is not None:
+            self.last, self.last_new = got, time.monotonic()
+        self.fresh[i] = k == 0 or got is not None
+        self.seq_last_used = self.last.seq
+        self.x = self.last.x
+        self.age[i] = time.monotonic() - self.last.stamp
+        if k == 0:
+            self.fold.start(self.first_t + (self.age[0] if 0.0 <= self.age[0] < self.s.period else 0.0))
+        self.X[i], self.W[i] = self.x, self.last.omega
+
+    def watchdog_stop(self, k: int, i: int, wake: float, deadline: float) -> None:
+        """The safe stop at sample ``k``: the braking torques (or zero) and the outcome ``"watchdog"``."""
+        s = self.s
+        u = _brake(s.controller, self.x, s.n, s.tmax) if s.brake else self.zeros
+        s.io.write(u)
+        self.last_written = u
+        self.U[i], self.Ucmd[i] = u, u
+        self.status[i] = "stop"
+        self.messages[i] = f"watchdog: no new usable measurement for {(wake - self.last_new) * 1e3:.1f} ms (> {s.kw} periods)"
+        self.cycle[i] = time.monotonic() - deadline
+        self.outcome, self.stop_time = "watchdog", k * s.period
+        self.k_done = k + 1
+
+    def control(self, k: int) -> tuple[object, np.ndarray, str, float]:
+        """The controller's step at sample ``k``: (step, torques, why it faulted or "", time taken)."""
+        s = self.s
+        c0 = time.perf_counter()
+        # Nothing the link or the controller does ends the run with an exception: a
+        # controller that raised or returned torques that are not finite is a "fault"
+        # sample with the braking torques (the controller's brake(x), else zero). The
+        # state was checked when it arrived (bad_measurement).
+        why, step, cmd = "", None, self.zeros
+        try:
+            step = s.controller.step(self.x, k * s.period)
+            cmd = np.asarray(step.u, dtype=float).reshape(-1)
+            if cmd.shape != (s.n,) or not np.all(np.isfinite(cmd)):
+                why = f"the controller returned torques {cmd.tolist()}: must be {s.n} finite values"
+        except Exception as exc:
+            why = f"the controller raised {type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+        c1 = time.perf_counter()
+        if why:
+            cmd = _brake(s.controller, self.x, s.n, s.tmax) if s.brake else self.zeros
+        return step, cmd, why, c1 - c0
+
+    def note_status(self, k: int, i: int, step, why: str) -> None:
+        """The status and message of sample ``k``: the controller's, or the fault's."""
+        if why:
+            self.faults += 1
+            (log.warning if self.faults == 1 else log.debug)("realtime.run at t = %.4g s: %s; braking", k * self.s.period, why)
+            self.status[i] = "fault"
+            self.messages[i] = f"fault: {why}; braking"
         else:
-            _sleep_until(start + K * period)
-            got = io.read()
-            if got is not None and not bad_measurement(got):
-                last = got
-    except KeyboardInterrupt:
-        outcome, stop_time = "interrupted", k_done * period
-    finally:
-        # Zero torques at the end, whatever ended the run; a watchdog stop with the
-        # controller's braking torques leaves those as the last command (the plant side
-        # zeroes them when commands stop: serve-plant --command-timeout).
-        if not (outcome == "watchdog" and np.any(last_written)):
-            _write_safely(io, zeros)
-            last_written = zeros
-        if rec is not None:
-            rec.close()
-    Kd = k_done
-    if Kd == 0:  # interrupted before the first sample finished: keep the first measurement
-        X[0], W[0], Kd = last.x, last.omega, 1
-        status[0], messages[0] = "stop", "interrupted before the first command"
-        U[0] = Ucmd[0] = zeros
-        fresh[0] = True
-        for key in q:
-            q[key].add(0.0)
-    elif outcome == "watchdog":
-        # The stop sample (watchdog) is in the arrays but not yet in the statistics.
-        i = (Kd - 1) % C
-        for key, arr in (("jitter", jitter), ("compute", compute), ("cycle", cycle), ("age", age)):
-            q[key].add(arr[i])
-        held += not fresh[i]
-    fold_plant(Kd + 1)
-    # The end state is a measurement only if a new one arrived after the last sample's (at
-    # the end of the run; not after a watchdog stop, nor at an interrupt during the sleep).
-    fresh_end = k_done > 0 and int(last.seq) != int(seq_last_used)
-    if fresh_end:
-        ref = refs.at(Kd)
-        e, h = math.hypot(last.x[0] - ref[0], last.x[1] - ref[1]), abs(_wrap(last.x[2] - ref[2]))
-        meas_sumsq, head_sumsq, meas_count = meas_sumsq + e * e, head_sumsq + h * h, meas_count + 1
-        meas_max, head_max = max(meas_max, e), max(head_max, h)
-    # The kept window: samples k0 .. Kd-1 (chronological) and the end state.
-    k0 = max(0, Kd - C)
-    order = np.arange(k0, Kd) % C
-    t = np.arange(k0, Kd + 1) * period
-    Xw = np.vstack([X[order], last.x[None, :]])
-    Ww = np.vstack([W[order], np.asarray(last.omega, dtype=float).reshape(1, n)])
-    tracked = np.concatenate([fresh[order], [fresh_end]]) if k_done > 0 else np.array([True, False])
-    traj = Trajectory(t=t, x=Xw, u=U[order].copy(), omega=Ww, name=name)
-    lag = fold.t0 - first_t if fold.t0 is not None else 0.0
-    plant_log = [r for r in (io_log or []) if r.t >= first_t + lag + t[0] - period and not bad_measurement(r, plausible)]
-    fine = _fine(plant_log, first_t + lag, traj)
-    ref_t = reference.state(t)
-    whole = {
-        "samples": int(Kd), "first kept sample": int(k0), "held": int(held),
-        **{key: qq.stats() for key, qq in q.items()},
-        "bad measurements": int(bad_states), "record rows": None if rec is None else rec.rows, "record error": None if rec is None else rec.error,
-    }
-    dropped = dict(getattr(io, "dropped", None) or dict.fromkeys(DROP_REASONS, 0))
-    dropped["bad_state"] = dropped.get("bad_state", 0) + bad_states
-    rt = RealtimeStats(
-        rate_hz=rate, outcome=outcome, watchdog_periods=kw, stop_time=stop_time, safe_torque=np.asarray(last_written, dtype=float),
-        jitter=jitter[order].copy(), compute=compute[order].copy(), cycle=cycle[order].copy(), age=age[order].copy(), fresh=fresh[order].copy(), late=late,
-        dropped=dropped, received=received if io_log is not None else int(Kd - held),
-        missing=int(getattr(getattr(io, "receiver", None), "missing", 0)),
-        plant_rmse=fold.rmse,
-        plant_max_error=fold.max if fold.count else math.nan,
-        tracked=tracked,
-        last_measurement_time=float(t[np.flatnonzero(tracked)[-1]]) if tracked.any() else None,
-        whole=whole,
-        measured_rmse=math.sqrt(meas_sumsq / meas_count) if meas_count else math.nan,
-        measured_max_error=meas_max if meas_count else math.nan,
-        heading_rmse=math.sqrt(head_sumsq / meas_count) if meas_count else math.nan,
-        measured_states=int(meas_count),
-    )
-    return RealtimeResult(
-        trajectory=traj, reference=ref_t, measured=X[order].copy(), commanded=Ucmd[order].copy(), status=list(status[order]),
-        solve_times=compute[order].copy(), fine=fine, limits_tau=tmax, limits_omega=lim.omega_max, name=name, messages=list(messages[order]), realtime=rt,
-    )
+            self.status[i] = step.status
+            self.messages[i] = str(getattr(step, "message", "") or "")
+
+    def add_timing(self, i: int) -> None:
+        """Add slot ``i``'s jitter, compute, cycle and age to the whole run's quantiles."""
+        for key, arr in (("jitter", self.jitter), ("compute", self.compute), ("cycle", self.cycle), ("age", self.age)):
+            self.q[key].add(arr[i])
+
+    def add_error(self, x: np.ndarray, ref: np.ndarray) -> None:
+        """Add the as-measured position and heading error of ``x`` against ``ref`` (m, rad)."""
+        e, h = math.hypot(x[0] - ref[0], x[1] - ref[1]), abs(_wrap(x[2] - ref[2]))
+        self.meas_sumsq, self.head_sumsq, self.meas_count = self.meas_sumsq + e * e, self.head_sumsq + h * h, self.meas_count + 1
+        self.meas_max, self.head_max = max(self.meas_max, e), max(self.head_max, h)
+
+    def finish(self) -> None:
+        """Complete the statistics after the loop: the stop sample, the plant's record, the end state."""
+        Kd = self.k_done
+        if Kd == 0:  # interrupted before the first sample finished: keep the first measurement
+            self.X[0], self.W[0], Kd = self.last.x, self.last.omega, 1
+            self.status[0], self.messages[0] = "stop", "interrupted before the first command"
+            self.U[0] = self.Ucmd[0] = self.zeros
+            self.fresh[0] = True
+            for key in self.q:
+                self.q[key].add(0.0)
+        elif self.outcome == "watchdog":
+            # The stop sample (watchdog) is in the arrays but not yet in the statistics.
+            i = (Kd - 1) % self.C
+            self.add_timing(i)
+            self.held += not self.fresh[i]
+        self.fold_plant(Kd + 1)
+        # The end state is a measurement only if a new one arrived after the last sample's (at
+        # the end of the run; not after a watchdog stop, nor at an interrupt during the sleep).
+        self.fresh_end = self.k_done > 0 and int(self.last.seq) != int(self.seq_last_used)
+        if self.fresh_end:
+            self.add_error(self.last.x, self.refs.at(Kd))
+        self.Kd = Kd
+
+    def result(self) -> RealtimeResult:
+        """The kept window (samples k0 .. Kd-1 and the end state) with the plant's record and the statistics."""
+        s, Kd, last = self.s, self.Kd, self.last
+        k0 = max(0, Kd - self.C)
+        order = np.arange(k0, Kd) % self.C
+        t = np.arange(k0, Kd + 1) * s.period
+        Xw = np.vstack([self.X[order], last.x[None, :]])
+        Ww = np.vstack([self.W[order], np.asarray(last.omega, dtype=float).reshape(1, s.n)])
+        tracked = np.concatenate([self.fresh[order], [self.fresh_end]]) if self.k_done > 0 else np.array([True, False])
+        traj = Trajectory(t=t, x=Xw, u=self.U[order].copy(), omega=Ww, name=s.name)
+        lag = self.fold.t0 - self.first_t if self.fold.t0 is not None else 0.0
+        t_from = self.first_t + lag + t[0] - s.period
+        plant_log = [r for r in (self.io_log or []) if r.t >= t_from and not self.bad_measurement(r, self.plausible)]
+        fine = _fine(plant_log, self.first_t + lag, traj)
+        ref_t = s.reference.state(t)
+        rt = self.stats(k0, order, t, tracked)
+        return RealtimeResult(
+            trajectory=traj, reference=ref_t, measured=self.X[order].copy(), commanded=self.Ucmd[order].copy(), status=list(self.status[order]),
+            solve_times=self.compute[order].copy(), fine=fine, limits_tau=s.tmax, limits_omega=s.lim.omega_max, name=s.name,
+            messages=list(self.messages[order]), realtime=rt,
+        )
+
+    def stats(self, k0: int, order: np.ndarray, t: np.ndarray, tracked: np.ndarray) -> RealtimeStats:
+        """The timing and link statistics: of the kept window ``order`` and of the whole run."""
+        s, io, Kd, rec, mc = self.s, self.s.io, self.Kd, self.rec, self.meas_count
+        whole = {
+            "samples": int(Kd), "first kept sample": int(k0), "held": int(self.held),
+            **{key: qq.stats() for key, qq in self.q.items()},
+            "bad measurements": int(self.bad_states), "record rows": None if rec is None else rec.rows, "record error": None if rec is None else rec.error,
+        }
+        dropped = dict(getattr(io, "dropped", None) or dict.fromkeys(DROP_REASONS, 0))
+        dropped["bad_state"] = dropped.get("bad_state", 0) + self.bad_states
+        return RealtimeStats(
+            rate_hz=s.rate, outcome=self.outcome, watchdog_periods=s.kw, stop_time=self.stop_time, safe_torque=np.asarray(self.last_written, dtype=float),
+            jitter=self.jitter[order].copy(), compute=self.compute[order].copy(), cycle=self.cycle[order].copy(), age=self.age[order].copy(),
+            fresh=self.fresh[order].copy(), late=self.late,
+            dropped=dropped, received=self.received if self.io_log is not None else int(Kd - self.held),
+            missing=int(getattr(getattr(io, "receiver", None), "missing", 0)),
+            plant_rmse=self.fold.rmse, plant_max_error=self.fold.max if self.fold.count else math.nan, tracked=tracked,
+            last_measurement_time=float(t[np.flatnonzero(tracked)[-1]]) if tracked.any() else None,
+            whole=whole,
+            measured_rmse=math.sqrt(self.meas_sumsq / mc) if mc else math.nan,
+            measured_max_error=self.meas_max if mc else math.nan,
+            heading_rmse=math.sqrt(self.head_sumsq / mc) if mc else math.nan,
+            measured_states=int(mc),
+        )
 
 
 def _wrap(a: float) -> float:
