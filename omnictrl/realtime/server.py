@@ -197,149 +197,23 @@ class PlantServer:
         V.callable_or_none("events", events, "a callable events(line) or None")
         say = events or (lambda line: None)
         self.open()
-        sock = self._sock
         t_end = math.inf if duration is None else time.monotonic() + V.positive("duration", duration, unit="s")
-        recv = P.Receiver(peer=None, kinds=(P.HELLO,), max_age=self.max_age, shared_clock=True)
-        outq: list = []  # (release time, order, datagram, address)
-        inq: list = []  # (release time, order, datagram, address, received)
-        order = 0
-        peer = None
-        seq = 0
-        start = 0.0
-        ticks = 0
-        u = np.zeros(self.n)
-        last_cmd = -math.inf
-        last_heard = -math.inf
-        timed_out = True
-        ended = False
-
-        def end_session(why: str) -> None:
-            nonlocal peer, ended, u
-            say(f"session {self.stats.sessions} with {peer[0]}:{peer[1]} ended ({why})")
-            peer, ended = None, True
-            u = np.zeros(self.n)
-            recv.kinds = (P.HELLO,)
-            recv.bind_peer(None)
-
-        def parse_in_session(p: P.Packet):
-            if p.kind == P.COMMAND:
-                return P.parse_command(p, self.n)
-            return P.parse_hello(p) if p.kind == P.HELLO else None
-
-        def start_session(got, addr, now: float) -> None:
-            """Reset the plant to the hello's start state and answer, or refuse the hello."""
-            nonlocal peer, start, ticks, u, last_cmd, last_heard, timed_out, seq, order
-            x0 = got[1]
-            why = self._start_refused(x0)
-            if why:
-                self.stats.refused_hellos += 1
-                recv.dropped["bad_hello"] += 1
-                recv.reset()  # the next hello (any sequence number) is judged afresh
-                say(f"refused a hello from {addr[0]}:{addr[1]}: {why}")
-                order += 1
-                seq += 1
-                heapq.heappush(outq, (time.monotonic() + self.delay, order, P.encode_refuse(seq, time.monotonic(), why), tuple(addr[:2])))
-                return
-            peer = tuple(addr[:2])
-            recv.bind_peer(peer)
-            # Stamps are comparable with this clock only from this machine.
-            recv.shared_clock = ipaddress.ip_address(peer[0]).is_loopback
-            recv.kinds = (P.HELLO, P.COMMAND, P.BYE)
-            recv.take(got[0].seq, now, got[0].stamp)
-            if self.sensors is not None:
-                self.sensors.reset(self.plant)
-            start, ticks, u, last_cmd, last_heard, timed_out = now, 0, np.zeros(self.n), -math.inf, now, True
-            self.stats.sessions += 1
-            say(f"session {self.stats.sessions}: client {peer[0]}:{peer[1]} connected")
-            self._send_info(peer, seq := seq + 1, outq, order := order + 1)
-            self._send_measurement(sock, peer, seq := seq + 1, u, [], outq, order := order + 1)
-
+        st = _Serving(self, say)
         try:
             while not self._stop:
                 now = time.monotonic()
-                if now >= t_end or (once and ended):
+                if now >= t_end or (once and st.ended):
                     break
-                wake = min(t_end, now + 0.05)
-                if peer is not None:
-                    wake = min(wake, start + (ticks + 1) * self.h)
-                if outq:
-                    wake = min(wake, outq[0][0])
-                if inq:
-                    wake = min(wake, inq[0][0])
-                r, _, _ = select.select([sock], [], [], max(0.0, wake - now))
-                if r:
-                    for _ in range(MAX_DRAIN):
-                        try:
-                            data, addr = sock.recvfrom(P.MAX_PACKET + 1)
-                        except (BlockingIOError, InterruptedError):
-                            break
-                        except OSError:
-                            continue
-                        if self._lost():
-                            self.stats.lost_in += 1
-                            continue
-                        order += 1
-                        heapq.heappush(inq, (time.monotonic() + self.delay, order, data, addr))
+                st.receive(now, t_end)
                 now = time.monotonic()
-                while inq and inq[0][0] <= now:
-                    _, _, data, addr = heapq.heappop(inq)
-                    if peer is None:
-                        got = recv.accept(data, addr, now, P.parse_hello)
-                        if got is not None:
-                            start_session(got, addr, now)
-                        continue
-                    got = recv.accept(data, addr, now, parse_in_session)
-                    if got is None:
-                        continue
-                    p, content = got
-                    last_heard = now
-                    if p.kind == P.BYE:
-                        end_session("bye")
-                    elif p.kind == P.COMMAND:
-                        tmax = self.plant.limits.tau_max
-                        u = np.clip(content, -tmax, tmax)
-                        last_cmd, timed_out = now, False
-                        self.stats.commands += 1
-                    elif p.kind == P.HELLO:
-                        if last_cmd > -math.inf:  # after its first command: the client started again
-                            self.stats.restarts += 1
-                            end_session("a new hello from the client: a new session")
-                            start_session(got, addr, now)
-                        else:  # a repeated hello (the client repeats it until a measurement arrives)
-                            self._send_info(peer, seq := seq + 1, outq, order := order + 1)
-                if peer is not None and now - last_heard > self.client_timeout:
-                    end_session(f"silent for {self.client_timeout:g} s")
-                if peer is not None:
-                    due = int((now - start) / self.h)
-                    if due > ticks:
-                        if due - ticks > 1:
-                            self.stats.late_ticks += due - ticks - 1
-                        blocks = []
-                        failed = ""
-                        while ticks < due:
-                            if not timed_out and now - last_cmd > self.command_timeout:
-                                timed_out = True
-                                self.stats.command_timeouts += 1
-                            applied = np.zeros(self.n) if timed_out else u
-                            failed = self._step_failed(applied)
-                            if failed:
-                                break
-                            ticks += 1
-                            self.stats.ticks += 1
-                            if self.sensors is not None:
-                                blocks += [P.SensorBlock(mm.kind, mm.t_taken, mm.value) for mm in self.sensors.poll(self.plant)]
-                        if failed:
-                            end_session(f"the plant failed: {failed}; reset to rest")
-                        else:
-                            self._send_measurement(sock, peer, seq := seq + 1, applied, blocks, outq, order := order + 1)
-                now = time.monotonic()
-                while outq and outq[0][0] <= now:
-                    _, _, data, addr = heapq.heappop(outq)
-                    ok = send_bounded(sock, data, addr)
-                    self.stats.sent += ok
-                    self.stats.send_failed += not ok
+                st.deliver(now)
+                if st.peer is not None and now - st.last_heard > self.client_timeout:
+                    st.end_session(f"silent for {self.client_timeout:g} s")
+                if st.peer is not None:
+                    st.step_plant(now)
+                st.send_due(time.monotonic())
         finally:  # also on Ctrl-C: the statistics say what was dropped
-            for reason, v in recv.dropped.items():
+            for reason, v in st.recv.dropped.items():
                 self.stats.dropped[reason] += v
         return self.stats
 
@@ -402,3 +276,169 @@ class PlantServer:
             self.stats.lost_out += 1
             return
         heapq.heappush(outq, (time.monotonic() + self.delay, order, data, peer))
+
+
+class _Serving:
+    """The state of one :meth:`PlantServer.serve`: the client's session, the plant's clock and
+    the datagrams held back by the simulated delay."""
+
+    def __init__(self, server: PlantServer, say: Callable[[str], None]) -> None:
+        self.srv, self.say = server, say
+        self.sock = server._sock
+        self.recv = P.Receiver(peer=None, kinds=(P.HELLO,), max_age=server.max_age, shared_clock=True)
+        self.outq: list = []  # (release time, order, datagram, address)
+        self.inq: list = []  # (release time, order, datagram, address, received)
+        self.order = 0
+        self.peer = None
+        self.seq = 0
+        self.start = 0.0
+        self.ticks = 0
+        self.u = np.zeros(server.n)
+        self.last_cmd = -math.inf
+        self.last_heard = -math.inf
+        self.timed_out = True
+        self.ended = False
+
+    def end_session(self, why: str) -> None:
+        """End the client's session: zero torques, and wait for a hello again."""
+        self.say(f"session {self.srv.stats.sessions} with {self.peer[0]}:{self.peer[1]} ended ({why})")
+        self.peer, self.ended = None, True
+        self.u = np.zeros(self.srv.n)
+        self.recv.kinds = (P.HELLO,)
+        self.recv.bind_peer(None)
+
+    def parse_in_session(self, p: P.Packet):
+        """A command or a hello of the client's session (None for anything else)."""
+        if p.kind == P.COMMAND:
+            return P.parse_command(p, self.srv.n)
+        return P.parse_hello(p) if p.kind == P.HELLO else None
+
+    def start_session(self, got, addr, now: float) -> None:
+        """Reset the plant to the hello's start state and answer, or refuse the hello."""
+        srv, recv = self.srv, self.recv
+        x0 = got[1]
+        why = srv._start_refused(x0)
+        if why:
+            srv.stats.refused_hellos += 1
+            recv.dropped["bad_hello"] += 1
+            recv.reset()  # the next hello (any sequence number) is judged afresh
+            self.say(f"refused a hello from {addr[0]}:{addr[1]}: {why}")
+            self.order += 1
+            self.seq += 1
+            heapq.heappush(self.outq, (time.monotonic() + srv.delay, self.order, P.encode_refuse(self.seq, time.monotonic(), why), tuple(addr[:2])))
+            return
+        peer = self.peer = tuple(addr[:2])
+        recv.bind_peer(peer)
+        # Stamps are comparable with this clock only from this machine.
+        recv.shared_clock = ipaddress.ip_address(peer[0]).is_loopback
+        recv.kinds = (P.HELLO, P.COMMAND, P.BYE)
+        recv.take(got[0].seq, now, got[0].stamp)
+        if srv.sensors is not None:
+            srv.sensors.reset(srv.plant)
+        self.start, self.ticks, self.u, self.last_cmd, self.last_heard, self.timed_out = now, 0, np.zeros(srv.n), -math.inf, now, True
+        srv.stats.sessions += 1
+        self.say(f"session {srv.stats.sessions}: client {peer[0]}:{peer[1]} connected")
+        srv._send_info(peer, self._next_seq(), self.outq, self._next_order())
+        srv._send_measurement(self.sock, peer, self._next_seq(), self.u, [], self.outq, self._next_order())
+
+    def _next_seq(self) -> int:
+        """The next sequence number of an outgoing packet."""
+        self.seq += 1
+        return self.seq
+
+    def _next_order(self) -> int:
+        """The next tie-break of the delay queues (first in, first out)."""
+        self.order += 1
+        return self.order
+
+    def receive(self, now: float, t_end: float) -> None:
+        """Wait for a datagram until the next thing due, and queue what arrived (after the simulated loss)."""
+        srv, sock = self.srv, self.sock
+        wake = min(t_end, now + 0.05)
+        if self.peer is not None:
+            wake = min(wake, self.start + (self.ticks + 1) * srv.h)
+        if self.outq:
+            wake = min(wake, self.outq[0][0])
+        if self.inq:
+            wake = min(wake, self.inq[0][0])
+        r, _, _ = select.select([sock], [], [], max(0.0, wake - now))
+        if not r:
+            return
+        for _ in range(MAX_DRAIN):
+            try:
+                data, addr = sock.recvfrom(P.MAX_PACKET + 1)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue
+            if srv._lost():
+                srv.stats.lost_in += 1
+                continue
+            self.order += 1
+            heapq.heappush(self.inq, (time.monotonic() + srv.delay, self.order, data, addr))
+
+    def deliver(self, now: float) -> None:
+        """Act on the datagrams whose simulated delay is over: hellos, commands, byes."""
+        srv, recv, inq = self.srv, self.recv, self.inq
+        while inq and inq[0][0] <= now:
+            _, _, data, addr = heapq.heappop(inq)
+            if self.peer is None:
+                got = recv.accept(data, addr, now, P.parse_hello)
+                if got is not None:
+                    self.start_session(got, addr, now)
+                continue
+            got = recv.accept(data, addr, now, self.parse_in_session)
+            if got is None:
+                continue
+            p, content = got
+            self.last_heard = now
+            if p.kind == P.BYE:
+                self.end_session("bye")
+            elif p.kind == P.COMMAND:
+                tmax = srv.plant.limits.tau_max
+                self.u = np.clip(content, -tmax, tmax)
+                self.last_cmd, self.timed_out = now, False
+                srv.stats.commands += 1
+            elif p.kind == P.HELLO:
+                if self.last_cmd > -math.inf:  # after its first command: the client started again
+                    srv.stats.restarts += 1
+                    self.end_session("a new hello from the client: a new session")
+                    self.start_session(got, addr, now)
+                else:  # a repeated hello (the client repeats it until a measurement arrives)
+                    srv._send_info(self.peer, self._next_seq(), self.outq, self._next_order())
+
+    def step_plant(self, now: float) -> None:
+        """Step the plant up to ``now`` (catching up late ticks) and send a measurement."""
+        srv = self.srv
+        due = int((now - self.start) / srv.h)
+        if due <= self.ticks:
+            return
+        if due - self.ticks > 1:
+            srv.stats.late_ticks += due - self.ticks - 1
+        blocks = []
+        failed = ""
+        while self.ticks < due:
+            if not self.timed_out and now - self.last_cmd > srv.command_timeout:
+                self.timed_out = True
+                srv.stats.command_timeouts += 1
+            applied = np.zeros(srv.n) if self.timed_out else self.u
+            failed = srv._step_failed(applied)
+            if failed:
+                break
+            self.ticks += 1
+            srv.stats.ticks += 1
+            if srv.sensors is not None:
+                blocks += [P.SensorBlock(mm.kind, mm.t_taken, mm.value) for mm in srv.sensors.poll(srv.plant)]
+        if failed:
+            self.end_session(f"the plant failed: {failed}; reset to rest")
+        else:
+            srv._send_measurement(self.sock, self.peer, self._next_seq(), applied, blocks, self.outq, self._next_order())
+
+    def send_due(self, now: float) -> None:
+        """Send the datagrams whose simulated delay is over."""
+        srv, outq = self.srv, self.outq
+        while outq and outq[0][0] <= now:
+            _, _, data, addr = heapq.heappop(outq)
+            ok = send_bounded(self.sock, data, addr)
+            srv.stats.sent += ok
+            srv.stats.send_failed += not ok
