@@ -311,8 +311,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
 
 
 def _functions_and_sizes(controller, ex) -> tuple[list, dict]:
-    """The CasADi Functions to generate (the export's and ``oc_sim``, the harness's plant) and
-    the work sizes of the largest of them (``OC_SZ_*``)."""
+    """The Functions to generate (the export's, and the harness's plant ``oc_sim``) and their work sizes (``OC_SZ_*``)."""
     F = controller.robot.discrete(controller.dt, "rk4", getattr(getattr(controller, "options", None), "substeps", 1))
     xin, uin = F.mx_in(0), F.mx_in(1)
     sim = ca.Function("oc_sim", [xin, uin], [F(xin, uin)], ["x", "u"], ["x_next"])
