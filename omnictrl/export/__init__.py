@@ -187,7 +187,7 @@ def _reference_text(ctrl, kind: str, T: float) -> str:
     from ..references import Lemniscate
 
     ref = ctrl.reference if ctrl.reference is not None else Lemniscate()
-    N = ctrl.N if kind == "rti" else 0
+    N = ctrl.horizon if kind == "rti" else 0
     K = int(round(T / ctrl.dt))
     from ..control import ReferenceWindow
 

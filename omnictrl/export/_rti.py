@@ -65,7 +65,7 @@ def _check_controller(ctrl) -> None:
 def build(ctrl) -> Sources:
     """The generated Functions and data tables of ``ctrl`` (an NMPC with the RTI backend)."""
     _check_controller(ctrl)
-    N = ctrl.N
+    N = ctrl.horizon
     opts = dataclasses.replace(ctrl.options, compiled=False)
     s = RTISolver(ctrl.robot, N, ctrl.dt, ctrl.weights, ctrl.limits, opts)
     speed = math.isfinite(ctrl.limits.omega_max)
@@ -179,7 +179,7 @@ def _model_functions(s: RTISolver, robot) -> tuple[ca.Function, ca.Function, ca.
 
 def _data(ctrl, s: RTISolver, lay: _Layout, speed: bool) -> tuple[dict, dict, dict]:
     """The macros and tables of the data header, and the manifest's summary of the controller."""
-    N, n, dt, limits, cut, nz, na = ctrl.N, ctrl.nu, ctrl.dt, ctrl.limits, lay.cut, lay.nz, lay.na
+    N, n, dt, limits, cut, nz, na = ctrl.horizon, ctrl.nu, ctrl.dt, ctrl.limits, lay.cut, lay.nz, lay.na
     Q, R, Qf = s.cost_diagonals
     nnz = int(lay.sparsity.nnz())
     o = ctrl.options
