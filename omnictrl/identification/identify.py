@@ -45,7 +45,7 @@ from ..model import OmniRobot
 from ..ocp import solver_options
 from ..params import RobotParams
 from ._model import PARAMS, UNITS, n_params, param_vector, segment_function, state_size
-from .log import GAP_FACTOR, Log, _as_logs
+from .log import GAP_FACTOR, Log, rate_scale
 
 __all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE", "Z95"]
 
@@ -1147,12 +1147,10 @@ def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
     # taken as known) against the gyro.
     lg.check_timing(where)
     if lg.gyro is not None:
-        from .log import _rate_scale
-
         Bt = prior.A.T / prior.r
         yaw = np.linalg.lstsq(Bt, rate.T, rcond=None)[0][2]
         g = 0.5 * (lg.gyro[1:] + lg.gyro[:-1])[ok]
-        scale = _rate_scale(yaw, g, float(lg.std("gyro")[0]))
+        scale = rate_scale(yaw, g, float(lg.std("gyro")[0]))
         if scale is not None:
             raise ConfigError.field(
                 f"{where} ({lg.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
@@ -1264,3 +1262,15 @@ def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict
         noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs], at_bound=at_bound,
         interrupted=interrupted, gaps=gaps,
     )
+
+
+def _as_logs(logs: Any, name: str = "logs") -> list[Log]:
+    """One Log or a sequence of them, as a non-empty list."""
+    if isinstance(logs, Log):
+        return [logs]
+    if isinstance(logs, (str, bytes)) or not isinstance(logs, Sequence) or not logs:
+        raise ConfigError.field(name, V.shown(logs), "a Log or a non-empty list of Log")
+    for i, lg in enumerate(logs):
+        if not isinstance(lg, Log):
+            raise ConfigError.field(f"{name}[{i}]", type(lg).__name__, "a Log (Log.from_csv, record)")
+    return list(logs)

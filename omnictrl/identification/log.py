@@ -16,10 +16,8 @@ CSV (:meth:`Log.from_csv`, with its own column names and units).
 
 from __future__ import annotations
 
-import csv
-import io
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +26,8 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError
 from ..fileio import column, savez, write_csv
+from ._csv import HEADER_SHOWN as HEADER_SHOWN  # re-exported (defined here before)
+from ._csv import UNITS, CsvColumns, log_meta, read_rows
 
 __all__ = ["Log", "record", "CHANNELS", "DEFAULT_STD", "UNITS", "GAP_FACTOR", "PERIOD_RTOL", "RATE_FACTOR"]
 
@@ -38,15 +38,6 @@ CHANNELS = ("wheel_angles", "wheel_speeds", "gyro", "pose")
 #: channel, in its units): a 2048 counts/rev encoder's quantisation (8.9e-4 rad), a consumer
 #: gyro at 100 Hz, a wheel-speed estimate from such encoders, a motion-capture pose.
 DEFAULT_STD = {"wheel_angles": 8.9e-4, "wheel_speeds": 1e-2, "gyro": 1e-3, "pose": 1e-3}
-
-#: Unit conversions of :meth:`Log.from_csv` to SI: factor to multiply by.
-UNITS = {
-    "s": 1.0, "ms": 1e-3, "us": 1e-6,
-    "rad": 1.0, "deg": math.pi / 180.0, "rev": 2.0 * math.pi,
-    "N m": 1.0, "Nm": 1.0, "mN m": 1e-3, "mNm": 1e-3,
-    "rad/s": 1.0, "deg/s": math.pi / 180.0, "rpm": 2.0 * math.pi / 60.0, "rev/s": 2.0 * math.pi,
-    "m": 1.0, "mm": 1e-3, "cm": 1e-2, "1": 1.0,
-}
 
 
 #: An interval between time stamps longer than this many times the log's median sample period is
@@ -64,23 +55,6 @@ PERIOD_RTOL = 0.1
 #: speeds; the heading of the pose and the gyro) may disagree by this factor at most, at three
 #: standard errors: a factor 10 is a time column (or a rate column) in another unit.
 RATE_FACTOR = 3.0
-
-
-def _units_text() -> str:
-    return ", ".join(UNITS)
-
-
-#: Most header columns a message lists (then how many more there are).
-HEADER_SHOWN = 24
-
-
-def _header_text(header: Sequence[str]) -> str:
-    """A CSV header for a one-line message: in full, or its first :data:`HEADER_SHOWN` names
-    and how many were left out."""
-    head = list(header)
-    if len(head) <= HEADER_SHOWN:
-        return repr(head)
-    return repr(head[:HEADER_SHOWN])[:-1] + f", ... and {len(head) - HEADER_SHOWN} more]"
 
 
 def _table(name: str, value: Any, n: int | None, K: int, *, allow_missing: bool, row0: int = 0) -> np.ndarray:
@@ -107,12 +81,28 @@ def _table(name: str, value: Any, n: int | None, K: int, *, allow_missing: bool,
     return a
 
 
-def _rate_scale(rate: np.ndarray, ref: np.ndarray, sd: float) -> float | None:
+def rate_scale(rate: np.ndarray, ref: np.ndarray, sd: float) -> float | None:
     """How many times ``ref`` the measured ``rate`` is (least squares through the origin over the
     samples where both are finite), when that factor is positive and beyond :data:`RATE_FACTOR`
     either way at three standard errors; None when they agree, or the data cannot tell (fewer
     than 10 samples, ``ref`` within 5 times its noise level ``sd``, opposite signs: a sign
-    convention, not a unit)."""
+    convention, not a unit).
+
+    Parameters
+    ----------
+    rate : array
+        One measurement of a rate, e.g. the wheel angles' differences over the time stamps.
+    ref : array
+        Another measurement of the same rate (same shape and unit), e.g. the wheel speeds.
+    sd : float
+        The noise std of ``ref`` (its unit).
+
+    Returns
+    -------
+    float or None
+        The factor ``rate / ref`` when it says one of them is in another unit (or the time
+        column is), else None.
+    """
     rate, ref = np.ravel(rate), np.ravel(ref)
     m = np.isfinite(rate) & np.isfinite(ref)
     rate, ref = rate[m], ref[m]
@@ -352,7 +342,7 @@ class Log:
                         mean.append(float(np.nanmean(g)))
                 pairs.append(("the heading's rate (pose phi)", "the gyro", np.array(rate), np.array(mean), float(self.std("gyro")[0]), "gyro"))
         for what, other, rate, mean, sd, col in pairs:
-            scale = _rate_scale(rate, mean, sd)
+            scale = rate_scale(rate, mean, sd)
             if scale is not None:
                 raise ConfigError.field(
                     f"{where} ({self.name!r}): column t: sample period (s)", float(f"{period:.4g}"),
@@ -498,147 +488,18 @@ class Log:
             line is given too).
         """
         text = V.input_file("log file", path, what="CSV file")
-        p = Path(path)
         where = str(path)
-        lines = text.splitlines()
-        note: dict[str, Any] = {}
-        body_start = 0
-        while body_start < len(lines) and (lines[body_start].startswith("#") or not lines[body_start].strip()):
-            ln = lines[body_start]
-            if ln.startswith("# omnictrl log"):
-                body, sep, name = ln[len("# omnictrl log"):].partition(" name=")
-                if sep:
-                    note["name"] = name.strip()
-                for part in body.split():
-                    k, _, v = part.partition("=")
-                    note[k] = v
-            body_start += 1
-        # Every row with its line in the file (1-based); blank lines carry nothing and are skipped.
-        rows, line_of = [], []
-        reader = csv.reader(io.StringIO("\n".join(lines[body_start:])))
-        for row in reader:
-            if not row or (len(row) == 1 and not row[0].strip()):
-                continue
-            rows.append(row)
-            line_of.append(body_start + reader.line_num)
-        if not rows:
-            raise ConfigError.field(f"{where}", "no header row", "a CSV with a header row and data rows")
-        header = [h.strip() for h in rows[0]]
-        data = rows[1:]
-        lines_no = line_of[1:]
-        if len(data) < 3:
-            raise ConfigError.field(f"{where}: rows", len(data), "at least 3 data rows")
-        # A row with a cell too many or too few has its cells under the wrong columns (a torque
-        # read as an angle): refused, not guessed.
-        for k, row in enumerate(data):
-            if len(row) != len(header):
-                raise ConfigError.field(f"{where}: line {lines_no[k]} (data row {k})", f"{len(row)} cells",
-                                        f"{len(header)} cells, one per column of the header (line {line_of[0]})")
-        spec = dict(columns or {})
-        defaults = {"t": "t[s]", "gyro": "gyro[rad/s]", "X": "X[m]", "Y": "Y[m]", "phi": "phi[rad]"}
-        n = 0
-        while f"tau{n + 1}" in spec or column(f"tau{n + 1}", "N m") in header:
-            n += 1
-        if n < 3:
-            miss = column(f"tau{n + 1}", "N m")
-            raise ConfigError(
-                f"{where}: column {miss!r} (tau{n + 1}) not found among the header's columns {_header_text(header)}: "
-                f"must hold torque columns for at least 3 wheels (tau1[N m], tau2[N m], tau3[N m] ..., or map yours with "
-                f"columns={{'tau{n + 1}': NAME, ...}}; --columns in the CLI)"
-            )
-        for i in range(1, n + 1):
-            defaults |= {f"tau{i}": column(f"tau{i}", "N m"), f"theta{i}": column(f"theta{i}", "rad"), f"counts{i}": f"counts{i}", f"omega{i}": column(f"omega{i}", "rad/s")}
-        unknown = sorted(set(spec) - set(defaults))
-        if unknown:
-            raise ConfigError.field(f"{where}: columns keys", unknown, f"among {sorted(defaults)} (for {n} wheels)")
-        head_ix = {h: j for j, h in enumerate(header)}
-        K = len(data)
-
-        def get(key: str, required: bool, allow_missing: bool = False) -> np.ndarray | None:
-            given = key in spec
-            name, unit = spec.get(key, defaults[key]), None
-            if isinstance(name, (tuple, list)):
-                if len(name) != 2:
-                    raise ConfigError.field(f"columns[{key!r}]", V.shown(name), "a column name or (name, unit)")
-                name, unit = name
-            if not isinstance(name, str):
-                raise ConfigError.field(f"columns[{key!r}]", V.shown(name), "a column name (str) or (name, unit)")
-            if name not in head_ix:
-                if given or required:
-                    raise ConfigError.field(f"{where}: column {name!r} ({key})", "not found", f"one of the header's columns {_header_text(header)}")
-                return None
-            factor = 1.0
-            if unit is not None:
-                if unit not in UNITS:
-                    raise ConfigError.field(f"columns[{key!r}] unit", unit, f"one of {_units_text()}")
-                factor = UNITS[unit]
-            j = head_ix[name]
-            out = np.empty(K)
-            for k, row in enumerate(data):
-                cell = row[j].strip()
-                if cell == "":
-                    if not allow_missing:
-                        raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", "an empty cell", "a finite number")
-                    out[k] = math.nan
-                    continue
-                try:
-                    v = float(cell)
-                except ValueError:
-                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", cell, "a number") from None
-                if not math.isfinite(v) and not (allow_missing and math.isnan(v)):
-                    raise ConfigError.field(f"{where}: column {name!r} row {k} (line {lines_no[k]})", v, "a finite number")
-                out[k] = v * factor
-            return out
-
-        t = get("t", True)
-        d = np.diff(t)
-        if np.any(d <= 0):
-            k = int(np.argmax(d <= 0)) + 1
-            raise ConfigError.field(f"{where}: column {spec.get('t', defaults['t'])!r} row {k} (line {lines_no[k]})", float(t[k]), f"greater than the previous time stamp {float(t[k - 1])!r} s (time must increase strictly)")
-        tau = np.column_stack([get(f"tau{i}", True) for i in range(1, n + 1)])
-        use_counts = any(f"counts{i}" in spec for i in range(1, n + 1)) or (
-            not any(f"theta{i}" in spec for i in range(1, n + 1)) and "counts1" in head_ix and column("theta1", "rad") not in head_ix
-        )
-        cpr = counts_per_rev if counts_per_rev is not None else (int(note["counts_per_rev"]) if "counts_per_rev" in note else None)
-        kw: dict[str, Any] = {}
-        if use_counts:
-            if cpr is None:
-                raise ConfigError.field("counts_per_rev", None, "the encoder's counts per revolution (the log holds counts)")
-            c = np.column_stack([get(f"counts{i}", True) for i in range(1, n + 1)])
-            kw |= {"counts": c, "counts_per_rev": cpr}
-            angles = None
-        else:
-            angles = np.column_stack([get(f"theta{i}", True) for i in range(1, n + 1)])
-        ws = [get(f"omega{i}", False, True) for i in range(1, n + 1)]
-        if any(w is not None for w in ws):
-            if any(w is None for w in ws):
-                raise ConfigError.field(f"{where}: wheel-speed columns", [defaults[f"omega{i}"] for i in range(1, n + 1) if ws[i - 1] is None], "all present or none (one per wheel)")
-            kw["wheel_speeds"] = np.column_stack(ws)
-        g = get("gyro", False, True)
-        if g is not None:
-            kw["gyro"] = g
-        pz = [get(k, False, True) for k in ("X", "Y", "phi")]
-        if any(v is not None for v in pz):
-            if any(v is None for v in pz):
-                raise ConfigError.field(f"{where}: pose columns", [k for k, v in zip(("X", "Y", "phi"), pz) if v is None], "X, Y and phi all present or none")
-            kw["pose"] = np.column_stack(pz)
-        m: dict[str, Any] = {"name": note.get("name", p.stem), "source": str(p)}
-        if dt is not None:
-            m["dt"] = V.positive("dt (the log's sample period)", dt, unit="s")
-        elif "dt" in note:
-            try:
-                m["dt"] = float(note["dt"])
-            except ValueError:
-                raise ConfigError.field(f"{where}: the '# omnictrl log' line's dt", note["dt"], "a sample period in s") from None
-        std = {k[4:]: [float(x) for x in v.split(";")] for k, v in note.items() if k.startswith("std.")}
-        if std:
-            m["std"] = {k: (v[0] if len(v) == 1 else v) for k, v in std.items()}
-        m |= dict(meta or {})
+        rows = read_rows(text, where)
+        cols = CsvColumns(rows, columns, where)
+        t = cols.time()
+        tau, angles, kw = cols.wheels(counts_per_rev)
+        kw |= cols.optional()
+        m = log_meta(rows.note, Path(path), dt, meta, where)
         try:
             log = cls(t, tau, angles, meta=m, **kw)
         except ConfigError as exc:
             raise ConfigError(f"{where}: {exc}") from None
-        log.lines = np.asarray(lines_no, dtype=np.int64)
+        log.lines = np.asarray(rows.lines, dtype=np.int64)
         return log
 
 
@@ -688,32 +549,60 @@ def record(
     Log
     """
     from ..plants import as_plant
-    from ..sensors import SensorSuite
 
     plant = as_plant(plant)
     dt = V.positive("dt", dt, unit="s")
-    n = int(plant.nu)
-    U = np.asarray(torques, dtype=float) if not isinstance(torques, (str, bytes)) else torques
-    if not isinstance(U, np.ndarray) or U.ndim != 2 or U.shape[1] != n or U.shape[0] < 2:
-        raise ConfigError.field("torques shape", getattr(U, "shape", V.shown(torques)), f"(K, {n}) with K >= 2 rows")
-    U = _table("torques", U, n, U.shape[0], allow_missing=False)
-    V.sample_count("record", U.shape[0] * dt, dt)
+    U = _schedule(torques, int(plant.nu), dt)
     seed = V.seed("seed", seed)
     K = U.shape[0]
     plant.reset(np.zeros(6) if x0 is None else x0)
     t0 = float(plant.t)
-    suite = None
-    if sensors is not None:
-        suite = sensors if isinstance(sensors, SensorSuite) else SensorSuite(list(sensors), dt, seed)
-        if abs(suite.dt - dt) > 1e-12 * dt:
-            raise ConfigError.field("sensors.dt", suite.dt, f"the log's dt = {dt:g} s")
-        suite.reset(plant)
+    suite = _suite(sensors, dt, seed, plant)
     if noise is not None:
         if suite is not None:
             raise ConfigError.field("noise", V.shown(noise), "None when sensors are given (the sensors make the noise)")
         if not isinstance(noise, Mapping) or set(noise) - set(CHANNELS):
             raise ConfigError.field("noise", V.shown(noise), f"a mapping from channels {list(CHANNELS)} to standard deviations")
     rng = np.random.default_rng(seed)
+    got = _readings(plant, U, dt, suite, t0)
+    t = t0 + dt * np.arange(K + 1)
+    tau = np.vstack([U, U[-1]])
+    meta: dict[str, Any] = {"name": name, "source": f"record on {type(plant).__name__}", "dt": dt, "seed": seed}
+    if suite is not None:
+        return _sensor_log(t, tau, got, suite, meta)
+    if noise is None:
+        return Log(t, tau, got["wheel_angles"], wheel_speeds=got["wheel_speeds"], gyro=got["gyro"], pose=got["pose"], meta=meta)
+    return _noisy_log(t, tau, got, noise, rng, meta)
+
+
+def _schedule(torques: Any, n: int, dt: float) -> np.ndarray:
+    """:func:`record`'s torque schedule checked: K >= 2 rows of ``n`` finite torques (N m)."""
+    U = np.asarray(torques, dtype=float) if not isinstance(torques, (str, bytes)) else torques
+    if not isinstance(U, np.ndarray) or U.ndim != 2 or U.shape[1] != n or U.shape[0] < 2:
+        raise ConfigError.field("torques shape", getattr(U, "shape", V.shown(torques)), f"(K, {n}) with K >= 2 rows")
+    U = _table("torques", U, n, U.shape[0], allow_missing=False)
+    V.sample_count("record", U.shape[0] * dt, dt)
+    return U
+
+
+def _suite(sensors: Any, dt: float, seed: int | None, plant: Any) -> Any:
+    """:func:`record`'s sensor suite (at the log's ``dt``), reset on the plant; None without sensors."""
+    from ..sensors import SensorSuite
+
+    if sensors is None:
+        return None
+    suite = sensors if isinstance(sensors, SensorSuite) else SensorSuite(list(sensors), dt, seed)
+    if abs(suite.dt - dt) > 1e-12 * dt:
+        raise ConfigError.field("sensors.dt", suite.dt, f"the log's dt = {dt:g} s")
+    suite.reset(plant)
+    return suite
+
+
+def _readings(plant: Any, U: np.ndarray, dt: float, suite: Any, t0: float) -> dict[str, np.ndarray]:
+    """Run the schedule ``U`` on the plant, reading at every row (before each step and after
+    the last): the sensors' measurements at the rows they were taken (``counts``, ``read``:
+    which rows the encoders read; NaN elsewhere), or without a suite the plant's true channels."""
+    K, n = U.shape
     th = np.empty((K + 1, n))
     ws = np.full((K + 1, n), np.nan)
     gy = np.full(K + 1, np.nan)
@@ -739,31 +628,34 @@ def record(
             ps[k] = x[:3]
         if k < K:
             plant.step(U[k], dt)
-    t = t0 + dt * np.arange(K + 1)
-    tau = np.vstack([U, U[-1]])
-    meta: dict[str, Any] = {"name": name, "source": f"record on {type(plant).__name__}", "dt": dt, "seed": seed}
-    if suite is not None:
-        enc = suite.get("encoders")
-        if enc is None:
-            raise ConfigError.field("sensors", V.shown(suite.sensors), "sensors that include Encoders (a log needs the wheel angles)")
-        if not read.all():
-            raise ConfigError.field("Encoders.rate", enc.rate, "None (read at every sample of the log: each row needs the wheel angles)")
-        std: dict[str, Any] = {}
-        gyro_s = suite.get("gyro")
-        if gyro_s is not None and gyro_s.noise_density > 0:
-            std["gyro"] = math.sqrt(gyro_s.variance(suite.period("gyro")))
-        pose_s = suite.get("pose")
-        if pose_s is not None:
-            std["pose"] = [max(s, 1e-9) for s in pose_s.std]
-        meta["std"] = std
-        meta["sensors"] = [repr(s) for s in suite.sensors]
-        return Log(t, tau, counts=cnt, counts_per_rev=enc.counts_per_rev,
-                   gyro=gy if suite.get("gyro") is not None else None, pose=ps if pose_s is not None else None, meta=meta)
-    if noise is None:
-        return Log(t, tau, th, wheel_speeds=ws, gyro=gy, pose=ps, meta=meta)
+    return {"wheel_angles": th, "wheel_speeds": ws, "gyro": gy, "pose": ps, "counts": cnt, "read": read}
+
+
+def _sensor_log(t: np.ndarray, tau: np.ndarray, got: dict, suite: Any, meta: dict) -> Log:
+    """The log of what the sensors measured, their noise levels in ``meta["std"]``."""
+    enc = suite.get("encoders")
+    if enc is None:
+        raise ConfigError.field("sensors", V.shown(suite.sensors), "sensors that include Encoders (a log needs the wheel angles)")
+    if not got["read"].all():
+        raise ConfigError.field("Encoders.rate", enc.rate, "None (read at every sample of the log: each row needs the wheel angles)")
+    std: dict[str, Any] = {}
+    gyro_s = suite.get("gyro")
+    if gyro_s is not None and gyro_s.noise_density > 0:
+        std["gyro"] = math.sqrt(gyro_s.variance(suite.period("gyro")))
+    pose_s = suite.get("pose")
+    if pose_s is not None:
+        std["pose"] = [max(s, 1e-9) for s in pose_s.std]
+    meta["std"] = std
+    meta["sensors"] = [repr(s) for s in suite.sensors]
+    return Log(t, tau, counts=got["counts"], counts_per_rev=enc.counts_per_rev,
+               gyro=got["gyro"] if suite.get("gyro") is not None else None, pose=got["pose"] if pose_s is not None else None, meta=meta)
+
+
+def _noisy_log(t: np.ndarray, tau: np.ndarray, truth: dict, noise: Mapping[str, Any], rng: np.random.Generator, meta: dict) -> Log:
+    """The log of the channels ``noise`` names (the wheel angles always), each plus white
+    Gaussian noise of its std, which goes into ``meta["std"]`` (when positive)."""
     std = {}
     out: dict[str, Any] = {}
-    truth = {"wheel_angles": th, "wheel_speeds": ws, "gyro": gy, "pose": ps}
     for ch in CHANNELS:
         if ch not in noise and ch != "wheel_angles":
             continue
@@ -779,15 +671,3 @@ def record(
         out[ch] = a
     meta["std"] = std
     return Log(t, tau, out["wheel_angles"], wheel_speeds=out.get("wheel_speeds"), gyro=out.get("gyro"), pose=out.get("pose"), meta=meta)
-
-
-def _as_logs(logs: Any, name: str = "logs") -> list[Log]:
-    """One Log or a sequence of them, as a non-empty list."""
-    if isinstance(logs, Log):
-        return [logs]
-    if isinstance(logs, (str, bytes)) or not isinstance(logs, Sequence) or not logs:
-        raise ConfigError.field(name, V.shown(logs), "a Log or a non-empty list of Log")
-    for i, lg in enumerate(logs):
-        if not isinstance(lg, Log):
-            raise ConfigError.field(f"{name}[{i}]", type(lg).__name__, "a Log (Log.from_csv, record)")
-    return list(logs)
