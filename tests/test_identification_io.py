@@ -32,6 +32,7 @@ from .conftest import one_line_error
 TRUTH = oc.RobotParams(friction=0.02)
 PRIOR = TRUTH.scaled(mass=1.2, Iz=0.8, J=1.3, friction=0.01)
 identify_module = importlib.import_module("omnictrl.identification.identify")  # the module (its function shadows it)
+result_module = importlib.import_module("omnictrl.identification.result")  # Identification.write's module
 ENV = os.environ | {"MPLBACKEND": "Agg"}
 
 
@@ -228,7 +229,7 @@ def test_ctrl_c_while_writing_leaves_the_earlier_run(tmp_path, monkeypatch, caps
     def stopped(path, obj):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(identify_module, "write_json", stopped)
+    monkeypatch.setattr(result_module, "write_json", stopped)
     assert main(["identify", str(tmp_path / "log.csv"), "--out", str(out)]) == 130
     assert "interrupted while writing the results: nothing saved" in capsys.readouterr().err
     assert _digest(out) == before and sorted(p.name for p in tmp_path.iterdir()) == ["log.csv", "out"]

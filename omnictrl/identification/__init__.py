@@ -4,12 +4,13 @@
     ident = identify(robot, [log], estimate=("m", "Iz", "J", "friction"))
     ident.params.to_toml("robot.toml")
 
-See :mod:`.log`, :mod:`.excitation`, :mod:`.identify`; figures in :mod:`.plots`
+See :mod:`.log`, :mod:`.excitation`, :mod:`.identify` (its result: :mod:`.result`); figures in :mod:`.plots`
 (matplotlib is imported only there, inside the functions).
 """
 
 from .excitation import Excitation, excitation
-from .identify import ESTIMABLE, Identification, IdentificationInterrupted, identify
+from .identify import ESTIMABLE, IdentificationInterrupted, identify
 from .log import CHANNELS, Log, record
+from .result import Identification
 
 __all__ = ["CHANNELS", "ESTIMABLE", "Excitation", "Identification", "IdentificationInterrupted", "Log", "excitation", "identify", "record"]
