@@ -146,9 +146,11 @@ def test_a_log_with_a_gap_is_split_there_and_identifies_as_the_intact_one(tmp_pa
 
 
 def test_segments_never_cross_a_break():
-    assert identify_module._segments(10, 4) == [(0, 4), (4, 6)]
-    assert identify_module._segments(12, 4, [3]) == [(0, 3), (3, 4), (7, 5)]
-    assert identify_module._segments(10, None, [3, 4]) == [(0, 3), (3, 1), (4, 6)]
+    from omnictrl.identification._nlp import segments
+
+    assert segments(10, 4) == [(0, 4), (4, 6)]
+    assert segments(12, 4, [3]) == [(0, 3), (3, 4), (7, 5)]
+    assert segments(10, None, [3, 4]) == [(0, 3), (3, 1), (4, 6)]
 
 
 # ------------------------------------------------------------------------------ magnitudes

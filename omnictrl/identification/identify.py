@@ -18,6 +18,11 @@ residual, and the Fisher information of the estimate; with the Huber loss ``J^T 
 after at most 25 reweighted-least-squares iterations from the prior, whose steps stay sensible
 where the loss's curvature vanishes). The parameters' covariance is that
 information's inverse (the nuisance initial states eliminated) times the residual variance.
+
+Here: the arguments' checks, the solves (re-weighted by the estimated noise, the validation,
+Ctrl-C) and the result. The NLP and its solver are in :mod:`._nlp`, the statistics of a solve
+(intervals, identifiability, fit) in :mod:`._statistics`, the result class
+:class:`~omnictrl.identification.Identification` in :mod:`.result`.
 """
 
 from __future__ import annotations
@@ -28,7 +33,6 @@ import math
 import signal
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,11 +43,14 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError, SolverFailed
 from ..model import OmniRobot
-from ..ocp import solver_options
 from ..params import RobotParams
-from ._model import PARAMS, n_params, param_vector, segment_function, state_size
+from ._model import PARAMS
+from ._nlp import HUBER_START_ITER as HUBER_START_ITER  # re-exported (defined here before)
+from ._nlp import HUBER_START_TOL as HUBER_START_TOL
+from ._nlp import bounds, estimates, nlp_parameters, parameter_scales, predictions, problem_data, solver_for
+from ._statistics import channel_stds, combinations, determined, directions, explain_refusals, nrmse, parameter_table
 from .log import GAP_FACTOR, Log, rate_scale
-from .result import CHANNEL_UNITS as CHANNEL_UNITS  # re-exported (defined here before)
+from .result import CHANNEL_UNITS as CHANNEL_UNITS
 from .result import Z95, Identification
 
 __all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE", "Z95"]
@@ -54,12 +61,6 @@ _progress = logging.getLogger("omnictrl.progress")
 #: Parameters ``identify`` can estimate (``coulomb`` through ``coulomb=True``).
 ESTIMABLE = ("m", "Iz", "J", "friction", "yaw_damping")
 
-#: Scale of each parameter when its prior value is zero or tiny (its unit).
-_FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3, "yaw_damping": 1e-3}
-
-#: The Huber loss's first phase (reweighted least squares): its tolerance and iteration limit.
-HUBER_START_TOL = 1e-3
-HUBER_START_ITER = 25
 #: Longest median sample period of a log (s): the dynamics change within a second, and a
 #: longer period is almost always a time column in the wrong unit (milliseconds read as s).
 MAX_PERIOD = 0.5
@@ -72,193 +73,9 @@ PLAUSIBLE = 100.0
 NOISE_ITER = 4
 NOISE_RTOL = 0.05
 
-_SOLVERS: OrderedDict[tuple, tuple] = OrderedDict()
-_MAX_SOLVERS = 8
-
-
-@dataclass
-class _LogData:
-    log: Log
-    channels: tuple[str, ...]
-    pose: bool
-    ns: int
-    ny: int
-    groups: list[tuple[int, list[int]]]  # (length L, segment start rows)
-    Y: np.ndarray  # (ny, K) measured, NaN -> 0
-    W: np.ndarray  # (ny, K) weights 1/std, 0 where missing
-    guess: np.ndarray  # (ns, S) initial state guesses, segment order of groups
-    sscale: np.ndarray  # (ns,)
-
-
-def _segments(K: int, L: int | None, breaks: Sequence[int] = ()) -> list[tuple[int, int]]:
-    """Segments ``(start, length)`` of ``L`` rows (None: as long as possible) covering
-    ``0..K-1`` and never across a break (a row that starts a new stretch after a gap); in each
-    stretch the remainder joins its last segment."""
-    segs: list[tuple[int, int]] = []
-    edges = [0, *breaks, K]
-    for a0, a1 in zip(edges[:-1], edges[1:], strict=True):
-        n = a1 - a0
-        Lr = n if L is None else min(L, n)
-        S = max(1, n // Lr)
-        part = [(a0 + j * Lr, Lr) for j in range(S)]
-        a, _ = part[-1]
-        part[-1] = (a, a1 - a)
-        segs += part
-    return segs
-
-
-def _prepare(params: RobotParams, log: Log, L: int | None, std: dict | None = None) -> _LogData:
-    """A log's measurements, weights (``1 / std``: ``std[channel]`` where given, else the
-    log's declared noise), segments and initial guesses."""
-    channels = log.channels
-    pose = "pose" in channels
-    n, K = log.n, log.rows
-    ns = state_size(n, pose)
-    Ys, Ws = [], []
-    for ch in channels:
-        a = getattr(log, ch)
-        a = a.reshape(K, -1).T.copy()
-        if ch == "pose":
-            ok = np.isfinite(a[2])
-            if ok.any():
-                ph = a[2, ok]
-                a[2, ok] = np.unwrap(ph)
-        sd = log.std(ch) if std is None or ch not in std else np.asarray(std[ch], dtype=float)
-        w = np.where(np.isfinite(a), 1.0 / sd[:, None], 0.0)
-        Ys.append(np.where(np.isfinite(a), a, 0.0))
-        Ws.append(w)
-    Y, W = np.vstack(Ys), np.vstack(Ws)
-    segs = _segments(K, L, [k + 1 for k, _, _ in log.gaps()])
-    by_len: dict[int, list[int]] = {}
-    for a, ln in segs:
-        by_len.setdefault(ln, []).append(a)
-    groups = sorted(by_len.items())
-    # Initial guesses: wheel angles as measured, twist from the wheel-angle differences.
-    th = np.asarray(log.wheel_angles)
-    thd = np.gradient(th, log.t, axis=0)
-    if log.wheel_speeds is not None:
-        ws = log.wheel_speeds
-        thd = np.where(np.isfinite(ws), ws, thd)
-    Bt = params.A.T / params.r
-    nu = np.linalg.lstsq(Bt, thd.T, rcond=None)[0]  # (3, K)
-    if log.gyro is not None:
-        nu[2] = np.where(np.isfinite(log.gyro), log.gyro, nu[2])
-    cols = []
-    for _ln, starts in groups:
-        for a in starts:
-            s = [nu[:, a], th[a]]
-            if pose:
-                P = np.asarray(log.pose)
-                ok = np.flatnonzero(np.isfinite(P[:, 0]))
-                j = ok[np.argmin(np.abs(ok - a))] if ok.size else None
-                s.append(np.zeros(3) if j is None else Y[-3:, j])
-            cols.append(np.concatenate(s))
-    guess = np.column_stack(cols)
-    sscale = np.concatenate([[0.05, 0.05, 0.1], np.full(n, 0.01)] + ([np.full(3, 0.01)] if pose else []))
-    return _LogData(log, channels, pose, ns, Y.shape[0], groups, Y, W, guess, sscale)
-
-
-def _structure_key(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], loss: str, delta: float, substeps: Sequence[int], opts: tuple) -> tuple:
-    wl = tuple((w.position, w.distance, w.drive) for w in params.wheels)
-    logs = tuple((d.channels, d.pose, tuple((ln, len(st)) for ln, st in d.groups)) for d in data)
-    return (params.r, wl, est, loss, delta, logs, tuple(substeps), opts, n_params(params, est))
-
-
-def _build(params: RobotParams, data: Sequence[_LogData], est: tuple[str, ...], loss: str, delta: float, substeps: Sequence[int], opts: dict):
-    """The NLP (decision variables, parameter vector layout) and its IPOPT solver."""
-    n = params.n_wheels
-    ne = len(est)
-    npar = n_params(params, est)
-    q = ca.MX.sym("q", ne)
-    P0 = ca.MX.sym("P0", npar)
-    pscale = ca.MX.sym("pscale", npar)
-    Pl = [P0[i] for i in range(npar)]
-    for j, nm in enumerate(est):
-        i = PARAMS.index(nm)
-        Pl[i] = pscale[i] * q[j]
-    Pv = ca.vertcat(*Pl)
-    xs, ps = [q], [P0, pscale]
-    res = []
-    for d, sub in zip(data, substeps, strict=True):
-        S = sum(len(st) for _, st in d.groups)
-        z = ca.MX.sym("z", d.ns, S)
-        guess = ca.MX.sym("guess", d.ns, S)
-        sc = ca.MX.sym("sscale", d.ns)
-        xs.append(ca.vec(z))
-        ps += [ca.vec(guess), sc]
-        S0 = guess + ca.repmat(sc, 1, S) * z
-        col = 0
-        for ln, starts in d.groups:
-            m = len(starts)
-            seg = segment_function(params, d.pose, d.channels, ln, sub, npar=npar)
-            TAU = ca.MX.sym("TAU", n, max(ln - 1, 1) * m)
-            H = ca.MX.sym("H", 1, max(ln - 1, 1) * m)
-            Y = ca.MX.sym("Y", d.ny, ln * m)
-            Wm = ca.MX.sym("W", d.ny, ln * m)
-            ps += [ca.vec(TAU), ca.vec(H), ca.vec(Y), ca.vec(Wm)]
-            Yhat = seg.map(m)(S0[:, col:col + m], TAU, H, Pv)
-            res.append(ca.vec(Wm * (Y - Yhat)))
-            col += m
-    x = ca.vertcat(*xs)
-    p = ca.vertcat(*ps)
-    e = ca.vertcat(*res)
-    if loss == "l2":
-        f = 0.5 * ca.sumsqr(e)
-        w2 = None
-    else:
-        u = 1.0 + (e / delta) ** 2
-        f = delta**2 * ca.sum1(ca.sqrt(u) - 1.0)
-        w2 = u ** (-1.5)
-    Jm = ca.jacobian(e, x)
-    lam_f = ca.MX.sym("lam_f")
-    lam_g = ca.MX.sym("lam_g", 0)
-
-    def gn_solver(w, name: str, **kw) -> ca.Function:
-        JW = Jm if w is None else Jm * ca.repmat(ca.sqrt(w), 1, x.numel())
-        hess = ca.Function(f"{name}_gn_hessian", [x, p, lam_f, lam_g], [ca.triu(lam_f * (JW.T @ JW))], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        so = solver_options("ipopt", verbose=opts["verbose"], **kw)
-        so["hess_lag"] = hess
-        return ca.nlpsol(name, "ipopt", {"x": x, "p": p, "f": f}, so)
-
-    solver = gn_solver(w2, "identify", tol=opts["tol"], max_iter=opts["max_iter"], time_limit=opts["time_limit"])
-    start = None
-    if w2 is not None:
-        # The Huber loss's curvature rho''(e) = u^-3/2 vanishes far beyond delta (a rigid model
-        # on a contact plant leaves residuals of hundreds of noise stds): from the prior the
-        # Gauss-Newton model is flat, IPOPT's steps grew to 1e43, into parameters whose RK4
-        # prediction overflows ("nlp_f failed: NaN detected", hundreds of line-search cuts).
-        # So first a few iterations with the reweighted-least-squares weight rho'(e) / e = u^-1/2,
-        # which majorises the loss (full, descent steps of sensible size, but only linear
-        # convergence), then the curvature's fast convergence from there; same minimiser.
-        start = gn_solver(u ** (-0.5), "identify_irls", tol=HUBER_START_TOL, max_iter=min(opts["max_iter"], HUBER_START_ITER),
-                          time_limit=0.5 * opts["time_limit"])
-    evaluate = ca.Function("ident_residuals", [x, p], [e, Jm])
-    return (solver, start), evaluate, x.numel(), p.numel()
-
-
-def _pvec(params: RobotParams, data: Sequence[_LogData], P0: np.ndarray, pscale: np.ndarray) -> np.ndarray:
-    parts = [P0, pscale]
-    for d in data:
-        parts += [d.guess.ravel(order="F"), d.sscale]
-        tau = np.asarray(d.log.tau).T
-        h = np.diff(d.log.t)[None, :]
-        for ln, starts in d.groups:
-            T_, H_, Y_, W_ = [], [], [], []
-            for a in starts:
-                if ln > 1:
-                    T_.append(tau[:, a:a + ln - 1])
-                    H_.append(h[:, a:a + ln - 1])
-                else:
-                    T_.append(np.zeros((d.log.n, 1)))
-                    H_.append(np.ones((1, 1)))
-                Y_.append(d.Y[:, a:a + ln])
-                W_.append(d.W[:, a:a + ln])
-            for blk in (T_, H_, Y_, W_):
-                parts.append(np.hstack(blk).ravel(order="F"))
-    return np.concatenate(parts)
-
 
 def _status(stats: dict, max_iter: int, time_limit: float) -> tuple[str, bool, str]:
+    """How IPOPT's solve ended: ``(status, converged, message)``, the message saying what to do."""
     rs = str(stats.get("return_status", "unknown"))
     it = int(stats.get("iter_count", -1))
     if stats.get("success") or rs in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
@@ -275,55 +92,14 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
     """One bounded solve; returns the raw numbers (decision vector, residuals, Jacobian, stats).
     ``stds``: per log, channel -> noise std overriding the declared one (the weights are NLP
     parameters, so a re-weighted solve reuses the built solver)."""
-    data, subs = [], []
-    for i, lg in enumerate(logs):
-        dt = lg.period
-        L = None if segment is None else max(3, int(round(segment / dt)))
-        data.append(_prepare(params, lg, L, None if stds is None else stds[i]))
-        # RK4 steps per interval, from the longest interval a segment integrates over (a gap
-        # is not integrated: the log is split there).
-        h = np.diff(lg.t)
-        h = h[h <= GAP_FACTOR * dt]
-        subs.append(max(1, math.ceil(float(np.max(h, initial=dt)) / max_step - 1e-9)))
-    P0 = param_vector(params, n_params(params, est))
-    pscale = np.array([max(abs(P0[i]), _FLOOR[nm] * 10) for i, nm in enumerate(PARAMS[:P0.size])])
-    key = _structure_key(params, data, est, loss, delta, subs, tuple(sorted(opts.items())))
-    hit = _SOLVERS.get(key)
-    if hit is None:
-        hit = _build(params, data, est, loss, delta, subs, opts)
-        _SOLVERS[key] = hit
-        while len(_SOLVERS) > _MAX_SOLVERS:
-            _SOLVERS.popitem(last=False)
-    else:
-        _SOLVERS.move_to_end(key)
-    (solver, start), evaluate, nx, npar = hit
-    p = _pvec(params, data, P0, pscale)
+    data, subs = problem_data(params, logs, segment, max_step, stds)
+    P0, pscale = parameter_scales(params, est)
+    (solver, start), evaluate, nx, npar = solver_for(params, data, est, loss, delta, subs, opts)
+    p = nlp_parameters(params, data, P0, pscale)
     assert p.size == npar
-    lb = np.full(nx, -np.inf)
-    ub = np.full(nx, np.inf)
-    x0 = np.zeros(nx)
-    for j, nm in enumerate(est):
-        i = PARAMS.index(nm)
-        lo = {"m": 1e-3 * P0[0], "Iz": 1e-3 * P0[1]}.get(nm, 0.0) / pscale[i]
-        lb[j] = lo
-        ub[j] = 1e3 * max(P0[i], _FLOOR[nm] * 10) / pscale[i]
-        x0[j] = max(P0[i] / pscale[i], lo)
+    lb, ub, x0 = bounds(est, P0, pscale, nx)
     t0 = time.perf_counter()
-    it0, sol, stats = 0, None, None
-    with _interruptible():
-        if start is not None:
-            sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
-            st = start.stats()
-            inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
-            if st.get("success") and float(inf_du[-1]) <= opts["tol"]:
-                stats = dict(st)  # the first phase already met the final tolerance
-            else:
-                it0 = int(st.get("iter_count", 0))
-                x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
-        if stats is None:
-            sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
-            stats = dict(solver.stats())
-    stats["iter_count"] = int(stats.get("iter_count", 0)) + it0
+    sol, stats = _ipopt(solver, start, x0, p, lb, ub, opts["tol"])
     wall = time.perf_counter() - t0
     x = np.asarray(sol["x"]).ravel()
     e, Jm = evaluate(x, p)
@@ -337,6 +113,28 @@ def _solve(params: RobotParams, logs: list[Log], est: tuple[str, ...], *, segmen
             "prior parameters (verbose=True or -v shows IPOPT's iterations)")
     return {"x": x, "e": e, "J": Jm, "stats": stats, "wall": wall,
             "data": data, "P0": P0, "pscale": pscale, "p": p, "subs": subs, "lb": lb, "ub": ub}
+
+
+def _ipopt(solver: ca.Function, start: ca.Function | None, x0: np.ndarray, p: np.ndarray, lb: np.ndarray, ub: np.ndarray,
+           tol: float) -> tuple[dict, dict]:
+    """IPOPT from ``x0``, after the Huber loss's reweighted first phase ``start`` when there is
+    one (which may already meet ``tol``): the solution and the stats, iterations of both summed."""
+    it0, sol, stats = 0, None, None
+    with _interruptible():
+        if start is not None:
+            sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
+            st = start.stats()
+            inf_du = st.get("iterations", {}).get("inf_du") or [math.inf]
+            if st.get("success") and float(inf_du[-1]) <= tol:
+                stats = dict(st)  # the first phase already met the final tolerance
+            else:
+                it0 = int(st.get("iter_count", 0))
+                x0 = np.clip(np.asarray(sol["x"]).ravel(), lb, ub)
+        if stats is None:
+            sol = solver(x0=x0, p=p, lbx=lb, ubx=ub)
+            stats = dict(solver.stats())
+    stats["iter_count"] = int(stats.get("iter_count", 0)) + it0
+    return sol, stats
 
 
 #: Signals received during the outermost :func:`_interruptible` (main thread only).
@@ -387,128 +185,6 @@ def _interruptible() -> Iterator[None]:
             signal.signal(sig, old)
     if main and _HIT:
         raise KeyboardInterrupt
-
-
-def _predictions(params: RobotParams, raw: dict, Pest: np.ndarray) -> list[dict]:
-    """Per log: times, measured and predicted channels (missing samples NaN)."""
-    out = []
-    ne = raw["x"].size - sum(d.ns * d.guess.shape[1] for d in raw["data"])
-    off = ne
-    for d, sub in zip(raw["data"], raw["subs"], strict=True):
-        S = d.guess.shape[1]
-        z = raw["x"][off:off + d.ns * S].reshape(d.ns, S, order="F")
-        off += d.ns * S
-        S0 = d.guess + d.sscale[:, None] * z
-        Yhat = np.full_like(d.Y, np.nan)
-        col = 0
-        tau = np.asarray(d.log.tau).T
-        h = np.diff(d.log.t)[None, :]
-        for ln, starts in d.groups:
-            seg = segment_function(params, d.pose, d.channels, ln, sub, npar=len(Pest))
-            for a in starts:
-                T_ = tau[:, a:a + ln - 1] if ln > 1 else np.zeros((d.log.n, 1))
-                H_ = h[:, a:a + ln - 1] if ln > 1 else np.ones((1, 1))
-                Yhat[:, a:a + ln] = np.asarray(seg(S0[:, col], T_, H_, Pest))
-                col += 1
-        Ymeas = np.where(d.W > 0, d.Y, np.nan)
-        out.append({"log": d.log, "channels": d.channels, "t": np.asarray(d.log.t), "y": Ymeas, "yhat": Yhat, "starts": [a for _, st in d.groups for a in st]})
-    return out
-
-
-def _estimates(raw: dict, idx: Sequence[int]) -> np.ndarray:
-    """The full parameter vector of a solve: the prior's, with the estimated entries replaced.
-
-    IPOPT may end a hair outside its bounds (its bound_relax_factor, 1e-8): the estimates are
-    clipped, so that one at a bound (e.g. J = 0) is a valid RobotParams value (J = -3e-11 is not).
-    """
-    ne = len(idx)
-    q = np.clip(raw["x"][:ne], raw["lb"][:ne], raw["ub"][:ne])
-    Pest = raw["P0"].copy()
-    Pest[list(idx)] = raw["pscale"][list(idx)] * q
-    return Pest
-
-
-def _channel_stds(preds: Sequence[dict], logs: Sequence[Log]) -> list[dict]:
-    """Per log, channel -> the residuals' RMS per column (channel units), never below the
-    declared noise: the maximum-likelihood noise levels of a fit whose misfit is model error."""
-    out = []
-    for pr, lg in zip(preds, logs, strict=True):
-        res = pr["y"] - pr["yhat"]
-        row, mine = 0, {}
-        for ch in pr["channels"]:
-            decl = lg.std(ch)
-            r = res[row:row + decl.size]
-            row += decl.size
-            ok = np.isfinite(r)
-            rms = np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
-            mine[ch] = np.maximum(decl, rms)
-        out.append(mine)
-    return out
-
-
-def _labels(log: Log, channels: Sequence[str]) -> list[str]:
-    n = log.n
-    lab = []
-    for ch in channels:
-        if ch == "wheel_angles":
-            lab += [f"theta{i + 1}" for i in range(n)]
-        elif ch == "wheel_speeds":
-            lab += [f"omega{i + 1}" for i in range(n)]
-        elif ch == "gyro":
-            lab += ["gyro"]
-        else:
-            lab += ["X", "Y", "phi"]
-    return lab
-
-
-def _nrmse(pred: dict) -> dict:
-    """Fit per channel and overall: ``100 * ||y - yhat|| / ||y - mean(y)||`` (NRMSE, %)."""
-    y, yh = pred["y"], pred["yhat"]
-    out: dict[str, float] = {}
-    labels = _labels(pred["log"], pred["channels"])
-    vals = []
-    for i, lab in enumerate(labels):
-        ok = np.isfinite(y[i]) & np.isfinite(yh[i])
-        if ok.sum() < 2:
-            continue
-        den = float(np.linalg.norm(y[i, ok] - y[i, ok].mean()))
-        v = 100.0 * float(np.linalg.norm(y[i, ok] - yh[i, ok])) / den if den > 0 else math.nan
-        out[lab] = v
-        vals.append(v)
-    finite = [v for v in vals if math.isfinite(v)]
-    return {"log": pred["log"].name, "NRMSE %": float(np.mean(finite)) if finite else math.nan, "channels": out}
-
-
-def _identified_name(logs: Sequence[Log], prior: RobotParams) -> str:
-    """``identified from <logs> (prior: <name>)``: short (the first two log names, then how many
-    more; the prior's name up to its first parenthesis)."""
-    names = [lg.name for lg in logs]
-    shown = ", ".join(names[:2]) + (f" and {len(names) - 2} more" if len(names) > 2 else "")
-    base = prior.name.split(" (")[0].strip() or prior.name
-    return f"identified from {shown} (prior: {base})"
-
-
-def _suggest(name: str, logs: list[Log], params: RobotParams, raw: dict, Pest: np.ndarray) -> str:
-    wmax = vmax = 0.0
-    Bt = params.A.T / params.r
-    for lg in logs:
-        thd = np.gradient(np.asarray(lg.wheel_angles), lg.t, axis=0)
-        nu = np.linalg.lstsq(Bt, thd.T, rcond=None)[0]
-        wmax = max(wmax, float(np.max(np.abs(nu[2]))))
-        vmax = max(vmax, float(np.max(np.hypot(nu[0], nu[1]))))
-    if name == "Iz" and wmax < 0.05:
-        return "add rotation (yaw motion): the logs barely turn the robot"
-    if name in ("m", "J", "Iz") and wmax < 0.05:
-        return "add rotation while translating: translation alone only sees m + (J / r^2) times the layout's A A^T"
-    if name in ("m", "J", "Iz") and vmax < 0.02:
-        return "add translation while rotating"
-    if name in ("m", "J", "Iz"):
-        return "add motion that rotates and translates at once (the centripetal term m omega v separates m from J), or longer logs"
-    if name == "friction":
-        return "add longer motion at several steady wheel speeds"
-    if name == "yaw_damping":
-        return "add sustained rotation at several yaw rates (the damping torque is d omega)"
-    return "add slow motion with wheel-speed reversals"
 
 
 def identify(
@@ -619,9 +295,80 @@ def identify(
     predicted from its own fitted initial state, as a multiple-shooting segment is (with either
     method), and no RK4 step spans the gap. ``Identification.gaps`` lists them.
     """
+    s = _Setup.check(robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, max_iter, time_limit, tol, max_step,
+                     max_relative_std, verbose)
+    s.announce()
+    with _interruptible():
+        return _identify(s)
+
+
+@dataclass
+class _Setup:
+    """The checked arguments of :func:`identify` and what follows from them."""
+
+    prior: RobotParams
+    logs: list[Log]
+    vlogs: list[Log]
+    est: tuple[str, ...]  # with "coulomb" last when coulomb=True
+    method: str
+    seg: float | None  # None for the simulation-error method
+    loss: str
+    huber: float
+    noise: str
+    coulomb: bool
+    max_step: float
+    max_relative_std: float
+    opts: dict  # tol, max_iter, time_limit, verbose
+    planned: tuple[int, int]  # estimation solves at most, validation solves
+    gaps: list[dict]
+
+    @classmethod
+    def check(cls, robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, max_iter, time_limit, tol, max_step,
+              max_relative_std, verbose) -> _Setup:
+        """Check :func:`identify`'s arguments, in the order of its messages (the logs last)."""
+        prior = _prior(robot)
+        est = _estimated(estimate)
+        coulomb = V.flag("coulomb", coulomb)
+        if coulomb:
+            est = est + ("coulomb",)
+        method = V.choice("method", method, ("multiple-shooting", "simulation-error"))
+        noise = V.choice("noise", noise, ("declared", "estimate"))
+        loss = V.choice("loss", loss, ("l2", "huber"))
+        huber = V.positive("huber", huber, unit="noise standard deviations")
+        segment = V.positive("segment", segment, unit="s")
+        max_iter = V.integer("max_iter", max_iter, minimum=0, maximum=100000)
+        time_limit = V.positive("time_limit", time_limit, unit="s")
+        tol = V.positive("tol", tol)
+        max_step = V.positive("max_step", max_step, unit="s")
+        max_relative_std = V.positive("max_relative_std", max_relative_std)
+        verbose = V.flag("verbose", verbose)
+        logs, vlogs = _checked_logs(prior, logs, validate, segment, method)
+        seg = segment if method == "multiple-shooting" else None
+        opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
+        planned = (1 + (NOISE_ITER if noise == "estimate" else 0), 2 if vlogs else 0)  # estimation, validation solves
+        gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
+                for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
+        return cls(prior, logs, vlogs, est, method, seg, loss, huber, noise, coulomb, max_step, max_relative_std, opts, planned, gaps)
+
+    def announce(self) -> None:
+        """Say on the progress logger where the logs are split, and what is solved first."""
+        for g in self.gaps:
+            _progress.info("identify: log %r has a %.3g s gap in its time stamps after t = %.6g s (row %d): split there",
+                           g["log"], g["gap [s]"], g["t [s]"], g["row"])
+        _progress.info("identify %s from %d log(s), %d samples (%s%s): building and solving at the declared noise", ",".join(self.est),
+                       len(self.logs), sum(lg.rows for lg in self.logs), self.method, "" if self.seg is None else f", {self.seg:g} s segments")
+
+
+def _prior(robot: Any) -> RobotParams:
+    """The prior model's parameters (of an OmniRobot or a RobotParams)."""
     prior = robot.params if isinstance(robot, OmniRobot) else robot
     if not isinstance(prior, RobotParams):
         raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot or RobotParams (the prior model)")
+    return prior
+
+
+def _estimated(estimate: Any) -> tuple[str, ...]:
+    """The names to estimate: distinct, at least one, each in :data:`ESTIMABLE`."""
     if isinstance(estimate, str) or not isinstance(estimate, Sequence):
         raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {list(ESTIMABLE)}")
     est = tuple(estimate)
@@ -632,20 +379,11 @@ def identify(
     if not est or len(set(est)) != len(est):
         twice = [e for e in est if est.count(e) > 1]
         raise ConfigError.field("estimate", V.shown(list(estimate)), "distinct names, at least one" + (f" ({twice[0]!r} given twice)" if twice else ""))
-    coulomb = V.flag("coulomb", coulomb)
-    if coulomb:
-        est = est + ("coulomb",)
-    method = V.choice("method", method, ("multiple-shooting", "simulation-error"))
-    noise = V.choice("noise", noise, ("declared", "estimate"))
-    loss = V.choice("loss", loss, ("l2", "huber"))
-    huber = V.positive("huber", huber, unit="noise standard deviations")
-    segment = V.positive("segment", segment, unit="s")
-    max_iter = V.integer("max_iter", max_iter, minimum=0, maximum=100000)
-    time_limit = V.positive("time_limit", time_limit, unit="s")
-    tol = V.positive("tol", tol)
-    max_step = V.positive("max_step", max_step, unit="s")
-    max_relative_std = V.positive("max_relative_std", max_relative_std)
-    verbose = V.flag("verbose", verbose)
+    return est
+
+
+def _checked_logs(prior: RobotParams, logs: Any, validate: Any, segment: float, method: str) -> tuple[list[Log], list[Log]]:
+    """The estimation and validation logs as lists, each checked against the prior (:func:`_check_log`)."""
     logs = _as_logs(logs)
     vlogs = [] if validate is None else _as_logs(validate, "validate")
     for nm, group in (("logs", logs), ("validate", vlogs)):
@@ -653,63 +391,63 @@ def identify(
             _check_log(lg, prior, f"{nm}[{i}]")
             if segment is not None and method == "multiple-shooting" and lg.duration < 2 * lg.period:
                 raise ConfigError.field(f"{nm}[{i}] duration", lg.duration, "at least 2 sample periods")
-    seg = segment if method == "multiple-shooting" else None
-    opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
-    planned = (1 + (NOISE_ITER if noise == "estimate" else 0), 2 if vlogs else 0)  # estimation, validation solves
-    gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
-            for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
-    for g in gaps:
-        _progress.info("identify: log %r has a %.3g s gap in its time stamps after t = %.6g s (row %d): split there",
-                       g["log"], g["gap [s]"], g["t [s]"], g["row"])
-    _progress.info("identify %s from %d log(s), %d samples (%s%s): building and solving at the declared noise", ",".join(est),
-                   len(logs), sum(lg.rows for lg in logs), method, "" if seg is None else f", {seg:g} s segments")
-    with _interruptible():
-        return _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, planned, gaps, method, coulomb, max_relative_std)
+    return logs, vlogs
 
 
-def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, planned, gaps, method, coulomb, max_relative_std):
+def _as_logs(logs: Any, name: str = "logs") -> list[Log]:
+    """One Log or a sequence of them, as a non-empty list."""
+    if isinstance(logs, Log):
+        return [logs]
+    if isinstance(logs, (str, bytes)) or not isinstance(logs, Sequence) or not logs:
+        raise ConfigError.field(name, V.shown(logs), "a Log or a non-empty list of Log")
+    for i, lg in enumerate(logs):
+        if not isinstance(lg, Log):
+            raise ConfigError.field(f"{name}[{i}]", type(lg).__name__, "a Log (Log.from_csv, record)")
+    return list(logs)
+
+
+@dataclass
+class _Solves:
+    """The estimation solves so far: the last finished one and the totals."""
+
+    raw: dict  # the last finished solve (:func:`_solve`)
+    levels: list | None = None  # the estimated noise levels that weighted it (None: the declared)
+    solves: int = 1
+    iters: int = 0
+    wall: float = 0.0
+
+    def add(self, raw: dict, levels: list | None) -> None:
+        """Take a finished solve as the last one, and count it."""
+        self.raw, self.levels = raw, levels  # only a finished solve replaces the last one
+        self.wall, self.solves = self.wall + raw["wall"], self.solves + 1
+        self.iters += int(raw["stats"].get("iter_count", 0))
+
+
+def _identify(s: _Setup) -> Identification:
     """The solves of :func:`identify` (its arguments checked) and the result."""
-    idx = [PARAMS.index(nm) for nm in est]
-    max_iter, time_limit = opts["max_iter"], opts["time_limit"]
+    max_iter, time_limit = s.opts["max_iter"], s.opts["time_limit"]
     try:
-        raw = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts)
-        wall, levels, solves = raw["wall"], None, 1
-        iters = int(raw["stats"].get("iter_count", 0))
-        _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], iters, raw["wall"])
+        raw = _solve(s.prior, s.logs, s.est, segment=s.seg, loss=s.loss, delta=s.huber, max_step=s.max_step, opts=s.opts)
+        run = _Solves(raw, wall=raw["wall"], iters=int(raw["stats"].get("iter_count", 0)))
+        _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], run.iters, raw["wall"])
         interrupted = None
         try:
             with _interruptible():
-                if noise == "estimate":
-                    # Iteratively re-weighted: each channel weighted by its own residual level (the
-                    # maximum-likelihood estimate with unknown per-channel noise), until the levels settle.
-                    for _ in range(NOISE_ITER):
-                        if not _status(raw["stats"], max_iter, time_limit)[1]:
-                            break
-                        new = _channel_stds(_predictions(prior, raw, _estimates(raw, idx)), logs)
-                        if levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
-                                                      for a, b in zip(new, levels, strict=True) for ch in a):
-                            break
-                        worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(new, logs, strict=True) for ch in a)
-                        _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
-                        nxt = _solve(prior, logs, est, segment=seg, loss=loss, delta=huber, max_step=max_step, opts=opts, stds=new)
-                        raw, levels = nxt, new  # only a finished solve replaces the last one
-                        wall, solves = wall + raw["wall"], solves + 1
-                        iters += int(raw["stats"].get("iter_count", 0))
-                        _progress.info("identify: solve %d %s, %d iterations, %.1f s", solves, _status(raw["stats"], max_iter, time_limit)[0],
-                                       int(raw["stats"].get("iter_count", 0)), raw["wall"])
+                if s.noise == "estimate":
+                    _reweight(s, run)
         except KeyboardInterrupt:
-            if not _status(raw["stats"], max_iter, time_limit)[1]:
+            if not _status(run.raw["stats"], max_iter, time_limit)[1]:
                 raise
-            interrupted = _interrupted_text(solves, planned, "no further re-weighting by the estimated noise" + (", no validation" if vlogs else ""))
-        result = _result(prior, logs, est, raw, levels, noise, solves, iters, wall, max_iter, time_limit, max_relative_std,
-                         method, loss, coulomb, seg, interrupted, gaps)
-        if vlogs and interrupted is None:
+            interrupted = _interrupted_text(run.solves, s.planned, "no further re-weighting by the estimated noise"
+                                            + (", no validation" if s.vlogs else ""))
+        result = _result(s, run, interrupted)
+        if s.vlogs and interrupted is None:
             try:
                 with _interruptible():
-                    _validate(result, prior, raw, idx, vlogs, seg, huber, max_step, opts)
+                    _validate(s, result, run.raw)
             except KeyboardInterrupt:
-                done = solves + ("validation" in result.fit and bool(result.fit["validation"])) + ("validation, prior" in result.fit)
-                result.interrupted = _interrupted_text(done, planned, "the validation logs not predicted"
+                done = run.solves + ("validation" in result.fit and bool(result.fit["validation"])) + ("validation, prior" in result.fit)
+                result.interrupted = _interrupted_text(done, s.planned, "the validation logs not predicted"
                                                        + (" with the prior" if result.fit["validation"] else ""))
     except np.linalg.LinAlgError as exc:
         raise SolverFailed(f"identify: linear algebra on the fit failed ({_one_line(exc)}): the logs or the prior are far off in their "
@@ -720,22 +458,41 @@ def _identify(prior, logs, vlogs, est, seg, loss, huber, max_step, opts, noise, 
     return result
 
 
-def _validate(result: Identification, prior: RobotParams, raw: dict, idx: list[int], vlogs: list[Log], seg: float | None,
-              huber: float, max_step: float, opts: dict) -> None:
+def _reweight(s: _Setup, run: _Solves) -> None:
+    """``noise="estimate"``: solve again, each channel weighted by its own residual level (the
+    maximum-likelihood estimate with unknown per-channel noise), until the levels settle."""
+    max_iter, time_limit = s.opts["max_iter"], s.opts["time_limit"]
+    idx = [PARAMS.index(nm) for nm in s.est]
+    for _ in range(NOISE_ITER):
+        if not _status(run.raw["stats"], max_iter, time_limit)[1]:
+            break
+        new = channel_stds(predictions(s.prior, run.raw, estimates(run.raw, idx)), s.logs)
+        if run.levels is not None and all(np.allclose(a[ch], b[ch], rtol=NOISE_RTOL, atol=0.0)
+                                          for a, b in zip(new, run.levels, strict=True) for ch in a):
+            break
+        worst = max(float(np.max(a[ch] / lg.std(ch))) for a, lg in zip(new, s.logs, strict=True) for ch in a)
+        _progress.info("identify: re-weighting by the estimated noise (up to %.3gx the declared)", worst)
+        nxt = _solve(s.prior, s.logs, s.est, segment=s.seg, loss=s.loss, delta=s.huber, max_step=s.max_step, opts=s.opts, stds=new)
+        run.add(nxt, new)
+        _progress.info("identify: solve %d %s, %d iterations, %.1f s", run.solves, _status(nxt["stats"], max_iter, time_limit)[0],
+                       int(nxt["stats"].get("iter_count", 0)), nxt["wall"])
+
+
+def _validate(s: _Setup, result: Identification, raw: dict) -> None:
     """Predict the validation logs with the identified and with the prior parameters (two
     solves, each with its own free initial states): ``result.fit``, ``result.predictions``."""
-    _progress.info("identify: predicting %d validation log(s)", len(vlogs))
-    Pest = _estimates(raw, idx)
-    est_fixed = prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
-    vraw = _solve(est_fixed, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
-    vp = _predictions(est_fixed, vraw, vraw["P0"])
+    _progress.info("identify: predicting %d validation log(s)", len(s.vlogs))
+    Pest = estimates(raw, [PARAMS.index(nm) for nm in s.est])
+    est_fixed = s.prior.replace(**{nm: float(Pest[i]) for i, nm in enumerate(PARAMS[:Pest.size])})
+    vraw = _solve(est_fixed, s.vlogs, (), segment=s.seg, loss="l2", delta=s.huber, max_step=s.max_step, opts=s.opts)
+    vp = predictions(est_fixed, vraw, vraw["P0"])
     for pr in vp:
         pr["use"] = "validation"
-    result.fit["validation"] = [_nrmse(pr) for pr in vp]
+    result.fit["validation"] = [nrmse(pr) for pr in vp]
     result.predictions += vp
     # The same validation with the prior's parameters: what the identification changed.
-    praw = _solve(prior, vlogs, (), segment=seg, loss="l2", delta=huber, max_step=max_step, opts=opts)
-    result.fit["validation, prior"] = [_nrmse(pr) for pr in _predictions(prior, praw, praw["P0"])]
+    praw = _solve(s.prior, s.vlogs, (), segment=s.seg, loss="l2", delta=s.huber, max_step=s.max_step, opts=s.opts)
+    result.fit["validation, prior"] = [nrmse(pr) for pr in predictions(s.prior, praw, praw["P0"])]
 
 
 def _interrupted_text(done: int, planned: tuple[int, int], missing: str) -> str:
@@ -747,6 +504,7 @@ def _interrupted_text(done: int, planned: tuple[int, int], missing: str) -> str:
 
 
 def _one_line(exc: BaseException) -> str:
+    """An exception's text on one line."""
     return " ".join(str(exc).split())
 
 
@@ -816,118 +574,65 @@ def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
                 "columns={'t': [name, 'ms']} or {'gyro': [name, 'deg/s']}), or the wheel layout is not the robot's")
 
 
-def _result(prior: RobotParams, logs: list[Log], est: tuple[str, ...], raw: dict, levels: list | None, noise: str, solves: int,
-            iters: int, wall: float, max_iter: int, time_limit: float, max_relative_std: float, method: str, loss: str,
-            coulomb: bool, seg: float | None, interrupted: str | None, gaps: list[dict]) -> Identification:
-    """The Identification of a finished estimation solve ``raw`` (statistics, refusals, fit on
-    the estimation logs; no validation)."""
-    ne = len(est)
+def _result(s: _Setup, run: _Solves, interrupted: str | None) -> Identification:
+    """The Identification of a finished estimation solve ``run.raw`` (statistics, refusals, fit
+    on the estimation logs; no validation)."""
+    raw, est = run.raw, s.est
     idx = [PARAMS.index(nm) for nm in est]
-    status, converged, message = _status(raw["stats"], max_iter, time_limit)
-    if noise == "estimate" and levels is None:
-        noise = "declared"
-        message += (" (noise levels not estimated: the declared levels weighted it)" if interrupted is not None else
-                    " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)")
-    elif solves > 1:
-        message += f" (the last of {solves} solves: 1 at the declared noise, {solves - 1} re-weighted by the estimated noise)"
-    if gaps:
-        message += (f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the time stamps, the longest "
-                    f"{max(g['gap [s]'] for g in gaps):.3g} s: each log split there, each part predicted from its own fitted state)")
-    Pest = _estimates(raw, idx)
+    status, converged, message = _status(raw["stats"], s.opts["max_iter"], s.opts["time_limit"])
+    noise, message = _noise_and_message(s, run, message, interrupted)
+    Pest = estimates(raw, idx)
     theta = Pest[idx]
     # An estimate on its physical lower bound (e.g. J = 0, friction = 0): the data push it
     # beyond, and its symmetric interval is not a statement about it.
     at_bound = [nm for j, nm in enumerate(est) if raw["x"][j] <= raw["lb"][j] + 1e-4 * max(1.0, abs(raw["lb"][j]))]
-    e, Jm = raw["e"], raw["J"]
-    nres = int(sum(np.count_nonzero(d.W) for d in raw["data"]))
-    dof = max(nres - raw["x"].size, 1)
-    s2 = float(e @ e) / dof
-    F = Jm.T @ Jm
-    Fpp, Fps, Fss = F[:ne, :ne], F[:ne, ne:], F[ne:, ne:]
-    if Fss.size:
-        Feff = Fpp - Fps @ np.linalg.lstsq(Fss, Fps.T, rcond=None)[0]
-    else:
-        Feff = Fpp
-    Feff = 0.5 * (Feff + Feff.T)
-    ps = raw["pscale"][idx]
-    # Relative units on the prior's scale (not the estimate's: an estimate at a bound, e.g. J = 0
-    # along an undetermined direction, must not shrink its own axis).
-    D = ps.copy()
-    Frel = (D / ps)[:, None] * Feff * (D / ps)[None, :]
-    lam, Vec = np.linalg.eigh(Frel)
-    lam = np.maximum(lam, 0.0)
-    lmax = float(lam.max()) if lam.size else 0.0
-    rel_std = np.where(lam > 0, 1.0 / np.sqrt(np.where(lam > 0, lam, 1.0)), np.inf)
-    # Judged at the std the intervals use (a model-error misfit widens it), never below the noise.
-    inflate = max(1.0, math.sqrt(s2))
-    good = (rel_std * inflate <= max_relative_std) & (lam > 1e-12 * max(lmax, 1e-300))
-    poor_weight = (Vec[:, ~good] ** 2).sum(axis=1)
-    ident = {nm: bool(poor_weight[j] < 0.05) for j, nm in enumerate(est)}
-    # Covariance in relative units on the determined subspace, then absolute.
-    inv_l = np.where(good, 1.0 / np.where(lam > 0, lam, 1.0), 0.0)
-    cov_rel = (Vec * inv_l) @ Vec.T * s2
-    cov = D[:, None] * cov_rel * D[None, :]
-    refused_ix = [j for j, nm in enumerate(est) if not ident[nm]]
-    for j in refused_ix:
-        cov[j, :] = np.nan
-        cov[:, j] = np.nan
-    sd = np.sqrt(np.abs(np.diag(cov)))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(sd, sd)
-    values, stds, intervals, refused = {}, {}, {}, {}
-    for j, nm in enumerate(est):
-        if ident[nm]:
-            values[nm] = float(theta[j])
-            stds[nm] = float(sd[j])
-            intervals[nm] = (float(theta[j] - Z95 * sd[j]), float(theta[j] + Z95 * sd[j]))
-        else:
-            values[nm] = stds[nm] = intervals[nm] = None
-            worst = max((float(rel_std[k]) * inflate for k in np.flatnonzero(~good) if Vec[j, k] ** 2 >= 0.05 / ne), default=math.inf)
-            refused[nm] = {"reason": f"the data do not determine it (relative std {worst:.3g} along a direction it lies in; at most {max_relative_std:g} needed)",
-                           "suggestion": _suggest(nm, logs, prior, raw, Pest)}
-    combos = []
-    for k in np.flatnonzero(good):
-        v = Vec[:, k]
-        if sum(v[j] ** 2 for j in refused_ix) < 0.05:
-            continue
-        coef = v / D
-        lead = max(refused_ix, key=lambda j: abs(v[j]))
-        alpha = 1.0 / coef[lead]
-        coef = coef * alpha
-        keep = [j for j in range(ne) if abs(v[j]) > 0.05]
-        text = " + ".join(f"{coef[j]:.6g} {est[j]}" if j != lead else est[j] for j in sorted(keep, key=lambda j: j != lead)).replace("+ -", "- ")
-        combos.append({"text": text, "coefficients": {est[j]: float(coef[j]) for j in keep},
-                       "value": float(sum(coef[j] * theta[j] for j in keep)), "std": float(abs(alpha) * math.sqrt(s2 / lam[k]))})
-    for nm in refused:
-        mine = [c["text"] for c in combos if nm in c["coefficients"]]
-        if mine:
-            refused[nm]["reason"] = "the data determine only the combination " + "; ".join(mine) + ", not its terms"
+    d = directions(raw, idx, s.max_relative_std)
+    ident, cov, sd, corr = determined(d, est)
+    values, stds, intervals, refused = parameter_table(d, est, theta, ident, sd, s.max_relative_std, s.logs, s.prior)
+    combos = combinations(d, est, theta, ident)
+    explain_refusals(refused, combos)
     changes = {nm: values[nm] for nm in est if values[nm] is not None}
-    ident_params = prior.replace(**changes, name=_identified_name(logs, prior)) if changes else prior
-    eig = [{"value": float(lam[k]), "relative std": float(rel_std[k]), "vector": Vec[:, k].tolist(), "determined": bool(good[k])} for k in range(ne)]
-    preds = _predictions(prior, raw, Pest)
+    ident_params = s.prior.replace(**changes, name=_identified_name(s.logs, s.prior)) if changes else s.prior
+    eig = [{"value": float(d.lam[k]), "relative std": float(d.rel_std[k]), "vector": d.vec[:, k].tolist(), "determined": bool(d.good[k])}
+           for k in range(len(est))]
+    preds = predictions(s.prior, raw, Pest)
     for pr in preds:
         pr["use"] = "estimation"
-    fit = {"estimation": [_nrmse(pr) for pr in preds], "validation": []}
+    fit = {"estimation": [nrmse(pr) for pr in preds], "validation": []}
+    levels, logs = run.levels, s.logs
     return Identification(
         params=ident_params, estimate=est, values=values, std=stds, intervals=intervals, covariance=cov, correlation=corr,
-        identifiable=ident, refused=refused, combinations=combos, fim=Frel, eigen=eig, fit=fit, status=status, converged=converged,
-        message=message, iterations=iters, solve_time=wall, residual_std=math.sqrt(s2), solves=solves,
-        method=method, loss=loss, coulomb=float(Pest[4]) if coulomb else None, prior=prior, predictions=preds,
-        scales={nm: float(ps[j]) for j, nm in enumerate(est)}, max_relative_std=max_relative_std, segment=seg,
+        identifiable=ident, refused=refused, combinations=combos, fim=d.fim, eigen=eig, fit=fit, status=status, converged=converged,
+        message=message, iterations=run.iters, solve_time=run.wall, residual_std=math.sqrt(d.s2), solves=run.solves,
+        method=s.method, loss=s.loss, coulomb=float(Pest[4]) if s.coulomb else None, prior=s.prior, predictions=preds,
+        scales={nm: float(d.scale[j]) for j, nm in enumerate(est)}, max_relative_std=s.max_relative_std, segment=s.seg,
         noise=noise, noise_std=[{ch: (lg.std(ch) if levels is None else levels[i][ch]).tolist() for ch in lg.channels} for i, lg in enumerate(logs)],
         noise_declared=[{ch: lg.std(ch).tolist() for ch in lg.channels} for lg in logs], at_bound=at_bound,
-        interrupted=interrupted, gaps=gaps,
+        interrupted=interrupted, gaps=s.gaps,
     )
 
 
-def _as_logs(logs: Any, name: str = "logs") -> list[Log]:
-    """One Log or a sequence of them, as a non-empty list."""
-    if isinstance(logs, Log):
-        return [logs]
-    if isinstance(logs, (str, bytes)) or not isinstance(logs, Sequence) or not logs:
-        raise ConfigError.field(name, V.shown(logs), "a Log or a non-empty list of Log")
-    for i, lg in enumerate(logs):
-        if not isinstance(lg, Log):
-            raise ConfigError.field(f"{name}[{i}]", type(lg).__name__, "a Log (Log.from_csv, record)")
-    return list(logs)
+def _noise_and_message(s: _Setup, run: _Solves, message: str, interrupted: str | None) -> tuple[str, str]:
+    """The noise levels that weighted the last solve (``"declared"`` when ``"estimate"`` got no
+    further than the first solve), and the result's message saying so and naming the gaps."""
+    noise = s.noise
+    if noise == "estimate" and run.levels is None:
+        noise = "declared"
+        message += (" (noise levels not estimated: the declared levels weighted it)" if interrupted is not None else
+                    " (noise levels not estimated: the first solve did not converge, so the declared levels weighted it)")
+    elif run.solves > 1:
+        message += f" (the last of {run.solves} solves: 1 at the declared noise, {run.solves - 1} re-weighted by the estimated noise)"
+    gaps = s.gaps
+    if gaps:
+        message += (f" ({len(gaps)} gap{'s' if len(gaps) > 1 else ''} in the time stamps, the longest "
+                    f"{max(g['gap [s]'] for g in gaps):.3g} s: each log split there, each part predicted from its own fitted state)")
+    return noise, message
+
+
+def _identified_name(logs: Sequence[Log], prior: RobotParams) -> str:
+    """``identified from <logs> (prior: <name>)``: short (the first two log names, then how many
+    more; the prior's name up to its first parenthesis)."""
+    names = [lg.name for lg in logs]
+    shown = ", ".join(names[:2]) + (f" and {len(names) - 2} more" if len(names) > 2 else "")
+    base = prior.name.split(" (")[0].strip() or prior.name
+    return f"identified from {shown} (prior: {base})"
