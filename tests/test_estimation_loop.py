@@ -195,12 +195,12 @@ def test_encoder_model_contact_builds_the_estimator_the_robustness_runs_use(kind
     defaults; with the true state or odometry it is a one-line refusal naming the flag."""
     import argparse
 
-    from omnictrl import cli
+    from omnictrl.cli import closed_loop as cli_closed_loop
     from omnictrl.estimation import CONTACT_ENCODERS
 
     def built(model, estimator=kind):
         args = argparse.Namespace(estimator=estimator, sensors=None, noise=0.0, mhe_horizon=20, seed=0, encoder_model=model)
-        make = cli._estimation(args, robot, [0.05])
+        make = cli_closed_loop._estimation(args, robot, [0.05])
         return None if make is None else make(0.05)
 
     contact, rigid = built("contact"), built("rigid")

@@ -238,7 +238,7 @@ def test_cli_export_bad_input_is_one_line_and_exit_2(argv, field, tmp_path, caps
 
 
 def test_demo_export_section(tmp_path, capsys):
-    from omnictrl.cli import _demo_export
+    from omnictrl.cli.demo import _demo_export
 
     assert _demo_export(tmp_path / "export") == 0
     out = capsys.readouterr().out

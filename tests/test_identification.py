@@ -409,7 +409,7 @@ def test_cli_excite_plays_on_a_plant_and_identify_takes_segment(tmp_path, capsys
 def test_demo_identification_section_skips_without_mujoco(tmp_path, capsys, monkeypatch):
     import sys
 
-    from omnictrl.cli import _demo_identification
+    from omnictrl.cli.demo import _demo_identification
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco -> ImportError
     assert _demo_identification(tmp_path / "identify") == 0

@@ -16,7 +16,8 @@ from pathlib import Path
 import pytest
 
 from omnictrl import fileio
-from omnictrl.cli import _VERB_FILES, main
+from omnictrl.cli import main
+from omnictrl.cli._common import VERB_FILES
 
 ENV = os.environ | {"MPLBACKEND": "Agg", "PYTHONUNBUFFERED": "1"}
 
@@ -69,7 +70,7 @@ def test_kill_9_during_a_verb_leaves_the_earlier_run_or_the_new_one(verb, argv, 
     assert main([*argv, "--out", str(out)]) == 0
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
     names = {p.name for p in out.iterdir()}
-    assert names <= set(_VERB_FILES[verb]) | {"notes.txt"} and probe in names and fileio.TEMP_MARKER not in names
+    assert names <= set(VERB_FILES[verb]) | {"notes.txt"} and probe in names and fileio.TEMP_MARKER not in names
     assert (out / "notes.txt").read_text() == "mine"
 
 

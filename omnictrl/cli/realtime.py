@@ -1,4 +1,5 @@
-"""The ``serve-plant`` and ``run`` verbs of the command line (registered in :mod:`omnictrl.cli`).
+"""``omnictrl serve-plant`` and ``omnictrl run``: a plant in real time behind a UDP socket, and a
+controller driving it at a fixed rate.
 
 Two terminals::
 
@@ -19,6 +20,18 @@ import numpy as np
 
 from .. import validation as V
 from ..errors import ConfigError
+from ._common import (
+    PHASE_MARGIN,
+    POSITIVE,
+    SEED,
+    Progress,
+    add_reference_args,
+    add_robot_args,
+    checked,
+    pi_gains,
+    reference_from_args,
+    robot_from_args,
+)
 
 #: Highest loop or plant rate accepted on the command line (Hz).
 MAX_RATE = 10_000.0
@@ -59,8 +72,6 @@ _port = _bounded(int, lambda v: 0 <= v <= 65535, "a UDP port in 0..65535 (0: a f
 
 def add_serve_plant_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl serve-plant``: a plant in real time behind a UDP socket."""
-    from ..cli import _POS, _SEED, _add_robot_args
-
     p = sub.add_parser("serve-plant", help="run a plant in real time behind a UDP socket, for `omnictrl run` or a robot bridge")
     p.add_argument("--port", type=_port, required=True, help="UDP port to listen on (0: a free one, printed)")
     p.add_argument("--host", default="127.0.0.1", help="address to listen on: a loopback address unless --allow-remote")
@@ -69,12 +80,12 @@ def add_serve_plant_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rate", type=_rate, default=500.0, help="plant steps and measurements per second (Hz)")
     p.add_argument("--loss", type=_loss, default=0.0, help="simulated packet loss probability, each direction")
     p.add_argument("--delay", type=parse_delay, default=0.0, help="simulated one-way delay, each direction, e.g. 2ms (0 to 1 s)")
-    p.add_argument("--seed", type=_SEED, default=0, help="seed of the simulated loss and the sensor noise")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the simulated loss and the sensor noise")
     p.add_argument("--sensors", default=None, metavar="SPEC", help="sensor readings sent with the measurements, e.g. 'encoders,gyro,pose@10Hz+50ms'")
-    p.add_argument("--command-timeout", type=_POS, default=0.2, help="torques go to zero when no command has arrived for this long (s)")
-    p.add_argument("--duration", type=_POS, default=None, help="stop after this long (s); default: until Ctrl-C")
+    p.add_argument("--command-timeout", type=POSITIVE, default=0.2, help="torques go to zero when no command has arrived for this long (s)")
+    p.add_argument("--duration", type=POSITIVE, default=None, help="stop after this long (s); default: until Ctrl-C")
     p.add_argument("--once", action="store_true", help="stop when the first client says bye or goes silent")
-    _add_robot_args(p)
+    add_robot_args(p)
     # "--delay -2ms" reaches parse_delay (a one-line "must be ... from 0 to 1 s") rather than
     # argparse's "expected one argument": no option of this verb looks like a negative number.
     p._negative_number_matcher = re.compile(r"^-\.?\d")
@@ -83,40 +94,37 @@ def add_serve_plant_command(sub: argparse._SubParsersAction) -> None:
 
 def add_run_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl run``: a controller at a fixed rate against a plant server."""
-    from ..cli import _PM, _POS, _add_reference_args, _add_robot_args, _checked
-
     p = sub.add_parser("run", help="drive a plant server (serve-plant) or robot bridge in real time over UDP with a controller")
     p.add_argument("--connect", required=True, metavar="URL", help="the plant, udp://HOST:PORT (HOST a loopback address unless --allow-remote)")
     p.add_argument("--allow-remote", action="store_true", help="allow a host that is not a loopback address")
     p.add_argument("--controller", choices=("rti", "velocity", "c"), default="rti", help="NMPC (RTI), the wheel-speed PI loop, or the C-exported controller (--library)")
     p.add_argument("--library", default=None, metavar="PATH", help="the export folder (or its library) of `omnictrl export`, for --controller c")
     p.add_argument("--rate", type=_rate, default=20.0, help="loop rate (Hz); the controller's period is 1 / rate")
-    p.add_argument("--T", type=_POS, default=None, help="duration (s); default the reference's duration or period")
+    p.add_argument("--T", type=POSITIVE, default=None, help="duration (s); default the reference's duration or period")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--horizon", type=_checked(V.integer, int, minimum=2, maximum=10_000), default=None, help="--controller rti: NMPC prediction steps N (20 if not given; the C export has its own)")
-    p.add_argument("--bandwidth", type=_POS, default=None, help="--controller velocity: PI crossover (rad/s, 20 if not given), as `omnictrl tune`")
-    p.add_argument("--phase-margin", type=_PM, default=None, help="--controller velocity: PI phase margin (deg, 60 if not given), as `omnictrl tune`")
-    p.add_argument("--watchdog", type=_checked(V.integer, int, minimum=1, maximum=1000), default=3, metavar="K", help="safe stop after K periods without a new measurement")
-    p.add_argument("--max-age", type=_POS, default=0.1, help="measurements older than this are dropped as stale (s)")
-    p.add_argument("--startup-timeout", type=_POS, default=5.0, help="longest wait for the first measurement (s)")
+    p.add_argument("--horizon", type=checked(V.integer, int, minimum=2, maximum=10_000), default=None, help="--controller rti: NMPC prediction steps N (20 if not given; the C export has its own)")
+    p.add_argument("--bandwidth", type=POSITIVE, default=None, help="--controller velocity: PI crossover (rad/s, 20 if not given), as `omnictrl tune`")
+    p.add_argument("--phase-margin", type=PHASE_MARGIN, default=None, help="--controller velocity: PI phase margin (deg, 60 if not given), as `omnictrl tune`")
+    p.add_argument("--watchdog", type=checked(V.integer, int, minimum=1, maximum=1000), default=3, metavar="K", help="safe stop after K periods without a new measurement")
+    p.add_argument("--max-age", type=POSITIVE, default=0.1, help="measurements older than this are dropped as stale (s)")
+    p.add_argument("--startup-timeout", type=POSITIVE, default=5.0, help="longest wait for the first measurement (s)")
     p.add_argument(
-        "--keep", type=_POS, default=60.0,
+        "--keep", type=POSITIVE, default=60.0,
         help="seconds of samples kept in memory for the figures, result.npz and timing.npz (the newest); "
         "closed_loop.csv holds every sample, streamed as the loop runs, and the statistics are over the whole run",
     )
-    _add_reference_args(p)
-    _add_robot_args(p)
+    add_reference_args(p)
+    add_robot_args(p)
     p.set_defaults(func=cmd_run)
 
 
 def cmd_serve_plant(args: argparse.Namespace) -> int:
-    from ..cli import _robot
     from ..plants import RigidPlant
-    from .io import check_host, format_url
-    from .server import PlantServer
+    from ..realtime.io import check_host, format_url
+    from ..realtime.server import PlantServer
 
     host = check_host("--host", args.host, allow_remote=args.allow_remote)
-    robot = _robot(args)
+    robot = robot_from_args(args)
     suite = None
     if args.sensors:
         from ..sensors import SensorSuite, parse_sensors
@@ -191,12 +199,11 @@ def _controller(args: argparse.Namespace, robot, period: float):
         N = args.horizon if args.horizon is not None else 20
         return NMPC(robot, horizon=N, dt=period, backend="rti"), f"NMPC (RTI, N = {N})"
     if kind == "velocity":
-        from ..cli import _design_pi
         from ..velocity_loop import VelocityLoop
 
         bw = args.bandwidth if args.bandwidth is not None else 20.0
         pm = args.phase_margin if args.phase_margin is not None else 60.0
-        return VelocityLoop(robot, _design_pi(robot, bw, pm), dt=period), "velocity loop (PI + pose feedback + feed-forward)"
+        return VelocityLoop(robot, pi_gains(robot, bw, pm), dt=period), "velocity loop (PI + pose feedback + feed-forward)"
     if args.library is None:
         raise ConfigError("--controller c needs --library DIR: the export folder of the C controller (written by omnictrl export --out DIR)")
     lib = Path(args.library)
@@ -249,7 +256,7 @@ def _write_run(res, robot, out: Path, title: str, settings: dict) -> None:
     """closed_loop.csv (the streamed record of every sample; the result's samples if the
     record failed)/png (the stop marked), summary.json, timing.png, result.npz, timing.npz."""
     from ..fileio import savefig, write_json
-    from .loop import plot_run, plot_timing
+    from ..realtime.loop import plot_run, plot_timing
 
     whole = res.realtime.whole or {}
     partial = out / PARTIAL_CSV
@@ -286,16 +293,15 @@ def _keep_killed_record(out: Path) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from ..cli import _Progress, _reference, _robot
-    from .io import UDPIO, format_url, parse_url
-    from .loop import run
+    from ..realtime.io import UDPIO, format_url, parse_url
+    from ..realtime.loop import run
 
     # Everything is checked, and the plant reached and matched, before --out is made.
     host, port = parse_url(args.connect, allow_remote=args.allow_remote)
     url = format_url(host, port)
     _check_out(args.out)
-    robot = _robot(args)
-    ref = _reference(args, robot)
+    robot = robot_from_args(args)
+    ref = reference_from_args(args, robot)
     period = 1.0 / args.rate
     T = args.T if args.T is not None else ref.duration
     K = round(T / period)
@@ -315,7 +321,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     with UDPIO(host, port, x0=ref.state(0.0), max_age=args.max_age, allow_remote=args.allow_remote) as io:
         res = run(
             ctrl, io, args.rate, T, reference=ref, watchdog_periods=args.watchdog, startup_timeout=args.startup_timeout,
-            name=f"{label} at {args.rate:g} Hz, real time", on_sample=_Progress(f"run {args.controller}"),
+            name=f"{label} at {args.rate:g} Hz, real time", on_sample=Progress(f"run {args.controller}"),
             keep=args.keep, record=Path(args.out) / PARTIAL_CSV,
         )
         sent = io.counters.sent
