@@ -392,7 +392,6 @@ def find_compiler() -> tuple[list[str] | None, str]:
     return None, "no C compiler (gcc, cc, clang) on PATH"
 
 
-_compiler = find_compiler  # used by the cli until it moves
 
 
 def _warn_once(msg: str) -> None:

@@ -238,9 +238,10 @@ def test_cli_export_bad_input_is_one_line_and_exit_2(argv, field, tmp_path, caps
 
 
 def test_demo_export_section(tmp_path, capsys):
+    from omnictrl.cli import main
     from omnictrl.cli.demo import _demo_export
 
-    assert _demo_export(tmp_path / "export") == 0
+    assert _demo_export(tmp_path / "export", main) == 0
     out = capsys.readouterr().out
     assert "heap allocations after init 0" in out and "400 samples" in out
     assert (tmp_path / "export" / "torques.csv").is_file()

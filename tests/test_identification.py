@@ -409,10 +409,11 @@ def test_cli_excite_plays_on_a_plant_and_identify_takes_segment(tmp_path, capsys
 def test_demo_identification_section_skips_without_mujoco(tmp_path, capsys, monkeypatch):
     import sys
 
+    from omnictrl.cli import main
     from omnictrl.cli.demo import _demo_identification
 
     monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco -> ImportError
-    assert _demo_identification(tmp_path / "identify") == 0
+    assert _demo_identification(tmp_path / "identify", main) == 0
     out = capsys.readouterr().out.strip().splitlines()
     assert len(out) == 1 and out[0].startswith("skipped:") and "omnictrl[mujoco]" in out[0]
     assert not (tmp_path / "identify").exists()

@@ -100,6 +100,8 @@ def build_parser() -> argparse.ArgumentParser:
         add_run_command,
     ):
         add_command(sub)
+    # The demo runs the other verbs as a user would, through this module's entry point.
+    sub.choices["demo"].set_defaults(run_verb=main, parse_verb=lambda argv: build_parser().parse_args(argv))
     return ap
 
 

@@ -43,7 +43,7 @@ def cmd_cache(args: argparse.Namespace) -> int:
         print("               ($OMNICTRL_CACHE, else ~/.cache/omnictrl; mode 0700, verified before loading)")
         print(f"entries        {len(entries)} ({sum(not e.valid for e in entries)} invalid, rebuilt on next use)")
         print(f"size           {total / 2**20:.1f} MiB (pruned to {codegen.DEFAULT_MAX_BYTES / 2**30:.0f} GiB after each build)")
-        cc, why = codegen._compiler()
+        cc, why = codegen.find_compiler()
         stray = codegen.stray_items()
         print(f"compiler       {' '.join(cc) if cc else why}")
         if stray:

@@ -11,13 +11,15 @@ from ..params import RobotParams
 from ._common import reference_from_args, robot_from_args
 from .closed_loop import DEFAULT_SENSORS, disturbances_from_args, plant_from_args, whole_periods
 
+#: Runs one verb's command line and returns its exit code (``omnictrl.cli.main``).
+Run = Callable[[list[str]], int]
 
-def _demo_result(argv: list[str], path: Path) -> int:
+
+def _demo_result(argv: list[str], path: Path, parse: Callable[[list[str]], argparse.Namespace]) -> int:
     """Save the result of the plan or mpc command ``argv`` as a result .npz (the verbs write
-    CSV, JSON and figures; an animation needs the whole result), with exactly its settings."""
-    from .app import build_parser  # here, not at the top: app registers this verb
-
-    args = build_parser().parse_args(argv)
+    CSV, JSON and figures; an animation needs the whole result), with exactly its settings
+    (``parse``: the command line's parser, which registers this verb)."""
+    args = parse(argv)
     robot = robot_from_args(args)
     if args.command == "plan":
         from ..planning import Planner, PlanProblem
@@ -38,15 +40,14 @@ def _demo_result(argv: list[str], path: Path) -> int:
     return 0
 
 
-def _demo_export(out: Path) -> int:
+def _demo_export(out: Path, main: Run) -> int:
     """The demo's deployment section: ``export`` the RTI NMPC, then run the built harness (the
     C step in closed loop: compute time, tracking, heap allocations after init)."""
     import subprocess
 
-    from ..codegen import _compiler
-    from .app import main
+    from ..codegen import find_compiler
 
-    cc, why = _compiler()
+    cc, why = find_compiler()
     if cc is None:
         print(f"skipped: {why} (export_c needs one to build the library)")
         return 0
@@ -64,7 +65,7 @@ def _demo_export(out: Path) -> int:
     return 0
 
 
-def _demo_identification(out: Path) -> int:
+def _demo_identification(out: Path, main: Run) -> int:
     """The demo's identification section: excite, log on MujocoPlant, identify (with a
     validation run), as a user would with the verbs; skipped with one line without mujoco."""
     try:
@@ -73,7 +74,6 @@ def _demo_identification(out: Path) -> int:
         print(f"skipped: mujoco is not importable ({exc}); it is the optional extra omnictrl[mujoco]")
         return 0
     from ..plants import MujocoPlant
-    from .app import main
 
     est, val = out / "excite", out / "validate"
     rc = (main(["excite", "--T", "20", "--seed", "0", "--plant", "mujoco", "--out", str(est)])
@@ -121,7 +121,9 @@ def _demo_robustness(out: Path) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from .app import main  # here, not at the top: app registers this verb
+    # The verbs are run through the command line's own entry point, which registers this verb:
+    # it hands itself over (args.run_verb, args.parse_verb) instead of being imported here.
+    main, parse = args.run_verb, args.parse_verb
 
     out = V.output_dir("--out", args.out)
     anim = out / "animations"
@@ -132,20 +134,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("animation: paper case 3, reloaded from its CSV", lambda: main(["animate", str(out / "cases" / "case3.csv"), "--out", str(anim / "case3.gif")])),
         ("inverse dynamics: lemniscate", lambda: main(["inverse", "--reference", "lemniscate", "--period", "20", "--amplitude", "1", "--out", str(out / "inverse")])),
         ("planning: minimum time around an obstacle", lambda: main(plan_argv)),
-        ("animation: the plan", lambda: _demo_result(plan_argv, V.output_dir("--out", anim) / "plan.npz") or main(["animate", str(anim / "plan.npz"), "--out", str(anim / "plan.gif")])),
+        ("animation: the plan", lambda: _demo_result(plan_argv, V.output_dir("--out", anim) / "plan.npz", parse) or main(["animate", str(anim / "plan.npz"), "--out", str(anim / "plan.gif")])),
         ("NMPC (RTI) on the lemniscate, plant +20 % mass and Iz, friction, noise", lambda: main(mpc_argv)),
         (
             "NMPC, offset-free 0.2 on the EKF's estimate and disturbance: encoders, gyro, a 10 Hz pose fix 50 ms late (estimation.png)",
             lambda: main(["mpc", "--reference", "lemniscate", "--backend", "rti", "--mismatch", "0.2", "--friction", "0.002", "--offset-free", "0.2",
                           "--estimator", "ekf", "--sensors", DEFAULT_SENSORS, "--out", str(out / "estimation")]),
         ),
-        ("animation: the NMPC closed loop", lambda: _demo_result(mpc_argv, V.output_dir("--out", anim) / "mpc.npz") or main(["animate", str(anim / "mpc.npz"), "--out", str(anim / "mpc.gif")])),
+        ("animation: the NMPC closed loop", lambda: _demo_result(mpc_argv, V.output_dir("--out", anim) / "mpc.npz", parse) or main(["animate", str(anim / "mpc.npz"), "--out", str(anim / "mpc.gif")])),
         ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--dt", "0.005", "--out", str(out / "tune")])),
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
-        ("identification on the MuJoCo contact plant", lambda: _demo_identification(out / "identify")),
+        ("identification on the MuJoCo contact plant", lambda: _demo_identification(out / "identify", main)),
         ("robustness: the EKF-fed offset-free NMPC from rest on four members of the plant family (family.png)", lambda: _demo_robustness(out / "robustness")),
-        ("deployment: the RTI NMPC as standalone C, and its test harness", lambda: _demo_export(out / "export")),
+        ("deployment: the RTI NMPC as standalone C, and its test harness", lambda: _demo_export(out / "export", main)),
     ]
     for title, run in sections:
         print(f"== {title}")

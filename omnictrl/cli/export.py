@@ -12,7 +12,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
     from .. import validation as V
     from ..errors import ConfigError
-    from ..export import _earlier_export, export_c
+    from ..export import export_c
+    from ..export._folder import earlier_export
     from ..mpc import NMPC
     from ..references import Lemniscate
     from ..velocity_loop import VelocityLoop
@@ -21,7 +22,7 @@ def cmd_export(args: argparse.Namespace) -> int:
     for opt, attr, owner in (("--horizon", "horizon", "rti"), ("--bandwidth", "bandwidth", "velocity"), ("--phase-margin", "phase_margin", "velocity")):
         if getattr(args, attr) is not None and owner != args.controller:
             raise ConfigError.field(opt, getattr(args, attr), f"given only with --controller {owner} (--controller {args.controller} does not read it)")
-    _earlier_export(args.out, "--out")  # before anything is built: a folder of other files is refused
+    earlier_export(args.out, "--out")  # before anything is built: a folder of other files is refused
     robot = robot_from_args(args)
     ref = Lemniscate()
     if args.controller == "rti":

@@ -67,6 +67,7 @@ from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, write_json, write_te
 from ..model import OmniRobot
 from ..params import Limits, RobotParams
 from . import _rti, _velocity
+from ._folder import earlier_export
 
 __all__ = ["export_c", "load_c", "CController", "ExportResult", "EXPORT_FLAGS"]
 
@@ -78,8 +79,6 @@ _STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
 _PRECISIONS = ("double", "float")
 #: Version 2: the manifest's own SHA-256 is compiled into the library (``<prefix>_manifest.c``).
 MANIFEST_VERSION = 2
-#: Versions of an earlier export that export_c replaces (version 1 folders load no more).
-_REPLACEABLE = (1, 2)
 _PREFIX = {"rti": "omnictrl_rti", "velocity": "omnictrl_vel"}
 _HEX = frozenset("0123456789abcdef")
 
@@ -285,7 +284,7 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
         kind, prefix, ex = "velocity", "omnictrl_vel", _velocity.build(controller)
     else:
         kind, prefix, ex = "rti", "omnictrl_rti", _rti.build(controller)
-    old = _earlier_export(out_dir)
+    old = earlier_export(out_dir)
     new_folder = not os.path.lexists(os.fspath(out_dir)) if isinstance(out_dir, (str, os.PathLike)) and str(out_dir) else False
     out = V.output_dir("out_dir", out_dir)
     if new_folder:
@@ -410,26 +409,6 @@ class _Build:
             os.replace(tmpdst, dst)
         write_json(out / "manifest.json", manifest)
         _drop_others_write(out / "manifest.json")
-
-
-def _earlier_export(out_dir, name: str = "out_dir") -> set[str]:
-    """The files of an earlier export in ``out_dir`` (its manifest's list), or an empty set
-    for a missing or empty folder; a folder holding anything else is refused, so an export
-    never overwrites files it did not write."""
-    p = Path(os.fspath(out_dir)) if isinstance(out_dir, (str, os.PathLike)) and str(out_dir) else None
-    if p is None or not p.is_dir():
-        return set()
-    present = {q.name for q in p.iterdir()}
-    if not present:
-        return set()
-    try:
-        man = json.loads((p / "manifest.json").read_text())
-        files = set(man["sha256"]) if man.get("omnictrl_export") in _REPLACEABLE else None
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        files = None
-    if files is None:
-        raise ConfigError.field(name, str(p), "an empty or missing folder, or an earlier export (it holds other files: " + ", ".join(sorted(present)[:5]) + ")")
-    return {f for f in files if Path(f).name == f}
 
 
 def _untouched(folder: Path, what: str) -> ConfigError:
