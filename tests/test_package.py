@@ -37,7 +37,7 @@ def test_layering():
     for name in ("closedloop.py", "velocity_loop.py", "control.py"):
         assert not [m for m in _imports(pkg / name) if m.startswith(".mpc") or m.startswith("omnictrl.mpc")], name
     for path in pkg.rglob("*.py"):
-        if path.name in ("plotting.py", "animation.py"):
+        if path.name == "animation.py" or path.relative_to(pkg).parts[0] == "plotting":
             continue
         top = [m for m in _imports(path) if m.split(".")[0] == "matplotlib"]
         if top:  # allowed only inside functions that draw (cases, compare, cli)

@@ -122,7 +122,8 @@ def plot_excitation(ex: Any, *, title: str = ""):
     """
     from matplotlib.patches import Rectangle
 
-    from ..plotting import _legend_below, _legend_right, _suptitle, draw_limit
+    from ..plotting.style import legend_below, legend_right, suptitle
+    from ..plotting.wheels import draw_limit
 
     fig = _figure((13, 5.5))
     gs = fig.add_gridspec(2, 2, width_ratios=[1, 1.6])
@@ -149,7 +150,7 @@ def plot_excitation(ex: Any, *, title: str = ""):
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.grid(True, alpha=0.3)
-    _legend_below(ax, ncols=1)
+    legend_below(ax, ncols=1)
     at = fig.add_subplot(gs[0, 1])
     aw = fig.add_subplot(gs[1, 1], sharex=at)
     lim = ex.params.limits if ex.params is not None else None
@@ -167,7 +168,7 @@ def plot_excitation(ex: Any, *, title: str = ""):
     at.tick_params(labelbottom=False)
     for a in (at, aw):
         a.grid(True, alpha=0.3)
-        _legend_right(a)
-    _suptitle(fig, title or (f"{ex.kind} excitation, {ex.T:g} s ({ex.status}): torque {100 * c['torque / tau_max']:.0f} % of limit, "
+        legend_right(a)
+    suptitle(fig, title or (f"{ex.kind} excitation, {ex.T:g} s ({ex.status}): torque {100 * c['torque / tau_max']:.0f} % of limit, "
                              f"wheel speed {100 * c['wheel speed / omega_max']:.0f} %, area {100 * reach:.0f} %; log det FIM {ex.logdet:.3g}"), fontsize=9)
     return fig

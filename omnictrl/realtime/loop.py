@@ -754,7 +754,8 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
     """
     import dataclasses
 
-    from ..plotting import _legend_right, plot_closed_loop
+    from ..plotting import plot_closed_loop
+    from ..plotting.style import legend_right
 
     rt = result.realtime
     if rt is None:
@@ -794,5 +795,5 @@ def plot_run(result: RealtimeResult, params, *, title: str = ""):
         ax_w.set_xlim(min(ax_w.get_xlim()[0], t[0]), max(ax_w.get_xlim()[1], t[-1] + 0.02 * (t[-1] - t[0])))
     if e < len(t) - 1 or (rt.outcome != "completed" and rt.stop_time is not None):
         for ax in (ax_e, ax_he, ax_t, ax_w):
-            _legend_right(ax)
+            legend_right(ax)
     return fig, axes
