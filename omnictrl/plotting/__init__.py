@@ -18,7 +18,8 @@ The figures live in one module per subject: :mod:`.trajectory` (paths, poses, th
 cases), :mod:`.wheels` (torques and wheel speeds against their limits), :mod:`.inverse`,
 :mod:`.planning`, :mod:`.closedloop`, :mod:`.comparison`, :mod:`.tuning`, :mod:`.sweep`,
 :mod:`.estimation` and :mod:`.family`, each importable from here; the house style they share
-(fonts, wrapped titles, legends outside the data) is :mod:`.style`.
+(fonts, wrapped titles, legends outside the data) is :mod:`.style`. The figures of identification
+(:mod:`.identification`) are importable from :mod:`omnictrl.identification.plots` too.
 """
 
 from __future__ import annotations
