@@ -19,7 +19,8 @@ cases), :mod:`.wheels` (torques and wheel speeds against their limits), :mod:`.i
 :mod:`.planning`, :mod:`.closedloop`, :mod:`.comparison`, :mod:`.tuning`, :mod:`.sweep`,
 :mod:`.estimation` and :mod:`.family`, each importable from here; the house style they share
 (fonts, wrapped titles, legends outside the data) is :mod:`.style`. The figures of identification
-(:mod:`.identification`) are importable from :mod:`omnictrl.identification.plots` too.
+(:mod:`.identification`) and of real-time runs (:mod:`.realtime`) are importable from
+:mod:`omnictrl.identification.plots` and :mod:`omnictrl.realtime`.
 """
 
 from __future__ import annotations
