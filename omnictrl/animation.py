@@ -233,13 +233,8 @@ class _Renderer:
     def __init__(self, scene: _Scene, params: RobotParams) -> None:
         import matplotlib
         from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.collections import PolyCollection
         from matplotlib.colors import Normalize
         from matplotlib.figure import Figure
-        from matplotlib.font_manager import FontProperties, findfont
-        from matplotlib.lines import Line2D
-        from matplotlib.patches import Circle
-        from PIL import ImageFont
 
         self.scene, self.params = scene, params
         self.rb = footprint_radius(params)
@@ -249,17 +244,26 @@ class _Renderer:
         fig = Figure(figsize=_FIGSIZE, dpi=_DPI)
         self.canvas = FigureCanvasAgg(fig)
         self.fig = fig
-        ax = fig.add_axes((0.095, 0.175, 0.655, 0.765))
-        axw = fig.add_axes((0.785, 0.175, 0.115, 0.765))
-        self.ax, self.axw = ax, axw
-        n = params.n_wheels
+        self.ax = fig.add_axes((0.095, 0.175, 0.655, 0.765))
+        self.axw = fig.add_axes((0.785, 0.175, 0.115, 0.765))
         peak = float(np.abs(scene.omega).max()) if scene.omega.size else 0.0
         lim = scene.omega_max
         self.scale = max(lim if math.isfinite(lim) else 0.0, peak, 1e-9)
         self.norm = Normalize(-self.scale, self.scale)
         self.cmap = matplotlib.colormaps[_CMAP]
+        handles = self._draw_static()
+        self._add_moving(handles)
+        self._add_stamp_and_legend(handles)
+        self._draw_wheel_panel()
+        self._draw_background()
 
-        # ---- static: reference, obstacles, goal, axes, legend
+    def _draw_static(self) -> list:
+        """The parts drawn once: reference, obstacles with their clearance, goal, axes labels
+        and title. Returns the legend handles so far."""
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Circle
+
+        scene, ax = self.scene, self.ax
         handles = []
         if scene.reference is not None:
             (h,) = ax.plot(scene.reference[:, 0], scene.reference[:, 1], "--", color="0.45", lw=1.2, label=scene.reference_label)
@@ -277,8 +281,16 @@ class _Renderer:
         ax.set_ylabel("Y [m]")
         ax.grid(True, alpha=0.3)
         ax.set_title(scene.title, fontsize=10)
+        return handles
 
-        # ---- moving: path so far, target point, footprint, wheels, heading, speed arrows
+    def _add_moving(self, handles: list) -> None:
+        """The artists redrawn every frame: path so far, target point, footprint, wheels,
+        heading, speed arrows; their legend entries go into ``handles``."""
+        from matplotlib.collections import PolyCollection
+        from matplotlib.lines import Line2D
+        from matplotlib.patches import Circle
+
+        scene, ax, n = self.scene, self.ax, self.params.n_wheels
         (self.travel,) = ax.plot([], [], "-", color="C0", lw=1.8, label="travelled", animated=True)
         handles.insert(1 if scene.reference is not None else 0, self.travel)
         self.target = None
@@ -292,15 +304,26 @@ class _Renderer:
         (self.heading,) = ax.plot([], [], "-", color="C0", lw=2.0, animated=True)
         self.arrows = ax.quiver(np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n), angles="xy", scale_units="xy", scale=1.0, color="k", width=0.004, animated=True)
         handles.append(Line2D([], [], marker=r"$\rightarrow$", ls="", color="k", ms=12, label="wheel speed (arrow, colour)"))
+
+    def _add_stamp_and_legend(self, handles: list) -> None:
+        """The time stamp's box and font, and the figure's legend of ``handles``."""
+        from matplotlib.font_manager import FontProperties, findfont
+        from PIL import ImageFont
+
+        scene = self.scene
         # The time stamp: a static box with a blank of the right width; the digits are drawn by
         # Pillow onto each frame (a matplotlib text costs ~5 ms a frame, Pillow's ~0.1 ms).
         widest = None if scene.error is None else float(np.max(scene.error))
-        self.stamp_box = ax.text(0.02, 0.97, self._stamp(max(abs(scene.t[0]), abs(scene.t[-1])), widest), transform=ax.transAxes, va="top", ha="left", fontsize=10,
-                                 family="monospace", color="white", bbox=dict(boxstyle="round", fc="white", ec="0.7"))
+        self.stamp_box = self.ax.text(0.02, 0.97, self._stamp(max(abs(scene.t[0]), abs(scene.t[-1])), widest), transform=self.ax.transAxes, va="top",
+                                      ha="left", fontsize=10, family="monospace", color="white", bbox=dict(boxstyle="round", fc="white", ec="0.7"))
         self.font = ImageFont.truetype(findfont(FontProperties(family="monospace")), size=int(round(10 * _DPI / 72)))
-        fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=min(len(handles), 4), fontsize=8, frameon=False)
+        self.fig.legend(handles=handles, loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=min(len(handles), 4), fontsize=8, frameon=False)
 
-        # ---- wheel-speed panel
+    def _draw_wheel_panel(self) -> None:
+        """The side panel of the wheel speeds (rad/s): bars per wheel against the limit."""
+        from matplotlib.collections import PolyCollection
+
+        axw, n, lim = self.axw, self.params.n_wheels, self.scene.omega_max
         xs = np.arange(1, n + 1)
         self.bar_x = xs
         self.bars = PolyCollection([np.zeros((4, 2))] * n, closed=True, edgecolors="k", linewidths=0.5, animated=True)
@@ -319,6 +342,9 @@ class _Renderer:
         axw.yaxis.tick_right()
         axw.grid(True, axis="y", alpha=0.3)
 
+    def _draw_background(self) -> None:
+        """Set the view, draw the static figure once and keep it as the frames' background."""
+        scene = self.scene
         # Limits: everything that moves or is drawn, then widened to the axes' own shape so that
         # X and Y have one scale (set by hand: "datalim" aspect warns on fixed limits).
         pts = [scene.x[:, :2]] + ([scene.reference[:, :2]] if scene.reference is not None else [])
@@ -327,7 +353,7 @@ class _Renderer:
         self._lo, self._hi = allp.min(axis=0) - 1.3 * self.rb, allp.max(axis=0) + 1.3 * self.rb
         self._equal_limits()
         self.canvas.draw()
-        self.background = self.canvas.copy_from_bbox(fig.bbox)
+        self.background = self.canvas.copy_from_bbox(self.fig.bbox)
         bb = self.stamp_box.get_window_extent(self.canvas.get_renderer())
         self.stamp_xy = (bb.x0, self.canvas.get_width_height()[1] - bb.y1)
         self.moving = [self.travel, self.body, self.wheels, self.heading, self.arrows, self.bars]
