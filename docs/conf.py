@@ -11,6 +11,7 @@ twice (a duplicate would be a warning, and warnings are errors here).
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import inspect
 import os
 import pkgutil
@@ -20,11 +21,14 @@ import sys
 sys.path.insert(0, os.path.abspath(os.path.join(os.path.dirname(__file__), "..")))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from docutils import nodes
+from docutils.parsers.rst import Directive
 from sphinx.ext.napoleon import docstring as _napoleon_docstring
 from sphinx.pycode import ModuleAnalyzer
 
 import omnictrl
 
+_ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 project = "omnictrl"
 author = "omnictrl developers"
 copyright = "omnictrl developers"
@@ -199,7 +203,31 @@ def _expand_api(app, docname, source) -> None:
     source[0] = _DIRECTIVE.sub(lambda m: _api_block(m.group(1)), source[0])
 
 
+class _ImportGraph(Directive):
+    """``.. omnictrl-import-graph::``: the package's parts in layers, drawn from the source at
+    build time (tools/archgraph.py), as inline SVG, followed by the list of each layer's parts."""
+
+    def run(self):
+        spec = importlib.util.spec_from_file_location("archgraph", os.path.join(_ROOT, "tools", "archgraph.py"))
+        archgraph = sys.modules.setdefault("archgraph", importlib.util.module_from_spec(spec))
+        spec.loader.exec_module(archgraph)
+        modules = archgraph.load()
+        layer = archgraph.layers(archgraph.group_graph(modules))
+        rows = {}
+        for name in sorted(layer):
+            rows.setdefault(layer[name], []).append(f"``{name}``")
+        listing = nodes.bullet_list()
+        for k in sorted(rows):
+            item = nodes.list_item()
+            item += nodes.paragraph(text="")
+            item[0] += nodes.strong(text=f"layer {k}: ")
+            item[0] += nodes.Text(", ".join(n.strip("`") for n in rows[k]))
+            listing += item
+        return [nodes.raw("", archgraph.draw_svg(modules), format="html"), listing]
+
+
 def setup(app):
+    app.add_directive("omnictrl-import-graph", _ImportGraph)
     app.connect("source-read", _expand_api)
     # _DOCUMENTED is shared between pages: read them in one process.
     return {"parallel_read_safe": False}
