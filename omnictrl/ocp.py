@@ -37,12 +37,14 @@ from dataclasses import dataclass, fields
 import casadi as ca
 import numpy as np
 
+from . import _deprecation
 from . import validation as V
 from .codegen import DEFAULT_FLAGS, JIT_OPTIONS, build_nlpsol
 from .errors import ConfigError
 
 __all__ = [
     "NLPOptions",
+    "nlp_options",
     "StagewiseNLP",
     "Deadline",
     "solver_options",
@@ -106,8 +108,9 @@ class NLPOptions:
     jit_flags : tuple of str or None
         C compiler flags for ``compiled=True``.
     extra : dict or None
-        Raw nlpsol options, passed as given and applied last (e.g. ``{"ipopt.linear_solver":
-        "ma27"}``), for what the fields above do not cover.
+        Raw nlpsol options, applied last (e.g. ``{"ipopt.linear_solver": "ma27"}``), for what
+        the fields above do not cover; added to the capability's own raw options, overriding
+        them key by key.
 
     Examples
     --------
@@ -142,8 +145,11 @@ class NLPOptions:
                 object.__setattr__(self, f, check(f"{name}.{f}", value))
 
     def with_defaults(self, defaults: NLPOptions) -> NLPOptions:
-        """These options with every field left at None taken from ``defaults``."""
+        """These options with every field left at None taken from ``defaults``; ``extra`` is
+        added to the defaults' raw options (overriding them key by key)."""
         given = {name: value for name, value in _as_dict(self).items() if value is not None}
+        if self.extra is not None and defaults.extra is not None:
+            given["extra"] = {**defaults.extra, **self.extra}
         return NLPOptions(**{**_as_dict(defaults), **given})
 
     def solver_options(self, solver: str, **kw) -> dict:
@@ -166,6 +172,36 @@ class NLPOptions:
             extra=dict(self.extra or {}),
             **kw,
         )
+
+
+def nlp_options(owner: str, options: object, defaults: NLPOptions, renamed: dict[str, tuple[str, object]] | None = None, *,
+                stacklevel: int = 5) -> NLPOptions:
+    """The NLP options a capability solves with: ``options`` over its ``defaults``.
+
+    Parameters
+    ----------
+    owner : str
+        The capability, as the user calls it (``"identify"``, ``"MHE"``), named in messages.
+    options : NLPOptions or None
+        What the user gave.
+    defaults : NLPOptions
+        The capability's defaults (every field set).
+    renamed : dict, optional
+        Deprecated keywords the user gave: old name -> (NLPOptions field, value); each warns
+        and is mapped in (a value of None counts as not given).
+    stacklevel : int
+        Frames from the warning to the user's call (5: the user calls a function that calls a
+        checking step that calls this).
+    """
+    if options is not None and not isinstance(options, NLPOptions):
+        raise ConfigError.field("options", V.shown(options), "an NLPOptions (omnictrl.NLPOptions) or None")
+    mapped = {}
+    for old, (new, value) in (renamed or {}).items():
+        if value is not None:
+            _deprecation.renamed(f"{owner}({old}=...)", f"{owner}(options=NLPOptions({new}=...))", stacklevel=stacklevel)
+            mapped[new] = value
+    given = options or NLPOptions()
+    return (NLPOptions(**{**_as_dict(given), **mapped}) if mapped else given).with_defaults(defaults)
 
 
 def _as_dict(options: NLPOptions) -> dict:

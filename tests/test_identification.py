@@ -109,7 +109,7 @@ def test_estimated_noise_levels_recover_a_misdeclared_channel(multisine, tmp_pat
     assert summary["noise"] == "estimate" and gyro["declared"] == [1e-3] and gyro["used"][0] == pytest.approx(true_gyro, rel=0.1)
     assert summary["solves"] == got.solves >= 2 and f"{got.solves} solves" in got.message
     # A first solve that does not converge is not re-weighted, and the result says so.
-    short = identify(PRIOR, log, est, segment=1.0, noise="estimate", max_iter=1)
+    short = identify(PRIOR, log, est, segment=1.0, noise="estimate", options=oc.NLPOptions(max_iter=1))
     assert not short.converged and short.noise == "declared" and short.solves == 1 and "not estimated" in short.message
     assert short.noise_std == short.noise_declared
 
@@ -149,7 +149,7 @@ def test_translation_alone_determines_only_m_plus_3J_over_2r2_and_rotation_separ
 def test_optimal_excitation_gives_smaller_intervals_than_a_multisine():
     est = ("m", "Iz", "J", "friction")
     ms = excitation(PRIOR, 3.0, "multisine", dt=0.02, seed=0)
-    opt = excitation(PRIOR, 3.0, "optimal", dt=0.02, seed=0, estimate=est, max_iter=60)
+    opt = excitation(PRIOR, 3.0, "optimal", dt=0.02, seed=0, estimate=est, options=oc.NLPOptions(max_iter=60))
     assert opt.status == "ok", opt.message
     assert opt.check["ok"] and opt.logdet > ms.logdet
     widths = {}
@@ -283,10 +283,14 @@ def test_bad_csv_and_no_excitation(tmp_path):
 
 def test_non_converging_identification_returns_a_status(multisine):
     log = record(RigidPlant(TRUTH), multisine.tau[:100], 0.01, noise={"wheel_angles": 1e-3}, seed=0)
-    ident = identify(PRIOR, log, ("m", "Iz"), max_iter=1)
+    ident = identify(PRIOR, log, ("m", "Iz"), options=oc.NLPOptions(max_iter=1))
     assert not ident.converged and ident.status == "max_iter"
     assert "iteration limit (1)" in ident.message and "max_iter" in ident.message
     assert "max_iter" in ident.report()
+    # The former keywords, deprecated for one release, give the same fit (and warn).
+    with pytest.warns(DeprecationWarning, match=r"^omnictrl: identify\(max_iter=\.\.\.\) is deprecated .*use identify\(options=NLPOptions\(max_iter=\.\.\.\)\)"):
+        old = identify(PRIOR, log, ("m", "Iz"), max_iter=1)
+    assert old.values == ident.values and old.message == ident.message
 
 
 def test_validation_fit_and_outputs(tmp_path, multisine):

@@ -191,6 +191,7 @@ def _estimation_line(res) -> str:
 def cmd_mpc(args: argparse.Namespace) -> int:
     from ..closedloop import closed_loop
     from ..mpc import NMPC, MPCOptions
+    from ..ocp import NLPOptions
     from ..plotting import run_conditions
 
     swappable_out(args.out)
@@ -199,7 +200,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     T = whole_periods(args.T if args.T is not None else ref.duration, args.dt)
     make = _estimation(args, robot, (args.dt,))
     ctrl = NMPC(
-        robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(compiled_nlp=args.compiled_nlp, offset_free=args.offset_free)
+        robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(nlp=NLPOptions(compiled=args.compiled_nlp), offset_free=args.offset_free)
     )
     from ..sensors import describe
 

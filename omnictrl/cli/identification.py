@@ -113,6 +113,7 @@ def _read_log(Log, path: str, read: dict):
 def cmd_identify(args: argparse.Namespace) -> int:
     from ..identification import Log, identify
     from ..identification.identify import IdentificationInterrupted
+    from ..ocp import NLPOptions
 
     swappable_out(args.out)
     robot = robot_from_args(args)
@@ -121,7 +122,7 @@ def cmd_identify(args: argparse.Namespace) -> int:
     val = [_read_log(Log, path, read) for path in (args.validate or [])]
     try:
         ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
-                         noise=args.noise, validate=val or None, max_iter=args.max_iter, time_limit=args.time_limit)
+                         noise=args.noise, validate=val or None, options=NLPOptions(max_iter=args.max_iter, time_limit=args.time_limit))
     except IdentificationInterrupted as exc:
         # Ctrl-C after a solve had converged: that solve's result is saved, marked as partial.
         if not _write_identification(exc.partial, args.out):

@@ -71,7 +71,8 @@ def _waypoint(text: str):
 
 def cmd_plan(args: argparse.Namespace) -> int:
     from ..fileio import savefig, write_json
-    from ..planning import Planner, PlanProblem, SolverOptions, VerifyOptions
+    from ..ocp import NLPOptions
+    from ..planning import Planner, PlanProblem, VerifyOptions
     from ..plotting import plot_plan
 
     swappable_out(args.out)
@@ -104,7 +105,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     )
     out = V.output_dir("--out", args.out)
     verify = VerifyOptions(max_refinements=V.integer("--max-refinements", args.max_refinements, minimum=0))
-    planner = Planner(robot, problem, method=args.method, solver=args.solver, options=SolverOptions(compiled=args.compiled), verify=verify)
+    planner = Planner(robot, problem, method=args.method, solver=args.solver, options=NLPOptions(compiled=args.compiled), verify=verify)
     res = planner.solve()
     summary = res.summary()
     if res.raw is None:  # refused before solving (no gap, too short): there is no plan to write

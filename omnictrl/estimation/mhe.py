@@ -31,7 +31,6 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import replace
 from enum import Enum
 
 import casadi as ca
@@ -42,7 +41,7 @@ from .. import validation as V
 from .._deprecation import renamed
 from ..errors import ConfigError
 from ..model import OmniRobot
-from ..ocp import FATROP_MU_INIT, NLPOptions, StagewiseNLP
+from ..ocp import FATROP_MU_INIT, NLPOptions, StagewiseNLP, nlp_options
 from ._common import KINDS, check_gating, check_measurements, check_slip_threshold, check_wheel_rate_noise, chi2, suite_period, wrap_angle
 from ._kinematic import MHESlipTest, RateNoiseEstimate
 from ._mhe_window import MHEWindow
@@ -325,15 +324,10 @@ class MHE(MHEWindow, MHESlipTest):
     @staticmethod
     def _nlp_options(options: object, renamed_options: dict) -> NLPOptions:
         """The window's NLP options over :data:`MHE_NLP`, the deprecated keywords mapped in."""
-        if options is not None and not isinstance(options, NLPOptions):
-            raise ConfigError.field("options", V.shown(options), "an NLPOptions (omnictrl.NLPOptions) or None")
         unknown = [k for k in renamed_options if k not in _RENAMED]
         if unknown:
             raise TypeError(f"MHE.__init__() got an unexpected keyword argument {unknown[0]!r}")
-        for old in renamed_options:
-            renamed(f"MHE({old}=...)", f"MHE(options=NLPOptions({_RENAMED[old]}=...))", stacklevel=4)
-        mapped = {_RENAMED[k]: v for k, v in renamed_options.items()}
-        return replace(options or NLPOptions(), **mapped).with_defaults(MHE_NLP)
+        return nlp_options("MHE", options, MHE_NLP, {k: (_RENAMED[k], v) for k, v in renamed_options.items()})
 
     @property
     def max_iter(self) -> int:

@@ -8,9 +8,9 @@ See :mod:`.log`, :mod:`.excitation`, :mod:`.identify` (its result: :mod:`.result
 (matplotlib is imported only there, inside the functions).
 """
 
-from .excitation import Excitation, excitation
-from .identify import ESTIMABLE, IdentificationInterrupted, identify
+from .excitation import EXCITATION_NLP, Excitation, excitation
+from .identify import ESTIMABLE, IDENTIFY_NLP, IdentificationInterrupted, identify
 from .log import CHANNELS, Log, record
 from .result import Identification
 
-__all__ = ["CHANNELS", "ESTIMABLE", "Excitation", "Identification", "IdentificationInterrupted", "Log", "excitation", "identify", "record"]
+__all__ = ["CHANNELS", "ESTIMABLE", "EXCITATION_NLP", "IDENTIFY_NLP", "Excitation", "Identification", "IdentificationInterrupted", "Log", "excitation", "identify", "record"]

@@ -37,11 +37,14 @@ from ..errors import ConfigError
 from ..fileio import column, write_csv
 from ..integrators import rk4
 from ..model import OmniRobot
-from ..ocp import solver_options
+from ..ocp import NLPOptions, nlp_options
 from ..params import Limits, RobotParams
 from ._model import PARAMS, n_params, param_vector, twist_rates
 
-__all__ = ["Excitation", "excitation", "information", "KINDS"]
+__all__ = ["EXCITATION_NLP", "Excitation", "excitation", "information", "KINDS"]
+
+#: Defaults of the optimal design's IPOPT solve (:class:`~omnictrl.ocp.NLPOptions`).
+EXCITATION_NLP = NLPOptions(tol=1e-6, max_iter=150, time_limit=60.0, verbose=False, extra={"ipopt.hessian_approximation": "limited-memory"})
 
 KINDS = ("multisine", "prbs", "optimal")
 
@@ -366,7 +369,7 @@ def _estimate(estimate: Any) -> tuple[str, ...]:
 
 
 def _optimal(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area, margin: float, est, guess: np.ndarray,
-             interval: float, max_iter: int, time_limit: float) -> tuple[np.ndarray | None, str]:
+             interval: float, nlp: NLPOptions) -> tuple[np.ndarray | None, str]:
     p = robot.params
     n = robot.nu
     # The design samples the information every DESIGN_STEP seconds (RK4 at that step, the
@@ -410,7 +413,7 @@ def _optimal(robot: OmniRobot, T: float, dt: float, K: int, limits: Limits, area
     lbx = np.full(n * N, -umax)
     ubx = np.full(n * N, umax)
     Ug = np.clip(guess[:Kc].reshape(N, M * r, n).mean(axis=1).T, -umax, umax)
-    opts = solver_options("ipopt", tol=1e-6, max_iter=max_iter, time_limit=time_limit, expand=True, extra={"ipopt.hessian_approximation": "limited-memory"})
+    opts = nlp.solver_options("ipopt", expand=True)
     solver = ca.nlpsol("excite_optimal", "ipopt", {"x": x, "f": obj, "g": ca.vertcat(*g)}, opts)
     t0 = time.perf_counter()
     sol = solver(x0=Ug.ravel(order="F"), lbx=lbx, ubx=ubx, lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
@@ -442,8 +445,9 @@ def excitation(
     band: tuple[float, float] = (0.2, 2.0),
     clock: float = 0.3,
     interval: float = 0.25,
-    max_iter: int = 150,
-    time_limit: float = 60.0,
+    options: NLPOptions | None = None,
+    max_iter: int | None = None,
+    time_limit: float | None = None,
 ) -> Excitation:
     """A torque schedule for identification experiments.
 
@@ -475,8 +479,12 @@ def excitation(
         PRBS clock period (s).
     interval : float
         Length of the optimal design's piecewise-constant torque intervals (s).
-    max_iter, time_limit : int, float
-        Bounds of the optimal design's IPOPT solve (iterations, seconds).
+    options : NLPOptions or None
+        The optimal design's IPOPT solve (:class:`~omnictrl.ocp.NLPOptions`, defaults
+        :data:`EXCITATION_NLP`: at most 150 iterations and 60 s, tolerance 1e-6, a
+        limited-memory Hessian).
+    max_iter, time_limit
+        Deprecated (for one release, with a DeprecationWarning): the fields of ``options``.
 
     Returns
     -------
@@ -508,8 +516,8 @@ def excitation(
         raise ConfigError.field("band", V.shown(band), f"(low, high) with 0 < low < high <= {0.5 / dt:g} Hz (the Nyquist frequency)")
     clock = V.positive("clock", clock, unit="s")
     interval = V.positive("interval", interval, unit="s")
-    max_iter = V.integer("max_iter", max_iter, minimum=1)
-    time_limit = V.positive("time_limit", time_limit, unit="s")
+    nlp = nlp_options("excitation", options, EXCITATION_NLP, {"max_iter": ("max_iter", max_iter), "time_limit": ("time_limit", time_limit)},
+                      stacklevel=4)
     rng = np.random.default_rng(seed)
     status = "ok"
     produced = kind
@@ -519,7 +527,7 @@ def excitation(
         tau, msg = _multisine(robot, T, dt, K, limits, area, margin, (float(b[0]), float(b[1])), rng)
         if kind == "optimal":
             try:
-                topt, why = _optimal(robot, T, dt, K, limits, area, margin, est, tau, interval, max_iter, time_limit)
+                topt, why = _optimal(robot, T, dt, K, limits, area, margin, est, tau, interval, nlp)
             except (RuntimeError, np.linalg.LinAlgError) as exc:
                 topt, why = None, f"the D-optimal design failed ({type(exc).__name__}: {' '.join(str(exc).split())[:120]})"
             if topt is not None:

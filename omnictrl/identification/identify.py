@@ -43,6 +43,7 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError, SolverFailed
 from ..model import OmniRobot
+from ..ocp import NLPOptions, nlp_options
 from ..params import RobotParams
 from ._model import PARAMS
 from ._nlp import HUBER_START_ITER as HUBER_START_ITER  # re-exported (defined here before)
@@ -53,13 +54,17 @@ from .log import GAP_FACTOR, Log, rate_scale
 from .result import CHANNEL_UNITS as CHANNEL_UNITS
 from .result import Z95, Identification
 
-__all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE", "Z95"]
+__all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE", "IDENTIFY_NLP", "Z95"]
 
 #: Long steps report here (the CLI shows this logger on stderr).
 _progress = logging.getLogger("omnictrl.progress")
 
 #: Parameters ``identify`` can estimate (``coulomb`` through ``coulomb=True``).
 ESTIMABLE = ("m", "Iz", "J", "friction", "yaw_damping")
+
+#: Defaults of identify's IPOPT solves (:class:`~omnictrl.ocp.NLPOptions`): at most 100
+#: iterations and 60 s each, tolerance 1e-10, quiet.
+IDENTIFY_NLP = NLPOptions(tol=1e-10, max_iter=100, time_limit=60.0, verbose=False)
 
 #: Longest median sample period of a log (s): the dynamics change within a second, and a
 #: longer period is almost always a time column in the wrong unit (milliseconds read as s).
@@ -199,12 +204,13 @@ def identify(
     coulomb: bool = False,
     noise: str = "declared",
     validate: Log | Sequence[Log] | None = None,
-    max_iter: int = 100,
-    time_limit: float = 60.0,
-    tol: float = 1e-10,
+    options: NLPOptions | None = None,
     max_step: float = 5e-3,
     max_relative_std: float = 0.5,
-    verbose: bool = False,
+    max_iter: int | None = None,
+    time_limit: float | None = None,
+    tol: float | None = None,
+    verbose: bool | None = None,
 ) -> Identification:
     """Identify a robot's inertial and friction parameters from logs.
 
@@ -248,15 +254,14 @@ def identify(
     validate : Log or sequence of Log, optional
         Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
         the same way, with the identified parameters and its own free initial states).
-    max_iter : int
-        IPOPT iteration limit of each solve.
-    time_limit : float
-        IPOPT wall-time (and CPU-time) limit of each solve (s); with ``loss="huber"`` its
-        first, reweighted phase has half of it on top. ``identify`` runs at most 1 solve
+    options : NLPOptions or None
+        The IPOPT solves (:class:`~omnictrl.ocp.NLPOptions`, defaults :data:`IDENTIFY_NLP`):
+        ``max_iter`` (100) and ``tol`` (1e-10) of each solve; ``time_limit`` (60 s), IPOPT's
+        wall-time (and CPU-time) limit of each solve: with ``loss="huber"`` its first,
+        reweighted phase has half of it on top; ``identify`` runs at most 1 solve
         (``noise="declared"``) or 5 (``"estimate"``), plus 2 with validation logs, so it ends
-        within that many time limits plus building the model and the predictions.
-    tol : float
-        IPOPT tolerance.
+        within that many time limits plus building the model and the predictions;
+        ``verbose`` prints IPOPT's iteration log.
     max_step : float
         Longest RK4 step of the prediction (s); a log's sample period is split into as many
         equal steps as needed (default 5 ms: 2 steps at 100 Hz).
@@ -264,8 +269,8 @@ def identify(
         A direction of the (relative) parameter space counts as determined when its relative
         standard deviation, at the noise levels that weighted the fit times
         ``max(1, residual_std)`` (the std the intervals use), is at most this.
-    verbose : bool
-        Print IPOPT's iteration log.
+    max_iter, time_limit, tol, verbose
+        Deprecated (for one release, with a DeprecationWarning): the fields of ``options``.
 
     Returns
     -------
@@ -295,8 +300,8 @@ def identify(
     predicted from its own fitted initial state, as a multiple-shooting segment is (with either
     method), and no RK4 step spans the gap. ``Identification.gaps`` lists them.
     """
-    s = _Setup.check(robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, max_iter, time_limit, tol, max_step,
-                     max_relative_std, verbose)
+    renamed = {"max_iter": ("max_iter", max_iter), "time_limit": ("time_limit", time_limit), "tol": ("tol", tol), "verbose": ("verbose", verbose)}
+    s = _Setup.check(robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step, max_relative_std)
     s.announce()
     with _interruptible():
         return _identify(s)
@@ -323,8 +328,8 @@ class _Setup:
     gaps: list[dict]
 
     @classmethod
-    def check(cls, robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, max_iter, time_limit, tol, max_step,
-              max_relative_std, verbose) -> _Setup:
+    def check(cls, robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step,
+              max_relative_std) -> _Setup:
         """Check :func:`identify`'s arguments, in the order of its messages (the logs last)."""
         prior = _prior(robot)
         est = _estimated(estimate)
@@ -336,15 +341,12 @@ class _Setup:
         loss = V.choice("loss", loss, ("l2", "huber"))
         huber = V.positive("huber", huber, unit="noise standard deviations")
         segment = V.positive("segment", segment, unit="s")
-        max_iter = V.integer("max_iter", max_iter, minimum=0, maximum=100000)
-        time_limit = V.positive("time_limit", time_limit, unit="s")
-        tol = V.positive("tol", tol)
+        nlp = nlp_options("identify", options, IDENTIFY_NLP, renamed)
         max_step = V.positive("max_step", max_step, unit="s")
         max_relative_std = V.positive("max_relative_std", max_relative_std)
-        verbose = V.flag("verbose", verbose)
         logs, vlogs = _checked_logs(prior, logs, validate, segment, method)
         seg = segment if method == "multiple-shooting" else None
-        opts = {"tol": tol, "max_iter": max_iter, "time_limit": time_limit, "verbose": verbose}
+        opts = {"tol": nlp.tol, "max_iter": nlp.max_iter, "time_limit": nlp.time_limit, "verbose": nlp.verbose}
         planned = (1 + (NOISE_ITER if noise == "estimate" else 0), 2 if vlogs else 0)  # estimation, validation solves
         gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
                 for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
