@@ -29,7 +29,7 @@ def main(argv: list[str]) -> int:
     dt, T = 0.05, 3.0 if SHORT else 20.0
     for name in ("ekf", "mhe", "odometry"):
         pose = [] if name == "odometry" else [oc.PoseFix(rate=10.0, latency=0.05, std=0.005)]
-        sensors = oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), *pose], dt=dt, seed=0)
+        sensors = oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), *pose], seed=0)  # the estimator gives it its period
         estimator = {"ekf": oc.EKF, "mhe": oc.MHE, "odometry": oc.Odometry}[name](model, sensors, dt)
         # offset_free: the NMPC takes the EKF's (or MHE's) wheel-torque disturbance estimate.
         ctrl = oc.NMPC(model, horizon=20, dt=dt, backend="rti", options=oc.MPCOptions(offset_free=0.2))

@@ -284,9 +284,7 @@ def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
         return None
     if not isinstance(estimator, Estimator):
         raise ConfigError.field("estimator", type(estimator).__name__, "an estimator with dt, reset and update (omnictrl.estimation), or None")
-    edt = V.positive("estimator.dt", estimator.dt, unit="s")
-    if abs(edt - dtc) > 1e-12 * dtc:
-        raise ConfigError.field("estimator.dt", edt, f"the control period {dtc} s")
+    V.same_period("estimator.dt", estimator.dt, dtc, f"the control period {dtc} s")
     if sensors is None:
         sensors = getattr(estimator, "sensors", None)
     if isinstance(sensors, str):
@@ -295,8 +293,9 @@ def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
         sensors = _sensors.SensorSuite(list(sensors), dtc, seed=seed)
     if not isinstance(sensors, _sensors.SensorSuite):
         raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite, a list of sensors or a spec such as 'encoders,gyro,pose@10Hz+50ms'")
-    if abs(sensors.dt - dtc) > 1e-12 * dtc:
-        raise ConfigError.field("sensors.dt", sensors.dt, f"the control period {dtc} s (the suite is polled once per sample)")
+    if sensors.dt is None:  # a suite without a period is polled at the control period
+        sensors.bind(dtc, "controller.dt", "closed_loop")
+    V.same_period("sensors.dt", sensors.dt, dtc, f"the control period {dtc} s (the suite is polled once per sample)")
     return sensors
 
 

@@ -215,3 +215,20 @@ def test_encoder_model_contact_builds_the_estimator_the_robustness_runs_use(kind
     for other in ("truth", "odometry"):
         with pytest.raises(oc.ConfigError, match="--encoder-model"):
             built("contact", other)
+
+
+def test_the_period_is_stated_once(robot, plant):
+    # The estimator gives its period to a suite built without one: the same run as a suite built
+    # with it (same seed, same readings).
+    free = oc.SensorSuite([oc.Encoders(2048), oc.Gyro(), oc.PoseFix(rate=10.0, latency=0.05, std=0.01)], seed=1)
+    a = oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), 2.0, estimator=oc.EKF(robot, free, DT))
+    b = oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), 2.0, estimator=oc.EKF(robot, _suite(), DT))
+    assert free.dt == DT
+    np.testing.assert_array_equal(a.measured, b.measured)
+    np.testing.assert_array_equal(a.trajectory.u, b.trajectory.u)
+    # Stated twice and different: one line naming the field and the period it must be.
+    with pytest.raises(ConfigError, match=rf"^estimator.dt = 0.025: must be the control period {DT} s$"):
+        oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), 2.0, estimator=oc.EKF(robot, oc.SensorSuite([oc.Encoders(2048)], 0.025)))
+    # record() gives a suite without a period the log's.
+    log = oc.identification.record(oc.RigidPlant(robot), np.zeros((10, 3)), 0.02, sensors=oc.SensorSuite([oc.Encoders(2048)]))
+    assert np.allclose(np.diff(log.t), 0.02)

@@ -592,8 +592,9 @@ def _suite(sensors: Any, dt: float, seed: int | None, plant: Any) -> Any:
     if sensors is None:
         return None
     suite = sensors if isinstance(sensors, SensorSuite) else SensorSuite(list(sensors), dt, seed)
-    if abs(suite.dt - dt) > 1e-12 * dt:
-        raise ConfigError.field("sensors.dt", suite.dt, f"the log's dt = {dt:g} s")
+    if suite.dt is None:  # a suite without a period is read at the log's
+        suite.bind(dt, "dt", "record")
+    V.same_period("sensors.dt", suite.dt, dt, f"the log's dt = {dt:g} s")
     suite.reset(plant)
     return suite
 

@@ -137,8 +137,10 @@ class PlantServer:
         self.delay = V.in_range("delay", delay, 0.0, 1.0, unit="s")
         self.seed = V.seed("seed", seed)
         self.sensors = sensors
-        if sensors is not None and abs(sensors.dt - self.h) > 1e-9 * self.h:
-            raise ConfigError.field("sensors.dt", sensors.dt, f"the plant step 1 / rate_hz = {self.h:g} s")
+        if sensors is not None and sensors.dt is None:  # a suite without a period is read every plant step
+            sensors.bind(self.h, "1 / rate_hz", "the plant server")
+        if sensors is not None:
+            V.same_period("sensors.dt", sensors.dt, self.h, f"the plant step 1 / rate_hz = {self.h:g} s")
         self.command_timeout = V.positive("command_timeout", command_timeout, unit="s")
         self.client_timeout = V.positive("client_timeout", client_timeout, unit="s")
         self.max_age = V.positive("max_age", max_age, unit="s")
