@@ -118,7 +118,8 @@ def _attr_doc(modname: str, name: str, obj) -> list[str]:
 def _submodules(mod) -> list[str]:
     if not hasattr(mod, "__path__"):
         return []
-    return [m.name for m in pkgutil.iter_modules(mod.__path__)]
+    # omnictrl.control is a deprecated alias of omnictrl.controller: importing it warns.
+    return [m.name for m in pkgutil.iter_modules(mod.__path__) if f"{mod.__name__}.{m.name}" != "omnictrl.control"]
 
 
 def _data_entry(path: str, obj) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 from . import sensors as _sensors
 from . import validation as V
 from .closedloop_result import ClosedLoopResult
-from .control import Controller, ControlStep, DisturbanceAware, check_measurement
+from .controller import Controller, ControlStep, DisturbanceAware, check_measurement
 from .errors import ConfigError, SolverFailed
 from .estimation.base import Estimate, EstimationRecord, Estimator
 from .model import OmniRobot
@@ -170,7 +170,7 @@ def closed_loop(
         bridge to hardware), or an ``OmniRobot``, simulated as a
         :class:`~omnictrl.plants.RigidPlant` (possibly with other parameters than the
         controller's model).
-    controller : NMPC, VelocityLoop or any :class:`~omnictrl.control.Controller`
+    controller : NMPC, VelocityLoop or any :class:`~omnictrl.controller.Controller`
         Sampled every ``controller.dt`` seconds; given ``reference`` and reset first.
     reference : Reference or Trajectory
     T : float
@@ -190,7 +190,7 @@ def closed_loop(
         Turns the measurements into the state the controller sees (:mod:`omnictrl.estimation`).
         ``None``: the controller sees the true state (plus ``disturbances.noise_std``). Its
         disturbance estimate, if it has one, goes to a controller that can use it
-        (:class:`~omnictrl.control.DisturbanceAware`, e.g. the NMPC).
+        (:class:`~omnictrl.controller.DisturbanceAware`, e.g. the NMPC).
     x0_estimate : array_like, optional
         The estimator's initial mean (default ``x0``: the start is known; its covariance is the
         estimator's own ``P0``).

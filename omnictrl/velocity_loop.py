@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import validation as V
-from .control import ControlStep, TrackingController, check_measurement
+from .controller import ControlStep, TrackingController, check_measurement
 from .errors import ConfigError
 from .model import OmniRobot
 from .params import Limits

@@ -113,3 +113,16 @@ def test_lazy_names_are_the_real_ones():
     assert {"realtime", "CController", "export_c", "load_c"} <= set(dir(oc))
     with pytest.raises(AttributeError, match="no_such_name"):
         oc.no_such_name  # noqa: B018
+
+
+def test_the_renamed_controller_module_still_imports_for_one_release():
+    # omnictrl.control shared its name with python-control; it is omnictrl.controller now.
+    code = "import warnings; warnings.simplefilter('error'); import omnictrl.control"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 1 and "DeprecationWarning: omnictrl: the module omnictrl.control is deprecated" in out.stderr
+    with pytest.warns(DeprecationWarning, match="use omnictrl.controller"):
+        sys.modules.pop("omnictrl.control", None)
+        legacy = importlib.import_module("omnictrl.control")
+    from omnictrl import controller
+
+    assert legacy.ControlStep is controller.ControlStep and legacy.__all__ == controller.__all__

@@ -61,7 +61,7 @@ import numpy as np
 
 from .. import validation as V
 from ..codegen import find_compiler, safe_file, sha256_file
-from ..control import ControlStep, TrackingController, check_measurement
+from ..controller import ControlStep, TrackingController, check_measurement
 from ..errors import ConfigError
 from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, write_json, write_text
 from ..model import OmniRobot
@@ -188,7 +188,7 @@ def _reference_text(ctrl, kind: str, T: float) -> str:
     ref = ctrl.reference if ctrl.reference is not None else Lemniscate()
     N = ctrl.horizon if kind == "rti" else 0
     K = int(round(T / ctrl.dt))
-    from ..control import ReferenceWindow
+    from ..controller import ReferenceWindow
 
     w = ReferenceWindow(ctrl.robot, ref, ctrl.dt, max(N, 1), T)
     X, U = w.tables(K + N)  # the tables the controller's own window slices

@@ -1,5 +1,5 @@
 """The NMPC's options, weights and backends (the controller protocol itself is in
-:mod:`omnictrl.control`, re-exported here)."""
+:mod:`omnictrl.controller`, re-exported here)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import numpy as np
 
 from .. import validation as _V
 from .._deprecation import renamed
-from ..control import Controller, ControlStep, ReferenceWindow, TrackingController, check_measurement
+from ..controller import Controller, ControlStep, ReferenceWindow, TrackingController, check_measurement
 from ..errors import ConfigError
 from ..ocp import NLPOptions
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as V
-from ..control import Controller
+from ..controller import Controller
 from ..errors import ConfigError, SolverFailed
 from ..params import Limits
 from ..references import Reference, TrajectoryReference
