@@ -27,7 +27,8 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m ruff check omnictrl tests benchmarks examples docs tools
-	MPLBACKEND=Agg $(PY) -m pytest
+	MPLBACKEND=Agg $(PY) -m pytest -m "not serial" -n auto --maxprocesses 4 --dist loadgroup
+	MPLBACKEND=Agg $(PY) -m pytest -m serial
 
 bench: $(BENCH_STAMP)
 	$(PY) benchmarks/run_all.py

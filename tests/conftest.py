@@ -8,6 +8,7 @@ code with omnictrl.model, so agreement checks the model's equations, not only th
 
 from __future__ import annotations
 
+import re
 import signal
 
 import numpy as np
@@ -21,6 +22,27 @@ import omnictrl as oc
 # the suite was started. Python's own handler here; the children then start with the default.
 if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
     signal.signal(signal.SIGINT, signal.default_int_handler)
+
+#: Tests that keep time with the wall clock (the real-time loop and its link) or that kill,
+#: interrupt or signal a run in its middle: `make test` runs them on their own after the rest,
+#: which it spreads over the cores (pytest-xdist), so that no other test competes with their
+#: deadlines. Marked ``serial``: every test of these files, and every test whose name says so.
+SERIAL_FILES = frozenset({"test_realtime.py", "test_realtime_faults.py", "test_realtime_link.py", "test_independent_realtime.py",
+                          "test_verb_kills.py"})  # fmt: skip
+SERIAL_NAMES = re.compile(r"kill|ctrl_c|interrupt|signal")
+
+
+#: Files whose module fixtures take long (every verb run, every figure drawn, an export built):
+#: a parallel run keeps each on one worker (``--dist loadgroup``) instead of building them twice.
+ONE_WORKER_FILES = frozenset({"test_outputs.py", "test_figures.py", "test_export_tamper.py"})
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.path.name in SERIAL_FILES or SERIAL_NAMES.search(item.name):
+            item.add_marker(pytest.mark.serial)
+        elif item.path.name in ONE_WORKER_FILES:
+            item.add_marker(pytest.mark.xdist_group(item.path.name))
 
 
 def rot(phi: float) -> np.ndarray:
@@ -109,11 +131,18 @@ def random_states(rng: np.random.Generator, k: int) -> np.ndarray:
 
 @pytest.fixture(autouse=True, scope="session")
 def _private_cache(tmp_path_factory):
-    """Compiled code of the test run goes into a cache of its own, not the user's."""
+    """Compiled code of the test run goes into a cache of its own, not the user's; the workers
+    of a parallel run (pytest-xdist) share one, as processes share a user's cache (built once,
+    under the cache's lock)."""
     import os
 
     old = os.environ.get("OMNICTRL_CACHE")
-    os.environ["OMNICTRL_CACHE"] = str(tmp_path_factory.mktemp("omnictrl-cache"))
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = tmp_path_factory.getbasetemp().parent / "omnictrl-cache"
+        shared.mkdir(mode=0o700, exist_ok=True)
+        os.environ["OMNICTRL_CACHE"] = str(shared)
+    else:
+        os.environ["OMNICTRL_CACHE"] = str(tmp_path_factory.mktemp("omnictrl-cache"))
     yield
     if old is None:
         os.environ.pop("OMNICTRL_CACHE", None)

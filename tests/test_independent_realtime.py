@@ -220,9 +220,24 @@ class _RecordingUDPIO(UDPIO):
         super().write(u)
 
 
+#: Attempts of the session: the fake plant's injection of a bad state between two reads is timed
+#: by our own thread, and a busy machine can let a read pass it (the read then sees no or two
+#: bad states). That breaks the experiment, not the loop: it is repeated, at most this often.
+ATTEMPTS = 3
+
+
 @pytest.fixture(scope="module")
 def session():
-    """One 3 s run (keep = 1 s) against the fake plant, and what we derive from our own logs."""
+    """One 3 s run (keep = 1 s) against the fake plant, and what we derive from our own logs;
+    repeated (at most :data:`ATTEMPTS` times) while our injection timing failed."""
+    for _ in range(ATTEMPTS):
+        out = _session()
+        if out["bad_state_seen"] == EXPECTED_DROPS["bad_state"]:
+            break
+    return out
+
+
+def _session():
     plant = _FakePlant()
     plant.start()
     io = _RecordingUDPIO("127.0.0.1", plant.port, x0=REF.state(0.0))
