@@ -223,8 +223,24 @@ def layers(graph: dict[str, set[str]]) -> dict[str, int]:
     return layer
 
 
-def draw_svg(modules: dict[str, Module] | None = None) -> str:
-    """The parts of the package in layers, arrows from importer to imported, as SVG text."""
+def transitive_reduction(graph: dict[str, set[str]]) -> dict[str, set[str]]:
+    """The arrows of the acyclic ``graph`` that no path through other parts implies (what the
+    picture draws: ``a -> c`` is left out when ``a -> b -> ... -> c``)."""
+    reach: dict[str, set[str]] = {}
+
+    def below(name: str) -> set[str]:
+        if name not in reach:
+            reach[name] = set()
+            for d in graph.get(name, set()):
+                reach[name] |= {d} | below(d)
+        return reach[name]
+
+    return {a: {d for d in deps if not any(d in below(o) for o in deps if o != d)} for a, deps in graph.items()}
+
+
+def draw_svg(modules: dict[str, Module] | None = None, path: str | Path | None = None) -> str:
+    """The parts of the package in layers, arrows from importer to imported, as SVG text (or,
+    with ``path``, saved there in the format its suffix names, and ``""`` returned)."""
     import io
 
     import matplotlib
@@ -235,6 +251,7 @@ def draw_svg(modules: dict[str, Module] | None = None) -> str:
     modules = load() if modules is None else modules
     graph = group_graph(modules)
     layer = layers(graph)
+    graph = transitive_reduction(graph)
     rows: dict[int, list[str]] = {}
     for name in sorted(layer, key=lambda n: (layer[n], n)):
         rows.setdefault(layer[name], []).append(name)
@@ -243,13 +260,29 @@ def draw_svg(modules: dict[str, Module] | None = None) -> str:
     for k, row in rows.items():
         for i, name in enumerate(row):
             pos[name] = ((i + 0.5) * width / len(row), k)
-    fig, ax = plt.subplots(figsize=(1.45 * width + 1, 1.1 * len(rows) + 0.6))
+    # Fewer crossings: a few sweeps of the barycentre heuristic (each row ordered by the mean
+    # position of the parts it is joined to).
+    joined: dict[str, set[str]] = {n: set(graph.get(n, set())) for n in layer}
+    for a, deps in graph.items():
+        for d in deps:
+            joined[d].add(a)
+    for _ in range(4):
+        for k in sorted(rows, reverse=True) + sorted(rows):
+            row = sorted(rows[k], key=lambda n: (sum(pos[o][0] for o in joined[n]) / len(joined[n])) if joined[n] else pos[n][0])
+            rows[k] = row
+            for i, name in enumerate(row):
+                pos[name] = ((i + 0.5) * width / len(row), k)
+    fig, ax = plt.subplots(figsize=(2.2 * width + 1, 0.75 * len(rows) + 0.8))
     for src, dsts in graph.items():
         for dst in dsts:
             (x0, y0), (x1, y1) = pos[src], pos[dst]
+            # An arrow over more than one layer bends, so that it does not run through the
+            # boxes on its straight line.
+            bend = 0.0 if y0 - y1 <= 1 else 0.25
             ax.annotate(
                 "", xy=(x1, y1 + 0.18), xytext=(x0, y0 - 0.18),
-                arrowprops={"arrowstyle": "-|>", "color": "0.6", "lw": 0.6, "shrinkA": 0, "shrinkB": 0},
+                arrowprops={"arrowstyle": "-|>", "color": "0.6", "lw": 0.6, "shrinkA": 0, "shrinkB": 0,
+                            "connectionstyle": f"arc3,rad={bend}"},
             )
     for name, (x, y) in pos.items():
         ax.text(x, y, name, ha="center", va="center", fontsize=8, bbox={"boxstyle": "round", "fc": "#e8f0fa", "ec": "#3a6ea5"})
@@ -259,7 +292,11 @@ def draw_svg(modules: dict[str, Module] | None = None) -> str:
     ax.set_xticks([])
     for side in ("top", "right", "bottom"):
         ax.spines[side].set_visible(False)
-    ax.set_title("omnictrl: each part imports only parts below it (arrows point to the imported)", fontsize=9)
+    ax.set_title("omnictrl: each part imports only parts below it (arrow: imports; arrows implied by a longer path left out)", fontsize=9)
+    if path is not None:
+        fig.savefig(path, bbox_inches="tight", dpi=90)
+        plt.close(fig)
+        return ""
     buf = io.StringIO()
     fig.savefig(buf, format="svg", bbox_inches="tight", metadata={"Date": None})
     plt.close(fig)
