@@ -126,3 +126,11 @@ def test_the_renamed_controller_module_still_imports_for_one_release():
     from omnictrl import controller
 
     assert legacy.ControlStep is controller.ControlStep and legacy.__all__ == controller.__all__
+
+
+def test_the_picture_leaves_out_only_implied_arrows():
+    graph = {"a": {"b", "c", "d"}, "b": {"c"}, "c": {"d"}, "d": set(), "e": {"d"}}
+    assert archgraph.transitive_reduction(graph) == {"a": {"b"}, "b": {"c"}, "c": {"d"}, "d": set(), "e": {"d"}}
+    assert archgraph.layers(graph) == {"a": 3, "b": 2, "c": 1, "d": 0, "e": 1}
+    with pytest.raises(ValueError, match="import cycle between parts"):
+        archgraph.layers({"a": {"b"}, "b": {"a"}})
