@@ -405,7 +405,7 @@ def test_a_controller_set_up_for_an_hour_tabulates_its_reference_a_chunk_at_a_ti
     """The reference window tabulated the whole run at once (an hour at 200 Hz: the velocity
     loop's run process took 451 MB at start against 188 MB for the NMPC at 20 Hz). Now a chunk
     at a time, with the same values as the whole table."""
-    from omnictrl.control import ReferenceWindow
+    from omnictrl.controller import ReferenceWindow
 
     w = ReferenceWindow(ROBOT, REF, 0.005, 20, 60.0)
     X, U = w.tables(int(round(60.0 / 0.005)) + 21)
