@@ -16,6 +16,7 @@ import numpy as np
 
 from . import sensors as _sensors
 from . import validation as V
+from ._interrupt import interruptible, raise_if_interrupted
 from .closedloop_result import ClosedLoopResult
 from .controller import Controller, ControlStep, DisturbanceAware, check_measurement
 from .errors import ConfigError, SolverFailed
@@ -212,10 +213,13 @@ def closed_loop(
     """
     setup = _Setup.check(plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, observe, progress, name)
     run = _Run(setup)
-    for k in range(setup.K):
-        run.sample(k)
-        if progress is not None:
-            progress(k + 1, setup.K)
+    # Ctrl-C stops the run, even where CasADi turned it into a fault the loop survives.
+    with interruptible():
+        for k in range(setup.K):
+            run.sample(k)
+            raise_if_interrupted()
+            if progress is not None:
+                progress(k + 1, setup.K)
     return run.result()
 
 

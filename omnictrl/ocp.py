@@ -39,6 +39,7 @@ import numpy as np
 
 from . import _deprecation
 from . import validation as V
+from ._interrupt import interruptible
 from .codegen import DEFAULT_FLAGS, JIT_OPTIONS, build_nlpsol
 from .errors import ConfigError
 
@@ -671,7 +672,9 @@ class StagewiseNLP:
             raise RuntimeError("StagewiseNLP: build() was not called")
         if self.deadline is not None:
             self.deadline.t_end = time.perf_counter() + self.time_limit
-        sol = self.solver(x0=w0, p=p, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=self.ubg)
+        # Ctrl-C inside the solver leaves as a KeyboardInterrupt, never as a failed solve.
+        with interruptible():
+            sol = self.solver(x0=w0, p=p, lbx=self.lbw, ubx=self.ubw, lbg=self.lbg, ubg=self.ubg)
         return np.asarray(sol["x"]).ravel(), self.solver.stats()
 
 

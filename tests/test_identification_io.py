@@ -22,6 +22,7 @@ import pytest
 
 import omnictrl as oc
 from omnictrl import fileio
+from omnictrl._interrupt import interruptible
 from omnictrl.cli import main
 from omnictrl.errors import SolverFailed
 from omnictrl.identification import Log, identify, record
@@ -269,7 +270,7 @@ def test_a_signal_casadi_swallows_is_raised_again():
     solver(x0=[0, 0])
     assert not solver.stats()["success"]  # swallowed: a "failed" solve
     f.calls = 0
-    with pytest.raises(KeyboardInterrupt), identify_module._interruptible():
+    with pytest.raises(KeyboardInterrupt), interruptible():
         solver(x0=[0, 0])
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+import os
 import re
+import signal
 
 import numpy as np
 import pytest
 
 import omnictrl as oc
 from omnictrl.mpc import MPCOptions
+from omnictrl.ocp import Deadline
 
 REF = oc.Lemniscate(amplitude=1.0, period=20.0)
 # OSQP stopped after one iteration; where the RTI backend has a Riccati shortcut that would
@@ -296,3 +299,23 @@ def test_the_renamed_options_still_work_for_one_release(robot3):
         assert ctrl.N == 12 == ctrl.horizon
     # Defaults: unchanged by the rename (the converged backends' tolerance, cap and time limit).
     assert MPCOptions().nlp_options() == oc.NLPOptions(tol=1e-8, max_iter=200, time_limit=1.0, compiled=False, extra={})
+
+
+def test_ctrl_c_inside_a_converged_solve_stops_the_closed_loop(robot3, monkeypatch):
+    # CasADi turns a KeyboardInterrupt raised inside a solve (here: in sqpmethod's iteration
+    # callback, at its third call) into a failed solve; the run must stop, not count a fallback
+    # and carry on.
+    calls = []
+    original = Deadline.eval
+
+    def interrupt_on_the_third_call(self, arg):
+        calls.append(1)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+        return original(self, arg)
+
+    monkeypatch.setattr(Deadline, "eval", interrupt_on_the_third_call)
+    ctrl = oc.NMPC(robot3, horizon=10, dt=0.05, backend="sqpmethod", reference=REF)
+    with pytest.raises(KeyboardInterrupt):
+        oc.closed_loop(robot3, ctrl, REF, 2.0)
+    assert len(calls) >= 3 and ctrl.n_fallbacks == 0

@@ -27,13 +27,10 @@ Ctrl-C) and the result. The NLP and its solver are in :mod:`._nlp`, the statisti
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
-import signal
-import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -41,6 +38,7 @@ import casadi as ca
 import numpy as np
 
 from .. import validation as V
+from .._interrupt import interruptible
 from ..errors import ConfigError, SolverFailed
 from ..model import OmniRobot
 from ..ocp import NLPOptions, nlp_options
@@ -125,7 +123,7 @@ def _ipopt(solver: ca.Function, start: ca.Function | None, x0: np.ndarray, p: np
     """IPOPT from ``x0``, after the Huber loss's reweighted first phase ``start`` when there is
     one (which may already meet ``tol``): the solution and the stats, iterations of both summed."""
     it0, sol, stats = 0, None, None
-    with _interruptible():
+    with interruptible():
         if start is not None:
             sol = start(x0=x0, p=p, lbx=lb, ubx=ub)
             st = start.stats()
@@ -140,56 +138,6 @@ def _ipopt(solver: ca.Function, start: ca.Function | None, x0: np.ndarray, p: np
             stats = dict(solver.stats())
     stats["iter_count"] = int(stats.get("iter_count", 0)) + it0
     return sol, stats
-
-
-#: Signals received during the outermost :func:`_interruptible` (main thread only).
-_HIT: list[int] = []
-_DEPTH = [0]
-
-
-@contextlib.contextmanager
-def _interruptible() -> Iterator[None]:
-    """Ctrl-C (and SIGTERM where the caller made it raise, as the CLI does) inside the block
-    leaves it as KeyboardInterrupt, whatever CasADi made of it.
-
-    CasADi turns a KeyboardInterrupt raised inside IPOPT into a failed solve
-    ("NonIpopt_Exception_Thrown") and returns normally, and one raised while SWIG converts a
-    Function's arguments into a ``NotImplementedError`` ("Wrong number or type of arguments"):
-    the outermost block records every such signal, and on leaving any block, normally or with
-    another exception, a recorded signal is raised as KeyboardInterrupt, so that an interrupted
-    solve is never taken for a failed one and a run is not carried on. Off the main thread,
-    nothing changes.
-    """
-    main = threading.current_thread() is threading.main_thread()
-    olds: dict[int, Any] = {}
-    if main and _DEPTH[0] == 0:
-        _HIT.clear()
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            old = signal.getsignal(sig)
-            if callable(old):
-                def handler(signum, frame, _old=old):
-                    _HIT.append(signum)
-                    _old(signum, frame)
-
-                olds[sig] = old
-                signal.signal(sig, handler)
-    if main:
-        _DEPTH[0] += 1
-    try:
-        yield
-    except KeyboardInterrupt:
-        raise
-    except Exception:
-        if main and _HIT:
-            raise KeyboardInterrupt from None
-        raise
-    finally:
-        if main:
-            _DEPTH[0] -= 1
-        for sig, old in olds.items():
-            signal.signal(sig, old)
-    if main and _HIT:
-        raise KeyboardInterrupt
 
 
 def identify(
@@ -303,7 +251,7 @@ def identify(
     renamed = {"max_iter": ("max_iter", max_iter), "time_limit": ("time_limit", time_limit), "tol": ("tol", tol), "verbose": ("verbose", verbose)}
     s = _Setup.check(robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step, max_relative_std)
     s.announce()
-    with _interruptible():
+    with interruptible():
         return _identify(s)
 
 
@@ -434,7 +382,7 @@ def _identify(s: _Setup) -> Identification:
         _progress.info("identify: solve 1 %s, %d iterations, %.1f s", _status(raw["stats"], max_iter, time_limit)[0], run.iters, raw["wall"])
         interrupted = None
         try:
-            with _interruptible():
+            with interruptible():
                 if s.noise == "estimate":
                     _reweight(s, run)
         except KeyboardInterrupt:
@@ -445,7 +393,7 @@ def _identify(s: _Setup) -> Identification:
         result = _result(s, run, interrupted)
         if s.vlogs and interrupted is None:
             try:
-                with _interruptible():
+                with interruptible():
                     _validate(s, result, run.raw)
             except KeyboardInterrupt:
                 done = run.solves + ("validation" in result.fit and bool(result.fit["validation"])) + ("validation, prior" in result.fit)
