@@ -9,4 +9,4 @@ from .controller import Controller, ControlStep, DisturbanceAware, ReferenceWind
 
 __all__ = ["ControlStep", "Controller", "DisturbanceAware", "ReferenceWindow", "TrackingController", "check_measurement"]
 
-renamed("the module omnictrl.control", "omnictrl.controller", stacklevel=2)
+renamed("the module omnictrl.control", "omnictrl.controller")

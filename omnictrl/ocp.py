@@ -132,7 +132,7 @@ class NLPOptions:
         name = type(self).__name__
         checks = {
             "tol": lambda f, v: V.positive(f, v),
-            "max_iter": lambda f, v: V.integer(f, v, minimum=1),
+            "max_iter": lambda f, v: V.integer(f, v, minimum=1, maximum=2**31 - 1),  # the solvers' int
             "time_limit": lambda f, v: V.positive(f, v, allow_inf=True, unit="s"),
             "compiled": V.flag,
             "verbose": V.flag,
@@ -176,7 +176,7 @@ class NLPOptions:
 
 
 def nlp_options(owner: str, options: object, defaults: NLPOptions, renamed: dict[str, tuple[str, object]] | None = None, *,
-                stacklevel: int = 5) -> NLPOptions:
+                uses: Sequence[str] | None = None) -> NLPOptions:
     """The NLP options a capability solves with: ``options`` over its ``defaults``.
 
     Parameters
@@ -190,16 +190,22 @@ def nlp_options(owner: str, options: object, defaults: NLPOptions, renamed: dict
     renamed : dict, optional
         Deprecated keywords the user gave: old name -> (NLPOptions field, value); each warns
         and is mapped in (a value of None counts as not given).
-    stacklevel : int
-        Frames from the warning to the user's call (5: the user calls a function that calls a
-        checking step that calls this).
+    uses : sequence of str, optional
+        The fields the capability applies (default: all); one set that it would ignore is
+        refused, naming the fields it does apply.
     """
     if options is not None and not isinstance(options, NLPOptions):
         raise ConfigError.field("options", V.shown(options), "an NLPOptions (omnictrl.NLPOptions) or None")
+    if options is not None and uses is not None:
+        for name, value in _as_dict(options).items():
+            if value is not None and name not in uses:
+                raise ConfigError.field(f"NLPOptions.{name}", V.shown(value), f"left unset for {owner} (it applies {', '.join(uses)})")
     mapped = {}
     for old, (new, value) in (renamed or {}).items():
+        if value is not None and options is not None and getattr(options, new) is not None:
+            raise ConfigError.field(old, V.shown(value), f"left out when options sets {new} (it is that field's old name)")
         if value is not None:
-            _deprecation.renamed(f"{owner}({old}=...)", f"{owner}(options=NLPOptions({new}=...))", stacklevel=stacklevel)
+            _deprecation.renamed(f"{owner}({old}=...)", f"{owner}(options=NLPOptions({new}=...))")
             mapped[new] = value
     given = options or NLPOptions()
     return (NLPOptions(**{**_as_dict(given), **mapped}) if mapped else given).with_defaults(defaults)

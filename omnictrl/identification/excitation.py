@@ -482,7 +482,7 @@ def excitation(
     options : NLPOptions or None
         The optimal design's IPOPT solve (:class:`~omnictrl.ocp.NLPOptions`, defaults
         :data:`EXCITATION_NLP`: at most 150 iterations and 60 s, tolerance 1e-6, a
-        limited-memory Hessian).
+        limited-memory Hessian); ``compiled`` and ``jit_flags`` are refused (not compiled).
     max_iter, time_limit
         Deprecated (for one release, with a DeprecationWarning): the fields of ``options``.
 
@@ -517,7 +517,7 @@ def excitation(
     clock = V.positive("clock", clock, unit="s")
     interval = V.positive("interval", interval, unit="s")
     nlp = nlp_options("excitation", options, EXCITATION_NLP, {"max_iter": ("max_iter", max_iter), "time_limit": ("time_limit", time_limit)},
-                      stacklevel=4)
+                      uses=("tol", "max_iter", "time_limit", "verbose", "mu_init", "extra"))
     rng = np.random.default_rng(seed)
     status = "ok"
     produced = kind

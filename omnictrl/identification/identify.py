@@ -209,7 +209,8 @@ def identify(
         reweighted phase has half of it on top; ``identify`` runs at most 1 solve
         (``noise="declared"``) or 5 (``"estimate"``), plus 2 with validation logs, so it ends
         within that many time limits plus building the model and the predictions;
-        ``verbose`` prints IPOPT's iteration log.
+        ``verbose`` prints IPOPT's iteration log. The other fields are refused (identify's
+        Gauss-Newton IPOPT is neither compiled nor configured further).
     max_step : float
         Longest RK4 step of the prediction (s); a log's sample period is split into as many
         equal steps as needed (default 5 ms: 2 steps at 100 Hz).
@@ -289,7 +290,7 @@ class _Setup:
         loss = V.choice("loss", loss, ("l2", "huber"))
         huber = V.positive("huber", huber, unit="noise standard deviations")
         segment = V.positive("segment", segment, unit="s")
-        nlp = nlp_options("identify", options, IDENTIFY_NLP, renamed)
+        nlp = nlp_options("identify", options, IDENTIFY_NLP, renamed, uses=("tol", "max_iter", "time_limit", "verbose"))
         max_step = V.positive("max_step", max_step, unit="s")
         max_relative_std = V.positive("max_relative_std", max_relative_std)
         logs, vlogs = _checked_logs(prior, logs, validate, segment, method)

@@ -257,6 +257,11 @@ def _accepting_renamed(init):
     @functools.wraps(init)
     def __init__(self, *args, **kwargs) -> None:
         nlp_kw = {}
+        nlp = kwargs.get("nlp")
+        for old in [k for k in kwargs if k in _RENAMED and _RENAMED[k].startswith("nlp.")]:
+            f = _RENAMED[old].split(".")[1]
+            if isinstance(nlp, NLPOptions) and getattr(nlp, f) is not None:
+                raise ConfigError.field(f"MPCOptions.{old}", _V.shown(kwargs[old]), f"left out when nlp sets {f} (it is that field's old name)")
         for old in [k for k in kwargs if k in _RENAMED]:
             value, new = kwargs.pop(old), _RENAMED[old]
             if old == "max_solve_time":
@@ -268,7 +273,6 @@ def _accepting_renamed(init):
                 renamed(f"MPCOptions({old}=...)", f"MPCOptions(nlp=NLPOptions({new.split('.')[1]}=...))")
                 nlp_kw[new.split(".")[1]] = value
         if nlp_kw:
-            nlp = kwargs.get("nlp")
             if nlp is not None and not isinstance(nlp, NLPOptions):
                 raise ConfigError.field("MPCOptions.nlp", _V.shown(nlp), "an NLPOptions (omnictrl.ocp.NLPOptions) or None")
             kwargs["nlp"] = replace(nlp or NLPOptions(), **nlp_kw)

@@ -37,10 +37,11 @@ PLAN_NLP = NLPOptions(tol=1e-7, max_iter=1000, time_limit=math.inf, compiled=Fal
 
 
 @dataclass(frozen=True)
-class SolverOptions(NLPOptions):
-    """Deprecated name of the planner's :class:`~omnictrl.ocp.NLPOptions` (with the planner's
-    defaults, :data:`PLAN_NLP`, as its field defaults); it warns when made and will be removed
-    in the next release."""
+class SolverOptions:
+    """Deprecated: the planner's options before :class:`~omnictrl.ocp.NLPOptions` (the same
+    fields, in their old order, with the planner's defaults :data:`PLAN_NLP`); it warns when
+    made, :class:`~omnictrl.planning.Planner` takes it as the NLPOptions of :meth:`to_nlp`, and it
+    will be removed in the next release."""
 
     tol: float = 1e-7
     max_iter: int = 1000
@@ -51,5 +52,10 @@ class SolverOptions(NLPOptions):
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        renamed("SolverOptions(...)", "NLPOptions(...) (omnictrl.NLPOptions)", stacklevel=4)
-        super().__post_init__()
+        renamed("SolverOptions(...)", "NLPOptions(...) (omnictrl.NLPOptions)")
+        self.to_nlp()  # the same checks, the same messages
+
+    def to_nlp(self) -> NLPOptions:
+        """The same options as an :class:`~omnictrl.ocp.NLPOptions`."""
+        return NLPOptions(tol=self.tol, max_iter=self.max_iter, compiled=self.compiled, verbose=self.verbose, mu_init=self.mu_init,
+                          jit_flags=self.jit_flags, extra=self.extra)  # fmt: skip

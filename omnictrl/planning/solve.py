@@ -175,6 +175,8 @@ class Planner:
             raise ConfigError.field("solver", solver, f"one of {[s.value for s in Solver]}") from None
         if verify is not None and not isinstance(verify, VerifyOptions):
             raise ConfigError.field("verify", verify, "a VerifyOptions or None")
+        if isinstance(options, SolverOptions):
+            options = options.to_nlp()  # the deprecated name (it warned when made)
         if options is not None and not isinstance(options, NLPOptions):
             raise ConfigError.field("options", V.shown(options), "an NLPOptions (omnictrl.NLPOptions) or None")
         self.robot, self.problem = robot, problem
