@@ -663,7 +663,15 @@ class StagewiseNLP:
             Compiled C from the cache (see :func:`~omnictrl.codegen.build_nlpsol`).
         """
         nlp = {"x": self.w, "p": self.p, "f": f, "g": self.g}
-        self.solver = build_nlpsol(name, solver, nlp, opts, compiled=compiled)
+        try:
+            self.solver = build_nlpsol(name, solver, nlp, opts, compiled=compiled)
+        except RuntimeError as exc:  # an option the solver does not know (NLPOptions.extra): one line
+            lines = [ln.split(".cpp:", 1)[-1].split(": ", 1)[-1] for ln in str(exc).splitlines()]
+            known = ("no such", "unknown option", "not a valid", "type mismatch")
+            why = next((ln.strip() for ln in lines if any(k in ln.lower() for k in known)), "")
+            if not why:
+                raise
+            raise ConfigError.field("solver options", why, f"options {solver} knows (NLPOptions.extra and the fields above)") from None
         return self.solver
 
     def solve(self, w0, p) -> tuple[np.ndarray, dict]:
