@@ -416,6 +416,12 @@ class SensorSuite:
         V.same_period(name, dt, self.dt, f"the sensor suite's poll period, {self.dt:g} s (one update per poll)")
         return self
 
+    def unbind(self) -> None:
+        """Undo :meth:`bind` of a suite that had no period: an owner that failed to build after
+        binding gives the suite back as it was."""
+        self.dt = None
+        self._m, self._lat = [], []
+
     def _bound(self, what: str) -> float:
         """The poll period, or a ConfigError naming ``what`` needs it."""
         if self.dt is None:

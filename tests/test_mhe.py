@@ -313,6 +313,11 @@ def test_the_period_is_stated_once(robot):
         oc.EKF(robot, suite(), 0.04)
     with pytest.raises(ConfigError, match=r"^dt = None: must be the update period \(s\), given here or to the SensorSuite"):
         oc.Odometry(robot, S.SensorSuite([S.Encoders(2048)]))
+    # An estimator that fails to build gives the suite back without a period.
+    again = S.SensorSuite([S.Encoders(2048), S.Gyro(), S.PoseFix(rate=10.0, latency=0.05)])
+    with pytest.raises(ConfigError, match=r"^horizon = 0"):
+        oc.MHE(robot, again, DT, horizon=0)
+    assert again.dt is None and oc.EKF(robot, again, 2 * DT).dt == again.dt == 2 * DT
 
 
 def test_the_renamed_solver_keywords_still_work_for_one_release(robot):

@@ -4,6 +4,7 @@ the EKF and the MHE have alike (one message for both)."""
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -14,7 +15,7 @@ from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 
-__all__ = ["KINDS", "STD0", "all_finite", "chi2", "suite_period", "check_gating", "check_measurements", "check_slip_threshold", "check_wheel_rate_noise", "is_pd",
+__all__ = ["KINDS", "STD0", "all_finite", "chi2", "suite_period", "unbinds_on_failure", "check_gating", "check_measurements", "check_slip_threshold", "check_wheel_rate_noise", "is_pd",
            "wrap_angle"]
 
 #: Default standard deviations of the initial world state (m, m, rad, m/s, m/s, rad/s).
@@ -39,6 +40,23 @@ class _Chi2:
 
 #: The chi-square distribution (``chi2.ppf``, ``chi2.cdf``), loaded when first used.
 chi2 = _Chi2()
+
+
+def unbinds_on_failure(init):
+    """An estimator's ``__init__(self, robot, sensors, ...)``, which gives a suite without a
+    period its own (:func:`suite_period`), leaving that suite without one again if it fails."""
+
+    @functools.wraps(init)
+    def __init__(self, robot, sensors, *args, **kwargs) -> None:
+        unbound = isinstance(sensors, S.SensorSuite) and sensors.dt is None
+        try:
+            init(self, robot, sensors, *args, **kwargs)
+        except BaseException:
+            if unbound:
+                sensors.unbind()
+            raise
+
+    return __init__
 
 
 def suite_period(sensors: S.SensorSuite, dt: object) -> float:

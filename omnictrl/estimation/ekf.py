@@ -51,7 +51,7 @@ from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot
-from ._common import all_finite, check_gating, check_measurements, is_pd, wrap_angle
+from ._common import all_finite, check_gating, check_measurements, is_pd, unbinds_on_failure, wrap_angle
 from ._ekf_kernels import EKFKernels
 from ._ekf_options import EKFOptions
 from ._ekf_recovery import EKFRecovery
@@ -275,6 +275,7 @@ class EKF(EKFOptions, EKFKernels, EKFSlipTest, EKFRecovery):
     its fusion and its noise figures for any belief (the MHE's arrival cost uses them).
     """
 
+    @unbinds_on_failure
     def __init__(
         self,
         robot: OmniRobot,

@@ -42,7 +42,17 @@ from .._deprecation import renamed
 from ..errors import ConfigError
 from ..model import OmniRobot
 from ..ocp import FATROP_MU_INIT, NLPOptions, StagewiseNLP, nlp_options
-from ._common import KINDS, check_gating, check_measurements, check_slip_threshold, check_wheel_rate_noise, chi2, suite_period, wrap_angle
+from ._common import (
+    KINDS,
+    check_gating,
+    check_measurements,
+    check_slip_threshold,
+    check_wheel_rate_noise,
+    chi2,
+    suite_period,
+    unbinds_on_failure,
+    wrap_angle,
+)
 from ._kinematic import MHESlipTest, RateNoiseEstimate
 from ._mhe_window import MHEWindow
 from .base import Estimate
@@ -235,6 +245,7 @@ class MHE(MHEWindow, MHESlipTest):
     *Heading.* The pose fix's heading residual is ``atan2(sin e, cos e)``, smooth and wrapped.
     """
 
+    @unbinds_on_failure
     def __init__(
         self,
         robot: OmniRobot,

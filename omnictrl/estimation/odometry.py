@@ -11,7 +11,7 @@ from .. import sensors as S
 from .. import validation as V
 from ..errors import ConfigError
 from ..model import OmniRobot, rotation_matrix
-from ._common import STD0, check_measurements, suite_period
+from ._common import STD0, check_measurements, suite_period, unbinds_on_failure
 from .base import Estimate
 
 __all__ = ["Odometry"]
@@ -60,6 +60,7 @@ class Odometry:
     Wheel slip, which the encoders cannot see, is not in the model.
     """
 
+    @unbinds_on_failure
     def __init__(self, robot: OmniRobot, sensors: S.SensorSuite, dt: float | None = None, *, use_gyro: bool = True) -> None:
         if not isinstance(robot, OmniRobot):
             raise ConfigError.field("robot", type(robot).__name__, "an OmniRobot")
