@@ -317,7 +317,7 @@ def test_the_period_is_stated_once(robot):
     again = S.SensorSuite([S.Encoders(2048), S.Gyro(), S.PoseFix(rate=10.0, latency=0.05)])
     with pytest.raises(ConfigError, match=r"^horizon = 0"):
         oc.MHE(robot, again, DT, horizon=0)
-    assert again.dt is None and oc.EKF(robot, again, 2 * DT).dt == again.dt == 2 * DT
+    assert again.dt is None and oc.EKF(robot, again, 5 * DT).dt == again.dt == 5 * DT
 
 
 def test_the_renamed_solver_keywords_still_work_for_one_release(robot):
