@@ -232,3 +232,14 @@ def test_the_period_is_stated_once(robot, plant):
     # record() gives a suite without a period the log's.
     log = oc.identification.record(oc.RigidPlant(robot), np.zeros((10, 3)), 0.02, sensors=oc.SensorSuite([oc.Encoders(2048)]))
     assert np.allclose(np.diff(log.t), 0.02)
+
+
+def test_the_loops_sensors_are_the_kinds_the_estimator_fuses(robot, plant):
+    # Coarser encoders than the estimator assumes: a mismatch to study, allowed. A pose fix the
+    # estimator does not know: refused in one line before the run (it was 5 silent faults).
+    ekf = oc.EKF(robot, oc.SensorSuite([oc.Encoders(2048), oc.Gyro()], DT), DT)
+    coarse = oc.SensorSuite([oc.Encoders(512), oc.Gyro()], DT)
+    res = oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), 0.5, estimator=ekf, sensors=coarse)
+    assert res.estimation is not None
+    with pytest.raises(ConfigError, match=r"^sensors = 'encoders, gyro, pose': must be the kinds of sensors the estimator fuses: encoders, gyro$"):
+        oc.closed_loop(plant, _nmpc(robot), oc.Lemniscate(), 0.5, estimator=ekf, sensors=_suite())
