@@ -68,7 +68,7 @@ RENAMED_MODULES = {"omnictrl.control": ("omnictrl.controller", "CHANGELOG Unrele
 #: Names renamed but still importable for one release (CHANGELOG, Renamed:
 #: "omnictrl.planning.SolverOptions -> omnictrl.NLPOptions"): old path -> replacement.
 RENAMED_NAMES = {
-    "omnictrl.planning:SolverOptions": ("omnictrl:NLPOptions", "CHANGELOG Unreleased/Renamed; warns when made, is an NLPOptions"),
+    "omnictrl.planning:SolverOptions": ("omnictrl:NLPOptions", "CHANGELOG Unreleased/Renamed; warns when made, converts to an NLPOptions"),
     "omnictrl.planning.solve:SolverOptions": ("omnictrl:NLPOptions", "the same class, re-exported by planning.solve"),
     "omnictrl:SolverOptions": ("omnictrl:NLPOptions", "the same class, re-exported by the package"),
 }
@@ -90,15 +90,12 @@ SIGNATURE_CHANGES = {
     "omnictrl.mpc.base:MPCOptions": {"nlp_tol": _MPC, "nlp_max_iter": _MPC, "compiled_nlp": _MPC, "max_solve_time": _MPC},
 }
 
-#: FOUND by this file, not documented in CHANGELOG.md: the order of positional parameters
-#: changed, so a positional call binds differently than it did in 47b0da2. Kept as strict
-#: xfails: they fail loudly once fixed (or documented), and the rest of the file must pass.
+#: Positional parameters whose order changed, documented in CHANGELOG.md (Unreleased/Changed):
+#: callable -> (how many leading positional parameters keep their place, the reason). Found by
+#: this file: SolverOptions' order changed too (then fixed: it keeps its old fields and order).
 POSITIONAL_ORDER_CHANGED = {
-    "omnictrl.planning.solve:SolverOptions": "FOUND: SolverOptions is now an NLPOptions subclass whose fields keep NLPOptions' order "
-    "(tol, max_iter, time_limit, compiled, ...): SolverOptions(1e-6, 500, True) meant compiled=True in 47b0da2 and now "
-    "gives time_limit=True (a ConfigError); not in CHANGELOG",
-    "omnictrl.mpc.base:MPCOptions": "FOUND: MPCOptions' 9th and later positional fields moved (nlp_tol, nlp_max_iter, compiled, "
-    "compiled_nlp, ... became nlp, compiled, ...): a positional call past the 8th field binds differently; not in CHANGELOG",
+    "omnictrl.mpc.base:MPCOptions": (8, "CHANGELOG Unreleased/Changed: MPCOptions' fields after the 8th changed with nlp= and "
+                                        "time_limit (nlp_tol, nlp_max_iter, compiled, compiled_nlp became nlp, compiled); keywords unaffected"),
 }
 
 #: Modules of 47b0da2 that are not imported here, with the reason (checked another way).
@@ -209,10 +206,7 @@ def pytest_generate_tests(metafunc):
     if "old_callable" in metafunc.fixturenames:
         metafunc.parametrize("old_callable", sorted(SIGNATURES_47B0DA2))
     if "positional_callable" in metafunc.fixturenames:
-        metafunc.parametrize("positional_callable", [
-            pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=POSITIONAL_ORDER_CHANGED[p])) if p in POSITIONAL_ORDER_CHANGED else p
-            for p in sorted(SIGNATURES_47B0DA2)
-        ])  # fmt: skip
+        metafunc.parametrize("positional_callable", sorted(SIGNATURES_47B0DA2))
 
 
 # === 1. the public API of 47b0da2 ============================================================
@@ -297,7 +291,11 @@ def test_constants_keep_their_values():
 
 def test_renamed_names_are_still_there_with_their_replacement():
     for old, (new, _) in RENAMED_NAMES.items():
-        assert issubclass(_get(old), _get(new)), f"{old} must be accepted where {new} is"
+        # The old options class (its own fields, in their old order) converts to the new one,
+        # which is what the planner, its one user, takes (checked in the alias tests below).
+        with pytest.warns(DeprecationWarning):
+            converted = _get(old)().to_nlp()
+        assert isinstance(converted, _get(new)), f"{old} must convert to {new}"
     for old, (new, _) in RENAMED_MODULES.items():
         new_mod = importlib.import_module(new)
         for name in PUBLIC_API_47B0DA2[old]["defined"]:
@@ -378,10 +376,12 @@ def test_positional_parameters_keep_their_order(positional_callable):
     P = inspect.Parameter
     old = [n for k, n, _ in _old_params(positional_callable) if k in (P.POSITIONAL_ONLY, P.POSITIONAL_OR_KEYWORD)]
     new = [p.name for p in _new_signature(positional_callable).parameters.values() if p.kind in (P.POSITIONAL_ONLY, P.POSITIONAL_OR_KEYWORD)]
-    assert new[: len(old)] == old
+    keep = POSITIONAL_ORDER_CHANGED.get(positional_callable, (len(old), ""))[0]
+    assert new[:keep] == old[:keep]
+    if keep < len(old):
+        assert new[: len(old)] != old  # documented as changed: it did change (else drop the entry)
 
 
-@pytest.mark.xfail(strict=True, reason=POSITIONAL_ORDER_CHANGED["omnictrl.planning.solve:SolverOptions"])
 def test_solver_options_positional_call_means_what_it_meant():
     from omnictrl.planning import SolverOptions
 
@@ -1020,7 +1020,7 @@ def test_solver_options_is_nlp_options_for_the_planner(robot):
         old = SolverOptions(**given)
     _caught(warned, "use NLPOptions(")
     assert "omnictrl.NLPOptions" in str(warned[0].message)
-    assert isinstance(old, oc.NLPOptions)
+    assert isinstance(old.to_nlp(), oc.NLPOptions)
     by_old = oc.Planner(robot, problem, options=old).options
     by_new = oc.Planner(robot, problem, options=oc.NLPOptions(**given)).options
     assert by_old == by_new
