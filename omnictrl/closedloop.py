@@ -297,6 +297,8 @@ def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
         sensors = _sensors.SensorSuite(list(sensors), dtc, seed=seed)
     if not isinstance(sensors, _sensors.SensorSuite):
         raise ConfigError.field("sensors", V.shown(sensors), "a SensorSuite, a list of sensors or a spec such as 'encoders,gyro,pose@10Hz+50ms'")
+    if sensors.dt is not None:
+        V.same_period("sensors.dt", sensors.dt, dtc, f"the control period {dtc} s (the suite is polled once per sample)")
     own = getattr(estimator, "sensors", None)
     if isinstance(own, _sensors.SensorSuite) and own is not sensors:
         # Other sensors of the same kinds are a mismatch to study (coarser encoders, a noisier
@@ -306,7 +308,6 @@ def _suite(sensors, estimator, dtc: float, seed) -> _sensors.SensorSuite | None:
             raise ConfigError.field("sensors", ", ".join(kinds) or "none", f"the kinds of sensors the estimator fuses: {', '.join(its) or 'none'}")
     if sensors.dt is None:  # a suite without a period is polled at the control period
         sensors.bind(dtc, "controller.dt", "closed_loop")
-    V.same_period("sensors.dt", sensors.dt, dtc, f"the control period {dtc} s (the suite is polled once per sample)")
     return sensors
 
 
