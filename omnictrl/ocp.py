@@ -153,6 +153,21 @@ class NLPOptions:
             given["extra"] = {**defaults.extra, **self.extra}
         return NLPOptions(**{**_as_dict(defaults), **given})
 
+    def nlp_keywords(self, solver: str, extra: dict | None = None) -> dict:
+        """These (resolved) options as the keywords of :meth:`StagewiseNLP.options`: no time
+        limit for ``math.inf``, FATROP's ``mu_init`` :data:`FATROP_MU_INIT` unless set, and
+        ``extra`` (the capability's own raw options) under the user's."""
+        return {
+            "tol": self.tol,
+            "max_iter": self.max_iter,
+            "mu_init": self.mu_init if self.mu_init is not None else (FATROP_MU_INIT if solver == "fatrop" else None),
+            "verbose": bool(self.verbose),
+            "time_limit": None if self.time_limit is None or math.isinf(self.time_limit) else self.time_limit,
+            "compiled": bool(self.compiled),
+            "extra": {**(extra or {}), **(self.extra or {})},
+            **({} if self.jit_flags is None else {"jit_flags": self.jit_flags}),
+        }
+
     def solver_options(self, solver: str, **kw) -> dict:
         """The nlpsol options of ``solver`` for these options (:func:`solver_options`; ``kw``:
         its structural arguments such as ``equality`` and ``iteration_callback``). ``tol`` and

@@ -41,7 +41,7 @@ from .. import validation as V
 from .._deprecation import renamed
 from ..errors import ConfigError
 from ..model import OmniRobot
-from ..ocp import FATROP_MU_INIT, NLPOptions, StagewiseNLP, nlp_options
+from ..ocp import NLPOptions, StagewiseNLP, nlp_options
 from ._common import (
     KINDS,
     check_gating,
@@ -417,18 +417,7 @@ class MHE(MHEWindow, MHESlipTest):
             lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", nlp.ng)
             Hc = ca.triu(ca.hessian(cost, nlp.w)[0])
             extra["hess_lag"] = ca.Function("mhe_gauss_newton", [nlp.w, nlp.p, lam_f, lam_g], [lam_f * Hc], ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"])
-        opts = nlp.options(
-            plugin,
-            deadline_name="mhe_deadline",
-            tol=o.tol,
-            max_iter=o.max_iter,
-            mu_init=o.mu_init if o.mu_init is not None else (FATROP_MU_INIT if solver is MHESolver.FATROP else None),
-            verbose=bool(o.verbose),
-            time_limit=None if math.isinf(o.time_limit) else o.time_limit,
-            compiled=bool(o.compiled),
-            extra={**extra, **(o.extra or {})},
-            **({} if o.jit_flags is None else {"jit_flags": o.jit_flags}),
-        )
+        opts = nlp.options(plugin, deadline_name="mhe_deadline", **o.nlp_keywords(plugin, extra))
         nlp.build(f"mhe_{self.horizon}", plugin, cost, opts, compiled=bool(o.compiled))
     def __repr__(self) -> str:
         aug = [a for a, on in (("gyro bias", self.estimate_gyro_bias), ("disturbance", self.estimate_disturbance),

@@ -64,21 +64,10 @@ class NLPSolver:
         nlp.parameters(x0, ca.vec(Xr), ca.vec(Ur), dist)
         self._add_constraints(nlp, robot, robot.discrete(dt, "rk4", options.substeps), X, U, x0, dist, limits)
         cost = self._cost(weights, X, U, Xr, Ur, dist)
-        opts = nlp.options(
-            backend.value,
-            deadline_name="nmpc_deadline",
-            tol=o.tol,
-            max_iter=o.max_iter,
-            mu_init=o.mu_init if o.mu_init is not None else (FATROP_MU_INIT if backend is Backend.FATROP else None),
-            verbose=bool(o.verbose),
-            # IPOPT's own limit; sqpmethod's by a Deadline callback (60 s per solve were seen
-            # without it); FATROP has none: max_iter bounds it, and NMPC refuses the far-out
-            # states on which a first iteration was seen never to end.
-            time_limit=None if math.isinf(o.time_limit) else o.time_limit,
-            compiled=bool(o.compiled),
-            extra=o.extra,
-            **({} if o.jit_flags is None else {"jit_flags": o.jit_flags}),
-        )
+        # The time limit: IPOPT's own; sqpmethod's by a Deadline callback (60 s per solve were
+        # seen without it); FATROP has none: max_iter bounds it, and NMPC refuses the far-out
+        # states on which a first iteration was seen never to end.
+        opts = nlp.options(backend.value, deadline_name="nmpc_deadline", **o.nlp_keywords(backend.value))
         self._nlp = nlp
         self.solver = nlp.build(f"nmpc_{N}", backend.value, cost, opts, compiled=bool(o.compiled))
         self._x = [nlp.block(f"x{k}") for k in range(N + 1)]

@@ -226,11 +226,7 @@ class Planner:
         self._off = [nlp.block(f"s{k}").start for k in range(N + 1)]
         self._cost_fn = nlp.function("cost", cost)
         o = self.options
-        opts = nlp.options(
-            self.solver_kind.value, tol=o.tol, max_iter=o.max_iter, mu_init=o.mu_init, verbose=o.verbose,
-            time_limit=None if math.isinf(o.time_limit) else o.time_limit,
-            compiled=o.compiled, jit_flags=o.jit_flags, expand=not o.compiled, extra=o.extra,
-        )
+        opts = nlp.options(self.solver_kind.value, expand=not o.compiled, **o.nlp_keywords(self.solver_kind.value))
         self._solver = nlp.build("plan", self.solver_kind.value, cost, opts, compiled=o.compiled)
 
     def _declare_variables(self, nlp: StagewiseNLP) -> None:
