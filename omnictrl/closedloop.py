@@ -244,7 +244,7 @@ class _Setup:
     @classmethod
     def check(cls, plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, observe, progress, name) -> _Setup:
         if not isinstance(controller, Controller):
-            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
+            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, nu, reference, set_reference, reset and step (omnictrl.controller.Controller)")
         dtc = V.positive("controller.dt", controller.dt, unit="s")
         T = V.positive("T", T, unit="s")
         V.sample_count("closed_loop(T, controller.dt)", T, dtc)

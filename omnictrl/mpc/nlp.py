@@ -134,7 +134,7 @@ class NLPSolver:
         torque bounds: a failed sqpmethod may return torques beyond them)."""
         rs, urs = st.get("return_status", "failed"), st.get("unified_return_status", "")
         if rs == "User_Requested_Stop" and self._deadline is not None:
-            rs = f"stopped at the wall-time limit of {self.time_limit:g} s (MPCOptions.time_limit)"
+            rs = f"stopped at the wall-time limit of {self.time_limit:g} s (MPCOptions.time_limit, or its nlp.time_limit)"
         msg = f"{self.backend.value}: {rs}" + (f" ({urs})" if urs and urs != "SOLVER_RET_UNKNOWN" else "")
         viol = self._nlp.violations(wopt, p, top=VIOLATIONS_NAMED)
         return msg + (f"; violated: {describe_violations(viol, VIOLATIONS_NAMED)}" if viol else "; no constraint violated at the last iterate")

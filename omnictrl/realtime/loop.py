@@ -211,7 +211,7 @@ class _Setup:
     def check(cls, controller, io, rate_hz, T, reference, watchdog_periods, startup_timeout, limits, brake, name, on_sample, keep, record) -> _Setup:
         """Check the arguments of :func:`run` (each failure a ConfigError naming the argument)."""
         if not isinstance(controller, Controller):
-            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, set_reference, reset and step")
+            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, nu, reference, set_reference, reset and step (omnictrl.controller.Controller)")
         for m in ("read", "write", "close"):
             if not callable(getattr(io, m, None)):
                 raise ConfigError.field("io", type(io).__name__, "an IO with read(), write(u) and close() (see omnictrl.realtime.IO)")
