@@ -191,6 +191,8 @@ def old_tree(tmp_path_factory) -> Path:
         blob = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", OLD_COMMIT, "omnictrl"], capture_output=True,
                               check=True, timeout=120).stdout  # fmt: skip
     except (OSError, subprocess.CalledProcessError) as exc:
+        if os.environ.get("CI"):  # CI clones the whole history: there a missing commit is a failure
+            raise
         pytest.skip(f"commit {OLD_COMMIT} not in this clone's history ({exc}): the checks against its sources need it")
     with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
         tar.extractall(out, filter="data")
