@@ -18,7 +18,7 @@ from . import sensors as _sensors
 from . import validation as V
 from ._interrupt import interruptible, raise_if_interrupted
 from .closedloop_result import ClosedLoopResult
-from .controller import Controller, ControlStep, DisturbanceAware, check_measurement
+from .controller import Controller, ControlStep, DisturbanceAware, check_controller, check_measurement
 from .errors import ConfigError, SolverFailed
 from .estimation.base import Estimate, EstimationRecord, Estimator
 from .model import OmniRobot
@@ -243,8 +243,7 @@ class _Setup:
 
     @classmethod
     def check(cls, plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, observe, progress, name) -> _Setup:
-        if not isinstance(controller, Controller):
-            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, nu, reference, set_reference, reset and step (omnictrl.controller.Controller)")
+        check_controller(controller)
         dtc = V.positive("controller.dt", controller.dt, unit="s")
         T = V.positive("T", T, unit="s")
         V.sample_count("closed_loop(T, controller.dt)", T, dtc)

@@ -20,7 +20,7 @@ from .inverse import inverse_torques
 from .references import Reference, TrajectoryReference
 from .trajectory import Trajectory
 
-__all__ = ["ControlStep", "Controller", "DisturbanceAware", "ReferenceWindow", "TrackingController", "check_measurement"]
+__all__ = ["ControlStep", "Controller", "DisturbanceAware", "ReferenceWindow", "TrackingController", "check_controller", "check_measurement"]
 
 
 @dataclass(frozen=True)
@@ -90,6 +90,15 @@ class DisturbanceAware(Protocol):
     of an estimator that has one before every step (the NMPC uses it when it is offset-free)."""
 
     def set_disturbance(self, d: np.ndarray | None) -> None: ...
+
+
+def check_controller(controller: object) -> Controller:
+    """``controller`` if it meets the :class:`Controller` protocol, else a ConfigError naming
+    every member the protocol asks for (what :func:`omnictrl.closed_loop` and
+    :func:`omnictrl.realtime.run` drive)."""
+    if not isinstance(controller, Controller):
+        raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, nu, reference, set_reference, reset and step (omnictrl.controller.Controller)")
+    return controller
 
 
 def check_measurement(x: object, nx: int = 6) -> np.ndarray:

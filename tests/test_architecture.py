@@ -125,7 +125,7 @@ def test_the_renamed_controller_module_still_imports_for_one_release():
         legacy = importlib.import_module("omnictrl.control")
     from omnictrl import controller
 
-    assert legacy.ControlStep is controller.ControlStep and legacy.__all__ == controller.__all__
+    assert legacy.ControlStep is controller.ControlStep and set(legacy.__all__) <= set(controller.__all__)
 
 
 def test_the_picture_leaves_out_only_implied_arrows():

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as V
-from ..controller import Controller
+from ..controller import Controller, check_controller
 from ..errors import ConfigError, SolverFailed
 from ..params import Limits
 from ..references import Reference, TrajectoryReference
@@ -210,8 +210,7 @@ class _Setup:
     @classmethod
     def check(cls, controller, io, rate_hz, T, reference, watchdog_periods, startup_timeout, limits, brake, name, on_sample, keep, record) -> _Setup:
         """Check the arguments of :func:`run` (each failure a ConfigError naming the argument)."""
-        if not isinstance(controller, Controller):
-            raise ConfigError.field("controller", type(controller).__name__, "a controller with dt, nu, reference, set_reference, reset and step (omnictrl.controller.Controller)")
+        check_controller(controller)
         for m in ("read", "write", "close"):
             if not callable(getattr(io, m, None)):
                 raise ConfigError.field("io", type(io).__name__, "an IO with read(), write(u) and close() (see omnictrl.realtime.IO)")
