@@ -94,6 +94,8 @@ class PaperCase:
             raise ConfigError.field("robot.params.coulomb", robot.params.coulomb, "0 for the closed form")
         if robot.params.yaw_damping != 0.0:
             raise ConfigError.field("robot.params.yaw_damping", robot.params.yaw_damping, "0 for the closed form")
+        if robot.params.has_slope:
+            raise ConfigError.field("robot.params.slope_x, slope_y", (robot.params.slope_x, robot.params.slope_y), "0 for the closed form (a level floor)")
         a = np.linalg.solve(robot.Mbar, robot.B @ self.tau)
         scale = max(1.0, float(np.abs(a).max()))
         rot = abs(a[2]) > 1e-12 * scale
@@ -223,7 +225,7 @@ def write_case_report(robot: OmniRobot, out_dir, *, phi0: float = math.pi / 4, d
         }
         if not lim.ok:
             entry["limits note"] = PAPER_LIMITS_NOTE
-        if robot.params.friction == 0.0 and robot.params.coulomb == 0.0 and robot.params.yaw_damping == 0.0:
+        if robot.params.friction == 0.0 and robot.params.coulomb == 0.0 and robot.params.yaw_damping == 0.0 and not robot.params.has_slope:
             try:
                 err = float(np.abs(case.closed_form(robot, traj.t) - traj.x).max())
                 entry["max |x - closed form|"] = err

@@ -84,30 +84,39 @@ def wheel_friction(thetadot, b, c, eps: float = COULOMB_EPS):
     return out
 
 
-def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULOMB_EPS):
+def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULOMB_EPS, heading=None, mass_inverse=None):
     """``(twist_dot, thetadot)``: the body-frame velocity dynamics, the one builder of them.
 
     ``Mbar twist_dot = B (tau - b thetadot - c tanh(thetadot / eps)) - H(omega) twist
-    - [0, 0, d omega]`` with ``thetadot = A^T twist / r``: the layout ``A`` and radius ``r`` are
-    always ``params``'s. A friction or damping term whose coefficient is the number 0 is left
-    out (so the expressions, and compiled-code cache keys, are those of the model without it).
+    - [0, 0, d omega] + m [R(phi)^T g_s; 0]`` with ``thetadot = A^T twist / r`` and ``g_s =
+    (slope_x, slope_y)`` the floor's slope (in-plane gravity, world frame): the layout ``A``
+    and radius ``r`` are always ``params``'s. A friction, damping or slope term whose
+    coefficient is the number 0 is left out (so the expressions, and compiled-code cache keys,
+    are those of the model without it).
 
     Parameters
     ----------
     params : RobotParams
-        Geometry, and the values of ``m, Iz, J, friction, coulomb, yaw_damping`` when ``P`` is
-        omitted.
+        Geometry, and the values of ``m, Iz, J, friction, coulomb, yaw_damping, slope_x,
+        slope_y`` when ``P`` is omitted.
     twist : casadi expression, shape (3, 1)
         Body twist ``[vx, vy, omega]`` (m/s, rad/s).
     tau : casadi expression, shape (n, 1)
         Wheel torques (N m).
-    P : sequence of 5 or 6, optional
-        ``[m, Iz, J, friction, coulomb, yaw_damping]`` (kg, kg m^2, kg m^2, N m s/rad, N m,
-        N m s/rad) as numbers or CasADi symbols (identification); of 5, without yaw damping.
-        Omitted: ``params``'s numbers, with ``Mbar^-1`` computed in numpy (the robot's own
-        Functions); given: ``Mbar`` is solved symbolically.
+    P : sequence of 5, 6 or 8, optional
+        ``[m, Iz, J, friction, coulomb, yaw_damping, slope_x, slope_y]`` (kg, kg m^2, kg m^2,
+        N m s/rad, N m, N m s/rad, m/s^2, m/s^2) as numbers or CasADi symbols (identification);
+        of 5 without yaw damping, of 6 without the slope. Omitted: ``params``'s numbers, with
+        ``Mbar^-1`` computed in numpy (the robot's own Functions); given: ``Mbar`` is solved
+        symbolically.
     eps : float
         Speed scale of the smoothed Coulomb friction (rad/s).
+    heading : casadi expression, optional
+        The body's heading ``phi`` (rad): needed when the slope is in the model (a world force
+        seen in the body frame).
+    mass_inverse : casadi expression, shape (3, 3), optional
+        ``Mbar^-1`` of ``P``, built once by the caller (:func:`mass_inverse`): with ``P``
+        symbolic, a solve in every RK4 stage would repeat it in the expression graph.
 
     Returns
     -------
@@ -117,12 +126,14 @@ def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULO
     A, r = params.A, params.r
     if P is None:
         m, Iz, J, b, c, d = params.m, params.Iz, params.J, params.friction, params.coulomb, params.yaw_damping
+        gx, gy = params.slope_x, params.slope_y
     else:
         npar = P.numel() if hasattr(P, "numel") else len(P)
-        if npar not in (5, 6):
-            raise ConfigError.field("P", f"{npar} entries", "5 ([m, Iz, J, friction, coulomb]) or 6 (and yaw_damping)")
+        if npar not in (5, 6, 8):
+            raise ConfigError.field("P", f"{npar} entries", "5 ([m, Iz, J, friction, coulomb]), 6 (and yaw_damping) or 8 (and slope_x, slope_y)")
         m, Iz, J, b, c = (P[i] for i in range(5))
-        d = P[5] if npar == 6 else 0.0
+        d = P[5] if npar >= 6 else 0.0
+        gx, gy = (P[6], P[7]) if npar == 8 else (0.0, 0.0)
     thetadot = (A.T @ twist) / r
     H_twist = ca.vertcat(-m * twist[2] * twist[1], m * twist[2] * twist[0], 0)
     # Written term by term (not tau - wheel_friction(...)) so that the floating-point operations,
@@ -133,11 +144,26 @@ def body_twist_rates(params: RobotParams, twist, tau, P=None, eps: float = COULO
     rhs = (A / r) @ tau_eff - H_twist
     if not _is_zero(d):
         rhs = rhs - ca.vertcat(0, 0, d * twist[2])
+    if not (_is_zero(gx) and _is_zero(gy)):
+        if heading is None:
+            raise ConfigError.field("heading", None, "the body's heading phi (a sloped floor is a world force: slope_x, slope_y nonzero)")
+        co, si = ca.cos(heading), ca.sin(heading)
+        rhs = rhs + ca.vertcat(m * (co * gx + si * gy), m * (-si * gx + co * gy), 0)
     if P is None:
         Mbar = np.diag([m, m, Iz]) + (J / r**2) * (A @ A.T)
         return np.linalg.inv(Mbar) @ rhs, thetadot
+    if mass_inverse is not None:
+        return mass_inverse @ rhs, thetadot
     Mbar = ca.diag(ca.vertcat(m, m, Iz)) + (J / r**2) * (A @ A.T)
     return ca.solve(Mbar, rhs), thetadot
+
+
+def mass_inverse(params: RobotParams, P):
+    """``Mbar^-1`` (3 x 3) of the symbolic parameters ``P = [m, Iz, J, ...]`` and ``params``'s
+    geometry, for :func:`body_twist_rates`'s ``mass_inverse``."""
+    A, r = params.A, params.r
+    Mbar = ca.diag(ca.vertcat(P[0], P[0], P[1])) + (P[2] / r**2) * (A @ A.T)
+    return ca.inv(Mbar)
 
 
 #: Most derived Functions (discretisations, rollouts, maps) an OmniRobot keeps; the least
@@ -257,7 +283,7 @@ class OmniRobot:
         H_twist = ca.vertcat(-p.m * om * vy, p.m * om * vx, 0)
         S_twist = ca.vertcat(-om * vy, om * vx, 0)
 
-        twist_dot, thetadot = body_twist_rates(p, twist, tau)
+        twist_dot, thetadot = body_twist_rates(p, twist, tau, heading=phi)
         qdd = R @ (twist_dot + S_twist)
         self.forward_dynamics = ca.Function(
             "forward_dynamics", [x, tau], [ca.vertcat(qdot, qdd)], ["x", "tau"], ["xdot"]
@@ -267,6 +293,8 @@ class OmniRobot:
         wrench = self.Mbar @ twist_dot_des + H_twist
         if p.yaw_damping != 0.0:
             wrench = wrench + ca.vertcat(0, 0, p.yaw_damping * om)
+        if p.has_slope:  # the wheels hold the robot against the slope's pull m R^T g_s
+            wrench = wrench - p.m * (R.T @ ca.vertcat(p.slope_x, p.slope_y, 0))
         tau_out = Bpinv @ wrench + wheel_friction(thetadot, p.friction, p.coulomb)
         self.inverse_dynamics = ca.Function(
             "inverse_dynamics", [x, qdd_in], [tau_out], ["x", "qdd"], ["tau"]
@@ -290,7 +318,7 @@ class OmniRobot:
         z = ca.SX.sym("z", 6)
         twist_b = z[3:6]
         Rz = rotation_matrix(z[2])
-        twist_dot_b, thd_b = body_twist_rates(p, twist_b, tau)
+        twist_dot_b, thd_b = body_twist_rates(p, twist_b, tau, heading=z[2])
         self.body_dynamics = ca.Function(
             "body_dynamics", [z, tau], [ca.vertcat(Rz @ twist_b, twist_dot_b)], ["z", "tau"], ["zdot"]
         )

@@ -26,11 +26,14 @@ from .geometry import matrix_rank, wheel_matrix
 from .validation import finite as _finite
 from .validation import positive as _positive
 
-__all__ = ["Wheel", "Limits", "RobotParams", "symmetric_layout", "PAPER_LAYOUT", "COULOMB_EPS"]
+__all__ = ["Wheel", "Limits", "RobotParams", "symmetric_layout", "PAPER_LAYOUT", "COULOMB_EPS", "MAX_SLOPE"]
 
 #: Speed scale of the smoothed Coulomb wheel friction ``c tanh(thetadot / COULOMB_EPS)``
 #: (rad/s): the friction torque reaches 76 % of ``c`` at 0.05 rad/s, 96 % at 0.1 rad/s.
 COULOMB_EPS = 0.05
+#: Largest in-plane gravity acceleration of ``RobotParams.slope_x`` / ``slope_y`` (m/s^2): a
+#: floor tilted 30 deg (g sin 30 deg = 4.9); no wheeled base drives on a steeper one.
+MAX_SLOPE = 4.9
 
 
 @dataclass(frozen=True)
@@ -168,6 +171,8 @@ class RobotParams:
     coulomb: float = 0.0
     yaw_damping: float = 0.0
     name: str = "paper-3w (Robotino-like numbers, assumed)"
+    slope_x: float = 0.0
+    slope_y: float = 0.0
 
     def __post_init__(self) -> None:
         for f in ("m", "Iz", "r"):
@@ -176,6 +181,11 @@ class RobotParams:
         object.__setattr__(self, "friction", V.nonnegative("RobotParams.friction", self.friction, unit="N m s/rad"))
         object.__setattr__(self, "coulomb", V.nonnegative("RobotParams.coulomb", self.coulomb, unit="N m"))
         object.__setattr__(self, "yaw_damping", V.nonnegative("RobotParams.yaw_damping", self.yaw_damping, unit="N m s/rad"))
+        for f in ("slope_x", "slope_y"):
+            v = V.real(f"RobotParams.{f}", getattr(self, f), f"a finite number (m/s^2) within +-{MAX_SLOPE:g} (g sin(tilt): 9.81 is a wall)")
+            if not (math.isfinite(v) and abs(v) <= MAX_SLOPE):
+                raise ConfigError.field(f"RobotParams.{f}", V.shown(getattr(self, f)), f"a finite number (m/s^2) within +-{MAX_SLOPE:g} (g sin(tilt))")
+            object.__setattr__(self, f, v)
         try:
             if isinstance(self.wheels, (str, bytes, Mapping)):
                 raise TypeError
@@ -224,6 +234,11 @@ class RobotParams:
     def n_wheels(self) -> int:
         """Number of wheels."""
         return len(self.wheels)
+
+    @property
+    def has_slope(self) -> bool:
+        """Whether the floor is sloped (``slope_x`` or ``slope_y`` nonzero)."""
+        return self.slope_x != 0.0 or self.slope_y != 0.0
 
     @property
     def A(self) -> np.ndarray:
@@ -290,6 +305,7 @@ class RobotParams:
             "friction": self.friction,
             "coulomb": self.coulomb,
             "yaw_damping": self.yaw_damping,
+            **({"slope_x": self.slope_x, "slope_y": self.slope_y} if self.has_slope else {}),
             "limits": {"tau_max": self.limits.tau_max, "omega_max": self.limits.omega_max,
                        **({"traction": self.limits.traction} if math.isfinite(self.limits.traction) else {})},
             "wheels": [
@@ -308,13 +324,14 @@ class RobotParams:
             The :meth:`to_dict` layout; keys left out take the defaults unless ``complete``.
         complete : bool
             Require every key (as :meth:`from_toml` does: a file says everything), except the
-            ones added later with a neutral default (``coulomb``, ``yaw_damping``: 0), so older files still read.
+            ones added later with a neutral default (``coulomb``, ``yaw_damping``, ``slope_x``,
+            ``slope_y``: 0), so older files still read.
         source : str
             Prefix of the field names in messages (e.g. the file name).
         """
         pre = f"{source}: " if source else ""
         _table(f"{pre}robot parameters", data)
-        known = ("name", "m", "Iz", "r", "J", "friction", "coulomb", "yaw_damping", "limits", "wheels")
+        known = ("name", "m", "Iz", "r", "J", "friction", "coulomb", "yaw_damping", "slope_x", "slope_y", "limits", "wheels")
         missing = [k for k in _keys(f"{pre}robot parameters", data, known) if k not in _OPTIONAL_KEYS]
         kw: dict[str, Any] = {k: data[k] for k in known if k in data and k not in ("limits", "wheels")}
         if "limits" in data:
@@ -367,6 +384,8 @@ class RobotParams:
             f"friction = {num(d['friction'])}  # N m s/rad, viscous, per wheel",
             f"coulomb = {num(d['coulomb'])}  # N m, Coulomb (c tanh(thetadot / {COULOMB_EPS:g} rad/s)), per wheel",
             f"yaw_damping = {num(d['yaw_damping'])}  # N m s/rad, viscous, on the body's yaw (roller scrub)",
+            *([f"slope_x = {num(d['slope_x'])}  # m/s^2, the floor's slope: in-plane gravity along world X",
+               f"slope_y = {num(d['slope_y'])}  # m/s^2, along world Y"] if "slope_x" in d else []),
             "",
             "[limits]",
             f"tau_max = {num(d['limits']['tau_max'])}    # N m",
@@ -410,7 +429,7 @@ class RobotParams:
 
 
 #: Keys a complete parameter file may leave out (added after files were written without them).
-_OPTIONAL_KEYS = ("coulomb", "yaw_damping")
+_OPTIONAL_KEYS = ("coulomb", "yaw_damping", "slope_x", "slope_y")
 
 
 def _table(name: str, value: Any) -> None:

@@ -72,7 +72,7 @@ class MotionBounds:
         B = np.asarray(robot.B, float)
         a_max = alpha_max = math.inf
         iso = abs(Mb[0, 0] - Mb[1, 1]) < 1e-9 * Mb[0, 0] and np.abs(Mb[:2, 2]).max() < 1e-9 * Mb[0, 0] and abs(Mb[0, 1]) < 1e-9 * Mb[0, 0]
-        if p.friction == 0.0 and p.coulomb == 0.0 and p.yaw_damping == 0.0 and iso and n <= 12:
+        if p.friction == 0.0 and p.coulomb == 0.0 and p.yaw_damping == 0.0 and not p.has_slope and iso and n <= 12:
             # Mbar nudot + H nu = B tau with H nu = m S nu and qdd = R (nudot + S nu): the
             # velocity terms are perpendicular to the velocity, so d|v|/dt <= |(B tau)_xy| / Mbar_xx.
             # |(B tau)_xy| is convex in tau: its maximum over the torque box is at a corner.

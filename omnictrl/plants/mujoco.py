@@ -211,12 +211,20 @@ def plant_params(params: RobotParams) -> tuple[RobotParams, str]:
     """The parameters a MujocoPlant can be built from, and a note of what was left out.
 
     An identified ``robot.toml`` may carry ``yaw_damping``, which a rigid model needs for the
-    roller scrub but MuJoCo's contacts produce by themselves: it is set to 0 (and said so), so
-    the command line can build the contact plant from any robot file.
+    roller scrub but MuJoCo's contacts produce by themselves, and a floor slope (``slope_x``,
+    ``slope_y``: of the floor it was identified on, which MujocoPlant builds level unless told
+    ``floor_tilt``): both are set to 0 (and said so), so the command line can build the
+    contact plant from any robot file.
     """
-    if params.yaw_damping == 0.0:
+    notes = []
+    if params.yaw_damping != 0.0:
+        notes.append(f"yaw_damping {params.yaw_damping:g} N m s/rad not built (its contacts scrub by themselves)")
+    if params.has_slope:
+        notes.append(f"the identified floor slope ({params.slope_x:g}, {params.slope_y:g}) m/s^2 not built (MujocoPlant(floor_tilt=...) "
+                     "builds a tilted floor)")
+    if not notes:
         return params, ""
-    return params.replace(yaw_damping=0.0), f"MujocoPlant: yaw_damping {params.yaw_damping:g} N m s/rad not built (its contacts scrub by themselves)"
+    return params.replace(yaw_damping=0.0, slope_x=0.0, slope_y=0.0), "MujocoPlant: " + "; ".join(notes)
 
 
 def _yaw(q: np.ndarray) -> float:
@@ -243,6 +251,9 @@ def _checked_params(params: object, friction: float | None) -> RobotParams:
     if params.yaw_damping != 0.0:
         raise ConfigError.field("RobotParams.yaw_damping", params.yaw_damping,
                                 "0 for MujocoPlant (it builds no yaw damping: the rollers' contacts scrub by themselves)")
+    if params.has_slope:
+        raise ConfigError.field("RobotParams.slope_x, slope_y", (params.slope_x, params.slope_y),
+                                "0 for MujocoPlant (its floor is tilted by floor_tilt and tilt_direction, not by the robot's parameters)")
     return params
 
 
