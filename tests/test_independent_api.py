@@ -98,6 +98,16 @@ POSITIONAL_ORDER_CHANGED = {
                                         "time_limit (nlp_tol, nlp_max_iter, compiled, compiled_nlp became nlp, compiled); keywords unaffected"),
 }
 
+#: Constants that grew as CHANGELOG.md documents: path -> (the old value must be a prefix of the
+#: new tuple, the reason). Extended tuples keep every old entry at its index.
+CONSTANTS_EXTENDED = {
+    "omnictrl.identification._model:PARAMS": "CHANGELOG Unreleased/Added: the floor's slope (slope_x, slope_y) in the model",
+    "omnictrl.identification.identify:ESTIMABLE": "CHANGELOG Unreleased/Added: identify estimates the floor's slope",
+    "omnictrl.identification:ESTIMABLE": "the same tuple, re-exported",
+    "omnictrl:ESTIMABLE": "the same tuple, re-exported",
+    "omnictrl.identification._model:UNITS": "CHANGELOG Unreleased/Added: the slope's unit (m/s^2)",
+}
+
 #: Modules of 47b0da2 that are not imported here, with the reason (checked another way).
 NOT_IMPORTED = {"omnictrl.__main__": "runs the command line when imported; checked by running python -m omnictrl"}
 
@@ -288,6 +298,13 @@ def test_names_are_still_the_same_kind_of_thing():
 
 def test_constants_keep_their_values():
     changed = {p: (old, repr(_get(p))) for p, old in CONSTANTS_47B0DA2.items() if repr(_get(p)) != old}
+    for p in list(changed):
+        new = _get(p)
+        old = eval(changed[p][0])  # a literal of the frozen data
+        if p in CONSTANTS_EXTENDED and isinstance(new, tuple) and repr(new[:len(old)]) == changed[p][0]:
+            del changed[p]  # documented extension: every old entry kept at its index
+        elif p in CONSTANTS_EXTENDED and isinstance(new, dict) and all(new.get(k) == v for k, v in old.items()):
+            del changed[p]  # documented extension: every old key kept with its value
     assert not changed
 
 

@@ -6,9 +6,11 @@ channel: the twist dynamics do not depend on the pose, so a log without pose fix
 pose out and every state of the model stays observable. The parameter vector is
 ``P = [m, Iz, J, b, c]`` (kg, kg m^2, kg m^2, N m s/rad, N m): ``b`` the viscous and ``c`` the
 Coulomb wheel friction, smoothed as ``c tanh(thetadot / eps)`` (``RobotParams.friction`` and
-``RobotParams.coulomb``), and ``P = [m, Iz, J, b, c, d]`` when the yaw damping ``d``
-(``RobotParams.yaw_damping``, N m s/rad) is estimated or nonzero (:func:`n_params`), so that a
-model without it keeps exactly the Functions it had before the term existed. The dynamics are :func:`omnictrl.model.body_twist_rates`, the builder
+``RobotParams.coulomb``), ``P = [m, Iz, J, b, c, d]`` when the yaw damping ``d``
+(``RobotParams.yaw_damping``, N m s/rad) is estimated or nonzero, and ``P = [m, Iz, J, b, c,
+d, gx, gy]`` when the floor's slope (``RobotParams.slope_x``, ``slope_y``, m/s^2, a world
+force: only with the pose in the state) is (:func:`n_params`), so that a model without a term
+keeps exactly the Functions it had before the term existed. The dynamics are :func:`omnictrl.model.body_twist_rates`, the builder
 of ``OmniRobot``'s own, with ``P`` as symbols.
 """
 
@@ -20,32 +22,39 @@ import casadi as ca
 import numpy as np
 
 from ..integrators import rk4
-from ..model import body_twist_rates
+from ..model import body_twist_rates, mass_inverse
 from ..params import COULOMB_EPS, RobotParams
 
 #: Every parameter the model has, in the order of ``P``.
-PARAMS = ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")
-UNITS = {"m": "kg", "Iz": "kg m^2", "J": "kg m^2", "friction": "N m s/rad", "coulomb": "N m", "yaw_damping": "N m s/rad"}
+PARAMS = ("m", "Iz", "J", "friction", "coulomb", "yaw_damping", "slope_x", "slope_y")
+UNITS = {"m": "kg", "Iz": "kg m^2", "J": "kg m^2", "friction": "N m s/rad", "coulomb": "N m", "yaw_damping": "N m s/rad",
+         "slope_x": "m/s^2", "slope_y": "m/s^2"}
+#: The parameters that need the pose in the state (the slope is a world force).
+WORLD = ("slope_x", "slope_y")
 
 __all__ = ["PARAMS", "UNITS", "COULOMB_EPS", "n_params", "param_vector", "twist_rates", "step_function", "output_function", "segment_function", "geometry"]
 
 
 def n_params(params: RobotParams, estimate: tuple[str, ...] = ()) -> int:
-    """Length of ``P``: 6 when ``yaw_damping`` is in ``estimate`` or nonzero in ``params``, else 5."""
+    """Length of ``P``: 8 when the slope is estimated or nonzero in ``params``, else 6 when
+    ``yaw_damping`` is in ``estimate`` or nonzero in ``params``, else 5."""
+    if any(nm in estimate for nm in WORLD) or params.has_slope:
+        return 8
     return 6 if ("yaw_damping" in estimate or params.yaw_damping != 0.0) else 5
 
 
 def param_vector(params: RobotParams, npar: int | None = None) -> np.ndarray:
-    """``P`` of a RobotParams: ``[m, Iz, J, friction, coulomb]`` and, when ``npar`` is 6 (by
-    default when its yaw damping is nonzero), ``yaw_damping``."""
+    """``P`` of a RobotParams: ``[m, Iz, J, friction, coulomb]``, then ``yaw_damping`` when
+    ``npar`` is 6 or 8, then ``slope_x, slope_y`` when it is 8 (by default: :func:`n_params`)."""
     npar = n_params(params) if npar is None else npar
     return np.array([getattr(params, nm) for nm in PARAMS[:npar]], dtype=float)
 
 
-def twist_rates(params: RobotParams, nu, tau, P, eps: float = COULOMB_EPS):
+def twist_rates(params: RobotParams, nu, tau, P, eps: float = COULOMB_EPS, heading=None, Minv=None):
     """``(nudot, thetadot)`` of body twist ``nu`` under torques ``tau`` with parameters ``P``
-    (:func:`omnictrl.model.body_twist_rates` with ``P`` given)."""
-    return body_twist_rates(params, nu, tau, P, eps)
+    (:func:`omnictrl.model.body_twist_rates` with ``P`` given; ``heading`` for the slope,
+    ``Minv`` the mass matrix's inverse when built once outside)."""
+    return body_twist_rates(params, nu, tau, P, eps, heading, Minv)
 
 
 def state_size(n: int, pose: bool) -> int:
@@ -60,10 +69,11 @@ def step_function(params: RobotParams, pose: bool, substeps: int, eps: float = C
     tau = ca.SX.sym("tau", n)
     h = ca.SX.sym("h")
     P = ca.SX.sym("P", npar)
+    Minv = mass_inverse(params, P)  # once per step, shared by the RK4 stages
 
     def f(z):
         nu = z[0:3]
-        nud, thd = twist_rates(params, nu, tau, P, eps)
+        nud, thd = twist_rates(params, nu, tau, P, eps, z[3 + n + 2] if pose else None, Minv)
         parts = [nud, thd]
         if pose:
             phi = z[3 + n + 2]

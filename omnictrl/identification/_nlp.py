@@ -19,7 +19,7 @@ import casadi as ca
 import numpy as np
 
 from ..ocp import solver_options
-from ..params import RobotParams
+from ..params import MAX_SLOPE, RobotParams
 from ._model import PARAMS, n_params, param_vector, segment_function, state_size
 from .log import GAP_FACTOR, Log
 
@@ -27,7 +27,7 @@ __all__ = ["LogData", "segments", "prepare", "build", "solver_for", "nlp_paramet
            "estimates", "predictions", "HUBER_START_TOL", "HUBER_START_ITER"]
 
 #: Scale of each parameter when its prior value is zero or tiny (its unit).
-_FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3, "yaw_damping": 1e-3}
+_FLOOR = {"m": 1e-3, "Iz": 1e-5, "J": 1e-5, "friction": 1e-3, "coulomb": 1e-3, "yaw_damping": 1e-3, "slope_x": 1e-2, "slope_y": 1e-2}
 
 #: The Huber loss's first phase (reweighted least squares): its tolerance and iteration limit.
 HUBER_START_TOL = 1e-3
@@ -434,9 +434,9 @@ def bounds(est: tuple[str, ...], P0: np.ndarray, pscale: np.ndarray, nx: int) ->
     x0 = np.zeros(nx)
     for j, nm in enumerate(est):
         i = PARAMS.index(nm)
-        lo = {"m": 1e-3 * P0[0], "Iz": 1e-3 * P0[1]}.get(nm, 0.0) / pscale[i]
+        lo = {"m": 1e-3 * P0[0], "Iz": 1e-3 * P0[1], "slope_x": -MAX_SLOPE, "slope_y": -MAX_SLOPE}.get(nm, 0.0) / pscale[i]
         lb[j] = lo
-        ub[j] = 1e3 * max(P0[i], _FLOOR[nm] * 10) / pscale[i]
+        ub[j] = (MAX_SLOPE if nm in ("slope_x", "slope_y") else 1e3 * max(P0[i], _FLOOR[nm] * 10)) / pscale[i]
         x0[j] = max(P0[i] / pscale[i], lo)
     return lb, ub, x0
 

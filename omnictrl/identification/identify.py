@@ -58,7 +58,7 @@ __all__ = ["identify", "Identification", "IdentificationInterrupted", "ESTIMABLE
 _progress = logging.getLogger("omnictrl.progress")
 
 #: Parameters ``identify`` can estimate (``coulomb`` through ``coulomb=True``).
-ESTIMABLE = ("m", "Iz", "J", "friction", "yaw_damping")
+ESTIMABLE = ("m", "Iz", "J", "friction", "yaw_damping", "slope_x", "slope_y")
 
 #: Defaults of identify's IPOPT solves (:class:`~omnictrl.ocp.NLPOptions`): at most 100
 #: iterations and 60 s each, tolerance 1e-10, quiet.
@@ -155,6 +155,9 @@ def identify(
     options: NLPOptions | None = None,
     max_step: float = 5e-3,
     max_relative_std: float = 0.5,
+    horizon: float | str = "auto",
+    folds: int = 3,
+    channels: str = "body",
     max_iter: int | None = None,
     time_limit: float | None = None,
     tol: float | None = None,
@@ -174,9 +177,13 @@ def identify(
         Among ``"m"``, ``"Iz"``, ``"J"``, ``"friction"`` (viscous wheel friction) and
         ``"yaw_damping"`` (``RobotParams.yaw_damping``, N m s/rad: a viscous torque ``-d omega``
         on the body's yaw, e.g. the scrub of omni-wheel rollers; bounded below by 0).
-    method : {"multiple-shooting", "simulation-error"}
+    method : {"multiple-shooting", "simulation-error", "prediction-error"}
         Segments of ``segment`` seconds each from a free initial state, or each whole log from
-        one initial state.
+        one initial state, or (``"prediction-error"``) windows of ``horizon`` seconds each from
+        the state a kinematic Kalman smoother estimates from the log's own readings, with
+        only the parameters unknown: what generalises to predictions from a known state (an
+        NMPC's), where free initial states absorb model error (docs/identification.rst has the
+        measurements). Then ``loss`` must be ``"l2"``; ``segment`` is not used.
     segment : float
         Segment length of multiple shooting (s).
     loss : {"l2", "huber"}
@@ -218,6 +225,18 @@ def identify(
         A direction of the (relative) parameter space counts as determined when its relative
         standard deviation, at the noise levels that weighted the fit times
         ``max(1, residual_std)`` (the std the intervals use), is at most this.
+    horizon : float or "auto"
+        ``method="prediction-error"``: how far ahead (s) each window is predicted; ``"auto"``
+        chooses among 0.5, 1 and 2 s by cross-validation (``folds``).
+    folds : int
+        ``method="prediction-error"``: blocks of time of each log for the cross-validation
+        (each fit on all but one, scored on the one held back); 1 skips it (and then ``horizon``
+        must be a number).
+    channels : {"body", "all"}
+        ``method="prediction-error"``: the channels the fit scores. ``"body"`` (for logs with a
+        pose; the others use all): the pose and the gyro, the body's motion; the wheel
+        channels only make the windows' initial states (the smoother), since the wheels slip
+        and a slip-free model fitted to them learns the slip as friction and inertia.
     max_iter, time_limit, tol, verbose
         Deprecated (for one release, with a DeprecationWarning): the fields of ``options``.
 
@@ -250,7 +269,8 @@ def identify(
     method), and no RK4 step spans the gap. ``Identification.gaps`` lists them.
     """
     renamed = {"max_iter": ("max_iter", max_iter), "time_limit": ("time_limit", time_limit), "tol": ("tol", tol), "verbose": ("verbose", verbose)}
-    s = _Setup.check(robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step, max_relative_std)
+    s = _Setup.check(robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step, max_relative_std,
+                     horizon, folds, channels)
     s.announce()
     with interruptible():
         return _identify(s)
@@ -275,17 +295,20 @@ class _Setup:
     opts: dict  # tol, max_iter, time_limit, verbose
     planned: tuple[int, int]  # estimation solves at most, validation solves
     gaps: list[dict]
+    horizon: float | str = "auto"
+    folds: int = 3
+    channels: str = "body"
 
     @classmethod
     def check(cls, robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step,
-              max_relative_std) -> _Setup:
+              max_relative_std, horizon="auto", folds=3, channels="body") -> _Setup:
         """Check :func:`identify`'s arguments, in the order of its messages (the logs last)."""
         prior = _prior(robot)
         est = _estimated(estimate)
         coulomb = V.flag("coulomb", coulomb)
         if coulomb:
             est = est + ("coulomb",)
-        method = V.choice("method", method, ("multiple-shooting", "simulation-error"))
+        method = V.choice("method", method, ("multiple-shooting", "simulation-error", "prediction-error"))
         noise = V.choice("noise", noise, ("declared", "estimate"))
         loss = V.choice("loss", loss, ("l2", "huber"))
         huber = V.positive("huber", huber, unit="noise standard deviations")
@@ -293,13 +316,25 @@ class _Setup:
         nlp = nlp_options("identify", options, IDENTIFY_NLP, renamed, uses=("tol", "max_iter", "time_limit", "verbose"))
         max_step = V.positive("max_step", max_step, unit="s")
         max_relative_std = V.positive("max_relative_std", max_relative_std)
+        if method == "prediction-error" and loss != "l2":
+            raise ConfigError.field("loss", loss, '"l2" with method="prediction-error"')
+        if not (isinstance(horizon, str) and horizon == "auto"):
+            horizon = V.positive("horizon", horizon, unit='s, or "auto"')
+        folds = V.integer("folds", folds, minimum=1, maximum=20)
+        if folds == 1 and horizon == "auto" and method == "prediction-error":
+            raise ConfigError.field("horizon", "auto", "a number of seconds when folds = 1 (no cross-validation chooses it)")
+        channels = V.choice("channels", channels, ("body", "all"))
         logs, vlogs = _checked_logs(prior, logs, validate, segment, method)
+        _check_world(prior, est, logs + vlogs)
+        if method == "prediction-error":
+            _check_horizons(horizon, logs, folds)
         seg = segment if method == "multiple-shooting" else None
         opts = {"tol": nlp.tol, "max_iter": nlp.max_iter, "time_limit": nlp.time_limit, "verbose": nlp.verbose}
         planned = (1 + (NOISE_ITER if noise == "estimate" else 0), 2 if vlogs else 0)  # estimation, validation solves
         gaps = [{"log": lg.name, "use": use, "row": k, "t [s]": t, "gap [s]": gap}
                 for use, group in (("estimation", logs), ("validation", vlogs)) for lg in group for k, t, gap in lg.gaps()]
-        return cls(prior, logs, vlogs, est, method, seg, loss, huber, noise, coulomb, max_step, max_relative_std, opts, planned, gaps)
+        return cls(prior, logs, vlogs, est, method, seg, loss, huber, noise, coulomb, max_step, max_relative_std, opts, planned, gaps,
+                   horizon, folds, channels)
 
     def announce(self) -> None:
         """Say on the progress logger where the logs are split, and what is solved first."""
@@ -318,11 +353,34 @@ def _prior(robot: Any) -> RobotParams:
     return prior
 
 
+def _check_world(prior: RobotParams, est: tuple[str, ...], logs: list[Log]) -> None:
+    """The floor's slope (estimated, or in the prior) is a world force: every log needs a pose."""
+    if not (prior.has_slope or any(nm in est for nm in ("slope_x", "slope_y"))):
+        return
+    for lg in logs:
+        if "pose" not in lg.channels:
+            what = "estimating the slope" if any(nm in est for nm in ("slope_x", "slope_y")) else "a prior with a floor slope (slope_x, slope_y)"
+            raise ConfigError.field(f"log {lg.name!r} channels", list(lg.channels), f"a pose channel for {what} (a world force: the model "
+                                    "needs the heading), or leave slope_x, slope_y out")
+
+
+def _check_horizons(horizon: float | str, logs: list[Log], folds: int) -> None:
+    """Every log holds at least one window of the (largest candidate) horizon per fold."""
+    from ._pem import HORIZONS
+
+    h = min(HORIZONS) if horizon == "auto" else float(horizon)
+    for i, lg in enumerate(logs):
+        if lg.duration < h * folds + lg.period:
+            raise ConfigError.field(f"logs[{i}] duration (s)", float(f"{lg.duration:.4g}"),
+                                    f"at least horizon x folds = {h:g} x {folds} s for method='prediction-error' (shorter horizon or fewer folds)")
+
+
 def _estimated(estimate: Any) -> tuple[str, ...]:
-    """The names to estimate: distinct, at least one, each in :data:`ESTIMABLE`."""
+    """The names to estimate: distinct, at least one, each in :data:`ESTIMABLE` (``"slope"``
+    is both ``slope_x`` and ``slope_y``)."""
     if isinstance(estimate, str) or not isinstance(estimate, Sequence):
         raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {list(ESTIMABLE)}")
-    est = tuple(estimate)
+    est = tuple(x for e in estimate for x in (("slope_x", "slope_y") if e == "slope" else (e,)))
     bad = [e for e in est if e not in ESTIMABLE]
     if bad:
         hint = " (Coulomb friction is coulomb=True)" if str(bad[0]).lower() == "coulomb" else ""
@@ -374,8 +432,32 @@ class _Solves:
         self.iters += int(raw["stats"].get("iter_count", 0))
 
 
+def _identify_pem(s: _Setup) -> Identification:
+    """``method="prediction-error"`` (:mod:`._pem_run`) as an Identification."""
+    from ._pem_run import run_pem
+
+    try:
+        f = run_pem(s)
+    except np.linalg.LinAlgError as exc:
+        raise SolverFailed(f"identify: linear algebra on the fit failed ({_one_line(exc)}): the logs or the prior are far off in their "
+                           "units (t in s, torques in N m, angles in rad), or the logs do not excite the robot") from None
+    Pest = f.pop("Pest")
+    if not np.isfinite(Pest).all():
+        raise SolverFailed("identify: the prediction-error fit ended on non-finite parameters: check the logs' units against the prior")
+    changes = {nm: f["values"][nm] for nm in s.est if f["values"][nm] is not None}
+    params = s.prior.replace(**changes, name=_identified_name(s.logs, s.prior)) if changes else s.prior
+    if s.gaps:
+        f["message"] += f" ({len(s.gaps)} gap(s) in the time stamps: no window spans one)"
+    return Identification(params=params, estimate=s.est, method=s.method, loss=s.loss, coulomb=float(Pest[4]) if s.coulomb else None,
+                          prior=s.prior, max_relative_std=s.max_relative_std, segment=None, noise=s.noise,
+                          noise_declared=[{ch: lg.std(ch).tolist() for ch in f["noise_std"][i]} for i, lg in enumerate(s.logs)],
+                          gaps=s.gaps, **f)
+
+
 def _identify(s: _Setup) -> Identification:
     """The solves of :func:`identify` (its arguments checked) and the result."""
+    if s.method == "prediction-error":
+        return _identify_pem(s)
     max_iter, time_limit = s.opts["max_iter"], s.opts["time_limit"]
     try:
         raw = _solve(s.prior, s.logs, s.est, segment=s.seg, loss=s.loss, delta=s.huber, max_step=s.max_step, opts=s.opts)

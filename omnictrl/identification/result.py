@@ -116,6 +116,16 @@ class Identification:
         :class:`IdentificationInterrupted`, which carries this result): ``"interrupted: partial
         result of solve k of K (...)"``, saying what is missing (re-weighting, validation); the
         values are those of the last solve that had finished.
+    horizon : float or None
+        ``method="prediction-error"``: the prediction horizon of the fit (s), the one
+        cross-validation chose with ``horizon="auto"``; None for the other methods.
+    cv : dict
+        ``method="prediction-error"``: the cross-validation, ``{"score_horizon": s, "folds": k,
+        "candidates": {horizon: {"held-out", "per fold", "prior"}}, "chosen": horizon}``; the
+        held-out errors are the RMS position errors (m) ``score_horizon`` seconds ahead on the
+        blocks of the user's own logs that each fold's fit did not see (with logs without a
+        pose, the RMS whitened residual), and ``"prior"`` the prior model's on the same
+        windows: the honest out-of-sample error. Empty for the other methods.
     gaps : list of dict
         The gaps in the logs' time stamps (intervals longer than
         :data:`~omnictrl.identification.log.GAP_FACTOR` times the median period), where each log
@@ -156,6 +166,8 @@ class Identification:
     at_bound: list = field(default_factory=list)
     interrupted: str | None = None
     gaps: list = field(default_factory=list)
+    horizon: float | None = None
+    cv: dict = field(default_factory=dict)
 
     def noise_note(self) -> str:
         """What the residual std says, and that the intervals are scaled by it (one line)."""
@@ -232,6 +244,8 @@ class Identification:
             "correlation": self.correlation.tolist(), "residual std": self.residual_std, "fit": self.fit,
             "coulomb [N m]": self.coulomb, "noise": self.noise, "solves": self.solves, "at bound": self.at_bound,
             "interrupted": self.interrupted, "gaps": self.gaps,
+            **({"horizon [s]": self.horizon, "cross-validation": {**{k: v for k, v in self.cv.items() if k != "candidates"},
+                "candidates": {f"{h:g}": c for h, c in self.cv.get("candidates", {}).items()}}} if self.horizon is not None else {}),
             "noise std": [{"log": self.predictions[i]["log"].name if i < len(self.predictions) else str(i),
                            "channels": {ch: {"unit": CHANNEL_UNITS[ch], "declared": dv[ch], "used": lv[ch]} for ch in lv}}
                           for i, (lv, dv) in enumerate(zip(self.noise_std, self.noise_declared, strict=False))],
@@ -242,6 +256,9 @@ class Identification:
 
     def segments_note(self) -> str:
         """How the predictions start (why a residual jumps at a segment start), one line."""
+        if self.horizon is not None:
+            return (f"Prediction error: each {self.horizon:g} s window of every log is predicted from the smoothed state at its "
+                    "start (no fitted initial state), so the predictions and residuals jump at the window starts")
         if self.segment is None:
             return "Each log is predicted from one fitted initial state (simulation error)"
         longest = max((pr["log"].duration for pr in self.predictions), default=0.0)

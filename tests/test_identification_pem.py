@@ -1,0 +1,136 @@
+"""The floor's slope in the model, and identify(method="prediction-error") (issue 23)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import omnictrl as oc
+from omnictrl.errors import ConfigError
+from omnictrl.identification.log import record
+
+DT = 0.01
+NOISE = {"wheel_angles": 1e-5, "gyro": 1e-5, "pose": 1e-5}
+EST = ("m", "Iz", "J", "friction", "slope")
+
+
+def test_free_roll_on_a_slope_is_the_analytic_acceleration():
+    # At rest with no torque the robot rolls downhill: (m + J/r^2 (A A^T)_xx) a = m g_s (the
+    # paper's layout has A A^T = 1.5 I in x, y), in the world frame whatever the heading.
+    p = oc.RobotParams(slope_x=0.17, slope_y=-0.05)
+    r = oc.OmniRobot(p)
+    meff = p.m + 1.5 * p.J / p.r**2
+    for phi in (0.0, 0.7, -2.5):
+        xd = np.asarray(r.forward_dynamics(np.array([0, 0, phi, 0, 0, 0]), np.zeros(3))).ravel()
+        np.testing.assert_allclose(xd[3:5], p.m * np.array([0.17, -0.05]) / meff, rtol=1e-12)
+        assert abs(xd[5]) < 1e-14
+
+
+def test_inverse_dynamics_holds_the_robot_against_the_slope():
+    p = oc.RobotParams(slope_x=-0.3, slope_y=0.2)
+    r = oc.OmniRobot(p)
+    x = np.array([0.2, -0.1, 0.9, 0.3, -0.2, 0.4])
+    tau = np.array([0.1, -0.25, 0.05])
+    qdd = np.asarray(r.forward_dynamics(x, tau)).ravel()[3:]
+    np.testing.assert_allclose(np.asarray(r.inverse_dynamics(x, qdd)).ravel(), tau, atol=1e-12)
+    # And the body-coordinate dynamics agree with the world ones.
+    z = np.asarray(r.to_body(x)).ravel()
+    zd = np.asarray(r.body_dynamics(z, tau)).ravel()
+    xw = np.asarray(r.to_world(z + 1e-7 * zd)).ravel()
+    np.testing.assert_allclose((xw - x) / 1e-7, np.asarray(r.forward_dynamics(x, tau)).ravel(), atol=1e-5)
+
+
+def test_a_level_floor_is_the_model_without_the_term(tmp_path):
+    a, b = oc.OmniRobot(oc.RobotParams()), oc.OmniRobot(oc.RobotParams(slope_x=0.0, slope_y=0.0))
+    assert str(a.forward_dynamics) == str(b.forward_dynamics)
+    assert "slope" not in oc.RobotParams().to_toml()
+    p = oc.RobotParams(slope_x=0.125, slope_y=-0.0625)
+    assert oc.RobotParams.from_toml(tmp_path / "r.toml") == p if p.to_toml(tmp_path / "r.toml") else False
+
+
+@pytest.mark.parametrize("field,value", [("slope_x", float("nan")), ("slope_y", 10.0), ("slope_x", "steep")])
+def test_bad_slopes_are_one_line_errors(field, value):
+    with pytest.raises(ConfigError) as e:
+        oc.RobotParams(**{field: value})
+    assert field in str(e.value) and "\n" not in str(e.value)
+
+
+def _sloped_logs():
+    truth = oc.RobotParams(m=12.5, Iz=0.24, J=2.8e-3, friction=1.5e-3, slope_x=0.15, slope_y=-0.08)
+    robot = oc.OmniRobot(oc.RobotParams())
+    U = oc.excitation(robot, 12.0, kind="multisine", dt=DT, seed=3).tau
+    U2 = oc.excitation(robot, 12.0, kind="multisine", dt=DT, seed=4).tau
+    plant = oc.OmniRobot(truth)
+    return truth, record(plant, U, DT, noise=NOISE, seed=1, name="est"), record(plant, U2, DT, noise=NOISE, seed=2, name="val")
+
+
+@pytest.fixture(scope="module")
+def sloped():
+    truth, log, vlog = _sloped_logs()
+    idn = oc.identify(oc.RobotParams(), log, EST, method="prediction-error", validate=vlog)
+    return truth, log, vlog, idn
+
+
+def test_prediction_error_recovers_the_rigid_truth_and_the_slope(sloped):
+    truth, _, _, idn = sloped
+    assert idn.converged and idn.method == "prediction-error"
+    for nm in ("m", "Iz", "J", "slope_x", "slope_y"):
+        assert idn.values[nm] == pytest.approx(getattr(truth, nm), rel=0.02), nm
+    assert idn.values["friction"] == pytest.approx(truth.friction, abs=3e-4)
+    assert idn.params.slope_x == idn.values["slope_x"]
+    # Cross-validation chose the horizon with the smallest held-out error, and says how it
+    # compares with the prior on the same held-back windows.
+    c = idn.cv["candidates"]
+    assert idn.horizon == min(c, key=lambda h: c[h]["held-out"])
+    assert c[idn.horizon]["held-out"] < 0.1 * c[idn.horizon]["prior"]
+    assert idn.fit["validation"][0]["NRMSE %"] < idn.fit["validation, prior"][0]["NRMSE %"]
+
+
+def test_the_identified_model_predicts_another_run_far_better_than_the_prior(sloped):
+    truth, _, vlog, idn = sloped
+
+    def err(p):
+        r, t = oc.OmniRobot(p), oc.OmniRobot(truth)
+        x0 = np.array([0, 0, 0, 0, 0, 0.0])
+        U = vlog.tau[:200]
+        a = oc.simulate(r, x0, U, T=2.0, dt=DT).x[-1, :2]
+        b = oc.simulate(t, x0, U, T=2.0, dt=DT).x[-1, :2]
+        return float(np.linalg.norm(a - b))
+
+    assert err(idn.params) < 0.05 * err(oc.RobotParams())
+
+
+def test_summary_and_report_carry_the_horizon_and_the_cross_validation(sloped, tmp_path):
+    import json
+
+    *_, idn = sloped
+    idn.write(tmp_path / "out", figures=False)
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["horizon [s]"] == idn.horizon and set(s["cross-validation"]["candidates"]) == {"0.5", "1", "2"}
+    assert "Prediction error" in (tmp_path / "out" / "report.md").read_text()
+    assert "slope_x" in (tmp_path / "out" / "robot.toml").read_text()
+
+
+@pytest.mark.parametrize("kw,needle", [
+    (dict(method="prediction-error", loss="huber"), "loss"),
+    (dict(method="prediction-error", folds=1), "horizon"),
+    (dict(method="prediction-error", horizon=-1.0), "horizon"),
+    (dict(method="prediction-error", folds=0), "folds"),
+    (dict(method="prediction-error", channels="wheels"), "channels"),
+    (dict(method="prediction-error", horizon=5.0), "duration"),
+])
+def test_bad_prediction_error_arguments_are_one_line_errors(kw, needle):
+    _, log, _ = _sloped_logs()
+    with pytest.raises(ConfigError) as e:
+        oc.identify(oc.RobotParams(), log, EST, **kw)
+    assert needle in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_slope_needs_a_pose_channel():
+    robot = oc.OmniRobot(oc.RobotParams())
+    U = oc.excitation(robot, 4.0, kind="multisine", dt=DT, seed=3).tau
+    log = record(robot, U, DT, noise={"wheel_angles": 1e-4, "gyro": 1e-4}, seed=1)
+    with pytest.raises(ConfigError, match="pose channel"):
+        oc.identify(oc.RobotParams(), log, ("m", "slope"), method="prediction-error")
+    with pytest.raises(ConfigError, match="pose channel"):
+        oc.identify(oc.RobotParams(slope_x=0.1), log, ("m",))
