@@ -134,3 +134,11 @@ def test_the_slope_needs_a_pose_channel():
         oc.identify(oc.RobotParams(), log, ("m", "slope"), method="prediction-error")
     with pytest.raises(ConfigError, match="pose channel"):
         oc.identify(oc.RobotParams(slope_x=0.1), log, ("m",))
+
+
+def test_a_short_log_cross_validates_only_the_horizons_it_holds():
+    # Found by a new-user check: a 2 s log reached SciPy with an empty fold (a traceback).
+    _, log, _ = _sloped_logs()
+    short = oc.Log(log.t[:201], log.tau[:201], log.wheel_angles[:201], gyro=log.gyro[:201], pose=log.pose[:201], meta=dict(log.meta))
+    idn = oc.identify(oc.RobotParams(), short, ("m", "Iz", "J"), method="prediction-error")
+    assert set(idn.cv["candidates"]) == {0.5} and idn.horizon == 0.5

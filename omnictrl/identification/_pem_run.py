@@ -78,6 +78,10 @@ def run_pem(s: Any):
     lb, ub, _ = bounds(s.est, P0, pscale, len(s.est))
     stds = [fit_weights(lg, None, s.channels) for lg in s.logs]
     horizons = HORIZONS if s.horizon == "auto" else (s.horizon,)
+    # "auto" tries only the horizons every log holds a window of in each fold (the smallest
+    # always fits: identify checked it).
+    fits_in = [h for h in horizons if all(lg.duration >= h * s.folds + lg.period for lg in s.logs)]
+    horizons = tuple(fits_in) or horizons[:1]
     cv, (f, wss) = _cross_validate(s, sms, stds, P0, pscale, lb, ub, horizons)
     h = cv["chosen"]
     solves, iters = 1, max(f.iterations, 0)

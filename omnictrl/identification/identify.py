@@ -174,8 +174,9 @@ def identify(
     logs : Log or sequence of Log
         The estimation experiments (:func:`omnictrl.identification.record`, :meth:`Log.from_csv`).
     estimate : sequence of str
-        Among ``"m"``, ``"Iz"``, ``"J"``, ``"friction"`` (viscous wheel friction) and
-        ``"yaw_damping"`` (``RobotParams.yaw_damping``, N m s/rad: a viscous torque ``-d omega``
+        Among ``"m"``, ``"Iz"``, ``"J"``, ``"friction"`` (viscous wheel friction),
+        ``"slope_x"``, ``"slope_y"`` (the floor's slope, m/s^2, :class:`~omnictrl.RobotParams`;
+        ``"slope"`` is both; needs a pose channel) and ``"yaw_damping"`` (``RobotParams.yaw_damping``, N m s/rad: a viscous torque ``-d omega``
         on the body's yaw, e.g. the scrub of omni-wheel rollers; bounded below by 0).
     method : {"multiple-shooting", "simulation-error", "prediction-error"}
         Segments of ``segment`` seconds each from a free initial state, or each whole log from
@@ -370,6 +371,8 @@ def _check_horizons(horizon: float | str, logs: list[Log], folds: int) -> None:
 
     h = min(HORIZONS) if horizon == "auto" else float(horizon)
     for i, lg in enumerate(logs):
+        if h < 2 * lg.period:
+            raise ConfigError.field("horizon (s)", h, f"at least 2 sample periods of logs[{i}] ({2 * lg.period:.4g} s)")
         if lg.duration < h * folds + lg.period:
             raise ConfigError.field(f"logs[{i}] duration (s)", float(f"{lg.duration:.4g}"),
                                     f"at least horizon x folds = {h:g} x {folds} s for method='prediction-error' (shorter horizon or fewer folds)")
