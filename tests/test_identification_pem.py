@@ -142,3 +142,58 @@ def test_a_short_log_cross_validates_only_the_horizons_it_holds():
     short = oc.Log(log.t[:201], log.tau[:201], log.wheel_angles[:201], gyro=log.gyro[:201], pose=log.pose[:201], meta=dict(log.meta))
     idn = oc.identify(oc.RobotParams(), short, ("m", "Iz", "J"), method="prediction-error")
     assert set(idn.cv["candidates"]) == {0.5} and idn.horizon == 0.5
+
+
+@pytest.fixture(scope="module")
+def sensed_rigid():
+    """A model-exact robot read by ordinary sensors (encoders, a gyro, a 10 Hz pose fix 50 ms
+    late): the smoother's states are off by mm/s, the model is not."""
+    from omnictrl.plants import RigidPlant
+    from omnictrl.robustness import default_sensors
+
+    p = oc.RobotParams()
+    U = oc.excitation(oc.OmniRobot(p), 20.0, kind="multisine", dt=DT, seed=0).tau
+    log = record(RigidPlant(oc.OmniRobot(p)), U, DT, default_sensors(DT, seed=0), seed=0)
+    return p, log
+
+
+def test_smoothed_initial_states_do_not_bias_the_estimates(sensed_rigid):
+    # Taken as exact, the smoothed states' errors read as dynamics: Iz and J came out 3.7 std
+    # off (m 10.49 +- 0.17 against 11). With each window's initial state corrected under the
+    # smoother's covariance, the truth is inside the intervals.
+    p, log = sensed_rigid
+    est = ("m", "Iz", "J", "friction")
+    idn = oc.identify(p, log, est, method="prediction-error")
+    assert idn.converged
+    for nm in est:
+        assert abs(idn.values[nm] - getattr(p, nm)) <= 3.0 * idn.std[nm], (nm, idn.values[nm], idn.std[nm])
+    assert idn.std["m"] < 0.03 * p.m
+
+
+def test_window_sensitivities_are_the_finite_differences_and_compiled_equals_the_vm(sensed_rigid):
+    from omnictrl.identification import _pem
+    from omnictrl.identification._model import param_vector
+    from omnictrl.identification._smoother import smooth
+
+    p, log = sensed_rigid
+    sm = smooth(p, log)
+    ws = _pem.windows(p, log, sm, 0.5, 2.0, 0.01, compiled=False)
+    P = param_vector(p.replace(friction=2e-3, yaw_damping=0.05, slope_x=0.1), 8)
+    Y, D = _pem._evaluate(p, ws, P)
+    ns = ws.S0.shape[0]
+    vec = _pem._per_window(ws, Y)
+    for j, h in ((0, 1e-4), (1, 1e-6), (2, 1e-8), (3, 1e-7), (6, 1e-6)):  # m, Iz, J, friction, slope_x
+        Pp, Pm = P.copy(), P.copy()
+        Pp[j] += h
+        Pm[j] -= h
+        fd = (_pem._per_window(ws, _pem._evaluate(p, ws, Pp, jac=False)[0]) - _pem._per_window(ws, _pem._evaluate(p, ws, Pm, jac=False)[0])) / (2 * h)
+        assert np.allclose(D[:, :, ns + j], fd, rtol=1e-4, atol=1e-6 * np.abs(fd).max()), j
+    for k in (0, 2, ns - 1):  # vx, omega, phi of the initial state
+        S0 = ws.S0.copy()
+        S0[k] += 1e-6
+        moved = _pem._evaluate(p, _pem.Windows(**{**ws.__dict__, "S0": S0}), P, jac=False)[0]
+        assert np.allclose(D[:, :, k], (_pem._per_window(ws, moved) - vec) / 1e-6, rtol=1e-3, atol=1e-5), k
+    if _pem._compiler():
+        Yc, Dc = _pem._evaluate(p, _pem.Windows(**{**ws.__dict__, "compiled": True}), P)
+        assert np.max(np.abs(Yc - Y)) <= 1e-12 * max(1.0, np.abs(Y).max())
+        assert np.max(np.abs(Dc - D)) <= 1e-10 * np.abs(D).max()

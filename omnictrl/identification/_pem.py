@@ -4,9 +4,18 @@ From the smoothed state at many starts (:mod:`._smoother`, every ``stride`` seco
 predicts the log's channels over the next ``horizon`` seconds under the logged torques; the
 residuals (measurement minus prediction, over each channel's noise std) of all these windows
 are minimised over the parameters alone, by a bounded Levenberg-Marquardt on the Gauss-Newton
-model (the windows' Jacobian from CasADi). No initial state is a decision variable: that is
-the difference to multiple shooting, whose free segment states also absorb model error, so that
-its parameters fit the log but not the prediction of the next one from a known state.
+model (the windows' Jacobian from CasADi).
+
+The initial states are not free: that is the difference to multiple shooting, whose free
+segment states also absorb model error, so that its parameters fit the log but not the
+prediction of the next one from a known state. They are not fixed either: a smoothed state is
+off by its uncertainty (mm/s), and a fit that takes it as exact reads that error as dynamics
+(an errors-in-variables bias: 5 % in the mass on a model-exact log). Each window's initial
+state gets a correction ``delta`` with the smoother's covariance ``Sigma`` as its prior; the
+corrections enter the prediction linearly (their sensitivities ride along with the
+parameters'), so they are eliminated in closed form per window (variable projection): the fit
+sees the residual ``[r0 + Jd delta*; Sigma^(-1/2) delta*]`` and its Jacobian in the parameters
+projected on the complement of the corrections' columns.
 
 Cross-validation (:func:`cross_validate`) chooses the horizon: the log's windows fall into
 ``folds`` blocks of time; each candidate horizon is fitted on all blocks but one and scored on
@@ -18,6 +27,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -25,7 +35,7 @@ import casadi as ca
 import numpy as np
 
 from ..params import RobotParams
-from ._model import PARAMS, n_params, param_vector, segment_function, state_size
+from ._model import PARAMS, n_params, output_function, param_vector, state_size, step_function
 from ._smoother import Smoothed
 from .log import GAP_FACTOR, Log
 
@@ -34,6 +44,9 @@ __all__ = ["Windows", "windows", "Fit", "fit", "score", "window_predictions", "L
 #: The least-squares solve stops when a step lowers the cost by less than this (relative), or
 #: moves the parameters by less than this (relative).
 LM_TOL = 1e-8
+#: The same for the cross-validation's fits, which only rank the horizons: a relative change
+#: of 1e-4 in the cost moves the held-out error by far less than the horizons differ.
+CV_TOL = 1e-4
 
 
 @dataclass
@@ -56,6 +69,11 @@ class Windows:
     channels : tuple of str
     pose : bool
     substeps : int
+    compiled : bool
+        Whether the window's step functions run compiled (C) or in the CasADi VM.
+    Lam : numpy.ndarray, shape (W, ns, ns), optional
+        Per window, ``Lam^T Lam`` is the inverse covariance of its initial state (the
+        corrections' prior); None: the initial states are taken as exact.
     """
 
     log: Log
@@ -69,6 +87,8 @@ class Windows:
     channels: tuple[str, ...]
     pose: bool
     substeps: int
+    compiled: bool = False
+    Lam: np.ndarray | None = None
 
     def subset(self, keep: np.ndarray) -> Windows:
         """The windows whose index is in ``keep`` (a boolean mask over the windows)."""
@@ -77,7 +97,8 @@ class Windows:
         rows = np.repeat(keep, L)
         steps = np.repeat(keep, L - 1)
         return Windows(self.log, L, self.starts[keep], self.S0[:, keep], self.TAU[:, steps], self.H[:, steps], self.Y[:, rows],
-                       self.Wt[:, rows], self.channels, self.pose, self.substeps)
+                       self.Wt[:, rows], self.channels, self.pose, self.substeps, self.compiled,
+                       None if self.Lam is None else self.Lam[keep])
 
     @property
     def count(self) -> int:
@@ -102,7 +123,7 @@ def measurements(log: Log, stds: dict | None = None) -> tuple[np.ndarray, np.nda
 
 
 def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride: float, max_step: float,
-            stds: dict | None = None) -> Windows:
+            stds: dict | None = None, compiled: bool | None = None, correct: bool = True) -> Windows:
     """The windows of ``horizon`` seconds starting every ``stride`` seconds, none across a gap.
 
     Parameters
@@ -118,6 +139,11 @@ def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride:
         Longest RK4 step (s).
     stds : dict, optional
         Channel -> noise std overriding the declared one.
+    compiled : bool, optional
+        Run the predictions compiled to C; by default when a C compiler is found.
+    correct : bool
+        Give each window's initial state a correction with the smoother's covariance as its
+        prior (when the smoother has one).
 
     Returns
     -------
@@ -139,53 +165,147 @@ def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride:
     hh = np.diff(log.t)
     hh = hh[hh <= GAP_FACTOR * dt]
     sub = max(1, math.ceil(float(np.max(hh, initial=dt)) / max_step - 1e-9))
-    return Windows(log, L, starts, S0, tau[:, sel1], h[:, sel1], Y[:, sel], Wt[:, sel], log.channels, pose, sub)
+    cc = _compiler() if compiled is None else compiled
+    Lam = None
+    if correct and sm.cov is not None:
+        Lam = np.array([_root_information(sm.state_cov(int(a), pose)) for a in starts]).reshape(starts.size, S0.shape[0], S0.shape[0])
+    return Windows(log, L, starts, S0, tau[:, sel1], h[:, sel1], Y[:, sel], Wt[:, sel], log.channels, pose, sub, cc, Lam)
 
 
-@functools.lru_cache(maxsize=32)
-def _window_function(geom: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, npar: int) -> ca.Function:
-    """``(s0, TAU, H, P) -> (Y[ny x L], dY/dP[ny L x npar])`` of one window."""
-    seg = segment_function(geom, pose, channels, L, substeps, npar=npar)
-    n = geom.n_wheels
-    s0 = ca.SX.sym("s0", state_size(n, pose))
-    TAU = ca.SX.sym("TAU", n, L - 1)
-    H = ca.SX.sym("H", 1, L - 1)
+def _root_information(cov: np.ndarray) -> np.ndarray:
+    """``Lam`` with ``Lam^T Lam = cov^-1`` (the covariance regularised by 1e-12 of its scale)."""
+    c = 0.5 * (cov + cov.T) + np.eye(cov.shape[0]) * (1e-12 * max(float(np.max(np.diag(cov))), 1e-30))
+    return np.linalg.cholesky(np.linalg.inv(c)).T
+
+
+@functools.lru_cache(maxsize=16)
+def _step_functions(geom: RobotParams, pose: bool, channels: tuple[str, ...], substeps: int, npar: int, jac: bool,
+                    compiled: bool) -> tuple[ca.Function, ca.Function]:
+    """One step of a window and its outputs, with ``jac`` carrying the forward sensitivities.
+
+    ``(z, tau, h, P) -> z_next`` and ``(z) -> y``, where ``z`` is the state ``s`` or, with
+    ``jac``, ``[s; vec(S)]``, ``S = ds/d(s0, P)`` (``ns x (ns + npar)``, propagated by the
+    step's Jacobians: ``S' = ds'/ds S + [0, ds'/dP]``) and ``y`` is ``[y; vec(dy/ds S)]``. Compiled to C (the
+    verified disk cache of :mod:`omnictrl.codegen`) when ``compiled``: about 7x faster than
+    the CasADi VM here.
+    """
+    F = step_function(geom, pose, substeps, npar=npar)
+    g = output_function(geom, pose, channels)
+    ns = state_size(geom.n_wheels, pose)
+    st = ca.SX.sym("s", ns)
+    tau = ca.SX.sym("tau", geom.n_wheels)
+    h = ca.SX.sym("h")
     P = ca.SX.sym("P", npar)
-    Y = seg(s0, TAU, H, P)
-    return ca.Function("pem_window", [s0, TAU, H, P], [Y, ca.jacobian(ca.vec(Y), P)], ["s0", "TAU", "H", "P"], ["Y", "dY"])
+    sn, y = F(st, tau, h, P), g(st)
+    tag = "sens" if jac else "value"  # the cache's key is the Function itself, not its name
+    if jac:
+        Sd = ca.SX.sym("Sd", ns, ns + npar)
+        z = ca.vertcat(st, ca.vec(Sd))
+        dP = ca.horzcat(ca.SX.zeros(ns, ns), ca.jacobian(sn, P))
+        step = ca.Function(f"pem_step_{tag}", [z, tau, h, P], [ca.vertcat(sn, ca.vec(ca.jacobian(sn, st) @ Sd + dP))])
+        out = ca.Function(f"pem_out_{tag}", [z], [ca.vertcat(y, ca.vec(ca.jacobian(y, st) @ Sd))])
+    else:
+        step = ca.Function(f"pem_step_{tag}", [st, tau, h, P], [sn])
+        out = ca.Function(f"pem_out_{tag}", [st], [y])
+    if compiled:
+        from ..codegen import compile_function
+
+        step, out = compile_function(step), compile_function(out)
+    return step, out
+
+
+def _compiler() -> bool:
+    """Whether a C compiler is there to compile the step functions."""
+    from ..codegen import find_compiler
+
+    return find_compiler()[0] is not None
+
+
+@functools.lru_cache(maxsize=128)
+def _mapped(geom: RobotParams, pose: bool, channels: tuple[str, ...], L: int, substeps: int, npar: int, jac: bool, W: int,
+            compiled: bool) -> ca.Function:
+    """``(S0[ns x W], TAU[n x W (L-1)], H[1 x W (L-1)], P) -> Z[(ny (1 + ns + npar)) x W L]``:
+    the outputs of ``W`` windows of ``L`` rows (with ``jac`` their sensitivities to the initial
+    state and the parameters below them), on
+    :data:`THREADS` threads."""
+    step, out = _step_functions(geom, pose, channels, substeps, npar, jac, compiled)
+    ns = state_size(geom.n_wheels, pose)
+    s0 = ca.MX.sym("s0", ns)
+    TAU = ca.MX.sym("TAU", geom.n_wheels, L - 1)
+    H = ca.MX.sym("H", 1, L - 1)
+    P = ca.MX.sym("P", npar)
+    z0 = ca.vertcat(s0, ca.vec(ca.horzcat(ca.DM.eye(ns), ca.DM.zeros(ns, npar)))) if jac else s0
+    Z = ca.horzcat(z0, step.mapaccum("pem_roll", L - 1)(z0, TAU, H, P))
+    f = ca.Function("pem_window", [s0, TAU, H, P], [out.map(L)(Z)], ["s0", "TAU", "H", "P"], ["Y"])
+    return f.map(W, "thread", min(THREADS, W)) if W > 1 else f
+
+
+#: Threads a map over the windows runs on (the machine's cores, at most 4).
+THREADS = max(1, min(4, os.cpu_count() or 1))
 
 
 def _evaluate(params: RobotParams, ws: Windows, P: np.ndarray, jac: bool = True):
-    """Predictions of every window (``(ny, W L)``) and, with ``jac``, their derivative in the
-    parameters ``(ny W L, npar)`` (rows in the order of ``vec`` window after window)."""
+    """Predictions of every window (``(ny, W L)``) and, with ``jac``, their derivatives
+    ``(W, L ny, ns + npar)`` in the initial state and the parameters (rows in the order of
+    ``vec`` of a window's ``ny x L`` block)."""
     from ._model import geometry
 
-    f = _window_function(geometry(params), ws.pose, ws.channels, ws.L, ws.substeps, P.size)
-    W = ws.count
-    Fm = f.map(W) if W > 1 else f
-    Yh, dY = Fm(ws.S0, ws.TAU, ws.H, P)
-    Yh = np.asarray(Yh)
+    W, npar, ns = ws.count, P.size, ws.S0.shape[0]
+    Fm = _mapped(geometry(params), ws.pose, ws.channels, ws.L, ws.substeps, npar, jac, W, ws.compiled)
+    Z = Fm(ws.S0, ws.TAU, ws.H, P).full()
     if not jac:
-        return Yh, None
-    dY = np.asarray(dY)  # (ny L, W npar): each window's block side by side
-    ny = Yh.shape[0]
-    dY = dY.reshape(ny * ws.L, W, P.size).transpose(1, 0, 2).reshape(W * ny * ws.L, P.size)
-    return Yh, dY
+        return Z, None
+    nd = ns + npar
+    ny = Z.shape[0] // (1 + nd)
+    # Z[ny:] holds vec(dy/dd) per column (ny x nd, column-major): row j ny + i is dy_i/dd_j.
+    D = Z[ny:].reshape(nd, ny, W, ws.L).transpose(2, 3, 1, 0).reshape(W, ws.L * ny, nd)
+    return Z[:ny], D
 
 
-def _residuals(params, wss, P, idx, pscale, jac=True):
-    """Whitened residuals of all windows, and their Jacobian in the scaled estimated parameters."""
+def _per_window(ws: Windows, a: np.ndarray) -> np.ndarray:
+    """``(ny, W L)`` -> ``(W, L ny)``: each window's block as ``vec`` (column-major)."""
+    ny = a.shape[0]
+    return a.reshape(ny, ws.count, ws.L).transpose(1, 2, 0).reshape(ws.count, ws.L * ny)
+
+
+def _projected(params: RobotParams, ws: Windows, P: np.ndarray, idx, pscale):
+    """The whitened residuals of one log's windows with their initial states corrected
+    (eliminated in closed form; none without ``ws.Lam``), their Jacobian in the scaled
+    estimated parameters, and the corrected measurement residuals ``(W, L ny)`` (unwhitened).
+
+    Per window, with ``r0`` the residual from the smoothed state, ``Jd`` and ``Jp`` its
+    derivatives in the state correction and the parameters: ``A = [Jd; Lam]``, ``b = [r0; 0]``;
+    the correction ``delta* = -(A^T A)^-1 A^T b`` and the residual ``(I - Q Q^T) b`` with ``Q``
+    an orthonormal basis of ``A``'s columns; the Jacobian ``(I - Q Q^T) [Jp; 0]``.
+    """
+    Yh, D = _evaluate(params, ws, P)
+    ns = ws.S0.shape[0]
+    w = _per_window(ws, ws.Wt)
+    r0 = w * _per_window(ws, ws.Y - Yh)
+    Jp = -(w[:, :, None] * D[:, :, ns:][:, :, idx]) * pscale[None, None, :]
+    if ws.Lam is None:
+        return r0.ravel(), Jp.reshape(-1, len(idx)), np.where(w > 0, r0 / np.where(w > 0, w, 1.0), 0.0)
+    Jd = -(w[:, :, None] * D[:, :, :ns])
+    A = np.concatenate([Jd, ws.Lam], axis=1)
+    b = np.concatenate([r0, np.zeros((ws.count, ns))], axis=1)
+    Jb = np.concatenate([Jp, np.zeros((ws.count, ns, len(idx)))], axis=1)
+    Q, _ = np.linalg.qr(A)
+    rr = b - np.einsum("wij,wj->wi", Q, np.einsum("wij,wi->wj", Q, b))
+    JJ = Jb - Q @ (Q.transpose(0, 2, 1) @ Jb)
+    m = r0.shape[1]
+    corrected = np.where(w > 0, rr[:, :m] / np.where(w > 0, w, 1.0), 0.0)
+    return rr.ravel(), JJ.reshape(-1, len(idx)), corrected
+
+
+def _residuals(params, wss, P, idx, pscale):
+    """Whitened residuals of all windows (their initial states corrected) and their Jacobian
+    in the scaled estimated parameters."""
     es, Js = [], []
     for ws in wss:
-        Yh, dY = _evaluate(params, ws, P, jac)
-        e = ws.Wt * (ws.Y - Yh)
-        es.append(e.ravel(order="F"))
-        if jac:
-            w = ws.Wt.ravel(order="F")
-            # vec(Y) of one window is column-major (ny x L); window blocks follow each other.
-            Js.append(-(w[:, None] * dY[:, idx]) * pscale[None, :])
-    e = np.concatenate(es) if es else np.zeros(0)
-    return e, (np.vstack(Js) if jac and Js else None)
+        e, J, _ = _projected(params, ws, P, idx, pscale)
+        es.append(e)
+        Js.append(J)
+    return (np.concatenate(es) if es else np.zeros(0)), (np.vstack(Js) if Js else np.zeros((0, len(idx))))
 
 
 @dataclass
@@ -209,11 +329,12 @@ class _TimeUp(Exception):
 
 
 def fit(params: RobotParams, wss: list[Windows], est: tuple[str, ...], P0: np.ndarray, pscale: np.ndarray, lb: np.ndarray,
-        ub: np.ndarray, *, max_iter: int, time_limit: float, start: np.ndarray | None = None) -> Fit:
+        ub: np.ndarray, *, max_iter: int, time_limit: float, start: np.ndarray | None = None, tol: float = LM_TOL) -> Fit:
     """Bounded trust-region least squares (SciPy's ``trf``, Gauss-Newton steps with the
     windows' CasADi Jacobian) on the whitened residuals over the estimated parameters (scaled
     by ``pscale``), from the prior (or ``start``, scaled); at most ``max_iter`` Jacobians and
-    ``time_limit`` seconds (then the best point so far)."""
+    ``time_limit`` seconds (then the best point so far); ``tol``: SciPy's ``ftol``, ``xtol`` and
+    ``gtol``."""
     from scipy.optimize import least_squares
 
     t0 = time.perf_counter()
@@ -244,8 +365,8 @@ def fit(params: RobotParams, wss: list[Windows], est: tuple[str, ...], P0: np.nd
     status = "converged"
     try:
         r = least_squares(lambda q: both(q)[0], q0, jac=lambda q: both(q)[1], bounds=(lb, ub), method="trf", x_scale="jac",
-                          ftol=LM_TOL, xtol=LM_TOL, gtol=LM_TOL, max_nfev=max_iter)
-        q, nfev = r.x, int(r.nfev)
+                          ftol=tol, xtol=tol, gtol=tol, max_nfev=max_iter)
+        q, nfev = r.x, int(r.njev)
         if r.status == 0:
             status = "max_iter"
     except _TimeUp:
@@ -333,9 +454,10 @@ def residual_levels(params: RobotParams, wss: list[Windows], P: np.ndarray, floo
     maximum-likelihood noise levels (``noise="estimate"``)."""
     out = []
     for ws, fl in zip(wss, floor, strict=True):
-        Yh, _ = _evaluate(params, ws, P, jac=False)
-        r = ws.Y - Yh
-        ok = ws.Wt > 0
+        ny = ws.Y.shape[0]
+        _, _, r = _projected(params, ws, P, [0], np.ones(1))  # the corrected residuals
+        r = r.reshape(ws.count * ws.L, ny).T
+        ok = _per_window(ws, (ws.Wt > 0).astype(float)).reshape(ws.count * ws.L, ny).T > 0
         rms = np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
         row, mine = 0, {}
         for ch in ws.channels:

@@ -13,7 +13,7 @@ import numpy as np
 
 from ._model import PARAMS
 from ._nlp import bounds, parameter_scales
-from ._pem import HORIZONS, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
+from ._pem import CV_TOL, HORIZONS, LM_TOL, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
 from ._smoother import smooth
 from ._statistics import combinations, determined, directions, explain_refusals, nrmse, parameter_table
 
@@ -26,11 +26,14 @@ _progress = logging.getLogger("omnictrl.progress")
 SCORE_HORIZON = 2.0
 
 
-def _fit_all(s: Any, wss, P0, pscale, lb, ub, start=None, keep=None):
+def _fit_all(s: Any, wss, P0, pscale, lb, ub, start=None, keep=None, tol=LM_TOL):
     """One fit on all windows (or on those where ``keep`` per log is True)."""
     use = wss if keep is None else [w.subset(k) for w, k in zip(wss, keep, strict=True)]
     use = [w for w in use if w.count]
-    return fit(s.prior, use, s.est, P0, pscale, lb, ub, max_iter=s.opts["max_iter"], time_limit=s.opts["time_limit"], start=start)
+    left = s.deadline - time.perf_counter()  # one time limit for all the fits together
+    f = fit(s.prior, use, s.est, P0, pscale, lb, ub, max_iter=s.opts["max_iter"], time_limit=left, start=start, tol=tol)
+    s.iterations.append(max(f.iterations, 0))
+    return f
 
 
 def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons) -> dict:
@@ -42,16 +45,20 @@ def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons) -> dict:
     sfold = folds_of(score_ws, s.folds)
     out: dict = {"score_horizon": sh, "folds": s.folds, "candidates": {}}
     fits = {}
+    warm = None
     for h in horizons:
         wss = [windows(s.prior, lg, sm, h, h, s.max_step, w) for lg, sm, w in zip(s.logs, sms, stds, strict=True)]
-        full = _fit_all(s, wss, P0, pscale, lb, ub)
+        # Loose fits (they rank the horizons), each from the last horizon's: the chosen one
+        # is refined to LM_TOL after.
+        full = _fit_all(s, wss, P0, pscale, lb, ub, start=warm, tol=CV_TOL if len(horizons) > 1 else LM_TOL)
+        warm = full.q
         fits[h] = (full, wss)
         if s.folds < 2:
             continue
         wf = folds_of(wss, s.folds)
         held, prior_held = [], []
         for k in range(s.folds):
-            f = _fit_all(s, wss, P0, pscale, lb, ub, start=full.q, keep=[fo != k for fo in wf])
+            f = _fit_all(s, wss, P0, pscale, lb, ub, start=full.q, keep=[fo != k for fo in wf], tol=CV_TOL)
             test = [w.subset(fo == k) for w, fo in zip(score_ws, sfold, strict=True)]
             test = [w for w in test if w.count]
             held.append(score(s.prior, test, f.P))
@@ -72,6 +79,7 @@ def run_pem(s: Any):
     """The prediction-error identification of the checked arguments ``s`` (identify's
     ``_Setup``): ``(Identification fields as a dict, the final fit)``."""
     t0 = time.perf_counter()
+    s.deadline, s.iterations = t0 + s.opts["time_limit"], []
     sms = [smooth(s.prior, lg) for lg in s.logs]
     _progress.info("identify: smoothed the states of %d log(s) in %.1f s", len(s.logs), time.perf_counter() - t0)
     P0, pscale = parameter_scales(s.prior, s.est)
@@ -84,7 +92,9 @@ def run_pem(s: Any):
     horizons = tuple(fits_in) or horizons[:1]
     cv, (f, wss) = _cross_validate(s, sms, stds, P0, pscale, lb, ub, horizons)
     h = cv["chosen"]
-    solves, iters = 1, max(f.iterations, 0)
+    if len(horizons) > 1:
+        f = _fit_all(s, wss, P0, pscale, lb, ub, start=f.q)
+    solves = 1
     if s.noise == "estimate":
         for _ in range(4):
             new = residual_levels(s.prior, wss, f.P, stds)
@@ -93,7 +103,7 @@ def run_pem(s: Any):
             stds = new
             wss = [windows(s.prior, lg, sm, h, h, s.max_step, w) for lg, sm, w in zip(s.logs, sms, stds, strict=True)]
             f = _fit_all(s, wss, P0, pscale, lb, ub, start=f.q)
-            solves, iters = solves + 1, iters + max(f.iterations, 0)
+            solves += 1
     idx = [PARAMS.index(nm) for nm in s.est]
     # Relative units: the prior's scale, or the estimate's magnitude where that is larger (a
     # yaw damping or slope from a prior of 0 has only a floor of 0.01 as its scale, on which a
@@ -125,12 +135,12 @@ def run_pem(s: Any):
            for k in range(len(s.est))]
     converged = f.status == "converged"
     cand = cv["candidates"].get(h)
-    msg = (f"prediction-error fit {f.status} ({f.iterations} evaluations) at a {h:g} s horizon"
+    msg = (f"prediction-error fit {f.status} ({f.iterations} Gauss-Newton iterations) at a {h:g} s horizon"
            + (f", chosen by {s.folds}-fold cross-validation among {', '.join(f'{x:g}' for x in horizons)} s" if len(horizons) > 1 and cand else "")
            + (f"; held-out {cv['score_horizon']:g} s-ahead position error {cand['held-out'] * 1e3:.3g} mm against the prior's "
               f"{cand['prior'] * 1e3:.3g} mm ({cand['held-out'] / cand['prior']:.3g}x)" if cand and "pose" in s.logs[0].channels else ""))
     fields = dict(values=values, std=stds_out, intervals=intervals, covariance=cov, correlation=corr, identifiable=ident, refused=refused,
-                  combinations=combos, fim=d.fim, eigen=eig, fit=fitd, status=f.status, converged=converged, message=msg, iterations=iters,
+                  combinations=combos, fim=d.fim, eigen=eig, fit=fitd, status=f.status, converged=converged, message=msg, iterations=sum(s.iterations),
                   solve_time=time.perf_counter() - t0, residual_std=math.sqrt(d.s2), solves=solves, predictions=preds,
                   scales={nm: float(d.scale[j]) for j, nm in enumerate(s.est)}, at_bound=at_bound, horizon=h, cv=cv,
                   noise_std=[{ch: v.tolist() for ch, v in w.items() if np.isfinite(v).all()} for w in stds], Pest=f.P)

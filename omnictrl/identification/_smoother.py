@@ -45,6 +45,9 @@ class Smoothed:
         rad.
     jerk, slip : float
         The intensities the likelihood chose (m/s^3/sqrt(Hz), rad/s/sqrt(Hz)).
+    cov : numpy.ndarray, shape (K, 9 + n, 9 + n), optional
+        The smoothed covariance of the smoother's own state ``[X, Y, phi, Xdot, Ydot, phidot,
+        Xddot, Yddot, phiddot, theta_1..n]`` (world frame; SI units squared).
     """
 
     twist: np.ndarray
@@ -52,6 +55,7 @@ class Smoothed:
     wheel_angles: np.ndarray
     jerk: float
     slip: float
+    cov: np.ndarray | None = None
 
     def state(self, k: int, pose: bool) -> np.ndarray:
         """The identification state ``[vx, vy, omega, theta_1..n(, X, Y, phi)]`` at row ``k``."""
@@ -59,6 +63,27 @@ class Smoothed:
         if pose:
             parts.append(self.pose[k])
         return np.concatenate(parts)
+
+    def state_cov(self, k: int, pose: bool) -> np.ndarray:
+        """The covariance of :meth:`state` at row ``k`` (the smoother's covariance carried into
+        the body frame to first order)."""
+        if self.cov is None:
+            raise ValueError("state_cov: this Smoothed holds no covariance")
+        n = self.wheel_angles.shape[1]
+        phi = self.pose[k, 2]
+        c, s = math.cos(phi), math.sin(phi)
+        # world velocities back from the body twist (the smoother's own coordinates)
+        vX = c * self.twist[k, 0] - s * self.twist[k, 1]
+        vY = s * self.twist[k, 0] + c * self.twist[k, 1]
+        ns = 3 + n + (3 if pose else 0)
+        T = np.zeros((ns, 9 + n))
+        T[0, 3], T[0, 4], T[0, 2] = c, s, -s * vX + c * vY
+        T[1, 3], T[1, 4], T[1, 2] = -s, c, -c * vX - s * vY
+        T[2, 5] = 1.0
+        T[3:3 + n, 9:] = np.eye(n)
+        if pose:
+            T[3 + n:, 0:3] = np.eye(3)
+        return T @ self.cov[k] @ T.T
 
 
 def _readings(log: Log) -> list[tuple[str, np.ndarray, np.ndarray]]:
@@ -134,11 +159,12 @@ def _pass(params: RobotParams, log: Log, reads, jerk: np.ndarray, slip: np.ndarr
             Ps_f.append(P[0].copy())
     if not backward:
         return loglik, None
-    xs = np.array(xs_f)
+    xs, Ps = np.array(xs_f), np.array(Ps_f)
     for k in range(K - 2, -1, -1):
         C = np.linalg.solve(Ps_p[k + 1].T, (Ps_f[k] @ Fs[k].T).T).T
         xs[k] = xs_f[k] + C @ (xs[k + 1] - xs_p[k + 1])
-    return loglik, xs
+        Ps[k] = Ps_f[k] + C @ (Ps[k + 1] - Ps_p[k + 1]) @ C.T
+    return loglik, (xs, 0.5 * (Ps + Ps.transpose(0, 2, 1)))
 
 
 def _update(x, P, reads, k, Bt, n):
@@ -210,7 +236,7 @@ def smooth(params: RobotParams, log: Log) -> Smoothed:
     ll = np.where(np.isfinite(ll), ll, -np.inf)
     b = int(np.argmax(ll))
     j, s = float(jj[b]), float(ss[b])
-    _, xs = _pass(params, log, reads, np.array([j]), np.array([s]), backward=True)
+    _, (xs, Ps) = _pass(params, log, reads, np.array([j]), np.array([s]), backward=True)
     c, si = np.cos(xs[:, 2]), np.sin(xs[:, 2])
     twist = np.column_stack([c * xs[:, 3] + si * xs[:, 4], -si * xs[:, 3] + c * xs[:, 4], xs[:, 5]])
-    return Smoothed(twist=twist, pose=xs[:, 0:3].copy(), wheel_angles=xs[:, 9:].copy(), jerk=j, slip=s)
+    return Smoothed(twist=twist, pose=xs[:, 0:3].copy(), wheel_angles=xs[:, 9:].copy(), jerk=j, slip=s, cov=Ps)

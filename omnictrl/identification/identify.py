@@ -31,7 +31,7 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import casadi as ca
@@ -299,6 +299,8 @@ class _Setup:
     horizon: float | str = "auto"
     folds: int = 3
     channels: str = "body"
+    deadline: float = math.inf  # the prediction-error fits' shared time limit (perf_counter s)
+    iterations: list[int] = field(default_factory=list)  # Gauss-Newton iterations per fit
 
     @classmethod
     def check(cls, robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step,
