@@ -309,8 +309,8 @@ def _mark(folder: Path, target: Path) -> None:
 
 def _remove_temp_dirs(target: Path) -> None:
     """Delete the leftover temporary folders of ``target`` that provably are omnictrl's: named
-    for it, marked (:data:`TEMP_MARKER`), their process ended; and only while ``target`` itself
-    exists (when it does not, a leftover may hold the only copy of a run)."""
+    for it, marked (:data:`TEMP_MARKER`) or empty, their process ended; and only while
+    ``target`` itself exists (when it does not, a leftover may hold the only copy of a run)."""
     if not target.is_dir():
         return
     prefix = _temp_prefix(target)
@@ -323,7 +323,13 @@ def _remove_temp_dirs(target: Path) -> None:
         if not pid_text.isdigit() or pid_alive(int(pid_text)):
             continue
         marker = p / TEMP_MARKER
-        if p.is_symlink() or not p.is_dir() or marker.is_symlink() or not marker.is_file():
+        if p.is_symlink() or not p.is_dir() or marker.is_symlink():
+            continue
+        if not marker.is_file():
+            # Killed between making the folder and marking it: an empty folder holds nothing
+            # (rmdir removes only an empty one).
+            with contextlib.suppress(OSError):
+                os.rmdir(p)
             continue
         shutil.rmtree(p, ignore_errors=True)
 

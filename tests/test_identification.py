@@ -26,15 +26,22 @@ def multisine():
 def test_noise_free_logs_recover_the_truth(multisine):
     log = record(RigidPlant(TRUTH), multisine.tau, 0.01)
     assert log.channels == ("wheel_angles", "wheel_speeds", "gyro", "pose")
-    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"))
+    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"), method="multiple-shooting")
     assert ident.converged and ident.status == "converged"
     for nm in ("m", "Iz", "J", "friction"):
         assert ident.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-6), nm
+    # The default, prediction-error, starts each window from the smoother's state: exact up
+    # to the smoother's few-ppm error on a noise-free log, inside its intervals.
+    pem = identify(PRIOR, log, ("m", "Iz", "J", "friction"))
+    assert pem.method == "prediction-error" and pem.converged
+    for nm in ("m", "Iz", "J", "friction"):
+        assert pem.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=5e-3), nm
+        assert pem.intervals[nm][0] <= getattr(TRUTH, nm) <= pem.intervals[nm][1], nm
     assert ident.params.m == ident.values["m"] and ident.params.r == TRUTH.r
     assert ident.fit["estimation"][0]["NRMSE %"] < 1e-4
     # A Coulomb friction the plant does not have is found to be zero (at its bound c >= 0,
     # where IPOPT's barrier leaves ~1e-7 N m).
-    withc = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True)
+    withc = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True, method="multiple-shooting")
     assert withc.converged and withc.estimate[-1] == "coulomb"
     assert 0.0 <= withc.coulomb < 1e-5 * TRUTH.limits.tau_max
     assert withc.at_bound == ["coulomb"] and ident.at_bound == []  # said, in report.md too
@@ -59,10 +66,10 @@ def test_excitations_respect_limits_and_area():
         assert math.isfinite(ex.logdet)
 
 
-def _coverage_run(seed: int, ex, plant) -> dict:
-    log = record(plant, ex.tau, 0.02, noise={"wheel_angles": 2e-3, "gyro": 2e-3}, seed=seed)
+def _coverage_run(seed: int, ex, plant, method="multiple-shooting", noise=None, horizon="auto", folds=3) -> dict:
+    log = record(plant, ex.tau, 0.02, noise=noise or {"wheel_angles": 2e-3, "gyro": 2e-3}, seed=seed)
     # J is not estimated here, so the prior holds its true value (a wrong fixed J would bias the rest).
-    ident = identify(PRIOR.replace(J=TRUTH.J), log, ("m", "Iz", "friction"), segment=1.0)
+    ident = identify(PRIOR.replace(J=TRUTH.J), log, ("m", "Iz", "friction"), segment=1.0, method=method, horizon=horizon, folds=folds)
     assert ident.converged, ident.message
     return {nm: ident.intervals[nm][0] <= getattr(TRUTH, nm) <= ident.intervals[nm][1] for nm in ("m", "Iz", "friction")}
 
@@ -77,6 +84,19 @@ def test_intervals_cover_the_truth_in_90_to_99_percent_of_seeded_runs():
         assert 90.0 <= c <= 99.0, (nm, coverage)
 
 
+def test_prediction_error_intervals_cover_the_truth_in_90_to_99_percent_of_seeded_runs():
+    # The same 100 runs with a pose fix (the body channels fitted), 0.5 s windows, each from
+    # the smoother's state corrected within its covariance: the intervals hold.
+    ex = excitation(PRIOR, 2.0, "multisine", dt=0.02, seed=7, band=(0.5, 4.0))
+    plant = RigidPlant(TRUTH)
+    noise = {"wheel_angles": 2e-3, "gyro": 2e-3, "pose": 2e-3}
+    runs = [_coverage_run(seed, ex, plant, "prediction-error", noise, horizon=0.5, folds=1) for seed in range(100)]
+    coverage = {nm: 100.0 * sum(r[nm] for r in runs) / len(runs) for nm in ("m", "Iz", "friction")}
+    print(f"prediction-error: 95 % interval coverage over 100 seeded runs: {coverage}")
+    for nm, c in coverage.items():
+        assert 90.0 <= c <= 99.0, (nm, coverage)
+
+
 def test_estimated_noise_levels_recover_a_misdeclared_channel(multisine, tmp_path):
     """noise="estimate": a gyro 20x noisier than its log declares is found at its true level
     (the residual RMS, to the sampling error of 400 samples), the correctly declared encoders
@@ -86,8 +106,8 @@ def test_estimated_noise_levels_recover_a_misdeclared_channel(multisine, tmp_pat
     log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3, "gyro": true_gyro}, seed=5)
     log.meta["std"]["gyro"] = 1e-3  # misdeclared 20x too low
     est = ("m", "Iz", "J", "friction")
-    dec = identify(PRIOR, log, est, segment=1.0)
-    got = identify(PRIOR, log, est, segment=1.0, noise="estimate")
+    dec = identify(PRIOR, log, est, segment=1.0, method="multiple-shooting")
+    got = identify(PRIOR, log, est, segment=1.0, noise="estimate", method="multiple-shooting")
     assert dec.converged and got.converged and got.noise == "estimate" and dec.noise == "declared"
     assert dec.noise_std[0]["gyro"] == [1e-3] and dec.residual_std > 5.0
     assert got.noise_std[0]["gyro"][0] == pytest.approx(true_gyro, rel=0.1)
@@ -98,6 +118,13 @@ def test_estimated_noise_levels_recover_a_misdeclared_channel(multisine, tmp_pat
     for nm in est:
         lo, hi = got.intervals[nm]
         assert lo < getattr(TRUTH, nm) < hi, nm
+    # The same with the default method: its residuals (the initial states corrected) give the
+    # gyro's level too.
+    pem = identify(PRIOR, log, est, noise="estimate")
+    assert pem.noise == "estimate" and pem.solves >= 2
+    assert pem.noise_std[0]["gyro"][0] == pytest.approx(true_gyro, rel=0.15)
+    for nm in est:
+        assert pem.intervals[nm][0] < getattr(TRUTH, nm) < pem.intervals[nm][1], nm
     # Reported where a user reads it: report.md's table and summary.json; an earlier run's
     # files in the folder are gone (a folder never mixes two identifications).
     (tmp_path / "residuals_7_validation.png").write_bytes(b"old")
@@ -283,21 +310,25 @@ def test_bad_csv_and_no_excitation(tmp_path):
 
 def test_non_converging_identification_returns_a_status(multisine):
     log = record(RigidPlant(TRUTH), multisine.tau[:100], 0.01, noise={"wheel_angles": 1e-3}, seed=0)
-    ident = identify(PRIOR, log, ("m", "Iz"), options=oc.NLPOptions(max_iter=1))
+    ident = identify(PRIOR, log, ("m", "Iz"), options=oc.NLPOptions(max_iter=1), method="multiple-shooting")
     assert not ident.converged and ident.status == "max_iter"
     assert "iteration limit (1)" in ident.message and "max_iter" in ident.message
     assert "max_iter" in ident.report()
     # The former keywords, deprecated for one release, give the same fit (and warn).
     with pytest.warns(DeprecationWarning, match=r"^omnictrl: identify\(max_iter=\.\.\.\) is deprecated .*use identify\(options=NLPOptions\(max_iter=\.\.\.\)\)"):
-        old = identify(PRIOR, log, ("m", "Iz"), max_iter=1)
+        old = identify(PRIOR, log, ("m", "Iz"), max_iter=1, method="multiple-shooting")
     assert old.values == ident.values and old.message == ident.message
+    # prediction-error: max_iter caps each least-squares fit's residual evaluations.
+    longer = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=0)
+    pem = identify(PRIOR, longer, ("m", "Iz"), options=oc.NLPOptions(max_iter=1), horizon=0.5, folds=1)
+    assert not pem.converged and pem.status == "max_iter" and "max_iter" in pem.message, pem.message
 
 
 def test_validation_fit_and_outputs(tmp_path, multisine):
     est_log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=8, name="est")
     other = excitation(PRIOR, 2.0, "prbs", dt=0.01, seed=9)
     val_log = record(RigidPlant(TRUTH), other.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=9, name="val")
-    ident = identify(PRIOR, est_log, ("m", "Iz", "J", "friction"), validate=val_log, loss="huber")
+    ident = identify(PRIOR, est_log, ("m", "Iz", "J", "friction"), validate=val_log, loss="huber", method="multiple-shooting")
     assert ident.converged
     (v,) = ident.fit["validation"]
     assert v["log"] == "val" and v["NRMSE %"] < 1.0
@@ -367,7 +398,7 @@ def test_coulomb_friction_is_recovered_and_written_to_the_params(tmp_path):
     # The plant integrates with identify's own RK4 step (5 ms): the smoothed Coulomb term is
     # stiff at wheel reversals, and a plant at 1 ms would leave a ~1e-4 discretisation bias.
     log = record(RigidPlant(truth, max_step=5e-3), ex.tau, 0.01)
-    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True)
+    ident = identify(PRIOR, log, ("m", "Iz", "J", "friction"), coulomb=True, method="multiple-shooting")
     assert ident.converged, ident.message
     assert ident.estimate[-1] == "coulomb"
     assert ident.values["coulomb"] == pytest.approx(0.03, rel=1e-6)
@@ -381,7 +412,7 @@ def test_coulomb_friction_is_recovered_and_written_to_the_params(tmp_path):
     assert "| coulomb | 0 |" in (tmp_path / "report.md").read_text()
     # Not estimated: the prior's Coulomb friction is part of the fixed model (here the truth's),
     # so the other parameters still come out right.
-    fixed = identify(PRIOR.replace(coulomb=0.03), log, ("m", "Iz", "J", "friction"))
+    fixed = identify(PRIOR.replace(coulomb=0.03), log, ("m", "Iz", "J", "friction"), method="multiple-shooting")
     assert fixed.params.coulomb == 0.03 and fixed.coulomb is None
     for nm in ("m", "Iz", "J", "friction"):
         assert fixed.values[nm] == pytest.approx(getattr(truth, nm), rel=1e-6), nm
@@ -403,7 +434,7 @@ def test_cli_excite_plays_on_a_plant_and_identify_takes_segment(tmp_path, capsys
     truth = record(RigidPlant(oc.RobotParams()), sched[:, 1:], 0.01)
     assert np.abs(log.wheel_angles - truth.wheel_angles).max() < 6 * EXCITE_LOG_NOISE["wheel_angles"]
     out = tmp_path / "id"
-    assert main(["identify", str(ex / "log.csv"), "--segment", "1", "--out", str(out)]) == 0
+    assert main(["identify", str(ex / "log.csv"), "--method", "multiple-shooting", "--segment", "1", "--out", str(out)]) == 0
     got = oc.RobotParams.from_toml(out / "robot.toml")
     assert got.m == pytest.approx(oc.RobotParams().m, rel=0.02) and got.Iz == pytest.approx(oc.RobotParams().Iz, rel=0.05)
     summary = json.loads((out / "summary.json").read_text())
@@ -434,7 +465,7 @@ def test_yaw_damping_is_recovered_and_written_to_the_params(tmp_path, multisine,
     truth = TRUTH.replace(yaw_damping=0.08)
     log = record(RigidPlant(truth), multisine.tau, 0.01)
     est = ("m", "Iz", "J", "friction", "yaw_damping")
-    ident = identify(PRIOR, log, est)
+    ident = identify(PRIOR, log, est, method="multiple-shooting")
     assert ident.converged, ident.message
     assert ident.estimate == est and all(ident.identifiable.values()) and not ident.refused
     for nm in est:
@@ -448,9 +479,9 @@ def test_yaw_damping_is_recovered_and_written_to_the_params(tmp_path, multisine,
     assert "| yaw_damping | 0 |" in report and "N m s/rad |" in report.split("| yaw_damping |")[1].splitlines()[0]
     assert "# yaw_damping = 0.08 N m s/rad" in (tmp_path / "robot.toml").read_text()
     # Without d in the model the fit is biased (the damping is real): m, Iz, J, b cannot all match.
-    plain = identify(PRIOR, log, est[:4])
+    plain = identify(PRIOR, log, est[:4], method="multiple-shooting")
     assert max(abs(plain.values[nm] / getattr(truth, nm) - 1) for nm in est[:4]) > 1e-3
-    fixed = identify(PRIOR.replace(yaw_damping=0.08), log, est[:4])
+    fixed = identify(PRIOR.replace(yaw_damping=0.08), log, est[:4], method="multiple-shooting")
     assert fixed.params.yaw_damping == 0.08
     for nm in est[:4]:
         assert fixed.values[nm] == pytest.approx(getattr(truth, nm), rel=1e-6), nm
@@ -459,7 +490,7 @@ def test_yaw_damping_is_recovered_and_written_to_the_params(tmp_path, multisine,
     args = parser.parse_args(["identify", "log.csv", "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(tmp_path)])
     assert args.estimate == est
     assert main(["identify", str(tmp_path / "missing.csv"), "--estimate", "m,yaw", "--out", str(tmp_path / "x")]) == 2
-    assert "'yaw' is not one of m, Iz, J, friction, yaw_damping" in capsys.readouterr().err
+    assert "'yaw' is not one of m, Iz, J, friction, yaw_damping, slope_x, slope_y, slope" in capsys.readouterr().err
 
 
 def test_csv_messages_name_the_missing_torque_column_and_show_plain_numbers(tmp_path):
@@ -516,7 +547,7 @@ def test_report_says_what_the_stds_are(multisine):
     10x); the Information table's second std column is the interval's std over the scale."""
     log = record(RigidPlant(TRUTH), multisine.tau, 0.01, noise={"wheel_angles": 1e-3}, seed=5, name="est5")
     log.meta["std"] = {"wheel_angles": 1e-4}  # declared 10x below the true noise
-    ident = identify(TRUTH, log, ("friction",))
+    ident = identify(TRUTH, log, ("friction",), method="multiple-shooting")
     assert ident.residual_std == pytest.approx(10.0, rel=0.1)
     (ev,) = ident.eigen
     scale = ident.scales["friction"]
@@ -559,6 +590,6 @@ def test_cli_identify_reads_a_robots_own_columns(tmp_path, multisine, capsys):
 
 def test_a_segment_longer_than_the_logs_is_reported_as_one_segment_per_log(multisine):
     log = record(RigidPlant(TRUTH), multisine.tau, 0.01)
-    ident = identify(PRIOR, log, ("m", "Iz"), segment=100.0)
+    ident = identify(PRIOR, log, ("m", "Iz"), segment=100.0, method="multiple-shooting")
     assert ident.converged and "each log is one segment" in ident.segments_note()
     assert "each 100 s segment" not in ident.report()

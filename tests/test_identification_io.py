@@ -132,7 +132,7 @@ def test_a_log_with_a_gap_is_split_there_and_identifies_as_the_intact_one(tmp_pa
     t[121:] += 1.0
     gap = _variant(log, t=t, meta=log.meta | {"name": "gap"})
     assert gap.gaps() == [(120, pytest.approx(1.2), pytest.approx(1.01))]
-    ident = identify(PRIOR, gap)
+    ident = identify(PRIOR, gap, method="multiple-shooting")
     assert ident.converged, ident.message
     for nm in ("m", "Iz", "J", "friction"):
         assert ident.values[nm] == pytest.approx(getattr(TRUTH, nm), rel=1e-6), nm
@@ -144,6 +144,15 @@ def test_a_log_with_a_gap_is_split_there_and_identifies_as_the_intact_one(tmp_pa
     # The same with simulation error: each gap-free stretch from one initial state.
     sim = identify(PRIOR, gap, method="simulation-error")
     assert sim.converged and sorted(sim.predictions[0]["starts"]) == [0, 121]
+    # And with prediction error, on the log with its sensor noise: no window spans the gap, one
+    # starts right after it, and the smoother restarts there (before, it carried the motion
+    # across the gap: 1.5 cm/s off after it, and m, Iz, J 6-7 std off).
+    noisy = _log(True)
+    pem = identify(PRIOR, _variant(noisy, t=t, meta=noisy.meta | {"name": "gap"}), horizon=0.5, folds=1)
+    assert pem.converged and "1 gap(s) in the time stamps: no window spans one" in pem.message
+    assert 121 in pem.predictions[0]["starts"] and all(not (a < 121 < a + 51) for a in pem.predictions[0]["starts"])
+    for nm in ("m", "Iz", "J", "friction"):
+        assert abs(pem.values[nm] - getattr(TRUTH, nm)) <= 3 * pem.std[nm], nm
 
 
 def test_segments_never_cross_a_break():
@@ -199,7 +208,7 @@ def test_ctrl_c_after_the_first_solve_saves_it_marked_partial(tmp_path, monkeypa
     _log(True).to_csv(tmp_path / "log.csv")
     _interrupt_on_call(monkeypatch, 2)
     out = tmp_path / "out"
-    assert main(["identify", str(tmp_path / "log.csv"), "--noise", "estimate", "--out", str(out)]) == 130
+    assert main(["identify", str(tmp_path / "log.csv"), "--method", "multiple-shooting", "--noise", "estimate", "--out", str(out)]) == 130
     err = capsys.readouterr().err
     text = "interrupted: partial result of solve 1 of up to 5"
     assert text in err and "saved in" in err
@@ -210,15 +219,54 @@ def test_ctrl_c_after_the_first_solve_saves_it_marked_partial(tmp_path, monkeypa
     # In the API: an IdentificationInterrupted (a KeyboardInterrupt) carrying the partial result.
     _interrupt_on_call(monkeypatch, 2)
     with pytest.raises(KeyboardInterrupt) as info:
-        identify(PRIOR, _log(True), validate=_log(True))
+        identify(PRIOR, _log(True), validate=_log(True), method="multiple-shooting")
     assert info.value.partial.interrupted.startswith("interrupted: partial result of solve 1 of 3")
+
+
+def test_ctrl_c_during_the_prediction_error_fits_saves_the_last_finished_one(tmp_path, monkeypatch, capsys):
+    from omnictrl.identification import _pem_run
+
+    real, calls = _pem_run._fit_all, []
+
+    def fit_all(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == stop_at[0]:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(_pem_run, "_fit_all", fit_all)
+    _log(True).to_csv(tmp_path / "log.csv")
+    out = tmp_path / "out"
+    # The second fit (a fold of the first horizon's cross-validation): the first horizon's fit
+    # on all the windows is the partial result.
+    stop_at = [2]
+    assert main(["identify", str(tmp_path / "log.csv"), "--noise", "estimate", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted: partial result after 1 fit(s): the cross-validation cut short (horizon 0.5 s fitted" in err and "saved in" in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["interrupted"].startswith("interrupted: partial result after 1 fit(s)") and summary["horizon [s]"] == 0.5
+    assert oc.RobotParams.from_toml(out / "robot.toml").m == pytest.approx(summary["values"]["m"])
+    # Ctrl-C in the very first fit: nothing to give.
+    calls.clear()
+    stop_at = [1]
+    with pytest.raises(KeyboardInterrupt) as info:
+        identify(PRIOR, _log(True))
+    assert not hasattr(info.value, "partial")
+    # In the re-weighting, with a validation log: the fit before it, and no validation.
+    calls.clear()
+    stop_at = [2]  # one horizon, no cross-validation: the second fit is the first re-weighted one
+    with pytest.raises(KeyboardInterrupt) as info:
+        identify(PRIOR, _log(True), noise="estimate", validate=_log(True), horizon=0.5, folds=1)
+    part = info.value.partial
+    assert "no re-weighting by the estimated noise, no validation" in part.interrupted and part.fit["validation"] == []
+    assert part.noise == "declared" and part.converged
 
 
 def test_ctrl_c_before_any_solve_finished_says_nothing_was_saved_and_removes_the_new_folder(tmp_path, monkeypatch, capsys):
     _log(True).to_csv(tmp_path / "log.csv")
     _interrupt_on_call(monkeypatch, 1)
     out = tmp_path / "new" / "out"
-    assert main(["identify", str(tmp_path / "log.csv"), "--out", str(out)]) == 130
+    assert main(["identify", str(tmp_path / "log.csv"), "--method", "multiple-shooting", "--out", str(out)]) == 130
     assert "interrupted before a result was complete: nothing saved" in capsys.readouterr().err
     assert not out.exists() and (tmp_path / "new").is_dir()
 
@@ -356,6 +404,10 @@ def test_replaced_dir_removes_only_leftovers_that_are_provably_its_own(tmp_path)
     unmarked = tmp_path / f".out.omnictrl-tmp-{dead}-def"
     alive = tmp_path / f".out.omnictrl-tmp-{os.getppid()}-ghi"
     other = tmp_path / ".out.something-else"
+    # Killed between making its folder and marking it: empty, so nothing is lost removing it
+    # (a kill -9 test met it: the leftover stayed for good).
+    empty = tmp_path / f".out.omnictrl-tmp-{dead}-jkl"
+    empty.mkdir()
     for p in (mine, unmarked, alive, other):
         p.mkdir()
         (p / "x").write_text("x")
@@ -363,7 +415,7 @@ def test_replaced_dir_removes_only_leftovers_that_are_provably_its_own(tmp_path)
         (p / fileio.TEMP_MARKER).write_text("omnictrl")
     with fileio.replaced_dir(out, owned=_owned) as d:
         _write(d, "one")
-    assert not mine.exists() and unmarked.exists() and alive.exists() and other.exists()
+    assert not mine.exists() and unmarked.exists() and alive.exists() and other.exists() and not empty.exists()
 
 
 def test_replaced_dir_writes_the_working_folder_in_place(tmp_path, monkeypatch):
@@ -388,6 +440,10 @@ def test_a_log_that_identifies_nothing_exits_3(tmp_path, capsys):
 
     log = record(RigidPlant(oc.RobotParams()), 0.2 * np.ones((4, 3)), 0.01)
     log.to_csv(tmp_path / "short.csv")
-    assert main(["identify", str(tmp_path / "short.csv"), "--out", str(tmp_path / "out")]) == 3
+    assert main(["identify", str(tmp_path / "short.csv"), "--method", "multiple-shooting", "--out", str(tmp_path / "out")]) == 3
     err = capsys.readouterr().err
     assert "none of m, Iz, J, friction could be identified" in err and (tmp_path / "out" / "robot.toml").is_file()
+    # The default method needs two windows of its shortest horizon: a one-line error, exit 2.
+    assert main(["identify", str(tmp_path / "short.csv"), "--out", str(tmp_path / "out2")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "duration (s) = 0.04" in err[0] and "method='multiple-shooting'" in err[0]

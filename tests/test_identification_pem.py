@@ -112,7 +112,6 @@ def test_summary_and_report_carry_the_horizon_and_the_cross_validation(sloped, t
 
 
 @pytest.mark.parametrize("kw,needle", [
-    (dict(method="prediction-error", loss="huber"), "loss"),
     (dict(method="prediction-error", folds=1), "horizon"),
     (dict(method="prediction-error", horizon=-1.0), "horizon"),
     (dict(method="prediction-error", folds=0), "folds"),

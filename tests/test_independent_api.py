@@ -85,9 +85,17 @@ SIGNATURE_CHANGES = {
     "omnictrl.estimation.odometry:Odometry": {"dt": _DT},
     "omnictrl.sensors:SensorSuite": {"dt": _DT},
     "omnictrl.estimation.mhe:MHE": {"dt": _DT, "max_iter": _MHE, "max_solve_time": _MHE, "tol": _MHE, "compiled": _MHE},
-    "omnictrl.identification.identify:identify": {"max_iter": _IDENT, "time_limit": _IDENT, "tol": _IDENT, "verbose": _IDENT},
+    "omnictrl.identification.identify:identify": {"max_iter": _IDENT, "time_limit": _IDENT, "tol": _IDENT, "verbose": _IDENT,
+                                                  "method": "CHANGELOG Unreleased/Changed: identify's default method is prediction-error"},
     "omnictrl.identification.excitation:excitation": {"max_iter": _EXC, "time_limit": _EXC},
     "omnictrl.mpc.base:MPCOptions": {"nlp_tol": _MPC, "nlp_max_iter": _MPC, "compiled_nlp": _MPC, "max_solve_time": _MPC},
+}
+
+#: Verbs whose help text changed, documented in CHANGELOG.md: verb -> the reason (their hash
+#: must then differ from 47b0da2's; every other help text is unchanged).
+HELP_CHANGED = {
+    "identify": "CHANGELOG Unreleased/Changed: identify's default method is prediction-error (--method, --horizon, --folds, "
+                "--channels; the slope in --estimate)",
 }
 
 #: Positional parameters whose order changed, documented in CHANGELOG.md (Unreleased/Changed):
@@ -428,7 +436,10 @@ def test_python_m_omnictrl_and_the_help_texts_are_those_of_47b0da2():
     res = _python(code)
     assert res.returncode == 0, res.stderr
     now = json.loads(res.stdout)
-    assert now == HELP_47B0DA2["verbs"], sorted(k for k in now.keys() | HELP_47B0DA2["verbs"].keys() if now.get(k) != HELP_47B0DA2["verbs"].get(k))
+    for verb in HELP_CHANGED:  # documented as changed: it did change (else drop the entry)
+        assert now.pop(verb) != HELP_47B0DA2["verbs"][verb], verb
+    old = {k: v for k, v in HELP_47B0DA2["verbs"].items() if k not in HELP_CHANGED}
+    assert now == old, sorted(k for k in now.keys() | old.keys() if now.get(k) != old.get(k))
 
 
 # === 2. the import graph, recorded at run time =================================================
@@ -1003,10 +1014,12 @@ def test_identify_renamed_keywords(short_log):
 
     prior, log = short_log
     with pytest.warns(DeprecationWarning) as warned:
-        old = identify(prior, log, ("m", "Iz"), max_iter=3, time_limit=30.0, tol=1e-9, verbose=False)
+        # The 1 s log is too short for the default method since it became prediction-error
+        # (HELP_CHANGED, SIGNATURE_CHANGES): the renamed keywords are those of both.
+        old = identify(prior, log, ("m", "Iz"), max_iter=3, time_limit=30.0, tol=1e-9, verbose=False, method="multiple-shooting")
     messages = _caught(warned, "use identify(options=NLPOptions(")
     assert [m.split(" is deprecated")[0] for m in messages] == [f"omnictrl: identify({k}=...)" for k in ("max_iter", "time_limit", "tol", "verbose")]
-    new = identify(prior, log, ("m", "Iz"), options=NLPOptions(max_iter=3, time_limit=30.0, tol=1e-9, verbose=False))
+    new = identify(prior, log, ("m", "Iz"), options=NLPOptions(max_iter=3, time_limit=30.0, tol=1e-9, verbose=False), method="multiple-shooting")
     assert old.values == new.values and old.message == new.message and old.status == new.status
     assert {k: getattr(IDENTIFY_NLP, k) for k in ("max_iter", "time_limit", "tol", "verbose")} == {
         k: _old_default("omnictrl.identification.identify:identify", k) for k in ("max_iter", "time_limit", "tol", "verbose")}  # fmt: skip

@@ -78,8 +78,9 @@ def _demo_identification(out: Path, main: Run) -> int:
     est, val = out / "excite", out / "validate"
     rc = (main(["excite", "--T", "20", "--seed", "0", "--plant", "mujoco", "--out", str(est)])
           or main(["excite", "--T", "10", "--seed", "7", "--plant", "mujoco", "--out", str(val)])
-          # As the README advises for a contact plant (benchmarks/README.md: the best of the settings tried).
-          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--segment", "2", "--noise", "estimate",
+          # As the README advises for a contact plant: the default prediction-error method, each
+          # channel weighted by its own misfit, the yaw damping estimated.
+          or main(["identify", str(est / "log.csv"), "--validate", str(val / "log.csv"), "--noise", "estimate",
                    "--estimate", "m,Iz,J,friction,yaw_damping", "--out", str(out)]))
     if rc:
         return rc

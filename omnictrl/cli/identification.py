@@ -76,7 +76,7 @@ EXCITE_LOG_NOISE = {"wheel_angles": 1e-4, "wheel_speeds": 1e-2, "gyro": 1e-3, "p
 
 def _estimate_list(text: str) -> tuple[str, ...]:
     names = tuple(v.strip() for v in text.split(",") if v.strip())
-    allowed = ("m", "Iz", "J", "friction", "yaw_damping")
+    allowed = ("m", "Iz", "J", "friction", "yaw_damping", "slope_x", "slope_y", "slope")
     among = f"comma-separated names among {', '.join(allowed)}"
     if not names:
         raise argparse.ArgumentTypeError(f"{text!r}: must be {among}, at least one")
@@ -84,10 +84,22 @@ def _estimate_list(text: str) -> tuple[str, ...]:
         if v not in allowed:
             hint = " (Coulomb friction is identify's --coulomb flag)" if v.lower() == "coulomb" else ""
             raise argparse.ArgumentTypeError(f"{text!r}: {v!r} is not one of {', '.join(allowed)}{hint}")
-    twice = next((v for v in names if names.count(v) > 1), None)
+    twice = next((repr(v) for v in names if names.count(v) > 1), None)
+    if twice is None and "slope" in names:
+        twice = next((f"'slope' (slope_x and slope_y) and {v!r}" for v in names if v in ("slope_x", "slope_y")), None)
     if twice is not None:
-        raise argparse.ArgumentTypeError(f"{text!r}: {twice!r} given twice: must be distinct {among}")
+        raise argparse.ArgumentTypeError(f"{text!r}: {twice} given twice: must be distinct {among}")
     return names
+
+
+def _horizon(text: str) -> float | str:
+    """``--horizon``: seconds, or ``auto``."""
+    if text.strip().lower() == "auto":
+        return "auto"
+    try:
+        return POSITIVE(text)
+    except argparse.ArgumentTypeError as exc:
+        raise argparse.ArgumentTypeError(f"{exc}, or auto") from None
 
 
 def _write_identification(ident, out) -> bool:
@@ -122,7 +134,8 @@ def cmd_identify(args: argparse.Namespace) -> int:
     val = [_read_log(Log, path, read) for path in (args.validate or [])]
     try:
         ident = identify(robot, logs, args.estimate, method=args.method, segment=args.segment, loss=args.loss, coulomb=args.coulomb,
-                         noise=args.noise, validate=val or None, options=NLPOptions(max_iter=args.max_iter, time_limit=args.time_limit))
+                         noise=args.noise, validate=val or None, options=NLPOptions(max_iter=args.max_iter, time_limit=args.time_limit),
+                         horizon=args.horizon, folds=args.folds, channels=args.channels)
     except IdentificationInterrupted as exc:
         # Ctrl-C after a solve had converged: that solve's result is saved, marked as partial.
         if not _write_identification(exc.partial, args.out):
@@ -201,9 +214,20 @@ def add_identify_command(sub: argparse._SubParsersAction) -> None:
                    help="the sample period the logs were recorded at (s): a log whose time stamps disagree with it by more than "
                         "10 %% is refused (a time column in another unit); default: the dt of an '# omnictrl log' line, else unchecked")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction", help="parameters to estimate, among m, Iz, J, friction, yaw_damping (a viscous yaw torque -d omega on the body, N m s/rad)")
+    p.add_argument("--estimate", type=_estimate_list, default="m,Iz,J,friction",
+                   help="parameters to estimate, among m, Iz, J, friction, yaw_damping (a viscous yaw torque -d omega on the body, "
+                        "N m s/rad), slope_x, slope_y (the floor's slope, m/s^2; slope is both; needs a pose channel)")
     p.add_argument("--validate", metavar="LOG.csv", action="append", default=None, help="a validation log (repeatable)")
-    p.add_argument("--method", choices=("multiple-shooting", "simulation-error"), default="multiple-shooting", help="prediction method")
+    p.add_argument("--method", choices=("prediction-error", "multiple-shooting", "simulation-error"), default="prediction-error",
+                   help="prediction-error: windows predicted from the log's own smoothed states, only the parameters unknown (what "
+                        "generalises to an NMPC's predictions); multiple-shooting: segments from free initial states; "
+                        "simulation-error: each whole log from one initial state")
+    p.add_argument("--horizon", type=_horizon, default="auto",
+                   help="prediction-error: how far ahead each window is predicted (s), or auto: 0.5, 1 or 2 s by cross-validation")
+    p.add_argument("--folds", type=checked(V.integer, int, minimum=1, maximum=20), default=3,
+                   help="prediction-error: blocks of time of each log for the cross-validation (1: none; then --horizon is a number)")
+    p.add_argument("--channels", choices=("body", "all"), default="body",
+                   help="prediction-error: fit the pose and gyro (body: the wheels slip) or every channel")
     p.add_argument("--segment", type=POSITIVE, default=0.5,
                    help="multiple-shooting segment length (s); on a contact plant about the prediction horizon you need, e.g. 2")
     p.add_argument("--loss", choices=("l2", "huber"), default="l2", help="least squares or a robust Huber loss")
@@ -212,7 +236,8 @@ def add_identify_command(sub: argparse._SubParsersAction) -> None:
                    help="weight each channel by the noise std its log declares, or by its own residual RMS, never below the "
                         "declared std (up to 4 re-weighted solves; for a real robot or contact plant, whose misfit is model "
                         "error, not sensor noise; --validate logs keep their declared noise)")
-    p.add_argument("--max-iter", type=checked(V.integer, int, minimum=1), default=100, help="IPOPT iteration limit")
-    p.add_argument("--time-limit", type=POSITIVE, default=60.0, help="IPOPT wall-time limit (s)")
+    p.add_argument("--max-iter", type=checked(V.integer, int, minimum=1), default=100,
+                   help="IPOPT iteration limit of each solve (prediction-error: residual evaluations of each fit)")
+    p.add_argument("--time-limit", type=POSITIVE, default=60.0, help="IPOPT wall-time limit of each solve (prediction-error: of all its fits) (s)")
     add_robot_args(p)
     p.set_defaults(func=cmd_identify)

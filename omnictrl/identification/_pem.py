@@ -157,6 +157,16 @@ def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride:
     starts = [a for a0, a1 in zip(edges[:-1], edges[1:], strict=True) for a in range(a0, a1 - L + 1, step)]
     starts = np.array(starts, dtype=int)
     Y, Wt = measurements(log, stds)
+    # Only the channels with a weight are predicted (a channel of infinite std, the wheels'
+    # with channels="body", adds nothing to the fit but its sensitivities' cost).
+    channels, rows, r0 = [], [], 0
+    for ch in log.channels:
+        k = _rows(log, ch)
+        if stds is None or ch not in stds or np.isfinite(np.asarray(stds[ch], dtype=float)).any():
+            channels.append(ch)
+            rows.extend(range(r0, r0 + k))
+        r0 += k
+    Y, Wt = Y[rows], Wt[rows]
     tau = np.asarray(log.tau).T
     h = np.diff(log.t)[None, :]
     sel = (starts[:, None] + np.arange(L)[None, :]).ravel()
@@ -169,7 +179,7 @@ def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride:
     Lam = None
     if correct and sm.cov is not None:
         Lam = np.array([_root_information(sm.state_cov(int(a), pose)) for a in starts]).reshape(starts.size, S0.shape[0], S0.shape[0])
-    return Windows(log, L, starts, S0, tau[:, sel1], h[:, sel1], Y[:, sel], Wt[:, sel], log.channels, pose, sub, cc, Lam)
+    return Windows(log, L, starts, S0, tau[:, sel1], h[:, sel1], Y[:, sel], Wt[:, sel], tuple(channels), pose, sub, cc, Lam)
 
 
 def _root_information(cov: np.ndarray) -> np.ndarray:
@@ -324,23 +334,66 @@ class Fit:
     pscale: np.ndarray
 
 
+class NotFinite(ArithmeticError):
+    """The model's prediction is not finite where a fit starts (NaN, an overflow)."""
+
+
 class _TimeUp(Exception):
     """The fit's time limit passed inside a residual evaluation."""
 
 
+#: Re-weighting rounds of the Huber loss at most (each a least-squares fit, warm-started).
+HUBER_ROUNDS = 5
+
+
 def fit(params: RobotParams, wss: list[Windows], est: tuple[str, ...], P0: np.ndarray, pscale: np.ndarray, lb: np.ndarray,
-        ub: np.ndarray, *, max_iter: int, time_limit: float, start: np.ndarray | None = None, tol: float = LM_TOL) -> Fit:
+        ub: np.ndarray, *, max_iter: int, time_limit: float, start: np.ndarray | None = None, tol: float = LM_TOL,
+        huber: float | None = None) -> Fit:
     """Bounded trust-region least squares (SciPy's ``trf``, Gauss-Newton steps with the
     windows' CasADi Jacobian) on the whitened residuals over the estimated parameters (scaled
-    by ``pscale``), from the prior (or ``start``, scaled); at most ``max_iter`` Jacobians and
-    ``time_limit`` seconds (then the best point so far); ``tol``: SciPy's ``ftol``, ``xtol`` and
-    ``gtol``."""
-    from scipy.optimize import least_squares
+    by ``pscale``), from the prior (or ``start``, scaled); at most ``max_iter`` residual
+    evaluations per least-squares solve and ``time_limit`` seconds in all (then the best point
+    so far); ``tol``: SciPy's ``ftol``, ``xtol`` and ``gtol``.
 
+    ``huber``: Huber's loss with this threshold (noise stds) by iteratively re-weighted least
+    squares: each sample's weight ``min(1, huber / |z|)`` from its residual ``z`` with the
+    initial states corrected, up to :data:`HUBER_ROUNDS` solves until no weight moves by 1e-3.
+    (Re-weighting, not SciPy's robust loss: the corrections are eliminated by least squares, so
+    a loss applied after the elimination would let an outlier pull its window's correction.)
+    """
     t0 = time.perf_counter()
     idx = [PARAMS.index(nm) for nm in est]
     ps = pscale[idx]
-    q0 = np.clip(P0[idx] / ps if start is None else start, lb, ub)
+    q = np.clip(P0[idx] / ps if start is None else start, lb, ub)
+    use, weights, total = wss, None, 0
+    for _ in range(HUBER_ROUNDS if huber is not None else 1):
+        f = _solve(params, use, idx, P0, ps, lb, ub, q, max_iter, time_limit - (time.perf_counter() - t0), tol)
+        q, total = f.q, total + max(f.iterations, 0)
+        if huber is None or f.status == "time_limit":
+            break
+        new = [_huber_weights(params, ws, f.P, idx, ps, huber) for ws in wss]
+        if weights is not None and all(np.max(np.abs(a - b), initial=0.0) < 1e-3 for a, b in zip(new, weights, strict=True)):
+            break
+        weights = new
+        use = [Windows(**{**ws.__dict__, "Wt": ws.Wt * np.sqrt(w)}) for ws, w in zip(wss, weights, strict=True)]
+    f.iterations, f.wall, f.pscale = (total if f.iterations >= 0 else -1), time.perf_counter() - t0, pscale
+    return f
+
+
+def _huber_weights(params: RobotParams, ws: Windows, P: np.ndarray, idx, ps, huber: float) -> np.ndarray:
+    """Per sample ``(ny, W L)``: Huber's weight ``min(1, huber / |z|)`` at the whitened residual
+    ``z`` with the initial states corrected (1 where nothing is measured)."""
+    _, _, r = _projected(params, ws, P, idx, ps)
+    ny = ws.Y.shape[0]
+    z = np.abs(r.reshape(ws.count, ws.L, ny).transpose(2, 0, 1).reshape(ny, ws.count * ws.L) * ws.Wt)
+    return np.where(z > huber, huber / np.maximum(z, 1e-300), 1.0)
+
+
+def _solve(params, wss, idx, P0, ps, lb, ub, q0, max_iter, time_limit, tol) -> Fit:
+    """One bounded least-squares solve of :func:`fit`."""
+    from scipy.optimize import least_squares
+
+    t0 = time.perf_counter()
 
     def full(qq):
         P = P0.copy()
@@ -362,6 +415,8 @@ def fit(params: RobotParams, wss: list[Windows], est: tuple[str, ...], P0: np.nd
                 best.update(cost=c, q=q.copy())
         return cache["e"], cache["J"]
 
+    if not np.isfinite(both(q0)[0]).all():
+        raise NotFinite
     status = "converged"
     try:
         r = least_squares(lambda q: both(q)[0], q0, jac=lambda q: both(q)[1], bounds=(lb, ub), method="trf", x_scale="jac",
@@ -372,7 +427,7 @@ def fit(params: RobotParams, wss: list[Windows], est: tuple[str, ...], P0: np.nd
     except _TimeUp:
         q, nfev, status = best["q"], -1, "time_limit"
     e, J = both(q) if cache.get("key") == q.tobytes() else _residuals(params, wss, full(q), idx, ps)
-    return Fit(full(q), q, e, J, nfev, status, time.perf_counter() - t0, lb, ub, pscale)
+    return Fit(full(q), q, e, J, nfev, status, time.perf_counter() - t0, lb, ub, np.array(ps))
 
 
 def score(params: RobotParams, wss: list[Windows], P: np.ndarray) -> float:
@@ -459,7 +514,7 @@ def residual_levels(params: RobotParams, wss: list[Windows], P: np.ndarray, floo
         r = r.reshape(ws.count * ws.L, ny).T
         ok = _per_window(ws, (ws.Wt > 0).astype(float)).reshape(ws.count * ws.L, ny).T > 0
         rms = np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
-        row, mine = 0, {}
+        row, mine = 0, {ch: np.asarray(fl[ch], dtype=float) for ch in ws.log.channels if ch not in ws.channels}
         for ch in ws.channels:
             k = int(np.asarray(ws.log.std(ch)).size)
             mine[ch] = np.maximum(np.asarray(ws.log.std(ch), float), np.where(np.isfinite(fl[ch]), rms[row:row + k], np.inf))

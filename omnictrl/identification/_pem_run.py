@@ -6,11 +6,13 @@ from __future__ import annotations
 import logging
 import math
 import time
+from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
+from .._interrupt import interruptible
 from ._model import PARAMS
 from ._nlp import bounds, parameter_scales
 from ._pem import CV_TOL, HORIZONS, LM_TOL, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
@@ -31,7 +33,8 @@ def _fit_all(s: Any, wss, P0, pscale, lb, ub, start=None, keep=None, tol=LM_TOL)
     use = wss if keep is None else [w.subset(k) for w, k in zip(wss, keep, strict=True)]
     use = [w for w in use if w.count]
     left = s.deadline - time.perf_counter()  # one time limit for all the fits together
-    f = fit(s.prior, use, s.est, P0, pscale, lb, ub, max_iter=s.opts["max_iter"], time_limit=left, start=start, tol=tol)
+    f = fit(s.prior, use, s.est, P0, pscale, lb, ub, max_iter=s.opts["max_iter"], time_limit=left, start=start, tol=tol,
+            huber=s.huber if s.loss == "huber" else None)
     s.iterations.append(max(f.iterations, 0))
     return f
 
@@ -53,6 +56,7 @@ def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons) -> dict:
         full = _fit_all(s, wss, P0, pscale, lb, ub, start=warm, tol=CV_TOL if len(horizons) > 1 else LM_TOL)
         warm = full.q
         fits[h] = (full, wss)
+        s.last = (full, wss, h, f"the cross-validation cut short (horizon {h:g} s fitted, not scored against the others)")
         if s.folds < 2:
             continue
         wf = folds_of(wss, s.folds)
@@ -75,35 +79,104 @@ def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons) -> dict:
     return out, fits[best]
 
 
-def run_pem(s: Any):
+@dataclass
+class _Run:
+    """Where the fits ended: the last finished one, its windows and smoothed states, the noise
+    levels that weighted it, and how it got there."""
+
+    f: Any
+    wss: list
+    sms: list
+    stds: list
+    h: float
+    cv: dict
+    horizons: tuple
+    solves: int = 1  # fits at the chosen horizon (1 at the declared noise, then re-weighted ones)
+    levels_done: bool = False  # the levels that weighted the last fit are its own residuals'
+    interrupted: str | None = None
+
+
+def _fits(s: Any, sms, P0, pscale, lb, ub) -> _Run:
+    """The cross-validation, the chosen horizon's refinement and (``noise="estimate"``) the
+    re-weighting; a Ctrl-C after the first finished fit keeps the last finished one."""
+    hub = s.huber if s.loss == "huber" else None
+    stds = [fit_weights(lg, None, s.channels) for lg in s.logs]
+    horizons = HORIZONS if s.horizon == "auto" else (s.horizon,)
+    # "auto" tries only the horizons every log holds two windows of, one in each fold (the
+    # smallest always fits: identify checked it).
+    horizons = tuple(h for h in horizons if all(lg.duration >= h * max(s.folds, 2) - 0.5 * lg.period for lg in s.logs)) or horizons[:1]
+    s.last = None
+    run = None
+    try:
+        with interruptible():
+            cv, (f, wss) = _cross_validate(s, sms, stds, P0, pscale, lb, ub, horizons)
+            run = _Run(f, wss, sms, stds, cv["chosen"], cv, horizons)
+            s.last = (f, wss, run.h, "the chosen horizon's fit not refined")
+            if len(horizons) > 1:
+                run.f = _fit_all(s, wss, P0, pscale, lb, ub, start=f.q)
+            s.last = (run.f, wss, run.h, "no re-weighting by the estimated noise")
+            if s.noise == "estimate" and run.f.status == "converged":
+                for _ in range(4):
+                    new = residual_levels(s.prior, run.wss, run.f.P, run.stds)
+                    if all(np.allclose(a[ch], b[ch], rtol=0.05, atol=0.0) for a, b in zip(new, run.stds, strict=True) for ch in a):
+                        run.levels_done = True
+                        break
+                    # The smoother too reads the channels at the estimated levels: a gyro 20x
+                    # noisier than declared, trusted at its declared level, biased the states.
+                    sm_new = [smooth(s.prior, lg, hub, w, (sm.jerk, sm.slip)) for lg, w, sm in zip(s.logs, new, run.sms, strict=True)]
+                    w_new = [windows(s.prior, lg, sm, run.h, run.h, s.max_step, w) for lg, sm, w in zip(s.logs, sm_new, new, strict=True)]
+                    f_new = _fit_all(s, w_new, P0, pscale, lb, ub, start=run.f.q)
+                    run.stds, run.sms, run.wss, run.f, run.solves, run.levels_done = new, sm_new, w_new, f_new, run.solves + 1, True
+                    s.last = (run.f, run.wss, run.h, "the re-weighting by the estimated noise not settled")
+    except KeyboardInterrupt:
+        if s.last is None:  # no fit finished: nothing to give
+            raise
+        f, wss, h, missing = s.last
+        if run is None:
+            run = _Run(f, wss, sms, stds, h, {"score_horizon": SCORE_HORIZON, "folds": s.folds, "candidates": {}, "chosen": h}, horizons)
+        elif run.wss is not wss:  # cut inside a re-weighted fit: the one before, at its levels
+            run.f, run.wss, run.h = f, wss, h
+        run.interrupted = f"interrupted: partial result after {len(s.iterations)} fit(s): {missing}" + (", no validation" if s.vlogs else "")
+        _progress.info("identify: %s", run.interrupted)
+    return run
+
+
+def run_pem(s: Any) -> dict:
     """The prediction-error identification of the checked arguments ``s`` (identify's
-    ``_Setup``): ``(Identification fields as a dict, the final fit)``."""
+    ``_Setup``): the Identification's fields (and ``Pest``, the full parameter vector)."""
     t0 = time.perf_counter()
     s.deadline, s.iterations = t0 + s.opts["time_limit"], []
-    sms = [smooth(s.prior, lg) for lg in s.logs]
+    hub = s.huber if s.loss == "huber" else None
+    sms = [smooth(s.prior, lg, hub) for lg in s.logs]
     _progress.info("identify: smoothed the states of %d log(s) in %.1f s", len(s.logs), time.perf_counter() - t0)
     P0, pscale = parameter_scales(s.prior, s.est)
     lb, ub, _ = bounds(s.est, P0, pscale, len(s.est))
-    stds = [fit_weights(lg, None, s.channels) for lg in s.logs]
-    horizons = HORIZONS if s.horizon == "auto" else (s.horizon,)
-    # "auto" tries only the horizons every log holds a window of in each fold (the smallest
-    # always fits: identify checked it).
-    fits_in = [h for h in horizons if all(lg.duration >= h * s.folds + lg.period for lg in s.logs)]
-    horizons = tuple(fits_in) or horizons[:1]
-    cv, (f, wss) = _cross_validate(s, sms, stds, P0, pscale, lb, ub, horizons)
-    h = cv["chosen"]
-    if len(horizons) > 1:
-        f = _fit_all(s, wss, P0, pscale, lb, ub, start=f.q)
-    solves = 1
-    if s.noise == "estimate":
-        for _ in range(4):
-            new = residual_levels(s.prior, wss, f.P, stds)
-            if all(np.allclose(a[ch], b[ch], rtol=0.05, atol=0.0) for a, b in zip(new, stds, strict=True) for ch in a):
-                break
-            stds = new
-            wss = [windows(s.prior, lg, sm, h, h, s.max_step, w) for lg, sm, w in zip(s.logs, sms, stds, strict=True)]
-            f = _fit_all(s, wss, P0, pscale, lb, ub, start=f.q)
-            solves += 1
+    run = _fits(s, sms, P0, pscale, lb, ub)
+    f, h = run.f, run.h
+    fields = _statistics(s, run, pscale, lb)
+    preds = [window_predictions(s.prior, lg, sm, h, s.max_step, f.P) for lg, sm in zip(s.logs, run.sms, strict=True)]
+    for pr in preds:
+        pr["use"] = "estimation"
+    fitd = {"estimation": [nrmse(pr) for pr in preds], "validation": []}
+    if s.vlogs and run.interrupted is None:
+        vs = [smooth(s.prior, lg, hub) for lg in s.vlogs]
+        vp = [window_predictions(s.prior, lg, sm, h, s.max_step, f.P) for lg, sm in zip(s.vlogs, vs, strict=True)]
+        for pr in vp:
+            pr["use"] = "validation"
+        fitd["validation"] = [nrmse(pr) for pr in vp]
+        fitd["validation, prior"] = [nrmse(window_predictions(s.prior, lg, sm, h, s.max_step, P0)) for lg, sm in zip(s.vlogs, vs, strict=True)]
+        preds += vp
+    fields.update(noise=s.noise if (run.levels_done or s.noise == "declared") else "declared", fit=fitd, status=f.status,
+                  converged=f.status == "converged", message=_message(s, run), iterations=sum(s.iterations),
+                  solve_time=time.perf_counter() - t0, solves=run.solves, predictions=preds, horizon=h, cv=run.cv,
+                  noise_std=[{ch: v.tolist() for ch, v in w.items() if np.isfinite(v).all()} for w in run.stds], Pest=f.P,
+                  interrupted=run.interrupted)
+    return fields
+
+
+def _statistics(s: Any, run: _Run, pscale, lb) -> dict:
+    """The estimates' intervals, identifiability and information (``_statistics``) of the last fit."""
+    f = run.f
     idx = [PARAMS.index(nm) for nm in s.est]
     # Relative units: the prior's scale, or the estimate's magnitude where that is larger (a
     # yaw damping or slope from a prior of 0 has only a floor of 0.01 as its scale, on which a
@@ -111,37 +184,33 @@ def run_pem(s: Any):
     big = np.maximum(pscale[idx], np.abs(f.P[idx]))
     sc = pscale.copy()
     sc[idx] = big
-    raw = {"e": f.e, "J": f.J * (big / pscale[idx])[None, :], "x": f.q, "pscale": sc, "data": [SimpleNamespace(W=w.Wt) for w in wss]}
+    raw = {"e": f.e, "J": f.J * (big / pscale[idx])[None, :], "x": f.q, "pscale": sc, "data": [SimpleNamespace(W=w.Wt) for w in run.wss]}
     d = directions(raw, idx, s.max_relative_std)
     ident, cov, sd, corr = determined(d, s.est)
     theta = f.P[idx]
     values, stds_out, intervals, refused = parameter_table(d, s.est, theta, ident, sd, s.max_relative_std, s.logs, s.prior)
     combos = combinations(d, s.est, theta, ident)
     explain_refusals(refused, combos)
-    at_bound = [nm for j, nm in enumerate(s.est) if f.q[j] <= lb[j] + 1e-4 * max(1.0, abs(lb[j]))]
-    preds = [window_predictions(s.prior, lg, sm, h, s.max_step, f.P) for lg, sm in zip(s.logs, sms, strict=True)]
-    for pr in preds:
-        pr["use"] = "estimation"
-    fitd = {"estimation": [nrmse(pr) for pr in preds], "validation": []}
-    if s.vlogs:
-        vs = [smooth(s.prior, lg) for lg in s.vlogs]
-        vp = [window_predictions(s.prior, lg, sm, h, s.max_step, f.P) for lg, sm in zip(s.vlogs, vs, strict=True)]
-        for pr in vp:
-            pr["use"] = "validation"
-        fitd["validation"] = [nrmse(pr) for pr in vp]
-        fitd["validation, prior"] = [nrmse(window_predictions(s.prior, lg, sm, h, s.max_step, P0)) for lg, sm in zip(s.vlogs, vs, strict=True)]
-        preds += vp
     eig = [{"value": float(d.lam[k]), "relative std": float(d.rel_std[k]), "vector": d.vec[:, k].tolist(), "determined": bool(d.good[k])}
            for k in range(len(s.est))]
-    converged = f.status == "converged"
+    return dict(values=values, std=stds_out, intervals=intervals, covariance=cov, correlation=corr, identifiable=ident, refused=refused,
+                combinations=combos, fim=d.fim, eigen=eig, residual_std=math.sqrt(d.s2), scales={nm: float(d.scale[j]) for j, nm in enumerate(s.est)},
+                at_bound=[nm for j, nm in enumerate(s.est) if f.q[j] <= lb[j] + 1e-4 * max(1.0, abs(lb[j]))])
+
+
+def _message(s: Any, run: _Run) -> str:
+    """What the fit did: its status, the horizon and how it was chosen, the held-out error, the
+    noise levels."""
+    f, h, cv = run.f, run.h, run.cv
     cand = cv["candidates"].get(h)
     msg = (f"prediction-error fit {f.status} ({f.iterations} Gauss-Newton iterations) at a {h:g} s horizon"
-           + (f", chosen by {s.folds}-fold cross-validation among {', '.join(f'{x:g}' for x in horizons)} s" if len(horizons) > 1 and cand else "")
+           + (f", chosen by {s.folds}-fold cross-validation among {', '.join(f'{x:g}' for x in run.horizons)} s"
+              if len(run.horizons) > 1 and cand else "")
            + (f"; held-out {cv['score_horizon']:g} s-ahead position error {cand['held-out'] * 1e3:.3g} mm against the prior's "
               f"{cand['prior'] * 1e3:.3g} mm ({cand['held-out'] / cand['prior']:.3g}x)" if cand and "pose" in s.logs[0].channels else ""))
-    fields = dict(values=values, std=stds_out, intervals=intervals, covariance=cov, correlation=corr, identifiable=ident, refused=refused,
-                  combinations=combos, fim=d.fim, eigen=eig, fit=fitd, status=f.status, converged=converged, message=msg, iterations=sum(s.iterations),
-                  solve_time=time.perf_counter() - t0, residual_std=math.sqrt(d.s2), solves=solves, predictions=preds,
-                  scales={nm: float(d.scale[j]) for j, nm in enumerate(s.est)}, at_bound=at_bound, horizon=h, cv=cv,
-                  noise_std=[{ch: v.tolist() for ch, v in w.items() if np.isfinite(v).all()} for w in stds], Pest=f.P)
-    return fields
+    if s.noise == "estimate" and not run.levels_done:
+        msg += (" (noise levels not estimated: the declared levels weighted it)" if run.interrupted is not None else
+                " (noise levels not estimated: the fit did not converge, so the declared levels weighted it)")
+    elif run.solves > 1:
+        msg += f" (the last of {run.solves} fits at that horizon: 1 at the declared noise, {run.solves - 1} re-weighted by the estimated noise)"
+    return msg

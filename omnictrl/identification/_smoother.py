@@ -25,6 +25,8 @@ __all__ = ["Smoothed", "smooth", "JERK_GRID", "SLIP_GRID"]
 
 #: Jerk intensities tried (m/s^3 per sqrt(Hz); the yaw's is this over the mean wheel distance).
 JERK_GRID = (0.25, 1.0, 4.0, 16.0)
+#: Memory the one-pass smoother may keep (bytes): longer logs take a second pass instead.
+KEEP_BYTES = 256 * 2**20
 #: Wheel-slip intensities tried (rad/s per sqrt(Hz)): how far the wheel angles may leave the
 #: rigid kinematics.
 SLIP_GRID = (0.05, 0.5)
@@ -86,8 +88,9 @@ class Smoothed:
         return T @ self.cov[k] @ T.T
 
 
-def _readings(log: Log) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """``(channel, values (K, m), variances (m,))`` of each channel the smoother uses."""
+def _readings(log: Log, stds: dict | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """``(channel, values (K, m), variances (m,))`` of each channel the smoother uses (the std
+    of ``stds[channel]`` where it is given and finite, else the declared one)."""
     out = []
     for ch in log.channels:
         a = np.asarray(getattr(log, ch), dtype=float).reshape(log.rows, -1).copy()
@@ -95,19 +98,24 @@ def _readings(log: Log) -> list[tuple[str, np.ndarray, np.ndarray]]:
             ok = np.isfinite(a[:, 2])
             if ok.any():
                 a[ok, 2] = np.unwrap(a[ok, 2])
-        out.append((ch, a, np.asarray(log.std(ch), dtype=float) ** 2))
+        sd = np.asarray(log.std(ch), dtype=float)
+        if stds is not None and ch in stds:
+            given = np.asarray(stds[ch], dtype=float)
+            sd = np.where(np.isfinite(given), given, sd)
+        out.append((ch, a, sd**2))
     return out
 
 
-def _pass(params: RobotParams, log: Log, reads, jerk: np.ndarray, slip: np.ndarray, backward: bool):
+def _pass(params: RobotParams, t: np.ndarray, channels: tuple[str, ...], reads, jerk: np.ndarray, slip: np.ndarray, backward: bool,
+          huber: float | None = None):
     """One filter pass for each of ``G`` intensity pairs at once (arrays with a leading ``G``
-    axis), and for ``G = 1`` the smoother's backward pass: ``(log-likelihoods (G,), states)``."""
-    n, K = params.n_wheels, log.rows
+    axis), and with ``backward`` the smoother's backward pass for the pair of the largest
+    likelihood: ``(log-likelihoods (G,), (states, covariances) or None)``."""
+    n, K = params.n_wheels, t.size
     G = jerk.size
     Bt = params.A.T / params.r
     L = float(np.mean([w.distance for w in params.wheels]))
     nx = 9 + n
-    t = np.asarray(log.t)
     # Initial state: at rest where the first readings say; wide uncertainty on the rates.
     x0 = np.zeros(nx)
     P0 = np.diag(np.concatenate([[1.0, 1.0, 10.0], [1.0, 1.0, 4.0], [25.0, 25.0, 100.0], np.full(n, 1e-2)]))
@@ -117,7 +125,7 @@ def _pass(params: RobotParams, log: Log, reads, jerk: np.ndarray, slip: np.ndarr
         if ch == "pose" and np.isfinite(a[0]).all():
             x0[0:3] = a[0]
             P0[0:3, 0:3] = np.diag([1e-2, 1e-2, 1e-2])
-    if "pose" not in log.channels:
+    if "pose" not in channels:
         P0[0:3, 0:3] = np.diag([1e-12, 1e-12, 1e-12])  # dead reckoning from the origin
     x = np.repeat(x0[None], G, axis=0)
     P = np.repeat(P0[None], G, axis=0)
@@ -148,26 +156,27 @@ def _pass(params: RobotParams, log: Log, reads, jerk: np.ndarray, slip: np.ndarr
             Q[:, 9:, 9:] += eye_n[None] * (slip**2 * h)[:, None, None]
             x, P = xn, F @ P @ F.transpose(0, 2, 1) + Q
             if backward:
-                Fs.append(F[0])
+                Fs.append(F.copy())
         if backward:
-            xs_p.append(x[0].copy())
-            Ps_p.append(P[0].copy())
-        x, P, ll = _update(x, P, reads, k, Bt, n)
+            xs_p.append(x.copy())
+            Ps_p.append(P.copy())
+        x, P, ll = _update(x, P, reads, k, Bt, n, huber)
         loglik += ll
         if backward:
-            xs_f.append(x[0].copy())
-            Ps_f.append(P[0].copy())
+            xs_f.append(x.copy())
+            Ps_f.append(P.copy())
     if not backward:
         return loglik, None
-    xs, Ps = np.array(xs_f), np.array(Ps_f)
+    g = int(np.argmax(np.where(np.isfinite(loglik), loglik, -np.inf)))
+    xs, Ps = np.array([v[g] for v in xs_f]), np.array([v[g] for v in Ps_f])
     for k in range(K - 2, -1, -1):
-        C = np.linalg.solve(Ps_p[k + 1].T, (Ps_f[k] @ Fs[k].T).T).T
-        xs[k] = xs_f[k] + C @ (xs[k + 1] - xs_p[k + 1])
-        Ps[k] = Ps_f[k] + C @ (Ps[k + 1] - Ps_p[k + 1]) @ C.T
+        C = np.linalg.solve(Ps_p[k + 1][g].T, (Ps_f[k][g] @ Fs[k][g].T).T).T
+        xs[k] = xs_f[k][g] + C @ (xs[k + 1] - xs_p[k + 1][g])
+        Ps[k] = Ps_f[k][g] + C @ (Ps[k + 1] - Ps_p[k + 1][g]) @ C.T
     return loglik, (xs, 0.5 * (Ps + Ps.transpose(0, 2, 1)))
 
 
-def _update(x, P, reads, k, Bt, n):
+def _update(x, P, reads, k, Bt, n, huber=None):
     """The measurement update at row ``k`` with every reading it has (batched over the
     leading axis)."""
     G, nx = x.shape
@@ -207,17 +216,31 @@ def _update(x, P, reads, k, Bt, n):
     Hm = np.concatenate(rows_H, axis=1)
     e = np.concatenate(res, axis=1)
     HP = Hm @ P
-    S = HP @ Hm.transpose(0, 2, 1) + np.diag(np.maximum(np.concatenate(var), 1e-18))[None]
+    R = np.broadcast_to(np.maximum(np.concatenate(var), 1e-18), e.shape)
+    HPH = HP @ Hm.transpose(0, 2, 1)
+    if huber is not None:
+        # Huber's M-estimate: a reading whose innovation is beyond ``huber`` of its std counts
+        # with its variance inflated by |z| / huber (its pull on the state bounded).
+        R0 = R
+        R = R0 * np.maximum(1.0, np.abs(e) / np.sqrt(np.diagonal(HPH, axis1=1, axis2=2) + R0) / huber)
+    S = HPH + R[:, :, None] * np.eye(e.shape[1])[None]
     cf = np.linalg.cholesky(S)
     z = np.linalg.solve(cf, e[:, :, None])[:, :, 0]
-    ll = -0.5 * np.sum(z * z, axis=1) - np.log(np.diagonal(cf, axis1=1, axis2=2)).sum(axis=1)
+    if huber is None:
+        ll = -0.5 * np.sum(z * z, axis=1) - np.log(np.diagonal(cf, axis1=1, axis2=2)).sum(axis=1)
+    else:  # the Huber likelihood at the nominal variances: the outliers do not choose the intensities
+        zn = e / np.sqrt(np.diagonal(HPH, axis1=1, axis2=2) + R0)
+        a = np.abs(zn)
+        rho = np.where(a <= huber, 0.5 * zn * zn, huber * a - 0.5 * huber * huber)
+        ll = -np.sum(rho, axis=1) - 0.5 * np.log(np.diagonal(HPH, axis1=1, axis2=2) + R0).sum(axis=1)
     Kg = np.linalg.solve(S, HP).transpose(0, 2, 1)
     x = x + np.einsum("gij,gj->gi", Kg, e)
     P = P - Kg @ HP
     return x, 0.5 * (P + P.transpose(0, 2, 1)), ll
 
 
-def smooth(params: RobotParams, log: Log) -> Smoothed:
+def smooth(params: RobotParams, log: Log, huber: float | None = None, stds: dict | None = None,
+           intensities: tuple[float, float] | None = None) -> Smoothed:
     """The smoothed states of ``log`` (kinematic model, the intensities by likelihood).
 
     Parameters
@@ -225,18 +248,48 @@ def smooth(params: RobotParams, log: Log) -> Smoothed:
     params : RobotParams
         The robot's geometry (wheel layout, radius); nothing else of it is used.
     log : Log
+    huber : float, optional
+        Robust to outliers: each reading's innovation beyond this many stds is down-weighted
+        (Huber's M-estimate) and the intensities are chosen by the Huber likelihood.
+    stds : dict, optional
+        Channel -> noise std (per column) instead of the declared one (where finite): the
+        levels ``noise="estimate"`` found.
+    intensities : (float, float), optional
+        ``(jerk, slip)`` to use instead of choosing them (one pass instead of the grid's).
 
     Returns
     -------
     Smoothed
     """
-    reads = _readings(log)
-    jj, ss = (a.ravel() for a in np.meshgrid(np.array(JERK_GRID), np.array(SLIP_GRID), indexing="ij"))
-    ll, _ = _pass(params, log, reads, jj, ss, backward=False)
-    ll = np.where(np.isfinite(ll), ll, -np.inf)
-    b = int(np.argmax(ll))
+    reads = _readings(log, stds)
+    if intensities is None:
+        jj, ss = (a.ravel() for a in np.meshgrid(np.array(JERK_GRID), np.array(SLIP_GRID), indexing="ij"))
+    else:
+        jj, ss = np.array([float(intensities[0])]), np.array([float(intensities[1])])
+    t = np.asarray(log.t, dtype=float)
+    # A gap in the time stamps ends the motion the smoother can follow: what the robot did
+    # during it is not in the log, so each part is smoothed on its own.
+    edges = [0, *[k + 1 for k, _, _ in log.gaps()], log.rows]
+    parts = [(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+
+    def part(a, b):
+        return t[a:b], [(ch, v[a:b], var) for ch, v, var in reads]
+
+    nx = 9 + params.n_wheels
+    if len(parts) == 1 and log.rows * jj.size * nx * nx * 8 * 3 <= KEEP_BYTES:
+        # One pass: every pair's filter kept, the backward pass on the likeliest.
+        ll, (xs, Ps) = _pass(params, t, log.channels, reads, jj, ss, backward=True, huber=huber)
+    else:
+        if jj.size > 1:
+            ll = sum(_pass(params, *part(a, b)[:1], log.channels, part(a, b)[1], jj, ss, backward=False, huber=huber)[0] for a, b in parts)
+            g = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
+            jj, ss, ll = jj[g:g + 1], ss[g:g + 1], ll[g:g + 1]
+        else:
+            ll = np.zeros(1)
+        out = [_pass(params, *part(a, b)[:1], log.channels, part(a, b)[1], jj, ss, backward=True, huber=huber)[1] for a, b in parts]
+        xs, Ps = np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+    b = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
     j, s = float(jj[b]), float(ss[b])
-    _, (xs, Ps) = _pass(params, log, reads, np.array([j]), np.array([s]), backward=True)
     c, si = np.cos(xs[:, 2]), np.sin(xs[:, 2])
     twist = np.column_stack([c * xs[:, 3] + si * xs[:, 4], -si * xs[:, 3] + c * xs[:, 4], xs[:, 5]])
     return Smoothed(twist=twist, pose=xs[:, 0:3].copy(), wheel_angles=xs[:, 9:].copy(), jerk=j, slip=s, cov=Ps)

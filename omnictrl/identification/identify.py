@@ -145,7 +145,7 @@ def identify(
     logs: Log | Sequence[Log],
     estimate: Sequence[str] = ("m", "Iz", "J", "friction"),
     *,
-    method: str = "multiple-shooting",
+    method: str = "prediction-error",
     segment: float = 0.5,
     loss: str = "l2",
     huber: float = 3.0,
@@ -178,15 +178,17 @@ def identify(
         ``"slope_x"``, ``"slope_y"`` (the floor's slope, m/s^2, :class:`~omnictrl.RobotParams`;
         ``"slope"`` is both; needs a pose channel) and ``"yaw_damping"`` (``RobotParams.yaw_damping``, N m s/rad: a viscous torque ``-d omega``
         on the body's yaw, e.g. the scrub of omni-wheel rollers; bounded below by 0).
-    method : {"multiple-shooting", "simulation-error", "prediction-error"}
-        Segments of ``segment`` seconds each from a free initial state, or each whole log from
-        one initial state, or (``"prediction-error"``) windows of ``horizon`` seconds each from
-        the state a kinematic Kalman smoother estimates from the log's own readings, with
-        only the parameters unknown: what generalises to predictions from a known state (an
-        NMPC's), where free initial states absorb model error (docs/identification.rst has the
-        measurements). Then ``loss`` must be ``"l2"``; ``segment`` is not used.
+    method : {"prediction-error", "multiple-shooting", "simulation-error"}
+        ``"prediction-error"`` (the default): windows of ``horizon`` seconds, each predicted
+        from the state a kinematic Kalman smoother estimates from the log's own readings
+        (corrected within the smoother's uncertainty), with only the parameters unknown: what
+        generalises to predictions from a known state (an NMPC's). ``"multiple-shooting"``:
+        segments of ``segment`` seconds each from a free initial state, whose free states
+        also absorb model error (docs/identification.rst has the measurements: on the plant
+        family 0.82x the lumped model's 2 s error, against 0.25x); ``"simulation-error"``:
+        each whole log from one initial state.
     segment : float
-        Segment length of multiple shooting (s).
+        Segment length of multiple shooting (s); not used by the other methods.
     loss : {"l2", "huber"}
         Least squares, or a smooth Huber loss that counts residuals beyond ``huber`` noise
         standard deviations linearly (robust to outliers).
@@ -209,7 +211,8 @@ def identify(
         (``residual_std`` near 1) and ``noise_std`` holds them.
     validate : Log or sequence of Log, optional
         Logs not used for estimation, on which the fit (NRMSE %) is reported (each predicted
-        the same way, with the identified parameters and its own free initial states).
+        the same way, with the identified parameters: from its own smoothed states, or its
+        own free initial states).
     options : NLPOptions or None
         The IPOPT solves (:class:`~omnictrl.ocp.NLPOptions`, defaults :data:`IDENTIFY_NLP`):
         ``max_iter`` (100) and ``tol`` (1e-10) of each solve; ``time_limit`` (60 s), IPOPT's
@@ -218,7 +221,12 @@ def identify(
         (``noise="declared"``) or 5 (``"estimate"``), plus 2 with validation logs, so it ends
         within that many time limits plus building the model and the predictions;
         ``verbose`` prints IPOPT's iteration log. The other fields are refused (identify's
-        Gauss-Newton IPOPT is neither compiled nor configured further).
+        Gauss-Newton IPOPT is neither compiled nor configured further). With
+        ``method="prediction-error"`` (no IPOPT): ``max_iter`` caps the residual evaluations
+        of each least-squares fit, ``time_limit`` all its fits together (then the best point
+        so far, status ``"time_limit"``); ``tol`` and ``verbose`` are not used. Its window
+        predictions are compiled to C (the verified cache, :mod:`omnictrl.codegen`) when a
+        C compiler is found, else run in the CasADi VM (about 7x slower).
     max_step : float
         Longest RK4 step of the prediction (s); a log's sample period is split into as many
         equal steps as needed (default 5 ms: 2 steps at 100 Hz).
@@ -301,6 +309,7 @@ class _Setup:
     channels: str = "body"
     deadline: float = math.inf  # the prediction-error fits' shared time limit (perf_counter s)
     iterations: list[int] = field(default_factory=list)  # Gauss-Newton iterations per fit
+    last: tuple | None = None  # the last finished prediction-error fit (for a Ctrl-C's partial result)
 
     @classmethod
     def check(cls, robot, logs, estimate, method, segment, loss, huber, coulomb, noise, validate, options, renamed, max_step,
@@ -319,8 +328,6 @@ class _Setup:
         nlp = nlp_options("identify", options, IDENTIFY_NLP, renamed, uses=("tol", "max_iter", "time_limit", "verbose"))
         max_step = V.positive("max_step", max_step, unit="s")
         max_relative_std = V.positive("max_relative_std", max_relative_std)
-        if method == "prediction-error" and loss != "l2":
-            raise ConfigError.field("loss", loss, '"l2" with method="prediction-error"')
         if not (isinstance(horizon, str) and horizon == "auto"):
             horizon = V.positive("horizon", horizon, unit='s, or "auto"')
         folds = V.integer("folds", folds, minimum=1, maximum=20)
@@ -368,31 +375,37 @@ def _check_world(prior: RobotParams, est: tuple[str, ...], logs: list[Log]) -> N
 
 
 def _check_horizons(horizon: float | str, logs: list[Log], folds: int) -> None:
-    """Every log holds at least one window of the (largest candidate) horizon per fold."""
+    """Every log holds at least one window of the (smallest candidate) horizon per fold, and
+    two at least."""
     from ._pem import HORIZONS
 
     h = min(HORIZONS) if horizon == "auto" else float(horizon)
     for i, lg in enumerate(logs):
         if h < 2 * lg.period:
             raise ConfigError.field("horizon (s)", h, f"at least 2 sample periods of logs[{i}] ({2 * lg.period:.4g} s)")
-        if lg.duration < h * folds + lg.period:
+        if lg.duration < h * max(folds, 2) - 0.5 * lg.period:
             raise ConfigError.field(f"logs[{i}] duration (s)", float(f"{lg.duration:.4g}"),
-                                    f"at least horizon x folds = {h:g} x {folds} s for method='prediction-error' (shorter horizon or fewer folds)")
+                                    f"at least horizon x max(folds, 2) = {h:g} x {max(folds, 2)} s for method='prediction-error' (shorter "
+                                    "horizon or fewer folds), or method='multiple-shooting'")
 
 
 def _estimated(estimate: Any) -> tuple[str, ...]:
     """The names to estimate: distinct, at least one, each in :data:`ESTIMABLE` (``"slope"``
     is both ``slope_x`` and ``slope_y``)."""
+    names = [*ESTIMABLE, "slope"]
     if isinstance(estimate, str) or not isinstance(estimate, Sequence):
-        raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {list(ESTIMABLE)}")
-    est = tuple(x for e in estimate for x in (("slope_x", "slope_y") if e == "slope" else (e,)))
-    bad = [e for e in est if e not in ESTIMABLE]
+        raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {names} ('slope' is slope_x and slope_y)")
+    bad = [e for e in estimate if e not in names]
     if bad:
         hint = " (Coulomb friction is coulomb=True)" if str(bad[0]).lower() == "coulomb" else ""
-        raise ConfigError.field("estimate", V.shown(list(estimate)), f"names among {list(ESTIMABLE)} ({bad[0]!r} is not one){hint}")
+        raise ConfigError.field("estimate", V.shown(list(estimate)), f"names among {names} ({bad[0]!r} is not one){hint}")
+    est = tuple(x for e in estimate for x in (("slope_x", "slope_y") if e == "slope" else (e,)))
     if not est or len(set(est)) != len(est):
-        twice = [e for e in est if est.count(e) > 1]
-        raise ConfigError.field("estimate", V.shown(list(estimate)), "distinct names, at least one" + (f" ({twice[0]!r} given twice)" if twice else ""))
+        given = list(estimate)
+        twice = next((repr(e) for e in given if given.count(e) > 1), None)
+        if twice is None and est:  # "slope" beside slope_x or slope_y
+            twice = next(f"'slope' (slope_x and slope_y) and {e!r}" for e in given if e in ("slope_x", "slope_y"))
+        raise ConfigError.field("estimate", V.shown(given), "distinct names, at least one" + (f" ({twice} given twice)" if twice else ""))
     return est
 
 
@@ -439,10 +452,14 @@ class _Solves:
 
 def _identify_pem(s: _Setup) -> Identification:
     """``method="prediction-error"`` (:mod:`._pem_run`) as an Identification."""
+    from ._pem import NotFinite
     from ._pem_run import run_pem
 
     try:
         f = run_pem(s)
+    except NotFinite:
+        raise SolverFailed("identify: the model's prediction is not finite from the logs' smoothed states (NaN or an overflow): check the "
+                           "logs' units (t in s, torques in N m, angles in rad) against the prior") from None
     except np.linalg.LinAlgError as exc:
         raise SolverFailed(f"identify: linear algebra on the fit failed ({_one_line(exc)}): the logs or the prior are far off in their "
                            "units (t in s, torques in N m, angles in rad), or the logs do not excite the robot") from None
@@ -453,10 +470,14 @@ def _identify_pem(s: _Setup) -> Identification:
     params = s.prior.replace(**changes, name=_identified_name(s.logs, s.prior)) if changes else s.prior
     if s.gaps:
         f["message"] += f" ({len(s.gaps)} gap(s) in the time stamps: no window spans one)"
-    return Identification(params=params, estimate=s.est, method=s.method, loss=s.loss, coulomb=float(Pest[4]) if s.coulomb else None,
-                          prior=s.prior, max_relative_std=s.max_relative_std, segment=None, noise=s.noise,
+    result = Identification(params=params, estimate=s.est, method=s.method, loss=s.loss, coulomb=float(Pest[4]) if s.coulomb else None,
+                          prior=s.prior, max_relative_std=s.max_relative_std, segment=None,
                           noise_declared=[{ch: lg.std(ch).tolist() for ch in f["noise_std"][i]} for i, lg in enumerate(s.logs)],
                           gaps=s.gaps, **f)
+    if result.interrupted is not None:
+        result.message += f"; {result.interrupted}"
+        raise IdentificationInterrupted(result)
+    return result
 
 
 def _identify(s: _Setup) -> Identification:
