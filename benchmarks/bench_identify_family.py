@@ -7,7 +7,7 @@ tilt, payload, wheel radius, drive delay and dead band drawn at random) plays a 
 
 - ``identify`` as the issue measured it (multiple shooting, ``segment=2``, ``noise="estimate"``,
   m, Iz, J, friction, yaw_damping): on the first ``--ms-members`` members (about a minute each);
-- ``identify(method="prediction-error")`` with the same set plus the floor's slope,
+- ``identify`` (its default method, prediction error) with the same set plus the floor's slope,
   ``noise="estimate"``, the horizon chosen by 3-fold cross-validation;
 - the same without the slope (what the method alone buys);
 - the yardstick: m, Iz, J and viscous friction fitted by least squares to 0.5 s-ahead state
@@ -17,10 +17,12 @@ tilt, payload, wheel radius, drive delay and dead band drawn at random) plays a 
 Scored on two other runs of the member (a multisine of seed 1 and a lemniscate of 0.5 m,
 10 s period under the nominal model's feed-forward torques): from the true state every 0.5 s,
 each model predicts 2 s ahead; RMS position error; the ratio to the member's lumped model
-(``lumped_params()``, which knows the member's true geometry).
+(``lumped_params()``, which knows the member's true geometry). And in closed loop: the NMPC
+(N = 20, 50 ms, no offset-free correction, true state) built on the lumped and on the
+identified model tracks the same lemniscate on the member for 20 s; RMS position error.
 
-Run: ``python benchmarks/bench_identify_family.py [--members 24] [--ms-members 6] [--json out.json]``.
-About 25 s per member plus a minute per multiple-shooting member, on a 2-core machine. The JSON
+Run: ``python benchmarks/bench_identify_family.py [--members 24] [--ms-members 4] [--json out.json]``.
+About a minute per member plus a minute per multiple-shooting member, on a 2-core machine. The JSON
 is strict and rewritten atomically after every member.
 """
 
@@ -73,6 +75,12 @@ def rollouts(params: oc.RobotParams, X: np.ndarray, U: np.ndarray, horizon: floa
     return ks, ends
 
 
+def tracking(plant, params: oc.RobotParams, ref) -> float:
+    """RMS position error (m) of the NMPC built on ``params`` tracking ``ref`` on ``plant`` for T s."""
+    ctrl = oc.NMPC(oc.OmniRobot(params), horizon=20, dt=0.05, options=oc.MPCOptions(offset_free=0.0))
+    return float(oc.closed_loop(plant, ctrl, ref, T).position_rmse)
+
+
 def pos_error(params, X, U) -> float:
     ks, ends = rollouts(params, X, U, H, EVERY)
     e = ends[:, :2] - X[[k + int(round(H / DT)) for k in ks], :2]
@@ -100,7 +108,7 @@ def naive(prior: oc.RobotParams, X: np.ndarray, U: np.ndarray) -> oc.RobotParams
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--members", type=int, default=24)
-    ap.add_argument("--ms-members", type=int, default=6)
+    ap.add_argument("--ms-members", type=int, default=4)
     ap.add_argument("--json", type=Path, default=None)
     a = ap.parse_args()
     fam = PlantFamily(seed=0)
@@ -120,14 +128,14 @@ def main() -> None:
         val = {"multisine": (U_ms, run(plant, U_ms)), "lemniscate": (U_lem, run(plant, U_lem, lem.state(0.0)))}
         models: dict[str, tuple[oc.RobotParams, float]] = {}
         t0 = time.perf_counter()
-        pem = oc.identify(nom, log, BASE + ("slope",), method="prediction-error", noise="estimate")
+        pem = oc.identify(nom, log, BASE + ("slope",), noise="estimate")
         models["prediction-error + slope"] = (pem.params, time.perf_counter() - t0)
         t0 = time.perf_counter()
         pem0 = oc.identify(nom, log, BASE, method="prediction-error", noise="estimate")
         models["prediction-error, no slope"] = (pem0.params, time.perf_counter() - t0)
         if i < a.ms_members:
             t0 = time.perf_counter()
-            ms = oc.identify(nom, log, BASE, segment=2.0, noise="estimate")
+            ms = oc.identify(nom, log, BASE, method="multiple-shooting", segment=2.0, noise="estimate")
             models["multiple shooting (before)"] = (ms.params, time.perf_counter() - t0)
         t0 = time.perf_counter()
         models["yardstick (true state)"] = (naive(nom, X_est, U_est), time.perf_counter() - t0)
@@ -137,11 +145,14 @@ def main() -> None:
         for nm, (p, wall) in models.items():
             rec["models"][nm] = {"wall [s]": wall, **{f"{v} ratio": pos_error(p, X, U) / el[v] for v, (U, X) in val.items()},
                                  "slope": [p.slope_x, p.slope_y], "m": p.m}
+        rec["NMPC lemniscate RMSE [m]"] = {nm: tracking(plant, p, lem) for nm, p in (("lumped", lumped), ("identified", pem.params))}
         out.append(rec)
         line = [f"{i}", f"{el['multisine'] * 1e3:.0f} / {el['lemniscate'] * 1e3:.0f} mm"]
         for nm in ("prediction-error + slope", "prediction-error, no slope", "multiple shooting (before)", "yardstick (true state)"):
             m = rec["models"].get(nm)
             line.append("" if m is None else f"{m['multisine ratio']:.2f} / {m['lemniscate ratio']:.2f}")
+        nm_ = rec["NMPC lemniscate RMSE [m]"]
+        line.append(f"{nm_['lumped'] * 1e3:.1f} / {nm_['identified'] * 1e3:.1f} mm")
         line.append(f"{rec['models']['prediction-error + slope']['wall [s]']:.1f} s")
         rows.append(line)
         print(" | ".join(line), flush=True)
@@ -153,6 +164,8 @@ def main() -> None:
         ms_ = [r["models"][nm] for r in out if nm in r["models"]]
         med.append(f"{np.median([m['multisine ratio'] for m in ms_]):.2f} / {np.median([m['lemniscate ratio'] for m in ms_]):.2f}"
                    f" (n={len(ms_)})")
+    trk = np.array([[r["NMPC lemniscate RMSE [m]"]["lumped"], r["NMPC lemniscate RMSE [m]"]["identified"]] for r in out])
+    med.append(f"{np.median(trk[:, 0]) * 1e3:.1f} / {np.median(trk[:, 1]) * 1e3:.1f} mm")
     walls = np.array([r["models"]["prediction-error + slope"]["wall [s]"] for r in out])
     med.append(f"{np.median(walls):.1f} s (max {walls.max():.1f})")
     rows.append(med)
@@ -161,12 +174,15 @@ def main() -> None:
           "2 s-ahead RMS position error from the true state, ratio to the member's lumped model (other multisine / lemniscate).")
     print()
     print(table(["member", "lumped error", "prediction-error + slope", "prediction-error, no slope", "multiple shooting (before)",
-                 "yardstick (true state)", "identify wall"], rows))
+                 "yardstick (true state)", "NMPC lumped / identified", "identify wall"], rows))
     worst = max(max(r["models"]["prediction-error + slope"]["multisine ratio"], r["models"]["prediction-error + slope"]["lemniscate ratio"])
                 for r in out)
     print(f"\nWorst member, prediction-error + slope: ratio {worst:.2f}; members better than lumped on both runs: "
           f"{sum(max(r['models']['prediction-error + slope']['multisine ratio'], r['models']['prediction-error + slope']['lemniscate ratio']) < 1 for r in out)}"
           f" of {len(out)}.")
+    worse = [r["member"] for r in out if r["NMPC lemniscate RMSE [m]"]["identified"] > r["NMPC lemniscate RMSE [m]"]["lumped"]]
+    print(f"NMPC on the lemniscate: the identified model tracks worse than the lumped one on {len(worse)} of {len(out)} members {worse}; "
+          f"median ratio {np.median(trk[:, 1] / trk[:, 0]):.2f}.")
 
 
 if __name__ == "__main__":
