@@ -196,3 +196,25 @@ def test_window_sensitivities_are_the_finite_differences_and_compiled_equals_the
         Yc, Dc = _pem._evaluate(p, _pem.Windows(**{**ws.__dict__, "compiled": True}), P)
         assert np.max(np.abs(Yc - Y)) <= 1e-12 * max(1.0, np.abs(Y).max())
         assert np.max(np.abs(Dc - D)) <= 1e-10 * np.abs(D).max()
+
+
+def test_the_one_pass_smoother_is_the_two_pass_one_and_a_gap_restarts_it(sensed_rigid, monkeypatch):
+    # All eight intensity pairs filtered at once and the pass back on the likeliest, against a
+    # grid pass then a smoothing pass of the chosen pair (what longer logs get).
+    from omnictrl.identification import _smoother
+
+    p, log = sensed_rigid
+    one = _smoother.smooth(p, log)
+    monkeypatch.setattr(_smoother, "KEEP_BYTES", 0)
+    two = _smoother.smooth(p, log)
+    assert (one.jerk, one.slip) == (two.jerk, two.slip)
+    assert np.max(np.abs(one.twist - two.twist)) < 1e-12 and np.max(np.abs(one.cov - two.cov)) < 1e-12
+    # A gap: each part smoothed on its own, so the part after it is the smoothing of that part
+    # alone (the rows before it do not reach across).
+    t = np.asarray(log.t).copy()
+    t[1001:] += 1.0
+    gap = oc.Log(t, log.tau, log.wheel_angles, meta=log.meta, gyro=log.gyro, pose=log.pose)
+    after = oc.Log(t[1001:] - t[1001], log.tau[1001:], log.wheel_angles[1001:], meta=log.meta, gyro=log.gyro[1001:], pose=log.pose[1001:])
+    sg = _smoother.smooth(p, gap, intensities=(one.jerk, one.slip))
+    sa = _smoother.smooth(p, after, intensities=(one.jerk, one.slip))
+    assert np.max(np.abs(sg.twist[1001:] - sa.twist)) < 1e-9 and np.max(np.abs(sg.pose[1001:] - sa.pose)) < 1e-9
