@@ -197,9 +197,12 @@ def test_huber_loss_ignores_outliers_that_pull_least_squares(multisine):
     th = np.array(clean.wheel_angles)
     th[rng.choice(clean.rows, 8, replace=False), rng.integers(0, 3, 8)] += 0.1
     spiked = Log(clean.t, clean.tau, th, meta=clean.meta)
-    ref = identify(PRIOR, clean, est)
-    hub = identify(PRIOR, spiked, est, loss="huber")
-    l2 = identify(PRIOR, spiked, est)
+    # One horizon for all three (cross-validation may choose another one on the spiked log,
+    # and estimates at two horizons differ by their own noise).
+    kw = dict(horizon=1.0, folds=1)
+    ref = identify(PRIOR, clean, est, **kw)
+    hub = identify(PRIOR, spiked, est, loss="huber", **kw)
+    l2 = identify(PRIOR, spiked, est, **kw)
     for nm in est:
         assert abs(hub.values[nm] - ref.values[nm]) < 0.3 * ref.std[nm], nm
     assert max(abs(l2.values[nm] - ref.values[nm]) / ref.std[nm] for nm in est) > 1.0

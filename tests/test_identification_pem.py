@@ -218,3 +218,78 @@ def test_the_one_pass_smoother_is_the_two_pass_one_and_a_gap_restarts_it(sensed_
     sg = _smoother.smooth(p, gap, intensities=(one.jerk, one.slip))
     sa = _smoother.smooth(p, after, intensities=(one.jerk, one.slip))
     assert np.max(np.abs(sg.twist[1001:] - sa.twist)) < 1e-9 and np.max(np.abs(sg.pose[1001:] - sa.pose)) < 1e-9
+
+
+def test_a_fit_without_the_slope_on_a_tilted_floor_says_estimating_it_would_help():
+    # A tilt (0.15, -0.08 m/s^2) and the default estimate, without the slope: the held-out error
+    # with the slope estimated too is far below this fit's, and the message says to add it.
+    _, log, _ = _sloped_logs()
+    idn = oc.identify(oc.RobotParams(), log, ("m", "Iz", "J", "friction"))
+    hint = idn.cv["with slope"]
+    assert hint["ratio"] < 0.3 and "add 'slope' to estimate" in idn.message
+    # On a level floor the check finds nothing to gain and says nothing.
+    level = record(oc.OmniRobot(oc.RobotParams(m=12.5)), log.tau[:-1], DT, noise=NOISE, seed=1)
+    flat = oc.identify(oc.RobotParams(), level, ("m", "Iz", "J", "friction"))
+    assert flat.cv["with slope"]["ratio"] > 0.8 and "slope" not in flat.message
+    # Estimated, or with a slope in the prior: no check.
+    assert "with slope" not in oc.identify(oc.RobotParams(), log, EST).cv
+
+
+def _pose_variant(log, **cols):
+    pose = np.array(log.pose, dtype=float)
+    for j, k in cols.items():
+        pose[:, {"X": 0, "Y": 1, "phi": 2}[j]] *= k
+    return oc.Log(log.t, log.tau, log.wheel_angles, meta=log.meta, gyro=log.gyro, pose=pose)
+
+
+@pytest.mark.parametrize("cols,needle", [
+    (dict(X=1e3, Y=1e3), "columns X, Y: the pose moves 997x as far as the wheel angles say"),
+    (dict(phi=180 / np.pi), "column phi: the heading jumps by more than 1 rad"),
+])
+def test_a_pose_in_other_units_is_a_one_line_error(sensed_rigid, cols, needle):
+    # Found trying it: X, Y in mm and phi in degrees identified silently, into a wrong robot.toml.
+    p, log = sensed_rigid
+    with pytest.raises(ConfigError) as e:
+        oc.identify(p, _pose_variant(log, **cols))
+    assert needle in str(e.value) and "\n" not in str(e.value) and ("'mm'" in str(e.value) or "'deg'" in str(e.value))
+
+
+def test_short_logs_and_gaps_are_cross_validated_or_refused(sensed_rigid):
+    p, log = sensed_rigid
+    # A 3 s log in 3 folds: the yardstick shortens to one fold (1 s), every fold is scored
+    # (before: the last fold held no 1.5 s window, the held-out error was NaN).
+    short = oc.Log(log.t[:301], log.tau[:301], log.wheel_angles[:301], meta=log.meta, gyro=log.gyro[:301], pose=log.pose[:301])
+    idn = oc.identify(p, short)
+    c = idn.cv["candidates"][idn.horizon]
+    assert idn.cv["score_horizon"] == pytest.approx(1.0) and c["folds scored"] == 3 and np.isfinite(c["held-out"])
+    # Stretches between gaps too short for two windows of the horizon: a one-line error.
+    t = np.asarray(log.t).copy()
+    t += np.floor(t / 0.3) * 1.0  # a 1 s gap every 0.3 s
+    cut = oc.Log(t, log.tau, log.wheel_angles, meta=log.meta, gyro=log.gyro, pose=log.pose)
+    with pytest.raises(ConfigError) as e:
+        oc.identify(p, cut)
+    assert "stretches between gaps" in str(e.value) and "method='multiple-shooting'" in str(e.value)
+
+
+def test_a_model_worse_than_the_prior_on_the_held_out_blocks_is_flagged(sensed_rigid, tmp_path, capsys):
+    from omnictrl.cli import main
+
+    p, log = sensed_rigid
+    idn = oc.identify(p, log, horizon=0.5)
+    c = idn.cv["candidates"][idn.horizon]
+    idn.cv["candidates"][idn.horizon] = {**c, "held-out": 1.05 * c["prior"]}
+    assert not idn.worse_than_prior  # within the folds' noise
+    idn.cv["candidates"][idn.horizon] = {**c, "held-out": 1.2 * c["prior"]}
+    assert idn.worse_than_prior
+    # The CLI exits 3 on it and says why (a far-off excitation of a 2x heavier prior on a tilt
+    # is not needed: the property is what the CLI reads).
+    log.to_csv(tmp_path / "log.csv")
+    from omnictrl.identification import result as result_module
+
+    orig = result_module.Identification.worse_than_prior
+    try:
+        result_module.Identification.worse_than_prior = property(lambda self: True)
+        assert main(["identify", str(tmp_path / "log.csv"), "--horizon", "0.5", "--out", str(tmp_path / "out")]) == 3
+    finally:
+        result_module.Identification.worse_than_prior = orig
+    assert "worse than the prior" in capsys.readouterr().err and (tmp_path / "out" / "robot.toml").is_file()

@@ -154,6 +154,10 @@ def cmd_identify(args: argparse.Namespace) -> int:
     if not ident.converged:
         print(f"omnictrl identify: the identification did not converge: {ident.message}", file=sys.stderr)
         return 3
+    if ident.worse_than_prior:
+        print("omnictrl identify: the identified model predicts the held-out blocks of the logs worse than the prior (report.md): "
+              "keep the prior, or find why before using robot.toml (estimate the slope, excite more, check the logs)", file=sys.stderr)
+        return 3
     if ident.values and all(v is None for v in ident.values.values()):
         print(
             f"omnictrl identify: none of {', '.join(ident.values)} could be identified from these logs: robot.toml keeps the prior "

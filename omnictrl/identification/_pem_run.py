@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import SimpleNamespace
 from typing import Any
 
@@ -23,6 +23,9 @@ __all__ = ["run_pem", "SCORE_HORIZON"]
 
 _progress = logging.getLogger("omnictrl.progress")
 
+#: A held-out error beyond this many times the prior's says the identified model is worse than
+#: the prior (a margin for the folds' noise: a prior that is already right scores 0.95-1.05x).
+WORSE = 1.1
 #: The yardstick of the cross-validation and of the reported out-of-sample error: the
 #: prediction error this many seconds ahead (s; at most half of the shortest log).
 SCORE_HORIZON = 2.0
@@ -39,16 +42,24 @@ def _fit_all(s: Any, wss, P0, pscale, lb, ub, start=None, keep=None, tol=LM_TOL)
     return f
 
 
-def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons) -> dict:
+def _longest_stretch(lg) -> float:
+    """The longest stretch of a log between gaps in its time stamps (s)."""
+    edges = [0, *[k + 1 for k, _, _ in lg.gaps()], lg.rows]
+    return max(float(lg.t[b - 1] - lg.t[a]) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a)
+
+
+def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons, start=None) -> dict:
     """Each candidate horizon fitted on all folds but one and scored on the one held back
     (prediction error ``SCORE_HORIZON`` ahead); also the prior's score on the same windows."""
-    shortest = min(lg.duration for lg in s.logs)
-    sh = min(SCORE_HORIZON, 0.5 * shortest)
+    # The yardstick's horizon: at most half the shortest log and one fold of it (a fold needs
+    # a scoring window that starts in it; a 3 s log in 3 folds held none of 1.5 s).
+    sh = min(SCORE_HORIZON, *(min(0.5 * lg.duration, lg.duration / max(s.folds, 1), _longest_stretch(lg)) for lg in s.logs))
     score_ws = [windows(s.prior, lg, sm, sh, sh / 2, s.max_step) for lg, sm in zip(s.logs, sms, strict=True)]
     sfold = folds_of(score_ws, s.folds)
     out: dict = {"score_horizon": sh, "folds": s.folds, "candidates": {}}
     fits = {}
-    warm = None
+    warm = start
+    unit = "mm" if all("pose" in lg.channels for lg in s.logs) else "(whitened)"
     for h in horizons:
         wss = [windows(s.prior, lg, sm, h, h, s.max_step, w) for lg, sm, w in zip(s.logs, sms, stds, strict=True)]
         # Loose fits (they rank the horizons), each from the last horizon's: the chosen one
@@ -65,12 +76,19 @@ def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons) -> dict:
             f = _fit_all(s, wss, P0, pscale, lb, ub, start=full.q, keep=[fo != k for fo in wf], tol=CV_TOL)
             test = [w.subset(fo == k) for w, fo in zip(score_ws, sfold, strict=True)]
             test = [w for w in test if w.count]
-            held.append(score(s.prior, test, f.P))
-            prior_held.append(score(s.prior, test, P0))
-        out["candidates"][h] = {"held-out": float(np.sqrt(np.mean(np.square(held)))), "per fold": [float(v) for v in held],
-                                "prior": float(np.sqrt(np.mean(np.square(prior_held))))}
-        _progress.info("identify: horizon %g s, held-out %g s-ahead error %.4g (prior %.4g)", h, sh, out["candidates"][h]["held-out"],
-                       out["candidates"][h]["prior"])
+            if test:  # a fold without a scoring window (gaps, a short log) is not scored
+                held.append(score(s.prior, test, f.P))
+                prior_held.append(score(s.prior, test, P0))
+        good = [i for i, v in enumerate(held) if math.isfinite(v) and math.isfinite(prior_held[i])]
+        if not good:
+            _progress.info("identify: horizon %g s: no block of the logs held a %g s window to score", h, sh)
+            continue
+        out["candidates"][h] = {"held-out": float(np.sqrt(np.mean(np.square([held[i] for i in good])))),
+                                "per fold": [float(v) for v in held], "prior": float(np.sqrt(np.mean(np.square([prior_held[i] for i in good])))),
+                                "folds scored": len(good)}
+        k = 1e3 if unit == "mm" else 1.0
+        _progress.info("identify: horizon %g s, held-out %g s-ahead error %.4g %s (prior %.4g)", h, sh,
+                       k * out["candidates"][h]["held-out"], unit, k * out["candidates"][h]["prior"])
     if out["candidates"]:
         best = min(out["candidates"], key=lambda h: out["candidates"][h]["held-out"])
     else:
@@ -141,6 +159,24 @@ def _fits(s: Any, sms, P0, pscale, lb, ub) -> _Run:
     return run
 
 
+def _slope_check(s: Any, run: _Run, P0_of) -> dict | None:
+    """With a pose in every log and the floor's slope neither estimated nor in the prior: the
+    held-out error at the chosen horizon with the slope estimated too (the message suggests it
+    when it is under 0.8x this fit's). A tilted floor is a world force no inertia or friction
+    imitates: on the plant family, a fit without it predicted worse than the lumped model."""
+    cand = run.cv["candidates"].get(run.h)
+    if (cand is None or run.interrupted is not None or s.prior.has_slope or "slope_x" in s.est or "slope_y" in s.est
+            or not all("pose" in lg.channels for lg in s.logs)):
+        return None
+    est2 = (*s.est, "slope_x", "slope_y")
+    s2 = replace(s, est=est2, iterations=[], last=None)
+    P0, pscale = P0_of(est2)
+    lb, ub, _ = bounds(est2, P0, pscale, len(est2))
+    cv2, _ = _cross_validate(s2, run.sms, run.stds, P0, pscale, lb, ub, (run.h,))
+    held = cv2["candidates"][run.h]["held-out"]
+    return {"held-out": held, "ratio": held / cand["held-out"]}
+
+
 def run_pem(s: Any) -> dict:
     """The prediction-error identification of the checked arguments ``s`` (identify's
     ``_Setup``): the Identification's fields (and ``Pest``, the full parameter vector)."""
@@ -153,6 +189,26 @@ def run_pem(s: Any) -> dict:
     lb, ub, _ = bounds(s.est, P0, pscale, len(s.est))
     run = _fits(s, sms, P0, pscale, lb, ub)
     f, h = run.f, run.h
+    try:
+        with interruptible():
+            hint = _slope_check(s, run, lambda est: parameter_scales(s.prior, est))
+    except KeyboardInterrupt:
+        hint = None
+        run.interrupted = f"interrupted: partial result after {len(s.iterations)} fit(s): the check of the floor's slope cut short" + (
+            ", no validation" if s.vlogs else "")
+    if hint is not None:
+        run.cv["with slope"] = hint
+    if run.solves > 1 and run.interrupted is None and run.h in run.cv["candidates"]:
+        # The reported model is the re-weighted one: its own held-out error (the ranking of the
+        # horizons was at the declared levels).
+        try:
+            with interruptible():
+                cvf, _ = _cross_validate(replace(s, iterations=[], last=None), run.sms, run.stds, P0, pscale, lb, ub, (run.h,), start=f.q)
+            if run.h in cvf["candidates"]:
+                run.cv["final"] = cvf["candidates"][run.h]
+        except KeyboardInterrupt:
+            run.interrupted = (f"interrupted: partial result after {len(s.iterations)} fit(s): the held-out error of the re-weighted fit "
+                               "not measured" + (", no validation" if s.vlogs else ""))
     fields = _statistics(s, run, pscale, lb)
     preds = [window_predictions(s.prior, lg, sm, h, s.max_step, f.P) for lg, sm in zip(s.logs, run.sms, strict=True)]
     for pr in preds:
@@ -202,12 +258,22 @@ def _message(s: Any, run: _Run) -> str:
     """What the fit did: its status, the horizon and how it was chosen, the held-out error, the
     noise levels."""
     f, h, cv = run.f, run.h, run.cv
-    cand = cv["candidates"].get(h)
-    msg = (f"prediction-error fit {f.status} ({f.iterations} Gauss-Newton iterations) at a {h:g} s horizon"
+    cand = cv.get("final") or cv["candidates"].get(h)
+    pose = all("pose" in lg.channels for lg in s.logs)
+    msg = (f"prediction-error fit {f.status} ({f.iterations} Gauss-Newton iteration{'s' if f.iterations != 1 else ''} in the last fit, "
+           f"{sum(s.iterations)} in all) at a {h:g} s horizon"
            + (f", chosen by {s.folds}-fold cross-validation among {', '.join(f'{x:g}' for x in run.horizons)} s"
-              if len(run.horizons) > 1 and cand else "")
+              if len(run.horizons) > 1 and cv["candidates"].get(h) else "")
+           + ("" if cand or s.folds < 2 else f" (not cross-validated: no block of the logs held a {cv['score_horizon']:g} s window to score)")
            + (f"; held-out {cv['score_horizon']:g} s-ahead position error {cand['held-out'] * 1e3:.3g} mm against the prior's "
-              f"{cand['prior'] * 1e3:.3g} mm ({cand['held-out'] / cand['prior']:.3g}x)" if cand and "pose" in s.logs[0].channels else ""))
+              f"{cand['prior'] * 1e3:.3g} mm ({cand['held-out'] / cand['prior']:.3g}x)" if cand and pose else ""))
+    if cand and cand["held-out"] > WORSE * cand["prior"]:
+        msg += ("; the identified model predicts the held-out blocks worse than the prior: keep the prior, or find why (a term "
+                "the model lacks: a slope, a drive's dead band, slip; too little excitation)")
+    hint = cv.get("with slope")
+    if hint is not None and hint["ratio"] < 0.8:
+        msg += (f"; estimating the floor's slope too would cut the held-out error to {hint['held-out'] * 1e3:.3g} mm "
+                f"({hint['ratio']:.2g}x): add 'slope' to estimate")
     if s.noise == "estimate" and not run.levels_done:
         msg += (" (noise levels not estimated: the declared levels weighted it)" if run.interrupted is not None else
                 " (noise levels not estimated: the fit did not converge, so the declared levels weighted it)")

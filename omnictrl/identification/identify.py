@@ -383,6 +383,13 @@ def _check_horizons(horizon: float | str, logs: list[Log], folds: int) -> None:
     for i, lg in enumerate(logs):
         if h < 2 * lg.period:
             raise ConfigError.field("horizon (s)", h, f"at least 2 sample periods of logs[{i}] ({2 * lg.period:.4g} s)")
+        edges = [0, *[k + 1 for k, _, _ in lg.gaps()], lg.rows]
+        fit = sum(int((lg.t[b - 1] - lg.t[a] + 0.5 * lg.period) // h) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a)
+        if lg.gaps() and fit < 2:
+            longest = max(float(lg.t[b - 1] - lg.t[a]) for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a)
+            raise ConfigError.field(f"logs[{i}] stretches between gaps (s)", float(f"{longest:.4g}"),
+                                    f"long enough to hold 2 windows of the horizon, {h:g} s, in all (its {len(lg.gaps())} gap(s) leave "
+                                    f"{fit}): a shorter horizon, or method='multiple-shooting'")
         if lg.duration < h * max(folds, 2) - 0.5 * lg.period:
             raise ConfigError.field(f"logs[{i}] duration (s)", float(f"{lg.duration:.4g}"),
                                     f"at least horizon x max(folds, 2) = {h:g} x {max(folds, 2)} s for method='prediction-error' (shorter "
@@ -394,7 +401,7 @@ def _estimated(estimate: Any) -> tuple[str, ...]:
     is both ``slope_x`` and ``slope_y``)."""
     names = [*ESTIMABLE, "slope"]
     if isinstance(estimate, str) or not isinstance(estimate, Sequence):
-        raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {names} ('slope' is slope_x and slope_y)")
+        raise ConfigError.field("estimate", V.shown(estimate), f"a sequence of names among {names}, e.g. ('m', 'Iz') (not one string)")
     bad = [e for e in estimate if e not in names]
     if bad:
         hint = " (Coulomb friction is coulomb=True)" if str(bad[0]).lower() == "coulomb" else ""
@@ -631,6 +638,52 @@ def _check_log(lg: Log, prior: RobotParams, where: str) -> None:
                 f"about {period * scale:.3g} s, the period at which the yaw rate of the wheel angles (the robot's wheel layout) "
                 f"matches the gyro (it is {scale:.3g}x the gyro): the time column or the gyro column is in another unit (give it: "
                 "columns={'t': [name, 'ms']} or {'gyro': [name, 'deg/s']}), or the wheel layout is not the robot's")
+    if lg.pose is not None:
+        _check_pose_units(lg, prior, rate, ok, where)
+
+
+def _check_pose_units(lg: Log, prior: RobotParams, rate: np.ndarray, ok: np.ndarray, where: str) -> None:
+    """The pose fix in other units than m and rad (found trying it: X, Y in mm and phi in degrees
+    identified silently, into a wrong robot.toml): the translation between fixes against the
+    wheels' kinematics (the layout taken as known), and the heading's jumps against the gyro."""
+    fix = np.flatnonzero(np.isfinite(lg.pose).all(axis=1))
+    if fix.size < 11:
+        return
+    a, b = fix[:-1], fix[1:]
+    inside = np.array([ok[i:j].all() for i, j in zip(a, b, strict=True)])
+    a, b = a[inside], b[inside]
+    if a.size < 10:
+        return
+    if lg.gyro is not None:
+        turn = np.array([abs(float(np.nanmean(lg.gyro[i:j + 1]))) * float(lg.t[j] - lg.t[i]) for i, j in zip(a, b, strict=True)])
+        jump = np.abs(np.remainder(lg.pose[b, 2] - lg.pose[a, 2] + math.pi, 2 * math.pi) - math.pi)
+        bad = (jump > 1.0) & (turn < 0.2)
+        if bad.sum() >= max(5, 0.2 * bad.size):
+            raise ConfigError(f"{where} ({lg.name!r}): column phi: the heading jumps by more than 1 rad between fixes where the gyro "
+                              f"turned less than 0.2 rad, in {int(bad.sum())} of {bad.size} pairs: in degrees? (give it: "
+                              "columns={'phi': [name, 'deg']})")
+    # The displacement between fixes about 1 s apart against the wheels' dead reckoning over the
+    # same rows (their body velocity rotated by the heading, from the first fix's): signed
+    # components, so the pose noise averages out instead of biasing a speed.
+    nu = np.linalg.lstsq(prior.A.T / prior.r, rate.T, rcond=None)[0].T  # per row with ok, (k, 3)
+    full = np.full((lg.rows - 1, 3), np.nan)
+    full[np.flatnonzero(ok)] = nu
+    step = max(1, int(round(1.0 / max(float(np.median(np.diff(lg.t[fix]))), lg.period))))
+    dp, dw = [], []
+    for i, j in zip(fix[:-step:step], fix[step::step], strict=False):
+        seg = full[i:j]
+        if not ok[i:j].all() or not np.isfinite(seg).all():
+            continue
+        h = np.diff(lg.t[i:j + 1])
+        phi = lg.pose[i, 2] + np.concatenate([[0.0], np.cumsum(seg[:-1, 2] * h[:-1])])
+        c, si = np.cos(phi), np.sin(phi)
+        dw.append([float(np.sum((c * seg[:, 0] - si * seg[:, 1]) * h)), float(np.sum((si * seg[:, 0] + c * seg[:, 1]) * h))])
+        dp.append(list(lg.pose[j, :2] - lg.pose[i, :2]))
+    sd = prior.r * float(np.max(lg.std("wheel_angles"))) * math.sqrt(2.0)  # the dead reckoning's noise over a stretch
+    scale = rate_scale(np.ravel(dp), np.ravel(dw), sd) if len(dw) >= 5 else None
+    if scale is not None and (scale > 10.0 or scale < 0.1):
+        raise ConfigError(f"{where} ({lg.name!r}): columns X, Y: the pose moves {scale:.3g}x as far as the wheel angles say (the robot's "
+                          "wheel layout and radius): in another unit than m? (give it: columns={'X': [name, 'mm'], 'Y': [name, 'mm']})")
 
 
 def _result(s: _Setup, run: _Solves, interrupted: str | None) -> Identification:

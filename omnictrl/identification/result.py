@@ -125,7 +125,11 @@ class Identification:
         held-out errors are the RMS position errors (m) ``score_horizon`` seconds ahead on the
         blocks of the user's own logs that each fold's fit did not see (with logs without a
         pose, the RMS whitened residual), and ``"prior"`` the prior model's on the same
-        windows: the honest out-of-sample error. Empty for the other methods.
+        windows: the honest out-of-sample error. With a pose and no slope estimated, also
+        ``"with slope": {"held-out", "ratio"}``: the same at the chosen horizon with the floor's
+        slope estimated too (the message suggests it below 0.8x); after a re-weighting by the
+        estimated noise, ``"final"``: the held-out errors of the reported (re-weighted) fit.
+        Empty for the other methods.
     gaps : list of dict
         The gaps in the logs' time stamps (intervals longer than
         :data:`~omnictrl.identification.log.GAP_FACTOR` times the median period), where each log
@@ -254,6 +258,18 @@ class Identification:
             "prior": None if self.prior is None else self.prior.to_dict(),
         }
 
+    @property
+    def worse_than_prior(self) -> bool:
+        """``method="prediction-error"``: whether the reported model predicted the held-out
+        blocks of the logs worse than the prior (beyond ``_pem_run.WORSE`` = 1.1x its error:
+        then it should not be used as it is)."""
+        if not self.cv:
+            return False
+        from ._pem_run import WORSE
+
+        c = self.cv.get("final") or self.cv.get("candidates", {}).get(self.horizon)
+        return bool(c) and c["held-out"] > WORSE * c["prior"]
+
     def segments_note(self) -> str:
         """How the predictions start (why a residual jumps at a segment start), one line."""
         if self.horizon is not None:
@@ -280,7 +296,9 @@ class Identification:
                f"Method: {self.method}, loss {self.loss}; {self.iterations} iterations, {self.solve_time:.3g} s.", "",
                self.noise_note()[0].upper() + self.noise_note()[1:] + ".", ""]
         if self.noise == "estimate" and self.noise_std:
-            out += [f"Noise levels that weighted the fit ({self.solves} solves: 1 at the declared levels, then re-weighted): each "
+            how = (f"{self.solves} solves: 1 at the declared levels, then re-weighted" if self.solves > 1 else
+                   "the declared ones: the residuals' levels did not differ from them by 5 %")
+            out += [f"Noise levels that weighted the fit ({how}): each "
                     "channel's residual RMS per column, never below its declared std (a level equal to the declared one had a "
                     "residual at or below it). Validation logs are weighted by their declared noise.", "",
                     "| log | channel | unit | declared std | estimated std (per column) |", "|---|---|---|---|---|"]
@@ -315,7 +333,8 @@ class Identification:
         if self.gaps:
             out += ["Gaps in the time stamps (longer than "
                     f"{GAP_FACTOR:g} median sample periods): what the robot did in them is not in the log, so each log is split there "
-                    "and the part after a gap is predicted from its own fitted initial state.", "",
+                    + ("and no prediction window spans a gap: the smoother starts afresh after it." if self.method == "prediction-error" else
+                       "and the part after a gap is predicted from its own fitted initial state."), "",
                     "| log | use | after t [s] | row | gap [s] |", "|---|---|---|---|---|"]
             out += [f"| {g['log']} | {g['use']} | {g['t [s]']:.6g} | {g['row']} | {g['gap [s]']:.4g} |" for g in self.gaps]
             out.append("")
