@@ -171,14 +171,15 @@ def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride:
     h = np.diff(log.t)[None, :]
     sel = (starts[:, None] + np.arange(L)[None, :]).ravel()
     sel1 = (starts[:, None] + np.arange(L - 1)[None, :]).ravel()
-    S0 = np.column_stack([sm.state(int(a), pose) for a in starts]) if starts.size else np.zeros((state_size(log.n, pose), 0))
+    src = sm.filtered if (START == "filtered" and sm.filtered is not None) else sm
+    S0 = np.column_stack([src.state(int(a), pose) for a in starts]) if starts.size else np.zeros((state_size(log.n, pose), 0))
     hh = np.diff(log.t)
     hh = hh[hh <= GAP_FACTOR * dt]
     sub = max(1, math.ceil(float(np.max(hh, initial=dt)) / max_step - 1e-9))
     cc = _compiler() if compiled is None else compiled
     Lam = None
     if correct and sm.cov is not None:
-        Lam = np.array([_root_information(sm.state_cov(int(a), pose)) for a in starts]).reshape(starts.size, S0.shape[0], S0.shape[0])
+        Lam = np.array([_root_information(src.state_cov(int(a), pose)) for a in starts]).reshape(starts.size, S0.shape[0], S0.shape[0])
     return Windows(log, L, starts, S0, tau[:, sel1], h[:, sel1], Y[:, sel], Wt[:, sel], tuple(channels), pose, sub, cc, Lam)
 
 
@@ -473,6 +474,9 @@ def full_vector(params: RobotParams, est: tuple[str, ...]) -> np.ndarray:
     return param_vector(params, n_params(params, est))
 
 
+#: Where the windows' initial states and their prior come from: "smoothed" (all the log's
+#: readings) or "filtered" (the readings up to the window's start only).
+START = "smoothed"
 #: Horizons ``horizon="auto"`` chooses from by cross-validation (s).
 HORIZONS = (0.5, 1.0, 2.0)
 #: The channels a prediction-error fit scores when the log has a pose: the body's motion. The

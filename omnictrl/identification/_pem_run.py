@@ -90,7 +90,17 @@ def _cross_validate(s: Any, sms, stds, P0, pscale, lb, ub, horizons, start=None)
         _progress.info("identify: horizon %g s, held-out %g s-ahead error %.4g %s (prior %.4g)", h, sh,
                        k * out["candidates"][h]["held-out"], unit, k * out["candidates"][h]["prior"])
     if out["candidates"]:
-        best = min(out["candidates"], key=lambda h: out["candidates"][h]["held-out"])
+        # The one-standard-error rule of cross-validation: the longest horizon whose held-out
+        # error is within one standard error (over the folds) of the smallest. A longer window
+        # leans less on its initial state, whose smoothed estimate's own error the fit reads as
+        # dynamics (an independent check: at 0.5 s the mass of a model-exact robot came out
+        # 5 std high, at 2 s within 1.3), so it wins where the shorter one is not clearly better.
+        c = out["candidates"]
+        low = min(c, key=lambda h: c[h]["held-out"])
+        folds = [v for v in c[low]["per fold"] if math.isfinite(v)]
+        se = float(np.std(folds, ddof=1) / math.sqrt(len(folds))) if len(folds) > 1 else 0.0
+        best = max(h for h in c if c[h]["held-out"] <= c[low]["held-out"] + se)
+        out["smallest held-out"], out["standard error"] = low, se
     else:
         best = horizons[0]
     out["chosen"] = best

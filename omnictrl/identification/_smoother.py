@@ -58,6 +58,7 @@ class Smoothed:
     jerk: float
     slip: float
     cov: np.ndarray | None = None
+    filtered: Smoothed | None = None
 
     def state(self, k: int, pose: bool) -> np.ndarray:
         """The identification state ``[vx, vy, omega, theta_1..n(, X, Y, phi)]`` at row ``k``."""
@@ -173,7 +174,8 @@ def _pass(params: RobotParams, t: np.ndarray, channels: tuple[str, ...], reads, 
         C = np.linalg.solve(Ps_p[k + 1][g].T, (Ps_f[k][g] @ Fs[k][g].T).T).T
         xs[k] = xs_f[k][g] + C @ (xs[k + 1] - xs_p[k + 1][g])
         Ps[k] = Ps_f[k][g] + C @ (Ps[k + 1] - Ps_p[k + 1][g]) @ C.T
-    return loglik, (xs, 0.5 * (Ps + Ps.transpose(0, 2, 1)))
+    xf, Pf = np.array([v[g] for v in xs_f]), np.array([v[g] for v in Ps_f])
+    return loglik, (xs, 0.5 * (Ps + Ps.transpose(0, 2, 1)), xf, Pf)
 
 
 def _update(x, P, reads, k, Bt, n, huber=None):
@@ -278,7 +280,7 @@ def smooth(params: RobotParams, log: Log, huber: float | None = None, stds: dict
     nx = 9 + params.n_wheels
     if len(parts) == 1 and log.rows * jj.size * nx * nx * 8 * 3 <= KEEP_BYTES:
         # One pass: every pair's filter kept, the backward pass on the likeliest.
-        ll, (xs, Ps) = _pass(params, t, log.channels, reads, jj, ss, backward=True, huber=huber)
+        ll, (xs, Ps, xf, Pf) = _pass(params, t, log.channels, reads, jj, ss, backward=True, huber=huber)
     else:
         if jj.size > 1:
             ll = sum(_pass(params, *part(a, b)[:1], log.channels, part(a, b)[1], jj, ss, backward=False, huber=huber)[0] for a, b in parts)
@@ -287,9 +289,13 @@ def smooth(params: RobotParams, log: Log, huber: float | None = None, stds: dict
         else:
             ll = np.zeros(1)
         out = [_pass(params, *part(a, b)[:1], log.channels, part(a, b)[1], jj, ss, backward=True, huber=huber)[1] for a, b in parts]
-        xs, Ps = np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+        xs, Ps, xf, Pf = (np.concatenate([o[i] for o in out]) for i in range(4))
     b = int(np.argmax(np.where(np.isfinite(ll), ll, -np.inf)))
     j, s = float(jj[b]), float(ss[b])
     c, si = np.cos(xs[:, 2]), np.sin(xs[:, 2])
     twist = np.column_stack([c * xs[:, 3] + si * xs[:, 4], -si * xs[:, 3] + c * xs[:, 4], xs[:, 5]])
-    return Smoothed(twist=twist, pose=xs[:, 0:3].copy(), wheel_angles=xs[:, 9:].copy(), jerk=j, slip=s, cov=Ps)
+    out = Smoothed(twist=twist, pose=xs[:, 0:3].copy(), wheel_angles=xs[:, 9:].copy(), jerk=j, slip=s, cov=Ps)
+    cf, sf = np.cos(xf[:, 2]), np.sin(xf[:, 2])
+    out.filtered = Smoothed(twist=np.column_stack([cf * xf[:, 3] + sf * xf[:, 4], -sf * xf[:, 3] + cf * xf[:, 4], xf[:, 5]]),
+                            pose=xf[:, 0:3].copy(), wheel_angles=xf[:, 9:].copy(), jerk=j, slip=s, cov=Pf)
+    return out
