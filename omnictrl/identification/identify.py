@@ -185,7 +185,7 @@ def identify(
         generalises to predictions from a known state (an NMPC's). ``"multiple-shooting"``:
         segments of ``segment`` seconds each from a free initial state, whose free states
         also absorb model error (docs/identification.rst has the measurements: on the plant
-        family 0.82x the lumped model's 2 s error, against 0.25x); ``"simulation-error"``:
+        family 0.82x the lumped model's 2 s error, against 0.38x; median of 24 members); ``"simulation-error"``:
         each whole log from one initial state.
     segment : float
         Segment length of multiple shooting (s); not used by the other methods.
@@ -236,7 +236,8 @@ def identify(
         ``max(1, residual_std)`` (the std the intervals use), is at most this.
     horizon : float or "auto"
         ``method="prediction-error"``: how far ahead (s) each window is predicted; ``"auto"``
-        chooses among 0.5, 1 and 2 s by cross-validation (``folds``).
+        chooses among 0.5, 1 and 2 s by cross-validation (``folds``): the longest whose
+        held-out error is within one standard error of the smallest.
     folds : int
         ``method="prediction-error"``: blocks of time of each log for the cross-validation
         (each fit on all but one, scored on the one held back); 1 skips it (and then ``horizon``
