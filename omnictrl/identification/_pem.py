@@ -477,6 +477,9 @@ def full_vector(params: RobotParams, est: tuple[str, ...]) -> np.ndarray:
 #: Where the windows' initial states and their prior come from: "smoothed" (all the log's
 #: readings) or "filtered" (the readings up to the window's start only).
 START = "smoothed"
+#: A held-out error beyond this many times the prior's says the identified model is worse than
+#: the prior (a margin for the folds' noise: a prior that is already right scores 0.95-1.05x).
+WORSE = 1.1
 #: Horizons ``horizon="auto"`` chooses from by cross-validation (s).
 HORIZONS = (0.5, 1.0, 2.0)
 #: The channels a prediction-error fit scores when the log has a pose: the body's motion. The

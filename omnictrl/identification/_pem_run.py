@@ -15,7 +15,7 @@ import numpy as np
 from .._interrupt import interruptible
 from ._model import PARAMS
 from ._nlp import bounds, parameter_scales
-from ._pem import CV_TOL, HORIZONS, LM_TOL, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
+from ._pem import CV_TOL, HORIZONS, LM_TOL, WORSE, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
 from ._smoother import smooth
 from ._statistics import combinations, determined, directions, explain_refusals, nrmse, parameter_table
 
@@ -23,9 +23,6 @@ __all__ = ["run_pem", "SCORE_HORIZON"]
 
 _progress = logging.getLogger("omnictrl.progress")
 
-#: A held-out error beyond this many times the prior's says the identified model is worse than
-#: the prior (a margin for the folds' noise: a prior that is already right scores 0.95-1.05x).
-WORSE = 1.1
 #: The yardstick of the cross-validation and of the reported out-of-sample error: the
 #: prediction error this many seconds ahead (s; at most half of the shortest log).
 SCORE_HORIZON = 2.0

@@ -261,11 +261,11 @@ class Identification:
     @property
     def worse_than_prior(self) -> bool:
         """``method="prediction-error"``: whether the reported model predicted the held-out
-        blocks of the logs worse than the prior (beyond ``_pem_run.WORSE`` = 1.1x its error:
+        blocks of the logs worse than the prior (beyond ``_pem.WORSE`` = 1.1x its error:
         then it should not be used as it is)."""
         if not self.cv:
             return False
-        from ._pem_run import WORSE
+        from ._pem import WORSE
 
         c = self.cv.get("final") or self.cv.get("candidates", {}).get(self.horizon)
         return bool(c) and c["held-out"] > WORSE * c["prior"]
