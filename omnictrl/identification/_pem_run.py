@@ -171,7 +171,7 @@ def _slope_check(s: Any, run: _Run, P0_of) -> dict | None:
     held-out error at the chosen horizon with the slope estimated too (the message suggests it
     when it is under 0.8x this fit's). A tilted floor is a world force no inertia or friction
     imitates: on the plant family, a fit without it predicted worse than the lumped model."""
-    cand = run.cv["candidates"].get(run.h)
+    cand = run.cv.get("final") or run.cv["candidates"].get(run.h)  # at the same noise levels and states as below
     if (cand is None or run.interrupted is not None or s.prior.has_slope or "slope_x" in s.est or "slope_y" in s.est
             or not all("pose" in lg.channels for lg in s.logs)):
         return None
@@ -196,15 +196,6 @@ def run_pem(s: Any) -> dict:
     lb, ub, _ = bounds(s.est, P0, pscale, len(s.est))
     run = _fits(s, sms, P0, pscale, lb, ub)
     f, h = run.f, run.h
-    try:
-        with interruptible():
-            hint = _slope_check(s, run, lambda est: parameter_scales(s.prior, est))
-    except KeyboardInterrupt:
-        hint = None
-        run.interrupted = f"interrupted: partial result after {len(s.iterations)} fit(s): the check of the floor's slope cut short" + (
-            ", no validation" if s.vlogs else "")
-    if hint is not None:
-        run.cv["with slope"] = hint
     if run.solves > 1 and run.interrupted is None and run.h in run.cv["candidates"]:
         # The reported model is the re-weighted one: its own held-out error (the ranking of the
         # horizons was at the declared levels).
@@ -216,6 +207,15 @@ def run_pem(s: Any) -> dict:
         except KeyboardInterrupt:
             run.interrupted = (f"interrupted: partial result after {len(s.iterations)} fit(s): the held-out error of the re-weighted fit "
                                "not measured" + (", no validation" if s.vlogs else ""))
+    try:
+        with interruptible():  # after the re-weighted fit's own held-out error: it compares with that
+            hint = _slope_check(s, run, lambda est: parameter_scales(s.prior, est))
+    except KeyboardInterrupt:
+        hint = None
+        run.interrupted = f"interrupted: partial result after {len(s.iterations)} fit(s): the check of the floor's slope cut short" + (
+            ", no validation" if s.vlogs else "")
+    if hint is not None:
+        run.cv["with slope"] = hint
     fields = _statistics(s, run, pscale, lb)
     preds = [window_predictions(s.prior, lg, sm, h, s.max_step, f.P) for lg, sm in zip(s.logs, run.sms, strict=True)]
     for pr in preds:
