@@ -3,8 +3,8 @@
 From the smoothed state at many starts (:mod:`._smoother`, every ``stride`` seconds), the model
 predicts the log's channels over the next ``horizon`` seconds under the logged torques; the
 residuals (measurement minus prediction, over each channel's noise std) of all these windows
-are minimised over the parameters alone, by a bounded Levenberg-Marquardt on the Gauss-Newton
-model (the windows' Jacobian from CasADi).
+are minimised over the parameters alone, by SciPy's bounded trust-region least squares
+(``trf``) on the Gauss-Newton model (the windows' Jacobian from CasADi).
 
 The initial states are not free: that is the difference to multiple shooting, whose free
 segment states also absorb model error, so that its parameters fit the log but not the
@@ -17,10 +17,11 @@ parameters'), so they are eliminated in closed form per window (variable project
 sees the residual ``[r0 + Jd delta*; Sigma^(-1/2) delta*]`` and its Jacobian in the parameters
 projected on the complement of the corrections' columns.
 
-Cross-validation (:func:`cross_validate`) chooses the horizon: the log's windows fall into
+Cross-validation (in :mod:`._pem_run`) chooses the horizon: the log's windows fall into
 ``folds`` blocks of time; each candidate horizon is fitted on all blocks but one and scored on
 the one held back, always by the same yardstick (the prediction error ``score_horizon`` seconds
-ahead), and the horizon with the smallest held-back error wins.
+ahead), and the longest horizon within one standard error of the smallest held-back error
+wins.
 """
 
 from __future__ import annotations
