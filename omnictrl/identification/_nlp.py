@@ -106,6 +106,24 @@ def segments(K: int, L: int | None, breaks: Sequence[int] = ()) -> list[tuple[in
     return segs
 
 
+def measurements(log: Log, stds: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The log's channels stacked ``(ny, K)`` (NaN made 0; the pose's heading unwrapped) and
+    their weights ``1 / std`` (``stds[channel]`` where given, else the declared std; 0 where a
+    sample is missing): what every method fits."""
+    Ys, Ws = [], []
+    K = log.rows
+    for ch in log.channels:
+        a = np.asarray(getattr(log, ch), dtype=float).reshape(K, -1).T.copy()
+        if ch == "pose":
+            ok = np.isfinite(a[2])
+            if ok.any():
+                a[2, ok] = np.unwrap(a[2, ok])
+        sd = log.std(ch) if stds is None or ch not in stds else np.asarray(stds[ch], dtype=float)
+        Ws.append(np.where(np.isfinite(a), 1.0 / sd[:, None], 0.0))
+        Ys.append(np.where(np.isfinite(a), a, 0.0))
+    return np.vstack(Ys), np.vstack(Ws)
+
+
 def prepare(params: RobotParams, log: Log, L: int | None, std: dict | None = None) -> LogData:
     """A log's measurements, weights (``1 / std``: ``std[channel]`` where given, else the
     log's declared noise), segments and initial guesses.
@@ -128,20 +146,7 @@ def prepare(params: RobotParams, log: Log, L: int | None, std: dict | None = Non
     pose = "pose" in channels
     n, K = log.n, log.rows
     ns = state_size(n, pose)
-    Ys, Ws = [], []
-    for ch in channels:
-        a = getattr(log, ch)
-        a = a.reshape(K, -1).T.copy()
-        if ch == "pose":
-            ok = np.isfinite(a[2])
-            if ok.any():
-                ph = a[2, ok]
-                a[2, ok] = np.unwrap(ph)
-        sd = log.std(ch) if std is None or ch not in std else np.asarray(std[ch], dtype=float)
-        w = np.where(np.isfinite(a), 1.0 / sd[:, None], 0.0)
-        Ys.append(np.where(np.isfinite(a), a, 0.0))
-        Ws.append(w)
-    Y, W = np.vstack(Ys), np.vstack(Ws)
+    Y, W = measurements(log, std)
     segs = segments(K, L, [k + 1 for k, _, _ in log.gaps()])
     by_len: dict[int, list[int]] = {}
     for a, ln in segs:

@@ -37,7 +37,9 @@ import numpy as np
 
 from ..params import RobotParams
 from ._model import PARAMS, n_params, output_function, param_vector, state_size, step_function
+from ._nlp import measurements
 from ._smoother import Smoothed
+from ._statistics import column_rms
 from .log import GAP_FACTOR, Log
 
 __all__ = ["Windows", "windows", "Fit", "fit", "score", "window_predictions", "LM_TOL"]
@@ -104,23 +106,6 @@ class Windows:
     @property
     def count(self) -> int:
         return int(self.starts.size)
-
-
-def measurements(log: Log, stds: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The log's channels stacked ``(ny, K)`` (NaN made 0; the pose's heading unwrapped) and
-    their weights ``1 / std`` (``stds[channel]`` where given, else the declared std)."""
-    Ys, Ws = [], []
-    K = log.rows
-    for ch in log.channels:
-        a = np.asarray(getattr(log, ch), dtype=float).reshape(K, -1).T.copy()
-        if ch == "pose":
-            ok = np.isfinite(a[2])
-            if ok.any():
-                a[2, ok] = np.unwrap(a[2, ok])
-        sd = log.std(ch) if stds is None or ch not in stds else np.asarray(stds[ch], dtype=float)
-        Ws.append(np.where(np.isfinite(a), 1.0 / sd[:, None], 0.0))
-        Ys.append(np.where(np.isfinite(a), a, 0.0))
-    return np.vstack(Ys), np.vstack(Ws)
 
 
 def windows(params: RobotParams, log: Log, sm: Smoothed, horizon: float, stride: float, max_step: float,
@@ -478,9 +463,6 @@ def full_vector(params: RobotParams, est: tuple[str, ...]) -> np.ndarray:
 #: Where the windows' initial states and their prior come from: "smoothed" (all the log's
 #: readings) or "filtered" (the readings up to the window's start only).
 START = "smoothed"
-#: A held-out error beyond this many times the prior's says the identified model is worse than
-#: the prior (a margin for the folds' noise: a prior that is already right scores 0.95-1.05x).
-WORSE = 1.1
 #: Horizons ``horizon="auto"`` chooses from by cross-validation (s).
 HORIZONS = (0.5, 1.0, 2.0)
 #: The channels a prediction-error fit scores when the log has a pose: the body's motion. The
@@ -521,7 +503,7 @@ def residual_levels(params: RobotParams, wss: list[Windows], P: np.ndarray, floo
         _, _, r = _projected(params, ws, P, [0], np.ones(1))  # the corrected residuals
         r = r.reshape(ws.count * ws.L, ny).T
         ok = _per_window(ws, (ws.Wt > 0).astype(float)).reshape(ws.count * ws.L, ny).T > 0
-        rms = np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
+        rms = column_rms(np.where(ok, r, np.nan))
         row, mine = 0, {ch: np.asarray(fl[ch], dtype=float) for ch in ws.log.channels if ch not in ws.channels}
         for ch in ws.channels:
             k = int(np.asarray(ws.log.std(ch)).size)

@@ -15,9 +15,10 @@ import numpy as np
 from .._interrupt import interruptible
 from ._model import PARAMS
 from ._nlp import bounds, parameter_scales
-from ._pem import CV_TOL, HORIZONS, LM_TOL, WORSE, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
+from ._pem import CV_TOL, HORIZONS, LM_TOL, fit, fit_weights, folds_of, residual_levels, score, window_predictions, windows
 from ._smoother import smooth
 from ._statistics import combinations, determined, directions, explain_refusals, nrmse, parameter_table
+from .result import WORSE
 
 __all__ = ["run_pem", "SCORE_HORIZON"]
 

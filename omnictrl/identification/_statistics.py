@@ -284,6 +284,13 @@ def suggestion(name: str, logs: Sequence[Log], params: RobotParams) -> str:
     return "add slow motion with wheel-speed reversals"
 
 
+def column_rms(r: np.ndarray) -> np.ndarray:
+    """The RMS of each row of ``r`` over its finite entries (NaN: not measured; 0 for a row with
+    none)."""
+    ok = np.isfinite(r)
+    return np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
+
+
 def channel_stds(preds: Sequence[dict], logs: Sequence[Log]) -> list[dict]:
     """Per log, channel -> the residuals' RMS per column (channel units), never below the
     declared noise: the maximum-likelihood noise levels of a fit whose misfit is model error.
@@ -308,9 +315,7 @@ def channel_stds(preds: Sequence[dict], logs: Sequence[Log]) -> list[dict]:
             decl = lg.std(ch)
             r = res[row:row + decl.size]
             row += decl.size
-            ok = np.isfinite(r)
-            rms = np.sqrt(np.where(ok, r, 0.0) ** 2 @ np.ones(r.shape[1]) / np.maximum(ok.sum(axis=1), 1))
-            mine[ch] = np.maximum(decl, rms)
+            mine[ch] = np.maximum(decl, column_rms(r))
         out.append(mine)
     return out
 

@@ -25,6 +25,10 @@ Z95 = 1.959963984540054
 CHANNEL_UNITS = {"wheel_angles": "rad", "wheel_speeds": "rad/s", "gyro": "rad/s", "pose": "m, m, rad"}
 
 
+#: A held-out error beyond this many times the prior's says the identified model is worse than
+#: the prior (a margin for the folds' noise: a prior that is already right scores 0.95-1.05x).
+WORSE = 1.1
+
 @dataclass
 class Identification:
     """The result of :func:`identify`.
@@ -261,12 +265,10 @@ class Identification:
     @property
     def worse_than_prior(self) -> bool:
         """``method="prediction-error"``: whether the reported model predicted the held-out
-        blocks of the logs worse than the prior (beyond ``_pem.WORSE`` = 1.1x its error:
+        blocks of the logs worse than the prior (beyond ``WORSE`` = 1.1x its error:
         then it should not be used as it is)."""
         if not self.cv:
             return False
-        from ._pem import WORSE
-
         c = self.cv.get("final") or self.cv.get("candidates", {}).get(self.horizon)
         return bool(c) and c["held-out"] > WORSE * c["prior"]
 
