@@ -11,6 +11,7 @@ import logging
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -162,6 +163,7 @@ def closed_loop(
     observe: str = "estimate",
     progress: Callable[[int, int], None] | None = None,
     name: str = "",
+    obstacles: Sequence | Callable[[float], Sequence] | None = None,
 ) -> ClosedLoopResult:
     """Run ``controller`` against ``plant`` for ``T`` seconds.
 
@@ -205,6 +207,14 @@ def closed_loop(
     name : str, optional
         Label of the result; by default the controller and the reference, e.g.
         ``"NMPC (rti) on lemniscate"``.
+    obstacles : sequence or callable, optional
+        Obstacles the controller must keep clear of (:mod:`omnictrl.mpc.obstacles`: circles
+        static, moving or along a path, walls), given to ``controller.set_obstacles`` at the
+        start; or a function ``obstacles(t)`` returning those perceived at time ``t`` (s),
+        called every sample (a moving obstacle's prediction then starts from what it
+        returns). The result's ``clearance`` measures the footprint's gap to them at every
+        plant step (for a function, to what it returned for that sample). A function that
+        raises is a fault of that sample (the wheels are braked), never an exception.
 
     Returns
     -------
@@ -213,7 +223,7 @@ def closed_loop(
         estimation errors (estimate against the true state), NEES and NIS are reported too.
     """
     setup = _Setup.check(plant, controller, reference, T, x0, dt_plant, disturbances, sensors, estimator, x0_estimate, observe, progress, name)
-    run = _Run(setup)
+    run = _Run(setup, _Obstacles.check(obstacles, controller, setup.K))
     # Ctrl-C stops the run, even where CasADi turned it into a fault the loop survives.
     with interruptible():
         for k in range(setup.K):
@@ -417,8 +427,9 @@ class _FaultGuard:
 class _Run:
     """The buffers of a closed-loop run, filled sample by sample."""
 
-    def __init__(self, s: _Setup) -> None:
+    def __init__(self, s: _Setup, obstacles: _Obstacles | None = None) -> None:
         self.s = s
+        self.obstacles = obstacles
         K, m, n = s.K, s.m, s.plant.nu
         self.h = s.dtc / m
         s.controller.set_reference(s.reference, K * s.dtc)
@@ -493,6 +504,8 @@ class _Run:
         t = k * s.dtc
         y, fault = self.observe(k)
         self.Y[k] = y
+        if self.obstacles is not None and not fault:
+            fault = self.obstacles.update(k, t, self.s.controller)
         c0 = time.perf_counter()
         step = None
         if not fault:
@@ -596,4 +609,56 @@ class _Run:
             motor=getattr(s.plant.limits, "motor", None),
             drive=None if self.conv is None else DriveRecord(self.conv.command, self.conv.unit, self.drive_asked, self.drive_sent,
                                                               self.conv.v_bus if self.conv.command == "voltage" else self.conv.i_max),
+            clearance=None if self.obstacles is None else self.obstacles.clearance(fine, s),
         )
+
+
+class _Obstacles:
+    """The obstacles of a closed loop: set once, or perceived each sample (a function of time),
+    and what the clearance is measured against."""
+
+    def __init__(self, fixed: list | None, perceive: Callable | None, K: int) -> None:
+        self.fixed, self.perceive = fixed, perceive
+        self.seen: list[list] = [[] for _ in range(K)]  # per sample, what the function returned
+
+    @classmethod
+    def check(cls, obstacles, controller, K: int) -> _Obstacles | None:
+        if obstacles is None:
+            return None
+        if not callable(getattr(controller, "set_obstacles", None)):
+            raise ConfigError.field("obstacles", "given", f"None for a {type(controller).__name__} (a controller with set_obstacles, e.g. NMPC with MPCOptions(obstacles=...))")
+        if callable(obstacles):
+            return cls(None, obstacles, K)
+        from .mpc.obstacles import as_obstacle
+
+        if isinstance(obstacles, (str, bytes)) or not isinstance(obstacles, Sequence):
+            raise ConfigError.field("obstacles", V.shown(obstacles), "a sequence of obstacles, a function obstacles(t) -> sequence, or None")
+        fixed = [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
+        controller.set_obstacles(fixed)
+        return cls(fixed, None, K)
+
+    def update(self, k: int, t: float, controller) -> str:
+        """Give the controller what is perceived at ``t``; why it could not be ("" when it was)."""
+        if self.perceive is None:
+            return ""
+        try:
+            obs = list(self.perceive(t))
+            controller.set_obstacles(obs)
+        except Exception as exc:
+            return f"obstacle fault: obstacles(t) failed at t = {t:.4g} s ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+        self.seen[k] = controller.obstacles
+        return ""
+
+    def clearance(self, fine: Trajectory, s: _Setup) -> np.ndarray:
+        """The footprint's gap (m) to the obstacles at every plant step."""
+        from .mpc.obstacles import clearance
+
+        params = getattr(getattr(s.controller, "robot", None), "params", None) or s.plant.robot.params
+        if self.perceive is None:
+            return clearance(fine, self.fixed, params)
+        out = np.full(len(fine.t), np.inf)
+        for k, obs in enumerate(self.seen):
+            rows = slice(k * s.m, (k + 1) * s.m + 1)
+            if obs:
+                out[rows] = np.minimum(out[rows], clearance(SimpleNamespace(t=fine.t[rows], x=fine.x[rows]), obs, params))
+        return out

@@ -103,6 +103,10 @@ class ClosedLoopResult:
         from the commands).
     motor : Motor or None
         The plant's motor (``plant.limits.motor``): its supply is one of the limits reported.
+    clearance : numpy.ndarray or None, shape (len(fine.t),)
+        With obstacles (``closed_loop(..., obstacles=...)``): the gap (m) between the robot's
+        footprint and the nearest obstacle at each plant step, negative in a collision
+        (:func:`omnictrl.mpc.obstacles.clearance`).
     """
 
     trajectory: Trajectory
@@ -119,6 +123,7 @@ class ClosedLoopResult:
     estimation: EstimationRecord | None = None
     drive: DriveRecord | None = field(default=None, kw_only=True)
     motor: Motor | None = field(default=None, kw_only=True)
+    clearance: np.ndarray | None = field(default=None, kw_only=True)
 
     def __repr__(self) -> str:
         """Tracking errors, solve times, fallbacks and limits in a few lines."""
@@ -138,6 +143,9 @@ class ClosedLoopResult:
         fb = f"fallbacks {bad}" + (f" (shifted plan {n['fallback']}, feed-forward {n['safe']}, stop {n['stop']}, fault {n['fault']})" if bad else "")
         timing = f"solve time median {_d.num(np.median(st), 'ms', 3)} (p95 {_d.num(np.percentile(st, 95), 'ms', 3)}, max {_d.num(st.max(), 'ms', 3)}); {fb}"
         lines = [err, timing, _d.limits_line(self.limits_report)]
+        if self.clearance is not None and len(self.clearance):
+            cmin = float(np.min(self.clearance))
+            lines.append(f"obstacle clearance min {_d.num(cmin * 1e3, 'mm')}" + (" (a collision)" if cmin < 0 else ""))
         if self.estimation is not None:
             es = self.estimation
             nees = es.nees
@@ -296,6 +304,8 @@ class ClosedLoopResult:
             "limits": self.limits_report.to_dict(),
             "estimation": None if self.estimation is None else self.estimation.summary(),
             **({"drive": self.drive.summary()} if self.drive is not None else {}),
+            **({"obstacle clearance min [m]": float(np.min(self.clearance)),
+                "collision [fine samples]": int(np.sum(self.clearance < 0))} if self.clearance is not None and len(self.clearance) else {}),
         }
 
     def to_json(self, path: str | Path) -> Path:
@@ -335,6 +345,7 @@ class ClosedLoopResult:
                 "summary_json": np.array(dumps(self.summary())),
                 **_estimation_arrays(self.estimation),
                 **_drive_arrays(self.drive, self.motor),
+                **({"clearance": np.asarray(self.clearance, dtype=float)} if self.clearance is not None else {}),
             },
         )
 
@@ -365,6 +376,7 @@ class ClosedLoopResult:
             messages=[str(m) for m in d["messages"]],
             estimation=_estimation_from(d),
             **_drive_from(d),
+            clearance=d["clearance"] if "clearance" in d else None,
         )
 
     def to_csv(self, path: str | Path) -> Path:

@@ -606,6 +606,14 @@ def build_data(robot3: oc.OmniRobot) -> dict:
              friction=float(rng.uniform(0, 5e-3)), status="ok", rmse_position_m=float(rng.uniform(1.2e-4, 2.5e-4)), peak_torque_Nm=float(rng.uniform(0.1, 0.15)))
         for k in range(30)
     ]
+    from omnictrl.mpc import MPCOptions
+    from omnictrl.mpc.obstacles import MovingObstacle, Wall
+
+    lem = oc.Lemniscate(period=20.0)
+    c3 = lem.state(np.array([3.0]))[0][:2]
+    d["obstacles"] = [MovingObstacle(c3[0], c3[1] - 1.5, 0.25, vy=0.5), Wall(0.0, 1.0, -0.6)]
+    ctrl = oc.NMPC(d["robot"], horizon=20, dt=0.05, options=MPCOptions(obstacles=2))
+    d["obstacle_run"] = oc.closed_loop(d["robot"], ctrl, lem, T=4.0, obstacles=d["obstacles"])
     return d
 
 
@@ -651,6 +659,7 @@ FIGURES = {
     "excitation_tight": lambda d: (lambda f: (f, f.axes))(plot_excitation(d["excitation_tight"])),
     "torque_speed": lambda d: P.plot_torque_speed(d["robotino"], d["plan_envelope"].trajectory, title="minimum-time plan under the envelope"),
     "torque_speed_box_plan": lambda d: P.plot_torque_speed(d["robotino"], d["plan_box"].trajectory, title="the box-limited plan against the motor"),
+    "obstacles": lambda d: P.plot_obstacle_run(d["obstacle_run"], d["obstacles"], d["robot"].params, margin=0.05, title="NMPC (rti) among obstacles"),
     "compare": lambda d: P.plot_comparison(d["loops"], title="lemniscate 1 m / 8 s; " + P.run_conditions(d["robot"].params, d["plant"].params, d["dist"])),
 }
 PATHS = ("case1", "case3", "path", "inverse", "inverse_infeasible", "plan", "closed_loop", "closed_loop_violating")
@@ -672,7 +681,7 @@ def test_every_figure_function_is_covered():
     """A new figure function in plotting.py needs its entry in FIGURES."""
     drawn = {"plot_case", "plot_wheels", "plot_xy_time", "plot_path", "plot_states", "plot_wheel_signals", "plot_feasibility", "plot_replay",
              "plot_plan", "plot_closed_loop", "plot_loop_bode", "plot_step_comparison", "plot_sweep", "plot_monte_carlo", "plot_comparison",
-             "plot_estimation", "plot_family_spread", "plot_torque_speed"}
+             "plot_estimation", "plot_family_spread", "plot_torque_speed", "plot_obstacle_run"}
     assert {n for n in P.__all__ if n.startswith("plot_")} <= drawn | {"plot_xy"}  # plot_xy draws every path
 
 

@@ -1,5 +1,5 @@
-"""Obstacles in the NMPC (issue 25, first part: the IPOPT backend): static and moving circles,
-kept clear along the whole motion, checked on the plant's 1 ms trajectory."""
+"""Obstacles in the NMPC (issue 25): static, moving and tabled circles and walls, kept clear
+along the whole motion by the RTI and IPOPT backends, checked on the plant's 1 ms trajectory."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import omnictrl as oc
 from omnictrl.errors import ConfigError
 from omnictrl.geometry import footprint_radius
 from omnictrl.mpc import MPCOptions
-from omnictrl.mpc.obstacles import MovingObstacle, clearance
+from omnictrl.mpc.obstacles import MovingObstacle, PathObstacle, Wall, clearance, halfplanes, snapshot
+from omnictrl.tuning import design_pi
 
 REF = oc.Lemniscate(period=20.0)
 MARGIN = 0.05
@@ -27,13 +28,13 @@ def _clearance(res, obstacle: MovingObstacle, robot) -> np.ndarray:
     return own
 
 
-def _run(robot, obstacles, T=6.0, x0=None):
-    ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend="ipopt", options=MPCOptions(obstacles=2, obstacle_margin=MARGIN))
-    ctrl.set_obstacles(obstacles)
-    return oc.closed_loop(robot, ctrl, REF, T=T, dt_plant=0.001, x0=x0)
+def _run(robot, obstacles, T=6.0, x0=None, backend="ipopt", slots=2):
+    ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=slots, obstacle_margin=MARGIN))
+    return oc.closed_loop(robot, ctrl, REF, T=T, dt_plant=0.001, x0=x0, obstacles=obstacles)
 
 
-def test_a_static_obstacle_on_the_path_is_kept_clear_of():
+@pytest.mark.parametrize("backend", ["rti", "ipopt"])
+def test_a_static_obstacle_on_the_path_is_kept_clear_of(backend):
     robot = oc.OmniRobot()
     c = REF.state(np.array([2.5]))[0][:2]
     ob = MovingObstacle(c[0], c[1], 0.1)
@@ -41,36 +42,123 @@ def test_a_static_obstacle_on_the_path_is_kept_clear_of():
     t = np.linspace(0, 6, 601)
     rx = REF.state(t)
     assert (np.hypot(rx[:, 0] - c[0], rx[:, 1] - c[1]) - 0.1 - footprint_radius(robot.params)).min() < -0.2
-    res = _run(robot, [ob])
+    res = _run(robot, [ob], backend=backend)
     assert res.fallbacks == 0
-    assert _clearance(res, ob, robot).min() >= 0.9 * MARGIN
+    own = _clearance(res, ob, robot)
+    np.testing.assert_allclose(res.clearance, own, atol=1e-12)
+    assert own.min() >= 0.9 * MARGIN
     assert res.position_error[-1] < 5e-3  # it rejoins the reference past the obstacle
+    assert res.summary()["collision [fine samples]"] == 0
 
 
-def test_a_person_crossing_at_1_m_per_s_is_kept_clear_of():
+@pytest.mark.parametrize("backend", ["rti", "ipopt"])
+def test_a_person_crossing_at_1_m_per_s_is_kept_clear_of(backend):
     robot = oc.OmniRobot()
     c = REF.state(np.array([3.0]))[0][:2]
     ob = MovingObstacle(c[0], c[1] - 3.0, 0.25, vx=0.0, vy=1.0)  # reaches the path at t = 3 s
-    res = _run(robot, [ob])
+    res = _run(robot, [ob], backend=backend)
     assert res.fallbacks == 0
     assert _clearance(res, ob, robot).min() >= 0.9 * MARGIN
+
+
+def test_a_path_given_as_a_table_or_perceived_each_sample_is_the_same_obstacle():
+    """The crossing person as a table of positions, and as a function of time returning
+    where it is now (perception): the same motion to solver precision."""
+    robot = oc.OmniRobot()
+    c = REF.state(np.array([3.0]))[0][:2]
+    ob = MovingObstacle(c[0], c[1] - 3.0, 0.25, vx=0.0, vy=1.0)
+    tt = np.linspace(-1.0, 10.0, 111)
+    table = PathObstacle(0.25, (tt, ob.centre(tt)))
+    a = _run(robot, [ob], T=4.0, backend="rti")
+    b = _run(robot, [table], T=4.0, backend="rti")
+    c_ = _run(robot, lambda t: [MovingObstacle(*ob.centre(t)[0], 0.25, vy=1.0, t0=t)], T=4.0, backend="rti")
+    np.testing.assert_allclose(b.commanded, a.commanded, atol=1e-7)
+    np.testing.assert_allclose(c_.commanded, a.commanded, atol=1e-7)
+    np.testing.assert_allclose(c_.clearance, a.clearance, atol=1e-9)
+
+
+def test_a_corridor_of_two_walls_with_an_obstacle_inside():
+    """Walls 0.8 m apart along the reference's straight start; the footprint keeps its margin
+    from both walls and goes round the obstacle between them."""
+    robot = oc.OmniRobot()
+    ref = oc.Line((0.0, 0.0, 0.0), (2.6, 0.0, 0.0), duration=6.0)
+    walls = [Wall(0.0, 1.0, -0.4), Wall(0.0, -1.0, -0.4)]  # y >= -0.4 and y <= 0.4
+    ob = MovingObstacle(1.2, 0.12, 0.08)
+    ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=MPCOptions(obstacles=3, obstacle_margin=MARGIN))
+    res = oc.closed_loop(robot, ctrl, ref, T=6.0, dt_plant=0.001, obstacles=walls + [ob])
+    assert res.fallbacks == 0
+    assert res.clearance.min() >= 0.9 * MARGIN
+    assert res.trajectory.x[-1, 0] > 2.4  # it got past
+
+
+def test_halfplanes_keep_their_segment_outside_the_circle():
+    """Its own check of the RTI's rows: points on any segment whose ends keep the half-plane
+    lie outside the circle, and a linearisation that is clear keeps its own half-plane."""
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        c = rng.normal(size=(2, 1, 2))
+        snap = snapshot([PathObstacle(0.3, (np.array([0.0, 1.0]), c[:, 0]))], np.array([0.0, 1.0]), 0.0)
+        nodes = rng.normal(size=(2, 2)) * 1.5
+        n, b0, b1, which = halfplanes(snap, nodes, 2)
+        assert which[0, 0] == 0 and which[0, 1] == -1
+        nn = n[0, 0]
+        assert abs(np.hypot(*nn) - 1.0) < 1e-12
+        gap = np.array([nodes[0] @ nn - b0[0, 0], nodes[1] @ nn - b1[0, 0]])
+        s = np.linspace(0.0, 1.0, 51)[:, None]
+        rel = (nodes[0] + s * (nodes[1] - nodes[0])) - (c[0, 0] + s * (c[1, 0] - c[0, 0]))
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        if dist.min() >= 0.3:
+            assert gap.min() >= -1e-12  # a clear linearisation keeps its half-plane
+        # any other segment keeping the half-plane at both ends is clear of the moving circle
+        other = nodes + rng.normal(size=(2, 2)) * 0.3
+        if other[0] @ nn >= b0[0, 0] and other[1] @ nn >= b1[0, 0]:
+            rel = (other[0] + s * (other[1] - other[0])) - (c[0, 0] + s * (c[1, 0] - c[0, 0]))
+            assert np.hypot(rel[:, 0], rel[:, 1]).min() >= 0.3 - 1e-12
 
 
 def test_obstacle_slots_without_obstacles_change_nothing():
     robot = oc.OmniRobot()
-    a = oc.closed_loop(robot, oc.NMPC(robot, horizon=15, dt=0.05, backend="ipopt"), REF, T=1.0)
-    b = oc.closed_loop(robot, oc.NMPC(robot, horizon=15, dt=0.05, backend="ipopt", options=MPCOptions(obstacles=3)), REF, T=1.0)
-    np.testing.assert_allclose(b.commanded, a.commanded, atol=1e-6)
+    for backend, tol in (("ipopt", 1e-6), ("rti", 1e-12)):
+        a = oc.closed_loop(robot, oc.NMPC(robot, horizon=15, dt=0.05, backend=backend), REF, T=1.0)
+        b = oc.closed_loop(robot, oc.NMPC(robot, horizon=15, dt=0.05, backend=backend, options=MPCOptions(obstacles=3)), REF, T=1.0)
+        np.testing.assert_allclose(b.commanded, a.commanded, atol=tol)
 
 
-def test_no_motion_clear_of_it_is_said_not_hidden():
-    """The robot starts inside an obstacle's clearance: the slack gives way (the problem stays
-    solvable) and every such step says by how much."""
+@pytest.mark.parametrize("backend", ["rti", "ipopt"])
+def test_no_motion_clear_of_it_is_said_and_the_robot_brakes(backend):
+    """The robot starts inside an obstacle's margin, moving into it: no motion keeps clear, so
+    the step brakes and says why (status "stop", never "ok"); at rest it moves out."""
     robot = oc.OmniRobot()
     ob = MovingObstacle(0.05, 0.0, 0.1)
-    res = _run(robot, [ob], T=0.5)
-    assert res.fallbacks == 0
-    assert any("obstacle clearance given up" in m for m in res.messages)
+    res = _run(robot, [ob], T=2.0, backend=backend)
+    assert res.status[0] == "stop" and "no motion keeps clear of obstacles[0]" in res.messages[0]
+    assert any("moving out" in m for m in res.messages)
+    assert res.clearance[-1] >= 0.9 * MARGIN  # out of the margin by the end
+
+
+def test_a_dead_end_stops_clear_and_says_blocked():
+    """The reference runs through a wall across the robot's way: it stops short of the wall
+    (clearance >= 0), reporting it is blocked, never "ok" while held."""
+    robot = oc.OmniRobot()
+    ref = oc.Line((0.0, 0.0, 0.0), (2.0, 0.0, 0.0), duration=5.0)
+    end = Wall(-1.0, 0.0, -1.0)  # x <= 1
+    ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=MPCOptions(obstacles=1, obstacle_margin=MARGIN))
+    res = oc.closed_loop(robot, ctrl, ref, T=8.0, dt_plant=0.001, obstacles=[end])
+    assert res.clearance.min() >= 0.0
+    assert res.status[-1] == "stop" and "blocked by obstacles[0] (a wall)" in res.messages[-1]
+    assert np.hypot(*res.trajectory.x[-1, 3:5]) < 0.01
+
+
+def test_a_perception_function_that_raises_is_a_fault_not_an_exception():
+    robot = oc.OmniRobot()
+
+    def perceive(t):
+        if t > 0.2:
+            raise RuntimeError("camera lost")
+        return [MovingObstacle(2.0, 2.0, 0.1)]
+
+    res = _run(robot, perceive, T=0.5, backend="rti")
+    assert res.fallback_counts["fault"] == 5 and "camera lost" in res.messages[-1]
 
 
 @pytest.mark.parametrize(
@@ -79,7 +167,17 @@ def test_no_motion_clear_of_it_is_said_not_hidden():
         (lambda: MovingObstacle(0.0, 0.0, -0.1), "MovingObstacle.radius"),
         (lambda: MovingObstacle(0.0, 0.0, 0.1, vx=math.nan), "MovingObstacle.vx"),
         (lambda: MovingObstacle("1", 0.0, 0.1), "MovingObstacle.x"),
-        (lambda: oc.NMPC(oc.OmniRobot(), horizon=5, options=MPCOptions(obstacles=1)), "MPCOptions.obstacles"),
+        (lambda: oc.NMPC(oc.OmniRobot(oc.RobotParams.robotino()), horizon=5, options=MPCOptions(obstacles=1)), "MPCOptions.obstacles"),
+        (lambda: Wall(0.0, 0.0, 1.0), "Wall.(nx, ny)"),
+        (lambda: Wall.through((0, 0), (0, 0)), "Wall.through"),
+        (lambda: PathObstacle(0.1, (np.array([0.0, 1.0, 0.5]), np.zeros((3, 2)))), "PathObstacle.path times"),
+        (lambda: PathObstacle(0.1, (np.array([0.0, 1.0]), np.zeros((3, 2)))), "PathObstacle.path xy"),
+        (lambda: PathObstacle(0.1, "abc"), "PathObstacle.path"),
+        (lambda: PathObstacle(0.1, lambda t: np.zeros(3)).centre(np.zeros(4)), "PathObstacle.path"),
+        (lambda: MPCOptions(obstacle_nearest=0), "MPCOptions.obstacle_nearest"),
+        (lambda: oc.closed_loop(oc.OmniRobot(), oc.NMPC(oc.OmniRobot(), horizon=5, options=MPCOptions(obstacles=1)), REF, T=0.1,
+                                obstacles="abc"), "obstacles"),
+        (lambda: oc.closed_loop(oc.OmniRobot(), oc.VelocityLoop(oc.OmniRobot(), design_pi(oc.OmniRobot(), 20.0, 60.0)), REF, T=0.1, obstacles=[(1, 1, 0.1)]), "obstacles"),
         (lambda: oc.NMPC(oc.OmniRobot(), horizon=5, backend="fatrop", options=MPCOptions(obstacles=1)), "MPCOptions.obstacles"),
         (lambda: MPCOptions(obstacles=-1), "MPCOptions.obstacles"),
         (lambda: MPCOptions(obstacle_margin=-0.1), "MPCOptions.obstacle_margin"),

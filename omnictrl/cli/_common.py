@@ -74,7 +74,7 @@ VERB_FILES = {
     "cases": tuple(f"case{k}{ext}" for k in (1, 2, 3) for ext in (".csv", ".png", "_wheels.png")) + ("case3_xy_time.png", "summary.json", "summary.md"),
     "inverse": ("inverse.csv", "inverse.png", "replay.png", "summary.json"),
     "plan": ("plan.csv", "plan.npz", "plan.png", "summary.json"),
-    "mpc": ("closed_loop.csv", "closed_loop.png", "estimation.png", "result.npz", "summary.json"),
+    "mpc": ("closed_loop.csv", "closed_loop.png", "estimation.png", "obstacles.png", "result.npz", "summary.json"),
     "tune": ("gains.json", "summary.json", "bode.png", "step.png"),
     "compare": ("compare.csv", "compare.md", "compare.json", "compare.png"),
     "excite": ("schedule.csv", "excitation.png", "summary.json", "log.csv"),

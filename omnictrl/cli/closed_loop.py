@@ -188,6 +188,41 @@ def _estimation_line(res) -> str:
     )
 
 
+def _moving_obstacle(text: str):
+    """``X,Y,R`` or ``X,Y,R,VX,VY``: a circle, static or at a constant velocity (m, m/s)."""
+    from ..mpc.obstacles import MovingObstacle
+
+    parts = text.split(",")
+    if len(parts) not in (3, 5):
+        raise argparse.ArgumentTypeError(f"{text!r}: must be X,Y,R or X,Y,R,VX,VY (m, m/s)")
+    vals = comma_floats(len(parts))(text)
+    try:
+        return MovingObstacle(*vals)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
+def _wall(text: str):
+    """``X1,Y1,X2,Y2``: the wall along the line from point 1 to point 2, free on its left (m)."""
+    from ..mpc.obstacles import Wall
+
+    x1, y1, x2, y2 = comma_floats(4)(text)
+    try:
+        return Wall.through((x1, y1), (x2, y2))
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
+
+
+def _obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
+    """The obstacles of ``--obstacle``/``--wall`` and the MPCOptions keywords they need."""
+    obs = list(args.obstacle or ()) + list(args.wall or ())
+    if not obs:
+        return [], {}
+    if args.backend not in ("rti", "ipopt"):
+        raise ConfigError.field("--backend", args.backend, "rti or ipopt with --obstacle/--wall (the other backends take no obstacles)")
+    return obs, {"obstacles": len(obs), "obstacle_margin": args.margin}
+
+
 def cmd_mpc(args: argparse.Namespace) -> int:
     from ..closedloop import closed_loop
     from ..mpc import NMPC, MPCOptions
@@ -199,8 +234,10 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     ref = reference_from_args(args, robot)
     T = whole_periods(args.T if args.T is not None else ref.duration, args.dt)
     make = _estimation(args, robot, (args.dt,))
+    obstacles, okw = _obstacle_options(args)
     ctrl = NMPC(
-        robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(nlp=NLPOptions(compiled=args.compiled_nlp), offset_free=args.offset_free)
+        robot, horizon=args.horizon, dt=args.dt, backend=args.backend,
+        options=MPCOptions(nlp=NLPOptions(compiled=args.compiled_nlp), offset_free=args.offset_free, **okw),
     )
     from ..sensors import describe
 
@@ -209,7 +246,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     seen = "true state" if est is None else f"{args.estimator.upper() if args.estimator != 'odometry' else 'odometry'} estimate ({describe(est.sensors)})"
     if args.offset_free:
         seen += f", offset-free {args.offset_free:g}" + (" (the estimator's disturbance)" if args.estimator in ("ekf", "mhe") else "")
-    res = closed_loop(plant, ctrl, ref, T, disturbances=dist, estimator=est, progress=Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}")
+    res = closed_loop(plant, ctrl, ref, T, disturbances=dist, estimator=est, progress=Progress(f"mpc {args.backend}"), name=f"NMPC {args.backend}",
+                      obstacles=obstacles or None)
     run = {
         "controller": f"NMPC {args.backend}", "horizon": args.horizon, "dt [s]": args.dt, "offset-free gain": args.offset_free,
         "reference": ref.name or args.reference, "T [s]": T, "mass and Iz mismatch": args.mismatch, "J mismatch": args.J_mismatch,
@@ -218,6 +256,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         "encoder model": args.encoder_model if args.estimator in ("ekf", "mhe") else None,
         "sensors": None if est is None else describe(est.sensors),
         "model": {"name": robot.params.name, "source": args.params, **{k: getattr(robot.params, k) for k in ("m", "Iz", "J", "friction", "coulomb", "yaw_damping")}},
+        "obstacles": [repr(o) for o in obstacles], "obstacle margin [m]": args.margin if obstacles else None,
     }
     with published(args.out, "mpc") as staged:
         _write_closed_loop(
@@ -226,6 +265,12 @@ def cmd_mpc(args: argparse.Namespace) -> int:
             f"{run_conditions(robot.params, plant.params, dist if est is None else None)}",
             run=run,
         )
+        if obstacles:
+            from ..fileio import savefig
+            from ..plotting import plot_obstacle_run
+
+            fig, _ = plot_obstacle_run(res, obstacles, robot.params, margin=args.margin, title=f"NMPC ({args.backend}) among obstacles")
+            savefig(fig, staged / "obstacles.png", dpi=100)
     fallbacks = f"fallbacks {res.fallbacks}"
     if res.fallbacks:
         # Which fallback carried the robot, and the most frequent reason.
@@ -237,7 +282,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
         f"heading RMSE {res.heading_rmse:.2e} rad; step median {res.solve_time_median * 1e3:.3f} ms, "
         f"p95 {res.solve_time_p95 * 1e3:.3f} ms; {fallbacks}; {res.limits_report.summary_line()}{_estimation_line(res)}; "
-        f"wrote closed_loop.csv/png{', estimation.png' if res.estimation is not None else ''}, summary.json to {args.out}"
+        + (f"obstacle clearance min {float(np.min(res.clearance)) * 1e3:.1f} mm (margin {args.margin * 1e3:g} mm); " if res.clearance is not None else "")
+        + f"wrote closed_loop.csv/png{', estimation.png' if res.estimation is not None else ''}{', obstacles.png' if obstacles else ''}, summary.json to {args.out}"
     )
     return 0
 
@@ -280,6 +326,10 @@ def add_mpc_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dt", type=POSITIVE, default=0.05, help="control period (s)")
     p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")
     p.add_argument("--offset-free", type=checked(V.in_range, lo=0.0, hi=1.0), default=0.0, metavar="GAIN", help="torque-offset estimator gain in [0, 1] (0: off; 0.2 is a good start)")
+    p.add_argument("--obstacle", type=_moving_obstacle, action="append", metavar="X,Y,R[,VX,VY]",
+                   help="circular obstacle, static or moving at VX,VY m/s from t = 0 (repeatable; backends rti, ipopt)")
+    p.add_argument("--wall", type=_wall, action="append", metavar="X1,Y1,X2,Y2", help="wall along the line from X1,Y1 to X2,Y2, free on its left (repeatable)")
+    p.add_argument("--margin", type=NONNEGATIVE, default=0.05, help="clearance kept from obstacles and walls (m)")
     add_reference_args(p)
     _add_closed_loop_args(p)
     _add_estimation_args(p)

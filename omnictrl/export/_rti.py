@@ -60,6 +60,13 @@ def _check_controller(ctrl) -> None:
         raise ConfigError.field("controller.options.rti_riccati", o.rti_riccati, "True (the exported step solves the bound-free QP by Riccati first)")
     if o.time_budget is not None:
         raise ConfigError.field("controller.options.time_budget", o.time_budget, "None (the fixed-rate loop keeps the deadline: omnictrl.realtime)")
+    if o.obstacles:
+        # The half-planes change every sample (omnictrl.mpc.obstacles): the exported QP's
+        # constraint matrix is assembled from oc_lin's output by fixed tables; issue 26's
+        # bounded QP is to carry them as per-stage parameters.
+        raise ConfigError.field(
+            "controller.options.obstacles", o.obstacles, "0: the exported C step does not carry obstacles yet (the Python NMPC does, backend 'rti' or 'ipopt')"
+        )
     if ctrl.limits.voltage_limited:
         # Tried: the supply's rows in qrqp's QP. It failed on 10 of 65 active-set samples of a
         # lemniscate where the supply binds (and claimed success 0.1 outside the rows at unit

@@ -192,14 +192,18 @@ class MPCOptions:
         Raw solver settings, given as they are: OSQP settings for RTI (they override the
         defaults above), nlpsol options for the converged backends.
     obstacles : int
-        Obstacle slots of the IPOPT backend (:meth:`NMPC.set_obstacles`,
+        Obstacle slots (circles and walls; :meth:`NMPC.set_obstacles`,
         :mod:`omnictrl.mpc.obstacles`), 0 to 64; 0 (the default) builds the problem without
-        them. The other backends take none yet.
+        them. The RTI and IPOPT backends take them; FATROP and sqpmethod do not.
     obstacle_margin : float
         Clearance kept between the robot's footprint and an obstacle (m), >= 0.
     obstacle_penalty : float
-        Weight of the obstacle rows' L1 slacks (per m^2 of squared clearance), > 0: large
+        Weight of the obstacle rows' L1 slacks (per m of clearance given up), > 0: large
         enough that a motion keeping clear is never traded for tracking.
+    obstacle_nearest : int
+        RTI: each interval carries the rows of its this many nearest obstacles (by the
+        linearisation's clearance), 1 to 64, so the QP's size does not grow with the count;
+        the plan is then checked against all of them.
     """
 
     substeps: int = 1
@@ -225,6 +229,7 @@ class MPCOptions:
     obstacles: int = 0
     obstacle_margin: float = 0.05
     obstacle_penalty: float = 1e5
+    obstacle_nearest: int = 4
 
     def __post_init__(self) -> None:
         for f in ("substeps", "rti_iterations", "osqp_max_iter", "osqp_check_termination"):
@@ -249,7 +254,8 @@ class MPCOptions:
         object.__setattr__(self, "valid_speed_factor", _V.in_range("MPCOptions.valid_speed_factor", self.valid_speed_factor, 1.0, 1e6, unit="multiple of omega_max"))
         object.__setattr__(self, "obstacles", _V.integer("MPCOptions.obstacles", self.obstacles, minimum=0, maximum=64))
         object.__setattr__(self, "obstacle_margin", _V.nonnegative("MPCOptions.obstacle_margin", self.obstacle_margin, unit="m"))
-        object.__setattr__(self, "obstacle_penalty", _V.positive("MPCOptions.obstacle_penalty", self.obstacle_penalty, unit="per m^2 of slack"))
+        object.__setattr__(self, "obstacle_penalty", _V.positive("MPCOptions.obstacle_penalty", self.obstacle_penalty, unit="per m of slack"))
+        object.__setattr__(self, "obstacle_nearest", _V.integer("MPCOptions.obstacle_nearest", self.obstacle_nearest, minimum=1, maximum=64))
 
     def nlp_options(self) -> NLPOptions:
         """The converged backends' NLP options with every default filled in: :attr:`nlp` over

@@ -23,6 +23,8 @@ __all__ = ["NLPSolver", "FATROP_MU_INIT"]
 
 #: How many of the worst violated constraints a failed solve's message names.
 VIOLATIONS_NAMED = 3
+#: Parameters per obstacle slot and node (ObstacleSnapshot.slot_table).
+_SLOT = 7
 
 
 class NLPSolver:
@@ -65,10 +67,12 @@ class NLPSolver:
         Xr = ca.SX.sym("xref", 6, N + 1)
         Ur = ca.SX.sym("uref", self.n, N)
         dist = ca.SX.sym("d", self.n)  # estimated torque offset of the plant (zero unless offset-free)
-        obs = ca.SX.sym("obstacles", 3 * M * (N + 1))  # per node and slot: centre x, y and clearance radius (m)
+        # per node and slot: a circle's centre and clearance radius, a wall's normal and offset,
+        # and which of the two (ObstacleSnapshot.slot_table)
+        obs = ca.SX.sym("obstacles", _SLOT * M * (N + 1))
         nlp.parameters(x0, ca.vec(Xr), ca.vec(Ur), dist, *([obs] if M else []))
         F = robot.discrete(dt, "rk4", options.substeps)
-        clear = self._obstacle_rows(F, X, U, S, dist, ca.reshape(obs, 3 * M, N + 1), M) if M else None
+        clear = self._obstacle_rows(F, X, U, S, dist, ca.reshape(obs, _SLOT * M, N + 1), M) if M else None
         self._add_constraints(nlp, robot, F, X, U, x0, dist, limits, clear)
         cost = self._cost(weights, X, U, Xr, Ur, dist)
         if M:
@@ -82,7 +86,7 @@ class NLPSolver:
         self._x = [nlp.block(f"x{k}") for k in range(N + 1)]
         self._u = [nlp.block(f"u{k}") for k in range(N)]
         self._s = [nlp.block(f"s{k}") for k in range(N)] if M else []
-        #: Largest slack of the last solve's obstacle rows (m^2 of squared clearance; 0 without).
+        #: Largest slack of the last solve's obstacle rows (about m of clearance; 0 without).
         self.last_slack = 0.0
 
     @property
@@ -117,20 +121,26 @@ class NLPSolver:
 
     @staticmethod
     def _obstacle_rows(F: ca.Function, X, U, S, dist, table, M: int):
-        """``k -> rows >= 0`` of interval ``k`` for each obstacle slot ``j`` (see
-        :mod:`omnictrl.mpc.obstacles`): the segment from node ``k`` to the model's next node
-        outside the circle, ``|p - c|^2 - R^2 - L^2 / 4 + s >= 0`` at both ends with one slack;
-        the next node through the model, so the rows belong to stage ``k`` (FATROP's
-        structure)."""
+        """``k -> rows >= 0`` of interval ``k`` for each obstacle slot (see
+        :mod:`omnictrl.mpc.obstacles`), at both ends of the segment from node ``k`` to the
+        model's next node, with one slack: a circle's ``(|p - c|^2 - R^2 - L^2 / 4) / (2 R)``
+        (about the clearance in m near the circle), a wall's ``n . p - b`` (m, exact on the
+        segment). The next node through the model, so the rows belong to stage ``k``
+        (FATROP's structure)."""
+
+        def slot_row(p, L2, col, j):
+            c, R = col[_SLOT * j : _SLOT * j + 2], col[_SLOT * j + 2]
+            nrm, b, w = col[_SLOT * j + 3 : _SLOT * j + 5], col[_SLOT * j + 5], col[_SLOT * j + 6]
+            return w * (ca.sumsqr(p - c) - R**2 - L2 / 4) / (2 * R) + (1 - w) * (ca.dot(nrm, p) - b)
 
         def rows(k: int):
             p0, p1 = X[k][:2], F(X[k], U[k] + dist)[:2]
             L2 = ca.sumsqr(p1 - p0)
             out = []
             for j in range(M):
-                c0, r0 = table[3 * j : 3 * j + 2, k], table[3 * j + 2, k]
-                c1, r1 = table[3 * j : 3 * j + 2, k + 1], table[3 * j + 2, k + 1]
-                out += [ca.sumsqr(p0 - c0) - r0**2 - L2 / 4 + S[k][j], ca.sumsqr(p1 - c1) - r1**2 - L2 / 4 + S[k][j]]
+                # Not the measured start (nothing to decide there, and a slack it needed would
+                # leave the end row that much free)
+                out += ([slot_row(p0, L2, table[:, k], j) + S[k][j]] if k else []) + [slot_row(p1, L2, table[:, k + 1], j) + S[k][j]]
             return ca.vertcat(*out)
 
         return rows
@@ -158,8 +168,8 @@ class NLPSolver:
     def solve(self, x0, xbar, ubar, xref, uref, d=None, obstacles=None) -> BackendSolution:
         """Solve from measured ``x0``, guess ``(xbar, ubar)``, reference ``(xref, uref)`` and
         torque offset ``d`` (N m); see :class:`~omnictrl.mpc.base.MPCBackend`. ``obstacles``:
-        with ``MPCOptions.obstacles`` slots, their table (N + 1, slots, 3) of
-        :func:`~omnictrl.mpc.obstacles.obstacle_table` (none set: all far away)."""
+        with ``MPCOptions.obstacles`` slots, an :class:`~omnictrl.mpc.obstacles.ObstacleSnapshot`
+        at the horizon's N + 1 node times (None: none)."""
         N, n, nlp = self.N, self.n, self._nlp
         d = np.zeros(n) if d is None else d
         w0 = np.zeros(nlp.nw)
@@ -169,12 +179,10 @@ class NLPSolver:
                 w0[self._u[k]] = ubar[k]
         p = [x0, xref.ravel(), uref.ravel(), d]
         if self.n_obstacles:
-            from .obstacles import FAR
+            from .obstacles import snapshot
 
-            if obstacles is None:
-                obstacles = np.zeros((N + 1, self.n_obstacles, 3))
-                obstacles[:, :, :2] = FAR
-            p.append(np.asarray(obstacles, dtype=float).reshape(-1))  # node by node: x, y, radius per slot
+            snap = snapshot([], np.zeros(N + 1), 0.0) if obstacles is None else obstacles
+            p.append(snap.slot_table(self.n_obstacles).reshape(-1))  # node by node, slot by slot
         p = np.concatenate(p)
         wopt, st = nlp.solve(np.clip(w0, nlp.lbw, nlp.ubw), p)
         xs = np.array([wopt[b] for b in self._x])

@@ -34,9 +34,16 @@ from .base import (
 from .nlp import NLPSolver
 from .rti import RTISolver
 
-#: A slack of the obstacle rows above this (m^2 of squared clearance, ~5 um of depth at 0.3 m)
-#: is reported in the step's message.
-OBSTACLE_SLACK_TOL = 3e-6
+#: How far inside an obstacle's margin a plan's node may come, as a fraction of
+#: ``MPCOptions.obstacle_margin`` (at least :data:`OBSTACLE_TOL_MIN`), before the step says no
+#: motion keeps clear and brakes: the RTI's one linearisation leaves millimetres.
+OBSTACLE_TOL_FRACTION = 0.1
+OBSTACLE_TOL_MIN = 1e-3
+#: "Blocked": the reference runs into an obstacle's margin within the horizon while the plan
+#: starts and ends slower than :data:`BLOCKED_SPEED` (m/s) and covers less than this fraction
+#: of the distance its end stays behind the reference's: the robot waits short of it.
+BLOCKED_FRACTION = 0.25
+BLOCKED_SPEED = 0.05
 
 __all__ = ["NMPC", "ReferenceWindow", "check_measurement"]
 
@@ -133,11 +140,11 @@ class NMPC(TrackingController):
         #: others, and :func:`omnictrl.closed_loop` treats such an estimate as a fault.
         self.validity = StateValidity(robot, self.limits, self.options)
         self._obstacles: list = []
-        if self.options.obstacles and self.backend is not Backend.IPOPT:
+        if self.options.obstacles and self.backend in (Backend.FATROP, Backend.SQP):
             # Measured: FATROP failed on 50 of 120 samples of a static obstacle on the path, and
             # sqpmethod ran into its time limit on 5; IPOPT on none.
             raise ConfigError.field("MPCOptions.obstacles", self.options.obstacles,
-                                    f"0 for the {self.backend.value!r} backend (obstacles need backend='ipopt' for now)")
+                                    f"0 for the {self.backend.value!r} backend (obstacles need backend 'rti' or 'ipopt')")
         if self.backend is Backend.RTI:
             # OSQP's own wall-time limit; raw settings in ``extra`` still take precedence.
             opts = dataclasses.replace(self.options, extra={"time_limit": self.options.time_limit, **self.options.extra})
@@ -176,12 +183,13 @@ class NMPC(TrackingController):
 
     def set_obstacles(self, obstacles: Sequence | None) -> None:
         """The obstacles to keep clear of from the next step on (see
-        :mod:`omnictrl.mpc.obstacles`): circles static or moving at a constant velocity, at most
-        ``MPCOptions.obstacles`` of them; None or ``[]``: none.
+        :mod:`omnictrl.mpc.obstacles`): circles static, moving at a constant velocity or along a
+        predicted path, and walls; at most ``MPCOptions.obstacles`` of them; None or ``[]``:
+        none.
 
         Parameters
         ----------
-        obstacles : sequence of MovingObstacle, Obstacle or (x, y, radius[, vx, vy])
+        obstacles : sequence of MovingObstacle, PathObstacle, Wall, Obstacle or (x, y, radius[, vx, vy])
             Centres and radii in m (world frame), velocities in m/s.
         """
         from .obstacles import as_obstacle
@@ -198,15 +206,22 @@ class NMPC(TrackingController):
         return list(self._obstacles)
 
     def _obstacle_kw(self, t: float) -> dict:
-        """The backend's ``obstacles`` keyword at time ``t``: every node's table (none without slots)."""
+        """The backend's ``obstacles`` keyword at time ``t``: the obstacles at the horizon's
+        node times (none without slots).
+
+        Raises
+        ------
+        ConfigError
+            If a PathObstacle's prediction fails.
+        """
         if not self.options.obstacles:
             return {}
         from ..geometry import footprint_radius
-        from .obstacles import obstacle_table
+        from .obstacles import snapshot
 
         pad = footprint_radius(self.robot.params) + self.options.obstacle_margin
         times = t + self.dt * np.arange(self.horizon + 1)
-        return {"obstacles": obstacle_table(self._obstacles, times, self.options.obstacles, pad)}
+        return {"obstacles": snapshot(self._obstacles, times, pad)}
 
     def set_disturbance(self, d: object | None) -> None:
         """Use an external estimate of the wheel-torque disturbance ``d`` (N m, ``nu`` values:
@@ -254,7 +269,11 @@ class NMPC(TrackingController):
             xbar = np.vstack([self._xbar[1:], self._xbar[-1:]])
             ubar = np.vstack([self._ubar[1:], self._ubar[-1:]])
         try:
-            sol = BackendSolution(*self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset, **self._obstacle_kw(t)))
+            okw = self._obstacle_kw(t)
+        except ConfigError as exc:  # a user's obstacle prediction failed: brake, never raise
+            return self._obstacle_stop(x, t, f"obstacle prediction failed ({exc}): braking to rest", t0)
+        try:
+            sol = BackendSolution(*self._solver.solve(x, xbar, ubar, xref, uref, d=self.offset, **okw))
             xs, us, ok, msg, iters = np.asarray(sol.x, dtype=float), np.asarray(sol.u, dtype=float), bool(sol.ok), str(sol.message), int(sol.iterations)
         except Exception as exc:
             log.debug("NMPC backend raised at t = %.3f s", t, exc_info=True)
@@ -269,12 +288,13 @@ class NMPC(TrackingController):
             self._xbar, self._ubar, self._age, self._t_good = xs, us, 0, t
             u0 = np.clip(us[0], -tmax, tmax)
             self._last = (x, u0)
-            self._status = "ok"
-            note = ""
-            if self.options.obstacles and getattr(self._solver, "last_slack", 0.0) > OBSTACLE_SLACK_TOL:
-                # The rows are |p - c|^2 - R^2 >= -s: s / (2 R) is about how far inside (m).
-                note = f"obstacle clearance given up by about {self._solver.last_slack / (2 * self._clearance_radius()):.3g} m (no motion kept every margin)"
-            return ControlStep(u0, "ok", elapsed, xs, us, iters, note)
+            status, note = ("ok", "") if not okw else self._obstacle_verdict(xs, xref, okw["obstacles"])
+            if status == "brake":
+                return self._obstacle_stop(x, t, note, t0, iters)
+            if status != self._status and status == "stop":
+                log.warning("NMPC at t = %.3f s: %s", t, note)
+            self._status = status
+            return ControlStep(u0, status, elapsed, xs, us, iters, note)
         return self._fallback(x, t, xbar, ubar, uref, msg or "the solver reported failure", iters, t0)
 
     def _fallback(self, x: np.ndarray, t: float, xbar: np.ndarray, ubar: np.ndarray, uref: np.ndarray, msg: str, iters: int, t0: float) -> ControlStep:
@@ -307,12 +327,55 @@ class NMPC(TrackingController):
         self._last = (x, u0)
         return ControlStep(u0, status, time.perf_counter() - t0, xp, up, iters, msg)
 
-    def _clearance_radius(self) -> float:
-        """The largest clearance radius of the obstacles set (m), at least the footprint's."""
-        from ..geometry import footprint_radius
+    def _obstacle_verdict(self, xs: np.ndarray, xref: np.ndarray, snap) -> tuple[str, str]:
+        """What a good solve's plan says about the obstacles, checked on its nodes against every
+        one (not only the rows the solver carried): ``("ok", "")``; ``("ok", why)`` when the
+        robot is inside a margin and the plan moves out; ``("brake", why)`` when no motion
+        keeps clear (the plan comes deeper into a margin than the robot is now); ``("stop",
+        why)`` when the reference runs into an obstacle and the plan holds short of it
+        (blocked: a dead end, or no way around within the horizon)."""
+        if snap.count == 0:
+            return "ok", ""
+        g = snap.gaps(xs[:, :2])  # (N + 1, M): the nodes' gaps to each margin (m)
+        gmin = g.min(axis=1)
+        tol = max(OBSTACLE_TOL_FRACTION * self.options.obstacle_margin, OBSTACLE_TOL_MIN)
+        k = int(np.argmin(gmin[1:])) + 1
+        if gmin[k] < min(gmin[0], 0.0) - tol:
+            return "brake", (f"no motion keeps clear of {self._obstacle_name(snap, int(np.argmin(g[k])))}: the best plan comes "
+                             f"{-gmin[k]:.3g} m inside its margin in {k * self.dt:.3g} s; braking to rest")
+        if gmin[0] < -tol:
+            return "ok", f"inside the margin of {self._obstacle_name(snap, int(np.argmin(g[0])))} by {-gmin[0]:.3g} m: moving out"
+        gr = snap.gaps(xref[:, :2])
+        hit = np.flatnonzero(gr.min(axis=1) < 0.0)
+        if hit.size:
+            # The plan waits (at rest, short of where the reference ends) where the reference runs on
+            behind = float(np.hypot(*(xs[-1, :2] - xref[-1, :2])))
+            plan_path = float(np.hypot(*np.diff(xs[:, :2], axis=0).T).sum())
+            at_rest = max(float(np.hypot(*xs[0, 3:5])), float(np.hypot(*xs[-1, 3:5]))) < BLOCKED_SPEED
+            if at_rest and plan_path < BLOCKED_FRACTION * behind:
+                return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference runs into it in "
+                                f"{hit[0] * self.dt:.3g} s and no way around keeps the margin within the horizon; holding clear")
+        return "ok", ""
 
-        pad = footprint_radius(self.robot.params) + self.options.obstacle_margin
-        return max([o.radius + pad for o in self._obstacles], default=pad)
+    def _obstacle_name(self, snap, j: int) -> str:
+        """``obstacles[i] (a wall / a circle of radius r m)`` for the snapshot's obstacle ``j``."""
+        i = snap.index[j]
+        o = self._obstacles[i]
+        from .obstacles import Wall
+
+        return f"obstacles[{i}] (a wall)" if isinstance(o, Wall) else f"obstacles[{i}] (a circle of radius {o.radius:g} m)"
+
+    def _obstacle_stop(self, x: np.ndarray, t: float, why: str, t0: float, iters: int = 0) -> ControlStep:
+        """Brake to rest within the limits (status ``"stop"``), saying why: no motion keeps
+        clear, or the obstacles' prediction failed. The plan is dropped."""
+        if self._status != "stop":
+            log.warning("NMPC at t = %.3f s: %s", t, why)
+        self._status = "stop"
+        self._xbar = self._ubar = None
+        self._solver.reset()
+        u0 = self._brake(x)
+        self._last = (x, u0)
+        return ControlStep(u0, "stop", time.perf_counter() - t0, None, None, iters, why)
 
     def _brake(self, x: np.ndarray) -> np.ndarray:
         """Torques that decelerate the body towards rest without reversing it, within the limit.

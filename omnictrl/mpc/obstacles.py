@@ -1,19 +1,34 @@
-"""Obstacles the NMPC keeps clear of: circles, static or moving at a constant velocity.
+"""Obstacles the NMPC keeps clear of: circles (static, moving at a constant velocity, or along a
+predicted path) and walls (half-planes).
 
-The NMPC (a converged backend, ``MPCOptions.obstacles > 0``) predicts each obstacle's centre
-at every node of its horizon and keeps the robot's footprint (its radius plus
-``MPCOptions.obstacle_margin``) outside, along each whole interval: for the segment between
-nodes ``p_k``, ``p_{k+1}`` of length ``L`` it asks ``|p - c|^2 - R^2 - L^2 / 4 >= 0`` at both
-ends, which keeps the segment outside the circle (on a segment ``|p(s) - c|^2 >= min(ends) -
-L^2 / 4``; the planner's rule). Each row is soft: a slack ``s >= 0`` with an exact L1 penalty
-(``MPCOptions.obstacle_penalty``), so a problem with a collision-free motion keeps its exact
-solution and one without stays solvable, the slack saying by how much it gave way.
+Each sample the NMPC predicts every obstacle at the nodes of its horizon
+(:func:`snapshot`) and keeps the robot's footprint (its radius plus
+``MPCOptions.obstacle_margin``, the *pad*) outside along each whole interval, softly: every row
+has a slack ``s >= 0`` with an exact L1 penalty (``MPCOptions.obstacle_penalty``, per metre),
+so a problem with a collision-free motion keeps its exact solution and one without stays
+solvable, the slack saying by how much (about, in m) it gave way.
+
+- The converged backend (IPOPT), for a circle of clearance radius ``R`` (radius + pad) and the
+  segment between nodes ``p_k``, ``p_{k+1}`` of length ``L``, asks
+  ``(|p - c|^2 - R^2 - L^2 / 4) / (2 R) + s >= 0`` at both ends: on a segment
+  ``|p(s) - c|^2 >= min(ends) - L^2 / 4`` (the planner's corner rule), and the division by
+  ``2 R`` makes the row about the clearance in metres near the circle. A wall's rows,
+  ``n . p - b + s >= 0`` at both ends, are linear and exact on the segment.
+- The real-time iteration (RTI) keeps the same clearance through half-planes
+  (:func:`halfplanes`): for interval ``k`` and a circle, the relative motion
+  ``r(s) = p(s) - c(s)`` is a segment when both move straight within the interval; with ``q``
+  the point of the linearisation's segment nearest the circle's centre and ``n = q / |q|``,
+  the rows ``n . (p_k - c_k) >= R`` and ``n . (p_{k+1} - c_{k+1}) >= R`` keep the whole new
+  segment in a half-plane outside the circle (the circle is convex). Rows that are linear in
+  the QP's step, and exact for walls. Each interval takes the rows of its
+  ``MPCOptions.obstacle_nearest`` nearest obstacles (the sparsity stays fixed whatever the
+  count); the step is then checked against all of them.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -22,10 +37,30 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError
 
-__all__ = ["MovingObstacle", "as_obstacle", "obstacle_table", "clearance", "FAR"]
+__all__ = [
+    "FAR",
+    "MovingObstacle",
+    "PathObstacle",
+    "Wall",
+    "ObstacleSnapshot",
+    "as_obstacle",
+    "snapshot",
+    "halfplanes",
+    "clearance",
+]
 
-#: Where an unused obstacle slot sits (m), with radius 0: no motion of the robot comes near.
+#: Where an unused obstacle slot sits (m): no motion of the robot comes near.
 FAR = 1e4
+#: Below this distance (m) a segment is taken to pass through a circle's centre, and the
+#: half-plane's normal is taken across the segment's direction instead.
+_THROUGH = 1e-9
+
+
+def _finite(owner: str, f: str, value: Any, unit: str) -> float:
+    v = V.real(f"{owner}.{f}", value, f"a finite number ({unit})")
+    if not math.isfinite(v):
+        raise ConfigError.field(f"{owner}.{f}", V.shown(value), f"a finite number ({unit})")
+    return v
 
 
 @dataclass(frozen=True)
@@ -52,12 +87,8 @@ class MovingObstacle:
     t0: float = 0.0
 
     def __post_init__(self) -> None:
-        for f in ("x", "y", "vx", "vy", "t0"):
-            unit = "m" if f in ("x", "y") else ("m/s" if f in ("vx", "vy") else "s")
-            v = V.real(f"MovingObstacle.{f}", getattr(self, f), f"a finite number ({unit})")
-            if not math.isfinite(v):
-                raise ConfigError.field(f"MovingObstacle.{f}", V.shown(getattr(self, f)), f"a finite number ({unit})")
-            object.__setattr__(self, f, v)
+        for f, unit in (("x", "m"), ("y", "m"), ("vx", "m/s"), ("vy", "m/s"), ("t0", "s")):
+            object.__setattr__(self, f, _finite("MovingObstacle", f, getattr(self, f), unit))
         object.__setattr__(self, "radius", V.nonnegative("MovingObstacle.radius", self.radius, unit="m"))
 
     def centre(self, t: Any) -> np.ndarray:
@@ -66,38 +97,260 @@ class MovingObstacle:
         return np.column_stack([self.x + self.vx * t, self.y + self.vy * t])
 
 
-def as_obstacle(value: Any, name: str = "obstacle") -> MovingObstacle:
-    """A :class:`MovingObstacle` from one, from a planner's ``Obstacle`` (static), or from a
-    sequence ``(x, y, radius[, vx, vy])``."""
-    if isinstance(value, MovingObstacle):
+class PathObstacle:
+    """A circle along a predicted path: a table of centres over time, or a function of time.
+
+    Parameters
+    ----------
+    radius : float
+        Radius (m), >= 0.
+    path : callable or (times, xy)
+        ``path(t)`` for an array of times (s) returns the centres, shape (len(t), 2) (m); or a
+        table: increasing times (s), shape (T,), and centres (m), shape (T, 2), interpolated
+        linearly and held before the first and after the last time.
+
+    Notes
+    -----
+    A callable is asked each sample for the horizon's node times. If it raises or returns
+    anything but finite centres of that shape, the NMPC does not raise: it brakes to rest and
+    says why (status ``"stop"``), as for any fault inside a running loop.
+    """
+
+    def __init__(self, radius: float, path: Callable[[np.ndarray], Any] | tuple) -> None:
+        self.radius = V.nonnegative("PathObstacle.radius", radius, unit="m")
+        if callable(path):
+            self._f, self.times, self.xy = path, None, None
+            return
+        if isinstance(path, (str, bytes)) or not isinstance(path, (tuple, list)) or len(path) != 2:
+            raise ConfigError.field("PathObstacle.path", V.shown(path), "a callable t -> centres (len(t), 2), or a table (times, xy) (s, m)")
+        times = V.vector("PathObstacle.path times", path[0], unit="s")
+        if times.size > 1 and not np.all(np.diff(times) > 0):
+            raise ConfigError.field("PathObstacle.path times", V.shown(path[0]), "strictly increasing times (s)")
+        xy = V.vector("PathObstacle.path xy", path[1], 2 * times.size, unit="m").reshape(times.size, 2)
+        self._f, self.times, self.xy = None, times, xy
+
+    def centre(self, t: Any) -> np.ndarray:
+        """Centres at the times ``t`` (s): shape (len(t), 2) (m).
+
+        Raises
+        ------
+        ConfigError
+            If the path's function raised or returned other than finite centres of that shape.
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        if self._f is None:
+            return np.column_stack([np.interp(t, self.times, self.xy[:, 0]), np.interp(t, self.times, self.xy[:, 1])])
+        try:
+            c = np.asarray(self._f(t), dtype=float)
+        except Exception as exc:  # a user's function: whatever it raised, one line naming it
+            raise ConfigError.field("PathObstacle.path", f"raised {type(exc).__name__}: {exc}", "a callable t -> finite centres (len(t), 2) (m)") from None
+        if c.shape != (t.size, 2) or not np.all(np.isfinite(c)):
+            raise ConfigError.field("PathObstacle.path", f"returned shape {c.shape}" + ("" if c.shape != (t.size, 2) else ", not all finite"),
+                                    f"finite centres of shape ({t.size}, 2) (m)")
+        return c
+
+    def __repr__(self) -> str:
+        what = "a function of time" if self._f is not None else f"a table of {self.times.size} times, {self.times[0]:g} to {self.times[-1]:g} s"
+        return f"PathObstacle(radius={self.radius:g} m, path={what})"
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A wall: the robot keeps to the half-plane ``nx X + ny Y >= offset`` (its footprint and
+    the margin inside it). The normal is scaled to unit length.
+
+    Parameters
+    ----------
+    nx, ny : float
+        The wall's normal, pointing into the free side (not both zero).
+    offset : float
+        The wall's line is ``n . p = offset`` (m, with the unit normal).
+    """
+
+    nx: float
+    ny: float
+    offset: float
+
+    def __post_init__(self) -> None:
+        vals = [_finite("Wall", f, getattr(self, f), u) for f, u in (("nx", "normal"), ("ny", "normal"), ("offset", "m"))]
+        norm = math.hypot(vals[0], vals[1])
+        if not norm > 0:
+            raise ConfigError.field("Wall.(nx, ny)", (vals[0], vals[1]), "a nonzero normal pointing into the free side")
+        for f, v in zip(("nx", "ny", "offset"), (vals[0] / norm, vals[1] / norm, vals[2] / norm)):
+            object.__setattr__(self, f, v)
+
+    @classmethod
+    def through(cls, a: Sequence[float], b: Sequence[float]) -> Wall:
+        """The wall along the line from point ``a`` to point ``b`` (m), free on its left."""
+        a, b = V.vector("Wall.through a", a, 2, unit="m"), V.vector("Wall.through b", b, 2, unit="m")
+        d = b - a
+        if not np.hypot(*d) > 0:
+            raise ConfigError.field("Wall.through", (a.tolist(), b.tolist()), "two distinct points (m)")
+        n = np.array([-d[1], d[0]])
+        return cls(float(n[0]), float(n[1]), float(n @ a))
+
+    def gap(self, xy: np.ndarray) -> np.ndarray:
+        """Signed distance (m) of the points ``xy`` (shape (T, 2)) from the wall's line, positive
+        on the free side."""
+        xy = np.asarray(xy, dtype=float)
+        return xy[..., 0] * self.nx + xy[..., 1] * self.ny - self.offset
+
+
+def as_obstacle(value: Any, name: str = "obstacle") -> MovingObstacle | PathObstacle | Wall:
+    """A :class:`MovingObstacle`, :class:`PathObstacle` or :class:`Wall` as it is; a planner's
+    ``Obstacle`` as a static circle; or a sequence ``(x, y, radius[, vx, vy])``."""
+    if isinstance(value, (MovingObstacle, PathObstacle, Wall)):
         return value
     if all(hasattr(value, a) for a in ("x", "y", "radius")):
         return MovingObstacle(value.x, value.y, value.radius)
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)) or len(value) not in (3, 5):
-        raise ConfigError.field(name, V.shown(value), "a MovingObstacle, an Obstacle, or (x, y, radius[, vx, vy]) (m, m/s)")
+        raise ConfigError.field(name, V.shown(value), "a MovingObstacle, PathObstacle, Wall, an Obstacle, or (x, y, radius[, vx, vy]) (m, m/s)")
     return MovingObstacle(*[float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v for v in value])
 
 
-def obstacle_table(obstacles: Sequence[MovingObstacle], times: np.ndarray, capacity: int, pad: float) -> np.ndarray:
-    """Per time and slot: the centre and the clearance radius ``radius + pad`` (m), shape
-    (len(times), capacity, 3); unused slots far away with radius 0."""
-    out = np.zeros((len(times), capacity, 3))
-    out[:, :, :2] = FAR
-    for j, o in enumerate(obstacles):
-        out[:, j, :2] = o.centre(times)
-        out[:, j, 2] = o.radius + pad
-    return out
+@dataclass(frozen=True)
+class ObstacleSnapshot:
+    """Obstacles predicted at a row of times, the footprint's pad added (what the solvers use).
+
+    Attributes
+    ----------
+    centres : numpy.ndarray, shape (T, Mc, 2)
+        Each circle's centre at each time (m).
+    radii : numpy.ndarray, shape (Mc,)
+        Clearance radii: the circles' radii plus the pad (m).
+    normals : numpy.ndarray, shape (Mw, 2)
+        The walls' unit normals.
+    offsets : numpy.ndarray, shape (Mw,)
+        The walls' offsets plus the pad (m).
+    index : tuple of int
+        The position in the given sequence of each circle, then of each wall.
+    """
+
+    centres: np.ndarray
+    radii: np.ndarray
+    normals: np.ndarray
+    offsets: np.ndarray
+    index: tuple
+
+    @property
+    def count(self) -> int:
+        """Circles and walls."""
+        return len(self.index)
+
+    def gaps(self, xy: np.ndarray) -> np.ndarray:
+        """Gap (m) of the points ``xy`` (shape (T, 2), one per time) to each obstacle's pad:
+        shape (T, count), circles first, negative inside."""
+        xy = np.asarray(xy, dtype=float)
+        circ = np.hypot(xy[:, None, 0] - self.centres[..., 0], xy[:, None, 1] - self.centres[..., 1]) - self.radii
+        walls = xy @ self.normals.T - self.offsets
+        return np.concatenate([circ, walls], axis=1)
+
+    def slot_table(self, capacity: int) -> np.ndarray:
+        """Per time and slot, the converged backend's row parameters ``[cx, cy, R, nx, ny, b,
+        w]`` (shape (T, capacity, 7)): ``w = 1`` a circle, ``w = 0`` a wall; unused slots a wall
+        at ``-FAR`` that no motion reaches."""
+        T, mc = self.centres.shape[0], self.radii.size
+        out = np.zeros((T, capacity, 7))
+        out[:, :, 2] = 1.0
+        out[:, :, 5] = -FAR
+        out[:, :mc, :2] = self.centres
+        out[:, :mc, 2] = self.radii
+        out[:, :mc, 5] = 0.0
+        out[:, :mc, 6] = 1.0
+        out[:, mc : self.count, 3:5] = self.normals
+        out[:, mc : self.count, 5] = self.offsets
+        return out
+
+
+def snapshot(obstacles: Sequence[Any], times: np.ndarray, pad: float) -> ObstacleSnapshot:
+    """The obstacles (MovingObstacle, PathObstacle or Wall) at the ``times`` (s), each circle's
+    radius and each wall's offset grown by ``pad`` (m).
+
+    Raises
+    ------
+    ConfigError
+        If a PathObstacle's function fails (see :meth:`PathObstacle.centre`).
+    """
+    times = np.atleast_1d(np.asarray(times, dtype=float))
+    circles = [(i, o) for i, o in enumerate(obstacles) if not isinstance(o, Wall)]
+    walls = [(i, o) for i, o in enumerate(obstacles) if isinstance(o, Wall)]
+    centres = np.zeros((times.size, len(circles), 2))
+    for j, (_, o) in enumerate(circles):
+        centres[:, j] = o.centre(times)
+    return ObstacleSnapshot(
+        centres=centres,
+        radii=np.array([o.radius + pad for _, o in circles]),
+        normals=np.array([(w.nx, w.ny) for _, w in walls]).reshape(-1, 2),
+        offsets=np.array([w.offset + pad for _, w in walls]),
+        index=tuple(i for i, _ in circles + walls),
+    )
+
+
+def halfplanes(snap: ObstacleSnapshot, nodes: np.ndarray, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The RTI's half-planes of each interval for its ``rows`` nearest obstacles (see the module
+    notes), from the linearisation's node positions ``nodes`` (shape (N + 1, 2), m).
+
+    Returns
+    -------
+    normals : numpy.ndarray, shape (N, rows, 2)
+        Unit normals (zero in rows without an obstacle).
+    b0, b1 : numpy.ndarray, shape (N, rows)
+        The bounds ``n . p_k >= b0`` and ``n . p_{k+1} >= b1`` (m; ``-FAR`` in unused rows).
+    which : numpy.ndarray of int, shape (N, rows)
+        Each row's obstacle (the snapshot's order, circles first), -1 for unused rows.
+    """
+    P = np.asarray(nodes, dtype=float)
+    N, mc, mw = P.shape[0] - 1, snap.radii.size, snap.offsets.size
+    n_all = np.zeros((N, mc + mw, 2))
+    b0_all, b1_all, gap = np.zeros((N, mc + mw)), np.zeros((N, mc + mw)), np.zeros((N, mc + mw))
+    if mc:
+        c0, c1 = snap.centres[:-1], snap.centres[1:]
+        r0, r1 = P[:-1, None, :] - c0, P[1:, None, :] - c1
+        d = r1 - r0
+        dd = np.einsum("kjc,kjc->kj", d, d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(dd > 0, np.clip(-np.einsum("kjc,kjc->kj", r0, d) / dd, 0.0, 1.0), 0.0)
+        q = r0 + s[..., None] * d
+        qn = np.hypot(q[..., 0], q[..., 1])
+        # Through the centre: the normal across the segment (or any, for a point)
+        dn = np.sqrt(dd)
+        across = np.where((dn > 0)[..., None], np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(dn, _THROUGH)[..., None], [1.0, 0.0])
+        n = np.where((qn > _THROUGH)[..., None], q / np.maximum(qn, _THROUGH)[..., None], across)
+        n_all[:, :mc] = n
+        b0_all[:, :mc] = np.einsum("kjc,kjc->kj", n, c0) + snap.radii
+        b1_all[:, :mc] = np.einsum("kjc,kjc->kj", n, c1) + snap.radii
+        gap[:, :mc] = qn - snap.radii
+    if mw:
+        n_all[:, mc:] = snap.normals
+        b0_all[:, mc:] = b1_all[:, mc:] = snap.offsets
+        g = P @ snap.normals.T - snap.offsets
+        gap[:, mc:] = np.minimum(g[:-1], g[1:])
+    M = mc + mw
+    normals, b0, b1 = np.zeros((N, rows, 2)), np.full((N, rows), -FAR), np.full((N, rows), -FAR)
+    which = np.full((N, rows), -1)
+    if M == 0:
+        return normals, b0, b1, which
+    if M <= rows:
+        pick = np.broadcast_to(np.arange(M), (N, M))
+    else:
+        pick = np.sort(np.argpartition(gap, rows - 1, axis=1)[:, :rows], axis=1)
+    m = pick.shape[1]
+    kk = np.arange(N)[:, None]
+    normals[:, :m] = n_all[kk, pick]
+    b0[:, :m], b1[:, :m], which[:, :m] = b0_all[kk, pick], b1_all[kk, pick], pick
+    return normals, b0, b1, which
 
 
 def clearance(trajectory: Any, obstacles: Sequence[Any], params: Any) -> np.ndarray:
-    """The gap (m) between the robot's footprint and the nearest obstacle's edge at each sample
-    of ``trajectory`` (a Trajectory, or a ClosedLoopResult whose plant trajectory at its
-    integration step is used): negative where they overlap; ``inf`` without obstacles.
+    """The gap (m) between the robot's footprint and the nearest obstacle (a circle's edge or
+    a wall's line) at each sample of ``trajectory`` (a Trajectory, or a ClosedLoopResult whose
+    plant trajectory at its integration step is used): negative where they overlap; ``inf``
+    without obstacles.
 
     Parameters
     ----------
     trajectory : Trajectory or ClosedLoopResult
-    obstacles : sequence of MovingObstacle, Obstacle or (x, y, radius[, vx, vy])
+    obstacles : sequence of MovingObstacle, PathObstacle, Wall, Obstacle or (x, y, radius[, vx, vy])
     params : RobotParams or OmniRobot
         For the footprint radius (:func:`omnictrl.geometry.footprint_radius`).
     """
@@ -109,11 +362,8 @@ def clearance(trajectory: Any, obstacles: Sequence[Any], params: Any) -> np.ndar
     p = getattr(params, "params", params)
     if not hasattr(p, "wheels"):
         raise ConfigError.field("params", type(params).__name__, "a RobotParams or OmniRobot")
-    rb = footprint_radius(p)
+    obs = [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
     t, x = np.asarray(tr.t, dtype=float), np.asarray(tr.x, dtype=float)
-    out = np.full(t.shape, np.inf)
-    for i, o in enumerate(obstacles):
-        ob = as_obstacle(o, f"obstacles[{i}]")
-        c = ob.centre(t)
-        out = np.minimum(out, np.hypot(x[:, 0] - c[:, 0], x[:, 1] - c[:, 1]) - ob.radius - rb)
-    return out
+    if not obs:
+        return np.full(t.shape, np.inf)
+    return snapshot(obs, t, footprint_radius(p)).gaps(x[:, :2]).min(axis=1)

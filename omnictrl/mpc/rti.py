@@ -24,6 +24,7 @@ import osqp
 import scipy.sparse as sp
 
 from ..codegen import compile_function
+from ..errors import ConfigError
 from ..geometry import body_twist_of, wheel_speeds_of
 from ..model import OmniRobot
 from ..params import Limits
@@ -42,6 +43,10 @@ _MIN_ROW_NORM = 1e-12
 _POLISH_REFINE_ITER = 10
 #: Tolerance of the continued solve when OSQP's polish failed (see ``_finish_unpolished``).
 _FINISH_EPS = 1e-9
+#: The obstacle slacks' quadratic weight, as a fraction of their L1 penalty (per m^2 against
+#: per m): the QP's Hessian stays positive definite; the penalty stays exact (the quadratic's
+#: gradient is zero at s = 0).
+_SLACK_CURVATURE = 1e-2
 
 
 def _riccati_backward_step(spA: ca.Sparsity, spB: ca.Sparsity, cut: np.ndarray, n: int, Q: np.ndarray, R: np.ndarray) -> ca.Function:
@@ -107,6 +112,17 @@ class RTISolver:
         # at the measured speeds, and each interval's held torque at the speeds it ends at;
         # n (N + 1) more rows, linear in (du, dx).
         self.voltage_limited = limits.voltage_limited
+        # Obstacles (omnictrl.mpc.obstacles): per interval the half-planes of its nearest few,
+        # with one slack per interval (m) and an exact L1 penalty; the QP with them is solved by
+        # HPIPM (omnictrl.mpc.stagewise_qp) when the Riccati step does not keep clear.
+        self.n_obstacles = int(options.obstacles)
+        self.obstacle_rows = min(int(options.obstacle_nearest), self.n_obstacles)
+        if self.obstacle_rows and self.voltage_limited:
+            raise ConfigError.field("MPCOptions.obstacles", self.n_obstacles,
+                                    "0 for the 'rti' backend with a voltage-limited motor (its QP with obstacles does not carry the supply's rows yet; backend 'ipopt' does)")
+        self._hp = None  # this iteration's half-planes (normals, b0, b1, which)
+        #: Largest obstacle slack of the last solve (m; 0 when the Riccati step kept clear).
+        self.last_slack = 0.0
         self._wheel_matrix = np.asarray(robot.A, dtype=float).T / float(robot.params.r)
         if self.voltage_limited:
             m_ = limits.motor
@@ -120,6 +136,11 @@ class RTISolver:
         self.riccati = options.rti_riccati
         if self.riccati:
             self._build_riccati(N, self.n, self._cut)
+        if self.obstacle_rows:
+            from .stagewise_qp import StagewiseObstacleQP
+
+            hdiag = np.concatenate([np.tile(self._Q, N), self._Qf, np.tile(self._R, N), np.full(N, 2 * _SLACK_CURVATURE * options.obstacle_penalty)])
+            self._obstacle_qp = StagewiseObstacleQP(N, self.n, self.obstacle_rows, self.speed_limited, hdiag)
 
     def _build_linearisation(self, robot: OmniRobot, N: int, dt: float, options: MPCOptions) -> list[np.ndarray]:
         """The mapped Function ``self.lin`` giving every stage's linearisation in one call,
@@ -144,6 +165,7 @@ class RTISolver:
         # of their columns are exactly zero): a sparser KKT matrix for OSQP.
         pat = [np.array(J.sparsity().get_triplet()).T for J in (JA, JB, JW)]  # (nnz, 2) row, col
         self._sparsity = tuple(J.sparsity() for J in (JA, JB, JW))
+        self._pat = pat
         out = ca.vertcat(Fx, JA.nz[:], JB.nz[:], om, JW.nz[:])
         stage = ca.Function("rti_stage", [zc], [out], ["z"], ["lin"])
         lin = stage.map(N)
@@ -385,6 +407,36 @@ class RTISolver:
         lo[r["v"] :] = (-mot.v_bus - v0) * sc
         u[r["v"] :] = (mot.v_bus - v0) * sc
 
+    def _clear_ok(self, xbar, z) -> bool:
+        """Whether the Riccati step keeps every obstacle row (interval k's start for k >= 1,
+        each interval's end)."""
+        nrm, b0, b1, _ = self._hp
+        P = xbar[:, :2] + z[: 6 * (self.N + 1)].reshape(-1, 6)[:, :2]
+        return bool(np.all(np.einsum("kic,kc->ki", nrm[1:], P[1:-1]) >= b0[1:]) and np.all(np.einsum("kic,kc->ki", nrm, P[1:]) >= b1))
+
+    def _jacobians(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every stage's ``A = dF/dx``, ``B = dF/du`` and ``W = d omega / dx`` as dense arrays,
+        shapes (N, 6, 6), (N, 6, n), (N, n, 6), from the linearisation's nonzeros."""
+        N, n, c, L = self.N, self.n, self._cut, self._L.T
+        out = []
+        for (lo, hi), shape, pat in zip(((c[1], c[2]), (c[2], c[3]), (c[4], c[5])), ((6, 6), (6, n), (n, 6)), self._pat):
+            J = np.zeros((N, *shape))
+            J[:, pat[:, 0], pat[:, 1]] = L[:, lo:hi]
+            out.append(J)
+        return tuple(out)
+
+    def _solve_obstacle_qp(self, x0, xbar, ubar) -> tuple[np.ndarray, bool, str, int]:
+        """The QP with the obstacle rows, by HPIPM (see :mod:`omnictrl.mpc.stagewise_qp`)."""
+        A, B, W = self._jacobians()
+        c, L, lim = self._cut, self._L.T, self.limits
+        F = L[:, c[0] : c[1]]
+        q = np.concatenate([self._q, np.full(self.N, self.options.obstacle_penalty)])
+        z, ok, msg = self._obstacle_qp.solve(
+            A=A, B=B, W=W, gap=F - xbar[1:], omega=L[:, c[3] : c[4]], w_scale=self._w_scale, omega_max=lim.omega_max, hp=self._hp,
+            xbar=xbar, Fk=F, x0=x0, tau_lo=-lim.tau_max - ubar, tau_hi=lim.tau_max - ubar, q=q,
+        )
+        return z, ok, msg, self._obstacle_qp.last_iterations
+
     def _solve_lq(self, x0, xbar, ubar) -> np.ndarray | None:
         """The Riccati step if it keeps every bound (then it is the QP's exact solution, and
         its costates are the duals OSQP warm-starts from next time), else None."""
@@ -402,6 +454,8 @@ class RTISolver:
         if self.voltage_limited:
             if not self._volts_ok(x0, ubar, z[nxv:]):
                 return None
+        if self.obstacle_rows and not self._clear_ok(xbar, z):
+            return None
         self._y = self._lam_duals()
         return z.copy()
 
@@ -480,9 +534,11 @@ class RTISolver:
         of the terminal state (read-only copies, in the units of the weights)."""
         return tuple(np.array(v, dtype=float) for v in (self._Q, self._R, self._Qf))
 
-    def solve(self, x0, xbar, ubar, xref, uref, d=None) -> BackendSolution:
+    def solve(self, x0, xbar, ubar, xref, uref, d=None, obstacles=None) -> BackendSolution:
         """SQP iterations from ``(xbar, ubar)``; ``d`` is an estimated torque offset that the
-        plant adds to every command (the prediction uses ``u + d``).
+        plant adds to every command (the prediction uses ``u + d``); ``obstacles``, with
+        ``MPCOptions.obstacles`` slots, an :class:`~omnictrl.mpc.obstacles.ObstacleSnapshot`
+        at the horizon's N + 1 node times (None: none).
 
         Returns
         -------
@@ -493,7 +549,13 @@ class RTISolver:
         d = np.zeros(n) if d is None else d
         it_max = self.options.rti_iterations
         qp_iters = 0
+        self.last_slack = 0.0
         for it in range(it_max):
+            if self.obstacle_rows:
+                from .obstacles import halfplanes, snapshot
+
+                snap = snapshot([], np.zeros(N + 1), 0.0) if obstacles is None else obstacles
+                self._hp = halfplanes(snap, xbar[:, :2], self.obstacle_rows)
             Z = self._Z
             Z[:6] = xbar[:N].T
             Z[6 : 6 + n] = (ubar + d).T
@@ -507,6 +569,13 @@ class RTISolver:
             z = self._solve_lq(x0, xbar, ubar) if self.riccati else None
             if z is not None:
                 qp_iters += 1
+            elif self.obstacle_rows:
+                z, ok, msg, iters = self._solve_obstacle_qp(x0, xbar, ubar)
+                qp_iters += iters
+                if not ok:
+                    return BackendSolution(xbar, ubar, False, msg, qp_iters)
+                self.last_slack = max(self.last_slack, float(z[6 * (N + 1) + n * N :].max()))
+                self._y = None  # OSQP's duals no longer match the plan
             else:
                 self._osqp_update(x0, xbar, ubar)
                 if self.riccati:
@@ -527,7 +596,7 @@ class RTISolver:
                     return BackendSolution(xbar, ubar, False, f"OSQP: {res.info.status}", qp_iters)
                 z = res.x
             dx = z[: 6 * (N + 1)].reshape(N + 1, 6)
-            du = z[6 * (N + 1) :].reshape(N, n)
+            du = z[6 * (N + 1) : 6 * (N + 1) + n * N].reshape(N, n)
             xbar = xbar + dx
             ubar = ubar + du
             if it_max > 1 and max(np.abs(dx).max(), np.abs(du).max()) < self.options.rti_tol:

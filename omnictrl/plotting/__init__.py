@@ -33,6 +33,7 @@ from .drives import plot_torque_speed
 from .estimation import plot_estimation
 from .family import plot_family_spread
 from .inverse import plot_feasibility, plot_replay
+from .obstacles import plot_obstacle_run
 from .planning import plot_plan
 from .style import POSE_FONT, SMALL, TITLE_CHARS  # noqa: F401  (the style's constants, importable from here as before)
 from .sweep import plot_monte_carlo, plot_sweep
@@ -47,6 +48,7 @@ __all__ = [
     "draw_limit",
     "plot_estimation",
     "plot_torque_speed",
+    "plot_obstacle_run",
     "plot_family_spread",
     "annotate_limit_check",
     "plot_path",

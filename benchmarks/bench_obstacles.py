@@ -1,0 +1,124 @@
+"""Obstacles in the loop (issue 25): the NMPC keeping clear of static and moving obstacles.
+
+A scenario suite, each run in closed loop on a RigidPlant and replayed at its 1 ms step to
+measure the true clearance (the footprint's gap to the nearest obstacle; negative is a
+collision), for the RTI and the IPOPT backends (N = 20, dt = 0.05 s, margin 0.05 m):
+
+1. static: a 0.1 m circle on the default lemniscate (period 20 s), 8 s;
+2. crossing: a person-sized circle (0.25 m) crossing the lemniscate at 1 m/s, 6 s;
+3. head-on: a 0.25 m circle coming at 0.5 m/s along a straight 3 m line driven at 0.4 m/s;
+4. corridor: two walls 0.8 m apart along the line, a 0.08 m obstacle inside;
+5. dead end: a wall across the line at 1 m (the reference runs through it): the robot must stop
+   clear and say it is blocked;
+6. cluster: 10 random static circles (seed 1, radii 0.05-0.15 m) near a 4 m line.
+
+Then the step's time with 10 obstacle slots against none, in the same run, and the torques
+without obstacles against the NMPC built without slots (nothing changes). Times are wall
+times on this machine, noisy; medians, p99 and max.
+
+Run: ``.venv/bin/python benchmarks/bench_obstacles.py`` (about 3 minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import machine, table
+
+import omnictrl as oc
+from omnictrl.mpc import MPCOptions
+from omnictrl.mpc.obstacles import MovingObstacle, Wall
+
+MARGIN = 0.05
+LEM = oc.Lemniscate(period=20.0)
+
+
+def _cluster(seed: int = 1, n: int = 10) -> list:
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < n:
+        x, y, r = rng.uniform(0.6, 3.6), rng.uniform(-0.7, 0.7), rng.uniform(0.05, 0.15)
+        # not on the start or the goal, and not overlapping another
+        if np.hypot(x, y) < 0.6 or np.hypot(x - 4.0, y) < 0.6 or any(np.hypot(x - o.x, y - o.y) < r + o.radius + 0.05 for o in out):
+            continue
+        out.append(MovingObstacle(x, y, r))
+    return out
+
+
+def scenarios() -> list[tuple]:
+    c = LEM.state(np.array([2.5]))[0][:2]
+    c3 = LEM.state(np.array([3.0]))[0][:2]
+    line = oc.Line((0.0, 0.0, 0.0), (3.0, 0.0, 0.0), duration=7.5)
+    corridor = oc.Line((0.0, 0.0, 0.0), (2.6, 0.0, 0.0), duration=6.0)
+    return [
+        ("static", LEM, [MovingObstacle(c[0], c[1], 0.1)], 8.0, True),
+        ("crossing 1 m/s", LEM, [MovingObstacle(c3[0], c3[1] - 3.0, 0.25, vy=1.0)], 6.0, True),
+        ("head-on 0.5 m/s", line, [MovingObstacle(4.0, 0.02, 0.25, vx=-0.5)], 8.0, True),
+        ("corridor 0.8 m + obstacle", corridor, [Wall(0.0, 1.0, -0.4), Wall(0.0, -1.0, -0.4), MovingObstacle(1.2, 0.12, 0.08)], 7.0, True),
+        ("dead end", oc.Line((0.0, 0.0, 0.0), (2.0, 0.0, 0.0), duration=5.0), [Wall(-1.0, 0.0, -1.0)], 8.0, False),
+        ("cluster of 10", oc.Line((0.0, 0.0, 0.0), (4.0, 0.0, 0.0), duration=10.0), _cluster(), 11.0, True),
+    ]
+
+
+def run_suite(robot) -> tuple[list, float]:
+    rows, worst = [], np.inf
+    for name, ref, obs, T, free in scenarios():
+        for backend in ("rti", "ipopt"):
+            ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=len(obs), obstacle_margin=MARGIN))
+            t0 = time.perf_counter()
+            res = oc.closed_loop(robot, ctrl, ref, T=T, dt_plant=0.001, obstacles=obs)
+            wall = time.perf_counter() - t0
+            st = np.asarray(res.solve_times) * 1e3
+            cmin = float(res.clearance.min())
+            if free:
+                worst = min(worst, cmin)
+            stops = [m for s, m in zip(res.status, res.messages) if s == "stop"]
+            why = (stops[-1].split(":")[0] if stops else "")
+            rows.append([name, backend, f"{cmin * 1e3:.1f}", int(np.sum(res.clearance < 0)), res.fallback_counts["fallback"] + res.fallback_counts["safe"],
+                         len(stops), why or "-", f"{res.position_error[-1] * 1e3:.1f}",
+                         f"{np.median(st):.2f} / {np.percentile(st, 99):.2f} / {st.max():.2f}", f"{wall:.1f}"])
+            print(" | ".join(map(str, rows[-1])), flush=True)
+    return rows, worst
+
+
+def step_times(robot) -> list:
+    """The RTI step with 10 obstacle slots (the cluster, on its line) against none."""
+    ref = oc.Line((0.0, 0.0, 0.0), (4.0, 0.0, 0.0), duration=10.0)
+    rows = []
+    for label, obs in (("no obstacles (no slots)", None), ("10 obstacles (cluster)", _cluster())):
+        ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=MPCOptions(obstacles=len(obs) if obs else 0, obstacle_margin=MARGIN))
+        res = oc.closed_loop(robot, ctrl, ref, T=11.0, dt_plant=0.001, obstacles=obs)
+        st = np.asarray(res.solve_times) * 1e3
+        rows.append([label, f"{np.median(st):.3f}", f"{np.percentile(st, 99):.2f}", f"{st.max():.2f}"])
+    return rows
+
+
+def unchanged(robot) -> float:
+    a = oc.closed_loop(robot, oc.NMPC(robot, horizon=20, dt=0.05, backend="rti"), LEM, T=4.0)
+    b = oc.closed_loop(robot, oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=MPCOptions(obstacles=10)), LEM, T=4.0)
+    return float(np.abs(a.commanded - b.commanded).max())
+
+
+def main() -> None:
+    import logging
+
+    logging.disable(logging.WARNING)  # the stops' warnings: counted in the table
+    robot = oc.OmniRobot()
+    print(f"# bench_obstacles on {machine()}\n")
+    rows, worst = run_suite(robot)
+    print()
+    print(table(["scenario", "backend", "min clearance [mm]", "collisions [1 ms samples]", "fallbacks", "stops", "last stop says",
+                 "final error [mm]", "step median / p99 / max [ms]", "wall [s]"], rows))
+    print(f"\nleast clearance over the collision-free scenarios: {worst * 1e3:.1f} mm = {worst / MARGIN:.0%} of the {MARGIN * 1e3:g} mm margin")
+    print()
+    print(table(["RTI, N = 20", "step median [ms]", "p99 [ms]", "max [ms]"], step_times(robot)))
+    print(f"\nwithout obstacles, 10 slots against none (RTI, lemniscate, 4 s): largest torque difference {unchanged(robot):.1e} N m")
+
+
+if __name__ == "__main__":
+    main()
