@@ -61,24 +61,33 @@ class _Iterations:
 
 
 class DoMPCController:
-    """do-mpc's MPC behind omnictrl's controller protocol."""
+    """do-mpc's MPC behind omnictrl's controller protocol.
 
-    def __init__(self, robot: oc.OmniRobot, weights: MPCWeights, reference: oc.Reference) -> None:
+    ``obstacles`` (circles, static or at a constant velocity; ``pad`` m added to each radius):
+    the same soft rows as omnictrl's converged backend at the nodes, ``|p - c|^2 >= R^2``, as
+    do-mpc's soft nonlinear constraints (an L1 slack with ``penalty`` per unit), the centres
+    as time-varying parameters."""
+
+    def __init__(self, robot: oc.OmniRobot, weights: MPCWeights, reference: oc.Reference, *, obstacles=(), pad: float = 0.0,
+                 penalty: float = 1e5, horizon: int | None = None) -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             import do_mpc
         import casadi as ca
 
         self.robot, self.dt, self.nu, self.reference = robot, DT, robot.nu, reference
+        self.N = N if horizon is None else horizon
+        self.obstacles, self.pad = list(obstacles), pad
         model = do_mpc.model.Model("continuous")
         x = model.set_variable("_x", "x", (6, 1))
         u = model.set_variable("_u", "tau", (robot.nu, 1))
         model.set_variable("_tvp", "xref", (6, 1))
         model.set_variable("_tvp", "uref", (robot.nu, 1))
+        cs = [model.set_variable("_tvp", f"c{j}", (2, 1)) for j in range(len(self.obstacles))]
         model.set_rhs("x", robot.forward_dynamics(x, u))
         model.setup()
         mpc = do_mpc.controller.MPC(model)
-        mpc.settings.n_horizon = N
+        mpc.settings.n_horizon = self.N
         mpc.settings.t_step = DT
         mpc.settings.store_full_solution = False
         mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": 0}
@@ -94,6 +103,9 @@ class DoMPCController:
         om = robot.wheel_speeds(model.x["x"])
         mpc.set_nl_cons("omega_hi", om, ub=lim.omega_max)
         mpc.set_nl_cons("omega_lo", -om, ub=lim.omega_max)
+        for j, (o, c) in enumerate(zip(self.obstacles, cs)):
+            R = o.radius + pad
+            mpc.set_nl_cons(f"obstacle{j}", R**2 - ca.sumsqr(model.x["x"][:2] - c), ub=0.0, soft_constraint=True, penalty_term_cons=penalty)
         self._tvp = mpc.get_tvp_template()
         self._t = 0.0
         mpc.set_tvp_fun(self._tvp_fun)
@@ -102,12 +114,15 @@ class DoMPCController:
         self._started = False
 
     def _tvp_fun(self, t_now):
-        ts = t_now + np.arange(N + 1) * DT
+        ts = t_now + np.arange(self.N + 1) * DT
         X = self.reference.state(ts)
         U = oc.inverse_torques(self.robot, self.reference, ts + 0.5 * DT)
-        for k in range(N + 1):
+        C = [o.centre(ts) for o in self.obstacles]
+        for k in range(self.N + 1):
             self._tvp["_tvp", k, "xref"] = X[k]
             self._tvp["_tvp", k, "uref"] = U[k]
+            for j, c in enumerate(C):
+                self._tvp["_tvp", k, f"c{j}"] = c[k]
         return self._tvp
 
     def set_reference(self, reference, T=None):

@@ -12,11 +12,18 @@ collision), for the RTI and the IPOPT backends (N = 20, dt = 0.05 s, margin 0.05
    clear and say it is blocked;
 6. cluster: 10 random static circles (seed 1, radii 0.05-0.15 m) near a 4 m line.
 
-Then the step's time with 10 obstacle slots against none, in the same run, and the torques
-without obstacles against the NMPC built without slots (nothing changes). Times are wall
-times on this machine, noisy; medians, p99 and max.
+A collision-free motion exists wherever a run keeps clear (the run is the witness); for the
+cluster the planner's verified plan is one too.
 
-Run: ``.venv/bin/python benchmarks/bench_obstacles.py`` (about 3 minutes on 2 cores).
+Then: global and local together (a plan around a known obstacle as the reference, a second
+obstacle the plan did not know put on its path); do-mpc 5 (orthogonal collocation, IPOPT) on
+the same problem (the same soft rows at the nodes, the same weights, N and dt) against the RTI
+and IPOPT backends, in the same run; the step's time with 10 obstacle slots against none; and
+the torques without obstacles against the NMPC built without slots (nothing changes). Times are
+wall times on this machine, noisy; medians, p99 and max.
+
+Run: ``.venv/bin/python benchmarks/bench_obstacles.py`` (about 5 minutes on 2 cores; do-mpc from
+the ``bench`` extra, its rows left out without it).
 """
 
 from __future__ import annotations
@@ -31,8 +38,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import machine, table
 
 import omnictrl as oc
-from omnictrl.mpc import MPCOptions
-from omnictrl.mpc.obstacles import MovingObstacle, Wall
+from omnictrl.mpc import MPCOptions, MPCWeights
+from omnictrl.mpc.obstacles import MovingObstacle, Wall, clearance
 
 MARGIN = 0.05
 LEM = oc.Lemniscate(period=20.0)
@@ -86,6 +93,72 @@ def run_suite(robot) -> tuple[list, float]:
     return rows, worst
 
 
+def planner_witness(robot) -> str:
+    """The planner's verified plan through the cluster: a collision-free motion exists."""
+    from omnictrl.planning import Obstacle, PlanProblem
+
+    pb = PlanProblem(start=(0.0, 0.0, 0.0), goal=(4.0, 0.0, 0.0), objective="time", N=60, margin=MARGIN,
+                     obstacles=tuple(Obstacle(o.x, o.y, o.radius) for o in _cluster()))
+    res = oc.plan(robot, pb)
+    return f"{res.status.value}, T = {res.T:.2f} s" if res.trajectory is not None else res.status.value
+
+
+def global_and_local(robot) -> list:
+    """A minimum-effort plan in 8 s around a known circle; a second circle, unknown to the plan,
+    on the planned path at its 60 % point: the NMPC tracks the plan, deviates and rejoins."""
+    from omnictrl.planning import Obstacle, PlanProblem
+
+    known = MovingObstacle(1.5, 0.05, 0.15)
+    pb = PlanProblem(start=(0.0, 0.0, 0.0), goal=(3.0, 0.0, 0.0), objective="effort", T=8.0, N=80, margin=MARGIN,
+                     obstacles=(Obstacle(known.x, known.y, known.radius),))
+    pl = oc.plan(robot, pb)
+    ref = pl.trajectory
+    p = ref.x[int(0.6 * (len(ref.t) - 1)), :2]
+    new = MovingObstacle(p[0], p[1], 0.1)
+    rows = []
+    for backend in ("rti", "ipopt"):
+        ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=2, obstacle_margin=MARGIN))
+        res = oc.closed_loop(robot, ctrl, ref, T=9.0, dt_plant=0.001, obstacles=[known, new])
+        plan_gap = float(clearance(ref, [new], robot).min())
+        rows.append([backend, pl.status.value, f"{plan_gap * 1e3:.0f}", f"{res.clearance.min() * 1e3:.1f}", res.fallbacks,
+                     f"{res.position_error.max() * 1e3:.0f}", f"{res.position_error[-1] * 1e3:.2f}"])
+    return rows
+
+
+def versus_dompc(robot) -> list:
+    """do-mpc against omnictrl on the crossing person and on the cluster, same run."""
+    try:
+        from bench_mpc import DoMPCController
+        import do_mpc  # noqa: F401
+    except ImportError:
+        return []
+    from omnictrl.geometry import footprint_radius
+
+    pad = footprint_radius(robot.params) + MARGIN
+    rows = []
+    for name, ref, obs, T, _ in scenarios():
+        if name not in ("crossing 1 m/s", "cluster of 10"):
+            continue
+        runs = {}
+        for who in ("do-mpc", "rti", "ipopt"):
+            if who == "do-mpc":
+                ctrl = DoMPCController(robot, MPCWeights(), ref, obstacles=obs, pad=pad)
+                res = oc.closed_loop(robot, ctrl, ref, T=T, dt_plant=0.001)
+                gap = clearance(res, obs, robot)
+            else:
+                ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=who, options=MPCOptions(obstacles=len(obs), obstacle_margin=MARGIN))
+                res = oc.closed_loop(robot, ctrl, ref, T=T, dt_plant=0.001, obstacles=obs)
+                gap = res.clearance
+            st = np.asarray(res.solve_times) * 1e3
+            runs[who] = (st, float(np.min(gap)))
+        base = np.median(runs["do-mpc"][0])
+        for who, (st, g) in runs.items():
+            rows.append([name, who, f"{g * 1e3:.1f}", f"{np.median(st):.2f}", f"{np.percentile(st, 99):.2f}", f"{st.max():.2f}",
+                         f"{base / np.median(st):.1f}x"])
+            print(" | ".join(map(str, rows[-1])), flush=True)
+    return rows
+
+
 def step_times(robot) -> list:
     """The RTI step with 10 obstacle slots (the cluster, on its line) against none."""
     ref = oc.Line((0.0, 0.0, 0.0), (4.0, 0.0, 0.0), duration=10.0)
@@ -115,6 +188,16 @@ def main() -> None:
     print(table(["scenario", "backend", "min clearance [mm]", "collisions [1 ms samples]", "fallbacks", "stops", "last stop says",
                  "final error [mm]", "step median / p99 / max [ms]", "wall [s]"], rows))
     print(f"\nleast clearance over the collision-free scenarios: {worst * 1e3:.1f} mm = {worst / MARGIN:.0%} of the {MARGIN * 1e3:g} mm margin")
+    print(f"the planner through the cluster (minimum time, N = 60): {planner_witness(robot)}")
+    print()
+    print(table(["global + local", "plan", "plan's gap to the new obstacle [mm]", "min clearance [mm]", "fallbacks",
+                 "max deviation [mm]", "final error [mm]"], global_and_local(robot)))
+    vs = versus_dompc(robot)
+    if vs:
+        print()
+        print(table(["scenario", "controller", "min clearance [mm]", "step median [ms]", "p99 [ms]", "max [ms]", "do-mpc median / this median"], vs))
+    else:
+        print("\ndo-mpc is not installed (pip install -e '.[bench]'): its comparison is left out")
     print()
     print(table(["RTI, N = 20", "step median [ms]", "p99 [ms]", "max [ms]"], step_times(robot)))
     print(f"\nwithout obstacles, 10 slots against none (RTI, lemniscate, 4 s): largest torque difference {unchanged(robot):.1e} N m")

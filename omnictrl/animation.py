@@ -79,9 +79,26 @@ class _Scene:
     omega_max: float
     goal: np.ndarray | None
     error: np.ndarray | None = None  # (K+1,) m: distance from the reference (closed loop), or None
+    moving: tuple = ()  # circles that move (MovingObstacle, PathObstacle): drawn where they are at each frame
+    walls: tuple = ()  # ((nx, ny, offset), ...): the free side is n . p >= offset
 
 
-def _scene(result: object, params: RobotParams) -> _Scene:
+def _split_obstacles(obstacles) -> tuple[tuple, tuple, tuple]:
+    """NMPC obstacles as the scene's static circles ``(x, y, r)``, moving circles and walls."""
+    from .mpc.obstacles import MovingObstacle, Wall, as_obstacle
+
+    static, moving, walls = [], [], []
+    for i, o in enumerate(as_obstacle(v, f"obstacles[{i}]") for i, v in enumerate(obstacles)):
+        if isinstance(o, Wall):
+            walls.append((o.nx, o.ny, o.offset))
+        elif isinstance(o, MovingObstacle) and o.vx == 0.0 and o.vy == 0.0:
+            static.append((o.x, o.y, o.radius))
+        else:
+            moving.append(o)
+    return tuple(static), tuple(moving), tuple(walls)
+
+
+def _scene(result: object, params: RobotParams, obstacles=None) -> _Scene:
     lim = params.limits
     if isinstance(result, PlanResult):
         tr = result.trajectory
@@ -102,9 +119,12 @@ def _scene(result: object, params: RobotParams) -> _Scene:
         rmse = float(np.sqrt(np.mean(result.position_error**2)))
         name = result.name or tr.name or "closed loop"
         title = f"{name}: position RMSE {rmse * 1e3:.3g} mm, {sum(s != 'ok' for s in result.status)} fallbacks"
+        static, moving, walls = _split_obstacles(obstacles if obstacles is not None else result.obstacles)
+        if result.clearance is not None and len(result.clearance):
+            title += f", least clearance {float(np.min(result.clearance)) * 1e3:.3g} mm"
         return _Scene(
             "closed loop", title, tr.t, tr.x, tr.omega, np.asarray(result.reference), "reference", tr.t,
-            (), 0.0, float(result.limits_omega), None, result.position_error,
+            static, footprint_radius(params), float(result.limits_omega), None, result.position_error, moving, walls,
         )
     if isinstance(result, Trajectory):
         title = f"{result.name or 'trajectory'}: T = {result.T:.3g} s"
@@ -167,6 +187,7 @@ def animate(
     params: RobotParams | None = None,
     fps: float = DEFAULT_FPS,
     speed: float = 1.0,
+    obstacles=None,
 ) -> Path:
     """Write an animation of ``result`` to ``path`` (``.gif`` or ``.mp4``), atomically.
 
@@ -187,6 +208,10 @@ def animate(
         Frames per second of the animation (1 to 60).
     speed : float
         Seconds of the result per second of animation (1: real time).
+    obstacles : sequence, optional
+        A closed loop's obstacles (:mod:`omnictrl.mpc.obstacles`; default the result's own,
+        ``ClosedLoopResult.obstacles``): circles with the footprint's clearance ring, moving ones
+        where they are at each frame, and walls.
 
     Returns
     -------
@@ -206,7 +231,7 @@ def animate(
         raise ConfigError.field("params", type(params).__name__, "a RobotParams or None")
     fps = V.in_range("fps", fps, 1.0, 60.0, unit="frames per second")
     speed = V.positive("speed", speed, unit="seconds of the result per second of animation")
-    scene = _scene(result, params)
+    scene = _scene(result, params, obstacles)
     n = scene.omega.shape[1]
     if n != params.n_wheels:
         raise ConfigError.field(
@@ -271,9 +296,15 @@ class _Renderer:
         for ox, oy, r in scene.obstacles:
             ax.add_patch(Circle((ox, oy), r, fc="0.6", ec="0.3", lw=1.0))
             ax.add_patch(Circle((ox, oy), r + scene.clearance, fill=False, ec="C3", ls=":", lw=1.2))
-        if scene.obstacles:
-            handles.append(Line2D([], [], marker="o", ls="", mfc="0.6", mec="0.3", ms=10, label="obstacle"))
+        if scene.obstacles or scene.moving:
+            handles.append(Line2D([], [], marker="o", ls="", mfc="0.6", mec="0.3", ms=10, label="obstacle" + (" (some moving)" if scene.moving else "")))
             handles.append(Line2D([], [], color="C3", ls=":", label=f"clearance: obstacle + {scene.clearance:.3g} m"))
+        for i, (nx, ny, off) in enumerate(scene.walls):
+            d, p0 = np.array([-ny, nx]), np.array([nx, ny]) * off
+            line = p0 + np.array([-1e3, 1e3])[:, None] * d
+            (h,) = ax.plot(line[:, 0], line[:, 1], color="k", lw=2.5, label="wall" if i == 0 else None)
+            if i == 0:
+                handles.append(h)
         if scene.goal is not None:
             (h,) = ax.plot(*scene.goal[:2], marker="*", color="C2", ms=12, ls="", label="goal")
             handles.append(h)
@@ -299,6 +330,13 @@ class _Renderer:
             handles.append(self.target)
         self.body = Circle((0, 0), self.rb, fc="C0", alpha=0.15, ec="C0", lw=1.5, animated=True)
         ax.add_patch(self.body)
+        self.movers = []
+        for o in scene.moving:
+            disc = Circle((0, 0), o.radius, fc="0.6", ec="0.3", lw=1.0, animated=True)
+            ring = Circle((0, 0), o.radius + scene.clearance, fill=False, ec="C3", ls=":", lw=1.2, animated=True)
+            ax.add_patch(disc)
+            ax.add_patch(ring)
+            self.movers.append((o, disc, ring))
         self.wheels = PolyCollection([np.zeros((4, 2))] * n, closed=True, edgecolors="k", linewidths=0.6, animated=True)
         ax.add_collection(self.wheels, autolim=False)
         (self.heading,) = ax.plot([], [], "-", color="C0", lw=2.0, animated=True)
@@ -355,6 +393,9 @@ class _Renderer:
         # X and Y have one scale (set by hand: "datalim" aspect warns on fixed limits).
         pts = [scene.x[:, :2]] + ([scene.reference[:, :2]] if scene.reference is not None else [])
         pts += [np.array([[ox - r - scene.clearance, oy - r - scene.clearance], [ox + r + scene.clearance, oy + r + scene.clearance]]) for ox, oy, r in scene.obstacles]
+        for o in scene.moving:  # where each moving circle is while the motion lasts
+            c = o.centre(np.linspace(scene.t[0], scene.t[-1], 50))
+            pts += [c - o.radius - scene.clearance, c + o.radius + scene.clearance]
         allp = np.vstack(pts)
         self._lo, self._hi = allp.min(axis=0) - 1.3 * self.rb, allp.max(axis=0) + 1.3 * self.rb
         self._equal_limits()
@@ -362,7 +403,8 @@ class _Renderer:
         self.background = self.canvas.copy_from_bbox(self.fig.bbox)
         bb = self.stamp_box.get_window_extent(self.canvas.get_renderer())
         self.stamp_xy = (bb.x0, self.canvas.get_width_height()[1] - bb.y1)
-        self.moving = [self.travel, self.body, self.wheels, self.rollers, self.heading, self.arrows, self.bars]
+        self.moving = [a for _, disc, ring in self.movers for a in (disc, ring)]
+        self.moving += [self.travel, self.body, self.wheels, self.rollers, self.heading, self.arrows, self.bars]
         if self.target is not None:
             self.moving.insert(1, self.target)
 
@@ -434,6 +476,8 @@ class _Renderer:
             self._pose(xq[k], oq[k], colours[k], np.vstack([sc.x[: idx[k], :2], xq[k : k + 1, :2]]))
             if ref_now is not None:
                 self.target.set_data([ref_now[k, 0]], [ref_now[k, 1]])
+            for o, disc, ring in self.movers:
+                disc.center = ring.center = tuple(o.centre(np.array([t]))[0])
             for a in self.moving:
                 self.fig.draw_artist(a)
             img = Image.frombuffer("RGBA", (w, h), self.canvas.buffer_rgba(), "raw", "RGBA", 0, 1).convert("RGB")

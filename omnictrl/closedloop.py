@@ -610,6 +610,7 @@ class _Run:
             drive=None if self.conv is None else DriveRecord(self.conv.command, self.conv.unit, self.drive_asked, self.drive_sent,
                                                               self.conv.v_bus if self.conv.command == "voltage" else self.conv.i_max),
             clearance=None if self.obstacles is None else self.obstacles.clearance(fine, s),
+            obstacles=tuple(self.obstacles.fixed or ()) if self.obstacles is not None else (),
         )
 
 

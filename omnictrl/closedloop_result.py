@@ -107,6 +107,9 @@ class ClosedLoopResult:
         With obstacles (``closed_loop(..., obstacles=...)``): the gap (m) between the robot's
         footprint and the nearest obstacle at each plant step, negative in a collision
         (:func:`omnictrl.mpc.obstacles.clearance`).
+    obstacles : tuple
+        The obstacles given to ``closed_loop`` as a sequence (empty without, or when they were
+        perceived by a function): saved with the run, drawn by :func:`omnictrl.animation.animate`.
     """
 
     trajectory: Trajectory
@@ -124,6 +127,7 @@ class ClosedLoopResult:
     drive: DriveRecord | None = field(default=None, kw_only=True)
     motor: Motor | None = field(default=None, kw_only=True)
     clearance: np.ndarray | None = field(default=None, kw_only=True)
+    obstacles: tuple = field(default=(), kw_only=True)
 
     def __repr__(self) -> str:
         """Tracking errors, solve times, fallbacks and limits in a few lines."""
@@ -346,6 +350,7 @@ class ClosedLoopResult:
                 **_estimation_arrays(self.estimation),
                 **_drive_arrays(self.drive, self.motor),
                 **({"clearance": np.asarray(self.clearance, dtype=float)} if self.clearance is not None else {}),
+                **_obstacle_arrays(self.obstacles, self.trajectory.t),
             },
         )
 
@@ -377,6 +382,7 @@ class ClosedLoopResult:
             estimation=_estimation_from(d),
             **_drive_from(d),
             clearance=d["clearance"] if "clearance" in d else None,
+            obstacles=_obstacles_from(d),
         )
 
     def to_csv(self, path: str | Path) -> Path:
@@ -400,6 +406,26 @@ class ClosedLoopResult:
             row = [tr.t[k], *tr.x[k], *self.reference[k], *tr.u[k], *([] if dr is None else dr.sent[k])]
             lines.append(",".join(repr(float(v)) for v in row) + f",{self.status[k]},{float(self.solve_times[k])!r}")
         return write_text(path, "\n".join(lines) + "\n")
+
+
+def _obstacle_arrays(obstacles: tuple, times: np.ndarray) -> dict:
+    """The ``obstacles_json`` entry of a closed-loop ``.npz`` (none without obstacles)."""
+    if not obstacles:
+        return {}
+    from .mpc.obstacles import obstacle_records
+
+    return {"obstacles_json": np.array(dumps(obstacle_records(obstacles, times)))}
+
+
+def _obstacles_from(d) -> tuple:
+    """``obstacles`` of :meth:`ClosedLoopResult.from_npz` (absent in older files)."""
+    if "obstacles_json" not in d:
+        return ()
+    import json
+
+    from .mpc.obstacles import obstacles_from_records
+
+    return tuple(obstacles_from_records(json.loads(str(d["obstacles_json"]))))
 
 
 def _drive_arrays(dr: DriveRecord | None, motor: Motor | None) -> dict:

@@ -28,6 +28,7 @@ DEFAULT_OUT = {
     "estimation_closed_loop.py": "out/examples/estimation",
     "robot_bridge_adapter.py": "out/examples/bridge",
     "drives.py": "out/examples/drives",
+    "obstacles.py": "out/examples/obstacles",
 }
 
 #: What each example says (in its docstring and last line) that it writes into OUT_DIR.
@@ -41,6 +42,7 @@ WRITES = {
     "estimation_closed_loop.py": ["ekf.png", "mhe.png", "odometry.png"],
     "robot_bridge_adapter.py": ["bridge.png", "timing.png"],
     "drives.py": ["envelope.png", "box_plan.png", "nmpc_voltage.png"],
+    "obstacles.py": ["crossing.png", "corridor.png", "global_local.png", "crossing.gif"],
 }
 
 

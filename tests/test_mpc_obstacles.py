@@ -195,3 +195,58 @@ def test_bad_obstacle_inputs_are_one_line_errors(make, field):
     with pytest.raises(ConfigError) as exc:
         make()
     assert str(exc.value).startswith(field) and "\n" not in str(exc.value)
+
+
+def test_global_and_local_a_plan_round_a_known_obstacle_and_one_it_did_not_know():
+    """The planner's path as the reference, a second obstacle on it that the plan did not know:
+    IPOPT deviates and rejoins; the RTI, which may stall head-on behind it, never says "ok"
+    while it is held far from the reference."""
+    from omnictrl.planning import Obstacle, PlanProblem
+
+    robot = oc.OmniRobot()
+    known = MovingObstacle(1.5, 0.05, 0.15)
+    pl = oc.plan(robot, PlanProblem(start=(0.0, 0.0, 0.0), goal=(3.0, 0.0, 0.0), objective="effort", T=8.0, N=80, margin=MARGIN,
+                                    obstacles=(Obstacle(known.x, known.y, known.radius),)))
+    assert pl.success
+    ref = pl.trajectory
+    p = ref.x[int(0.6 * (len(ref.t) - 1)), :2]
+    new = MovingObstacle(p[0], p[1], 0.1)
+    assert clearance(ref, [new], robot).min() < -0.1  # the plan runs through it
+    runs = {}
+    for backend in ("ipopt", "rti"):
+        ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=2, obstacle_margin=MARGIN))
+        runs[backend] = oc.closed_loop(robot, ctrl, ref, T=9.0, dt_plant=0.001, obstacles=[known, new])
+    ip = runs["ipopt"]
+    assert ip.fallbacks == 0 and ip.clearance.min() >= 0.9 * MARGIN
+    assert ip.position_error.max() > 0.1 and ip.position_error[-1] < 5e-3  # deviated, rejoined
+    rt = runs["rti"]
+    assert rt.clearance.min() >= 0.9 * MARGIN
+    speed = np.hypot(rt.trajectory.x[:-1, 3], rt.trajectory.x[:-1, 4])
+    held = (speed < 0.01) & (rt.position_error[:-1] > 0.2)
+    assert all(s == "stop" for s, h in zip(rt.status, held) if h)
+
+
+def test_a_run_keeps_its_obstacles_through_npz_and_the_animation_moves_them(tmp_path):
+    from omnictrl.animation import _Renderer, _scene, animate
+    from omnictrl.mpc.obstacles import obstacle_records, obstacles_from_records
+
+    robot = oc.OmniRobot()
+    obs = [MovingObstacle(0.8, -1.0, 0.25, vy=0.5), Wall(0.0, 1.0, -0.6), MovingObstacle(0.9, 0.1, 0.05)]
+    res = oc.closed_loop(robot, oc.NMPC(robot, options=MPCOptions(obstacles=3)), REF, T=1.0, obstacles=obs)
+    back = oc.ClosedLoopResult.from_npz(res.to_npz(tmp_path / "run.npz"))
+    assert back.obstacles == tuple(obs)
+    np.testing.assert_array_equal(back.clearance, res.clearance)
+    # a path given by a function is kept as its table at the run's times
+    f = PathObstacle(0.2, lambda t: np.column_stack([t, 0.5 * t]))
+    rec = obstacles_from_records(obstacle_records([f], np.array([0.0, 1.0, 2.0])))[0]
+    np.testing.assert_allclose(rec.centre(np.array([0.5, 1.5])), f.centre(np.array([0.5, 1.5])), atol=1e-15)
+    scene = _scene(back, robot.params)
+    assert len(scene.moving) == 1 and scene.walls == ((0.0, 1.0, -0.6),) and scene.obstacles == ((0.9, 0.1, 0.05),)
+    r = _Renderer(scene, robot.params)
+    frames = list(r.frames(np.array([0.0, 1.0])))
+    o, disc, _ = r.movers[0]
+    np.testing.assert_allclose(disc.center, o.centre(np.array([1.0]))[0])  # drawn where it is at the last frame
+    assert np.asarray(frames[0]).shape == np.asarray(frames[1]).shape and not np.array_equal(np.asarray(frames[0]), np.asarray(frames[1]))
+    assert animate(back, tmp_path / "run.gif", params=robot.params, fps=5).stat().st_size > 0
+    with pytest.raises(ConfigError, match=r"^obstacles\[0\]\.kind"):
+        obstacles_from_records([{"kind": "square"}])

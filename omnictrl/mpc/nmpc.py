@@ -44,6 +44,8 @@ OBSTACLE_TOL_MIN = 1e-3
 #: of the distance its end stays behind the reference's: the robot waits short of it.
 BLOCKED_FRACTION = 0.25
 BLOCKED_SPEED = 0.05
+#: ... and its end is more than this (m) from the reference's.
+BLOCKED_DISTANCE = 0.05
 
 __all__ = ["NMPC", "ReferenceWindow", "check_measurement"]
 
@@ -345,16 +347,24 @@ class NMPC(TrackingController):
                              f"{-gmin[k]:.3g} m inside its margin in {k * self.dt:.3g} s; braking to rest")
         if gmin[0] < -tol:
             return "ok", f"inside the margin of {self._obstacle_name(snap, int(np.argmin(g[0])))} by {-gmin[0]:.3g} m: moving out"
+        # Blocked: the plan waits at rest, short of where the reference goes, and either the
+        # reference runs into an obstacle's margin or the plan is held at one (a dead end, or a
+        # way round that the solver does not find from here: the RTI's one linearisation can
+        # stall head-on behind a circle)
+        behind = float(np.hypot(*(xs[-1, :2] - xref[-1, :2])))
+        plan_path = float(np.hypot(*np.diff(xs[:, :2], axis=0).T).sum())
+        at_rest = max(float(np.hypot(*xs[0, 3:5])), float(np.hypot(*xs[-1, 3:5]))) < BLOCKED_SPEED
+        if not (at_rest and behind > BLOCKED_DISTANCE and plan_path < BLOCKED_FRACTION * behind):
+            return "ok", ""
         gr = snap.gaps(xref[:, :2])
         hit = np.flatnonzero(gr.min(axis=1) < 0.0)
         if hit.size:
-            # The plan waits (at rest, short of where the reference ends) where the reference runs on
-            behind = float(np.hypot(*(xs[-1, :2] - xref[-1, :2])))
-            plan_path = float(np.hypot(*np.diff(xs[:, :2], axis=0).T).sum())
-            at_rest = max(float(np.hypot(*xs[0, 3:5])), float(np.hypot(*xs[-1, 3:5]))) < BLOCKED_SPEED
-            if at_rest and plan_path < BLOCKED_FRACTION * behind:
-                return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference runs into it in "
-                                f"{hit[0] * self.dt:.3g} s and no way around keeps the margin within the horizon; holding clear")
+            return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference runs into it in "
+                            f"{hit[0] * self.dt:.3g} s and no way around keeps the margin within the horizon; holding clear")
+        if gmin[1:].min() < tol:
+            j = int(np.argmin(g[1:].min(axis=0)))
+            return "stop", (f"blocked by {self._obstacle_name(snap, j)}: held at its margin {behind:.3g} m short of the reference, "
+                            f"no way round found from here (backend {self.backend.value}); holding clear")
         return "ok", ""
 
     def _obstacle_name(self, snap, j: int) -> str:

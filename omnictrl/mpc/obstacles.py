@@ -47,6 +47,8 @@ __all__ = [
     "snapshot",
     "halfplanes",
     "clearance",
+    "obstacle_records",
+    "obstacles_from_records",
 ]
 
 #: Where an unused obstacle slot sits (m): no motion of the robot comes near.
@@ -367,3 +369,44 @@ def clearance(trajectory: Any, obstacles: Sequence[Any], params: Any) -> np.ndar
     if not obs:
         return np.full(t.shape, np.inf)
     return snapshot(obs, t, footprint_radius(p)).gaps(x[:, :2]).min(axis=1)
+
+
+def obstacle_records(obstacles: Sequence[Any], times: np.ndarray | None = None) -> list[dict]:
+    """The obstacles as JSON-ready dicts (for saved results): a circle's centre, radius and
+    velocity, a wall's normal and offset, a path's table; a path given by a function is kept as
+    its table at ``times`` (s), or left out without them."""
+    out = []
+    for o in (as_obstacle(v, f"obstacles[{i}]") for i, v in enumerate(obstacles)):
+        if isinstance(o, Wall):
+            out.append({"kind": "wall", "nx": o.nx, "ny": o.ny, "offset": o.offset})
+        elif isinstance(o, MovingObstacle):
+            out.append({"kind": "circle", "x": o.x, "y": o.y, "radius": o.radius, "vx": o.vx, "vy": o.vy, "t0": o.t0})
+        elif o.times is not None or times is not None:
+            tt = o.times if o.times is not None else np.asarray(times, dtype=float)
+            out.append({"kind": "path", "radius": o.radius, "times": tt.tolist(), "xy": o.centre(tt).tolist()})
+    return out
+
+
+def obstacles_from_records(records: Sequence[dict]) -> list:
+    """The obstacles of :func:`obstacle_records`.
+
+    Raises
+    ------
+    ConfigError
+        A record of another kind or with missing or bad fields.
+    """
+    out = []
+    for i, r in enumerate(records):
+        kind = r.get("kind") if isinstance(r, dict) else None
+        try:
+            if kind == "wall":
+                out.append(Wall(r["nx"], r["ny"], r["offset"]))
+            elif kind == "circle":
+                out.append(MovingObstacle(r["x"], r["y"], r["radius"], r["vx"], r["vy"], r["t0"]))
+            elif kind == "path":
+                out.append(PathObstacle(r["radius"], (np.asarray(r["times"], dtype=float), np.asarray(r["xy"], dtype=float))))
+            else:
+                raise ConfigError.field(f"obstacles[{i}].kind", V.shown(kind), "'circle', 'wall' or 'path'")
+        except KeyError as exc:
+            raise ConfigError.field(f"obstacles[{i}]", f"no {exc.args[0]!r}", "the fields of its kind (see obstacle_records)") from None
+    return out
