@@ -128,8 +128,8 @@ def global_and_local(robot) -> list:
 def versus_dompc(robot) -> list:
     """do-mpc against omnictrl on the crossing person and on the cluster, same run."""
     try:
-        from bench_mpc import DoMPCController
         import do_mpc  # noqa: F401
+        from bench_mpc import DoMPCController
     except ImportError:
         return []
     from omnictrl.geometry import footprint_radius

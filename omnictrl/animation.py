@@ -88,7 +88,7 @@ def _split_obstacles(obstacles) -> tuple[tuple, tuple, tuple]:
     from .mpc.obstacles import MovingObstacle, Wall, as_obstacle
 
     static, moving, walls = [], [], []
-    for i, o in enumerate(as_obstacle(v, f"obstacles[{i}]") for i, v in enumerate(obstacles)):
+    for o in (as_obstacle(v, f"obstacles[{i}]") for i, v in enumerate(obstacles)):
         if isinstance(o, Wall):
             walls.append((o.nx, o.ny, o.offset))
         elif isinstance(o, MovingObstacle) and o.vx == 0.0 and o.vy == 0.0:
