@@ -435,7 +435,7 @@ class RTISolver:
             A=A, B=B, W=W, gap=F - xbar[1:], omega=L[:, c[3] : c[4]], w_scale=self._w_scale, omega_max=lim.omega_max, hp=self._hp,
             xbar=xbar, Fk=F, x0=x0, tau_lo=-lim.tau_max - ubar, tau_hi=lim.tau_max - ubar, q=q,
         )
-        return z, ok, msg, self._obstacle_qp.last_iterations
+        return z, ok, msg, 1  # one QP solve (HPIPM's iterations are not reported through the buffered call)
 
     def _solve_lq(self, x0, xbar, ubar) -> np.ndarray | None:
         """The Riccati step if it keeps every bound (then it is the QP's exact solution, and

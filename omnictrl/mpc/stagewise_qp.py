@@ -35,6 +35,10 @@ HPIPM_MAX_ITER = 50
 HPIPM_MODE = "speed"
 #: HPIPM's residual tolerances (its res_g_max, res_b_max, res_d_max, res_m_max).
 HPIPM_TOL = 1e-6
+#: A solution is accepted when its KKT residuals (:meth:`StagewiseObstacleQP.residuals`) are
+#: below this: primal in the rows' units (m for the obstacle rows, N m for torques), dual
+#: and complementarity relative to the cost's gradient.
+CHECK_TOL = 1e-6
 #: Bounds beyond this are infinite for the QP interface.
 _INF = 1e20
 
@@ -93,10 +97,59 @@ class StagewiseObstacleQP:
             hpipm=dict(iter_max=HPIPM_MAX_ITER, mode=HPIPM_MODE, res_g_max=HPIPM_TOL, res_b_max=HPIPM_TOL, res_d_max=HPIPM_TOL, res_m_max=HPIPM_TOL),
         )
         self.solver = ca.conic("rti_obstacles", "hpipm", {"h": self._sp_h, "a": sp_a}, opts)
-        self._A = np.zeros((self.na, self.nv))
-        for k in range(N):
-            self._A[np.arange(self._r_dyn[k], self._r_dyn[k] + 6), self._xi[k + 1]] = -1.0
-        self.last_iterations = 0
+        self._index(N, n, S, ns)
+        self._bind()
+        #: KKT residuals of the last solve (primal, dual, complementarity).
+        self.last_residuals = (0.0, 0.0, 0.0)
+
+    def _index(self, N: int, n: int, S: int, ns: int) -> None:
+        """Where each block's entries go in the nonzeros of ``a`` (CasADi's order), and in the
+        row bounds: fixed once, so that a solve fills them with a few NumPy assignments."""
+        nz = -np.ones((self.na, self.nv), dtype=int)
+        nz[self._a_rows, self._a_cols] = np.arange(self._a_rows.size)
+        k = np.arange(N)
+        rd, rg = self._r_dyn[:, None], self._r_gen[:, None]
+        six = np.arange(6)
+        self._iA = nz[(rd + six)[:, :, None], self._xi[:N][:, None, :]]  # (N, 6, 6)
+        self._iB = nz[(rd + six)[:, :, None], self._ui[:, None, :]]  # (N, 6, n)
+        self._iI = nz[rd + six, self._xi[1:]]  # (N, 6): the -I on dx_{k+1}
+        self._r_dyn_rows = (rd + six).ravel()
+        rs = rg + np.arange(S)  # interval k's start rows (N, S)
+        re = rs + S  # its end rows
+        self._r_start, self._r_endrows = rs + ns, re + ns
+        self._iS = nz[self._r_start[:, :, None], self._xi[:N, :2][:, None, :]]  # (N, S, 2)
+        self._iEx = nz[self._r_endrows[:, :, None], self._xi[:N][:, None, :]]  # (N, S, 6)
+        self._iEu = nz[self._r_endrows[:, :, None], self._ui[:, None, :]]  # (N, S, n)
+        self._iSl = np.concatenate([nz[self._r_start, self._si[:, None]], nz[self._r_endrows, self._si[:, None]]], axis=1)  # (N, 2S)
+        if ns:
+            rw = np.vstack([rg[1:] + np.arange(ns), self._r_end + np.arange(ns)[None, :]])  # nodes 1..N
+            self._r_speed = rw  # (N, ns)
+            self._iW = nz[rw[:, :, None], self._xi[1:][:, None, :]]  # (N, ns, 6)
+            self._r_speed0 = self._r_gen[0] + np.arange(ns)
+        self._vals = np.zeros(self._a_rows.size)
+        self._vals[self._iI] = -1.0
+        self._vals[self._iSl] = 1.0
+        assert (self._iA >= 0).all() and (self._iB >= 0).all() and (self._iS >= 0).all() and (self._iEx >= 0).all()
+
+    def _bind(self) -> None:
+        """Zero-copy evaluation of the QP solver on these arrays: the conic wrapped in a
+        Function of flat nonzeros, evaluated through ``Function.buffer`` (0.38 ms against 1.4 ms
+        for a call with NumPy arrays, whose conversion to DM took the difference; measured).
+        The conic's own buffer gave wrong solutions and a segmentation fault (its memory is not
+        set up that way), so it is not used directly."""
+        self._hv = self._h.copy()
+        self._g, self._lba, self._uba = np.zeros(self.nv), np.zeros(self.na), np.zeros(self.na)
+        self._lbx, self._ubx = np.full(self.nv, -_INF), np.full(self.nv, _INF)
+        self._x, self._lam_a, self._lam_x = np.zeros(self.nv), np.zeros(self.na), np.zeros(self.nv)
+        hv, av = ca.MX.sym("h", self._sp_h.nnz()), ca.MX.sym("a", self._sp_a.nnz())
+        g, lba, uba, lbx, ubx = (ca.MX.sym(nm, k) for nm, k in (("g", self.nv), ("lba", self.na), ("uba", self.na), ("lbx", self.nv), ("ubx", self.nv)))
+        sol = self.solver(h=ca.MX(self._sp_h, hv), g=g, a=ca.MX(self._sp_a, av), lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+        self._wrapped = ca.Function("rti_obstacles_flat", [hv, av, g, lba, uba, lbx, ubx], [sol["x"], sol["lam_a"], sol["lam_x"]])
+        self._buf, self._eval = self._wrapped.buffer()
+        for i, a in enumerate((self._hv, self._vals, self._g, self._lba, self._uba, self._lbx, self._ubx)):
+            self._buf.set_arg(i, memoryview(a))
+        for i, a in enumerate((self._x, self._lam_a, self._lam_x)):
+            self._buf.set_res(i, memoryview(a))
 
     def solve(self, *, A, B, W, gap, omega, w_scale, omega_max, hp, xbar, Fk, x0, tau_lo, tau_hi, q):
         """One QP: returns ``(z, ok, message)``, ``z`` in the OSQP layout (dx, du, s).
@@ -107,53 +160,53 @@ class StagewiseObstacleQP:
         next states; ``x0`` the measured state; ``tau_lo``, ``tau_hi`` (N, n) bounds of
         ``du``; ``q`` the linear cost in the OSQP layout.
         """
-        N, n, S = self.N, self.n, self.S
-        ns = n if self.speed else 0
-        M = self._A
-        lba, uba = np.zeros(self.na), np.zeros(self.na)
+        v, lba, uba = self._vals, self._lba, self._uba
         nrm, b0, b1, _ = hp
-        for k in range(N):
-            r = self._r_dyn[k]
-            M[r : r + 6, self._xi[k]] = A[k]
-            M[r : r + 6, self._ui[k]] = B[k]
-            lba[r : r + 6] = uba[r : r + 6] = -gap[k]
-            g = self._r_gen[k]
-            if ns:
-                if k:
-                    M[g : g + ns, self._xi[k]] = W[k - 1] * w_scale[:, None]
-                    lba[g : g + ns] = (-omega_max - omega[k - 1]) * w_scale
-                    uba[g : g + ns] = (omega_max - omega[k - 1]) * w_scale
-                else:
-                    lba[g : g + ns], uba[g : g + ns] = -_INF, _INF
-            g += ns
-            # interval k's start (node k) and end (node k + 1, through the dynamics)
-            M[g : g + S, self._xi[k][:2]] = nrm[k]
-            M[g : g + S, self._si[k]] = 1.0
-            lba[g : g + S] = (b0[k] - nrm[k] @ xbar[k, :2]) if k else -_INF
-            uba[g : g + 2 * S] = _INF
-            M[g + S : g + 2 * S, self._xi[k]] = nrm[k] @ A[k][:2]
-            M[g + S : g + 2 * S, self._ui[k]] = nrm[k] @ B[k][:2]
-            M[g + S : g + 2 * S, self._si[k]] = 1.0
-            lba[g + S : g + 2 * S] = b1[k] - nrm[k] @ Fk[k, :2]
-        if ns:
-            e = self._r_end
-            M[e : e + ns, self._xi[N]] = W[N - 1] * w_scale[:, None]
-            lba[e : e + ns] = (-omega_max - omega[N - 1]) * w_scale
-            uba[e : e + ns] = (omega_max - omega[N - 1]) * w_scale
-        lbx, ubx = np.full(self.nv, -_INF), np.full(self.nv, _INF)
-        lbx[self._xi[0]] = ubx[self._xi[0]] = x0 - xbar[0]
-        lbx[self._ui] = tau_lo
-        ubx[self._ui] = tau_hi
-        lbx[self._si] = 0.0
-        g = np.zeros(self.nv)
-        g[self._order] = q
-        a = ca.DM(self._sp_a, M[self._a_rows, self._a_cols])
-        sol = self.solver(h=ca.DM(self._sp_h, self._h), g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
-        st = self.solver.stats()
-        self.last_iterations = int(st.get("iter_count", 0) or 0)
-        ok = bool(st.get("success", False))
-        x = np.asarray(sol["x"], dtype=float).ravel()
-        z = x[self._order]
-        if not (ok and np.all(np.isfinite(z))):
-            return z, False, f"HPIPM: {st.get('return_status', 'failed')} after {self.last_iterations} iterations"
+        v[self._iA] = A
+        v[self._iB] = B
+        lba[self._r_dyn_rows] = uba[self._r_dyn_rows] = -gap.ravel()
+        # interval k's start (node k; none at the measured node 0) and end (through the dynamics)
+        v[self._iS] = nrm
+        lba[self._r_start[1:]] = b0[1:] - np.einsum("kic,kc->ki", nrm[1:], xbar[1:-1, :2])
+        lba[self._r_start[0]] = -_INF
+        v[self._iEx] = np.einsum("kic,kcj->kij", nrm, A[:, :2])
+        v[self._iEu] = np.einsum("kic,kcj->kij", nrm, B[:, :2])
+        lba[self._r_endrows] = b1 - np.einsum("kic,kc->ki", nrm, Fk[:, :2])
+        uba[self._r_start] = uba[self._r_endrows] = _INF
+        if self.speed:
+            v[self._iW] = W * w_scale[:, None]
+            lba[self._r_speed] = (-omega_max - omega) * w_scale
+            uba[self._r_speed] = (omega_max - omega) * w_scale
+            lba[self._r_speed0], uba[self._r_speed0] = -_INF, _INF
+        self._lbx[self._xi[0]] = self._ubx[self._xi[0]] = x0 - xbar[0]
+        self._lbx[self._ui] = tau_lo
+        self._ubx[self._ui] = tau_hi
+        self._lbx[self._si] = 0.0
+        self._g[self._order] = q
+        self._eval()
+        z = self._x[self._order]
+        res = self.residuals()
+        self.last_residuals = res
+        if not np.all(np.isfinite(z)):
+            return z, False, "HPIPM returned a non-finite solution"
+        if max(res) > CHECK_TOL:
+            # Not a solution (the cap reached, or a claim that is wrong): the KKT conditions,
+            # checked here, certify one (a convex QP); HPIPM's own status is not trusted alone
+            return z, False, f"HPIPM: no solution within {HPIPM_MAX_ITER} iterations (KKT residuals primal {res[0]:.2g}, dual {res[1]:.2g}, complementarity {res[2]:.2g})"
         return z, True, ""
+
+    def residuals(self) -> tuple[float, float, float]:
+        """The last solution's KKT residuals: primal (how far outside a row or bound, in their
+        units), dual (stationarity) and complementarity, the last two relative to
+        ``1 + |g|``."""
+        x, la, lx, v = self._x, self._lam_a, self._lam_x, self._vals
+        ax = np.bincount(self._a_rows, weights=v * x[self._a_cols], minlength=self.na)
+        primal = float(max(np.max(self._lba - ax), np.max(ax - self._uba), np.max(self._lbx - x), np.max(x - self._ubx), 0.0))
+        grad = self._hv * x + self._g + np.bincount(self._a_cols, weights=v * la[self._a_rows], minlength=self.nv) + lx
+        scale = 1.0 + float(np.max(np.abs(self._g)))
+        # multipliers: positive on an active upper bound, negative on a lower one
+        gap_a = np.where(la > 0, self._uba - ax, ax - self._lba)
+        gap_x = np.where(lx > 0, self._ubx - x, x - self._lbx)
+        comp = max(float(np.max(np.abs(la) * np.minimum(np.abs(gap_a), _INF))), float(np.max(np.abs(lx) * np.minimum(np.abs(gap_x), _INF))))
+        return primal, float(np.max(np.abs(grad))) / scale, comp / scale
+
