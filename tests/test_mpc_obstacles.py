@@ -3,6 +3,7 @@ along the whole motion by the RTI and IPOPT backends, checked on the plant's 1 m
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -95,6 +96,7 @@ def test_halfplanes_keep_their_segment_outside_the_circle():
     """Its own check of the RTI's rows: points on any segment whose ends keep the half-plane
     lie outside the circle, and a linearisation that is clear keeps its own half-plane."""
     rng = np.random.default_rng(3)
+    checked = 0
     for _ in range(200):
         c = rng.normal(size=(2, 1, 2))
         snap = snapshot([PathObstacle(0.3, (np.array([0.0, 1.0]), c[:, 0]))], np.array([0.0, 1.0]), 0.0)
@@ -109,11 +111,22 @@ def test_halfplanes_keep_their_segment_outside_the_circle():
         dist = np.hypot(rel[:, 0], rel[:, 1])
         if dist.min() >= 0.3:
             assert gap.min() >= -1e-12  # a clear linearisation keeps its half-plane
-        # any other segment keeping the half-plane at both ends is clear of the moving circle
-        other = nodes + rng.normal(size=(2, 2)) * 0.3
-        if other[0] @ nn >= b0[0, 0] and other[1] @ nn >= b1[0, 0]:
-            rel = (other[0] + s * (other[1] - other[0])) - (c[0, 0] + s * (c[1, 0] - c[0, 0]))
-            assert np.hypot(rel[:, 0], rel[:, 1]).min() >= 0.3 - 1e-12
+        # any other segment keeping the half-plane at both ends is clear of the moving circle,
+        # also when the half-planes are turned round the circle (the RTI's escape from a stall)
+        for turned in (snap, dataclasses.replace(snap, turn=np.array([rng.uniform(-0.5, 0.5)]))):
+            nodes3 = np.vstack([nodes, nodes[1:] + rng.normal(size=(1, 2))])
+            snap3 = dataclasses.replace(turned, centres=np.vstack([turned.centres, turned.centres[1:] + rng.normal(size=(1, 1, 2)) * 0.2]))
+            n3, c0s, c1s, _ = halfplanes(snap3, nodes3, 1)
+            for k in range(2):
+                nk = n3[k, 0]
+                assert abs(np.hypot(*nk) - 1.0) < 1e-12
+                other = nodes3[k : k + 2] + rng.normal(size=(2, 2)) * 0.3
+                if other[0] @ nk >= c0s[k, 0] and other[1] @ nk >= c1s[k, 0]:
+                    cc = snap3.centres[k : k + 2, 0]
+                    rel = (other[0] + s * (other[1] - other[0])) - (cc[0] + s * (cc[1] - cc[0]))
+                    assert np.hypot(rel[:, 0], rel[:, 1]).min() >= 0.3 - 1e-12
+                    checked += 1
+    assert checked > 100  # the property was put to the test, not skipped by the draws
 
 
 def test_obstacle_slots_without_obstacles_change_nothing():
@@ -198,9 +211,9 @@ def test_bad_obstacle_inputs_are_one_line_errors(make, field):
 
 
 def test_global_and_local_a_plan_round_a_known_obstacle_and_one_it_did_not_know():
-    """The planner's path as the reference, a second obstacle on it that the plan did not know:
-    IPOPT deviates and rejoins; the RTI, which may stall head-on behind it, never says "ok"
-    while it is held far from the reference."""
+    """The planner's path as the reference, a second obstacle on it that the plan did not know,
+    head-on: both backends deviate and rejoin; the RTI first stalls in front of it (one
+    linearisation), says it is blocked (never "ok" while held), and slides round (its escape)."""
     from omnictrl.planning import Obstacle, PlanProblem
 
     robot = oc.OmniRobot()
@@ -221,6 +234,7 @@ def test_global_and_local_a_plan_round_a_known_obstacle_and_one_it_did_not_know(
     assert ip.position_error.max() > 0.1 and ip.position_error[-1] < 5e-3  # deviated, rejoined
     rt = runs["rti"]
     assert rt.clearance.min() >= 0.9 * MARGIN
+    assert rt.position_error[-1] < 5e-3 and rt.fallback_counts["fallback"] + rt.fallback_counts["safe"] == 0
     speed = np.hypot(rt.trajectory.x[:-1, 3], rt.trajectory.x[:-1, 4])
     held = (speed < 0.01) & (rt.position_error[:-1] > 0.2)
     assert all(s == "stop" for s, h in zip(rt.status, held) if h)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from collections.abc import Sequence
 
@@ -46,6 +47,12 @@ BLOCKED_FRACTION = 0.25
 BLOCKED_SPEED = 0.05
 #: ... and its end is more than this (m) from the reference's.
 BLOCKED_DISTANCE = 0.05
+#: RTI held head-on at a circle's margin: for the next horizon its half-planes turn round it
+#: by this much in all over the horizon (rad; see omnictrl.mpc.obstacles.halfplanes), towards
+#: the side of the reference, so that the plan can slide round where one linearisation stalls
+#: (measured on the cluster and the unknown obstacle on a plan: pi/4 and pi/3 both got round,
+#: pi/2 made the QP fail, the wrong side stayed stalled).
+ESCAPE_TURN = math.pi / 4
 
 __all__ = ["NMPC", "ReferenceWindow", "check_measurement"]
 
@@ -181,6 +188,7 @@ class NMPC(TrackingController):
         self._age = 0  # samples since the plan in _xbar/_ubar was solved
         self._t_good: float | None = None  # time of the last good solve (or of the first step)
         self._status = "ok"  # of the previous step (warnings are logged on a change only)
+        self._escape: tuple | None = None  # (obstacle index, side +-1, until t): see ESCAPE_TURN
         self._solver.reset()
 
     def set_obstacles(self, obstacles: Sequence | None) -> None:
@@ -223,7 +231,13 @@ class NMPC(TrackingController):
 
         pad = footprint_radius(self.robot.params) + self.options.obstacle_margin
         times = t + self.dt * np.arange(self.horizon + 1)
-        return {"obstacles": snapshot(self._obstacles, times, pad)}
+        snap = snapshot(self._obstacles, times, pad)
+        esc = self._escape
+        if esc is not None and self.backend is Backend.RTI and t <= esc[2] and esc[0] in snap.index[: snap.radii.size]:
+            turn = np.zeros(snap.radii.size)
+            turn[snap.index.index(esc[0])] = esc[1] * ESCAPE_TURN / self.horizon
+            snap = dataclasses.replace(snap, turn=turn)
+        return {"obstacles": snap}
 
     def set_disturbance(self, d: object | None) -> None:
         """Use an external estimate of the wheel-torque disturbance ``d`` (N m, ``nu`` values:
@@ -290,7 +304,7 @@ class NMPC(TrackingController):
             self._xbar, self._ubar, self._age, self._t_good = xs, us, 0, t
             u0 = np.clip(us[0], -tmax, tmax)
             self._last = (x, u0)
-            status, note = ("ok", "") if not okw else self._obstacle_verdict(xs, xref, okw["obstacles"])
+            status, note = ("ok", "") if not okw else self._obstacle_verdict(xs, xref, okw["obstacles"], t)
             if status == "brake":
                 return self._obstacle_stop(x, t, note, t0, iters)
             if status != self._status and status == "stop":
@@ -329,7 +343,7 @@ class NMPC(TrackingController):
         self._last = (x, u0)
         return ControlStep(u0, status, time.perf_counter() - t0, xp, up, iters, msg)
 
-    def _obstacle_verdict(self, xs: np.ndarray, xref: np.ndarray, snap) -> tuple[str, str]:
+    def _obstacle_verdict(self, xs: np.ndarray, xref: np.ndarray, snap, t: float = 0.0) -> tuple[str, str]:
         """What a good solve's plan says about the obstacles, checked on its nodes against every
         one (not only the rows the solver carried): ``("ok", "")``; ``("ok", why)`` when the
         robot is inside a margin and the plan moves out; ``("brake", why)`` when no motion
@@ -358,11 +372,18 @@ class NMPC(TrackingController):
             return "ok", ""
         gr = snap.gaps(xref[:, :2])
         hit = np.flatnonzero(gr.min(axis=1) < 0.0)
+        held = gmin[1:].min() < tol
+        if held:
+            j = int(np.argmin(g[1:].min(axis=0)))
+            if j < snap.radii.size and gr[-1, j] >= 0.0:
+                # a circle the reference goes on beyond: the RTI slides round it from the next step
+                c, p, r_end = snap.centres[0, j], xs[0, :2], xref[-1, :2]
+                cross = (c[0] - p[0]) * (r_end[1] - c[1]) - (c[1] - p[1]) * (r_end[0] - c[0])
+                self._escape = (snap.index[j], 1.0 if cross >= 0 else -1.0, t + self.horizon * self.dt)
         if hit.size:
             return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference runs into it in "
                             f"{hit[0] * self.dt:.3g} s and no way around keeps the margin within the horizon; holding clear")
-        if gmin[1:].min() < tol:
-            j = int(np.argmin(g[1:].min(axis=0)))
+        if held:
             return "stop", (f"blocked by {self._obstacle_name(snap, j)}: held at its margin {behind:.3g} m short of the reference, "
                             f"no way round found from here (backend {self.backend.value}); holding clear")
         return "ok", ""

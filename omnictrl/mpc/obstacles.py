@@ -226,6 +226,9 @@ class ObstacleSnapshot:
         The walls' offsets plus the pad (m).
     index : tuple of int
         The position in the given sequence of each circle, then of each wall.
+    turn : numpy.ndarray or None, shape (Mc,)
+        RTI only: each circle's half-planes turned by this angle per interval (rad) around it
+        (see :func:`halfplanes`); None: none.
     """
 
     centres: np.ndarray
@@ -233,6 +236,7 @@ class ObstacleSnapshot:
     normals: np.ndarray
     offsets: np.ndarray
     index: tuple
+    turn: np.ndarray | None = None
 
     @property
     def count(self) -> int:
@@ -318,6 +322,13 @@ def halfplanes(snap: ObstacleSnapshot, nodes: np.ndarray, rows: int) -> tuple[np
         dn = np.sqrt(dd)
         across = np.where((dn > 0)[..., None], np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(dn, _THROUGH)[..., None], [1.0, 0.0])
         n = np.where((qn > _THROUGH)[..., None], q / np.maximum(qn, _THROUGH)[..., None], across)
+        if snap.turn is not None:
+            # interval k's half-plane turned by k * turn round the circle: still tangent to it
+            # (so still keeping clear), but sloping round it, so that a plan held head-on at
+            # its margin can slide round (NMPC's escape from a stall)
+            ang = np.arange(N)[:, None] * np.asarray(snap.turn, dtype=float)[None, :]
+            cs, sn = np.cos(ang), np.sin(ang)
+            n = np.stack([cs * n[..., 0] - sn * n[..., 1], sn * n[..., 0] + cs * n[..., 1]], axis=-1)
         n_all[:, :mc] = n
         b0_all[:, :mc] = np.einsum("kjc,kjc->kj", n, c0) + snap.radii
         b1_all[:, :mc] = np.einsum("kjc,kjc->kj", n, c1) + snap.radii

@@ -32,7 +32,7 @@ __all__ = ["StagewiseObstacleQP", "HPIPM_MAX_ITER"]
 #: factorisation, whatever the active set, so the cap bounds the solve.
 HPIPM_MAX_ITER = 50
 #: HPIPM's mode ("speed": fewer iterations than "balance" on these QPs, measured).
-HPIPM_MODE = "speed"
+HPIPM_MODE = "balance"
 #: HPIPM's residual tolerances (its res_g_max, res_b_max, res_d_max, res_m_max).
 HPIPM_TOL = 1e-6
 #: A solution is accepted when its KKT residuals (:meth:`StagewiseObstacleQP.residuals`) are
@@ -107,7 +107,6 @@ class StagewiseObstacleQP:
         row bounds: fixed once, so that a solve fills them with a few NumPy assignments."""
         nz = -np.ones((self.na, self.nv), dtype=int)
         nz[self._a_rows, self._a_cols] = np.arange(self._a_rows.size)
-        k = np.arange(N)
         rd, rg = self._r_dyn[:, None], self._r_gen[:, None]
         six = np.arange(6)
         self._iA = nz[(rd + six)[:, :, None], self._xi[:N][:, None, :]]  # (N, 6, 6)
@@ -129,7 +128,6 @@ class StagewiseObstacleQP:
         self._vals = np.zeros(self._a_rows.size)
         self._vals[self._iI] = -1.0
         self._vals[self._iSl] = 1.0
-        assert (self._iA >= 0).all() and (self._iB >= 0).all() and (self._iS >= 0).all() and (self._iEx >= 0).all()
 
     def _bind(self) -> None:
         """Zero-copy evaluation of the QP solver on these arrays: the conic wrapped in a
