@@ -39,7 +39,7 @@ from common import machine, table
 
 import omnictrl as oc
 from omnictrl.mpc import MPCOptions, MPCWeights
-from omnictrl.mpc.obstacles import MovingObstacle, Wall, clearance
+from omnictrl.obstacles import MovingObstacle, Wall, clearance
 
 MARGIN = 0.05
 LEM = oc.Lemniscate(period=20.0)

@@ -20,7 +20,7 @@ import omnictrl as oc
 from omnictrl.animation import animate
 from omnictrl.fileio import savefig
 from omnictrl.mpc import MPCOptions
-from omnictrl.mpc.obstacles import MovingObstacle, Wall
+from omnictrl.obstacles import MovingObstacle, Wall
 from omnictrl.planning import Obstacle, PlanProblem
 from omnictrl.plotting import plot_obstacle_run
 

@@ -85,7 +85,7 @@ class _Scene:
 
 def _split_obstacles(obstacles) -> tuple[tuple, tuple, tuple]:
     """NMPC obstacles as the scene's static circles ``(x, y, r)``, moving circles and walls."""
-    from .mpc.obstacles import MovingObstacle, Wall, as_obstacle
+    from .obstacles import MovingObstacle, Wall, as_obstacle
 
     static, moving, walls = [], [], []
     for o in (as_obstacle(v, f"obstacles[{i}]") for i, v in enumerate(obstacles)):
@@ -209,7 +209,7 @@ def animate(
     speed : float
         Seconds of the result per second of animation (1: real time).
     obstacles : sequence, optional
-        A closed loop's obstacles (:mod:`omnictrl.mpc.obstacles`; default the result's own,
+        A closed loop's obstacles (:mod:`omnictrl.obstacles`; default the result's own,
         ``ClosedLoopResult.obstacles``): circles with the footprint's clearance ring, moving ones
         where they are at each frame, and walls.
 

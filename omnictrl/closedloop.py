@@ -208,7 +208,7 @@ def closed_loop(
         Label of the result; by default the controller and the reference, e.g.
         ``"NMPC (rti) on lemniscate"``.
     obstacles : sequence or callable, optional
-        Obstacles the controller must keep clear of (:mod:`omnictrl.mpc.obstacles`: circles
+        Obstacles the controller must keep clear of (:mod:`omnictrl.obstacles`: circles
         static, moving or along a path, walls), given to ``controller.set_obstacles`` at the
         start; or a function ``obstacles(t)`` returning those perceived at time ``t`` (s),
         called every sample (a moving obstacle's prediction then starts from what it
@@ -630,7 +630,7 @@ class _Obstacles:
             raise ConfigError.field("obstacles", "given", f"None for a {type(controller).__name__} (a controller with set_obstacles, e.g. NMPC with MPCOptions(obstacles=...))")
         if callable(obstacles):
             return cls(None, obstacles, K)
-        from .mpc.obstacles import as_obstacle
+        from .obstacles import as_obstacle
 
         if isinstance(obstacles, (str, bytes)) or not isinstance(obstacles, Sequence):
             raise ConfigError.field("obstacles", V.shown(obstacles), "a sequence of obstacles, a function obstacles(t) -> sequence, or None")
@@ -652,7 +652,7 @@ class _Obstacles:
 
     def clearance(self, fine: Trajectory, s: _Setup) -> np.ndarray:
         """The footprint's gap (m) to the obstacles at every plant step."""
-        from .mpc.obstacles import clearance
+        from .obstacles import clearance
 
         params = getattr(getattr(s.controller, "robot", None), "params", None) or s.plant.robot.params
         if self.perceive is None:

@@ -106,7 +106,7 @@ class ClosedLoopResult:
     clearance : numpy.ndarray or None, shape (len(fine.t),)
         With obstacles (``closed_loop(..., obstacles=...)``): the gap (m) between the robot's
         footprint and the nearest obstacle at each plant step, negative in a collision
-        (:func:`omnictrl.mpc.obstacles.clearance`).
+        (:func:`omnictrl.obstacles.clearance`).
     obstacles : tuple
         The obstacles given to ``closed_loop`` as a sequence (empty without, or when they were
         perceived by a function): saved with the run, drawn by :func:`omnictrl.animation.animate`.
@@ -412,7 +412,7 @@ def _obstacle_arrays(obstacles: tuple, times: np.ndarray) -> dict:
     """The ``obstacles_json`` entry of a closed-loop ``.npz`` (none without obstacles)."""
     if not obstacles:
         return {}
-    from .mpc.obstacles import obstacle_records
+    from .obstacles import obstacle_records
 
     return {"obstacles_json": np.array(dumps(obstacle_records(obstacles, times)))}
 
@@ -423,7 +423,7 @@ def _obstacles_from(d) -> tuple:
         return ()
     import json
 
-    from .mpc.obstacles import obstacles_from_records
+    from .obstacles import obstacles_from_records
 
     return tuple(obstacles_from_records(json.loads(str(d["obstacles_json"]))))
 

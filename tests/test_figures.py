@@ -607,7 +607,7 @@ def build_data(robot3: oc.OmniRobot) -> dict:
         for k in range(30)
     ]
     from omnictrl.mpc import MPCOptions
-    from omnictrl.mpc.obstacles import MovingObstacle, Wall
+    from omnictrl.obstacles import MovingObstacle, Wall
 
     lem = oc.Lemniscate(period=20.0)
     c3 = lem.state(np.array([3.0]))[0][:2]

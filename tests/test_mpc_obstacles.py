@@ -13,7 +13,7 @@ import omnictrl as oc
 from omnictrl.errors import ConfigError
 from omnictrl.geometry import footprint_radius
 from omnictrl.mpc import MPCOptions
-from omnictrl.mpc.obstacles import MovingObstacle, PathObstacle, Wall, clearance, halfplanes, snapshot
+from omnictrl.obstacles import MovingObstacle, PathObstacle, Wall, clearance, halfplanes, snapshot
 from omnictrl.tuning import design_pi
 
 REF = oc.Lemniscate(period=20.0)
@@ -242,7 +242,7 @@ def test_global_and_local_a_plan_round_a_known_obstacle_and_one_it_did_not_know(
 
 def test_a_run_keeps_its_obstacles_through_npz_and_the_animation_moves_them(tmp_path):
     from omnictrl.animation import _Renderer, _scene, animate
-    from omnictrl.mpc.obstacles import obstacle_records, obstacles_from_records
+    from omnictrl.obstacles import obstacle_records, obstacles_from_records
 
     robot = oc.OmniRobot()
     obs = [MovingObstacle(0.8, -1.0, 0.25, vy=0.5), Wall(0.0, 1.0, -0.6), MovingObstacle(0.9, 0.1, 0.05)]

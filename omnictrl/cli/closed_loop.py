@@ -190,7 +190,7 @@ def _estimation_line(res) -> str:
 
 def _moving_obstacle(text: str):
     """``X,Y,R`` or ``X,Y,R,VX,VY``: a circle, static or at a constant velocity (m, m/s)."""
-    from ..mpc.obstacles import MovingObstacle
+    from ..obstacles import MovingObstacle
 
     parts = text.split(",")
     if len(parts) not in (3, 5):
@@ -204,7 +204,7 @@ def _moving_obstacle(text: str):
 
 def _wall(text: str):
     """``X1,Y1,X2,Y2``: the wall along the line from point 1 to point 2, free on its left (m)."""
-    from ..mpc.obstacles import Wall
+    from ..obstacles import Wall
 
     x1, y1, x2, y2 = comma_floats(4)(text)
     try:
@@ -213,7 +213,7 @@ def _wall(text: str):
         raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
-def _obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
+def obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
     """The obstacles of ``--obstacle``/``--wall`` and the MPCOptions keywords they need."""
     obs = list(args.obstacle or ()) + list(args.wall or ())
     if not obs:
@@ -234,7 +234,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     ref = reference_from_args(args, robot)
     T = whole_periods(args.T if args.T is not None else ref.duration, args.dt)
     make = _estimation(args, robot, (args.dt,))
-    obstacles, okw = _obstacle_options(args)
+    obstacles, okw = obstacle_options(args)
     ctrl = NMPC(
         robot, horizon=args.horizon, dt=args.dt, backend=args.backend,
         options=MPCOptions(nlp=NLPOptions(compiled=args.compiled_nlp), offset_free=args.offset_free, **okw),

@@ -9,7 +9,7 @@ from pathlib import Path
 from .. import validation as V
 from ..params import RobotParams
 from ._common import reference_from_args, robot_from_args
-from .closed_loop import DEFAULT_SENSORS, disturbances_from_args, plant_from_args, whole_periods
+from .closed_loop import DEFAULT_SENSORS, disturbances_from_args, obstacle_options, plant_from_args, whole_periods
 
 #: Runs one verb's command line and returns its exit code (``omnictrl.cli.main``).
 Run = Callable[[list[str]], int]
@@ -34,9 +34,11 @@ def _demo_result(argv: list[str], path: Path, parse: Callable[[list[str]], argpa
         from ..mpc import NMPC, MPCOptions
 
         ref = reference_from_args(args, robot)
-        ctrl = NMPC(robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(offset_free=args.offset_free))
+        obstacles, okw = obstacle_options(args)
+        ctrl = NMPC(robot, horizon=args.horizon, dt=args.dt, backend=args.backend, options=MPCOptions(offset_free=args.offset_free, **okw))
         T = whole_periods(args.T if args.T is not None else ref.duration, args.dt)
-        closed_loop(plant_from_args(args, robot), ctrl, ref, T, disturbances=disturbances_from_args(args), name=f"NMPC {args.backend}, plant mass and Iz x{1 + args.mismatch:g}").to_npz(path)
+        closed_loop(plant_from_args(args, robot), ctrl, ref, T, disturbances=disturbances_from_args(args), obstacles=obstacles or None,
+                    name=f"NMPC {args.backend}, plant mass and Iz x{1 + args.mismatch:g}").to_npz(path)
     return 0
 
 
@@ -161,6 +163,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
     anim = out / "animations"
     plan_argv = ["plan", "--start", "0,0,0", "--goal", "2,1,1.57", "--objective", "time", "--obstacle", "1,0.5,0.2", "--out", str(out / "plan")]
     mpc_argv = ["mpc", "--reference", "lemniscate", "--backend", "rti", "--horizon", "20", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "mpc")]
+    # a static obstacle on the lemniscate where the reference is at 2.5 s, a person crossing where it is at 3 s
+    obstacle_argv = ["mpc", "--reference", "lemniscate", "--backend", "rti", "--T", "8", "--obstacle", "0.707,0.5,0.1", "--obstacle", "0.809,-2.524,0.25,0,1",
+                     "--out", str(out / "obstacles")]
     sections: list[tuple[str, Callable[[], int]]] = [
         ("paper cases", lambda: main(["cases", "--out", str(out / "cases")])),
         ("animation: paper case 3, reloaded from its CSV", lambda: main(["animate", str(out / "cases" / "case3.csv"), "--out", str(anim / "case3.gif")])),
@@ -174,6 +179,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
                           "--estimator", "ekf", "--sensors", DEFAULT_SENSORS, "--out", str(out / "estimation")]),
         ),
         ("animation: the NMPC closed loop", lambda: _demo_result(mpc_argv, V.output_dir("--out", anim) / "mpc.npz", parse) or main(["animate", str(anim / "mpc.npz"), "--out", str(anim / "mpc.gif")])),
+        ("obstacles: the NMPC (RTI) keeping clear of an obstacle on its path and of a person crossing at 1 m/s (obstacles.png)", lambda: main(obstacle_argv)),
+        ("animation: the obstacles, the person moving", lambda: _demo_result(obstacle_argv, V.output_dir("--out", anim) / "obstacles.npz", parse)
+         or main(["animate", str(anim / "obstacles.npz"), "--out", str(anim / "obstacles.gif")])),
         ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--dt", "0.005", "--out", str(out / "tune")])),
         ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),

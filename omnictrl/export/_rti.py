@@ -61,7 +61,7 @@ def _check_controller(ctrl) -> None:
     if o.time_budget is not None:
         raise ConfigError.field("controller.options.time_budget", o.time_budget, "None (the fixed-rate loop keeps the deadline: omnictrl.realtime)")
     if o.obstacles:
-        # The half-planes change every sample (omnictrl.mpc.obstacles): the exported QP's
+        # The half-planes change every sample (omnictrl.obstacles): the exported QP's
         # constraint matrix is assembled from oc_lin's output by fixed tables; issue 26's
         # bounded QP is to carry them as per-stage parameters.
         raise ConfigError.field(

@@ -193,7 +193,7 @@ class MPCOptions:
         defaults above), nlpsol options for the converged backends.
     obstacles : int
         Obstacle slots (circles and walls; :meth:`NMPC.set_obstacles`,
-        :mod:`omnictrl.mpc.obstacles`), 0 to 64; 0 (the default) builds the problem without
+        :mod:`omnictrl.obstacles`), 0 to 64; 0 (the default) builds the problem without
         them. The RTI and IPOPT backends take them; FATROP and sqpmethod do not.
     obstacle_margin : float
         Clearance kept between the robot's footprint and an obstacle (m), >= 0.

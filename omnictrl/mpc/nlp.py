@@ -122,7 +122,7 @@ class NLPSolver:
     @staticmethod
     def _obstacle_rows(F: ca.Function, X, U, S, dist, table, M: int):
         """``k -> rows >= 0`` of interval ``k`` for each obstacle slot (see
-        :mod:`omnictrl.mpc.obstacles`), at both ends of the segment from node ``k`` to the
+        :mod:`omnictrl.obstacles`), at both ends of the segment from node ``k`` to the
         model's next node, with one slack: a circle's ``(|p - c|^2 - R^2 - L^2 / 4) / (2 R)``
         (about the clearance in m near the circle), a wall's ``n . p - b`` (m, exact on the
         segment). The next node through the model, so the rows belong to stage ``k``
@@ -168,7 +168,7 @@ class NLPSolver:
     def solve(self, x0, xbar, ubar, xref, uref, d=None, obstacles=None) -> BackendSolution:
         """Solve from measured ``x0``, guess ``(xbar, ubar)``, reference ``(xref, uref)`` and
         torque offset ``d`` (N m); see :class:`~omnictrl.mpc.base.MPCBackend`. ``obstacles``:
-        with ``MPCOptions.obstacles`` slots, an :class:`~omnictrl.mpc.obstacles.ObstacleSnapshot`
+        with ``MPCOptions.obstacles`` slots, an :class:`~omnictrl.obstacles.ObstacleSnapshot`
         at the horizon's N + 1 node times (None: none)."""
         N, n, nlp = self.N, self.n, self._nlp
         d = np.zeros(n) if d is None else d
@@ -179,7 +179,7 @@ class NLPSolver:
                 w0[self._u[k]] = ubar[k]
         p = [x0, xref.ravel(), uref.ravel(), d]
         if self.n_obstacles:
-            from .obstacles import snapshot
+            from ..obstacles import snapshot
 
             snap = snapshot([], np.zeros(N + 1), 0.0) if obstacles is None else obstacles
             p.append(snap.slot_table(self.n_obstacles).reshape(-1))  # node by node, slot by slot

@@ -48,7 +48,7 @@ BLOCKED_SPEED = 0.05
 #: ... and its end is more than this (m) from the reference's.
 BLOCKED_DISTANCE = 0.05
 #: RTI held head-on at a circle's margin: for the next horizon its half-planes turn round it
-#: by this much in all over the horizon (rad; see omnictrl.mpc.obstacles.halfplanes), towards
+#: by this much in all over the horizon (rad; see omnictrl.obstacles.halfplanes), towards
 #: the side of the reference, so that the plan can slide round where one linearisation stalls
 #: (measured on the cluster and the unknown obstacle on a plan: pi/4 and pi/3 both got round,
 #: pi/2 made the QP fail, the wrong side stayed stalled).
@@ -193,7 +193,7 @@ class NMPC(TrackingController):
 
     def set_obstacles(self, obstacles: Sequence | None) -> None:
         """The obstacles to keep clear of from the next step on (see
-        :mod:`omnictrl.mpc.obstacles`): circles static, moving at a constant velocity or along a
+        :mod:`omnictrl.obstacles`): circles static, moving at a constant velocity or along a
         predicted path, and walls; at most ``MPCOptions.obstacles`` of them; None or ``[]``:
         none.
 
@@ -202,7 +202,7 @@ class NMPC(TrackingController):
         obstacles : sequence of MovingObstacle, PathObstacle, Wall, Obstacle or (x, y, radius[, vx, vy])
             Centres and radii in m (world frame), velocities in m/s.
         """
-        from .obstacles import as_obstacle
+        from ..obstacles import as_obstacle
 
         cap = self.options.obstacles
         obs = [] if obstacles is None else [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
@@ -227,7 +227,7 @@ class NMPC(TrackingController):
         if not self.options.obstacles:
             return {}
         from ..geometry import footprint_radius
-        from .obstacles import snapshot
+        from ..obstacles import snapshot
 
         pad = footprint_radius(self.robot.params) + self.options.obstacle_margin
         times = t + self.dt * np.arange(self.horizon + 1)
@@ -392,7 +392,7 @@ class NMPC(TrackingController):
         """``obstacles[i] (a wall / a circle of radius r m)`` for the snapshot's obstacle ``j``."""
         i = snap.index[j]
         o = self._obstacles[i]
-        from .obstacles import Wall
+        from ..obstacles import Wall
 
         return f"obstacles[{i}] (a wall)" if isinstance(o, Wall) else f"obstacles[{i}] (a circle of radius {o.radius:g} m)"
 

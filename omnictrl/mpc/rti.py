@@ -112,7 +112,7 @@ class RTISolver:
         # at the measured speeds, and each interval's held torque at the speeds it ends at;
         # n (N + 1) more rows, linear in (du, dx).
         self.voltage_limited = limits.voltage_limited
-        # Obstacles (omnictrl.mpc.obstacles): per interval the half-planes of its nearest few,
+        # Obstacles (omnictrl.obstacles): per interval the half-planes of its nearest few,
         # with one slack per interval (m) and an exact L1 penalty; the QP with them is solved by
         # HPIPM (omnictrl.mpc.stagewise_qp) when the Riccati step does not keep clear.
         self.n_obstacles = int(options.obstacles)
@@ -537,7 +537,7 @@ class RTISolver:
     def solve(self, x0, xbar, ubar, xref, uref, d=None, obstacles=None) -> BackendSolution:
         """SQP iterations from ``(xbar, ubar)``; ``d`` is an estimated torque offset that the
         plant adds to every command (the prediction uses ``u + d``); ``obstacles``, with
-        ``MPCOptions.obstacles`` slots, an :class:`~omnictrl.mpc.obstacles.ObstacleSnapshot`
+        ``MPCOptions.obstacles`` slots, an :class:`~omnictrl.obstacles.ObstacleSnapshot`
         at the horizon's N + 1 node times (None: none).
 
         Returns
@@ -552,7 +552,7 @@ class RTISolver:
         self.last_slack = 0.0
         for it in range(it_max):
             if self.obstacle_rows:
-                from .obstacles import halfplanes, snapshot
+                from ..obstacles import halfplanes, snapshot
 
                 snap = snapshot([], np.zeros(N + 1), 0.0) if obstacles is None else obstacles
                 self._hp = halfplanes(snap, xbar[:, :2], self.obstacle_rows)

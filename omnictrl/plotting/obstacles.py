@@ -42,7 +42,7 @@ def plot_obstacle_run(result, obstacles: Sequence, params: RobotParams, *, margi
     """
     from ..errors import ConfigError
     from ..geometry import footprint_radius
-    from ..mpc.obstacles import MovingObstacle, Wall, as_obstacle, clearance
+    from ..obstacles import MovingObstacle, Wall, as_obstacle, clearance
 
     if not (hasattr(result, "fine") and hasattr(result, "trajectory")):
         raise ConfigError.field("result", type(result).__name__, "a ClosedLoopResult")

@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from .. import validation as V
-from ..errors import ConfigError
+from . import validation as V
+from .errors import ConfigError
 
 __all__ = [
     "FAR",
@@ -216,7 +216,7 @@ class ObstacleSnapshot:
 
     Attributes
     ----------
-    centres : numpy.ndarray, shape (T, Mc, 2)
+    centres : numpy.ndarray, shape (n_times, Mc, 2)
         Each circle's centre at each time (m).
     radii : numpy.ndarray, shape (Mc,)
         Clearance radii: the circles' radii plus the pad (m).
@@ -244,8 +244,8 @@ class ObstacleSnapshot:
         return len(self.index)
 
     def gaps(self, xy: np.ndarray) -> np.ndarray:
-        """Gap (m) of the points ``xy`` (shape (T, 2), one per time) to each obstacle's pad:
-        shape (T, count), circles first, negative inside."""
+        """Gap (m) of the points ``xy`` (shape (n_times, 2), one per time) to each obstacle's
+        pad: shape (n_times, count), circles first, negative inside."""
         xy = np.asarray(xy, dtype=float)
         circ = np.hypot(xy[:, None, 0] - self.centres[..., 0], xy[:, None, 1] - self.centres[..., 1]) - self.radii
         walls = xy @ self.normals.T - self.offsets
@@ -367,7 +367,7 @@ def clearance(trajectory: Any, obstacles: Sequence[Any], params: Any) -> np.ndar
     params : RobotParams or OmniRobot
         For the footprint radius (:func:`omnictrl.geometry.footprint_radius`).
     """
-    from ..geometry import footprint_radius
+    from .geometry import footprint_radius
 
     tr = getattr(trajectory, "fine", trajectory)
     if not (hasattr(tr, "t") and hasattr(tr, "x")):
