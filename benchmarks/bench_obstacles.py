@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -192,7 +193,9 @@ def main() -> None:
     print()
     print(table(["global + local", "plan", "plan's gap to the new obstacle [mm]", "min clearance [mm]", "fallbacks",
                  "max deviation [mm]", "final error [mm]"], global_and_local(robot)))
-    vs = versus_dompc(robot)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # do-mpc's own (CasADi's NumPy notice, its optional features)
+        vs = versus_dompc(robot)
     if vs:
         print()
         print(table(["scenario", "controller", "min clearance [mm]", "step median [ms]", "p99 [ms]", "max [ms]", "do-mpc median / this median"], vs))
