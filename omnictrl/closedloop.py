@@ -504,11 +504,12 @@ class _Run:
         t = k * s.dtc
         y, fault = self.observe(k)
         self.Y[k] = y
-        if self.obstacles is not None and not fault:
-            fault = self.obstacles.update(k, t, self.s.controller)
+        obstacle_fault = self.obstacles.update(k, t, self.s.controller) if self.obstacles is not None and not fault else ""
         c0 = time.perf_counter()
         step = None
-        if not fault:
+        if obstacle_fault:
+            fault = obstacle_fault
+        elif not fault:
             # A controller that raises or returns torques that are not n finite numbers is a
             # fault too (as in realtime.run): the run goes on, braking on the encoders.
             try:
@@ -615,8 +616,9 @@ class _Run:
 
 
 class _Obstacles:
-    """The obstacles of a closed loop: set once, or perceived each sample (a function of time),
-    and what the clearance is measured against."""
+    """The obstacles of a closed loop: set once, perceived each sample (a function of time), or
+    those the controller already holds (set before, or by an earlier run); and what the
+    clearance is measured against."""
 
     def __init__(self, fixed: list | None, perceive: Callable | None, K: int) -> None:
         self.fixed, self.perceive = fixed, perceive
@@ -624,10 +626,15 @@ class _Obstacles:
 
     @classmethod
     def check(cls, obstacles, controller, K: int) -> _Obstacles | None:
+        held = getattr(controller, "obstacles", None) if callable(getattr(controller, "set_obstacles", None)) else None
         if obstacles is None:
-            return None
+            # a controller that already holds obstacles keeps clear of them: measure against them
+            return cls(list(held), None, K) if isinstance(held, list) and held else None
         if not callable(getattr(controller, "set_obstacles", None)):
-            raise ConfigError.field("obstacles", "given", f"None for a {type(controller).__name__} (a controller with set_obstacles, e.g. NMPC with MPCOptions(obstacles=...))")
+            if isinstance(obstacles, (list, tuple)) and not obstacles:
+                return None
+            raise ConfigError.field("obstacles", V.shown(obstacles), f"None for a {type(controller).__name__}: obstacles need a controller with "
+                                    "set_obstacles, such as an NMPC built with MPCOptions(obstacles=...)")
         if callable(obstacles):
             return cls(None, obstacles, K)
         from .obstacles import as_obstacle
@@ -646,20 +653,41 @@ class _Obstacles:
             obs = list(self.perceive(t))
             controller.set_obstacles(obs)
         except Exception as exc:
-            return f"obstacle fault: obstacles(t) failed at t = {t:.4g} s ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
+            return f"obstacle fault: the obstacles function failed ({type(exc).__name__}: {' '.join(str(exc).split())[:200]})"
         self.seen[k] = controller.obstacles
         return ""
 
     def clearance(self, fine: Trajectory, s: _Setup) -> np.ndarray:
-        """The footprint's gap (m) to the obstacles at every plant step."""
-        from .obstacles import clearance
-
-        params = getattr(getattr(s.controller, "robot", None), "params", None) or s.plant.robot.params
+        """The footprint's gap (m) to the obstacles at every plant step; NaN where an
+        obstacle's position could not be had (a PathObstacle function that fails)."""
+        # The plant's own body where it has one (its wheels may sit wider than the model's)
+        own = getattr(s.plant, "params", None) or getattr(getattr(s.plant, "robot", None), "params", None)
+        params = own if hasattr(own, "wheels") else getattr(getattr(s.controller, "robot", None), "params", None)
         if self.perceive is None:
-            return clearance(fine, self.fixed, params)
+            try:
+                from .obstacles import clearance
+
+                return clearance(fine, self.fixed, params)
+            except ConfigError:
+                pass  # a PathObstacle's function failed on the whole run: sample by sample
         out = np.full(len(fine.t), np.inf)
-        for k, obs in enumerate(self.seen):
-            rows = slice(k * s.m, (k + 1) * s.m + 1)
+        for k in range(s.K):
+            obs = self.fixed if self.perceive is None else self.seen[k]
             if obs:
-                out[rows] = np.minimum(out[rows], clearance(SimpleNamespace(t=fine.t[rows], x=fine.x[rows]), obs, params))
+                rows = slice(k * s.m, (k + 1) * s.m + 1)
+                out[rows] = np.minimum(out[rows], _gaps(SimpleNamespace(t=fine.t[rows], x=fine.x[rows]), obs, params))
         return out
+
+
+def _gaps(part, obstacles: list, params) -> np.ndarray:
+    """The clearance over one sample's plant steps, each obstacle on its own: one whose position
+    fails is NaN there (not an exception out of the finished run)."""
+    from .obstacles import clearance
+
+    out = np.full(len(part.t), np.inf)
+    for o in obstacles:
+        try:
+            out = np.minimum(out, clearance(part, [o], params))
+        except ConfigError:
+            out = np.full(len(part.t), np.nan)  # the nearest is not known; NaN stays through minimum
+    return out

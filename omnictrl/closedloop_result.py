@@ -230,6 +230,19 @@ class ClosedLoopResult:
         return {k: int(sum(s == k for s in self.status)) for k in ("fallback", "safe", "stop", "fault")}
 
     @property
+    def obstacle_stops(self) -> int:
+        """Samples of status ``"stop"`` that a good solve decided for an obstacle (braking where
+        no motion was found that keeps clear, holding when blocked, or an obstacle's prediction
+        that failed): counted in :attr:`fallbacks` but not as solver failures."""
+        return int(sum(self._obstacle_stop_mask()))
+
+    def _obstacle_stop_mask(self) -> list[bool]:
+        from .obstacles import OBSTACLE_STOPS
+
+        msgs = list(self.messages) + [""] * (len(self.status) - len(self.messages))
+        return [s == "stop" and m.startswith(OBSTACLE_STOPS) for s, m in zip(self.status, msgs)]
+
+    @property
     def fallback_reasons(self) -> dict[str, int]:
         """The most frequent fallback messages with their counts (at most five, most frequent
         first; the rest summed under one key)."""
@@ -270,8 +283,9 @@ class ClosedLoopResult:
         if len(top) > 5:
             reasons[f"({len(top) - 5} other messages)"] = sum(c for _, c in top[5:])
         run = longest = 0
-        for s in self.status:
-            run = run + 1 if s != "ok" else 0
+        held = self._obstacle_stop_mask()
+        for s, h in zip(self.status, held):
+            run = run + 1 if s != "ok" and not h else 0  # a stop for an obstacle is a good solve's verdict
             longest = max(longest, run)
         t = self.trajectory.t
         dt = float(t[1] - t[0]) if len(t) > 1 else 0.0
@@ -303,7 +317,8 @@ class ClosedLoopResult:
             "safe-torque samples": self.fallback_counts["safe"],
             "safe-stop samples": self.fallback_counts["stop"],
             "fault samples (estimate or controller)": self.fallback_counts["fault"],
-            "solver failures": int(n_fail),
+            "solver failures": int(n_fail - self.obstacle_stops),
+            "obstacle stops [samples]": self.obstacle_stops,
             **self._fallback_summary(),
             "limits": self.limits_report.to_dict(),
             "estimation": None if self.estimation is None else self.estimation.summary(),

@@ -35,8 +35,11 @@ class ControlStep:
         ``"ok"``; otherwise the solve failed, raised or was late and a fallback was used:
         ``"fallback"`` (the previous good plan, for at most its remaining horizon or
         ``MPCOptions.fallback_samples``); ``"safe"`` (no plan left: the reference's
-        feed-forward torque, clipped); ``"stop"`` (``MPCOptions.safe_stop_after`` seconds
-        without a good solve: braking to rest within the torque limit). In a
+        feed-forward torque, clipped; with obstacles set, braking instead); ``"stop"``
+        (``MPCOptions.safe_stop_after`` seconds without a good solve: braking to rest within
+        the torque limit; or acting for an obstacle rather than tracking: braking where no
+        motion was found that keeps clear, holding when blocked, or following the plan of least
+        intrusion where standing would be run into; :mod:`omnictrl.obstacles`). In a
         :class:`~omnictrl.closedloop.ClosedLoopResult` also ``"fault"``: the estimate could
         not be used and the wheels were braked on the encoders (the controller was not called).
     solve_time : float

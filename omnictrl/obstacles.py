@@ -39,6 +39,7 @@ from .errors import ConfigError
 
 __all__ = [
     "FAR",
+    "OBSTACLE_STOPS",
     "MovingObstacle",
     "PathObstacle",
     "Wall",
@@ -53,6 +54,9 @@ __all__ = [
 
 #: Where an unused obstacle slot sits (m): no motion of the robot comes near.
 FAR = 1e4
+#: How the NMPC's messages of a ``"stop"`` it decided for an obstacle begin (braking where no
+#: motion was found that keeps clear, holding when blocked, a prediction that failed).
+OBSTACLE_STOPS = ("no motion found that keeps clear", "blocked by", "obstacle prediction failed")
 #: Below this distance (m) a segment is taken to pass through a circle's centre, and the
 #: half-plane's normal is taken across the segment's direction instead.
 _THROUGH = 1e-9
@@ -243,6 +247,13 @@ class ObstacleSnapshot:
         """Circles and walls."""
         return len(self.index)
 
+    def is_static(self, j: int) -> bool:
+        """Whether obstacle ``j`` (circles first) stays where it is over the snapshot's times."""
+        if j >= self.radii.size:
+            return True  # a wall
+        c = self.centres[:, j]
+        return bool(np.all(c == c[0]))
+
     def gaps(self, xy: np.ndarray) -> np.ndarray:
         """Gap (m) of the points ``xy`` (shape (n_times, 2), one per time) to each obstacle's
         pad: shape (n_times, count), circles first, negative inside."""
@@ -385,7 +396,7 @@ def clearance(trajectory: Any, obstacles: Sequence[Any], params: Any) -> np.ndar
 def obstacle_records(obstacles: Sequence[Any], times: np.ndarray | None = None) -> list[dict]:
     """The obstacles as JSON-ready dicts (for saved results): a circle's centre, radius and
     velocity, a wall's normal and offset, a path's table; a path given by a function is kept as
-    its table at ``times`` (s), or left out without them."""
+    its table at ``times`` (s), or left out without them or where it fails."""
     out = []
     for o in (as_obstacle(v, f"obstacles[{i}]") for i, v in enumerate(obstacles)):
         if isinstance(o, Wall):
@@ -394,7 +405,11 @@ def obstacle_records(obstacles: Sequence[Any], times: np.ndarray | None = None) 
             out.append({"kind": "circle", "x": o.x, "y": o.y, "radius": o.radius, "vx": o.vx, "vy": o.vy, "t0": o.t0})
         elif o.times is not None or times is not None:
             tt = o.times if o.times is not None else np.asarray(times, dtype=float)
-            out.append({"kind": "path", "radius": o.radius, "times": tt.tolist(), "xy": o.centre(tt).tolist()})
+            try:
+                xy = o.centre(tt)
+            except ConfigError:
+                continue  # a function that fails at these times: left out (nothing to save)
+            out.append({"kind": "path", "radius": o.radius, "times": tt.tolist(), "xy": xy.tolist()})
     return out
 
 

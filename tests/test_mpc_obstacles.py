@@ -144,7 +144,7 @@ def test_no_motion_clear_of_it_is_said_and_the_robot_brakes(backend):
     robot = oc.OmniRobot()
     ob = MovingObstacle(0.05, 0.0, 0.1)
     res = _run(robot, [ob], T=2.0, backend=backend)
-    assert res.status[0] == "stop" and "no motion keeps clear of obstacles[0]" in res.messages[0]
+    assert res.status[0] == "stop" and "no motion found that keeps clear of obstacles[0]" in res.messages[0]
     assert any("moving out" in m for m in res.messages)
     assert res.clearance[-1] >= 0.9 * MARGIN  # out of the margin by the end
 
@@ -160,6 +160,8 @@ def test_a_dead_end_stops_clear_and_says_blocked():
     assert res.clearance.min() >= 0.0
     assert res.status[-1] == "stop" and "blocked by obstacles[0] (a wall)" in res.messages[-1]
     assert np.hypot(*res.trajectory.x[-1, 3:5]) < 0.01
+    sm = res.summary()  # held for an obstacle: not a solver failure
+    assert sm["obstacle stops [samples]"] == res.fallbacks > 0 and sm["solver failures"] == 0
 
 
 def test_a_perception_function_that_raises_is_a_fault_not_an_exception():
@@ -264,3 +266,81 @@ def test_a_run_keeps_its_obstacles_through_npz_and_the_animation_moves_them(tmp_
     assert animate(back, tmp_path / "run.gif", params=robot.params, fps=5).stat().st_size > 0
     with pytest.raises(ConfigError, match=r"^obstacles\[0\]\.kind"):
         obstacles_from_records([{"kind": "square"}])
+
+
+def test_an_obstacle_appearing_ahead_or_coming_head_on_is_steered_round_not_braked_into():
+    """Two cases a new user met (found by trying the change as a user would). A circle
+    perceived only 0.5 m ahead at 1 m/s, 0.12 m off the line: the first plan comes into the
+    margin but stays clear of the circle, and following it steers round (braking straight on
+    collided). A circle coming exactly head-on at 2 m/s: the RTI's half-planes face it squarely
+    until they are turned, and then it dodges (it was hit 356 mm deep before)."""
+    robot = oc.OmniRobot()
+    line = oc.Line((0, 0, 0), (3, 0, 0), duration=5.0)
+    ahead = MovingObstacle(line.state(np.array([2.0]))[0][0] + 0.5, 0.12, 0.1)
+    ctrl = oc.NMPC(robot, backend="rti", options=MPCOptions(obstacles=1, obstacle_margin=MARGIN))
+    res = oc.closed_loop(robot, ctrl, line, T=3.0, dt_plant=0.001, obstacles=lambda t: [ahead] if t >= 2.0 - 1e-9 else [])
+    assert res.clearance.min() >= 0.9 * MARGIN and res.fallbacks == 0
+    assert np.abs(res.trajectory.x[:, 1]).max() > 0.15  # it steered
+    line6 = oc.Line((0, 0, 0), (3, 0, 0), duration=6.0)
+    ctrl = oc.NMPC(robot, backend="rti", options=MPCOptions(obstacles=1, obstacle_margin=MARGIN))
+    res = oc.closed_loop(robot, ctrl, line6, T=5.0, dt_plant=0.001, obstacles=[MovingObstacle(4.0, 0.0, 0.2, vx=-2.0)])
+    assert res.clearance.min() >= 0.9 * MARGIN and res.fallbacks == 0
+
+
+def test_a_failing_path_function_and_obstacles_held_by_the_controller(tmp_path):
+    """Found by trying it as a user: a PathObstacle whose function fails must not raise out of
+    the finished run (its clearance is unknown, NaN, there); obstacles the controller already
+    holds are what the result measures against; a VelocityLoop takes an empty list."""
+    robot = oc.OmniRobot()
+
+    def for_the_horizon(t):  # written for the horizon's 21 node times only
+        if len(t) != 21:
+            raise ValueError("expected 21 times")
+        return np.column_stack([np.full(len(t), 2.0), np.zeros(len(t))])
+
+    def down_later(t):
+        if np.max(t) > 1.5:
+            raise RuntimeError("sensor down")
+        return np.column_stack([np.full(len(t), 2.0), np.zeros(len(t))])
+
+    res = oc.closed_loop(robot, oc.NMPC(robot, options=MPCOptions(obstacles=1)), REF, T=1.0, obstacles=[PathObstacle(0.1, for_the_horizon)])
+    assert res.fallbacks == 0 and np.isnan(res.clearance).all()  # fine in the loop; unknown after it, not raised
+    res.to_npz(tmp_path / "run.npz")  # the failing function is left out, not raised
+    res = oc.closed_loop(robot, oc.NMPC(robot, options=MPCOptions(obstacles=1)), REF, T=1.0, obstacles=[PathObstacle(0.1, down_later)])
+    assert res.status[0] == "ok" and res.status[-1] == "stop" and res.messages[-1].startswith("obstacle prediction failed")
+    assert res.obstacle_stops == res.fallbacks > 0 and np.isfinite(res.clearance[0])
+    held = oc.NMPC(robot, options=MPCOptions(obstacles=1))
+    held.set_obstacles([MovingObstacle(3.0, 3.0, 0.1)])
+    res = oc.closed_loop(robot, held, REF, T=0.2)
+    assert res.obstacles == (MovingObstacle(3.0, 3.0, 0.1),) and res.clearance is not None
+    loop = oc.VelocityLoop(robot, design_pi(robot, 20.0, 60.0))
+    assert oc.closed_loop(robot, loop, REF, T=0.1, obstacles=[]).clearance is None
+
+
+@pytest.mark.parametrize("backend", ["rti", "ipopt"])
+def test_a_circle_faster_than_the_robot_can_escape_is_evaded_not_waited_for(backend):
+    """A 0.3 m circle at 2 m/s straight at the robot (the independent check's case): no motion
+    keeps clear, and standing would be run into too, so the plan of least intrusion is followed
+    and said so (status "stop", never "ok" then). Braking there was measured at 456 mm deep."""
+    robot = oc.OmniRobot()
+    ob = MovingObstacle(1.2 / math.sqrt(2), 1.2 / math.sqrt(2), 0.3, -2 / math.sqrt(2), -2 / math.sqrt(2))
+    ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=1, obstacle_margin=MARGIN))
+    res = oc.closed_loop(robot, ctrl, REF, T=2.0, dt_plant=0.001, obstacles=[ob])
+    evading = [k for k, m in enumerate(res.messages) if "following the plan of least intrusion" in m]
+    assert evading and all(res.status[k] == "stop" for k in evading)
+    assert res.clearance.min() > -0.35  # braking: -0.456 m
+
+
+def test_the_clearance_is_the_plants_own_body():
+    """A plant whose wheels sit wider than the controller's model (found by the independent
+    check): the result measures the plant's footprint, not the model's."""
+    from omnictrl.params import symmetric_layout
+
+    robot = oc.OmniRobot()
+    wide = oc.OmniRobot(robot.params.replace(wheels=symmetric_layout(3, 0.15, offset=-2 * math.pi / 3), name="wide"))
+    ob = MovingObstacle(2.0, 2.0, 0.1)
+    ctrl = oc.NMPC(robot, options=MPCOptions(obstacles=1))
+    res = oc.closed_loop(wide, ctrl, REF, T=0.5, obstacles=[ob])
+    own = np.hypot(res.fine.x[:, 0] - 2.0, res.fine.x[:, 1] - 2.0) - 0.1 - footprint_radius(wide.params)
+    np.testing.assert_allclose(res.clearance, own, atol=1e-12)
+    assert footprint_radius(wide.params) > footprint_radius(robot.params)

@@ -213,6 +213,21 @@ def _wall(text: str):
         raise argparse.ArgumentTypeError(f"{text!r}: {exc}") from None
 
 
+#: ``MPCOptions.obstacles``' largest value: the slots a problem is built with.
+MAX_OBSTACLES = 64
+
+
+def _clearance_text(res, margin: float) -> str:
+    """The result line's clearance: the least, the margin, and the collision if there was one."""
+    gap = np.asarray(res.clearance, dtype=float)
+    known = gap[np.isfinite(gap)]
+    if not known.size:
+        return "obstacle clearance not known (no obstacle's position could be had); "
+    hit = int(np.sum(known < 0))
+    return (f"obstacle clearance min {float(known.min()) * 1e3:.1f} mm (margin {margin * 1e3:g} mm)"
+            + (f", A COLLISION in {hit} plant steps" if hit else "") + "; ")
+
+
 def obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
     """The obstacles of ``--obstacle``/``--wall`` and the MPCOptions keywords they need."""
     obs = list(args.obstacle or ()) + list(args.wall or ())
@@ -220,6 +235,8 @@ def obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
         return [], {}
     if args.backend not in ("rti", "ipopt"):
         raise ConfigError.field("--backend", args.backend, "rti or ipopt with --obstacle/--wall (the other backends take no obstacles)")
+    if len(obs) > MAX_OBSTACLES:
+        raise ConfigError.field("--obstacle/--wall", f"{len(obs)} given", f"at most {MAX_OBSTACLES} obstacles and walls together")
     return obs, {"obstacles": len(obs), "obstacle_margin": args.margin}
 
 
@@ -265,6 +282,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
             f"{run_conditions(robot.params, plant.params, dist if est is None else None)}",
             run=run,
         )
+        res.to_npz(staged / "result.npz")  # omnictrl animate DIR/result.npz
         if obstacles:
             from ..fileio import savefig
             from ..plotting import plot_obstacle_run
@@ -282,8 +300,8 @@ def cmd_mpc(args: argparse.Namespace) -> int:
         f"position RMSE {res.position_rmse * 1e3:.3f} mm (max {res.position_max_error * 1e3:.3f} mm), "
         f"heading RMSE {res.heading_rmse:.2e} rad; step median {res.solve_time_median * 1e3:.3f} ms, "
         f"p95 {res.solve_time_p95 * 1e3:.3f} ms; {fallbacks}; {res.limits_report.summary_line()}{_estimation_line(res)}; "
-        + (f"obstacle clearance min {float(np.min(res.clearance)) * 1e3:.1f} mm (margin {args.margin * 1e3:g} mm); " if res.clearance is not None else "")
-        + f"wrote closed_loop.csv/png{', estimation.png' if res.estimation is not None else ''}{', obstacles.png' if obstacles else ''}, summary.json to {args.out}"
+        + (_clearance_text(res, args.margin) if res.clearance is not None else "")
+        + f"wrote closed_loop.csv/png{', estimation.png' if res.estimation is not None else ''}{', obstacles.png' if obstacles else ''}, result.npz, summary.json to {args.out}"
     )
     return 0
 

@@ -124,6 +124,7 @@ class NLPSolver:
         """``k -> rows >= 0`` of interval ``k`` for each obstacle slot (see
         :mod:`omnictrl.obstacles`), at both ends of the segment from node ``k`` to the
         model's next node, with one slack: a circle's ``(|p - c|^2 - R^2 - L^2 / 4) / (2 R)``
+        (``L`` the length of the relative motion ``p - c`` over the interval)
         (about the clearance in m near the circle), a wall's ``n . p - b`` (m, exact on the
         segment). The next node through the model, so the rows belong to stage ``k``
         (FATROP's structure)."""
@@ -135,9 +136,11 @@ class NLPSolver:
 
         def rows(k: int):
             p0, p1 = X[k][:2], F(X[k], U[k] + dist)[:2]
-            L2 = ca.sumsqr(p1 - p0)
             out = []
             for j in range(M):
+                c0, c1 = table[_SLOT * j : _SLOT * j + 2, k], table[_SLOT * j : _SLOT * j + 2, k + 1]
+                # the corner term of the relative motion: the segment of p - c (a moving circle)
+                L2 = ca.sumsqr((p1 - c1) - (p0 - c0))
                 # Not the measured start (nothing to decide there, and a slack it needed would
                 # leave the end row that much free)
                 out += ([slot_row(p0, L2, table[:, k], j) + S[k][j]] if k else []) + [slot_row(p1, L2, table[:, k + 1], j) + S[k][j]]

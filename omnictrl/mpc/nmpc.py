@@ -279,6 +279,11 @@ class NMPC(TrackingController):
             xbar = xref.copy()
             xbar[0] = x
             ubar = np.clip(uref, -tmax, tmax)
+            if self._obstacles and self._guess_runs_into_obstacles(xbar, t):
+                # Linearised inside an obstacle the half-planes face the wrong way and the QP was
+                # seen to fail sample after sample: start from standing where the robot is
+                xbar = np.tile(np.concatenate([x[:3], np.zeros(3)]), (self.horizon + 1, 1))
+                ubar = np.zeros_like(ubar)
         else:
             # Shift by one sample; the new last node repeats the old one (the solve closes that
             # gap; propagating it through the model would cost a call for a mere guess).
@@ -307,6 +312,8 @@ class NMPC(TrackingController):
             status, note = ("ok", "") if not okw else self._obstacle_verdict(xs, xref, okw["obstacles"], t)
             if status == "brake":
                 return self._obstacle_stop(x, t, note, t0, iters)
+            if status == "evade":  # not tracking, acting for an obstacle: a stop's status, the plan's torques
+                status = "stop"
             if status != self._status and status == "stop":
                 log.warning("NMPC at t = %.3f s: %s", t, note)
             self._status = status
@@ -327,6 +334,10 @@ class NMPC(TrackingController):
             self._age += 1
             self._xbar, self._ubar = xbar, ubar
             status, u0, xp, up = "fallback", np.clip(ubar[0], -tmax, tmax), xbar, ubar
+        elif self._obstacles:
+            # The feed-forward knows no obstacle (one drove into a wall that way): brake instead
+            status, u0, xp, up = "stop", self._brake(x), None, None
+            msg = f"{msg}; braking to rest (obstacles are set, and the feed-forward torque knows none)"
         else:
             status, u0, xp, up = "safe", np.clip(uref[0] - self.offset, -tmax, tmax), None, None
         if status != "fallback" and self._xbar is not None:
@@ -345,22 +356,58 @@ class NMPC(TrackingController):
 
     def _obstacle_verdict(self, xs: np.ndarray, xref: np.ndarray, snap, t: float = 0.0) -> tuple[str, str]:
         """What a good solve's plan says about the obstacles, checked on its nodes against every
-        one (not only the rows the solver carried): ``("ok", "")``; ``("ok", why)`` when the
-        robot is inside a margin and the plan moves out; ``("brake", why)`` when no motion
-        keeps clear (the plan comes deeper into a margin than the robot is now); ``("stop",
-        why)`` when the reference runs into an obstacle and the plan holds short of it
-        (blocked: a dead end, or no way around within the horizon)."""
+        one (not only the rows the solver carried).
+
+        - ``("ok", "")``: the plan keeps every margin (to within :data:`OBSTACLE_TOL_FRACTION`).
+        - ``("ok", why)``: the plan comes into a margin but stays clear of the obstacle itself
+          (it is followed: better than braking straight on, which was seen to collide), or the
+          robot is inside a margin and the plan moves out.
+        - ``("brake", why)``: the plan itself runs into an obstacle, deeper than the robot is now
+          (a moving one: by more than the margin): no motion was found that keeps clear, and
+          standing where it is would keep clear; ``("evade", why)``: the same, but something
+          moving would run into the robot standing there, so the plan (of least intrusion, the
+          L1 penalty's) is followed.
+        - ``("stop", why)``: blocked, the plan holding at rest short of the reference (a dead
+          end, or no way round found from here).
+
+        Where a circle's margin binds (the plan in it, or held at it), the RTI turns that
+        circle's half-planes round it for the next horizon (:data:`ESCAPE_TURN`): its one
+        linearisation was seen to stall head-on, and to brake straight into a circle coming
+        head-on that IPOPT dodged."""
         if snap.count == 0:
             return "ok", ""
+        margin = self.options.obstacle_margin
         g = snap.gaps(xs[:, :2])  # (N + 1, M): the nodes' gaps to each margin (m)
         gmin = g.min(axis=1)
-        tol = max(OBSTACLE_TOL_FRACTION * self.options.obstacle_margin, OBSTACLE_TOL_MIN)
+        tol = max(OBSTACLE_TOL_FRACTION * margin, OBSTACLE_TOL_MIN)
         k = int(np.argmin(gmin[1:])) + 1
+        j = int(np.argmin(g[k]))
         if gmin[k] < min(gmin[0], 0.0) - tol:
-            return "brake", (f"no motion keeps clear of {self._obstacle_name(snap, int(np.argmin(g[k])))}: the best plan comes "
-                             f"{-gmin[k]:.3g} m inside its margin in {k * self.dt:.3g} s; braking to rest")
+            self._set_escape(snap, j, xs, xref, t)
+            # the plan collides, deeper than now: with something static braking is safe (standing
+            # keeps clear of it); with something moving only by more than the margin (a plan that
+            # only grazes is followed: the RTI's one linearisation leaves centimetres, and braking
+            # on them stopped the robot in the way of a circle that then ran it over)
+            depth = tol if snap.is_static(j) else max(margin, tol)
+            if gmin[k] + margin < min(gmin[0] + margin, 0.0) - depth:
+                if gmin[0] >= -tol and float(np.hypot(*xs[0, 3:5])) < BLOCKED_SPEED and snap.is_static(int(np.argmin(g[k]))):
+                    # at rest and clear of a static obstacle: standing keeps clear, the plan was poor
+                    return "stop", (f"blocked by {self._obstacle_name(snap, j)}: the plan found runs into it; holding still, "
+                                    f"clear of its margin by {gmin[0]:.3g} m")
+                why = (f"no motion found that keeps clear of {self._obstacle_name(snap, j)}: the best plan runs "
+                       f"{-(gmin[k] + margin):.3g} m into it in {k * self.dt:.3g} s")
+                held = snap.gaps(np.tile(xs[0, :2], (xs.shape[0], 1))).min(axis=0)  # standing where it is
+                if held.min() >= min(gmin[0], 0.0) - tol:
+                    return "brake", why + "; braking to rest"
+                # Standing would be run into too (something moving comes): braking there doubled
+                # the intrusion in the independent check, so the plan of least intrusion is kept
+                return "evade", why + f"; standing would be run into by {self._obstacle_name(snap, int(np.argmin(held)))}: following the plan of least intrusion"
+            return "ok", (f"the plan comes {-gmin[k]:.3g} m into the margin of {self._obstacle_name(snap, j)} in {k * self.dt:.3g} s, "
+                          f"clear of it by {gmin[k] + margin:.3g} m")
         if gmin[0] < -tol:
-            return "ok", f"inside the margin of {self._obstacle_name(snap, int(np.argmin(g[0])))} by {-gmin[0]:.3g} m: moving out"
+            j0 = int(np.argmin(g[0]))
+            inside = "in collision with" if gmin[0] + margin < 0 else "inside the margin of"
+            return "ok", f"{inside} {self._obstacle_name(snap, j0)} by {-(gmin[0] + margin if gmin[0] + margin < 0 else gmin[0]):.3g} m: moving out"
         # Blocked: the plan waits at rest, short of where the reference goes, and either the
         # reference runs into an obstacle's margin or the plan is held at one (a dead end, or a
         # way round that the solver does not find from here: the RTI's one linearisation can
@@ -375,18 +422,38 @@ class NMPC(TrackingController):
         held = gmin[1:].min() < tol
         if held:
             j = int(np.argmin(g[1:].min(axis=0)))
-            if j < snap.radii.size and gr[-1, j] >= 0.0:
-                # a circle the reference goes on beyond: the RTI slides round it from the next step
-                c, p, r_end = snap.centres[0, j], xs[0, :2], xref[-1, :2]
-                cross = (c[0] - p[0]) * (r_end[1] - c[1]) - (c[1] - p[1]) * (r_end[0] - c[0])
-                self._escape = (snap.index[j], 1.0 if cross >= 0 else -1.0, t + self.horizon * self.dt)
+            if gr[-1, j] >= 0.0:  # the reference goes on beyond it: worth sliding round
+                self._set_escape(snap, j, xs, xref, t)
         if hit.size:
-            return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference runs into it in "
-                            f"{hit[0] * self.dt:.3g} s and no way around keeps the margin within the horizon; holding clear")
+            when = "is inside its margin now" if hit[0] == 0 else f"runs into it in {hit[0] * self.dt:.3g} s"
+            return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference {when} "
+                            "and no way around keeps the margin within the horizon; holding clear")
         if held:
             return "stop", (f"blocked by {self._obstacle_name(snap, j)}: held at its margin {behind:.3g} m short of the reference, "
                             f"no way round found from here (backend {self.backend.value}); holding clear")
         return "ok", ""
+
+    def _set_escape(self, snap, j: int, xs: np.ndarray, xref: np.ndarray, t: float) -> None:
+        """Turn circle ``j``'s half-planes round it for the next horizon (RTI; a wall has no
+        way round), towards the side of the reference's end (left when straight behind)."""
+        if j >= snap.radii.size:
+            return
+        c, p, r_end = snap.centres[0, j], xs[0, :2], xref[-1, :2]
+        cross = (c[0] - p[0]) * (r_end[1] - c[1]) - (c[1] - p[1]) * (r_end[0] - c[0])
+        if self._escape is not None and self._escape[0] == snap.index[j] and t <= self._escape[2]:
+            side = self._escape[1]  # keep the side chosen: turning back would undo the escape
+        else:
+            side = 1.0 if cross >= 0 else -1.0
+        self._escape = (snap.index[j], side, t + self.horizon * self.dt)
+
+    def _guess_runs_into_obstacles(self, xbar: np.ndarray, t: float) -> bool:
+        """Whether a guess's nodes come into an obstacle's margin (False if the obstacles'
+        prediction fails: the step then brakes anyway)."""
+        try:
+            snap = self._obstacle_kw(t)["obstacles"]
+        except (ConfigError, KeyError):
+            return False
+        return bool(snap.count and snap.gaps(xbar[:, :2]).min() < 0.0)
 
     def _obstacle_name(self, snap, j: int) -> str:
         """``obstacles[i] (a wall / a circle of radius r m)`` for the snapshot's obstacle ``j``."""
@@ -398,12 +465,12 @@ class NMPC(TrackingController):
 
     def _obstacle_stop(self, x: np.ndarray, t: float, why: str, t0: float, iters: int = 0) -> ControlStep:
         """Brake to rest within the limits (status ``"stop"``), saying why: no motion keeps
-        clear, or the obstacles' prediction failed. The plan is dropped."""
+        clear, or the obstacles' prediction failed."""
         if self._status != "stop":
             log.warning("NMPC at t = %.3f s: %s", t, why)
         self._status = "stop"
-        self._xbar = self._ubar = None
-        self._solver.reset()
+        # The plan stays the next solve's guess (it is near where the robot is; starting again
+        # from the reference, which runs through the obstacle, made the next QPs fail)
         u0 = self._brake(x)
         self._last = (x, u0)
         return ControlStep(u0, "stop", time.perf_counter() - t0, None, None, iters, why)

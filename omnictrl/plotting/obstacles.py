@@ -55,7 +55,8 @@ def plot_obstacle_run(result, obstacles: Sequence, params: RobotParams, *, margi
     ax, axc = fig.subplots(2, 1, height_ratios=(2.2, 1))
     x = np.asarray(fine.x)
     ax.plot(result.reference[:, 0], result.reference[:, 1], color="0.5", ls="--", lw=1, label="reference")
-    ax.plot(x[:, 0], x[:, 1], color="C0", lw=1.5, label="robot (plant, 1 ms)")
+    h = float(np.median(np.diff(fine.t))) if len(fine.t) > 1 else 0.0
+    ax.plot(x[:, 0], x[:, 1], color="C0", lw=1.5, label=f"robot (plant, {h * 1e3:.3g} ms steps)")
     rb = footprint_radius(params)
     t_end = float(fine.t[-1])
     pts = np.vstack([x[:, :2], result.reference[:, :2]])
