@@ -6,7 +6,8 @@ collision), for the RTI and the IPOPT backends (N = 20, dt = 0.05 s, margin 0.05
 
 1. static: a 0.1 m circle on the default lemniscate (period 20 s), 8 s;
 2. crossing: a person-sized circle (0.25 m) crossing the lemniscate at 1 m/s, 6 s;
-3. head-on: a 0.25 m circle coming at 0.5 m/s along a straight 3 m line driven at 0.4 m/s;
+3. head-on: a 0.25 m circle coming exactly head-on at 0.5 m/s, and at 2 m/s, along a straight 3 m
+   line driven at 0.4 m/s;
 4. corridor: two walls 0.8 m apart along the line, a 0.08 m obstacle inside;
 5. dead end: a wall across the line at 1 m (the reference runs through it): the robot must stop
    clear and say it is blocked;
@@ -66,7 +67,8 @@ def scenarios() -> list[tuple]:
     return [
         ("static", LEM, [MovingObstacle(c[0], c[1], 0.1)], 8.0, True),
         ("crossing 1 m/s", LEM, [MovingObstacle(c3[0], c3[1] - 3.0, 0.25, vy=1.0)], 6.0, True),
-        ("head-on 0.5 m/s", line, [MovingObstacle(4.0, 0.02, 0.25, vx=-0.5)], 8.0, True),
+        ("head-on 0.5 m/s", line, [MovingObstacle(4.0, 0.0, 0.25, vx=-0.5)], 8.0, True),
+        ("head-on 2 m/s", line, [MovingObstacle(6.0, 0.0, 0.25, vx=-2.0)], 8.0, True),
         ("corridor 0.8 m + obstacle", corridor, [Wall(0.0, 1.0, -0.4), Wall(0.0, -1.0, -0.4), MovingObstacle(1.2, 0.12, 0.08)], 7.0, True),
         ("dead end", oc.Line((0.0, 0.0, 0.0), (2.0, 0.0, 0.0), duration=5.0), [Wall(-1.0, 0.0, -1.0)], 8.0, False),
         ("cluster of 10", oc.Line((0.0, 0.0, 0.0), (4.0, 0.0, 0.0), duration=10.0), _cluster(), 11.0, True),
