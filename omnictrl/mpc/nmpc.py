@@ -36,8 +36,8 @@ from .nlp import NLPSolver
 from .rti import RTISolver
 
 #: How far inside an obstacle's margin a plan's node may come, as a fraction of
-#: ``MPCOptions.obstacle_margin`` (at least :data:`OBSTACLE_TOL_MIN`), before the step says no
-#: motion keeps clear and brakes: the RTI's one linearisation leaves millimetres.
+#: ``MPCOptions.obstacle_margin`` (at least :data:`OBSTACLE_TOL_MIN`, m) while the step still
+#: says nothing: the RTI's one linearisation leaves millimetres.
 OBSTACLE_TOL_FRACTION = 0.1
 OBSTACLE_TOL_MIN = 1e-3
 #: "Blocked": the reference runs into an obstacle's margin within the horizon while the plan
@@ -396,12 +396,12 @@ class NMPC(TrackingController):
                                     f"clear of its margin by {gmin[0]:.3g} m")
                 why = (f"no motion found that keeps clear of {self._obstacle_name(snap, j)}: the best plan runs "
                        f"{-(gmin[k] + margin):.3g} m into it in {k * self.dt:.3g} s")
-                held = snap.gaps(np.tile(xs[0, :2], (xs.shape[0], 1))).min(axis=0)  # standing where it is
-                if held.min() >= min(gmin[0], 0.0) - tol:
+                standing = snap.gaps(np.tile(xs[0, :2], (xs.shape[0], 1))).min(axis=0)  # staying where it is
+                if standing.min() >= min(gmin[0], 0.0) - tol:
                     return "brake", why + "; braking to rest"
                 # Standing would be run into too (something moving comes): braking there doubled
                 # the intrusion in the independent check, so the plan of least intrusion is kept
-                return "evade", why + f"; standing would be run into by {self._obstacle_name(snap, int(np.argmin(held)))}: following the plan of least intrusion"
+                return "evade", why + f"; standing would be run into by {self._obstacle_name(snap, int(np.argmin(standing)))}: following the plan of least intrusion"
             return "ok", (f"the plan comes {-gmin[k]:.3g} m into the margin of {self._obstacle_name(snap, j)} in {k * self.dt:.3g} s, "
                           f"clear of it by {gmin[k] + margin:.3g} m")
         if gmin[0] < -tol:
