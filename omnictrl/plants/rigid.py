@@ -128,20 +128,8 @@ class RigidPlant:
         """
         h = V.positive("h", h, unit="s")
         m = V.integer("m", m, minimum=1)
-        key = ("advance", h, m)
-        F = self._steps.get(key)
-        if F is None:
-            k = max(1, int(np.ceil(h / self.max_step - 1e-9)))
-            F = self._step_fn(h / k, k).mapaccum("rigid_plant_advance", m, 2)
-            self._steps[key] = F
         a = V.vector("u", u, self.nu, unit="N m")
-        X, TH, W = F(self._x, self._theta, np.tile(a, (m, 1)).T)
-        X, TH, W = np.asarray(X).T, np.asarray(TH).T, np.asarray(W).T
-        if not np.all(np.isfinite(X)):
-            raise SolverFailed(f"the plant state became non-finite after t = {self._t:.4g} s; the torques were {a}")
-        self._x, self._theta, self._w = X[-1].copy(), TH[-1].copy(), W[-1].copy()
-        self._t += m * h
-        return X, W
+        return self._rows(np.tile(a, (m, 1)), h, f"; the torques were {a}")
 
     def replay(self, U: object, h: float) -> tuple[np.ndarray, np.ndarray]:
         """Row ``k`` of ``U`` (the torques, or a motor's commands) held for ``h`` seconds, one row
@@ -158,19 +146,24 @@ class RigidPlant:
         A = np.asarray(U, dtype=float) if not isinstance(U, (str, bytes)) else U
         if not isinstance(A, np.ndarray) or A.ndim != 2 or A.shape[1] != self.nu or A.shape[0] < 1 or not np.all(np.isfinite(A)):
             raise ConfigError.field("U", V.shown(U), f"an array (K, {self.nu}) of finite numbers, K >= 1")
+        return self._rows(A, h)
+
+    def _rows(self, A: np.ndarray, h: float, said: str = "") -> tuple[np.ndarray, np.ndarray]:
+        """Each row of ``A`` held for ``h`` seconds (checked inputs), by one cached mapped step
+        (:meth:`advance` and :meth:`replay`); ``said`` ends the message of a non-finite state."""
         K = A.shape[0]
-        key = ("replay", h, K)
+        key = ("rows", h, K)
         F = self._steps.get(key)
         if F is None:
             if len(self._steps) >= MAX_CACHED_STEPS:
                 self._steps.clear()
             k = max(1, int(np.ceil(h / self.max_step - 1e-9)))
-            F = self._step_fn(h / k, k).mapaccum("rigid_plant_replay", K, 2)
+            F = self._step_fn(h / k, k).mapaccum("rigid_plant_rows", K, 2)
             self._steps[key] = F
         X, TH, W = F(self._x, self._theta, A.T)
         X, TH, W = np.asarray(X).T, np.asarray(TH).T, np.asarray(W).T
         if not np.all(np.isfinite(X)):
-            raise SolverFailed(f"the plant state became non-finite after t = {self._t:.4g} s")
+            raise SolverFailed(f"the plant state became non-finite after t = {self._t:.4g} s{said}")
         self._x, self._theta, self._w = X[-1].copy(), TH[-1].copy(), W[-1].copy()
         self._t += K * h
         return X, W
