@@ -11,6 +11,7 @@ it has in closed form.
 from __future__ import annotations
 
 import functools
+import json
 import math
 import os
 
@@ -321,10 +322,12 @@ def test_velocity_loop_saturates_at_the_envelope_of_the_measured_speed():
     np.testing.assert_allclose(u, p.motor.torque_bounds(np.full(3, -20.0))[1], rtol=1e-12)
 
 
-def test_export_and_the_realtime_link_refuse_what_they_do_not_carry_yet(tmp_path):
+def test_the_realtime_link_refuses_what_it_does_not_carry_yet(tmp_path):
+    """The exported RTI step carries the supply's rows now (tests/test_export_qp.py); the
+    exported velocity loop and the local real-time link do not."""
     p = RobotParams.robotino()
     with pytest.raises(ConfigError, match="controller.limits.motor"):
-        oc.export_c(oc.NMPC(oc.OmniRobot(p), horizon=5, dt=0.05), tmp_path / "x", build=False)
+        oc.export_c(oc.VelocityLoop(oc.OmniRobot(p), oc.PIGains(0.05, 0.8)), tmp_path / "x", build=False)
     from omnictrl.realtime.io import LocalIO
 
     with pytest.raises(ConfigError, match="plant.limits.motor.command"):
@@ -545,8 +548,10 @@ def test_the_motor_survives_every_way_limits_are_narrowed(tmp_path):
     lim = effective_limits(p)
     assert lim.tau_max < p.limits.tau_max and lim.motor == ROBOTINO_MOTOR
     assert oc.NMPC(oc.OmniRobot(p), horizon=5, dt=0.05).limits.motor == ROBOTINO_MOTOR
-    with pytest.raises(ConfigError, match="controller.limits.motor"):
-        oc.export_c(oc.NMPC(oc.OmniRobot(p), horizon=5, dt=0.05), tmp_path / "x", build=False)
+    # the exported step carries it too (its supply's rows, written into the manifest)
+    oc.export_c(oc.NMPC(oc.OmniRobot(p), horizon=5, dt=0.05), tmp_path / "x", build=False)
+    man = json.loads((tmp_path / "x" / "manifest.json").read_text())
+    assert man["controller"]["motor"]["v_bus"] == ROBOTINO_MOTOR.v_bus
     import subprocess
     import sys
 

@@ -70,12 +70,12 @@ def test_c_rti_equals_python_rti_on_the_lemniscate(rti_default):
 
 
 def test_c_rti_equals_python_rti_when_the_bounds_are_active(rti_saturating):
-    """A start 0.36 m off the reference with half the torque: the bounded QP (qrqp in C, the
+    """A start 0.36 m off the reference with half the torque: the bounded QP (the interior point in C, the
     polished OSQP in Python) decides several samples, and both give the same torques."""
     robot, out = rti_saturating
     c = load_c(out, reference=REF)
     d, r1, _ = _max_diff(robot, oc.NMPC(robot, horizon=20, dt=0.05), c, REF, 20.0, x0=X0_OFF)
-    assert c.info()["n_active_set"] >= 5
+    assert c.info()["n_qp"] >= 5
     assert np.abs(r1.commanded).max() == pytest.approx(0.3)  # saturated
     assert d <= 1e-6
 
@@ -95,7 +95,7 @@ def test_c_rti_equals_python_rti_on_the_paper_cases(rti_default, k):
     opts = oc.MPCOptions(osqp_eps=1e-8) if k == 2 else oc.MPCOptions()
     d, _, r2 = _max_diff(robot, oc.NMPC(robot, horizon=20, dt=0.05, options=opts), c, traj, 2.0, x0=pc.x0)
     if k == 2:
-        assert c.info()["n_active_set"] >= 5
+        assert c.info()["n_qp"] >= 5
     assert d <= 1e-6
     assert r2.position_rmse < 1e-3
 

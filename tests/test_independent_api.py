@@ -121,6 +121,16 @@ CONSTANTS_EXTENDED = {
     "omnictrl.identification._model:UNITS": "CHANGELOG Unreleased/Added: the slope's unit (m/s^2)",
 }
 
+#: Constants whose value changed as CHANGELOG.md documents: path -> (the new value's repr, the
+#: reason). Any other change still fails.
+CONSTANTS_CHANGED = {
+    "omnictrl.export._rti:QP_MAX_ITER": ("30", "CHANGELOG Unreleased/Changed: the exported QP is an interior point capped at 30 iterations "
+                                               "(qrqp's cap was 200 active-set iterations)"),
+    "omnictrl.export._rti:QP_TOL": ("1e-09", "CHANGELOG Unreleased/Changed: the interior point's KKT tolerance"),
+    "omnictrl.export:EXPORT_FLAGS": ("('-O3', '-std=c99', '-fPIC')", "CHANGELOG Unreleased/Changed: the export builds with -O3 "
+                                                                     "(the interior point's small kernels, 30 % faster than -O2)"),
+}
+
 #: Modules of 47b0da2 that are not imported here, with the reason (checked another way).
 NOT_IMPORTED = {"omnictrl.__main__": "runs the command line when imported; checked by running python -m omnictrl"}
 
@@ -318,6 +328,8 @@ def test_constants_keep_their_values():
             del changed[p]  # documented extension: every old entry kept at its index
         elif p in CONSTANTS_EXTENDED and isinstance(new, dict) and all(new.get(k) == v for k, v in old.items()):
             del changed[p]  # documented extension: every old key kept with its value
+        elif p in CONSTANTS_CHANGED and changed[p][1] == CONSTANTS_CHANGED[p][0]:
+            del changed[p]  # documented change, to exactly the documented value
     assert not changed
 
 

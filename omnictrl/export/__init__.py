@@ -1,9 +1,10 @@
 """Controllers as standalone C: :func:`export_c` writes and builds a C99 library of the RTI
 NMPC or of the VelocityLoop, :func:`load_c` loads one back as a controller.
 
-The exported library needs neither Python nor libcasadi: the model, its linearisation, the
-Riccati step and the bounded QP (CasADi's ``qrqp``) are generated C from CasADi's
-``CodeGenerator``; the step around them is fixed C (``templates/``). All memory is one struct
+The exported library needs neither Python nor libcasadi: the model, its linearisation and the
+Riccati step are generated C from CasADi's ``CodeGenerator``; the step around them and its
+bounded QP (``omnictrl_qp.c``, an interior point on the Riccati recursion) are fixed C
+(``templates/``). All memory is one struct
 the caller owns (``omnictrl_rti_mem``), so nothing is allocated after init; the test harness,
 linked with ``-Wl,--wrap=malloc``, counts allocations to show it.
 
@@ -36,16 +37,25 @@ a one-line :class:`~omnictrl.errors.ConfigError` naming the file and what is wro
    that also rewrites ``manifest_sha256`` passes step 2 but not this one: the hash it must
    match is compiled into the library, which the manifest's own SHA-256 entry pins.
 
-Why qrqp for the QP: it ships as source with CasADi (nothing to install), allocates nothing,
-and is an active-set method, so its solution is exact (the Python RTI polishes OSQP's for the
-same reason); and in most samples no bound is active and the Riccati step *is* the solution,
-so the QP solver runs only in saturated samples. See benchmarks/README.md for its times.
+Why an interior point of our own for the QP, and what is bounded: in most samples no bound is
+active and the Riccati step *is* the solution; otherwise the QP is solved by Mehrotra's
+predictor-corrector on the same stagewise structure (``omnictrl_qp.h``). Each iteration is one
+factorisation and two solves, whose cost does not depend on which rows are active, so the
+step's worst case is its iteration cap (:data:`omnictrl.export._rti.QP_MAX_ITER`, or
+``load_c(qp_max_iter=)``) times one iteration; an active-set method (CasADi's ``qrqp``, used
+before) has no such bound, and was seen to take 147 ms once and to claim solutions outside its
+rows. The wheel-speed rows and the motor supply's rows are soft with an exact L1 penalty, so
+the QP is always feasible: where the hard rows can be kept its solution is theirs, where they
+cannot (a start already beyond the speed bound) it says by how much (``info()["qp_max_slack"]``)
+instead of falling back. A result is used only when its own KKT residuals certify it; the
+tests check it against an independent solve (qpOASES) to 1e-6 N m. HPIPM, which ships in
+CasADi's wheels, was the other candidate: it would tie the export to a library build of
+CasADi's. See benchmarks/README.md for the times.
 """
 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import hashlib
 import json
 import os
@@ -61,21 +71,19 @@ import numpy as np
 
 from .. import validation as V
 from ..codegen import find_compiler, safe_file, sha256_file
-from ..controller import ControlStep, TrackingController, check_measurement
 from ..errors import ConfigError
-from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, restore_nonfinite, write_json, write_text
-from ..model import OmniRobot
-from ..params import Limits, RobotParams
+from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, write_json, write_text
+from ..params import Limits
 from . import _rti, _velocity
+from ._controller import MAX_QP_ITER, CController
 from ._folder import earlier_export
 
-__all__ = ["export_c", "load_c", "CController", "ExportResult", "EXPORT_FLAGS"]
+__all__ = ["export_c", "load_c", "CController", "ExportResult", "EXPORT_FLAGS", "MAX_QP_ITER"]
 
 _TEMPLATES = Path(__file__).resolve().parent / "templates"
 #: Flags of the library and the harness (the C step's speed is measured with these).
-EXPORT_FLAGS: tuple[str, ...] = ("-O2", "-std=c99", "-fPIC")
+EXPORT_FLAGS: tuple[str, ...] = ("-O3", "-std=c99", "-fPIC")
 _WRAP = "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc"
-_STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
 _PRECISIONS = ("double", "float")
 #: Version 2: the manifest's own SHA-256 is compiled into the library (``<prefix>_manifest.c``).
 MANIFEST_VERSION = 2
@@ -83,10 +91,19 @@ _PREFIX = {"rti": "omnictrl_rti", "velocity": "omnictrl_vel"}
 _HEX = frozenset("0123456789abcdef")
 
 
+#: The fixed sources of the RTI export's bounded QP (templates/).
+_QP_SOURCES = ("omnictrl_qp.h", "omnictrl_qp.c")
+
+
+def _sources(prefix: str) -> list[str]:
+    """The C files compiled into the library and the harness."""
+    return [f"{prefix}.c", f"{prefix}_gen.c", *(["omnictrl_qp.c"] if prefix == "omnictrl_rti" else [])]
+
+
 def _file_names(prefix: str, built: bool) -> list[str]:
     """Every file of an export besides ``manifest.json``, as export_c writes them."""
     names = [f"{prefix}.h", f"{prefix}.c", f"{prefix}_data.h", f"{prefix}_gen.c", f"{prefix}_gen.h", f"{prefix}_manifest.c",
-             "harness.c", "reference.txt", "Makefile", "CMakeLists.txt"]
+             "harness.c", "reference.txt", "Makefile", "CMakeLists.txt", *(_QP_SOURCES if prefix == "omnictrl_rti" else ())]
     return names + ([f"lib{prefix}.so", "harness"] if built else [])
 
 
@@ -200,18 +217,19 @@ def _reference_text(ctrl, kind: str, T: float) -> str:
 
 def _makefile(prefix: str, kind: str, flags: tuple[str, ...]) -> str:
     harness_def = "-DHARNESS_RTI" if kind == "rti" else ""
+    qp_h = " omnictrl_qp.h" if kind == "rti" else ""
     return f"""# Builds the exported controller: the shared library and the closed-loop test harness.
 CC ?= cc
 CFLAGS ?= {' '.join(flags)}
-SRC = {prefix}.c {prefix}_gen.c
+SRC = {' '.join(_sources(prefix))}
 
 all: lib{prefix}.so harness
 
 # The library holds the SHA-256 of manifest.json ({prefix}_manifest.c); the harness does not need it.
-lib{prefix}.so: $(SRC) {prefix}_manifest.c {prefix}.h {prefix}_data.h {prefix}_gen.h
+lib{prefix}.so: $(SRC) {prefix}_manifest.c {prefix}.h {prefix}_data.h {prefix}_gen.h{qp_h}
 \t$(CC) $(CFLAGS) -shared -o $@ $(SRC) {prefix}_manifest.c -lm
 
-harness: harness.c $(SRC) {prefix}.h {prefix}_data.h {prefix}_gen.h
+harness: harness.c $(SRC) {prefix}.h {prefix}_data.h {prefix}_gen.h{qp_h}
 \t$(CC) $(CFLAGS) {harness_def} '-DCONTROLLER_HEADER="{prefix}.h"' -o $@ harness.c $(SRC) -lm {_WRAP}
 
 run: harness
@@ -232,7 +250,7 @@ set(CMAKE_C_STANDARD 99)
 if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
-set(SRC {prefix}.c {prefix}_gen.c)
+set(SRC {' '.join(_sources(prefix))})
 # The library holds the SHA-256 of manifest.json ({prefix}_manifest.c); the harness does not need it.
 add_library({prefix} SHARED ${{SRC}} {prefix}_manifest.c)
 target_link_libraries({prefix} m)
@@ -348,7 +366,7 @@ class _Build:
         cg.generate(str(tmpd) + os.sep)
         for name in (f"{prefix}_gen.c", f"{prefix}_gen.h"):
             files[name] = (tmpd / name).read_text()
-        for name in (f"{prefix}.h", f"{prefix}.c", "harness.c"):
+        for name in (f"{prefix}.h", f"{prefix}.c", "harness.c", *(_QP_SOURCES if self.kind == "rti" else ())):
             text = (_TEMPLATES / name).read_text()
             files[name] = ("#define OC_DATA_TABLES\n" + text) if name == f"{prefix}.c" else text
         files[f"{prefix}_data.h"] = _data_header(prefix, ex, precision, sizes)
@@ -376,7 +394,7 @@ class _Build:
     def build_and_hash(self, controller, ex, sizes: dict, precision: str, build: bool) -> dict:
         """Build the harness, the manifest's own hash and the library holding it; the manifest."""
         tmpd, prefix, files, built, cc = self.tmpd, self.prefix, self.files, self.built, self.cc
-        src = [f"{prefix}.c", f"{prefix}_gen.c"]
+        src = _sources(prefix)
         hdef = ["-DHARNESS_RTI"] if self.kind == "rti" else []
         # The harness does not hold the manifest's own hash, so its SHA-256 is part of what the
         # hash covers: it is built first.
@@ -535,7 +553,7 @@ def _verified_files(folder: Path, man: dict, *, own_build: bool) -> bytes | None
     return data
 
 
-def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLike | None = None) -> CController:
+def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLike | None = None, qp_max_iter: int | None = None) -> CController:
     """Load an exported, built controller as a :class:`CController` (the Controller protocol:
     ``closed_loop`` and ``omnictrl.realtime.run`` drive it like the Python one).
 
@@ -559,6 +577,10 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
         these sources) and match its sizes, precision and wheel count. It is loaded before
         those last checks: a library you name is trusted to be yours. Omitted: the library
         export_c built, verified by its SHA-256 before it is loaded.
+    qp_max_iter : int, optional
+        The iteration cap of the RTI step's bounded QP (``omnictrl_rti_config.qp_max_iter``,
+        1 to :data:`MAX_QP_ITER`); default the export's (``omnictrl.export._rti.QP_MAX_ITER``).
+        The step's worst case is this many interior-point iterations.
 
     Raises
     ------
@@ -571,6 +593,8 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
     """
     if not isinstance(path, (str, os.PathLike)) or not str(path):
         raise ConfigError.field("path", path, "an export folder written by omnictrl.export_c")
+    if qp_max_iter is not None:
+        qp_max_iter = V.integer("qp_max_iter", qp_max_iter, minimum=1, maximum=MAX_QP_ITER)
     p = Path(os.fspath(path))
     folder = p if p.is_dir() else p.parent
     if not p.exists() or not folder.is_dir():
@@ -588,7 +612,9 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
         data = _verified_files(folder, man, own_build=False)
     else:
         data = _own_build(folder, man, library)
-    return CController(man, data, reference=reference)
+    if qp_max_iter is not None and man.get("kind") != "rti":
+        raise ConfigError.field("qp_max_iter", qp_max_iter, "None for a VelocityLoop export (it has no QP)")
+    return CController(man, data, reference=reference, qp_max_iter=qp_max_iter)
 
 
 def _own_build(folder: Path, man: dict, library) -> bytes:
@@ -605,170 +631,3 @@ def _own_build(folder: Path, man: dict, library) -> bytes:
     if why:
         raise ConfigError.field("library", str(lib), f"a library in a folder only you can write to (its folder: {why})")
     return lib.read_bytes()
-
-
-class CController(TrackingController):
-    """An exported controller, loaded through ctypes (see :func:`load_c`).
-
-    ``step(x, t)`` gives the C step the reference window at ``t`` (computed here, as the
-    Python controllers do) and returns a :class:`ControlStep` whose ``solve_time`` is the
-    wall time of the C call alone. ``info()`` returns the C step's counters.
-
-    Parameters
-    ----------
-    manifest : dict
-        The export's manifest, as :func:`load_c` verified it; its ``manifest_sha256`` is what
-        the library's ``<prefix>_manifest_sha256()`` must return, or nothing else is called.
-    library : bytes
-        The shared library's bytes (loaded from a private copy).
-    reference : Reference or Trajectory, optional
-        What to track.
-    """
-
-    def __init__(self, manifest: dict, library: bytes, *, reference=None) -> None:
-        self.manifest = manifest
-        try:
-            self.kind = manifest["kind"]
-            c = manifest["controller"]
-            self.robot = OmniRobot(RobotParams.from_dict(restore_nonfinite(manifest, "params")))
-            self.dt, self.nu = float(c["dt"]), int(c["nu"])
-            self.N = int(c.get("N", 0))
-            self.limits = Limits(tau_max=float(c["tau_max"]), omega_max=float(c["omega_max"]) if c.get("omega_max") is not None else float("inf"))
-            pre, digest = str(manifest["prefix"]), manifest["manifest_sha256"]
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            if isinstance(exc, ConfigError):
-                raise
-            raise ConfigError.field("manifest.json", type(exc).__name__, f"the manifest of an omnictrl export ({exc})") from None
-        self._preview = max(self.N, 1)
-        self.n_fallbacks = 0
-        self._real = ctypes.c_float if manifest["precision"] == "float" else ctypes.c_double
-        self._np = np.float32 if manifest["precision"] == "float" else np.float64
-        # A private copy of the verified bytes is what gets loaded: the loaded code is the code
-        # that was hashed, and re-exporting into the same folder never meets a stale handle.
-        self._tmp = tempfile.mkdtemp(prefix="omnictrl-c-")
-        libpath = Path(self._tmp) / "controller.so"
-        fd = os.open(libpath, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o700)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(library)
-        try:
-            self._lib = ctypes.CDLL(str(libpath))
-        except OSError as exc:  # not a shared library (the dynamic loader's reason, without the private path)
-            why = str(exc).replace(str(libpath) + ": ", "").strip().splitlines()[-1][:200] if str(exc).strip() else type(exc).__name__
-            raise ConfigError.field("library", f"lib{pre}.so", f"a shared library that loads ({why})") from None
-        finally:
-            shutil.rmtree(self._tmp, ignore_errors=True)
-        L = self._lib
-        # Before anything else of it is called: the library must be the one built for this manifest.
-        ident = getattr(L, f"{pre}_manifest_sha256", None)
-        if ident is None:
-            raise ConfigError.field("library", f"lib{pre}.so", f"a library built from this export's sources (it has no {pre}_manifest_sha256)")
-        ident.restype, ident.argtypes = ctypes.c_char_p, []
-        got = ident()
-        got = got.decode("ascii", "replace") if got is not None else None
-        if got != digest:
-            raise ConfigError.field(
-                "library", f"lib{pre}.so",
-                f"the library built for this manifest.json (it returns manifest SHA-256 {str(got)[:16]}..., the manifest hashes to {str(digest)[:16]}...)",
-            )
-        size, rb, n_out = ctypes.c_long(), ctypes.c_int(), ctypes.c_int()
-        if self.kind == "rti":
-            N_out = ctypes.c_int()
-            L.omnictrl_rti_sizes(ctypes.byref(size), ctypes.byref(rb), ctypes.byref(N_out), ctypes.byref(n_out))
-            if N_out.value != self.N:
-                raise ConfigError.field("library", pre, f"a library of horizon {self.N} (it has {N_out.value})")
-        else:
-            L.omnictrl_vel_sizes(ctypes.byref(size), ctypes.byref(rb), ctypes.byref(n_out))
-        if rb.value != ctypes.sizeof(self._real) or n_out.value != self.nu:
-            raise ConfigError.field("library", pre, "a library matching its manifest (precision and wheel count)")
-        self._mem = ctypes.create_string_buffer(size.value)
-        self._u = np.zeros(self.nu, dtype=self._np)
-        self._x = np.zeros(6, dtype=self._np)
-        ptr = ctypes.POINTER(self._real)
-        self._ptr = ptr
-        # Persistent buffers and their addresses, made once: each step only copies into them,
-        # so the call costs what the C step costs plus ctypes' own few microseconds.
-        rows = self.N + 1 if self.kind == "rti" else 1
-        self._xw = np.zeros((rows, 6), dtype=self._np)
-        self._uw = np.zeros((max(self.N, 1), self.nu), dtype=self._np)
-        vp = ctypes.c_void_p
-        self._addr = [ctypes.addressof(self._mem), *(a.ctypes.data for a in (self._x, self._xw, self._uw, self._u))]
-        if self.kind == "rti":
-            L.omnictrl_rti_step.restype = ctypes.c_int
-            L.omnictrl_rti_step.argtypes = [vp, vp, self._real, vp, vp, vp]
-            rc = L.omnictrl_rti_init(self._mem, None)
-        else:
-            L.omnictrl_vel_step.restype = ctypes.c_int
-            L.omnictrl_vel_step.argtypes = [vp, vp, vp, vp, vp]
-            rc = L.omnictrl_vel_init(self._mem)
-        if rc != 0:
-            raise ConfigError.field("library", pre, f"an init that succeeds (returned {rc})")
-        from ..mpc.base import MPCOptions, StateValidity
-
-        self.validity = StateValidity(self.robot, self.limits, MPCOptions()) if self.kind == "rti" else None
-        self._init_reference(reference)
-
-    def __repr__(self) -> str:
-        c = self.manifest["controller"]
-        what = f"RTI NMPC, N = {self.N}" if self.kind == "rti" else f"VelocityLoop, kp {c['kp']:g}, ki {c['ki']:g}"
-        return f"CController({what}, dt = {self.dt:g} s, {self.manifest['precision']}, robot {self.robot.params.name!r})"
-
-    def _p(self, a: np.ndarray):
-        return a.ctypes.data_as(self._ptr)
-
-    def reset(self) -> None:
-        """Forget the warm start (RTI) or zero the integrators (velocity loop)."""
-        if self.kind == "rti":
-            self._lib.omnictrl_rti_reset(self._mem)
-        else:
-            self._lib.omnictrl_vel_reset(self._mem)
-
-    def set_disturbance(self, d: object | None) -> None:
-        """A torque offset ``d`` (N m) the plant adds to every command (RTI only: the
-        prediction uses ``u + d``). ``None``: zero."""
-        if self.kind != "rti":
-            return
-        if d is None:
-            self._lib.omnictrl_rti_set_disturbance(self._mem, None)
-            return
-        dv = np.ascontiguousarray(V.vector("d", d, self.nu, unit="N m"), dtype=self._np)
-        self._lib.omnictrl_rti_set_disturbance(self._mem, self._p(dv))
-
-    def info(self) -> dict:
-        """The C step's counters: status and QP solves of the last step, fallbacks, steps."""
-        if self.kind != "rti":
-            return {}
-
-        class _Info(ctypes.Structure):
-            _fields_ = [("status", ctypes.c_int), ("qp_iterations", ctypes.c_int), ("used_active_set", ctypes.c_int),
-                        ("qp_flag", ctypes.c_int), ("n_fallbacks", ctypes.c_long), ("n_active_set", ctypes.c_long), ("n_steps", ctypes.c_long)]
-
-        f = self._lib.omnictrl_rti_get_info
-        f.restype = ctypes.POINTER(_Info)
-        v = f(self._mem).contents
-        return {k: getattr(v, k) for k, _ in _Info._fields_}
-
-    def step(self, x: object, t: float) -> ControlStep:
-        """Torques for the measured state ``x`` at time ``t`` (s), from the C step."""
-        x = check_measurement(x)
-        t = V.finite("t", t)
-        if self.validity is not None:
-            self.validity.check(x)
-        xr, ur = self._reference_at(t)
-        self._x[:] = x
-        m, px, pxw, puw, pu = self._addr
-        if self.kind == "rti":
-            self._xw[:] = xr
-            self._uw[:] = ur
-            t0 = time.perf_counter()
-            rc = self._lib.omnictrl_rti_step(m, px, t, pxw, puw, pu)
-            el = time.perf_counter() - t0
-        else:
-            self._xw[0] = xr[0]
-            self._uw[0] = ur[0]
-            t0 = time.perf_counter()
-            rc = self._lib.omnictrl_vel_step(m, px, pxw, puw, pu)
-            el = time.perf_counter() - t0
-        status = _STATUS.get(int(rc), f"code {rc}")
-        if status != "ok":
-            self.n_fallbacks += 1
-        return ControlStep(self._u.astype(float), status, el, None, None, 1, "" if status == "ok" else f"C step returned {status}")

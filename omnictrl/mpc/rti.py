@@ -271,7 +271,7 @@ class RTISolver:
             warm_starting=True,
             polishing=options.osqp_polishing,
             # Iterative refinement of the polished solution: OSQP's default 3 steps left up to
-            # 1.6e-6 N m against the exact active-set solution (qrqp, the exported C step's) in
+            # 1.6e-6 N m against the exact solution (qrqp's, then the exported C step's) in
             # saturated samples; 10 leave 1e-13, at a few back-substitutions more.
             polish_refine_iter=_POLISH_REFINE_ITER,
             # No Ruiz scaling: OSQP would redo it on every matrix update, and this QP (states of
@@ -527,6 +527,14 @@ class RTISolver:
         """The factor of each wheel's speed rows in the QP (s/rad, one per wheel; read-only
         copy): the inverse of the row's norm at rest."""
         return self._w_scale.copy()
+
+    @property
+    def v_scale(self) -> np.ndarray:
+        """The factor of each wheel's supply rows in the QP (1/V, one per wheel; read-only
+        copy), the inverse of the row's norm at rest; a ValueError without a voltage bound."""
+        if not self.voltage_limited:
+            raise ValueError("v_scale: the limits have no voltage bound")
+        return self._v_scale.copy()
 
     @property
     def cost_diagonals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -2,10 +2,12 @@
  *
  * The same step as omnictrl's Python RTI backend, in the same order: shift the last plan,
  * linearise every stage (oc_lin), solve the QP without its bounds by Riccati (oc_lq); if that
- * step keeps every torque and wheel-speed bound it is the QP's solution, else the bounded QP
- * is solved by qrqp (oc_qp), warm-started from the Riccati step and the shifted duals. A failed
- * solve falls back like the Python NMPC: the last good plan for at most fallback_samples
- * samples, then the clipped feed-forward torque, and braking to rest after safe_stop_after s.
+ * step keeps every torque, wheel-speed and supply bound it is the QP's solution, else the
+ * bounded QP is solved by the interior point of omnictrl_qp.c from the Riccati step (the
+ * speed and supply rows soft with an exact penalty, at most cfg.qp_max_iter iterations, its
+ * result used only when its own KKT residuals certify it). A failed solve falls back like the
+ * Python NMPC: the last good plan for at most fallback_samples samples, then the clipped
+ * feed-forward torque, and braking to rest after safe_stop_after s.
  */
 #include "omnictrl_rti.h"
 
@@ -23,6 +25,7 @@ void omnictrl_rti_default_config(omnictrl_rti_config* cfg) {
   cfg->omega_max = OC_OMEGA_MAX;
   cfg->fallback_samples = OC_FALLBACK_SAMPLES;
   cfg->safe_stop_after = OC_SAFE_STOP_AFTER;
+  cfg->qp_max_iter = OC_QP_MAX_ITER;
 }
 
 int omnictrl_rti_sizes(long* mem_bytes, int* real_bytes, int* N, int* nu) {
@@ -39,7 +42,7 @@ static int work_fits(void) {
   if (a > OC_SZ_ARG || r > OC_SZ_RES || i > OC_SZ_IW || w > OC_SZ_W) return 0;
   oc_lq_work(&a, &r, &i, &w);
   if (a > OC_SZ_ARG || r > OC_SZ_RES || i > OC_SZ_IW || w > OC_SZ_W) return 0;
-  oc_qp_work(&a, &r, &i, &w);
+  oc_speeds_work(&a, &r, &i, &w);
   if (a > OC_SZ_ARG || r > OC_SZ_RES || i > OC_SZ_IW || w > OC_SZ_W) return 0;
   oc_invdyn_work(&a, &r, &i, &w);
   if (a > OC_SZ_ARG || r > OC_SZ_RES || i > OC_SZ_IW || w > OC_SZ_W) return 0;
@@ -51,7 +54,6 @@ void omnictrl_rti_reset(omnictrl_rti_mem* m) {
   m->age = 0;
   m->have_t_good = 0;
   m->t_good = 0;
-  m->have_duals = 0;
   m->last_status = OMNICTRL_RTI_OK;
   memset(m->d, 0, sizeof(m->d));
 }
@@ -60,6 +62,7 @@ int omnictrl_rti_init(omnictrl_rti_mem* m, const omnictrl_rti_config* cfg) {
   memset(m, 0, sizeof(*m));
   if (cfg) m->cfg = *cfg; else omnictrl_rti_default_config(&m->cfg);
   if (!(m->cfg.tau_max > 0) || (OC_SPEED_LIMITED && !(m->cfg.omega_max > 0))) return -1;
+  if (m->cfg.qp_max_iter < 1) return -1;
   if (m->cfg.fallback_samples < 0) m->cfg.fallback_samples = 0;
   if (m->cfg.fallback_samples > OC_N - 1) m->cfg.fallback_samples = OC_N - 1;
   if (!work_fits()) return -2;
@@ -74,10 +77,33 @@ void omnictrl_rti_set_disturbance(omnictrl_rti_mem* m, const oc_real* d) {
 
 const omnictrl_rti_info* omnictrl_rti_get_info(const omnictrl_rti_mem* m) { return &m->info; }
 
+const oc_qp* omnictrl_rti_last_qp(const omnictrl_rti_mem* m) { return &m->qp; }
+
 void omnictrl_rti_plan(const omnictrl_rti_mem* m, oc_real* x_plan, oc_real* u_plan) {
   if (x_plan) memcpy(x_plan, m->xs, sizeof(m->xs));
   if (u_plan) memcpy(u_plan, m->us, sizeof(m->us));
 }
+
+#if OC_VOLTAGE_LIMITED
+/* The wheel speeds (rad/s) at the measured state, for the supply's rows of the first torque. */
+static void measured_speeds(omnictrl_rti_mem* m, const oc_real* x0) {
+  m->arg[0] = x0;
+  m->res[0] = m->om_meas;
+  oc_speeds(m->arg, m->res, m->iw, m->w, 0);
+}
+
+/* Whether the torques ubar + du keep the supply: each interval's at the speeds om it ends at,
+ * and the first at the measured speeds. */
+static int volts_ok(const omnictrl_rti_mem* m, const oc_real* ubar, const oc_real* du, const oc_real* om) {
+  int i;
+  oc_real a = (oc_real)OC_V_PER_TORQUE, b = (oc_real)OC_V_PER_SPEED, vb = (oc_real)OC_V_BUS;
+  for (i = 0; i < OC_N * OC_NU; ++i)
+    if (fabs(a * (ubar[i] + du[i]) + b * om[i]) > vb) return 0;
+  for (i = 0; i < OC_NU; ++i)
+    if (fabs(a * (ubar[i] + du[i]) + b * m->om_meas[i]) > vb) return 0;
+  return 1;
+}
+#endif
 
 /* The Riccati step in m->lq_z if it keeps every bound (1), else 0. */
 static int solve_lq(omnictrl_rti_mem* m, const oc_real* x0, const oc_real* xbar, const oc_real* ubar) {
@@ -100,110 +126,140 @@ static int solve_lq(omnictrl_rti_mem* m, const oc_real* x0, const oc_real* xbar,
   for (i = 0; i < OC_N * OC_NU; ++i)
     if (fabs(m->lq_om[i]) > m->cfg.omega_max) return 0;
 #endif
-  /* Its costates are the duals of the equality rows; no bound is active. */
-  for (i = 0; i < OC_NA; ++i) m->lam_a[i] = i < NXV ? -m->lq_lam[i] : 0;
-  for (i = 0; i < OC_NZ; ++i) m->lam_x[i] = 0;
-  m->have_duals = 1;
+#if OC_VOLTAGE_LIMITED
+  if (!volts_ok(m, ubar, m->lq_z + NXV, m->lq_om)) return 0;
+#endif
   return 1;
 }
 
-/* Warm-start duals: the previous sample's shifted one stage (first iteration of a sample) or
- * the last iteration's; without any, the Riccati step's costates. */
-static void dual_guess(omnictrl_rti_mem* m, int it) {
-  int i, k;
-  if (!m->have_duals) {
-    for (i = 0; i < OC_NA; ++i) m->lam_a0[i] = i < NXV ? -m->lq_lam[i] : 0;
-    for (i = 0; i < OC_NZ; ++i) m->lam_x0[i] = 0;
-    return;
-  }
-  if (it > 0) {
-    memcpy(m->lam_a0, m->lam_a, sizeof(m->lam_a));
-    memcpy(m->lam_x0, m->lam_x, sizeof(m->lam_x));
-    return;
-  }
-  /* initial-state rows <- the old first dynamics rows; dynamics and speed rows one stage on */
-  for (i = 0; i < 6; ++i) m->lam_a0[i] = m->lam_a[6 + i];
-  for (k = 0; k < OC_N; ++k)
-    for (i = 0; i < 6; ++i) m->lam_a0[6 + 6 * k + i] = m->lam_a[6 + 6 * (k + 1 < OC_N ? k + 1 : k) + i];
-  for (k = 0; k < OC_N; ++k)
-    for (i = 0; i < OC_NU; ++i) {
-      int kk = k + 1 < OC_N ? k + 1 : k;
-#if OC_SPEED_LIMITED
-      m->lam_a0[NXV + OC_NU * k + i] = m->lam_a[NXV + OC_NU * kk + i];
-#endif
-      m->lam_x0[NXV + OC_NU * k + i] = m->lam_x[NXV + OC_NU * kk + i];
+/* The stagewise data of the bounded QP (omnictrl_qp.h) from this linearisation. */
+static void fill_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* ubar) {
+  oc_qp* p = &m->qp;
+  int k, i, j, e;
+  oc_real tmax = m->cfg.tau_max;
+  for (k = 0; k < OC_N; ++k) {
+    const oc_real* col = m->L + OC_NROW * k;
+    memset(p->A[k], 0, sizeof(p->A[k]));
+    memset(p->B[k], 0, sizeof(p->B[k]));
+    for (e = 0; e < OC_NNZ_A; ++e) p->A[k][OC_SPA_IDX[e]] = col[OC_CUT1 + e];
+    for (e = 0; e < OC_NNZ_B; ++e) p->B[k][OC_SPB_IDX[e]] = col[OC_CUT2 + e];
+    for (i = 0; i < NX; ++i) {
+      p->b[k][i] = col[OC_CUT0 + i] - xbar[NX * (k + 1) + i];
+      p->Qd[k][i] = (oc_real)OC_Q[i];
+      p->q[k][i] = m->q[NX * k + i];
     }
-  for (i = 0; i < NXV; ++i) m->lam_x0[i] = 0;
+    for (i = 0; i < OC_NU; ++i) {
+      p->Rd[k][i] = (oc_real)OC_R[i];
+      p->r[k][i] = m->q[NXV + OC_NU * k + i];
+      p->ulo[k][i] = -tmax - ubar[OC_NU * k + i];
+      p->uhi[k][i] = tmax - ubar[OC_NU * k + i];
+    }
+  }
+  for (i = 0; i < NX; ++i) {
+    p->Qd[OC_N][i] = (oc_real)OC_QF[i];
+    p->q[OC_N][i] = m->q[NX * OC_N + i];
+    p->x0[i] = m->e0[i];
+  }
+  for (k = 0; k <= OC_N; ++k) p->nrow[k] = 0;
+#if OC_SPEED_LIMITED || OC_VOLTAGE_LIMITED
+  for (k = 0; k <= OC_N; ++k) {
+    int r = 0;
+    oc_real W[OC_NU * NX];
+    if (k > 0) {
+      const oc_real* col = m->L + OC_NROW * (k - 1);
+      memset(W, 0, sizeof(W));
+      for (e = 0; e < OC_NNZ_W; ++e) W[OC_SPW_IDX[e]] = col[OC_CUT4 + e];
+    }
+#if OC_SPEED_LIMITED
+    /* the wheel speeds at this stage's state, linearised at the end of interval k - 1 */
+    if (k > 0)
+      for (i = 0; i < OC_NU; ++i, ++r) {
+        oc_real ws = (oc_real)OC_W_SCALE[i], om = m->L[OC_NROW * (k - 1) + OC_CUT3 + i];
+        for (j = 0; j < NX; ++j) p->C[k][r][j] = ws * W[i + OC_NU * j];
+        for (j = 0; j < OC_NU; ++j) p->D[k][r][j] = 0;
+        p->glo[k][r] = (-m->cfg.omega_max - om) * ws;
+        p->ghi[k][r] = (m->cfg.omega_max - om) * ws;
+        p->rho[k][r] = (oc_real)OC_SOFT_PENALTY;
+      }
+#endif
+#if OC_VOLTAGE_LIMITED
+    /* the supply at the end of interval k: a (ubar + du) + b (om + W dx_{k+1}), with
+     * dx_{k+1} = A dx_k + B du + gap; and at stage 0, the first torque at the measured speeds */
+    if (k < OC_N) {
+      const oc_real* col = m->L + OC_NROW * k;
+      oc_real Wk[OC_NU * NX], a = (oc_real)OC_V_PER_TORQUE, b = (oc_real)OC_V_PER_SPEED, vb = (oc_real)OC_V_BUS;
+      int c;
+      memset(Wk, 0, sizeof(Wk));
+      for (e = 0; e < OC_NNZ_W; ++e) Wk[OC_SPW_IDX[e]] = col[OC_CUT4 + e];
+      for (i = 0; i < OC_NU; ++i, ++r) {
+        oc_real vs = (oc_real)OC_V_SCALE[i], v0 = a * ubar[OC_NU * k + i] + b * col[OC_CUT3 + i];
+        for (j = 0; j < NX; ++j) v0 += b * Wk[i + OC_NU * j] * p->b[k][j];
+        for (c = 0; c < NX; ++c) {
+          oc_real v = 0;
+          for (j = 0; j < NX; ++j) v += Wk[i + OC_NU * j] * p->A[k][j + NX * c];
+          p->C[k][r][c] = vs * b * v;
+        }
+        for (c = 0; c < OC_NU; ++c) {
+          oc_real v = 0;
+          for (j = 0; j < NX; ++j) v += Wk[i + OC_NU * j] * p->B[k][j + NX * c];
+          p->D[k][r][c] = vs * (b * v + (c == i ? a : 0));
+        }
+        p->glo[k][r] = (-vb - v0) * vs;
+        p->ghi[k][r] = (vb - v0) * vs;
+        p->rho[k][r] = (oc_real)OC_SOFT_PENALTY;
+      }
+      if (k == 0)
+        for (i = 0; i < OC_NU; ++i, ++r) {
+          oc_real vs = (oc_real)OC_V_SCALE[i], v0 = a * ubar[i] + b * m->om_meas[i];
+          for (j = 0; j < NX; ++j) p->C[0][r][j] = 0;
+          for (j = 0; j < OC_NU; ++j) p->D[0][r][j] = j == i ? vs * a : 0;
+          p->glo[0][r] = (-vb - v0) * vs;
+          p->ghi[0][r] = (vb - v0) * vs;
+          p->rho[0][r] = (oc_real)OC_SOFT_PENALTY;
+        }
+    }
+#endif
+    p->nrow[k] = r;
+  }
+#endif
+  /* start from the Riccati step */
+  for (k = 0; k <= OC_N; ++k)
+    for (i = 0; i < NX; ++i) p->x[k][i] = m->lq_z[NX * k + i];
+  for (k = 0; k < OC_N; ++k)
+    for (i = 0; i < OC_NU; ++i) p->u[k][i] = isfinite(m->lq_z[NXV + OC_NU * k + i]) ? m->lq_z[NXV + OC_NU * k + i] : 0;
 }
 
-/* The bounded QP by qrqp; 1 when solved and its solution keeps the bounds. */
-static int solve_qp(omnictrl_rti_mem* m, int it, const oc_real* x0, const oc_real* xbar, const oc_real* ubar) {
+/* The bounded QP by the interior point; 1 when its residuals certify the result (in m->qp_x). */
+static int solve_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* ubar) {
+  oc_qp* p = &m->qp;
+  const oc_qp_stats* st = &p->stats;
   int i, k, flag;
-  oc_real tmax = m->cfg.tau_max, tol;
-  for (i = 0; i < OC_NNZ_A; ++i) m->qp_a[i] = OC_A_SRC[i] < 0 ? (oc_real)OC_A_COEF[i] : (oc_real)OC_A_COEF[i] * m->L[OC_A_SRC[i]];
-  for (i = 0; i < NX; ++i) m->lba[i] = m->uba[i] = x0[i] - xbar[i];
-  for (k = 0; k < OC_N; ++k)
-    for (i = 0; i < NX; ++i) m->lba[6 + 6 * k + i] = m->uba[6 + 6 * k + i] = m->L[OC_NROW * k + OC_CUT0 + i] - xbar[6 * (k + 1) + i];
-#if OC_SPEED_LIMITED
-  for (k = 0; k < OC_N; ++k)
-    for (i = 0; i < OC_NU; ++i) {
-      oc_real om = m->L[OC_NROW * k + OC_CUT3 + i];
-      m->lba[NXV + OC_NU * k + i] = (-m->cfg.omega_max - om) * (oc_real)OC_W_SCALE[i];
-      m->uba[NXV + OC_NU * k + i] = (m->cfg.omega_max - om) * (oc_real)OC_W_SCALE[i];
-    }
-#endif
-  for (i = 0; i < NXV; ++i) {
-    m->lbx[i] = -INFINITY;
-    m->ubx[i] = INFINITY;
-  }
-  for (i = 0; i < OC_N * OC_NU; ++i) {
-    m->lbx[NXV + i] = -tmax - ubar[i];
-    m->ubx[NXV + i] = tmax - ubar[i];
-  }
-  dual_guess(m, it);
-  m->arg[0] = m->q;
-  m->arg[1] = m->qp_a;
-  m->arg[2] = m->lba;
-  m->arg[3] = m->uba;
-  m->arg[4] = m->lbx;
-  m->arg[5] = m->ubx;
-  m->arg[6] = m->lq_z;
-  m->arg[7] = m->lam_x0;
-  m->arg[8] = m->lam_a0;
-  m->res[0] = m->qp_x;
-  m->res[1] = m->lam_x;
-  m->res[2] = m->lam_a;
-  flag = oc_qp(m->arg, m->res, m->iw, m->w, 0);
+  oc_real tol = (oc_real)(sizeof(oc_real) == sizeof(float) ? OC_QP_TOL_FLOAT : OC_QP_TOL_DOUBLE), acc, tmax = m->cfg.tau_max;
+  fill_qp(m, xbar, ubar);
+  flag = oc_qp_solve(p, m->cfg.qp_max_iter, tol);
   m->info.qp_flag = flag;
-  m->have_duals = 1;
-  if (flag) {
-    m->have_duals = 0;
-    return 0;
-  }
-  /* Check the claim: finite, and within the bounds (to the solver's tolerance, scaled). */
-  tol = (oc_real)(sizeof(oc_real) == sizeof(float) ? 1e-4 : 1e-7);
-  for (i = 0; i < OC_NZ; ++i)
-    if (!isfinite(m->qp_x[i])) {
-      m->have_duals = 0;
-      return 0;
-    }
-  for (i = 0; i < OC_N * OC_NU; ++i)
-    if (fabs(ubar[i] + m->qp_x[NXV + i]) > tmax * (1 + tol)) return 0;
-  /* ... and every row within its bounds: qrqp was seen to claim success outside them. */
+  m->info.qp_iterations += st->iterations;
+  if (st->max_slack > m->info.qp_max_slack) m->info.qp_max_slack = st->max_slack;
   {
-    int j, p;
-    oc_real* az = m->az;
-    for (i = 0; i < OC_NA; ++i) az[i] = 0;
-    for (j = 0; j < OC_NZ; ++j)
-      for (p = OC_A_COLPTR[j]; p < OC_A_COLPTR[j + 1]; ++p) az[OC_A_ROW[p]] += m->qp_a[p] * m->qp_x[j];
-    for (i = 0; i < OC_NA; ++i) {
-      oc_real slack = 100 * tol * (1 + fabs(m->lba[i]) + fabs(m->uba[i]));
-      if (az[i] < m->lba[i] - slack || az[i] > m->uba[i] + slack) {
-        m->have_duals = 0;
-        return 0;
-      }
-    }
+    oc_real r = st->res_stat;
+    if (st->res_eq > r) r = st->res_eq;
+    if (st->res_ineq > r) r = st->res_ineq;
+    if (st->mu > r) r = st->mu;
+    m->info.qp_residual = r;
   }
+  acc = (oc_real)(sizeof(oc_real) == sizeof(float) ? 10 * OC_QP_TOL_FLOAT : OC_QP_ACCEPT);
+  if (flag == OC_QP_NONFINITE) return 0;
+  if (flag != OC_QP_SOLVED) {
+    if (!(m->info.qp_residual <= acc)) return 0;
+    m->info.n_qp_inexact++;
+  }
+  for (k = 0; k <= OC_N; ++k)
+    for (i = 0; i < NX; ++i) m->qp_x[NX * k + i] = p->x[k][i];
+  for (k = 0; k < OC_N; ++k)
+    for (i = 0; i < OC_NU; ++i) m->qp_x[NXV + OC_NU * k + i] = p->u[k][i];
+  /* the hard torque bounds, to the tolerance (the iterate keeps them up to its residual) */
+  for (i = 0; i < OC_N * OC_NU; ++i)
+    if (!isfinite(m->qp_x[NXV + i]) || fabs(ubar[i] + m->qp_x[NXV + i]) > tmax * (1 + 10 * acc)) return 0;
   return 1;
 }
 
@@ -235,7 +291,10 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
   oc_real tmax = m->cfg.tau_max;
   m->info.n_steps++;
   m->info.qp_iterations = 0;
-  m->info.used_active_set = 0;
+  m->info.used_qp = 0;
+  m->info.qp_flag = 0;
+  m->info.qp_residual = 0;
+  m->info.qp_max_slack = 0;
   for (i = 0; i < NX; ++i)
     if (!isfinite(x[i])) {
       for (k = 0; k < OC_NU; ++k) u[k] = 0;
@@ -257,6 +316,9 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
   }
   memcpy(m->xs, m->xbar, sizeof(m->xs));
   memcpy(m->us, m->ubar, sizeof(m->us));
+#if OC_VOLTAGE_LIMITED
+  measured_speeds(m, x);
+#endif
   for (it = 0; it < OC_RTI_ITERATIONS; ++it) {
     oc_real *xs = m->xs, *us = m->us, *z, step = 0;
     for (k = 0; k < OC_N; ++k) {
@@ -278,16 +340,14 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
       for (i = 0; i < OC_NU; ++i) m->q[NXV + OC_NU * k + i] = (us[OC_NU * k + i] + m->d[i] - uref[OC_NU * k + i]) * (oc_real)OC_R[i];
     if (solve_lq(m, x, xs, us)) {
       z = m->lq_z;
-      m->info.qp_iterations += 1;
     } else {
-      if (!m->info.used_active_set) m->info.n_active_set++;
-      m->info.used_active_set = 1;
-      if (!solve_qp(m, it, x, xs, us)) {
+      if (!m->info.used_qp) m->info.n_qp++;
+      m->info.used_qp = 1;
+      if (!solve_qp(m, xs, us)) {
         ok = 0;
         break;
       }
       z = m->qp_x;
-      m->info.qp_iterations += 1; /* qrqp does not report its count through the generated API */
     }
     for (i = 0; i < NXV; ++i) {
       xs[i] += z[i];
@@ -330,10 +390,7 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
     status = OMNICTRL_RTI_SAFE;
     for (i = 0; i < OC_NU; ++i) u[i] = clipv(uref[i] - m->d[i], tmax);
   }
-  if (status != OMNICTRL_RTI_FALLBACK && m->have_plan) {
-    m->have_plan = 0;
-    m->have_duals = 0;
-  }
+  if (status != OMNICTRL_RTI_FALLBACK && m->have_plan) m->have_plan = 0;
   m->last_status = m->info.status = status;
   return status;
 }

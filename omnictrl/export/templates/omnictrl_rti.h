@@ -18,6 +18,7 @@
 #define OMNICTRL_RTI_H
 
 #include "omnictrl_rti_data.h"
+#include "omnictrl_qp.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -29,22 +30,26 @@ extern "C" {
 #define OMNICTRL_RTI_STOP 3
 #define OMNICTRL_RTI_BAD_INPUT -1
 
-#define OMNICTRL_RTI_API_VERSION 1
+#define OMNICTRL_RTI_API_VERSION 2
 
 typedef struct {
   oc_real tau_max;        /* torque limit (N m) */
   oc_real omega_max;      /* wheel-speed limit (rad/s); ignored unless OC_SPEED_LIMITED */
   int fallback_samples;   /* samples the last good plan is followed after a failure (<= N - 1) */
   oc_real safe_stop_after;/* s without a good solve before braking; < 0: never */
+  int qp_max_iter;        /* iteration cap of the bounded QP (>= 1); the step's worst case is this many */
 } omnictrl_rti_config;
 
 typedef struct {
   int status;             /* of the last step (OMNICTRL_RTI_*) */
-  int qp_iterations;      /* QP iterations of the last step (1 per Riccati step) */
-  int used_active_set;    /* 1 when the last step needed the bounded QP (qrqp) */
-  int qp_flag;            /* qrqp's return flag of the last bounded QP (0: solved) */
+  int qp_iterations;      /* interior-point iterations of the last step (0: the Riccati step kept every bound) */
+  int used_qp;            /* 1 when the last step needed the bounded QP */
+  int qp_flag;            /* the last bounded QP's return code (OC_QP_SOLVED, _CAPPED, _NONFINITE, _STALLED) */
+  oc_real qp_residual;    /* its largest KKT residual (relative) */
+  oc_real qp_max_slack;   /* the largest slack of a soft row in the last step (scaled row units; 0: all kept) */
   long n_fallbacks;       /* steps that were not "ok" since init */
-  long n_active_set;      /* steps that needed the bounded QP since init */
+  long n_qp;              /* steps that needed the bounded QP since init */
+  long n_qp_inexact;      /* bounded QPs used at the cap, with residuals below OC_QP_ACCEPT but above the tolerance */
   long n_steps;
 } omnictrl_rti_info;
 
@@ -59,10 +64,9 @@ typedef struct {
   oc_real d[OC_NU];
   /* the linearisation and the QP's data */
   oc_real Z[(12 + OC_NU) * OC_N], L[OC_NROW * OC_N], q[OC_NZ], e0[6];
-  oc_real lq_z[OC_NZ], lq_lam[6 * (OC_N + 1)], lq_om[OC_NU * OC_N];
-  oc_real qp_a[OC_NNZ_A], lba[OC_NA], uba[OC_NA], lbx[OC_NZ], ubx[OC_NZ];
-  oc_real qp_x[OC_NZ], lam_x[OC_NZ], lam_a[OC_NA], lam_x0[OC_NZ], lam_a0[OC_NA], az[OC_NA];
-  int have_duals;
+  oc_real lq_z[OC_NZ], lq_lam[6 * (OC_N + 1)], lq_om[OC_NU * OC_N], om_meas[OC_NU];
+  oc_qp qp;
+  oc_real qp_x[OC_NZ];
   /* CasADi work vectors, shared by the generated functions */
   const oc_real* arg[OC_SZ_ARG];
   oc_real* res[OC_SZ_RES];
@@ -84,6 +88,8 @@ int omnictrl_rti_step(omnictrl_rti_mem* mem, const oc_real* x, oc_real t, const 
 /* The plan of the last step: (OC_N + 1) x 6 states and OC_N x OC_NU torques, row after row. */
 void omnictrl_rti_plan(const omnictrl_rti_mem* mem, oc_real* x_plan, oc_real* u_plan);
 const omnictrl_rti_info* omnictrl_rti_get_info(const omnictrl_rti_mem* mem);
+/* The last bounded QP (its data and its iterate; omnictrl_qp.h), for checking and debugging. */
+const oc_qp* omnictrl_rti_last_qp(const omnictrl_rti_mem* mem);
 /* sizeof(omnictrl_rti_mem), sizeof(oc_real) and the dimensions, for foreign-function callers. */
 int omnictrl_rti_sizes(long* mem_bytes, int* real_bytes, int* N, int* nu);
 /* The SHA-256 (64 hex digits) of this export's manifest.json, compiled in from

@@ -1,0 +1,272 @@
+"""The loaded export: :class:`CController`, an exported library driven through ctypes as a
+controller (the Controller protocol), and the ctypes mirrors of the C structs it reads."""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .. import validation as V
+from ..controller import ControlStep, TrackingController, check_measurement
+from ..errors import ConfigError
+from ..fileio import restore_nonfinite
+from ..model import OmniRobot
+from ..params import Limits, RobotParams
+
+#: Largest iteration cap of the exported QP that load_c accepts.
+MAX_QP_ITER = 1000
+_STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
+
+
+def _config_struct(real) -> type:
+    """``omnictrl_rti_config`` (omnictrl_rti.h) as a ctypes Structure."""
+
+    class _Config(ctypes.Structure):
+        _fields_ = [("tau_max", real), ("omega_max", real), ("fallback_samples", ctypes.c_int), ("safe_stop_after", real),
+                    ("qp_max_iter", ctypes.c_int)]
+
+    return _Config
+
+
+def _qp_struct(real, N: int, nu: int, rows: int) -> type:
+    """The data and iterate at the head of ``oc_qp`` (omnictrl_qp.h) as a ctypes Structure."""
+    M, NX = max(rows, 1), 6
+
+    def arr(*shape):
+        t = real
+        for s in reversed(shape):
+            t = t * s
+        return t
+
+    class _QP(ctypes.Structure):
+        _fields_ = [("A", arr(N, NX * NX)), ("B", arr(N, NX * nu)), ("b", arr(N, NX)), ("Qd", arr(N + 1, NX)), ("q", arr(N + 1, NX)),
+                    ("Rd", arr(N, nu)), ("r", arr(N, nu)), ("ulo", arr(N, nu)), ("uhi", arr(N, nu)), ("nrow", ctypes.c_int * (N + 1)),
+                    ("C", arr(N + 1, M, NX)), ("D", arr(N + 1, M, nu)), ("glo", arr(N + 1, M)), ("ghi", arr(N + 1, M)), ("rho", arr(N + 1, M)),
+                    ("x0", arr(NX)), ("x", arr(N + 1, NX)), ("u", arr(N, nu))]
+
+    return _QP
+
+
+def _info_struct(real) -> type:
+    """``omnictrl_rti_info`` (omnictrl_rti.h) as a ctypes Structure of the export's precision."""
+
+    class _Info(ctypes.Structure):
+        _fields_ = [("status", ctypes.c_int), ("qp_iterations", ctypes.c_int), ("used_qp", ctypes.c_int), ("qp_flag", ctypes.c_int),
+                    ("qp_residual", real), ("qp_max_slack", real), ("n_fallbacks", ctypes.c_long), ("n_qp", ctypes.c_long),
+                    ("n_qp_inexact", ctypes.c_long), ("n_steps", ctypes.c_long)]
+
+    return _Info
+
+
+def _load_verified(library: bytes, pre: str, digest: str):
+    """The library from its verified bytes (a private copy), once it returns the manifest's SHA-256."""
+    # A private copy of the verified bytes is what gets loaded: the loaded code is the code
+    # that was hashed, and re-exporting into the same folder never meets a stale handle.
+    tmp = tempfile.mkdtemp(prefix="omnictrl-c-")
+    libpath = Path(tmp) / "controller.so"
+    fd = os.open(libpath, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o700)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(library)
+    try:
+        L = ctypes.CDLL(str(libpath))
+    except OSError as exc:  # not a shared library (the dynamic loader's reason, without the private path)
+        why = str(exc).replace(str(libpath) + ": ", "").strip().splitlines()[-1][:200] if str(exc).strip() else type(exc).__name__
+        raise ConfigError.field("library", f"lib{pre}.so", f"a shared library that loads ({why})") from None
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    # Before anything else of it is called: the library must be the one built for this manifest.
+    ident = getattr(L, f"{pre}_manifest_sha256", None)
+    if ident is None:
+        raise ConfigError.field("library", f"lib{pre}.so", f"a library built from this export's sources (it has no {pre}_manifest_sha256)")
+    ident.restype, ident.argtypes = ctypes.c_char_p, []
+    got = ident()
+    got = got.decode("ascii", "replace") if got is not None else None
+    if got != digest:
+        raise ConfigError.field(
+            "library", f"lib{pre}.so",
+            f"the library built for this manifest.json (it returns manifest SHA-256 {str(got)[:16]}..., the manifest hashes to {str(digest)[:16]}...)",
+        )
+    return L
+
+
+class CController(TrackingController):
+    """An exported controller, loaded through ctypes (see :func:`load_c`).
+
+    ``step(x, t)`` gives the C step the reference window at ``t`` (computed here, as the
+    Python controllers do) and returns a :class:`ControlStep` whose ``solve_time`` is the
+    wall time of the C call alone. ``info()`` returns the C step's counters.
+
+    Parameters
+    ----------
+    manifest : dict
+        The export's manifest, as :func:`load_c` verified it; its ``manifest_sha256`` is what
+        the library's ``<prefix>_manifest_sha256()`` must return, or nothing else is called.
+    library : bytes
+        The shared library's bytes (loaded from a private copy).
+    reference : Reference or Trajectory, optional
+        What to track.
+    """
+
+    def __init__(self, manifest: dict, library: bytes, *, reference=None, qp_max_iter: int | None = None) -> None:
+        self.manifest = manifest
+        try:
+            self.kind = manifest["kind"]
+            c = manifest["controller"]
+            self.robot = OmniRobot(RobotParams.from_dict(restore_nonfinite(manifest, "params")))
+            self.dt, self.nu = float(c["dt"]), int(c["nu"])
+            self.N = int(c.get("N", 0))
+            motor = None
+            if c.get("motor") is not None:
+                motor = self.robot.params.limits.motor
+                if motor is None or motor.v_bus != float(c["motor"]["v_bus"]):
+                    raise ConfigError.field("manifest.json", "controller.motor", "the motor of the exported robot's parameters")
+            self.limits = Limits(tau_max=float(c["tau_max"]), omega_max=float(c["omega_max"]) if c.get("omega_max") is not None else float("inf"),
+                                 motor=motor)
+            pre, digest = str(manifest["prefix"]), manifest["manifest_sha256"]
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            if isinstance(exc, ConfigError):
+                raise
+            raise ConfigError.field("manifest.json", type(exc).__name__, f"the manifest of an omnictrl export ({exc})") from None
+        self._preview = max(self.N, 1)
+        self.n_fallbacks = 0
+        self._real = ctypes.c_float if manifest["precision"] == "float" else ctypes.c_double
+        self._np = np.float32 if manifest["precision"] == "float" else np.float64
+        self._lib = L = _load_verified(library, pre, digest)
+        size, rb, n_out = ctypes.c_long(), ctypes.c_int(), ctypes.c_int()
+        if self.kind == "rti":
+            N_out = ctypes.c_int()
+            L.omnictrl_rti_sizes(ctypes.byref(size), ctypes.byref(rb), ctypes.byref(N_out), ctypes.byref(n_out))
+            if N_out.value != self.N:
+                raise ConfigError.field("library", pre, f"a library of horizon {self.N} (it has {N_out.value})")
+        else:
+            L.omnictrl_vel_sizes(ctypes.byref(size), ctypes.byref(rb), ctypes.byref(n_out))
+        if rb.value != ctypes.sizeof(self._real) or n_out.value != self.nu:
+            raise ConfigError.field("library", pre, "a library matching its manifest (precision and wheel count)")
+        self._mem = ctypes.create_string_buffer(size.value)
+        self._u = np.zeros(self.nu, dtype=self._np)
+        self._x = np.zeros(6, dtype=self._np)
+        ptr = ctypes.POINTER(self._real)
+        self._ptr = ptr
+        # Persistent buffers and their addresses, made once: each step only copies into them,
+        # so the call costs what the C step costs plus ctypes' own few microseconds.
+        rows = self.N + 1 if self.kind == "rti" else 1
+        self._xw = np.zeros((rows, 6), dtype=self._np)
+        self._uw = np.zeros((max(self.N, 1), self.nu), dtype=self._np)
+        vp = ctypes.c_void_p
+        self._addr = [ctypes.addressof(self._mem), *(a.ctypes.data for a in (self._x, self._xw, self._uw, self._u))]
+        if self.kind == "rti":
+            L.omnictrl_rti_step.restype = ctypes.c_int
+            L.omnictrl_rti_step.argtypes = [vp, vp, self._real, vp, vp, vp]
+            L.omnictrl_rti_plan.restype = None
+            L.omnictrl_rti_plan.argtypes = [vp, vp, vp]
+            cfg = _config_struct(self._real)()
+            L.omnictrl_rti_default_config(ctypes.byref(cfg))
+            if qp_max_iter is not None:
+                cfg.qp_max_iter = int(qp_max_iter)
+            self.qp_max_iter = int(cfg.qp_max_iter)
+            rc = L.omnictrl_rti_init(self._mem, ctypes.byref(cfg))
+            L.omnictrl_rti_get_info.restype = ctypes.POINTER(_info_struct(self._real))
+            L.omnictrl_rti_get_info.argtypes = [vp]
+            self._info_ptr = L.omnictrl_rti_get_info(self._mem)
+        else:
+            L.omnictrl_vel_step.restype = ctypes.c_int
+            L.omnictrl_vel_step.argtypes = [vp, vp, vp, vp, vp]
+            rc = L.omnictrl_vel_init(self._mem)
+        if rc != 0:
+            raise ConfigError.field("library", pre, f"an init that succeeds (returned {rc})")
+        from ..mpc.base import MPCOptions, StateValidity
+
+        self.validity = StateValidity(self.robot, self.limits, MPCOptions()) if self.kind == "rti" else None
+        self._init_reference(reference)
+
+    def __repr__(self) -> str:
+        c = self.manifest["controller"]
+        what = f"RTI NMPC, N = {self.N}" if self.kind == "rti" else f"VelocityLoop, kp {c['kp']:g}, ki {c['ki']:g}"
+        return f"CController({what}, dt = {self.dt:g} s, {self.manifest['precision']}, robot {self.robot.params.name!r})"
+
+    def _p(self, a: np.ndarray):
+        return a.ctypes.data_as(self._ptr)
+
+    def reset(self) -> None:
+        """Forget the warm start (RTI) or zero the integrators (velocity loop)."""
+        if self.kind == "rti":
+            self._lib.omnictrl_rti_reset(self._mem)
+        else:
+            self._lib.omnictrl_vel_reset(self._mem)
+
+    def set_disturbance(self, d: object | None) -> None:
+        """A torque offset ``d`` (N m) the plant adds to every command (RTI only: the
+        prediction uses ``u + d``). ``None``: zero."""
+        if self.kind != "rti":
+            return
+        if d is None:
+            self._lib.omnictrl_rti_set_disturbance(self._mem, None)
+            return
+        dv = np.ascontiguousarray(V.vector("d", d, self.nu, unit="N m"), dtype=self._np)
+        self._lib.omnictrl_rti_set_disturbance(self._mem, self._p(dv))
+
+    def info(self) -> dict:
+        """The C step's counters: status, the bounded QP's iterations, flag, residual and
+        largest soft-row slack of the last step; fallbacks, QP solves and steps since init."""
+        if self.kind != "rti":
+            return {}
+        v = self._info_ptr.contents
+        return {k: getattr(v, k) for k, _ in v._fields_}
+
+    def last_qp(self) -> dict:
+        """The data and solution of the RTI step's last bounded QP (``omnictrl_qp.h``), as
+        NumPy copies: ``A`` (N, 6, 6), ``B`` (N, 6, nu), ``b`` (N, 6), ``Qd``, ``q`` (N + 1, 6),
+        ``Rd``, ``r``, ``ulo``, ``uhi`` (N, nu), ``nrow`` (N + 1), the rows ``C`` (N + 1, M, 6),
+        ``D`` (N + 1, M, nu), ``glo``, ``ghi``, ``rho`` (N + 1, M), ``x0`` (6), and the iterate
+        ``x`` (N + 1, 6), ``u`` (N, nu). Meaningful after a step with ``info()["used_qp"]``."""
+        if self.kind != "rti":
+            raise ConfigError.field("controller", "a VelocityLoop export", "an RTI export (only it solves a QP)")
+        rows = int(self.manifest["controller"]["qp"]["rows_per_stage"])
+        f = self._lib.omnictrl_rti_last_qp
+        f.restype, f.argtypes = ctypes.c_void_p, [ctypes.c_void_p]
+        q = _qp_struct(self._real, self.N, self.nu, rows).from_address(f(self._mem))
+        out = {name: np.array(np.ctypeslib.as_array(getattr(q, name)), dtype=float if name != "nrow" else int) for name, _ in q._fields_}
+        # column-major in C: A[k][i + 6 j]
+        out["A"] = out["A"].reshape(self.N, 6, 6).transpose(0, 2, 1)
+        out["B"] = out["B"].reshape(self.N, self.nu, 6).transpose(0, 2, 1)
+        return out
+
+    def step(self, x: object, t: float) -> ControlStep:
+        """Torques for the measured state ``x`` at time ``t`` (s), from the C step."""
+        x = check_measurement(x)
+        t = V.finite("t", t)
+        if self.validity is not None:
+            self.validity.check(x)
+        xr, ur = self._reference_at(t)
+        self._x[:] = x
+        m, px, pxw, puw, pu = self._addr
+        if self.kind == "rti":
+            self._xw[:] = xr
+            self._uw[:] = ur
+            t0 = time.perf_counter()
+            rc = self._lib.omnictrl_rti_step(m, px, t, pxw, puw, pu)
+            el = time.perf_counter() - t0
+        else:
+            self._xw[0] = xr[0]
+            self._uw[0] = ur[0]
+            t0 = time.perf_counter()
+            rc = self._lib.omnictrl_vel_step(m, px, pxw, puw, pu)
+            el = time.perf_counter() - t0
+        status = _STATUS.get(int(rc), f"code {rc}")
+        if status != "ok":
+            self.n_fallbacks += 1
+        xp = up = None
+        iters = 1
+        if self.kind == "rti":
+            # The plan, as the Python NMPC returns it: the closed loop holds a voltage command
+            # at the mean of the wheel speeds now and at its next state.
+            self._lib.omnictrl_rti_plan(m, self._xw.ctypes.data, self._uw.ctypes.data)
+            xp, up = self._xw.astype(float), self._uw.astype(float)
+            iters = max(1, int(self.info()["qp_iterations"]))
+        return ControlStep(self._u.astype(float), status, el, xp, up, iters, "" if status == "ok" else f"C step returned {status}")

@@ -1,0 +1,203 @@
+"""The exported RTI step's bounded QP (templates/omnictrl_qp.c, an interior point on the
+Riccati recursion): its solution equals an independent solve of the same QP (qpOASES, an
+active-set method, on the problem written out densely here, slacks and all), its iteration cap
+holds, the soft rows keep the QP feasible where the hard one is not, and the motor's supply is
+kept."""
+
+from __future__ import annotations
+
+import os
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import omnictrl as oc
+from omnictrl.codegen import find_compiler
+from omnictrl.errors import ConfigError
+from omnictrl.export import export_c, load_c
+
+CC, WHY = find_compiler()
+pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason=f"no C compiler: {WHY}")
+
+REF = oc.Lemniscate()
+
+
+def reference_solve(qp: dict) -> tuple[np.ndarray, np.ndarray]:
+    """The QP of ``CController.last_qp()`` written out as one dense QP in (x_1..x_N, u, slacks)
+    and solved by qpOASES to 1e-12: returns ``u`` (N, nu) and the slacks."""
+    A, B, b, Qd, q, Rd, r = (qp[k] for k in ("A", "B", "b", "Qd", "q", "Rd", "r"))
+    N, nu = r.shape
+    rows = [(k, j) for k in range(N + 1) for j in range(int(qp["nrow"][k]))]
+    nxv, nuv, ns = 6 * N, nu * N, 2 * len(rows)
+    nv = nxv + nuv + ns
+    H, g = np.zeros((nv, nv)), np.zeros(nv)
+    X = lambda k: slice(6 * (k - 1), 6 * k)  # noqa: E731  (x_k, k >= 1)
+    U = lambda k: slice(nxv + nu * k, nxv + nu * (k + 1))  # noqa: E731
+    for k in range(1, N + 1):
+        H[X(k), X(k)] = np.diag(Qd[k])
+        g[X(k)] = q[k]
+    for k in range(N):
+        H[U(k), U(k)] = np.diag(Rd[k])
+        g[U(k)] = r[k]
+    x0 = qp["x0"]
+    G, lo, hi = [], [], []
+    for k in range(N):  # x_{k+1} - A x_k - B u_k = b_k (+ A x_0 at k = 0)
+        row = np.zeros((6, nv))
+        row[:, X(k + 1)] = np.eye(6)
+        if k > 0:
+            row[:, X(k)] = -A[k]
+        row[:, U(k)] = -B[k]
+        rhs = b[k] + (A[0] @ x0 if k == 0 else 0.0)
+        G += list(row)
+        lo += list(rhs)
+        hi += list(rhs)
+    for s, (k, j) in enumerate(rows):  # glo - s_lo <= C x_k + D u_k <= ghi + s_hi
+        c, d = qp["C"][k, j], qp["D"][k, j]
+        const = c @ x0 if k == 0 else 0.0
+        for side in (0, 1):
+            row = np.zeros(nv)
+            if k > 0:
+                row[X(k)] = c
+            if k < N:
+                row[U(k)] = d
+            sl = nxv + nuv + 2 * s + side
+            if side == 0:
+                row[sl] = -1.0
+                G.append(row), lo.append(-np.inf), hi.append(qp["ghi"][k, j] - const)
+            else:
+                row[sl] = 1.0
+                G.append(row), lo.append(qp["glo"][k, j] - const), hi.append(np.inf)
+            g[sl] = qp["rho"][k, j]
+    G = np.array(G)
+    lbx, ubx = np.full(nv, -np.inf), np.full(nv, np.inf)
+    lbx[nxv : nxv + nuv], ubx[nxv : nxv + nuv] = qp["ulo"].ravel(), qp["uhi"].ravel()
+    lbx[nxv + nuv :] = 0.0
+    solver = ca.conic("reference", "qpoases", {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(*G.shape)},
+                      {"printLevel": "none", "error_on_fail": True, "terminationTolerance": 1e-12})
+    sol = solver(h=H, g=g, a=G, lba=lo, uba=hi, lbx=lbx, ubx=ubx)
+    z = np.array(sol["x"]).ravel()
+    return z[nxv : nxv + nuv].reshape(N, nu), z[nxv + nuv :]
+
+
+@pytest.fixture(scope="module")
+def saturating(tmp_path_factory):
+    """N = 20, dt = 0.05, tau_max 0.3 N m and the wheel speeds at 12 rad/s: the issue's case."""
+    robot = oc.OmniRobot(oc.RobotParams().replace(limits=oc.Limits(tau_max=0.3, omega_max=12.0)))
+    out = tmp_path_factory.mktemp("qp_sat") / "export"
+    export_c(oc.NMPC(robot, horizon=20, dt=0.05), out)
+    return robot, out
+
+
+def _cold_starts(n: int, seed: int) -> list[tuple[float, np.ndarray]]:
+    """Seeded starts off the lemniscate: up to 0.5 m, 0.6 rad and 0.3 m/s."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        t = float(rng.integers(0, 200)) * 0.05
+        dx = np.r_[rng.uniform(-0.5, 0.5, 2), rng.uniform(-0.6, 0.6), rng.uniform(-0.3, 0.3, 2), 0.0]
+        out.append((t, REF.state(np.array([t]))[0] + dx))
+    return out
+
+
+def test_the_c_qp_equals_an_independent_solve_on_saturated_cold_starts(saturating):
+    robot, out = saturating
+    c = load_c(out, reference=REF)
+    checked = 0
+    for t, x in _cold_starts(12, seed=3):
+        c.reset()
+        st = c.step(x, t)
+        info = c.info()
+        if not info["used_qp"]:
+            continue
+        assert st.status == "ok" and info["qp_flag"] == 0 and info["qp_residual"] <= 1e-9
+        qp = c.last_qp()
+        u_ref, slack = reference_solve(qp)
+        # the torques of the whole plan, and the one applied
+        assert np.abs(qp["u"] - u_ref).max() <= 1e-6
+        assert np.abs(st.u - np.clip(st.u_pred[0], -0.3, 0.3)).max() == 0.0
+        assert slack.max() <= max(1e-6, 1.001 * info["qp_max_slack"])
+        checked += 1
+    assert checked >= 8  # most starts saturate
+
+
+def test_the_iteration_cap_holds_and_an_uncertified_solve_is_not_used(saturating):
+    robot, out = saturating
+    c_full = load_c(out, reference=REF)
+    c_cap = load_c(out, reference=REF, qp_max_iter=4)
+    assert c_cap.qp_max_iter == 4 and c_full.qp_max_iter == 30
+    seen_cut = 0
+    for t, x in _cold_starts(8, seed=5):
+        c_full.reset()
+        c_cap.reset()
+        a, b = c_full.step(x, t), c_cap.step(x, t)
+        ia, ib = c_full.info(), c_cap.info()
+        assert ia["qp_iterations"] <= 30 and ib["qp_iterations"] <= 4
+        if ib["used_qp"] and ia["qp_iterations"] > 4:
+            # cut short: never "ok" on an uncertified iterate
+            seen_cut += 1
+            assert b.status != "ok" or ib["qp_residual"] <= 1e-6
+            if b.status == "ok":  # certified at the cap: the same torques
+                assert np.abs(a.u - b.u).max() <= 1e-5
+            else:
+                assert ib["n_fallbacks"] >= 1
+    assert seen_cut >= 3
+
+
+def test_a_start_beyond_the_speed_bound_is_solved_softly(saturating):
+    """Spinning on the spot at 4 rad/s: every wheel at 13 rad/s, beyond the 12 of the bound, and
+    half the torque cannot bring them within it by the next node, so the hard QP has no
+    solution (the Python RTI falls back there); the soft rows keep the QP solvable, the step
+    is "ok" and equal to the independent solve, and the slack says by how much."""
+    robot, out = saturating
+    c = load_c(out, reference=REF)
+    x = REF.state(np.array([0.0]))[0]
+    x[3:] = [0.0, 0.0, 4.0]
+    w = np.abs(np.asarray(robot.wheel_speeds(x)).ravel())
+    assert w.min() > 12.0
+    st = c.step(x, 0.0)
+    info = c.info()
+    assert st.status == "ok" and info["used_qp"] and info["qp_max_slack"] > 1e-3
+    u_ref, slack = reference_solve(c.last_qp())
+    assert np.abs(c.last_qp()["u"] - u_ref).max() <= 1e-6
+    assert slack.max() == pytest.approx(info["qp_max_slack"], rel=1e-4)
+    py = oc.NMPC(robot, horizon=20, dt=0.05, reference=REF).step(x, 0.0)
+    assert py.status != "ok"  # what the Python RTI does with the hard rows
+
+
+def test_the_c_step_keeps_the_motor_supply_and_equals_the_python_rti(tmp_path):
+    """Robotino's motors (24 V, 1.4 N m at the current limit) and a lemniscate of 5 s, fast
+    enough that the supply's envelope binds while accelerating at speed (the speed bound is
+    lifted so that it is the supply that decides): the C step equals the exact Python RTI
+    (OSQP at 1e-8) and its torques keep the envelope at the measured speeds, touching it."""
+    p = oc.RobotParams.robotino()
+    m = p.limits.motor
+    lim = oc.Limits(tau_max=p.limits.tau_max, omega_max=float("inf"), motor=m)
+    robot = oc.OmniRobot(p)
+    ref = oc.Lemniscate(period=5.0)
+    export_c(oc.NMPC(robot, horizon=20, dt=0.05, limits=lim), tmp_path / "e")
+    c = load_c(tmp_path / "e", reference=ref)
+    assert c.limits.motor == m
+    r_py = oc.closed_loop(robot, oc.NMPC(robot, horizon=20, dt=0.05, limits=lim, options=oc.MPCOptions(osqp_eps=1e-8)), ref, 10.0)
+    r_c = oc.closed_loop(robot, c, ref, 10.0)
+    assert c.info()["n_qp"] >= 50
+    assert set(r_c.status) == {"ok"} and set(r_py.status) == {"ok"}
+    assert np.abs(r_py.commanded - r_c.commanded).max() <= 1e-6
+    w = np.array([np.asarray(robot.wheel_speeds(x)).ravel() for x in r_c.measured[: len(r_c.commanded)]])
+    v = np.abs(m.volts_per_torque * r_c.commanded + m.volts_per_speed * w)
+    assert v.max() <= m.v_bus * (1 + 1e-9)
+    assert int((v >= 0.995 * m.v_bus).any(axis=1).sum()) >= 20  # it binds
+
+
+@pytest.mark.parametrize("value, match", [(0, "qp_max_iter"), (1001, "qp_max_iter"), (2.5, "qp_max_iter"), ("x", "qp_max_iter")])
+def test_load_c_refuses_a_bad_iteration_cap(saturating, value, match):
+    _, out = saturating
+    with pytest.raises(ConfigError, match=match):
+        load_c(out, qp_max_iter=value)
+
+
+def test_a_velocity_loop_export_takes_no_iteration_cap(tmp_path):
+    robot = oc.OmniRobot()
+    export_c(oc.VelocityLoop(robot, oc.PIGains(0.05, 0.8)), tmp_path / "v")
+    with pytest.raises(ConfigError, match="qp_max_iter"):
+        load_c(tmp_path / "v", qp_max_iter=5)
