@@ -1,83 +1,25 @@
 """The exported RTI step's bounded QP (templates/omnictrl_qp.c, an interior point on the
 Riccati recursion): its solution equals an independent solve of the same QP (qpOASES, an
-active-set method, on the problem written out densely here, slacks and all), its iteration cap
-holds, the soft rows keep the QP feasible where the hard one is not, and the motor's supply is
+active-set method, on the problem written out densely by omnictrl.export.reference_qp_solution,
+slacks and all), its iteration cap holds, the soft rows keep the QP feasible where the hard one is not, and the motor's supply is
 kept."""
 
 from __future__ import annotations
 
 import os
 
-import casadi as ca
 import numpy as np
 import pytest
 
 import omnictrl as oc
 from omnictrl.codegen import find_compiler
 from omnictrl.errors import ConfigError
-from omnictrl.export import export_c, load_c
+from omnictrl.export import export_c, load_c, reference_qp_solution
 
 CC, WHY = find_compiler()
 pytestmark = pytest.mark.skipif(CC is None and not os.environ.get("CI"), reason=f"no C compiler: {WHY}")
 
 REF = oc.Lemniscate()
-
-
-def reference_solve(qp: dict) -> tuple[np.ndarray, np.ndarray]:
-    """The QP of ``CController.last_qp()`` written out as one dense QP in (x_1..x_N, u, slacks)
-    and solved by qpOASES to 1e-12: returns ``u`` (N, nu) and the slacks."""
-    A, B, b, Qd, q, Rd, r = (qp[k] for k in ("A", "B", "b", "Qd", "q", "Rd", "r"))
-    N, nu = r.shape
-    rows = [(k, j) for k in range(N + 1) for j in range(int(qp["nrow"][k]))]
-    nxv, nuv, ns = 6 * N, nu * N, 2 * len(rows)
-    nv = nxv + nuv + ns
-    H, g = np.zeros((nv, nv)), np.zeros(nv)
-    X = lambda k: slice(6 * (k - 1), 6 * k)  # noqa: E731  (x_k, k >= 1)
-    U = lambda k: slice(nxv + nu * k, nxv + nu * (k + 1))  # noqa: E731
-    for k in range(1, N + 1):
-        H[X(k), X(k)] = np.diag(Qd[k])
-        g[X(k)] = q[k]
-    for k in range(N):
-        H[U(k), U(k)] = np.diag(Rd[k])
-        g[U(k)] = r[k]
-    x0 = qp["x0"]
-    G, lo, hi = [], [], []
-    for k in range(N):  # x_{k+1} - A x_k - B u_k = b_k (+ A x_0 at k = 0)
-        row = np.zeros((6, nv))
-        row[:, X(k + 1)] = np.eye(6)
-        if k > 0:
-            row[:, X(k)] = -A[k]
-        row[:, U(k)] = -B[k]
-        rhs = b[k] + (A[0] @ x0 if k == 0 else 0.0)
-        G += list(row)
-        lo += list(rhs)
-        hi += list(rhs)
-    for s, (k, j) in enumerate(rows):  # glo - s_lo <= C x_k + D u_k <= ghi + s_hi
-        c, d = qp["C"][k, j], qp["D"][k, j]
-        const = c @ x0 if k == 0 else 0.0
-        for side in (0, 1):
-            row = np.zeros(nv)
-            if k > 0:
-                row[X(k)] = c
-            if k < N:
-                row[U(k)] = d
-            sl = nxv + nuv + 2 * s + side
-            if side == 0:
-                row[sl] = -1.0
-                G.append(row), lo.append(-np.inf), hi.append(qp["ghi"][k, j] - const)
-            else:
-                row[sl] = 1.0
-                G.append(row), lo.append(qp["glo"][k, j] - const), hi.append(np.inf)
-            g[sl] = qp["rho"][k, j]
-    G = np.array(G)
-    lbx, ubx = np.full(nv, -np.inf), np.full(nv, np.inf)
-    lbx[nxv : nxv + nuv], ubx[nxv : nxv + nuv] = qp["ulo"].ravel(), qp["uhi"].ravel()
-    lbx[nxv + nuv :] = 0.0
-    solver = ca.conic("reference", "qpoases", {"h": ca.Sparsity.dense(nv, nv), "a": ca.Sparsity.dense(*G.shape)},
-                      {"printLevel": "none", "error_on_fail": True, "terminationTolerance": 1e-12})
-    sol = solver(h=H, g=g, a=G, lba=lo, uba=hi, lbx=lbx, ubx=ubx)
-    z = np.array(sol["x"]).ravel()
-    return z[nxv : nxv + nuv].reshape(N, nu), z[nxv + nuv :]
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +54,7 @@ def test_the_c_qp_equals_an_independent_solve_on_saturated_cold_starts(saturatin
             continue
         assert st.status == "ok" and info["qp_flag"] == 0 and info["qp_residual"] <= 1e-9
         qp = c.last_qp()
-        u_ref, slack = reference_solve(qp)
+        u_ref, slack = reference_qp_solution(qp)
         # the torques of the whole plan, and the one applied
         assert np.abs(qp["u"] - u_ref).max() <= 1e-6
         assert np.abs(st.u - np.clip(st.u_pred[0], -0.3, 0.3)).max() == 0.0
@@ -134,13 +76,12 @@ def test_the_iteration_cap_holds_and_an_uncertified_solve_is_not_used(saturating
         ia, ib = c_full.info(), c_cap.info()
         assert ia["qp_iterations"] <= 30 and ib["qp_iterations"] <= 4
         if ib["used_qp"] and ia["qp_iterations"] > 4:
-            # cut short: never "ok" on an uncertified iterate
+            # cut short: an uncertified iterate is never used, the step falls back
             seen_cut += 1
-            assert b.status != "ok" or ib["qp_residual"] <= 1e-6
-            if b.status == "ok":  # certified at the cap: the same torques
-                assert np.abs(a.u - b.u).max() <= 1e-5
-            else:
-                assert ib["n_fallbacks"] >= 1
+            assert ib["qp_flag"] == 1 and b.status != "ok"
+            assert ib["n_qp_capped"] >= 1 and ib["n_fallbacks"] >= 1
+        elif ib["used_qp"]:  # certified within the cap: the same solution
+            assert b.status == "ok" and np.abs(a.u - b.u).max() <= 1e-9
     assert seen_cut >= 3
 
 
@@ -158,7 +99,7 @@ def test_a_start_beyond_the_speed_bound_is_solved_softly(saturating):
     st = c.step(x, 0.0)
     info = c.info()
     assert st.status == "ok" and info["used_qp"] and info["qp_max_slack"] > 1e-3
-    u_ref, slack = reference_solve(c.last_qp())
+    u_ref, slack = reference_qp_solution(c.last_qp())
     assert np.abs(c.last_qp()["u"] - u_ref).max() <= 1e-6
     assert slack.max() == pytest.approx(info["qp_max_slack"], rel=1e-4)
     py = oc.NMPC(robot, horizon=20, dt=0.05, reference=REF).step(x, 0.0)

@@ -77,8 +77,9 @@ from ..params import Limits
 from . import _rti, _velocity
 from ._controller import MAX_QP_ITER, CController
 from ._folder import earlier_export
+from .qpcheck import reference_qp_solution
 
-__all__ = ["export_c", "load_c", "CController", "ExportResult", "EXPORT_FLAGS", "MAX_QP_ITER"]
+__all__ = ["export_c", "load_c", "CController", "ExportResult", "EXPORT_FLAGS", "MAX_QP_ITER", "reference_qp_solution"]
 
 _TEMPLATES = Path(__file__).resolve().parent / "templates"
 #: Flags of the library and the harness (the C step's speed is measured with these).

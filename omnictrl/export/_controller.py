@@ -59,7 +59,7 @@ def _info_struct(real) -> type:
     class _Info(ctypes.Structure):
         _fields_ = [("status", ctypes.c_int), ("qp_iterations", ctypes.c_int), ("used_qp", ctypes.c_int), ("qp_flag", ctypes.c_int),
                     ("qp_residual", real), ("qp_max_slack", real), ("n_fallbacks", ctypes.c_long), ("n_qp", ctypes.c_long),
-                    ("n_qp_inexact", ctypes.c_long), ("n_steps", ctypes.c_long)]
+                    ("n_qp_capped", ctypes.c_long), ("n_steps", ctypes.c_long)]
 
     return _Info
 

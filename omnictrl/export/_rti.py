@@ -39,9 +39,6 @@ QP_MAX_ITER = 30
 QP_TOL = 1e-9
 #: The float build's tolerance (single precision cannot certify 1e-9).
 QP_TOL_FLOAT = 1e-5
-#: Largest residual of a capped solve that is still used (relative, as QP_TOL); above it the
-#: step falls back.
-QP_ACCEPT = 1e-6
 #: Penalty of the soft rows per unit of row (rows scaled to unit norm at rest: wheel speeds
 #: in rad/s times the wheel's scale, the supply in V times its scale). It exceeds the rows'
 #: multipliers wherever they can be kept, so there it changes nothing (an exact penalty).
@@ -138,7 +135,7 @@ def _data(ctrl, s: RTISolver, speed: bool) -> tuple[dict, dict, dict]:
         "OC_DT": float(dt), "OC_TAU_MAX": float(limits.tau_max), "OC_OMEGA_MAX": float(limits.omega_max) if speed else 0.0,
         "OC_RTI_TOL": float(o.rti_tol), "OC_SAFE_STOP_AFTER": -1.0 if o.safe_stop_after is None else float(o.safe_stop_after),
         "OC_BRAKE_PERIODS": 2.0, "OC_TIME_RTOL": 1e-9,
-        "OC_QP_TOL_DOUBLE": QP_TOL, "OC_QP_TOL_FLOAT": QP_TOL_FLOAT, "OC_QP_ACCEPT": QP_ACCEPT, "OC_SOFT_PENALTY": SOFT_PENALTY,
+        "OC_QP_TOL_DOUBLE": QP_TOL, "OC_QP_TOL_FLOAT": QP_TOL_FLOAT, "OC_SOFT_PENALTY": SOFT_PENALTY,
         "OC_V_PER_TORQUE": float(mot.volts_per_torque) if volt else 0.0, "OC_V_PER_SPEED": float(mot.volts_per_speed) if volt else 0.0,
         "OC_V_BUS": float(mot.v_bus) if volt else 0.0,
     }
@@ -156,6 +153,6 @@ def _data(ctrl, s: RTISolver, speed: bool) -> tuple[dict, dict, dict]:
         "model": {"name": p.name, "m": p.m, "Iz": p.Iz, "J": p.J, "r": p.r, "friction": p.friction},
         "motor": None if not volt else {"volts_per_torque": float(mot.volts_per_torque), "volts_per_speed": float(mot.volts_per_speed), "v_bus": float(mot.v_bus)},
         "qp": {"solver": "omnictrl interior point (Mehrotra on the Riccati recursion, omnictrl_qp.c)", "rows_per_stage": rows,
-               "max_iter": QP_MAX_ITER, "tol": QP_TOL, "tol_float": QP_TOL_FLOAT, "accept": QP_ACCEPT, "soft_penalty": SOFT_PENALTY},
+               "max_iter": QP_MAX_ITER, "tol": QP_TOL, "tol_float": QP_TOL_FLOAT, "soft_penalty": SOFT_PENALTY},
     }
     return {**defines, **fdefines}, tables, summary

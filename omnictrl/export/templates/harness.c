@@ -1,6 +1,6 @@
 /* harness.c: test program of an exported omnictrl controller.
  *
- *   ./harness [reference.txt] [torques.csv]
+ *   ./harness [reference.txt] [torques.csv] [starts.txt]
  *
  * Runs the controller in closed loop on its own prediction model (oc_sim: the exported model
  * stepped over one control period) along the reference in reference.txt (written by
@@ -9,6 +9,12 @@
  * step's compute time (median, p99, max, in microseconds), the tracking error and the number
  * of heap allocations made after init (linked with -Wl,--wrap=malloc,...: must be 0).
  * Exit status 0 when the run tracked and allocated nothing after init.
+ *
+ * With starts.txt (RTI only; a line "S J", then S lines "k0 x0 .. x5"): the worst-case run
+ * instead. From each start the controller is reset (a cold start) and run J samples along the
+ * reference from its sample k0; it prints the step's time over all S J steps (median, p99,
+ * p99.9, max, in microseconds), the histogram of the bounded QP's iterations per step, the
+ * steps that were not "ok", and the heap allocations after init.
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -47,6 +53,61 @@ static omnictrl_rti_mem mem;
 static omnictrl_vel_mem mem;
 #endif
 
+#ifdef HARNESS_RTI
+static int cold_starts(const char* path, const double* X, const double* U, long K) {
+  FILE* f = fopen(path, "r");
+  long S, J, s, j, i, n = 0, notok = 0, hist[64];
+  double* times;
+  oc_real x[6], xn[6], u[OC_NU], xwin[6 * (OC_N + 1)], uwin[OC_NU * OC_N];
+  const oc_real* sarg[OC_SZ_ARG];
+  oc_real* sres[OC_SZ_RES];
+  static casadi_int siw[OC_SZ_IW];
+  static oc_real sw[OC_SZ_W];
+  if (!f || fscanf(f, "%ld %ld", &S, &J) != 2 || S < 1 || J < 1) { fprintf(stderr, "harness: %s: expected a header \"S J\"\n", path); return 2; }
+  times = malloc(sizeof(double) * S * J);
+  memset(hist, 0, sizeof(hist));
+  if (omnictrl_rti_init(&mem, NULL)) { fprintf(stderr, "harness: init failed\n"); return 1; }
+  counting = 1;
+  for (s = 0; s < S; ++s) {
+    long k0;
+    double v;
+    if (fscanf(f, "%ld", &k0) != 1 || k0 < 0 || k0 + J + OC_N > K + OC_N) { fprintf(stderr, "harness: %s: start %ld: k0 outside the reference\n", path, s); return 2; }
+    for (i = 0; i < 6; ++i) {
+      if (fscanf(f, "%lf", &v) != 1) { fprintf(stderr, "harness: %s: start %ld: too few states\n", path, s); return 2; }
+      x[i] = (oc_real)v;
+    }
+    omnictrl_rti_reset(&mem);
+    for (j = 0; j < J; ++j) {
+      long k = k0 + j;
+      double t0;
+      int st, it;
+      for (i = 0; i < 6 * (OC_N + 1); ++i) xwin[i] = (oc_real)X[6 * k + i];
+      for (i = 0; i < OC_NU * OC_N; ++i) uwin[i] = (oc_real)U[OC_NU * k + i];
+      t0 = now_us();
+      st = omnictrl_rti_step(&mem, x, (oc_real)(j * OC_DT), xwin, uwin, u);
+      times[n++] = now_us() - t0;
+      notok += st != OMNICTRL_RTI_OK;
+      it = omnictrl_rti_get_info(&mem)->qp_iterations;
+      hist[it < 63 ? it : 63]++;
+      sarg[0] = x; sarg[1] = u; sres[0] = xn;
+      oc_sim(sarg, sres, siw, sw, 0);
+      memcpy(x, xn, sizeof(x));
+    }
+  }
+  counting = 0;
+  fclose(f);
+  qsort(times, n, sizeof(double), cmp);
+  printf("cold_starts %ld\nsteps %ld\nstep_us_median %.3f\nstep_us_p99 %.3f\nstep_us_p999 %.3f\nstep_us_max %.3f\n", S, n, times[n / 2],
+         times[(long)(0.99 * (n - 1))], times[(long)(0.999 * (n - 1))], times[n - 1]);
+  printf("qp_iterations_histogram");
+  for (i = 0; i < 64; ++i)
+    if (hist[i]) printf(" %ld:%ld", i, hist[i]);
+  printf("\nnot_ok %ld\nheap_allocations_after_init %ld\n", notok, n_alloc);
+  free(times);
+  return n_alloc == 0 ? 0 : 1;
+}
+#endif
+
 int main(int argc, char** argv) {
   const char* ref_path = argc > 1 ? argv[1] : "reference.txt";
   const char* out_path = argc > 2 ? argv[2] : NULL;
@@ -76,6 +137,7 @@ int main(int argc, char** argv) {
     if (fscanf(f, "%lf", &U[i]) != 1) { fprintf(stderr, "harness: %s: too few torques\n", ref_path); return 2; }
   fclose(f);
 #ifdef HARNESS_RTI
+  if (argc > 3) return cold_starts(argv[3], X, U, K);
   if (omnictrl_rti_init(&mem, NULL)) { fprintf(stderr, "harness: init failed\n"); return 1; }
 #else
   if (omnictrl_vel_init(&mem)) { fprintf(stderr, "harness: init failed\n"); return 1; }

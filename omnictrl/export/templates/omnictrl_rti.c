@@ -229,12 +229,13 @@ static void fill_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* uba
     for (i = 0; i < OC_NU; ++i) p->u[k][i] = isfinite(m->lq_z[NXV + OC_NU * k + i]) ? m->lq_z[NXV + OC_NU * k + i] : 0;
 }
 
-/* The bounded QP by the interior point; 1 when its residuals certify the result (in m->qp_x). */
+/* The bounded QP by the interior point; 1 when its residuals certify the result (in m->qp_x):
+ * every KKT residual below the tolerance within the iteration cap. */
 static int solve_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* ubar) {
   oc_qp* p = &m->qp;
   const oc_qp_stats* st = &p->stats;
   int i, k, flag;
-  oc_real tol = (oc_real)(sizeof(oc_real) == sizeof(float) ? OC_QP_TOL_FLOAT : OC_QP_TOL_DOUBLE), acc, tmax = m->cfg.tau_max;
+  oc_real tol = (oc_real)(sizeof(oc_real) == sizeof(float) ? OC_QP_TOL_FLOAT : OC_QP_TOL_DOUBLE), tmax = m->cfg.tau_max;
   fill_qp(m, xbar, ubar);
   flag = oc_qp_solve(p, m->cfg.qp_max_iter, tol);
   m->info.qp_flag = flag;
@@ -247,11 +248,10 @@ static int solve_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* uba
     if (st->mu > r) r = st->mu;
     m->info.qp_residual = r;
   }
-  acc = (oc_real)(sizeof(oc_real) == sizeof(float) ? 10 * OC_QP_TOL_FLOAT : OC_QP_ACCEPT);
-  if (flag == OC_QP_NONFINITE) return 0;
   if (flag != OC_QP_SOLVED) {
-    if (!(m->info.qp_residual <= acc)) return 0;
-    m->info.n_qp_inexact++;
+    /* not certified within the cap: never used (a capped iterate was seen 3e-5 N m off) */
+    if (flag != OC_QP_NONFINITE) m->info.n_qp_capped++;
+    return 0;
   }
   for (k = 0; k <= OC_N; ++k)
     for (i = 0; i < NX; ++i) m->qp_x[NX * k + i] = p->x[k][i];
@@ -259,7 +259,7 @@ static int solve_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* uba
     for (i = 0; i < OC_NU; ++i) m->qp_x[NXV + OC_NU * k + i] = p->u[k][i];
   /* the hard torque bounds, to the tolerance (the iterate keeps them up to its residual) */
   for (i = 0; i < OC_N * OC_NU; ++i)
-    if (!isfinite(m->qp_x[NXV + i]) || fabs(ubar[i] + m->qp_x[NXV + i]) > tmax * (1 + 10 * acc)) return 0;
+    if (!isfinite(m->qp_x[NXV + i]) || fabs(ubar[i] + m->qp_x[NXV + i]) > tmax * (1 + 10 * tol)) return 0;
   return 1;
 }
 

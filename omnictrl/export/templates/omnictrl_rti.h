@@ -49,7 +49,7 @@ typedef struct {
   oc_real qp_max_slack;   /* the largest slack of a soft row in the last step (scaled row units; 0: all kept) */
   long n_fallbacks;       /* steps that were not "ok" since init */
   long n_qp;              /* steps that needed the bounded QP since init */
-  long n_qp_inexact;      /* bounded QPs used at the cap, with residuals below OC_QP_ACCEPT but above the tolerance */
+  long n_qp_capped;       /* bounded QPs not certified within the cap (or stalled): the step fell back */
   long n_steps;
 } omnictrl_rti_info;
 
