@@ -142,3 +142,31 @@ def test_a_velocity_loop_export_takes_no_iteration_cap(tmp_path):
     export_c(oc.VelocityLoop(robot, oc.PIGains(0.05, 0.8)), tmp_path / "v")
     with pytest.raises(ConfigError, match="qp_max_iter"):
         load_c(tmp_path / "v", qp_max_iter=5)
+
+
+def test_to_c_is_the_export_loaded_back_and_writes_nothing_where_you_work(saturating, tmp_path, monkeypatch):
+    robot, out = saturating
+    monkeypatch.chdir(tmp_path)
+    c = oc.export.to_c(oc.NMPC(robot, horizon=20, dt=0.05, reference=REF))
+    assert list(tmp_path.iterdir()) == []
+    ref = load_c(out, reference=REF)
+    x = REF.state(np.array([0.0]))[0] + np.r_[0.3, -0.2, 0.4, 0.1, 0.0, 0.0]
+    for k in range(5):
+        a, b = c.step(x, k * 0.05), ref.step(x, k * 0.05)
+        assert a.status == b.status == "ok" and np.array_equal(a.u, b.u)
+        x = np.asarray(robot.discrete(0.05, "rk4", 1)(x, a.u)).ravel()
+
+
+def test_the_mpc_verb_runs_the_c_backend_and_refuses_what_it_does_not_carry(tmp_path):
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    r = subprocess.run([sys.executable, "-m", "omnictrl", "mpc", "--backend", "c", "--T", "2", "--out", str(tmp_path / "c")],
+                       capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "c" / "result.npz").is_file() and "fallbacks 0" in r.stdout
+    for extra, field in ((["--offset-free", "0.2"], "--offset-free"), (["--obstacle", "1,0,0.1"], "--backend")):
+        r = subprocess.run([sys.executable, "-m", "omnictrl", "mpc", "--backend", "c", "--T", "2", *extra, "--out", str(tmp_path / "x")],
+                           capture_output=True, text=True, timeout=600, env=env)
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, r.stderr

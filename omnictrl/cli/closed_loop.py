@@ -234,7 +234,7 @@ def obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
     if not obs:
         return [], {}
     if args.backend not in ("rti", "ipopt"):
-        raise ConfigError.field("--backend", args.backend, "rti or ipopt with --obstacle/--wall (the other backends take no obstacles)")
+        raise ConfigError.field("--backend", args.backend, "rti or ipopt with --obstacle/--wall (the other backends, and the C step, take no obstacles)")
     if len(obs) > MAX_OBSTACLES:
         raise ConfigError.field("--obstacle/--wall", f"{len(obs)} given", f"at most {MAX_OBSTACLES} obstacles and walls together")
     return obs, {"obstacles": len(obs), "obstacle_margin": args.margin}
@@ -253,9 +253,15 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     make = _estimation(args, robot, (args.dt,))
     obstacles, okw = obstacle_options(args)
     ctrl = NMPC(
-        robot, horizon=args.horizon, dt=args.dt, backend=args.backend,
+        robot, horizon=args.horizon, dt=args.dt, backend="rti" if args.backend == "c" else args.backend,
         options=MPCOptions(nlp=NLPOptions(compiled=args.compiled_nlp), offset_free=args.offset_free, **okw),
     )
+    if args.backend == "c":  # the RTI exported to C and loaded back: the bounded QP (omnictrl.export.to_c)
+        from ..export import to_c
+
+        if args.offset_free:
+            raise ConfigError.field("--offset-free", args.offset_free, "0 with --backend c (the exported step takes no offset estimate of its own)")
+        ctrl = to_c(ctrl)
     from ..sensors import describe
 
     plant, dist = plant_from_args(args, robot), disturbances_from_args(args)
@@ -339,7 +345,9 @@ def add_mpc_command(sub: argparse._SubParsersAction) -> None:
     """``omnictrl mpc``: the NMPC in closed loop on a reference."""
     p = sub.add_parser("mpc", help="closed-loop simulation of the NMPC tracking a reference")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod"), default="rti", help="rti: one SQP step per sample; the others converge the NLP")
+    p.add_argument("--backend", choices=("rti", "ipopt", "fatrop", "sqpmethod", "c"), default="rti",
+                   help="rti: one SQP step per sample; c: the same exported to C (its QP's iterations capped; needs a C compiler); "
+                        "the others converge the NLP")
     p.add_argument("--horizon", type=checked(V.integer, int, minimum=2, maximum=10_000), default=20, help="prediction steps N")
     p.add_argument("--dt", type=POSITIVE, default=0.05, help="control period (s)")
     p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")

@@ -79,7 +79,7 @@ from ._controller import MAX_QP_ITER, CController
 from ._folder import earlier_export
 from .qpcheck import reference_qp_solution
 
-__all__ = ["export_c", "load_c", "CController", "ExportResult", "EXPORT_FLAGS", "MAX_QP_ITER", "reference_qp_solution"]
+__all__ = ["export_c", "load_c", "to_c", "CController", "ExportResult", "EXPORT_FLAGS", "MAX_QP_ITER", "reference_qp_solution"]
 
 _TEMPLATES = Path(__file__).resolve().parent / "templates"
 #: Flags of the library and the harness (the C step's speed is measured with these).
@@ -616,6 +616,41 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
     if qp_max_iter is not None and man.get("kind") != "rti":
         raise ConfigError.field("qp_max_iter", qp_max_iter, "None for a VelocityLoop export (it has no QP)")
     return CController(man, data, reference=reference, qp_max_iter=qp_max_iter)
+
+
+def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double") -> CController:
+    """``controller`` compiled to C and loaded back: the exported step behind the Python API.
+
+    The same as :func:`export_c` into a private temporary folder, then :func:`load_c` and the
+    folder removed (the loaded library is a private copy of its verified bytes): nothing is
+    written where you work. For Python users of the bounded step (an RTI NMPC's QP with its
+    iteration cap, docs/deployment.rst): the returned :class:`CController` is a controller as
+    the NMPC is (``closed_loop``, ``omnictrl.realtime.run``), with the C step's own fallback
+    chain. Building takes a few seconds (a C compiler is needed).
+
+    Parameters
+    ----------
+    controller : NMPC or VelocityLoop
+        What :func:`export_c` accepts (the RTI backend, no ``offset_free``, no obstacles); its
+        reference, if it has one, is kept.
+    qp_max_iter : int, optional
+        The bounded QP's iteration cap (as :func:`load_c`).
+    precision : {"double", "float"}
+        As :func:`export_c`.
+
+    Returns
+    -------
+    CController
+
+    Raises
+    ------
+    ConfigError
+        A controller that cannot be exported (naming the setting), or no working C compiler.
+    """
+    with tempfile.TemporaryDirectory(prefix="omnictrl-to-c-") as tmp:
+        folder = Path(tmp) / "export"
+        export_c(controller, folder, precision=precision)
+        return load_c(folder, reference=getattr(controller, "reference", None), qp_max_iter=qp_max_iter)
 
 
 def _own_build(folder: Path, man: dict, library) -> bytes:
