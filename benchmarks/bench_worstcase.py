@@ -14,7 +14,8 @@ Measured per step, over all starts (median, p99, p99.9, max, in us):
 - **C, ctypes**: the same library through ``load_c`` (``CController.step``'s own timing of the
   C call), the plant stepped in Python;
 - **Python RTI**: ``NMPC.step``'s solve time (compiled linearisation and Riccati step, OSQP
-  polished where bounds bind), on the same starts;
+  polished where bounds bind), on the first ``PY_STARTS`` of the same starts (its failing
+  solves at N = 50 take up to 70 ms each: all of them would take an hour);
 - **interleaved with MuJoCo**: ``closed_loop`` on the MuJoCo plant (1 ms physics steps between
   samples: cold caches), C through ctypes against the Python RTI, ``MUJOCO_STARTS`` starts on
   the lemniscate.
@@ -25,7 +26,7 @@ the same QP (qpOASES to 1e-12, ``omnictrl.export.reference_qp_solution``) over t
 ``EXACT_STARTS`` starts, and between the C and the Python torques on the same states while
 both have reported "ok" since the start (then their warm starts are the same).
 
-Run: ``python benchmarks/bench_worstcase.py [--quick]`` (about 5 minutes; --quick: 20 starts).
+Run: ``python benchmarks/bench_worstcase.py [--quick]`` (about 15 minutes; --quick: 20 starts).
 Times are noisy; ratios are of medians measured in the same run.
 """
 
@@ -50,7 +51,10 @@ from omnictrl.export import export_c, load_c, reference_qp_solution  # noqa: E40
 
 QUICK = "--quick" in sys.argv
 STARTS = 20 if QUICK else 200
-EXACT_STARTS = 5 if QUICK else 30
+EXACT_STARTS = 5 if QUICK else 10
+#: The Python RTI runs on the first this many starts (at N = 50 on the paper's case 2 its failing
+#: OSQP solves take 5-70 ms each: all 200 starts would take an hour).
+PY_STARTS = 10 if QUICK else 40
 MUJOCO_STARTS = 3 if QUICK else 10
 J = 120  # samples per start (6 s)
 DT = 0.05
@@ -114,11 +118,12 @@ def ctypes_and_python(robot, folder: Path, ref, st: list, N: int) -> dict:
                 if both_ok:  # the same warm start: the same QP
                     out["diff"] = max(out["diff"], float(np.abs(w.u - s.u).max()))
                     out["diff_n"] += 1
-            p = py.step(xp, t)
-            out["py"].append(p.solve_time * 1e6)
-            out["py_notok"] += p.status != "ok"
+            if i < PY_STARTS:
+                p = py.step(xp, t)
+                out["py"].append(p.solve_time * 1e6)
+                out["py_notok"] += p.status != "ok"
+                xp = np.asarray(F(xp, p.u)).ravel()
             x = np.asarray(F(x, s.u)).ravel()
-            xp = np.asarray(F(xp, p.u)).ravel()
     return out
 
 
@@ -156,14 +161,14 @@ def main() -> None:
                 rows.append([f"N = {N}, {name}", "C, harness", *[f"{float(v):.1f}" for v in hv], h["not_ok"]])
                 out = ctypes_and_python(robot, folder, ref, st, N)
                 rows.append(["", "C, ctypes", *pct(out["c"]), out["c_notok"]])
-                rows.append(["", "Python RTI", *pct(out["py"]), out["py_notok"]])
+                rows.append(["", f"Python RTI ({PY_STARTS} starts)", *pct(out["py"]), out["py_notok"]])
                 rows.append(["", "ratio Python / C harness (median)", f"{np.median(out['py']) / float(h['step_us_median']):.1f}x", "", "", "", ""])
                 iters_rows.append([f"N = {N}, {name}", h["qp_iterations_histogram"]])
                 exact_rows.append([f"N = {N}, {name}", f"{out['exact']:.1e} ({out['exact_n']} QPs)", f"{out['diff']:.1e} ({out['diff_n']} samples)"])
                 if name == "lemniscate":
                     c_t, p_t = mujoco_interleaved(robot, folder, ref, st[:MUJOCO_STARTS], N)
                     mj_rows.append([f"N = {N}", *pct(c_t), *pct(p_t)[:1], f"{np.median(p_t) / np.median(c_t):.1f}x"])
-                print(f"  done: N = {N}, {name}", file=sys.stderr)
+                print(f"  done: N = {N}, {name}: {rows[-4:]} {iters_rows[-1]} {exact_rows[-1]} {mj_rows[-1:] if name == 'lemniscate' else ''}", file=sys.stderr, flush=True)
     print(table(["task", "step", "median us", "p99 us", "p99.9 us", "max us", "not ok"], rows))
     print("\nBounded-QP iterations per step (iterations:steps; 0 = the Riccati step kept every bound)\n")
     print(table(["task", "histogram"], iters_rows))

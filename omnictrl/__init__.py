@@ -76,6 +76,7 @@ __version__ = "0.1.0"
 #: name -> (module, attribute or None for the module itself).
 _LAZY = {
     "realtime": ("omnictrl.realtime", None),  # omnictrl.realtime.run: the fixed-rate loop over an IO link
+    "export": ("omnictrl.export", None),  # omnictrl.export.to_c and the rest of the C export
     "CController": ("omnictrl.export", "CController"),
     "export_c": ("omnictrl.export", "export_c"),
     "load_c": ("omnictrl.export", "load_c"),

@@ -170,3 +170,43 @@ def test_the_mpc_verb_runs_the_c_backend_and_refuses_what_it_does_not_carry(tmp_
         r = subprocess.run([sys.executable, "-m", "omnictrl", "mpc", "--backend", "c", "--T", "2", *extra, "--out", str(tmp_path / "x")],
                            capture_output=True, text=True, timeout=600, env=env)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, r.stderr
+
+
+def test_omnictrl_export_is_there_on_a_fresh_import():
+    """``oc.export.to_c`` as the README writes it, in a fresh interpreter (it was an
+    AttributeError until something else had imported omnictrl.export)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import omnictrl as oc; print(oc.export.to_c.__name__)"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "to_c", r.stderr
+
+
+@pytest.mark.parametrize("text, why", [
+    ("1000000000000 1\n0 0 0 0 0 0 0\n", "header"), ("x y\n", "header"), ("2 10\n0 0 0 0 0 0 0 9\n5 0 0 0 0 0 0\n", "start 0"),
+    ("1 10\n1.5 0 0 0 0 0 0\n", "start 0"), ("2 10\n0 0 0 0 0 0 0\n", "too few starts"), ("1 10\n391 0 0 0 0 0 0\n", "outside the reference"),
+])
+def test_the_harness_cold_start_mode_refuses_a_bad_starts_file(saturating, tmp_path, text, why):
+    import subprocess
+
+    _, out = saturating
+    f = tmp_path / "starts.txt"
+    f.write_text(text)
+    r = subprocess.run([str(out / "harness"), str(out / "reference.txt"), "", str(f)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and why in r.stderr, r.stderr
+    r = subprocess.run([str(out / "harness"), str(out / "reference.txt"), "", str(tmp_path / "missing.txt")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "cannot open" in r.stderr
+
+
+def test_to_c_refuses_a_bad_cap_before_it_builds(monkeypatch):
+    import omnictrl.export as E
+
+    def no_build(*a, **k):
+        raise AssertionError("export_c was called: the cap was checked only after the build")
+
+    monkeypatch.setattr(E, "export_c", no_build)
+    for bad in (0, 1001, "3"):
+        with pytest.raises(ConfigError, match="qp_max_iter"):
+            E.to_c(oc.NMPC(oc.OmniRobot(), horizon=5, dt=0.05), qp_max_iter=bad)
+    with pytest.raises(ConfigError, match="qp_max_iter"):
+        E.to_c(oc.VelocityLoop(oc.OmniRobot(), oc.PIGains(0.05, 0.8)), qp_max_iter=5)

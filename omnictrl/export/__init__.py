@@ -579,9 +579,10 @@ def load_c(path: str | os.PathLike, *, reference=None, library: str | os.PathLik
         those last checks: a library you name is trusted to be yours. Omitted: the library
         export_c built, verified by its SHA-256 before it is loaded.
     qp_max_iter : int, optional
-        The iteration cap of the RTI step's bounded QP (``omnictrl_rti_config.qp_max_iter``,
+        The iteration cap of each of the RTI step's bounded QPs (``omnictrl_rti_config.qp_max_iter``,
         1 to :data:`MAX_QP_ITER`); default the export's (``omnictrl.export._rti.QP_MAX_ITER``).
-        The step's worst case is this many interior-point iterations.
+        The step's worst case is this many interior-point iterations per RTI iteration
+        (``MPCOptions.rti_iterations``); below about 15 a cold start is seldom certified.
 
     Raises
     ------
@@ -647,6 +648,12 @@ def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double
     ConfigError
         A controller that cannot be exported (naming the setting), or no working C compiler.
     """
+    from ..velocity_loop import VelocityLoop
+
+    if qp_max_iter is not None:  # refused before the build, not after it
+        qp_max_iter = V.integer("qp_max_iter", qp_max_iter, minimum=1, maximum=MAX_QP_ITER)
+        if isinstance(controller, VelocityLoop):
+            raise ConfigError.field("qp_max_iter", qp_max_iter, "None for a VelocityLoop (it has no QP)")
     with tempfile.TemporaryDirectory(prefix="omnictrl-to-c-") as tmp:
         folder = Path(tmp) / "export"
         export_c(controller, folder, precision=precision)

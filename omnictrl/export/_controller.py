@@ -22,6 +22,9 @@ from ..params import Limits, RobotParams
 #: Largest iteration cap of the exported QP that load_c accepts.
 MAX_QP_ITER = 1000
 _STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
+#: Why the bounded QP was not used (``omnictrl_qp.h``'s return codes, but 0: solved).
+_QP_FLAGS = {1: "the bounded QP was not certified within {cap} iterations", 2: "the bounded QP met a non-finite value",
+             3: "the bounded QP's Newton system lost definiteness"}
 
 
 def _config_struct(real) -> type:
@@ -269,4 +272,9 @@ class CController(TrackingController):
             self._lib.omnictrl_rti_plan(m, self._xw.ctypes.data, self._uw.ctypes.data)
             xp, up = self._xw.astype(float), self._uw.astype(float)
             iters = max(1, int(self.info()["qp_iterations"]))
-        return ControlStep(self._u.astype(float), status, el, xp, up, iters, "" if status == "ok" else f"C step returned {status}")
+        note = ""
+        if status != "ok":
+            note = f"C step returned {status}"
+            if self.kind == "rti" and self.info()["qp_flag"] in _QP_FLAGS:
+                note += f" ({_QP_FLAGS[self.info()['qp_flag']].format(cap=self.qp_max_iter)})"
+        return ControlStep(self._u.astype(float), status, el, xp, up, iters, note)

@@ -58,24 +58,33 @@ static int cold_starts(const char* path, const double* X, const double* U, long 
   FILE* f = fopen(path, "r");
   long S, J, s, j, i, n = 0, notok = 0, hist[64];
   double* times;
+  char line[1024];
   oc_real x[6], xn[6], u[OC_NU], xwin[6 * (OC_N + 1)], uwin[OC_NU * OC_N];
   const oc_real* sarg[OC_SZ_ARG];
   oc_real* sres[OC_SZ_RES];
   static casadi_int siw[OC_SZ_IW];
   static oc_real sw[OC_SZ_W];
-  if (!f || fscanf(f, "%ld %ld", &S, &J) != 2 || S < 1 || J < 1) { fprintf(stderr, "harness: %s: expected a header \"S J\"\n", path); return 2; }
+  int used;
+  if (!f) { fprintf(stderr, "harness: cannot open %s\n", path); return 2; }
+  if (!fgets(line, sizeof(line), f) || sscanf(line, "%ld %ld %n", &S, &J, &used) != 2 || line[used] != '\0' || S < 1 || J < 1 || S > 1000000 || J > K) {
+    fprintf(stderr, "harness: %s: expected a header \"S J\" (1 <= S <= 1000000 starts, 1 <= J <= %ld samples each)\n", path, K);
+    return 2;
+  }
   times = malloc(sizeof(double) * S * J);
+  if (!times) { fprintf(stderr, "harness: %s: no memory for %ld x %ld step times\n", path, S, J); return 2; }
   memset(hist, 0, sizeof(hist));
   if (omnictrl_rti_init(&mem, NULL)) { fprintf(stderr, "harness: init failed\n"); return 1; }
   counting = 1;
   for (s = 0; s < S; ++s) {
     long k0;
-    double v;
-    if (fscanf(f, "%ld", &k0) != 1 || k0 < 0 || k0 + J + OC_N > K + OC_N) { fprintf(stderr, "harness: %s: start %ld: k0 outside the reference\n", path, s); return 2; }
-    for (i = 0; i < 6; ++i) {
-      if (fscanf(f, "%lf", &v) != 1) { fprintf(stderr, "harness: %s: start %ld: too few states\n", path, s); return 2; }
-      x[i] = (oc_real)v;
+    double v[6];
+    if (!fgets(line, sizeof(line), f)) { fprintf(stderr, "harness: %s: too few starts (%ld of %ld)\n", path, s, S); return 2; }
+    if (sscanf(line, "%ld %lf %lf %lf %lf %lf %lf %n", &k0, &v[0], &v[1], &v[2], &v[3], &v[4], &v[5], &used) != 7 || line[used] != '\0') {
+      fprintf(stderr, "harness: %s: start %ld: expected a line \"k0 x0 x1 x2 x3 x4 x5\" (k0 an integer)\n", path, s);
+      return 2;
     }
+    if (k0 < 0 || k0 + J > K) { fprintf(stderr, "harness: %s: start %ld: k0 = %ld outside the reference (0 <= k0 <= %ld)\n", path, s, k0, K - J); return 2; }
+    for (i = 0; i < 6; ++i) x[i] = (oc_real)v[i];
     omnictrl_rti_reset(&mem);
     for (j = 0; j < J; ++j) {
       long k = k0 + j;

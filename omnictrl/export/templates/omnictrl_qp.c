@@ -75,6 +75,23 @@ static inline void mv_t_add(int m, int l, const real* A, const real* x, real* y)
   }
 }
 
+/* y = -(L L')^{-1} b for the stage's input Hessian factor L (lower, NU x NU, column-major). */
+static void chol_solve_neg(const real* L, const real* b, real* out) {
+  real y[NU];
+  int i, j;
+  for (i = 0; i < NU; ++i) {
+    real v = b[i];
+    for (j = 0; j < i; ++j) v -= L[i + NU * j] * y[j];
+    y[i] = v / L[i + NU * i];
+  }
+  for (i = NU - 1; i >= 0; --i) {
+    real v = y[i];
+    for (j = i + 1; j < NU; ++j) v -= L[j + NU * i] * y[j];
+    y[i] = v / L[i + NU * i];
+  }
+  for (i = 0; i < NU; ++i) out[i] = -y[i];
+}
+
 static int upper_on(const oc_qp* p, int k, int j) { return p->ghi[k][j] < INFINITY; }
 static int lower_on(const oc_qp* p, int k, int j) { return p->glo[k][j] > -INFINITY; }
 static int soft(const oc_qp* p, int k, int j) { return p->rho[k][j] > 0; }
@@ -313,20 +330,7 @@ static int factorise(oc_qp* p) {
         for (i = 0; i < c; ++i) L[i + NU * c] = 0;
       }
       /* K = -H^{-1} Hux, column by column */
-      for (c = 0; c < NX; ++c) {
-        real y[NU];
-        for (i = 0; i < NU; ++i) {
-          real v = Hux[i + NU * c];
-          for (j = 0; j < i; ++j) v -= L[i + NU * j] * y[j];
-          y[i] = v / L[i + NU * i];
-        }
-        for (i = NU - 1; i >= 0; --i) {
-          real v = y[i];
-          for (j = i + 1; j < NU; ++j) v -= L[j + NU * i] * y[j];
-          y[i] = v / L[i + NU * i];
-        }
-        for (i = 0; i < NU; ++i) K[i + NU * c] = -y[i];
-      }
+      for (c = 0; c < NX; ++c) chol_solve_neg(L, Hux + NU * c, K + NU * c);
       if (k == 0) break;
       /* P_k = diag(Qd) + sum sigma C C' + A' PA + Hux' K (symmetrised) */
       memset(P, 0, sizeof(p->P[k]));
@@ -349,7 +353,7 @@ static int factorise(oc_qp* p) {
 
 /* The Newton step for the complementarity residuals rcb, rcg, rcs (filled by the caller). */
 static void newton(oc_qp* p) {
-  int k, i, j, c, e;
+  int k, i, j, e;
   real qt[NX], rt[NU], g[NX];
   /* each side's sigma * rt */
   for (k = 0; k < NS; ++k)
@@ -384,22 +388,12 @@ static void newton(oc_qp* p) {
     }
     {
       const real *Pn = p->P[k + 1], *pn = p->pv[k + 1], *A = p->A[k], *B = p->B[k], *L = p->Lc[k], *K = p->K[k];
-      real *hu = p->hu[k], *kf = p->kff[k], y[NU];
+      real *hu = p->hu[k], *kf = p->kff[k];
       memcpy(g, pn, sizeof(g));
       mv_n_add(NX, NX, Pn, p->re[k], g);
       memcpy(hu, rt, sizeof(rt));
       mv_t_add(NU, NX, B, g, hu);
-      for (i = 0; i < NU; ++i) {
-        real v = hu[i];
-        for (j = 0; j < i; ++j) v -= L[i + NU * j] * y[j];
-        y[i] = v / L[i + NU * i];
-      }
-      for (i = NU - 1; i >= 0; --i) {
-        real v = y[i];
-        for (j = i + 1; j < NU; ++j) v -= L[j + NU * i] * y[j];
-        y[i] = v / L[i + NU * i];
-      }
-      for (i = 0; i < NU; ++i) kf[i] = -y[i];
+      chol_solve_neg(L, hu, kf);
       if (k > 0) {
         real* pk = p->pv[k];
         memcpy(pk, qt, sizeof(qt));

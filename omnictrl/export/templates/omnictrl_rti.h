@@ -37,7 +37,8 @@ typedef struct {
   oc_real omega_max;      /* wheel-speed limit (rad/s); ignored unless OC_SPEED_LIMITED */
   int fallback_samples;   /* samples the last good plan is followed after a failure (<= N - 1) */
   oc_real safe_stop_after;/* s without a good solve before braking; < 0: never */
-  int qp_max_iter;        /* iteration cap of the bounded QP (>= 1); the step's worst case is this many */
+  int qp_max_iter;        /* iteration cap of each bounded QP (>= 1): the step's worst case is OC_RTI_ITERATIONS
+                           * times this many; below about 15 a cold start is seldom certified (the step falls back) */
 } omnictrl_rti_config;
 
 typedef struct {
