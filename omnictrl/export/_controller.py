@@ -271,10 +271,12 @@ class CController(TrackingController):
             # at the mean of the wheel speeds now and at its next state.
             self._lib.omnictrl_rti_plan(m, self._xw.ctypes.data, self._uw.ctypes.data)
             xp, up = self._xw.astype(float), self._uw.astype(float)
-            iters = max(1, int(self.info()["qp_iterations"]))
+            info = self._info_ptr.contents
+            iters = max(1, int(info.qp_iterations))
         note = ""
         if status != "ok":
             note = f"C step returned {status}"
-            if self.kind == "rti" and self.info()["qp_flag"] in _QP_FLAGS:
-                note += f" ({_QP_FLAGS[self.info()['qp_flag']].format(cap=self.qp_max_iter)})"
+            flag = int(self._info_ptr.contents.qp_flag) if self.kind == "rti" else 0
+            if flag in _QP_FLAGS:
+                note += f" ({_QP_FLAGS[flag].format(cap=self.qp_max_iter)})"
         return ControlStep(self._u.astype(float), status, el, xp, up, iters, note)
