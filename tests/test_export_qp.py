@@ -210,3 +210,19 @@ def test_to_c_refuses_a_bad_cap_before_it_builds(monkeypatch):
             E.to_c(oc.NMPC(oc.OmniRobot(), horizon=5, dt=0.05), qp_max_iter=bad)
     with pytest.raises(ConfigError, match="qp_max_iter"):
         E.to_c(oc.VelocityLoop(oc.OmniRobot(), oc.PIGains(0.05, 0.8)), qp_max_iter=5)
+
+
+@pytest.mark.parametrize("bad", [None, {}, {"A": 1}, "qp", 3.0])
+def test_reference_qp_solution_refuses_what_is_not_a_qp(bad):
+    with pytest.raises(ConfigError, match="qp"):
+        reference_qp_solution(bad)
+
+
+def test_reference_qp_solution_refuses_mismatched_shapes(saturating):
+    _, out = saturating
+    c = load_c(out, reference=REF)
+    c.step(REF.state(np.array([0.0]))[0] + np.r_[0.4, 0, 0, 0, 0, 0], 0.0)
+    qp = c.last_qp()
+    qp["A"] = qp["A"][:, :5]
+    with pytest.raises(ConfigError, match="shapes"):
+        reference_qp_solution(qp)

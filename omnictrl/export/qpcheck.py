@@ -6,9 +6,29 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from ..errors import ConfigError
+
 __all__ = ["reference_qp_solution"]
 
 _SOLVERS: dict = {}
+_KEYS = ("A", "B", "b", "Qd", "q", "Rd", "r", "ulo", "uhi", "nrow", "C", "D", "glo", "ghi", "rho", "x0")
+
+
+def _check(qp) -> None:
+    """A ConfigError unless ``qp`` is what :meth:`CController.last_qp` returns (keys and shapes)."""
+    want = "the dict CController.last_qp() returns"
+    if not isinstance(qp, dict):
+        raise ConfigError.field("qp", type(qp).__name__, want)
+    missing = [k for k in _KEYS if k not in qp]
+    if missing:
+        raise ConfigError.field("qp", f"no {', '.join(missing)}", want)
+    try:
+        N, nu = np.shape(qp["r"])
+        ok = np.shape(qp["A"]) == (N, 6, 6) and np.shape(qp["B"]) == (N, 6, nu) and np.shape(qp["x0"]) == (6,) and len(qp["nrow"]) == N + 1
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise ConfigError.field("qp", "arrays of mismatched shapes", want)
 
 
 def _solver(nv: int, nrow: int) -> ca.Function:
@@ -33,7 +53,8 @@ def reference_qp_solution(qp: dict) -> tuple[np.ndarray, np.ndarray]:
     slacks : numpy.ndarray
         The soft rows' slacks, two per row (upper, lower side), stage after stage.
     """
-    A, B, b, Qd, q, Rd, r = (qp[k] for k in ("A", "B", "b", "Qd", "q", "Rd", "r"))
+    _check(qp)
+    A, B, b, Qd, q, Rd, r = (np.asarray(qp[k], dtype=float) for k in ("A", "B", "b", "Qd", "q", "Rd", "r"))
     N, nu = r.shape
     rows = [(k, j) for k in range(N + 1) for j in range(int(qp["nrow"][k]))]
     nxv, nuv, ns = 6 * N, nu * N, 2 * len(rows)
