@@ -16,7 +16,9 @@ whatever the controller does. It also injects faults the documentation says are 
 * ``bad_state`` (dropped by the loop): a measurement at X = 5e6 m (the documented validity
   region is positions within 1e6 m). The loop checks only the newest measurement of each
   sample, so after each one the plant sends nothing for 40 ms (two loop periods): exactly one
-  read returns it as the newest, and the next good one comes before the 3-period watchdog.
+  read returns it as the newest. Both runs set a 10-period watchdog (200 ms): the default 3
+  periods leave 20 ms beyond the 40 ms gap, which a loaded CI machine once exceeded (the
+  watchdog stopped the run at 0.54 s). The watchdog is not under test here.
 * ``bad_time``: an extra measurement whose plant time equals the previous one's.
 * ``future``: an extra measurement stamped 0.5 s ahead of the shared monotonic clock.
 * ``bad_sequence``: an extra measurement numbered 10**9 beyond the last, far beyond the
@@ -224,6 +226,8 @@ class _RecordingUDPIO(UDPIO):
 #: by our own thread, and a busy machine can let a read pass it (the read then sees no or two
 #: bad states). That breaks the experiment, not the loop: it is repeated, at most this often.
 ATTEMPTS = 3
+#: The loop's watchdog, in periods, for these runs (module docstring: not the default 3).
+WATCHDOG = 10
 
 
 @pytest.fixture(scope="module")
@@ -242,7 +246,7 @@ def _session():
     plant.start()
     io = _RecordingUDPIO("127.0.0.1", plant.port, x0=REF.state(0.0))
     try:
-        res = run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1.0 / RATE), io, RATE, T, reference=REF, keep=KEEP)
+        res = run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1.0 / RATE), io, RATE, T, reference=REF, keep=KEEP, watchdog_periods=WATCHDOG)
     finally:
         io.close()
         plant.stop.set()
@@ -422,7 +426,7 @@ def test_histogram_percentiles_within_documented_accuracy():
     plant.start()
     io = UDPIO("127.0.0.1", plant.port, x0=REF.state(0.0))
     try:
-        res = run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1.0 / RATE), io, RATE, 1.0, reference=REF, keep=None)
+        res = run(oc.VelocityLoop(ROBOT, oc.PIGains(0.2, 2.5), dt=1.0 / RATE), io, RATE, 1.0, reference=REF, keep=None, watchdog_periods=WATCHDOG)
     finally:
         io.close()
         plant.stop.set()
