@@ -39,6 +39,7 @@ from .errors import ConfigError
 
 __all__ = [
     "FAR",
+    "THROUGH",
     "OBSTACLE_STOPS",
     "MovingObstacle",
     "PathObstacle",
@@ -59,7 +60,7 @@ FAR = 1e4
 OBSTACLE_STOPS = ("no motion found that keeps clear", "blocked by", "obstacle prediction failed")
 #: Below this distance (m) a segment is taken to pass through a circle's centre, and the
 #: half-plane's normal is taken across the segment's direction instead.
-_THROUGH = 1e-9
+THROUGH = 1e-9
 
 
 def _finite(owner: str, f: str, value: Any, unit: str) -> float:
@@ -331,8 +332,8 @@ def halfplanes(snap: ObstacleSnapshot, nodes: np.ndarray, rows: int) -> tuple[np
         qn = np.hypot(q[..., 0], q[..., 1])
         # Through the centre: the normal across the segment (or any, for a point)
         dn = np.sqrt(dd)
-        across = np.where((dn > 0)[..., None], np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(dn, _THROUGH)[..., None], [1.0, 0.0])
-        n = np.where((qn > _THROUGH)[..., None], q / np.maximum(qn, _THROUGH)[..., None], across)
+        across = np.where((dn > 0)[..., None], np.stack([-d[..., 1], d[..., 0]], axis=-1) / np.maximum(dn, THROUGH)[..., None], [1.0, 0.0])
+        n = np.where((qn > THROUGH)[..., None], q / np.maximum(qn, THROUGH)[..., None], across)
         if snap.turn is not None:
             # interval k's half-plane turned by k * turn round the circle: still tangent to it
             # (so still keeping clear), but sloping round it, so that a plan held head-on at

@@ -158,6 +158,7 @@ def test_to_c_is_the_export_loaded_back_and_writes_nothing_where_you_work(satura
 
 
 def test_the_mpc_verb_runs_the_c_backend_and_refuses_what_it_does_not_carry(tmp_path):
+    """(Obstacles it carries now: tests/test_export_obstacles.py.)"""
     import subprocess
     import sys
 
@@ -166,7 +167,7 @@ def test_the_mpc_verb_runs_the_c_backend_and_refuses_what_it_does_not_carry(tmp_
                        capture_output=True, text=True, timeout=600, env=env)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "c" / "result.npz").is_file() and "fallbacks 0" in r.stdout
-    for extra, field in ((["--offset-free", "0.2"], "--offset-free"), (["--obstacle", "1,0,0.1"], "--backend")):
+    for extra, field in ((["--offset-free", "0.2"], "--offset-free"),):
         r = subprocess.run([sys.executable, "-m", "omnictrl", "mpc", "--backend", "c", "--T", "2", *extra, "--out", str(tmp_path / "x")],
                            capture_output=True, text=True, timeout=600, env=env)
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and field in r.stderr, r.stderr

@@ -233,8 +233,8 @@ def obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
     obs = list(args.obstacle or ()) + list(args.wall or ())
     if not obs:
         return [], {}
-    if args.backend not in ("rti", "ipopt"):
-        raise ConfigError.field("--backend", args.backend, "rti or ipopt with --obstacle/--wall (the other backends, and the C step, take no obstacles)")
+    if args.backend not in ("rti", "ipopt", "c"):
+        raise ConfigError.field("--backend", args.backend, "rti, ipopt or c with --obstacle/--wall (the other backends take no obstacles)")
     if len(obs) > MAX_OBSTACLES:
         raise ConfigError.field("--obstacle/--wall", f"{len(obs)} given", f"at most {MAX_OBSTACLES} obstacles and walls together")
     return obs, {"obstacles": len(obs), "obstacle_margin": args.margin}
@@ -353,7 +353,7 @@ def add_mpc_command(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--compiled-nlp", action="store_true", help="compile the converged backends (first time slow, then cached)")
     p.add_argument("--offset-free", type=checked(V.in_range, lo=0.0, hi=1.0), default=0.0, metavar="GAIN", help="torque-offset estimator gain in [0, 1] (0: off; 0.2 is a good start)")
     p.add_argument("--obstacle", type=_moving_obstacle, action="append", metavar="X,Y,R[,VX,VY]",
-                   help="circular obstacle, static or moving at VX,VY m/s from t = 0 (repeatable; backends rti, ipopt)")
+                   help="circular obstacle, static or moving at VX,VY m/s from t = 0 (repeatable; backends rti, ipopt, c)")
     p.add_argument("--wall", type=_wall, action="append", metavar="X1,Y1,X2,Y2", help="wall along the line from X1,Y1 to X2,Y2, free on its left (repeatable)")
     p.add_argument("--margin", type=NONNEGATIVE, default=0.05, help="clearance kept from obstacles and walls (m)")
     add_reference_args(p)

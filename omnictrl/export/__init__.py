@@ -92,13 +92,13 @@ _PREFIX = {"rti": "omnictrl_rti", "velocity": "omnictrl_vel"}
 _HEX = frozenset("0123456789abcdef")
 
 
-#: The fixed sources of the RTI export's bounded QP (templates/).
-_QP_SOURCES = ("omnictrl_qp.h", "omnictrl_qp.c")
+#: The fixed sources of the RTI export's bounded QP and obstacles (templates/).
+_QP_SOURCES = ("omnictrl_qp.h", "omnictrl_qp.c", "omnictrl_obs.h", "omnictrl_obs.c")
 
 
 def _sources(prefix: str) -> list[str]:
     """The C files compiled into the library and the harness."""
-    return [f"{prefix}.c", f"{prefix}_gen.c", *(["omnictrl_qp.c"] if prefix == "omnictrl_rti" else [])]
+    return [f"{prefix}.c", f"{prefix}_gen.c", *(["omnictrl_qp.c", "omnictrl_obs.c"] if prefix == "omnictrl_rti" else [])]
 
 
 def _file_names(prefix: str, built: bool) -> list[str]:
@@ -218,7 +218,7 @@ def _reference_text(ctrl, kind: str, T: float) -> str:
 
 def _makefile(prefix: str, kind: str, flags: tuple[str, ...]) -> str:
     harness_def = "-DHARNESS_RTI" if kind == "rti" else ""
-    qp_h = " omnictrl_qp.h" if kind == "rti" else ""
+    qp_h = " omnictrl_qp.h omnictrl_obs.h" if kind == "rti" else ""
     return f"""# Builds the exported controller: the shared library and the closed-loop test harness.
 CC ?= cc
 CFLAGS ?= {' '.join(flags)}
@@ -632,8 +632,9 @@ def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double
     Parameters
     ----------
     controller : NMPC or VelocityLoop
-        What :func:`export_c` accepts (the RTI backend, no ``offset_free``, no obstacles); its
-        reference, if it has one, is kept.
+        What :func:`export_c` accepts (the RTI backend, no ``offset_free``); its reference and
+        obstacles, if it has them, are kept (the C step takes circles moving in straight lines
+        and walls: :meth:`CController.set_obstacles`).
     qp_max_iter : int, optional
         The bounded QP's iteration cap (as :func:`load_c`).
     precision : {"double", "float"}
@@ -657,7 +658,11 @@ def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double
     with tempfile.TemporaryDirectory(prefix="omnictrl-to-c-") as tmp:
         folder = Path(tmp) / "export"
         export_c(controller, folder, precision=precision)
-        return load_c(folder, reference=getattr(controller, "reference", None), qp_max_iter=qp_max_iter)
+        c = load_c(folder, reference=getattr(controller, "reference", None), qp_max_iter=qp_max_iter)
+    held = list(getattr(controller, "obstacles", None) or ()) if c.kind == "rti" else []
+    if held:
+        c.set_obstacles(held)
+    return c
 
 
 def _own_build(folder: Path, man: dict, library) -> bytes:

@@ -23,6 +23,11 @@ from ..params import Limits, RobotParams
 MAX_QP_ITER = 1000
 _STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
 #: Why the bounded QP was not used (``omnictrl_qp.h``'s return codes, but 0: solved).
+#: ``omnictrl_obs.h``'s verdicts: the ones that stop (a good solve, judged), and their codes.
+_OBS_STOPS = (3, 4, 5, 6, 7)
+_OBS_NO_PLAN = 8
+#: ``omnictrl_obs.h``'s return codes of ``omnictrl_rti_set_obstacles``.
+_OBS_SET = {-1: "too many", -2: "a non-finite value", -3: "a negative radius", -4: "a zero normal"}
 _QP_FLAGS = {1: "the bounded QP was not certified within {cap} iterations", 2: "the bounded QP met a non-finite value",
              3: "the bounded QP's Newton system lost definiteness"}
 
@@ -61,7 +66,9 @@ def _info_struct(real) -> type:
 
     class _Info(ctypes.Structure):
         _fields_ = [("status", ctypes.c_int), ("qp_iterations", ctypes.c_int), ("used_qp", ctypes.c_int), ("qp_flag", ctypes.c_int),
-                    ("qp_residual", real), ("qp_max_slack", real), ("n_fallbacks", ctypes.c_long), ("n_qp", ctypes.c_long),
+                    ("qp_residual", real), ("qp_max_slack", real), ("obs_verdict", ctypes.c_int), ("obs_index", ctypes.c_int),
+                    ("obs_other", ctypes.c_int), ("obs_value", real), ("obs_value2", real), ("obs_when", real),
+                    ("n_fallbacks", ctypes.c_long), ("n_obstacle_stops", ctypes.c_long), ("n_qp", ctypes.c_long),
                     ("n_qp_capped", ctypes.c_long), ("n_steps", ctypes.c_long)]
 
     return _Info
@@ -138,6 +145,8 @@ class CController(TrackingController):
             raise ConfigError.field("manifest.json", type(exc).__name__, f"the manifest of an omnictrl export ({exc})") from None
         self._preview = max(self.N, 1)
         self.n_fallbacks = 0
+        self._obstacles: list = []
+        self._obs_index: list[int] = []  # the C step's obstacle j -> its index in the list set
         self._real = ctypes.c_float if manifest["precision"] == "float" else ctypes.c_double
         self._np = np.float32 if manifest["precision"] == "float" else np.float64
         self._lib = L = _load_verified(library, pre, digest)
@@ -214,6 +223,78 @@ class CController(TrackingController):
         dv = np.ascontiguousarray(V.vector("d", d, self.nu, unit="N m"), dtype=self._np)
         self._lib.omnictrl_rti_set_disturbance(self._mem, self._p(dv))
 
+    @property
+    def obstacle_slots(self) -> int:
+        """The obstacles the export was built for (``MPCOptions.obstacles``; 0: none)."""
+        ob = self.manifest["controller"].get("obstacles") if self.kind == "rti" else None
+        return int(ob["slots"]) if ob else 0
+
+    def set_obstacles(self, obstacles) -> None:
+        """The obstacles the C step keeps clear of from the next step on (as
+        :meth:`omnictrl.NMPC.set_obstacles`): circles static or moving at a constant velocity
+        (MovingObstacle, Obstacle, ``(x, y, radius[, vx, vy])``) and walls, at most
+        :attr:`obstacle_slots` of them. A PathObstacle is refused: the C step predicts straight
+        lines (set its current position and velocity each sample instead).
+
+        Raises
+        ------
+        ConfigError
+            If there are more than the slots, an entry is not an obstacle, or is a PathObstacle.
+        """
+        from ..obstacles import MovingObstacle, Wall, as_obstacle
+
+        obs = [] if obstacles is None else [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
+        cap = self.obstacle_slots
+        if len(obs) > cap:
+            raise ConfigError.field("obstacles", f"{len(obs)} obstacles", f"at most {cap} (the slots the C step was exported with: MPCOptions.obstacles)")
+        for i, o in enumerate(obs):
+            if not isinstance(o, (MovingObstacle, Wall)):
+                raise ConfigError.field(f"obstacles[{i}]", type(o).__name__, "a MovingObstacle or a Wall (the C step predicts circles moving in straight lines)")
+        circ = [(i, o) for i, o in enumerate(obs) if isinstance(o, MovingObstacle)]
+        walls = [(i, o) for i, o in enumerate(obs) if isinstance(o, Wall)]
+        cb = np.ascontiguousarray([[o.x, o.y, o.radius, o.vx, o.vy, o.t0] for _, o in circ] or np.zeros((0, 6)), dtype=self._np)
+        wb = np.ascontiguousarray([[o.nx, o.ny, o.offset] for _, o in walls] or np.zeros((0, 3)), dtype=self._np)
+        f = self._lib.omnictrl_rti_set_obstacles
+        f.restype, f.argtypes = ctypes.c_int, [ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p]
+        rc = f(self._mem, len(circ), cb.ctypes.data, len(walls), wb.ctypes.data)
+        if rc != 0:  # the checks above make this a mismatch between library and manifest
+            raise ConfigError.field("obstacles", f"{len(obs)} obstacles", f"what the C step accepts (it refused: {_OBS_SET.get(rc, rc)})")
+        self._obstacles = obs
+        self._obs_index = [i for i, _ in circ + walls]
+
+    @property
+    def obstacles(self) -> list:
+        """The obstacles set (:meth:`set_obstacles`)."""
+        return list(self._obstacles)
+
+    def _obstacle_note(self, info) -> str:
+        """The Python NMPC's words for the C step's verdict on the obstacles ('' when clear)."""
+        from ..obstacles import Wall
+
+        def name(j: int) -> str:
+            i = self._obs_index[j] if 0 <= j < len(self._obs_index) else j
+            o = self._obstacles[i] if 0 <= i < len(self._obstacles) else None
+            return f"obstacles[{i}] (a wall)" if isinstance(o, Wall) else f"obstacles[{i}] (a circle of radius {getattr(o, 'radius', float('nan')):g} m)"
+
+        v, j, a, b, w = int(info.obs_verdict), int(info.obs_index), float(info.obs_value), float(info.obs_value2), float(info.obs_when)
+        if v == 1:
+            return f"the plan comes {a:.3g} m into the margin of {name(j)} in {w:.3g} s, clear of it by {b:.3g} m"
+        if v == 2:
+            return f"{'in collision with' if b < 0 else 'inside the margin of'} {name(j)} by {(-b if b < 0 else a):.3g} m: moving out"
+        if v in (3, 4):
+            why = f"no motion found that keeps clear of {name(j)}: the best plan runs {a:.3g} m into it in {w:.3g} s"
+            if v == 3:
+                return why + "; braking to rest"
+            return why + f"; standing would be run into by {name(int(info.obs_other))}: following the plan of least intrusion"
+        if v == 5:
+            return f"blocked by {name(j)}: the plan found runs into it; holding still, clear of its margin by {a:.3g} m"
+        if v == 6:
+            when = "is inside its margin now" if w == 0 else f"runs into it in {w:.3g} s"
+            return f"blocked by {name(j)}: the reference {when} and no way around keeps the margin within the horizon; holding clear"
+        if v == 7:
+            return f"blocked by {name(j)}: held at its margin {a:.3g} m short of the reference, no way round found from here (backend c); holding clear"
+        return ""
+
     def info(self) -> dict:
         """The C step's counters: status, the bounded QP's iterations, flag, residual and
         largest soft-row slack of the last step; fallbacks, QP solves and steps since init."""
@@ -262,21 +343,28 @@ class CController(TrackingController):
             rc = self._lib.omnictrl_vel_step(m, px, pxw, puw, pu)
             el = time.perf_counter() - t0
         status = _STATUS.get(int(rc), f"code {rc}")
-        if status != "ok":
+        info = self._info_ptr.contents if self.kind == "rti" else None
+        verdict = int(info.obs_verdict) if info is not None else 0
+        if status != "ok" and verdict not in _OBS_STOPS:
             self.n_fallbacks += 1
         xp = up = None
         iters = 1
-        if self.kind == "rti":
+        note = ""
+        if info is not None:
             # The plan, as the Python NMPC returns it: the closed loop holds a voltage command
             # at the mean of the wheel speeds now and at its next state.
             self._lib.omnictrl_rti_plan(m, self._xw.ctypes.data, self._uw.ctypes.data)
             xp, up = self._xw.astype(float), self._uw.astype(float)
-            info = self._info_ptr.contents
             iters = max(1, int(info.qp_iterations))
-        note = ""
-        if status != "ok":
+            if verdict in (3, _OBS_NO_PLAN):
+                xp = up = None  # braking: the plan is not what is applied (as the Python NMPC says)
+            if self._obstacles and verdict:
+                note = self._obstacle_note(info)
+        if status != "ok" and verdict not in _OBS_STOPS:
             note = f"C step returned {status}"
-            flag = int(self._info_ptr.contents.qp_flag) if self.kind == "rti" else 0
+            flag = int(info.qp_flag) if info is not None else 0
             if flag in _QP_FLAGS:
                 note += f" ({_QP_FLAGS[flag].format(cap=self.qp_max_iter)})"
+            if verdict == _OBS_NO_PLAN:
+                note += "; braking to rest (obstacles are set, and the feed-forward torque knows none)"
         return ControlStep(self._u.astype(float), status, el, xp, up, iters, note)

@@ -16,6 +16,13 @@ capped (:data:`QP_MAX_ITER`), and each costs the same whatever is active, so the
 case is bounded by construction. The C step fills its stagewise data from ``oc_lin``'s output
 through the nonzero tables written here (``OC_SPA_IDX`` and the like: each nonzero's place in
 the dense stage matrix).
+
+Obstacles (``MPCOptions.obstacles`` slots) are carried by ``omnictrl_obs.c`` (fixed C): the
+Python RTI's half-planes of each interval's nearest ``obstacle_nearest`` obstacles, as soft rows
+of the same QP (penalty ``obstacle_penalty`` per metre, one slack per row where the Python
+RTI's QP shares one per interval: the same solution wherever the rows can be kept), and the
+Python NMPC's judgement of a solved plan (follow, brake, evade, hold; the escape round a
+circle), with its constants (``OC_OBS_*``, ``OC_ESCAPE_TURN``, ``OC_BLOCKED_*``).
 """
 
 from __future__ import annotations
@@ -71,13 +78,6 @@ def _check_controller(ctrl) -> None:
         raise ConfigError.field("controller.options.rti_riccati", o.rti_riccati, "True (the exported step solves the bound-free QP by Riccati first)")
     if o.time_budget is not None:
         raise ConfigError.field("controller.options.time_budget", o.time_budget, "None (the fixed-rate loop keeps the deadline: omnictrl.realtime)")
-    if o.obstacles:
-        # The half-planes change every sample (omnictrl.obstacles): the exported QP's
-        # constraint matrix is assembled from oc_lin's output by fixed tables; issue 26's
-        # bounded QP is to carry them as per-stage parameters.
-        raise ConfigError.field(
-            "controller.options.obstacles", o.obstacles, "0: the exported C step does not carry obstacles yet (the Python NMPC does, backend 'rti' or 'ipopt')"
-        )
 
 
 def build(ctrl) -> Sources:
@@ -123,12 +123,15 @@ def _data(ctrl, s: RTISolver, speed: bool) -> tuple[dict, dict, dict]:
     # rows per stage: the speeds at the stage's state (stages 1..N), the supply at the end of
     # the stage's interval (0..N-1) and, at stage 0, at the measured speeds
     rows = (n if speed else 0) + (2 * n if volt else 0)
+    S = s.obstacle_rows  # half-planes per interval: at its start and at its end
+    rows += 2 * S
     defines = {
         "OC_N": N, "OC_NU": n, "OC_NROW": cut[-1], "OC_NZ": 6 * (N + 1) + n * N,
         "OC_SPEED_LIMITED": int(speed), "OC_VOLTAGE_LIMITED": int(volt), "OC_RTI_ITERATIONS": o.rti_iterations,
         "OC_CUT0": cut[0], "OC_CUT1": cut[1], "OC_CUT2": cut[2], "OC_CUT3": cut[3], "OC_CUT4": cut[4],
         "OC_NNZ_A": int(spA.nnz()), "OC_NNZ_B": int(spB.nnz()), "OC_NNZ_W": int(spW.nnz()),
         "OC_FALLBACK_SAMPLES": fb, "OC_QP_ROWS": rows, "OC_QP_MAX_ITER": QP_MAX_ITER,
+        "OC_OBS": int(o.obstacles), "OC_OBS_ROWS": S,
     }
     mot = limits.motor if volt else None
     fdefines = {
@@ -138,6 +141,7 @@ def _data(ctrl, s: RTISolver, speed: bool) -> tuple[dict, dict, dict]:
         "OC_QP_TOL_DOUBLE": QP_TOL, "OC_QP_TOL_FLOAT": QP_TOL_FLOAT, "OC_SOFT_PENALTY": SOFT_PENALTY,
         "OC_V_PER_TORQUE": float(mot.volts_per_torque) if volt else 0.0, "OC_V_PER_SPEED": float(mot.volts_per_speed) if volt else 0.0,
         "OC_V_BUS": float(mot.v_bus) if volt else 0.0,
+        **_obstacle_defines(ctrl),
     }
     tables = {
         "OC_Q": ("double", Q), "OC_QF": ("double", Qf), "OC_R": ("double", R),
@@ -152,7 +156,26 @@ def _data(ctrl, s: RTISolver, speed: bool) -> tuple[dict, dict, dict]:
         "safe_stop_after": o.safe_stop_after, "weights": {"Q": list(map(float, Q)), "R": list(map(float, R)), "terminal": float(ctrl.weights.terminal)},
         "model": {"name": p.name, "m": p.m, "Iz": p.Iz, "J": p.J, "r": p.r, "friction": p.friction},
         "motor": None if not volt else {"volts_per_torque": float(mot.volts_per_torque), "volts_per_speed": float(mot.volts_per_speed), "v_bus": float(mot.v_bus)},
+        "obstacles": None if not o.obstacles else {"slots": int(o.obstacles), "nearest": S, "margin": float(o.obstacle_margin),
+                                                   "pad": float(_obstacle_defines(ctrl)["OC_OBS_PAD"]), "penalty": float(o.obstacle_penalty)},
         "qp": {"solver": "omnictrl interior point (Mehrotra on the Riccati recursion, omnictrl_qp.c)", "rows_per_stage": rows,
                "max_iter": QP_MAX_ITER, "tol": QP_TOL, "tol_float": QP_TOL_FLOAT, "soft_penalty": SOFT_PENALTY},
     }
     return {**defines, **fdefines}, tables, summary
+
+
+def _obstacle_defines(ctrl) -> dict:
+    """The obstacles' constants of the data header: the Python NMPC's (omnictrl.mpc.nmpc,
+    omnictrl.obstacles), so that the C step judges a plan as it does."""
+    from ..geometry import footprint_radius
+    from ..mpc import nmpc
+    from ..obstacles import THROUGH
+
+    o = ctrl.options
+    margin = float(o.obstacle_margin)
+    return {
+        "OC_OBS_PAD": float(footprint_radius(ctrl.robot.params)) + margin, "OC_OBS_MARGIN_M": margin,
+        "OC_OBS_PENALTY": float(o.obstacle_penalty), "OC_OBS_TOL": max(nmpc.OBSTACLE_TOL_FRACTION * margin, nmpc.OBSTACLE_TOL_MIN),
+        "OC_OBS_THROUGH": THROUGH, "OC_ESCAPE_TURN": float(nmpc.ESCAPE_TURN), "OC_BLOCKED_SPEED": nmpc.BLOCKED_SPEED,
+        "OC_BLOCKED_DISTANCE": nmpc.BLOCKED_DISTANCE, "OC_BLOCKED_FRACTION": nmpc.BLOCKED_FRACTION,
+    }

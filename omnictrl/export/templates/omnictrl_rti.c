@@ -8,6 +8,12 @@
  * result used only when its own KKT residuals certify it). A failed solve falls back like the
  * Python NMPC: the last good plan for at most fallback_samples samples, then the clipped
  * feed-forward torque, and braking to rest after safe_stop_after s.
+ *
+ * With obstacles (OC_OBS slots, omnictrl_obs.c) each iteration's QP carries the half-planes of
+ * every interval's nearest few as soft rows, the Riccati step is used only where it keeps them,
+ * and a solved plan is judged against every obstacle: followed, or a stop (braking where no
+ * motion keeps clear, holding where blocked) that says why in the info. The feed-forward knows
+ * no obstacle, so where it would be the fallback the step brakes instead.
  */
 #include "omnictrl_rti.h"
 
@@ -56,6 +62,7 @@ void omnictrl_rti_reset(omnictrl_rti_mem* m) {
   m->t_good = 0;
   m->last_status = OMNICTRL_RTI_OK;
   memset(m->d, 0, sizeof(m->d));
+  m->obs.esc_on = 0;
 }
 
 int omnictrl_rti_init(omnictrl_rti_mem* m, const omnictrl_rti_config* cfg) {
@@ -66,6 +73,7 @@ int omnictrl_rti_init(omnictrl_rti_mem* m, const omnictrl_rti_config* cfg) {
   if (m->cfg.fallback_samples < 0) m->cfg.fallback_samples = 0;
   if (m->cfg.fallback_samples > OC_N - 1) m->cfg.fallback_samples = OC_N - 1;
   if (!work_fits()) return -2;
+  oc_obs_clear(&m->obs);
   omnictrl_rti_reset(m);
   return 0;
 }
@@ -73,6 +81,10 @@ int omnictrl_rti_init(omnictrl_rti_mem* m, const omnictrl_rti_config* cfg) {
 void omnictrl_rti_set_disturbance(omnictrl_rti_mem* m, const oc_real* d) {
   int i;
   for (i = 0; i < OC_NU; ++i) m->d[i] = d ? d[i] : 0;
+}
+
+int omnictrl_rti_set_obstacles(omnictrl_rti_mem* m, int n_c, const oc_real* circles, int n_w, const oc_real* walls) {
+  return oc_obs_set(&m->obs, n_c, circles, n_w, walls);
 }
 
 const omnictrl_rti_info* omnictrl_rti_get_info(const omnictrl_rti_mem* m) { return &m->info; }
@@ -129,8 +141,44 @@ static int solve_lq(omnictrl_rti_mem* m, const oc_real* x0, const oc_real* xbar,
 #if OC_VOLTAGE_LIMITED
   if (!volts_ok(m, ubar, m->lq_z + NXV, m->lq_om)) return 0;
 #endif
+#if OC_OBS > 0
+  if (!oc_obs_keeps(&m->obs, xbar, m->lq_z)) return 0;
+#endif
   return 1;
 }
+
+#if OC_OBS > 0
+/* The obstacles' rows, after the others of each stage: interval k's half-planes at its start
+ * (node k, k >= 1, on x_k) and at its end (node k + 1, through the linearised dynamics:
+ * n . (A dx_k + B du_k) >= b1 - n . F_k, with F_k the model's next position), soft. */
+static void obstacle_rows(omnictrl_rti_mem* m, const oc_real* xbar) {
+  oc_qp* p = &m->qp;
+  const oc_obs* o = &m->obs;
+  int k, i, c;
+  for (k = 0; k < OC_N; ++k) {
+    const oc_real* F = m->L + OC_NROW * k + OC_CUT0;
+    int r = p->nrow[k];
+    for (i = 0; i < o->nrow[k]; ++i) {
+      const oc_real* n = o->hn[k][i];
+      if (k > 0) {
+        for (c = 0; c < NX; ++c) p->C[k][r][c] = c < 2 ? n[c] : 0;
+        for (c = 0; c < OC_NU; ++c) p->D[k][r][c] = 0;
+        p->glo[k][r] = o->hb0[k][i] - n[0] * xbar[NX * k] - n[1] * xbar[NX * k + 1];
+        p->ghi[k][r] = INFINITY;
+        p->rho[k][r] = (oc_real)OC_OBS_PENALTY;
+        ++r;
+      }
+      for (c = 0; c < NX; ++c) p->C[k][r][c] = n[0] * p->A[k][NX * c] + n[1] * p->A[k][NX * c + 1];
+      for (c = 0; c < OC_NU; ++c) p->D[k][r][c] = n[0] * p->B[k][NX * c] + n[1] * p->B[k][NX * c + 1];
+      p->glo[k][r] = o->hb1[k][i] - n[0] * F[0] - n[1] * F[1];
+      p->ghi[k][r] = INFINITY;
+      p->rho[k][r] = (oc_real)OC_OBS_PENALTY;
+      ++r;
+    }
+    p->nrow[k] = r;
+  }
+}
+#endif
 
 /* The stagewise data of the bounded QP (omnictrl_qp.h) from this linearisation. */
 static void fill_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* ubar) {
@@ -222,11 +270,22 @@ static void fill_qp(omnictrl_rti_mem* m, const oc_real* xbar, const oc_real* uba
     p->nrow[k] = r;
   }
 #endif
-  /* start from the Riccati step */
+#if OC_OBS > 0
+  obstacle_rows(m, xbar);
+#endif
+  /* start from the Riccati step; with obstacles from the linearisation itself (du = 0: the
+   * last plan, which kept them, where the Riccati step runs through them: on the obstacle
+   * suite the interior point then took at most 13 iterations in the corridor instead of 57,
+   * and 17 instead of 26 on a static circle) */
   for (k = 0; k <= OC_N; ++k)
     for (i = 0; i < NX; ++i) p->x[k][i] = m->lq_z[NX * k + i];
   for (k = 0; k < OC_N; ++k)
     for (i = 0; i < OC_NU; ++i) p->u[k][i] = isfinite(m->lq_z[NXV + OC_NU * k + i]) ? m->lq_z[NXV + OC_NU * k + i] : 0;
+#if OC_OBS > 0
+  if (m->obs.nc + m->obs.nw > 0)
+    for (k = 0; k < OC_N; ++k)
+      for (i = 0; i < OC_NU; ++i) p->u[k][i] = 0;
+#endif
 }
 
 /* The bounded QP by the interior point; 1 when its residuals certify the result (in m->qp_x):
@@ -314,6 +373,19 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
     memmove(m->xbar, m->xbar + NX, sizeof(oc_real) * NX * OC_N);
     memmove(m->ubar, m->ubar + OC_NU, sizeof(oc_real) * OC_NU * (OC_N - 1));
   }
+#if OC_OBS > 0
+  m->info.obs_verdict = OC_OBS_CLEAR;
+  m->info.obs_index = m->info.obs_other = -1;
+  m->info.obs_value = m->info.obs_value2 = m->info.obs_when = 0;
+  oc_obs_nodes(&m->obs, t);
+  if (!m->have_plan && oc_obs_min_gap(&m->obs, m->xbar) < 0) {
+    /* linearised inside an obstacle the half-planes face the wrong way (the QP was seen to fail
+     * sample after sample): start from standing where the robot is */
+    for (k = 0; k <= OC_N; ++k)
+      for (i = 0; i < NX; ++i) m->xbar[NX * k + i] = i < 3 ? x[i] : 0;
+    for (i = 0; i < OC_N * OC_NU; ++i) m->ubar[i] = 0;
+  }
+#endif
   memcpy(m->xs, m->xbar, sizeof(m->xs));
   memcpy(m->us, m->ubar, sizeof(m->us));
 #if OC_VOLTAGE_LIMITED
@@ -321,6 +393,9 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
 #endif
   for (it = 0; it < OC_RTI_ITERATIONS; ++it) {
     oc_real *xs = m->xs, *us = m->us, *z, step = 0;
+#if OC_OBS > 0
+    oc_obs_halfplanes(&m->obs, xs, t);
+#endif
     for (k = 0; k < OC_N; ++k) {
       oc_real* col = m->Z + NZC * k;
       for (i = 0; i < NX; ++i) col[i] = xs[NX * k + i];
@@ -372,8 +447,27 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
     m->age = 0;
     m->t_good = t;
     for (i = 0; i < OC_NU; ++i) u[i] = clipv(m->us[i], tmax);
-    m->last_status = m->info.status = OMNICTRL_RTI_OK;
-    return OMNICTRL_RTI_OK;
+    status = OMNICTRL_RTI_OK;
+#if OC_OBS > 0
+    {
+      oc_obs_verdict v;
+      oc_obs_judge(&m->obs, m->xs, xref, t, &v);
+      m->info.obs_verdict = v.verdict;
+      m->info.obs_index = v.index;
+      m->info.obs_other = v.other;
+      m->info.obs_value = v.value;
+      m->info.obs_value2 = v.value2;
+      m->info.obs_when = v.when;
+      if (v.verdict >= OC_OBS_BRAKE) {
+        /* the plan stays the next solve's guess (it is near where the robot is) */
+        status = OMNICTRL_RTI_STOP;
+        m->info.n_obstacle_stops++;
+        if (v.verdict == OC_OBS_BRAKE) brake(m, x, u);
+      }
+    }
+#endif
+    m->last_status = m->info.status = status;
+    return status;
   }
   /* The bounded fallback chain (the Python NMPC's). */
   m->info.n_fallbacks++;
@@ -386,6 +480,11 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
     m->age++;
     status = OMNICTRL_RTI_FALLBACK;
     for (i = 0; i < OC_NU; ++i) u[i] = clipv(m->ubar[i], tmax);
+  } else if (m->obs.nc + m->obs.nw > 0) {
+    /* the feed-forward knows no obstacle (one drove into a wall that way): brake instead */
+    status = OMNICTRL_RTI_STOP;
+    m->info.obs_verdict = OC_OBS_NO_PLAN;
+    brake(m, x, u);
   } else {
     status = OMNICTRL_RTI_SAFE;
     for (i = 0; i < OC_NU; ++i) u[i] = clipv(uref[i] - m->d[i], tmax);

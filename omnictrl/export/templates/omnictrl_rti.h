@@ -19,6 +19,7 @@
 
 #include "omnictrl_rti_data.h"
 #include "omnictrl_qp.h"
+#include "omnictrl_obs.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -30,7 +31,7 @@ extern "C" {
 #define OMNICTRL_RTI_STOP 3
 #define OMNICTRL_RTI_BAD_INPUT -1
 
-#define OMNICTRL_RTI_API_VERSION 2
+#define OMNICTRL_RTI_API_VERSION 3
 
 typedef struct {
   oc_real tau_max;        /* torque limit (N m) */
@@ -48,7 +49,12 @@ typedef struct {
   int qp_flag;            /* the last bounded QP's return code (OC_QP_SOLVED, _CAPPED, _NONFINITE, _STALLED) */
   oc_real qp_residual;    /* its largest KKT residual (relative) */
   oc_real qp_max_slack;   /* the largest slack of a soft row in the last step (scaled row units; 0: all kept) */
-  long n_fallbacks;       /* steps that were not "ok" since init */
+  int obs_verdict;        /* what the last step said about the obstacles (OC_OBS_CLEAR, _MARGIN, ... omnictrl_obs.h) */
+  int obs_index;          /* the obstacle it names (circles in the order set, then walls), -1: none */
+  int obs_other;          /* OC_OBS_EVADE: the obstacle that would run into the robot standing, else -1 */
+  oc_real obs_value, obs_value2, obs_when; /* the verdict's numbers (m, m, s: omnictrl_obs.h) */
+  long n_fallbacks;       /* steps whose solve failed (the fallback chain) since init */
+  long n_obstacle_stops;  /* steps stopped for an obstacle (a good solve judged OC_OBS_BRAKE .. _BLOCKED_HELD) */
   long n_qp;              /* steps that needed the bounded QP since init */
   long n_qp_capped;       /* bounded QPs not certified within the cap (or stalled): the step fell back */
   long n_steps;
@@ -68,6 +74,7 @@ typedef struct {
   oc_real lq_z[OC_NZ], lq_lam[6 * (OC_N + 1)], lq_om[OC_NU * OC_N], om_meas[OC_NU];
   oc_qp qp;
   oc_real qp_x[OC_NZ];
+  oc_obs obs;
   /* CasADi work vectors, shared by the generated functions */
   const oc_real* arg[OC_SZ_ARG];
   oc_real* res[OC_SZ_RES];
@@ -82,6 +89,13 @@ void omnictrl_rti_default_config(omnictrl_rti_config* cfg);
 int omnictrl_rti_init(omnictrl_rti_mem* mem, const omnictrl_rti_config* cfg);
 /* Forget the warm start, the duals, the disturbance and the time of the last good solve. */
 void omnictrl_rti_reset(omnictrl_rti_mem* mem);
+/* The obstacles to keep clear of from the next step on (OC_OBS slots; omnictrl_obs.h):
+ * circles n_c rows of [x, y, radius, vx, vy, t0] (centre (x, y) at time t0, moving at (vx, vy);
+ * m, m/s, s), walls n_w rows of [nx, ny, offset] (the robot keeps to nx X + ny Y >= offset).
+ * The radii and offsets are grown by the footprint radius and the margin of the export. Call
+ * it again whenever they change (each sample for predictions that are not straight lines).
+ * Returns OC_OBS_OK or a negative OC_OBS_* code (then the obstacles set before are kept). */
+int omnictrl_rti_set_obstacles(omnictrl_rti_mem* mem, int n_c, const oc_real* circles, int n_w, const oc_real* walls);
 /* A torque offset d (N m, OC_NU values) that the plant adds to every command, e.g. an
  * estimator's; the prediction then uses u + d. NULL sets it to zero. */
 void omnictrl_rti_set_disturbance(omnictrl_rti_mem* mem, const oc_real* d);
