@@ -53,6 +53,7 @@ from .fileio import pid_alive, write_json
 
 __all__ = [
     "compile_function",
+    "compile_c",
     "build_nlpsol",
     "default_cache_dir",
     "cache_dir",
@@ -595,6 +596,46 @@ def compile_function(
 
     out = _cached(root, fn.name(), key, fn.name(), "function", generate, lambda lib: ca.external(fn.name(), str(lib)), cc, why, flags)
     return fn if out is None else out
+
+
+def compile_c(name: str, files: dict[str, str], main: str, *, what: str | None = None, cache_dir: str | Path | None = None,
+              flags: Sequence[str] = ("-O3", "-std=c99")):
+    """A shared library built from C sources of omnictrl's own (not CasADi-generated), once,
+    in the verified cache, and loaded with ctypes.
+
+    Parameters
+    ----------
+    name : str
+        The entry's name in the cache.
+    files : dict of str to str
+        File name -> C text, written side by side in the build folder.
+    main : str
+        The file of ``files`` that is compiled (it includes the others).
+    what : str, optional
+        How progress and warnings name it (default ``name``).
+    flags : sequence of str
+        C compiler flags (``-shared -fPIC`` are added).
+
+    Returns
+    -------
+    ctypes.CDLL or None
+        The library, or None (after one warning) when no C compiler works.
+    """
+    import ctypes
+
+    if main not in files:
+        raise ConfigError.field("main", main, f"one of the files given ({', '.join(sorted(files))})")
+    root = globals()["cache_dir"](cache_dir)
+    cc, why = find_compiler()
+    flags = tuple(flags)
+    key = _key(*(f"{n}\0{files[n]}" for n in sorted(files)), " ".join(cc or []), " ".join(flags), "c-library")
+
+    def generate(tmp: Path) -> Path:
+        for n, text in files.items():
+            (tmp / n).write_text(text)
+        return tmp / main
+
+    return _cached(root, name, key, what or name, "c-library", generate, lambda lib: ctypes.CDLL(str(lib)), cc, why, flags)
 
 
 def JIT_OPTIONS(flags: Sequence[str] = DEFAULT_FLAGS) -> dict:

@@ -1,4 +1,4 @@
-"""The exported RTI step's bounded QP (templates/omnictrl_qp.c, an interior point on the
+"""The exported RTI step's bounded QP (omnictrl/mpc/csrc/omnictrl_qp.c, an interior point on the
 Riccati recursion): its solution equals an independent solve of the same QP (qpOASES, an
 active-set method, on the problem written out densely by omnictrl.export.reference_qp_solution,
 slacks and all), its iteration cap holds, the soft rows keep the QP feasible where the hard one is not, and the motor's supply is

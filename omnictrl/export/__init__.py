@@ -82,6 +82,8 @@ from .qpcheck import reference_qp_solution
 __all__ = ["export_c", "load_c", "to_c", "CController", "ExportResult", "EXPORT_FLAGS", "MAX_QP_ITER", "reference_qp_solution"]
 
 _TEMPLATES = Path(__file__).resolve().parent / "templates"
+#: The bounded QP's fixed C, shared with the Python RTI (omnictrl.mpc.ipqp).
+_CSRC = Path(__file__).resolve().parents[1] / "mpc" / "csrc"
 #: Flags of the library and the harness (the C step's speed is measured with these).
 EXPORT_FLAGS: tuple[str, ...] = ("-O3", "-std=c99", "-fPIC")
 _WRAP = "-Wl,--wrap=malloc,--wrap=calloc,--wrap=realloc"
@@ -368,7 +370,7 @@ class _Build:
         for name in (f"{prefix}_gen.c", f"{prefix}_gen.h"):
             files[name] = (tmpd / name).read_text()
         for name in (f"{prefix}.h", f"{prefix}.c", "harness.c", *(_QP_SOURCES if self.kind == "rti" else ())):
-            text = (_TEMPLATES / name).read_text()
+            text = (_CSRC / name if name.startswith("omnictrl_qp.") else _TEMPLATES / name).read_text()
             files[name] = ("#define OC_DATA_TABLES\n" + text) if name == f"{prefix}.c" else text
         files[f"{prefix}_data.h"] = _data_header(prefix, ex, precision, sizes)
         files["reference.txt"] = _reference_text(controller, self.kind, T)

@@ -17,6 +17,7 @@ from ..controller import ControlStep, TrackingController, check_measurement
 from ..errors import ConfigError
 from ..fileio import restore_nonfinite
 from ..model import OmniRobot
+from ..mpc.ipqp import qp_struct
 from ..params import Limits, RobotParams
 
 #: Largest iteration cap of the exported QP that load_c accepts.
@@ -40,25 +41,6 @@ def _config_struct(real) -> type:
                     ("qp_max_iter", ctypes.c_int)]
 
     return _Config
-
-
-def _qp_struct(real, N: int, nu: int, rows: int) -> type:
-    """The data and iterate at the head of ``oc_qp`` (omnictrl_qp.h) as a ctypes Structure."""
-    M, NX = max(rows, 1), 6
-
-    def arr(*shape):
-        t = real
-        for s in reversed(shape):
-            t = t * s
-        return t
-
-    class _QP(ctypes.Structure):
-        _fields_ = [("A", arr(N, NX * NX)), ("B", arr(N, NX * nu)), ("b", arr(N, NX)), ("Qd", arr(N + 1, NX)), ("q", arr(N + 1, NX)),
-                    ("Rd", arr(N, nu)), ("r", arr(N, nu)), ("ulo", arr(N, nu)), ("uhi", arr(N, nu)), ("nrow", ctypes.c_int * (N + 1)),
-                    ("C", arr(N + 1, M, NX)), ("D", arr(N + 1, M, nu)), ("glo", arr(N + 1, M)), ("ghi", arr(N + 1, M)), ("rho", arr(N + 1, M)),
-                    ("x0", arr(NX)), ("x", arr(N + 1, NX)), ("u", arr(N, nu))]
-
-    return _QP
 
 
 def _info_struct(real) -> type:
@@ -314,7 +296,7 @@ class CController(TrackingController):
         rows = int(self.manifest["controller"]["qp"]["rows_per_stage"])
         f = self._lib.omnictrl_rti_last_qp
         f.restype, f.argtypes = ctypes.c_void_p, [ctypes.c_void_p]
-        q = _qp_struct(self._real, self.N, self.nu, rows).from_address(f(self._mem))
+        q = qp_struct(self._real, self.N, self.nu, rows).from_address(f(self._mem))
         out = {name: np.array(np.ctypeslib.as_array(getattr(q, name)), dtype=float if name != "nrow" else int) for name, _ in q._fields_}
         # column-major in C: A[k][i + 6 j]
         out["A"] = out["A"].reshape(self.N, 6, 6).transpose(0, 2, 1)

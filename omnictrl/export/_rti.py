@@ -1,5 +1,5 @@
 """The sources of an exported RTI NMPC: CasADi-generated model code and the data tables of
-the fixed C step (``templates/omnictrl_rti.c``) and its QP (``templates/omnictrl_qp.c``).
+the fixed C step (``templates/omnictrl_rti.c``) and its QP (``omnictrl/mpc/csrc/omnictrl_qp.c``).
 
 What is generated (``omnictrl_rti_gen.c``, one CasADi ``CodeGenerator`` file):
 
@@ -35,21 +35,24 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..mpc.base import Backend
+from ..mpc.ipqp import IP_MAX_ITER, IP_TOL
+from ..mpc.ipqp import SOFT_PENALTY as IP_SOFT_PENALTY
 from ..mpc.rti import RTISolver
 
 #: Iteration cap of the exported QP (Mehrotra predictor-corrector iterations; each is one
-#: factorisation and two solves, whatever is active): the step's worst case is this many.
-QP_MAX_ITER = 30
+#: factorisation and two solves, whatever is active): the step's worst case is this many. The
+#: Python RTI's interior point (omnictrl.mpc.ipqp) is the same solver with the same settings.
+QP_MAX_ITER = IP_MAX_ITER
 #: KKT tolerance of the exported QP (double precision): the residuals of stationarity
 #: (relative to the gradient's and the multipliers' scale), of the rows and of the mean
 #: complementarity (x 1e-3) it stops at.
-QP_TOL = 1e-9
+QP_TOL = IP_TOL
 #: The float build's tolerance (single precision cannot certify 1e-9).
 QP_TOL_FLOAT = 1e-5
 #: Penalty of the soft rows per unit of row (rows scaled to unit norm at rest: wheel speeds
 #: in rad/s times the wheel's scale, the supply in V times its scale). It exceeds the rows'
 #: multipliers wherever they can be kept, so there it changes nothing (an exact penalty).
-SOFT_PENALTY = 1e4
+SOFT_PENALTY = IP_SOFT_PENALTY
 
 
 @dataclasses.dataclass

@@ -108,6 +108,10 @@ class MPCWeights:
         return np.array(_diag("MPCWeights.R", self.R, n))
 
 
+#: ``MPCOptions.rti_qp``'s values.
+RTI_QP_SOLVERS = ("auto", "ip", "osqp")
+
+
 @dataclass(frozen=True)
 class MPCOptions:
     """Numerical options of the NMPC.
@@ -204,6 +208,16 @@ class MPCOptions:
         RTI: each interval carries the rows of its this many nearest obstacles (by the
         linearisation's clearance), 1 to 64, so the QP's size does not grow with the count;
         the plan is then checked against all of them.
+    rti_qp : {"auto", "ip", "osqp"}
+        RTI: the solver of the QP with its bounds, where the Riccati step breaks one.
+        ``"ip"``: the exported C step's interior point (:mod:`omnictrl.mpc.ipqp`), compiled
+        once into the cache: its iterations capped (30), each costing the same whatever is
+        active, certified by its KKT residuals, the wheel-speed and supply rows soft with an
+        exact penalty (so it stays solvable where a state is already beyond a bound), the
+        step's torques those of ``omnictrl.export.to_c``. ``"osqp"``: OSQP (speed rows hard),
+        and HPIPM through CasADi for the obstacle rows. ``"auto"`` (default): the interior
+        point for the obstacle QP, OSQP otherwise. Without a working C compiler (one
+        warning) ``"ip"`` and ``"auto"`` are ``"osqp"``.
     """
 
     substeps: int = 1
@@ -230,6 +244,7 @@ class MPCOptions:
     obstacle_margin: float = 0.05
     obstacle_penalty: float = 1e5
     obstacle_nearest: int = 4
+    rti_qp: str = "auto"
 
     def __post_init__(self) -> None:
         for f in ("substeps", "rti_iterations", "osqp_max_iter", "osqp_check_termination"):
@@ -256,6 +271,8 @@ class MPCOptions:
         object.__setattr__(self, "obstacle_margin", _V.nonnegative("MPCOptions.obstacle_margin", self.obstacle_margin, unit="m"))
         object.__setattr__(self, "obstacle_penalty", _V.positive("MPCOptions.obstacle_penalty", self.obstacle_penalty, unit="per m of slack"))
         object.__setattr__(self, "obstacle_nearest", _V.integer("MPCOptions.obstacle_nearest", self.obstacle_nearest, minimum=1, maximum=64))
+        if self.rti_qp not in RTI_QP_SOLVERS:
+            raise ConfigError.field("MPCOptions.rti_qp", _V.shown(self.rti_qp), " or ".join(repr(v) for v in RTI_QP_SOLVERS))
 
     def nlp_options(self) -> NLPOptions:
         """The converged backends' NLP options with every default filled in: :attr:`nlp` over

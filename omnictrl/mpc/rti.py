@@ -136,11 +136,28 @@ class RTISolver:
         self.riccati = options.rti_riccati
         if self.riccati:
             self._build_riccati(N, self.n, self._cut)
-        if self.obstacle_rows:
+        # The bounded interior point (omnictrl.mpc.ipqp, the exported step's QP), compiled:
+        # for every bounded QP with rti_qp="ip", for the obstacle QP with "auto"; without a
+        # working compiler (one warning) OSQP and HPIPM as with "osqp".
+        self._ip = None
+        if options.rti_qp == "ip" or (options.rti_qp == "auto" and self.obstacle_rows):
+            self._ip = self._build_ip(N, self.n, options)
+        if self.obstacle_rows and self._ip is None:
             from .stagewise_qp import StagewiseObstacleQP
 
             hdiag = np.concatenate([np.tile(self._Q, N), self._Qf, np.tile(self._R, N), np.full(N, 2 * _SLACK_CURVATURE * options.obstacle_penalty)])
             self._obstacle_qp = StagewiseObstacleQP(N, self.n, self.obstacle_rows, self.speed_limited, hdiag)
+
+    def _build_ip(self, N: int, n: int, options: MPCOptions):
+        """The RTI's QP on the compiled interior point, or None without a working compiler."""
+        from .ipqp import RTIQP, StagewiseIP
+
+        speed, volt, S = self.speed_limited, bool(self.voltage_limited), self.obstacle_rows
+        rows = (n if speed else 0) + (2 * n if volt else 0) + 2 * S
+        ip = StagewiseIP.create(N, n, rows)
+        if ip is None:
+            return None
+        return RTIQP(ip, N, n, speed=speed, voltage=volt, S=S, Q=self._Q, Qf=self._Qf, R=self._R, obstacle_penalty=options.obstacle_penalty)
 
     def _build_linearisation(self, robot: OmniRobot, N: int, dt: float, options: MPCOptions) -> list[np.ndarray]:
         """The mapped Function ``self.lin`` giving every stage's linearisation in one call,
@@ -437,6 +454,36 @@ class RTISolver:
         )
         return z, ok, msg, 1  # one QP solve (HPIPM's iterations are not reported through the buffered call)
 
+    def _solve_ip(self, x0, xbar, ubar, obstacles_set: bool) -> tuple[np.ndarray, bool, str, int]:
+        """The bounded QP by the compiled interior point (see :mod:`omnictrl.mpc.ipqp`): started
+        as the exported step starts it (the Riccati step's torques; with obstacles set, the
+        linearisation's, du = 0), used only when its residuals certify it."""
+        from . import ipqp
+        from .ipqp import FLAG_TEXT, IP_TOL, QP_SOLVED
+
+        A, B, W = self._jacobians()
+        c, L, lim = self._cut, self._L.T, self.limits
+        n, N = self.n, self.N
+        start = None
+        if self.riccati and not obstacles_set:
+            start = np.nan_to_num(self._lq_z[6 * (N + 1) :].reshape(N, n), nan=0.0, posinf=0.0, neginf=0.0)
+        volt = None
+        if self.voltage_limited:
+            a, b, vb = self._volt
+            volt = (a, b, vb, self._v_scale, self._measured_speeds(x0))
+        z, flag, st = self._ip.solve(
+            A=A, B=B, W=W, F=L[:, c[0] : c[1]], xbar=xbar, ubar=ubar, x0=x0, q=self._q, tau_max=lim.tau_max,
+            omega=L[:, c[3] : c[4]], w_scale=self._w_scale, omega_max=lim.omega_max, volt=volt, hp=self._hp, start=start,
+        )
+        iters = int(st["iterations"])
+        if flag != QP_SOLVED:
+            return z, False, f"interior-point QP: {FLAG_TEXT.get(flag, flag).format(cap=ipqp.IP_MAX_ITER)}", iters
+        du = z[6 * (N + 1) :]
+        if not np.all(np.isfinite(z)) or np.abs(ubar.ravel() + du).max() > lim.tau_max * (1 + 10 * IP_TOL):
+            return z, False, "interior-point QP: its solution leaves the torque bounds", iters
+        self.last_slack = max(self.last_slack, float(st["max_slack"]))
+        return z, True, "", iters
+
     def _solve_lq(self, x0, xbar, ubar) -> np.ndarray | None:
         """The Riccati step if it keeps every bound (then it is the QP's exact solution, and
         its costates are the duals OSQP warm-starts from next time), else None."""
@@ -577,6 +624,12 @@ class RTISolver:
             z = self._solve_lq(x0, xbar, ubar) if self.riccati else None
             if z is not None:
                 qp_iters += 1
+            elif self._ip is not None:
+                z, ok, msg, iters = self._solve_ip(x0, xbar, ubar, obstacles is not None and obstacles.count > 0)
+                qp_iters += iters
+                if not ok:
+                    return BackendSolution(xbar, ubar, False, msg, qp_iters)
+                self._y = None  # OSQP's duals no longer match the plan
             elif self.obstacle_rows:
                 z, ok, msg, iters = self._solve_obstacle_qp(x0, xbar, ubar)
                 qp_iters += iters

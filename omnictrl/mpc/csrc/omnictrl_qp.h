@@ -1,5 +1,6 @@
 /* omnictrl_qp.h: the exported NMPC's QP, a primal-dual interior point on the Riccati recursion
- * (C99, no heap; sizes fixed at export by omnictrl_rti_data.h).
+ * (C99, no heap; sizes fixed at export by omnictrl_rti_data.h, or for the Python RTI by
+ * omnictrl.mpc.ipqp, which defines OC_QP_STANDALONE, the sizes and oc_real before including it).
  *
  * The problem, in the deviations x_k (k = 0..N, x_0 given) and u_k (k = 0..N-1):
  *
@@ -21,7 +22,9 @@
 #ifndef OMNICTRL_QP_H
 #define OMNICTRL_QP_H
 
-#include "omnictrl_rti_data.h"
+#ifndef OC_QP_STANDALONE
+#include "omnictrl_rti_data.h" /* OC_N, OC_NU, OC_QP_ROWS and oc_real; standalone: defined before */
+#endif
 
 #ifdef __cplusplus
 extern "C" {
