@@ -2,7 +2,9 @@
 
 A scenario suite, each run in closed loop on a RigidPlant and replayed at its 1 ms step to
 measure the true clearance (the footprint's gap to the nearest obstacle; negative is a
-collision), for the RTI and the IPOPT backends (N = 20, dt = 0.05 s, margin 0.05 m):
+collision), for the RTI backend (its obstacle QP on the compiled interior point, the default
+``rti_qp="auto"``), the exported C step (``omnictrl.export.to_c`` of the same NMPC) and the IPOPT
+backend (N = 20, dt = 0.05 s, margin 0.05 m):
 
 1. static: a 0.1 m circle on the default lemniscate (period 20 s), 8 s;
 2. crossing: a person-sized circle (0.25 m) crossing the lemniscate at 1 m/s, 6 s;
@@ -20,8 +22,9 @@ Then: global and local together (a plan around a known obstacle as the reference
 obstacle the plan did not know put on its path); do-mpc 5 (orthogonal collocation, IPOPT) on
 the same problem (the same soft rows at the nodes, the same weights, N and dt) against the RTI
 and IPOPT backends, in the same run; the step's time with 10 obstacle slots against none; and
-the torques without obstacles against the NMPC built without slots (nothing changes). Times are
-wall times on this machine, noisy; medians, p99 and max.
+the torques without obstacles against the NMPC built without slots (nothing changes). The step
+with 10 obstacles also for the RTI on HPIPM (``rti_qp="osqp"``, the solver before). Times are
+wall times on this machine, noisy; medians, p99 and max; the C step's are of its ctypes call.
 
 Run: ``.venv/bin/python benchmarks/bench_obstacles.py`` (about 5 minutes on 2 cores; do-mpc from
 the ``bench`` extra, its rows left out without it).
@@ -75,11 +78,28 @@ def scenarios() -> list[tuple]:
     ]
 
 
+_C_BUILDS: dict = {}
+
+
+def controller(robot, who: str, slots: int, **opts):
+    """An NMPC (``who`` a backend) or, for ``"c"``, the exported C step of the RTI NMPC (one
+    build per slot count, reset for each run)."""
+    o = MPCOptions(obstacles=slots, obstacle_margin=MARGIN, **opts)
+    if who != "c":
+        return oc.NMPC(robot, horizon=20, dt=0.05, backend=who, options=o)
+    if slots not in _C_BUILDS:
+        _C_BUILDS[slots] = oc.export.to_c(oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=o))
+    c = _C_BUILDS[slots]
+    c.reset()
+    c.set_obstacles([])
+    return c
+
+
 def run_suite(robot) -> tuple[list, float]:
     rows, worst = [], np.inf
     for name, ref, obs, T, free in scenarios():
-        for backend in ("rti", "ipopt"):
-            ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=len(obs), obstacle_margin=MARGIN))
+        for backend in ("rti", "c", "ipopt"):
+            ctrl = controller(robot, backend, len(obs))
             t0 = time.perf_counter()
             res = oc.closed_loop(robot, ctrl, ref, T=T, dt_plant=0.001, obstacles=obs)
             wall = time.perf_counter() - t0
@@ -119,9 +139,8 @@ def global_and_local(robot) -> list:
     p = ref.x[int(0.6 * (len(ref.t) - 1)), :2]
     new = MovingObstacle(p[0], p[1], 0.1)
     rows = []
-    for backend in ("rti", "ipopt"):
-        ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=backend, options=MPCOptions(obstacles=2, obstacle_margin=MARGIN))
-        res = oc.closed_loop(robot, ctrl, ref, T=9.0, dt_plant=0.001, obstacles=[known, new])
+    for backend in ("rti", "c", "ipopt"):
+        res = oc.closed_loop(robot, controller(robot, backend, 2), ref, T=9.0, dt_plant=0.001, obstacles=[known, new])
         plan_gap = float(clearance(ref, [new], robot).min())
         rows.append([backend, pl.status.value, f"{plan_gap * 1e3:.0f}", f"{res.clearance.min() * 1e3:.1f}", res.fallbacks,
                      f"{res.position_error.max() * 1e3:.0f}", f"{res.position_error[-1] * 1e3:.2f}"])
@@ -143,14 +162,13 @@ def versus_dompc(robot) -> list:
         if name not in ("crossing 1 m/s", "cluster of 10"):
             continue
         runs = {}
-        for who in ("do-mpc", "rti", "ipopt"):
+        for who in ("do-mpc", "rti", "c", "ipopt"):
             if who == "do-mpc":
                 ctrl = DoMPCController(robot, MPCWeights(), ref, obstacles=obs, pad=pad)
                 res = oc.closed_loop(robot, ctrl, ref, T=T, dt_plant=0.001)
                 gap = clearance(res, obs, robot)
             else:
-                ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend=who, options=MPCOptions(obstacles=len(obs), obstacle_margin=MARGIN))
-                res = oc.closed_loop(robot, ctrl, ref, T=T, dt_plant=0.001, obstacles=obs)
+                res = oc.closed_loop(robot, controller(robot, who, len(obs)), ref, T=T, dt_plant=0.001, obstacles=obs)
                 gap = res.clearance
             st = np.asarray(res.solve_times) * 1e3
             runs[who] = (st, float(np.min(gap)))
@@ -163,21 +181,30 @@ def versus_dompc(robot) -> list:
 
 
 def step_times(robot) -> list:
-    """The RTI step with 10 obstacle slots (the cluster, on its line) against none."""
+    """The step with 10 obstacle slots (the cluster, on its line) against none: the RTI on the
+    interior point (the default), on HPIPM (before), and the C step."""
     ref = oc.Line((0.0, 0.0, 0.0), (4.0, 0.0, 0.0), duration=10.0)
     rows = []
-    for label, obs in (("no obstacles (no slots)", None), ("10 obstacles (cluster)", _cluster())):
-        ctrl = oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=MPCOptions(obstacles=len(obs) if obs else 0, obstacle_margin=MARGIN))
+    cases = (("RTI, no obstacles (no slots)", "rti", None, {}), ("RTI, 10 obstacles, interior point (rti_qp auto)", "rti", _cluster(), {}),
+             ("RTI, 10 obstacles, HPIPM (rti_qp osqp: before)", "rti", _cluster(), {"rti_qp": "osqp"}),
+             ("C step, no obstacles (no slots)", "c", None, {}), ("C step, 10 obstacles", "c", _cluster(), {}))
+    for label, who, obs, opts in cases:
+        ctrl = controller(robot, who, len(obs) if obs else 0, **opts)
         res = oc.closed_loop(robot, ctrl, ref, T=11.0, dt_plant=0.001, obstacles=obs)
         st = np.asarray(res.solve_times) * 1e3
-        rows.append([label, f"{np.median(st):.3f}", f"{np.percentile(st, 99):.2f}", f"{st.max():.2f}"])
+        rows.append([label, f"{res.clearance.min() * 1e3:.1f}" if obs else "-", f"{np.median(st):.3f}", f"{np.percentile(st, 99):.2f}", f"{st.max():.2f}"])
+        print(" | ".join(map(str, rows[-1])), flush=True)
     return rows
 
 
-def unchanged(robot) -> float:
-    a = oc.closed_loop(robot, oc.NMPC(robot, horizon=20, dt=0.05, backend="rti"), LEM, T=4.0)
-    b = oc.closed_loop(robot, oc.NMPC(robot, horizon=20, dt=0.05, backend="rti", options=MPCOptions(obstacles=10)), LEM, T=4.0)
-    return float(np.abs(a.commanded - b.commanded).max())
+def unchanged(robot) -> tuple[float, float]:
+    """The largest torque difference (N m) between 10 slots without obstacles and none: RTI, C step."""
+    out = []
+    for who in ("rti", "c"):
+        a = oc.closed_loop(robot, controller(robot, who, 0), LEM, T=4.0)
+        b = oc.closed_loop(robot, controller(robot, who, 10), LEM, T=4.0, obstacles=[])
+        out.append(float(np.abs(a.commanded - b.commanded).max()))
+    return out[0], out[1]
 
 
 def main() -> None:
@@ -204,8 +231,9 @@ def main() -> None:
     else:
         print("\ndo-mpc is not installed (pip install -e '.[bench]'): its comparison is left out")
     print()
-    print(table(["RTI, N = 20", "step median [ms]", "p99 [ms]", "max [ms]"], step_times(robot)))
-    print(f"\nwithout obstacles, 10 slots against none (RTI, lemniscate, 4 s): largest torque difference {unchanged(robot):.1e} N m")
+    print(table(["N = 20, the cluster's line, 11 s", "min clearance [mm]", "step median [ms]", "p99 [ms]", "max [ms]"], step_times(robot)))
+    d_rti, d_c = unchanged(robot)
+    print(f"\nwithout obstacles, 10 slots against none (lemniscate, 4 s): largest torque difference RTI {d_rti:.1e} N m, C step {d_c:.1e} N m")
 
 
 if __name__ == "__main__":
