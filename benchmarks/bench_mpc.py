@@ -34,7 +34,7 @@ N, DT, T = 20, 0.05, 20.0
 NO_LIMITS = oc.Limits(tau_max=math.inf, omega_max=math.inf)
 SPEED_60 = oc.Limits(tau_max=0.6, omega_max=60.0)
 #: RTI as it was before issue 13: OSQP (eps 1e-3) every sample, unpolished.
-OSQP_ONLY = MPCOptions(rti_riccati=False, osqp_polishing=False)
+OSQP_ONLY = MPCOptions(rti_riccati=False, osqp_polishing=False, rti_qp="osqp")
 
 
 class _Iterations:
@@ -154,7 +154,7 @@ def _controllers(robot, ref, w):
         ("omnictrl RTI, limits off", rti(NO_LIMITS)),
         ("omnictrl RTI, OSQP every sample (before)", rti(None, OSQP_ONLY)),
         ("omnictrl RTI, OSQP every sample (before), limits off", rti(NO_LIMITS, OSQP_ONLY)),
-        ("omnictrl RTI, OSQP every sample, osqp_eps 1e-6", rti(None, MPCOptions(rti_riccati=False, osqp_polishing=False, osqp_eps=1e-6))),
+        ("omnictrl RTI, OSQP every sample, osqp_eps 1e-6", rti(None, MPCOptions(rti_riccati=False, osqp_polishing=False, osqp_eps=1e-6, rti_qp="osqp"))),
         ("omnictrl RTI, offset-free 0.2", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="rti", options=MPCOptions(offset_free=0.2))),
         ("omnictrl IPOPT (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="ipopt")),
         ("omnictrl FATROP (VM)", lambda: oc.NMPC(robot, horizon=N, dt=DT, weights=w, backend="fatrop")),
@@ -261,7 +261,7 @@ def fallback_table() -> str:
     robot = oc.OmniRobot(oc.RobotParams())
     plant = oc.OmniRobot(robot.params.scaled(mass=1.2, Iz=1.2, friction=2e-3))
     ref = oc.Lemniscate(amplitude=1.0, period=20.0)
-    failing = dict(osqp_max_iter=1, rti_riccati=False)  # OSQP stops after one iteration, no shortcut
+    failing = dict(osqp_max_iter=1, rti_riccati=False, rti_qp="osqp")  # OSQP stops after one iteration, no shortcut
     ctrls = [
         ("feed-forward only (clipped)", lambda: oc.FeedForward(robot, dt=DT)),
         ("RTI, healthy QP", lambda: oc.NMPC(robot, horizon=N, dt=DT)),

@@ -13,8 +13,10 @@ Measured per step, over all starts (median, p99, p99.9, max, in us):
   (its cold-start mode), the plant stepped by the exported model between calls;
 - **C, ctypes**: the same library through ``load_c`` (``CController.step``'s own timing of the
   C call), the plant stepped in Python;
-- **Python RTI**: ``NMPC.step``'s solve time (compiled linearisation and Riccati step, OSQP
-  polished where bounds bind), on the first ``PY_STARTS`` of the same starts (its failing
+- **Python RTI**: ``NMPC.step``'s solve time (compiled linearisation and Riccati step, then the
+  bounded QP: the exported step's interior point, the default ``rti_qp="auto"`` with a
+  compiler), on the first ``PY_STARTS`` of the same starts; and with ``rti_qp="osqp"`` (OSQP
+  polished where bounds bind, the solver before) on the first ``PY_OSQP_STARTS`` (its failing
   solves at N = 50 take up to 70 ms each: all of them would take an hour);
 - **interleaved with MuJoCo**: ``closed_loop`` on the MuJoCo plant (1 ms physics steps between
   samples: cold caches), C through ctypes against the Python RTI, ``MUJOCO_STARTS`` starts on
@@ -23,10 +25,12 @@ Measured per step, over all starts (median, p99, p99.9, max, in us):
 Also: the bounded QP's iterations per step (a histogram; 0 where the Riccati step kept every
 bound), the largest difference between the C step's QP solution and an independent solve of
 the same QP (qpOASES to 1e-12, ``omnictrl.export.reference_qp_solution``) over the first
-``EXACT_STARTS`` starts, and between the C and the Python torques on the same states while
-both have reported "ok" since the start (then their warm starts are the same).
+``EXACT_STARTS`` starts (at most ``EXACT_QPS`` QPs), and between the C and the Python torques on the same states while
+both have reported "ok" since the start (then their warm starts are the same), the Python RTI
+there on OSQP at 1e-8 (an independent solver of the same QP).
 
-Run: ``python benchmarks/bench_worstcase.py [--quick]`` (about 15 minutes; --quick: 20 starts).
+Run: ``python benchmarks/bench_worstcase.py [--quick] [--task "N = 50, paper case 2"]`` (about
+20 minutes; --quick: 20 starts; --task: one task alone).
 Times are noisy; ratios are of medians measured in the same run.
 """
 
@@ -55,6 +59,12 @@ EXACT_STARTS = 5 if QUICK else 10
 #: The Python RTI runs on the first this many starts (at N = 50 on the paper's case 2 its failing
 #: OSQP solves take 5-70 ms each: all 200 starts would take an hour).
 PY_STARTS = 10 if QUICK else 40
+PY_OSQP_STARTS = 5 if QUICK else 10
+#: At most this many QPs per task are checked against qpOASES (dense: at N = 50 one solve takes
+#: seconds, and case 2 needs a QP at nearly every sample).
+EXACT_QPS = 40 if QUICK else 200
+#: ``--task "N = 50, paper case 2"``: run that task alone.
+ONLY = sys.argv[sys.argv.index("--task") + 1] if "--task" in sys.argv else None
 MUJOCO_STARTS = 3 if QUICK else 10
 J = 120  # samples per start (6 s)
 DT = 0.05
@@ -92,13 +102,16 @@ def ctypes_and_python(robot, folder: Path, ref, st: list, N: int) -> dict:
     F = robot.discrete(DT, "rk4", 1)
     c = load_c(folder, reference=ref)
     py = oc.NMPC(robot, horizon=N, dt=DT, limits=LIMITS, reference=ref)
-    twin = oc.NMPC(robot, horizon=N, dt=DT, limits=LIMITS, reference=ref, options=oc.MPCOptions(osqp_eps=1e-8))
-    out = {"c": [], "py": [], "iters": [], "exact": 0.0, "exact_n": 0, "diff": 0.0, "diff_n": 0, "c_notok": 0, "py_notok": 0}
+    twin = oc.NMPC(robot, horizon=N, dt=DT, limits=LIMITS, reference=ref, options=oc.MPCOptions(osqp_eps=1e-8, rti_qp="osqp"))
+    old = oc.NMPC(robot, horizon=N, dt=DT, limits=LIMITS, reference=ref, options=oc.MPCOptions(rti_qp="osqp"))
+    out = {"c": [], "py": [], "py_osqp": [], "iters": [], "exact": 0.0, "exact_n": 0, "diff": 0.0, "diff_n": 0, "c_notok": 0, "py_notok": 0,
+           "py_osqp_notok": 0}
     for i, (k0, x0) in enumerate(st):
         c.reset()
         py.reset()
         twin.reset()
-        x, xp = x0.copy(), x0.copy()
+        old.reset()
+        x, xp, xo = x0.copy(), x0.copy(), x0.copy()
         both_ok = True  # the C step and its Python twin "ok" at every sample since the reset
         for j in range(J):
             t = (k0 + j) * DT
@@ -108,7 +121,7 @@ def ctypes_and_python(robot, folder: Path, ref, st: list, N: int) -> dict:
             out["iters"].append(info["qp_iterations"])
             out["c_notok"] += s.status != "ok"
             if i < EXACT_STARTS:
-                if info["used_qp"] and s.status == "ok":
+                if info["used_qp"] and s.status == "ok" and out["exact_n"] < EXACT_QPS:
                     qp = c.last_qp()
                     u_ref, _ = reference_qp_solution(qp)
                     out["exact"] = max(out["exact"], float(np.abs(qp["u"] - u_ref).max()))
@@ -123,6 +136,11 @@ def ctypes_and_python(robot, folder: Path, ref, st: list, N: int) -> dict:
                 out["py"].append(p.solve_time * 1e6)
                 out["py_notok"] += p.status != "ok"
                 xp = np.asarray(F(xp, p.u)).ravel()
+            if i < PY_OSQP_STARTS:
+                o = old.step(xo, t)
+                out["py_osqp"].append(o.solve_time * 1e6)
+                out["py_osqp_notok"] += o.status != "ok"
+                xo = np.asarray(F(xo, o.u)).ravel()
             x = np.asarray(F(x, s.u)).ravel()
     return out
 
@@ -153,6 +171,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="omnictrl-bench-worst-") as tmp:
         for N in (20, 50):
             for name, ref in refs.items():
+                if ONLY is not None and ONLY != f"N = {N}, {name}":
+                    continue
                 folder = Path(tmp) / f"N{N}_{name.replace(' ', '_')}"
                 export_c(oc.NMPC(robot, horizon=N, dt=DT, limits=LIMITS, reference=ref), folder, T=T_REF)
                 st = starts(ref, STARTS, seed=26 + N)
@@ -161,14 +181,15 @@ def main() -> None:
                 rows.append([f"N = {N}, {name}", "C, harness", *[f"{float(v):.1f}" for v in hv], h["not_ok"]])
                 out = ctypes_and_python(robot, folder, ref, st, N)
                 rows.append(["", "C, ctypes", *pct(out["c"]), out["c_notok"]])
-                rows.append(["", f"Python RTI ({PY_STARTS} starts)", *pct(out["py"]), out["py_notok"]])
-                rows.append(["", "ratio Python / C harness (median)", f"{np.median(out['py']) / float(h['step_us_median']):.1f}x", "", "", "", ""])
+                rows.append(["", f"Python RTI, interior point ({PY_STARTS} starts)", *pct(out["py"]), out["py_notok"]])
+                rows.append(["", f"Python RTI, OSQP: before ({PY_OSQP_STARTS} starts)", *pct(out["py_osqp"]), out["py_osqp_notok"]])
+                rows.append(["", "ratio Python (interior point) / C harness (median)", f"{np.median(out['py']) / float(h['step_us_median']):.1f}x", "", "", "", ""])
                 iters_rows.append([f"N = {N}, {name}", h["qp_iterations_histogram"]])
                 exact_rows.append([f"N = {N}, {name}", f"{out['exact']:.1e} ({out['exact_n']} QPs)", f"{out['diff']:.1e} ({out['diff_n']} samples)"])
                 if name == "lemniscate":
                     c_t, p_t = mujoco_interleaved(robot, folder, ref, st[:MUJOCO_STARTS], N)
                     mj_rows.append([f"N = {N}", *pct(c_t), *pct(p_t)[:1], f"{np.median(p_t) / np.median(c_t):.1f}x"])
-                print(f"  done: N = {N}, {name}: {rows[-4:]} {iters_rows[-1]} {exact_rows[-1]} {mj_rows[-1:] if name == 'lemniscate' else ''}", file=sys.stderr, flush=True)
+                print(f"  done: N = {N}, {name}: {rows[-5:]} {iters_rows[-1]} {exact_rows[-1]} {mj_rows[-1:] if name == 'lemniscate' else ''}", file=sys.stderr, flush=True)
     print(table(["task", "step", "median us", "p99 us", "p99.9 us", "max us", "not ok"], rows))
     print("\nBounded-QP iterations per step (iterations:steps; 0 = the Riccati step kept every bound)\n")
     print(table(["task", "histogram"], iters_rows))

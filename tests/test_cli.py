@@ -133,3 +133,22 @@ def test_tune_sweep_and_compare_commands(tmp_path, capsys):
     assert "velocity loop" in table and "NMPC (RTI)" in table and "feed-forward only" in table
     assert (tmp_path / "cmp" / "compare.png").stat().st_size > 10_000
     assert "phase margins" in capsys.readouterr().out
+
+
+def test_progress_goes_to_the_stderr_of_the_moment(monkeypatch):
+    """main() run in-process installs the progress handler once; a later record must reach
+    sys.stderr as it is then (a swapped and closed stream was an "I/O operation on closed
+    file" logging error in the test suite)."""
+    import io
+    import logging
+
+    from omnictrl.cli.app import _show_progress
+
+    first = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", first)
+    _show_progress()
+    first.close()
+    now = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", now)
+    logging.getLogger("omnictrl.progress").info("compiled %s", "x")
+    assert now.getvalue() == "omnictrl: compiled x\n"

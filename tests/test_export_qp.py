@@ -88,8 +88,8 @@ def test_the_iteration_cap_holds_and_an_uncertified_solve_is_not_used(saturating
 def test_a_start_beyond_the_speed_bound_is_solved_softly(saturating):
     """Spinning on the spot at 4 rad/s: every wheel at 13 rad/s, beyond the 12 of the bound, and
     half the torque cannot bring them within it by the next node, so the hard QP has no
-    solution (the Python RTI falls back there); the soft rows keep the QP solvable, the step
-    is "ok" and equal to the independent solve, and the slack says by how much."""
+    solution (the Python RTI on OSQP falls back there); the soft rows keep the QP solvable, the
+    step is "ok" and equal to the independent solve, and the slack says by how much."""
     robot, out = saturating
     c = load_c(out, reference=REF)
     x = REF.state(np.array([0.0]))[0]
@@ -102,8 +102,11 @@ def test_a_start_beyond_the_speed_bound_is_solved_softly(saturating):
     u_ref, slack = reference_qp_solution(c.last_qp())
     assert np.abs(c.last_qp()["u"] - u_ref).max() <= 1e-6
     assert slack.max() == pytest.approx(info["qp_max_slack"], rel=1e-4)
+    py = oc.NMPC(robot, horizon=20, dt=0.05, reference=REF, options=oc.MPCOptions(rti_qp="osqp")).step(x, 0.0)
+    assert py.status != "ok"  # what the Python RTI does with OSQP's hard rows
+    # and on the interior point (the default with a compiler) it is the C step's solve
     py = oc.NMPC(robot, horizon=20, dt=0.05, reference=REF).step(x, 0.0)
-    assert py.status != "ok"  # what the Python RTI does with the hard rows
+    assert py.status == "ok" and np.abs(py.u - st.u).max() <= 1e-12
 
 
 def test_the_c_step_keeps_the_motor_supply_and_equals_the_python_rti(tmp_path):

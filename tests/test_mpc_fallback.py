@@ -16,8 +16,10 @@ from omnictrl.ocp import Deadline
 
 REF = oc.Lemniscate(amplitude=1.0, period=20.0)
 # OSQP stopped after one iteration; where the RTI backend has a Riccati shortcut that would
-# skip OSQP, it is switched off so that the QP really fails.
-_NO_SHORTCUT = {"rti_riccati": False} if "rti_riccati" in MPCOptions.__dataclass_fields__ else {}
+# skip OSQP, it is switched off so that the QP really fails, and OSQP is chosen over the
+# default interior point (which has no time limit and takes no OSQP setting: its iteration cap
+# bounds it, tests/test_mpc_ipqp.py).
+_NO_SHORTCUT = {"rti_riccati": False, "rti_qp": "osqp"}
 
 
 def _plant(robot):

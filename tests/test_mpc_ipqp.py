@@ -97,11 +97,14 @@ def test_an_uncertified_solve_is_never_used(monkeypatch):
     assert seen >= 3
 
 
-def test_obstacles_use_the_interior_point_by_default_and_osqp_keeps_hpipm():
+def test_the_interior_point_is_the_default_and_osqp_keeps_hpipm():
+    """"auto": the interior point where the linearisation is compiled (the default) and for
+    obstacles; OSQP with compiled=False; "osqp": OSQP, and HPIPM for obstacle rows."""
     auto = oc.NMPC(oc.OmniRobot(), horizon=10, options=MPCOptions(obstacles=2))
     old = oc.NMPC(oc.OmniRobot(), horizon=10, options=MPCOptions(obstacles=2, rti_qp="osqp"))
     plain = oc.NMPC(oc.OmniRobot(), horizon=10)
-    assert auto._solver._ip is not None and old._solver._ip is None and plain._solver._ip is None
+    vm = oc.NMPC(oc.OmniRobot(), horizon=10, options=MPCOptions(compiled=False))
+    assert auto._solver._ip is not None and old._solver._ip is None and plain._solver._ip is not None and vm._solver._ip is None
     assert hasattr(old._solver, "_obstacle_qp") and not hasattr(auto._solver, "_obstacle_qp")
 
 

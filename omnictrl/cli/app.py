@@ -105,11 +105,25 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to ``sys.stderr`` as it is when a record comes, not as it was when the
+    handler was made: a program that runs :func:`main` in-process and swaps ``sys.stderr``
+    later (a test's capture, then closed) must not get "I/O operation on closed file"."""
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:  # StreamHandler.__init__ sets it: the property wins
+        pass
+
+
 def _show_progress() -> None:
     """Builds and other long steps report on stderr without -v (logger omnictrl.progress)."""
     lg = logging.getLogger("omnictrl.progress")
     if not any(getattr(h, "_omnictrl", False) for h in lg.handlers):
-        h = logging.StreamHandler(sys.stderr)
+        h = _StderrHandler()
         h.setFormatter(logging.Formatter("omnictrl: %(message)s"))
         h._omnictrl = True  # type: ignore[attr-defined]
         lg.addHandler(h)

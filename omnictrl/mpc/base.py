@@ -126,7 +126,8 @@ class MPCOptions:
     rti_tol : float
         Stop RTI iterations early when the largest step is below this.
     osqp_eps : float
-        OSQP absolute and relative tolerance. OSQP runs only in samples where a torque or
+        OSQP absolute and relative tolerance (with ``rti_qp="osqp"``, or ``"auto"`` without
+        a compiled linearisation). OSQP runs only in samples where a torque or
         wheel-speed bound is active (see ``rti_riccati``); with ``osqp_polishing`` its result is
         then exact once the active bounds are identified, so 1e-3 suffices.
     osqp_check_termination : int
@@ -174,7 +175,8 @@ class MPCOptions:
     time_limit : float
         Wall-time limit of one solver call (s; formerly ``max_solve_time``, accepted for one
         release with a DeprecationWarning): IPOPT ``max_wall_time`` and ``max_cpu_time``,
-        OSQP ``time_limit``; sqpmethod, which has no time option, through an iteration callback
+        OSQP ``time_limit`` (the RTI's interior point, ``rti_qp``, is bounded by its iteration
+        cap instead); sqpmethod, which has no time option, through an iteration callback
         (checked between iterations, so it can end one iteration late; its QPs are capped at
         200 qrqp iterations). FATROP has no time option and does not call the callback: it is
         bounded by ``nlp.max_iter`` and by the measurement checks below, which keep out the
@@ -214,9 +216,11 @@ class MPCOptions:
         once into the cache: its iterations capped (30), each costing the same whatever is
         active, certified by its KKT residuals, the wheel-speed and supply rows soft with an
         exact penalty (so it stays solvable where a state is already beyond a bound), the
-        step's torques those of ``omnictrl.export.to_c``. ``"osqp"``: OSQP (speed rows hard),
-        and HPIPM through CasADi for the obstacle rows. ``"auto"`` (default): the interior
-        point for the obstacle QP, OSQP otherwise. Without a working C compiler (one
+        step's torques those of ``omnictrl.export.to_c``. It has no time limit: its
+        iteration cap bounds it. ``"osqp"``: OSQP (speed rows hard; ``osqp_*`` and
+        ``time_limit`` apply), and HPIPM through CasADi for the obstacle rows. ``"auto"``
+        (default): the interior point where the linearisation is compiled (``compiled``, the
+        default) and for the obstacle QP, OSQP otherwise. Without a working C compiler (one
         warning) ``"ip"`` and ``"auto"`` are ``"osqp"``.
     """
 

@@ -137,10 +137,10 @@ class RTISolver:
         if self.riccati:
             self._build_riccati(N, self.n, self._cut)
         # The bounded interior point (omnictrl.mpc.ipqp, the exported step's QP), compiled:
-        # for every bounded QP with rti_qp="ip", for the obstacle QP with "auto"; without a
-        # working compiler (one warning) OSQP and HPIPM as with "osqp".
+        # with rti_qp="ip"; with "auto" where the linearisation is compiled too, or for the
+        # obstacle QP. Without a working compiler (one warning) OSQP and HPIPM as with "osqp".
         self._ip = None
-        if options.rti_qp == "ip" or (options.rti_qp == "auto" and self.obstacle_rows):
+        if options.rti_qp == "ip" or (options.rti_qp == "auto" and (options.compiled or self.obstacle_rows)):
             self._ip = self._build_ip(N, self.n, options)
         if self.obstacle_rows and self._ip is None:
             from .stagewise_qp import StagewiseObstacleQP
