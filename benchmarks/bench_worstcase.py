@@ -40,6 +40,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -63,6 +64,8 @@ PY_OSQP_STARTS = 5 if QUICK else 10
 #: At most this many QPs per task are checked against qpOASES (dense: at N = 50 one solve takes
 #: seconds, and case 2 needs a QP at nearly every sample).
 EXACT_QPS = 40 if QUICK else 200
+#: Before the measured harness run: a discarded run of this many starts, then this pause (s).
+SETTLE_STARTS, SETTLE_S = 40, 20.0
 #: ``--task "N = 50, paper case 2"``: run that task alone.
 ONLY = sys.argv[sys.argv.index("--task") + 1] if "--task" in sys.argv else None
 MUJOCO_STARTS = 3 if QUICK else 10
@@ -176,6 +179,10 @@ def main() -> None:
                 folder = Path(tmp) / f"N{N}_{name.replace(' ', '_')}"
                 export_c(oc.NMPC(robot, horizon=N, dt=DT, limits=LIMITS, reference=ref), folder, T=T_REF)
                 st = starts(ref, STARTS, seed=26 + N)
+                # Right after a build the first harness runs were measured 1.6x slower (47 us
+                # median against 28 us on the same starts a minute later): a discarded run first
+                harness_run(folder, st[:SETTLE_STARTS])
+                time.sleep(SETTLE_S)
                 h = harness_run(folder, st)
                 hv = [h["step_us_median"], h["step_us_p99"], h["step_us_p999"], h["step_us_max"]]
                 rows.append([f"N = {N}, {name}", "C, harness", *[f"{float(v):.1f}" for v in hv], h["not_ok"]])
