@@ -83,6 +83,8 @@ _JIT_KEYS = ("jit", "compiler", "jit_options", "jit_serialize", "jit_name", "jit
 #: 7-13 s/MB at -O1 and ~3 s/MB at -O0 for the planning and NMPC NLPs on the 2-core VM).
 _DEFAULT_RATE = 10.0
 _warned: set[str] = set()
+#: What a failed or impossible build falls back to, as its warning says (compile_c says its own).
+_VM = "compiled code runs in the CasADi VM instead"
 _failed: set[tuple] = set()  # (compiler command, flags) that failed in this process
 
 
@@ -460,7 +462,7 @@ def _lock(root: Path, key: str) -> Iterator[None]:
         os.close(fd)
 
 
-def _build(root, entry, key, name, kind, what, generate, probe, cc, flags) -> bool:
+def _build(root, entry, key, name, kind, what, generate, probe, cc, flags, instead: str = _VM) -> bool:
     """Generate C with ``generate(dir) -> source path``, compile it, check that ``probe(lib)``
     loads it, and move it into ``entry`` with a manifest; False (after one warning) if the
     compiler fails or its library does not load."""
@@ -484,7 +486,7 @@ def _build(root, entry, key, name, kind, what, generate, probe, cc, flags) -> bo
             )
         except OSError as exc:
             _failed.add(failed)
-            _warn_once(f"compiling {what} failed ({exc}); compiled code runs in the CasADi VM instead")
+            _warn_once(f"compiling {what} failed ({exc}); {instead}")
             return False
         took = time.perf_counter() - t0
         why = ""
@@ -497,7 +499,7 @@ def _build(root, entry, key, name, kind, what, generate, probe, cc, flags) -> bo
                 why = f"its library does not load ({str(exc).strip().splitlines()[-1][:200]})"
         if why:
             _failed.add(failed)
-            _warn_once(f"compiling {what} failed ({why}); compiled code runs in the CasADi VM instead")
+            _warn_once(f"compiling {what} failed ({why}); {instead}")
             return False
         os.chmod(stage / _LIB, 0o600)
         write_json(
@@ -542,21 +544,21 @@ def _usable(entry: Path, key: str, what: str) -> bool:
     return False
 
 
-def _cached(root: Path, name: str, key: str, what: str, kind: str, generate, load, cc, why_no_cc: str, flags):
+def _cached(root: Path, name: str, key: str, what: str, kind: str, generate, load, cc, why_no_cc: str, flags, instead: str = _VM):
     """``load(lib)`` of the verified entry, building it first if needed; None means: use the
     VM (no compiler, a failed build, or a library that does not load)."""
     entry = _entry_for(root, name, key)
     if not _usable(entry, key, what):
         if cc is None:
-            _warn_once(f"{why_no_cc}: compiled code runs in the CasADi VM instead")
+            _warn_once(f"{why_no_cc}: {instead}")
             return None
         with _lock(root, key):
-            if not _usable(entry, key, what) and not _build(root, entry, key, name, kind, what, generate, load, cc, flags):
+            if not _usable(entry, key, what) and not _build(root, entry, key, name, kind, what, generate, load, cc, flags, instead):
                 return None
     try:
         return load(entry / _LIB)
     except Exception as exc:
-        _warn_once(f"cached {what} at {entry} does not load ({str(exc).strip().splitlines()[-1][:200]}); deleting it, using the CasADi VM")
+        _warn_once(f"cached {what} at {entry} does not load ({str(exc).strip().splitlines()[-1][:200]}); deleting it; {instead}")
         _remove(entry)
         return None
 
@@ -599,7 +601,7 @@ def compile_function(
 
 
 def compile_c(name: str, files: dict[str, str], main: str, *, what: str | None = None, cache_dir: str | Path | None = None,
-              flags: Sequence[str] = ("-O3", "-std=c99")):
+              flags: Sequence[str] = ("-O3", "-std=c99"), instead: str = "it is not used"):
     """A shared library built from C sources of omnictrl's own (not CasADi-generated), once,
     in the verified cache, and loaded with ctypes.
 
@@ -615,6 +617,8 @@ def compile_c(name: str, files: dict[str, str], main: str, *, what: str | None =
         How progress and warnings name it (default ``name``).
     flags : sequence of str
         C compiler flags (``-shared -fPIC`` are added).
+    instead : str
+        What the caller does without it, for the one warning (e.g. "OSQP is used instead").
 
     Returns
     -------
@@ -635,7 +639,7 @@ def compile_c(name: str, files: dict[str, str], main: str, *, what: str | None =
             (tmp / n).write_text(text)
         return tmp / main
 
-    return _cached(root, name, key, what or name, "c-library", generate, lambda lib: ctypes.CDLL(str(lib)), cc, why, flags)
+    return _cached(root, name, key, what or name, "c-library", generate, lambda lib: ctypes.CDLL(str(lib)), cc, why, flags, instead)
 
 
 def JIT_OPTIONS(flags: Sequence[str] = DEFAULT_FLAGS) -> dict:

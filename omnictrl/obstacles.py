@@ -46,6 +46,7 @@ __all__ = [
     "Wall",
     "ObstacleSnapshot",
     "as_obstacle",
+    "as_obstacles",
     "snapshot",
     "halfplanes",
     "clearance",
@@ -56,8 +57,9 @@ __all__ = [
 #: Where an unused obstacle slot sits (m): no motion of the robot comes near.
 FAR = 1e4
 #: How the NMPC's messages of a ``"stop"`` it decided for an obstacle begin (braking where no
-#: motion was found that keeps clear, holding when blocked, a prediction that failed).
-OBSTACLE_STOPS = ("no motion found that keeps clear", "blocked by", "obstacle prediction failed")
+#: motion was found that keeps clear, holding when blocked, a prediction that failed, following
+#: a plan that runs into a moving obstacle by less than the margin).
+OBSTACLE_STOPS = ("no motion found that keeps clear", "blocked by", "obstacle prediction failed", "the plan runs")
 #: Below this distance (m) a segment is taken to pass through a circle's centre, and the
 #: half-plane's normal is taken across the segment's direction instead.
 THROUGH = 1e-9
@@ -183,7 +185,10 @@ class Wall:
         norm = math.hypot(vals[0], vals[1])
         if not norm > 0:
             raise ConfigError.field("Wall.(nx, ny)", (vals[0], vals[1]), "a nonzero normal pointing into the free side")
-        for f, v in zip(("nx", "ny", "offset"), (vals[0] / norm, vals[1] / norm, vals[2] / norm)):
+        scaled = (vals[0] / norm, vals[1] / norm, vals[2] / norm)
+        if not all(math.isfinite(v) for v in scaled):
+            raise ConfigError.field("Wall.(nx, ny)", (vals[0], vals[1]), f"a normal long enough that the offset {vals[2]:g} over its length is finite")
+        for f, v in zip(("nx", "ny", "offset"), scaled):
             object.__setattr__(self, f, v)
 
     @classmethod
@@ -278,6 +283,22 @@ class ObstacleSnapshot:
         out[:, mc : self.count, 3:5] = self.normals
         out[:, mc : self.count, 5] = self.offsets
         return out
+
+
+def as_obstacles(obstacles: Any, name: str = "obstacles") -> list:
+    """A list of obstacles (each through :func:`as_obstacle`) from a sequence of them; None: [].
+
+    Raises
+    ------
+    ConfigError
+        If ``obstacles`` is not a list or tuple (a string, a number, a dict), or an entry is
+        not an obstacle.
+    """
+    if obstacles is None:
+        return []
+    if isinstance(obstacles, (str, bytes, dict)) or not isinstance(obstacles, Sequence):
+        raise ConfigError.field(name, V.shown(obstacles), "a sequence of obstacles (MovingObstacle, PathObstacle, Wall, Obstacle or (x, y, radius[, vx, vy])), or None")
+    return [as_obstacle(o, f"{name}[{i}]") for i, o in enumerate(obstacles)]
 
 
 def snapshot(obstacles: Sequence[Any], times: np.ndarray, pad: float) -> ObstacleSnapshot:

@@ -152,6 +152,8 @@ def test_no_motion_clear_of_it_brakes_and_a_faster_circle_is_evaded(c3):
         (["abc"], "obstacles[0]"),
         ([(0, 0, -0.1)], "radius"),
         ([(0, 0, 0.1, float("nan"), 0.0)], "vx"),
+        (5, "obstacles"),
+        ("abc", "obstacles"),
     ],
 )
 def test_bad_obstacles_are_one_line_errors(c3, obstacles, field):
@@ -177,6 +179,10 @@ def test_the_c_api_refuses_bad_obstacles_and_keeps_the_ones_set(c3):
     assert call([[1.0, 0.0, 0.1, float("nan"), 0.0, 0.0]], []) == -2
     assert call([[1.0, 0.0, -0.1, 0.0, 0.0, 0.0]], []) == -3
     assert call([], [[0.0, 0.0, 1.0]]) == -4
+    assert call([], [[1e-310, 0.0, 1.0]]) == -2  # finite, but not once scaled to a unit normal
+    # counts that would overflow n_c + n_w: refused before any array is read
+    assert f(c3._mem, 1, np.zeros(6).ctypes.data, 2**31 - 1, None) == -1
+    assert f(c3._mem, 2**31 - 1, None, 2**31 - 1, None) == -1
     # a refused call left the one circle set: the robot keeps clear of it from the origin
     c3.reset()
     st = c3.step(np.zeros(6), 0.0)
@@ -207,3 +213,36 @@ def test_the_fixed_sources_compile_without_a_warning(tmp_path):
     r = subprocess.run([*CC, "-std=c99", "-O1", "-Wall", "-Wextra", "-pedantic", "-Werror", "-Wno-unused-parameter", "-c",
                         "omnictrl_rti.c", "omnictrl_obs.c", "omnictrl_qp.c"], cwd=out, capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_a_float_export_with_obstacles_is_refused_before_building(tmp_path):
+    """In single precision the QP with obstacle rows lost definiteness (70 % fallbacks, a
+    collision): refused in one line, and to_c refuses a PathObstacle before its build."""
+    from omnictrl.export import export_c
+
+    with pytest.raises(ConfigError) as e:
+        export_c(_nmpc(1), tmp_path / "f", precision="float")
+    assert "precision" in str(e.value) and "'double'" in str(e.value) and "\n" not in str(e.value)
+    assert not (tmp_path / "f").exists()
+    held = _nmpc(1)
+    held.set_obstacles([PathObstacle(0.1, ([0.0, 1.0], [[0.0, 0.0], [1.0, 0.0]]))])
+    with pytest.raises(ConfigError, match=r"obstacles\[0\]"):
+        to_c(held)
+
+
+def test_a_plan_into_a_moving_obstacle_is_never_ok():
+    """A 0.4 m circle at 4 m/s at a robot holding still: the plans run into the circle itself
+    by less than the margin. They are followed (braking there was run over) but the step says
+    "stop" and why, never "ok" with "clear of it by" a negative number (found by the new-user
+    check), for the Python RTI and the C step alike."""
+    ob = MovingObstacle(3.0, 0.0, 0.4, vx=-4.0)
+    hold = oc.Hold((0.0, 0.0, 0.0))
+    runs = [oc.closed_loop(ROBOT, ctrl, hold, T=1.5, dt_plant=0.001, obstacles=[ob]) for ctrl in (_nmpc(1), to_c(_nmpc(1)))]
+    for res in runs:
+        for st, m in zip(res.status, res.messages):
+            if "clear of it by" in m:
+                assert st == "ok" and float(m.split("clear of it by ")[1].split(" ")[0]) >= 0.0, m
+            if m.startswith("the plan runs"):
+                assert st == "stop" and "following it, the least intrusion found" in m
+        assert any(m.startswith(("the plan runs", "no motion found")) for m in res.messages)
+        assert res.summary()["obstacle stops [samples]"] == sum(s == "stop" for s in res.status)

@@ -184,6 +184,8 @@ def test_a_perception_function_that_raises_is_a_fault_not_an_exception():
         (lambda: MovingObstacle("1", 0.0, 0.1), "MovingObstacle.x"),
         (lambda: oc.NMPC(oc.OmniRobot(oc.RobotParams.robotino()), horizon=5, options=MPCOptions(obstacles=1)), "MPCOptions.obstacles"),
         (lambda: Wall(0.0, 0.0, 1.0), "Wall.(nx, ny)"),
+        (lambda: Wall(1e-310, 0.0, 1.0), "Wall.(nx, ny)"),  # the offset over the normal's length overflows
+        (lambda: oc.NMPC(oc.OmniRobot(), horizon=5, backend="ipopt", options=MPCOptions(obstacles=1)).set_obstacles(5), "obstacles"),
         (lambda: Wall.through((0, 0), (0, 0)), "Wall.through"),
         (lambda: PathObstacle(0.1, (np.array([0.0, 1.0, 0.5]), np.zeros((3, 2)))), "PathObstacle.path times"),
         (lambda: PathObstacle(0.1, (np.array([0.0, 1.0]), np.zeros((3, 2)))), "PathObstacle.path xy"),

@@ -308,6 +308,11 @@ def export_c(controller, out_dir: str | os.PathLike, *, precision: str = "double
             "a motor without a voltage bound (v_bus = inf) or none: the exported C velocity loop clips at tau_max only, "
             "not yet at the motor's voltage envelope (the Python VelocityLoop does)",
         )
+    if precision == "float" and getattr(getattr(controller, "options", None), "obstacles", 0):
+        # Measured: with a circle the float build's interior point lost definiteness at 70 of
+        # 100 samples, fell back and collided (-15 mm); the double build kept 50 mm.
+        raise ConfigError.field("precision", precision, "'double' for an NMPC with obstacle slots (in single precision its QP with "
+                                "obstacle rows loses definiteness: it fell back at 70 % of the samples and collided)")
     if isinstance(controller, VelocityLoop):
         kind, prefix, ex = "velocity", "omnictrl_vel", _velocity.build(controller)
     else:
@@ -657,14 +662,24 @@ def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double
         qp_max_iter = V.integer("qp_max_iter", qp_max_iter, minimum=1, maximum=MAX_QP_ITER)
         if isinstance(controller, VelocityLoop):
             raise ConfigError.field("qp_max_iter", qp_max_iter, "None for a VelocityLoop (it has no QP)")
+    held = list(getattr(controller, "obstacles", None) or ()) if not isinstance(controller, VelocityLoop) else []
+    _check_c_obstacles(held)  # refused before the build, not after it
     with tempfile.TemporaryDirectory(prefix="omnictrl-to-c-") as tmp:
         folder = Path(tmp) / "export"
         export_c(controller, folder, precision=precision)
         c = load_c(folder, reference=getattr(controller, "reference", None), qp_max_iter=qp_max_iter)
-    held = list(getattr(controller, "obstacles", None) or ()) if c.kind == "rti" else []
     if held:
         c.set_obstacles(held)
     return c
+
+
+def _check_c_obstacles(obstacles: list) -> None:
+    """What the C step takes: circles moving in straight lines and walls (a ConfigError else)."""
+    from ..obstacles import MovingObstacle, Wall
+
+    for i, o in enumerate(obstacles):
+        if not isinstance(o, (MovingObstacle, Wall)):
+            raise ConfigError.field(f"obstacles[{i}]", type(o).__name__, "a MovingObstacle or a Wall (the C step predicts circles moving in straight lines)")
 
 
 def _own_build(folder: Path, man: dict, library) -> bytes:

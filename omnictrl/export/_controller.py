@@ -4,6 +4,7 @@ controller (the Controller protocol), and the ctypes mirrors of the C structs it
 from __future__ import annotations
 
 import ctypes
+import logging
 import os
 import shutil
 import tempfile
@@ -20,12 +21,14 @@ from ..model import OmniRobot
 from ..mpc.ipqp import qp_struct
 from ..params import Limits, RobotParams
 
+log = logging.getLogger(__name__)
+
 #: Largest iteration cap of the exported QP that load_c accepts.
 MAX_QP_ITER = 1000
 _STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
 #: Why the bounded QP was not used (``omnictrl_qp.h``'s return codes, but 0: solved).
 #: ``omnictrl_obs.h``'s verdicts: the ones that stop (a good solve, judged), and their codes.
-_OBS_STOPS = (3, 4, 5, 6, 7)
+_OBS_STOPS = (3, 4, 5, 6, 7, 9)
 _OBS_NO_PLAN = 8
 #: ``omnictrl_obs.h``'s return codes of ``omnictrl_rti_set_obstacles``.
 _OBS_SET = {-1: "too many", -2: "a non-finite value", -3: "a negative radius", -4: "a zero normal"}
@@ -128,6 +131,7 @@ class CController(TrackingController):
         self._preview = max(self.N, 1)
         self.n_fallbacks = 0
         self._obstacles: list = []
+        self._last_status = "ok"
         self._obs_index: list[int] = []  # the C step's obstacle j -> its index in the list set
         self._real = ctypes.c_float if manifest["precision"] == "float" else ctypes.c_double
         self._np = np.float32 if manifest["precision"] == "float" else np.float64
@@ -223,9 +227,9 @@ class CController(TrackingController):
         ConfigError
             If there are more than the slots, an entry is not an obstacle, or is a PathObstacle.
         """
-        from ..obstacles import MovingObstacle, Wall, as_obstacle
+        from ..obstacles import MovingObstacle, Wall, as_obstacles
 
-        obs = [] if obstacles is None else [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
+        obs = as_obstacles(obstacles)
         cap = self.obstacle_slots
         if len(obs) > cap:
             raise ConfigError.field("obstacles", f"{len(obs)} obstacles", f"at most {cap} (the slots the C step was exported with: MPCOptions.obstacles)")
@@ -275,6 +279,8 @@ class CController(TrackingController):
             return f"blocked by {name(j)}: the reference {when} and no way around keeps the margin within the horizon; holding clear"
         if v == 7:
             return f"blocked by {name(j)}: held at its margin {a:.3g} m short of the reference, no way round found from here (backend c); holding clear"
+        if v == 9:
+            return f"the plan runs {a:.3g} m into {name(j)} in {w:.3g} s (a moving obstacle; less than the margin): following it, the least intrusion found"
         return ""
 
     def info(self) -> dict:
@@ -342,6 +348,8 @@ class CController(TrackingController):
                 xp = up = None  # braking: the plan is not what is applied (as the Python NMPC says)
             if self._obstacles and verdict:
                 note = self._obstacle_note(info)
+                if verdict in _OBS_STOPS and self._last_status != "stop":
+                    log.warning("C step at t = %.3f s: %s", t, note)  # as the Python NMPC says it
         if status != "ok" and verdict not in _OBS_STOPS:
             note = f"C step returned {status}"
             flag = int(info.qp_flag) if info is not None else 0
@@ -349,4 +357,5 @@ class CController(TrackingController):
                 note += f" ({_QP_FLAGS[flag].format(cap=self.qp_max_iter)})"
             if verdict == _OBS_NO_PLAN:
                 note += "; braking to rest (obstacles are set, and the feed-forward torque knows none)"
+        self._last_status = status
         return ControlStep(self._u.astype(float), status, el, xp, up, iters, note)

@@ -220,7 +220,7 @@ class MPCOptions:
         iteration cap bounds it. ``"osqp"``: OSQP (speed rows hard; ``osqp_*`` and
         ``time_limit`` apply), and HPIPM through CasADi for the obstacle rows. ``"auto"``
         (default): the interior point where the linearisation is compiled (``compiled``, the
-        default) and for the obstacle QP, OSQP otherwise. Without a working C compiler (one
+        default), ``"osqp"`` with ``compiled=False``. Without a working C compiler (one
         warning) ``"ip"`` and ``"auto"`` are ``"osqp"``.
     """
 

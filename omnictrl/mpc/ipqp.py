@@ -85,7 +85,8 @@ def _library(N: int, nu: int, rows: int):
 
     files = {n: (CSRC / n).read_text() for n in ("omnictrl_qp.c", "omnictrl_qp.h")}
     files["ipqp.c"] = _wrapper(N, nu, rows)
-    return compile_c(f"omnictrl_qp_N{N}_nu{nu}_rows{rows}", files, "ipqp.c", what=f"the bounded QP (N = {N}, {rows} rows a stage)")
+    return compile_c(f"omnictrl_qp_N{N}_nu{nu}_rows{rows}", files, "ipqp.c", what=f"the RTI's bounded QP (N = {N}, {rows} rows a stage)",
+                     instead="the RTI's bounded QP is solved by OSQP instead (and HPIPM for obstacle rows)")
 
 
 class StagewiseIP:

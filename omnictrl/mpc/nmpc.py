@@ -202,10 +202,10 @@ class NMPC(TrackingController):
         obstacles : sequence of MovingObstacle, PathObstacle, Wall, Obstacle or (x, y, radius[, vx, vy])
             Centres and radii in m (world frame), velocities in m/s.
         """
-        from ..obstacles import as_obstacle
+        from ..obstacles import as_obstacles
 
         cap = self.options.obstacles
-        obs = [] if obstacles is None else [as_obstacle(o, f"obstacles[{i}]") for i, o in enumerate(obstacles)]
+        obs = as_obstacles(obstacles)
         if len(obs) > cap:
             raise ConfigError.field("obstacles", f"{len(obs)} obstacles", f"at most MPCOptions.obstacles = {cap} (the slots the problem was built with)")
         self._obstacles = obs
@@ -362,6 +362,8 @@ class NMPC(TrackingController):
         - ``("ok", why)``: the plan comes into a margin but stays clear of the obstacle itself
           (it is followed: better than braking straight on, which was seen to collide), or the
           robot is inside a margin and the plan moves out.
+        - ``("evade", why)`` also where the plan runs into a moving obstacle itself by less than
+          the margin: it is followed, but the step does not say "ok".
         - ``("brake", why)``: the plan itself runs into an obstacle, deeper than the robot is now
           (a moving one: by more than the margin): no motion was found that keeps clear, and
           standing where it is would keep clear; ``("evade", why)``: the same, but something
@@ -402,6 +404,11 @@ class NMPC(TrackingController):
                 # Standing would be run into too (something moving comes): braking there doubled
                 # the intrusion in the independent check, so the plan of least intrusion is kept
                 return "evade", why + f"; standing would be run into by {self._obstacle_name(snap, int(np.argmin(standing)))}: following the plan of least intrusion"
+            if gmin[k] + margin < min(gmin[0] + margin, 0.0) - tol:
+                # into a moving obstacle itself, by less than the margin: followed (braking on
+                # such a plan was seen to be run over), but never "ok"
+                return "evade", (f"the plan runs {-(gmin[k] + margin):.3g} m into {self._obstacle_name(snap, j)} in {k * self.dt:.3g} s "
+                                 "(a moving obstacle; less than the margin): following it, the least intrusion found")
             return "ok", (f"the plan comes {-gmin[k]:.3g} m into the margin of {self._obstacle_name(snap, j)} in {k * self.dt:.3g} s, "
                           f"clear of it by {gmin[k] + margin:.3g} m")
         if gmin[0] < -tol:

@@ -137,10 +137,11 @@ class RTISolver:
         if self.riccati:
             self._build_riccati(N, self.n, self._cut)
         # The bounded interior point (omnictrl.mpc.ipqp, the exported step's QP), compiled:
-        # with rti_qp="ip"; with "auto" where the linearisation is compiled too, or for the
-        # obstacle QP. Without a working compiler (one warning) OSQP and HPIPM as with "osqp".
+        # with rti_qp="ip"; with "auto" where the linearisation is compiled too (compiled=False:
+        # nothing is compiled). Without a working compiler (one warning) OSQP and HPIPM as with
+        # "osqp".
         self._ip = None
-        if options.rti_qp == "ip" or (options.rti_qp == "auto" and (options.compiled or self.obstacle_rows)):
+        if options.rti_qp == "ip" or (options.rti_qp == "auto" and options.compiled):
             self._ip = self._build_ip(N, self.n, options)
         if self.obstacle_rows and self._ip is None:
             from .stagewise_qp import StagewiseObstacleQP

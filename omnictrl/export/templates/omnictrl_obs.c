@@ -18,7 +18,7 @@ void oc_obs_clear(oc_obs* o) {
 int oc_obs_set(oc_obs* o, int n_c, const oc_real* circles, int n_w, const oc_real* walls) {
   int j, i;
   oc_real pad = (oc_real)OC_OBS_PAD;
-  if (n_c < 0 || n_w < 0 || n_c + n_w > OC_OBS) return OC_OBS_TOO_MANY;
+  if (n_c < 0 || n_w < 0 || n_c > OC_OBS || n_w > OC_OBS - n_c) return OC_OBS_TOO_MANY; /* no overflow */
   if ((n_c > 0 && !circles) || (n_w > 0 && !walls)) return OC_OBS_NONFINITE;
   for (j = 0; j < n_c; ++j) {
     for (i = 0; i < 6; ++i)
@@ -29,6 +29,7 @@ int oc_obs_set(oc_obs* o, int n_c, const oc_real* circles, int n_w, const oc_rea
     for (i = 0; i < 3; ++i)
       if (!isfinite(walls[3 * j + i])) return OC_OBS_NONFINITE;
     if (!(hypot(walls[3 * j], walls[3 * j + 1]) > 0)) return OC_OBS_BAD_NORMAL;
+    if (!isfinite(walls[3 * j + 2] / hypot(walls[3 * j], walls[3 * j + 1]))) return OC_OBS_NONFINITE; /* a tiny normal */
   }
   for (j = 0; j < n_c; ++j) {
     for (i = 0; i < 6; ++i) o->circ[j][i] = circles[6 * j + i];
@@ -281,6 +282,10 @@ void oc_obs_judge(oc_obs* o, const oc_real* xs, const oc_real* xref, oc_real t, 
         verdict(v, OC_OBS_EVADE, jk, -(gk + margin), 0, kk * (oc_real)OC_DT);
         v->other = js;
       }
+      return;
+    }
+    if (gk + margin < lim - tol) { /* into a moving obstacle itself, less than the margin: followed, never "ok" */
+      verdict(v, OC_OBS_INTRUDE, jk, -(gk + margin), 0, kk * (oc_real)OC_DT);
       return;
     }
     verdict(v, OC_OBS_MARGIN, jk, -gk, gk + margin, kk * (oc_real)OC_DT);

@@ -34,6 +34,7 @@ extern "C" {
 #define OC_OBS_BLOCKED_REF 6 /* stop: the reference runs into index's margin in when s and no way round keeps it: holding clear */
 #define OC_OBS_BLOCKED_HELD 7/* stop: held at index's margin value m short of the reference, no way round: holding clear */
 #define OC_OBS_NO_PLAN 8     /* stop: the solve failed and no plan is left to follow: braking (the feed-forward knows no obstacle) */
+#define OC_OBS_INTRUDE 9     /* stop: the plan runs value m into index (moving) in when s, less than the margin: followed */
 
 /* Return codes of oc_obs_set (and omnictrl_rti_set_obstacles). */
 #define OC_OBS_OK 0

@@ -458,7 +458,7 @@ int omnictrl_rti_step(omnictrl_rti_mem* m, const oc_real* x, oc_real t, const oc
       m->info.obs_value = v.value;
       m->info.obs_value2 = v.value2;
       m->info.obs_when = v.when;
-      if (v.verdict >= OC_OBS_BRAKE) {
+      if (v.verdict >= OC_OBS_BRAKE && v.verdict != OC_OBS_NO_PLAN) {
         /* the plan stays the next solve's guess (it is near where the robot is) */
         status = OMNICTRL_RTI_STOP;
         m->info.n_obstacle_stops++;

@@ -54,7 +54,7 @@ typedef struct {
   int obs_other;          /* OC_OBS_EVADE: the obstacle that would run into the robot standing, else -1 */
   oc_real obs_value, obs_value2, obs_when; /* the verdict's numbers (m, m, s: omnictrl_obs.h) */
   long n_fallbacks;       /* steps whose solve failed (the fallback chain) since init */
-  long n_obstacle_stops;  /* steps stopped for an obstacle (a good solve judged OC_OBS_BRAKE .. _BLOCKED_HELD) */
+  long n_obstacle_stops;  /* steps stopped for an obstacle (a good solve judged OC_OBS_BRAKE .. _BLOCKED_HELD, or _INTRUDE) */
   long n_qp;              /* steps that needed the bounded QP since init */
   long n_qp_capped;       /* bounded QPs not certified within the cap (or stalled): the step fell back */
   long n_steps;
