@@ -560,6 +560,9 @@ CLI_PLAN = [
     ("N float", ["--N", "2.5"], "--N"),
 ]
 CLI_MPC = [
+    ("obstacle on the start", ["--obstacle", "0,0,0.1"], "--obstacle"),
+    ("wall on the start", ["--wall", "-1,0.05,1,0.05"], "--wall"),
+    ("obstacle on the start, c", ["--backend", "c", "--obstacle", "0.1,0,0.1"], "--obstacle"),
     ("dt 0", ["--dt", "0"], "--dt"),
     ("dt nan", ["--dt", "nan"], "--dt"),
     ("T nan", ["--T", "nan"], "--T"),

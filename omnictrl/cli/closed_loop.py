@@ -240,6 +240,21 @@ def obstacle_options(args: argparse.Namespace) -> tuple[list, dict]:
     return obs, {"obstacles": len(obs), "obstacle_margin": args.margin}
 
 
+def _check_start_clear(obstacles: list, robot, ref) -> None:
+    """An obstacle or wall on the robot at the start (t = 0, the reference's first state) is a
+    mistake in the command, said before the run: the footprint overlaps it."""
+    from ..geometry import footprint_radius
+    from ..obstacles import Wall, snapshot
+
+    x0 = np.asarray(ref.state(np.array([0.0]))[0], dtype=float)
+    for o in obstacles:
+        gap = float(snapshot([o], np.array([0.0]), footprint_radius(robot.params)).gaps(x0[None, :2])[0, 0])
+        if gap < 0:
+            flag = "--wall" if isinstance(o, Wall) else "--obstacle"
+            raise ConfigError.field(flag, repr(o), f"clear of the robot at the start ({x0[0]:g}, {x0[1]:g}) m: its footprint "
+                                    f"(radius {footprint_radius(robot.params):.3g} m) overlaps it by {-gap:.3g} m")
+
+
 def cmd_mpc(args: argparse.Namespace) -> int:
     from ..closedloop import closed_loop
     from ..mpc import NMPC, MPCOptions
@@ -252,6 +267,7 @@ def cmd_mpc(args: argparse.Namespace) -> int:
     T = whole_periods(args.T if args.T is not None else ref.duration, args.dt)
     make = _estimation(args, robot, (args.dt,))
     obstacles, okw = obstacle_options(args)
+    _check_start_clear(obstacles, robot, ref)
     ctrl = NMPC(
         robot, horizon=args.horizon, dt=args.dt, backend="rti" if args.backend == "c" else args.backend,
         options=MPCOptions(nlp=NLPOptions(compiled=args.compiled_nlp), offset_free=args.offset_free, **okw),
