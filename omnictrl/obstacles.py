@@ -47,6 +47,8 @@ __all__ = [
     "ObstacleSnapshot",
     "as_obstacle",
     "as_obstacles",
+    "obstacle_name",
+    "verdict_message",
     "snapshot",
     "halfplanes",
     "clearance",
@@ -299,6 +301,50 @@ def as_obstacles(obstacles: Any, name: str = "obstacles") -> list:
     if isinstance(obstacles, (str, bytes, dict)) or not isinstance(obstacles, Sequence):
         raise ConfigError.field(name, V.shown(obstacles), "a sequence of obstacles (MovingObstacle, PathObstacle, Wall, Obstacle or (x, y, radius[, vx, vy])), or None")
     return [as_obstacle(o, f"{name}[{i}]") for i, o in enumerate(obstacles)]
+
+
+def obstacle_name(obstacle: Any, i: int) -> str:
+    """How the NMPC's messages name obstacle ``i`` of the list set: ``obstacles[i] (a wall)`` or
+    ``obstacles[i] (a circle of radius r m)``."""
+    if isinstance(obstacle, Wall):
+        return f"obstacles[{i}] (a wall)"
+    return f"obstacles[{i}] (a circle of radius {getattr(obstacle, 'radius', float('nan')):g} m)"
+
+
+def verdict_message(kind: str, name: str, a: float = 0.0, b: float = 0.0, when: float = 0.0, other: str = "", backend: str = "") -> str:
+    """The words of the NMPC's judgement of a plan against the obstacles (one place, so that the
+    Python NMPC and the exported C step say the same).
+
+    Parameters
+    ----------
+    kind : str
+        ``"margin"`` (the plan comes ``a`` m into ``name``'s margin in ``when`` s, clear of it by
+        ``b`` m), ``"moving_out"`` (the robot ``a`` m inside the margin, ``b`` its gap to the
+        obstacle itself), ``"brake"`` and ``"evade"`` (the plan runs ``a`` m into it in ``when``
+        s; ``other`` would run into the robot standing), ``"hold"`` (at rest ``a`` m clear of its
+        margin), ``"blocked_ref"`` (the reference inside its margin in ``when`` s),
+        ``"blocked_held"`` (held ``a`` m short of the reference; ``backend``), ``"intrude"``
+        (the plan runs ``a`` m into a moving obstacle, less than the margin, in ``when`` s).
+    name : str
+        :func:`obstacle_name` of the obstacle.
+    """
+    if kind == "margin":
+        return f"the plan comes {a:.3g} m into the margin of {name} in {when:.3g} s, clear of it by {b:.3g} m"
+    if kind == "moving_out":
+        return f"{'in collision with' if b < 0 else 'inside the margin of'} {name} by {(-b if b < 0 else a):.3g} m: moving out"
+    if kind in ("brake", "evade"):
+        why = f"no motion found that keeps clear of {name}: the best plan runs {a:.3g} m into it in {when:.3g} s"
+        return why + ("; braking to rest" if kind == "brake" else f"; standing would be run into by {other}: following the plan of least intrusion")
+    if kind == "hold":
+        return f"blocked by {name}: the plan found runs into it; holding still, clear of its margin by {a:.3g} m"
+    if kind == "blocked_ref":
+        w = "is inside its margin now" if when == 0 else f"runs into it in {when:.3g} s"
+        return f"blocked by {name}: the reference {w} and no way around keeps the margin within the horizon; holding clear"
+    if kind == "blocked_held":
+        return f"blocked by {name}: held at its margin {a:.3g} m short of the reference, no way round found from here (backend {backend}); holding clear"
+    if kind == "intrude":
+        return f"the plan runs {a:.3g} m into {name} in {when:.3g} s (a moving obstacle; less than the margin): following it, the least intrusion found"
+    raise ValueError(f"verdict_message: unknown kind {kind!r}")
 
 
 def snapshot(obstacles: Sequence[Any], times: np.ndarray, pad: float) -> ObstacleSnapshot:

@@ -75,7 +75,7 @@ from ..errors import ConfigError
 from ..fileio import NONFINITE_KEY, dumps, nonfinite_paths, write_json, write_text
 from ..params import Limits
 from . import _rti, _velocity
-from ._controller import MAX_QP_ITER, CController
+from ._controller import MAX_QP_ITER, CController, check_c_obstacles
 from ._folder import earlier_export
 from .qpcheck import reference_qp_solution
 
@@ -663,7 +663,7 @@ def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double
         if isinstance(controller, VelocityLoop):
             raise ConfigError.field("qp_max_iter", qp_max_iter, "None for a VelocityLoop (it has no QP)")
     held = list(getattr(controller, "obstacles", None) or ()) if not isinstance(controller, VelocityLoop) else []
-    _check_c_obstacles(held)  # refused before the build, not after it
+    check_c_obstacles(held)  # refused before the build, not after it
     with tempfile.TemporaryDirectory(prefix="omnictrl-to-c-") as tmp:
         folder = Path(tmp) / "export"
         export_c(controller, folder, precision=precision)
@@ -671,15 +671,6 @@ def to_c(controller, *, qp_max_iter: int | None = None, precision: str = "double
     if held:
         c.set_obstacles(held)
     return c
-
-
-def _check_c_obstacles(obstacles: list) -> None:
-    """What the C step takes: circles moving in straight lines and walls (a ConfigError else)."""
-    from ..obstacles import MovingObstacle, Wall
-
-    for i, o in enumerate(obstacles):
-        if not isinstance(o, (MovingObstacle, Wall)):
-            raise ConfigError.field(f"obstacles[{i}]", type(o).__name__, "a MovingObstacle or a Wall (the C step predicts circles moving in straight lines)")
 
 
 def _own_build(folder: Path, man: dict, library) -> bytes:

@@ -30,6 +30,8 @@ _STATUS = {0: "ok", 1: "fallback", 2: "safe", 3: "stop", -1: "bad input"}
 #: ``omnictrl_obs.h``'s verdicts: the ones that stop (a good solve, judged), and their codes.
 _OBS_STOPS = (3, 4, 5, 6, 7, 9)
 _OBS_NO_PLAN = 8
+#: The verdicts' kinds in :func:`omnictrl.obstacles.verdict_message`.
+_OBS_VERDICTS = {1: "margin", 2: "moving_out", 3: "brake", 4: "evade", 5: "hold", 6: "blocked_ref", 7: "blocked_held", 9: "intrude"}
 #: ``omnictrl_obs.h``'s return codes of ``omnictrl_rti_set_obstacles``.
 _OBS_SET = {-1: "too many", -2: "a non-finite value", -3: "a negative radius", -4: "a zero normal"}
 _QP_FLAGS = {1: "the bounded QP was not certified within {cap} iterations", 2: "the bounded QP met a non-finite value",
@@ -44,6 +46,16 @@ def _config_struct(real) -> type:
                     ("qp_max_iter", ctypes.c_int)]
 
     return _Config
+
+
+def check_c_obstacles(obstacles: list) -> None:
+    """What the C step takes: circles moving in straight lines and walls (a ConfigError naming
+    the first other one)."""
+    from ..obstacles import MovingObstacle, Wall
+
+    for i, o in enumerate(obstacles):
+        if not isinstance(o, (MovingObstacle, Wall)):
+            raise ConfigError.field(f"obstacles[{i}]", type(o).__name__, "a MovingObstacle or a Wall (the C step predicts circles moving in straight lines)")
 
 
 def _info_struct(real) -> type:
@@ -233,9 +245,7 @@ class CController(TrackingController):
         cap = self.obstacle_slots
         if len(obs) > cap:
             raise ConfigError.field("obstacles", f"{len(obs)} obstacles", f"at most {cap} (the slots the C step was exported with: MPCOptions.obstacles)")
-        for i, o in enumerate(obs):
-            if not isinstance(o, (MovingObstacle, Wall)):
-                raise ConfigError.field(f"obstacles[{i}]", type(o).__name__, "a MovingObstacle or a Wall (the C step predicts circles moving in straight lines)")
+        check_c_obstacles(obs)
         circ = [(i, o) for i, o in enumerate(obs) if isinstance(o, MovingObstacle)]
         walls = [(i, o) for i, o in enumerate(obs) if isinstance(o, Wall)]
         cb = np.ascontiguousarray([[o.x, o.y, o.radius, o.vx, o.vy, o.t0] for _, o in circ] or np.zeros((0, 6)), dtype=self._np)
@@ -254,34 +264,20 @@ class CController(TrackingController):
         return list(self._obstacles)
 
     def _obstacle_note(self, info) -> str:
-        """The Python NMPC's words for the C step's verdict on the obstacles ('' when clear)."""
-        from ..obstacles import Wall
+        """The Python NMPC's words (:func:`omnictrl.obstacles.verdict_message`) for the C step's
+        verdict on the obstacles ('' when clear)."""
+        from ..obstacles import obstacle_name, verdict_message
 
         def name(j: int) -> str:
             i = self._obs_index[j] if 0 <= j < len(self._obs_index) else j
-            o = self._obstacles[i] if 0 <= i < len(self._obstacles) else None
-            return f"obstacles[{i}] (a wall)" if isinstance(o, Wall) else f"obstacles[{i}] (a circle of radius {getattr(o, 'radius', float('nan')):g} m)"
+            return obstacle_name(self._obstacles[i] if 0 <= i < len(self._obstacles) else None, i)
 
-        v, j, a, b, w = int(info.obs_verdict), int(info.obs_index), float(info.obs_value), float(info.obs_value2), float(info.obs_when)
-        if v == 1:
-            return f"the plan comes {a:.3g} m into the margin of {name(j)} in {w:.3g} s, clear of it by {b:.3g} m"
-        if v == 2:
-            return f"{'in collision with' if b < 0 else 'inside the margin of'} {name(j)} by {(-b if b < 0 else a):.3g} m: moving out"
-        if v in (3, 4):
-            why = f"no motion found that keeps clear of {name(j)}: the best plan runs {a:.3g} m into it in {w:.3g} s"
-            if v == 3:
-                return why + "; braking to rest"
-            return why + f"; standing would be run into by {name(int(info.obs_other))}: following the plan of least intrusion"
-        if v == 5:
-            return f"blocked by {name(j)}: the plan found runs into it; holding still, clear of its margin by {a:.3g} m"
-        if v == 6:
-            when = "is inside its margin now" if w == 0 else f"runs into it in {w:.3g} s"
-            return f"blocked by {name(j)}: the reference {when} and no way around keeps the margin within the horizon; holding clear"
-        if v == 7:
-            return f"blocked by {name(j)}: held at its margin {a:.3g} m short of the reference, no way round found from here (backend c); holding clear"
-        if v == 9:
-            return f"the plan runs {a:.3g} m into {name(j)} in {w:.3g} s (a moving obstacle; less than the margin): following it, the least intrusion found"
-        return ""
+        v, j = int(info.obs_verdict), int(info.obs_index)
+        kind = _OBS_VERDICTS.get(v)
+        if kind is None:
+            return ""
+        other = name(int(info.obs_other)) if kind == "evade" else ""
+        return verdict_message(kind, name(j), float(info.obs_value), float(info.obs_value2), float(info.obs_when), other=other, backend="c")
 
     def info(self) -> dict:
         """The C step's counters: status, the bounded QP's iterations, flag, residual and

@@ -378,6 +378,8 @@ class NMPC(TrackingController):
         head-on that IPOPT dodged."""
         if snap.count == 0:
             return "ok", ""
+        from ..obstacles import verdict_message
+
         margin = self.options.obstacle_margin
         g = snap.gaps(xs[:, :2])  # (N + 1, M): the nodes' gaps to each margin (m)
         gmin = g.min(axis=1)
@@ -394,27 +396,22 @@ class NMPC(TrackingController):
             if gmin[k] + margin < min(gmin[0] + margin, 0.0) - depth:
                 if gmin[0] >= -tol and float(np.hypot(*xs[0, 3:5])) < BLOCKED_SPEED and snap.is_static(int(np.argmin(g[k]))):
                     # at rest and clear of a static obstacle: standing keeps clear, the plan was poor
-                    return "stop", (f"blocked by {self._obstacle_name(snap, j)}: the plan found runs into it; holding still, "
-                                    f"clear of its margin by {gmin[0]:.3g} m")
-                why = (f"no motion found that keeps clear of {self._obstacle_name(snap, j)}: the best plan runs "
-                       f"{-(gmin[k] + margin):.3g} m into it in {k * self.dt:.3g} s")
+                    return "stop", verdict_message("hold", self._obstacle_name(snap, j), gmin[0])
+                into = (self._obstacle_name(snap, j), -(gmin[k] + margin))
                 standing = snap.gaps(np.tile(xs[0, :2], (xs.shape[0], 1))).min(axis=0)  # staying where it is
                 if standing.min() >= min(gmin[0], 0.0) - tol:
-                    return "brake", why + "; braking to rest"
+                    return "brake", verdict_message("brake", *into, when=k * self.dt)
                 # Standing would be run into too (something moving comes): braking there doubled
                 # the intrusion in the independent check, so the plan of least intrusion is kept
-                return "evade", why + f"; standing would be run into by {self._obstacle_name(snap, int(np.argmin(standing)))}: following the plan of least intrusion"
+                return "evade", verdict_message("evade", *into, when=k * self.dt, other=self._obstacle_name(snap, int(np.argmin(standing))))
             if gmin[k] + margin < min(gmin[0] + margin, 0.0) - tol:
                 # into a moving obstacle itself, by less than the margin: followed (braking on
                 # such a plan was seen to be run over), but never "ok"
-                return "evade", (f"the plan runs {-(gmin[k] + margin):.3g} m into {self._obstacle_name(snap, j)} in {k * self.dt:.3g} s "
-                                 "(a moving obstacle; less than the margin): following it, the least intrusion found")
-            return "ok", (f"the plan comes {-gmin[k]:.3g} m into the margin of {self._obstacle_name(snap, j)} in {k * self.dt:.3g} s, "
-                          f"clear of it by {gmin[k] + margin:.3g} m")
+                return "evade", verdict_message("intrude", self._obstacle_name(snap, j), -(gmin[k] + margin), when=k * self.dt)
+            return "ok", verdict_message("margin", self._obstacle_name(snap, j), -gmin[k], gmin[k] + margin, when=k * self.dt)
         if gmin[0] < -tol:
             j0 = int(np.argmin(g[0]))
-            inside = "in collision with" if gmin[0] + margin < 0 else "inside the margin of"
-            return "ok", f"{inside} {self._obstacle_name(snap, j0)} by {-(gmin[0] + margin if gmin[0] + margin < 0 else gmin[0]):.3g} m: moving out"
+            return "ok", verdict_message("moving_out", self._obstacle_name(snap, j0), -gmin[0], gmin[0] + margin)
         # Blocked: the plan waits at rest, short of where the reference goes, and either the
         # reference runs into an obstacle's margin or the plan is held at one (a dead end, or a
         # way round that the solver does not find from here: the RTI's one linearisation can
@@ -432,12 +429,9 @@ class NMPC(TrackingController):
             if gr[-1, j] >= 0.0:  # the reference goes on beyond it: worth sliding round
                 self._set_escape(snap, j, xs, xref, t)
         if hit.size:
-            when = "is inside its margin now" if hit[0] == 0 else f"runs into it in {hit[0] * self.dt:.3g} s"
-            return "stop", (f"blocked by {self._obstacle_name(snap, int(np.argmin(gr[hit[0]])))}: the reference {when} "
-                            "and no way around keeps the margin within the horizon; holding clear")
+            return "stop", verdict_message("blocked_ref", self._obstacle_name(snap, int(np.argmin(gr[hit[0]]))), when=hit[0] * self.dt)
         if held:
-            return "stop", (f"blocked by {self._obstacle_name(snap, j)}: held at its margin {behind:.3g} m short of the reference, "
-                            f"no way round found from here (backend {self.backend.value}); holding clear")
+            return "stop", verdict_message("blocked_held", self._obstacle_name(snap, j), behind, backend=self.backend.value)
         return "ok", ""
 
     def _set_escape(self, snap, j: int, xs: np.ndarray, xref: np.ndarray, t: float) -> None:
@@ -464,11 +458,10 @@ class NMPC(TrackingController):
 
     def _obstacle_name(self, snap, j: int) -> str:
         """``obstacles[i] (a wall / a circle of radius r m)`` for the snapshot's obstacle ``j``."""
-        i = snap.index[j]
-        o = self._obstacles[i]
-        from ..obstacles import Wall
+        from ..obstacles import obstacle_name
 
-        return f"obstacles[{i}] (a wall)" if isinstance(o, Wall) else f"obstacles[{i}] (a circle of radius {o.radius:g} m)"
+        i = snap.index[j]
+        return obstacle_name(self._obstacles[i], i)
 
     def _obstacle_stop(self, x: np.ndarray, t: float, why: str, t0: float, iters: int = 0) -> ControlStep:
         """Brake to rest within the limits (status ``"stop"``), saying why: no motion keeps
