@@ -627,8 +627,15 @@ def compile_c(name: str, files: dict[str, str], main: str, *, what: str | None =
     """
     import ctypes
 
+    if not isinstance(name, str) or not name.strip():
+        raise ConfigError.field("name", V.shown(name), "a non-empty name for the cache entry")
+    if not isinstance(files, dict) or not files or not all(isinstance(k, str) and isinstance(v, str) for k, v in files.items()):
+        raise ConfigError.field("files", V.shown(files), "a non-empty dict of file name -> C text")
+    bad = [k for k in files if not k or "/" in k or "\\" in k or k in (".", "..")]
+    if bad:
+        raise ConfigError.field("files", bad[0], "plain file names (no folder, no '..')")
     if main not in files:
-        raise ConfigError.field("main", main, f"one of the files given ({', '.join(sorted(files))})")
+        raise ConfigError.field("main", V.shown(main), f"one of the files given ({', '.join(sorted(files))})")
     root = globals()["cache_dir"](cache_dir)
     cc, why = find_compiler()
     flags = tuple(flags)

@@ -126,3 +126,37 @@ def test_a_bad_rti_qp_is_a_one_line_error():
     with pytest.raises(ConfigError) as e:
         MPCOptions(rti_qp="fast")
     assert "MPCOptions.rti_qp" in str(e.value) and "'auto' or 'ip' or 'osqp'" in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "make, field",
+    [
+        (lambda: ipqp.StagewiseIP.create(0, 3, 3), "N"),
+        (lambda: ipqp.StagewiseIP.create(20, 2.5, 3), "nu"),
+        (lambda: ipqp.StagewiseIP.create(20, 3, -1), "rows"),
+        (lambda: ipqp.StagewiseIP.create(float("nan"), 3, 3), "N"),
+    ],
+)
+def test_bad_sizes_are_one_line_errors(make, field):
+    with pytest.raises(ConfigError) as e:
+        make()
+    assert str(e.value).startswith(field) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [
+        ({"name": "", "files": {"a.c": ""}, "main": "a.c"}, "name"),
+        ({"name": "x", "files": "int main;", "main": "a.c"}, "files"),
+        ({"name": "x", "files": {}, "main": "a.c"}, "files"),
+        ({"name": "x", "files": {"../a.c": ""}, "main": "../a.c"}, "files"),
+        ({"name": "x", "files": {"a.c": 3}, "main": "a.c"}, "files"),
+        ({"name": "x", "files": {"a.c": ""}, "main": "b.c"}, "main"),
+    ],
+)
+def test_compile_c_bad_inputs_are_one_line_errors(kw, field, tmp_path):
+    from omnictrl.codegen import compile_c
+
+    with pytest.raises(ConfigError) as e:
+        compile_c(kw["name"], kw["files"], kw["main"], cache_dir=tmp_path / "cache")
+    assert str(e.value).startswith(field) and "\n" not in str(e.value)

@@ -121,6 +121,20 @@ class StagewiseIP:
 
     @classmethod
     def create(cls, N: int, nu: int, rows: int) -> StagewiseIP | None:
+        """The QP of these sizes, compiled (or loaded from the cache); None without a working
+        C compiler.
+
+        Raises
+        ------
+        ConfigError
+            If ``N`` (stages) or ``nu`` (inputs) is not an integer of at least 1, or ``rows`` (a
+            stage's rows) not one of at least 0.
+        """
+        from .. import validation as V
+
+        N = V.integer("N", N, minimum=1, maximum=10000)
+        nu = V.integer("nu", nu, minimum=1, maximum=64)
+        rows = V.integer("rows", rows, minimum=0, maximum=10000)
         lib = _library(N, nu, rows)
         return None if lib is None else cls(lib, N, nu, rows)
 
