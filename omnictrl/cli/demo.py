@@ -183,7 +183,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         ("animation: the obstacles, the person moving", lambda: _demo_result(obstacle_argv, V.output_dir("--out", anim) / "obstacles.npz", parse)
          or main(["animate", str(anim / "obstacles.npz"), "--out", str(anim / "obstacles.gif")])),
         ("wheel-velocity loop: tuning with python-control", lambda: main(["tune", "--bandwidth", "20", "--phase-margin", "60", "--dt", "0.005", "--out", str(out / "tune")])),
-        ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--out", str(out / "sweep")])),
+        ("wheel-velocity loop: a small bandwidth x phase-margin sweep", lambda: main(["sweep", "--bandwidth", "5,10,20,40", "--phase-margin", "45,60,75", "--T", "10", "--fresh", "--out", str(out / "sweep")])),
         ("velocity loop vs NMPC vs feed-forward, +20 % mismatch", lambda: main(["compare", "--mismatch", "0.2", "--friction", "0.002", "--noise", "0.001", "--out", str(out / "compare")])),
         ("drives: a mecanum base planned under its 24 V motors' envelope, against today's torque box (envelope.png)", lambda: _demo_drives(out / "drives")),
         ("NMPC with voltage commands on the mecanum base (RTI, offset-free)",
